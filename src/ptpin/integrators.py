@@ -1,0 +1,119 @@
+"""Fixed-step integrators of the plant, on the robot's configuration manifold.
+
+Configurations advance with ``pin.integrate`` (continuous joints have
+nq = 2, nv = 1), velocities as plain vectors. The torque is held constant
+over a step (zero-order hold).
+
+- ``"euler"``: semi-implicit (symplectic) Euler, order 1. v is updated
+  first, then q with the new v; the joint friction is treated linearly
+  implicitly (see :meth:`ptpin.plant.Plant.acceleration`), so stiff dry
+  friction cannot destabilise it.
+- ``"rk4"``: classical Runge-Kutta of order 4; each stage configuration is
+  ``integrate(q, c h v_stage)`` and the update is the weighted tangent sum,
+  which is exact RK4 on vector spaces and on the commutative SO(2) of
+  continuous joints.
+
+New integrators subclass :class:`Integrator` and are added with
+:func:`register_integrator`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import UnknownNameError
+from .plant import Plant
+
+__all__ = ["RK4", "Integrator", "SemiImplicitEuler", "get_integrator", "register_integrator"]
+
+
+class Integrator(ABC):
+    """One fixed step of the plant dynamics.
+
+    Attributes:
+        name: Registry name.
+        order: Global order of accuracy.
+    """
+
+    name: str = ""
+    order: int = 0
+
+    @abstractmethod
+    def step(
+        self, plant: Plant, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, dt: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance (q, v) by ``dt`` under torque ``tau``.
+
+        Returns:
+            (q_next, v_next, a0) where a0 is the acceleration at the start of
+            the step (what the simulator logs at time t).
+        """
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class SemiImplicitEuler(Integrator):
+    """v' = v + h a(q, v);  q' = integrate(q, h v'). Order 1, symplectic."""
+
+    name = "euler"
+    order = 1
+
+    def step(self, plant, t, q, v, tau, dt):  # type: ignore[override]
+        a = plant.acceleration(t, q, v, tau, implicit_dt=dt)
+        v_next = v + dt * a
+        return pin.integrate(plant.model, q, dt * v_next), v_next, a
+
+
+class RK4(Integrator):
+    """Classical fourth-order Runge-Kutta on (q, v). Order 4."""
+
+    name = "rk4"
+    order = 4
+
+    def step(self, plant, t, q, v, tau, dt):  # type: ignore[override]
+        model = plant.model
+        h2 = 0.5 * dt
+        a1 = plant.acceleration(t, q, v, tau)
+        v2 = v + h2 * a1
+        q2 = pin.integrate(model, q, h2 * v)
+        a2 = plant.acceleration(t + h2, q2, v2, tau)
+        v3 = v + h2 * a2
+        q3 = pin.integrate(model, q, h2 * v2)
+        a3 = plant.acceleration(t + h2, q3, v3, tau)
+        v4 = v + dt * a3
+        q4 = pin.integrate(model, q, dt * v3)
+        a4 = plant.acceleration(t + dt, q4, v4, tau)
+        dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        plant.last_disturbance = plant.disturbance_torque(t, q, v)
+        return pin.integrate(model, q, dq), v_next, a1
+
+
+_REGISTRY: dict[str, Integrator] = {}
+
+
+def register_integrator(integrator: Integrator) -> None:
+    """Make ``integrator`` available by its ``name``."""
+    _REGISTRY[integrator.name] = integrator
+
+
+def get_integrator(integrator: str | Integrator) -> Integrator:
+    """An integrator by name (``"euler"``, ``"rk4"``) or the object itself.
+
+    Raises:
+        UnknownNameError: The name is not registered; the message lists the valid ones.
+    """
+    if isinstance(integrator, Integrator):
+        return integrator
+    try:
+        return _REGISTRY[integrator]
+    except KeyError:
+        raise UnknownNameError("integrator", str(integrator), sorted(_REGISTRY)) from None
+
+
+register_integrator(SemiImplicitEuler())
+register_integrator(RK4())

@@ -1,0 +1,76 @@
+"""Joint friction that Pinocchio's ABA leaves out: URDF viscous damping and
+Coulomb (dry) friction.
+
+Per joint i, the passive torque opposing motion is
+
+    tau_f,i(v) = d_i v_i + f_i tanh(v_i / v_s)
+
+with d_i the URDF ``damping`` [N·m·s/rad], f_i the URDF ``friction`` [N·m]
+and v_s a smoothing speed [rad/s]. The tanh is a smooth stand-in for
+f_i sign(v_i): it is zero at rest, odd, bounded by f_i, and reaches 96 % of
+f_i at |v| = 2 v_s. Its slope at rest, f_i / v_s, is stiff; the
+semi-implicit Euler integrator treats this slope implicitly (see
+:mod:`ptpin.integrators`) so any v_s is stable there, while RK4 needs
+``dt`` well below the joint's inertia / (f_i / v_s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigurationError
+
+__all__ = ["JointFriction"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointFriction:
+    """Viscous plus smoothed Coulomb friction, per joint.
+
+    Attributes:
+        damping: Viscous coefficient per joint [N·m·s/rad], >= 0.
+        coulomb: Dry friction level per joint [N·m], >= 0.
+        smoothing: Speed v_s of the tanh transition [rad/s], > 0.
+    """
+
+    damping: np.ndarray
+    coulomb: np.ndarray
+    smoothing: float = 0.01
+    active: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.damping, dtype=float).copy()
+        c = np.asarray(self.coulomb, dtype=float).copy()
+        if d.shape != c.shape or d.ndim != 1:
+            raise ConfigurationError(
+                f"damping and coulomb must be 1-D of equal size, got {d.shape} and {c.shape}"
+            )
+        if np.any(d < 0) or np.any(c < 0) or not (np.all(np.isfinite(d)) and np.all(np.isfinite(c))):
+            raise ConfigurationError(
+                f"damping and coulomb must be finite and >= 0, got {d.tolist()} and {c.tolist()}"
+            )
+        if not (np.isfinite(self.smoothing) and self.smoothing > 0):
+            raise ConfigurationError(f"smoothing must be > 0 [rad/s], got {self.smoothing}")
+        object.__setattr__(self, "damping", d)
+        object.__setattr__(self, "coulomb", c)
+        object.__setattr__(self, "active", bool(np.any(d > 0) or np.any(c > 0)))
+
+    @property
+    def has_coulomb(self) -> bool:
+        """True if any joint has dry friction."""
+        return bool(np.any(self.coulomb > 0))
+
+    def torque(self, v: np.ndarray) -> np.ndarray:
+        """Passive torque opposing the motion [N·m] at joint velocity ``v``."""
+        if not self.has_coulomb:
+            return self.damping * v
+        return self.damping * v + self.coulomb * np.tanh(v / self.smoothing)
+
+    def slope(self, v: np.ndarray) -> np.ndarray:
+        """d torque / d v per joint [N·m·s/rad] (the diagonal of the Jacobian)."""
+        if not self.has_coulomb:
+            return self.damping
+        th = np.tanh(v / self.smoothing)
+        return self.damping + self.coulomb / self.smoothing * (1.0 - th * th)

@@ -1,0 +1,70 @@
+"""Plants that differ from the controller's model, to study model error.
+
+Each function returns a new :class:`~ptpin.robot.Robot`; the original is
+unchanged. Give the modified robot to the :class:`~ptpin.Simulator` and the
+original to the controller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigurationError, UnknownNameError
+from .robot import Robot
+
+__all__ = ["scale_masses", "with_payload"]
+
+
+def _copy(robot: Robot, model: pin.Model, suffix: str) -> Robot:
+    new = dataclasses.replace(robot, name=f"{robot.name}{suffix}", model=model)
+    return new
+
+
+def with_payload(
+    robot: Robot, mass: float, *, frame: str | None = None, offset: object = (0.0, 0.0, 0.0)
+) -> Robot:
+    """The robot carrying a point mass.
+
+    Args:
+        robot: Robot to modify.
+        mass: Payload mass [kg], >= 0.
+        frame: Frame the payload is attached to; default the last frame of the
+            last joint (the end effector or flange).
+        offset: Position of the payload in that frame [m].
+
+    Returns:
+        A new robot whose link inertia includes the payload.
+    """
+    mass = float(mass)
+    if not (np.isfinite(mass) and mass >= 0):
+        raise ConfigurationError(f"payload mass must be finite and >= 0 [kg], got {mass}")
+    model = robot.model.copy()
+    if frame is None:
+        last = model.njoints - 1
+        ids = [i for i, f in enumerate(model.frames) if f.parentJoint == last]
+        fid = ids[-1]
+    else:
+        if not model.existFrame(frame):
+            raise UnknownNameError("frame", frame, [f.name for f in model.frames])
+        fid = model.getFrameId(frame)
+    f = model.frames[fid]
+    lever = f.placement.act(np.asarray(offset, dtype=float).reshape(3))
+    model.inertias[f.parentJoint] = model.inertias[f.parentJoint] + pin.Inertia(
+        mass, lever, np.zeros((3, 3))
+    )
+    return _copy(robot, model, f"+{mass:g}kg")
+
+
+def scale_masses(robot: Robot, factor: float) -> Robot:
+    """The robot with every link's mass and rotational inertia scaled by ``factor`` (> 0)."""
+    factor = float(factor)
+    if not (np.isfinite(factor) and factor > 0):
+        raise ConfigurationError(f"mass scale factor must be finite and > 0, got {factor}")
+    model = robot.model.copy()
+    for i in range(model.njoints):
+        inertia = model.inertias[i]
+        model.inertias[i] = pin.Inertia(factor * inertia.mass, inertia.lever, factor * inertia.inertia)
+    return _copy(robot, model, f"x{factor:g}")

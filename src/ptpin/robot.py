@@ -1,0 +1,563 @@
+"""Robots: a Pinocchio model with the per-joint data a tracking controller needs.
+
+:func:`load_robot` takes a URDF path, one of ptpin's own robots
+(``single_link``, ``planar_2dof``), or a robot of the ``example-robot-data``
+package by name (``panda``, ``ur5``, ``xarm7``...). That package (6.x) ships
+only files: the URDF, SRDF and meshes are found in its installation prefix
+(``share/example-robot-data/robots``) and the prefix's ``share`` folder is
+passed as a ``package_dirs`` entry so that ``package://`` mesh paths resolve.
+
+Joint data are exposed per velocity coordinate (size ``nv``). Continuous
+joints (Pinocchio's ``RUB`` joints, nq = 2, nv = 1) have no angle limit:
+Pinocchio stores bounds on their cos/sin coordinates, which ptpin reports as
+``-inf``/``+inf``. URDF limits of 0 effort or 0 velocity mean "not given" and
+are reported as ``inf``; a revolute joint with ``lower == upper`` likewise.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import (
+    ConfigurationError,
+    MeshNotFoundError,
+    RobotNotFoundError,
+    UnknownNameError,
+    URDFError,
+)
+
+__all__ = ["Robot", "RobotInfo", "available_robots", "example_robot_data_dir", "load_robot"]
+
+
+@dataclass(frozen=True)
+class RobotInfo:
+    """Where a named robot's files are, relative to its data folder.
+
+    Attributes:
+        urdf: URDF path relative to the data folder.
+        srdf: SRDF path (reference poses), or ``None``.
+        pose: Name of the SRDF reference pose to start from, or ``None``.
+        lock: Joints locked by default (e.g. a gripper's fingers).
+        source: ``"ptpin"`` or ``"example-robot-data"``.
+        description: One line for ``ptpin robots``.
+    """
+
+    urdf: str
+    srdf: str | None = None
+    pose: str | None = None
+    lock: tuple[str, ...] = ()
+    source: str = "example-robot-data"
+    description: str = ""
+
+
+_OWN_ROBOTS: dict[str, RobotInfo] = {
+    "single_link": RobotInfo(
+        "single_link.urdf", source="ptpin", description="the paper's Section 4 plant (1 DOF)"
+    ),
+    "planar_2dof": RobotInfo(
+        "planar_2dof.urdf", source="ptpin", description="planar two-link arm, as in Figure 1"
+    ),
+}
+
+_ERD_ROBOTS: dict[str, RobotInfo] = {
+    "panda": RobotInfo(
+        "panda_description/urdf/panda.urdf",
+        "panda_description/srdf/panda.srdf",
+        "default",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+        description="Franka Emika Panda, fingers locked",
+    ),
+    "ur3": RobotInfo("ur_description/urdf/ur3_robot.urdf", description="Universal Robots UR3"),
+    "ur5": RobotInfo("ur_description/urdf/ur5_robot.urdf", description="Universal Robots UR5"),
+    "ur10": RobotInfo("ur_description/urdf/ur10_robot.urdf", description="Universal Robots UR10"),
+    "xarm7": RobotInfo(
+        "xarm_description/urdf/xarm7.urdf",
+        "xarm_description/srdf/xarm7.srdf",
+        "home",
+        description="UFactory xArm7 (URDF damping and friction)",
+    ),
+    "z1": RobotInfo(
+        "z1_description/urdf/z1.urdf",
+        "z1_description/srdf/z1.srdf",
+        "home",
+        description="Unitree Z1 arm",
+    ),
+    "so100": RobotInfo("so_arm_description/urdf/so100.urdf", description="SO-100 arm"),
+    "so101": RobotInfo("so_arm_description/urdf/so101.urdf", description="SO-101 arm"),
+    "kinova": RobotInfo(
+        "kinova_description/robots/kinova.urdf",
+        "kinova_description/srdf/kinova.srdf",
+        "arm_up",
+        description="Kinova arm (continuous joints)",
+    ),
+    "talos_arm": RobotInfo(
+        "talos_data/robots/talos_left_arm.urdf",
+        "talos_data/srdf/talos.srdf",
+        "half_sitting",
+        description="TALOS left arm",
+    ),
+    "finger_edu": RobotInfo(
+        "finger_edu_description/robots/finger_edu.urdf",
+        "finger_edu_description/srdf/finger_edu.srdf",
+        "hanging",
+        description="TriFinger-edu finger",
+    ),
+    "asr_twodof": RobotInfo(
+        "asr_twodof_description/urdf/TwoDofs.urdf", description="two-DOF planar arm"
+    ),
+    "double_pendulum": RobotInfo(
+        "double_pendulum_description/urdf/double_pendulum.urdf", description="double pendulum"
+    ),
+    "double_pendulum_continuous": RobotInfo(
+        "double_pendulum_description/urdf/double_pendulum_continuous.urdf",
+        description="double pendulum, continuous joints",
+    ),
+    "double_pendulum_simple": RobotInfo(
+        "double_pendulum_description/urdf/double_pendulum_simple.urdf",
+        description="double pendulum, simple geometry",
+    ),
+    "baxter": RobotInfo(
+        "baxter_description/urdf/baxter.urdf",
+        "baxter_description/srdf/baxter_manipulation.srdf",
+        "neutral",
+        description="Rethink Baxter (both arms, head)",
+    ),
+    "g1": RobotInfo(
+        "g1_description/urdf/g1_29dof_rev_1_0.urdf",
+        description="Unitree G1 humanoid, 29 DOF, base fixed",
+    ),
+}
+
+
+def example_robot_data_dir() -> Path:
+    """The ``robots`` folder of the installed ``example-robot-data`` package.
+
+    Raises:
+        RobotNotFoundError: The package's data cannot be found.
+    """
+    env = os.environ.get("EXAMPLE_ROBOT_DATA_DIR")
+    candidates = [Path(env)] if env else []
+    for prefix in {sys.prefix, sys.base_prefix}:
+        base = Path(prefix)
+        candidates += [base / "share/example-robot-data/robots"]
+        candidates += sorted(base.glob("lib/python3*/site-packages/cmeel.prefix/share/example-robot-data/robots"))
+    for entry in sys.path:
+        candidates.append(Path(entry) / "cmeel.prefix/share/example-robot-data/robots")
+    for c in candidates:
+        if c.is_dir():
+            return c
+    raise RobotNotFoundError("example-robot-data folder", "robots", ["install example-robot-data"])
+
+
+def _own_robots_dir() -> Path:
+    installed = Path(__file__).parent / "robots"
+    if installed.is_dir():
+        return installed
+    checkout = Path(__file__).resolve().parents[2] / "robots"
+    if checkout.is_dir():
+        return checkout
+    raise RobotNotFoundError("ptpin robots folder", "robots", [str(installed), str(checkout)])
+
+
+def available_robots() -> dict[str, RobotInfo]:
+    """All robots :func:`load_robot` accepts by name, ptpin's own first."""
+    return {**_OWN_ROBOTS, **_ERD_ROBOTS}
+
+
+def _finite_or_inf(x: np.ndarray, *, zero_means_none: bool) -> np.ndarray:
+    out = np.asarray(x, dtype=float).copy()
+    out[~np.isfinite(out) | (np.abs(out) > 1e10)] = np.inf
+    if zero_means_none:
+        out[out <= 0.0] = np.inf
+    return out
+
+
+@dataclass(eq=False)
+class Robot:
+    """A loaded robot: Pinocchio model plus per-joint limits and passive dynamics.
+
+    Build it with :func:`load_robot`. All per-joint arrays have size ``nv``.
+
+    Attributes:
+        name: Robot name (the registry name or the URDF file stem).
+        model: Pinocchio model (joints locked already removed).
+        urdf_path: URDF file the model was built from.
+        package_dirs: Folders searched for ``package://`` mesh paths.
+        q0: Start configuration (SRDF reference pose, or neutral) [nq].
+        locked_joints: Names of the joints removed by locking.
+        srdf_path: SRDF file, if any.
+    """
+
+    name: str
+    model: pin.Model
+    urdf_path: Path
+    package_dirs: tuple[str, ...]
+    q0: np.ndarray
+    locked_joints: tuple[str, ...] = ()
+    srdf_path: Path | None = None
+    _locked_ids: tuple[int, ...] = field(default=(), repr=False)
+    _full_q_ref: np.ndarray | None = field(default=None, repr=False)
+
+    # --- sizes and names -------------------------------------------------
+    @property
+    def nq(self) -> int:
+        """Configuration size."""
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Velocity size (number of joint degrees of freedom)."""
+        return int(self.model.nv)
+
+    @cached_property
+    def joint_names(self) -> tuple[str, ...]:
+        """One name per velocity coordinate (a joint of nv = k appears k times)."""
+        names: list[str] = []
+        for jid in range(1, self.model.njoints):
+            names += [self.model.names[jid]] * self.model.joints[jid].nv
+        return tuple(names)
+
+    @cached_property
+    def continuous(self) -> np.ndarray:
+        """Boolean mask [nv]: velocity coordinates of continuous (unbounded) joints."""
+        mask = np.zeros(self.nv, dtype=bool)
+        for jid in range(1, self.model.njoints):
+            j = self.model.joints[jid]
+            if j.nq == 2 and j.nv == 1:
+                mask[j.idx_v] = True
+        return mask
+
+    @cached_property
+    def one_dof(self) -> bool:
+        """True when every joint has nv = 1 (revolute, prismatic or continuous)."""
+        return all(self.model.joints[j].nv == 1 for j in range(1, self.model.njoints))
+
+    # --- limits ----------------------------------------------------------
+    @cached_property
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) joint position limits [rad or m], ``inf`` where none."""
+        lo = np.full(self.nv, -np.inf)
+        hi = np.full(self.nv, np.inf)
+        for jid in range(1, self.model.njoints):
+            j = self.model.joints[jid]
+            if j.nq != j.nv:
+                continue  # continuous, spherical, free-flyer: no angle limits
+            lq = self.model.lowerPositionLimit[j.idx_q : j.idx_q + j.nq]
+            uq = self.model.upperPositionLimit[j.idx_q : j.idx_q + j.nq]
+            given = (uq > lq) & (np.abs(lq) < 1e10) & (np.abs(uq) < 1e10)
+            lo[j.idx_v : j.idx_v + j.nv] = np.where(given, lq, -np.inf)
+            hi[j.idx_v : j.idx_v + j.nv] = np.where(given, uq, np.inf)
+        return lo, hi
+
+    @cached_property
+    def velocity_limit(self) -> np.ndarray:
+        """Joint speed limits [rad/s or m/s], ``inf`` where the URDF gives none."""
+        return _finite_or_inf(self.model.velocityLimit, zero_means_none=True)
+
+    @cached_property
+    def effort_limit(self) -> np.ndarray:
+        """Joint effort limits [N·m or N], ``inf`` where the URDF gives none."""
+        return _finite_or_inf(self.model.effortLimit, zero_means_none=True)
+
+    @property
+    def damping(self) -> np.ndarray:
+        """URDF viscous damping per joint [N·m·s/rad]."""
+        return np.asarray(self.model.damping, dtype=float).copy()
+
+    @property
+    def friction(self) -> np.ndarray:
+        """URDF Coulomb (dry) friction per joint [N·m]."""
+        return np.asarray(self.model.friction, dtype=float).copy()
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Rotor inertia added to each joint's diagonal of M [kg·m²]."""
+        return np.asarray(self.model.armature, dtype=float).copy()
+
+    @property
+    def total_mass(self) -> float:
+        """Sum of the link masses [kg]."""
+        return float(sum(inertia.mass for inertia in self.model.inertias))
+
+    # --- joint coordinates -------------------------------------------------
+    def joint_positions(self, q: np.ndarray) -> np.ndarray:
+        """Joint angles [nv] of a configuration; continuous joints in (-pi, pi].
+
+        Only for robots whose joints all have nv = 1 (see :attr:`one_dof`).
+        """
+        self._require_one_dof()
+        return self._to_angles(np.asarray(q, dtype=float))
+
+    def configuration(self, theta: np.ndarray) -> np.ndarray:
+        """The configuration [nq] for joint angles ``theta`` [nv] (inverse of
+        :meth:`joint_positions`)."""
+        self._require_one_dof()
+        theta = np.asarray(theta, dtype=float)
+        if theta.shape != (self.nv,):
+            raise ConfigurationError(f"joint positions must have shape ({self.nv},), got {theta.shape}")
+        q = np.empty(self.nq)
+        q[self._q_lin] = theta[~self.continuous]
+        q[self._q_cos] = np.cos(theta[self.continuous])
+        q[self._q_sin] = np.sin(theta[self.continuous])
+        return q
+
+    def joint_error(self, q: np.ndarray, theta_ref: np.ndarray) -> np.ndarray:
+        """Position error q - q_ref per joint [nv], wrapped to (-pi, pi] on continuous joints.
+
+        Equals ``pin.difference(model, configuration(theta_ref), q)`` for robots
+        of 1-DOF joints, without building the reference configuration.
+        """
+        e = self._to_angles(np.asarray(q, dtype=float)) - theta_ref
+        if self._has_continuous:
+            c = self.continuous
+            e[c] = np.remainder(e[c] + np.pi, 2 * np.pi) - np.pi
+        return e
+
+    @cached_property
+    def _has_continuous(self) -> bool:
+        return bool(self.continuous.any())
+
+    @cached_property
+    def _q_lin(self) -> np.ndarray:
+        return self._q_indices()[0]
+
+    @cached_property
+    def _q_cos(self) -> np.ndarray:
+        return self._q_indices()[1]
+
+    @cached_property
+    def _q_sin(self) -> np.ndarray:
+        return self._q_indices()[1] + 1
+
+    def _q_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        lin, cos = [], []
+        for jid in range(1, self.model.njoints):
+            j = self.model.joints[jid]
+            (cos if j.nq == 2 else lin).append(j.idx_q)
+        return np.array(lin, dtype=int), np.array(cos, dtype=int)
+
+    def _to_angles(self, q: np.ndarray) -> np.ndarray:
+        if not self._has_continuous:
+            return q.copy()
+        theta = np.empty(self.nv)
+        theta[~self.continuous] = q[self._q_lin]
+        theta[self.continuous] = np.arctan2(q[self._q_sin], q[self._q_cos])
+        return theta
+
+    def _require_one_dof(self) -> None:
+        if not self.one_dof:
+            raise ConfigurationError(
+                f"robot {self.name!r} has joints with more than one DOF; joint-space "
+                "tracking needs revolute, prismatic or continuous joints only"
+            )
+
+    # --- geometry (loaded on first use) ---------------------------------------
+    @cached_property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry (meshes), loaded on first use.
+
+        Raises:
+            MeshNotFoundError: A mesh file cannot be found in :attr:`package_dirs`.
+        """
+        return self._geometry(pin.GeometryType.VISUAL)
+
+    @cached_property
+    def collision_model(self) -> pin.GeometryModel:
+        """Collision geometry, loaded on first use (see :attr:`visual_model`)."""
+        return self._geometry(pin.GeometryType.COLLISION)
+
+    def _geometry(self, kind: pin.GeometryType) -> pin.GeometryModel:
+        _check_meshes(self.urdf_path, self.package_dirs)
+        full = pin.buildModelFromUrdf(str(self.urdf_path))
+        try:
+            geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, list(self.package_dirs))
+        except (ValueError, RuntimeError) as exc:
+            raise MeshNotFoundError(f"cannot load geometry of {self.urdf_path}: {exc}") from exc
+        if self._locked_ids:
+            assert self._full_q_ref is not None
+            _, geom = pin.buildReducedModel(full, geom, list(self._locked_ids), self._full_q_ref)
+        return geom
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, nq={self.nq}, nv={self.nv}, urdf={str(self.urdf_path)!r})"
+
+
+def _mesh_paths(urdf: Path) -> list[str]:
+    try:
+        root = ET.parse(urdf).getroot()
+    except ET.ParseError:
+        return []
+    return [m.attrib["filename"] for m in root.iter("mesh") if "filename" in m.attrib]
+
+
+def _resolve_mesh(filename: str, urdf: Path, package_dirs: Sequence[str]) -> Path | None:
+    if filename.startswith("package://"):
+        rel = filename[len("package://") :]
+        for d in package_dirs:
+            if (Path(d) / rel).is_file():
+                return Path(d) / rel
+        return None
+    path = Path(filename.removeprefix("file://"))
+    if not path.is_absolute():
+        path = urdf.parent / path
+    return path if path.is_file() else None
+
+
+def _check_meshes(urdf: Path, package_dirs: Sequence[str]) -> None:
+    for filename in _mesh_paths(urdf):
+        if _resolve_mesh(filename, urdf, package_dirs) is None:
+            raise MeshNotFoundError(
+                f"mesh {filename!r} of {urdf} not found; searched package_dirs={list(package_dirs)}"
+            )
+
+
+def _resolve_source(source: str | os.PathLike[str]) -> tuple[str, Path, Path | None, RobotInfo | None, list[str]]:
+    text = os.fspath(source)
+    registry = available_robots()
+    if text in registry:
+        info = registry[text]
+        if info.source == "ptpin":
+            base = _own_robots_dir()
+            dirs = [str(base)]
+        else:
+            base = example_robot_data_dir()
+            dirs = [str(base.parents[1]), str(base.parent)]  # share/ and share/example-robot-data
+        srdf = base / info.srdf if info.srdf else None
+        return text, base / info.urdf, srdf, info, dirs
+    path = Path(text).expanduser()
+    looks_like_path = path.suffix.lower() in {".urdf", ".xml"} or os.sep in text
+    if not looks_like_path:
+        raise RobotNotFoundError("robot", text, [*registry, "<path to a .urdf file>"])
+    if not path.is_file():
+        raise URDFError(f"URDF file {str(path)!r} does not exist")
+    return path.stem, path.resolve(), None, None, [str(path.resolve().parent)]
+
+
+def load_robot(
+    source: str | os.PathLike[str],
+    *,
+    lock_joints: Sequence[str] | None = None,
+    pose: str | None = None,
+    srdf: str | os.PathLike[str] | None = None,
+    package_dirs: Sequence[str | os.PathLike[str]] = (),
+) -> Robot:
+    """Load a robot from a URDF path or by name.
+
+    Args:
+        source: A URDF file path, one of ptpin's robots (``single_link``,
+            ``planar_2dof``) or an ``example-robot-data`` robot name (see
+            :func:`available_robots`).
+        lock_joints: Joint names to lock at their start position with
+            ``pin.buildReducedModel``. ``None`` uses the robot's default
+            (Panda's fingers); ``()`` locks nothing.
+        pose: SRDF reference pose to start from (e.g. ``"default"``). ``None``
+            uses the robot's default pose if it has one, else the neutral
+            configuration.
+        srdf: An SRDF file with reference poses, overriding the robot's own.
+        package_dirs: Extra folders to search for ``package://`` meshes.
+
+    Returns:
+        The loaded :class:`Robot`; visual and collision models load on first use.
+
+    Raises:
+        RobotNotFoundError: ``source`` is no file and no known name.
+        URDFError: The file is missing, malformed, has no movable joint or
+            has a joint whose lower limit exceeds its upper limit.
+        UnknownNameError: A locked joint or pose name does not exist.
+    """
+    name, urdf, default_srdf, info, dirs = _resolve_source(source)
+    dirs = [*map(os.fspath, package_dirs), *dirs]
+    try:
+        ET.parse(urdf)
+    except ET.ParseError as exc:
+        raise URDFError(f"URDF file {str(urdf)!r} is not well-formed XML: {exc}") from exc
+    try:
+        full = pin.buildModelFromUrdf(str(urdf))
+    except (ValueError, RuntimeError) as exc:
+        raise URDFError(f"URDF file {str(urdf)!r} could not be parsed: {exc}") from exc
+    if full.nv == 0:
+        raise URDFError(f"URDF file {str(urdf)!r} has no movable joint")
+    _check_limits(full, urdf)
+
+    srdf_path = Path(srdf) if srdf is not None else default_srdf
+    if srdf_path is not None:
+        if not srdf_path.is_file():
+            raise URDFError(f"SRDF file {str(srdf_path)!r} does not exist")
+        pin.loadReferenceConfigurations(full, str(srdf_path), False)
+    poses = {str(e.key()): np.array(e.data(), dtype=float) for e in full.referenceConfigurations}
+    pose_name = pose if pose is not None else (info.pose if info else None)
+    if pose_name is not None and pose_name not in poses:
+        raise UnknownNameError("pose", pose_name, sorted(poses) or ["(robot has no SRDF poses)"])
+    q_full = poses[pose_name] if pose_name is not None else pin.neutral(full)
+
+    lock = tuple(info.lock if (lock_joints is None and info) else (lock_joints or ()))
+    ids = []
+    for joint in lock:
+        if not full.existJointName(joint):
+                raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
+        ids.append(full.getJointId(joint))
+    model = pin.buildReducedModel(full, ids, q_full) if ids else full
+    if model.nv == 0:
+        raise URDFError(f"locking {list(lock)} leaves robot {name!r} with no movable joint")
+    keep = [full.names[j] for j in range(1, full.njoints) if j not in ids]
+    q0 = np.concatenate(
+        [q_full[full.idx_qs[full.getJointId(n)] : full.idx_qs[full.getJointId(n)] + full.nqs[full.getJointId(n)]] for n in keep]
+    ) if keep else np.zeros(0)
+    return Robot(
+        name=name,
+        model=model,
+        urdf_path=urdf,
+        package_dirs=tuple(dirs),
+        q0=q0,
+        locked_joints=lock,
+        srdf_path=srdf_path,
+        _locked_ids=tuple(ids),
+        _full_q_ref=q_full,
+    )
+
+
+def _check_limits(model: pin.Model, urdf: Path) -> None:
+    for jid in range(1, model.njoints):
+        j = model.joints[jid]
+        if j.nq != j.nv:
+            continue
+        lo = model.lowerPositionLimit[j.idx_q : j.idx_q + j.nq]
+        hi = model.upperPositionLimit[j.idx_q : j.idx_q + j.nq]
+        if np.any(lo > hi):
+            raise URDFError(
+                f"joint {model.names[jid]!r} of {str(urdf)!r} has lower limit {lo.tolist()} "
+                f"above upper limit {hi.tolist()}"
+            )
+
+
+def describe(robot: Robot) -> dict[str, Any]:
+    """A plain-data summary of a robot's joints (for printing or JSON)."""
+    lo, hi = robot.position_limits
+    return {
+        "name": robot.name,
+        "nq": robot.nq,
+        "nv": robot.nv,
+        "joints": [
+            {
+                "name": robot.joint_names[i],
+                "lower": float(lo[i]),
+                "upper": float(hi[i]),
+                "velocity": float(robot.velocity_limit[i]),
+                "effort": float(robot.effort_limit[i]),
+                "damping": float(robot.damping[i]),
+                "friction": float(robot.friction[i]),
+                "continuous": bool(robot.continuous[i]),
+            }
+            for i in range(robot.nv)
+        ],
+    }

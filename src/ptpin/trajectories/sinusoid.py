@@ -1,0 +1,91 @@
+"""Per-joint sinusoids and constant references."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigurationError
+from .base import ReferenceSample, Trajectory
+
+__all__ = ["Constant", "Sinusoid"]
+
+
+def _per_joint(name: str, value: object, n: int | None) -> np.ndarray:
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.ndim != 1:
+        raise ConfigurationError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"{name} must be finite, got {arr.tolist()}")
+    if n is not None and arr.size not in (1, n):
+        raise ConfigurationError(f"{name} must have 1 or {n} entries, got {arr.size}")
+    return arr
+
+
+class Sinusoid(Trajectory):
+    """q_d(t) = offset + amplitude · sin(2π·frequency·t + phase), per joint.
+
+    Args:
+        amplitude: Amplitude per joint [rad or m] (scalar broadcasts).
+        frequency: Frequency per joint [Hz].
+        phase: Phase per joint [rad].
+        offset: Centre per joint [rad or m].
+        n: Number of joints; inferred from the longest argument if omitted.
+
+    The paper's reference x_d = 2 sin(2t) is ``Sinusoid(amplitude=2,
+    frequency=1/np.pi)``.
+    """
+
+    def __init__(
+        self,
+        *,
+        amplitude: object = 1.0,
+        frequency: object = 0.5,
+        phase: object = 0.0,
+        offset: object = 0.0,
+        n: int | None = None,
+    ) -> None:
+        args = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
+        arrays = {k: _per_joint(k, v, n) for k, v in args.items()}
+        size = n if n is not None else max(a.size for a in arrays.values())
+        for k, a in arrays.items():
+            if a.size not in (1, size):
+                raise ConfigurationError(f"{k} must have 1 or {size} entries, got {a.size}")
+        self.n = int(size)
+        b = {k: np.broadcast_to(a, (self.n,)).copy() for k, a in arrays.items()}
+        self.amplitude, self.frequency = b["amplitude"], b["frequency"]
+        self.phase, self.offset = b["phase"], b["offset"]
+        self._omega = 2 * np.pi * self.frequency
+
+    def sample(self, t: float) -> ReferenceSample:
+        arg = self._omega * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return ReferenceSample(
+            self.offset + self.amplitude * s,
+            self.amplitude * self._omega * c,
+            -self.amplitude * self._omega**2 * s,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"Sinusoid(amplitude={self.amplitude.tolist()}, frequency={self.frequency.tolist()}, "
+            f"phase={self.phase.tolist()}, offset={self.offset.tolist()})"
+        )
+
+
+class Constant(Trajectory):
+    """Hold a fixed joint position: q_d = value, zero velocity and acceleration.
+
+    Args:
+        value: Joint positions [rad or m], size n.
+    """
+
+    def __init__(self, value: object) -> None:
+        self.value = _per_joint("value", value, None).copy()
+        self.n = int(self.value.size)
+        self._zero = np.zeros(self.n)
+
+    def sample(self, t: float) -> ReferenceSample:
+        return ReferenceSample(self.value.copy(), self._zero.copy(), self._zero.copy())
+
+    def __repr__(self) -> str:
+        return f"Constant({self.value.tolist()})"
