@@ -26,6 +26,7 @@
       <geometry><cylinder radius="0.015" length="0.5"/></geometry>
     </collision>
   </link>
+  <link name="tip"/>
   <joint name="theta" type="revolute">
     <parent link="base"/>
     <child link="rod"/>
@@ -33,5 +34,10 @@
     <axis xyz="0 -1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="50" velocity="30"/>
     <dynamics damping="2.0" friction="0.0"/>
+  </joint>
+  <joint name="tip_fixed" type="fixed">
+    <parent link="rod"/>
+    <child link="tip"/>
+    <origin xyz="0.5 0 0" rpy="0 0 0"/>
   </joint>
 </robot>

@@ -1,0 +1,105 @@
+"""The ``ptpin`` command line: ``ptpin robots``, ``ptpin simulate``,
+``ptpin paper``, ``ptpin track``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from datetime import datetime
+from pathlib import Path
+
+from .errors import PtpinError
+
+__all__ = ["main"]
+
+
+def _fresh_dir(out: str | None, prefix: str) -> Path:
+    if out is None:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = f"ptpin-{prefix}-{stamp}"
+    path = Path(out)
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from .robot import available_robots, load_robot
+
+    rows = []
+    for name, info in available_robots().items():
+        try:
+            r = load_robot(name)
+            dof = str(r.nv)
+        except PtpinError as exc:  # pragma: no cover - depends on installed data
+            dof = f"unavailable ({exc})"
+        rows.append((name, dof, info.source, info.description))
+    width = max(len(r[0]) for r in rows)
+    print(f"{'robot':<{width}}  DOF  source              description")
+    for name, dof, src, desc in rows:
+        print(f"{name:<{width}}  {dof:>3}  {src:<18}  {desc}")
+    print("\nAny URDF path is accepted too: ptpin track --robot path/to/robot.urdf")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .robot import load_robot
+    from .simulator import Simulator
+
+    robot = load_robot(args.robot)
+    sim = Simulator(robot, dt=args.dt, integrator=args.integrator)
+    res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
+    out = _fresh_dir(args.out, "simulate")
+    res.to_csv(out / "trajectory.csv")
+    res.save(out / "result.npz")
+    q_range = np.ptp(res.joint_pos, axis=0) if robot.one_dof else np.ptp(res.q, axis=0)
+    print(f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt={args.dt} s ({args.integrator})")
+    print("joint travel [rad]: " + ", ".join(f"{x:.3f}" for x in q_range))
+    print(f"wrote {out}/trajectory.csv and {out}/result.npz")
+    return 0
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="ptpin",
+        description="Prescribed-time, constrained, disturbance-rejecting joint tracking on Pinocchio.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("robots", help="list the robots available by name")
+    r.set_defaults(func=_cmd_robots)
+
+    s = sub.add_parser("simulate", help="simulate a robot under zero torque (passive)")
+    s.add_argument("--robot", default="double_pendulum", help="robot name or URDF path")
+    s.add_argument("--duration", type=float, default=2.0, help="simulated time [s]")
+    s.add_argument("--dt", type=float, default=1e-3, help="physics step [s]")
+    s.add_argument("--integrator", default="euler", help="euler or rk4")
+    s.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_simulate)
+
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    parser = _build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PtpinError as exc:
+        print(f"ptpin: error: {exc}", file=sys.stderr)
+        result = getattr(exc, "result", None)
+        if result is not None and getattr(args, "out", None):
+            path = Path(args.out) / "partial_result.npz"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            result.save(path)
+            print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
+        return 2
+
+
+def _dump_json(path: Path, data: object) -> None:
+    path.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
