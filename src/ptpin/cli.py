@@ -62,6 +62,59 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _json_safe(x: object) -> object:
+    """Replace non-finite floats by None so that the output is strict JSON."""
+    import math
+
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return x
+
+
+_PAPER_ROWS = (
+    ("bound_violations", "samples with |e1| >= eta", "{:d}"),
+    ("max_abs_e1_after_T", "max |e1| after T [rad]", "{:.3g}"),
+    ("rms_e1_after_T", "rms e1 after T [rad]", "{:.3g}"),
+    ("max_abs_xi1", "max |xi1|", "{:.3g}"),
+    ("max_abs_xi2", "max |xi2| [rad/s]", "{:.3g}"),
+    ("max_abs_tau", "max |tau| [N·m]", "{:.3g}"),
+    ("max_abs_phi3_after_T", "max |phi3| after T [rad/s²]", "{:.3g}"),
+)
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .paper import PaperCase, run_paper, write_paper_outputs
+
+    out = _fresh_dir(args.out, "paper")
+    modes = ["paper", "compensated"] if args.mode == "both" else [args.mode]
+    all_metrics = {}
+    for mode in modes:
+        case = PaperCase(mode=mode, dt=args.dt, duration=args.duration)
+        result = run_paper(case)
+        folder = out / mode if len(modes) > 1 else out
+        metrics = _json_safe(write_paper_outputs(result, folder))
+        _dump_json(folder / "metrics.json", metrics)
+        all_metrics[mode] = metrics
+    width = max(len(r[1]) for r in _PAPER_ROWS)
+    print(f"Section 4 of Wang, Zheng, Zhang (2025): dt = {args.dt} s, {args.duration} s, T = 1 s")
+    print(f"{'metric':<{width}}  " + "  ".join(f"{m:>12}" for m in modes))
+    for key, label, fmt in _PAPER_ROWS:
+        cells = []
+        for m in modes:
+            val = all_metrics[m].get(key)
+            cells.append(f"{fmt.format(val) if val is not None else '-':>12}")
+        print(f"{label:<{width}}  " + "  ".join(cells))
+    print(f"wrote figures 2-8, metrics.json and trajectory.csv to {out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
@@ -81,6 +134,17 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_cmd_simulate)
 
+    pa = sub.add_parser("paper", help="reproduce Section 4 of the paper: figures 2-8 and metrics")
+    pa.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    pa.add_argument(
+        "--mode",
+        choices=["paper", "compensated", "both"],
+        default="paper",
+        help="paper: tau = M u; compensated: adds C v + G + damping from the model",
+    )
+    pa.add_argument("--dt", type=float, default=1e-3, help="control and integration step [s]")
+    pa.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    pa.set_defaults(func=_cmd_paper)
     return p
 
 

@@ -4,6 +4,7 @@ period with a zero-order hold, effort saturation, and logging."""
 
 from __future__ import annotations
 
+import inspect
 import math
 import sys
 from collections.abc import Callable
@@ -145,6 +146,8 @@ class Simulator:
                     f"got {np.shape(getattr(ref0, key))}"
                 )
 
+        meta = self._meta(ctrl_dt, duration)
+        describe = getattr(controller, "describe", None)
         plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
         log = _Log(n_log, nq, nv)
         limit = self.effort_limit
@@ -154,7 +157,10 @@ class Simulator:
         report = getattr(controller, "report", None)
         bar = _progress_bar(progress)
 
-        controller.reset(0.0, q.copy(), v.copy())
+        if _accepts_ref(controller.reset):
+            controller.reset(0.0, q.copy(), v.copy(), ref=ref0)
+        else:
+            controller.reset(0.0, q.copy(), v.copy())
         tau = np.zeros(nv)
         tau_cmd = tau
         sat = np.zeros(nv, dtype=bool)
@@ -180,7 +186,9 @@ class Simulator:
             if not (np.all(np.isfinite(v_next)) and np.all(np.isfinite(q_next))) or (
                 np.max(np.abs(v_next)) > self.max_velocity
             ):
-                partial = log.result(i_log, robot, self._meta(ctrl_dt, duration))
+                if callable(describe):
+                    meta["controller"] = describe()
+                partial = log.result(i_log, robot, meta)
                 raise SimulationDivergedError(
                     f"simulation diverged at t = {t + dt:.6g} s: q = {np.array2string(q_next, precision=4)}, "
                     f"v = {np.array2string(v_next, precision=4)} (non-finite or |v| > {self.max_velocity} "
@@ -197,7 +205,9 @@ class Simulator:
             bar(1.0)
             if progress is True:
                 sys.stderr.write("\n")
-        return log.result(i_log, robot, self._meta(ctrl_dt, duration))
+        if callable(describe):
+            meta["controller"] = describe()
+        return log.result(i_log, robot, meta)
 
     # ------------------------------------------------------------------
     def _meta(self, ctrl_dt: float, duration: float) -> dict[str, Any]:
@@ -254,6 +264,14 @@ class Simulator:
                         f"q0 of continuous joint {model.names[jid]!r} must be (cos, sin) of an angle, "
                         f"got ({c}, {s}); use robot.configuration(angles)"
                     )
+
+
+def _accepts_ref(reset: Any) -> bool:
+    """Whether a controller's reset takes the first reference sample (``ref=``)."""
+    try:
+        return "ref" in inspect.signature(reset).parameters
+    except (TypeError, ValueError):
+        return False
 
 
 class _Log:

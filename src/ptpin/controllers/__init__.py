@@ -1,5 +1,6 @@
 """Controllers: the paper's prescribed-time controller and baselines."""
 
 from .base import Controller, ZeroTorque
+from .prescribed_time import COMPENSATIONS, PrescribedTimeController, PrescribedTimeParams
 
-__all__ = ["Controller", "ZeroTorque"]
+__all__ = ["COMPENSATIONS", "Controller", "PrescribedTimeController", "PrescribedTimeParams", "ZeroTorque"]

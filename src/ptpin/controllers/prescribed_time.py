@@ -1,0 +1,452 @@
+"""The paper's controller: prescribed-time, prescribed-performance,
+barrier-constrained backstepping with a prescribed-time ESO.
+
+Wang, Zheng, Zhang, "Prescribed-Time-Based Anti-Disturbance Tracking Control
+of Manipulators Under Multiple Constraints", Actuators 2025, 14(3), 157.
+Every law acts per joint, vectorised, each joint with its own parameters:
+
+- scaling rate rho(t), (3)-(4): :mod:`ptpin.scaling`;
+- bound eta(t), PTPPF (7): :mod:`ptpin.performance`;
+- observer, PTESO (10) or a linear ESO: :mod:`ptpin.observer`;
+- virtual control (16) and control law (22): :mod:`ptpin.backstepping`;
+- derivative of alpha1 by the LTD (19): :mod:`ptpin.differentiator`.
+
+The torque is tau = M(q) u plus, by ``compensation``, the terms the model
+knows (see :class:`PrescribedTimeParams`).
+
+Discrete time. Internal states (observer, LTD) advance by explicit Euler with
+the time elapsed between calls. The unbounded gains are capped: rho at
+``rho_max`` and W at ``w_max``. With the default ``gain_step`` = kappa = 0.5
+and control step h, the caps are the largest gains with h x (loop gain)
+<= kappa, a quarter of explicit Euler's stability limit of 2:
+
+    rho_max = min_j min( (kappa / h - k_u - L2^2) / c_u,
+                         (kappa eta_T / h - k_alpha) / c_alpha )
+    w_max   = kappa / (h |lambda_max|),  lambda_max the fastest root of
+              s^3 + G1 s^2 + G2 s + G3
+
+(the xi2 loop has gain k_u + c_u rho + L2^2, the xi1 loop
+(k_alpha + c_alpha rho) / eta, the observer's poles are W lambda_i). A step
+too coarse for the fixed gains (h (k_u + L2^2) >= 2) is refused; one whose
+caps fall below the gains' starting values warns (GainResolutionWarning).
+
+Barriers. If |xi1| reaches 1 - ``barrier_margin`` (or |xi2| reaches
+L2 (1 - margin)) the bound has been, or is about to be, crossed: a real loop
+must still output a finite torque. The law is then evaluated at the clipped
+value (its largest finite value, which pushes hardest back inside) and the
+event is logged (``xi1_clipped``, ``xi2_clipped``, counted in
+:attr:`PrescribedTimeController.barrier_events`).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+import pinocchio as pin
+
+from .._validation import check_real, per_joint
+from ..backstepping import clip_to_barrier, control_law, virtual_control
+from ..differentiator import LinearTrackingDifferentiator
+from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
+from ..joint_friction import JointFriction
+from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
+from ..performance import PrescribedTimePerformance
+from ..robot import Robot
+from ..scaling import PrescribedTimeScaling
+from ..trajectories import ReferenceSample
+
+__all__ = ["COMPENSATIONS", "PrescribedTimeController", "PrescribedTimeParams"]
+
+#: Model compensation modes.
+COMPENSATIONS = ("none", "gravity", "full")
+_OBSERVER_INITS = ("zero", "measured")
+
+Compensation = Literal["none", "gravity", "full"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PrescribedTimeParams:
+    """Parameters of the prescribed-time controller.
+
+    Gains may be scalars (all joints) or one value per joint. Defaults are the
+    paper's Section 4 values where it gives them; :meth:`paper` also sets the
+    paper's initialisation (all observer and LTD states zero).
+
+    Attributes:
+        T: Prescribed time [s] of the scaling (3).
+        m: Exponent of the scaling (3), > 0.
+        eta0: eta(0) of the PTPPF (7) [rad]; must exceed |e1(0)| (A2).
+        eta_T: Final error bound [rad], > 0.
+        k_eta: k_eta of (7) [1/s], > 0.
+        c_eta: c_eta of (7), >= 2.
+        k_alpha: k_alpha of (16) [1/s], > 0.
+        c_alpha: c_alpha of (16), >= 2.
+        k_u: k_u of (22) [1/s], > 0.
+        c_u: c_u of (22), >= 2.
+        L2: Barrier width on xi2 = x2 - alpha1 (20) [rad/s], > 0.
+        r1: LTD rate (19) [1/s], > 0.
+        observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
+            :class:`~ptpin.observer.LinearESOParams`.
+        compensation: ``"none"`` (the paper: tau = M u, the observer
+            estimates everything else), ``"gravity"`` (adds G(q)), or
+            ``"full"`` (adds C(q, v) v + G(q) + URDF damping and friction, so
+            the observer estimates only what the model misses).
+        rho_max: Cap on rho [1/s]; ``None`` derives it from the control step.
+        gain_step: kappa, the largest loop-gain x step product the default
+            caps allow (explicit Euler is unstable at 2), in (0, 2).
+        observer_init: ``"zero"`` (the paper: z = 0, alpha1_hat = 0) or
+            ``"measured"`` (z1 = x1, z2 = x2, z3 = 0, alpha1_hat = alpha1(0)).
+        auto_eta0: If |e1(0)| >= eta0 on a joint, raise eta0 there to
+            ``eta0_margin`` |e1(0)| instead of refusing to start.
+        eta0_margin: Factor > 1 for ``auto_eta0``.
+        barrier_margin: Relative distance to a barrier at which the law is
+            clipped, in (0, 0.5).
+        friction_smoothing: Coulomb smoothing speed [rad/s] of the friction
+            model used by ``"full"`` compensation.
+    """
+
+    T: float = 1.0
+    m: float = 4.0
+    eta0: Any = 1.0
+    eta_T: Any = 0.4
+    k_eta: Any = 1.0
+    c_eta: Any = 2.0
+    k_alpha: Any = 1.0
+    c_alpha: Any = 2.0
+    k_u: Any = 1.0
+    c_u: Any = 2.0
+    L2: Any = 10.0
+    r1: Any = 50.0
+    observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
+    compensation: Compensation = "none"
+    rho_max: float | None = None
+    gain_step: float = 0.5
+    observer_init: Literal["zero", "measured"] = "measured"
+    auto_eta0: bool = False
+    eta0_margin: float = 1.25
+    barrier_margin: float = 1e-3
+    friction_smoothing: float = 0.01
+
+    def __post_init__(self) -> None:
+        s = object.__setattr__
+        s(self, "T", check_real("T", self.T, gt=0, unit="s"))
+        s(self, "m", check_real("m", self.m, gt=0))
+        for name, kw, unit in (
+            ("eta0", {"gt": 0}, "rad"),
+            ("eta_T", {"gt": 0}, "rad"),
+            ("k_eta", {"gt": 0}, "1/s"),
+            ("c_eta", {"ge": 2}, ""),
+            ("k_alpha", {"gt": 0}, "1/s"),
+            ("c_alpha", {"ge": 2}, ""),
+            ("k_u", {"gt": 0}, "1/s"),
+            ("c_u", {"ge": 2}, ""),
+            ("L2", {"gt": 0}, "rad/s"),
+            ("r1", {"gt": 0}, "1/s"),
+        ):
+            arr = per_joint(name, getattr(self, name), unit=unit, **kw)
+            s(self, name, arr.item() if arr.ndim == 0 else tuple(arr.tolist()))
+        if np.any(np.asarray(self.eta_T) >= np.asarray(self.eta0)):
+            raise ConfigurationError(f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}")
+        if not isinstance(self.observer, (PTESOParams, LinearESOParams)):
+            raise ConfigurationError(
+                f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
+            )
+        if self.compensation not in COMPENSATIONS:
+            raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
+        if self.observer_init not in _OBSERVER_INITS:
+            raise UnknownNameError("observer_init", str(self.observer_init), _OBSERVER_INITS)
+        if self.rho_max is not None:
+            s(self, "rho_max", check_real("rho_max", self.rho_max, gt=0, unit="1/s"))
+        s(self, "gain_step", check_real("gain_step", self.gain_step, gt=0, lt=2))
+        s(self, "eta0_margin", check_real("eta0_margin", self.eta0_margin, gt=1))
+        s(self, "barrier_margin", check_real("barrier_margin", self.barrier_margin, gt=0, lt=0.5))
+        s(self, "friction_smoothing", check_real("friction_smoothing", self.friction_smoothing, gt=0, unit="rad/s"))
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> PrescribedTimeParams:
+        """The paper's Section 4 parameters, with the spec's defaults for
+        what it leaves open (eta0 = 1, t_F = T, r1 = 50) and its zero
+        initialisation of observer and LTD. Keyword arguments override."""
+        base = cls(observer=PTESOParams(G1=6, G2=8, G3=2, K=4, k3=5), observer_init="zero")
+        return replace(base, **overrides) if overrides else base
+
+    def with_(self, **changes: Any) -> PrescribedTimeParams:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+
+class PrescribedTimeController:
+    """The paper's tracking controller for any robot of 1-DOF joints.
+
+    Args:
+        robot: The controller's model of the robot (it may differ from the
+            simulated plant).
+        params: Controller parameters; default :class:`PrescribedTimeParams`.
+        dt: Control period h [s] the controller is designed for; the default
+            gain caps follow from it.
+
+    The controller implements the simulator interface: ``reset(t, q, v)``,
+    ``step(t, q, v, ref) -> tau`` [N·m], ``report()``. Its time origin is the
+    ``reset`` time: the prescribed time T counts from there.
+
+    Raises:
+        ConfigurationError: Parameters of the wrong size, or a control step
+            too coarse for the fixed gains.
+    """
+
+    def __init__(self, robot: Robot, params: PrescribedTimeParams | None = None, *, dt: float = 1e-3) -> None:
+        robot._require_one_dof()
+        self.robot = robot
+        self.params = p = params if params is not None else PrescribedTimeParams()
+        self.dt = check_real("dt", dt, gt=0, unit="s")
+        n = self.n = robot.nv
+        self._g = {
+            name: per_joint(name, getattr(p, name), n)
+            for name in ("eta0", "eta_T", "k_eta", "c_eta", "k_alpha", "c_alpha", "k_u", "c_u", "L2", "r1")
+        }
+        self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
+        self.rho_max, self.w_max = self._gain_caps()
+        self._model = robot.model.copy()
+        self._data = self._model.createData()
+        self._model_no_gravity = robot.model.copy()
+        self._model_no_gravity.gravity = pin.Motion.Zero()
+        self._data_no_gravity = self._model_no_gravity.createData()
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing)
+        self._zero_v = np.zeros(n)
+        self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
+        self.barrier_events = 0
+        self._started = False
+        self._warned_step = False
+
+    # ---- gain caps ---------------------------------------------------------
+    def _gain_caps(self) -> tuple[float, float]:
+        p, g, h = self.params, self._g, self.dt
+        kappa = p.gain_step
+        fixed_inner = g["k_u"] + g["L2"] ** 2
+        if np.any(h * fixed_inner >= 2.0):
+            j = int(np.argmax(fixed_inner))
+            raise ConfigurationError(
+                f"control step dt={h} s cannot resolve the fixed gain k_u + L2^2 = {fixed_inner[j]:g} "
+                f"of joint {self.robot.joint_names[j]!r}: explicit Euler needs dt < {2.0 / fixed_inner[j]:.3g} s"
+            )
+        r1 = g["r1"]
+        if np.any(h * r1 >= 2.0):
+            raise ConfigurationError(f"control step dt={h} s cannot resolve the LTD rate r1={r1.max():g}: need dt < {2 / r1.max():.3g} s")
+        rho_start = p.m / p.T
+        if p.rho_max is None:
+            inner = (kappa / h - fixed_inner) / g["c_u"]
+            outer = (kappa * g["eta_T"] / h - g["k_alpha"]) / g["c_alpha"]
+            rho_max = float(min(inner.min(), outer.min()))
+            if rho_max <= rho_start:
+                warnings.warn(
+                    f"control step dt={h} s is too coarse for the prescribed-time gains: the rate cap "
+                    f"rho_max={rho_max:.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
+                    "the scaling is flat and convergence by T is not to be expected; use a smaller dt",
+                    GainResolutionWarning,
+                    stacklevel=3,
+                )
+                rho_max = max(rho_max, 0.0)
+        else:
+            rho_max = p.rho_max
+            worst = float(np.max(h * (fixed_inner + g["c_u"] * rho_max)))
+            if worst >= 2.0:
+                warnings.warn(
+                    f"rho_max={rho_max:g} 1/s gives dt x loop gain = {worst:.3g} >= 2 at dt={h} s: the "
+                    "discrete loop will go unstable as rho reaches its cap",
+                    GainResolutionWarning,
+                    stacklevel=3,
+                )
+        obs = p.observer
+        if isinstance(obs, PTESOParams):
+            if obs.w_max is None:
+                w_max = default_w_max(obs, h, kappa)
+                if h * obs.fastest_pole >= kappa:
+                    warnings.warn(
+                        f"control step dt={h} s cannot resolve the PTESO gains even at W = 1 "
+                        f"(dt x fastest pole = {h * obs.fastest_pole:.3g})",
+                        GainResolutionWarning,
+                        stacklevel=3,
+                    )
+            else:
+                w_max = obs.w_max
+                if h * w_max * obs.fastest_pole >= 2.0:
+                    warnings.warn(
+                        f"w_max={w_max:g} makes dt x observer pole = {h * w_max * obs.fastest_pole:.3g} >= 2: "
+                        "the observer will go unstable as W reaches its cap",
+                        GainResolutionWarning,
+                        stacklevel=3,
+                    )
+        else:
+            w_max = 1.0
+            if h * obs.bandwidth >= 2.0:
+                raise ConfigurationError(
+                    f"control step dt={h} s cannot resolve the ESO bandwidth {obs.bandwidth:g} rad/s: "
+                    f"need dt < {2.0 / obs.bandwidth:.3g} s"
+                )
+        return rho_max, w_max
+
+    # ---- simulator interface -------------------------------------------------
+    def reset(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None) -> None:
+        """Start at time t [s] in state (q, v).
+
+        With ``ref`` (the reference at t), Assumption A2 |e1(0)| < eta(0) is
+        checked here; otherwise at the first :meth:`step`.
+
+        Raises:
+            AssumptionError: A2 fails on some joint and ``auto_eta0`` is off.
+        """
+        self._t0 = float(t)
+        self._prev_t: float | None = None
+        self._started = False
+        self.barrier_events = 0
+        self._warned_step = False
+        self._q0, self._v0 = np.array(q, dtype=float), np.array(v, dtype=float)
+        if ref is not None:
+            self._start(ref)
+
+    def _start(self, ref: ReferenceSample) -> None:
+        p, g = self.params, self._g
+        e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
+        eta0 = g["eta0"].copy()
+        bad = np.abs(e1) >= eta0
+        if bad.any():
+            if not p.auto_eta0:
+                rows = ", ".join(
+                    f"{self.robot.joint_names[j]!r}: |e1(0)| = {abs(e1[j]):.4g} >= eta0 = {eta0[j]:.4g}"
+                    for j in np.flatnonzero(bad)
+                )
+                raise AssumptionError(
+                    f"Assumption A2 |e1(0)| < eta(0) fails on {rows}; raise eta0, start closer to the "
+                    "reference, or set auto_eta0=True"
+                )
+            eta0[bad] = p.eta0_margin * np.abs(e1[bad])
+        self.eta0_used = eta0
+        self.performance = PrescribedTimePerformance(
+            eta0=eta0, eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=p.T, m=p.m
+        )
+        obs = p.observer
+        self.observer = (
+            PrescribedTimeESO(obs, self.n, t_F=self.t_F, w_max=self.w_max)
+            if isinstance(obs, PTESOParams)
+            else LinearESO(obs, self.n)
+        )
+        self.ltd = LinearTrackingDifferentiator(g["r1"], self.n)
+        if p.observer_init == "measured":
+            x1 = self.robot.joint_positions(self._q0)
+            self.observer.reset(x1, self._v0, np.zeros(self.n))
+            eta, eta_dot = self.performance.evaluate(0.0)
+            rho = self.scaling.rate(0.0, self.rho_max)
+            alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+            self.ltd.reset(alpha1, np.zeros(self.n))
+        self._started = True
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
+        """Torque [N·m] for the measured state at time t and the reference sample."""
+        if not self._started:
+            self._start(ref)
+        g = self._g
+        tl = t - self._t0
+        prev = self._prev_t
+        if prev is not None:
+            h = tl - prev
+            if h > 0:
+                if h > self.dt * (1 + 1e-6) and not self._warned_step:
+                    self._warned_step = True
+                    warnings.warn(
+                        f"the controller is called every {h:.3g} s but was designed for dt={self.dt} s; "
+                        "its gain caps may be too high for this step",
+                        GainResolutionWarning,
+                        stacklevel=2,
+                    )
+                self.observer.update(prev, self._phi1, self._u, h)
+                self.ltd.update(self._alpha1, h)
+        # tracking errors and bounds
+        e1 = self.robot.joint_error(q, ref.q)
+        eta, eta_dot = self.performance.evaluate(tl)
+        rho = self.scaling.rate(tl, self.rho_max)
+        margin = self.params.barrier_margin
+        xi1, hit1 = clip_to_barrier(e1 / eta, 1.0, margin)
+        alpha1 = virtual_control(xi1, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+        xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], margin)
+        if hit1.any() or hit2.any():
+            self.barrier_events += 1
+        obs, ltd = self.observer, self.ltd
+        u = control_law(xi1, xi2, eta, rho, obs.z3, ltd.rate, g["k_u"], g["c_u"], g["L2"])
+        tau = self._torque(q, v, u)
+        # state for the next update and for report()
+        self._phi1 = self.robot.joint_error(q, obs.z1)
+        self._u, self._alpha1, self._prev_t = u, alpha1, tl
+        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, v)
+        return tau
+
+    def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        mode = self.params.compensation
+        if mode == "none":
+            return pin.rnea(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, u)
+        if mode == "gravity":
+            return pin.rnea(self._model, self._data, q, self._zero_v, u)
+        tau = pin.rnea(self._model, self._data, q, v, u)
+        if self._friction.active:
+            tau = tau + self._friction.torque(v)
+        return tau
+
+    def report(self) -> dict[str, Any]:
+        """Internals at the last step, for the log.
+
+        Keys: e1, eta, eta_dot, xi1, xi2, alpha1, alpha1_hat, alpha1_hat_dot,
+        u, z1, z2, z3, phi1 (x1 - z1), rho and W (the capped values used), P
+        (1 before t_F), xi1_clipped, xi2_clipped. The total disturbance the
+        observer estimates is x3 = q'' - u (the result's ``ddq`` minus ``u``).
+        """
+        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, v = self._last
+        obs = self.observer
+        return {
+            "e1": e1,
+            "eta": eta,
+            "eta_dot": eta_dot,
+            "xi1": xi1,
+            "xi2": xi2,
+            "alpha1": alpha1,
+            "alpha1_hat": self.ltd.value,
+            "alpha1_hat_dot": self.ltd.rate,
+            "u": u,
+            "z1": obs.z1,
+            "z2": obs.z2,
+            "z3": obs.z3,
+            "phi1": self.robot.joint_error(q, obs.z1),
+            "rho": rho,
+            "W": obs.W(tl),
+            "P": 1.0 if tl < self.t_F else 0.0,
+            "xi1_clipped": hit1.astype(float),
+            "xi2_clipped": hit2.astype(float),
+        }
+
+    def describe(self) -> dict[str, Any]:
+        """Plain-data description for the result's metadata (parameters and caps used)."""
+        p = self.params
+        obs = p.observer
+        return {
+            "type": "PrescribedTimeController",
+            "compensation": p.compensation,
+            "T": p.T,
+            "m": p.m,
+            **{k: v.tolist() for k, v in self._g.items()},
+            "eta0_used": getattr(self, "eta0_used", self._g["eta0"]).tolist(),
+            "observer": {"type": type(obs).__name__, **{k: getattr(obs, k) for k in obs.__dataclass_fields__}},
+            "t_F": self.t_F,
+            "rho_max": self.rho_max,
+            "w_max": self.w_max,
+            "gain_step": p.gain_step,
+            "observer_init": p.observer_init,
+            "dt": self.dt,
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"PrescribedTimeController({self.robot.name!r}, compensation={self.params.compensation!r}, "
+            f"dt={self.dt}, rho_max={self.rho_max:.4g}, w_max={self.w_max:.4g})"
+        )

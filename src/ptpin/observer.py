@@ -1,0 +1,208 @@
+"""Extended state observers of the total disturbance x3 = H = F + D.
+
+With the extended state x3, each joint reads (9):
+
+    x1' = x2,   x2' = x3 + u,   x3' = H'      (Assumption A3: |H'| <= H_bar)
+
+:class:`PrescribedTimeESO` is the paper's PTESO, equation (10), with
+phi1 = x1 - z1 and sig^a(s) = |s|^a sign(s):
+
+    z1' = z2     + P W G1 phi1    + (1 - P) k1 K^(1/3) sig^(2/3)(phi1)
+    z2' = z3 + u + P W^2 G2 phi1  + (1 - P) k2 K^(2/3) sig^(1/3)(phi1)
+    z3' =          P W^3 G3 phi1  + (1 - P) k3 K      sig^0(phi1)
+
+with P = 1 on [0, t_F) and 0 after, K >= H_bar, k3 > K,
+k1 = 3.34 k3^(1/3), k2 = 5.3 k3^(2/3), and (our reading of the garbled text)
+W(t) = csc^2(pi/2 - pi t / (2 t_F)) = 1 / cos^2(pi t / (2 t_F)): W(0) = 1 and
+W grows without bound as t -> t_F. Before t_F it is a linear observer whose
+poles are W times the roots of s^3 + G1 s^2 + G2 s + G3; after t_F a
+sliding-mode (Levant-type) observer that holds the errors at zero only while
+|H'| <= K. Lemma 1 (cited from the paper's [22]) claims convergence at t_F.
+
+:class:`LinearESO` is the plain fixed-bandwidth ESO with Gao's
+parameterisation (ACC 2003): gains 3 w0, 3 w0^2, w0^3 (all poles at -w0).
+
+Both advance by explicit Euler at the control step h. A linear observer with
+pole lambda is stable under explicit Euler only if h |lambda| < 2, so W(t) is
+capped at ``w_max``; :func:`default_w_max` derives it from h.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validation import check_real
+from .errors import ConfigurationError
+
+__all__ = [
+    "LinearESO",
+    "LinearESOParams",
+    "PTESOParams",
+    "PrescribedTimeESO",
+    "default_w_max",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PTESOParams:
+    """Parameters of the PTESO (10).
+
+    Attributes:
+        G1, G2, G3: Gains of the prescribed-time phase; s^3 + G1 s^2 + G2 s + G3
+            must be Hurwitz (all > 0 and G1 G2 > G3).
+        K: Bound K >= H_bar on |H'| assumed by the sign-based phase.
+        k3: Gain of that phase, > K.
+        t_F: Observer convergence time [s]; ``None`` uses the controller's T.
+        w_max: Cap on W(t); ``None`` derives it from the control step.
+    """
+
+    G1: float = 6.0
+    G2: float = 8.0
+    G3: float = 2.0
+    K: float = 4.0
+    k3: float = 5.0
+    t_F: float | None = None
+    w_max: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("G1", "G2", "G3", "K"):
+            object.__setattr__(self, name, check_real(name, getattr(self, name), gt=0))
+        object.__setattr__(self, "k3", check_real("k3", self.k3, gt=self.K))
+        if not self.G1 * self.G2 > self.G3:
+            raise ConfigurationError(
+                f"G1 G2 must exceed G3 for a stable observer (s^3 + G1 s^2 + G2 s + G3 Hurwitz), "
+                f"got G1={self.G1}, G2={self.G2}, G3={self.G3}"
+            )
+        if self.t_F is not None:
+            object.__setattr__(self, "t_F", check_real("t_F", self.t_F, gt=0, unit="s"))
+        if self.w_max is not None:
+            object.__setattr__(self, "w_max", check_real("w_max", self.w_max, ge=1))
+
+    @property
+    def k1(self) -> float:
+        """k1 = 3.34 k3^(1/3)."""
+        return 3.34 * self.k3 ** (1.0 / 3.0)
+
+    @property
+    def k2(self) -> float:
+        """k2 = 5.3 k3^(2/3)."""
+        return 5.3 * self.k3 ** (2.0 / 3.0)
+
+    @property
+    def fastest_pole(self) -> float:
+        """Largest |root| of s^3 + G1 s^2 + G2 s + G3 (the observer's pole at W = 1) [1/s]."""
+        return float(np.max(np.abs(np.roots([1.0, self.G1, self.G2, self.G3]))))
+
+
+@dataclass(frozen=True, kw_only=True)
+class LinearESOParams:
+    """A fixed-bandwidth linear ESO (Gao, 2003).
+
+    Attributes:
+        bandwidth: Observer bandwidth w0 [rad/s]; all three poles at -w0.
+    """
+
+    bandwidth: float = 50.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+
+    @property
+    def fastest_pole(self) -> float:
+        """w0 [rad/s]."""
+        return self.bandwidth
+
+
+def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
+    """The cap on W such that dt W |lambda_max| = gain_step (explicit Euler needs < 2)."""
+    return max(1.0, gain_step / (dt * params.fastest_pole))
+
+
+class _ESOBase:
+    """State (z1, z2, z3), one entry per joint."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.z1 = np.zeros(n)
+        self.z2 = np.zeros(n)
+        self.z3 = np.zeros(n)
+
+    def reset(self, z1: np.ndarray, z2: np.ndarray, z3: np.ndarray) -> None:
+        """Set the estimates of position [rad], velocity [rad/s] and total disturbance [rad/s²]."""
+        self.z1 = np.array(z1, dtype=float).reshape(self.n)
+        self.z2 = np.array(z2, dtype=float).reshape(self.n)
+        self.z3 = np.array(z3, dtype=float).reshape(self.n)
+
+
+class PrescribedTimeESO(_ESOBase):
+    """The PTESO (10), advanced by explicit Euler.
+
+    Args:
+        params: Observer parameters.
+        n: Number of joints.
+        t_F: Convergence time [s] (resolved from the controller's T if the
+            parameters leave it open).
+        w_max: Cap on W(t).
+    """
+
+    def __init__(self, params: PTESOParams, n: int, *, t_F: float, w_max: float) -> None:
+        super().__init__(n)
+        self.params = params
+        self.t_F = t_F
+        self.w_max = w_max
+        p = params
+        self._c1 = p.k1 * p.K ** (1.0 / 3.0)
+        self._c2 = p.k2 * p.K ** (2.0 / 3.0)
+        self._c3 = p.k3 * p.K
+
+    def W(self, t: float) -> float:
+        """W(t) = 1 / cos^2(pi t / (2 t_F)) on [0, t_F), capped at ``w_max``; 0 after (P = 0)."""
+        if t >= self.t_F:
+            return 0.0
+        c = math.cos(0.5 * math.pi * t / self.t_F)
+        c2 = c * c
+        return self.w_max if c2 * self.w_max <= 1.0 else 1.0 / c2
+
+    def update(self, t: float, phi1: np.ndarray, u: np.ndarray, h: float) -> None:
+        """Advance from t to t + h with the error phi1 = x1 - z1 [rad] and input u [rad/s²] at t."""
+        p = self.params
+        if t < self.t_F:
+            w = self.W(t)
+            d1 = self.z2 + (w * p.G1) * phi1
+            d2 = self.z3 + u + (w * w * p.G2) * phi1
+            d3 = (w * w * w * p.G3) * phi1
+        else:
+            a = np.abs(phi1)
+            s = np.sign(phi1)
+            d1 = self.z2 + self._c1 * np.cbrt(a * a) * s
+            d2 = self.z3 + u + self._c2 * np.cbrt(phi1)
+            d3 = self._c3 * s
+        self.z1 = self.z1 + h * d1
+        self.z2 = self.z2 + h * d2
+        self.z3 = self.z3 + h * d3
+
+
+class LinearESO(_ESOBase):
+    """Linear ESO with all poles at -w0, advanced by explicit Euler."""
+
+    def __init__(self, params: LinearESOParams, n: int) -> None:
+        super().__init__(n)
+        self.params = params
+        w = params.bandwidth
+        self._b1, self._b2, self._b3 = 3.0 * w, 3.0 * w * w, w**3
+
+    def W(self, t: float) -> float:
+        """1 (fixed gains), for logs comparable with the PTESO."""
+        return 1.0
+
+    def update(self, t: float, phi1: np.ndarray, u: np.ndarray, h: float) -> None:
+        """Advance from t to t + h (see :meth:`PrescribedTimeESO.update`)."""
+        d1 = self.z2 + self._b1 * phi1
+        d2 = self.z3 + u + self._b2 * phi1
+        d3 = self._b3 * phi1
+        self.z1 = self.z1 + h * d1
+        self.z2 = self.z2 + h * d2
+        self.z3 = self.z3 + h * d3
