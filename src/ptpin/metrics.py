@@ -97,9 +97,12 @@ def total_disturbance(result: SimulationResult) -> np.ndarray:
 
     x2' = x3 + u (9), so x3 is what the ESO's z3 estimates: with
     compensation "none" all of -M^-1 (C v + G + F + tau_d); with "full" only
-    what the model misses. Needs the controller's logged ``u``.
+    what the model misses. Uses the input the plant received (``u_applied``,
+    which differs from the law's ``u`` while the torque is scaled to the
+    effort limits) when it was logged, else ``u``.
     """
-    return result.ddq - result.internal("u")
+    u = result.internals.get("u_applied")
+    return result.ddq - (u if u is not None else result.internal("u"))
 
 
 def observer_errors(result: SimulationResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -107,6 +107,11 @@ class PrescribedTimeParams:
             clipped, in (0, 0.5).
         friction_smoothing: Coulomb smoothing speed [rad/s] of the friction
             model used by ``"full"`` compensation.
+        saturate: Keep the torque inside the model's URDF effort limits by
+            scaling the commanded acceleration u as a whole (its direction is
+            kept), and feed the observer the input the plant then receives
+            (anti-windup): an observer fed the unscaled u would read the
+            missing torque as a disturbance and wind up.
     """
 
     T: float = 1.0
@@ -130,6 +135,7 @@ class PrescribedTimeParams:
     eta0_margin: float = 1.25
     barrier_margin: float = 1e-3
     friction_smoothing: float = 0.01
+    saturate: bool = True
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -217,6 +223,8 @@ class PrescribedTimeController:
         self._data_no_gravity = self._model_no_gravity.createData()
         self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing)
         self._zero_v = np.zeros(n)
+        self._effort = robot.effort_limit
+        self._saturate = p.saturate and bool(np.isfinite(self._effort).any())
         self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
         self.barrier_events = 0
         self._started = False
@@ -377,9 +385,12 @@ class PrescribedTimeController:
         obs, ltd = self.observer, self.ltd
         u = control_law(xi1, xi2, eta, rho, obs.z3, ltd.rate, g["k_u"], g["c_u"], g["L2"])
         tau = self._torque(q, v, u)
+        u_obs = u
+        if self._saturate and np.any(np.abs(tau) > self._effort):
+            tau, u_obs = self._scale_to_limits(q, v, u, tau)
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, obs.z1)
-        self._u, self._alpha1, self._prev_t = u, alpha1, tl
+        self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
         self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, v)
         return tau
 
@@ -394,11 +405,47 @@ class PrescribedTimeController:
             tau = tau + self._friction.torque(v)
         return tau
 
+    def _scale_to_limits(
+        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Fit tau = b + M u inside the effort limits by scaling u as a whole.
+
+        b is what the compensation adds (0, G, or C v + G + friction). The
+        largest s in [0, 1] with |b + s M u| <= tau_max on every joint keeps
+        the direction of the commanded acceleration (clipping joint by joint
+        would not: through the coupling in M it can reverse a joint's
+        acceleration). Returns (tau, u_applied = s u). If b alone exceeds a
+        limit, tau is b clipped and u_applied what that torque realises.
+        """
+        bias = tau - pin.rnea(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, u)
+        mu = tau - bias
+        lim = self._effort
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(mu > 0, (lim - bias) / mu, np.where(mu < 0, (-lim - bias) / mu, np.inf))
+        scale = float(np.min(room))
+        if scale >= 0.0:
+            scale = min(scale, 1.0)
+            return bias + scale * mu, scale * u
+        clipped = np.clip(bias, -lim, lim)
+        return clipped, self._input_of(q, v, clipped)
+
+    def _input_of(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The u that ``tau`` realises under the compensation mode (inverse of :meth:`_torque`)."""
+        mode = self.params.compensation
+        if mode == "none":
+            return pin.aba(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, tau)
+        if mode == "gravity":
+            return pin.aba(self._model, self._data, q, self._zero_v, tau)
+        if self._friction.active:
+            tau = tau - self._friction.torque(v)
+        return pin.aba(self._model, self._data, q, v, tau)
+
     def report(self) -> dict[str, Any]:
         """Internals at the last step, for the log.
 
         Keys: e1, eta, eta_dot, xi1, xi2, alpha1, alpha1_hat, alpha1_hat_dot,
-        u, z1, z2, z3, phi1 (x1 - z1), rho and W (the capped values used), P
+        u (the law's output; the observer is fed u_applied, which differs
+        only while the torque is clipped), u_applied, z1, z2, z3, phi1 (x1 - z1), rho and W (the capped values used), P
         (1 before t_F), xi1_clipped, xi2_clipped. The total disturbance the
         observer estimates is x3 = q'' - u (the result's ``ddq`` minus ``u``).
         """
@@ -414,6 +461,7 @@ class PrescribedTimeController:
             "alpha1_hat": self.ltd.value,
             "alpha1_hat_dot": self.ltd.rate,
             "u": u,
+            "u_applied": self._u,
             "z1": obs.z1,
             "z2": obs.z2,
             "z3": obs.z3,

@@ -1,0 +1,131 @@
+"""PrescribedTimeController: interface, parameters, A2, barriers, multi-DOF."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ptpin
+from ptpin.controllers import PrescribedTimeController, PrescribedTimeParams
+from ptpin.observer import LinearESOParams
+
+REF = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
+
+
+def test_params_broadcast_and_validate():
+    p = PrescribedTimeParams(eta_T=[0.1, 0.2], eta0=1.0)
+    assert p.eta_T == (0.1, 0.2)
+    with pytest.raises(ptpin.ConfigurationError, match=r"c_u must be finite and >= 2, got 1.0"):
+        PrescribedTimeParams(c_u=1.0)
+    with pytest.raises(ptpin.ConfigurationError, match="eta0 must exceed eta_T"):
+        PrescribedTimeParams(eta0=0.3)
+    with pytest.raises(ptpin.UnknownNameError, match="unknown compensation 'some'; valid: none, gravity, full"):
+        PrescribedTimeParams(compensation="some")
+    with pytest.raises(ptpin.ConfigurationError, match="must be a scalar or have 1 entries"):
+        PrescribedTimeController(ptpin.load_robot("single_link"), p)
+    with pytest.raises(ptpin.ConfigurationError, match="gain_step must be finite and > 0 and < 2"):
+        PrescribedTimeParams(gain_step=3.0)
+
+
+def test_assumption_a2_is_checked_at_reset():
+    robot = ptpin.load_robot("single_link")
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams.paper())
+    with pytest.raises(ptpin.AssumptionError, match=r"'theta': \|e1\(0\)\| = 1.6 >= eta0 = 1"):
+        ctrl.reset(0.0, np.array([1.6]), np.zeros(1), REF(0.0))
+    with pytest.raises(ptpin.AssumptionError):  # also through the simulator, before any step
+        ptpin.Simulator(robot).run(ctrl, REF, 1.0, q0=[1.6])
+    auto = PrescribedTimeController(robot, PrescribedTimeParams.paper(auto_eta0=True))
+    res = ptpin.Simulator(robot).run(auto, REF, 1.0, q0=[1.6])
+    assert auto.eta0_used[0] == pytest.approx(1.25 * 1.6)
+    assert res.internal("eta")[0, 0] == pytest.approx(2.0)
+    assert np.all(np.abs(res.error[:, 0]) < res.internal("eta")[:, 0])
+
+
+def test_coarse_steps_warn_or_are_refused():
+    robot = ptpin.load_robot("single_link")
+    with pytest.raises(ptpin.ConfigurationError, match=r"dt=0.02 s cannot resolve the fixed gain k_u \+ L2\^2 = 101"):
+        PrescribedTimeController(robot, PrescribedTimeParams.paper(), dt=0.02)
+    with pytest.warns(ptpin.GainResolutionWarning, match="too coarse for the prescribed-time gains"):
+        PrescribedTimeController(robot, PrescribedTimeParams.paper(), dt=5e-3)
+    with pytest.warns(ptpin.GainResolutionWarning, match="rho_max=1e\\+06"):
+        PrescribedTimeController(robot, PrescribedTimeParams.paper(rho_max=1e6), dt=1e-3)
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams.paper(), dt=1e-3)
+    with pytest.raises(ptpin.ConfigurationError, match="differs from the controller's dt"):
+        ptpin.Simulator(robot, dt=1e-3).run(ctrl, REF, 0.1, control_dt=2e-3)
+
+
+def test_torque_modes_match_pinocchio_terms():
+    robot = ptpin.load_robot("planar_2dof")
+    q, v, u = np.array([0.3, -0.5]), np.array([0.7, -1.1]), np.array([2.0, -3.0])
+    data = robot.model.createData()
+    M = pin.crba(robot.model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    G = pin.computeGeneralizedGravity(robot.model, data, q)
+    C = pin.computeCoriolisMatrix(robot.model, data, q, v)
+    fric = robot.damping * v + robot.friction * np.tanh(v / 0.01)
+    expected = {"none": M @ u, "gravity": M @ u + G, "full": M @ u + C @ v + G + fric}
+    for mode, tau in expected.items():
+        ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation=mode))
+        assert ctrl._torque(q, v, u) == pytest.approx(tau, rel=1e-10, abs=1e-12)
+
+
+def test_barrier_crossing_does_not_produce_nan_and_is_logged():
+    robot = ptpin.load_robot("single_link")
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams.paper(compensation="full"))
+    push = lambda t, q, v: np.array([60.0 if 3.0 <= t < 3.3 else 0.0])  # > 50 N.m effort limit  # noqa: E731
+    res = ptpin.Simulator(robot, integrator="rk4").run(ctrl, REF, 6.0, q0=[0.5], v0=[1.0], disturbance=push)
+    assert np.all(np.isfinite(res.tau_cmd)) and np.all(np.isfinite(res.internal("u")))
+    clipped = res.internal("xi1_clipped")[:, 0] > 0
+    assert clipped.any() and ctrl.barrier_events >= clipped.sum()
+    assert res.t[clipped].min() >= 3.0
+    late = res.t > 5.5
+    assert np.all(np.abs(res.error[late, 0]) < res.internal("eta")[late, 0])  # recovered
+
+
+def test_torque_is_scaled_into_the_effort_limits_keeping_its_direction():
+    robot = ptpin.load_robot("planar_2dof")
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation="gravity"))
+    q, v = np.array([0.3, -0.5]), np.zeros(2)
+    u = np.array([400.0, -300.0])  # far beyond what 40 / 20 N.m can give
+    tau, u_applied = ctrl._scale_to_limits(q, v, u, ctrl._torque(q, v, u))
+    assert np.all(np.abs(tau) <= robot.effort_limit + 1e-9)
+    assert np.max(np.abs(tau) / robot.effort_limit) == pytest.approx(1.0)
+    s = u_applied / u
+    assert s[0] == pytest.approx(s[1]) and 0 < s[0] < 1
+    assert ctrl._torque(q, v, u_applied) == pytest.approx(tau)  # the plant realises s u
+
+
+def test_linear_eso_option_and_per_joint_gains_on_two_joints():
+    robot = ptpin.load_robot("planar_2dof")
+    params = PrescribedTimeParams(
+        compensation="gravity",
+        eta0=[0.5, 0.6],
+        eta_T=[0.05, 0.08],
+        observer=LinearESOParams(bandwidth=60.0),
+    )
+    ctrl = PrescribedTimeController(robot, params)
+    ref = ptpin.Sinusoid(amplitude=[0.5, 0.4], frequency=[0.3, 0.5], offset=[0.2, -0.3])
+    res = ptpin.Simulator(robot).run(ctrl, ref, 3.0, q0=[0.0, -0.1])
+    eta = res.internal("eta")
+    assert eta.shape == (len(res), 2)
+    assert eta[-1] == pytest.approx([0.05, 0.08])
+    assert np.all(np.abs(res.error) < eta)
+    assert np.abs(res.error[res.t > 1.0]).max(axis=0) == pytest.approx([0, 0], abs=0.02)
+
+
+def test_time_origin_is_the_reset_time():
+    robot = ptpin.load_robot("single_link")
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams.paper(compensation="full"))
+    q = lambda t: REF(t).q  # noqa: E731
+    ctrl.reset(5.0, q(5.0), np.zeros(1), REF(5.0))
+    ctrl.step(5.0, q(5.0), np.zeros(1), REF(5.0))
+    assert ctrl.report()["rho"] == pytest.approx(4.0)  # m / T at the start
+    with pytest.warns(ptpin.GainResolutionWarning, match="called every 0.5 s but was designed for dt=0.001"):
+        ctrl.step(5.5, q(5.5), np.zeros(1), REF(5.5))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once only
+        ctrl.step(5.5005, q(5.5005), np.zeros(1), REF(5.5005))
+    assert ctrl.report()["rho"] == pytest.approx(4.0 / (1.0 - 0.5005))
