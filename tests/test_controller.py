@@ -85,17 +85,30 @@ def test_barrier_crossing_does_not_produce_nan_and_is_logged():
     assert np.all(np.abs(res.error[late, 0]) < res.internal("eta")[late, 0])  # recovered
 
 
-def test_torque_is_scaled_into_the_effort_limits_keeping_its_direction():
+@pytest.mark.parametrize("mode", ["none", "gravity", "full"])
+def test_effort_limiter_fits_torques_inside_the_limits(mode):
+    from ptpin.saturation import EffortLimiter
+
     robot = ptpin.load_robot("planar_2dof")
-    ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation="gravity"))
-    q, v = np.array([0.3, -0.5]), np.zeros(2)
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation=mode))
+    q, v = np.array([0.3, -0.5]), np.array([0.4, -0.2])
     u = np.array([400.0, -300.0])  # far beyond what 40 / 20 N.m can give
-    tau, u_applied = ctrl._scale_to_limits(q, v, u, ctrl._torque(q, v, u))
-    assert np.all(np.abs(tau) <= robot.effort_limit + 1e-9)
-    assert np.max(np.abs(tau) / robot.effort_limit) == pytest.approx(1.0)
-    s = u_applied / u
-    assert s[0] == pytest.approx(s[1]) and 0 < s[0] < 1
-    assert ctrl._torque(q, v, u_applied) == pytest.approx(tau)  # the plant realises s u
+    tau = ctrl._torque(q, v, u)
+    scaled, s = EffortLimiter(robot, "scale").scale(q, u, tau)
+    assert np.all(np.abs(scaled) <= robot.effort_limit + 1e-9) and 0 < s < 1
+    assert np.max(np.abs(scaled) / robot.effort_limit) == pytest.approx(1.0)
+    assert ctrl._torque(q, v, s * u) == pytest.approx(scaled)  # direction kept
+    closest, u_fit = EffortLimiter(robot, "closest").fit(q, u, tau)
+    assert np.all(np.abs(closest) <= robot.effort_limit + 1e-9)
+    assert ctrl._torque(q, v, u_fit) == pytest.approx(closest)  # the plant realises u_fit
+    assert np.linalg.norm(u_fit - u) <= np.linalg.norm(s * u - u) + 1e-9
+    # no torque in a grid over the box gets closer to u
+    best = min(
+        np.linalg.norm(ctrl._input_of(q, v, np.array([a, b])) - u)
+        for a in np.linspace(-40, 40, 41)
+        for b in np.linspace(-20, 20, 41)
+    )
+    assert np.linalg.norm(u_fit - u) <= best + 1e-9
 
 
 def test_linear_eso_option_and_per_joint_gains_on_two_joints():

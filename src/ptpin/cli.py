@@ -115,6 +115,105 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _progress_wanted(args: argparse.Namespace) -> bool:
+    if getattr(args, "quiet", False):
+        return False
+    return bool(getattr(args, "progress", False)) or sys.stderr.isatty()
+
+
+def _cmd_track(args: argparse.Namespace) -> int:
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    from . import plots
+    from .robot import load_robot
+    from .tracking import parse_trajectory, run_tracking, start_configuration
+
+    robot = load_robot(args.robot)
+    q0 = start_configuration(robot)
+    reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    long_run = args.duration / args.dt > 2000
+    run = run_tracking(
+        robot,
+        controller=args.controller,
+        reference=reference,
+        duration=args.duration,
+        dt=args.dt,
+        disturbance=args.disturbance,
+        payload=args.payload,
+        progress=_progress_wanted(args) and long_run,
+    )
+    out = _fresh_dir(args.out, "track")
+    res, m = run.result, run.metrics
+    _dump_json(out / "metrics.json", _json_safe(m))
+    res.to_csv(out / "trajectory.csv")
+    res.save(out / "result.npz")
+    figs = {
+        "tracking": plots.plot_tracking(res),
+        "errors": plots.plot_errors(res, eta=None if "eta" in res.internals else None),
+        "torques": plots.plot_torques(res),
+    }
+    if "z3" in res.internals:
+        figs["observer"] = plots.plot_observer(res)
+        figs["barriers"] = plots.plot_barriers(res)
+    for name, fig in figs.items():
+        fig.savefig(out / f"{name}.png", dpi=100)
+    if args.html:
+        from .viz import export_html
+
+        export_html(robot, res, args.html)
+    if args.viz:
+        from .viz import replay
+
+        replay(robot, res)
+    names = res.joint_names
+    print(
+        f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at dt = {args.dt} s, "
+        f"disturbance {args.disturbance or 'none'}, payload {args.payload} kg"
+    )
+    print(f"bound violations: {m['bound_violations']}   limit violations: {m['limit_violations']}")
+    width = max(len(n) for n in names)
+    print(f"{'joint':<{width}}  max|e| after T [rad]  rms e after T [rad]  max|tau| [N·m]  saturated")
+    for j, n in enumerate(names):
+        print(
+            f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>20.3g}  {m['rms_e1_after_T'][j]:>19.3g}  "
+            f"{m['max_abs_tau'][j]:>14.3g}  {100 * m['saturated_fraction'][j]:>8.1f}%"
+        )
+    if run.velocity_bound is not None:
+        vb = run.velocity_bound
+        ok = "within" if np.all(vb.within_limit_after_T) else "NOT within"
+        print(f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)")
+    print(f"wrote metrics.json, trajectory.csv, result.npz and plots to {out}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .comparison import SCENARIOS, compare, to_markdown, write_csv
+    from .robot import load_robot
+    from .tracking import CONTROLLERS
+
+    robot = load_robot(args.robot)
+    out = _fresh_dir(args.out, "compare")
+    controllers = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
+    scenarios = [s for s in SCENARIOS if not args.scenarios or s.name in args.scenarios.split(",")]
+    total = len(controllers) * len(scenarios)
+    done = [0]
+
+    def tick(row: dict) -> None:
+        done[0] += 1
+        if not args.quiet:
+            print(f"[{done[0]}/{total}] {row['scenario']:<15} {row['controller']:<16} {row['error'] or 'ok'}", file=sys.stderr)
+
+    rows = compare(robot, controllers=controllers, scenarios=scenarios, duration=args.duration, dt=args.dt, on_row=tick)
+    write_csv(rows, out / "comparison.csv")
+    md = to_markdown(rows)
+    (out / "comparison.md").write_text(f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md)
+    print(md)
+    print(f"wrote comparison.csv and comparison.md to {out}")
+    return 0
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
@@ -145,6 +244,37 @@ def _build_parser() -> argparse.ArgumentParser:
     pa.add_argument("--dt", type=float, default=1e-3, help="control and integration step [s]")
     pa.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
     pa.set_defaults(func=_cmd_paper)
+
+    from .tracking import CONTROLLERS
+
+    t = sub.add_parser("track", help="track a trajectory on any robot and write metrics, CSV and plots")
+    t.add_argument("--robot", default="panda", help="robot name (ptpin robots) or URDF path")
+    t.add_argument(
+        "--trajectory",
+        default="default",
+        help="default, sine[:A[:F]], minjerk[:A[:D]], or a CSV file (t, one column per joint)",
+    )
+    t.add_argument("--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)")
+    t.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
+    t.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
+    t.add_argument("--disturbance", default="none", help="none, sine[:A[:F]], step[:A[:T0]], paper")
+    t.add_argument("--payload", type=float, default=0.0, help="end-effector payload unknown to the controller [kg]")
+    t.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    t.add_argument("--viz", action="store_true", help="replay the run in meshcat (needs the viz extra)")
+    t.add_argument("--html", default=None, help="write a self-contained HTML animation to this file")
+    t.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_track)
+
+    c = sub.add_parser("compare", help="every controller on the same scenarios: comparison.csv and a table")
+    c.add_argument("--robot", default="panda", help="robot name or URDF path")
+    c.add_argument("--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}")
+    c.add_argument("--scenarios", default=None, help="comma-separated subset of nominal,disturbance,payload,effort-limited")
+    c.add_argument("--duration", type=float, default=5.0, help="simulated time per run [s]")
+    c.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
+    c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    c.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    c.set_defaults(func=_cmd_compare)
     return p
 
 

@@ -15,7 +15,7 @@ import pinocchio as pin
 from .errors import ConfigurationError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["scale_masses", "with_payload"]
+__all__ = ["scale_effort_limits", "scale_masses", "with_effort_limits", "with_payload"]
 
 
 def _copy(robot: Robot, model: pin.Model, suffix: str) -> Robot:
@@ -68,3 +68,24 @@ def scale_masses(robot: Robot, factor: float) -> Robot:
         inertia = model.inertias[i]
         model.inertias[i] = pin.Inertia(factor * inertia.mass, inertia.lever, factor * inertia.inertia)
     return _copy(robot, model, f"x{factor:g}")
+
+
+def with_effort_limits(robot: Robot, limits: object) -> Robot:
+    """The robot with new effort limits [N·m], a scalar or one per joint (> 0)."""
+    lim = np.broadcast_to(np.asarray(limits, dtype=float), (robot.nv,)).copy()
+    if not (np.all(np.isfinite(lim)) and np.all(lim > 0)):
+        raise ConfigurationError(f"effort limits must be finite and > 0 [N·m], got {lim.tolist()}")
+    model = robot.model.copy()
+    model.effortLimit = lim
+    if hasattr(model, "upperEffortLimit"):  # Pinocchio >= 3.4 keeps signed bounds too
+        model.upperEffortLimit = lim
+        model.lowerEffortLimit = -lim
+    return _copy(robot, model, "-limited")
+
+
+def scale_effort_limits(robot: Robot, factor: float) -> Robot:
+    """The robot with its URDF effort limits scaled by ``factor`` (> 0)."""
+    factor = float(factor)
+    if not (np.isfinite(factor) and factor > 0):
+        raise ConfigurationError(f"effort limit scale factor must be finite and > 0, got {factor}")
+    return with_effort_limits(robot, robot.effort_limit * factor)

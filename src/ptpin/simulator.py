@@ -152,6 +152,7 @@ class Simulator:
         log = _Log(n_log, nq, nv)
         limit = self.effort_limit
         saturate = self.saturate and bool(np.isfinite(limit).any())
+        at_limit = limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
         step = self.integrator.step
         dt = self.dt
         report = getattr(controller, "report", None)
@@ -174,7 +175,7 @@ class Simulator:
                 tau_cmd = np.asarray(controller.step(t, q, v, ref), dtype=float)
                 if saturate:
                     tau = np.clip(tau_cmd, -limit, limit)
-                    sat = tau != tau_cmd
+                    sat = np.abs(tau) >= at_limit
                 else:
                     tau = tau_cmd
             q_next, v_next, a = step(plant, t, q, v, tau, dt)

@@ -56,6 +56,7 @@ from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
 from ..performance import PrescribedTimePerformance
 from ..robot import Robot
+from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
 
@@ -107,11 +108,13 @@ class PrescribedTimeParams:
             clipped, in (0, 0.5).
         friction_smoothing: Coulomb smoothing speed [rad/s] of the friction
             model used by ``"full"`` compensation.
-        saturate: Keep the torque inside the model's URDF effort limits by
-            scaling the commanded acceleration u as a whole (its direction is
-            kept), and feed the observer the input the plant then receives
-            (anti-windup): an observer fed the unscaled u would read the
-            missing torque as a disturbance and wind up.
+        saturate: Keep the torque inside the model's URDF effort limits
+            (:class:`~ptpin.saturation.EffortLimiter`) and feed the observer
+            the input the plant then receives (anti-windup): an observer fed
+            the unlimited u would read the missing torque as a disturbance
+            and wind up.
+        saturation: How the limits are met: ``"closest"`` (the feasible
+            acceleration closest to u) or ``"scale"`` (u shortened as a whole).
     """
 
     T: float = 1.0
@@ -136,6 +139,7 @@ class PrescribedTimeParams:
     barrier_margin: float = 1e-3
     friction_smoothing: float = 0.01
     saturate: bool = True
+    saturation: Literal["closest", "scale"] = "closest"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -163,6 +167,8 @@ class PrescribedTimeParams:
             )
         if self.compensation not in COMPENSATIONS:
             raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
+        if self.saturation not in EffortLimiter.METHODS:
+            raise UnknownNameError("saturation", str(self.saturation), EffortLimiter.METHODS)
         if self.observer_init not in _OBSERVER_INITS:
             raise UnknownNameError("observer_init", str(self.observer_init), _OBSERVER_INITS)
         if self.rho_max is not None:
@@ -223,8 +229,8 @@ class PrescribedTimeController:
         self._data_no_gravity = self._model_no_gravity.createData()
         self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing)
         self._zero_v = np.zeros(n)
-        self._effort = robot.effort_limit
-        self._saturate = p.saturate and bool(np.isfinite(self._effort).any())
+        self._limiter = EffortLimiter(robot, p.saturation)
+        self._saturate = p.saturate and self._limiter.active
         self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
         self.barrier_events = 0
         self._started = False
@@ -386,8 +392,8 @@ class PrescribedTimeController:
         u = control_law(xi1, xi2, eta, rho, obs.z3, ltd.rate, g["k_u"], g["c_u"], g["L2"])
         tau = self._torque(q, v, u)
         u_obs = u
-        if self._saturate and np.any(np.abs(tau) > self._effort):
-            tau, u_obs = self._scale_to_limits(q, v, u, tau)
+        if self._saturate and self._limiter.exceeded(tau):
+            tau, u_obs = self._limiter.fit(q, u, tau)
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, obs.z1)
         self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
@@ -404,30 +410,6 @@ class PrescribedTimeController:
         if self._friction.active:
             tau = tau + self._friction.torque(v)
         return tau
-
-    def _scale_to_limits(
-        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Fit tau = b + M u inside the effort limits by scaling u as a whole.
-
-        b is what the compensation adds (0, G, or C v + G + friction). The
-        largest s in [0, 1] with |b + s M u| <= tau_max on every joint keeps
-        the direction of the commanded acceleration (clipping joint by joint
-        would not: through the coupling in M it can reverse a joint's
-        acceleration). Returns (tau, u_applied = s u). If b alone exceeds a
-        limit, tau is b clipped and u_applied what that torque realises.
-        """
-        bias = tau - pin.rnea(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, u)
-        mu = tau - bias
-        lim = self._effort
-        with np.errstate(divide="ignore", invalid="ignore"):
-            room = np.where(mu > 0, (lim - bias) / mu, np.where(mu < 0, (-lim - bias) / mu, np.inf))
-        scale = float(np.min(room))
-        if scale >= 0.0:
-            scale = min(scale, 1.0)
-            return bias + scale * mu, scale * u
-        clipped = np.clip(bias, -lim, lim)
-        return clipped, self._input_of(q, v, clipped)
 
     def _input_of(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The u that ``tau`` realises under the compensation mode (inverse of :meth:`_torque`)."""

@@ -1,0 +1,212 @@
+"""Every controller on the same scenarios (``ptpin compare``).
+
+Scenarios, each on the robot's default reference (:func:`ptpin.tracking.default_reference`):
+
+- ``nominal``: the plant is the model;
+- ``disturbance``: tau_d = A sin(2 pi 0.5 t) + 0.4 A per joint, A = 5 % of the effort limit;
+- ``payload``: 20 % of the robot's mass at the end effector, unknown to every controller;
+- ``effort-limited``: the reference twice as fast (four times the
+  acceleration) and the effort limits of plant and controllers cut to
+  1.2 x the largest gravity torque along the reference (+ 5 % of the URDF
+  limit, never above it): the arm can hold itself, but not accelerate as
+  the reference asks, so the limits bind.
+
+Baselines are scored against the same bound eta(t) the prescribed-time
+controller imposes (its PTPPF with the robot's default eta0 and eta_T), so
+"bound violations" asks the same question of every controller.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .constraints import tracking_params
+from .errors import SimulationDivergedError, UnknownNameError
+from .metrics import bound_violations
+from .model_error import with_effort_limits
+from .performance import PrescribedTimePerformance
+from .robot import Robot
+from .tracking import CONTROLLERS, default_reference, run_tracking, start_configuration
+from .trajectories import Sinusoid, Trajectory
+
+__all__ = ["COLUMNS", "SCENARIOS", "Scenario", "compare", "gravity_effort_limits", "to_markdown", "write_csv"]
+
+#: Columns of ``comparison.csv``.
+COLUMNS = (
+    "controller",
+    "scenario",
+    "rms_e_after_T",
+    "max_e_after_T",
+    "time_to_enter_final_bound",
+    "bound_violations",
+    "limit_violations",
+    "peak_torque",
+    "torque_total_variation",
+    "saturated_fraction",
+    "error",
+)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named run set-up.
+
+    Attributes:
+        name: Scenario name.
+        disturbance: A :func:`~ptpin.tracking.parse_disturbance` text.
+        payload_fraction: Payload at the end effector, as a fraction of the robot's mass.
+        speedup: Time scaling of the default reference (2 = twice as fast).
+        gravity_margin: If set, effort limits = (1 + margin) x max |G(q_d(t))|
+            + 5 % of the URDF limit, capped at the URDF limit.
+    """
+
+    name: str
+    disturbance: str | None = None
+    payload_fraction: float = 0.0
+    speedup: float = 1.0
+    gravity_margin: float | None = None
+
+
+SCENARIOS = (
+    Scenario("nominal"),
+    Scenario("disturbance", disturbance="sine"),
+    Scenario("payload", payload_fraction=0.2),
+    Scenario("effort-limited", speedup=2.0, gravity_margin=0.2),
+)
+
+
+def gravity_effort_limits(robot: Robot, reference: Trajectory, duration: float, margin: float) -> np.ndarray:
+    """(1 + margin) x max_t |G(q_d(t))| + 5 % of the URDF limit, capped at the URDF limit [N·m]."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    g_max = np.zeros(robot.nv)
+    for t in np.linspace(0.0, duration, 400):
+        q = robot.configuration(np.asarray(reference(float(t)).q))
+        g_max = np.maximum(g_max, np.abs(pin.computeGeneralizedGravity(robot.model, data, q)))
+    urdf = robot.effort_limit
+    extra = np.where(np.isfinite(urdf), 0.05 * urdf, 0.5)
+    return np.minimum((1.0 + margin) * g_max + extra, urdf)
+
+
+def _funnel(robot: Robot, dt: float) -> PrescribedTimePerformance:
+    p = tracking_params(robot, dt=dt)
+    return PrescribedTimePerformance(eta0=p.eta0, eta_T=p.eta_T, k=p.k_eta, c=p.c_eta, T=p.T, m=p.m)
+
+
+def compare(
+    robot: Robot,
+    *,
+    controllers: Sequence[str] = CONTROLLERS,
+    scenarios: Sequence[Scenario] = SCENARIOS,
+    duration: float = 5.0,
+    dt: float = 1e-3,
+    on_row: Callable[[dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Run each controller on each scenario; one row of :data:`COLUMNS` per pair.
+
+    A run that diverges is recorded with its error (metrics ``nan``); the
+    comparison goes on.
+    """
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise UnknownNameError("controller", c, CONTROLLERS)
+    q0 = start_configuration(robot)
+    reference = default_reference(robot, q_start=q0)
+    funnel = _funnel(robot, dt)
+    rows: list[dict[str, Any]] = []
+    for sc in scenarios:
+        ref = reference
+        if sc.speedup != 1.0:
+            ref = Sinusoid(
+                amplitude=reference.amplitude,
+                frequency=reference.frequency * sc.speedup,
+                phase=reference.phase,
+                offset=reference.offset,
+            )
+        model = robot
+        if sc.gravity_margin is not None:
+            model = with_effort_limits(robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin))
+        for name in controllers:
+            row: dict[str, Any] = {"controller": name, "scenario": sc.name, "error": ""}
+            try:
+                run = run_tracking(
+                    model,
+                    controller=name,
+                    reference=ref,
+                    duration=duration,
+                    dt=dt,
+                    disturbance=sc.disturbance,
+                    payload=sc.payload_fraction * robot.total_mass,
+                    check=False,
+                )
+                res, m = run.result, run.metrics
+                eta = np.array([funnel.value(float(t)) for t in res.t]).reshape(len(res), -1)
+                row.update(
+                    rms_e_after_T=float(np.max(m["rms_e1_after_T"])),
+                    max_e_after_T=float(np.max(m["max_abs_e1_after_T"])),
+                    time_to_enter_final_bound=float(np.max(_enter(res, funnel))),
+                    bound_violations=bound_violations(res, eta),
+                    limit_violations=m["limit_violations"],
+                    peak_torque=float(np.max(m["max_abs_tau"])),
+                    torque_total_variation=float(np.sum(m["torque_total_variation"])),
+                    saturated_fraction=float(np.max(m["saturated_fraction"])),
+                )
+            except SimulationDivergedError as exc:
+                row.update({k: float("nan") for k in COLUMNS[2:-1]})
+                row["error"] = f"diverged at t = {exc.t:.3g} s"
+            rows.append(row)
+            if on_row is not None:
+                on_row(row)
+    return rows
+
+
+def _enter(res: Any, funnel: PrescribedTimePerformance) -> np.ndarray:
+    from .metrics import time_to_enter
+
+    return time_to_enter(res, np.asarray(funnel.eta_T))
+
+
+def write_csv(rows: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Write comparison rows with the :data:`COLUMNS` header."""
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in COLUMNS})
+    return path
+
+
+def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """A Markdown table of the rows (errors in mrad, torques in N·m)."""
+    head = (
+        "| controller | scenario | RMS e after T [mrad] | max e after T [mrad] | enter eta_T [s] "
+        "| bound viol. | limit viol. | peak tau [N·m] | tau TV [N·m] | saturated |\n"
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+    )
+
+    def f(x: Any, scale: float = 1.0, fmt: str = "{:.3g}") -> str:
+        try:
+            v = float(x) * scale
+        except (TypeError, ValueError):
+            return str(x)
+        return "inf" if v == float("inf") else ("-" if v != v else fmt.format(v))
+
+    body = "".join(
+        f"| {r['controller']} | {r['scenario']} | {f(r.get('rms_e_after_T'), 1e3)} | {f(r.get('max_e_after_T'), 1e3)} "
+        f"| {f(r.get('time_to_enter_final_bound'))} | {f(r.get('bound_violations'), fmt='{:.0f}')} "
+        f"| {f(r.get('limit_violations'), fmt='{:.0f}')} | {f(r.get('peak_torque'))} "
+        f"| {f(r.get('torque_total_variation'))} | {f(r.get('saturated_fraction'), 100, '{:.1f} %')} |"
+        + (f" {r['error']}" if r.get("error") else "")
+        + "\n"
+        for r in rows
+    )
+    return head + body

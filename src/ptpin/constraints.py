@@ -1,0 +1,201 @@
+"""Constraints from the URDF: default error bounds, reference checks, and the
+velocity bound the barrier implies.
+
+Defaults for a robot (:func:`default_bounds`), per joint:
+
+- eta_T (the error bound after T) = 2 % of the joint's range, clipped to
+  [0.005, 0.05] rad (or m); 0.05 for joints without limits (continuous).
+- L2 (the barrier on xi2 = x2 - alpha1) = the URDF velocity limit, clipped
+  to [2 sqrt(k_alpha / eta_T), sqrt(kappa / h - k_u)]: the lower end keeps
+  the velocity loop (gain k_u + L2^2) at least four times faster than the
+  position loop (k_alpha / eta_T) after T, the upper end is the largest
+  fixed gain the control step h resolves (see
+  :mod:`ptpin.controllers.prescribed_time`). 10 (the paper's) without a limit.
+
+Before a run, :func:`check_reference` refuses a reference that leaves the
+position limits, exceeds the velocity limits, or whose band
+q_d(t) +- eta(t) leaves the position limits: the barrier keeps
+|q - q_d| < eta, so with the band inside the limits q stays inside too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError
+from .performance import PerformanceFunction
+from .robot import Robot
+from .trajectories import ReferenceSample, Trajectory
+
+__all__ = [
+    "ReferenceLimitError",
+    "VelocityBound",
+    "check_reference",
+    "default_bounds",
+    "implied_velocity_bound",
+    "tracking_params",
+]
+
+
+class ReferenceLimitError(ConfigurationError):
+    """A reference leaves a joint's position or velocity limits.
+
+    Attributes:
+        joint: Name of the joint.
+        t: First time [s] at which the limit is left.
+    """
+
+    def __init__(self, message: str, *, joint: str, t: float) -> None:
+        super().__init__(message)
+        self.joint = joint
+        self.t = t
+
+
+def default_bounds(
+    robot: Robot, *, dt: float = 1e-3, k_alpha: float = 1.0, k_u: float = 1.0, gain_step: float = 0.5
+) -> dict[str, np.ndarray]:
+    """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
+    lo, hi = robot.position_limits
+    span = hi - lo
+    eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, 0.005, 0.05), 0.05)
+    l_min = 2.0 * np.sqrt(k_alpha / eta_T)
+    l_max = np.sqrt(max(gain_step / dt - k_u, 0.0))
+    vel = robot.velocity_limit
+    L2 = np.minimum(np.maximum(np.where(np.isfinite(vel), vel, 10.0), l_min), l_max)
+    return {"eta_T": eta_T, "L2": L2}
+
+
+def tracking_params(robot: Robot, *, dt: float = 1e-3, compensation: str = "full", **overrides: Any):  # noqa: ANN201
+    """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: bounds
+    from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
+    the given compensation; keyword arguments override any field."""
+    from .controllers.prescribed_time import PrescribedTimeParams
+
+    b = default_bounds(
+        robot,
+        dt=dt,
+        k_alpha=float(np.max(overrides.get("k_alpha", 1.0))),
+        k_u=float(np.max(overrides.get("k_u", 1.0))),
+    )
+    fields: dict[str, Any] = {
+        "eta_T": tuple(b["eta_T"].tolist()),
+        "eta0": tuple((4.0 * b["eta_T"]).tolist()),
+        "L2": tuple(b["L2"].tolist()),
+        "compensation": compensation,
+        "auto_eta0": True,
+    }
+    fields.update(overrides)
+    return PrescribedTimeParams(**fields)
+
+
+def _grid(duration: float, step: float | None) -> np.ndarray:
+    if step is None:
+        step = min(1e-3, duration / 2000.0)
+    return np.arange(0.0, duration + 0.5 * step, step)
+
+
+def check_reference(
+    robot: Robot,
+    reference: Trajectory | Callable[[float], ReferenceSample],
+    duration: float,
+    *,
+    eta: PerformanceFunction | np.ndarray | float | None = None,
+    step: float | None = None,
+    velocity: bool = True,
+) -> None:
+    """Refuse a reference that the robot cannot follow inside its limits.
+
+    Args:
+        robot: The robot (its URDF limits).
+        reference: The reference.
+        duration: Time span to check [s].
+        eta: The error bound: a performance function, or a constant; when
+            given, q_d(t) +- eta(t) must stay inside the position limits.
+        step: Sampling step [s]; default min(1 ms, duration / 2000).
+        velocity: Also check |v_d| against the velocity limits.
+
+    Raises:
+        ReferenceLimitError: Naming the joint, the time and the values.
+    """
+    t = _grid(duration, step)
+    names = robot.joint_names
+    lo, hi = robot.position_limits
+    vmax = robot.velocity_limit
+    for ti in t:
+        ref = reference(float(ti))
+        q = np.asarray(ref.q, dtype=float)
+        if eta is None:
+            band = np.zeros(robot.nv)
+        elif isinstance(eta, PerformanceFunction):
+            band = np.broadcast_to(eta.value(float(ti)), (robot.nv,))
+        else:
+            band = np.broadcast_to(np.asarray(eta, dtype=float), (robot.nv,))
+        below = q - band < lo
+        above = q + band > hi
+        if below.any() or above.any():
+            j = int(np.argmax(below | above))
+            side, limit = ("lower", lo[j]) if below[j] else ("upper", hi[j])
+            what = "the reference" if eta is None else f"the band q_d +- eta (eta = {band[j]:.4g})"
+            raise ReferenceLimitError(
+                f"{what} leaves the {side} position limit of joint {names[j]!r} at t = {ti:.4g} s: "
+                f"q_d = {q[j]:.4g}, limit = {limit:.4g}; allowed range [{lo[j]:.4g}, {hi[j]:.4g}]",
+                joint=names[j],
+                t=float(ti),
+            )
+        if velocity:
+            fast = np.abs(np.asarray(ref.v, dtype=float)) > vmax
+            if fast.any():
+                j = int(np.argmax(fast))
+                raise ReferenceLimitError(
+                    f"the reference exceeds the velocity limit of joint {names[j]!r} at t = {ti:.4g} s: "
+                    f"|v_d| = {abs(ref.v[j]):.4g} > {vmax[j]:.4g}",
+                    joint=names[j],
+                    t=float(ti),
+                )
+
+
+@dataclass(frozen=True)
+class VelocityBound:
+    """The joint-speed bound the barrier on xi2 implies, per joint [rad/s].
+
+    |x2| < |x_d'| + |alpha1 - x_d'| + L2, with |alpha1 - x_d'| <=
+    (|eta'| + k_alpha + c_alpha rho) since |xi1| < 1.
+
+    Attributes:
+        before_T: max over [0, T) (with rho at its cap).
+        after_T: max over [T, duration] (rho = 0, eta' = 0).
+        limit: The URDF velocity limit, for comparison.
+    """
+
+    before_T: np.ndarray
+    after_T: np.ndarray
+    limit: np.ndarray
+
+    @property
+    def within_limit_after_T(self) -> np.ndarray:
+        """Per joint: does the bound after T respect the URDF limit?"""
+        return self.after_T <= self.limit
+
+
+def implied_velocity_bound(controller: Any, reference: Trajectory | Callable[[float], ReferenceSample], duration: float) -> VelocityBound:
+    """The speed bound a :class:`~ptpin.controllers.PrescribedTimeController` guarantees while its barriers hold."""
+    g = controller._g
+    T = controller.params.T
+    t = _grid(duration, None)
+    vd = np.abs(np.array([np.asarray(reference(float(ti)).v, dtype=float) for ti in t]))
+    before = t < T
+    from .performance import PrescribedTimePerformance
+
+    perf = PrescribedTimePerformance(
+        eta0=g["eta0"], eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=T, m=controller.params.m
+    )
+    eta_dot = np.abs(np.array([perf.derivative(float(ti)) for ti in t[before]])).reshape(-1, controller.n)
+    rho = np.array([controller.scaling.rate(float(ti), controller.rho_max) for ti in t[before]])[:, None]
+    gap_before = eta_dot + g["k_alpha"] + g["c_alpha"] * rho
+    b_before = (vd[before] + gap_before).max(axis=0) + g["L2"] if before.any() else np.zeros(controller.n)
+    b_after = (vd[~before].max(axis=0) if (~before).any() else np.zeros(controller.n)) + g["k_alpha"] + g["L2"]
+    return VelocityBound(before_T=b_before, after_T=b_after, limit=controller.robot.velocity_limit)

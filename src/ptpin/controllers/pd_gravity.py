@@ -1,0 +1,69 @@
+"""PD control with gravity compensation: tau = Kp (q_d - q) + Kd (v_d - v) + G(q).
+
+The classic joint-space regulator (Takegaki & Arimoto, 1981), here used for
+tracking without feedforward. Tuning, per joint j: with J_j = M_jj(q0) the
+joint's inertia at the start, Kp = J_j w^2 and Kd = 2 zeta J_j w place the
+decoupled joint's poles at natural frequency w with damping ratio zeta.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._validation import check_real
+from ..trajectories import ReferenceSample
+from ._joint_space import JointSpaceBase
+
+__all__ = ["PDGravityController", "PDGravityParams"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class PDGravityParams:
+    """Attributes:
+    bandwidth: Natural frequency w [rad/s] of each joint's loop.
+    damping_ratio: zeta.
+    kp, kd: Explicit gains [N·m/rad], [N·m·s/rad] (override the tuning).
+    """
+
+    bandwidth: float = 20.0
+    damping_ratio: float = 1.0
+    kp: Any = None
+    kd: Any = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        object.__setattr__(self, "damping_ratio", check_real("damping_ratio", self.damping_ratio, gt=0))
+
+
+class PDGravityController(JointSpaceBase):
+    """PD + gravity compensation for any robot of 1-DOF joints.
+
+    Args:
+        robot: The controller's model.
+        params: Gains or tuning.
+        dt: Control period [s].
+    """
+
+    def __init__(self, robot, params: PDGravityParams | None = None, *, dt: float = 1e-3) -> None:  # noqa: ANN001
+        super().__init__(robot, dt=dt)
+        self.params = params or PDGravityParams()
+
+    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """Tune on the inertia at the start configuration."""
+        p = self.params
+        J = self.inertia_diagonal(q)
+        w, z = p.bandwidth, p.damping_ratio
+        self.kp = self.gains("kp", p.kp) if p.kp is not None else J * w * w
+        self.kd = self.gains("kd", p.kd) if p.kd is not None else 2.0 * z * J * w
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
+        """tau [N·m]."""
+        e, ed = self.errors(q, v, ref)
+        return self.clip(self.kp * e + self.kd * ed + self.gravity(q))
+
+    def describe(self) -> dict[str, Any]:
+        """Gains used, for the result's metadata."""
+        return {"type": "PDGravityController", "kp": self.kp.tolist(), "kd": self.kd.tolist()}

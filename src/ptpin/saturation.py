@@ -1,0 +1,96 @@
+"""Fitting a torque command into the effort limits.
+
+A model-based controller commands an acceleration u and applies
+tau = b(q, v) + M(q) u, b being what it compensates (0, G, or C v + G +
+friction). Clipping tau joint by joint can reverse a joint's acceleration
+through the coupling in M. :class:`EffortLimiter` offers two remedies:
+
+- ``"closest"`` (default): the torque inside the limits whose acceleration
+  is closest to u, argmin ||M^-1 (tau - b) - u|| over the box
+  |tau| <= tau_max (a bounded least-squares problem, scipy's
+  ``lsq_linear``); joints whose command is feasible keep it as far as the
+  coupling allows.
+- ``"scale"``: the largest s in [0, 1] with |b + s M u| <= tau_max, so the
+  plant gets s u: the commanded direction, shortened on every joint.
+
+Either way the controller learns the acceleration the plant will get, and
+an observer fed it (not u) does not read the missing torque as a
+disturbance (anti-windup).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import lsq_linear
+
+from .errors import UnknownNameError
+
+from .robot import Robot
+
+__all__ = ["EffortLimiter"]
+
+
+class EffortLimiter:
+    """Scale M(q) u so that b + s M u respects the URDF effort limits.
+
+    Args:
+        robot: The controller's model (its ``effort_limit``).
+        method: ``"closest"`` or ``"scale"``.
+    """
+
+    METHODS = ("closest", "scale")
+
+    def __init__(self, robot: Robot, method: str = "closest") -> None:
+        if method not in self.METHODS:
+            raise UnknownNameError("saturation method", method, self.METHODS)
+        self.method = method
+        self._full = robot.model.copy()
+        self._full_data = self._full.createData()
+        self.limit = robot.effort_limit
+        self.active = bool(np.isfinite(self.limit).any())
+        self._model = robot.model.copy()
+        self._model.gravity = pin.Motion.Zero()
+        self._data = self._model.createData()
+        self._zero = np.zeros(robot.nv)
+
+    def exceeded(self, tau: np.ndarray) -> bool:
+        """Whether some joint's |tau| is above its limit."""
+        return self.active and bool(np.any(np.abs(tau) > self.limit))
+
+    def inertia_times(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """M(q) u [N·m] (one RNEA without gravity at zero velocity)."""
+        return pin.rnea(self._model, self._data, q, self._zero, u)
+
+    def fit(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tau_fit, u_fit): a torque inside the limits and the acceleration
+        it gives, for tau = b + M u on entry (b = tau - M u)."""
+        if self.method == "scale":
+            fitted, s = self.scale(q, u, tau)
+            if s >= 0.0:
+                return fitted, s * u
+        mu = self.inertia_times(q, u)
+        bias = tau - mu
+        M = pin.crba(self._full, self._full_data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        Minv = np.linalg.inv(M)
+        lim = np.where(np.isfinite(self.limit), self.limit, 1e12)
+        sol = lsq_linear(Minv, u + Minv @ bias, bounds=(-lim, lim), method="bvls")
+        fitted = np.clip(sol.x, -lim, lim)
+        return fitted, Minv @ (fitted - bias)
+
+    def scale(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, float]:
+        """(tau_fit, s) with tau = b + M u on entry and tau_fit = b + s M u inside the limits.
+
+        s < 0 means b alone is outside the limits: tau_fit is then b clipped.
+        """
+        mu = self.inertia_times(q, u)
+        bias = tau - mu
+        lim = self.limit
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(mu > 0, (lim - bias) / mu, np.where(mu < 0, (-lim - bias) / mu, np.inf))
+        s = float(np.min(room))
+        if s >= 0.0:
+            s = min(s, 1.0)
+            return bias + s * mu, s
+        return np.clip(bias, -lim, lim), -1.0

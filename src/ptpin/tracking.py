@@ -1,0 +1,280 @@
+"""Tracking runs on any robot: default references, disturbances, controllers
+by name, and one call that checks, simulates and scores (``ptpin track``)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
+from .errors import ConfigurationError, UnknownNameError
+from .metrics import summary
+from .model_error import with_payload
+from .plant import Disturbance
+from .result import SimulationResult
+from .robot import Robot
+from .simulator import Simulator
+from .trajectories import Sinusoid, Trajectory
+
+__all__ = [
+    "CONTROLLERS",
+    "TrackingRun",
+    "default_reference",
+    "make_controller",
+    "parse_disturbance",
+    "parse_trajectory",
+    "run_tracking",
+    "start_configuration",
+]
+
+#: Controllers by name: the prescribed-time one in two modes and four baselines.
+CONTROLLERS = ("ptc", "ptc-paper", "pd-gravity", "computed-torque", "pid", "adrc")
+
+
+def start_configuration(robot: Robot) -> np.ndarray:
+    """The robot's start pose (SRDF or neutral), moved at least 10 % of the
+    range inside any position limit it is on or beyond [nq]."""
+    theta = robot.joint_positions(robot.q0)
+    lo, hi = robot.position_limits
+    span = hi - lo
+    margin = np.where(np.isfinite(span), 0.1 * span, 0.0)
+    theta = np.where(np.isfinite(lo), np.maximum(theta, lo + margin), theta)
+    theta = np.where(np.isfinite(hi), np.minimum(theta, hi - margin), theta)
+    return robot.configuration(theta)
+
+
+def default_reference(
+    robot: Robot, *, q_start: np.ndarray | None = None, amplitude: float = 0.4, band: np.ndarray | None = None
+) -> Sinusoid:
+    """A reference every joint can follow: it starts at rest at ``q_start``
+    and swings q_s + s A (1 - cos(2 pi f t)) / 2 towards the side with more
+    room, with A <= ``amplitude`` [rad], the band ``band`` (default 4 eta_T)
+    and a margin kept from the limits, f = 0.2 + 0.05 j Hz (joint j) slowed
+    so that the peak speed is at most half the velocity limit."""
+    q_start = start_configuration(robot) if q_start is None else q_start
+    theta = robot.joint_positions(q_start)
+    lo, hi = robot.position_limits
+    band = 4.0 * default_bounds(robot)["eta_T"] if band is None else np.asarray(band, dtype=float)
+    up, down = hi - theta, theta - lo
+    sign = np.where(up >= down, 1.0, -1.0)
+    room = np.maximum(up, down) - band - 0.05
+    A = np.minimum(amplitude, np.maximum(0.5 * room, 0.0))
+    A = np.where(np.isfinite(A), A, amplitude)
+    freq = 0.2 + 0.05 * np.arange(robot.nv)
+    vmax = robot.velocity_limit
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_cap = np.where(A > 0, 0.5 * vmax / (math.pi * A), np.inf)
+    freq = np.minimum(freq, f_cap)
+    return Sinusoid(amplitude=sign * A / 2, frequency=freq, phase=-math.pi / 2, offset=theta + sign * A / 2)
+
+
+def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
+    """A disturbance tau_d(t, q, v) from a short text.
+
+    - ``none``: no disturbance;
+    - ``sine[:A[:F]]``: A sin(2 pi F t) + 0.4 A per joint, A [N·m] (default
+      5 % of the joint's effort limit, 0.5 where it has none), F [Hz]
+      (default 0.5; joint j at F (1 + 0.1 j));
+    - ``step[:A[:T0]]``: A from T0 [s] on (default T0 = 2);
+    - ``paper``: 0.5 sin(t) + 0.2 on every joint.
+
+    Raises:
+        ConfigurationError: An unknown form or non-numeric field (lists the forms).
+    """
+    if spec is None or spec == "none":
+        return None
+    kind, *fields = spec.split(":")
+    try:
+        vals = [float(x) for x in fields]
+    except ValueError:
+        raise ConfigurationError(f"disturbance {spec!r}: fields after the kind must be numbers") from None
+    eff = robot.effort_limit
+    default_a = np.where(np.isfinite(eff), 0.05 * eff, 0.5)
+    n = robot.nv
+    if kind == "sine":
+        amp = np.full(n, vals[0]) if vals else default_a
+        freq = (vals[1] if len(vals) > 1 else 0.5) * (1.0 + 0.1 * np.arange(n))
+        w = 2 * math.pi * freq
+        return lambda t, q, v: amp * np.sin(w * t) + 0.4 * amp
+    if kind == "step":
+        amp = np.full(n, vals[0]) if vals else default_a
+        t0 = vals[1] if len(vals) > 1 else 2.0
+        zero = np.zeros(n)
+        return lambda t, q, v: amp if t >= t0 else zero
+    if kind == "paper":
+        return lambda t, q, v: np.full(n, 0.5 * math.sin(t) + 0.2)
+    raise ConfigurationError(
+        f"unknown disturbance {spec!r}; valid forms: none, sine[:A[:F]], step[:A[:T0]], paper"
+    )
+
+
+def parse_trajectory(spec: str | None, robot: Robot, *, q_start: np.ndarray | None = None) -> Trajectory:
+    """A reference from a short text.
+
+    - ``default`` (or None): :func:`default_reference`;
+    - ``sine[:A[:F]]``: the default swing with amplitude A [rad] and, if given, F [Hz] on every joint;
+    - ``minjerk[:A[:D]]``: minimum-jerk out by A [rad] (towards the side with
+      room) and back, D [s] each way (default 0.3 rad, 2 s);
+    - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`.
+    """
+    from pathlib import Path
+
+    from .trajectories import MinimumJerk, from_csv
+
+    q_start = start_configuration(robot) if q_start is None else q_start
+    if spec is None or spec == "default":
+        return default_reference(robot, q_start=q_start)
+    kind, *fields = spec.split(":")
+    if kind in ("sine", "minjerk"):
+        try:
+            vals = [float(x) for x in fields]
+        except ValueError:
+            raise ConfigurationError(f"trajectory {spec!r}: fields after the kind must be numbers") from None
+        amp = vals[0] if vals else (0.4 if kind == "sine" else 0.3)
+        if kind == "sine":
+            ref = default_reference(robot, q_start=q_start, amplitude=amp)
+            if len(vals) > 1:
+                ref = Sinusoid(amplitude=ref.amplitude, frequency=vals[1], phase=ref.phase, offset=ref.offset)
+            return ref
+        swing = default_reference(robot, q_start=q_start, amplitude=amp)
+        theta = robot.joint_positions(q_start)
+        out = theta + 2.0 * swing.amplitude  # the far end of the swing
+        d = vals[1] if len(vals) > 1 else 2.0
+        return MinimumJerk([theta, out, theta], [d, d])
+    if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
+        ref = from_csv(spec)
+        if ref.n != robot.nv:
+            raise ConfigurationError(f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}")
+        return ref
+    raise ConfigurationError(
+        f"unknown trajectory {spec!r}; valid: default, sine[:A[:F]], minjerk[:A[:D]], or a CSV file path"
+    )
+
+
+def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any) -> Any:
+    """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``.
+
+    ``ptc`` is the prescribed-time controller with full model compensation
+    and bounds from the URDF (:func:`~ptpin.constraints.tracking_params`);
+    ``ptc-paper`` the same with the paper's tau = M u. Keyword arguments go
+    to the controller's parameters.
+    """
+    from .controllers import (
+        ADRCController,
+        ADRCParams,
+        ComputedTorqueController,
+        ComputedTorqueParams,
+        PDGravityController,
+        PDGravityParams,
+        PIDController,
+        PIDParams,
+        PrescribedTimeController,
+    )
+
+    if name == "ptc":
+        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt)
+    if name == "ptc-paper":
+        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, compensation="none", **params), dt=dt)
+    table: dict[str, tuple[Any, Any]] = {
+        "pd-gravity": (PDGravityController, PDGravityParams),
+        "computed-torque": (ComputedTorqueController, ComputedTorqueParams),
+        "pid": (PIDController, PIDParams),
+        "adrc": (ADRCController, ADRCParams),
+    }
+    if name not in table:
+        raise UnknownNameError("controller", name, CONTROLLERS)
+    cls, pcls = table[name]
+    return cls(robot, pcls(**params), dt=dt)
+
+
+@dataclass
+class TrackingRun:
+    """One tracking run and its scores.
+
+    Attributes:
+        result: The logged simulation.
+        metrics: :func:`ptpin.metrics.summary` plus run information.
+        velocity_bound: The speed bound the barrier implies (prescribed-time controllers).
+    """
+
+    result: SimulationResult
+    metrics: dict[str, Any]
+    velocity_bound: Any = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def run_tracking(
+    robot: Robot,
+    *,
+    controller: str | Any = "ptc",
+    reference: Trajectory | None = None,
+    duration: float = 5.0,
+    dt: float = 1e-3,
+    disturbance: Disturbance | str | None = None,
+    payload: float = 0.0,
+    plant: Robot | None = None,
+    saturate: bool = True,
+    log_every: int = 1,
+    progress: bool | Callable[[float], None] = False,
+    check: bool = True,
+) -> TrackingRun:
+    """Check, simulate and score one tracking run.
+
+    Args:
+        robot: The controller's model.
+        controller: A name from :data:`CONTROLLERS` or a controller object.
+        reference: Default :func:`default_reference`.
+        duration: Simulated time [s].
+        dt: Control and physics step [s].
+        disturbance: A tau_d function or a :func:`parse_disturbance` text.
+        payload: Mass [kg] added at the end effector of the plant only
+            (unknown to the controller).
+        plant: The simulated robot, if not ``robot`` (+ payload).
+        saturate: Saturate at the URDF effort limits.
+        log_every: Log decimation.
+        progress: Progress bar (see :meth:`ptpin.Simulator.run`).
+        check: Refuse a reference that leaves the limits before running.
+
+    Raises:
+        ReferenceLimitError: The reference (or its error band) leaves the limits.
+    """
+    q0 = start_configuration(robot)
+    ctrl = make_controller(controller, robot, dt=dt) if isinstance(controller, str) else controller
+    reference = reference if reference is not None else default_reference(robot, q_start=q0)
+    if reference.n != robot.nv:
+        raise ConfigurationError(f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}")
+    band = None
+    if hasattr(ctrl, "params") and hasattr(ctrl.params, "eta_T"):
+        eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
+        eta0 = np.broadcast_to(np.asarray(ctrl.params.eta0, dtype=float), (robot.nv,))
+        e0 = np.abs(robot.joint_error(q0, np.asarray(reference(0.0).q)))
+        band = np.maximum(eta0, 1.25 * e0) if ctrl.params.auto_eta0 else eta0
+        band = np.maximum(band, eta_T)
+    if check:
+        check_reference(robot, reference, duration, eta=band)
+    if isinstance(disturbance, str):
+        disturbance = parse_disturbance(disturbance, robot)
+    sim_robot = plant if plant is not None else robot
+    if payload:
+        sim_robot = with_payload(sim_robot, payload)
+    sim = Simulator(sim_robot, dt=dt, saturate=saturate)
+    result = sim.run(ctrl, reference, duration, q0=q0, disturbance=disturbance, log_every=log_every, progress=progress)
+    T = float(getattr(getattr(ctrl, "params", None), "T", 1.0))
+    eta_T = result.internals["eta"][-1] if "eta" in result.internals else None
+    if eta_T is None and band is not None:
+        eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
+    metrics = summary(result, T, eta_T)
+    metrics.update({"robot": robot.name, "controller": controller if isinstance(controller, str) else type(ctrl).__name__,
+                    "duration": duration, "dt": dt, "payload_kg": payload, "T": T})
+    vb = None
+    if hasattr(ctrl, "scaling"):
+        vb = implied_velocity_bound(ctrl, reference, duration)
+        metrics["velocity_bound_after_T"] = vb.after_T.tolist()
+        metrics["velocity_bound_before_T"] = vb.before_T.tolist()
+    metrics["max_abs_velocity"] = np.max(np.abs(result.v), axis=0).tolist()
+    metrics["velocity_limit"] = robot.velocity_limit.tolist()
+    return TrackingRun(result=result, metrics=metrics, velocity_bound=vb)

@@ -1,0 +1,99 @@
+"""Rest-to-rest polynomial references: the quintic (minimum-jerk) move and a
+minimum-jerk path through via points."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from .._validation import check_real
+from ..errors import ConfigurationError
+from .base import ReferenceSample, Trajectory
+
+__all__ = ["MinimumJerk", "Quintic"]
+
+
+class Quintic(Trajectory):
+    """Rest-to-rest move from q_start to q_end in ``duration`` seconds.
+
+    q(t) = q_start + (q_end - q_start) (10 s^3 - 15 s^4 + 6 s^5), s = (t - t0) / duration:
+    zero velocity and acceleration at both ends (the minimum-jerk move of
+    Flash & Hogan, 1985). Holds q_start before t0 and q_end after.
+
+    Args:
+        q_start: Start positions [rad or m], size n.
+        q_end: End positions, size n.
+        duration: Move time [s], > 0.
+        t0: Start time [s].
+    """
+
+    def __init__(self, q_start: object, q_end: object, duration: float, *, t0: float = 0.0) -> None:
+        self.q_start = np.atleast_1d(np.asarray(q_start, dtype=float)).copy()
+        self.q_end = np.atleast_1d(np.asarray(q_end, dtype=float)).copy()
+        if self.q_start.shape != self.q_end.shape or self.q_start.ndim != 1:
+            raise ConfigurationError(
+                f"q_start and q_end must be 1-D of equal size, got {self.q_start.shape} and {self.q_end.shape}"
+            )
+        self.duration = check_real("duration", duration, gt=0, unit="s")
+        self.t0 = check_real("t0", t0, unit="s")
+        self.n = self.q_start.size
+        self._delta = self.q_end - self.q_start
+
+    def sample(self, t: float) -> ReferenceSample:
+        s = min(max((t - self.t0) / self.duration, 0.0), 1.0)
+        p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+        dp = 30.0 * s * s * (1.0 - s) ** 2 / self.duration
+        ddp = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / self.duration**2
+        return ReferenceSample(self.q_start + self._delta * p, self._delta * dp, self._delta * ddp)
+
+
+class MinimumJerk(Trajectory):
+    """Minimum-jerk path through via points, at rest at both ends.
+
+    The quintic spline through the via points with zero velocity and
+    acceleration at the ends and continuous derivatives up to the fourth at
+    the interior points minimises the integral of squared jerk
+    (scipy's ``make_interp_spline`` with k = 5). With two points it is the
+    :class:`Quintic` move.
+
+    Args:
+        waypoints: Positions, shape (K + 1, n) [rad or m].
+        durations: Time of each of the K segments [s], > 0.
+        t0: Start time [s].
+    """
+
+    def __init__(self, waypoints: object, durations: object, *, t0: float = 0.0) -> None:
+        pts = np.asarray(waypoints, dtype=float)
+        if pts.ndim == 1:
+            pts = pts[:, None]
+        dur = np.atleast_1d(np.asarray(durations, dtype=float))
+        if pts.ndim != 2 or pts.shape[0] < 2:
+            raise ConfigurationError(f"waypoints must have shape (K + 1, n) with K >= 1, got {pts.shape}")
+        if dur.shape != (pts.shape[0] - 1,):
+            raise ConfigurationError(
+                f"durations must have one entry per segment ({pts.shape[0] - 1}), got {dur.shape[0]}"
+            )
+        if not np.all(np.isfinite(dur)) or np.any(dur <= 0):
+            raise ConfigurationError(f"durations must be finite and > 0 [s], got {dur.tolist()}")
+        if not np.all(np.isfinite(pts)):
+            raise ConfigurationError("waypoints must be finite")
+        self.t0 = check_real("t0", t0, unit="s")
+        self.times = self.t0 + np.concatenate([[0.0], np.cumsum(dur)])
+        self.waypoints = pts
+        self.n = pts.shape[1]
+        rest = [(1, np.zeros(self.n)), (2, np.zeros(self.n))]
+        self._spline = make_interp_spline(self.times, pts, k=5, bc_type=(rest, rest))
+        self._d1 = self._spline.derivative(1)
+        self._d2 = self._spline.derivative(2)
+
+    @property
+    def duration(self) -> float:
+        """Total time [s]."""
+        return float(self.times[-1] - self.times[0])
+
+    def sample(self, t: float) -> ReferenceSample:
+        if t <= self.times[0] or t >= self.times[-1]:
+            q = self.waypoints[0] if t <= self.times[0] else self.waypoints[-1]
+            z = np.zeros(self.n)
+            return ReferenceSample(q.copy(), z, z.copy())
+        return ReferenceSample(self._spline(t), self._d1(t), self._d2(t))
