@@ -65,8 +65,11 @@ def test_torque_modes_match_pinocchio_terms():
     M = np.triu(M) + np.triu(M, 1).T
     G = pin.computeGeneralizedGravity(robot.model, data, q)
     C = pin.computeCoriolisMatrix(robot.model, data, q, v)
-    fric = robot.damping * v + robot.friction * np.tanh(v / 0.01)
-    expected = {"none": M @ u, "gravity": M @ u + G, "full": M @ u + C @ v + G + fric}
+    vs, h = 0.1, 1e-3  # the controller's friction smoothing and control step
+    fric = robot.damping * v + robot.friction * np.tanh(v / vs)
+    slope = robot.damping + robot.friction / vs * (1 - np.tanh(v / vs) ** 2)
+    sampled = M + np.diag(h * slope)  # sampled-data inertia of the "full" mode
+    expected = {"none": M @ u, "gravity": M @ u + G, "full": sampled @ u + C @ v + G + fric}
     for mode, tau in expected.items():
         ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation=mode))
         assert ctrl._torque(q, v, u) == pytest.approx(tau, rel=1e-10, abs=1e-12)
@@ -87,18 +90,18 @@ def test_barrier_crossing_does_not_produce_nan_and_is_logged():
 
 @pytest.mark.parametrize("mode", ["none", "gravity", "full"])
 def test_effort_limiter_fits_torques_inside_the_limits(mode):
-    from ptpin.saturation import EffortLimiter
-
     robot = ptpin.load_robot("planar_2dof")
     ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation=mode))
     q, v = np.array([0.3, -0.5]), np.array([0.4, -0.2])
     u = np.array([400.0, -300.0])  # far beyond what 40 / 20 N.m can give
     tau = ctrl._torque(q, v, u)
-    scaled, s = EffortLimiter(robot, "scale").scale(q, u, tau)
+    limiter = ctrl._limiter  # carries the controller's inertia (M + h D in "full" mode)
+    scaled, s = limiter.scale(q, u, tau)
     assert np.all(np.abs(scaled) <= robot.effort_limit + 1e-9) and 0 < s < 1
     assert np.max(np.abs(scaled) / robot.effort_limit) == pytest.approx(1.0)
     assert ctrl._torque(q, v, s * u) == pytest.approx(scaled)  # direction kept
-    closest, u_fit = EffortLimiter(robot, "closest").fit(q, u, tau)
+    assert limiter.method == "closest"
+    closest, u_fit = limiter.fit(q, u, tau)
     assert np.all(np.abs(closest) <= robot.effort_limit + 1e-9)
     assert ctrl._torque(q, v, u_fit) == pytest.approx(closest)  # the plant realises u_fit
     assert np.linalg.norm(u_fit - u) <= np.linalg.norm(s * u - u) + 1e-9

@@ -3,7 +3,8 @@
 Scenarios, each on the robot's default reference (:func:`ptpin.tracking.default_reference`):
 
 - ``nominal``: the plant is the model;
-- ``disturbance``: tau_d = A sin(2 pi 0.5 t) + 0.4 A per joint, A = 5 % of the effort limit;
+- ``disturbance``: tau_d = A sin(2 pi 0.5 t) + 0.4 A per joint, A from
+  :func:`~ptpin.tracking.default_disturbance_amplitude`;
 - ``payload``: 20 % of the robot's mass at the end effector, unknown to every controller;
 - ``effort-limited``: the reference twice as fast (four times the
   acceleration) and the effort limits of plant and controllers cut to

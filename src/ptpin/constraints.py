@@ -72,8 +72,12 @@ def default_bounds(
 def tracking_params(robot: Robot, *, dt: float = 1e-3, compensation: str = "full", **overrides: Any):  # noqa: ANN201
     """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: bounds
     from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
-    the given compensation; keyword arguments override any field."""
+    the given compensation, and the PTESO kept linear after t_F
+    (``after_t_F="linear"``: the paper's sign-based phase assumes a bound K
+    on the disturbance's rate that an arbitrary robot and disturbance do not
+    give); keyword arguments override any field."""
     from .controllers.prescribed_time import PrescribedTimeParams
+    from .observer import PTESOParams
 
     b = default_bounds(
         robot,
@@ -87,6 +91,7 @@ def tracking_params(robot: Robot, *, dt: float = 1e-3, compensation: str = "full
         "L2": tuple(b["L2"].tolist()),
         "compensation": compensation,
         "auto_eta0": True,
+        "observer": PTESOParams(after_t_F="linear"),
     }
     fields.update(overrides)
     return PrescribedTimeParams(**fields)

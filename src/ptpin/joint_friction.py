@@ -74,3 +74,14 @@ class JointFriction:
             return self.damping
         th = np.tanh(v / self.smoothing)
         return self.damping + self.coulomb / self.smoothing * (1.0 - th * th)
+
+    def sampled_armature(self, armature: np.ndarray, h: float, v: np.ndarray) -> np.ndarray:
+        """armature + h D(v): the inertia a torque held for h [s] must drive.
+
+        Over a step of a stiffly damped joint (h D >> inertia) the velocity
+        change is (M + h D)^-1 (tau - b) rather than M^-1 (tau - b) (the
+        stiff limit of the exact solution); a sampled-data controller that
+        wants the acceleration u therefore applies (M + h D) u.
+        """
+        return armature + h * self.slope(v)
+

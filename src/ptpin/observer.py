@@ -57,6 +57,13 @@ class PTESOParams:
         k3: Gain of that phase, > K.
         t_F: Observer convergence time [s]; ``None`` uses the controller's T.
         w_max: Cap on W(t); ``None`` derives it from the control step.
+        after_t_F: ``"sign"`` (the paper: the sign-based phase, which holds
+            the estimate only while |H'| <= K) or ``"linear"`` (keep the
+            linear observer at a fixed W = ``w_after``, whose error stays
+            bounded for any bounded H', without knowing a bound K).
+        w_after: W after t_F in the ``"linear"`` phase; ``None`` is
+            w_max / 4 (poles at a quarter of the cap: robust to the
+            sampling and to model error, measured on Panda, xArm7, Z1).
     """
 
     G1: float = 6.0
@@ -66,8 +73,14 @@ class PTESOParams:
     k3: float = 5.0
     t_F: float | None = None
     w_max: float | None = None
+    after_t_F: str = "sign"
+    w_after: float | None = None
 
     def __post_init__(self) -> None:
+        if self.after_t_F not in ("sign", "linear"):
+            from .errors import UnknownNameError
+
+            raise UnknownNameError("PTESO phase after t_F", str(self.after_t_F), ("sign", "linear"))
         for name in ("G1", "G2", "G3", "K"):
             object.__setattr__(self, name, check_real(name, getattr(self, name), gt=0))
         object.__setattr__(self, "k3", check_real("k3", self.k3, gt=self.K))
@@ -80,6 +93,8 @@ class PTESOParams:
             object.__setattr__(self, "t_F", check_real("t_F", self.t_F, gt=0, unit="s"))
         if self.w_max is not None:
             object.__setattr__(self, "w_max", check_real("w_max", self.w_max, ge=1))
+        if self.w_after is not None:
+            object.__setattr__(self, "w_after", check_real("w_after", self.w_after, ge=1))
 
     @property
     def k1(self) -> float:
@@ -157,11 +172,14 @@ class PrescribedTimeESO(_ESOBase):
         self._c1 = p.k1 * p.K ** (1.0 / 3.0)
         self._c2 = p.k2 * p.K ** (2.0 / 3.0)
         self._c3 = p.k3 * p.K
+        self._linear_after = p.after_t_F == "linear"
+        self.w_after = p.w_after if p.w_after is not None else max(1.0, 0.25 * w_max)
 
     def W(self, t: float) -> float:
-        """W(t) = 1 / cos^2(pi t / (2 t_F)) on [0, t_F), capped at ``w_max``; 0 after (P = 0)."""
+        """W(t) = 1 / cos^2(pi t / (2 t_F)) on [0, t_F), capped at ``w_max``; after t_F
+        0 (P = 0, the sign phase) or ``w_after`` (``after_t_F="linear"``)."""
         if t >= self.t_F:
-            return 0.0
+            return self.w_after if self._linear_after else 0.0
         c = math.cos(0.5 * math.pi * t / self.t_F)
         c2 = c * c
         return self.w_max if c2 * self.w_max <= 1.0 else 1.0 / c2
@@ -169,7 +187,7 @@ class PrescribedTimeESO(_ESOBase):
     def update(self, t: float, phi1: np.ndarray, u: np.ndarray, h: float) -> None:
         """Advance from t to t + h with the error phi1 = x1 - z1 [rad] and input u [rad/s²] at t."""
         p = self.params
-        if t < self.t_F:
+        if t < self.t_F or self._linear_after:
             w = self.W(t)
             d1 = self.z2 + (w * p.G1) * phi1
             d2 = self.z3 + u + (w * w * p.G2) * phi1

@@ -54,6 +54,11 @@ class EffortLimiter:
         self._data = self._model.createData()
         self._zero = np.zeros(robot.nv)
 
+    def set_armature(self, armature: np.ndarray) -> None:
+        """Use ``armature`` in M (a controller that adds h D to its inertia keeps both in step)."""
+        self._model.armature = armature
+        self._full.armature = armature
+
     def exceeded(self, tau: np.ndarray) -> bool:
         """Whether some joint's |tau| is above its limit."""
         return self.active and bool(np.any(np.abs(tau) > self.limit))

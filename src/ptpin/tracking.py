@@ -23,6 +23,7 @@ from .trajectories import Sinusoid, Trajectory
 __all__ = [
     "CONTROLLERS",
     "TrackingRun",
+    "default_disturbance_amplitude",
     "default_reference",
     "make_controller",
     "parse_disturbance",
@@ -72,13 +73,29 @@ def default_reference(
     return Sinusoid(amplitude=sign * A / 2, frequency=freq, phase=-math.pi / 2, offset=theta + sign * A / 2)
 
 
+def default_disturbance_amplitude(robot: Robot) -> np.ndarray:
+    """Per joint, min(5 % of the effort limit, M_jj(q0) x 10 rad/s²) [N·m].
+
+    The second term scales the disturbance with the joint's own inertia, so
+    that a light wrist is not given the torque a shoulder could absorb (a
+    torque that would accelerate the joint by 10 rad/s² if nothing resisted
+    it; the paper's 0.5 sin t + 0.2 N·m on its rod is about 6 rad/s²).
+    """
+    import pinocchio as pin
+
+    M = pin.crba(robot.model, robot.model.createData(), start_configuration(robot))
+    inertial = 10.0 * np.diag(M)
+    eff = robot.effort_limit
+    return np.minimum(np.where(np.isfinite(eff), 0.05 * eff, np.inf), inertial)
+
+
 def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     """A disturbance tau_d(t, q, v) from a short text.
 
     - ``none``: no disturbance;
     - ``sine[:A[:F]]``: A sin(2 pi F t) + 0.4 A per joint, A [N·m] (default
-      5 % of the joint's effort limit, 0.5 where it has none), F [Hz]
-      (default 0.5; joint j at F (1 + 0.1 j));
+      :func:`default_disturbance_amplitude`), F [Hz] (default 0.5; joint j
+      at F (1 + 0.1 j));
     - ``step[:A[:T0]]``: A from T0 [s] on (default T0 = 2);
     - ``paper``: 0.5 sin(t) + 0.2 on every joint.
 
@@ -92,9 +109,8 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
         vals = [float(x) for x in fields]
     except ValueError:
         raise ConfigurationError(f"disturbance {spec!r}: fields after the kind must be numbers") from None
-    eff = robot.effort_limit
-    default_a = np.where(np.isfinite(eff), 0.05 * eff, 0.5)
     n = robot.nv
+    default_a = default_disturbance_amplitude(robot)
     if kind == "sine":
         amp = np.full(n, vals[0]) if vals else default_a
         freq = (vals[1] if len(vals) > 1 else 0.5) * (1.0 + 0.1 * np.arange(n))

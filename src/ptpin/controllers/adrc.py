@@ -8,7 +8,8 @@ as z3, and the commanded acceleration is
 
 The input gain maps u to torque. ``inertia="full"`` (default) uses the
 model's M(q): tau = M(q) u, so the cross-coupling of the joints is not left
-to the observer. ``inertia="diagonal"`` is textbook independent-joint ADRC:
+to the observer (with M + h D on stiffly damped joints, see
+:meth:`~ptpin.joint_friction.JointFriction.sampled_armature`). ``inertia="diagonal"`` is textbook independent-joint ADRC:
 tau_j = u_j / b0_j with b0_j = 1 / M_jj(q0); on arms with strongly coupled
 joints (Panda) it loses stability at the default bandwidths, which is why
 it is not the default. Tuning follows Gao's rule w_o = 3..5 w_c (here
@@ -26,6 +27,7 @@ import numpy as np
 
 from .._validation import check_real
 from ..errors import ConfigurationError, UnknownNameError
+from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams
 from ..saturation import EffortLimiter
 from ..trajectories import ReferenceSample
@@ -67,6 +69,8 @@ class ADRCController(JointSpaceBase):
         self.kp, self.kd = p.bandwidth**2, 2.0 * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=w_o)
         self._limiter = EffortLimiter(robot)
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
     def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
         """b0 from the start inertia; the ESO starts at the measured state."""
@@ -85,6 +89,8 @@ class ADRCController(JointSpaceBase):
         e = phi1 - robot.joint_error(q, ref.q)  # q_d - z1, wrapped
         u = np.asarray(ref.a) + self.kp * e + self.kd * (np.asarray(ref.v) - eso.z2) - eso.z3
         if self.params.inertia == "full":
+            if self._friction.active:
+                self._limiter.set_armature(self._friction.sampled_armature(self._armature, self.dt, v))
             tau = self._limiter.inertia_times(q, u)
             if self._limiter.exceeded(tau):
                 tau, u = self._limiter.fit(q, u, tau)

@@ -4,6 +4,10 @@ tau = M(q) (a_d + Kp e + Kd e') + C(q, v) v + G(q) + tau_f(v), e = q_d - q,
 computed as one ``pin.rnea(q, v, a_d + Kp e + Kd e')`` plus the URDF
 friction model. With an exact model every joint's error obeys
 e'' + Kd e' + Kp e = 0: Kp = w^2 and Kd = 2 zeta w place its poles.
+With friction compensation on, the inertia is M + h D (the sampled-data
+inverse of stiff joint damping, see
+:meth:`~ptpin.joint_friction.JointFriction.sampled_armature`), as in the
+prescribed-time controller's ``"full"`` mode.
 """
 
 from __future__ import annotations
@@ -47,7 +51,8 @@ class ComputedTorqueController(JointSpaceBase):
         self.params = p = params or ComputedTorqueParams()
         self.kp = p.bandwidth**2
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction)
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
     def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
         """Nothing to reset."""
@@ -55,9 +60,13 @@ class ComputedTorqueController(JointSpaceBase):
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
         """tau [N·m]."""
         e, ed = self.errors(q, v, ref)
+        fr = self._friction
+        use_friction = self.params.friction and fr.active
+        if use_friction:
+            self.model.armature = fr.sampled_armature(self._armature, self.dt, v)
         tau = pin.rnea(self.model, self.data, q, v, np.asarray(ref.a) + self.kp * e + self.kd * ed)
-        if self.params.friction and self._friction.active:
-            tau = tau + self._friction.torque(v)
+        if use_friction:
+            tau = tau + fr.torque(v)
         return self.clip(tau)
 
     def describe(self) -> dict[str, Any]:

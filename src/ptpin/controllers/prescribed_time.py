@@ -95,7 +95,12 @@ class PrescribedTimeParams:
         compensation: ``"none"`` (the paper: tau = M u, the observer
             estimates everything else), ``"gravity"`` (adds G(q)), or
             ``"full"`` (adds C(q, v) v + G(q) + URDF damping and friction, so
-            the observer estimates only what the model misses).
+            the observer estimates only what the model misses). In
+            ``"full"`` mode the inertia is M + h D, D = d tau_f / d v the
+            friction's slope and h the control period: over a held step a
+            stiffly damped joint (h d >> its inertia, e.g. xArm7's wrist)
+            reaches only M / (M + h D) of the commanded velocity change, and
+            this is the sampled-data inverse of that (it vanishes as h -> 0).
         rho_max: Cap on rho [1/s]; ``None`` derives it from the control step.
         gain_step: kappa, the largest loop-gain x step product the default
             caps allow (explicit Euler is unstable at 2), in (0, 2).
@@ -107,7 +112,10 @@ class PrescribedTimeParams:
         barrier_margin: Relative distance to a barrier at which the law is
             clipped, in (0, 0.5).
         friction_smoothing: Coulomb smoothing speed [rad/s] of the friction
-            model used by ``"full"`` compensation.
+            model used by ``"full"`` compensation. Ten times the simulator's
+            default on purpose: a sampled loop that cancels dry friction with
+            a steep tanh chatters about v = 0; the smoother model leaves the
+            residual near rest to the observer.
         saturate: Keep the torque inside the model's URDF effort limits
             (:class:`~ptpin.saturation.EffortLimiter`) and feed the observer
             the input the plant then receives (anti-windup): an observer fed
@@ -137,7 +145,7 @@ class PrescribedTimeParams:
     auto_eta0: bool = False
     eta0_margin: float = 1.25
     barrier_margin: float = 1e-3
-    friction_smoothing: float = 0.01
+    friction_smoothing: float = 0.1
     saturate: bool = True
     saturation: Literal["closest", "scale"] = "closest"
 
@@ -224,6 +232,8 @@ class PrescribedTimeController:
         self.rho_max, self.w_max = self._gain_caps()
         self._model = robot.model.copy()
         self._data = self._model.createData()
+        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
+        self._armature_set = False
         self._model_no_gravity = robot.model.copy()
         self._model_no_gravity.gravity = pin.Motion.Zero()
         self._data_no_gravity = self._model_no_gravity.createData()
@@ -406,10 +416,15 @@ class PrescribedTimeController:
             return pin.rnea(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, u)
         if mode == "gravity":
             return pin.rnea(self._model, self._data, q, self._zero_v, u)
-        tau = pin.rnea(self._model, self._data, q, v, u)
-        if self._friction.active:
-            tau = tau + self._friction.torque(v)
-        return tau
+        fr = self._friction
+        if fr.active:
+            if fr.has_coulomb or not self._armature_set:
+                arm = fr.sampled_armature(self._armature, self.dt, v)
+                self._model.armature = arm
+                self._limiter.set_armature(arm)
+                self._armature_set = True
+            return pin.rnea(self._model, self._data, q, v, u) + fr.torque(v)
+        return pin.rnea(self._model, self._data, q, v, u)
 
     def _input_of(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The u that ``tau`` realises under the compensation mode (inverse of :meth:`_torque`)."""
