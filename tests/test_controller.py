@@ -100,7 +100,7 @@ def test_effort_limiter_fits_torques_inside_the_limits(mode):
     assert np.all(np.abs(scaled) <= robot.effort_limit + 1e-9) and 0 < s < 1
     assert np.max(np.abs(scaled) / robot.effort_limit) == pytest.approx(1.0)
     assert ctrl._torque(q, v, s * u) == pytest.approx(scaled)  # direction kept
-    assert limiter.method == "closest"
+    limiter.method = "closest"
     closest, u_fit = limiter.fit(q, u, tau)
     assert np.all(np.abs(closest) <= robot.effort_limit + 1e-9)
     assert ctrl._torque(q, v, u_fit) == pytest.approx(closest)  # the plant realises u_fit

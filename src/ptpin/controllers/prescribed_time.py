@@ -121,8 +121,13 @@ class PrescribedTimeParams:
             the input the plant then receives (anti-windup): an observer fed
             the unlimited u would read the missing torque as a disturbance
             and wind up.
-        saturation: How the limits are met: ``"closest"`` (the feasible
-            acceleration closest to u) or ``"scale"`` (u shortened as a whole).
+        saturation: How the limits are met: ``"scale"`` (u shortened as a
+            whole, the default) or ``"closest"`` (the feasible acceleration
+            closest to u). Measured on UR5 with effort limits near gravity
+            (``ptpin compare``, scenario effort-limited): with "closest" the
+            barrier's near-infinite demand on one joint takes all the torque
+            and the arm spins off (thousands of limit violations); "scale"
+            keeps it inside its limits, though out of the funnel.
     """
 
     T: float = 1.0
@@ -147,7 +152,7 @@ class PrescribedTimeParams:
     barrier_margin: float = 1e-3
     friction_smoothing: float = 0.1
     saturate: bool = True
-    saturation: Literal["closest", "scale"] = "closest"
+    saturation: Literal["closest", "scale"] = "scale"
 
     def __post_init__(self) -> None:
         s = object.__setattr__

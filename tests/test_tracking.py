@@ -1,0 +1,91 @@
+"""Real robots: the prescribed-time controller with disturbance and payload error,
+the CLI's track and compare."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.tracking import default_reference, parse_disturbance, run_tracking, start_configuration
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "xarm7", "double_pendulum_continuous"])
+def test_tracking_with_disturbance_and_payload_error_stays_in_bounds(name):
+    robot = ptpin.load_robot(name)
+    run = run_tracking(robot, controller="ptc", duration=4.0, disturbance="sine", payload=0.2 * robot.total_mass)
+    m, res = run.metrics, run.result
+    assert m["bound_violations"] == 0
+    assert m["limit_violations"] == 0
+    eta_T = res.internal("eta")[-1]
+    assert np.all(np.array(m["max_abs_e1_after_T"]) < eta_T)
+    assert np.abs(res.disturbance).max() > 0  # the disturbance was there
+    assert res.meta["robot"] != robot.name  # and the plant differed (payload)
+
+
+def test_default_reference_respects_limits_and_starts_at_rest():
+    for name in ("panda", "ur5", "xarm7", "z1"):
+        robot = ptpin.load_robot(name)
+        q0 = start_configuration(robot)
+        ref = default_reference(robot, q_start=q0)
+        assert ref(0.0).q == pytest.approx(robot.joint_positions(q0))
+        assert ref(0.0).v == pytest.approx(np.zeros(robot.nv))
+        band = 4 * ptpin.constraints.default_bounds(robot)["eta_T"]  # the default eta0
+        ptpin.constraints.check_reference(robot, ref, 10.0, eta=band)
+
+
+def test_disturbance_specs():
+    robot = ptpin.load_robot("planar_2dof")
+    d = parse_disturbance("step:2:1.5", robot)
+    assert d(1.0, None, None).tolist() == [0, 0] and d(2.0, None, None).tolist() == [2.0, 2.0]
+    s = parse_disturbance("sine:1:0.5", robot)
+    assert s(0.0, None, None) == pytest.approx([0.4, 0.4])
+    assert parse_disturbance("none", robot) is None
+    with pytest.raises(ptpin.ConfigurationError, match="valid forms: none, sine"):
+        parse_disturbance("gust", robot)
+
+
+def test_unknown_controller_lists_the_valid_ones():
+    with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'lqr'; valid: ptc, ptc-paper, pd-gravity"):
+        run_tracking(ptpin.load_robot("planar_2dof"), controller="lqr", duration=1.0)
+
+
+def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    args = ["track", "--robot", "planar_2dof", "--duration", "2", "--disturbance", "sine", "--payload", "0.3"]
+    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("bound_violations", "limit_violations", "max_abs_e1_after_T", "rms_e1_after_T", "saturated_fraction"):
+        assert key in m
+    assert m["bound_violations"] == 0 and len(m["max_abs_e1_after_T"]) == 2
+    for png in ("tracking", "errors", "observer", "torques"):
+        assert (out / f"{png}.png").stat().st_size > 5000
+    assert (out / "trajectory.csv").read_text().startswith("t,")
+    text = capsys.readouterr().out
+    assert "bound violations: 0" in text and "shoulder" in text
+
+
+def test_track_cli_reports_bad_input_with_a_message(tmp_path, capsys):
+    from ptpin.cli import main
+
+    assert main(["track", "--robot", "nosuchbot", "--out", str(tmp_path)]) == 2
+    assert "unknown robot 'nosuchbot'" in capsys.readouterr().err
+
+
+def test_compare_cli_writes_the_table(tmp_path):
+    from ptpin.cli import main
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--robot", "planar_2dof", "--duration", "1.5", "--scenarios", "nominal,payload", "--out", str(out), "--quiet"]) == 0
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    assert len(rows) == 12
+    assert list(rows[0])[:3] == ["controller", "scenario", "rms_e_after_T"]
+    by = {(r["controller"], r["scenario"]): r for r in rows}
+    assert int(by[("ptc", "payload")]["bound_violations"]) == 0
+    assert float(by[("ptc", "nominal")]["rms_e_after_T"]) < float(by[("pd-gravity", "nominal")]["rms_e_after_T"])
+    assert "| ptc | nominal |" in (out / "comparison.md").read_text()
