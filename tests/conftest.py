@@ -29,9 +29,7 @@ def one_joint_urdf(
     mesh: str | None = None,
 ) -> Path:
     """A single rotor (inertia izz about z, COM on the axis) written to ``path``."""
-    visual = (
-        f'<visual><geometry><mesh filename="{mesh}"/></geometry></visual>' if mesh else ""
-    )
+    visual = f'<visual><geometry><mesh filename="{mesh}"/></geometry></visual>' if mesh else ""
     limit = (
         f'<limit lower="{lower}" upper="{upper}" effort="{effort}" velocity="5"/>'
         if joint_type != "continuous"

@@ -32,7 +32,9 @@ def test_pd_gravity_leaves_the_offset_d_over_kp_under_a_constant_disturbance():
     kp = 50.0
     ctrl = PDGravityController(robot, PDGravityParams(kp=kp, kd=5.0))
     ref = ptpin.Constant([0.3])
-    res = ptpin.Simulator(robot, integrator="rk4").run(ctrl, ref, 6.0, q0=[0.3], disturbance=lambda t, q, v: np.array([0.5]))
+    res = ptpin.Simulator(robot, integrator="rk4").run(
+        ctrl, ref, 6.0, q0=[0.3], disturbance=lambda t, q, v: np.array([0.5])
+    )
     assert res.error[-1, 0] == pytest.approx(-0.5 / kp, rel=1e-3)
 
 
@@ -41,7 +43,9 @@ def test_pid_and_adrc_remove_a_constant_disturbance():
     ref = ptpin.Constant([0.3])
     push = lambda t, q, v: np.array([0.5])  # noqa: E731
     for ctrl in (PIDController(robot), ADRCController(robot)):
-        res = ptpin.Simulator(robot, integrator="rk4").run(ctrl, ref, 6.0, q0=[0.3], disturbance=push)
+        res = ptpin.Simulator(robot, integrator="rk4").run(
+            ctrl, ref, 6.0, q0=[0.3], disturbance=push
+        )
         assert abs(res.error[-1, 0]) < 1e-4, type(ctrl).__name__
 
 
@@ -71,7 +75,9 @@ def test_adrc_with_the_model_inertia_beats_independent_joints_on_a_coupled_arm()
 
 
 def test_baseline_parameters_validate():
-    with pytest.raises(ptpin.ConfigurationError, match=r"bandwidth must be finite and > 0 \[rad/s\]"):
+    with pytest.raises(
+        ptpin.ConfigurationError, match=r"bandwidth must be finite and > 0 \[rad/s\]"
+    ):
         PDGravityParams(bandwidth=-1.0)
     with pytest.raises(ptpin.ConfigurationError, match="cannot resolve the ESO bandwidth"):
         from ptpin.controllers import ADRCParams

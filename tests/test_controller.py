@@ -22,7 +22,9 @@ def test_params_broadcast_and_validate():
         PrescribedTimeParams(c_u=1.0)
     with pytest.raises(ptpin.ConfigurationError, match="eta0 must exceed eta_T"):
         PrescribedTimeParams(eta0=0.3)
-    with pytest.raises(ptpin.UnknownNameError, match="unknown compensation 'some'; valid: none, gravity, full"):
+    with pytest.raises(
+        ptpin.UnknownNameError, match="unknown compensation 'some'; valid: none, gravity, full"
+    ):
         PrescribedTimeParams(compensation="some")
     with pytest.raises(ptpin.ConfigurationError, match="must be a scalar or have 1 entries"):
         PrescribedTimeController(ptpin.load_robot("single_link"), p)
@@ -46,9 +48,14 @@ def test_assumption_a2_is_checked_at_reset():
 
 def test_coarse_steps_warn_or_are_refused():
     robot = ptpin.load_robot("single_link")
-    with pytest.raises(ptpin.ConfigurationError, match=r"dt=0.02 s cannot resolve the fixed gain k_u \+ L2\^2 = 101"):
+    with pytest.raises(
+        ptpin.ConfigurationError,
+        match=r"dt=0.02 s cannot resolve the fixed gain k_u \+ L2\^2 = 101",
+    ):
         PrescribedTimeController(robot, PrescribedTimeParams.paper(), dt=0.02)
-    with pytest.warns(ptpin.GainResolutionWarning, match="too coarse for the prescribed-time gains"):
+    with pytest.warns(
+        ptpin.GainResolutionWarning, match="too coarse for the prescribed-time gains"
+    ):
         PrescribedTimeController(robot, PrescribedTimeParams.paper(), dt=5e-3)
     with pytest.warns(ptpin.GainResolutionWarning, match="rho_max=1e\\+06"):
         PrescribedTimeController(robot, PrescribedTimeParams.paper(rho_max=1e6), dt=1e-3)
@@ -79,7 +86,9 @@ def test_barrier_crossing_does_not_produce_nan_and_is_logged():
     robot = ptpin.load_robot("single_link")
     ctrl = PrescribedTimeController(robot, PrescribedTimeParams.paper(compensation="full"))
     push = lambda t, q, v: np.array([60.0 if 3.0 <= t < 3.3 else 0.0])  # > 50 N.m effort limit  # noqa: E731
-    res = ptpin.Simulator(robot, integrator="rk4").run(ctrl, REF, 6.0, q0=[0.5], v0=[1.0], disturbance=push)
+    res = ptpin.Simulator(robot, integrator="rk4").run(
+        ctrl, REF, 6.0, q0=[0.5], v0=[1.0], disturbance=push
+    )
     assert np.all(np.isfinite(res.tau_cmd)) and np.all(np.isfinite(res.internal("u")))
     clipped = res.internal("xi1_clipped")[:, 0] > 0
     assert clipped.any() and ctrl.barrier_events >= clipped.sum()
@@ -139,7 +148,9 @@ def test_time_origin_is_the_reset_time():
     ctrl.reset(5.0, q(5.0), np.zeros(1), REF(5.0))
     ctrl.step(5.0, q(5.0), np.zeros(1), REF(5.0))
     assert ctrl.report()["rho"] == pytest.approx(4.0)  # m / T at the start
-    with pytest.warns(ptpin.GainResolutionWarning, match="called every 0.5 s but was designed for dt=0.001"):
+    with pytest.warns(
+        ptpin.GainResolutionWarning, match="called every 0.5 s but was designed for dt=0.001"
+    ):
         ctrl.step(5.5, q(5.5), np.zeros(1), REF(5.5))
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # warned once only

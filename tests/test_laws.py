@@ -28,7 +28,11 @@ def test_rate_is_sigma_dot_over_sigma_and_capped():
     for t in (0.0, 0.5, 1.5, 1.99):
         assert s.rate(t) == pytest.approx(s.sigma_dot(t) / s.sigma(t), rel=1e-12)
         h = 1e-7
-        assert s.sigma_dot(t) == pytest.approx((s.sigma(t + h) - s.sigma(t - h)) / (2 * h), rel=1e-5) if t > 0 else True
+        assert (
+            s.sigma_dot(t) == pytest.approx((s.sigma(t + h) - s.sigma(t - h)) / (2 * h), rel=1e-5)
+            if t > 0
+            else True
+        )
     assert s.rate(2.0) == 0.0 and s.sigma(5.0) == 1.0 and s.sigma_dot(5.0) == 0.0
     assert s.rate(1.999, rho_max=100.0) == 100.0 and s.rate(0.0, rho_max=100.0) == 1.5
     assert s.time_of_rate(100.0) == pytest.approx(2.0 - 3.0 / 100.0)
@@ -38,7 +42,9 @@ def test_rate_is_sigma_dot_over_sigma_and_capped():
 
 
 def test_ptppf_closed_form_solves_equation_7():
-    p = PrescribedTimePerformance(eta0=[1.0, 3.0], eta_T=[0.4, 0.1], k=[1.0, 2.0], c=[2.0, 3.0], T=1.5, m=4.0)
+    p = PrescribedTimePerformance(
+        eta0=[1.0, 3.0], eta_T=[0.4, 0.1], k=[1.0, 2.0], c=[2.0, 3.0], T=1.5, m=4.0
+    )
     kk, cc, etaT = np.array([1.0, 2.0]), np.array([2.0, 3.0]), np.array([0.4, 0.1])
 
     def rhs(t, eta):
@@ -65,7 +71,9 @@ def test_comparison_ppfs_settle_as_their_theory_says():
     for t in (0.1, 0.7, 1.2):
         fd = (float(ft.value(t + h)) - float(ft.value(t - h))) / (2 * h)
         assert float(ft.derivative(t)) == pytest.approx(fd, rel=1e-6)
-        assert float(ft.derivative(t)) == pytest.approx(-1.0 * (float(ft.value(t)) - 0.4) ** 0.5, rel=1e-9)
+        assert float(ft.derivative(t)) == pytest.approx(
+            -1.0 * (float(ft.value(t)) - 0.4) ** 0.5, rel=1e-9
+        )
     # fixed time: settles before pi / sqrt(a b) from any start
     for eta0 in (1.0, 10.0, 1e4):
         fx = FixedTimePerformance(eta0=eta0, eta_inf=0.4, a=1.0, b=2.0)
@@ -125,7 +133,9 @@ def _run_observer(obs, H, Hdot_sign_test=False, t_end=3.0, h=1e-4):
 
 def test_ptes0_estimates_the_disturbance_by_t_F_and_holds_it_when_K_bounds_H_dot():
     H = lambda t: 2.0 + 0.5 * math.sin(t)  # |H'| = 0.5 <= K  # noqa: E731
-    obs = PrescribedTimeESO(PTESOParams(), 1, t_F=1.0, w_max=default_w_max(PTESOParams(), 1e-4, 0.5))
+    obs = PrescribedTimeESO(
+        PTESOParams(), 1, t_F=1.0, w_max=default_w_max(PTESOParams(), 1e-4, 0.5)
+    )
     t, err = _run_observer(obs, H)
     assert err[0] == pytest.approx(2.0)
     assert err[(t > 0.95) & (t < 1.0)].max() < 0.05  # converged by t_F
@@ -134,7 +144,9 @@ def test_ptes0_estimates_the_disturbance_by_t_F_and_holds_it_when_K_bounds_H_dot
 
 def test_ptes0_sign_phase_loses_the_estimate_when_H_dot_exceeds_K():
     H = lambda t: 30.0 * math.sin(4.0 * t)  # |H'| up to 120 >> K = 4  # noqa: E731
-    obs = PrescribedTimeESO(PTESOParams(), 1, t_F=1.0, w_max=default_w_max(PTESOParams(), 1e-4, 0.5))
+    obs = PrescribedTimeESO(
+        PTESOParams(), 1, t_F=1.0, w_max=default_w_max(PTESOParams(), 1e-4, 0.5)
+    )
     t, err = _run_observer(obs, H)
     assert err[(t > 0.995) & (t < 1.0)].max() < 1.0  # close by t_F, gains near their cap
     assert err[t > 1.5].max() > 10.0  # z3 moves at most k3 K = 20 per second
@@ -194,7 +206,9 @@ def test_control_law_gives_the_lyapunov_derivative_of_theorem_2():
 
 
 def test_barriers_and_clipping():
-    assert barrier_v1(np.array([0.0, 0.5, 1.0]))[:2] == pytest.approx([0.0, 0.5 * math.log(1 / 0.75)])
+    assert barrier_v1(np.array([0.0, 0.5, 1.0]))[:2] == pytest.approx(
+        [0.0, 0.5 * math.log(1 / 0.75)]
+    )
     assert np.isinf(barrier_v1(np.array([1.0]))[0])
     assert barrier_v2(np.array([5.0]), 10.0)[0] == pytest.approx(0.5 * math.log(100 / 75))
     x, hit = clip_to_barrier(np.array([0.5, 1.2, -3.0]), 1.0, 1e-3)

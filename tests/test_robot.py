@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import D_ROD, G, I_ROD, L_HALF, M_ROD, one_joint_urdf
 
 import ptpin
+from conftest import D_ROD, I_ROD, L_HALF, M_ROD, G, one_joint_urdf
 from ptpin.robot import describe
 
 
@@ -94,7 +94,9 @@ def test_every_registered_robot_loads(name):
 
 
 def test_unknown_name_lists_valid_ones():
-    with pytest.raises(ptpin.RobotNotFoundError, match="unknown robot 'pandaa'; valid: single_link.*panda.*xarm7"):
+    with pytest.raises(
+        ptpin.RobotNotFoundError, match=r"unknown robot 'pandaa'; valid: single_link.*panda.*xarm7"
+    ):
         ptpin.load_robot("pandaa")
     with pytest.raises(KeyError):
         ptpin.load_robot("pandaa")
@@ -121,7 +123,7 @@ def test_no_movable_joint(tmp_path):
 
 def test_lower_above_upper(tmp_path):
     p = one_joint_urdf(tmp_path / "r.urdf", lower=1.0, upper=-1.0)
-    with pytest.raises(ptpin.URDFError, match="lower limit .* above upper limit"):
+    with pytest.raises(ptpin.URDFError, match=r"lower limit .* above upper limit"):
         ptpin.load_robot(p)
 
 
@@ -129,12 +131,12 @@ def test_missing_mesh_fails_only_for_visual_model(tmp_path):
     p = one_joint_urdf(tmp_path / "r.urdf", mesh="package://nowhere/wheel.stl")
     robot = ptpin.load_robot(p)  # dynamics load fine
     assert robot.nv == 1
-    with pytest.raises(ptpin.MeshNotFoundError, match="wheel.stl"):
+    with pytest.raises(ptpin.MeshNotFoundError, match=r"wheel.stl"):
         _ = robot.visual_model
 
 
 def test_unknown_locked_joint_and_pose():
-    with pytest.raises(ptpin.UnknownNameError, match="joint to lock 'elbow'.*panda_joint1"):
+    with pytest.raises(ptpin.UnknownNameError, match=r"joint to lock 'elbow'.*panda_joint1"):
         ptpin.load_robot("panda", lock_joints=["elbow"])
-    with pytest.raises(ptpin.UnknownNameError, match="pose 'sitting'.*default"):
+    with pytest.raises(ptpin.UnknownNameError, match=r"pose 'sitting'.*default"):
         ptpin.load_robot("panda", pose="sitting")

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import D_ROD, G, I_ROD, L_HALF, M_ROD, one_joint_urdf, rod_energy, without_damping
 from scipy.integrate import solve_ivp
 
 import ptpin
+from conftest import D_ROD, I_ROD, L_HALF, M_ROD, G, one_joint_urdf, rod_energy, without_damping
 from ptpin.trajectories import ReferenceSample
 
 
@@ -43,9 +43,13 @@ def test_passive_rod_semi_implicit_euler_energy_error_bounded(single_link):
 
 
 def test_damped_rod_loses_energy_at_rate_d_v_squared(single_link):
-    res = ptpin.Simulator(single_link, dt=1e-4, integrator="rk4").run(None, None, 3.0, q0=[1.0], v0=[2.0])
+    res = ptpin.Simulator(single_link, dt=1e-4, integrator="rk4").run(
+        None, None, 3.0, q0=[1.0], v0=[2.0]
+    )
     e = rod_energy(res.q[:, 0], res.v[:, 0])
-    dissipated = np.concatenate([[0.0], np.cumsum(np.diff(res.t) * 0.5 * D_ROD * (res.v[1:, 0] ** 2 + res.v[:-1, 0] ** 2))])
+    dissipated = np.concatenate(
+        [[0.0], np.cumsum(np.diff(res.t) * 0.5 * D_ROD * (res.v[1:, 0] ** 2 + res.v[:-1, 0] ** 2))]
+    )
     assert e[-1] < e[0] - 0.1  # it loses a lot
     assert np.max(np.abs((e - e[0]) + dissipated)) < 1e-5
 
@@ -58,7 +62,9 @@ def test_integrator_convergence_order(single_link, integrator, order):
     dts = [0.01, 0.005, 0.0025] if integrator == "rk4" else [0.004, 0.002, 0.001]
     for dt in dts:
         sim = ptpin.Simulator(single_link, dt=dt, integrator=integrator)
-        res = sim.run(None, None, 1.0 + dt, q0=[0.3], v0=[1.0])  # the last logged sample is at t = 1
+        res = sim.run(
+            None, None, 1.0 + dt, q0=[0.3], v0=[1.0]
+        )  # the last logged sample is at t = 1
         assert res.t[-1] == pytest.approx(1.0)
         errors.append(abs(res.q[-1, 0] - theta_T))
     slopes = np.diff(np.log(errors)) / np.diff(np.log(dts))
@@ -66,7 +72,9 @@ def test_integrator_convergence_order(single_link, integrator, order):
 
 
 def test_free_swing_matches_solve_ivp(single_link):
-    res = ptpin.Simulator(single_link, dt=1e-3, integrator="rk4").run(None, None, 5.0, q0=[0.5], v0=[1.0])
+    res = ptpin.Simulator(single_link, dt=1e-3, integrator="rk4").run(
+        None, None, 5.0, q0=[0.5], v0=[1.0]
+    )
     ref = solve_ivp(_rod_rhs, (0, 5.0), [0.5, 1.0], t_eval=res.t, rtol=1e-12, atol=1e-12)
     assert np.max(np.abs(res.q[:, 0] - ref.y[0])) < 1e-9
     assert np.max(np.abs(res.v[:, 0] - ref.y[1])) < 1e-8
@@ -78,7 +86,9 @@ def test_continuous_joints_integrate_like_revolute_ones():
     rev = ptpin.load_robot("double_pendulum")
     theta0 = np.array([2.9, -1.0])
     v0 = np.array([6.0, 0.0])
-    rc = ptpin.Simulator(cont, dt=1e-3, integrator="rk4").run(None, None, 3.0, q0=cont.configuration(theta0), v0=v0)
+    rc = ptpin.Simulator(cont, dt=1e-3, integrator="rk4").run(
+        None, None, 3.0, q0=cont.configuration(theta0), v0=v0
+    )
     rr = ptpin.Simulator(rev, dt=1e-3, integrator="rk4").run(None, None, 3.0, q0=theta0, v0=v0)
     wrapped = np.remainder(rr.q + np.pi, 2 * np.pi) - np.pi
     assert np.max(np.abs(np.angle(np.exp(1j * (rc.joint_pos - wrapped))))) < 1e-8
@@ -151,7 +161,9 @@ def test_payload_changes_the_plant_only(single_link):
 
     g = pin.computeGeneralizedGravity(heavy.model, heavy.model.createData(), np.array([0.4]))
     assert g[0] == pytest.approx((M_ROD * L_HALF + 0.5 * 2 * L_HALF) * G * np.cos(0.4))
-    g0 = pin.computeGeneralizedGravity(single_link.model, single_link.model.createData(), np.array([0.4]))
+    g0 = pin.computeGeneralizedGravity(
+        single_link.model, single_link.model.createData(), np.array([0.4])
+    )
     assert g0[0] == pytest.approx(M_ROD * L_HALF * G * np.cos(0.4))
     scaled = ptpin.scale_masses(single_link, 1.2)
     assert scaled.total_mass == pytest.approx(1.2 * single_link.total_mass)
@@ -164,12 +176,14 @@ def test_result_round_trips_npz_and_csv(single_link, tmp_path):
 
     res = ptpin.Simulator(single_link, dt=1e-3).run(Reporting([0.1]), None, 0.02)
     back = ptpin.SimulationResult.load(res.save(tmp_path / "run.npz"))
-    assert np.array_equal(back.q, res.q) and np.array_equal(back.internal("gain"), res.internal("gain"))
+    assert np.array_equal(back.q, res.q) and np.array_equal(
+        back.internal("gain"), res.internal("gain")
+    )
     assert back.meta["robot"] == "single_link" and back.joint_names == ["theta"]
     csv = res.to_csv(tmp_path / "run.csv").read_text().splitlines()
     assert csv[0].split(",")[:3] == ["t", "joint_pos[theta]", "q_ref[theta]"]
     assert "gain[theta]" in csv[0] and len(csv) == len(res) + 1
-    with pytest.raises(ptpin.ConfigurationError, match="no internal 'xi'.*gain"):
+    with pytest.raises(ptpin.ConfigurationError, match=r"no internal 'xi'.*gain"):
         res.internal("xi")
 
 

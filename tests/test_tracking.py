@@ -16,7 +16,9 @@ from ptpin.tracking import default_reference, parse_disturbance, run_tracking, s
 @pytest.mark.parametrize("name", ["panda", "ur5", "xarm7", "double_pendulum_continuous"])
 def test_tracking_with_disturbance_and_payload_error_stays_in_bounds(name):
     robot = ptpin.load_robot(name)
-    run = run_tracking(robot, controller="ptc", duration=4.0, disturbance="sine", payload=0.2 * robot.total_mass)
+    run = run_tracking(
+        robot, controller="ptc", duration=4.0, disturbance="sine", payload=0.2 * robot.total_mass
+    )
     m, res = run.metrics, run.result
     assert m["bound_violations"] == 0
     assert m["limit_violations"] == 0
@@ -49,7 +51,9 @@ def test_disturbance_specs():
 
 
 def test_unknown_controller_lists_the_valid_ones():
-    with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'lqr'; valid: ptc, ptc-paper, pd-gravity"):
+    with pytest.raises(
+        ptpin.UnknownNameError, match="unknown controller 'lqr'; valid: ptc, ptc-paper, pd-gravity"
+    ):
         run_tracking(ptpin.load_robot("planar_2dof"), controller="lqr", duration=1.0)
 
 
@@ -57,10 +61,26 @@ def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
     from ptpin.cli import main
 
     out = tmp_path / "run"
-    args = ["track", "--robot", "planar_2dof", "--duration", "2", "--disturbance", "sine", "--payload", "0.3"]
+    args = [
+        "track",
+        "--robot",
+        "planar_2dof",
+        "--duration",
+        "2",
+        "--disturbance",
+        "sine",
+        "--payload",
+        "0.3",
+    ]
     assert main([*args, "--out", str(out), "--quiet"]) == 0
     m = json.loads((out / "metrics.json").read_text())
-    for key in ("bound_violations", "limit_violations", "max_abs_e1_after_T", "rms_e1_after_T", "saturated_fraction"):
+    for key in (
+        "bound_violations",
+        "limit_violations",
+        "max_abs_e1_after_T",
+        "rms_e1_after_T",
+        "saturated_fraction",
+    ):
         assert key in m
     assert m["bound_violations"] == 0 and len(m["max_abs_e1_after_T"]) == 2
     for png in ("tracking", "errors", "observer", "torques"):
@@ -81,11 +101,29 @@ def test_compare_cli_writes_the_table(tmp_path):
     from ptpin.cli import main
 
     out = tmp_path / "cmp"
-    assert main(["compare", "--robot", "planar_2dof", "--duration", "1.5", "--scenarios", "nominal,payload", "--out", str(out), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "compare",
+                "--robot",
+                "planar_2dof",
+                "--duration",
+                "1.5",
+                "--scenarios",
+                "nominal,payload",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     assert len(rows) == 12
     assert list(rows[0])[:3] == ["controller", "scenario", "rms_e_after_T"]
     by = {(r["controller"], r["scenario"]): r for r in rows}
     assert int(by[("ptc", "payload")]["bound_violations"]) == 0
-    assert float(by[("ptc", "nominal")]["rms_e_after_T"]) < float(by[("pd-gravity", "nominal")]["rms_e_after_T"])
+    assert float(by[("ptc", "nominal")]["rms_e_after_T"]) < float(
+        by[("pd-gravity", "nominal")]["rms_e_after_T"]
+    )
     assert "| ptc | nominal |" in (out / "comparison.md").read_text()

@@ -75,11 +75,13 @@ def test_spline_from_csv(tmp_path):
 
 def test_reference_outside_position_limits_is_refused_with_joint_and_time():
     panda = ptpin.load_robot("panda")
-    lo, hi = panda.position_limits
+    _lo, hi = panda.position_limits
     q0 = panda.joint_positions(panda.q0)
     target = q0.copy()
     target[3] = hi[3] + 0.2  # joint 4 beyond its upper limit
-    with pytest.raises(ReferenceLimitError, match=r"upper position limit of joint 'panda_joint4' at t = [0-9.]+ s") as info:
+    with pytest.raises(
+        ReferenceLimitError, match=r"upper position limit of joint 'panda_joint4' at t = [0-9.]+ s"
+    ) as info:
         check_reference(panda, Quintic(q0, target, 2.0), 2.0, velocity=False)
     assert info.value.joint == "panda_joint4" and 0.5 < info.value.t < 2.0
 
@@ -88,9 +90,11 @@ def test_reference_too_fast_and_band_outside_limits_are_refused():
     panda = ptpin.load_robot("panda")
     q0 = panda.joint_positions(panda.q0)
     fast = Sinusoid(amplitude=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5], frequency=2.0, offset=q0)
-    with pytest.raises(ReferenceLimitError, match=r"velocity limit of joint 'panda_joint7'.*> 2.61"):
+    with pytest.raises(
+        ReferenceLimitError, match=r"velocity limit of joint 'panda_joint7'.*> 2.61"
+    ):
         check_reference(panda, fast, 1.0)
-    lo, hi = panda.position_limits
+    _lo, hi = panda.position_limits
     near = Constant(np.where(np.arange(7) == 3, hi[3] - 0.05, q0))
     check_reference(panda, near, 1.0)  # the reference itself is inside
     with pytest.raises(ReferenceLimitError, match="the band q_d \\+- eta"):

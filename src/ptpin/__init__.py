@@ -7,6 +7,9 @@ Actuators 2025, 14(3), 157.
 
 from __future__ import annotations
 
+from . import metrics
+from .constraints import check_reference, default_bounds, tracking_params
+from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
 from .errors import (
     AssumptionError,
@@ -26,7 +29,16 @@ from .plant import Plant
 from .result import SimulationResult
 from .robot import Robot, available_robots, load_robot
 from .simulator import Simulator
-from .trajectories import Constant, ReferenceSample, Sinusoid, Trajectory
+from .tracking import default_reference, run_tracking, start_configuration
+from .trajectories import (
+    Constant,
+    MinimumJerk,
+    Quintic,
+    ReferenceSample,
+    Sinusoid,
+    Spline,
+    Trajectory,
+)
 
 __version__ = "0.1.0"
 
@@ -40,8 +52,12 @@ __all__ = [
     "Integrator",
     "JointFriction",
     "MeshNotFoundError",
+    "MinimumJerk",
     "Plant",
+    "PrescribedTimeController",
+    "PrescribedTimeParams",
     "PtpinError",
+    "Quintic",
     "ReferenceSample",
     "Robot",
     "RobotNotFoundError",
@@ -50,14 +66,32 @@ __all__ = [
     "SimulationResult",
     "Simulator",
     "Sinusoid",
+    "Spline",
     "Trajectory",
     "URDFError",
     "UnknownNameError",
     "ZeroTorque",
     "__version__",
     "available_robots",
+    "check_reference",
+    "default_bounds",
+    "default_reference",
     "get_integrator",
     "load_robot",
+    "metrics",
+    "plots",
+    "run_tracking",
     "scale_masses",
+    "start_configuration",
+    "tracking_params",
     "with_payload",
 ]
+
+
+def __getattr__(name: str):
+    """Import the optional, heavier parts on first use (matplotlib, meshcat)."""
+    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch"):
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'ptpin' has no attribute {name!r}")

@@ -51,10 +51,14 @@ def per_joint(
     """
     arr = np.asarray(value, dtype=float)
     if arr.ndim > 1:
-        raise ConfigurationError(f"{name} must be a scalar or one value per joint, got shape {arr.shape}")
+        raise ConfigurationError(
+            f"{name} must be a scalar or one value per joint, got shape {arr.shape}"
+        )
     if n is not None:
         if arr.ndim == 1 and arr.size != n:
-            raise ConfigurationError(f"{name} must be a scalar or have {n} entries (one per joint), got {arr.size}")
+            raise ConfigurationError(
+                f"{name} must be a scalar or have {n} entries (one per joint), got {arr.size}"
+            )
         arr = np.broadcast_to(arr, (n,)).copy()
     flat = np.atleast_1d(arr)
     bad = ~np.isfinite(flat)

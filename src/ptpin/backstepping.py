@@ -24,12 +24,12 @@ import numpy as np
 __all__ = ["barrier_v1", "barrier_v2", "clip_to_barrier", "control_law", "virtual_control"]
 
 
-def virtual_control(xi1, rho, eta_dot, v_ref, k_alpha, c_alpha):  # noqa: ANN001, ANN201
+def virtual_control(xi1, rho, eta_dot, v_ref, k_alpha, c_alpha):
     """alpha1 [rad/s], equation (16)."""
     return (eta_dot - k_alpha - c_alpha * rho) * xi1 + v_ref
 
 
-def control_law(xi1, xi2, eta, rho, z3, alpha1_hat_dot, k_u, c_u, L2):  # noqa: ANN001, ANN201, N803
+def control_law(xi1, xi2, eta, rho, z3, alpha1_hat_dot, k_u, c_u, L2):
     """u [rad/s²], equation (22)."""
     room = L2 * L2 - xi2 * xi2
     return (
@@ -47,14 +47,16 @@ def barrier_v1(xi1: np.ndarray) -> np.ndarray:
         return np.where(np.abs(xi1) < 1, -0.5 * np.log1p(-xi1 * xi1), np.inf)
 
 
-def barrier_v2(xi2: np.ndarray, L2: np.ndarray | float) -> np.ndarray:  # noqa: N803
+def barrier_v2(xi2: np.ndarray, L2: np.ndarray | float) -> np.ndarray:
     """V2 (20) without V1; inf where |xi2| >= L2."""
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = xi2 / L2
         return np.where(np.abs(ratio) < 1, -0.5 * np.log1p(-ratio * ratio), np.inf)
 
 
-def clip_to_barrier(x: np.ndarray, bound: np.ndarray | float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+def clip_to_barrier(
+    x: np.ndarray, bound: np.ndarray | float, margin: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Clip x into [-(1 - margin) bound, (1 - margin) bound]; also return where it was clipped."""
     lim = (1.0 - margin) * bound
     hit = np.abs(x) > lim

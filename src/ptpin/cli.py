@@ -56,7 +56,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     res.to_csv(out / "trajectory.csv")
     res.save(out / "result.npz")
     q_range = np.ptp(res.joint_pos, axis=0) if robot.one_dof else np.ptp(res.q, axis=0)
-    print(f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt={args.dt} s ({args.integrator})")
+    print(
+        f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt={args.dt} s ({args.integrator})"
+    )
     print("joint travel [rad]: " + ", ".join(f"{x:.3f}" for x in q_range))
     print(f"wrote {out}/trajectory.csv and {out}/result.npz")
     return 0
@@ -151,7 +153,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
     res.save(out / "result.npz")
     figs = {
         "tracking": plots.plot_tracking(res),
-        "errors": plots.plot_errors(res, eta=None if "eta" in res.internals else None),
+        "errors": plots.plot_errors(
+            res, eta=None if "eta" in res.internals else _funnel(robot, res)
+        ),
         "torques": plots.plot_torques(res),
     }
     if "z3" in res.internals:
@@ -174,7 +178,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
     )
     print(f"bound violations: {m['bound_violations']}   limit violations: {m['limit_violations']}")
     width = max(len(n) for n in names)
-    print(f"{'joint':<{width}}  max|e| after T [rad]  rms e after T [rad]  max|tau| [N·m]  saturated")
+    print(
+        f"{'joint':<{width}}  max|e| after T [rad]  rms e after T [rad]  max|tau| [N·m]  saturated"
+    )
     for j, n in enumerate(names):
         print(
             f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>20.3g}  {m['rms_e1_after_T'][j]:>19.3g}  "
@@ -183,9 +189,21 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if run.velocity_bound is not None:
         vb = run.velocity_bound
         ok = "within" if np.all(vb.within_limit_after_T) else "NOT within"
-        print(f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)")
+        print(
+            f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)"
+        )
     print(f"wrote metrics.json, trajectory.csv, result.npz and plots to {out}")
     return 0
+
+
+def _funnel(robot, res):
+    """The bound eta(t) the prescribed-time controller would impose, for a baseline's error plot."""
+    import numpy as np
+
+    from .constraints import default_performance
+
+    f = default_performance(robot, dt=res.meta["control_dt"])
+    return np.array([f.value(float(t)) for t in res.t]).reshape(len(res), -1)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -203,12 +221,24 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     def tick(row: dict) -> None:
         done[0] += 1
         if not args.quiet:
-            print(f"[{done[0]}/{total}] {row['scenario']:<15} {row['controller']:<16} {row['error'] or 'ok'}", file=sys.stderr)
+            print(
+                f"[{done[0]}/{total}] {row['scenario']:<15} {row['controller']:<16} {row['error'] or 'ok'}",
+                file=sys.stderr,
+            )
 
-    rows = compare(robot, controllers=controllers, scenarios=scenarios, duration=args.duration, dt=args.dt, on_row=tick)
+    rows = compare(
+        robot,
+        controllers=controllers,
+        scenarios=scenarios,
+        duration=args.duration,
+        dt=args.dt,
+        on_row=tick,
+    )
     write_csv(rows, out / "comparison.csv")
     md = to_markdown(rows)
-    (out / "comparison.md").write_text(f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md)
+    (out / "comparison.md").write_text(
+        f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md
+    )
     print(md)
     print(f"wrote comparison.csv and comparison.md to {out}")
     return 0
@@ -247,29 +277,52 @@ def _build_parser() -> argparse.ArgumentParser:
 
     from .tracking import CONTROLLERS
 
-    t = sub.add_parser("track", help="track a trajectory on any robot and write metrics, CSV and plots")
+    t = sub.add_parser(
+        "track", help="track a trajectory on any robot and write metrics, CSV and plots"
+    )
     t.add_argument("--robot", default="panda", help="robot name (ptpin robots) or URDF path")
     t.add_argument(
         "--trajectory",
         default="default",
         help="default, sine[:A[:F]], minjerk[:A[:D]], or a CSV file (t, one column per joint)",
     )
-    t.add_argument("--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)")
+    t.add_argument(
+        "--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)"
+    )
     t.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     t.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
     t.add_argument("--disturbance", default="none", help="none, sine[:A[:F]], step[:A[:T0]], paper")
-    t.add_argument("--payload", type=float, default=0.0, help="end-effector payload unknown to the controller [kg]")
+    t.add_argument(
+        "--payload",
+        type=float,
+        default=0.0,
+        help="end-effector payload unknown to the controller [kg]",
+    )
     t.add_argument("--out", default=None, help="output folder (default: a fresh one)")
-    t.add_argument("--viz", action="store_true", help="replay the run in meshcat (needs the viz extra)")
-    t.add_argument("--html", default=None, help="write a self-contained HTML animation to this file")
-    t.add_argument("--progress", action="store_true", help="show a progress bar even when not on a terminal")
+    t.add_argument(
+        "--viz", action="store_true", help="replay the run in meshcat (needs the viz extra)"
+    )
+    t.add_argument(
+        "--html", default=None, help="write a self-contained HTML animation to this file"
+    )
+    t.add_argument(
+        "--progress", action="store_true", help="show a progress bar even when not on a terminal"
+    )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_track)
 
-    c = sub.add_parser("compare", help="every controller on the same scenarios: comparison.csv and a table")
+    c = sub.add_parser(
+        "compare", help="every controller on the same scenarios: comparison.csv and a table"
+    )
     c.add_argument("--robot", default="panda", help="robot name or URDF path")
-    c.add_argument("--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}")
-    c.add_argument("--scenarios", default=None, help="comma-separated subset of nominal,disturbance,payload,effort-limited")
+    c.add_argument(
+        "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
+    )
+    c.add_argument(
+        "--scenarios",
+        default=None,
+        help="comma-separated subset of nominal,disturbance,payload,effort-limited",
+    )
     c.add_argument("--duration", type=float, default=5.0, help="simulated time per run [s]")
     c.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")

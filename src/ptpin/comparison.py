@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .constraints import tracking_params
+from .constraints import default_performance
 from .errors import SimulationDivergedError, UnknownNameError
 from .metrics import bound_violations
 from .model_error import with_effort_limits
@@ -37,7 +37,15 @@ from .robot import Robot
 from .tracking import CONTROLLERS, default_reference, run_tracking, start_configuration
 from .trajectories import Sinusoid, Trajectory
 
-__all__ = ["COLUMNS", "SCENARIOS", "Scenario", "compare", "gravity_effort_limits", "to_markdown", "write_csv"]
+__all__ = [
+    "COLUMNS",
+    "SCENARIOS",
+    "Scenario",
+    "compare",
+    "gravity_effort_limits",
+    "to_markdown",
+    "write_csv",
+]
 
 #: Columns of ``comparison.csv``.
 COLUMNS = (
@@ -83,7 +91,9 @@ SCENARIOS = (
 )
 
 
-def gravity_effort_limits(robot: Robot, reference: Trajectory, duration: float, margin: float) -> np.ndarray:
+def gravity_effort_limits(
+    robot: Robot, reference: Trajectory, duration: float, margin: float
+) -> np.ndarray:
     """(1 + margin) x max_t |G(q_d(t))| + 5 % of the URDF limit, capped at the URDF limit [N·m]."""
     import pinocchio as pin
 
@@ -95,11 +105,6 @@ def gravity_effort_limits(robot: Robot, reference: Trajectory, duration: float, 
     urdf = robot.effort_limit
     extra = np.where(np.isfinite(urdf), 0.05 * urdf, 0.5)
     return np.minimum((1.0 + margin) * g_max + extra, urdf)
-
-
-def _funnel(robot: Robot, dt: float) -> PrescribedTimePerformance:
-    p = tracking_params(robot, dt=dt)
-    return PrescribedTimePerformance(eta0=p.eta0, eta_T=p.eta_T, k=p.k_eta, c=p.c_eta, T=p.T, m=p.m)
 
 
 def compare(
@@ -121,7 +126,7 @@ def compare(
             raise UnknownNameError("controller", c, CONTROLLERS)
     q0 = start_configuration(robot)
     reference = default_reference(robot, q_start=q0)
-    funnel = _funnel(robot, dt)
+    funnel = default_performance(robot, dt=dt)
     rows: list[dict[str, Any]] = []
     for sc in scenarios:
         ref = reference
@@ -134,7 +139,9 @@ def compare(
             )
         model = robot
         if sc.gravity_margin is not None:
-            model = with_effort_limits(robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin))
+            model = with_effort_limits(
+                robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin)
+            )
         for name in controllers:
             row: dict[str, Any] = {"controller": name, "scenario": sc.name, "error": ""}
             try:

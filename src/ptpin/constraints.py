@@ -36,6 +36,7 @@ __all__ = [
     "VelocityBound",
     "check_reference",
     "default_bounds",
+    "default_performance",
     "implied_velocity_bound",
     "tracking_params",
 ]
@@ -56,7 +57,12 @@ class ReferenceLimitError(ConfigurationError):
 
 
 def default_bounds(
-    robot: Robot, *, dt: float = 1e-3, k_alpha: float = 1.0, k_u: float = 1.0, gain_step: float = 0.5
+    robot: Robot,
+    *,
+    dt: float = 1e-3,
+    k_alpha: float = 1.0,
+    k_u: float = 1.0,
+    gain_step: float = 0.5,
 ) -> dict[str, np.ndarray]:
     """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
     lo, hi = robot.position_limits
@@ -69,7 +75,9 @@ def default_bounds(
     return {"eta_T": eta_T, "L2": L2}
 
 
-def tracking_params(robot: Robot, *, dt: float = 1e-3, compensation: str = "full", **overrides: Any):  # noqa: ANN201
+def tracking_params(
+    robot: Robot, *, dt: float = 1e-3, compensation: str = "full", **overrides: Any
+):
     """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: bounds
     from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
     the given compensation, and the PTESO kept linear after t_F
@@ -95,6 +103,15 @@ def tracking_params(robot: Robot, *, dt: float = 1e-3, compensation: str = "full
     }
     fields.update(overrides)
     return PrescribedTimeParams(**fields)
+
+
+def default_performance(robot: Robot, *, dt: float = 1e-3) -> PerformanceFunction:
+    """The bound eta(t) the prescribed-time controller imposes with :func:`tracking_params`
+    (to score other controllers against the same bound)."""
+    from .performance import PrescribedTimePerformance
+
+    p = tracking_params(robot, dt=dt)
+    return PrescribedTimePerformance(eta0=p.eta0, eta_T=p.eta_T, k=p.k_eta, c=p.c_eta, T=p.T, m=p.m)
 
 
 def _grid(duration: float, step: float | None) -> np.ndarray:
@@ -186,7 +203,9 @@ class VelocityBound:
         return self.after_T <= self.limit
 
 
-def implied_velocity_bound(controller: Any, reference: Trajectory | Callable[[float], ReferenceSample], duration: float) -> VelocityBound:
+def implied_velocity_bound(
+    controller: Any, reference: Trajectory | Callable[[float], ReferenceSample], duration: float
+) -> VelocityBound:
     """The speed bound a :class:`~ptpin.controllers.PrescribedTimeController` guarantees while its barriers hold."""
     g = controller._g
     T = controller.params.T
@@ -198,9 +217,19 @@ def implied_velocity_bound(controller: Any, reference: Trajectory | Callable[[fl
     perf = PrescribedTimePerformance(
         eta0=g["eta0"], eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=T, m=controller.params.m
     )
-    eta_dot = np.abs(np.array([perf.derivative(float(ti)) for ti in t[before]])).reshape(-1, controller.n)
-    rho = np.array([controller.scaling.rate(float(ti), controller.rho_max) for ti in t[before]])[:, None]
+    eta_dot = np.abs(np.array([perf.derivative(float(ti)) for ti in t[before]])).reshape(
+        -1, controller.n
+    )
+    rho = np.array([controller.scaling.rate(float(ti), controller.rho_max) for ti in t[before]])[
+        :, None
+    ]
     gap_before = eta_dot + g["k_alpha"] + g["c_alpha"] * rho
-    b_before = (vd[before] + gap_before).max(axis=0) + g["L2"] if before.any() else np.zeros(controller.n)
-    b_after = (vd[~before].max(axis=0) if (~before).any() else np.zeros(controller.n)) + g["k_alpha"] + g["L2"]
+    b_before = (
+        (vd[before] + gap_before).max(axis=0) + g["L2"] if before.any() else np.zeros(controller.n)
+    )
+    b_after = (
+        (vd[~before].max(axis=0) if (~before).any() else np.zeros(controller.n))
+        + g["k_alpha"]
+        + g["L2"]
+    )
     return VelocityBound(before_T=b_before, after_T=b_after, limit=controller.robot.velocity_limit)

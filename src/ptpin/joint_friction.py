@@ -47,7 +47,11 @@ class JointFriction:
             raise ConfigurationError(
                 f"damping and coulomb must be 1-D of equal size, got {d.shape} and {c.shape}"
             )
-        if np.any(d < 0) or np.any(c < 0) or not (np.all(np.isfinite(d)) and np.all(np.isfinite(c))):
+        if (
+            np.any(d < 0)
+            or np.any(c < 0)
+            or not (np.all(np.isfinite(d)) and np.all(np.isfinite(c)))
+        ):
             raise ConfigurationError(
                 f"damping and coulomb must be finite and >= 0, got {d.tolist()} and {c.tolist()}"
             )
@@ -84,4 +88,3 @@ class JointFriction:
         wants the acceleration u therefore applies (M + h D) u.
         """
         return armature + h * self.slope(v)
-

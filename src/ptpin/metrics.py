@@ -113,7 +113,9 @@ def observer_errors(result: SimulationResult) -> tuple[np.ndarray, np.ndarray, n
     return phi1, phi2, phi3
 
 
-def summary(result: SimulationResult, T: float, eta_T: np.ndarray | float | None = None) -> dict[str, Any]:
+def summary(
+    result: SimulationResult, T: float, eta_T: np.ndarray | float | None = None
+) -> dict[str, Any]:
     """The standard per-run metrics as plain data (lists per joint).
 
     Args:
@@ -131,7 +133,9 @@ def summary(result: SimulationResult, T: float, eta_T: np.ndarray | float | None
         "limit_violations": limit_violations(result),
         "max_abs_e1_after_T": max_abs_after(e, result, T).tolist(),
         "rms_e1_after_T": rms_after(e, result, T).tolist(),
-        "time_to_enter_final_bound": time_to_enter(result, eta_T).tolist() if eta_T is not None else None,
+        "time_to_enter_final_bound": time_to_enter(result, eta_T).tolist()
+        if eta_T is not None
+        else None,
         "max_abs_tau": np.max(np.abs(result.tau), axis=0).tolist() if len(result) else [],
         "torque_total_variation": torque_total_variation(result).tolist(),
         "saturated_fraction": result.saturated_fraction.tolist(),

@@ -66,7 +66,9 @@ def scale_masses(robot: Robot, factor: float) -> Robot:
     model = robot.model.copy()
     for i in range(model.njoints):
         inertia = model.inertias[i]
-        model.inertias[i] = pin.Inertia(factor * inertia.mass, inertia.lever, factor * inertia.inertia)
+        model.inertias[i] = pin.Inertia(
+            factor * inertia.mass, inertia.lever, factor * inertia.inertia
+        )
     return _copy(robot, model, f"x{factor:g}")
 
 

@@ -123,7 +123,9 @@ class LinearESOParams:
     bandwidth: float = 50.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        object.__setattr__(
+            self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
+        )
 
     @property
     def fastest_pole(self) -> float:

@@ -116,7 +116,9 @@ def paper_metrics(result: SimulationResult) -> dict[str, Any]:
     return {
         "mode": result.meta.get("paper_mode"),
         **scalar,
-        "barrier_clips": int(np.sum(result.internals["xi1_clipped"]) + np.sum(result.internals["xi2_clipped"])),
+        "barrier_clips": int(
+            np.sum(result.internals["xi1_clipped"]) + np.sum(result.internals["xi2_clipped"])
+        ),
         "parameters": result.meta["controller"],
         "dt": result.meta["dt"],
         "duration": result.meta["duration"],
@@ -137,10 +139,17 @@ def figure2() -> Figure:
     t = np.linspace(0.0, 3.0, 1201)
     fig = Figure(figsize=(7, 4), layout="constrained")
     ax = fig.subplots()
-    colors = {"PTPPF (7), T = 1 s": "C0", "exponential": "C1", "finite-time": "C2", "fixed-time": "C3"}
+    colors = {
+        "PTPPF (7), T = 1 s": "C0",
+        "exponential": "C1",
+        "finite-time": "C2",
+        "fixed-time": "C3",
+    }
     for eta0, style in ((1.0, "-"), (2.0, "--")):
         funcs = {
-            "PTPPF (7), T = 1 s": PrescribedTimePerformance(eta0=eta0, eta_T=0.4, k=1.0, c=2.0, T=1.0, m=4.0),
+            "PTPPF (7), T = 1 s": PrescribedTimePerformance(
+                eta0=eta0, eta_T=0.4, k=1.0, c=2.0, T=1.0, m=4.0
+            ),
             "exponential": ExponentialPerformance(eta0=eta0, eta_inf=0.4, l=2.0),
             "finite-time": FiniteTimePerformance(eta0=eta0, eta_inf=0.4, kappa=1.0, beta=0.5),
             "fixed-time": FixedTimePerformance(eta0=eta0, eta_inf=0.4, a=1.0, b=2.0),
@@ -207,8 +216,14 @@ def paper_figures(result: SimulationResult) -> dict[str, Figure]:
     figs["figure6"] = fig
 
     for key, (title, pairs) in {
-        "figure7": ("Fig. 7", (("xi1", "(a) transformed error xi1", ""), ("xi2", "(b) error xi2", "rad/s"))),
-        "figure8": ("Fig. 8", (("alpha1", "(a) virtual control alpha1", "rad/s"), ("u", "(b) control u", "rad/s²"))),
+        "figure7": (
+            "Fig. 7",
+            (("xi1", "(a) transformed error xi1", ""), ("xi2", "(b) error xi2", "rad/s")),
+        ),
+        "figure8": (
+            "Fig. 8",
+            (("alpha1", "(a) virtual control alpha1", "rad/s"), ("u", "(b) control u", "rad/s²")),
+        ),
     }.items():
         fig = Figure(figsize=(7, 5.5), layout="constrained")
         axes = fig.subplots(2, 1, sharex=True)

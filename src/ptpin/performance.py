@@ -117,7 +117,7 @@ class PrescribedTimePerformance(PerformanceFunction):
             final = np.broadcast_to(eta_T, np.broadcast_shapes(eta0.shape, eta_T.shape))
             return final.copy(), np.zeros_like(final)
         gap = 1.0 - t / self.T
-        decay = (eta0 - eta_T) * np.exp(-self.k * t) * gap ** self._exponent  # type: ignore[attr-defined]
+        decay = (eta0 - eta_T) * np.exp(-self.k * t) * gap**self._exponent  # type: ignore[attr-defined]
         rate = self.k + self.c * self.m / (self.T - t)
         return eta_T + decay, -rate * decay
 
@@ -230,7 +230,9 @@ class FixedTimePerformance(PerformanceFunction):
 
     def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         s0 = np.sqrt(self.eta0 - self.eta_inf)
-        phase = np.maximum(np.arctan(s0 * np.sqrt(self.b / self.a)) - 0.5 * np.sqrt(self.a * self.b) * t, 0.0)
+        phase = np.maximum(
+            np.arctan(s0 * np.sqrt(self.b / self.a)) - 0.5 * np.sqrt(self.a * self.b) * t, 0.0
+        )
         s = np.sqrt(self.a / self.b) * np.tan(phase)
         gap = s * s
         return self.eta_inf + gap, -(self.a * s + self.b * gap * s)

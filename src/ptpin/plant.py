@@ -85,7 +85,9 @@ class Plant:
             rhs = rhs - self.friction.torque(v)
             if implicit_dt > 0.0:
                 if self.friction.has_coulomb or implicit_dt != self._implicit_h:
-                    self._implicit_model.armature = self._armature + implicit_dt * self.friction.slope(v)
+                    self._implicit_model.armature = (
+                        self._armature + implicit_dt * self.friction.slope(v)
+                    )
                     self._implicit_h = implicit_dt
                 return pin.aba(self._implicit_model, self._implicit_data, q, v, rhs)
         return pin.aba(self.model, self.data, q, v, rhs)

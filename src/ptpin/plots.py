@@ -31,7 +31,9 @@ __all__ = [
 ]
 
 
-def _figure(rows: int, cols: int = 1, *, height: float = 2.2, width: float = 7.0) -> tuple[Figure, np.ndarray]:
+def _figure(
+    rows: int, cols: int = 1, *, height: float = 2.2, width: float = 7.0
+) -> tuple[Figure, np.ndarray]:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(width, max(2.6, height * rows)), layout="constrained")
@@ -121,7 +123,9 @@ def plot_observer_errors(result: SimulationResult, joint: int = 0) -> Figure:
     """phi1, phi2, phi3 of one joint, one panel each."""
     phis = observer_errors(result)
     fig, axes = _figure(3)
-    for ax, phi, name, unit in zip(axes[:, 0], phis, ("phi1", "phi2", "phi3"), ("rad", "rad/s", "rad/s²")):
+    for ax, phi, name, unit in zip(
+        axes[:, 0], phis, ("phi1", "phi2", "phi3"), ("rad", "rad/s", "rad/s²")
+    ):
         ax.plot(result.t, phi[:, joint])
         ax.set_ylabel(f"{name} [{unit}]")
         _mark_T(ax, result)
@@ -153,7 +157,9 @@ def plot_barriers(result: SimulationResult, joints: Sequence[int] | None = None)
     return fig
 
 
-def plot_signal(result: SimulationResult, name: str, *, unit: str = "", joints: Sequence[int] | None = None) -> Figure:
+def plot_signal(
+    result: SimulationResult, name: str, *, unit: str = "", joints: Sequence[int] | None = None
+) -> Figure:
     """Any logged per-joint internal (e.g. ``"alpha1"``, ``"u"``)."""
     js = _joints(result, joints)
     x = result.internal(name)
@@ -196,7 +202,13 @@ def plot_comparison(rows: Sequence[dict[str, Any]], metric: str, *, log: bool = 
     width = 0.8 / max(1, len(controllers))
     x = np.arange(len(scenarios))
     for i, c in enumerate(controllers):
-        vals = [next((float(r[metric]) for r in rows if r["controller"] == c and r["scenario"] == s), np.nan) for s in scenarios]
+        vals = [
+            next(
+                (float(r[metric]) for r in rows if r["controller"] == c and r["scenario"] == s),
+                np.nan,
+            )
+            for s in scenarios
+        ]
         ax.bar(x + i * width, vals, width, label=c)
     ax.set_xticks(x + 0.4 - width / 2, scenarios)
     ax.set_ylabel(metric)

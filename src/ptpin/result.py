@@ -16,7 +16,19 @@ from .errors import ConfigurationError
 
 __all__ = ["SimulationResult"]
 
-_ARRAYS = ("t", "q", "v", "ddq", "q_ref", "v_ref", "a_ref", "tau_cmd", "tau", "saturated", "disturbance")
+_ARRAYS = (
+    "t",
+    "q",
+    "v",
+    "ddq",
+    "q_ref",
+    "v_ref",
+    "a_ref",
+    "tau_cmd",
+    "tau",
+    "saturated",
+    "disturbance",
+)
 
 
 @dataclass
@@ -74,7 +86,9 @@ class SimulationResult:
         """The first ``n`` samples (a copy)."""
         kw = {k: getattr(self, k)[:n].copy() for k in (*_ARRAYS, "joint_pos", "error")}
         return SimulationResult(
-            **kw, internals={k: a[:n].copy() for k, a in self.internals.items()}, meta=dict(self.meta)
+            **kw,
+            internals={k: a[:n].copy() for k, a in self.internals.items()},
+            meta=dict(self.meta),
         )
 
     # ---- persistence -----------------------------------------------------
@@ -92,7 +106,9 @@ class SimulationResult:
         """Read a result written by :meth:`save`."""
         with np.load(path, allow_pickle=False) as f:
             kw = {k: f[k] for k in (*_ARRAYS, "joint_pos", "error")}
-            internals = {k[len("internal__") :]: f[k] for k in f.files if k.startswith("internal__")}
+            internals = {
+                k[len("internal__") :]: f[k] for k in f.files if k.startswith("internal__")
+            }
             meta = json.loads(str(f["meta_json"]))
         return cls(**kw, internals=internals, meta=meta)
 
@@ -105,18 +121,34 @@ class SimulationResult:
         path = Path(path)
         names = self.joint_names
         cols: list[tuple[str, np.ndarray]] = [("t", self.t)]
-        for key in ("joint_pos", "q_ref", "error", "v", "v_ref", "ddq", "tau_cmd", "tau", "disturbance"):
+        for key in (
+            "joint_pos",
+            "q_ref",
+            "error",
+            "v",
+            "v_ref",
+            "ddq",
+            "tau_cmd",
+            "tau",
+            "disturbance",
+        ):
             arr = getattr(self, key)
             cols += [(f"{key}[{names[j]}]", arr[:, j]) for j in range(arr.shape[1])]
-        cols += [(f"saturated[{names[j]}]", self.saturated[:, j].astype(int)) for j in range(len(names))]
+        cols += [
+            (f"saturated[{names[j]}]", self.saturated[:, j].astype(int)) for j in range(len(names))
+        ]
         for key, arr in self.internals.items():
             flat = arr.reshape(len(self), -1)
-            labels = names if flat.shape[1] == len(names) else [str(i) for i in range(flat.shape[1])]
+            labels = (
+                names if flat.shape[1] == len(names) else [str(i) for i in range(flat.shape[1])]
+            )
             cols += [(f"{key}[{labels[j]}]", flat[:, j]) for j in range(flat.shape[1])]
         with path.open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow([c[0] for c in cols])
-            data = np.column_stack([np.asarray(c[1], dtype=float) for c in cols]) if len(self) else []
+            data = (
+                np.column_stack([np.asarray(c[1], dtype=float) for c in cols]) if len(self) else []
+            )
             w.writerows(np.asarray(row).tolist() for row in data)
         return path
 

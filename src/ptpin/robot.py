@@ -151,7 +151,9 @@ def example_robot_data_dir() -> Path:
     for prefix in {sys.prefix, sys.base_prefix}:
         base = Path(prefix)
         candidates += [base / "share/example-robot-data/robots"]
-        candidates += sorted(base.glob("lib/python3*/site-packages/cmeel.prefix/share/example-robot-data/robots"))
+        candidates += sorted(
+            base.glob("lib/python3*/site-packages/cmeel.prefix/share/example-robot-data/robots")
+        )
     for entry in sys.path:
         candidates.append(Path(entry) / "cmeel.prefix/share/example-robot-data/robots")
     for c in candidates:
@@ -305,7 +307,9 @@ class Robot:
         self._require_one_dof()
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (self.nv,):
-            raise ConfigurationError(f"joint positions must have shape ({self.nv},), got {theta.shape}")
+            raise ConfigurationError(
+                f"joint positions must have shape ({self.nv},), got {theta.shape}"
+            )
         q = np.empty(self.nq)
         q[self._q_lin] = theta[~self.continuous]
         q[self._q_cos] = np.cos(theta[self.continuous])
@@ -381,7 +385,9 @@ class Robot:
         _check_meshes(self.urdf_path, self.package_dirs)
         full = pin.buildModelFromUrdf(str(self.urdf_path))
         try:
-            geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, list(self.package_dirs))
+            geom = pin.buildGeomFromUrdf(
+                full, str(self.urdf_path), kind, None, list(self.package_dirs)
+            )
         except (ValueError, RuntimeError) as exc:
             raise MeshNotFoundError(f"cannot load geometry of {self.urdf_path}: {exc}") from exc
         if self._locked_ids:
@@ -422,7 +428,9 @@ def _check_meshes(urdf: Path, package_dirs: Sequence[str]) -> None:
             )
 
 
-def _resolve_source(source: str | os.PathLike[str]) -> tuple[str, Path, Path | None, RobotInfo | None, list[str]]:
+def _resolve_source(
+    source: str | os.PathLike[str],
+) -> tuple[str, Path, Path | None, RobotInfo | None, list[str]]:
     text = os.fspath(source)
     registry = available_robots()
     if text in registry:
@@ -505,15 +513,25 @@ def load_robot(
     ids = []
     for joint in lock:
         if not full.existJointName(joint):
-                raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
+            raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
         ids.append(full.getJointId(joint))
     model = pin.buildReducedModel(full, ids, q_full) if ids else full
     if model.nv == 0:
         raise URDFError(f"locking {list(lock)} leaves robot {name!r} with no movable joint")
     keep = [full.names[j] for j in range(1, full.njoints) if j not in ids]
-    q0 = np.concatenate(
-        [q_full[full.idx_qs[full.getJointId(n)] : full.idx_qs[full.getJointId(n)] + full.nqs[full.getJointId(n)]] for n in keep]
-    ) if keep else np.zeros(0)
+    q0 = (
+        np.concatenate(
+            [
+                q_full[
+                    full.idx_qs[full.getJointId(n)] : full.idx_qs[full.getJointId(n)]
+                    + full.nqs[full.getJointId(n)]
+                ]
+                for n in keep
+            ]
+        )
+        if keep
+        else np.zeros(0)
+    )
     return Robot(
         name=name,
         model=model,

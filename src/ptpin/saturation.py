@@ -25,7 +25,6 @@ import pinocchio as pin
 from scipy.optimize import lsq_linear
 
 from .errors import UnknownNameError
-
 from .robot import Robot
 
 __all__ = ["EffortLimiter"]

@@ -126,13 +126,18 @@ class Simulator:
         ratio = round(ctrl_dt / self.dt)
         n_steps = round(duration / self.dt)
         if n_steps < 1:
-            raise ConfigurationError(f"duration {duration} s is shorter than one step dt={self.dt} s")
+            raise ConfigurationError(
+                f"duration {duration} s is shorter than one step dt={self.dt} s"
+            )
         n_ctrl = -(-n_steps // ratio)
         n_log = -(-n_ctrl // log_every)
 
         if controller is None:
             controller = ZeroTorque(nv)
-        if not (callable(getattr(controller, "reset", None)) and callable(getattr(controller, "step", None))):
+        if not (
+            callable(getattr(controller, "reset", None))
+            and callable(getattr(controller, "step", None))
+        ):
             raise ConfigurationError(
                 f"controller {controller!r} must have reset(t, q, v) and step(t, q, v, ref) methods"
             )
@@ -288,7 +293,7 @@ class _Log:
         self.saturated = np.zeros((n, nv), dtype=bool)
         self.internals: dict[str, np.ndarray] = {}
 
-    def record(self, i, t, q, v, a, ref, tau_cmd, tau, sat, dist) -> None:  # noqa: ANN001
+    def record(self, i, t, q, v, a, ref, tau_cmd, tau, sat, dist) -> None:
         self.t[i] = t
         self.q[i] = q
         self.v[i] = v
@@ -314,7 +319,9 @@ class _Log:
         q_ref = self.q_ref[:n].copy()
         if robot.one_dof:
             joint_pos = np.array([robot.joint_positions(qi) for qi in q]).reshape(n, self.nv)
-            error = np.array([robot.joint_error(qi, ri) for qi, ri in zip(q, q_ref)]).reshape(n, self.nv)
+            error = np.array([robot.joint_error(qi, ri) for qi, ri in zip(q, q_ref)]).reshape(
+                n, self.nv
+            )
         else:
             joint_pos = np.full((n, self.nv), np.nan)
             error = np.full((n, self.nv), np.nan)
@@ -345,7 +352,7 @@ def _progress_bar(progress: bool | Callable[[float], None]) -> Callable[[float],
 
     def draw(fraction: float) -> None:
         width = 30
-        done = int(round(width * fraction))
+        done = round(width * fraction)
         sys.stderr.write(f"\r[{'#' * done}{'.' * (width - done)}] {100 * fraction:5.1f}%")
         sys.stderr.flush()
 

@@ -49,7 +49,11 @@ def start_configuration(robot: Robot) -> np.ndarray:
 
 
 def default_reference(
-    robot: Robot, *, q_start: np.ndarray | None = None, amplitude: float = 0.4, band: np.ndarray | None = None
+    robot: Robot,
+    *,
+    q_start: np.ndarray | None = None,
+    amplitude: float = 0.4,
+    band: np.ndarray | None = None,
 ) -> Sinusoid:
     """A reference every joint can follow: it starts at rest at ``q_start``
     and swings q_s + s A (1 - cos(2 pi f t)) / 2 towards the side with more
@@ -70,7 +74,9 @@ def default_reference(
     with np.errstate(divide="ignore", invalid="ignore"):
         f_cap = np.where(A > 0, 0.5 * vmax / (math.pi * A), np.inf)
     freq = np.minimum(freq, f_cap)
-    return Sinusoid(amplitude=sign * A / 2, frequency=freq, phase=-math.pi / 2, offset=theta + sign * A / 2)
+    return Sinusoid(
+        amplitude=sign * A / 2, frequency=freq, phase=-math.pi / 2, offset=theta + sign * A / 2
+    )
 
 
 def default_disturbance_amplitude(robot: Robot) -> np.ndarray:
@@ -108,7 +114,9 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     try:
         vals = [float(x) for x in fields]
     except ValueError:
-        raise ConfigurationError(f"disturbance {spec!r}: fields after the kind must be numbers") from None
+        raise ConfigurationError(
+            f"disturbance {spec!r}: fields after the kind must be numbers"
+        ) from None
     n = robot.nv
     default_a = default_disturbance_amplitude(robot)
     if kind == "sine":
@@ -128,7 +136,9 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     )
 
 
-def parse_trajectory(spec: str | None, robot: Robot, *, q_start: np.ndarray | None = None) -> Trajectory:
+def parse_trajectory(
+    spec: str | None, robot: Robot, *, q_start: np.ndarray | None = None
+) -> Trajectory:
     """A reference from a short text.
 
     - ``default`` (or None): :func:`default_reference`;
@@ -149,12 +159,16 @@ def parse_trajectory(spec: str | None, robot: Robot, *, q_start: np.ndarray | No
         try:
             vals = [float(x) for x in fields]
         except ValueError:
-            raise ConfigurationError(f"trajectory {spec!r}: fields after the kind must be numbers") from None
+            raise ConfigurationError(
+                f"trajectory {spec!r}: fields after the kind must be numbers"
+            ) from None
         amp = vals[0] if vals else (0.4 if kind == "sine" else 0.3)
         if kind == "sine":
             ref = default_reference(robot, q_start=q_start, amplitude=amp)
             if len(vals) > 1:
-                ref = Sinusoid(amplitude=ref.amplitude, frequency=vals[1], phase=ref.phase, offset=ref.offset)
+                ref = Sinusoid(
+                    amplitude=ref.amplitude, frequency=vals[1], phase=ref.phase, offset=ref.offset
+                )
             return ref
         swing = default_reference(robot, q_start=q_start, amplitude=amp)
         theta = robot.joint_positions(q_start)
@@ -164,7 +178,9 @@ def parse_trajectory(spec: str | None, robot: Robot, *, q_start: np.ndarray | No
     if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
         ref = from_csv(spec)
         if ref.n != robot.nv:
-            raise ConfigurationError(f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}")
+            raise ConfigurationError(
+                f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}"
+            )
         return ref
     raise ConfigurationError(
         f"unknown trajectory {spec!r}; valid: default, sine[:A[:F]], minjerk[:A[:D]], or a CSV file path"
@@ -192,9 +208,13 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
     )
 
     if name == "ptc":
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt)
+        return PrescribedTimeController(
+            robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt
+        )
     if name == "ptc-paper":
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, compensation="none", **params), dt=dt)
+        return PrescribedTimeController(
+            robot, tracking_params(robot, dt=dt, compensation="none", **params), dt=dt
+        )
     table: dict[str, tuple[Any, Any]] = {
         "pd-gravity": (PDGravityController, PDGravityParams),
         "computed-torque": (ComputedTorqueController, ComputedTorqueParams),
@@ -262,7 +282,9 @@ def run_tracking(
     ctrl = make_controller(controller, robot, dt=dt) if isinstance(controller, str) else controller
     reference = reference if reference is not None else default_reference(robot, q_start=q0)
     if reference.n != robot.nv:
-        raise ConfigurationError(f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}")
+        raise ConfigurationError(
+            f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
+        )
     band = None
     if hasattr(ctrl, "params") and hasattr(ctrl.params, "eta_T"):
         eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
@@ -278,14 +300,30 @@ def run_tracking(
     if payload:
         sim_robot = with_payload(sim_robot, payload)
     sim = Simulator(sim_robot, dt=dt, saturate=saturate)
-    result = sim.run(ctrl, reference, duration, q0=q0, disturbance=disturbance, log_every=log_every, progress=progress)
+    result = sim.run(
+        ctrl,
+        reference,
+        duration,
+        q0=q0,
+        disturbance=disturbance,
+        log_every=log_every,
+        progress=progress,
+    )
     T = float(getattr(getattr(ctrl, "params", None), "T", 1.0))
     eta_T = result.internals["eta"][-1] if "eta" in result.internals else None
     if eta_T is None and band is not None:
         eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
     metrics = summary(result, T, eta_T)
-    metrics.update({"robot": robot.name, "controller": controller if isinstance(controller, str) else type(ctrl).__name__,
-                    "duration": duration, "dt": dt, "payload_kg": payload, "T": T})
+    metrics.update(
+        {
+            "robot": robot.name,
+            "controller": controller if isinstance(controller, str) else type(ctrl).__name__,
+            "duration": duration,
+            "dt": dt,
+            "payload_kg": payload,
+            "T": T,
+        }
+    )
     vb = None
     if hasattr(ctrl, "scaling"):
         vb = implied_velocity_bound(ctrl, reference, duration)

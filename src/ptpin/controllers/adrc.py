@@ -49,8 +49,12 @@ class ADRCParams:
     inertia: Literal["full", "diagonal"] = "full"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
-        object.__setattr__(self, "observer_ratio", check_real("observer_ratio", self.observer_ratio, gt=0))
+        object.__setattr__(
+            self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
+        )
+        object.__setattr__(
+            self, "observer_ratio", check_real("observer_ratio", self.observer_ratio, gt=0)
+        )
         if self.inertia not in ("full", "diagonal"):
             raise UnknownNameError("ADRC inertia", str(self.inertia), ("full", "diagonal"))
 
@@ -58,7 +62,7 @@ class ADRCParams:
 class ADRCController(JointSpaceBase):
     """Linear ADRC with a fixed-bandwidth ESO per joint."""
 
-    def __init__(self, robot, params: ADRCParams | None = None, *, dt: float = 1e-3) -> None:  # noqa: ANN001
+    def __init__(self, robot, params: ADRCParams | None = None, *, dt: float = 1e-3) -> None:
         super().__init__(robot, dt=dt)
         self.params = p = params or ADRCParams()
         w_o = p.bandwidth * p.observer_ratio
@@ -90,7 +94,9 @@ class ADRCController(JointSpaceBase):
         u = np.asarray(ref.a) + self.kp * e + self.kd * (np.asarray(ref.v) - eso.z2) - eso.z3
         if self.params.inertia == "full":
             if self._friction.active:
-                self._limiter.set_armature(self._friction.sampled_armature(self._armature, self.dt, v))
+                self._limiter.set_armature(
+                    self._friction.sampled_armature(self._armature, self.dt, v)
+                )
             tau = self._limiter.inertia_times(q, u)
             if self._limiter.exceeded(tau):
                 tau, u = self._limiter.fit(q, u, tau)

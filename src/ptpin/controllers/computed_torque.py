@@ -39,14 +39,20 @@ class ComputedTorqueParams:
     friction: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
-        object.__setattr__(self, "damping_ratio", check_real("damping_ratio", self.damping_ratio, gt=0))
+        object.__setattr__(
+            self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
+        )
+        object.__setattr__(
+            self, "damping_ratio", check_real("damping_ratio", self.damping_ratio, gt=0)
+        )
 
 
 class ComputedTorqueController(JointSpaceBase):
     """Computed-torque PD (inverse dynamics from Pinocchio)."""
 
-    def __init__(self, robot, params: ComputedTorqueParams | None = None, *, dt: float = 1e-3) -> None:  # noqa: ANN001
+    def __init__(
+        self, robot, params: ComputedTorqueParams | None = None, *, dt: float = 1e-3
+    ) -> None:
         super().__init__(robot, dt=dt)
         self.params = p = params or ComputedTorqueParams()
         self.kp = p.bandwidth**2

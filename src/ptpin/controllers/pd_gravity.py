@@ -34,8 +34,12 @@ class PDGravityParams:
     kd: Any = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
-        object.__setattr__(self, "damping_ratio", check_real("damping_ratio", self.damping_ratio, gt=0))
+        object.__setattr__(
+            self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
+        )
+        object.__setattr__(
+            self, "damping_ratio", check_real("damping_ratio", self.damping_ratio, gt=0)
+        )
 
 
 class PDGravityController(JointSpaceBase):
@@ -47,7 +51,7 @@ class PDGravityController(JointSpaceBase):
         dt: Control period [s].
     """
 
-    def __init__(self, robot, params: PDGravityParams | None = None, *, dt: float = 1e-3) -> None:  # noqa: ANN001
+    def __init__(self, robot, params: PDGravityParams | None = None, *, dt: float = 1e-3) -> None:
         super().__init__(robot, dt=dt)
         self.params = params or PDGravityParams()
 

@@ -31,13 +31,15 @@ class PIDParams:
     bandwidth: float = 15.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        object.__setattr__(
+            self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
+        )
 
 
 class PIDController(JointSpaceBase):
     """Independent-joint PID with back-calculation anti-windup."""
 
-    def __init__(self, robot, params: PIDParams | None = None, *, dt: float = 1e-3) -> None:  # noqa: ANN001
+    def __init__(self, robot, params: PIDParams | None = None, *, dt: float = 1e-3) -> None:
         super().__init__(robot, dt=dt)
         self.params = params or PIDParams()
 
@@ -63,4 +65,9 @@ class PIDController(JointSpaceBase):
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
-        return {"type": "PIDController", "kp": self.kp.tolist(), "ki": self.ki.tolist(), "kd": self.kd.tolist()}
+        return {
+            "type": "PIDController",
+            "kp": self.kp.tolist(),
+            "ki": self.ki.tolist(),
+            "kd": self.kd.tolist(),
+        }

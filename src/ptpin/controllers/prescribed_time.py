@@ -173,7 +173,9 @@ class PrescribedTimeParams:
             arr = per_joint(name, getattr(self, name), unit=unit, **kw)
             s(self, name, arr.item() if arr.ndim == 0 else tuple(arr.tolist()))
         if np.any(np.asarray(self.eta_T) >= np.asarray(self.eta0)):
-            raise ConfigurationError(f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}")
+            raise ConfigurationError(
+                f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}"
+            )
         if not isinstance(self.observer, (PTESOParams, LinearESOParams)):
             raise ConfigurationError(
                 f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
@@ -189,7 +191,11 @@ class PrescribedTimeParams:
         s(self, "gain_step", check_real("gain_step", self.gain_step, gt=0, lt=2))
         s(self, "eta0_margin", check_real("eta0_margin", self.eta0_margin, gt=1))
         s(self, "barrier_margin", check_real("barrier_margin", self.barrier_margin, gt=0, lt=0.5))
-        s(self, "friction_smoothing", check_real("friction_smoothing", self.friction_smoothing, gt=0, unit="rad/s"))
+        s(
+            self,
+            "friction_smoothing",
+            check_real("friction_smoothing", self.friction_smoothing, gt=0, unit="rad/s"),
+        )
 
     @classmethod
     def paper(cls, **overrides: Any) -> PrescribedTimeParams:
@@ -223,7 +229,9 @@ class PrescribedTimeController:
             too coarse for the fixed gains.
     """
 
-    def __init__(self, robot: Robot, params: PrescribedTimeParams | None = None, *, dt: float = 1e-3) -> None:
+    def __init__(
+        self, robot: Robot, params: PrescribedTimeParams | None = None, *, dt: float = 1e-3
+    ) -> None:
         robot._require_one_dof()
         self.robot = robot
         self.params = p = params if params is not None else PrescribedTimeParams()
@@ -231,7 +239,18 @@ class PrescribedTimeController:
         n = self.n = robot.nv
         self._g = {
             name: per_joint(name, getattr(p, name), n)
-            for name in ("eta0", "eta_T", "k_eta", "c_eta", "k_alpha", "c_alpha", "k_u", "c_u", "L2", "r1")
+            for name in (
+                "eta0",
+                "eta_T",
+                "k_eta",
+                "c_eta",
+                "k_alpha",
+                "c_alpha",
+                "k_u",
+                "c_u",
+                "L2",
+                "r1",
+            )
         }
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
@@ -242,7 +261,9 @@ class PrescribedTimeController:
         self._model_no_gravity = robot.model.copy()
         self._model_no_gravity.gravity = pin.Motion.Zero()
         self._data_no_gravity = self._model_no_gravity.createData()
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing)
+        self._friction = JointFriction(
+            damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing
+        )
         self._zero_v = np.zeros(n)
         self._limiter = EffortLimiter(robot, p.saturation)
         self._saturate = p.saturate and self._limiter.active
@@ -264,7 +285,9 @@ class PrescribedTimeController:
             )
         r1 = g["r1"]
         if np.any(h * r1 >= 2.0):
-            raise ConfigurationError(f"control step dt={h} s cannot resolve the LTD rate r1={r1.max():g}: need dt < {2 / r1.max():.3g} s")
+            raise ConfigurationError(
+                f"control step dt={h} s cannot resolve the LTD rate r1={r1.max():g}: need dt < {2 / r1.max():.3g} s"
+            )
         rho_start = p.m / p.T
         if p.rho_max is None:
             inner = (kappa / h - fixed_inner) / g["c_u"]
@@ -319,7 +342,9 @@ class PrescribedTimeController:
         return rho_max, w_max
 
     # ---- simulator interface -------------------------------------------------
-    def reset(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None) -> None:
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
         """Start at time t [s] in state (q, v).
 
         With ``ref`` (the reference at t), Assumption A2 |e1(0)| < eta(0) is
@@ -451,7 +476,7 @@ class PrescribedTimeController:
         (1 before t_F), xi1_clipped, xi2_clipped. The total disturbance the
         observer estimates is x3 = q'' - u (the result's ``ddq`` minus ``u``).
         """
-        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, v = self._last
+        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, _v = self._last
         obs = self.observer
         return {
             "e1": e1,
@@ -486,7 +511,10 @@ class PrescribedTimeController:
             "m": p.m,
             **{k: v.tolist() for k, v in self._g.items()},
             "eta0_used": getattr(self, "eta0_used", self._g["eta0"]).tolist(),
-            "observer": {"type": type(obs).__name__, **{k: getattr(obs, k) for k in obs.__dataclass_fields__}},
+            "observer": {
+                "type": type(obs).__name__,
+                **{k: getattr(obs, k) for k in obs.__dataclass_fields__},
+            },
             "t_F": self.t_F,
             "rho_max": self.rho_max,
             "w_max": self.w_max,

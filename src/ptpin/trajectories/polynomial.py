@@ -68,7 +68,9 @@ class MinimumJerk(Trajectory):
             pts = pts[:, None]
         dur = np.atleast_1d(np.asarray(durations, dtype=float))
         if pts.ndim != 2 or pts.shape[0] < 2:
-            raise ConfigurationError(f"waypoints must have shape (K + 1, n) with K >= 1, got {pts.shape}")
+            raise ConfigurationError(
+                f"waypoints must have shape (K + 1, n) with K >= 1, got {pts.shape}"
+            )
         if dur.shape != (pts.shape[0] - 1,):
             raise ConfigurationError(
                 f"durations must have one entry per segment ({pts.shape[0] - 1}), got {dur.shape[0]}"

@@ -49,7 +49,9 @@ class Spline(Trajectory):
             raise ConfigurationError("spline times and positions must be finite")
         if np.any(np.diff(t) <= 0):
             k = int(np.argmax(np.diff(t) <= 0))
-            raise ConfigurationError(f"spline times must increase strictly; t[{k}]={t[k]} >= t[{k + 1}]={t[k + 1]}")
+            raise ConfigurationError(
+                f"spline times must increase strictly; t[{k}]={t[k]} >= t[{k + 1}]={t[k + 1]}"
+            )
         valid = ("clamped", "natural", "not-a-knot")
         if bc_type not in valid:
             from ..errors import UnknownNameError
@@ -92,7 +94,9 @@ def from_csv(path: str | os.PathLike[str], *, bc_type: str = "clamped") -> Splin
     try:
         data = np.array([[float(c) for c in r] for r in rows], dtype=float)
     except ValueError as exc:
-        raise ConfigurationError(f"trajectory file {str(p)!r} has a non-numeric entry: {exc}") from None
+        raise ConfigurationError(
+            f"trajectory file {str(p)!r} has a non-numeric entry: {exc}"
+        ) from None
     if data.ndim != 2 or data.shape[1] < 2 or data.shape[0] < 2:
         raise ConfigurationError(
             f"trajectory file {str(p)!r} needs >= 2 rows of t and one column per joint, got shape {data.shape}"
