@@ -127,3 +127,15 @@ def test_compare_cli_writes_the_table(tmp_path):
         by[("pd-gravity", "nominal")]["rms_e_after_T"]
     )
     assert "| ptc | nominal |" in (out / "comparison.md").read_text()
+
+
+def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):
+    import warnings
+
+    from ptpin.cli import main
+
+    warnings.simplefilter("error", ptpin.GainResolutionWarning)  # URDF defaults must resolve
+
+    assert main(["track", "--robot", "single_link", "--duration", "3", "--out", str(tmp_path), "--progress"]) == 0
+    err = capsys.readouterr().err
+    assert "100.0%" in err and "[" in err

@@ -112,6 +112,6 @@ def test_default_bounds_follow_the_documented_rule():
     lo, hi = panda.position_limits
     assert b["eta_T"] == pytest.approx(np.clip(0.02 * (hi - lo), 0.005, 0.05))
     l_min = 2 * np.sqrt(1.0 / b["eta_T"])
-    assert b["L2"] == pytest.approx(np.clip(panda.velocity_limit, l_min, np.sqrt(0.5 / 1e-3 - 1)))
+    assert b["L2"] == pytest.approx(np.clip(panda.velocity_limit, l_min, np.sqrt(0.25 / 1e-3 - 1)))
     dp = default_bounds(ptpin.load_robot("double_pendulum_continuous"))
     assert dp["eta_T"] == pytest.approx([0.05, 0.05]) and dp["L2"] == pytest.approx([10.0, 10.0])

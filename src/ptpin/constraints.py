@@ -6,10 +6,11 @@ Defaults for a robot (:func:`default_bounds`), per joint:
 - eta_T (the error bound after T) = 2 % of the joint's range, clipped to
   [0.005, 0.05] rad (or m); 0.05 for joints without limits (continuous).
 - L2 (the barrier on xi2 = x2 - alpha1) = the URDF velocity limit, clipped
-  to [2 sqrt(k_alpha / eta_T), sqrt(kappa / h - k_u)]: the lower end keeps
-  the velocity loop (gain k_u + L2^2) at least four times faster than the
-  position loop (k_alpha / eta_T) after T, the upper end is the largest
-  fixed gain the control step h resolves (see
+  to [2 sqrt(k_alpha / eta_T), sqrt(kappa / (2 h) - k_u)]: the lower end
+  keeps the velocity loop (gain k_u + L2^2) at least four times faster than
+  the position loop (k_alpha / eta_T) after T, the upper end lets the fixed
+  gain use at most half of what the control step h resolves, leaving the
+  other half to the prescribed-time gain c_u rho (see
   :mod:`ptpin.controllers.prescribed_time`). 10 (the paper's) without a limit.
 
 Before a run, :func:`check_reference` refuses a reference that leaves the
@@ -69,7 +70,7 @@ def default_bounds(
     span = hi - lo
     eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, 0.005, 0.05), 0.05)
     l_min = 2.0 * np.sqrt(k_alpha / eta_T)
-    l_max = np.sqrt(max(gain_step / dt - k_u, 0.0))
+    l_max = np.sqrt(max(0.5 * gain_step / dt - k_u, 0.0))
     vel = robot.velocity_limit
     L2 = np.minimum(np.maximum(np.where(np.isfinite(vel), vel, 10.0), l_min), l_max)
     return {"eta_T": eta_T, "L2": L2}
