@@ -136,6 +136,20 @@ def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):
 
     warnings.simplefilter("error", ptpin.GainResolutionWarning)  # URDF defaults must resolve
 
-    assert main(["track", "--robot", "single_link", "--duration", "3", "--out", str(tmp_path), "--progress"]) == 0
+    assert (
+        main(
+            [
+                "track",
+                "--robot",
+                "single_link",
+                "--duration",
+                "3",
+                "--out",
+                str(tmp_path),
+                "--progress",
+            ]
+        )
+        == 0
+    )
     err = capsys.readouterr().err
     assert "100.0%" in err and "[" in err

@@ -48,9 +48,10 @@ def per_joint(
     """A scalar or per-joint value as a float array, checked elementwise.
 
     Returns a 0-d array for a scalar when ``n`` is None, else shape (n,).
+    With ``n`` None a (B, n) array (one row per batch item) is accepted too.
     """
     arr = np.asarray(value, dtype=float)
-    if arr.ndim > 1:
+    if arr.ndim > (1 if n is not None else 2):
         raise ConfigurationError(
             f"{name} must be a scalar or one value per joint, got shape {arr.shape}"
         )

@@ -62,4 +62,4 @@ def clip_to_barrier(
     hit = np.abs(x) > lim
     if hit.any():
         return np.clip(x, -lim, lim), hit
-    return x, hit
+    return x, hit  # the common case: no copy

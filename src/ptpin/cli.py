@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from .errors import PtpinError
+from .errors import ConfigurationError, PtpinError
 
 __all__ = ["main"]
 
@@ -244,6 +244,106 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    import csv
+
+    from .sweep import grid, monte_carlo, sweep
+
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+
+    path = Path(args.config)
+    if not path.is_file():
+        raise ConfigurationError(f"sweep config {str(path)!r} does not exist")
+    try:
+        cfg = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigurationError(f"sweep config {str(path)!r} is not valid TOML: {exc}") from None
+    allowed = {
+        "robot",
+        "duration",
+        "dt",
+        "batch_size",
+        "workers",
+        "out",
+        "grid",
+        "monte_carlo",
+        "dask",
+    }
+    unknown = set(cfg) - allowed
+    if unknown:
+        raise ConfigurationError(
+            f"unknown keys in {path.name}: {sorted(unknown)}; valid: {sorted(allowed)}"
+        )
+    scenarios = []
+    if "grid" in cfg:
+        scenarios += grid(**cfg["grid"])
+    if "monte_carlo" in cfg:
+        mc = dict(cfg["monte_carlo"])
+        n, seed = int(mc.pop("n", 100)), int(mc.pop("seed", 0))
+        scenarios += monte_carlo(n, seed=seed, **{k: tuple(v) for k, v in mc.items()})
+    if not scenarios:
+        raise ConfigurationError(
+            f"{path.name} defines no scenarios: add a [grid] or [monte_carlo] table"
+        )
+    executor = None
+    client = None
+    if "dask" in cfg:
+        from dask.distributed import Client
+
+        client = Client(cfg["dask"]["scheduler"])
+        executor = client.get_executor()
+    bar = _progress_bar_tasks(not args.quiet)
+    try:
+        records = sweep(
+            cfg.get("robot", "panda"),
+            scenarios,
+            duration=float(cfg.get("duration", 3.0)),
+            dt=float(cfg.get("dt", 1e-3)),
+            batch_size=int(cfg.get("batch_size", 64)),
+            executor=executor,
+            max_workers=cfg.get("workers"),
+            progress=bar,
+        )
+    finally:
+        if client is not None:
+            client.close()
+    out = Path(args.out or cfg.get("out", "sweep.csv"))
+    keys = list(dict.fromkeys(k for r in records for k in r))
+    with out.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(records)
+    failed = sum(1 for r in records if r.get("error"))
+    print(f"{len(records)} scenarios, {failed} failed; wrote {out}")
+    return 0
+
+
+def _progress_bar_tasks(enabled: bool):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        tqdm = None
+    state: dict = {}
+
+    def update(done: int, total: int) -> None:
+        if tqdm is not None:
+            bar = state.setdefault("bar", tqdm(total=total, unit="task", file=sys.stderr))
+            bar.update(done - bar.n)
+            if done == total:
+                bar.close()
+        else:
+            sys.stderr.write(f"\r{done}/{total} tasks")
+            if done == total:
+                sys.stderr.write("\n")
+
+    return update
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
@@ -328,6 +428,17 @@ def _build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     c.add_argument("--quiet", action="store_true", help="no per-run progress lines")
     c.set_defaults(func=_cmd_compare)
+
+    w = sub.add_parser("sweep", help="run a grid or Monte-Carlo sweep from a TOML file, write CSV")
+    w.add_argument(
+        "config",
+        help="TOML file: robot, duration, [grid] / [monte_carlo], optional [dask] scheduler",
+    )
+    w.add_argument(
+        "--out", default=None, help="CSV to write (default: the config's out, else sweep.csv)"
+    )
+    w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.set_defaults(func=_cmd_sweep)
     return p
 
 

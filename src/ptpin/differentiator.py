@@ -22,11 +22,12 @@ class LinearTrackingDifferentiator:
 
     Args:
         r1: Filter rate per joint [1/s].
-        n: Number of joints.
+        n: Number of joints, or a shape such as (B, n) for a batch.
     """
 
-    def __init__(self, r1: np.ndarray | float, n: int) -> None:
-        self.r1 = np.broadcast_to(np.asarray(r1, dtype=float), (n,)).copy()
+    def __init__(self, r1: np.ndarray | float, n: int | tuple[int, ...]) -> None:
+        shape = (n,) if isinstance(n, int) else tuple(n)
+        self.r1 = np.broadcast_to(np.asarray(r1, dtype=float), shape).copy()
         self._r1_sq = self.r1**2
         self.n = n
         self.value = np.zeros(n)

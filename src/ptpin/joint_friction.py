@@ -33,12 +33,15 @@ class JointFriction:
         damping: Viscous coefficient per joint [N·m·s/rad], >= 0.
         coulomb: Dry friction level per joint [N·m], >= 0.
         smoothing: Speed v_s of the tanh transition [rad/s], > 0.
+        active: Derived: some joint has damping or friction.
+        has_coulomb: Derived: some joint has dry friction.
     """
 
     damping: np.ndarray
     coulomb: np.ndarray
     smoothing: float = 0.01
     active: bool = field(init=False)
+    has_coulomb: bool = field(init=False)
 
     def __post_init__(self) -> None:
         d = np.asarray(self.damping, dtype=float).copy()
@@ -60,11 +63,7 @@ class JointFriction:
         object.__setattr__(self, "damping", d)
         object.__setattr__(self, "coulomb", c)
         object.__setattr__(self, "active", bool(np.any(d > 0) or np.any(c > 0)))
-
-    @property
-    def has_coulomb(self) -> bool:
-        """True if any joint has dry friction."""
-        return bool(np.any(self.coulomb > 0))
+        object.__setattr__(self, "has_coulomb", bool(np.any(c > 0)))
 
     def torque(self, v: np.ndarray) -> np.ndarray:
         """Passive torque opposing the motion [N·m] at joint velocity ``v``."""

@@ -139,9 +139,9 @@ def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
 
 
 class _ESOBase:
-    """State (z1, z2, z3), one entry per joint."""
+    """State (z1, z2, z3), one entry per joint (``n`` an int, or a shape such as (B, n))."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, n: int | tuple[int, ...]) -> None:
         self.n = n
         self.z1 = np.zeros(n)
         self.z2 = np.zeros(n)
@@ -165,7 +165,9 @@ class PrescribedTimeESO(_ESOBase):
         w_max: Cap on W(t).
     """
 
-    def __init__(self, params: PTESOParams, n: int, *, t_F: float, w_max: float) -> None:
+    def __init__(
+        self, params: PTESOParams, n: int | tuple[int, ...], *, t_F: float, w_max: float
+    ) -> None:
         super().__init__(n)
         self.params = params
         self.t_F = t_F
@@ -208,7 +210,7 @@ class PrescribedTimeESO(_ESOBase):
 class LinearESO(_ESOBase):
     """Linear ESO with all poles at -w0, advanced by explicit Euler."""
 
-    def __init__(self, params: LinearESOParams, n: int) -> None:
+    def __init__(self, params: LinearESOParams, n: int | tuple[int, ...]) -> None:
         super().__init__(n)
         self.params = params
         w = params.bandwidth

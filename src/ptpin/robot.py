@@ -294,7 +294,8 @@ class Robot:
 
     # --- joint coordinates -------------------------------------------------
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
-        """Joint angles [nv] of a configuration; continuous joints in (-pi, pi].
+        """Joint angles [nv] of a configuration [nq] (or a batch, (B, nq) -> (B, nv));
+        continuous joints in (-pi, pi].
 
         Only for robots whose joints all have nv = 1 (see :attr:`one_dof`).
         """
@@ -317,15 +318,17 @@ class Robot:
         return q
 
     def joint_error(self, q: np.ndarray, theta_ref: np.ndarray) -> np.ndarray:
-        """Position error q - q_ref per joint [nv], wrapped to (-pi, pi] on continuous joints.
+        """Position error q - q_ref per joint [nv] (or (B, nv) for a batch), wrapped
+        to (-pi, pi] on continuous joints.
 
         Equals ``pin.difference(model, configuration(theta_ref), q)`` for robots
         of 1-DOF joints, without building the reference configuration.
         """
+        if not self._has_continuous:
+            return q - theta_ref
         e = self._to_angles(np.asarray(q, dtype=float)) - theta_ref
-        if self._has_continuous:
-            c = self.continuous
-            e[c] = np.remainder(e[c] + np.pi, 2 * np.pi) - np.pi
+        c = self.continuous
+        e[..., c] = np.remainder(e[..., c] + np.pi, 2 * np.pi) - np.pi
         return e
 
     @cached_property
@@ -354,9 +357,9 @@ class Robot:
     def _to_angles(self, q: np.ndarray) -> np.ndarray:
         if not self._has_continuous:
             return q.copy()
-        theta = np.empty(self.nv)
-        theta[~self.continuous] = q[self._q_lin]
-        theta[self.continuous] = np.arctan2(q[self._q_sin], q[self._q_cos])
+        theta = np.empty((*q.shape[:-1], self.nv))
+        theta[..., ~self.continuous] = q[..., self._q_lin]
+        theta[..., self.continuous] = np.arctan2(q[..., self._q_sin], q[..., self._q_cos])
         return theta
 
     def _require_one_dof(self) -> None:

@@ -24,7 +24,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.optimize import lsq_linear
 
-from .errors import UnknownNameError
+from .dynamics import Dynamics
+from .errors import ConfigurationError, UnknownNameError
 from .robot import Robot
 
 __all__ = ["EffortLimiter"]
@@ -36,46 +37,50 @@ class EffortLimiter:
     Args:
         robot: The controller's model (its ``effort_limit``).
         method: ``"closest"`` or ``"scale"``.
+        inertia: Gravity-free :class:`~ptpin.dynamics.Dynamics` giving M u
+            (shared with a controller so both use the same inertia); by
+            default one of its own for a single state.
     """
 
     METHODS = ("closest", "scale")
 
-    def __init__(self, robot: Robot, method: str = "closest") -> None:
+    def __init__(
+        self, robot: Robot, method: str = "closest", *, inertia: Dynamics | None = None
+    ) -> None:
         if method not in self.METHODS:
             raise UnknownNameError("saturation method", method, self.METHODS)
+        self.inertia = inertia if inertia is not None else Dynamics(robot.model, gravity=False)
+        if method == "closest" and self.inertia.batch is not None:
+            raise ConfigurationError(
+                'saturation "closest" works on one state; use "scale" for a batch'
+            )
         self.method = method
-        self._full = robot.model.copy()
-        self._full_data = self._full.createData()
         self.limit = robot.effort_limit
         self.active = bool(np.isfinite(self.limit).any())
-        self._model = robot.model.copy()
-        self._model.gravity = pin.Motion.Zero()
-        self._data = self._model.createData()
-        self._zero = np.zeros(robot.nv)
 
     def set_armature(self, armature: np.ndarray) -> None:
         """Use ``armature`` in M (a controller that adds h D to its inertia keeps both in step)."""
-        self._model.armature = armature
-        self._full.armature = armature
+        self.inertia.set_armature(armature)
 
     def exceeded(self, tau: np.ndarray) -> bool:
         """Whether some joint's |tau| is above its limit."""
-        return self.active and bool(np.any(np.abs(tau) > self.limit))
+        return self.active and bool((np.abs(tau) > self.limit).any())
 
     def inertia_times(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
         """M(q) u [N·m] (one RNEA without gravity at zero velocity)."""
-        return pin.rnea(self._model, self._data, q, self._zero, u)
+        return self.inertia.rnea(q, self.inertia.zero, u)
 
     def fit(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tau_fit, u_fit): a torque inside the limits and the acceleration
         it gives, for tau = b + M u on entry (b = tau - M u)."""
         if self.method == "scale":
             fitted, s = self.scale(q, u, tau)
-            if s >= 0.0:
+            if np.all(s >= 0.0):
                 return fitted, s * u
         mu = self.inertia_times(q, u)
         bias = tau - mu
-        M = pin.crba(self._full, self._full_data, q)
+        dyn = self.inertia
+        M = pin.crba(dyn.model, dyn.data, q)
         M = np.triu(M) + np.triu(M, 1).T
         Minv = np.linalg.inv(M)
         lim = np.where(np.isfinite(self.limit), self.limit, 1e12)
@@ -83,18 +88,17 @@ class EffortLimiter:
         fitted = np.clip(sol.x, -lim, lim)
         return fitted, Minv @ (fitted - bias)
 
-    def scale(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, float]:
+    def scale(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tau_fit, s) with tau = b + M u on entry and tau_fit = b + s M u inside the limits.
 
-        s < 0 means b alone is outside the limits: tau_fit is then b clipped.
+        Works on one state or a batch (s then has shape (B, 1)). s < 0 marks
+        a state whose b alone is outside the limits: its tau_fit is b clipped.
         """
         mu = self.inertia_times(q, u)
         bias = tau - mu
         lim = self.limit
         with np.errstate(divide="ignore", invalid="ignore"):
             room = np.where(mu > 0, (lim - bias) / mu, np.where(mu < 0, (-lim - bias) / mu, np.inf))
-        s = float(np.min(room))
-        if s >= 0.0:
-            s = min(s, 1.0)
-            return bias + s * mu, s
-        return np.clip(bias, -lim, lim), -1.0
+        s = np.minimum(np.min(room, axis=-1, keepdims=True), 1.0)
+        fitted = np.where(s >= 0.0, bias + np.maximum(s, 0.0) * mu, np.clip(bias, -lim, lim))
+        return fitted, s

@@ -17,6 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from ._validation import check_real
 
 __all__ = ["PrescribedTimeScaling"]
@@ -48,8 +50,15 @@ class PrescribedTimeScaling:
             return 0.0
         return self.m * self.T**self.m / (self.T - t) ** (self.m + 1)
 
-    def rate(self, t: float, rho_max: float = math.inf) -> float:
-        """rho(t) = sigma_dot / sigma = m / (T - t) [1/s], capped at ``rho_max``; 0 for t >= T."""
+    def rate(self, t: float, rho_max: float | np.ndarray = math.inf) -> float | np.ndarray:
+        """rho(t) = sigma_dot / sigma = m / (T - t) [1/s], capped at ``rho_max``; 0 for t >= T.
+
+        ``rho_max`` may be an array (one cap per batch item); the result then has its shape.
+        """
+        if isinstance(rho_max, np.ndarray):
+            if t >= self.T:
+                return np.zeros_like(rho_max)
+            return np.minimum(self.m / (self.T - t), rho_max)
         if t >= self.T:
             return 0.0
         gap = self.T - t

@@ -160,6 +160,7 @@ class Simulator:
         at_limit = limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
         step = self.integrator.step
         dt = self.dt
+        max_velocity = self.max_velocity
         report = getattr(controller, "report", None)
         bar = _progress_bar(progress)
 
@@ -189,9 +190,8 @@ class Simulator:
                 if report is not None:
                     log.record_internals(i_log, report())
                 i_log += 1
-            if not (np.all(np.isfinite(v_next)) and np.all(np.isfinite(q_next))) or (
-                np.max(np.abs(v_next)) > self.max_velocity
-            ):
+            # one reduction: NaN fails the comparison, and a finite v keeps q finite
+            if not np.abs(v_next).max() <= max_velocity:
                 if callable(describe):
                     meta["controller"] = describe()
                 partial = log.result(i_log, robot, meta)
@@ -307,12 +307,13 @@ class _Log:
         self.disturbance[i] = dist
 
     def record_internals(self, i: int, values: dict[str, Any]) -> None:
+        bufs = self.internals
+        if not bufs:
+            for key, val in values.items():
+                shape = np.shape(val)
+                bufs[key] = np.full((self.n, *shape), np.nan)
         for key, val in values.items():
-            buf = self.internals.get(key)
-            if buf is None:
-                val = np.asarray(val, dtype=float)
-                buf = self.internals[key] = np.full((self.n, *val.shape), np.nan)
-            buf[i] = val
+            bufs[key][i] = val
 
     def result(self, n: int, robot: Robot, meta: dict[str, Any]) -> SimulationResult:
         q = self.q[:n].copy()

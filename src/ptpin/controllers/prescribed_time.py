@@ -42,15 +42,16 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
-import pinocchio as pin
 
 from .._validation import check_real, per_joint
 from ..backstepping import clip_to_barrier, control_law, virtual_control
 from ..differentiator import LinearTrackingDifferentiator
+from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
 from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
@@ -217,8 +218,14 @@ class PrescribedTimeController:
         robot: The controller's model of the robot (it may differ from the
             simulated plant).
         params: Controller parameters; default :class:`PrescribedTimeParams`.
+            For a batch, also a sequence of B parameter sets that differ only
+            in gains and bounds.
         dt: Control period h [s] the controller is designed for; the default
             gain caps follow from it.
+        batch: ``None`` for one robot (arrays of shape (n,)), or B to control
+            B independent copies at once (arrays of shape (B, n), dynamics
+            through Pinocchio's parallel kernels; see :mod:`ptpin.batch`).
+        num_threads: Threads of the parallel kernels (batch only).
 
     The controller implements the simulator interface: ``reset(t, q, v)``,
     ``step(t, q, v, ref) -> tau`` [N·m], ``report()``. Its time origin is the
@@ -230,42 +237,82 @@ class PrescribedTimeController:
     """
 
     def __init__(
-        self, robot: Robot, params: PrescribedTimeParams | None = None, *, dt: float = 1e-3
+        self,
+        robot: Robot,
+        params: PrescribedTimeParams | Sequence[PrescribedTimeParams] | None = None,
+        *,
+        dt: float = 1e-3,
+        batch: int | None = None,
+        num_threads: int | None = None,
     ) -> None:
         robot._require_one_dof()
         self.robot = robot
-        self.params = p = params if params is not None else PrescribedTimeParams()
         self.dt = check_real("dt", dt, gt=0, unit="s")
         n = self.n = robot.nv
-        self._g = {
-            name: per_joint(name, getattr(p, name), n)
-            for name in (
-                "eta0",
-                "eta_T",
-                "k_eta",
-                "c_eta",
-                "k_alpha",
-                "c_alpha",
-                "k_u",
-                "c_u",
-                "L2",
-                "r1",
+        per_item = isinstance(params, (list, tuple))
+        if per_item:
+            plist = list(params)  # type: ignore[arg-type]
+            if batch is None:
+                batch = len(plist)
+            if len(plist) != batch:
+                raise ConfigurationError(f"got {len(plist)} parameter sets for a batch of {batch}")
+            shared = (
+                "T",
+                "m",
+                "observer",
+                "compensation",
+                "rho_max",
+                "gain_step",
+                "observer_init",
+                "auto_eta0",
+                "eta0_margin",
+                "barrier_margin",
+                "friction_smoothing",
+                "saturate",
+                "saturation",
             )
-        }
+            for k in shared:
+                vals = {repr(getattr(q, k)) for q in plist}
+                if len(vals) > 1:
+                    raise ConfigurationError(
+                        f"batch parameter sets may differ only in their gains and bounds; {k!r} differs"
+                    )
+            p = plist[0]
+        else:
+            p = params if params is not None else PrescribedTimeParams()
+            plist = [p]
+        self.params = p
+        self.batch = batch
+        self.shape = (n,) if batch is None else (batch, n)
+        names = ("eta0", "eta_T", "k_eta", "c_eta", "k_alpha", "c_alpha", "k_u", "c_u", "L2", "r1")
+        if per_item:
+            self._g = {
+                name: np.stack([per_joint(name, getattr(q, name), n) for q in plist])
+                for name in names
+            }
+        else:
+            self._g = {name: per_joint(name, getattr(p, name), n) for name in names}
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
-        self._model = robot.model.copy()
-        self._data = self._model.createData()
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
-        self._armature_set = False
-        self._model_no_gravity = robot.model.copy()
-        self._model_no_gravity.gravity = pin.Motion.Zero()
-        self._data_no_gravity = self._model_no_gravity.createData()
         self._friction = JointFriction(
             damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing
         )
-        self._zero_v = np.zeros(n)
-        self._limiter = EffortLimiter(robot, p.saturation)
+        model = robot.model
+        if p.compensation == "full" and self._friction.active and not self._friction.has_coulomb:
+            # constant slope: the sampled-data inertia M + h d is set once, here
+            model = robot.model.copy()
+            model.armature = self._friction.sampled_armature(self._armature, self.dt, np.zeros(n))
+        self._armature_set = model is not robot.model
+        self._dyn = Dynamics(model, batch=batch, num_threads=num_threads)
+        self._dyn0 = Dynamics(model, batch=batch, gravity=False, num_threads=num_threads)
+        if batch is not None and p.compensation == "full" and self._friction.has_coulomb:
+            raise ConfigurationError(
+                f"robot {robot.name!r} has Coulomb friction, whose sampled-data inertia varies per "
+                "batch item; batch runs support damping only (use the single-run controller)"
+            )
+        self._zero_v = self._dyn.zero
+        self._limiter = EffortLimiter(robot, p.saturation, inertia=self._dyn0)
         self._saturate = p.saturate and self._limiter.active
         self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
         self.barrier_events = 0
@@ -278,10 +325,11 @@ class PrescribedTimeController:
         kappa = p.gain_step
         fixed_inner = g["k_u"] + g["L2"] ** 2
         if np.any(h * fixed_inner >= 2.0):
-            j = int(np.argmax(fixed_inner))
+            flat = np.ravel(fixed_inner)
+            j = int(np.argmax(flat))
             raise ConfigurationError(
-                f"control step dt={h} s cannot resolve the fixed gain k_u + L2^2 = {fixed_inner[j]:g} "
-                f"of joint {self.robot.joint_names[j]!r}: explicit Euler needs dt < {2.0 / fixed_inner[j]:.3g} s"
+                f"control step dt={h} s cannot resolve the fixed gain k_u + L2^2 = {flat[j]:g} "
+                f"of joint {self.robot.joint_names[j % self.n]!r}: explicit Euler needs dt < {2.0 / flat[j]:.3g} s"
             )
         r1 = g["r1"]
         if np.any(h * r1 >= 2.0):
@@ -292,16 +340,24 @@ class PrescribedTimeController:
         if p.rho_max is None:
             inner = (kappa / h - fixed_inner) / g["c_u"]
             outer = (kappa * g["eta_T"] / h - g["k_alpha"]) / g["c_alpha"]
-            rho_max = float(min(inner.min(), outer.min()))
-            if rho_max <= rho_start:
+            per_joint_cap = np.minimum(inner, outer)
+            if per_joint_cap.ndim == 2:  # a batch with per-item gains: one cap per item
+                rho_max = per_joint_cap.min(axis=1, keepdims=True)
+            else:
+                rho_max = float(per_joint_cap.min())
+            if np.min(rho_max) <= rho_start:
                 warnings.warn(
                     f"control step dt={h} s is too coarse for the prescribed-time gains: the rate cap "
-                    f"rho_max={rho_max:.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
+                    f"rho_max={np.min(rho_max):.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
                     "the scaling is flat and convergence by T is not to be expected; use a smaller dt",
                     GainResolutionWarning,
                     stacklevel=3,
                 )
-                rho_max = max(rho_max, 0.0)
+                rho_max = (
+                    np.maximum(rho_max, 0.0)
+                    if isinstance(rho_max, np.ndarray)
+                    else max(rho_max, 0.0)
+                )
         else:
             rho_max = p.rho_max
             worst = float(np.max(h * (fixed_inner + g["c_u"] * rho_max)))
@@ -365,13 +421,15 @@ class PrescribedTimeController:
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        eta0 = g["eta0"].copy()
+        eta0 = np.broadcast_to(g["eta0"], e1.shape).copy()
         bad = np.abs(e1) >= eta0
         if bad.any():
             if not p.auto_eta0:
+                where = np.argwhere(bad)
                 rows = ", ".join(
-                    f"{self.robot.joint_names[j]!r}: |e1(0)| = {abs(e1[j]):.4g} >= eta0 = {eta0[j]:.4g}"
-                    for j in np.flatnonzero(bad)
+                    (f"item {w[0]} " if len(w) > 1 else "")
+                    + f"{self.robot.joint_names[w[-1]]!r}: |e1(0)| = {abs(e1[tuple(w)]):.4g} >= eta0 = {eta0[tuple(w)]:.4g}"
+                    for w in where[:5]
                 )
                 raise AssumptionError(
                     f"Assumption A2 |e1(0)| < eta(0) fails on {rows}; raise eta0, start closer to the "
@@ -384,18 +442,18 @@ class PrescribedTimeController:
         )
         obs = p.observer
         self.observer = (
-            PrescribedTimeESO(obs, self.n, t_F=self.t_F, w_max=self.w_max)
+            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
             if isinstance(obs, PTESOParams)
-            else LinearESO(obs, self.n)
+            else LinearESO(obs, self.shape)
         )
-        self.ltd = LinearTrackingDifferentiator(g["r1"], self.n)
+        self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
         if p.observer_init == "measured":
             x1 = self.robot.joint_positions(self._q0)
-            self.observer.reset(x1, self._v0, np.zeros(self.n))
+            self.observer.reset(x1, self._v0, np.zeros(self.shape))
             eta, eta_dot = self.performance.evaluate(0.0)
             rho = self.scaling.rate(0.0, self.rho_max)
             alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
-            self.ltd.reset(alpha1, np.zeros(self.n))
+            self.ltd.reset(alpha1, np.zeros(self.shape))
         self._started = True
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
@@ -433,7 +491,15 @@ class PrescribedTimeController:
         tau = self._torque(q, v, u)
         u_obs = u
         if self._saturate and self._limiter.exceeded(tau):
-            tau, u_obs = self._limiter.fit(q, u, tau)
+            if self._limiter.method == "scale":
+                tau, s = self._limiter.scale(q, u, tau)
+                u_obs = s * u
+                if np.any(
+                    s < 0.0
+                ):  # gravity alone beyond the limits: what does the clipped torque give?
+                    u_obs = np.where(s >= 0.0, u_obs, self._input_of(q, v, tau))
+            else:
+                tau, u_obs = self._limiter.fit(q, u, tau)
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, obs.z1)
         self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
@@ -443,29 +509,29 @@ class PrescribedTimeController:
     def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         mode = self.params.compensation
         if mode == "none":
-            return pin.rnea(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, u)
+            return self._dyn0.rnea(q, self._zero_v, u)
         if mode == "gravity":
-            return pin.rnea(self._model, self._data, q, self._zero_v, u)
+            return self._dyn.rnea(q, self._zero_v, u)
         fr = self._friction
         if fr.active:
             if fr.has_coulomb or not self._armature_set:
                 arm = fr.sampled_armature(self._armature, self.dt, v)
-                self._model.armature = arm
-                self._limiter.set_armature(arm)
+                self._dyn.set_armature(arm)
+                self._limiter.set_armature(arm)  # the shared gravity-free dynamics
                 self._armature_set = True
-            return pin.rnea(self._model, self._data, q, v, u) + fr.torque(v)
-        return pin.rnea(self._model, self._data, q, v, u)
+            return self._dyn.rnea(q, v, u) + fr.torque(v)
+        return self._dyn.rnea(q, v, u)
 
     def _input_of(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The u that ``tau`` realises under the compensation mode (inverse of :meth:`_torque`)."""
         mode = self.params.compensation
         if mode == "none":
-            return pin.aba(self._model_no_gravity, self._data_no_gravity, q, self._zero_v, tau)
+            return self._dyn0.aba(q, self._zero_v, tau)
         if mode == "gravity":
-            return pin.aba(self._model, self._data, q, self._zero_v, tau)
+            return self._dyn.aba(q, self._zero_v, tau)
         if self._friction.active:
             tau = tau - self._friction.torque(v)
-        return pin.aba(self._model, self._data, q, v, tau)
+        return self._dyn.aba(q, v, tau)
 
     def report(self) -> dict[str, Any]:
         """Internals at the last step, for the log.
@@ -516,7 +582,9 @@ class PrescribedTimeController:
                 **{k: getattr(obs, k) for k in obs.__dataclass_fields__},
             },
             "t_F": self.t_F,
-            "rho_max": self.rho_max,
+            "rho_max": self.rho_max.ravel().tolist()
+            if isinstance(self.rho_max, np.ndarray)
+            else self.rho_max,
             "w_max": self.w_max,
             "gain_step": p.gain_step,
             "observer_init": p.observer_init,
@@ -526,5 +594,5 @@ class PrescribedTimeController:
     def __repr__(self) -> str:
         return (
             f"PrescribedTimeController({self.robot.name!r}, compensation={self.params.compensation!r}, "
-            f"dt={self.dt}, rho_max={self.rho_max:.4g}, w_max={self.w_max:.4g})"
+            f"dt={self.dt}, rho_max={np.min(self.rho_max):.4g}, w_max={self.w_max:.4g})"
         )

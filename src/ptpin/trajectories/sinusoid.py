@@ -10,14 +10,16 @@ from .base import ReferenceSample, Trajectory
 __all__ = ["Constant", "Sinusoid"]
 
 
-def _per_joint(name: str, value: object, n: int | None) -> np.ndarray:
+def _per_joint(name: str, value: object, n: int | None, *, batch: bool = False) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.ndim != 1:
-        raise ConfigurationError(f"{name} must be a scalar or a 1-D array, got shape {arr.shape}")
+    if arr.ndim > (2 if batch else 1):
+        raise ConfigurationError(
+            f"{name} must be a scalar, one value per joint{' or a (B, n) array' if batch else ''}, got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ConfigurationError(f"{name} must be finite, got {arr.tolist()}")
-    if n is not None and arr.size not in (1, n):
-        raise ConfigurationError(f"{name} must have 1 or {n} entries, got {arr.size}")
+    if n is not None and arr.shape[-1] not in (1, n):
+        raise ConfigurationError(f"{name} must have 1 or {n} entries, got {arr.shape[-1]}")
     return arr
 
 
@@ -32,7 +34,8 @@ class Sinusoid(Trajectory):
         n: Number of joints; inferred from the longest argument if omitted.
 
     The paper's reference x_d = 2 sin(2t) is ``Sinusoid(amplitude=2,
-    frequency=1/np.pi)``.
+    frequency=1/np.pi)``. For a batch of runs (:mod:`ptpin.batch`) the
+    parameters may have shape (B, n), one row per run.
     """
 
     def __init__(
@@ -45,13 +48,19 @@ class Sinusoid(Trajectory):
         n: int | None = None,
     ) -> None:
         args = {"amplitude": amplitude, "frequency": frequency, "phase": phase, "offset": offset}
-        arrays = {k: _per_joint(k, v, n) for k, v in args.items()}
-        size = n if n is not None else max(a.size for a in arrays.values())
+        arrays = {k: _per_joint(k, v, n, batch=True) for k, v in args.items()}
+        size = n if n is not None else max(a.shape[-1] for a in arrays.values())
         for k, a in arrays.items():
-            if a.size not in (1, size):
-                raise ConfigurationError(f"{k} must have 1 or {size} entries, got {a.size}")
+            if a.shape[-1] not in (1, size):
+                raise ConfigurationError(f"{k} must have 1 or {size} entries, got {a.shape[-1]}")
         self.n = int(size)
-        b = {k: np.broadcast_to(a, (self.n,)).copy() for k, a in arrays.items()}
+        try:
+            shape = np.broadcast_shapes(*(a.shape for a in arrays.values()), (self.n,))
+        except ValueError:
+            raise ConfigurationError(
+                f"sinusoid parameters do not broadcast together: {[a.shape for a in arrays.values()]}"
+            ) from None
+        b = {k: np.broadcast_to(a, shape).copy() for k, a in arrays.items()}
         self.amplitude, self.frequency = b["amplitude"], b["frequency"]
         self.phase, self.offset = b["phase"], b["offset"]
         self._omega = 2 * np.pi * self.frequency

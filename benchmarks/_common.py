@@ -1,0 +1,55 @@
+"""Shared set-up of the benchmarks: the Panda tracking case of ``ptpin track``."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from datetime import date
+
+import numpy as np
+import pinocchio as pin
+
+import ptpin
+
+
+def panda_case(name: str = "panda"):
+    robot = ptpin.load_robot(name)
+    q0 = ptpin.start_configuration(robot)
+    return robot, q0, ptpin.default_reference(robot, q_start=q0)
+
+
+def best_of(fn, repeats: int = 5) -> float:
+    """Smallest wall time [s] of ``repeats`` calls (the least disturbed by a noisy machine)."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def aba_us(robot, n: int = 20000) -> float:
+    """One bare ``pin.aba`` call [us] at the start pose."""
+    m, d = robot.model, robot.model.createData()
+    q, v, tau = robot.q0.copy(), np.zeros(robot.nv), np.zeros(robot.nv)
+
+    def loop():
+        for _ in range(n):
+            pin.aba(m, d, q, v, tau)
+
+    return best_of(loop) / n * 1e6
+
+
+def emit(record: dict, as_json: bool) -> None:
+    record.update(
+        date=str(date.today()),
+        machine=platform.machine(),
+        python=platform.python_version(),
+        pinocchio=pin.__version__,
+    )
+    if as_json:
+        print(json.dumps(record))
+    else:
+        for k, v in record.items():
+            print(f"{k:>22}: {v}")

@@ -1,0 +1,84 @@
+"""Cost per simulation-step of a batch run against Pinocchio's own parallel kernels.
+
+B independent Panda runs (different disturbances, initial states and reference
+phases), PrescribedTimeController(batch=B) + BatchSimulator, against
+``rneaInParallel`` + ``abaInParallel`` alone at the same B and thread count,
+per item, in the same process.
+
+    python benchmarks/batch_cost.py [--batch 1000] [--threads N] [--steps 300] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pinocchio as pin
+from _common import best_of, emit, panda_case
+
+import ptpin
+from ptpin.batch import BatchSimulator
+from ptpin.dynamics import default_threads
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="panda")
+    ap.add_argument("--batch", type=int, default=1000)
+    ap.add_argument("--threads", type=int, default=default_threads())
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    B, nt = args.batch, args.threads
+    robot, q0, base = panda_case(args.robot)
+    rng = np.random.default_rng(0)
+    ref = ptpin.Sinusoid(
+        amplitude=base.amplitude,
+        frequency=base.frequency,
+        phase=base.phase + rng.uniform(-0.2, 0.2, (B, robot.nv)),
+        offset=base.offset,
+    )
+    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, robot.nq))
+    amp = rng.uniform(0, 2, (B, 1))
+    dist = lambda t, q, v: amp * np.sin(3.0 * t)  # noqa: E731
+    sim = BatchSimulator(robot, B, num_threads=nt)
+
+    def run():
+        ctrl = ptpin.PrescribedTimeController(
+            robot, ptpin.tracking_params(robot), batch=B, num_threads=nt
+        )
+        sim.run(ctrl, ref, args.steps * 1e-3, q0=q0s, disturbance=dist)
+
+    per_item = best_of(run, 3) / args.steps / B * 1e6
+
+    pool = pin.ModelPool(robot.model, B)
+    q, v, a, tau = (
+        q0s.copy(),
+        np.zeros((B, robot.nv)),
+        np.zeros((B, robot.nv)),
+        np.zeros((B, robot.nv)),
+    )
+
+    def kernels():
+        for _ in range(args.steps):
+            pin.rneaInParallel(nt, pool, q.T, v.T, a.T, tau.T)
+            pin.abaInParallel(nt, pool, q.T, v.T, tau.T, a.T)
+
+    kern = best_of(kernels, 3) / args.steps / B * 1e6
+    emit(
+        {
+            "benchmark": "batch_cost",
+            "robot": args.robot,
+            "batch": B,
+            "threads": nt,
+            "us_per_step": round(per_item, 3),
+            "kernels_us": round(kern, 3),
+            "ratio": round(per_item / kern, 2),
+            "target_ratio": 1.5,
+        },
+        args.json,
+    )
+
+
+if __name__ == "__main__":
+    main()
