@@ -136,6 +136,12 @@ def _cmd_track(args: argparse.Namespace) -> int:
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
     long_run = args.duration / args.dt > 2000
+    viewer = None
+    if args.viz:
+        from .viz import Viewer
+
+        viewer = Viewer(robot)
+        print(f"meshcat (live, real time): open {viewer.url}", file=sys.stderr)
     run = run_tracking(
         robot,
         controller=args.controller,
@@ -144,7 +150,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         dt=args.dt,
         disturbance=args.disturbance,
         payload=args.payload,
-        progress=_progress_wanted(args) and long_run,
+        progress=_progress_wanted(args) and long_run and viewer is None,
+        on_sample=viewer.live() if viewer is not None else None,
     )
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
@@ -166,11 +173,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
     if args.html:
         from .viz import export_html
 
-        export_html(robot, res, args.html)
-    if args.viz:
-        from .viz import replay
-
-        replay(robot, res)
+        print(f"wrote {export_html(robot, res, args.html)}")
+    if viewer is not None:
+        viewer.close()
     names = res.joint_names
     print(
         f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at dt = {args.dt} s, "

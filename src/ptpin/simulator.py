@@ -88,6 +88,7 @@ class Simulator:
         control_dt: float | None = None,
         log_every: int = 1,
         progress: bool | Callable[[float], None] = False,
+        on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
     ) -> SimulationResult:
         """Run the closed loop for ``duration`` seconds.
 
@@ -105,6 +106,8 @@ class Simulator:
             log_every: Log one control instant in this many.
             progress: ``True`` for a progress bar on stderr, or a callable
                 receiving the fraction done.
+            on_sample: Called as ``on_sample(t, q, q_ref)`` at every control
+                instant (e.g. :meth:`ptpin.viz.Viewer.live` to watch the run).
 
         Returns:
             The logged :class:`SimulationResult`.
@@ -179,6 +182,8 @@ class Simulator:
             if is_ctrl:
                 ref = reference(t) if k else ref0
                 tau_cmd = np.asarray(controller.step(t, q, v, ref), dtype=float)
+                if on_sample is not None:
+                    on_sample(t, q, ref.q)
                 if saturate:
                     tau = np.clip(tau_cmd, -limit, limit)
                     sat = np.abs(tau) >= at_limit

@@ -257,6 +257,7 @@ def run_tracking(
     log_every: int = 1,
     progress: bool | Callable[[float], None] = False,
     check: bool = True,
+    on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -274,6 +275,7 @@ def run_tracking(
         log_every: Log decimation.
         progress: Progress bar (see :meth:`ptpin.Simulator.run`).
         check: Refuse a reference that leaves the limits before running.
+        on_sample: Passed to :meth:`ptpin.Simulator.run` (live view).
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.

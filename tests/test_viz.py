@@ -1,0 +1,154 @@
+"""meshcat: loopback server, every link in the scene, the HTML animation, and a real browser."""
+
+from __future__ import annotations
+
+import base64
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ptpin
+
+pytest.importorskip("meshcat")
+from ptpin.viz import Viewer, export_html
+
+
+def _commands(html: str) -> list[dict]:
+    import umsgpack
+
+    return [
+        umsgpack.unpackb(base64.b64decode(b))
+        for b in re.findall(r'base64,([A-Za-z0-9+/=]+)"', html)
+    ]
+
+
+@pytest.fixture(scope="module")
+def panda_run():
+    robot = ptpin.load_robot("panda")
+    return robot, ptpin.run_tracking(robot, duration=1.0).result
+
+
+def _listening_addresses(port: int) -> set[str]:
+    out = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if int(p, 16) == port and state == "0A":  # LISTEN
+            out.add(".".join(str(int(addr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc")
+def test_server_listens_on_loopback_only(panda_run):
+    robot, _ = panda_run
+    viewer = Viewer(robot, reference=False)
+    try:
+        port = int(re.search(r":(\d+)/", viewer._server.web_url).group(1))
+        zmq_port = int(viewer._server.zmq_url.rsplit(":", 1)[1])
+        assert _listening_addresses(port) == {"127.0.0.1"}
+        assert _listening_addresses(zmq_port) == {"127.0.0.1"}
+        assert viewer.url.startswith("http://127.0.0.1:")
+    finally:
+        viewer.close()
+
+
+def test_scene_receives_every_link_of_panda_and_its_reference(panda_run):
+    robot, result = panda_run
+    viewer = Viewer(robot)
+    try:
+        viewer.show(result.q[-1], result.q_ref[-1])
+        cmds = _commands(viewer.viewer.static_html())
+    finally:
+        viewer.close()
+    objects = {c["path"] for c in cmds if c["type"] == "set_object"}
+    for root in ("robot", "reference"):
+        for g in robot.visual_model.geometryObjects:
+            assert f"/meshcat/{root}/visuals/{g.name}" in objects
+    links = {robot.model.frames[g.parentFrame].name for g in robot.visual_model.geometryObjects}
+    assert {f"panda_link{i}" for i in range(8)} <= links
+
+
+def test_html_export_holds_the_animation(panda_run, tmp_path):
+    robot, result = panda_run
+    path = export_html(robot, result, tmp_path / "run.html", fps=20)
+    html = path.read_text()
+    assert "<script" in html and "http://" not in html.replace(
+        "http://www.w3.org", ""
+    )  # no network
+    anims = [c for c in _commands(html) if c["type"] == "set_animation"]
+    assert len(anims) == 1
+    clips = anims[0]["animations"]
+    tracks = {a["path"] for a in clips}
+    assert any("/robot/visuals/" in p for p in tracks) and any(
+        "/reference/visuals/" in p for p in tracks
+    )
+    frames = max(len(a["clip"]["tracks"][0]["keys"]) for a in clips)
+    assert frames == pytest.approx(20 * result.t[-1], abs=2)
+
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _screenshot(html: Path, png: Path, profile: Path) -> np.ndarray:
+    import matplotlib.image as mpimg
+
+    subprocess.run(
+        [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--use-gl=angle",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--no-first-run",
+            "--disable-sync",
+            f"--user-data-dir={profile}",
+            "--window-size=800,600",
+            "--virtual-time-budget=10000",
+            f"--screenshot={png}",
+            html.as_uri(),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=180,
+    )
+    return mpimg.imread(png)[..., :3]
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")
+def test_chromium_shows_the_robot(panda_run, tmp_path):
+    import meshcat
+
+    from ptpin.viz import _LoopbackServer
+
+    robot, result = panda_run
+    server = _LoopbackServer()
+    try:
+        (tmp_path / "empty.html").write_text(
+            meshcat.Visualizer(zmq_url=server.zmq_url).static_html()
+        )
+    finally:
+        server.close()
+    export_html(robot, result, tmp_path / "robot.html")
+    empty = _screenshot(tmp_path / "empty.html", tmp_path / "empty.png", tmp_path / "p1")
+    shown = _screenshot(tmp_path / "robot.html", tmp_path / "robot.png", tmp_path / "p2")
+    changed = np.abs(shown - empty).sum(axis=2) > 0.1
+    assert changed.mean() > 0.003  # the robot's pixels (a few thousand of 480 000)
+    rows, cols = np.nonzero(changed)
+    assert 150 < rows.mean() < 450 and 250 < cols.mean() < 550  # in the middle of the view
+
+
+def test_missing_meshcat_names_the_extra(monkeypatch):
+    import ptpin.viz as viz
+
+    monkeypatch.setitem(sys.modules, "meshcat", None)
+    with pytest.raises(ImportError, match=r"pip install 'ptpin\[viz\]'"):
+        viz._meshcat()
