@@ -19,6 +19,21 @@ def panda_case(name: str = "panda"):
     return robot, q0, ptpin.default_reference(robot, q_start=q0)
 
 
+def panda_batch_case(B: int, name: str = "panda"):
+    """B Panda runs differing in reference phase and disturbance amplitude (as ``batch_cost``)."""
+    robot, q0, base = panda_case(name)
+    rng = np.random.default_rng(0)
+    ref = ptpin.Sinusoid(
+        amplitude=base.amplitude,
+        frequency=base.frequency,
+        phase=base.phase + rng.uniform(-0.2, 0.2, (B, robot.nv)),
+        offset=base.offset,
+    )
+    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, robot.nq))
+    amp = rng.uniform(0, 2, (B, 1))
+    return robot, ref, q0s, (lambda t, q, v: amp * np.sin(3.0 * t))
+
+
 def best_of(fn, repeats: int = 5) -> float:
     """Smallest wall time [s] of ``repeats`` calls (the least disturbed by a noisy machine)."""
     best = float("inf")

@@ -14,7 +14,7 @@ import argparse
 
 import numpy as np
 import pinocchio as pin
-from _common import best_of, emit, panda_case
+from _common import best_of, emit, panda_batch_case
 
 import ptpin
 from ptpin.batch import BatchSimulator
@@ -30,17 +30,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     B, nt = args.batch, args.threads
-    robot, q0, base = panda_case(args.robot)
-    rng = np.random.default_rng(0)
-    ref = ptpin.Sinusoid(
-        amplitude=base.amplitude,
-        frequency=base.frequency,
-        phase=base.phase + rng.uniform(-0.2, 0.2, (B, robot.nv)),
-        offset=base.offset,
-    )
-    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, robot.nq))
-    amp = rng.uniform(0, 2, (B, 1))
-    dist = lambda t, q, v: amp * np.sin(3.0 * t)  # noqa: E731
+    robot, ref, q0s, dist = panda_batch_case(B, args.robot)
     sim = BatchSimulator(robot, B, num_threads=nt)
 
     def run():

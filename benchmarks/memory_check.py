@@ -10,7 +10,7 @@ import resource
 import time
 
 import numpy as np
-from _common import emit, panda_case
+from _common import emit, panda_batch_case
 
 import ptpin
 from ptpin.batch import BatchSimulator
@@ -23,21 +23,11 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     B = args.batch
-    robot, q0, base = panda_case()
-    rng = np.random.default_rng(0)
-    ref = ptpin.Sinusoid(
-        amplitude=base.amplitude,
-        frequency=base.frequency,
-        phase=base.phase + rng.uniform(-0.2, 0.2, (B, robot.nv)),
-        offset=base.offset,
-    )
-    amp = rng.uniform(0, 2, (B, 1))
+    robot, ref, q0s, dist = panda_batch_case(B)
     before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=B)
     t0 = time.perf_counter()
-    res = BatchSimulator(robot, B).run(
-        ctrl, ref, args.duration, q0=q0, disturbance=lambda t, q, v: amp * np.sin(3 * t)
-    )
+    res = BatchSimulator(robot, B).run(ctrl, ref, args.duration, q0=q0s, disturbance=dist)
     wall = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     emit(

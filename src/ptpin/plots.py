@@ -55,33 +55,38 @@ def _mark_T(ax: Axes, result: SimulationResult) -> None:
         ax.axvline(T, color="0.6", lw=0.8, ls=":")
 
 
-def plot_tracking(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
-    """Joint position and its reference [rad], one row per joint."""
+def _actual_and_desired(
+    result: SimulationResult,
+    actual: np.ndarray,
+    desired: np.ndarray,
+    names: tuple[str, str],
+    unit: str,
+    joints: Sequence[int] | None,
+) -> Figure:
     js = _joints(result, joints)
     fig, axes = _figure(len(js))
-    names = result.joint_names
     for ax, j in zip(axes[:, 0], js):
-        ax.plot(result.t, result.joint_pos[:, j], label="x1 (actual)")
-        ax.plot(result.t, result.q_ref[:, j], "--", label="x_d (desired)")
-        ax.set_ylabel(f"{names[j]} [rad]")
+        ax.plot(result.t, actual[:, j], label=names[0])
+        ax.plot(result.t, desired[:, j], "--", label=names[1])
+        ax.set_ylabel(f"{result.joint_names[j]} [{unit}]")
         _mark_T(ax, result)
     axes[0, 0].legend(loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
     return fig
+
+
+def plot_tracking(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
+    """Joint position and its reference [rad], one row per joint."""
+    return _actual_and_desired(
+        result, result.joint_pos, result.q_ref, ("x1 (actual)", "x_d (desired)"), "rad", joints
+    )
 
 
 def plot_velocity_tracking(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
     """Joint velocity and reference velocity [rad/s]."""
-    js = _joints(result, joints)
-    fig, axes = _figure(len(js))
-    for ax, j in zip(axes[:, 0], js):
-        ax.plot(result.t, result.v[:, j], label="x2 (actual)")
-        ax.plot(result.t, result.v_ref[:, j], "--", label="x_d' (desired)")
-        ax.set_ylabel(f"{result.joint_names[j]} [rad/s]")
-        _mark_T(ax, result)
-    axes[0, 0].legend(loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
-    return fig
+    return _actual_and_desired(
+        result, result.v, result.v_ref, ("x2 (actual)", "x_d' (desired)"), "rad/s", joints
+    )
 
 
 def plot_errors(
@@ -105,18 +110,14 @@ def plot_errors(
 
 def plot_observer(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
     """The ESO's estimate z3 against the true total disturbance x3 = q'' - u [rad/s²]."""
-    js = _joints(result, joints)
-    x3 = total_disturbance(result)
-    z3 = result.internal("z3")
-    fig, axes = _figure(len(js))
-    for ax, j in zip(axes[:, 0], js):
-        ax.plot(result.t, x3[:, j], label="x3 (true)")
-        ax.plot(result.t, z3[:, j], "--", label="z3 (estimate)")
-        ax.set_ylabel(f"{result.joint_names[j]} [rad/s²]")
-        _mark_T(ax, result)
-    axes[0, 0].legend(loc="upper right")
-    axes[-1, 0].set_xlabel("t [s]")
-    return fig
+    return _actual_and_desired(
+        result,
+        total_disturbance(result),
+        result.internal("z3"),
+        ("x3 (true)", "z3 (estimate)"),
+        "rad/s²",
+        joints,
+    )
 
 
 def plot_observer_errors(result: SimulationResult, joint: int = 0) -> Figure:

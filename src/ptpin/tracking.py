@@ -79,6 +79,17 @@ def default_reference(
     )
 
 
+def _split_spec(spec: str, what: str) -> tuple[str, list[float]]:
+    """``"kind:1:2"`` -> ("kind", [1.0, 2.0]), or a ConfigurationError naming ``what``."""
+    kind, *fields = spec.split(":")
+    try:
+        return kind, [float(x) for x in fields]
+    except ValueError:
+        raise ConfigurationError(
+            f"{what} {spec!r}: fields after the kind must be numbers"
+        ) from None
+
+
 def default_disturbance_amplitude(robot: Robot) -> np.ndarray:
     """Per joint, min(5 % of the effort limit, M_jj(q0) x 10 rad/s²) [N·m].
 
@@ -110,13 +121,7 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     """
     if spec is None or spec == "none":
         return None
-    kind, *fields = spec.split(":")
-    try:
-        vals = [float(x) for x in fields]
-    except ValueError:
-        raise ConfigurationError(
-            f"disturbance {spec!r}: fields after the kind must be numbers"
-        ) from None
+    kind, vals = _split_spec(spec, "disturbance")
     n = robot.nv
     default_a = default_disturbance_amplitude(robot)
     if kind == "sine":
@@ -154,14 +159,9 @@ def parse_trajectory(
     q_start = start_configuration(robot) if q_start is None else q_start
     if spec is None or spec == "default":
         return default_reference(robot, q_start=q_start)
-    kind, *fields = spec.split(":")
+    kind = spec.split(":", 1)[0]
     if kind in ("sine", "minjerk"):
-        try:
-            vals = [float(x) for x in fields]
-        except ValueError:
-            raise ConfigurationError(
-                f"trajectory {spec!r}: fields after the kind must be numbers"
-            ) from None
+        _, vals = _split_spec(spec, "trajectory")
         amp = vals[0] if vals else (0.4 if kind == "sine" else 0.3)
         if kind == "sine":
             ref = default_reference(robot, q_start=q_start, amplitude=amp)
