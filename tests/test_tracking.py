@@ -127,6 +127,7 @@ def test_compare_cli_writes_the_table(tmp_path):
         by[("pd-gravity", "nominal")]["rms_e_after_T"]
     )
     assert "| ptc | nominal |" in (out / "comparison.md").read_text()
+    assert (out / "comparison.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):

@@ -110,7 +110,9 @@ def test_default_bounds_follow_the_documented_rule():
     panda = ptpin.load_robot("panda")
     b = default_bounds(panda)
     lo, hi = panda.position_limits
-    assert b["eta_T"] == pytest.approx(np.clip(0.02 * (hi - lo), 0.005, 0.05))
+    eta_min = (1.0 + 2 * 2.0 * 4.0 / 1.0) * 1e-3 / 0.5  # (k_alpha + 2 c_alpha m / T) h / kappa
+    assert eta_min == pytest.approx(0.034)
+    assert b["eta_T"] == pytest.approx(np.clip(0.02 * (hi - lo), eta_min, 0.05))
     l_min = 2 * np.sqrt(1.0 / b["eta_T"])
     assert b["L2"] == pytest.approx(np.clip(panda.velocity_limit, l_min, np.sqrt(0.25 / 1e-3 - 1)))
     dp = default_bounds(ptpin.load_robot("double_pendulum_continuous"))

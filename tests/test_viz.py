@@ -146,6 +146,28 @@ def test_chromium_shows_the_robot(panda_run, tmp_path):
     assert 150 < rows.mean() < 450 and 250 < cols.mean() < 550  # in the middle of the view
 
 
+def test_live_view_runs_at_real_time():
+    import time
+
+    robot = ptpin.load_robot("planar_2dof")
+    viewer = Viewer(robot)
+    try:
+        drawn = []
+        live = viewer.live(speed=1.0, fps=20)
+
+        def on_sample(t, q, q_ref):
+            live(t, q, q_ref)
+            drawn.append(t)
+
+        t0 = time.perf_counter()
+        ptpin.Simulator(robot).run(None, None, 0.5, on_sample=on_sample)
+        wall = time.perf_counter() - t0
+    finally:
+        viewer.close()
+    assert len(drawn) == 500  # called at every control instant
+    assert wall >= 0.45  # throttled to real time
+
+
 def test_missing_meshcat_names_the_extra(monkeypatch):
     import ptpin.viz as viz
 

@@ -175,6 +175,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
         print(f"wrote {export_html(robot, res, args.html)}")
     if viewer is not None:
+        if sys.stdin.isatty():
+            input(f"meshcat still serving {viewer.url}; press Enter to close it ")
         viewer.close()
     names = res.joint_names
     print(
@@ -240,12 +242,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         on_row=tick,
     )
     write_csv(rows, out / "comparison.csv")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .plots import plot_comparison
+
+    finite = [r for r in rows if not r["error"]]
+    if finite:
+        plot_comparison(finite, "rms_e_after_T").savefig(out / "comparison.png", dpi=100)
     md = to_markdown(rows)
     (out / "comparison.md").write_text(
         f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md
     )
     print(md)
-    print(f"wrote comparison.csv and comparison.md to {out}")
+    print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
     return 0
 
 

@@ -4,7 +4,12 @@ velocity bound the barrier implies.
 Defaults for a robot (:func:`default_bounds`), per joint:
 
 - eta_T (the error bound after T) = 2 % of the joint's range, clipped to
-  [0.005, 0.05] rad (or m); 0.05 for joints without limits (continuous).
+  [eta_min, 0.05] rad (or m); 0.05 for joints without limits (continuous).
+  eta_min = (k_alpha + 2 c_alpha m / T) h / kappa is the smallest bound whose
+  position loop, gain (k_alpha + c_alpha rho) / eta, the control step h still
+  resolves up to rho = 2 m / T (twice the starting rate; 0.034 rad at 1 ms
+  with the paper's gains): a tighter bound would cap rho below its starting
+  value and the scaling would do nothing.
 - L2 (the barrier on xi2 = x2 - alpha1) = the URDF velocity limit, clipped
   to [2 sqrt(k_alpha / eta_T), sqrt(kappa / (2 h) - k_u)]: the lower end
   keeps the velocity loop (gain k_u + L2^2) at least four times faster than
@@ -62,13 +67,17 @@ def default_bounds(
     *,
     dt: float = 1e-3,
     k_alpha: float = 1.0,
+    c_alpha: float = 2.0,
     k_u: float = 1.0,
     gain_step: float = 0.5,
+    T: float = 1.0,
+    m: float = 4.0,
 ) -> dict[str, np.ndarray]:
     """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
     lo, hi = robot.position_limits
     span = hi - lo
-    eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, 0.005, 0.05), 0.05)
+    eta_min = min((k_alpha + 2.0 * c_alpha * m / T) * dt / gain_step, 0.05)
+    eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, eta_min, 0.05), 0.05)
     l_min = 2.0 * np.sqrt(k_alpha / eta_T)
     l_max = np.sqrt(max(0.5 * gain_step / dt - k_u, 0.0))
     vel = robot.velocity_limit
@@ -92,7 +101,10 @@ def tracking_params(
         robot,
         dt=dt,
         k_alpha=float(np.max(overrides.get("k_alpha", 1.0))),
+        c_alpha=float(np.max(overrides.get("c_alpha", 2.0))),
         k_u=float(np.max(overrides.get("k_u", 1.0))),
+        T=float(overrides.get("T", 1.0)),
+        m=float(overrides.get("m", 4.0)),
     )
     fields: dict[str, Any] = {
         "eta_T": tuple(b["eta_T"].tolist()),

@@ -213,7 +213,7 @@ def plot_comparison(rows: Sequence[dict[str, Any]], metric: str, *, log: bool = 
         ax.bar(x + i * width, vals, width, label=c)
     ax.set_xticks(x + 0.4 - width / 2, scenarios)
     ax.set_ylabel(metric)
-    if log:
+    if log and all(v > 0 for r in rows for v in [float(r[metric])] if np.isfinite(v)):
         ax.set_yscale("log")
     ax.legend(fontsize=8)
     return fig

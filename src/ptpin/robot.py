@@ -105,7 +105,8 @@ _ERD_ROBOTS: dict[str, RobotInfo] = {
         "talos_data/robots/talos_left_arm.urdf",
         "talos_data/srdf/talos.srdf",
         "half_sitting",
-        description="TALOS left arm",
+        ("gripper_left_joint",),
+        description="TALOS left arm, gripper locked",
     ),
     "finger_edu": RobotInfo(
         "finger_edu_description/robots/finger_edu.urdf",

@@ -37,12 +37,15 @@ CONTROLLERS = ("ptc", "ptc-paper", "pd-gravity", "computed-torque", "pid", "adrc
 
 
 def start_configuration(robot: Robot) -> np.ndarray:
-    """The robot's start pose (SRDF or neutral), moved at least 10 % of the
-    range inside any position limit it is on or beyond [nq]."""
+    """The robot's start pose (SRDF or neutral), moved inside any position limit
+    it is on or near: by the default error band 4 eta_T plus 0.02 (so that
+    q_d +- eta(0) starts inside the limits), at least 10 % of the range, at
+    most half of it [nq]."""
     theta = robot.joint_positions(robot.q0)
     lo, hi = robot.position_limits
     span = hi - lo
-    margin = np.where(np.isfinite(span), 0.1 * span, 0.0)
+    band = 4.0 * default_bounds(robot)["eta_T"] + 0.02
+    margin = np.where(np.isfinite(span), np.minimum(np.maximum(0.1 * span, band), 0.5 * span), 0.0)
     theta = np.where(np.isfinite(lo), np.maximum(theta, lo + margin), theta)
     theta = np.where(np.isfinite(hi), np.minimum(theta, hi - margin), theta)
     return robot.configuration(theta)

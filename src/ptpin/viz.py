@@ -17,6 +17,8 @@ package every entry point raises ``ImportError`` naming the extra to install.
 from __future__ import annotations
 
 import atexit
+import contextlib
+import io
 import subprocess
 import sys
 import time
@@ -95,7 +97,8 @@ class Viewer:
 
         self.robot = robot
         self._server = None if zmq_url else _LoopbackServer()
-        self.viewer = meshcat.Visualizer(zmq_url=zmq_url or self._server.zmq_url)  # type: ignore[union-attr]
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; self.url has it
+            self.viewer = meshcat.Visualizer(zmq_url=zmq_url or self._server.zmq_url)  # type: ignore[union-attr]
         visual = robot.visual_model
         # visual geometry only: collision meshes would double the scene (and the HTML)
         self.actual = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual, copy_models=True)
