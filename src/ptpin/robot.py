@@ -36,7 +36,7 @@ from .errors import (
     URDFError,
 )
 
-__all__ = ["Robot", "RobotInfo", "available_robots", "example_robot_data_dir", "load_robot"]
+__all__ = ["Robot", "RobotInfo", "available_robots", "describe", "example_robot_data_dir", "load_robot"]
 
 
 @dataclass(frozen=True)
