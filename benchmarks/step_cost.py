@@ -1,8 +1,10 @@
 """Cost of one closed-loop step against one bare ``pin.aba`` call, same process.
 
-The step: PrescribedTimeController (full model compensation) + Simulator
+The step: PrescribedTimeController (full model compensation) + simulator
 (semi-implicit Euler, URDF damping and friction, effort saturation, logging
-of every sample and of the controller's internals), Panda 7-DOF, 1 kHz.
+of every sample and of the controller's internals), Panda 7-DOF, 1 kHz;
+through the compiled loop (``ptpin.fast``) when it can be built, and through
+the Python ``Simulator`` (reported as ``python_us_per_step``).
 
     python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--json]
 """
@@ -14,6 +16,7 @@ import argparse
 from _common import aba_us, best_of, emit, panda_case
 
 import ptpin
+from ptpin import fast
 
 
 def main() -> None:
@@ -30,20 +33,30 @@ def main() -> None:
         ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
         sim.run(ctrl, ref, args.steps * dt, q0=q0)
 
-    step = best_of(run, 3) / args.steps * 1e6
+    python_step = best_of(run, 3) / args.steps * 1e6
+    record = {"benchmark": "step_cost", "robot": args.robot, "nv": robot.nv}
+    if fast.available():
+        fast.build(verbose=not args.json)
+
+        def run_compiled():
+            ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
+            fast.simulate(robot, ctrl, ref, args.steps * dt, q0=q0)
+
+        step = best_of(run_compiled, 3) / args.steps * 1e6
+        record["backend"] = "compiled"
+    else:
+        step = python_step
+        record["backend"] = "python (no compiled kernel: pip install 'ptpin[fast]' and g++)"
     base = aba_us(robot)
-    emit(
-        {
-            "benchmark": "step_cost",
-            "robot": args.robot,
-            "nv": robot.nv,
-            "us_per_step": round(step, 2),
-            "aba_us": round(base, 3),
-            "ratio": round(step / base, 2),
-            "target_ratio": 3.0,
-        },
-        args.json,
+    record.update(
+        us_per_step=round(step, 2),
+        aba_us=round(base, 3),
+        ratio=round(step / base, 2),
+        python_us_per_step=round(python_step, 2),
+        python_ratio=round(python_step / base, 2),
+        target_ratio=3.0,
     )
+    emit(record, args.json)
 
 
 if __name__ == "__main__":

@@ -154,3 +154,19 @@ def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):
     )
     err = capsys.readouterr().err
     assert "100.0%" in err and "[" in err
+
+
+def test_run_tracking_forwards_the_live_callback_and_runs_compiled():
+    robot = ptpin.load_robot("planar_2dof")
+    seen = []
+    run_tracking(robot, duration=0.2, on_sample=lambda t, q, q_ref: seen.append(t))
+    assert len(seen) == 200 and seen[-1] == pytest.approx(0.199)
+    from ptpin import fast
+
+    if fast.available():
+        compiled = run_tracking(robot, duration=0.5, disturbance="sine", compiled=True)
+        python = run_tracking(robot, duration=0.5, disturbance="sine")
+        np.testing.assert_allclose(compiled.result.error, python.result.error, atol=1e-9)
+        assert compiled.metrics["bound_violations"] == python.metrics["bound_violations"]
+        with pytest.raises(ptpin.ConfigurationError, match="no live view"):
+            run_tracking(robot, duration=0.5, compiled=True, on_sample=lambda *a: None)

@@ -152,6 +152,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         payload=args.payload,
         progress=_progress_wanted(args) and long_run and viewer is None,
         on_sample=viewer.live() if viewer is not None else None,
+        compiled=args.compiled,
     )
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
@@ -422,6 +423,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     t.add_argument(
         "--progress", action="store_true", help="show a progress bar even when not on a terminal"
+    )
+    t.add_argument(
+        "--compiled",
+        action="store_true",
+        help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_track)

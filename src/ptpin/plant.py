@@ -19,10 +19,40 @@ import pinocchio as pin
 from .joint_friction import JointFriction
 from .robot import Robot
 
-__all__ = ["Disturbance", "Plant"]
+__all__ = ["Disturbance", "Plant", "SinusoidalDisturbance"]
 
 #: tau_d(t, q, v) -> torque [N·m], size nv.
 Disturbance = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+
+
+class SinusoidalDisturbance:
+    """tau_d(t) = A sin(2 pi f t) + c per joint [N·m] (a plain function of time,
+    which :mod:`ptpin.fast` can also run compiled).
+
+    Args:
+        amplitude: A per joint [N·m].
+        frequency: f per joint [Hz].
+        offset: c per joint [N·m].
+    """
+
+    def __init__(self, amplitude: object, frequency: object, offset: object = 0.0) -> None:
+        a = np.atleast_1d(np.asarray(amplitude, dtype=float))
+        f = np.atleast_1d(np.asarray(frequency, dtype=float))
+        c = np.atleast_1d(np.asarray(offset, dtype=float))
+        n = max(a.size, f.size, c.size)
+        self.amplitude, self.frequency, self.offset = (
+            np.broadcast_to(x, (n,)).copy() for x in (a, f, c)
+        )
+        self._w = 2.0 * np.pi * self.frequency
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.amplitude * np.sin(self._w * t) + self.offset
+
+    def __repr__(self) -> str:
+        return (
+            f"SinusoidalDisturbance(amplitude={self.amplitude.tolist()}, "
+            f"frequency={self.frequency.tolist()}, offset={self.offset.tolist()})"
+        )
 
 
 class Plant:

@@ -36,7 +36,14 @@ from .errors import (
     URDFError,
 )
 
-__all__ = ["Robot", "RobotInfo", "available_robots", "describe", "example_robot_data_dir", "load_robot"]
+__all__ = [
+    "Robot",
+    "RobotInfo",
+    "available_robots",
+    "describe",
+    "example_robot_data_dir",
+    "load_robot",
+]
 
 
 @dataclass(frozen=True)

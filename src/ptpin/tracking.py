@@ -14,7 +14,7 @@ from .constraints import check_reference, default_bounds, implied_velocity_bound
 from .errors import ConfigurationError, UnknownNameError
 from .metrics import summary
 from .model_error import with_payload
-from .plant import Disturbance
+from .plant import Disturbance, SinusoidalDisturbance
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -130,15 +130,14 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     if kind == "sine":
         amp = np.full(n, vals[0]) if vals else default_a
         freq = (vals[1] if len(vals) > 1 else 0.5) * (1.0 + 0.1 * np.arange(n))
-        w = 2 * math.pi * freq
-        return lambda t, q, v: amp * np.sin(w * t) + 0.4 * amp
+        return SinusoidalDisturbance(amp, freq, 0.4 * amp)
     if kind == "step":
         amp = np.full(n, vals[0]) if vals else default_a
         t0 = vals[1] if len(vals) > 1 else 2.0
         zero = np.zeros(n)
         return lambda t, q, v: amp if t >= t0 else zero
     if kind == "paper":
-        return lambda t, q, v: np.full(n, 0.5 * math.sin(t) + 0.2)
+        return SinusoidalDisturbance(np.full(n, 0.5), 1.0 / (2.0 * math.pi), 0.2)
     raise ConfigurationError(
         f"unknown disturbance {spec!r}; valid forms: none, sine[:A[:F]], step[:A[:T0]], paper"
     )
@@ -261,6 +260,7 @@ def run_tracking(
     progress: bool | Callable[[float], None] = False,
     check: bool = True,
     on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
+    compiled: bool = False,
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -279,6 +279,9 @@ def run_tracking(
         progress: Progress bar (see :meth:`ptpin.Simulator.run`).
         check: Refuse a reference that leaves the limits before running.
         on_sample: Passed to :meth:`ptpin.Simulator.run` (live view).
+        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`; the
+            prescribed-time controller, a sinusoid reference, no or a
+            sinusoidal disturbance, no live view).
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
@@ -304,16 +307,32 @@ def run_tracking(
     sim_robot = plant if plant is not None else robot
     if payload:
         sim_robot = with_payload(sim_robot, payload)
-    sim = Simulator(sim_robot, dt=dt, saturate=saturate)
-    result = sim.run(
-        ctrl,
-        reference,
-        duration,
-        q0=q0,
-        disturbance=disturbance,
-        log_every=log_every,
-        progress=progress,
-    )
+    if compiled:
+        from . import fast
+
+        if on_sample is not None or log_every != 1:
+            raise ConfigurationError("the compiled loop logs every sample and has no live view")
+        result = fast.simulate(
+            sim_robot,
+            ctrl,
+            reference,
+            duration,
+            q0=q0,
+            disturbance=disturbance,
+            saturate=saturate,  # type: ignore[arg-type]
+        )
+    else:
+        sim = Simulator(sim_robot, dt=dt, saturate=saturate)
+        result = sim.run(
+            ctrl,
+            reference,
+            duration,
+            q0=q0,
+            disturbance=disturbance,
+            log_every=log_every,
+            progress=progress,
+            on_sample=on_sample,
+        )
     T = float(getattr(getattr(ctrl, "params", None), "T", 1.0))
     eta_T = result.internals["eta"][-1] if "eta" in result.internals else None
     if eta_T is None and band is not None:

@@ -1,0 +1,252 @@
+// The closed loop of ptpin.fast in one compiled function: PrescribedTimeController
+// (ptpin/controllers/prescribed_time.py) + Simulator with the semi-implicit Euler
+// integrator (ptpin/simulator.py, ptpin/integrators.py, ptpin/plant.py), step by step
+// the same arithmetic, on Pinocchio's C++ API. tests/test_fast.py checks that both
+// give the same result to floating-point tolerance.
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
+#include <pinocchio/serialization.hpp>
+
+#include <cmath>
+#include <cstring>
+#include <string>
+
+using Model = pinocchio::Model;
+using Data = pinocchio::Data;
+using Vec = Eigen::VectorXd;
+
+namespace {
+
+// scalar parameters, in the order ptpin/fast.py packs them
+enum S {
+  S_T, S_M, S_RHO_MAX, S_W_MAX, S_W_AFTER, S_T_F, S_OBS, S_G1, S_G2, S_G3, S_C1, S_C2, S_C3,
+  S_B1, S_B2, S_B3, S_MARGIN, S_COMP, S_VS_CTRL, S_VS_PLANT, S_SAT_CTRL, S_SAT_PLANT, S_MAXV,
+  S_CTRL_COULOMB, S_PLANT_COULOMB, S_CTRL_FRICTION, S_PLANT_FRICTION, S_COUNT
+};
+// per-joint arrays
+enum P {
+  P_ETA0, P_ETA_T, P_K_ETA, P_C_ETA, P_K_A, P_C_A, P_K_U, P_C_U, P_L2, P_R1, P_CD, P_CF, P_PD, P_PF,
+  P_LIM_C, P_LIM_P, P_RA, P_RW, P_RPH, P_ROFF, P_DA, P_DW, P_DC, P_CONT, P_ARM_C, P_ARM_P, P_COUNT
+};
+
+inline double wrap(double e) {
+  double r = std::fmod(e + M_PI, 2.0 * M_PI);
+  if (r < 0) r += 2.0 * M_PI;
+  return r - M_PI;
+}
+
+struct Joints {
+  int n;
+  const double* p;
+  const int* qidx;
+  bool any_cont;
+  double par(int k, int j) const { return p[k * n + j]; }
+  bool cont(int j) const { return p[P_CONT * n + j] != 0.0; }
+  // angles of q minus ref, wrapped on continuous joints (Robot.joint_error)
+  void error(const Vec& q, const Vec& ref, Vec& out) const {
+    for (int j = 0; j < n; ++j) {
+      if (cont(j)) {
+        double th = std::atan2(q[qidx[j] + 1], q[qidx[j]]);
+        out[j] = wrap(th - ref[j]);
+      } else {
+        out[j] = q[qidx[j]] - ref[j];
+      }
+    }
+  }
+};
+
+}  // namespace
+
+extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n_steps, double dt,
+                              const double* s, const double* p, const int* qidx, double* state,
+                              double* log_t, double* log_q, double* log_v, double* log_ddq,
+                              double* log_ref, double* log_tau_cmd, double* log_tau,
+                              unsigned char* log_sat, double* log_dist, double* log_int,
+                              char* err, int errlen) {
+  try {
+    Model mc, mp;
+    mc.loadFromString(std::string(ctrl_txt));
+    mp.loadFromString(std::string(plant_txt));
+    const int n = mc.nv, nq = mc.nq;
+    Joints J{n, p, qidx, false};
+    auto par = [&](int k, int j) { return p[k * n + j]; };
+
+    Model mc0 = mc;  // gravity-free: rnea at v = 0 gives M u
+    mc0.gravity.setZero();
+    Data dc(mc), dc0(mc0), dp(mp);
+    Vec arm_c(n), arm_p(n);
+    for (int j = 0; j < n; ++j) { arm_c[j] = par(P_ARM_C, j); arm_p[j] = par(P_ARM_P, j); }
+
+    const double T = s[S_T], m = s[S_M], rho_max = s[S_RHO_MAX], w_max = s[S_W_MAX],
+                 w_after = s[S_W_AFTER], tF = s[S_T_F], margin = s[S_MARGIN], maxv = s[S_MAXV];
+    const int obs = int(s[S_OBS]), comp = int(s[S_COMP]);
+    const bool sat_c = s[S_SAT_CTRL] != 0, sat_p = s[S_SAT_PLANT] != 0;
+    const bool ctrl_fric = s[S_CTRL_FRICTION] != 0, plant_fric = s[S_PLANT_FRICTION] != 0;
+    const bool ctrl_coul = s[S_CTRL_COULOMB] != 0, plant_coul = s[S_PLANT_COULOMB] != 0;
+    const double vs_c = s[S_VS_CTRL], vs_p = s[S_VS_PLANT];
+
+    Vec q = Eigen::Map<Vec>(state, nq), v = Eigen::Map<Vec>(state + nq, n);
+    Vec z1 = Eigen::Map<Vec>(state + nq + n, n), z2 = Eigen::Map<Vec>(state + nq + 2 * n, n),
+        z3 = Eigen::Map<Vec>(state + nq + 3 * n, n), lv = Eigen::Map<Vec>(state + nq + 4 * n, n),
+        lr = Eigen::Map<Vec>(state + nq + 5 * n, n);
+    Vec zero = Vec::Zero(n), qd(n), vd(n), ad(n), e1(n), eta(n), eta_dot(n), xi1(n), xi2(n), alpha1(n),
+        u(n), tau(n), u_obs(n), phi1(n), alpha_prev(n), u_prev(n), phi_prev(n), taup(n), rhs(n), a(n),
+        mu(n), bias(n), dist(n);
+    bool have_prev = false;
+    double t_prev = 0.0;
+
+    // constant sampled-data inertia (damping only) is set once, as the Python code does
+    if (comp == 2 && ctrl_fric && !ctrl_coul) {
+      for (int j = 0; j < n; ++j) mc.armature[j] = arm_c[j] + dt * par(P_CD, j);
+      mc0.armature = mc.armature;
+    }
+    if (plant_fric && !plant_coul) {
+      for (int j = 0; j < n; ++j) mp.armature[j] = arm_p[j] + dt * par(P_PD, j);
+    }
+
+    for (int k = 0; k < n_steps; ++k) {
+      const double t = k * dt;
+      // ---- controller: advance observer and LTD from the previous call
+      if (have_prev) {
+        const double h = t - t_prev;
+        for (int j = 0; j < n; ++j) {
+          double d1, d2, d3, ph = phi_prev[j];
+          if (obs == 2) {  // linear ESO
+            d1 = z2[j] + s[S_B1] * ph; d2 = z3[j] + u_prev[j] + s[S_B2] * ph; d3 = s[S_B3] * ph;
+          } else if (t_prev < tF || obs == 1) {
+            double w;
+            if (t_prev >= tF) w = w_after;
+            else { double c = std::cos(0.5 * M_PI * t_prev / tF), c2 = c * c; w = (c2 * w_max <= 1.0) ? w_max : 1.0 / c2; }
+            d1 = z2[j] + (w * s[S_G1]) * ph; d2 = z3[j] + u_prev[j] + (w * w * s[S_G2]) * ph;
+            d3 = (w * w * w * s[S_G3]) * ph;
+          } else {
+            double ab = std::fabs(ph), sg = (ph > 0) - (ph < 0);
+            d1 = z2[j] + s[S_C1] * std::cbrt(ab * ab) * sg; d2 = z3[j] + u_prev[j] + s[S_C2] * std::cbrt(ph);
+            d3 = s[S_C3] * sg;
+          }
+          z1[j] += h * d1; z2[j] += h * d2; z3[j] += h * d3;
+          const double r1 = par(P_R1, j);
+          const double acc = -2.0 * r1 * lr[j] - r1 * r1 * (lv[j] - alpha_prev[j]);
+          lv[j] += h * lr[j]; lr[j] += h * acc;
+        }
+      }
+      // ---- reference (Sinusoid)
+      for (int j = 0; j < n; ++j) {
+        const double A = par(P_RA, j), w = par(P_RW, j), arg = w * t + par(P_RPH, j);
+        const double sn = std::sin(arg), cs = std::cos(arg);
+        qd[j] = par(P_ROFF, j) + A * sn; vd[j] = A * w * cs; ad[j] = -A * w * w * sn;
+      }
+      // ---- errors, bound, rate, barriers, laws (16), (22)
+      J.error(q, qd, e1);
+      double rho;
+      if (t >= T) rho = 0.0; else { const double gap = T - t; rho = (m >= rho_max * gap) ? rho_max : m / gap; }
+      bool hit1 = false, hit2 = false;
+      for (int j = 0; j < n; ++j) {
+        const double eta0 = par(P_ETA0, j), etaT = par(P_ETA_T, j), ke = par(P_K_ETA, j), ce = par(P_C_ETA, j);
+        if (t >= T) { eta[j] = etaT; eta_dot[j] = 0.0; }
+        else {
+          const double gap = 1.0 - t / T;
+          const double decay = (eta0 - etaT) * std::exp(-ke * t) * std::pow(gap, ce * m);
+          eta[j] = etaT + decay; eta_dot[j] = -(ke + ce * m / (T - t)) * decay;
+        }
+        double x1 = e1[j] / eta[j];
+        const double lim1 = 1.0 - margin;
+        if (std::fabs(x1) > lim1) { x1 = std::copysign(lim1, x1); hit1 = true; }
+        xi1[j] = x1;
+        alpha1[j] = (eta_dot[j] - par(P_K_A, j) - par(P_C_A, j) * rho) * x1 + vd[j];
+        double x2 = v[j] - alpha1[j];
+        const double L2 = par(P_L2, j), lim2 = (1.0 - margin) * L2;
+        if (std::fabs(x2) > lim2) { x2 = std::copysign(lim2, x2); hit2 = true; }
+        xi2[j] = x2;
+        const double room = L2 * L2 - x2 * x2;
+        u[j] = -(par(P_K_U, j) + par(P_C_U, j) * rho) * x2 - z3[j] + lr[j] -
+               x1 * room / (eta[j] * (1.0 - x1 * x1)) - x2 * room;
+      }
+      (void)hit1; (void)hit2;
+      // ---- torque by compensation mode
+      Vec fric_c = zero;
+      if (comp == 2 && ctrl_fric) {
+        for (int j = 0; j < n; ++j) {
+          const double th = std::tanh(v[j] / vs_c);
+          fric_c[j] = par(P_CD, j) * v[j] + (ctrl_coul ? par(P_CF, j) * th : 0.0);
+          if (ctrl_coul) mc.armature[j] = arm_c[j] + dt * (par(P_CD, j) + par(P_CF, j) / vs_c * (1.0 - th * th));
+        }
+        if (ctrl_coul) mc0.armature = mc.armature;
+      }
+      if (comp == 0) tau = pinocchio::rnea(mc0, dc0, q, zero, u);
+      else if (comp == 1) tau = pinocchio::rnea(mc, dc, q, zero, u);
+      else tau = pinocchio::rnea(mc, dc, q, v, u) + fric_c;
+      u_obs = u;
+      if (sat_c) {
+        bool over = false;
+        for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > par(P_LIM_C, j);
+        if (over) {  // EffortLimiter.scale
+          mu = pinocchio::rnea(mc0, dc0, q, zero, u);
+          bias = tau - mu;
+          double sc = INFINITY;
+          for (int j = 0; j < n; ++j) {
+            const double lim = par(P_LIM_C, j);
+            double room = INFINITY;
+            if (mu[j] > 0) room = (lim - bias[j]) / mu[j]; else if (mu[j] < 0) room = (-lim - bias[j]) / mu[j];
+            sc = std::fmin(sc, room);
+          }
+          sc = std::fmin(sc, 1.0);
+          if (sc >= 0.0) { tau = bias + sc * mu; u_obs = sc * u; }
+          else {
+            for (int j = 0; j < n; ++j) tau[j] = std::fmax(-par(P_LIM_C, j), std::fmin(par(P_LIM_C, j), bias[j]));
+            if (comp == 0) u_obs = pinocchio::aba(mc0, dc0, q, zero, tau);
+            else if (comp == 1) u_obs = pinocchio::aba(mc, dc, q, zero, tau);
+            else u_obs = pinocchio::aba(mc, dc, q, v, Vec(tau - fric_c));
+          }
+        }
+      }
+      J.error(q, z1, phi1);
+      alpha_prev = alpha1; u_prev = u_obs; phi_prev = phi1; t_prev = t; have_prev = true;
+      // ---- plant: saturation, disturbance, friction, ABA, semi-implicit Euler
+      for (int j = 0; j < n; ++j) {
+        const double lim = par(P_LIM_P, j);
+        taup[j] = sat_p ? std::fmax(-lim, std::fmin(lim, tau[j])) : tau[j];
+        log_sat[k * n + j] = sat_p && std::fabs(taup[j]) >= lim * (1.0 - 1e-12);
+        dist[j] = par(P_DA, j) * std::sin(par(P_DW, j) * t) + par(P_DC, j);
+        rhs[j] = taup[j] - dist[j];
+        if (plant_fric) {
+          const double th = plant_coul ? std::tanh(v[j] / vs_p) : 0.0;
+          rhs[j] -= par(P_PD, j) * v[j] + (plant_coul ? par(P_PF, j) * th : 0.0);
+          if (plant_coul) mp.armature[j] = arm_p[j] + dt * (par(P_PD, j) + par(P_PF, j) / vs_p * (1.0 - th * th));
+        }
+      }
+      a = pinocchio::aba(mp, dp, q, v, rhs);
+      // ---- log the sample
+      log_t[k] = t;
+      std::memcpy(log_q + k * nq, q.data(), nq * sizeof(double));
+      std::memcpy(log_v + k * n, v.data(), n * sizeof(double));
+      std::memcpy(log_ddq + k * n, a.data(), n * sizeof(double));
+      std::memcpy(log_ref + (3 * k) * n, qd.data(), n * sizeof(double));
+      std::memcpy(log_ref + (3 * k + 1) * n, vd.data(), n * sizeof(double));
+      std::memcpy(log_ref + (3 * k + 2) * n, ad.data(), n * sizeof(double));
+      std::memcpy(log_tau_cmd + k * n, tau.data(), n * sizeof(double));
+      std::memcpy(log_tau + k * n, taup.data(), n * sizeof(double));
+      std::memcpy(log_dist + k * n, dist.data(), n * sizeof(double));
+      const Vec* ints[10] = {&e1, &eta, &xi1, &xi2, &alpha1, &u, &u_obs, &z2, &z3, &phi1};
+      for (int i = 0; i < 10; ++i) std::memcpy(log_int + (10 * k + i) * n, ints[i]->data(), n * sizeof(double));
+      // ---- step
+      Vec v_next = v + dt * a;
+      Vec q_next = pinocchio::integrate(mp, q, Vec(dt * v_next));
+      if (!(v_next.cwiseAbs().maxCoeff() <= maxv)) {
+        std::memcpy(state, q_next.data(), nq * sizeof(double));
+        std::memcpy(state + nq, v_next.data(), n * sizeof(double));
+        return -(k + 1);  // diverged after k + 1 logged samples
+      }
+      q = q_next; v = v_next;
+    }
+    std::memcpy(state, q.data(), nq * sizeof(double));
+    std::memcpy(state + nq, v.data(), n * sizeof(double));
+    return n_steps;
+  } catch (const std::exception& ex) {
+    std::strncpy(err, ex.what(), errlen - 1);
+    err[errlen - 1] = 0;
+    return -1000000000;
+  }
+}

@@ -1,0 +1,282 @@
+"""A compiled closed loop: the prescribed-time controller and the simulator in C++.
+
+:func:`simulate` runs the same arithmetic as ``Simulator(plant).run(controller,
+...)`` — the controller's laws, effort scaling and observer anti-windup, the
+plant's ABA with implicit friction and saturation, semi-implicit Euler — in
+one compiled function (``_fast/kernel.cpp``) on Pinocchio's C++ API, so that
+a step costs a few ``pin.aba`` calls instead of some forty numpy operations.
+The result is a :class:`~ptpin.result.SimulationResult` equal to the Python
+one to floating-point tolerance (``tests/test_fast.py``).
+
+The kernel is compiled on first use (about 1.5 min with g++) into
+``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it needs a C++17
+compiler and the Eigen headers (``pip install cmeel-eigen``, in the ``fast``
+extra). :func:`available` says whether it can be built here.
+
+Supported: one :class:`~ptpin.controllers.PrescribedTimeController` (not a
+batch) with ``saturation="scale"``, a :class:`~ptpin.trajectories.Sinusoid`
+reference, no disturbance or a
+:class:`~ptpin.plant.SinusoidalDisturbance`, control step = physics step.
+Anything else raises :class:`~ptpin.errors.ConfigurationError` naming it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigurationError, PtpinError, SimulationDivergedError
+from .joint_friction import JointFriction
+from .observer import LinearESOParams
+from .plant import SinusoidalDisturbance
+from .result import SimulationResult
+from .robot import Robot
+from .trajectories import Sinusoid
+
+__all__ = ["INTERNALS", "available", "build", "simulate"]
+
+_SOURCE = Path(__file__).parent / "_fast" / "kernel.cpp"
+_DEFINES = (
+    "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS",
+    "-DBOOST_MPL_LIMIT_LIST_SIZE=30",
+    "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+    "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+    "-DNDEBUG",
+)
+#: Controller internals the compiled loop logs (a subset of the Python report()).
+INTERNALS = ("e1", "eta", "xi1", "xi2", "alpha1", "u", "u_applied", "z2", "z3", "phi1")
+_lib: Any = None
+
+
+def _prefix() -> Path:
+    return Path(pin.__file__).resolve().parents[4]  # .../cmeel.prefix
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+
+
+def available() -> bool:
+    """Whether the kernel is built, or can be: a C++ compiler, Pinocchio's and Eigen's headers."""
+    if _cached_path().exists():
+        return True
+    inc = _prefix() / "include"
+    return (
+        _compiler() is not None
+        and (inc / "pinocchio").is_dir()
+        and (inc / "eigen3" / "Eigen").is_dir()
+    )
+
+
+def _cached_path() -> Path:
+    key = hashlib.sha1(
+        _SOURCE.read_bytes()
+        + pin.__version__.encode()
+        + " ".join(_DEFINES).encode()
+        + sys.version.encode()
+    ).hexdigest()[:16]
+    cache = Path(os.environ.get("PTPIN_CACHE", Path.home() / ".cache" / "ptpin"))
+    return cache / f"kernel-{key}.so"
+
+
+def build(*, verbose: bool = False) -> Path:
+    """Compile the kernel (once; later calls return the cached library).
+
+    Raises:
+        PtpinError: No compiler or headers, or the compilation failed (with its output).
+    """
+    out = _cached_path()
+    if out.exists():
+        return out
+    cxx = _compiler()
+    prefix = _prefix()
+    if cxx is None or not (prefix / "include" / "eigen3").is_dir():
+        raise PtpinError(
+            "the compiled kernel needs a C++17 compiler (g++) and Eigen's headers: "
+            "pip install 'ptpin[fast]' (cmeel-eigen) and install g++"
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(f".{os.getpid()}.tmp")
+    cmd = [
+        cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
+        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}",
+        str(_SOURCE), "-o", str(tmp),
+        f"-L{prefix / 'lib'}", "-lboost_serialization", f"-Wl,-rpath,{prefix / 'lib'}",
+    ]  # fmt: skip
+    if verbose:
+        print("ptpin.fast: compiling the kernel (about 1.5 min)...", file=sys.stderr)
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise PtpinError(f"compiling the kernel failed:\n{proc.stderr[-4000:]}")
+    tmp.replace(out)
+    return out
+
+
+def _load() -> Any:
+    global _lib
+    if _lib is None:
+        lib = ctypes.CDLL(str(build(verbose=True)))
+        f = lib.ptpin_simulate
+        dp = ctypes.POINTER(ctypes.c_double)
+        f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_double, dp, dp,
+                      ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp, dp,
+                      ctypes.POINTER(ctypes.c_ubyte), dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
+        f.restype = ctypes.c_int
+        _lib = lib
+    return _lib
+
+
+def _ptr(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+
+def simulate(
+    plant: Robot,
+    controller: Any,
+    reference: Sinusoid,
+    duration: float,
+    *,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    disturbance: SinusoidalDisturbance | None = None,
+    saturate: bool = True,
+    friction_smoothing: float = 0.01,
+    max_velocity: float = 1e3,
+) -> SimulationResult:
+    """Run the closed loop compiled; the arguments mean what they mean for
+    :meth:`ptpin.Simulator.run` (``dt`` is the controller's).
+
+    Raises:
+        ConfigurationError: Something this path does not support (named).
+        SimulationDivergedError: As the Python simulator, with the log so far.
+    """
+    from .controllers.prescribed_time import PrescribedTimeController
+    from .observer import PTESOParams
+
+    if not isinstance(controller, PrescribedTimeController) or controller.batch is not None:
+        raise ConfigurationError(
+            "ptpin.fast runs one PrescribedTimeController (not a batch, not another controller)"
+        )
+    p = controller.params
+    if p.saturate and p.saturation != "scale":
+        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
+    if not isinstance(reference, Sinusoid) or reference.amplitude.ndim != 1:
+        raise ConfigurationError("ptpin.fast needs a Sinusoid reference with one value per joint")
+    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
+        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
+    robot = controller.robot
+    n, nq, dt = robot.nv, robot.nq, controller.dt
+    if plant.nv != n or plant.nq != nq:
+        raise ConfigurationError(
+            f"plant {plant.name!r} and controller model {robot.name!r} differ in size"
+        )
+    n_steps = round(duration / dt)
+    if n_steps < 1:
+        raise ConfigurationError(f"duration must be at least one step dt={dt} s, got {duration}")
+    q = np.array(plant.q0 if q0 is None else q0, dtype=float).reshape(nq)
+    v = np.zeros(n) if v0 is None else np.array(v0, dtype=float).reshape(n)
+    controller.reset(
+        0.0, q.copy(), v.copy(), ref=reference(0.0)
+    )  # A2, eta0, observer and LTD start
+
+    obs = p.observer
+    if isinstance(obs, LinearESOParams):
+        kind, G, C = 2.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        w = obs.bandwidth
+        B = (3 * w, 3 * w * w, w**3)
+    else:
+        assert isinstance(obs, PTESOParams)
+        kind = 1.0 if obs.after_t_F == "linear" else 0.0
+        G = (obs.G1, obs.G2, obs.G3)
+        C = (obs.k1 * obs.K ** (1 / 3), obs.k2 * obs.K ** (2 / 3), obs.k3 * obs.K)
+        B = (0.0, 0.0, 0.0)
+    cf = controller._friction
+    pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
+    w_after = getattr(controller.observer, "w_after", 1.0)
+    comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
+    scal = np.array(
+        [p.T, p.m, float(controller.rho_max), controller.w_max, w_after, controller.t_F if np.isfinite(controller.t_F) else 1e300,
+         kind, *G, *C, *B, p.barrier_margin, comp, cf.smoothing, pf.smoothing,
+         float(controller._saturate), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
+         float(cf.has_coulomb), float(pf.has_coulomb), float(cf.active), float(pf.active)],
+        dtype=float,
+    )  # fmt: skip
+    g = controller._g
+    dist_a = disturbance.amplitude if disturbance is not None else np.zeros(n)
+    dist_w = disturbance._w if disturbance is not None else np.zeros(n)
+    dist_c = disturbance.offset if disturbance is not None else np.zeros(n)
+    per = np.stack(
+        [np.broadcast_to(x, (n,)) for x in (
+            controller.performance.eta0, g["eta_T"], g["k_eta"], g["c_eta"], g["k_alpha"], g["c_alpha"],
+            g["k_u"], g["c_u"], g["L2"], g["r1"], cf.damping, cf.coulomb, pf.damping, pf.coulomb,
+            robot.effort_limit, plant.effort_limit,
+            reference.amplitude, 2 * np.pi * reference.frequency, reference.phase, reference.offset,
+            dist_a, dist_w, dist_c, robot.continuous.astype(float),
+            np.asarray(robot.model.armature, dtype=float), np.asarray(plant.model.armature, dtype=float),
+        )]
+    ).astype(float)  # fmt: skip
+    per = np.where(np.isfinite(per), per, 1e300)
+    qidx = np.zeros(n, dtype=np.intc)
+    for jid in range(1, robot.model.njoints):
+        j = robot.model.joints[jid]
+        qidx[j.idx_v] = j.idx_q
+    o, lt = controller.observer, controller.ltd
+    state = np.concatenate([q, v, o.z1, o.z2, o.z3, lt.value, lt.rate]).astype(float)
+    log = {
+        "t": np.zeros(n_steps), "q": np.zeros((n_steps, nq)), "v": np.zeros((n_steps, n)),
+        "ddq": np.zeros((n_steps, n)), "ref": np.zeros((n_steps, 3, n)), "tau_cmd": np.zeros((n_steps, n)),
+        "tau": np.zeros((n_steps, n)), "sat": np.zeros((n_steps, n), dtype=np.uint8),
+        "dist": np.zeros((n_steps, n)), "int": np.zeros((n_steps, len(INTERNALS), n)),
+    }  # fmt: skip
+    err = ctypes.create_string_buffer(2048)
+    ret = _load().ptpin_simulate(
+        robot.model.saveToString().encode(), plant.model.saveToString().encode(), n_steps, dt,
+        _ptr(scal), _ptr(np.ascontiguousarray(per)), qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+        _ptr(state), _ptr(log["t"]), _ptr(log["q"]), _ptr(log["v"]), _ptr(log["ddq"]), _ptr(log["ref"]),
+        _ptr(log["tau_cmd"]), _ptr(log["tau"]), log["sat"].ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)),
+        _ptr(log["dist"]), _ptr(log["int"]), err, len(err),
+    )  # fmt: skip
+    if ret == -1000000000:
+        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    k = ret if ret >= 0 else -ret
+    result = _result(plant, controller, log, k, dt, duration)
+    if ret < 0:
+        qn, vn = state[:nq].copy(), state[nq : nq + n].copy()
+        t = k * dt
+        raise SimulationDivergedError(
+            f"simulation diverged at t = {t:.6g} s: q = {np.array2string(qn, precision=4)}, "
+            f"v = {np.array2string(vn, precision=4)} (non-finite or |v| > {max_velocity} rad/s); "
+            f"the result up to t = {t - dt:.6g} s is in .result",
+            t=t, q=qn, v=vn, result=result,
+        )  # fmt: skip
+    return result
+
+
+def _result(
+    plant: Robot, controller: Any, log: dict[str, np.ndarray], k: int, dt: float, duration: float
+) -> SimulationResult:
+    from .simulator import Simulator
+
+    robot = controller.robot
+    q, ref = log["q"][:k], log["ref"][:k]
+    theta = robot.joint_positions(q)
+    meta = Simulator(plant, dt=dt)._meta(dt, duration)
+    meta["controller"] = controller.describe()
+    meta["backend"] = "compiled"
+    ints = {name: log["int"][:k, i].copy() for i, name in enumerate(INTERNALS)}
+    return SimulationResult(
+        t=log["t"][:k].copy(), q=q.copy(), v=log["v"][:k].copy(), ddq=log["ddq"][:k].copy(),
+        q_ref=ref[:, 0].copy(), v_ref=ref[:, 1].copy(), a_ref=ref[:, 2].copy(),
+        tau_cmd=log["tau_cmd"][:k].copy(), tau=log["tau"][:k].copy(), saturated=log["sat"][:k].astype(bool),
+        disturbance=log["dist"][:k].copy(), joint_pos=theta, error=robot.joint_error(q, ref[:, 0]),
+        internals=ints, meta=meta,
+    )  # fmt: skip

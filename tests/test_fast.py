@@ -1,0 +1,96 @@
+"""The compiled loop equals the Python one, and stops the same way when it diverges."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin import fast
+from ptpin.paper import paper_disturbance
+from ptpin.plant import SinusoidalDisturbance
+
+pytestmark = pytest.mark.skipif(
+    not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
+)
+
+
+def _both(plant, make, ref, duration, **kw):
+    r_py = ptpin.Simulator(plant, dt=1e-3).run(make(), ref, duration, **kw)
+    r_c = fast.simulate(plant, make(), ref, duration, **kw)
+    return r_py, r_c
+
+
+def _assert_equal(r_py, r_c, atol=1e-9):
+    assert len(r_py) == len(r_c)
+    for key in ("q", "v", "ddq", "tau_cmd", "tau", "error", "q_ref", "disturbance"):
+        np.testing.assert_allclose(
+            getattr(r_c, key), getattr(r_py, key), rtol=0, atol=atol, err_msg=key
+        )
+    assert np.array_equal(r_c.saturated, r_py.saturated)
+    for key in fast.INTERNALS:
+        np.testing.assert_allclose(
+            r_c.internals[key], r_py.internals[key], rtol=1e-9, atol=atol, err_msg=key
+        )
+
+
+@pytest.mark.parametrize(
+    ("name", "payload", "amp"),
+    [("panda", 1.5, 1.0), ("ur5", 0.0, 0.0), ("double_pendulum_continuous", 0.0, 0.05)],
+)
+def test_compiled_equals_python_on_real_robots(name, payload, amp):
+    robot = ptpin.load_robot(name)
+    plant = ptpin.with_payload(robot, payload) if payload else robot
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.default_reference(robot, q_start=q0)
+    dist = SinusoidalDisturbance(np.full(robot.nv, amp), 0.5, 0.2 * amp) if amp else None
+    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))  # noqa: E731
+    r_py, r_c = _both(plant, make, ref, 2.0, q0=q0, disturbance=dist)
+    _assert_equal(r_py, r_c)
+    assert r_c.meta["backend"] == "compiled"
+
+
+def test_compiled_equals_python_on_the_papers_case_and_with_dry_friction():
+    rod = ptpin.load_robot("single_link")
+    ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
+    dist = SinusoidalDisturbance(0.5, 1 / (2 * np.pi), 0.2)
+    assert dist(0.7, None, None) == pytest.approx(paper_disturbance(0.7, None, None))
+    make = lambda: ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper())  # noqa: E731
+    _assert_equal(*_both(rod, make, ref, 3.0, q0=[0.5], v0=[1.0], disturbance=dist))
+    # xArm7: URDF damping and Coulomb friction on both sides, effort scaling
+    arm = ptpin.load_robot("xarm7")
+    q0 = ptpin.start_configuration(arm)
+    make = lambda: ptpin.PrescribedTimeController(arm, ptpin.tracking_params(arm))  # noqa: E731
+    # stiff dry friction amplifies rounding (1e-16 at the start, 1e-8 by 0.9 s,
+    # 1e-4 just after T where the capped gains drop), so compare the first 0.9 s
+    _assert_equal(
+        *_both(arm, make, ptpin.default_reference(arm, q_start=q0), 0.9, q0=q0), atol=1e-6
+    )
+
+
+def test_compiled_divergence_stops_with_time_state_and_log():
+    rod = ptpin.load_robot("single_link")
+    ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
+    kick = SinusoidalDisturbance(0.0, 0.0, 5e3)  # far beyond the 50 N.m motor
+    make = lambda: ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper())  # noqa: E731
+    with pytest.raises(ptpin.SimulationDivergedError) as py:
+        ptpin.Simulator(rod, dt=1e-3, max_velocity=50.0).run(
+            make(), ref, 5.0, q0=[0.5], disturbance=kick
+        )
+    with pytest.raises(ptpin.SimulationDivergedError, match="diverged at t = ") as c:
+        fast.simulate(rod, make(), ref, 5.0, q0=[0.5], disturbance=kick, max_velocity=50.0)
+    assert c.value.t == pytest.approx(py.value.t)
+    assert len(c.value.result) == len(py.value.result) > 0
+
+
+def test_unsupported_inputs_are_refused_by_name():
+    robot = ptpin.load_robot("planar_2dof")
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    with pytest.raises(ptpin.ConfigurationError, match="Sinusoid reference"):
+        fast.simulate(robot, ctrl, ptpin.Quintic([0, 0], [0.1, 0.1], 1.0), 1.0)
+    with pytest.raises(ptpin.ConfigurationError, match="one PrescribedTimeController"):
+        fast.simulate(robot, ptpin.ZeroTorque(2), ptpin.Sinusoid(amplitude=0.1, n=2), 1.0)
+    with pytest.raises(ptpin.ConfigurationError, match="SinusoidalDisturbance"):
+        fast.simulate(
+            robot, ctrl, ptpin.Sinusoid(amplitude=0.1, n=2), 1.0, disturbance=lambda t, q, v: 0
+        )
