@@ -15,18 +15,22 @@ from pathlib import Path
 from _common import aba_us, best_of, panda_case
 
 import ptpin
+from ptpin import fast
 from ptpin.batch import BatchSimulator
 
 HERE = Path(__file__).parent
 
 
-def single_cost(name: str, seconds: float) -> tuple[int, float, float]:
+def single_cost(name: str, seconds: float, compiled: bool = False) -> tuple[int, float, float]:
     robot, q0, ref = panda_case(name)
     sim = ptpin.Simulator(robot, dt=1e-3)
 
     def run():
         ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3)
-        sim.run(ctrl, ref, seconds, q0=q0, log_every=10)
+        if compiled:
+            fast.simulate(robot, ctrl, ref, seconds, q0=q0)
+        else:
+            sim.run(ctrl, ref, seconds, q0=q0, log_every=10)
 
     return robot.nv, best_of(run, 2) / (seconds * 1e3) * 1e6, aba_us(robot, 5000)
 
@@ -48,11 +52,16 @@ def main() -> None:
     args = ap.parse_args()
     s = 0.5 if args.quick else 2.0
     warnings.simplefilter("ignore", ptpin.GainResolutionWarning)  # g1's tiny joint ranges
-    dof = {n: single_cost(n, s) for n in ("double_pendulum", "ur5", "panda", "g1")}
+    names = ("double_pendulum", "ur5", "panda", "g1")
+    dof = {n: single_cost(n, s) for n in names}
+    dof_c = {n: single_cost(n, s, compiled=True) for n in names} if fast.available() else {}
     batch = {B: batch_cost(B, s / 2) for B in (1, 10, 100, 1000)}
     duration = {d: single_cost("panda", d)[1] for d in (0.5, 2.0, 8.0)}
     out = {
-        "dof": {k: {"nv": v[0], "us_per_step": v[1], "aba_us": v[2]} for k, v in dof.items()},
+        "dof": {
+            k: {"nv": v[0], "us_per_step": v[1], "aba_us": v[2], "compiled_us_per_step": dof_c.get(k, (0, None))[1]}
+            for k, v in dof.items()
+        },
         "batch_us_per_item_step": batch,
         "duration_us_per_step": duration,
     }
@@ -65,7 +74,9 @@ def main() -> None:
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.8), layout="constrained")
     nv = [v[0] for v in dof.values()]
-    axes[0].plot(nv, [v[1] for v in dof.values()], "o-", label="closed-loop step")
+    axes[0].plot(nv, [v[1] for v in dof.values()], "o-", label="closed-loop step (Python)")
+    if dof_c:
+        axes[0].plot(nv, [v[1] for v in dof_c.values()], "^-", label="closed-loop step (compiled)")
     axes[0].plot(nv, [v[2] for v in dof.values()], "s--", label="bare pin.aba")
     for name, v in dof.items():
         axes[0].annotate(name, (v[0], v[1]), fontsize=8)
