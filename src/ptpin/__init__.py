@@ -90,7 +90,7 @@ __all__ = [
 
 def __getattr__(name: str):
     """Import the optional, heavier parts on first use (matplotlib, meshcat)."""
-    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch"):
+    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch", "fast"):
         import importlib
 
         return importlib.import_module(f".{name}", __name__)
