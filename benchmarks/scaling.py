@@ -59,7 +59,12 @@ def main() -> None:
     duration = {d: single_cost("panda", d)[1] for d in (0.5, 2.0, 8.0)}
     out = {
         "dof": {
-            k: {"nv": v[0], "us_per_step": v[1], "aba_us": v[2], "compiled_us_per_step": dof_c.get(k, (0, None))[1]}
+            k: {
+                "nv": v[0],
+                "us_per_step": v[1],
+                "aba_us": v[2],
+                "compiled_us_per_step": dof_c.get(k, (0, None))[1],
+            }
             for k, v in dof.items()
         },
         "batch_us_per_item_step": batch,

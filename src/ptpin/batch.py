@@ -199,6 +199,7 @@ class BatchSimulator:
         sat_count = np.zeros((B, nv))
         diverged_at = np.full(B, np.nan)
         alive = np.ones(B, dtype=bool)
+        abs_tau = np.empty((B, nv))
         logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "error": [], "tau": []}
 
         controller.reset(0.0, q.copy(), v.copy(), ref=reference(0.0))
@@ -229,13 +230,14 @@ class BatchSimulator:
                 np.maximum(max_e, abs_e, out=max_e)
                 sum_e2 += e * e
                 n_after += 1
-            np.maximum(max_tau, np.abs(tau), out=max_tau)
+            np.maximum(max_tau, np.abs(tau, out=abs_tau), out=max_tau)
             if log_every and k % log_every == 0:
                 logs["t"].append(np.array(t))
                 logs["q"].append(q.copy())
                 logs["error"].append(e.copy())
                 logs["tau"].append(np.array(tau, copy=True))
-            v = v + dt * a
+            a *= dt
+            v = v + a
             q = self.integrate(q, dt * v)
             speed = np.abs(v).max(axis=1)
             bad = ~(speed <= maxv) & alive

@@ -421,20 +421,23 @@ class PrescribedTimeController:
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        eta0 = np.broadcast_to(g["eta0"], e1.shape).copy()
+        eta0 = g[
+            "eta0"
+        ]  # kept (n,) when shared: the bound is then computed once per step, not per item
         bad = np.abs(e1) >= eta0
         if bad.any():
             if not p.auto_eta0:
                 where = np.argwhere(bad)
                 rows = ", ".join(
                     (f"item {w[0]} " if len(w) > 1 else "")
-                    + f"{self.robot.joint_names[w[-1]]!r}: |e1(0)| = {abs(e1[tuple(w)]):.4g} >= eta0 = {eta0[tuple(w)]:.4g}"
+                    + f"{self.robot.joint_names[w[-1]]!r}: |e1(0)| = {abs(e1[tuple(w)]):.4g} >= eta0 = {np.broadcast_to(eta0, e1.shape)[tuple(w)]:.4g}"
                     for w in where[:5]
                 )
                 raise AssumptionError(
                     f"Assumption A2 |e1(0)| < eta(0) fails on {rows}; raise eta0, start closer to the "
                     "reference, or set auto_eta0=True"
                 )
+            eta0 = np.broadcast_to(eta0, e1.shape).copy()
             eta0[bad] = p.eta0_margin * np.abs(e1[bad])
         self.eta0_used = eta0
         self.performance = PrescribedTimePerformance(

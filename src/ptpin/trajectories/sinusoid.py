@@ -64,15 +64,13 @@ class Sinusoid(Trajectory):
         self.amplitude, self.frequency = b["amplitude"], b["frequency"]
         self.phase, self.offset = b["phase"], b["offset"]
         self._omega = 2 * np.pi * self.frequency
+        self._v_amp = self.amplitude * self._omega  # A w and -A w^2, once
+        self._a_amp = -self.amplitude * self._omega**2
 
     def sample(self, t: float) -> ReferenceSample:
         arg = self._omega * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
-        return ReferenceSample(
-            self.offset + self.amplitude * s,
-            self.amplitude * self._omega * c,
-            -self.amplitude * self._omega**2 * s,
-        )
+        return ReferenceSample(self.offset + self.amplitude * s, self._v_amp * c, self._a_amp * s)
 
     def __repr__(self) -> str:
         return (
