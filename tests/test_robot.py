@@ -140,3 +140,18 @@ def test_unknown_locked_joint_and_pose():
         ptpin.load_robot("panda", lock_joints=["elbow"])
     with pytest.raises(ptpin.UnknownNameError, match=r"pose 'sitting'.*default"):
         ptpin.load_robot("panda", pose="sitting")
+
+
+def test_package_meshes_resolve_next_to_a_user_urdf(tmp_path):
+    pkg = tmp_path / "rotor_description"
+    (pkg / "urdf").mkdir(parents=True)
+    (pkg / "meshes").mkdir()
+    (pkg / "meshes" / "tri.stl").write_text(
+        "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 0.1 0 0\nvertex 0 0.1 0\n"
+        "endloop\nendfacet\nendsolid t\n"
+    )
+    urdf = one_joint_urdf(
+        pkg / "urdf" / "rotor.urdf", mesh="package://rotor_description/meshes/tri.stl"
+    )
+    robot = ptpin.load_robot(urdf)
+    assert len(robot.visual_model.geometryObjects) == 1

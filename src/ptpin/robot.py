@@ -460,7 +460,10 @@ def _resolve_source(
         raise RobotNotFoundError("robot", text, [*registry, "<path to a .urdf file>"])
     if not path.is_file():
         raise URDFError(f"URDF file {str(path)!r} does not exist")
-    return path.stem, path.resolve(), None, None, [str(path.resolve().parent)]
+    # package://NAME/... resolves against a folder holding NAME: try the URDF's
+    # folder and its ancestors (robot_description/urdf/robot.urdf is the usual layout)
+    parents = [str(p) for p in list(path.resolve().parents)[:4]]
+    return path.stem, path.resolve(), None, None, parents
 
 
 def load_robot(
