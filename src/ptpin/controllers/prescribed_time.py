@@ -506,7 +506,7 @@ class PrescribedTimeController:
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, obs.z1)
         self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
-        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, v)
+        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl)
         return tau
 
     def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -545,7 +545,7 @@ class PrescribedTimeController:
         (1 before t_F), xi1_clipped, xi2_clipped. The total disturbance the
         observer estimates is x3 = q'' - u (the result's ``ddq`` minus ``u``).
         """
-        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl, q, _v = self._last
+        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl = self._last
         obs = self.observer
         return {
             "e1": e1,
@@ -561,7 +561,7 @@ class PrescribedTimeController:
             "z1": obs.z1,
             "z2": obs.z2,
             "z3": obs.z3,
-            "phi1": self.robot.joint_error(q, obs.z1),
+            "phi1": self._phi1,
             "rho": rho,
             "W": obs.W(tl),
             "P": 1.0 if tl < self.t_F else 0.0,
