@@ -11,6 +11,7 @@ import numpy as np
 import pinocchio as pin
 
 import ptpin
+from ptpin.plant import SinusoidalDisturbance
 
 
 def panda_case(name: str = "panda"):
@@ -30,8 +31,8 @@ def panda_batch_case(B: int, name: str = "panda"):
         offset=base.offset,
     )
     q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, robot.nq))
-    amp = rng.uniform(0, 2, (B, 1))
-    return robot, ref, q0s, (lambda t, q, v: amp * np.sin(3.0 * t))
+    amp = rng.uniform(0, 2, (B, 1)) * np.ones((1, robot.nv))
+    return robot, ref, q0s, SinusoidalDisturbance(amp, 3.0 / (2 * np.pi), 0.0)
 
 
 def best_of(fn, repeats: int = 5) -> float:

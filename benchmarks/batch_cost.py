@@ -1,7 +1,9 @@
 """Cost per simulation-step of a batch run against Pinocchio's own parallel kernels.
 
 B independent Panda runs (different disturbances, initial states and reference
-phases), PrescribedTimeController(batch=B) + BatchSimulator, against
+phases), PrescribedTimeController(batch=B) through the compiled batch loop
+(``ptpin.fast.simulate_batch``, when it can be built; the numpy
+BatchSimulator is reported as ``numpy_us_per_step``), against
 ``rneaInParallel`` + ``abaInParallel`` alone at the same B and thread count,
 per item, in the same process.
 
@@ -17,6 +19,7 @@ import pinocchio as pin
 from _common import best_of, emit, panda_batch_case
 
 import ptpin
+from ptpin import fast
 from ptpin.batch import BatchSimulator
 from ptpin.dynamics import default_threads
 
@@ -39,7 +42,20 @@ def main() -> None:
         )
         sim.run(ctrl, ref, args.steps * 1e-3, q0=q0s, disturbance=dist)
 
-    per_item = best_of(run, 3) / args.steps / B * 1e6
+    numpy_item = best_of(run, 3) / args.steps / B * 1e6
+    per_item, backend = numpy_item, "numpy"
+    if fast.available():
+        fast.build(verbose=not args.json)
+
+        def run_compiled():
+            ctrl = ptpin.PrescribedTimeController(
+                robot, ptpin.tracking_params(robot), batch=B, num_threads=nt
+            )
+            fast.simulate_batch(
+                robot, ctrl, ref, args.steps * 1e-3, q0=q0s, disturbance=dist, num_threads=nt
+            )
+
+        per_item, backend = best_of(run_compiled, 3) / args.steps / B * 1e6, "compiled"
 
     pool = pin.ModelPool(robot.model, B)
     q, v, a, tau = (
@@ -61,9 +77,12 @@ def main() -> None:
             "robot": args.robot,
             "batch": B,
             "threads": nt,
+            "backend": backend,
             "us_per_step": round(per_item, 3),
             "kernels_us": round(kern, 3),
             "ratio": round(per_item / kern, 2),
+            "numpy_us_per_step": round(numpy_item, 3),
+            "numpy_ratio": round(numpy_item / kern, 2),
             "target_ratio": 1.5,
         },
         args.json,

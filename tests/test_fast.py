@@ -94,3 +94,37 @@ def test_unsupported_inputs_are_refused_by_name():
         fast.simulate(
             robot, ctrl, ptpin.Sinusoid(amplitude=0.1, n=2), 1.0, disturbance=lambda t, q, v: 0
         )
+
+
+def test_compiled_batch_equals_the_numpy_batch():
+    from ptpin.batch import BatchSimulator
+
+    B = 6
+    robot = ptpin.load_robot("panda")
+    q0 = ptpin.start_configuration(robot)
+    base = ptpin.default_reference(robot, q_start=q0)
+    rng = np.random.default_rng(1)
+    phase = base.phase + rng.uniform(-0.2, 0.2, (B, 7))
+    ref = ptpin.Sinusoid(
+        amplitude=base.amplitude, frequency=base.frequency, phase=phase, offset=base.offset
+    )
+    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, 7))
+    dist = SinusoidalDisturbance(rng.uniform(0.0, 2.0, (B, 1)) * np.ones((1, 7)), 0.5, 0.0)
+    plant = ptpin.with_payload(robot, 1.0)
+    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=B)  # noqa: E731
+    a = BatchSimulator(plant, B).run(make(), ref, 1.5, q0=q0s, disturbance=dist)
+    b = fast.simulate_batch(plant, make(), ref, 1.5, q0=q0s, disturbance=dist)
+    assert np.array_equal(a.bound_violations, b.bound_violations)
+    assert np.array_equal(a.limit_violations, b.limit_violations)
+    for key in (
+        "max_abs_e1_after_T",
+        "rms_e1_after_T",
+        "max_abs_tau",
+        "saturated_fraction",
+        "q_final",
+        "v_final",
+    ):
+        np.testing.assert_allclose(
+            getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-11, err_msg=key
+        )
+    assert np.all(np.isnan(b.diverged_at))

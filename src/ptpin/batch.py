@@ -16,7 +16,8 @@ slope changes the inertia per item and step), RK4, and joints other than
 revolute, prismatic and continuous.
 
 Memory stays bounded: metrics accumulate as the run goes (O(B n)); a full
-log is optional and decimated (``log_every``).
+log is optional and decimated (``log_every``). :func:`ptpin.fast.simulate_batch`
+runs the same batch compiled, with the same scores.
 """
 
 from __future__ import annotations

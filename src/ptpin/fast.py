@@ -13,8 +13,11 @@ The kernel is compiled on first use (about 1.5 min with g++) into
 compiler and the Eigen headers (``pip install cmeel-eigen``, in the ``fast``
 extra). :func:`available` says whether it can be built here.
 
-Supported: one :class:`~ptpin.controllers.PrescribedTimeController` (not a
-batch) with ``saturation="scale"``, a :class:`~ptpin.trajectories.Sinusoid`
+:func:`simulate_batch` runs B such loops at once (OpenMP over the items),
+scored as :meth:`ptpin.batch.BatchSimulator.run` scores them.
+
+Supported: a :class:`~ptpin.controllers.PrescribedTimeController` with
+``saturation="scale"``, a :class:`~ptpin.trajectories.Sinusoid`
 reference, no disturbance or a
 :class:`~ptpin.plant.SinusoidalDisturbance`, control step = physics step.
 Anything else raises :class:`~ptpin.errors.ConfigurationError` naming it.
@@ -42,7 +45,7 @@ from .result import SimulationResult
 from .robot import Robot
 from .trajectories import Sinusoid
 
-__all__ = ["INTERNALS", "available", "build", "simulate"]
+__all__ = ["INTERNALS", "available", "build", "simulate", "simulate_batch"]
 
 _SOURCE = Path(__file__).parent / "_fast" / "kernel.cpp"
 _DEFINES = (
@@ -109,7 +112,7 @@ def build(*, verbose: bool = False) -> Path:
     cmd = [
         cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
         f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}",
-        str(_SOURCE), "-o", str(tmp),
+        "-fopenmp", str(_SOURCE), "-o", str(tmp),
         f"-L{prefix / 'lib'}", "-lboost_serialization", f"-Wl,-rpath,{prefix / 'lib'}",
     ]  # fmt: skip
     if verbose:
@@ -131,6 +134,12 @@ def _load() -> Any:
                       ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp, dp,
                       ctypes.POINTER(ctypes.c_ubyte), dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
         f.restype = ctypes.c_int
+        g = lib.ptpin_simulate_batch
+        lp = ctypes.POINTER(ctypes.c_longlong)
+        g.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,
+                      dp, dp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, ctypes.c_double, lp, lp, lp,
+                      dp, dp, dp, dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
+        g.restype = ctypes.c_int
         _lib = lib
     return _lib
 
@@ -160,7 +169,6 @@ def simulate(
         SimulationDivergedError: As the Python simulator, with the log so far.
     """
     from .controllers.prescribed_time import PrescribedTimeController
-    from .observer import PTESOParams
 
     if not isinstance(controller, PrescribedTimeController) or controller.batch is not None:
         raise ConfigurationError(
@@ -188,47 +196,9 @@ def simulate(
         0.0, q.copy(), v.copy(), ref=reference(0.0)
     )  # A2, eta0, observer and LTD start
 
-    obs = p.observer
-    if isinstance(obs, LinearESOParams):
-        kind, G, C = 2.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        w = obs.bandwidth
-        B = (3 * w, 3 * w * w, w**3)
-    else:
-        assert isinstance(obs, PTESOParams)
-        kind = 1.0 if obs.after_t_F == "linear" else 0.0
-        G = (obs.G1, obs.G2, obs.G3)
-        C = (obs.k1 * obs.K ** (1 / 3), obs.k2 * obs.K ** (2 / 3), obs.k3 * obs.K)
-        B = (0.0, 0.0, 0.0)
-    cf = controller._friction
-    pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
-    w_after = getattr(controller.observer, "w_after", 1.0)
-    comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
-    scal = np.array(
-        [p.T, p.m, float(controller.rho_max), controller.w_max, w_after, controller.t_F if np.isfinite(controller.t_F) else 1e300,
-         kind, *G, *C, *B, p.barrier_margin, comp, cf.smoothing, pf.smoothing,
-         float(controller._saturate), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
-         float(cf.has_coulomb), float(pf.has_coulomb), float(cf.active), float(pf.active)],
-        dtype=float,
-    )  # fmt: skip
-    g = controller._g
-    dist_a = disturbance.amplitude if disturbance is not None else np.zeros(n)
-    dist_w = disturbance._w if disturbance is not None else np.zeros(n)
-    dist_c = disturbance.offset if disturbance is not None else np.zeros(n)
-    per = np.stack(
-        [np.broadcast_to(x, (n,)) for x in (
-            controller.performance.eta0, g["eta_T"], g["k_eta"], g["c_eta"], g["k_alpha"], g["c_alpha"],
-            g["k_u"], g["c_u"], g["L2"], g["r1"], cf.damping, cf.coulomb, pf.damping, pf.coulomb,
-            robot.effort_limit, plant.effort_limit,
-            reference.amplitude, 2 * np.pi * reference.frequency, reference.phase, reference.offset,
-            dist_a, dist_w, dist_c, robot.continuous.astype(float),
-            np.asarray(robot.model.armature, dtype=float), np.asarray(plant.model.armature, dtype=float),
-        )]
-    ).astype(float)  # fmt: skip
-    per = np.where(np.isfinite(per), per, 1e300)
-    qidx = np.zeros(n, dtype=np.intc)
-    for jid in range(1, robot.model.njoints):
-        j = robot.model.joints[jid]
-        qidx[j.idx_v] = j.idx_q
+    scal, per, qidx = _pack(
+        plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity
+    )
     o, lt = controller.observer, controller.ltd
     state = np.concatenate([q, v, o.z1, o.z2, o.z3, lt.value, lt.rate]).astype(float)
     log = {
@@ -280,3 +250,152 @@ def _result(
         disturbance=log["dist"][:k].copy(), joint_pos=theta, error=robot.joint_error(q, ref[:, 0]),
         internals=ints, meta=meta,
     )  # fmt: skip
+
+
+def _pack(plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity):
+    """Scalars, per-joint blocks ((P, n), or (B, P, n) for a batch) and q indices for the kernel."""
+    from .observer import PTESOParams
+
+    p = controller.params
+    robot = controller.robot
+    n = robot.nv
+    obs = p.observer
+    if isinstance(obs, LinearESOParams):
+        kind, G, C = 2.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        w = obs.bandwidth
+        B = (3 * w, 3 * w * w, w**3)
+    else:
+        assert isinstance(obs, PTESOParams)
+        kind = 1.0 if obs.after_t_F == "linear" else 0.0
+        G = (obs.G1, obs.G2, obs.G3)
+        C = (obs.k1 * obs.K ** (1 / 3), obs.k2 * obs.K ** (2 / 3), obs.k3 * obs.K)
+        B = (0.0, 0.0, 0.0)
+    cf = controller._friction
+    pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
+    w_after = getattr(controller.observer, "w_after", 1.0)
+    comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
+    rho_max = np.broadcast_to(
+        np.asarray(controller.rho_max, dtype=float), (controller.batch or 1, 1)
+    )
+    if np.ptp(rho_max) > 0:
+        raise ConfigurationError(
+            "ptpin.fast needs one rho_max for the whole batch (give the items equal bounds)"
+        )
+    scal = np.array(
+        [p.T, p.m, float(rho_max.flat[0]), controller.w_max, w_after, controller.t_F if np.isfinite(controller.t_F) else 1e300,
+         kind, *G, *C, *B, p.barrier_margin, comp, cf.smoothing, pf.smoothing,
+         float(controller._saturate), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
+         float(cf.has_coulomb), float(pf.has_coulomb), float(cf.active), float(pf.active)],
+        dtype=float,
+    )  # fmt: skip
+    g = controller._g
+    zero = np.zeros(n)
+    dist = (
+        (disturbance.amplitude, disturbance._w, disturbance.offset)
+        if disturbance is not None
+        else (zero, zero, zero)
+    )
+    per = np.stack(
+        [np.broadcast_to(np.asarray(x, dtype=float), controller.shape) for x in (
+            controller.performance.eta0, g["eta_T"], g["k_eta"], g["c_eta"], g["k_alpha"], g["c_alpha"],
+            g["k_u"], g["c_u"], g["L2"], g["r1"], cf.damping, cf.coulomb, pf.damping, pf.coulomb,
+            robot.effort_limit, plant.effort_limit,
+            reference.amplitude, 2 * np.pi * reference.frequency, reference.phase, reference.offset,
+            *dist, robot.continuous.astype(float),
+            np.asarray(robot.model.armature, dtype=float), np.asarray(plant.model.armature, dtype=float),
+        )],
+        axis=-2,
+    )  # fmt: skip
+    per = np.ascontiguousarray(np.where(np.isfinite(per), per, 1e300))
+    qidx = np.zeros(n, dtype=np.intc)
+    for jid in range(1, robot.model.njoints):
+        j = robot.model.joints[jid]
+        qidx[j.idx_v] = j.idx_q
+    return scal, per, qidx
+
+
+def simulate_batch(
+    plant: Robot,
+    controller: Any,
+    reference: Sinusoid,
+    duration: float,
+    *,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    disturbance: SinusoidalDisturbance | None = None,
+    T: float | None = None,
+    saturate: bool = True,
+    friction_smoothing: float = 0.01,
+    max_velocity: float = 1e3,
+    num_threads: int | None = None,
+) -> Any:
+    """B runs at once, compiled, scored as :meth:`ptpin.batch.BatchSimulator.run` scores them.
+
+    The controller is built with ``batch=B``; reference and disturbance
+    parameters may have shape (B, n). Items run in parallel (OpenMP, one
+    item per thread at a time). Returns a :class:`~ptpin.batch.BatchResult`
+    (without a log; a diverged item keeps its state at divergence).
+    """
+    from .batch import BatchResult
+    from .controllers.prescribed_time import PrescribedTimeController
+    from .dynamics import default_threads
+
+    if not isinstance(controller, PrescribedTimeController) or controller.batch is None:
+        raise ConfigurationError(
+            "ptpin.fast.simulate_batch needs a PrescribedTimeController built with batch=B"
+        )
+    if controller.params.saturate and controller.params.saturation != "scale":
+        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
+    if not isinstance(reference, Sinusoid):
+        raise ConfigurationError("ptpin.fast needs a Sinusoid reference")
+    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
+        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
+    robot, Bn = controller.robot, controller.batch
+    n, nq, dt = robot.nv, robot.nq, controller.dt
+    q = np.array(np.broadcast_to(plant.q0 if q0 is None else q0, (Bn, nq)), dtype=float)
+    v = np.array(np.broadcast_to(np.zeros(n) if v0 is None else v0, (Bn, n)), dtype=float)
+    controller.reset(0.0, q.copy(), v.copy(), ref=reference(0.0))
+    scal, per, qidx = _pack(
+        plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity
+    )
+    o, lt = controller.observer, controller.ltd
+    state = np.ascontiguousarray(
+        np.concatenate(
+            [q, v, *(np.broadcast_to(x, (Bn, n)) for x in (o.z1, o.z2, o.z3, lt.value, lt.rate))],
+            axis=1,
+        )
+    )
+    n_steps = round(duration / dt)
+    T = float(controller.params.T) if T is None else float(T)
+    lo, hi = robot.position_limits
+    lo = np.where(np.isfinite(lo), lo, -1e300)
+    hi = np.where(np.isfinite(hi), hi, 1e300)
+    bound, limits, n_after = np.zeros(Bn, np.int64), np.zeros(Bn, np.int64), np.zeros(Bn, np.int64)
+    max_e, sum_e2, max_tau, sat = (np.zeros((Bn, n)) for _ in range(4))
+    diverged = np.full(Bn, np.nan)
+    err = ctypes.create_string_buffer(2048)
+    lp = ctypes.POINTER(ctypes.c_longlong)
+    ret = _load().ptpin_simulate_batch(
+        robot.model.saveToString().encode(), plant.model.saveToString().encode(), Bn,
+        int(num_threads or default_threads()), n_steps, dt, _ptr(scal), _ptr(per),
+        qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), _ptr(state), _ptr(lo), _ptr(hi), T,
+        bound.ctypes.data_as(lp), limits.ctypes.data_as(lp), n_after.ctypes.data_as(lp),
+        _ptr(max_e), _ptr(sum_e2), _ptr(max_tau), _ptr(sat), _ptr(diverged), err, len(err),
+    )  # fmt: skip
+    if ret < 0:
+        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    dead = np.isfinite(diverged)
+    max_e[dead] = np.nan
+    sum_e2[dead] = np.nan
+    return BatchResult(
+        t_end=n_steps * dt,
+        bound_violations=bound,
+        limit_violations=limits,
+        max_abs_e1_after_T=max_e,
+        rms_e1_after_T=np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]),
+        max_abs_tau=max_tau,
+        saturated_fraction=sat / max(n_steps, 1),
+        diverged_at=diverged,
+        q_final=state[:, :nq].copy(),
+        v_final=state[:, nq : nq + n].copy(),
+    )

@@ -33,15 +33,14 @@ class SinusoidalDisturbance:
         amplitude: A per joint [N·m].
         frequency: f per joint [Hz].
         offset: c per joint [N·m].
+
+    For a batch (:mod:`ptpin.batch`) the three may have shape (B, n).
     """
 
     def __init__(self, amplitude: object, frequency: object, offset: object = 0.0) -> None:
-        a = np.atleast_1d(np.asarray(amplitude, dtype=float))
-        f = np.atleast_1d(np.asarray(frequency, dtype=float))
-        c = np.atleast_1d(np.asarray(offset, dtype=float))
-        n = max(a.size, f.size, c.size)
+        arrays = [np.atleast_1d(np.asarray(x, dtype=float)) for x in (amplitude, frequency, offset)]
         self.amplitude, self.frequency, self.offset = (
-            np.broadcast_to(x, (n,)).copy() for x in (a, f, c)
+            x.copy() for x in np.broadcast_arrays(*arrays)
         )
         self._w = 2.0 * np.pi * self.frequency
 

@@ -11,7 +11,9 @@
 
 #include <cmath>
 #include <cstring>
+#include <stdexcept>
 #include <string>
+#include <vector>
 
 using Model = pinocchio::Model;
 using Data = pinocchio::Data;
@@ -59,16 +61,24 @@ struct Joints {
 
 }  // namespace
 
-extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n_steps, double dt,
-                              const double* s, const double* p, const int* qidx, double* state,
-                              double* log_t, double* log_q, double* log_v, double* log_ddq,
-                              double* log_ref, double* log_tau_cmd, double* log_tau,
-                              unsigned char* log_sat, double* log_dist, double* log_int,
-                              char* err, int errlen) {
-  try {
-    Model mc, mp;
-    mc.loadFromString(std::string(ctrl_txt));
-    mp.loadFromString(std::string(plant_txt));
+struct Logs {  // one run's full log (ptpin.fast.simulate)
+  double *t, *q, *v, *ddq, *ref, *tau_cmd, *tau;
+  unsigned char* sat;
+  double *dist, *ints;
+};
+
+struct Metrics {  // one batch item's running scores (ptpin.batch.BatchResult)
+  long long *bound, *limits, *n_after;
+  double *max_e, *sum_e2, *max_tau, *sat_count, *diverged_at;
+  const double *lo, *hi;
+  double T_after;
+};
+
+// One closed-loop run; exactly one of logs / met is non-null. Returns the
+// number of samples, negated when the run diverged after them.
+static int run_one(const Model& mc_in, const Model& mp_in, int n_steps, double dt, const double* s,
+                   const double* p, const int* qidx, double* state, const Logs* logs, const Metrics* met) {
+    Model mc = mc_in, mp = mp_in;
     const int n = mc.nv, nq = mc.nq;
     Joints J{n, p, qidx, false};
     auto par = [&](int k, int j) { return p[k * n + j]; };
@@ -94,6 +104,12 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
     Vec zero = Vec::Zero(n), qd(n), vd(n), ad(n), e1(n), eta(n), eta_dot(n), xi1(n), xi2(n), alpha1(n),
         u(n), tau(n), u_obs(n), phi1(n), alpha_prev(n), u_prev(n), phi_prev(n), taup(n), rhs(n), a(n),
         mu(n), bias(n), dist(n);
+    Vec fric_c(n), v_next(n), dq(n), q_next(nq);
+    bool shared_kc = true;
+    for (int j = 1; j < n; ++j)
+      shared_kc &= par(P_K_ETA, j) == par(P_K_ETA, 0) && par(P_C_ETA, j) == par(P_C_ETA, 0);
+    std::vector<unsigned char> sat_vec(n, 0);
+    unsigned char* sat_row = sat_vec.data();
     bool have_prev = false;
     double t_prev = 0.0;
 
@@ -135,7 +151,8 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
       // ---- reference (Sinusoid)
       for (int j = 0; j < n; ++j) {
         const double A = par(P_RA, j), w = par(P_RW, j), arg = w * t + par(P_RPH, j);
-        const double sn = std::sin(arg), cs = std::cos(arg);
+        double sn, cs;
+        sincos(arg, &sn, &cs);
         qd[j] = par(P_ROFF, j) + A * sn; vd[j] = A * w * cs; ad[j] = -A * w * w * sn;
       }
       // ---- errors, bound, rate, barriers, laws (16), (22)
@@ -143,12 +160,14 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
       double rho;
       if (t >= T) rho = 0.0; else { const double gap = T - t; rho = (m >= rho_max * gap) ? rho_max : m / gap; }
       bool hit1 = false, hit2 = false;
+      double shape_cached = 0.0;  // exp(-k t) (1 - t/T)^(c m), once when every joint shares k and c
+      if (shared_kc && t < T) shape_cached = std::exp(-par(P_K_ETA, 0) * t) * std::pow(1.0 - t / T, par(P_C_ETA, 0) * m);
       for (int j = 0; j < n; ++j) {
         const double eta0 = par(P_ETA0, j), etaT = par(P_ETA_T, j), ke = par(P_K_ETA, j), ce = par(P_C_ETA, j);
         if (t >= T) { eta[j] = etaT; eta_dot[j] = 0.0; }
         else {
           const double gap = 1.0 - t / T;
-          const double decay = (eta0 - etaT) * std::exp(-ke * t) * std::pow(gap, ce * m);
+          const double decay = (eta0 - etaT) * (shared_kc ? shape_cached : std::exp(-ke * t) * std::pow(gap, ce * m));
           eta[j] = etaT + decay; eta_dot[j] = -(ke + ce * m / (T - t)) * decay;
         }
         double x1 = e1[j] / eta[j];
@@ -166,7 +185,7 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
       }
       (void)hit1; (void)hit2;
       // ---- torque by compensation mode
-      Vec fric_c = zero;
+      fric_c.setZero();
       if (comp == 2 && ctrl_fric) {
         for (int j = 0; j < n; ++j) {
           const double th = std::tanh(v[j] / vs_c);
@@ -198,7 +217,7 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
             for (int j = 0; j < n; ++j) tau[j] = std::fmax(-par(P_LIM_C, j), std::fmin(par(P_LIM_C, j), bias[j]));
             if (comp == 0) u_obs = pinocchio::aba(mc0, dc0, q, zero, tau);
             else if (comp == 1) u_obs = pinocchio::aba(mc, dc, q, zero, tau);
-            else u_obs = pinocchio::aba(mc, dc, q, v, Vec(tau - fric_c));
+            else { rhs.noalias() = tau - fric_c; u_obs = pinocchio::aba(mc, dc, q, v, rhs); }
           }
         }
       }
@@ -208,7 +227,7 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
       for (int j = 0; j < n; ++j) {
         const double lim = par(P_LIM_P, j);
         taup[j] = sat_p ? std::fmax(-lim, std::fmin(lim, tau[j])) : tau[j];
-        log_sat[k * n + j] = sat_p && std::fabs(taup[j]) >= lim * (1.0 - 1e-12);
+        sat_row[j] = sat_p && std::fabs(taup[j]) >= lim * (1.0 - 1e-12);
         dist[j] = par(P_DA, j) * std::sin(par(P_DW, j) * t) + par(P_DC, j);
         rhs[j] = taup[j] - dist[j];
         if (plant_fric) {
@@ -218,32 +237,98 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
         }
       }
       a = pinocchio::aba(mp, dp, q, v, rhs);
-      // ---- log the sample
-      log_t[k] = t;
-      std::memcpy(log_q + k * nq, q.data(), nq * sizeof(double));
-      std::memcpy(log_v + k * n, v.data(), n * sizeof(double));
-      std::memcpy(log_ddq + k * n, a.data(), n * sizeof(double));
-      std::memcpy(log_ref + (3 * k) * n, qd.data(), n * sizeof(double));
-      std::memcpy(log_ref + (3 * k + 1) * n, vd.data(), n * sizeof(double));
-      std::memcpy(log_ref + (3 * k + 2) * n, ad.data(), n * sizeof(double));
-      std::memcpy(log_tau_cmd + k * n, tau.data(), n * sizeof(double));
-      std::memcpy(log_tau + k * n, taup.data(), n * sizeof(double));
-      std::memcpy(log_dist + k * n, dist.data(), n * sizeof(double));
-      const Vec* ints[10] = {&e1, &eta, &xi1, &xi2, &alpha1, &u, &u_obs, &z2, &z3, &phi1};
-      for (int i = 0; i < 10; ++i) std::memcpy(log_int + (10 * k + i) * n, ints[i]->data(), n * sizeof(double));
+      // ---- log the sample, or score it
+      if (logs) {
+        logs->t[k] = t;
+        std::memcpy(logs->q + k * nq, q.data(), nq * sizeof(double));
+        std::memcpy(logs->v + k * n, v.data(), n * sizeof(double));
+        std::memcpy(logs->ddq + k * n, a.data(), n * sizeof(double));
+        std::memcpy(logs->ref + (3 * k) * n, qd.data(), n * sizeof(double));
+        std::memcpy(logs->ref + (3 * k + 1) * n, vd.data(), n * sizeof(double));
+        std::memcpy(logs->ref + (3 * k + 2) * n, ad.data(), n * sizeof(double));
+        std::memcpy(logs->tau_cmd + k * n, tau.data(), n * sizeof(double));
+        std::memcpy(logs->tau + k * n, taup.data(), n * sizeof(double));
+        std::memcpy(logs->dist + k * n, dist.data(), n * sizeof(double));
+        std::memcpy(logs->sat + k * n, sat_row, n);
+        const Vec* ints[10] = {&e1, &eta, &xi1, &xi2, &alpha1, &u, &u_obs, &z2, &z3, &phi1};
+        for (int i = 0; i < 10; ++i) std::memcpy(logs->ints + (10 * k + i) * n, ints[i]->data(), n * sizeof(double));
+      } else {
+        bool out_of_bound = false, out_of_limits = false;
+        for (int j = 0; j < n; ++j) {
+          const double ae = std::fabs(e1[j]);
+          out_of_bound |= ae >= eta[j];
+          const double th = J.cont(j) ? std::atan2(q[qidx[j] + 1], q[qidx[j]]) : q[qidx[j]];
+          out_of_limits |= (th < met->lo[j]) || (th > met->hi[j]);
+          if (t >= met->T_after) { met->max_e[j] = std::fmax(met->max_e[j], ae); met->sum_e2[j] += e1[j] * e1[j]; }
+          met->max_tau[j] = std::fmax(met->max_tau[j], std::fabs(taup[j]));
+          met->sat_count[j] += sat_row[j];
+        }
+        *met->bound += out_of_bound;
+        *met->limits += out_of_limits;
+        if (t >= met->T_after) *met->n_after += 1;
+      }
       // ---- step
-      Vec v_next = v + dt * a;
-      Vec q_next = pinocchio::integrate(mp, q, Vec(dt * v_next));
+      v_next.noalias() = v + dt * a;
+      dq.noalias() = dt * v_next;
+      pinocchio::integrate(mp, q, dq, q_next);
       if (!(v_next.cwiseAbs().maxCoeff() <= maxv)) {
         std::memcpy(state, q_next.data(), nq * sizeof(double));
         std::memcpy(state + nq, v_next.data(), n * sizeof(double));
+        if (met) *met->diverged_at = t + dt;
         return -(k + 1);  // diverged after k + 1 logged samples
       }
-      q = q_next; v = v_next;
+      q.swap(q_next); v.swap(v_next);
     }
     std::memcpy(state, q.data(), nq * sizeof(double));
     std::memcpy(state + nq, v.data(), n * sizeof(double));
     return n_steps;
+}
+
+extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n_steps, double dt,
+                              const double* s, const double* p, const int* qidx, double* state,
+                              double* log_t, double* log_q, double* log_v, double* log_ddq,
+                              double* log_ref, double* log_tau_cmd, double* log_tau,
+                              unsigned char* log_sat, double* log_dist, double* log_int,
+                              char* err, int errlen) {
+  try {
+    Model mc, mp;
+    mc.loadFromString(std::string(ctrl_txt));
+    mp.loadFromString(std::string(plant_txt));
+    Logs logs{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_sat, log_dist, log_int};
+    return run_one(mc, mp, n_steps, dt, s, p, qidx, state, &logs, nullptr);
+  } catch (const std::exception& ex) {
+    std::strncpy(err, ex.what(), errlen - 1);
+    err[errlen - 1] = 0;
+    return -1000000000;
+  }
+}
+
+// B independent runs, item b with its own per-joint block p + b P_COUNT n and
+// state block, scored into the metric arrays (row b); items run in parallel.
+extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt, int batch, int threads,
+                                    int n_steps, double dt, const double* s, const double* p,
+                                    const int* qidx, double* state, const double* lo, const double* hi,
+                                    double T_after, long long* bound, long long* limits, long long* n_after,
+                                    double* max_e, double* sum_e2, double* max_tau, double* sat_count,
+                                    double* diverged_at, char* err, int errlen) {
+  try {
+    Model mc, mp;
+    mc.loadFromString(std::string(ctrl_txt));
+    mp.loadFromString(std::string(plant_txt));
+    const int n = mc.nv, nq = mc.nq, stride = nq + 6 * n;
+    bool failed = false;
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 8)
+    for (int b = 0; b < batch; ++b) {
+      Metrics met{bound + b, limits + b, n_after + b, max_e + b * n, sum_e2 + b * n, max_tau + b * n,
+                  sat_count + b * n, diverged_at + b, lo, hi, T_after};
+      try {
+        run_one(mc, mp, n_steps, dt, s, p + (long long)b * P_COUNT * n, qidx, state + (long long)b * stride, nullptr, &met);
+      } catch (...) {
+        failed = true;
+      }
+    }
+    if (failed) throw std::runtime_error("a batch item failed");
+    return batch;
   } catch (const std::exception& ex) {
     std::strncpy(err, ex.what(), errlen - 1);
     err[errlen - 1] = 0;
