@@ -69,6 +69,42 @@ class BatchResult:
     v_final: np.ndarray
     log: dict[str, np.ndarray] = field(default_factory=dict)
 
+    @classmethod
+    def from_scores(
+        cls,
+        *,
+        t_end: float,
+        n_steps: int,
+        bound: np.ndarray,
+        limits: np.ndarray,
+        max_e: np.ndarray,
+        sum_e2: np.ndarray,
+        n_after: np.ndarray,
+        max_tau: np.ndarray,
+        sat_count: np.ndarray,
+        diverged_at: np.ndarray,
+        q: np.ndarray,
+        v: np.ndarray,
+        log: dict[str, np.ndarray] | None = None,
+    ) -> BatchResult:
+        """The result from the running scores (error metrics are ``nan`` for diverged items)."""
+        dead = np.isfinite(diverged_at)
+        max_e = np.where(dead[:, None], np.nan, max_e)
+        sum_e2 = np.where(dead[:, None], np.nan, sum_e2)
+        return cls(
+            t_end=t_end,
+            bound_violations=bound,
+            limit_violations=limits,
+            max_abs_e1_after_T=max_e,
+            rms_e1_after_T=np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]),
+            max_abs_tau=max_tau,
+            saturated_fraction=sat_count / max(n_steps, 1),
+            diverged_at=diverged_at,
+            q_final=q,
+            v_final=v,
+            log=log or {},
+        )
+
     def records(self) -> list[dict[str, Any]]:
         """One plain-data row per item (for tables and sweeps)."""
         rows = []
@@ -249,19 +285,18 @@ class BatchSimulator:
                 alive &= ~bad
                 q[bad] = np.broadcast_to(self.robot.q0 if q0 is None else q0, (B, nq))[bad]
                 v[bad] = 0.0
-        dead = ~alive
-        max_e[dead] = np.nan
-        sum_e2[dead] = np.nan
-        return BatchResult(
+        return BatchResult.from_scores(
             t_end=n_steps * dt,
-            bound_violations=bound,
-            limit_violations=limits,
-            max_abs_e1_after_T=max_e,
-            rms_e1_after_T=np.sqrt(sum_e2 / max(n_after, 1)),
-            max_abs_tau=max_tau,
-            saturated_fraction=sat_count / max(n_steps, 1),
+            n_steps=n_steps,
+            bound=bound,
+            limits=limits,
+            max_e=max_e,
+            sum_e2=sum_e2,
+            n_after=np.full(B, n_after),
+            max_tau=max_tau,
+            sat_count=sat_count,
             diverged_at=diverged_at,
-            q_final=q,
-            v_final=v,
+            q=q,
+            v=v,
             log={k: np.array(vals) for k, vals in logs.items()} if log_every else {},
         )

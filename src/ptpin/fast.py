@@ -384,18 +384,17 @@ def simulate_batch(
     )  # fmt: skip
     if ret < 0:
         raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
-    dead = np.isfinite(diverged)
-    max_e[dead] = np.nan
-    sum_e2[dead] = np.nan
-    return BatchResult(
+    return BatchResult.from_scores(
         t_end=n_steps * dt,
-        bound_violations=bound,
-        limit_violations=limits,
-        max_abs_e1_after_T=max_e,
-        rms_e1_after_T=np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]),
-        max_abs_tau=max_tau,
-        saturated_fraction=sat / max(n_steps, 1),
+        n_steps=n_steps,
+        bound=bound,
+        limits=limits,
+        max_e=max_e,
+        sum_e2=sum_e2,
+        n_after=n_after,
+        max_tau=max_tau,
+        sat_count=sat,
         diverged_at=diverged,
-        q_final=state[:, :nq].copy(),
-        v_final=state[:, nq : nq + n].copy(),
+        q=state[:, :nq].copy(),
+        v=state[:, nq : nq + n].copy(),
     )
