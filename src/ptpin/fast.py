@@ -168,28 +168,10 @@ def simulate(
         ConfigurationError: Something this path does not support (named).
         SimulationDivergedError: As the Python simulator, with the log so far.
     """
-    from .controllers.prescribed_time import PrescribedTimeController
-
-    if not isinstance(controller, PrescribedTimeController) or controller.batch is not None:
-        raise ConfigurationError(
-            "ptpin.fast runs one PrescribedTimeController (not a batch, not another controller)"
-        )
-    p = controller.params
-    if p.saturate and p.saturation != "scale":
-        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
-    if not isinstance(reference, Sinusoid) or reference.amplitude.ndim != 1:
-        raise ConfigurationError("ptpin.fast needs a Sinusoid reference with one value per joint")
-    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
-        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
+    _check_inputs(plant, controller, reference, disturbance, batch=False)
     robot = controller.robot
     n, nq, dt = robot.nv, robot.nq, controller.dt
-    if plant.nv != n or plant.nq != nq:
-        raise ConfigurationError(
-            f"plant {plant.name!r} and controller model {robot.name!r} differ in size"
-        )
-    n_steps = round(duration / dt)
-    if n_steps < 1:
-        raise ConfigurationError(f"duration must be at least one step dt={dt} s, got {duration}")
+    n_steps = _steps(duration, dt)
     q = np.array(plant.q0 if q0 is None else q0, dtype=float).reshape(nq)
     v = np.zeros(n) if v0 is None else np.array(v0, dtype=float).reshape(n)
     controller.reset(
@@ -250,6 +232,42 @@ def _result(
         disturbance=log["dist"][:k].copy(), joint_pos=theta, error=robot.joint_error(q, ref[:, 0]),
         internals=ints, meta=meta,
     )  # fmt: skip
+
+
+def _check_inputs(
+    plant: Robot, controller: Any, reference: Any, disturbance: Any, *, batch: bool
+) -> None:
+    """Refuse, by name, what the compiled loop does not run."""
+    from .controllers.prescribed_time import PrescribedTimeController
+
+    if (
+        not isinstance(controller, PrescribedTimeController)
+        or (controller.batch is not None) != batch
+    ):
+        want = "built with batch=B" if batch else "for one robot (not a batch)"
+        raise ConfigurationError(
+            f"ptpin.fast runs one PrescribedTimeController {want}, got {controller!r}"
+        )
+    if controller.params.saturate and controller.params.saturation != "scale":
+        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
+    if not isinstance(reference, Sinusoid) or (not batch and reference.amplitude.ndim != 1):
+        raise ConfigurationError(
+            "ptpin.fast needs a Sinusoid reference" + ("" if batch else " with one value per joint")
+        )
+    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
+        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
+    robot = controller.robot
+    if plant.nv != robot.nv or plant.nq != robot.nq:
+        raise ConfigurationError(
+            f"plant {plant.name!r} and controller model {robot.name!r} differ in size"
+        )
+
+
+def _steps(duration: float, dt: float) -> int:
+    n_steps = round(duration / dt)
+    if n_steps < 1:
+        raise ConfigurationError(f"duration must be at least one step dt={dt} s, got {duration}")
+    return n_steps
 
 
 def _pack(plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity):
@@ -337,19 +355,9 @@ def simulate_batch(
     (without a log; a diverged item keeps its state at divergence).
     """
     from .batch import BatchResult
-    from .controllers.prescribed_time import PrescribedTimeController
     from .dynamics import default_threads
 
-    if not isinstance(controller, PrescribedTimeController) or controller.batch is None:
-        raise ConfigurationError(
-            "ptpin.fast.simulate_batch needs a PrescribedTimeController built with batch=B"
-        )
-    if controller.params.saturate and controller.params.saturation != "scale":
-        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
-    if not isinstance(reference, Sinusoid):
-        raise ConfigurationError("ptpin.fast needs a Sinusoid reference")
-    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
-        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
+    _check_inputs(plant, controller, reference, disturbance, batch=True)
     robot, Bn = controller.robot, controller.batch
     n, nq, dt = robot.nv, robot.nq, controller.dt
     q = np.array(np.broadcast_to(plant.q0 if q0 is None else q0, (Bn, nq)), dtype=float)
@@ -365,7 +373,7 @@ def simulate_batch(
             axis=1,
         )
     )
-    n_steps = round(duration / dt)
+    n_steps = _steps(duration, dt)
     T = float(controller.params.T) if T is None else float(T)
     lo, hi = robot.position_limits
     lo = np.where(np.isfinite(lo), lo, -1e300)

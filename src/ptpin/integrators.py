@@ -78,6 +78,7 @@ class RK4(Integrator):
         model = plant.model
         h2 = 0.5 * dt
         a1 = plant.acceleration(t, q, v, tau)
+        tau_d0 = plant.last_disturbance  # the disturbance at the sample, kept for the log
         v2 = v + h2 * a1
         q2 = pin.integrate(model, q, h2 * v)
         a2 = plant.acceleration(t + h2, q2, v2, tau)
@@ -89,7 +90,7 @@ class RK4(Integrator):
         a4 = plant.acceleration(t + dt, q4, v4, tau)
         dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
         v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        plant.last_disturbance = plant.disturbance_torque(t, q, v)
+        plant.last_disturbance = tau_d0
         return pin.integrate(model, q, dq), v_next, a1
 
 

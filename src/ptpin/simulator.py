@@ -324,10 +324,8 @@ class _Log:
         q = self.q[:n].copy()
         q_ref = self.q_ref[:n].copy()
         if robot.one_dof:
-            joint_pos = np.array([robot.joint_positions(qi) for qi in q]).reshape(n, self.nv)
-            error = np.array([robot.joint_error(qi, ri) for qi, ri in zip(q, q_ref)]).reshape(
-                n, self.nv
-            )
+            joint_pos = robot.joint_positions(q)  # vectorised over the samples
+            error = robot.joint_error(q, q_ref)
         else:
             joint_pos = np.full((n, self.nv), np.nan)
             error = np.full((n, self.nv), np.nan)
