@@ -22,6 +22,14 @@ from .errors import (
     UnknownNameError,
     URDFError,
 )
+from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, outputs, kernel
+    CallbackError,
+    ControllerError,
+    InfeasibleError,
+    KernelBuildError,
+    OutputExistsError,
+    URDFNotFoundError,
+)
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
 from .model_error import scale_masses, with_payload
@@ -85,6 +93,15 @@ __all__ = [
     "start_configuration",
     "tracking_params",
     "with_payload",
+]
+
+__all__ += [
+    "CallbackError",
+    "ControllerError",
+    "InfeasibleError",
+    "KernelBuildError",
+    "OutputExistsError",
+    "URDFNotFoundError",
 ]
 
 

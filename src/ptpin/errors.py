@@ -16,13 +16,20 @@ if TYPE_CHECKING:
 
 __all__ = [
     "AssumptionError",
+    "CallbackError",
     "ConfigurationError",
+    "ControllerError",
     "GainResolutionWarning",
+    "InfeasibleError",
+    "KernelBuildError",
+    "KernelCacheWarning",
     "MeshNotFoundError",
+    "OutputExistsError",
     "PtpinError",
     "RobotNotFoundError",
     "SimulationDivergedError",
     "URDFError",
+    "URDFNotFoundError",
     "UnknownNameError",
 ]
 
@@ -62,6 +69,14 @@ class URDFError(PtpinError, ValueError):
     """A URDF file cannot be read, parsed or used (no movable joint, bad limits...)."""
 
 
+class URDFNotFoundError(URDFError, FileNotFoundError):
+    """A URDF (or SRDF) file given by path does not exist."""
+
+
+class OutputExistsError(PtpinError, FileExistsError):
+    """An output path already holds files ptpin would overwrite (pass ``--force`` / ``force=True``)."""
+
+
 class MeshNotFoundError(PtpinError, FileNotFoundError):
     """A mesh referenced by a URDF cannot be found (visual or collision models only)."""
 
@@ -88,6 +103,73 @@ class SimulationDivergedError(PtpinError, FloatingPointError):
         self.q = q
         self.v = v
         self.result = result
+
+
+class CallbackError(PtpinError, RuntimeError):
+    """User code called by the simulator (disturbance, ``on_sample``, reference) raised.
+
+    The original exception is the ``__cause__``.
+
+    Attributes:
+        what: Which callback raised (``"disturbance"``, ``"on_sample"``...).
+        t: Simulated time at which it raised [s].
+        result: The logged result up to (not including) that control instant.
+    """
+
+    def __init__(self, message: str, *, what: str, t: float, result: SimulationResult | None) -> None:
+        super().__init__(message)
+        self.what = what
+        self.t = t
+        self.result = result
+
+
+class ControllerError(CallbackError):
+    """A controller's ``step`` (or ``reset``) raised; see :class:`CallbackError`."""
+
+
+class InfeasibleError(PtpinError, ValueError):
+    """A run is refused because a joint cannot meet its bound with the effort it has.
+
+    Attributes:
+        joint: Name of the joint.
+        time: Time at which the need exceeds what is available [s].
+        needed: Effort the bound needs there [N·m or N].
+        available: Effort the joint has [N·m or N].
+        min_T: Smallest prescribed time T that would be feasible [s] (``nan`` if none).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        joint: str,
+        time: float,
+        needed: float,
+        available: float,
+        min_T: float = float("nan"),
+    ) -> None:
+        super().__init__(message)
+        self.joint = joint
+        self.time = time
+        self.needed = needed
+        self.available = available
+        self.min_T = min_T
+
+
+class KernelBuildError(PtpinError, RuntimeError):
+    """The compiled kernel cannot be built or loaded.
+
+    Attributes:
+        output: The compiler's (or loader's) output, as text.
+    """
+
+    def __init__(self, message: str, *, output: str = "") -> None:
+        super().__init__(message)
+        self.output = output
+
+
+class KernelCacheWarning(UserWarning):
+    """The kernel cache cannot be written; a private temporary folder is used instead."""
 
 
 class GainResolutionWarning(UserWarning):
