@@ -43,8 +43,13 @@ def test_example_robot_data_by_name_with_locked_fingers_and_srdf_pose():
     panda = ptpin.load_robot("panda")
     assert panda.nv == 7 and "panda_finger_joint1" in panda.locked_joints
     assert panda.q0[3] == pytest.approx(-2.35619)  # SRDF "default" pose
-    full = ptpin.load_robot("panda", lock_joints=())
-    assert full.nv == 9
+    # finger 2 mimics finger 1: refused rather than simulated as a free joint (issue 10)
+    with pytest.raises(
+        ptpin.URDFError, match=r"'panda_finger_joint2' .* mimics 'panda_finger_joint1'"
+    ):
+        ptpin.load_robot("panda", lock_joints=())
+    full = ptpin.load_robot("panda", lock_joints=("panda_finger_joint2",))
+    assert full.nv == 8
     assert full.total_mass == pytest.approx(panda.total_mass)
 
 

@@ -11,23 +11,21 @@ from . import metrics
 from .constraints import check_reference, default_bounds, tracking_params
 from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
-from .errors import (
+from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, outputs, kernel
     AssumptionError,
+    CallbackError,
     ConfigurationError,
+    ControllerError,
     GainResolutionWarning,
+    InfeasibleError,
+    KernelBuildError,
     MeshNotFoundError,
+    OutputExistsError,
     PtpinError,
     RobotNotFoundError,
     SimulationDivergedError,
     UnknownNameError,
     URDFError,
-)
-from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, outputs, kernel
-    CallbackError,
-    ControllerError,
-    InfeasibleError,
-    KernelBuildError,
-    OutputExistsError,
     URDFNotFoundError,
 )
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator

@@ -21,6 +21,7 @@ __all__ = [
     "ControllerError",
     "GainResolutionWarning",
     "InfeasibleError",
+    "InputFileNotFoundError",
     "KernelBuildError",
     "KernelCacheWarning",
     "MeshNotFoundError",
@@ -73,6 +74,10 @@ class URDFNotFoundError(URDFError, FileNotFoundError):
     """A URDF (or SRDF) file given by path does not exist."""
 
 
+class InputFileNotFoundError(ConfigurationError, FileNotFoundError):
+    """An input file (trajectory CSV, sweep TOML...) given by path does not exist."""
+
+
 class OutputExistsError(PtpinError, FileExistsError):
     """An output path already holds files ptpin would overwrite (pass ``--force`` / ``force=True``)."""
 
@@ -116,7 +121,9 @@ class CallbackError(PtpinError, RuntimeError):
         result: The logged result up to (not including) that control instant.
     """
 
-    def __init__(self, message: str, *, what: str, t: float, result: SimulationResult | None) -> None:
+    def __init__(
+        self, message: str, *, what: str, t: float, result: SimulationResult | None
+    ) -> None:
         super().__init__(message)
         self.what = what
         self.t = t

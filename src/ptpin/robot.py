@@ -34,6 +34,7 @@ from .errors import (
     RobotNotFoundError,
     UnknownNameError,
     URDFError,
+    URDFNotFoundError,
 )
 
 __all__ = [
@@ -139,7 +140,13 @@ _ERD_ROBOTS: dict[str, RobotInfo] = {
         "baxter_description/urdf/baxter.urdf",
         "baxter_description/srdf/baxter_manipulation.srdf",
         "neutral",
-        description="Rethink Baxter (both arms, head)",
+        (
+            "l_gripper_l_finger_joint",
+            "l_gripper_r_finger_joint",
+            "r_gripper_l_finger_joint",
+            "r_gripper_r_finger_joint",
+        ),
+        description="Rethink Baxter (both arms, head), grippers locked",
     ),
     "g1": RobotInfo(
         "g1_description/urdf/g1_29dof_rev_1_0.urdf",
@@ -459,7 +466,7 @@ def _resolve_source(
     if not looks_like_path:
         raise RobotNotFoundError("robot", text, [*registry, "<path to a .urdf file>"])
     if not path.is_file():
-        raise URDFError(f"URDF file {str(path)!r} does not exist")
+        raise URDFNotFoundError(f"URDF file {str(path)!r} does not exist")
     # package://NAME/... resolves against a folder holding NAME: try the URDF's
     # folder and its ancestors (robot_description/urdf/robot.urdf is the usual layout)
     parents = [str(p) for p in list(path.resolve().parents)[:4]]
@@ -501,9 +508,10 @@ def load_robot(
     name, urdf, default_srdf, info, dirs = _resolve_source(source)
     dirs = [*map(os.fspath, package_dirs), *dirs]
     try:
-        ET.parse(urdf)
+        root = ET.parse(urdf).getroot()
     except ET.ParseError as exc:
         raise URDFError(f"URDF file {str(urdf)!r} is not well-formed XML: {exc}") from exc
+    _check_inertials(root, urdf)
     try:
         full = pin.buildModelFromUrdf(str(urdf))
     except (ValueError, RuntimeError) as exc:
@@ -515,7 +523,7 @@ def load_robot(
     srdf_path = Path(srdf) if srdf is not None else default_srdf
     if srdf_path is not None:
         if not srdf_path.is_file():
-            raise URDFError(f"SRDF file {str(srdf_path)!r} does not exist")
+            raise URDFNotFoundError(f"SRDF file {str(srdf_path)!r} does not exist")
         pin.loadReferenceConfigurations(full, str(srdf_path), False)
     poses = {str(e.key()): np.array(e.data(), dtype=float) for e in full.referenceConfigurations}
     pose_name = pose if pose is not None else (info.pose if info else None)
@@ -532,6 +540,8 @@ def load_robot(
     model = pin.buildReducedModel(full, ids, q_full) if ids else full
     if model.nv == 0:
         raise URDFError(f"locking {list(lock)} leaves robot {name!r} with no movable joint")
+    _check_mimic(model, root, urdf)
+    _check_moving_bodies(model, urdf)
     keep = [full.names[j] for j in range(1, full.njoints) if j not in ids]
     q0 = (
         np.concatenate(
@@ -570,6 +580,117 @@ def _check_limits(model: pin.Model, urdf: Path) -> None:
             raise URDFError(
                 f"joint {model.names[jid]!r} of {str(urdf)!r} has lower limit {lo.tolist()} "
                 f"above upper limit {hi.tolist()}"
+            )
+
+
+def _link_inertia(inertial: ET.Element) -> tuple[str, np.ndarray]:
+    """The mass text and the 3x3 inertia matrix of a URDF ``<inertial>`` element."""
+    mass_el = inertial.find("mass")
+    mass = mass_el.get("value", "0") if mass_el is not None else "0"
+    it = inertial.find("inertia")
+    a = {
+        k: (it.get(k, "0") if it is not None else "0")
+        for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+    }
+    try:
+        v = {k: float(x) for k, x in a.items()}
+    except ValueError:
+        v = {k: float("nan") for k in a}
+    matrix = np.array(
+        [
+            [v["ixx"], v["ixy"], v["ixz"]],
+            [v["ixy"], v["iyy"], v["iyz"]],
+            [v["ixz"], v["iyz"], v["izz"]],
+        ]
+    )
+    return mass, matrix
+
+
+def _check_inertials(root: ET.Element, urdf: Path) -> None:
+    """Refuse a link whose mass is negative or not finite, or whose inertia matrix is not
+    finite, not positive semi-definite, or breaks the triangle inequality (no rigid body has it).
+
+    A zero eigenvalue is allowed (a thin rod about its axis, as the paper's plant).
+    """
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        name = link.get("name", "?")
+        mass_text, inertia = _link_inertia(inertial)
+        try:
+            mass = float(mass_text)
+        except ValueError:
+            mass = float("nan")
+        if not (np.isfinite(mass) and mass >= 0):
+            raise URDFError(
+                f"link {name!r} of {str(urdf)!r} has mass {mass_text!r}; a mass must be finite and >= 0 [kg]"
+            )
+        if not np.all(np.isfinite(inertia)):
+            raise URDFError(
+                f"link {name!r} of {str(urdf)!r} has a non-finite inertia {inertia.tolist()}"
+            )
+        if mass == 0 and np.any(inertia):
+            raise URDFError(
+                f"link {name!r} of {str(urdf)!r} has zero mass but a non-zero inertia "
+                f"{inertia.tolist()} [kg·m²]; a body without mass has no inertia"
+            )
+        eig = np.linalg.eigvalsh(inertia)
+        tol = 1e-9 * max(float(np.max(np.abs(eig))), 1e-12)
+        if eig[0] < -tol or eig[2] > eig[0] + eig[1] + tol:
+            raise URDFError(
+                f"link {name!r} of {str(urdf)!r} has an inertia with principal moments "
+                f"{np.array2string(eig, precision=4)} [kg·m²]; they must be >= 0 and each at most "
+                "the sum of the other two (positive semi-definite, triangle inequality)"
+            )
+
+
+def _check_moving_bodies(model: pin.Model, urdf: Path) -> None:
+    """Refuse a moving joint that carries no mass at all (nothing after it has mass or
+    inertia, so its row of the mass matrix is zero and ABA divides by zero), and a mass
+    matrix that is not positive definite at the neutral configuration."""
+    for jid in range(1, model.njoints):
+        sub = model.subtrees[jid]
+        if all(model.inertias[k].mass <= 0 and not np.any(model.inertias[k].inertia) for k in sub):
+            link = next(
+                (
+                    f.name
+                    for f in model.frames
+                    if f.parentJoint == jid and f.type == pin.FrameType.BODY
+                ),
+                model.names[jid],
+            )
+            raise URDFError(
+                f"link {link!r} of {str(urdf)!r}, moved by joint {model.names[jid]!r}, has zero mass "
+                "and nothing with mass is attached after it; every moving link needs mass > 0 [kg]"
+            )
+    M = pin.crba(model, model.createData(), pin.neutral(model))
+    M = 0.5 * (M + M.T) + np.diag(np.asarray(model.armature, dtype=float))
+    eig = np.linalg.eigvalsh(M)
+    if not (np.all(np.isfinite(eig)) and eig[0] > 1e-12 * max(eig[-1], 1e-300)):
+        j = int(np.argmin(np.diag(M)))
+        raise URDFError(
+            f"the mass matrix of {str(urdf)!r} is not positive definite at the neutral configuration "
+            f"(smallest eigenvalue {eig[0]:.3g}, largest {eig[-1]:.3g}; joint coordinate {j} has "
+            f"M_jj = {M[j, j]:.3g}): a moving link's mass or inertia is missing"
+        )
+
+
+def _check_mimic(model: pin.Model, root: ET.Element, urdf: Path) -> None:
+    """Refuse a URDF mimic joint that is still movable in ``model``.
+
+    Simulated without its constraint it would move on its own, which is not the
+    robot the URDF describes. A locked mimic joint (``lock_joints``) is fine.
+    """
+    for joint in root.iter("joint"):
+        if joint.find("mimic") is None or joint.get("type") == "fixed":
+            continue
+        name = joint.get("name", "?")
+        if model.existJointName(name):
+            leader = joint.find("mimic").get("joint", "?")  # type: ignore[union-attr]
+            raise URDFError(
+                f"joint {name!r} of {str(urdf)!r} mimics {leader!r}; mimic joints are not supported "
+                f"here: lock it (lock_joints=[{name!r}, ...]) or remove the <mimic> element"
             )
 
 

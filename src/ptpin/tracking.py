@@ -178,7 +178,7 @@ def parse_trajectory(
         d = vals[1] if len(vals) > 1 else 2.0
         return MinimumJerk([theta, out, theta], [d, d])
     if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
-        ref = from_csv(spec)
+        ref = from_csv(spec, joint_names=robot.joint_names)
         if ref.n != robot.nv:
             raise ConfigurationError(
                 f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}"

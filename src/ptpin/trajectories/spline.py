@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, InputFileNotFoundError
 from .base import ReferenceSample, Trajectory
 
 __all__ = ["Spline", "from_csv"]
@@ -70,38 +71,110 @@ class Spline(Trajectory):
         return ReferenceSample(self._s(t), self._d1(t), self._d2(t))
 
 
-def from_csv(path: str | os.PathLike[str], *, bc_type: str = "clamped") -> Spline:
+def from_csv(
+    path: str | os.PathLike[str],
+    *,
+    bc_type: str = "clamped",
+    joint_names: Sequence[str] | None = None,
+) -> Spline:
     """A :class:`Spline` through the rows of a CSV file.
 
     The file has a column ``t`` [s] (or its first column is time) and one
     column per joint [rad or m]; a header row is optional.
 
+    With ``joint_names`` (the robot's, in its order) and a header that names
+    joints, the columns are matched by name, in any order: a header
+    ``t,elbow,shoulder`` drives ``shoulder`` with its own column. A header
+    whose names are not joint names (``t,q1,q2``) maps columns by position.
+
     Raises:
-        ConfigurationError: The file is missing, empty or not numeric.
+        InputFileNotFoundError: The file does not exist.
+        ConfigurationError: The file is empty, ragged (a row longer or shorter
+            than the header), not numeric, not finite, or its header names some
+            joints but not all (each named).
     """
     p = Path(path)
     if not p.is_file():
-        raise ConfigurationError(f"trajectory file {str(p)!r} does not exist")
+        raise InputFileNotFoundError(f"trajectory file {str(p)!r} does not exist")
+    header, data = _read_table(p)
+    t_col = header.index("t") if header and "t" in header else 0
+    cols = [j for j in range(data.shape[1]) if j != t_col]
+    names = [header[j] for j in cols] if header else None
+    if names is not None and joint_names is not None:
+        by_name = _match_columns(p, names, cols, list(joint_names))
+        if by_name is not None:
+            cols, names = by_name, list(joint_names)
+    return Spline(data[:, t_col], data[:, cols], bc_type=bc_type, names=names)
+
+
+def _read_table(p: Path) -> tuple[list[str] | None, np.ndarray]:
+    """The header (or None) and the numbers of a CSV file, every row checked."""
     with p.open(newline="") as fh:
-        rows = [r for r in csv.reader(fh) if r and any(c.strip() for c in r)]
+        rows = [(i + 1, r) for i, r in enumerate(csv.reader(fh)) if r and any(c.strip() for c in r)]
     if not rows:
         raise ConfigurationError(f"trajectory file {str(p)!r} is empty")
     header: list[str] | None = None
-    try:
-        float(rows[0][0])
-    except ValueError:
-        header, rows = [c.strip() for c in rows[0]], rows[1:]
-    try:
-        data = np.array([[float(c) for c in r] for r in rows], dtype=float)
-    except ValueError as exc:
-        raise ConfigurationError(
-            f"trajectory file {str(p)!r} has a non-numeric entry: {exc}"
-        ) from None
-    if data.ndim != 2 or data.shape[1] < 2 or data.shape[0] < 2:
+    if not _is_number(rows[0][1][0]):
+        header, rows = [c.strip() for c in rows[0][1]], rows[1:]
+        dup = sorted({c for c in header if header.count(c) > 1})
+        if dup:
+            raise ConfigurationError(f"trajectory file {str(p)!r} has repeated columns {dup}")
+    width = len(header) if header else (len(rows[0][1]) if rows else 0)
+    values = []
+    for line, r in rows:
+        if len(r) != width:
+            raise ConfigurationError(
+                f"trajectory file {str(p)!r}, line {line}: {len(r)} values, but "
+                f"{'the header has' if header else 'the first row has'} {width} columns"
+            )
+        try:
+            values.append([float(c) for c in r])
+        except ValueError as exc:
+            raise ConfigurationError(
+                f"trajectory file {str(p)!r}, line {line} has a non-numeric entry: {exc}"
+            ) from None
+    data = np.array(values, dtype=float).reshape(len(values), width)
+    if data.shape[1] < 2 or data.shape[0] < 2:
         raise ConfigurationError(
             f"trajectory file {str(p)!r} needs >= 2 rows of t and one column per joint, got shape {data.shape}"
         )
-    t_col = header.index("t") if header and "t" in header else 0
-    joints = [j for j in range(data.shape[1]) if j != t_col]
-    names = [header[j] for j in joints] if header else None
-    return Spline(data[:, t_col], data[:, joints], bc_type=bc_type, names=names)
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise ConfigurationError(
+            f"trajectory file {str(p)!r}: entries must be finite numbers, got {data[r, c]} "
+            f"in data row {r + 1}, column {header[c] if header else c + 1}"
+        )
+    return header, data
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _match_columns(
+    p: Path, names: list[str], cols: list[int], joints: list[str]
+) -> list[int] | None:
+    """Column indices in the robot's joint order when the header names joints, else None."""
+    if not any(n in joints for n in names):
+        return None  # generic labels (q1, q2...): by position
+    unknown = [n for n in names if n not in joints]
+    missing = [j for j in joints if j not in names]
+    if unknown or missing:
+        raise ConfigurationError(
+            f"trajectory file {str(p)!r} names joints in its header, but "
+            + "; ".join(
+                x
+                for x in (
+                    f"{unknown} are not joints of the robot" if unknown else "",
+                    f"it has no column for {missing}" if missing else "",
+                )
+                if x
+            )
+            + f"; valid joint names: {', '.join(joints)}"
+        )
+    return [cols[names.index(j)] for j in joints]
