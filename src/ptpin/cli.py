@@ -1,27 +1,87 @@
 """The ``ptpin`` command line: ``ptpin robots``, ``ptpin simulate``,
-``ptpin paper``, ``ptpin track``."""
+``ptpin paper``, ``ptpin track``, ``ptpin compare``, ``ptpin sweep``.
+
+Exit status: 0 when everything ran and every bound held; 2 for a usage or
+input error (one line on stderr; ``--debug`` adds the traceback); 3 when a
+run left its bound or diverged (the outputs, or the log up to the
+divergence, are still written); 4 when a run is refused as infeasible; 130
+after an interrupt (a sweep writes what is done first); 1 for an internal
+error (a bug: please report it with the ``--debug`` traceback).
+
+Outputs never overwrite: ``--out`` must be a new or empty folder unless
+``--force``; the default folder is new and unique (``ptpin-<command>-<time>-XXXX``
+in the current folder); every file is written under a temporary name and
+renamed into place.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
-from .errors import ConfigurationError, PtpinError
+from .errors import (
+    ConfigurationError,
+    InfeasibleError,
+    InputFileNotFoundError,
+    OutputExistsError,
+    PtpinError,
+    SimulationDivergedError,
+)
 
 __all__ = ["main"]
 
+EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_BOUND, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 4, 130
 
-def _fresh_dir(out: str | None, prefix: str) -> Path:
+
+def _fresh_dir(out: str | None, prefix: str, args: argparse.Namespace | None = None) -> Path:
+    """The run's output folder: ``out`` if it is new or empty (or ``--force``), else a
+    new unique folder in the current one. Recorded in ``args.run_dir``."""
+    force = bool(getattr(args, "force", False))
     if out is None:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        out = f"ptpin-{prefix}-{stamp}"
-    path = Path(out)
-    path.mkdir(parents=True, exist_ok=True)
+        path = Path(tempfile.mkdtemp(prefix=f"ptpin-{prefix}-{stamp}-", dir=Path.cwd()))
+        os.chmod(path, 0o777 & ~_umask())
+        created = True
+    else:
+        path = Path(out)
+        if path.exists() and not path.is_dir():
+            raise OutputExistsError(f"--out {str(path)!r} is a file; give a folder")
+        if path.is_dir() and any(path.iterdir()) and not force:
+            raise OutputExistsError(
+                f"--out {str(path)!r} is not empty ({len(list(path.iterdir()))} entries); "
+                "choose a new folder, or pass --force to replace the files ptpin writes there"
+            )
+        created = not path.exists()
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ConfigurationError(f"cannot create --out {str(path)!r}: {exc.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise ConfigurationError(f"output folder {str(path)!r} is not writable")
+    if args is not None:
+        args.run_dir, args.run_dir_created = path, created
     return path
+
+
+def _check_times(args: argparse.Namespace) -> None:
+    """--dt and --duration: finite and > 0, or a ConfigurationError naming the option."""
+    from ._validation import check_real
+
+    for name in ("dt", "duration"):
+        if hasattr(args, name):
+            check_real(name, getattr(args, name), gt=0, unit="s")
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _cmd_robots(args: argparse.Namespace) -> int:
@@ -51,8 +111,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot)
     sim = Simulator(robot, dt=args.dt, integrator=args.integrator)
+    out = _fresh_dir(args.out, "simulate", args)
     res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
-    out = _fresh_dir(args.out, "simulate")
     res.to_csv(out / "trajectory.csv")
     res.save(out / "result.npz")
     q_range = np.ptp(res.joint_pos, axis=0) if robot.one_dof else np.ptp(res.q, axis=0)
@@ -94,7 +154,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
     matplotlib.use("Agg")
     from .paper import PaperCase, run_paper, write_paper_outputs
 
-    out = _fresh_dir(args.out, "paper")
+    out = _fresh_dir(args.out, "paper", args)
     modes = ["paper", "compensated"] if args.mode == "both" else [args.mode]
     all_metrics = {}
     for mode in modes:
@@ -114,7 +174,8 @@ def _cmd_paper(args: argparse.Namespace) -> int:
             cells.append(f"{fmt.format(val) if val is not None else '-':>12}")
         print(f"{label:<{width}}  " + "  ".join(cells))
     print(f"wrote figures 2-8, metrics.json and trajectory.csv to {out}")
-    return 0
+    held = all(not all_metrics[m].get("bound_violations") for m in modes)
+    return EXIT_OK if held else EXIT_BOUND
 
 
 def _progress_wanted(args: argparse.Namespace) -> bool:
@@ -135,6 +196,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
     if args.viz:
@@ -154,7 +216,6 @@ def _cmd_track(args: argparse.Namespace) -> int:
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
     )
-    out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
     res.to_csv(out / "trajectory.csv")
@@ -170,7 +231,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         figs["observer"] = plots.plot_observer(res)
         figs["barriers"] = plots.plot_barriers(res)
     for name, fig in figs.items():
-        fig.savefig(out / f"{name}.png", dpi=100)
+        _savefig(fig, out / f"{name}.png")
     if args.html:
         from .viz import export_html
 
@@ -201,7 +262,20 @@ def _cmd_track(args: argparse.Namespace) -> int:
             f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)"
         )
     print(f"wrote metrics.json, trajectory.csv, result.npz and plots to {out}")
-    return 0
+    if m["bound_violations"]:
+        print(
+            f"ptpin: the bound was violated in {m['bound_violations']} samples (exit {EXIT_BOUND})",
+            file=sys.stderr,
+        )
+        return EXIT_BOUND
+    return EXIT_OK
+
+
+def _savefig(fig: object, path: Path) -> None:
+    from .result import atomic_write
+
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, dpi=100, format=path.suffix.lstrip("."))  # type: ignore[attr-defined]
 
 
 def _funnel(robot, res):
@@ -220,7 +294,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .tracking import CONTROLLERS
 
     robot = load_robot(args.robot)
-    out = _fresh_dir(args.out, "compare")
+    out = _fresh_dir(args.out, "compare", args)
     controllers = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
     scenarios = [s for s in SCENARIOS if not args.scenarios or s.name in args.scenarios.split(",")]
     total = len(controllers) * len(scenarios)
@@ -242,7 +316,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         dt=args.dt,
         on_row=tick,
     )
-    write_csv(rows, out / "comparison.csv")
+    from .result import atomic_write
+
+    with atomic_write(out / "comparison.csv") as tmp:
+        write_csv(rows, tmp)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -250,70 +327,191 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     finite = [r for r in rows if not r["error"]]
     if finite:
-        plot_comparison(finite, "rms_e_after_T").savefig(out / "comparison.png", dpi=100)
+        _savefig(plot_comparison(finite, "rms_e_after_T"), out / "comparison.png")
     md = to_markdown(rows)
-    (out / "comparison.md").write_text(
-        f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md
-    )
+    with atomic_write(out / "comparison.md") as tmp:
+        tmp.write_text(f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md)
     print(md)
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
     return 0
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    import csv
+_SWEEP_TYPES: dict[str, tuple[type, ...]] = {
+    "robot": (str,),
+    "duration": (int, float),
+    "dt": (int, float),
+    "batch_size": (int,),
+    "workers": (int,),
+    "out": (str,),
+    "timeout": (int, float),
+    "grid": (dict,),
+    "monte_carlo": (dict,),
+    "dask": (dict,),
+}
 
-    from .sweep import grid, monte_carlo, sweep
 
+def _type_name(types: tuple[type, ...]) -> str:
+    return {(str,): "a string", (int,): "an integer", (dict,): "a table"}.get(types, "a number")
+
+
+def _check_sweep_config(cfg: dict, name: str) -> None:
+    """Refuse unknown keys and values of the wrong type, naming the key and the type."""
+    unknown = set(cfg) - set(_SWEEP_TYPES)
+    if unknown:
+        raise ConfigurationError(
+            f"unknown keys in {name}: {sorted(unknown)}; valid: {sorted(_SWEEP_TYPES)}"
+        )
+    for key, val in cfg.items():
+        types = _SWEEP_TYPES[key]
+        if isinstance(val, bool) or not isinstance(val, types):
+            raise ConfigurationError(
+                f"{name}: {key} must be {_type_name(types)}, got {type(val).__name__} {val!r}"
+            )
+    for key, val in cfg.get("grid", {}).items():
+        if not (isinstance(val, list) and val and all(_is_number(x) for x in val)):
+            raise ConfigurationError(f"{name}: grid.{key} must be a list of numbers, got {val!r}")
+    for key, val in cfg.get("monte_carlo", {}).items():
+        if key in ("n", "seed"):
+            if not isinstance(val, int) or isinstance(val, bool):
+                raise ConfigurationError(
+                    f"{name}: monte_carlo.{key} must be an integer, got {val!r}"
+                )
+        elif not (isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)):
+            raise ConfigurationError(
+                f"{name}: monte_carlo.{key} must be a [low, high] pair of numbers, got {val!r}"
+            )
+    if "dask" in cfg and not isinstance(cfg["dask"].get("scheduler"), str):
+        raise ConfigurationError(f"{name}: dask.scheduler must be a string (an address)")
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _read_sweep_config(path: Path) -> dict:
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib  # type: ignore[no-redef]
 
-    path = Path(args.config)
     if not path.is_file():
-        raise ConfigurationError(f"sweep config {str(path)!r} does not exist")
+        raise InputFileNotFoundError(f"sweep config {str(path)!r} does not exist")
     try:
         cfg = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as exc:
         raise ConfigurationError(f"sweep config {str(path)!r} is not valid TOML: {exc}") from None
-    allowed = {
-        "robot",
-        "duration",
-        "dt",
-        "batch_size",
-        "workers",
-        "out",
-        "grid",
-        "monte_carlo",
-        "dask",
-    }
-    unknown = set(cfg) - allowed
-    if unknown:
-        raise ConfigurationError(
-            f"unknown keys in {path.name}: {sorted(unknown)}; valid: {sorted(allowed)}"
-        )
+    _check_sweep_config(cfg, path.name)
+    return cfg
+
+
+def _sweep_scenarios(cfg: dict, name: str) -> list[dict]:
+    from .sweep import grid, monte_carlo
+
     scenarios = []
     if "grid" in cfg:
         scenarios += grid(**cfg["grid"])
     if "monte_carlo" in cfg:
         mc = dict(cfg["monte_carlo"])
-        n, seed = int(mc.pop("n", 100)), int(mc.pop("seed", 0))
+        n, seed = mc.pop("n", 100), mc.pop("seed", 0)
         scenarios += monte_carlo(n, seed=seed, **{k: tuple(v) for k, v in mc.items()})
     if not scenarios:
         raise ConfigurationError(
-            f"{path.name} defines no scenarios: add a [grid] or [monte_carlo] table"
+            f"{name} defines no scenarios: add a [grid] or [monte_carlo] table"
         )
-    executor = None
-    client = None
+    return scenarios
+
+
+def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None:
+    """Before any work: the CSV's folder exists and is writable, the CSV is no folder,
+    and nothing is overwritten without --force (or continued without --resume)."""
+    parent = out.parent
+    if not parent.is_dir():
+        raise ConfigurationError(
+            f"sweep output {str(out)!r}: folder {str(parent)!r} does not exist"
+        )
+    if out.is_dir():
+        raise ConfigurationError(f"sweep output {str(out)!r} is a folder; give a CSV file name")
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ConfigurationError(f"sweep output {str(out)!r} is not writable")
+    if args.force:
+        journal.unlink(missing_ok=True)
+    elif journal.exists() and not args.resume:
+        raise OutputExistsError(
+            f"{str(journal)!r} holds an unfinished sweep: pass --resume to continue it, "
+            "or --force to start again"
+        )
+    elif out.exists() and not journal.exists():
+        raise OutputExistsError(
+            f"{str(out)!r} exists"
+            + (" and is complete (nothing to resume)" if args.resume else "")
+            + "; pass --force to overwrite it, or choose another --out"
+        )
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweep import Journal, write_csv
+
+    path = Path(args.config)
+    cfg = _read_sweep_config(path)
+    scenarios = _sweep_scenarios(cfg, path.name)
+    out = Path(args.out or cfg.get("out", "sweep.csv"))
+    journal = Journal(out.with_name(out.name + ".journal"))
+    _check_sweep_out(out, journal.path, args)
+    records = journal.load(scenarios) if args.resume else {}
+    todo = [i for i in range(len(scenarios)) if i not in records]
+    if records:
+        print(
+            f"resuming: {len(records)} of {len(scenarios)} scenarios already done", file=sys.stderr
+        )
+
+    def on_record(j: int, record: dict) -> None:
+        records[todo[j]] = record
+        journal.append(todo[j], scenarios[todo[j]], record)
+
+    timeout = args.timeout if args.timeout is not None else cfg.get("timeout")
+    try:
+        _run_sweep(cfg, [scenarios[i] for i in todo], on_record, args, timeout)
+    except KeyboardInterrupt:
+        write_csv([records[i] for i in sorted(records)], out)
+        print(
+            f"ptpin: interrupted; {len(records)} of {len(scenarios)} scenarios done, written to "
+            f"{out} (continue with --resume)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPT
+    rows = [records[i] for i in range(len(scenarios))]
+    write_csv(rows, out)
+    journal.path.unlink(missing_ok=True)
+    failed = sum(1 for r in rows if r.get("error"))
+    broke = sum(1 for r in rows if not r.get("error") and _left_bound(r))
+    print(
+        f"{len(rows)} scenarios, {failed} failed, {broke} left their bound or diverged; wrote {out}"
+    )
+    return EXIT_BOUND if failed or broke else EXIT_OK
+
+
+def _left_bound(row: dict) -> bool:
+    import math
+
+    diverged = row.get("diverged_at")
+    return bool(row.get("bound_violations")) or (
+        isinstance(diverged, float) and math.isfinite(diverged)
+    )
+
+
+def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, timeout) -> None:
+    from .sweep import sweep
+
+    if not scenarios:
+        return
+    executor = client = None
     if "dask" in cfg:
         from dask.distributed import Client
 
         client = Client(cfg["dask"]["scheduler"])
         executor = client.get_executor()
-    bar = _progress_bar_tasks(not args.quiet)
     try:
-        records = sweep(
+        sweep(
             cfg.get("robot", "panda"),
             scenarios,
             duration=float(cfg.get("duration", 3.0)),
@@ -321,20 +519,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             batch_size=int(cfg.get("batch_size", 64)),
             executor=executor,
             max_workers=cfg.get("workers"),
-            progress=bar,
+            progress=_progress_bar_tasks(not args.quiet),
+            timeout=timeout,
+            on_record=on_record,
         )
     finally:
         if client is not None:
             client.close()
-    out = Path(args.out or cfg.get("out", "sweep.csv"))
-    keys = list(dict.fromkeys(k for r in records for k in r))
-    with out.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(records)
-    failed = sum(1 for r in records if r.get("error"))
-    print(f"{len(records)} scenarios, {failed} failed; wrote {out}")
-    return 0
 
 
 def _progress_bar_tasks(enabled: bool):
@@ -348,12 +539,12 @@ def _progress_bar_tasks(enabled: bool):
 
     def update(done: int, total: int) -> None:
         if tqdm is not None:
-            bar = state.setdefault("bar", tqdm(total=total, unit="task", file=sys.stderr))
+            bar = state.setdefault("bar", tqdm(total=total, unit="scenario", file=sys.stderr))
             bar.update(done - bar.n)
             if done == total:
                 bar.close()
         else:
-            sys.stderr.write(f"\r{done}/{total} tasks")
+            sys.stderr.write(f"\r{done}/{total} scenarios")
             if done == total:
                 sys.stderr.write("\n")
 
@@ -364,10 +555,14 @@ def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
         description="Prescribed-time, constrained, disturbance-rejecting joint tracking on Pinocchio.",
+        epilog="exit status: 0 all bounds held, 2 usage or input error, 3 a bound was violated "
+        "or a run diverged, 4 refused as infeasible, 130 interrupted",
     )
+    p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("robots", help="list the robots available by name")
+    _add_common(r, out=False)
     r.set_defaults(func=_cmd_robots)
 
     s = sub.add_parser("simulate", help="simulate a robot under zero torque (passive)")
@@ -377,6 +572,7 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--integrator", default="euler", help="euler or rk4")
     s.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_common(s)
     s.set_defaults(func=_cmd_simulate)
 
     pa = sub.add_parser("paper", help="reproduce Section 4 of the paper: figures 2-8 and metrics")
@@ -389,6 +585,7 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     pa.add_argument("--dt", type=float, default=1e-3, help="control and integration step [s]")
     pa.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    _add_common(pa)
     pa.set_defaults(func=_cmd_paper)
 
     from .tracking import CONTROLLERS
@@ -430,6 +627,7 @@ def _build_parser() -> argparse.ArgumentParser:
         help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_common(t)
     t.set_defaults(func=_cmd_track)
 
     c = sub.add_parser(
@@ -448,6 +646,7 @@ def _build_parser() -> argparse.ArgumentParser:
     c.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     c.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    _add_common(c)
     c.set_defaults(func=_cmd_compare)
 
     w = sub.add_parser("sweep", help="run a grid or Monte-Carlo sweep from a TOML file, write CSV")
@@ -459,26 +658,106 @@ def _build_parser() -> argparse.ArgumentParser:
         "--out", default=None, help="CSV to write (default: the config's out, else sweep.csv)"
     )
     w.add_argument("--quiet", action="store_true", help="no progress bar")
+    w.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted sweep: skip the scenarios its journal (<out>.journal) holds",
+    )
+    w.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="wall-clock limit per scenario [s]; a scenario over it is recorded as timed out",
+    )
+    _add_common(w)
     w.set_defaults(func=_cmd_sweep)
     return p
 
 
+def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:
+    """--debug on every command, --force where outputs are written."""
+    sub.add_argument(
+        "--debug",
+        action="store_true",
+        default=argparse.SUPPRESS,
+        help="show the full traceback of an error",
+    )
+    if out:
+        sub.add_argument(
+            "--force", action="store_true", help="write into a non-empty --out (replacing files)"
+        )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status (see the module documentation)."""
     parser = _build_parser()
     args = parser.parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
     try:
+        _check_times(args)
         return int(args.func(args))
+    except KeyboardInterrupt:
+        _cleanup_run_dir(args)
+        print("ptpin: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
     except PtpinError as exc:
-        print(f"ptpin: error: {exc}", file=sys.stderr)
-        result = getattr(exc, "result", None)
-        if result is not None and getattr(args, "out", None):
-            path = Path(args.out) / "partial_result.npz"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            result.save(path)
-            print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
-        return 2
+        return _report(exc, args, debug)
+    except OSError as exc:  # disk full, permission denied... while writing
+        _cleanup_run_dir(args)
+        _print_error(f"{exc.strerror or exc}: {exc.filename}" if exc.filename else str(exc), debug)
+        return EXIT_INPUT
+    except Exception as exc:  # a bug: say so in one line, the traceback on request
+        _cleanup_run_dir(args)
+        _print_error(
+            f"internal error {type(exc).__name__}: {exc} (please report it with the output of --debug)",
+            debug,
+        )
+        return EXIT_INTERNAL
+
+
+def _print_error(message: str, debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc()
+    line = " ".join(message.split())
+    print(f"ptpin: error: {line}", file=sys.stderr)
+
+
+def _report(exc: PtpinError, args: argparse.Namespace, debug: bool) -> int:
+    """One line for a ptpin error, the partial log saved, and the exit status for its kind."""
+    text = str(exc)
+    if getattr(exc, "output", "") and not debug:
+        text = text.splitlines()[0] + " (--debug shows the compiler's output)"
+    elif getattr(exc, "output", ""):
+        print(exc.output, file=sys.stderr)  # type: ignore[attr-defined]
+    _print_error(text, debug)
+    result = getattr(exc, "result", None)
+    folder = getattr(args, "run_dir", None)
+    if result is not None and folder is not None:
+        path = result.save(Path(folder) / "partial_result.npz")
+        print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
+    else:
+        _cleanup_run_dir(args)
+    if isinstance(exc, InfeasibleError):
+        return EXIT_INFEASIBLE
+    if isinstance(exc, SimulationDivergedError):
+        return EXIT_BOUND
+    return EXIT_INPUT
+
+
+def _cleanup_run_dir(args: argparse.Namespace) -> None:
+    """Remove the output folder this run created if nothing was written into it."""
+    folder = getattr(args, "run_dir", None)
+    if folder is not None and getattr(args, "run_dir_created", False):
+        try:
+            folder.rmdir()  # only if empty
+        except OSError:
+            pass
 
 
 def _dump_json(path: Path, data: object) -> None:
-    path.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")
+    from .result import atomic_write
+
+    with atomic_write(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import check_real
 from .errors import ConfigurationError
 from .performance import PerformanceFunction
 from .robot import Robot
@@ -74,6 +75,7 @@ def default_bounds(
     m: float = 4.0,
 ) -> dict[str, np.ndarray]:
     """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
+    dt, T = check_real("dt", dt, gt=0, unit="s"), check_real("T", T, gt=0, unit="s")
     lo, hi = robot.position_limits
     span = hi - lo
     eta_min = min((k_alpha + 2.0 * c_alpha * m / T) * dt / gain_step, 0.05)
@@ -103,7 +105,7 @@ def tracking_params(
         k_alpha=float(np.max(overrides.get("k_alpha", 1.0))),
         c_alpha=float(np.max(overrides.get("c_alpha", 2.0))),
         k_u=float(np.max(overrides.get("k_u", 1.0))),
-        T=float(overrides.get("T", 1.0)),
+        T=overrides.get("T", 1.0),
         m=float(overrides.get("m", 4.0)),
     )
     fields: dict[str, Any] = {

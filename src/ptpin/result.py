@@ -3,18 +3,53 @@ are functions of a result (:mod:`ptpin.plots`, :mod:`ptpin.metrics`)."""
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
+import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError
+from .errors import ConfigurationError, OutputExistsError
 
-__all__ = ["SimulationResult"]
+__all__ = ["SimulationResult", "atomic_write"]
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike[str], *, overwrite: bool = True) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
+
+    A reader never sees a half-written file, and an interrupted write leaves
+    the old file (if any) as it was and no temporary file behind.
+
+    Raises:
+        OutputExistsError: ``path`` exists and ``overwrite`` is False.
+    """
+    path = Path(path)
+    if not overwrite and path.exists():
+        raise OutputExistsError(f"{str(path)!r} exists; refusing to overwrite it")
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
 
 _ARRAYS = (
     "t",
@@ -92,14 +127,20 @@ class SimulationResult:
         )
 
     # ---- persistence -----------------------------------------------------
-    def save(self, path: str | os.PathLike[str]) -> Path:
-        """Write the result to a compressed ``.npz`` file and return its path."""
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = True) -> Path:
+        """Write the result to a compressed ``.npz`` file (atomically) and return its path.
+
+        Raises:
+            OutputExistsError: The file exists and ``overwrite`` is False.
+        """
         path = Path(path)
+        path = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
         arrays = {k: getattr(self, k) for k in (*_ARRAYS, "joint_pos", "error")}
         arrays.update({f"internal__{k}": a for k, a in self.internals.items()})
         arrays["meta_json"] = np.array(json.dumps(self.meta, default=_jsonable))
-        np.savez_compressed(path, **arrays)
-        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        with atomic_write(path, overwrite=overwrite) as tmp, tmp.open("wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        return path
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
@@ -112,8 +153,12 @@ class SimulationResult:
             meta = json.loads(str(f["meta_json"]))
         return cls(**kw, internals=internals, meta=meta)
 
-    def to_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write one row per sample, one column per scalar signal.
+    def to_csv(self, path: str | os.PathLike[str], *, overwrite: bool = True) -> Path:
+        """Write one row per sample, one column per scalar signal (atomically:
+        an interrupted write leaves no partial file).
+
+        Raises:
+            OutputExistsError: The file exists and ``overwrite`` is False.
 
         Columns: ``t``, then ``<signal>[<joint>]`` for the joint signals and
         ``<internal>[<i>]`` for the controller's internals (flattened).
@@ -143,7 +188,7 @@ class SimulationResult:
                 names if flat.shape[1] == len(names) else [str(i) for i in range(flat.shape[1])]
             )
             cols += [(f"{key}[{labels[j]}]", flat[:, j]) for j in range(flat.shape[1])]
-        with path.open("w", newline="") as fh:
+        with atomic_write(path, overwrite=overwrite) as tmp, tmp.open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow([c[0] for c in cols])
             data = (

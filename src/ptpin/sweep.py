@@ -21,6 +21,18 @@ the engine's per-task overhead is paid per batch, not per run. A failing
 task is rerun scenario by scenario so that only the failing ones are marked;
 finished results are never lost.
 
+Nothing is lost: every record is handed to ``on_record`` as soon as its
+scenario finishes (``ptpin sweep`` appends it to a journal, flushed, and
+``--resume`` skips what the journal holds). With the default process pool a
+worker that dies (out of memory, a segfault) breaks only its own task: the
+scenarios it was running are retried once, each alone on a fresh pool, and
+the other tasks are rerun untouched; a scenario that crashes its worker
+twice is recorded with an error. ``timeout`` bounds each scenario [s] (a
+task of k scenarios gets k times it): a task that overruns has its worker
+killed and is recorded as timed out (its scenarios are retried one by one
+first when it held several). An interrupt (Ctrl-C) stops the workers and
+propagates; the records delivered so far stay delivered.
+
 Engines: ``executor=None`` uses a local process pool on this machine. For a
 cluster, pass a Dask distributed client's executor::
 
@@ -33,16 +45,33 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import itertools
+import json
 import math
+import os
+import shutil
+import signal
+import tempfile
+import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ["KNOBS", "grid", "monte_carlo", "run_scenarios", "sweep", "to_dataframe"]
+__all__ = [
+    "KNOBS",
+    "Journal",
+    "grid",
+    "monte_carlo",
+    "run_scenarios",
+    "sweep",
+    "to_dataframe",
+    "write_csv",
+]
 
 #: Scenario knobs besides controller gains.
 KNOBS = ("payload", "disturbance", "frequency", "initial_error")
@@ -75,8 +104,15 @@ def monte_carlo(n: int, *, seed: int = 0, **ranges: tuple[float, float]) -> list
     return [{k: float(cols[k][i]) for k in cols} for i in range(n)]
 
 
+#: Test-only knob (honoured only with PTPIN_TEST_HOOKS=1 in the environment):
+#: "exit" (os._exit), "kill" (SIGKILL itself), "hang" (sleep forever), "sleep:S".
+_FAULT = "_fault"
+
+
 def _check_knobs(knobs: Iterable[str]) -> None:
     for k in knobs:
+        if k == _FAULT and os.environ.get("PTPIN_TEST_HOOKS") == "1":
+            continue
         if k not in KNOBS and k not in _GAINS:
             raise ConfigurationError(
                 f"unknown sweep knob {k!r}; valid: {', '.join((*KNOBS, *_GAINS))}"
@@ -110,6 +146,8 @@ def run_scenarios(
     from .robot import load_robot
     from .tracking import default_reference, start_configuration
 
+    for s in scenarios:
+        _test_fault(s.get(_FAULT))
     robot = load_robot(robot_name)
     payloads = {float(s.get("payload", 0.0)) for s in scenarios}
     if len(payloads) != 1:
@@ -173,6 +211,22 @@ def run_scenarios(
     return rows
 
 
+def _test_fault(fault: Any) -> None:
+    """The test-only fault hook (see ``_FAULT``); nothing unless PTPIN_TEST_HOOKS=1."""
+    if fault is None or os.environ.get("PTPIN_TEST_HOOKS") != "1":
+        return
+    kind, _, arg = str(fault).partition(":")
+    if kind == "exit":
+        os._exit(7)
+    if kind == "kill":
+        os.kill(os.getpid(), signal.SIGKILL)
+    if kind == "hang":
+        while True:
+            time.sleep(1.0)
+    if kind == "sleep":
+        time.sleep(float(arg))
+
+
 def _run_isolated(
     robot_name: str, scenarios: Sequence[dict[str, Any]], duration: float, dt: float
 ) -> list[dict[str, Any]]:
@@ -195,6 +249,193 @@ def _run_isolated(
         return rows
 
 
+def _run_task(
+    markers: str,
+    task_id: int,
+    robot_name: str,
+    scenarios: Sequence[dict[str, Any]],
+    duration: float,
+    dt: float,
+) -> list[dict[str, Any]]:
+    """The executor's entry point: leave a start marker (pid, time), then run the task."""
+    try:
+        Path(markers, str(task_id)).write_text(f"{os.getpid()} {time.time()}")
+    except OSError:  # a remote worker without the folder: no marker, no timeout
+        pass
+    return _run_isolated(robot_name, scenarios, duration, dt)
+
+
+def _ignore_sigint() -> None:  # pragma: no cover - runs in the workers
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides on Ctrl-C
+
+
+@dataclass
+class _Task:
+    id: int
+    idx: list[int]
+    final: bool = False  # a retry: a crash or a timeout now is recorded, not retried
+
+
+@dataclass
+class _Scheduler:
+    """Runs tasks on an executor, delivering each row as it arrives (see the module doc)."""
+
+    robot: str
+    scenarios: list[dict[str, Any]]
+    duration: float
+    dt: float
+    executor: cf.Executor | None
+    max_workers: int | None
+    timeout: float | None
+    deliver: Callable[[int, dict[str, Any]], None]
+    markers: str = field(default_factory=lambda: tempfile.mkdtemp(prefix="ptpin-sweep-"))
+    _next_id: int = 0
+
+    def task(self, idx: list[int], final: bool = False) -> _Task:
+        self._next_id += 1
+        return _Task(self._next_id, idx, final)
+
+    def run(self, tasks: list[_Task]) -> None:
+        try:
+            if self.executor is not None:
+                self._round(self.executor, tasks)
+                return
+            alone: list[_Task] = []
+            while tasks:
+                tasks, suspects = self._own_round(tasks, self.max_workers)
+                alone += [self.task([i], final=True) for t in suspects for i in t.idx]
+            while alone:  # one at a time: a crash now is this scenario's own
+                alone, _ = self._own_round(alone, 1)
+        finally:
+            shutil.rmtree(self.markers, ignore_errors=True)
+
+    def _own_round(
+        self, tasks: list[_Task], workers: int | None
+    ) -> tuple[list[_Task], list[_Task]]:
+        ex = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+        try:
+            return self._round(ex, tasks)
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+
+    def _round(self, ex: cf.Executor, tasks: list[_Task]) -> tuple[list[_Task], list[_Task]]:
+        """Run ``tasks``; returns (tasks to rerun as they are, suspects to retry alone)."""
+        futures = {
+            ex.submit(
+                _run_task, self.markers, t.id, self.robot, [self.scenarios[i] for i in t.idx],
+                self.duration, self.dt,
+            ): t
+            for t in tasks
+        }  # fmt: skip
+        pending, lost, killed = set(futures), set(), None
+        try:
+            while pending and not (lost or killed):
+                done, pending = cf.wait(
+                    pending, timeout=0.1 if self.timeout else None, return_when=cf.FIRST_COMPLETED
+                )
+                lost |= {fut for fut in done if self._collect(fut, futures[fut])}
+                if not lost and self.timeout is not None:
+                    killed = self._enforce_timeout(pending, futures)
+        except BaseException:
+            self._stop(pending, futures)
+            raise
+        if not (lost or killed):
+            return [], []
+        return self._after_break(pending | lost, futures, killed)
+
+    def _collect(self, fut: cf.Future, task: _Task) -> bool:
+        """Deliver a finished task's rows; True when the pool broke under it."""
+        try:
+            rows = fut.result()
+        except cf.BrokenExecutor:
+            if self.executor is None:
+                return True
+            rows = [self._failed(i, "worker crashed (BrokenProcessPool)") for i in task.idx]
+        except cf.CancelledError:
+            return False
+        except Exception as exc:
+            rows = [self._failed(i, f"{type(exc).__name__}: {exc}") for i in task.idx]
+        for i, row in zip(task.idx, rows):
+            self.deliver(i, row)
+        return False
+
+    def _failed(self, i: int, error: str) -> dict[str, Any]:
+        return {**self.scenarios[i], "error": error.splitlines()[0] if error else "failed"}
+
+    def _started(self, task: _Task) -> tuple[int, float] | None:
+        try:
+            pid, t0 = Path(self.markers, str(task.id)).read_text().split()
+            return int(pid), float(t0)
+        except (OSError, ValueError):
+            return None
+
+    def _enforce_timeout(self, pending: set, futures: dict) -> _Task | None:
+        """Kill (own pool) or abandon (other executors) the first task over its time."""
+        assert self.timeout is not None
+        now = time.time()
+        for fut in list(pending):
+            task = futures[fut]
+            start = self._started(task)
+            if start is None or now - start[1] <= self.timeout * len(task.idx):
+                continue
+            if self.executor is None:
+                _kill(start[0])
+                return task
+            fut.cancel()
+            pending.discard(fut)
+            self._timed_out(task)
+        return None
+
+    def _timed_out(self, task: _Task) -> None:
+        budget = self.timeout * len(task.idx)  # type: ignore[operator]
+        for i in task.idx:
+            self.deliver(i, self._failed(i, f"timed out after {budget:g} s"))
+
+    def _after_break(
+        self, pending: set, futures: dict, killed: _Task | None
+    ) -> tuple[list[_Task], list[_Task]]:
+        """Sort the unfinished tasks of a broken pool: rerun, retry alone, or record."""
+        rerun, suspects = [], []
+        for fut in pending:
+            if fut.done() and not fut.cancelled() and fut.exception() is None:
+                self._collect(fut, futures[fut])
+                continue
+            task = futures[fut]
+            if task is killed:
+                if task.final or len(task.idx) == 1:
+                    self._timed_out(task)
+                else:
+                    suspects.append(task)
+            elif killed is None and self._started(task) is not None:
+                if task.final:
+                    for i in task.idx:
+                        self.deliver(
+                            i, self._failed(i, "worker crashed (BrokenProcessPool), twice")
+                        )
+                else:
+                    suspects.append(task)
+            else:
+                rerun.append(task)
+        if not suspects and killed is None and rerun:  # no marker: suspect them all
+            suspects, rerun = [t for t in rerun if not t.final], [t for t in rerun if t.final]
+        return rerun, suspects
+
+    def _stop(self, pending: set, futures: dict) -> None:
+        """On an interrupt: cancel what has not started, kill the own pool's running workers."""
+        for fut in pending:
+            fut.cancel()
+            start = self._started(futures[fut])
+            if start is not None and self.executor is None:
+                _kill(start[0])
+
+
+def _kill(pid: int) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
 def sweep(
     robot: str,
     scenarios: Sequence[dict[str, Any]],
@@ -205,6 +446,8 @@ def sweep(
     executor: cf.Executor | None = None,
     max_workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    timeout: float | None = None,
+    on_record: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Run every scenario and return one record per scenario, in input order.
 
@@ -215,44 +458,109 @@ def sweep(
         dt: Step [s].
         batch_size: Scenarios per task.
         executor: Any ``concurrent.futures.Executor``; default a local
-            process pool (``max_workers`` processes).
-        progress: Called with (tasks done, tasks) as tasks finish.
+            process pool (``max_workers`` processes) that survives a worker's death.
+        progress: Called with (scenarios done, scenarios) as records arrive.
+        timeout: Wall-clock limit per scenario [s] (``None``: none).
+        on_record: Called with (index, record) as each scenario finishes, in
+            the calling process (e.g. to append it to a :class:`Journal`).
+
+    Raises:
+        ConfigurationError: A bad knob, batch size or timeout.
+        KeyboardInterrupt: Interrupted; the records delivered so far went to ``on_record``.
     """
+    from ._validation import check_real
+
     scenarios = [dict(s) for s in scenarios]
     for s in scenarios:
         _check_knobs(s)
     if not (isinstance(batch_size, int) and batch_size >= 1):
         raise ConfigurationError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    if timeout is not None:
+        timeout = check_real("timeout", timeout, gt=0, unit="s")
+    duration = check_real("duration", duration, gt=0, unit="s")
+    dt = check_real("dt", dt, gt=0, unit="s")
     groups: dict[float, list[int]] = {}
     for i, s in enumerate(scenarios):
         groups.setdefault(float(s.get("payload", 0.0)), []).append(i)
-    tasks = [
-        idx[k : k + batch_size] for idx in groups.values() for k in range(0, len(idx), batch_size)
-    ]
-    own = executor is None
-    ex = executor or cf.ProcessPoolExecutor(max_workers=max_workers)
     out: list[dict[str, Any] | None] = [None] * len(scenarios)
-    try:
-        futures = {
-            ex.submit(_run_isolated, robot, [scenarios[i] for i in task], duration, dt): task
-            for task in tasks
-        }
-        done = 0
-        for fut in cf.as_completed(futures):
-            task = futures[fut]
-            try:
-                rows = fut.result()
-            except Exception as exc:
-                rows = [{**scenarios[i], "error": f"{type(exc).__name__}: {exc}"} for i in task]
-            for i, row in zip(task, rows):
-                out[i] = row
-            done += 1
-            if progress is not None:
-                progress(done, len(tasks))
-    finally:
-        if own:
-            ex.shutdown()
+
+    def deliver(i: int, row: dict[str, Any]) -> None:
+        out[i] = row
+        if on_record is not None:
+            on_record(i, row)
+        if progress is not None:
+            progress(sum(r is not None for r in out), len(out))
+
+    sched = _Scheduler(robot, scenarios, duration, dt, executor, max_workers, timeout, deliver)
+    sched.run(
+        [
+            sched.task(idx[k : k + batch_size])
+            for idx in groups.values()
+            for k in range(0, len(idx), batch_size)
+        ]
+    )
     return [r if r is not None else {**scenarios[i], "error": "not run"} for i, r in enumerate(out)]
+
+
+class Journal:
+    """An append-only record of finished scenarios (JSON lines), flushed as it grows.
+
+    Each line holds a scenario's index, its knobs and its record; a line cut
+    short by a crash is ignored when read back.
+
+    Args:
+        path: The journal file.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+
+    def load(self, scenarios: Sequence[dict[str, Any]]) -> dict[int, dict[str, Any]]:
+        """The records already finished, by scenario index.
+
+        Raises:
+            ConfigurationError: The journal was written for other scenarios.
+        """
+        done: dict[int, dict[str, Any]] = {}
+        if not self.path.is_file():
+            return done
+        for line in self.path.read_text().splitlines():
+            try:
+                entry = json.loads(line)
+                i, knobs, record = int(entry["i"]), entry["scenario"], entry["record"]
+            except (ValueError, KeyError, TypeError):
+                continue  # a line cut short by a crash
+            if i >= len(scenarios) or knobs != json.loads(json.dumps(scenarios[i])):
+                raise ConfigurationError(
+                    f"journal {str(self.path)!r} was written for another sweep (scenario {i} "
+                    f"differs: {knobs} vs {scenarios[i] if i < len(scenarios) else 'none'}); "
+                    "remove it or write to another out"
+                )
+            done[i] = record
+        return done
+
+    def append(self, i: int, scenario: dict[str, Any], record: dict[str, Any]) -> None:
+        """Add one finished scenario, flushed and synced to disk."""
+        line = json.dumps({"i": i, "scenario": scenario, "record": record}, default=float)
+        with self.path.open("a") as fh:
+            fh.write(line + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
+    """Write records as CSV (columns: every key, in first-seen order), atomically."""
+    import csv
+
+    from .result import atomic_write
+
+    path = Path(path)
+    keys = list(dict.fromkeys(k for r in records for k in r))
+    with atomic_write(path) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(records)
+    return path
 
 
 def to_dataframe(records: Sequence[dict[str, Any]]) -> Any:

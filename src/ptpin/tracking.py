@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import check_real
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
 from .errors import ConfigurationError, UnknownNameError
 from .metrics import summary
@@ -209,6 +210,7 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
         PrescribedTimeController,
     )
 
+    dt = check_real("dt", dt, gt=0, unit="s")
     if name == "ptc":
         return PrescribedTimeController(
             robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt
