@@ -87,8 +87,9 @@ class BatchResult:
         v: np.ndarray,
         log: dict[str, np.ndarray] | None = None,
     ) -> BatchResult:
-        """The result from the running scores (error metrics are ``nan`` for diverged items)."""
-        dead = np.isfinite(diverged_at)
+        """The result from the running scores (error metrics are ``nan`` for diverged items,
+        and for items that never reached T: no sample "after T", no score)."""
+        dead = np.isfinite(diverged_at) | (np.broadcast_to(n_after, diverged_at.shape) == 0)
         max_e = np.where(dead[:, None], np.nan, max_e)
         sum_e2 = np.where(dead[:, None], np.nan, sum_e2)
         return cls(
@@ -220,6 +221,10 @@ class BatchSimulator:
             )
         T = float(getattr(getattr(controller, "params", None), "T", 0.0)) if T is None else float(T)
         n_steps = round(duration / self.dt)
+        if n_steps < 1:
+            raise ConfigurationError(
+                f"duration {duration} s is shorter than one step dt={self.dt} s"
+            )
         lo, hi = self.robot.position_limits
         lim = self.limit
         at_limit = lim * (1.0 - 1e-12)

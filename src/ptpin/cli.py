@@ -702,6 +702,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPT
     except PtpinError as exc:
         return _report(exc, args, debug)
+    except MemoryError as exc:
+        _cleanup_run_dir(args)
+        _print_error(f"not enough memory for this run ({exc}); shorten --duration", debug)
+        return EXIT_INPUT
     except OSError as exc:  # disk full, permission denied... while writing
         _cleanup_run_dir(args)
         _print_error(f"{exc.strerror or exc}: {exc.filename}" if exc.filename else str(exc), debug)

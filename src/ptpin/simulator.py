@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -13,7 +14,13 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import Controller, ZeroTorque
-from .errors import ConfigurationError, SimulationDivergedError
+from .errors import (
+    CallbackError,
+    ConfigurationError,
+    ControllerError,
+    PtpinError,
+    SimulationDivergedError,
+)
 from .integrators import Integrator, get_integrator
 from .plant import Disturbance, Plant
 from .result import SimulationResult
@@ -134,6 +141,7 @@ class Simulator:
             )
         n_ctrl = -(-n_steps // ratio)
         n_log = -(-n_ctrl // log_every)
+        _check_log_size(n_log, nq, nv, log_every)
 
         if controller is None:
             controller = ZeroTorque(nv)
@@ -156,8 +164,11 @@ class Simulator:
 
         meta = self._meta(ctrl_dt, duration)
         describe = getattr(controller, "describe", None)
-        plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
         log = _Log(n_log, nq, nv)
+        partial = lambda: log.result(log.count, robot, meta)  # noqa: E731 - the log so far
+        if disturbance is not None:
+            disturbance = _guard(disturbance, "disturbance", CallbackError, partial)
+        plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
         limit = self.effort_limit
         saturate = self.saturate and bool(np.isfinite(limit).any())
         at_limit = limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
@@ -171,6 +182,10 @@ class Simulator:
             controller.reset(0.0, q.copy(), v.copy(), ref=ref0)
         else:
             controller.reset(0.0, q.copy(), v.copy())
+        ctrl_step = _guard(controller.step, "controller", ControllerError, partial)
+        reference = _guard(reference, "reference", CallbackError, partial)
+        if on_sample is not None:
+            on_sample = _guard(on_sample, "on_sample", CallbackError, partial)
         tau = np.zeros(nv)
         tau_cmd = tau
         sat = np.zeros(nv, dtype=bool)
@@ -181,7 +196,9 @@ class Simulator:
             is_ctrl = k % ratio == 0
             if is_ctrl:
                 ref = reference(t) if k else ref0
-                tau_cmd = np.asarray(controller.step(t, q, v, ref), dtype=float)
+                tau_cmd = np.asarray(ctrl_step(t, q, v, ref), dtype=float)
+                if tau_cmd.shape != (nv,):
+                    raise _bad_torque(tau_cmd, t, robot)
                 if on_sample is not None:
                     on_sample(t, q, ref.q)
                 if saturate:
@@ -219,6 +236,18 @@ class Simulator:
         if callable(describe):
             meta["controller"] = describe()
         return log.result(i_log, robot, meta)
+
+    def check_memory(self, duration: float, *, log_every: int = 1) -> None:
+        """Refuse a run whose log would not fit in memory, before anything is allocated.
+
+        Raises:
+            ConfigurationError: The estimate (given in the message) exceeds half the
+                machine's memory; the message suggests a ``log_every``.
+        """
+        n_steps = round(_positive("duration", duration, "s") / self.dt)
+        _check_log_size(
+            -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
+        )
 
     # ------------------------------------------------------------------
     def _meta(self, ctrl_dt: float, duration: float) -> dict[str, Any]:
@@ -277,6 +306,64 @@ class Simulator:
                     )
 
 
+def _guard(
+    fn: Callable[..., Any],
+    what: str,
+    cls: type[CallbackError],
+    partial: Callable[[], SimulationResult],
+) -> Callable[..., Any]:
+    """``fn`` whose non-ptpin exceptions become ``cls`` naming ``what`` and the time,
+    carrying the log so far (``partial()``) as ``.result``."""
+
+    def call(t: float, *args: Any) -> Any:
+        try:
+            return fn(t, *args)
+        except PtpinError:
+            raise
+        except Exception as exc:
+            raise cls(
+                f"the {what} raised {type(exc).__name__} at t = {t:.6g} s: {exc}; "
+                "the log up to that instant is in .result",
+                what=what,
+                t=t,
+                result=partial(),
+            ) from exc
+
+    return call
+
+
+def _check_log_size(n_log: int, nq: int, nv: int, log_every: int) -> None:
+    """Refuse a log that would not fit in memory, before allocating it."""
+    per_sample = 8 * (1 + nq + 9 * nv) + nv + 8 * 12 * nv  # arrays + room for internals
+    need = n_log * per_sample
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        total = 16 * 2**30
+    if need > total // 2:
+        k = -(-need // (total // 4)) * log_every
+        raise ConfigurationError(
+            f"the log of this run would take about {_size(need)} ({n_log} samples x "
+            f"{per_sample} bytes), more than half this machine's memory ({_size(total)}); "
+            f"shorten the duration or pass log_every={k} (or more) to keep one sample in {k}"
+        )
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
+    return ConfigurationError(
+        f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
+        f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
+    )
+
+
 def _accepts_ref(reset: Any) -> bool:
     """Whether a controller's reset takes the first reference sample (``ref=``)."""
     try:
@@ -290,6 +377,7 @@ class _Log:
 
     def __init__(self, n: int, nq: int, nv: int) -> None:
         self.n, self.nv = n, nv
+        self.count = 0  # samples recorded so far
         self.t = np.zeros(n)
         self.q = np.zeros((n, nq))
         z = lambda: np.zeros((n, nv))  # noqa: E731
@@ -299,6 +387,7 @@ class _Log:
         self.internals: dict[str, np.ndarray] = {}
 
     def record(self, i, t, q, v, a, ref, tau_cmd, tau, sat, dist) -> None:
+        self.count = i + 1
         self.t[i] = t
         self.q[i] = q
         self.v[i] = v

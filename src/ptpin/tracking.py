@@ -302,6 +302,7 @@ def run_tracking(
         e0 = np.abs(robot.joint_error(q0, np.asarray(reference(0.0).q)))
         band = np.maximum(eta0, 1.25 * e0) if ctrl.params.auto_eta0 else eta0
         band = np.maximum(band, eta_T)
+    Simulator(robot, dt=dt).check_memory(duration, log_every=log_every)  # before any allocation
     if check:
         check_reference(robot, reference, duration, eta=band)
     if isinstance(disturbance, str):
