@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -151,5 +157,349 @@ def test_missing_csv_is_a_file_not_found_error(tmp_path):
     assert isinstance(info.value, FileNotFoundError)
 
 
-def _unused() -> None:  # keep imports used by later sections
-    _ = (math, np)
+# ---- sweeps: nothing lost ------------------------------------------------------------
+SCENARIOS = [{"disturbance": 0.2 * i} for i in range(6)]
+METRICS = ("bound_violations", "max_abs_tau", "saturated_fraction")
+
+
+@pytest.fixture
+def hooks(monkeypatch):
+    monkeypatch.setenv("PTPIN_TEST_HOOKS", "1")
+
+
+def _clean_rows():
+    with cf.ThreadPoolExecutor(max_workers=1) as ex:
+        return ptpin.sweep.sweep("planar_2dof", SCENARIOS, duration=0.2, batch_size=2, executor=ex)
+
+
+@pytest.mark.parametrize("fault", ["kill", "exit"])
+def test_a_crashed_worker_costs_only_its_own_scenario(hooks, fault):
+    scenarios = [dict(s) for s in SCENARIOS]
+    scenarios[2]["_fault"] = fault  # SIGKILL / os._exit in the worker, every time
+    seen = []
+    rows = ptpin.sweep.sweep(
+        "planar_2dof",
+        scenarios,
+        duration=0.2,
+        batch_size=2,
+        max_workers=2,
+        on_record=lambda i, r: seen.append(i),
+    )
+    assert rows[2]["error"] == "worker crashed (BrokenProcessPool), twice"
+    clean = _clean_rows()
+    for i in (0, 1, 3, 4, 5):  # the others ran, with the results of an undisturbed sweep
+        assert rows[i]["error"] == ""
+        assert [rows[i][k] for k in METRICS] == [clean[i][k] for k in METRICS]
+    assert sorted(seen) == list(range(6))  # each delivered once, as it finished
+
+
+def test_a_hung_scenario_times_out_and_the_sweep_goes_on(hooks):
+    scenarios = [dict(s) for s in SCENARIOS[:4]]
+    scenarios[1]["_fault"] = "hang"
+    t0 = time.monotonic()
+    rows = ptpin.sweep.sweep(
+        "planar_2dof", scenarios, duration=0.2, batch_size=2, max_workers=2, timeout=1.0
+    )
+    assert rows[1]["error"] == "timed out after 1 s"
+    assert all(rows[i]["error"] == "" and rows[i]["bound_violations"] == 0 for i in (0, 2, 3))
+    assert time.monotonic() - t0 < 30
+
+
+def test_sweep_timeout_is_validated():
+    with pytest.raises(ptpin.ConfigurationError, match=r"timeout must be finite and > 0 \[s\]"):
+        ptpin.sweep.sweep("planar_2dof", SCENARIOS, timeout=0)
+
+
+def _write_config(path: Path, extra: str = "") -> Path:
+    path.write_text(
+        'robot = "planar_2dof"\nduration = 0.2\nbatch_size = 1\nworkers = 1\n'
+        f"[grid]\ndisturbance = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]\n{extra}"
+    )
+    return path
+
+
+def _cli(*args: str, env: dict | None = None, **kw) -> subprocess.Popen:
+    src = str(Path(ptpin.__file__).parents[1])
+    env = {**os.environ, "PYTHONPATH": src, **(env or {})}
+    return subprocess.Popen(
+        [sys.executable, "-m", "ptpin", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
+
+
+def test_sweep_interrupt_writes_what_is_done_and_resume_finishes(tmp_path):
+    cfg = _write_config(tmp_path / "s.toml", '_fault = ["sleep:0.4"]\n')
+    out, journal = tmp_path / "s.csv", tmp_path / "s.csv.journal"
+    proc = _cli("sweep", str(cfg), "--out", str(out), "--quiet", env={"PTPIN_TEST_HOOKS": "1"})
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (
+        not journal.exists() or len(journal.read_text().splitlines()) < 2
+    ):
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    done = out.read_text().splitlines()
+    assert 3 <= len(done) < 9 and "interrupted" in err and "--resume" in err
+    # without --resume the journal is not silently discarded
+    again = _cli("sweep", str(cfg), "--out", str(out), "--quiet", env={"PTPIN_TEST_HOOKS": "1"})
+    assert again.wait(timeout=60) == 2 and "pass --resume" in again.stderr.read()
+    resumed = _cli(
+        "sweep", str(cfg), "--out", str(out), "--quiet", "--resume", env={"PTPIN_TEST_HOOKS": "1"}
+    )
+    _, err = resumed.communicate(timeout=120)
+    assert resumed.returncode == 0, err
+    assert f"resuming: {len(done) - 1} of 8" in err
+    rows = out.read_text().splitlines()
+    assert len(rows) == 9 and rows[: len(done)] == done  # the first records kept as they were
+    assert not journal.exists()
+
+
+def test_sweep_output_is_checked_before_any_work(tmp_path, capsys):
+    from ptpin.cli import main
+
+    cfg = tmp_path / "s.toml"
+    cfg.write_text('robot = "panda"\nduration = 60.0\n[grid]\npayload = [0.0, 1.0, 2.0]\n')
+    t0 = time.monotonic()
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "nope" / "s.csv"), "--quiet"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["sweep", str(cfg), "--out", str(tmp_path), "--quiet"]) == 2
+    assert "is a folder" in capsys.readouterr().err
+    (tmp_path / "old.csv").write_text("precious\n")
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "old.csv"), "--quiet"]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert (tmp_path / "old.csv").read_text() == "precious\n"
+    assert time.monotonic() - t0 < 10  # refused before any scenario ran
+
+
+@pytest.mark.parametrize(
+    ("toml", "match"),
+    [
+        ('duration = "3"', r"duration must be a number, got str '3'"),
+        ("batch_size = 2.5", r"batch_size must be an integer, got float 2.5"),
+        ("robot = 3", r"robot must be a string, got int 3"),
+        ("[grid]\npayload = 1.0", r"grid.payload must be a list of numbers, got 1.0"),
+        ("[monte_carlo]\nn = 2\npayload = [1]", r"monte_carlo.payload must be a \[low, high\]"),
+        ('[monte_carlo]\nn = "2"', r"monte_carlo.n must be an integer"),
+    ],
+)
+def test_sweep_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, toml, match):
+    from ptpin.cli import main
+
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(toml + "\n")
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "s.csv"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert __import__("re").search(match, err), err
+
+
+# ---- CLI: errors, exit codes, outputs ------------------------------------------------
+@pytest.mark.parametrize("dt", ["0", "nan", "-1"])
+def test_bad_dt_is_a_one_line_error_naming_dt(tmp_path, capsys, dt, monkeypatch):
+    from ptpin.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["track", "--robot", "single_link", "--dt", dt, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "dt must be finite and > 0 [s]" in err
+    assert list(tmp_path.iterdir()) == []  # no folder left behind
+
+
+def test_tracking_params_T_zero_names_T():
+    robot = ptpin.load_robot("single_link")
+    with pytest.raises(ptpin.ConfigurationError, match=r"T must be finite and > 0 \[s\], got 0"):
+        ptpin.tracking_params(robot, T=0)
+    with pytest.raises(ptpin.ConfigurationError, match=r"dt must be finite and > 0 \[s\]"):
+        ptpin.tracking.make_controller("pid", robot, dt=0.0)
+
+
+def test_errors_are_one_line_and_debug_shows_the_traceback(tmp_path, capsys):
+    from ptpin.cli import main
+
+    assert main(["track", "--robot", str(tmp_path / "none.urdf")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not exist" in err and "Traceback" not in err
+    assert main(["track", "--robot", str(tmp_path / "none.urdf"), "--debug"]) == 2
+    assert "Traceback (most recent call last)" in capsys.readouterr().err
+
+
+def test_exit_codes_for_infeasible_and_internal_errors(monkeypatch, capsys):
+    from ptpin import cli
+
+    def infeasible(args):
+        raise ptpin.InfeasibleError(
+            "joint 'j' needs 80 N·m at t = 0.1 s, has 50", joint="j", time=0.1, needed=80.0,
+            available=50.0, min_T=1.6,
+        )  # fmt: skip
+
+    monkeypatch.setattr(cli, "_cmd_robots", infeasible)
+    assert cli.main(["robots"]) == 4
+    monkeypatch.setattr(cli, "_cmd_robots", lambda args: [][1])
+    assert cli.main(["robots"]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("ptpin: error: joint 'j' needs 80")
+    assert err[1].startswith("ptpin: error: internal error IndexError") and len(err) == 2
+
+
+def test_out_into_a_non_empty_folder_needs_force(tmp_path, capsys):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "trajectory.csv").write_text("mine\n")
+    args = ["simulate", "--robot", "single_link", "--duration", "0.05", "--out", str(out)]
+    assert main(args) == 2
+    assert "not empty" in capsys.readouterr().err
+    assert (out / "trajectory.csv").read_text() == "mine\n"
+    assert main([*args, "--force"]) == 0
+    assert (out / "trajectory.csv").read_text().startswith("t,")
+    assert sorted(p.name for p in out.iterdir()) == ["result.npz", "trajectory.csv"]  # no temp
+
+
+def test_default_output_folders_are_unique(tmp_path, monkeypatch):
+    from ptpin.cli import _fresh_dir
+
+    monkeypatch.chdir(tmp_path)
+    folders = {_fresh_dir(None, "track") for _ in range(5)}  # same second
+    assert len(folders) == 5 and all(f.parent == tmp_path and f.is_dir() for f in folders)
+
+
+def test_divergence_without_out_saves_the_partial_log_and_exits_3(tmp_path, monkeypatch, capsys):
+    from ptpin.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    args = ["track", "--robot", "planar_2dof", "--duration", "2", "--quiet"]
+    assert main([*args, "--disturbance", "step:1000:1"]) == 3
+    (folder,) = tmp_path.iterdir()
+    partial = ptpin.SimulationResult.load(folder / "partial_result.npz")
+    assert 900 < len(partial) < 1100 and np.all(np.isfinite(partial.q))
+    assert "the log up to the failure is in" in capsys.readouterr().err
+
+
+def test_a_run_that_leaves_its_bound_exits_3(tmp_path, capsys):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    args = ["track", "--robot", "single_link", "--duration", "1.5", "--quiet", "--out", str(out)]
+    assert main([*args, "--disturbance", "step:1000:1"]) == 3
+    m = __import__("json").loads((out / "metrics.json").read_text())
+    assert m["bound_violations"] > 0 and max(m["max_abs_e1_after_T"]) > 1.0
+    assert "bound was violated" in capsys.readouterr().err
+
+
+def test_writes_are_atomic(tmp_path, monkeypatch):
+    from ptpin import result as result_mod
+
+    path = tmp_path / "x.csv"
+    path.write_text("old\n")
+    with pytest.raises(KeyboardInterrupt), result_mod.atomic_write(path) as tmp:
+        tmp.write_text("half")
+        raise KeyboardInterrupt
+    assert path.read_text() == "old\n" and list(tmp_path.iterdir()) == [path]
+    res = ptpin.Simulator(ptpin.load_robot("single_link")).run(None, None, 0.01)
+
+    class Failing:
+        def __init__(self, fh):
+            self.fh = fh
+
+        def writerow(self, row):
+            self.fh.write(",".join(map(str, row)) + "\n")
+
+        def writerows(self, rows):
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(result_mod.csv, "writer", Failing)
+    with pytest.raises(OSError, match="No space"):
+        res.to_csv(path)
+    assert path.read_text() == "old\n" and list(tmp_path.iterdir()) == [path]
+    with pytest.raises(ptpin.OutputExistsError, match="refusing to overwrite"):
+        res.save(tmp_path / "x.csv", overwrite=True) and res.save(tmp_path / "r.npz") and res.save(
+            tmp_path / "r.npz", overwrite=False
+        )
+
+
+# ---- simulator: callbacks, shapes, memory ---------------------------------------------
+class _Raising:
+    def __init__(self, at: float) -> None:
+        self.at = at
+
+    def reset(self, t, q, v):
+        pass
+
+    def step(self, t, q, v, ref):
+        if t >= self.at:
+            raise RuntimeError("sensor timeout")
+        return np.zeros(2)
+
+
+def test_a_raising_controller_keeps_the_log(planar):
+    with pytest.raises(
+        ptpin.ControllerError, match=r"controller raised RuntimeError at t = 0\.05"
+    ) as info:
+        ptpin.Simulator(planar).run(_Raising(0.05), None, 0.2)
+    e = info.value
+    assert e.what == "controller" and e.t == pytest.approx(0.05)
+    assert len(e.result) == 50 and e.result.t[-1] == pytest.approx(0.049)
+    assert isinstance(e.__cause__, RuntimeError) and isinstance(e, ptpin.PtpinError)
+
+
+@pytest.mark.parametrize("what", ["disturbance", "on_sample"])
+def test_a_raising_callback_keeps_the_log(planar, what):
+    def bad(t, *args):
+        if t >= 0.02:
+            raise ValueError("lost")
+        return np.zeros(2)
+
+    with pytest.raises(ptpin.CallbackError, match=f"the {what} raised ValueError") as info:
+        ptpin.Simulator(planar).run(None, None, 0.1, **{what: bad})
+    assert info.value.what == what and len(info.value.result) in (20, 21)
+
+
+@pytest.mark.parametrize("tau", [1.0, [1.0]])
+def test_a_scalar_torque_for_several_joints_is_refused(planar, tau):
+    class Scalar:
+        def reset(self, t, q, v):
+            pass
+
+        def step(self, t, q, v, ref):
+            return tau
+
+    with pytest.raises(ptpin.ConfigurationError, match=r"it must have shape \(2,\)"):
+        ptpin.Simulator(planar).run(Scalar(), None, 0.1)
+
+
+def test_a_log_too_large_is_refused_before_allocating(planar):
+    with pytest.raises(ptpin.ConfigurationError, match=r"PiB .* pass log_every=\d+"):
+        ptpin.Simulator(planar).run(None, None, 1e12)
+    with pytest.raises(ptpin.ConfigurationError, match="PiB"):
+        ptpin.run_tracking(planar, duration=1e12)
+
+
+def test_a_batch_shorter_than_T_scores_nan_after_T():
+    from ptpin.batch import BatchSimulator
+    from ptpin.controllers import PrescribedTimeController
+
+    robot = ptpin.load_robot("double_pendulum")  # damping only: runs as a batch
+    params = ptpin.tracking_params(robot)
+    ctrl = PrescribedTimeController(robot, [params, params], batch=2)
+    ref = ptpin.default_reference(robot)
+    res = BatchSimulator(robot, 2).run(ctrl, ref, 0.5)  # T = 1 s
+    assert np.all(np.isnan(res.max_abs_e1_after_T)) and np.all(np.isnan(res.rms_e1_after_T))
+    assert np.all(np.isfinite(res.max_abs_tau))
+    with pytest.raises(ptpin.ConfigurationError, match="shorter than one step"):
+        BatchSimulator(robot, 2).run(ctrl, ref, 1e-4)
+    (row,) = ptpin.sweep.sweep(
+        "double_pendulum", [{"disturbance": 0.0}], duration=0.5, executor=cf.ThreadPoolExecutor(1)
+    )
+    assert math.isnan(row["max_abs_e1_after_T"]) and math.isnan(row["rms_e1_after_T"])
+
+
+@pytest.fixture(scope="module")
+def planar():
+    return ptpin.load_robot("planar_2dof")

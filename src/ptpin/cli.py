@@ -368,6 +368,8 @@ def _check_sweep_config(cfg: dict, name: str) -> None:
                 f"{name}: {key} must be {_type_name(types)}, got {type(val).__name__} {val!r}"
             )
     for key, val in cfg.get("grid", {}).items():
+        if key == "_fault" and os.environ.get("PTPIN_TEST_HOOKS") == "1":
+            continue  # the sweep's test-only fault knob (a string)
         if not (isinstance(val, list) and val and all(_is_number(x) for x in val)):
             raise ConfigurationError(f"{name}: grid.{key} must be a list of numbers, got {val!r}")
     for key, val in cfg.get("monte_carlo", {}).items():
