@@ -156,3 +156,32 @@ def test_time_origin_is_the_reset_time():
         warnings.simplefilter("error")  # warned once only
         ctrl.step(5.5005, q(5.5005), np.zeros(1), REF(5.5005))
     assert ctrl.report()["rho"] == pytest.approx(4.0 / (1.0 - 0.5005))
+
+
+def test_public_gains_friction_saturation_and_last_step():
+    from dataclasses import fields
+
+    from ptpin.controllers.prescribed_time import JOINT_PARAMETERS, SHARED_PARAMETERS
+
+    names = {f.name for f in fields(PrescribedTimeParams)}
+    assert set(JOINT_PARAMETERS) | set(SHARED_PARAMETERS) == names
+    assert {"eta0", "eta_T", "L2", "k_u", "r1"} <= set(JOINT_PARAMETERS)
+    robot = ptpin.load_robot("double_pendulum")
+    p = PrescribedTimeParams(eta_T=[0.1, 0.2], L2=[5.0, 6.0], saturate=False)
+    ctrl = PrescribedTimeController(robot, p)
+    g = ctrl.gains
+    assert [f.name for f in fields(g)] == [*JOINT_PARAMETERS, "rho_max", "w_max", "t_F"]
+    assert g.eta_T.tolist() == [0.1, 0.2] and g.L2.tolist() == [5.0, 6.0]
+    assert g.k_u.shape == (2,) and g.rho_max == ctrl.rho_max and g.t_F == p.T
+    with pytest.raises(ValueError, match="read-only"):
+        g.L2[0] = 1.0
+    assert isinstance(ctrl.friction, ptpin.joint_friction.JointFriction)
+    assert ctrl.saturates is False
+    ctrl.reset(0.0, np.array([0.05, -0.05]), np.zeros(2))
+    ref = ptpin.Sinusoid(amplitude=0.0, frequency=1.0)(0.0)
+    ctrl.step(0.0, np.array([0.05, -0.05]), np.zeros(2), ref)
+    rep = ctrl.report()
+    assert ctrl.last_error == pytest.approx(rep["e1"]) and ctrl.last_error[0] == pytest.approx(0.05)
+    assert ctrl.last_bound == pytest.approx(rep["eta"]) and ctrl.last_bound[1] == pytest.approx(1.0)
+    batch = PrescribedTimeController(robot, [p, p.with_(eta_T=0.3)])
+    assert batch.gains.eta_T.shape == (2, 2) and batch.gains.eta_T[1].tolist() == [0.3, 0.3]

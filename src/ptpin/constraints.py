@@ -220,7 +220,7 @@ def implied_velocity_bound(
     controller: Any, reference: Trajectory | Callable[[float], ReferenceSample], duration: float
 ) -> VelocityBound:
     """The speed bound a :class:`~ptpin.controllers.PrescribedTimeController` guarantees while its barriers hold."""
-    g = controller._g
+    g = controller.gains.as_dict()
     T = controller.params.T
     t = _grid(duration, None)
     vd = np.abs(np.array([np.asarray(reference(float(ti)).v, dtype=float) for ti in t]))

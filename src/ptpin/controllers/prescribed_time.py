@@ -43,7 +43,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, make_dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -61,13 +61,33 @@ from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
 
-__all__ = ["COMPENSATIONS", "PrescribedTimeController", "PrescribedTimeParams"]
+__all__ = [
+    "COMPENSATIONS",
+    "JOINT_PARAMETERS",
+    "SHARED_PARAMETERS",
+    "PrescribedTimeController",
+    "PrescribedTimeParams",
+    "ResolvedGains",
+]
 
 #: Model compensation modes.
 COMPENSATIONS = ("none", "gravity", "full")
 _OBSERVER_INITS = ("zero", "measured")
 
 Compensation = Literal["none", "gravity", "full"]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+def _joint(unit: str, **check: float) -> dict[str, Any]:
+    """Field metadata of a per-joint parameter: a scalar or one value per joint,
+    checked by ``check`` (``gt``/``ge``/``lt``) in ``unit``. The controller
+    resolves every such field to an array (see :data:`JOINT_PARAMETERS`)."""
+    return {"per_joint": True, "unit": unit, "check": check}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -133,16 +153,16 @@ class PrescribedTimeParams:
 
     T: float = 1.0
     m: float = 4.0
-    eta0: Any = 1.0
-    eta_T: Any = 0.4
-    k_eta: Any = 1.0
-    c_eta: Any = 2.0
-    k_alpha: Any = 1.0
-    c_alpha: Any = 2.0
-    k_u: Any = 1.0
-    c_u: Any = 2.0
-    L2: Any = 10.0
-    r1: Any = 50.0
+    eta0: Any = field(default=1.0, metadata=_joint("rad", gt=0))
+    eta_T: Any = field(default=0.4, metadata=_joint("rad", gt=0))
+    k_eta: Any = field(default=1.0, metadata=_joint("1/s", gt=0))
+    c_eta: Any = field(default=2.0, metadata=_joint("", ge=2))
+    k_alpha: Any = field(default=1.0, metadata=_joint("1/s", gt=0))
+    c_alpha: Any = field(default=2.0, metadata=_joint("", ge=2))
+    k_u: Any = field(default=1.0, metadata=_joint("1/s", gt=0))
+    c_u: Any = field(default=2.0, metadata=_joint("", ge=2))
+    L2: Any = field(default=10.0, metadata=_joint("rad/s", gt=0))
+    r1: Any = field(default=50.0, metadata=_joint("1/s", gt=0))
     observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
     compensation: Compensation = "none"
     rho_max: float | None = None
@@ -159,20 +179,12 @@ class PrescribedTimeParams:
         s = object.__setattr__
         s(self, "T", check_real("T", self.T, gt=0, unit="s"))
         s(self, "m", check_real("m", self.m, gt=0))
-        for name, kw, unit in (
-            ("eta0", {"gt": 0}, "rad"),
-            ("eta_T", {"gt": 0}, "rad"),
-            ("k_eta", {"gt": 0}, "1/s"),
-            ("c_eta", {"ge": 2}, ""),
-            ("k_alpha", {"gt": 0}, "1/s"),
-            ("c_alpha", {"ge": 2}, ""),
-            ("k_u", {"gt": 0}, "1/s"),
-            ("c_u", {"ge": 2}, ""),
-            ("L2", {"gt": 0}, "rad/s"),
-            ("r1", {"gt": 0}, "1/s"),
-        ):
-            arr = per_joint(name, getattr(self, name), unit=unit, **kw)
-            s(self, name, arr.item() if arr.ndim == 0 else tuple(arr.tolist()))
+        for f in fields(self):
+            if f.metadata.get("per_joint"):
+                arr = per_joint(
+                    f.name, getattr(self, f.name), unit=f.metadata["unit"], **f.metadata["check"]
+                )
+                s(self, f.name, arr.item() if arr.ndim == 0 else tuple(arr.tolist()))
         if np.any(np.asarray(self.eta_T) >= np.asarray(self.eta0)):
             raise ConfigurationError(
                 f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}"
@@ -209,6 +221,165 @@ class PrescribedTimeParams:
     def with_(self, **changes: Any) -> PrescribedTimeParams:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
+
+
+#: Names of the per-joint parameters of :class:`PrescribedTimeParams` (from its field metadata).
+JOINT_PARAMETERS: tuple[str, ...] = tuple(
+    f.name for f in fields(PrescribedTimeParams) if f.metadata.get("per_joint")
+)
+#: The other parameters: one value for a whole batch.
+SHARED_PARAMETERS: tuple[str, ...] = tuple(
+    f.name for f in fields(PrescribedTimeParams) if not f.metadata.get("per_joint")
+)
+
+
+def _gains_doc() -> str:
+    return (
+        "The gains a :class:`PrescribedTimeController` uses, resolved per joint.\n\n"
+        "One read-only float array per per-joint parameter of :class:`PrescribedTimeParams` "
+        f"({', '.join(JOINT_PARAMETERS)}), of shape (n,) or (B, n) for a batch with per-item "
+        "gains, plus the caps the step allows: ``rho_max`` [1/s] (a float, or (B, 1) per item), "
+        "``w_max`` (the PTESO's W cap) and ``t_F`` [s] (inf for a linear ESO)."
+    )
+
+
+def _gains_as_dict(self: Any) -> dict[str, np.ndarray]:
+    """The per-joint arrays by parameter name (without the caps)."""
+    return {name: getattr(self, name) for name in JOINT_PARAMETERS}
+
+
+ResolvedGains = make_dataclass(
+    "ResolvedGains",
+    [(name, np.ndarray) for name in JOINT_PARAMETERS]
+    + [("rho_max", Any), ("w_max", float), ("t_F", float)],
+    frozen=True,
+    kw_only=True,
+    namespace={"__doc__": _gains_doc(), "as_dict": _gains_as_dict},
+)
+ResolvedGains.__module__ = __name__
+
+
+def _parameter_list(
+    params: PrescribedTimeParams | Sequence[PrescribedTimeParams] | None, batch: int | None
+) -> tuple[list[PrescribedTimeParams], int | None, bool]:
+    """(parameter sets, batch size, per_item) after checking that a batch's sets agree
+    on every shared parameter."""
+    if not isinstance(params, (list, tuple)):
+        return [params if params is not None else PrescribedTimeParams()], batch, False
+    plist = list(params)
+    if batch is None:
+        batch = len(plist)
+    if len(plist) != batch:
+        raise ConfigurationError(f"got {len(plist)} parameter sets for a batch of {batch}")
+    for k in SHARED_PARAMETERS:
+        if len({repr(getattr(q, k)) for q in plist}) > 1:
+            raise ConfigurationError(
+                f"batch parameter sets may differ only in their gains and bounds; {k!r} differs"
+            )
+    return plist, batch, True
+
+
+def _joint_arrays(
+    plist: list[PrescribedTimeParams], n: int, per_item: bool
+) -> dict[str, np.ndarray]:
+    """Every per-joint parameter as an array, (n,) or (B, n) with per-item sets."""
+    if per_item:
+        return {
+            name: np.stack([per_joint(name, getattr(q, name), n) for q in plist])
+            for name in JOINT_PARAMETERS
+        }
+    return {name: per_joint(name, getattr(plist[0], name), n) for name in JOINT_PARAMETERS}
+
+
+def _check_fixed_gains(
+    g: dict[str, np.ndarray], h: float, joint_names: Sequence[str]
+) -> np.ndarray:
+    """Refuse a step too coarse for the fixed gains; return k_u + L2^2 per joint."""
+    fixed_inner = g["k_u"] + g["L2"] ** 2
+    if np.any(h * fixed_inner >= 2.0):
+        flat = np.ravel(fixed_inner)
+        j = int(np.argmax(flat))
+        raise ConfigurationError(
+            f"control step dt={h} s cannot resolve the fixed gain k_u + L2^2 = {flat[j]:g} "
+            f"of joint {joint_names[j % len(joint_names)]!r}: explicit Euler needs dt < {2.0 / flat[j]:.3g} s"
+        )
+    r1 = g["r1"]
+    if np.any(h * r1 >= 2.0):
+        raise ConfigurationError(
+            f"control step dt={h} s cannot resolve the LTD rate r1={r1.max():g}: need dt < {2 / r1.max():.3g} s"
+        )
+    return fixed_inner
+
+
+def _default_rate_cap(
+    p: PrescribedTimeParams, g: dict[str, np.ndarray], h: float, fixed_inner: np.ndarray
+) -> Any:
+    """The largest rho whose loops keep h x gain <= kappa (module doc); warns when
+    it falls below the starting rate m / T."""
+    kappa = p.gain_step
+    inner = (kappa / h - fixed_inner) / g["c_u"]
+    outer = (kappa * g["eta_T"] / h - g["k_alpha"]) / g["c_alpha"]
+    per_joint_cap = np.minimum(inner, outer)
+    if per_joint_cap.ndim == 2:  # a batch with per-item gains: one cap per item
+        rho_max: Any = per_joint_cap.min(axis=1, keepdims=True)
+    else:
+        rho_max = float(per_joint_cap.min())
+    rho_start = p.m / p.T
+    if np.min(rho_max) <= rho_start:
+        warnings.warn(
+            f"control step dt={h} s is too coarse for the prescribed-time gains: the rate cap "
+            f"rho_max={np.min(rho_max):.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
+            "the scaling is flat and convergence by T is not to be expected; use a smaller dt",
+            GainResolutionWarning,
+            stacklevel=4,
+        )
+        rho_max = np.maximum(rho_max, 0.0) if isinstance(rho_max, np.ndarray) else max(rho_max, 0.0)
+    return rho_max
+
+
+def _rate_cap(
+    p: PrescribedTimeParams, g: dict[str, np.ndarray], h: float, fixed_inner: np.ndarray
+) -> Any:
+    """rho_max: the given cap (warning if the step cannot resolve it) or the default."""
+    if p.rho_max is None:
+        return _default_rate_cap(p, g, h, fixed_inner)
+    worst = float(np.max(h * (fixed_inner + g["c_u"] * p.rho_max)))
+    if worst >= 2.0:
+        warnings.warn(
+            f"rho_max={p.rho_max:g} 1/s gives dt x loop gain = {worst:.3g} >= 2 at dt={h} s: the "
+            "discrete loop will go unstable as rho reaches its cap",
+            GainResolutionWarning,
+            stacklevel=4,
+        )
+    return p.rho_max
+
+
+def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) -> float:
+    """w_max for a PTESO (1 for a linear ESO), with the checks of the module doc."""
+    if isinstance(obs, LinearESOParams):
+        if h * obs.bandwidth >= 2.0:
+            raise ConfigurationError(
+                f"control step dt={h} s cannot resolve the ESO bandwidth {obs.bandwidth:g} rad/s: "
+                f"need dt < {2.0 / obs.bandwidth:.3g} s"
+            )
+        return 1.0
+    if obs.w_max is None:
+        if h * obs.fastest_pole >= kappa:
+            warnings.warn(
+                f"control step dt={h} s cannot resolve the PTESO gains even at W = 1 "
+                f"(dt x fastest pole = {h * obs.fastest_pole:.3g})",
+                GainResolutionWarning,
+                stacklevel=4,
+            )
+        return default_w_max(obs, h, kappa)
+    if h * obs.w_max * obs.fastest_pole >= 2.0:
+        warnings.warn(
+            f"w_max={obs.w_max:g} makes dt x observer pole = {h * obs.w_max * obs.fastest_pole:.3g} >= 2: "
+            "the observer will go unstable as W reaches its cap",
+            GainResolutionWarning,
+            stacklevel=4,
+        )
+    return obs.w_max
 
 
 class PrescribedTimeController:
@@ -249,51 +420,29 @@ class PrescribedTimeController:
         self.robot = robot
         self.dt = check_real("dt", dt, gt=0, unit="s")
         n = self.n = robot.nv
-        per_item = isinstance(params, (list, tuple))
-        if per_item:
-            plist = list(params)  # type: ignore[arg-type]
-            if batch is None:
-                batch = len(plist)
-            if len(plist) != batch:
-                raise ConfigurationError(f"got {len(plist)} parameter sets for a batch of {batch}")
-            shared = (
-                "T",
-                "m",
-                "observer",
-                "compensation",
-                "rho_max",
-                "gain_step",
-                "observer_init",
-                "auto_eta0",
-                "eta0_margin",
-                "barrier_margin",
-                "friction_smoothing",
-                "saturate",
-                "saturation",
-            )
-            for k in shared:
-                vals = {repr(getattr(q, k)) for q in plist}
-                if len(vals) > 1:
-                    raise ConfigurationError(
-                        f"batch parameter sets may differ only in their gains and bounds; {k!r} differs"
-                    )
-            p = plist[0]
-        else:
-            p = params if params is not None else PrescribedTimeParams()
-            plist = [p]
-        self.params = p
+        plist, batch, per_item = _parameter_list(params, batch)
+        p = self.params = plist[0]
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
-        names = ("eta0", "eta_T", "k_eta", "c_eta", "k_alpha", "c_alpha", "k_u", "c_u", "L2", "r1")
-        if per_item:
-            self._g = {
-                name: np.stack([per_joint(name, getattr(q, name), n) for q in plist])
-                for name in names
-            }
-        else:
-            self._g = {name: per_joint(name, getattr(p, name), n) for name in names}
+        self._g = _joint_arrays(plist, n, per_item)
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
+        self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
+        self._gains = ResolvedGains(
+            **{k: _read_only(v) for k, v in self._g.items()},
+            rho_max=self.rho_max,
+            w_max=self.w_max,
+            t_F=self.t_F,
+        )
+        self._build_dynamics(num_threads)
+        self.barrier_events = 0
+        self._started = False
+        self._warned_step = False
+
+    def _build_dynamics(self, num_threads: int | None) -> None:
+        """Friction model, the controller's dynamics (with the sampled-data inertia
+        M + h D in "full" mode) and the effort limiter."""
+        robot, p, n, batch = self.robot, self.params, self.n, self.batch
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
         self._friction = JointFriction(
             damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing
@@ -304,98 +453,48 @@ class PrescribedTimeController:
             model = robot.model.copy()
             model.armature = self._friction.sampled_armature(self._armature, self.dt, np.zeros(n))
         self._armature_set = model is not robot.model
-        self._dyn = Dynamics(model, batch=batch, num_threads=num_threads)
-        self._dyn0 = Dynamics(model, batch=batch, gravity=False, num_threads=num_threads)
         if batch is not None and p.compensation == "full" and self._friction.has_coulomb:
             raise ConfigurationError(
                 f"robot {robot.name!r} has Coulomb friction, whose sampled-data inertia varies per "
                 "batch item; batch runs support damping only (use the single-run controller)"
             )
+        self._dyn = Dynamics(model, batch=batch, num_threads=num_threads)
+        self._dyn0 = Dynamics(model, batch=batch, gravity=False, num_threads=num_threads)
         self._zero_v = self._dyn.zero
         self._limiter = EffortLimiter(robot, p.saturation, inertia=self._dyn0)
         self._saturate = p.saturate and self._limiter.active
-        self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
-        self.barrier_events = 0
-        self._started = False
-        self._warned_step = False
+
+    # ---- public read-only views ---------------------------------------------
+    @property
+    def gains(self) -> Any:
+        """The resolved gains (:data:`ResolvedGains`): per-joint arrays and the caps."""
+        return self._gains
+
+    @property
+    def friction(self) -> JointFriction:
+        """The friction model the "full" compensation cancels."""
+        return self._friction
+
+    @property
+    def saturates(self) -> bool:
+        """Whether the controller keeps its torque inside the URDF effort limits."""
+        return self._saturate
+
+    @property
+    def last_error(self) -> np.ndarray:
+        """e1 [rad] of the last :meth:`step` (shape (n,) or (B, n))."""
+        return self._last[0]
+
+    @property
+    def last_bound(self) -> np.ndarray:
+        """eta [rad] of the last :meth:`step`, the bound e1 was held to."""
+        return self._last[1]
 
     # ---- gain caps ---------------------------------------------------------
-    def _gain_caps(self) -> tuple[float, float]:
+    def _gain_caps(self) -> tuple[Any, float]:
         p, g, h = self.params, self._g, self.dt
-        kappa = p.gain_step
-        fixed_inner = g["k_u"] + g["L2"] ** 2
-        if np.any(h * fixed_inner >= 2.0):
-            flat = np.ravel(fixed_inner)
-            j = int(np.argmax(flat))
-            raise ConfigurationError(
-                f"control step dt={h} s cannot resolve the fixed gain k_u + L2^2 = {flat[j]:g} "
-                f"of joint {self.robot.joint_names[j % self.n]!r}: explicit Euler needs dt < {2.0 / flat[j]:.3g} s"
-            )
-        r1 = g["r1"]
-        if np.any(h * r1 >= 2.0):
-            raise ConfigurationError(
-                f"control step dt={h} s cannot resolve the LTD rate r1={r1.max():g}: need dt < {2 / r1.max():.3g} s"
-            )
-        rho_start = p.m / p.T
-        if p.rho_max is None:
-            inner = (kappa / h - fixed_inner) / g["c_u"]
-            outer = (kappa * g["eta_T"] / h - g["k_alpha"]) / g["c_alpha"]
-            per_joint_cap = np.minimum(inner, outer)
-            if per_joint_cap.ndim == 2:  # a batch with per-item gains: one cap per item
-                rho_max = per_joint_cap.min(axis=1, keepdims=True)
-            else:
-                rho_max = float(per_joint_cap.min())
-            if np.min(rho_max) <= rho_start:
-                warnings.warn(
-                    f"control step dt={h} s is too coarse for the prescribed-time gains: the rate cap "
-                    f"rho_max={np.min(rho_max):.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
-                    "the scaling is flat and convergence by T is not to be expected; use a smaller dt",
-                    GainResolutionWarning,
-                    stacklevel=3,
-                )
-                rho_max = (
-                    np.maximum(rho_max, 0.0)
-                    if isinstance(rho_max, np.ndarray)
-                    else max(rho_max, 0.0)
-                )
-        else:
-            rho_max = p.rho_max
-            worst = float(np.max(h * (fixed_inner + g["c_u"] * rho_max)))
-            if worst >= 2.0:
-                warnings.warn(
-                    f"rho_max={rho_max:g} 1/s gives dt x loop gain = {worst:.3g} >= 2 at dt={h} s: the "
-                    "discrete loop will go unstable as rho reaches its cap",
-                    GainResolutionWarning,
-                    stacklevel=3,
-                )
-        obs = p.observer
-        if isinstance(obs, PTESOParams):
-            if obs.w_max is None:
-                w_max = default_w_max(obs, h, kappa)
-                if h * obs.fastest_pole >= kappa:
-                    warnings.warn(
-                        f"control step dt={h} s cannot resolve the PTESO gains even at W = 1 "
-                        f"(dt x fastest pole = {h * obs.fastest_pole:.3g})",
-                        GainResolutionWarning,
-                        stacklevel=3,
-                    )
-            else:
-                w_max = obs.w_max
-                if h * w_max * obs.fastest_pole >= 2.0:
-                    warnings.warn(
-                        f"w_max={w_max:g} makes dt x observer pole = {h * w_max * obs.fastest_pole:.3g} >= 2: "
-                        "the observer will go unstable as W reaches its cap",
-                        GainResolutionWarning,
-                        stacklevel=3,
-                    )
-        else:
-            w_max = 1.0
-            if h * obs.bandwidth >= 2.0:
-                raise ConfigurationError(
-                    f"control step dt={h} s cannot resolve the ESO bandwidth {obs.bandwidth:g} rad/s: "
-                    f"need dt < {2.0 / obs.bandwidth:.3g} s"
-                )
-        return rho_max, w_max
+        fixed_inner = _check_fixed_gains(g, h, self.robot.joint_names)
+        return _rate_cap(p, g, h, fixed_inner), _observer_cap(p.observer, h, p.gain_step)
 
     # ---- simulator interface -------------------------------------------------
     def reset(
