@@ -1,62 +1,155 @@
 """Cost of one closed-loop step against one bare ``pin.aba`` call, same process.
 
-The step: PrescribedTimeController (full model compensation) + simulator
-(semi-implicit Euler, URDF damping and friction, effort saturation, logging
-of every sample and of the controller's internals), Panda 7-DOF, 1 kHz;
-through the compiled loop (``ptpin.fast``) when it can be built, and through
-the Python ``Simulator`` (reported as ``python_us_per_step``).
+Records (one JSON line each with ``--json``; keys ``backend``, ``controller``,
+``reference``, ``us_per_step``, ``ratio`` = us_per_step / bare ``pin.aba``):
 
-    python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--json]
+- ``compiled`` / ``ptc``: PrescribedTimeController (full model compensation)
+  + simulator in C++ (``ptpin.fast``), when the kernel can be built;
+- ``python`` / ``ptc``: the same through the Python ``Simulator`` (semi-implicit
+  Euler, URDF damping, effort saturation, logging of every sample and of the
+  controller's internals);
+- ``hand-loop`` / ``computed-torque``: the loop a Pinocchio user writes by
+  hand: the same reference object sampled, tau = M (a_d + Kp e + Kd e') + nle
+  (``crba`` + ``nle``), ``aba``, semi-implicit Euler with ``integrate``, q and
+  tau kept in preallocated arrays;
+- ``python`` / ``user-computed-torque``: that same controller written as a
+  user's object (``reset``/``step``) run by the Python ``Simulator`` with full
+  logging, its plant's URDF damping and saturation; with ``ratio_to_hand_loop``
+  (target <= 1.3).
+
+Panda 7-DOF, 1 kHz, the default reference of ``ptpin track`` (a sinusoid).
+The cases run interleaved, best of ``--repeats`` each (a shared machine's
+load moves all of them together).
+
+    python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--repeats 7] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
-from _common import aba_us, best_of, emit, panda_case
+import numpy as np
+import pinocchio as pin
+from _common import emit, panda_case
 
 import ptpin
 from ptpin import fast
+
+KP, KD = 400.0, 40.0  # computed torque at 20 rad/s, critically damped
+
+
+class UserComputedTorque:
+    """What a user writes: computed torque with crba + nle, no ptpin base class."""
+
+    def __init__(self, robot: ptpin.Robot) -> None:
+        self.model = robot.model.copy()
+        self.data = self.model.createData()
+
+    def reset(self, t, q, v):
+        pass
+
+    def step(self, t, q, v, ref):
+        M = pin.crba(self.model, self.data, q)
+        b = pin.nle(self.model, self.data, q, v)
+        return M @ (ref.a + KP * (ref.q - q) + KD * (ref.v - v)) + b
+
+
+def hand_loop(robot, q0, ref, n: int, dt: float) -> None:
+    """The computed-torque loop written by hand (see the module doc)."""
+    m = robot.model.copy()
+    d = m.createData()
+    q, v = q0.copy(), np.zeros(robot.nv)
+    log_q, log_tau = np.empty((n, robot.nq)), np.empty((n, robot.nv))
+    for k in range(n):
+        r = ref(k * dt)
+        M = pin.crba(m, d, q)
+        b = pin.nle(m, d, q, v)
+        tau = M @ (r.a + KP * (r.q - q) + KD * (r.v - v)) + b
+        a = pin.aba(m, d, q, v, tau)
+        v = v + dt * a
+        q = pin.integrate(m, q, dt * v)
+        log_q[k], log_tau[k] = q, tau
+
+
+def bare_aba(robot, n: int) -> None:
+    """n bare ``pin.aba`` calls at the start pose (the baseline of ``ratio``)."""
+    m, d = robot.model, robot.model.createData()
+    q, v, tau = robot.q0.copy(), np.zeros(robot.nv), np.zeros(robot.nv)
+    for _ in range(n):
+        pin.aba(m, d, q, v, tau)
+
+
+def cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object]:
+    sim = ptpin.Simulator(robot, dt=dt)
+    duration = steps * dt
+
+    def python_ptc():
+        ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
+        sim.run(ctrl, ref, duration, q0=q0)
+
+    out = {
+        ("hand-loop", "computed-torque"): lambda: hand_loop(robot, q0, ref, steps, dt),
+        ("python", "user-computed-torque"): lambda: sim.run(
+            UserComputedTorque(robot), ref, duration, q0=q0
+        ),
+        ("python", "ptc"): python_ptc,
+    }
+    if fast.available():
+
+        def compiled_ptc():
+            ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
+            fast.simulate(robot, ctrl, ref, duration, q0=q0)
+
+        out[("compiled", "ptc")] = compiled_ptc
+    return out
+
+
+def measure(fns: dict, repeats: int) -> dict:
+    """Best wall time [s] of each function, the functions run interleaved."""
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[key] = min(best[key], time.perf_counter() - t0)
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)
     dt = 1e-3
-    sim = ptpin.Simulator(robot, dt=dt)
-
-    def run():
-        ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
-        sim.run(ctrl, ref, args.steps * dt, q0=q0)
-
-    python_step = best_of(run, 3) / args.steps * 1e6
-    record = {"benchmark": "step_cost", "robot": args.robot, "nv": robot.nv}
     if fast.available():
         fast.build(verbose=not args.json)
-
-        def run_compiled():
-            ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
-            fast.simulate(robot, ctrl, ref, args.steps * dt, q0=q0)
-
-        step = best_of(run_compiled, 3) / args.steps * 1e6
-        record["backend"] = "compiled"
-    else:
-        step = python_step
-        record["backend"] = "python (no compiled kernel: pip install 'ptpin[fast]' and g++)"
-    base = aba_us(robot)
-    record.update(
-        us_per_step=round(step, 2),
-        aba_us=round(base, 3),
-        ratio=round(step / base, 2),
-        python_us_per_step=round(python_step, 2),
-        python_ratio=round(python_step / base, 2),
-        target_ratio=3.0,
-    )
-    emit(record, args.json)
+    fns = cases(robot, q0, ref, args.steps, dt)
+    fns[("aba", "")] = lambda: bare_aba(robot, args.steps)  # in the same rounds
+    best = measure(fns, args.repeats)
+    base = best.pop(("aba", "")) / args.steps * 1e6
+    us = {key: best[key] / args.steps * 1e6 for key in best}
+    hand = us[("hand-loop", "computed-torque")]
+    for (backend, controller), step in us.items():
+        record = {
+            "benchmark": "step_cost",
+            "backend": backend,
+            "controller": controller,
+            "reference": "sinusoid",
+            "robot": args.robot,
+            "nv": robot.nv,
+            "us_per_step": round(step, 2),
+            "aba_us": round(base, 3),
+            "ratio": round(step / base, 2),
+        }
+        if backend == "compiled":
+            record["target_ratio"] = 3.0
+        if controller == "user-computed-torque":
+            record.update(ratio_to_hand_loop=round(step / hand, 3), target_ratio_to_hand_loop=1.3)
+        emit(record, args.json)
 
 
 if __name__ == "__main__":

@@ -72,8 +72,6 @@ def test_batch_integrate_equals_pinocchio_on_continuous_joints():
 
 
 def test_batch_refuses_what_it_does_not_support():
-    with pytest.raises(ptpin.ConfigurationError, match="Coulomb friction"):
-        BatchSimulator(ptpin.load_robot("xarm7"), 4)
     robot = ptpin.load_robot("panda")
     single = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
     with pytest.raises(ptpin.ConfigurationError, match="built for a batch of 4"):

@@ -115,7 +115,7 @@ def test_compiled_batch_equals_the_numpy_batch():
     a = BatchSimulator(plant, B).run(make(), ref, 1.5, q0=q0s, disturbance=dist)
     b = fast.simulate_batch(plant, make(), ref, 1.5, q0=q0s, disturbance=dist)
     assert np.array_equal(a.bound_violations, b.bound_violations)
-    assert np.array_equal(a.limit_violations, b.limit_violations)
+    assert np.array_equal(a.position_limit_violations, b.position_limit_violations)
     for key in (
         "max_abs_e1_after_T",
         "rms_e1_after_T",

@@ -21,7 +21,7 @@ def test_tracking_with_disturbance_and_payload_error_stays_in_bounds(name):
     )
     m, res = run.metrics, run.result
     assert m["bound_violations"] == 0
-    assert m["limit_violations"] == 0
+    assert m["position_limit_violations"] == 0
     eta_T = res.internal("eta")[-1]
     assert np.all(np.array(m["max_abs_e1_after_T"]) < eta_T)
     assert np.abs(res.disturbance).max() > 0  # the disturbance was there
@@ -76,7 +76,7 @@ def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
     m = json.loads((out / "metrics.json").read_text())
     for key in (
         "bound_violations",
-        "limit_violations",
+        "position_limit_violations",
         "max_abs_e1_after_T",
         "rms_e1_after_T",
         "saturated_fraction",
@@ -120,11 +120,11 @@ def test_compare_cli_writes_the_table(tmp_path):
     )
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     assert len(rows) == 12
-    assert list(rows[0])[:3] == ["controller", "scenario", "rms_e_after_T"]
+    assert list(rows[0])[:3] == ["controller", "scenario", "rms_e1_after_T"]
     by = {(r["controller"], r["scenario"]): r for r in rows}
     assert int(by[("ptc", "payload")]["bound_violations"]) == 0
-    assert float(by[("ptc", "nominal")]["rms_e_after_T"]) < float(
-        by[("pd-gravity", "nominal")]["rms_e_after_T"]
+    assert float(by[("ptc", "nominal")]["rms_e1_after_T"]) < float(
+        by[("pd-gravity", "nominal")]["rms_e1_after_T"]
     )
     assert "| ptc | nominal |" in (out / "comparison.md").read_text()
     assert (out / "comparison.png").read_bytes()[:4] == b"\x89PNG"

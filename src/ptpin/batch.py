@@ -1,23 +1,25 @@
 """Many independent runs at once: B copies of a robot, one batch step at a time.
 
 :class:`BatchSimulator` advances B states (arrays of shape (B, nq) and
-(B, nv)) with Pinocchio's ``abaInParallel`` on a ``ModelPool``; a controller
-built with ``batch=B`` (:class:`~ptpin.controllers.PrescribedTimeController`)
-computes B torques with ``rneaInParallel`` and the laws vectorised over
-(B, n). The runs may differ in initial state, disturbance, gains (one
-parameter set per item) and reference (a :class:`~ptpin.trajectories.Sinusoid`
-whose parameters have shape (B, n)).
+(B, nv)) with the single run's integrator step
+(:class:`~ptpin.integrators.SemiImplicitEuler` on a
+:class:`~ptpin.plant.Plant` built with ``batch=B``: Pinocchio's
+``abaInParallel`` on a ``ModelPool``, URDF damping and Coulomb friction
+treated linearly implicitly as in a single run); a controller built with
+``batch=B`` (:class:`~ptpin.controllers.PrescribedTimeController`) computes
+B torques with ``rneaInParallel`` and the laws vectorised over (B, n). The
+runs may differ in initial state, disturbance, gains (one parameter set per
+item) and reference (a :class:`~ptpin.trajectories.Sinusoid` whose
+parameters have shape (B, n)). A batch result matches B single runs to
+floating-point tolerance (tested). Joints other than revolute, prismatic
+and continuous are not supported.
 
-The physics is the single-run simulator's semi-implicit Euler step
-(:class:`~ptpin.integrators.SemiImplicitEuler`) with the URDF damping treated
-implicitly; a batch result matches B single runs to floating-point
-tolerance (tested). Not supported in a batch: Coulomb friction (its implicit
-slope changes the inertia per item and step), RK4, and joints other than
-revolute, prismatic and continuous.
-
-Memory stays bounded: metrics accumulate as the run goes (O(B n)); a full
-log is optional and decimated (``log_every``). :func:`ptpin.fast.simulate_batch`
-runs the same batch compiled, with the same scores.
+Scores come from the streaming :class:`~ptpin.scores.Scorer` (O(B n)
+memory, the names of :data:`~ptpin.scores.SCHEMA`); a full log is optional
+and decimated (``log_every``). An item that diverges keeps its state at
+divergence (``q_final``, ``v_final``), has ``diverged_at`` and is no longer
+scored, as in :func:`ptpin.fast.simulate_batch`, which runs the same batch
+compiled.
 """
 
 from __future__ import annotations
@@ -29,10 +31,12 @@ from typing import Any
 
 import numpy as np
 
-from .dynamics import Dynamics
+from .controllers.base import Controller
 from .errors import ConfigurationError
-from .joint_friction import JointFriction
+from .integrators import SemiImplicitEuler
+from .plant import Plant
 from .robot import Robot
+from .scores import EVALUATION_METRICS, METRIC_NAMES, SCHEMA, Scorer, finish, row
 from .trajectories import ReferenceSample
 
 __all__ = ["BatchResult", "BatchSimulator"]
@@ -42,29 +46,23 @@ BatchDisturbance = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
 @dataclass
 class BatchResult:
-    """Per-item metrics of a batch run (arrays over the B items), and the optional log.
+    """Per-item metrics of a batch run, and the optional log.
+
+    Every metric of :data:`ptpin.scores.SCHEMA` is an attribute of that name:
+    an array of shape (B, nv) for per-joint metrics, (B,) otherwise (``nan``
+    where the backend does not compute it, see the schema's ``streaming``
+    and ``compiled`` flags).
 
     Attributes:
         t_end: Simulated time [s].
-        bound_violations: Samples with some |e1| >= eta, per item (needs a controller that reports eta).
-        limit_violations: Samples with some joint outside its position limits, per item.
-        max_abs_e1_after_T: (B, nv) [rad].
-        rms_e1_after_T: (B, nv) [rad].
-        max_abs_tau: (B, nv) [N·m].
-        saturated_fraction: (B, nv).
-        diverged_at: Time of divergence per item [s], ``nan`` where it did not.
-        q_final, v_final: Final states, (B, nq) and (B, nv).
+        metrics: The metrics by name.
+        q_final, v_final: Final states, (B, nq) and (B, nv) (a diverged
+            item: its state at divergence).
         log: With ``log_every``: ``t`` (N,), ``q`` (N, B, nq), ``error`` and ``tau`` (N, B, nv).
     """
 
     t_end: float
-    bound_violations: np.ndarray
-    limit_violations: np.ndarray
-    max_abs_e1_after_T: np.ndarray
-    rms_e1_after_T: np.ndarray
-    max_abs_tau: np.ndarray
-    saturated_fraction: np.ndarray
-    diverged_at: np.ndarray
+    metrics: dict[str, np.ndarray]
     q_final: np.ndarray
     v_final: np.ndarray
     log: dict[str, np.ndarray] = field(default_factory=dict)
@@ -85,42 +83,39 @@ class BatchResult:
         diverged_at: np.ndarray,
         q: np.ndarray,
         v: np.ndarray,
-        log: dict[str, np.ndarray] | None = None,
     ) -> BatchResult:
-        """The result from the running scores (error metrics are ``nan`` for diverged items)."""
+        """The result from the compiled batch's running scores, in the schema
+        (what it does not compute is ``nan``; "after T" metrics are ``nan``
+        for items with no sample after T)."""
+        s = max_e.shape
+        out = {m.name: np.full(s if m.per_joint else s[:-1], np.nan) for m in SCHEMA}
+        after = (n_after > 0)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out["rms_e1_after_T"] = np.where(
+                after, np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]), np.nan
+            )
+        out["max_abs_e1_after_T"] = np.where(after, max_e, np.nan)
+        out["max_abs_tau"] = max_tau
+        out["saturated_fraction"] = sat_count / max(n_steps, 1)
+        out["bound_violations"] = bound
+        out["position_limit_violations"] = limits
         dead = np.isfinite(diverged_at)
-        max_e = np.where(dead[:, None], np.nan, max_e)
-        sum_e2 = np.where(dead[:, None], np.nan, sum_e2)
-        return cls(
-            t_end=t_end,
-            bound_violations=bound,
-            limit_violations=limits,
-            max_abs_e1_after_T=max_e,
-            rms_e1_after_T=np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]),
-            max_abs_tau=max_tau,
-            saturated_fraction=sat_count / max(n_steps, 1),
-            diverged_at=diverged_at,
-            q_final=q,
-            v_final=v,
-            log=log or {},
-        )
+        return cls(t_end, finish(out, diverged_at=diverged_at, dead=dead), q, v)
 
     def records(self) -> list[dict[str, Any]]:
-        """One plain-data row per item (for tables and sweeps)."""
-        rows = []
-        for b in range(self.bound_violations.shape[0]):
-            rows.append(
-                {
-                    "bound_violations": int(self.bound_violations[b]),
-                    "limit_violations": int(self.limit_violations[b]),
-                    "max_abs_e1_after_T": float(np.max(self.max_abs_e1_after_T[b])),
-                    "rms_e1_after_T": float(np.max(self.rms_e1_after_T[b])),
-                    "max_abs_tau": float(np.max(self.max_abs_tau[b])),
-                    "saturated_fraction": float(np.max(self.saturated_fraction[b])),
-                    "diverged_at": float(self.diverged_at[b]),
-                }
-            )
-        return rows
+        """One plain row per item (:func:`ptpin.scores.row`: the worst joint, or the sum)."""
+        n = self.q_final.shape[0]
+        return [
+            row({k: a[b] for k, a in self.metrics.items()}, EVALUATION_METRICS) for b in range(n)
+        ]
+
+
+def _metric_property(name: str) -> property:
+    return property(lambda self: self.metrics[name], doc=f"The metric {name!r} (see ptpin.scores).")
+
+
+for _name in METRIC_NAMES:
+    setattr(BatchResult, _name, _metric_property(_name))
 
 
 class BatchSimulator:
@@ -133,6 +128,7 @@ class BatchSimulator:
         saturate: Clip at the URDF effort limits.
         num_threads: Threads of the parallel kernels (default: all cores).
         max_velocity: Joint speed [rad/s] above which an item counts as diverged.
+        friction_smoothing: Coulomb friction smoothing speed [rad/s].
     """
 
     def __init__(
@@ -144,50 +140,38 @@ class BatchSimulator:
         saturate: bool = True,
         num_threads: int | None = None,
         max_velocity: float = 1e3,
+        friction_smoothing: float = 0.01,
     ) -> None:
-        robot._require_one_dof()
-        friction = JointFriction(damping=robot.damping, coulomb=robot.friction)
-        if friction.has_coulomb:
-            raise ConfigurationError(
-                f"robot {robot.name!r} has Coulomb friction; batch runs support viscous damping only "
-                "(use ptpin.Simulator for this robot)"
-            )
+        robot.require_one_dof()
+        if not (isinstance(batch, int) and batch >= 1):
+            raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigurationError(f"dt must be a finite number > 0 [s], got {dt}")
         self.robot, self.batch, self.dt = robot, batch, float(dt)
         self.saturate = saturate
         self.max_velocity = float(max_velocity)
-        self.dyn = Dynamics(robot.model, batch=batch, num_threads=num_threads)
-        # semi-implicit Euler with implicit damping: (M + dt d) a = tau - b - d v
-        self.dyn.set_armature(
-            friction.sampled_armature(
-                np.asarray(robot.model.armature, dtype=float), self.dt, np.zeros(robot.nv)
-            )
-        )
-        self.damping = friction.damping
+        self.num_threads = num_threads
+        self.friction_smoothing = float(friction_smoothing)
+        self.integrator = SemiImplicitEuler()
         self.limit = robot.effort_limit
-        self._lin = robot._q_lin
-        self._cos = robot._q_cos
-        self._sin = robot._q_sin
-        self._cont = robot.continuous
+
+    def plant(self, disturbance: BatchDisturbance | None = None) -> Plant:
+        """The batch plant this simulator steps."""
+        return Plant(
+            self.robot,
+            friction_smoothing=self.friction_smoothing,
+            disturbance=disturbance,
+            batch=self.batch,
+            num_threads=self.num_threads,
+        )
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """``pin.integrate`` for a batch of 1-DOF-joint configurations: q + dq on
-        revolute and prismatic joints, a rotation of (cos, sin) on continuous ones."""
-        if not self.robot._has_continuous:
-            return q + dq
-        out = np.empty_like(q)
-        out[:, self._lin] = q[:, self._lin] + dq[:, ~self._cont]
-        d = dq[:, self._cont]
-        c, s = np.cos(d), np.sin(d)
-        qc, qs = q[:, self._cos], q[:, self._sin]
-        out[:, self._cos] = c * qc - s * qs
-        out[:, self._sin] = s * qc + c * qs
-        return out
+        """``pin.integrate`` for a batch of configurations (:meth:`ptpin.plant.Plant.integrate`)."""
+        return self.plant().integrate(q, dq)
 
     def run(
         self,
-        controller: Any,
+        controller: Controller,
         reference: Callable[[float], ReferenceSample],
         duration: float,
         *,
@@ -214,89 +198,98 @@ class BatchSimulator:
         v = np.array(np.broadcast_to(np.zeros(nv) if v0 is None else v0, (B, nv)), dtype=float)
         if not (math.isfinite(duration) and duration > 0):
             raise ConfigurationError(f"duration must be a finite number > 0 [s], got {duration}")
-        if getattr(controller, "batch", None) != B:
+        if controller.batch != B:
             raise ConfigurationError(
-                f"controller must be built for a batch of {B} (batch={B}), got batch={getattr(controller, 'batch', None)}"
+                f"controller must be built for a batch of {B} (batch={B}), got batch={controller.batch}"
             )
-        T = float(getattr(getattr(controller, "params", None), "T", 0.0)) if T is None else float(T)
+        run = _BatchRun(self, controller, reference, disturbance, q, T)
+        controller.reset(0.0, q.copy(), v.copy(), reference(0.0))
         n_steps = round(duration / self.dt)
-        lo, hi = self.robot.position_limits
-        lim = self.limit
-        at_limit = lim * (1.0 - 1e-12)
-        saturate = self.saturate and bool(np.isfinite(lim).any())
-        dt, maxv, robot, dyn, d = self.dt, self.max_velocity, self.robot, self.dyn, self.damping
-        damped = bool(np.any(d > 0))
+        q, v = run.loop(q, v, n_steps, log_every)
+        return run.result(n_steps, q, v)
 
-        bound = np.zeros(B, dtype=np.int64)
-        limits = np.zeros(B, dtype=np.int64)
-        max_e = np.zeros((B, nv))
-        sum_e2 = np.zeros((B, nv))
-        n_after = 0
-        max_tau = np.zeros((B, nv))
-        sat_count = np.zeros((B, nv))
-        diverged_at = np.full(B, np.nan)
-        alive = np.ones(B, dtype=bool)
-        abs_tau = np.empty((B, nv))
-        logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "error": [], "tau": []}
 
-        controller.reset(0.0, q.copy(), v.copy(), ref=reference(0.0))
-        report_eta = hasattr(controller, "performance") and hasattr(controller, "_last")
-        continuous = robot._has_continuous
+class _BatchRun:
+    """One batch run: the plant, the scorer and the divergence bookkeeping."""
+
+    def __init__(self, sim, controller, reference, disturbance, q0, T) -> None:
+        from .controllers.prescribed_time import PrescribedTimeController
+
+        self.sim, self.ctrl, self.reference = sim, controller, reference
+        self.plant = sim.plant(disturbance)
+        robot, B = sim.robot, sim.batch
+        ptc = isinstance(controller, PrescribedTimeController)
+        self.reports_bound = ptc  # e1 and eta of the step are the controller's
+        if T is None:
+            T = controller.params.T if ptc else 0.0
+        self.scorer = Scorer(
+            (B, robot.nv),
+            T=T,
+            position_limits=robot.position_limits,
+            velocity_limit=robot.velocity_limit,
+            final_bound=controller.gains.eta_T if ptc else None,
+        )
+        self.park_q = q0.copy()  # where a diverged item waits (never scored again)
+        self.alive = np.ones(B, dtype=bool)
+        self.diverged_at = np.full(B, np.nan)
+        self.q_div = np.full_like(q0, np.nan)
+        self.v_div = np.full((B, robot.nv), np.nan)
+        self.logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "error": [], "tau": []}
+        lim = sim.limit
+        self.saturate = sim.saturate and bool(np.isfinite(lim).any())
+        self.at_limit = lim * (1.0 - 1e-12)
+
+    def loop(self, q, v, n_steps, log_every):
+        sim, ctrl, plant, scorer, robot = (
+            self.sim,
+            self.ctrl,
+            self.plant,
+            self.scorer,
+            self.sim.robot,
+        )
+        dt, lim, step = sim.dt, sim.limit, sim.integrator.step
+        continuous = robot.has_continuous
+        no_sat = np.zeros((q.shape[0], robot.nv), dtype=bool)
         for k in range(n_steps):
             t = k * dt
-            ref = reference(t)
-            tau = controller.step(t, q, v, ref)
-            if saturate:
+            ref = self.reference(t)
+            tau = ctrl.step(t, q, v, ref)
+            sat = no_sat
+            if self.saturate:
                 tau = np.clip(tau, -lim, lim)
-                sat_count += np.abs(tau) >= at_limit
-            rhs = tau - disturbance(t, q, v) if disturbance is not None else tau
-            if damped:
-                rhs = rhs - d * v
-            a = dyn.aba(q, v, rhs)
-            # metrics at this sample (before the step), on live items
-            if report_eta:  # the prescribed-time controller has just computed e1 and eta
-                e, eta = controller._last[0], controller._last[1]
-                abs_e = np.abs(e)
-                bound += np.any(abs_e >= eta, axis=1) & alive
+                sat = np.abs(tau) >= self.at_limit
+            if self.reports_bound:
+                e, eta = ctrl.last_error, ctrl.last_bound
             else:
-                e = robot.joint_error(q, ref.q)
-                abs_e = np.abs(e)
+                e, eta = robot.joint_error(q, ref.q), None
             theta = robot.joint_positions(q) if continuous else q
-            limits += np.any((theta < lo) | (theta > hi), axis=1) & alive
-            if t >= T:
-                np.maximum(max_e, abs_e, out=max_e)
-                sum_e2 += e * e
-                n_after += 1
-            np.maximum(max_tau, np.abs(tau, out=abs_tau), out=max_tau)
+            scorer.update(t, e, tau, theta=theta, v=v, saturated=sat, eta=eta, alive=self.alive)
             if log_every and k % log_every == 0:
-                logs["t"].append(np.array(t))
-                logs["q"].append(q.copy())
-                logs["error"].append(e.copy())
-                logs["tau"].append(np.array(tau, copy=True))
-            a *= dt
-            v = v + a
-            q = self.integrate(q, dt * v)
-            speed = np.abs(v).max(axis=1)
-            bad = ~(speed <= maxv) & alive
-            if (
-                bad.any()
-            ):  # freeze diverged items at rest, where they started, and stop scoring them
-                diverged_at[bad] = t + dt
-                alive &= ~bad
-                q[bad] = np.broadcast_to(self.robot.q0 if q0 is None else q0, (B, nq))[bad]
-                v[bad] = 0.0
-        return BatchResult.from_scores(
-            t_end=n_steps * dt,
-            n_steps=n_steps,
-            bound=bound,
-            limits=limits,
-            max_e=max_e,
-            sum_e2=sum_e2,
-            n_after=np.full(B, n_after),
-            max_tau=max_tau,
-            sat_count=sat_count,
-            diverged_at=diverged_at,
-            q=q,
-            v=v,
-            log={k: np.array(vals) for k, vals in logs.items()} if log_every else {},
-        )
+                self._log(t, q, e, tau)
+            q, v, _ = step(plant, t, q, v, tau, dt)
+            self._check(t + dt, q, v)
+        return q, v
+
+    def _log(self, t, q, e, tau) -> None:
+        logs = self.logs
+        logs["t"].append(np.array(t))
+        logs["q"].append(q.copy())
+        logs["error"].append(np.array(e, copy=True))
+        logs["tau"].append(np.array(tau, copy=True))
+
+    def _check(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """Items whose state ran away: record time and state, park them (in place)."""
+        bad = ~(np.abs(v).max(axis=1) <= self.sim.max_velocity) & self.alive
+        if bad.any():
+            self.diverged_at[bad] = t
+            self.alive &= ~bad
+            self.q_div[bad], self.v_div[bad] = q[bad], v[bad]
+            q[bad], v[bad] = self.park_q[bad], 0.0
+
+    def result(self, n_steps: int, q: np.ndarray, v: np.ndarray) -> BatchResult:
+        dead = ~self.alive
+        q = np.where(dead[:, None], self.q_div, q)
+        v = np.where(dead[:, None], self.v_div, v)
+        log = {k: np.array(vals) for k, vals in self.logs.items()} if self.logs["t"] else {}
+        metrics = self.scorer.values(self.diverged_at)
+        return BatchResult(n_steps * self.sim.dt, metrics, q, v, log)

@@ -184,7 +184,9 @@ def _cmd_track(args: argparse.Namespace) -> int:
         f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at dt = {args.dt} s, "
         f"disturbance {args.disturbance or 'none'}, payload {args.payload} kg"
     )
-    print(f"bound violations: {m['bound_violations']}   limit violations: {m['limit_violations']}")
+    print(
+        f"bound violations: {m['bound_violations']}   limit violations: {m['position_limit_violations']}"
+    )
     width = max(len(n) for n in names)
     print(
         f"{'joint':<{width}}  max|e| after T [rad]  rms e after T [rad]  max|tau| [N·m]  saturated"
@@ -250,7 +252,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     finite = [r for r in rows if not r["error"]]
     if finite:
-        plot_comparison(finite, "rms_e_after_T").savefig(out / "comparison.png", dpi=100)
+        plot_comparison(finite, "rms_e1_after_T").savefig(out / "comparison.png", dpi=100)
     md = to_markdown(rows)
     (out / "comparison.md").write_text(
         f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md

@@ -30,10 +30,10 @@ import numpy as np
 
 from .constraints import default_performance
 from .errors import SimulationDivergedError, UnknownNameError
-from .metrics import bound_violations
+from .metrics import summary
 from .model_error import with_effort_limits
-from .performance import PrescribedTimePerformance
 from .robot import Robot
+from .scores import EVALUATION_METRICS, row
 from .tracking import CONTROLLERS, default_reference, run_tracking, start_configuration
 from .trajectories import Sinusoid, Trajectory
 
@@ -47,20 +47,10 @@ __all__ = [
     "write_csv",
 ]
 
-#: Columns of ``comparison.csv``.
-COLUMNS = (
-    "controller",
-    "scenario",
-    "rms_e_after_T",
-    "max_e_after_T",
-    "time_to_enter_final_bound",
-    "bound_violations",
-    "limit_violations",
-    "peak_torque",
-    "torque_total_variation",
-    "saturated_fraction",
-    "error",
-)
+#: Columns of ``comparison.csv``: the run metrics of :data:`ptpin.scores.SCHEMA`
+#: (:data:`~ptpin.scores.EVALUATION_METRICS`, reduced over the joints by
+#: :func:`~ptpin.scores.row`) between the run's names and its error.
+COLUMNS = ("controller", "scenario", *EVALUATION_METRICS, "error")
 
 
 @dataclass(frozen=True)
@@ -118,8 +108,8 @@ def compare(
 ) -> list[dict[str, Any]]:
     """Run each controller on each scenario; one row of :data:`COLUMNS` per pair.
 
-    A run that diverges is recorded with its error (metrics ``nan``); the
-    comparison goes on.
+    A run that diverges is recorded with its error (metrics ``nan``,
+    ``diverged`` true, ``diverged_at`` its time); the comparison goes on.
     """
     for c in controllers:
         if c not in CONTROLLERS:
@@ -129,57 +119,59 @@ def compare(
     funnel = default_performance(robot, dt=dt)
     rows: list[dict[str, Any]] = []
     for sc in scenarios:
-        ref = reference
-        if sc.speedup != 1.0:
-            ref = Sinusoid(
-                amplitude=reference.amplitude,
-                frequency=reference.frequency * sc.speedup,
-                phase=reference.phase,
-                offset=reference.offset,
-            )
-        model = robot
-        if sc.gravity_margin is not None:
-            model = with_effort_limits(
-                robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin)
-            )
+        ref, model = _scenario_set_up(robot, sc, reference, duration)
         for name in controllers:
-            row: dict[str, Any] = {"controller": name, "scenario": sc.name, "error": ""}
-            try:
-                run = run_tracking(
-                    model,
-                    controller=name,
-                    reference=ref,
-                    duration=duration,
-                    dt=dt,
-                    disturbance=sc.disturbance,
-                    payload=sc.payload_fraction * robot.total_mass,
-                    check=False,
-                )
-                res, m = run.result, run.metrics
-                eta = np.array([funnel.value(float(t)) for t in res.t]).reshape(len(res), -1)
-                row.update(
-                    rms_e_after_T=float(np.max(m["rms_e1_after_T"])),
-                    max_e_after_T=float(np.max(m["max_abs_e1_after_T"])),
-                    time_to_enter_final_bound=float(np.max(_enter(res, funnel))),
-                    bound_violations=bound_violations(res, eta),
-                    limit_violations=m["limit_violations"],
-                    peak_torque=float(np.max(m["max_abs_tau"])),
-                    torque_total_variation=float(np.sum(m["torque_total_variation"])),
-                    saturated_fraction=float(np.max(m["saturated_fraction"])),
-                )
-            except SimulationDivergedError as exc:
-                row.update({k: float("nan") for k in COLUMNS[2:-1]})
-                row["error"] = f"diverged at t = {exc.t:.3g} s"
-            rows.append(row)
+            r = _compare_one(model, name, sc, ref, funnel, duration=duration, dt=dt, robot=robot)
+            rows.append(r)
             if on_row is not None:
-                on_row(row)
+                on_row(r)
     return rows
 
 
-def _enter(res: Any, funnel: PrescribedTimePerformance) -> np.ndarray:
-    from .metrics import time_to_enter
+def _scenario_set_up(
+    robot: Robot, sc: Scenario, reference: Sinusoid, duration: float
+) -> tuple[Sinusoid, Robot]:
+    """The scenario's reference (sped up) and controller model (effort limits)."""
+    ref = reference
+    if sc.speedup != 1.0:
+        ref = Sinusoid(
+            amplitude=reference.amplitude,
+            frequency=reference.frequency * sc.speedup,
+            phase=reference.phase,
+            offset=reference.offset,
+        )
+    model = robot
+    if sc.gravity_margin is not None:
+        model = with_effort_limits(
+            robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin)
+        )
+    return ref, model
 
-    return time_to_enter(res, np.asarray(funnel.eta_T))
+
+def _compare_one(model, name, sc, ref, funnel, *, duration, dt, robot) -> dict[str, Any]:
+    """One row: the controller on the scenario, scored against the shared bound ``funnel``."""
+    out: dict[str, Any] = {"controller": name, "scenario": sc.name}
+    try:
+        run = run_tracking(
+            model,
+            controller=name,
+            reference=ref,
+            duration=duration,
+            dt=dt,
+            disturbance=sc.disturbance,
+            payload=sc.payload_fraction * robot.total_mass,
+            check=False,
+        )
+    except SimulationDivergedError as exc:
+        out.update(row({}, EVALUATION_METRICS))
+        out.update(diverged=True, diverged_at=float(exc.t), error=f"diverged at t = {exc.t:.3g} s")
+        return out
+    res = run.result
+    eta = np.array([funnel.value(float(t)) for t in res.t]).reshape(len(res), -1)
+    m = summary(res, run.metrics["T"], np.asarray(funnel.eta_T), eta=eta)
+    out.update(row(m, EVALUATION_METRICS))
+    out["error"] = ""
+    return out
 
 
 def write_csv(rows: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
@@ -193,15 +185,32 @@ def write_csv(rows: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> P
     return path
 
 
+#: Columns of :func:`to_markdown`: (metric, header, scale, format).
+_MARKDOWN = (
+    ("rms_e1_after_T", "RMS e after T [mrad]", 1e3, "{:.3g}"),
+    ("max_abs_e1_after_T", "max e after T [mrad]", 1e3, "{:.3g}"),
+    ("time_to_enter_final_bound", "enter eta_T [s]", 1.0, "{:.3g}"),
+    ("bound_violations", "bound viol.", 1.0, "{:.0f}"),
+    ("position_limit_violations", "pos. limit viol.", 1.0, "{:.0f}"),
+    ("velocity_limit_violations", "vel. limit viol.", 1.0, "{:.0f}"),
+    ("max_abs_tau", "peak tau [N·m]", 1.0, "{:.3g}"),
+    ("torque_total_variation", "tau TV [N·m]", 1.0, "{:.3g}"),
+    ("hf_torque_share", "tau > 50 Hz", 100.0, "{:.1f} %"),
+    ("saturated_fraction", "saturated", 100.0, "{:.1f} %"),
+)
+
+
 def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
     """A Markdown table of the rows (errors in mrad, torques in N·m)."""
     head = (
-        "| controller | scenario | RMS e after T [mrad] | max e after T [mrad] | enter eta_T [s] "
-        "| bound viol. | limit viol. | peak tau [N·m] | tau TV [N·m] | saturated |\n"
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+        "| controller | scenario | "
+        + " | ".join(h for _, h, _, _ in _MARKDOWN)
+        + " |\n|---|---|"
+        + "---:|" * len(_MARKDOWN)
+        + "\n"
     )
 
-    def f(x: Any, scale: float = 1.0, fmt: str = "{:.3g}") -> str:
+    def f(x: Any, scale: float, fmt: str) -> str:
         try:
             v = float(x) * scale
         except (TypeError, ValueError):
@@ -209,10 +218,9 @@ def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
         return "inf" if v == float("inf") else ("-" if v != v else fmt.format(v))
 
     body = "".join(
-        f"| {r['controller']} | {r['scenario']} | {f(r.get('rms_e_after_T'), 1e3)} | {f(r.get('max_e_after_T'), 1e3)} "
-        f"| {f(r.get('time_to_enter_final_bound'))} | {f(r.get('bound_violations'), fmt='{:.0f}')} "
-        f"| {f(r.get('limit_violations'), fmt='{:.0f}')} | {f(r.get('peak_torque'))} "
-        f"| {f(r.get('torque_total_variation'))} | {f(r.get('saturated_fraction'), 100, '{:.1f} %')} |"
+        f"| {r['controller']} | {r['scenario']} | "
+        + " | ".join(f(r.get(k), sc, fmt) for k, _, sc, fmt in _MARKDOWN)
+        + " |"
         + (f" {r['error']}" if r.get("error") else "")
         + "\n"
         for r in rows

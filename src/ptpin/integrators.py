@@ -2,7 +2,9 @@
 
 Configurations advance with ``pin.integrate`` (continuous joints have
 nq = 2, nv = 1), velocities as plain vectors. The torque is held constant
-over a step (zero-order hold).
+over a step (zero-order hold). The same step advances one state (arrays of
+shape (n,)) or a batch ((B, n)): the plant (:class:`~ptpin.plant.Plant`,
+built with ``batch=B``) does the dynamics and the integration of either.
 
 - ``"euler"``: semi-implicit (symplectic) Euler, order 1. v is updated
   first, then q with the new v; the joint friction is treated linearly
@@ -22,7 +24,6 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 
 import numpy as np
-import pinocchio as pin
 
 from .errors import UnknownNameError
 from .plant import Plant
@@ -63,9 +64,10 @@ class SemiImplicitEuler(Integrator):
     order = 1
 
     def step(self, plant, t, q, v, tau, dt):  # type: ignore[override]
-        a = plant.acceleration(t, q, v, tau, implicit_dt=dt)
-        v_next = v + dt * a
-        return pin.integrate(plant.model, q, dt * v_next), v_next, a
+        a = plant.acceleration(t, q, v, tau, dt)
+        v_next = dt * a
+        v_next += v
+        return plant.integrate(q, dt * v_next), v_next, a
 
 
 class RK4(Integrator):
@@ -75,23 +77,23 @@ class RK4(Integrator):
     order = 4
 
     def step(self, plant, t, q, v, tau, dt):  # type: ignore[override]
-        model = plant.model
+        integrate = plant.integrate
         h2 = 0.5 * dt
         a1 = plant.acceleration(t, q, v, tau)
         tau_d0 = plant.last_disturbance  # the disturbance at the sample, kept for the log
         v2 = v + h2 * a1
-        q2 = pin.integrate(model, q, h2 * v)
+        q2 = integrate(q, h2 * v)
         a2 = plant.acceleration(t + h2, q2, v2, tau)
         v3 = v + h2 * a2
-        q3 = pin.integrate(model, q, h2 * v2)
+        q3 = integrate(q, h2 * v2)
         a3 = plant.acceleration(t + h2, q3, v3, tau)
         v4 = v + dt * a3
-        q4 = pin.integrate(model, q, dt * v3)
+        q4 = integrate(q, dt * v3)
         a4 = plant.acceleration(t + dt, q4, v4, tau)
         dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
         v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         plant.last_disturbance = tau_d0
-        return pin.integrate(model, q, dq), v_next, a1
+        return integrate(q, dq), v_next, a1
 
 
 _REGISTRY: dict[str, Integrator] = {}

@@ -1,7 +1,9 @@
 """Metrics: plain functions of a :class:`~ptpin.result.SimulationResult`.
 
 Every function works per joint and returns arrays of size nv unless said
-otherwise. "After T" means samples with t >= T.
+otherwise. "After T" means samples with t >= T. The run metrics come from
+the one scorer and schema of :mod:`ptpin.scores`; :func:`summary` gives
+them all.
 """
 
 from __future__ import annotations
@@ -11,17 +13,20 @@ from typing import Any
 import numpy as np
 
 from .result import SimulationResult
+from .scores import SCHEMA, score_result
 
 __all__ = [
     "bound_violations",
     "limit_violations",
     "max_abs_after",
     "observer_errors",
+    "position_limit_violations",
     "rms_after",
     "summary",
     "time_to_enter",
     "torque_total_variation",
     "total_disturbance",
+    "velocity_limit_violations",
 ]
 
 
@@ -46,25 +51,29 @@ def rms_after(x: np.ndarray, result: SimulationResult, t0: float) -> np.ndarray:
 
 
 def bound_violations(result: SimulationResult, eta: np.ndarray | None = None) -> int:
-    """Number of samples in which some joint has |e1| >= eta.
+    """Number of samples in which some joint has |e1| >= eta (:mod:`ptpin.scores`).
 
     Args:
         result: A run.
         eta: The bound, shape (N, nv) or (nv,); default the controller's
             logged ``eta``.
     """
-    bound = result.internal("eta") if eta is None else np.broadcast_to(eta, result.error.shape)
-    return int(np.any(np.abs(result.error) >= bound, axis=1).sum())
+    bound = result.internal("eta") if eta is None else eta
+    return int(score_result(result, np.inf, eta=bound)["bound_violations"])
 
 
-def limit_violations(result: SimulationResult) -> int:
+def position_limit_violations(result: SimulationResult) -> int:
     """Number of samples in which some joint is outside its URDF position limits."""
-    lo = np.asarray(result.meta.get("position_lower", []), dtype=float)
-    hi = np.asarray(result.meta.get("position_upper", []), dtype=float)
-    if lo.size == 0:
-        return 0
-    q = result.joint_pos
-    return int(np.any((q < lo) | (q > hi), axis=1).sum())
+    return int(score_result(result, np.inf)["position_limit_violations"])
+
+
+def velocity_limit_violations(result: SimulationResult) -> int:
+    """Number of samples in which some joint's |v| exceeds its URDF velocity limit."""
+    return int(score_result(result, np.inf)["velocity_limit_violations"])
+
+
+#: The former name of :func:`position_limit_violations`.
+limit_violations = position_limit_violations
 
 
 def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.ndarray:
@@ -72,24 +81,12 @@ def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.nda
 
     0 if the error never leaves the bound, inf if it is outside at the end.
     """
-    inside = np.abs(result.error) < np.broadcast_to(bound, result.error.shape)
-    out = np.empty(inside.shape[1])
-    for j in range(inside.shape[1]):
-        outside = np.flatnonzero(~inside[:, j])
-        if outside.size == 0:
-            out[j] = 0.0
-        elif outside[-1] == len(result) - 1:
-            out[j] = np.inf
-        else:
-            out[j] = result.t[outside[-1] + 1]
-    return out
+    return score_result(result, np.inf, final_bound=bound)["time_to_enter_final_bound"]
 
 
 def torque_total_variation(result: SimulationResult) -> np.ndarray:
     """sum_k |tau_k+1 - tau_k| of the applied torque per joint [N·m]."""
-    if len(result) < 2:
-        return np.zeros(result.tau.shape[1])
-    return np.sum(np.abs(np.diff(result.tau, axis=0)), axis=0)
+    return score_result(result, np.inf)["torque_total_variation"]
 
 
 def total_disturbance(result: SimulationResult) -> np.ndarray:
@@ -114,36 +111,42 @@ def observer_errors(result: SimulationResult) -> tuple[np.ndarray, np.ndarray, n
 
 
 def summary(
-    result: SimulationResult, T: float, eta_T: np.ndarray | float | None = None
+    result: SimulationResult,
+    T: float,
+    eta_T: np.ndarray | float | None = None,
+    *,
+    eta: np.ndarray | None = None,
 ) -> dict[str, Any]:
-    """The standard per-run metrics as plain data (lists per joint).
+    """Every metric of the schema (:data:`ptpin.scores.SCHEMA`) as plain data:
+    a list per joint for per-joint metrics, a number per run otherwise,
+    ``None`` where a metric does not apply (no bound, no such internals).
 
     Args:
         result: A run.
-        T: Prescribed time [s]; "after T" metrics use t >= T.
-        eta_T: Final bound for ``time_to_enter``; default the last logged eta.
+        T: Prescribed time [s]; "after T" metrics use t >= T (``nan`` with no such sample).
+        eta_T: Final bound for ``time_to_enter_final_bound``; default the last logged eta.
+        eta: The bound eta(t) for ``bound_violations``, (N, nv) or (nv,);
+            default the controller's logged ``eta``.
     """
-    e = result.error
-    has_eta = "eta" in result.internals
-    if eta_T is None and has_eta:
+    if eta_T is None and "eta" in result.internals and len(result):
         eta_T = result.internals["eta"][-1]
-    out: dict[str, Any] = {
-        "joints": result.joint_names,
-        "bound_violations": bound_violations(result) if has_eta else None,
-        "limit_violations": limit_violations(result),
-        "max_abs_e1_after_T": max_abs_after(e, result, T).tolist(),
-        "rms_e1_after_T": rms_after(e, result, T).tolist(),
-        "time_to_enter_final_bound": time_to_enter(result, eta_T).tolist()
-        if eta_T is not None
-        else None,
-        "max_abs_tau": np.max(np.abs(result.tau), axis=0).tolist() if len(result) else [],
-        "torque_total_variation": torque_total_variation(result).tolist(),
-        "saturated_fraction": result.saturated_fraction.tolist(),
-    }
-    if "xi1" in result.internals:
-        out["max_abs_xi1"] = np.max(np.abs(result.internals["xi1"]), axis=0).tolist()
-        out["max_abs_xi2"] = np.max(np.abs(result.internals["xi2"]), axis=0).tolist()
-    if {"u", "z2", "z3", "phi1"} <= result.internals.keys():
-        _, _, phi3 = observer_errors(result)
-        out["max_abs_phi3_after_T"] = max_abs_after(phi3, result, T).tolist()
+    values = score_result(result, T, final_bound=eta_T, eta=eta)
+    out: dict[str, Any] = {"joints": result.joint_names}
+    for m in SCHEMA:
+        val = values[m.name]
+        if m.per_joint:
+            out[m.name] = (
+                None if np.all(np.isnan(val)) and not _nan_means_after(m.name) else val.tolist()
+            )
+        elif m.name == "diverged":
+            out[m.name] = bool(val)
+        elif m.unit == "samples":
+            out[m.name] = int(val) if np.isfinite(val) else None
+        else:
+            out[m.name] = float(val)
     return out
+
+
+def _nan_means_after(name: str) -> bool:
+    """Metrics whose ``nan`` says "no sample after T" (kept as a list of nan)."""
+    return name.endswith("_after_T")

@@ -12,10 +12,12 @@ left, so a positive tau_d opposes a positive command.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import pinocchio as pin
 
+from .dynamics import Dynamics
 from .joint_friction import JointFriction
 from .robot import Robot
 
@@ -44,6 +46,11 @@ class SinusoidalDisturbance:
         )
         self._w = 2.0 * np.pi * self.frequency
 
+    @property
+    def angular_frequency(self) -> np.ndarray:
+        """2 pi f per joint [rad/s]."""
+        return self._w
+
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self.amplitude * np.sin(self._w * t) + self.offset
 
@@ -55,13 +62,17 @@ class SinusoidalDisturbance:
 
 
 class Plant:
-    """Forward dynamics of a robot with joint friction and a disturbance.
+    """Forward dynamics of a robot with joint friction and a disturbance, for
+    one state (arrays of shape (n,)) or a batch of B states ((B, n)).
 
     Args:
         robot: The robot to simulate (its model is copied: changing it later
             does not change the plant).
         friction_smoothing: Coulomb tanh smoothing speed v_s [rad/s].
-        disturbance: tau_d(t, q, v) [N·m], or ``None``.
+        disturbance: tau_d(t, q, v) [N·m] (of shape (B, nv) for a batch), or ``None``.
+        batch: ``None`` for one state, else the batch size B (robots of
+            1-DOF joints; dynamics through Pinocchio's parallel kernels).
+        num_threads: Threads of the parallel kernels (batch only).
     """
 
     def __init__(
@@ -70,6 +81,8 @@ class Plant:
         *,
         friction_smoothing: float = 0.01,
         disturbance: Disturbance | None = None,
+        batch: int | None = None,
+        num_threads: int | None = None,
     ) -> None:
         self.robot = robot
         self.model = robot.model.copy()
@@ -78,21 +91,35 @@ class Plant:
             damping=robot.damping, coulomb=robot.friction, smoothing=friction_smoothing
         )
         self.disturbance = disturbance
-        self._armature = np.asarray(self.model.armature, dtype=float).copy()
+        self.batch = batch
+        self.armature = np.asarray(self.model.armature, dtype=float).copy()
         # A second model whose armature carries h * d tau_f / d v, for the
         # linearly implicit treatment of friction (see acceleration()).
-        self._implicit_model = self.model.copy()
-        self._implicit_data = self._implicit_model.createData()
-        self._implicit_h = -1.0
-        self._zero = np.zeros(self.model.nv)
-        self.last_disturbance = self._zero
+        self.implicit_model = self.model.copy()
+        self.implicit_data = self.implicit_model.createData()
+        self.implicit_h = -1.0
+        self.shape = (robot.nv,) if batch is None else (batch, robot.nv)
+        self.zero = np.zeros(self.shape)
+        self.last_disturbance = self.zero
+        self._minus_damping = -self.friction.damping
+        # the solvers, bound once (they run every step)
+        if batch is None:
+            self._aba = partial(pin.aba, self.model, self.data)
+            self._implicit_aba = partial(pin.aba, self.implicit_model, self.implicit_data)
+            self.integrate = partial(pin.integrate, self.model)  # type: ignore[method-assign]
+        else:
+            robot.require_one_dof()
+            self.dynamics = Dynamics(self.model, batch=batch, num_threads=num_threads)
+            self.implicit_dynamics = Dynamics(self.model, batch=batch, num_threads=num_threads)
+            self._aba = self.dynamics.aba
+            self._implicit_aba = self.implicit_dynamics.aba
 
     def disturbance_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """tau_d(t, q, v) [N·m], zeros when there is none."""
         if self.disturbance is None:
-            return self._zero
+            return self.zero
         d = np.asarray(self.disturbance(t, q, v), dtype=float)
-        return np.broadcast_to(d, (self.model.nv,))
+        return np.broadcast_to(d, self.shape)
 
     def acceleration(
         self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray, implicit_dt: float = 0.0
@@ -105,18 +132,66 @@ class Plant:
             (M + h D) q'' = tau - C v - G - tau_f(v) - tau_d,  D = d tau_f / d v,
 
         which is what one semi-implicit Euler step needs to stay stable with
-        stiff friction. ABA solves it directly: h D is added to the armature.
+        stiff friction. ABA solves it directly: h D is added to the armature
+        (per item of a batch when D depends on v, i.e. with Coulomb friction).
         """
-        tau_d = self.disturbance_torque(t, q, v)
-        self.last_disturbance = tau_d
-        rhs = tau - tau_d
-        if self.friction.active:
-            rhs = rhs - self.friction.torque(v)
+        if self.disturbance is None:
+            rhs = tau
+        else:
+            tau_d = self.disturbance_torque(t, q, v)
+            self.last_disturbance = tau_d
+            rhs = tau - tau_d
+        fr = self.friction
+        if not fr.active:
+            return self._aba(q, v, rhs)
+        if fr.has_coulomb:
+            rhs = rhs - fr.torque(v)
             if implicit_dt > 0.0:
-                if self.friction.has_coulomb or implicit_dt != self._implicit_h:
-                    self._implicit_model.armature = (
-                        self._armature + implicit_dt * self.friction.slope(v)
-                    )
-                    self._implicit_h = implicit_dt
-                return pin.aba(self._implicit_model, self._implicit_data, q, v, rhs)
-        return pin.aba(self.model, self.data, q, v, rhs)
+                return self._coulomb_aba(q, v, rhs, implicit_dt)
+            return self._aba(q, v, rhs)
+        damped = self._minus_damping * v
+        damped += rhs
+        rhs = damped
+        if implicit_dt <= 0.0:
+            return self._aba(q, v, rhs)
+        if implicit_dt != self.implicit_h:
+            self._set_implicit_armature(self.armature + implicit_dt * fr.damping, implicit_dt)
+        return self._implicit_aba(q, v, rhs)
+
+    def _set_implicit_armature(self, armature: np.ndarray, h: float) -> None:
+        self.implicit_model.armature = armature
+        if self.batch is not None:
+            self.implicit_dynamics.set_armature(armature)
+        self.implicit_h = h
+
+    def _coulomb_aba(self, q: np.ndarray, v: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
+        """ABA with the armature + h D(v) of each state (D varies per item and step)."""
+        arm = self.armature + h * self.friction.slope(v)
+        m, d = self.implicit_model, self.implicit_data
+        self.implicit_h = -1.0
+        if self.batch is None:
+            m.armature = arm
+            return pin.aba(m, d, q, v, rhs)
+        out = np.empty(self.shape)
+        for b in range(self.batch):
+            m.armature = arm[b]
+            out[b] = pin.aba(m, d, q[b], v[b], rhs[b])
+        return out
+
+    def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """``pin.integrate(model, q, dq)``, also for a batch (B, nq) of 1-DOF-joint
+        configurations: q + dq on revolute and prismatic joints, a rotation of
+        (cos, sin) on continuous ones. (For one state, ``pin.integrate`` itself
+        is bound here at construction.)"""
+        robot = self.robot
+        if not robot.has_continuous:
+            return q + dq
+        cont = robot.continuous
+        out = np.empty_like(q)
+        out[:, robot.q_linear] = q[:, robot.q_linear] + dq[:, ~cont]
+        d = dq[:, cont]
+        c, s = np.cos(d), np.sin(d)
+        qc, qs = q[:, robot.q_cos], q[:, robot.q_sin]
+        out[:, robot.q_cos] = c * qc - s * qs
+        out[:, robot.q_sin] = s * qc + c * qs
+        return out

@@ -370,6 +370,31 @@ class Robot:
         theta[..., self.continuous] = np.arctan2(q[..., self._q_sin], q[..., self._q_cos])
         return theta
 
+    # public views of the coordinate layout (for batch integration and compiled code)
+    @property
+    def has_continuous(self) -> bool:
+        """Whether some joint is continuous (nq = 2, nv = 1: (cos, sin) in q)."""
+        return self._has_continuous
+
+    @property
+    def q_linear(self) -> np.ndarray:
+        """Indices in q of the revolute and prismatic joints' coordinates."""
+        return self._q_lin
+
+    @property
+    def q_cos(self) -> np.ndarray:
+        """Indices in q of the continuous joints' cos coordinate."""
+        return self._q_cos
+
+    @property
+    def q_sin(self) -> np.ndarray:
+        """Indices in q of the continuous joints' sin coordinate."""
+        return self._q_sin
+
+    def require_one_dof(self) -> None:
+        """Refuse (ConfigurationError) a robot with joints of more than one DOF."""
+        self._require_one_dof()
+
     def _require_one_dof(self) -> None:
         if not self.one_dof:
             raise ConfigurationError(

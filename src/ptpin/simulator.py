@@ -4,7 +4,6 @@ period with a zero-order hold, effort saturation, and logging."""
 
 from __future__ import annotations
 
-import inspect
 import math
 import sys
 from collections.abc import Callable
@@ -12,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .controllers.base import Controller, ZeroTorque
+from .controllers.base import Controller, ZeroTorque, as_controller
 from .errors import ConfigurationError, SimulationDivergedError
 from .integrators import Integrator, get_integrator
 from .plant import Disturbance, Plant
@@ -78,7 +77,7 @@ class Simulator:
     # ------------------------------------------------------------------
     def run(
         self,
-        controller: Controller | None,
+        controller: Controller | Any | None,
         reference: Reference | None,
         duration: float,
         *,
@@ -93,8 +92,10 @@ class Simulator:
         """Run the closed loop for ``duration`` seconds.
 
         Args:
-            controller: Anything with ``reset(t, q, v)`` and
-                ``step(t, q, v, ref) -> tau``; ``None`` applies zero torque.
+            controller: A :class:`~ptpin.controllers.Controller`, or any object
+                with ``reset(t, q, v)`` and ``step(t, q, v, ref) -> tau``
+                (wrapped by :func:`~ptpin.controllers.base.as_controller`);
+                ``None`` applies zero torque.
             reference: A trajectory, or a callable t -> ReferenceSample; ``None``
                 holds the start position.
             duration: Simulated time [s].
@@ -102,7 +103,7 @@ class Simulator:
             v0: Start velocity [nv]; default zero.
             disturbance: tau_d(t, q, v) [N·m], entering as in the paper's (1).
             control_dt: Control period [s], an integer multiple of ``dt``.
-                Default: the controller's ``dt`` attribute if it has one, else ``dt``.
+                Default: the controller's ``control_dt`` if it has one, else ``dt``.
             log_every: Log one control instant in this many.
             progress: ``True`` for a progress bar on stderr, or a callable
                 receiving the fraction done.
@@ -117,118 +118,51 @@ class Simulator:
             SimulationDivergedError: The state became non-finite or ran away;
                 the error carries the time, the state and the result so far.
         """
-        robot, model = self.robot, self.robot.model
-        nq, nv = model.nq, model.nv
+        robot = self.robot
         duration = _positive("duration", duration, "s")
-        q = self._initial("q0", robot.q0 if q0 is None else q0, nq)
-        v = self._initial("v0", np.zeros(nv) if v0 is None else v0, nv)
+        q = self._initial("q0", robot.q0 if q0 is None else q0, robot.nq)
+        v = self._initial("v0", np.zeros(robot.nv) if v0 is None else v0, robot.nv)
         self._check_unit_circles(q)
         if not isinstance(log_every, int) or log_every < 1:
             raise ConfigurationError(f"log_every must be an integer >= 1, got {log_every!r}")
-        ctrl_dt = self._control_period(controller, control_dt)
+        ctrl = ZeroTorque(robot.nv) if controller is None else as_controller(controller)
+        ctrl_dt = self._control_period(ctrl, control_dt)
         ratio = round(ctrl_dt / self.dt)
         n_steps = round(duration / self.dt)
         if n_steps < 1:
             raise ConfigurationError(
                 f"duration {duration} s is shorter than one step dt={self.dt} s"
             )
-        n_ctrl = -(-n_steps // ratio)
-        n_log = -(-n_ctrl // log_every)
-
-        if controller is None:
-            controller = ZeroTorque(nv)
-        if not (
-            callable(getattr(controller, "reset", None))
-            and callable(getattr(controller, "step", None))
-        ):
-            raise ConfigurationError(
-                f"controller {controller!r} must have reset(t, q, v) and step(t, q, v, ref) methods"
-            )
-        if reference is None:
-            reference = Constant(robot.joint_positions(q) if robot.one_dof else np.zeros(nv))
-        ref0 = reference(0.0)
-        for key in ("q", "v", "a"):
-            if np.shape(getattr(ref0, key)) != (nv,):
-                raise ConfigurationError(
-                    f"reference {key} must have shape ({nv},) for robot {robot.name!r}, "
-                    f"got {np.shape(getattr(ref0, key))}"
-                )
-
-        meta = self._meta(ctrl_dt, duration)
-        describe = getattr(controller, "describe", None)
+        reference, ref0 = self._reference(reference, q)
         plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
-        log = _Log(n_log, nq, nv)
-        limit = self.effort_limit
-        saturate = self.saturate and bool(np.isfinite(limit).any())
-        at_limit = limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
-        step = self.integrator.step
-        dt = self.dt
-        max_velocity = self.max_velocity
-        report = getattr(controller, "report", None)
+        n_ctrl = -(-n_steps // ratio)
+        log = _Log(robot.nq, robot.nv, -(-n_ctrl // log_every))
+        meta = self.metadata(ctrl_dt, duration)
+        ctrl.reset(0.0, q.copy(), v.copy(), ref0)
+        loop = _Loop(self, ctrl, reference, ref0, plant, log, ratio, log_every)
         bar = _progress_bar(progress)
-
-        if _accepts_ref(controller.reset):
-            controller.reset(0.0, q.copy(), v.copy(), ref=ref0)
-        else:
-            controller.reset(0.0, q.copy(), v.copy())
-        tau = np.zeros(nv)
-        tau_cmd = tau
-        sat = np.zeros(nv, dtype=bool)
-        ref = ref0
-        i_log = 0
-        for k in range(n_steps):
-            t = k * dt
-            is_ctrl = k % ratio == 0
-            if is_ctrl:
-                ref = reference(t) if k else ref0
-                tau_cmd = np.asarray(controller.step(t, q, v, ref), dtype=float)
-                if on_sample is not None:
-                    on_sample(t, q, ref.q)
-                if saturate:
-                    tau = np.clip(tau_cmd, -limit, limit)
-                    sat = np.abs(tau) >= at_limit
-                else:
-                    tau = tau_cmd
-            q_next, v_next, a = step(plant, t, q, v, tau, dt)
-            if is_ctrl and (k // ratio) % log_every == 0:
-                log.record(i_log, t, q, v, a, ref, tau_cmd, tau, sat, plant.last_disturbance)
-                if report is not None:
-                    log.record_internals(i_log, report())
-                i_log += 1
-            # one reduction: NaN fails the comparison, and a finite v keeps q finite
-            if not np.abs(v_next).max() <= max_velocity:
-                if callable(describe):
-                    meta["controller"] = describe()
-                partial = log.result(i_log, robot, meta)
-                raise SimulationDivergedError(
-                    f"simulation diverged at t = {t + dt:.6g} s: q = {np.array2string(q_next, precision=4)}, "
-                    f"v = {np.array2string(v_next, precision=4)} (non-finite or |v| > {self.max_velocity} "
-                    f"rad/s); the result up to t = {t:.6g} s is in .result",
-                    t=t + dt,
-                    q=q_next,
-                    v=v_next,
-                    result=partial,
-                )
-            q, v = q_next, v_next
-            if bar is not None and (k % 200 == 0 or k == n_steps - 1):
-                bar((k + 1) / n_steps)
+        try:
+            loop.run(q, v, n_steps, bar, on_sample)
+        except _Diverged as d:
+            meta["controller"] = ctrl.describe()
+            raise self._diverged(d, log.result(robot, meta, self._saturation_level())) from None
         if bar is not None:
             bar(1.0)
             if progress is True:
                 sys.stderr.write("\n")
-        if callable(describe):
-            meta["controller"] = describe()
-        return log.result(i_log, robot, meta)
+        meta["controller"] = ctrl.describe()
+        return log.result(robot, meta, self._saturation_level())
 
     # ------------------------------------------------------------------
-    def _meta(self, ctrl_dt: float, duration: float) -> dict[str, Any]:
+    def metadata(self, control_dt: float, duration: float) -> dict[str, Any]:
+        """The plain-data ``meta`` of a run's result (robot, limits, steps)."""
         r = self.robot
         return {
             "robot": r.name,
             "urdf": str(r.urdf_path),
             "joint_names": list(r.joint_names),
             "dt": self.dt,
-            "control_dt": ctrl_dt,
+            "control_dt": control_dt,
             "duration": duration,
             "integrator": self.integrator.name,
             "saturate": self.saturate,
@@ -238,8 +172,43 @@ class Simulator:
             "velocity_limit": [float(x) for x in r.velocity_limit],
         }
 
-    def _control_period(self, controller: Any, control_dt: float | None) -> float:
-        own = getattr(controller, "dt", None)
+    def _saturation_level(self) -> np.ndarray | None:
+        """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
+        limit = self.effort_limit
+        if not (self.saturate and bool(np.isfinite(limit).any())):
+            return None
+        return limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
+
+    def _diverged(self, d: _Diverged, partial: SimulationResult) -> SimulationDivergedError:
+        t = d.t
+        return SimulationDivergedError(
+            f"simulation diverged at t = {t:.6g} s: q = {np.array2string(d.q, precision=4)}, "
+            f"v = {np.array2string(d.v, precision=4)} (non-finite or |v| > {self.max_velocity} "
+            f"rad/s); the result up to t = {t - self.dt:.6g} s is in .result",
+            t=t,
+            q=d.q,
+            v=d.v,
+            result=partial,
+        )
+
+    def _reference(
+        self, reference: Reference | None, q: np.ndarray
+    ) -> tuple[Reference, ReferenceSample]:
+        """The reference (default: hold the start) and its first sample, shape-checked."""
+        robot, nv = self.robot, self.robot.nv
+        if reference is None:
+            reference = Constant(robot.joint_positions(q) if robot.one_dof else np.zeros(nv))
+        ref0 = reference(0.0)
+        for key in ("q", "v", "a"):
+            if np.shape(getattr(ref0, key)) != (nv,):
+                raise ConfigurationError(
+                    f"reference {key} must have shape ({nv},) for robot {robot.name!r}, "
+                    f"got {np.shape(getattr(ref0, key))}"
+                )
+        return reference, ref0
+
+    def _control_period(self, controller: Controller, control_dt: float | None) -> float:
+        own = controller.control_dt
         if control_dt is None:
             control_dt = float(own) if own is not None else self.dt
         elif own is not None and not math.isclose(float(own), control_dt, rel_tol=1e-9):
@@ -277,75 +246,156 @@ class Simulator:
                     )
 
 
-def _accepts_ref(reset: Any) -> bool:
-    """Whether a controller's reset takes the first reference sample (``ref=``)."""
-    try:
-        return "ref" in inspect.signature(reset).parameters
-    except (TypeError, ValueError):
-        return False
+_F8 = np.dtype(float)
+
+
+class _Diverged(Exception):
+    """Raised inside the loop: the state after the step at ``t`` ran away."""
+
+    def __init__(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        super().__init__(t)
+        self.t, self.q, self.v = t, q, v
+
+
+class _Loop:
+    """The closed loop of one run: everything the per-step code needs, bound once."""
+
+    def __init__(self, sim, ctrl, reference, ref0, plant, log, ratio, log_every) -> None:
+        self.sim, self.ctrl, self.reference, self.ref0 = sim, ctrl, reference, ref0
+        self.plant, self.log, self.ratio = plant, log, ratio
+        self.every = ratio * log_every
+        limit = sim.effort_limit
+        self.saturate = sim.saturate and bool(np.isfinite(limit).any())
+        self.upper, self.lower = limit, -limit
+
+    def run(self, q, v, n_steps, bar, on_sample) -> None:
+        """Advance ``n_steps`` physics steps from (q, v), logging as configured.
+
+        Raises:
+            _Diverged: The state became non-finite or ran away.
+        """
+        sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
+        step, dt, nv = sim.integrator.step, sim.dt, sim.robot.nv
+        ctrl_step = self.ctrl.step
+        report = self.ctrl.report if self.ctrl.reports else None
+        max_v = sim.max_velocity
+        max_v2 = max_v * max_v
+        ratio, every, saturate, lo, hi = (
+            self.ratio,
+            self.every,
+            self.saturate,
+            self.lower,
+            self.upper,
+        )
+        minimum, maximum, array, ndarray, f8 = np.minimum, np.maximum, np.array, np.ndarray, _F8
+        tau = tau_cmd = out = np.zeros(nv)
+        for k in range(n_steps):
+            t = k * dt
+            if k % ratio == 0:
+                if k:
+                    ref = reference(t)
+                last, out = out, ctrl_step(t, q, v, ref)
+                # the log keeps the command itself: copy it only if it may be reused
+                if out is last or type(out) is not ndarray or out.dtype is not f8:
+                    tau_cmd = array(out, dtype=float)
+                else:
+                    tau_cmd = out
+                if k == 0 and tau_cmd.shape != (nv,):
+                    raise ConfigurationError(
+                        f"controller {self.ctrl!r} returned a torque of shape {tau_cmd.shape}; "
+                        f"robot {sim.robot.name!r} needs shape ({nv},)"
+                    )
+                if on_sample is not None:
+                    on_sample(t, q, ref.q)
+                if saturate:
+                    tau = maximum(tau_cmd, lo)
+                    minimum(tau, hi, out=tau)
+                else:
+                    tau = tau_cmd
+            q_next, v_next, a = step(plant, t, q, v, tau, dt)
+            if k % every == 0:
+                log.append((t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance))
+                if report is not None:
+                    log.record_internals(report())
+            # |v|^2 <= max^2 implies every |v_j| <= max (and is False for NaN): one cheap test
+            if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
+                raise _Diverged(t + dt, q_next, v_next)
+            q, v = q_next, v_next
+            if bar is not None and (k % 200 == 0 or k == n_steps - 1):
+                bar((k + 1) / n_steps)
 
 
 class _Log:
-    """Preallocated buffers for one run."""
+    """The samples of one run: one tuple per sample of the arrays the loop
+    produced (no copies: the loop creates fresh ones each step), stacked at
+    the end; the controller's internals in preallocated buffers (they may be
+    views of its state)."""
 
-    def __init__(self, n: int, nq: int, nv: int) -> None:
-        self.n, self.nv = n, nv
-        self.t = np.zeros(n)
-        self.q = np.zeros((n, nq))
-        z = lambda: np.zeros((n, nv))  # noqa: E731
-        self.v, self.ddq, self.q_ref, self.v_ref, self.a_ref = z(), z(), z(), z(), z()
-        self.tau_cmd, self.tau, self.disturbance = z(), z(), z()
-        self.saturated = np.zeros((n, nv), dtype=bool)
+    def __init__(self, nq: int, nv: int, capacity: int) -> None:
+        self.nq, self.nv, self.capacity = nq, nv, capacity
+        self.rows: list[tuple[Any, ...]] = []
+        self.append = self.rows.append  # (t, q, v, a, ref, tau_cmd, tau, disturbance)
         self.internals: dict[str, np.ndarray] = {}
+        self.n_internals = 0
 
-    def record(self, i, t, q, v, a, ref, tau_cmd, tau, sat, dist) -> None:
-        self.t[i] = t
-        self.q[i] = q
-        self.v[i] = v
-        self.ddq[i] = a
-        self.q_ref[i] = ref.q
-        self.v_ref[i] = ref.v
-        self.a_ref[i] = ref.a
-        self.tau_cmd[i] = tau_cmd
-        self.tau[i] = tau
-        self.saturated[i] = sat
-        self.disturbance[i] = dist
-
-    def record_internals(self, i: int, values: dict[str, Any]) -> None:
-        bufs = self.internals
+    def record_internals(self, values: dict[str, Any]) -> None:
+        bufs, i = self.internals, self.n_internals
         if not bufs:
             for key, val in values.items():
-                shape = np.shape(val)
-                bufs[key] = np.full((self.n, *shape), np.nan)
+                bufs[key] = np.full((self.capacity, *np.shape(val)), np.nan)
         for key, val in values.items():
             bufs[key][i] = val
+        self.n_internals = i + 1
 
-    def result(self, n: int, robot: Robot, meta: dict[str, Any]) -> SimulationResult:
-        q = self.q[:n].copy()
-        q_ref = self.q_ref[:n].copy()
+    def result(
+        self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
+    ) -> SimulationResult:
+        n, nv = len(self.rows), self.nv
+        t, q, v, a, ref, tau_cmd, tau, dist = zip(*self.rows) if n else ((),) * 8
+        made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
+        given = lambda x: np.array(x, dtype=float).reshape(n, nv)  # noqa: E731
+        cols = {
+            "t": np.array(t, dtype=float),
+            "q": made(q, self.nq),
+            "v": made(v),
+            "ddq": made(a),
+            "q_ref": given([r.q for r in ref]),
+            "v_ref": given([r.v for r in ref]),
+            "a_ref": given([r.a for r in ref]),
+            "tau_cmd": made(tau_cmd),
+            "tau": made(tau),
+            "disturbance": given(dist),
+        }
+        if saturation_level is None:
+            saturated = np.zeros((n, self.nv), dtype=bool)
+        else:
+            saturated = np.abs(cols["tau"]) >= saturation_level
         if robot.one_dof:
-            joint_pos = robot.joint_positions(q)  # vectorised over the samples
-            error = robot.joint_error(q, q_ref)
+            joint_pos = robot.joint_positions(cols["q"])  # vectorised over the samples
+            error = robot.joint_error(cols["q"], cols["q_ref"])
         else:
             joint_pos = np.full((n, self.nv), np.nan)
             error = np.full((n, self.nv), np.nan)
         return SimulationResult(
-            t=self.t[:n].copy(),
-            q=q,
-            v=self.v[:n].copy(),
-            ddq=self.ddq[:n].copy(),
-            q_ref=q_ref,
-            v_ref=self.v_ref[:n].copy(),
-            a_ref=self.a_ref[:n].copy(),
-            tau_cmd=self.tau_cmd[:n].copy(),
-            tau=self.tau[:n].copy(),
-            saturated=self.saturated[:n].copy(),
-            disturbance=self.disturbance[:n].copy(),
+            **cols,
+            saturated=saturated,
             joint_pos=joint_pos,
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
         )
+
+
+def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
+    """Stack n float64 arrays of ``width`` values that the loop itself created
+    (one memory copy; four times faster than ``np.array`` on a list)."""
+    try:
+        buf = b"".join(arrays)
+    except (TypeError, BufferError):  # e.g. a non-contiguous view
+        buf = b""
+    if len(buf) != 8 * n * width:
+        return np.array(arrays, dtype=float).reshape(n, width)
+    return np.frombuffer(buf, dtype=float).reshape(n, width).copy()
 
 
 def _progress_bar(progress: bool | Callable[[float], None]) -> Callable[[float], None] | None:

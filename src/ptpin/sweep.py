@@ -40,13 +40,16 @@ from typing import Any
 
 import numpy as np
 
+from .controllers.prescribed_time import JOINT_PARAMETERS
 from .errors import ConfigurationError
+from .scores import EVALUATION_METRICS
+from .scores import row as metric_row
 
 __all__ = ["KNOBS", "grid", "monte_carlo", "run_scenarios", "sweep", "to_dataframe"]
 
 #: Scenario knobs besides controller gains.
 KNOBS = ("payload", "disturbance", "frequency", "initial_error")
-_GAINS = ("eta0", "eta_T", "k_eta", "c_eta", "k_alpha", "c_alpha", "k_u", "c_u", "L2", "r1")
+_GAINS = JOINT_PARAMETERS  # the per-joint fields of PrescribedTimeParams
 
 
 def grid(**axes: Sequence[Any]) -> list[dict[str, Any]]:
@@ -126,10 +129,10 @@ def run_scenarios(
     params = [_params(robot, s, dt) for s in scenarios]
     try:
         sim = BatchSimulator(plant, B, dt=dt)
-    except ConfigurationError:
-        sim = None  # e.g. Coulomb friction: run them one by one below
-    if sim is not None:
         ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
+    except ConfigurationError:
+        sim = None  # e.g. a batch controller refusing Coulomb friction: run them one by one below
+    if sim is not None:
         w = 2 * math.pi * freq
         res = sim.run(
             ctrl,
@@ -155,21 +158,7 @@ def run_scenarios(
             disturbance=lambda t, q, v, a=a, wb=wb: a * np.sin(wb * t) + 0.4 * a,
             check=False,
         )
-        m = run.metrics
-        rows.append(
-            _metrics_row(
-                s,
-                {
-                    "bound_violations": m["bound_violations"],
-                    "limit_violations": m["limit_violations"],
-                    "max_abs_e1_after_T": float(np.max(m["max_abs_e1_after_T"])),
-                    "rms_e1_after_T": float(np.max(m["rms_e1_after_T"])),
-                    "max_abs_tau": float(np.max(m["max_abs_tau"])),
-                    "saturated_fraction": float(np.max(m["saturated_fraction"])),
-                    "diverged_at": float("nan"),
-                },
-            )
-        )
+        rows.append(_metrics_row(s, metric_row(run.metrics, EVALUATION_METRICS)))
     return rows
 
 

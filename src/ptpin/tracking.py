@@ -293,55 +293,61 @@ def run_tracking(
         raise ConfigurationError(
             f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
         )
-    band = None
-    if hasattr(ctrl, "params") and hasattr(ctrl.params, "eta_T"):
-        eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
-        eta0 = np.broadcast_to(np.asarray(ctrl.params.eta0, dtype=float), (robot.nv,))
-        e0 = np.abs(robot.joint_error(q0, np.asarray(reference(0.0).q)))
-        band = np.maximum(eta0, 1.25 * e0) if ctrl.params.auto_eta0 else eta0
-        band = np.maximum(band, eta_T)
     if check:
-        check_reference(robot, reference, duration, eta=band)
+        check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = plant if plant is not None else robot
     if payload:
         sim_robot = with_payload(sim_robot, payload)
+    run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     if compiled:
-        from . import fast
-
-        if on_sample is not None or log_every != 1:
-            raise ConfigurationError("the compiled loop logs every sample and has no live view")
-        result = fast.simulate(
-            sim_robot,
-            ctrl,
-            reference,
-            duration,
-            q0=q0,
-            disturbance=disturbance,
-            saturate=saturate,  # type: ignore[arg-type]
-        )
+        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, **run)
     else:
-        sim = Simulator(sim_robot, dt=dt, saturate=saturate)
-        result = sim.run(
-            ctrl,
-            reference,
-            duration,
-            q0=q0,
-            disturbance=disturbance,
-            log_every=log_every,
-            progress=progress,
-            on_sample=on_sample,
-        )
-    T = float(getattr(getattr(ctrl, "params", None), "T", 1.0))
-    eta_T = result.internals["eta"][-1] if "eta" in result.internals else None
-    if eta_T is None and band is not None:
-        eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
+        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"))
+        result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
+    name = controller if isinstance(controller, str) else type(ctrl).__name__
+    return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+
+
+def _ptc(ctrl: Any) -> bool:
+    from .controllers.prescribed_time import PrescribedTimeController
+
+    return isinstance(ctrl, PrescribedTimeController)
+
+
+def _error_band(ctrl: Any, robot: Robot, q0: np.ndarray, reference: Trajectory) -> Any:
+    """The widest error the prescribed-time controller allows from this start,
+    max(eta0 as the controller resolves it (``auto_eta0``), eta_T), or ``None``
+    for other controllers."""
+    if not _ptc(ctrl):
+        return None
+    ctrl.reset(0.0, q0.copy(), np.zeros(robot.nv), reference(0.0))  # the run resets it again
+    return np.maximum(ctrl.eta0_used, ctrl.gains.eta_T)
+
+
+def _run_compiled(
+    plant, ctrl, reference, duration, on_sample, *, q0, disturbance, saturate, log_every
+):
+    from . import fast
+
+    if on_sample is not None or log_every != 1:
+        raise ConfigurationError("the compiled loop logs every sample and has no live view")
+    return fast.simulate(
+        plant, ctrl, reference, duration, q0=q0, disturbance=disturbance, saturate=saturate
+    )
+
+
+def _scored(robot, ctrl, name, reference, result, *, duration, dt, payload) -> TrackingRun:
+    """The run's metrics (:func:`ptpin.metrics.summary`) plus run information."""
+    ptc = _ptc(ctrl)
+    T = float(ctrl.params.T) if ptc else 1.0
+    eta_T = ctrl.gains.eta_T if ptc else None
     metrics = summary(result, T, eta_T)
     metrics.update(
         {
             "robot": robot.name,
-            "controller": controller if isinstance(controller, str) else type(ctrl).__name__,
+            "controller": name,
             "duration": duration,
             "dt": dt,
             "payload_kg": payload,
@@ -349,7 +355,7 @@ def run_tracking(
         }
     )
     vb = None
-    if hasattr(ctrl, "scaling"):
+    if ptc:
         vb = implied_velocity_bound(ctrl, reference, duration)
         metrics["velocity_bound_after_T"] = vb.after_T.tolist()
         metrics["velocity_bound_before_T"] = vb.before_T.tolist()

@@ -9,11 +9,12 @@ import pinocchio as pin
 
 from .._validation import per_joint
 from ..robot import Robot
+from .base import Controller
 
 __all__ = ["JointSpaceBase"]
 
 
-class JointSpaceBase:
+class JointSpaceBase(Controller):
     """Robot model, effort limits and the per-joint inertia used for tuning.
 
     Subclasses set ``self.params`` before calling ``__init__``'s body via
@@ -21,10 +22,11 @@ class JointSpaceBase:
     """
 
     def __init__(self, robot: Robot, *, dt: float) -> None:
-        robot._require_one_dof()
+        robot.require_one_dof()
         self.robot = robot
         self.n = robot.nv
         self.dt = float(dt)
+        self.control_dt = self.dt
         self.model = robot.model.copy()
         self.data = self.model.createData()
         self.effort = robot.effort_limit

@@ -76,7 +76,9 @@ class ADRCController(JointSpaceBase):
         self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
-    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
         """b0 from the start inertia; the ESO starts at the measured state."""
         self.b0 = 1.0 / self.inertia_diagonal(q)
         self.eso = LinearESO(self.eso_params, self.n)

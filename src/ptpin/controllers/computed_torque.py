@@ -60,7 +60,9 @@ class ComputedTorqueController(JointSpaceBase):
         self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
-    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
         """Nothing to reset."""
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:

@@ -55,7 +55,9 @@ class PDGravityController(JointSpaceBase):
         super().__init__(robot, dt=dt)
         self.params = params or PDGravityParams()
 
-    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
         """Tune on the inertia at the start configuration."""
         p = self.params
         J = self.inertia_diagonal(q)

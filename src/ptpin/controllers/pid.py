@@ -43,7 +43,9 @@ class PIDController(JointSpaceBase):
         super().__init__(robot, dt=dt)
         self.params = params or PIDParams()
 
-    def reset(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
         """Tune on the start inertia; the integral starts at the gravity load G(q0)."""
         w = self.params.bandwidth
         J = self.inertia_diagonal(q)

@@ -60,6 +60,7 @@ from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
+from .base import Controller
 
 __all__ = [
     "COMPENSATIONS",
@@ -382,7 +383,7 @@ def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) ->
     return obs.w_max
 
 
-class PrescribedTimeController:
+class PrescribedTimeController(Controller):
     """The paper's tracking controller for any robot of 1-DOF joints.
 
     Args:
@@ -416,9 +417,10 @@ class PrescribedTimeController:
         batch: int | None = None,
         num_threads: int | None = None,
     ) -> None:
-        robot._require_one_dof()
+        robot.require_one_dof()
         self.robot = robot
         self.dt = check_real("dt", dt, gt=0, unit="s")
+        self.control_dt = self.dt
         n = self.n = robot.nv
         plist, batch, per_item = _parameter_list(params, batch)
         p = self.params = plist[0]
