@@ -7,6 +7,7 @@ import pytest
 
 import ptpin
 from ptpin.batch import BatchSimulator
+from ptpin.plant import SinusoidalDisturbance
 
 
 def _setup(B):
@@ -76,3 +77,93 @@ def test_batch_refuses_what_it_does_not_support():
     single = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
     with pytest.raises(ptpin.ConfigurationError, match="built for a batch of 4"):
         BatchSimulator(robot, 4).run(single, ptpin.default_reference(robot), 0.1)
+
+
+@pytest.mark.parametrize("name", ["xarm7", "double_pendulum_continuous", "panda"])
+def test_batch_euler_step_equals_single_steps(name):
+    """One (B, n) semi-implicit Euler step = B single steps, Coulomb friction included."""
+    from ptpin.integrators import SemiImplicitEuler
+    from ptpin.plant import Plant
+
+    robot = ptpin.load_robot(name)
+    B, n = 5, robot.nv
+    rng = np.random.default_rng(7)
+    theta = robot.joint_positions(robot.q0) + rng.uniform(-0.3, 0.3, (B, n))
+    q = np.array([robot.configuration(th) for th in theta])
+    v = rng.normal(0.0, 0.5, (B, n))
+    v[0] = 0.0  # at rest: the stiffest dry-friction slope
+    tau = rng.normal(0.0, 2.0, (B, n))
+    amp = rng.uniform(0.0, 1.0, (B, n))
+    dist = lambda t, q, v: amp * np.sin(3.0 * t)  # noqa: E731
+    euler = SemiImplicitEuler()
+    batch = Plant(robot, disturbance=dist, batch=B)
+    if name == "xarm7":
+        assert batch.friction.has_coulomb
+    qb, vb, ab = euler.step(batch, 0.3, q, v, tau, 1e-3)
+    for b in range(B):
+        single = Plant(robot, disturbance=lambda t, q, v, b=b: amp[b] * np.sin(3.0 * t))
+        q1, v1, a1 = euler.step(single, 0.3, q[b], v[b], tau[b], 1e-3)
+        np.testing.assert_allclose(ab[b], a1, rtol=0, atol=1e-12 * max(1.0, np.abs(a1).max()))
+        np.testing.assert_allclose(vb[b], v1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qb[b], q1, rtol=0, atol=1e-12)
+
+
+def test_batch_with_coulomb_friction_matches_single_runs():
+    robot = ptpin.load_robot("xarm7")
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.default_reference(robot, q_start=q0)
+    params = ptpin.tracking_params(
+        robot, compensation="gravity"
+    )  # the batch controller refuses "full"
+    B = 2
+    q0s = q0 + np.array([[0.0] * robot.nq, [0.01] * robot.nq])
+    ctrl = ptpin.PrescribedTimeController(robot, params, batch=B)
+    res = BatchSimulator(robot, B).run(ctrl, ref, 0.3, q0=q0s, log_every=1)
+    for b in range(B):
+        r1 = ptpin.Simulator(robot).run(
+            ptpin.PrescribedTimeController(robot, params), ref, 0.3, q0=q0s[b]
+        )
+        np.testing.assert_allclose(res.log["error"][:, b], r1.error, rtol=0, atol=1e-9)
+
+
+def _kicked_batch():
+    """Two paper rods: item 0 pushed far beyond its motor (diverges), item 1 not."""
+    rod = ptpin.load_robot("single_link")
+    ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
+    kick = SinusoidalDisturbance(np.zeros((2, 1)), 0.0, np.array([[5e3], [0.2]]))
+    make = lambda: ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper(), batch=2)  # noqa: E731
+    return rod, ref, kick, make
+
+
+def test_numpy_batch_keeps_a_diverged_item_at_its_state_of_divergence():
+    rod, ref, kick, make = _kicked_batch()
+    res = BatchSimulator(rod, 2, max_velocity=50.0).run(
+        make(), ref, 2.0, q0=[0.5], disturbance=kick
+    )
+    single = None
+    with pytest.raises(ptpin.SimulationDivergedError) as info:
+        ptpin.Simulator(rod, max_velocity=50.0).run(
+            ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper()),
+            ref, 2.0, q0=[0.5], disturbance=lambda t, q, v: np.array([5e3]),
+        )  # fmt: skip
+    single = info.value
+    assert res.diverged.tolist() == [True, False]
+    assert res.diverged_at[0] == pytest.approx(single.t) and np.isnan(res.diverged_at[1])
+    np.testing.assert_allclose(res.q_final[0], single.q, rtol=1e-12)
+    np.testing.assert_allclose(res.v_final[0], single.v, rtol=1e-12)
+    assert np.isnan(res.rms_e1_after_T[0]).all() and np.isfinite(res.rms_e1_after_T[1]).all()
+
+
+@pytest.mark.skipif(not ptpin.fast.available(), reason="needs g++ and cmeel-eigen")
+def test_divergence_is_the_same_in_the_numpy_and_compiled_batches():
+    rod, ref, kick, make = _kicked_batch()
+    a = BatchSimulator(rod, 2, max_velocity=50.0).run(make(), ref, 2.0, q0=[0.5], disturbance=kick)
+    b = ptpin.fast.simulate_batch(
+        rod, make(), ref, 2.0, q0=[0.5], disturbance=kick, max_velocity=50.0
+    )
+    np.testing.assert_array_equal(a.diverged, b.diverged)
+    np.testing.assert_allclose(a.diverged_at, b.diverged_at, rtol=1e-12)
+    np.testing.assert_allclose(a.q_final, b.q_final, rtol=1e-9)
+    np.testing.assert_allclose(a.v_final, b.v_final, rtol=1e-9)
+    for key in ("max_abs_tau", "saturated_fraction", "rms_e1_after_T", "bound_violations"):
+        np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-9, err_msg=key)

@@ -235,3 +235,69 @@ def test_run_rejects_bad_inputs(single_link):
     cont = ptpin.load_robot("double_pendulum_continuous")
     with pytest.raises(ptpin.ConfigurationError, match="cos, sin"):
         ptpin.Simulator(cont).run(None, None, 1.0, q0=[1.0, 1.0, 1.0, 0.0])
+
+
+def test_a_minimal_user_controller_runs_through_the_adapter(single_link):
+    from ptpin.controllers.base import UserController, as_controller
+
+    class Minimal:  # only the two methods the README promises
+        def reset(self, t, q, v):
+            self.started = (t, float(q[0]))
+
+        def step(self, t, q, v, ref):
+            return np.array([5.0 * (ref.q[0] - q[0]) - 1.0 * v[0]])
+
+    user = Minimal()
+    wrapped = as_controller(user)
+    assert isinstance(wrapped, UserController) and isinstance(wrapped, ptpin.Controller)
+    assert wrapped.control_dt is None and not wrapped.reports and wrapped.report() == {}
+    assert as_controller(wrapped) is wrapped  # a Controller is used as it is
+    res = ptpin.Simulator(single_link, dt=1e-3).run(user, None, 0.2, q0=[0.3])
+    assert user.started == (0.0, 0.3)
+    # the logged command is what the law gives at each logged state (reference: hold q0)
+    np.testing.assert_allclose(
+        res.tau_cmd[:, 0], 5.0 * (0.3 - res.q[:, 0]) - res.v[:, 0], rtol=1e-12
+    )
+    assert res.meta["controller"] == {"type": "Minimal"}
+    with pytest.raises(ptpin.ConfigurationError, match=r"must have reset\(t, q, v\).*no step\(\)"):
+        ptpin.Simulator(single_link).run(
+            type("NoStep", (), {"reset": lambda s, t, q, v: None})(), None, 0.1
+        )
+
+
+def test_the_controller_protocol_gives_ref_period_and_report(single_link):
+    seen = {}
+
+    class Mine(ptpin.Controller):
+        control_dt = 2e-3
+
+        def reset(self, t, q, v, ref=None):
+            seen["ref0"] = None if ref is None else float(ref.q[0])
+
+        def step(self, t, q, v, ref):
+            self.t = t
+            return np.zeros(1)
+
+        def report(self):
+            return {"t_seen": np.array([self.t])}
+
+    res = ptpin.Simulator(single_link, dt=1e-3).run(Mine(), None, 0.1, q0=[0.4])
+    assert seen["ref0"] == pytest.approx(0.4)  # the first reference sample, given to reset
+    assert len(res) == 50 and res.meta["control_dt"] == pytest.approx(2e-3)
+    np.testing.assert_allclose(res.internal("t_seen")[:, 0], res.t)
+    with pytest.raises(ptpin.ConfigurationError, match="differs from the controller's dt"):
+        ptpin.Simulator(single_link, dt=1e-3).run(Mine(), None, 0.1, control_dt=1e-3)
+
+
+def test_a_torque_of_the_wrong_shape_is_refused_by_name():
+    robot = ptpin.load_robot("planar_2dof")
+
+    class Scalar:
+        def reset(self, t, q, v):
+            pass
+
+        def step(self, t, q, v, ref):
+            return np.array([1.0])
+
+    with pytest.raises(ptpin.ConfigurationError, match=r"shape \(1,\).*needs shape \(2,\)"):
+        ptpin.Simulator(robot).run(Scalar(), None, 0.1)

@@ -58,7 +58,8 @@ class BatchResult:
         metrics: The metrics by name.
         q_final, v_final: Final states, (B, nq) and (B, nv) (a diverged
             item: its state at divergence).
-        log: With ``log_every``: ``t`` (N,), ``q`` (N, B, nq), ``error`` and ``tau`` (N, B, nv).
+        log: With ``log_every``: ``t`` (N,), ``q`` (N, B, nq), ``v``, ``error`` and
+            ``tau`` (N, B, nv).
     """
 
     t_end: float
@@ -234,7 +235,7 @@ class _BatchRun:
         self.diverged_at = np.full(B, np.nan)
         self.q_div = np.full_like(q0, np.nan)
         self.v_div = np.full((B, robot.nv), np.nan)
-        self.logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "error": [], "tau": []}
+        self.logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "v": [], "error": [], "tau": []}
         lim = sim.limit
         self.saturate = sim.saturate and bool(np.isfinite(lim).any())
         self.at_limit = lim * (1.0 - 1e-12)
@@ -265,15 +266,16 @@ class _BatchRun:
             theta = robot.joint_positions(q) if continuous else q
             scorer.update(t, e, tau, theta=theta, v=v, saturated=sat, eta=eta, alive=self.alive)
             if log_every and k % log_every == 0:
-                self._log(t, q, e, tau)
+                self._log(t, q, v, e, tau)
             q, v, _ = step(plant, t, q, v, tau, dt)
             self._check(t + dt, q, v)
         return q, v
 
-    def _log(self, t, q, e, tau) -> None:
+    def _log(self, t, q, v, e, tau) -> None:
         logs = self.logs
         logs["t"].append(np.array(t))
         logs["q"].append(q.copy())
+        logs["v"].append(v.copy())
         logs["error"].append(np.array(e, copy=True))
         logs["tau"].append(np.array(tau, copy=True))
 

@@ -202,15 +202,19 @@ def simulate(
     k = ret if ret >= 0 else -ret
     result = _result(plant, controller, log, k, dt, duration)
     if ret < 0:
-        qn, vn = state[:nq].copy(), state[nq : nq + n].copy()
-        t = k * dt
-        raise SimulationDivergedError(
-            f"simulation diverged at t = {t:.6g} s: q = {np.array2string(qn, precision=4)}, "
-            f"v = {np.array2string(vn, precision=4)} (non-finite or |v| > {max_velocity} rad/s); "
-            f"the result up to t = {t - dt:.6g} s is in .result",
-            t=t, q=qn, v=vn, result=result,
-        )  # fmt: skip
+        raise _diverged(state, nq, n, k * dt, dt, max_velocity, result)
     return result
+
+
+def _diverged(state, nq, n, t, dt, max_velocity, result) -> SimulationDivergedError:
+    """The divergence error of the single compiled run, as the Python simulator's."""
+    qn, vn = state[:nq].copy(), state[nq : nq + n].copy()
+    return SimulationDivergedError(
+        f"simulation diverged at t = {t:.6g} s: q = {np.array2string(qn, precision=4)}, "
+        f"v = {np.array2string(vn, precision=4)} (non-finite or |v| > {max_velocity} rad/s); "
+        f"the result up to t = {t - dt:.6g} s is in .result",
+        t=t, q=qn, v=vn, result=result,
+    )  # fmt: skip
 
 
 def _result(
@@ -288,7 +292,7 @@ def _pack(plant, controller, reference, disturbance, saturate, friction_smoothin
         G = (obs.G1, obs.G2, obs.G3)
         C = (obs.k1 * obs.K ** (1 / 3), obs.k2 * obs.K ** (2 / 3), obs.k3 * obs.K)
         B = (0.0, 0.0, 0.0)
-    cf = controller._friction
+    cf = controller.friction
     pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
     w_after = getattr(controller.observer, "w_after", 1.0)
     comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
@@ -302,14 +306,14 @@ def _pack(plant, controller, reference, disturbance, saturate, friction_smoothin
     scal = np.array(
         [p.T, p.m, float(rho_max.flat[0]), controller.w_max, w_after, controller.t_F if np.isfinite(controller.t_F) else 1e300,
          kind, *G, *C, *B, p.barrier_margin, comp, cf.smoothing, pf.smoothing,
-         float(controller._saturate), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
+         float(controller.saturates), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
          float(cf.has_coulomb), float(pf.has_coulomb), float(cf.active), float(pf.active)],
         dtype=float,
     )  # fmt: skip
-    g = controller._g
+    g = controller.gains.as_dict()
     zero = np.zeros(n)
     dist = (
-        (disturbance.amplitude, disturbance._w, disturbance.offset)
+        (disturbance.amplitude, disturbance.angular_frequency, disturbance.offset)
         if disturbance is not None
         else (zero, zero, zero)
     )
@@ -330,6 +334,34 @@ def _pack(plant, controller, reference, disturbance, saturate, friction_smoothin
         j = robot.model.joints[jid]
         qidx[j.idx_v] = j.idx_q
     return scal, per, qidx
+
+
+def _batch_kernel(plant, controller, n_steps, packed, state, T, threads) -> dict[str, np.ndarray]:
+    """Run the compiled batch in place on ``state``; its running scores by name."""
+    robot, Bn, dt = controller.robot, controller.batch, controller.dt
+    n = robot.nv
+    scal, per, qidx = packed
+    lo, hi = robot.position_limits
+    lo = np.where(np.isfinite(lo), lo, -1e300)
+    hi = np.where(np.isfinite(hi), hi, 1e300)
+    bound, limits, n_after = np.zeros(Bn, np.int64), np.zeros(Bn, np.int64), np.zeros(Bn, np.int64)
+    max_e, sum_e2, max_tau, sat = (np.zeros((Bn, n)) for _ in range(4))
+    diverged = np.full(Bn, np.nan)
+    err = ctypes.create_string_buffer(2048)
+    lp = ctypes.POINTER(ctypes.c_longlong)
+    ret = _load().ptpin_simulate_batch(
+        robot.model.saveToString().encode(), plant.model.saveToString().encode(), Bn,
+        threads, n_steps, dt, _ptr(scal), _ptr(per),
+        qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), _ptr(state), _ptr(lo), _ptr(hi), T,
+        bound.ctypes.data_as(lp), limits.ctypes.data_as(lp), n_after.ctypes.data_as(lp),
+        _ptr(max_e), _ptr(sum_e2), _ptr(max_tau), _ptr(sat), _ptr(diverged), err, len(err),
+    )  # fmt: skip
+    if ret < 0:
+        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    return {
+        "bound": bound, "limits": limits, "max_e": max_e, "sum_e2": sum_e2, "n_after": n_after,
+        "max_tau": max_tau, "sat_count": sat, "diverged_at": diverged,
+    }  # fmt: skip
 
 
 def simulate_batch(
@@ -375,34 +407,12 @@ def simulate_batch(
     )
     n_steps = _steps(duration, dt)
     T = float(controller.params.T) if T is None else float(T)
-    lo, hi = robot.position_limits
-    lo = np.where(np.isfinite(lo), lo, -1e300)
-    hi = np.where(np.isfinite(hi), hi, 1e300)
-    bound, limits, n_after = np.zeros(Bn, np.int64), np.zeros(Bn, np.int64), np.zeros(Bn, np.int64)
-    max_e, sum_e2, max_tau, sat = (np.zeros((Bn, n)) for _ in range(4))
-    diverged = np.full(Bn, np.nan)
-    err = ctypes.create_string_buffer(2048)
-    lp = ctypes.POINTER(ctypes.c_longlong)
-    ret = _load().ptpin_simulate_batch(
-        robot.model.saveToString().encode(), plant.model.saveToString().encode(), Bn,
-        int(num_threads or default_threads()), n_steps, dt, _ptr(scal), _ptr(per),
-        qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), _ptr(state), _ptr(lo), _ptr(hi), T,
-        bound.ctypes.data_as(lp), limits.ctypes.data_as(lp), n_after.ctypes.data_as(lp),
-        _ptr(max_e), _ptr(sum_e2), _ptr(max_tau), _ptr(sat), _ptr(diverged), err, len(err),
-    )  # fmt: skip
-    if ret < 0:
-        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    threads = int(num_threads or default_threads())
+    scores = _batch_kernel(plant, controller, n_steps, (scal, per, qidx), state, T, threads)
     return BatchResult.from_scores(
         t_end=n_steps * dt,
         n_steps=n_steps,
-        bound=bound,
-        limits=limits,
-        max_e=max_e,
-        sum_e2=sum_e2,
-        n_after=n_after,
-        max_tau=max_tau,
-        sat_count=sat,
-        diverged_at=diverged,
+        **scores,
         q=state[:, :nq].copy(),
         v=state[:, nq : nq + n].copy(),
     )

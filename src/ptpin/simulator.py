@@ -96,8 +96,7 @@ class Simulator:
                 with ``reset(t, q, v)`` and ``step(t, q, v, ref) -> tau``
                 (wrapped by :func:`~ptpin.controllers.base.as_controller`);
                 ``None`` applies zero torque.
-            reference: A trajectory, or a callable t -> ReferenceSample; ``None``
-                holds the start position.
+            reference: A trajectory, a callable t -> ReferenceSample, or ``None`` (hold the start).
             duration: Simulated time [s].
             q0: Start configuration [nq]; default the robot's ``q0``.
             v0: Start velocity [nv]; default zero.
@@ -105,53 +104,55 @@ class Simulator:
             control_dt: Control period [s], an integer multiple of ``dt``.
                 Default: the controller's ``control_dt`` if it has one, else ``dt``.
             log_every: Log one control instant in this many.
-            progress: ``True`` for a progress bar on stderr, or a callable
-                receiving the fraction done.
-            on_sample: Called as ``on_sample(t, q, q_ref)`` at every control
-                instant (e.g. :meth:`ptpin.viz.Viewer.live` to watch the run).
+            progress: ``True`` for a progress bar on stderr, or a callable of the fraction done.
+            on_sample: Called as ``on_sample(t, q, q_ref)`` at every control instant
+                (e.g. :meth:`ptpin.viz.Viewer.live` to watch the run).
 
         Returns:
             The logged :class:`SimulationResult`.
 
         Raises:
             ConfigurationError: Bad durations, periods, shapes or values.
-            SimulationDivergedError: The state became non-finite or ran away;
-                the error carries the time, the state and the result so far.
+            SimulationDivergedError: The state became non-finite or ran away
+                (with the time, the state and the result so far).
         """
-        robot = self.robot
+        q, v = self._start_state(q0, v0)
+        ctrl = ZeroTorque(self.robot.nv) if controller is None else as_controller(controller)
+        ctrl_dt, ratio, n_steps = self._steps(ctrl, control_dt, duration, log_every)
+        reference, ref0 = self._reference(reference, q)
+        loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every))
+        meta = self.metadata(ctrl_dt, float(duration))
+        ctrl.reset(0.0, q.copy(), v.copy(), ref0)
+        try:
+            loop.run(q, v, _progress_bar(progress), on_sample)
+        except _Diverged as d:
+            raise self._diverged(d, loop.result(meta)) from None
+        if progress is True:
+            sys.stderr.write("\n")
+        return loop.result(meta)
+
+    def _steps(
+        self, ctrl: Controller, control_dt: float | None, duration: float, log_every: int
+    ) -> tuple[float, int, int]:
+        """(control period [s], physics steps per control step, physics steps), checked."""
         duration = _positive("duration", duration, "s")
-        q = self._initial("q0", robot.q0 if q0 is None else q0, robot.nq)
-        v = self._initial("v0", np.zeros(robot.nv) if v0 is None else v0, robot.nv)
-        self._check_unit_circles(q)
         if not isinstance(log_every, int) or log_every < 1:
             raise ConfigurationError(f"log_every must be an integer >= 1, got {log_every!r}")
-        ctrl = ZeroTorque(robot.nv) if controller is None else as_controller(controller)
         ctrl_dt = self._control_period(ctrl, control_dt)
-        ratio = round(ctrl_dt / self.dt)
         n_steps = round(duration / self.dt)
         if n_steps < 1:
             raise ConfigurationError(
                 f"duration {duration} s is shorter than one step dt={self.dt} s"
             )
-        reference, ref0 = self._reference(reference, q)
-        plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
-        n_ctrl = -(-n_steps // ratio)
-        log = _Log(robot.nq, robot.nv, -(-n_ctrl // log_every))
-        meta = self.metadata(ctrl_dt, duration)
-        ctrl.reset(0.0, q.copy(), v.copy(), ref0)
-        loop = _Loop(self, ctrl, reference, ref0, plant, log, ratio, log_every)
-        bar = _progress_bar(progress)
-        try:
-            loop.run(q, v, n_steps, bar, on_sample)
-        except _Diverged as d:
-            meta["controller"] = ctrl.describe()
-            raise self._diverged(d, log.result(robot, meta, self._saturation_level())) from None
-        if bar is not None:
-            bar(1.0)
-            if progress is True:
-                sys.stderr.write("\n")
-        meta["controller"] = ctrl.describe()
-        return log.result(robot, meta, self._saturation_level())
+        return ctrl_dt, round(ctrl_dt / self.dt), n_steps
+
+    def _start_state(self, q0: Any, v0: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(q0, v0) checked: sizes, finite, continuous joints on the unit circle."""
+        robot = self.robot
+        q = self._initial("q0", robot.q0 if q0 is None else q0, robot.nq)
+        v = self._initial("v0", np.zeros(robot.nv) if v0 is None else v0, robot.nv)
+        self._check_unit_circles(q)
+        return q, v
 
     # ------------------------------------------------------------------
     def metadata(self, control_dt: float, duration: float) -> dict[str, Any]:
@@ -172,7 +173,7 @@ class Simulator:
             "velocity_limit": [float(x) for x in r.velocity_limit],
         }
 
-    def _saturation_level(self) -> np.ndarray | None:
+    def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
         limit = self.effort_limit
         if not (self.saturate and bool(np.isfinite(limit).any())):
@@ -260,21 +261,35 @@ class _Diverged(Exception):
 class _Loop:
     """The closed loop of one run: everything the per-step code needs, bound once."""
 
-    def __init__(self, sim, ctrl, reference, ref0, plant, log, ratio, log_every) -> None:
-        self.sim, self.ctrl, self.reference, self.ref0 = sim, ctrl, reference, ref0
-        self.plant, self.log, self.ratio = plant, log, ratio
-        self.every = ratio * log_every
+    def __init__(self, sim, ctrl, reference, disturbance, steps) -> None:
+        self.sim, self.ctrl = sim, ctrl
+        self.reference, self.ref0 = reference
+        self.n_steps, self.ratio, log_every = steps
+        robot = sim.robot
+        self.plant = Plant(
+            robot, friction_smoothing=sim.friction_smoothing, disturbance=disturbance
+        )
+        n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
+        n_log = -(-n_ctrl // log_every)
+        self.log = _Log(robot.nq, robot.nv, n_log)
+        self.every = self.ratio * log_every
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
 
-    def run(self, q, v, n_steps, bar, on_sample) -> None:
+    def result(self, meta: dict[str, Any]) -> SimulationResult:
+        """What was logged so far, with the controller's description in ``meta``."""
+        meta["controller"] = self.ctrl.describe()
+        return self.log.result(self.sim.robot, meta, self.sim.saturation_level())
+
+    def run(self, q, v, bar, on_sample) -> None:
         """Advance ``n_steps`` physics steps from (q, v), logging as configured.
 
         Raises:
             _Diverged: The state became non-finite or ran away.
         """
         sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
+        n_steps = self.n_steps
         step, dt, nv = sim.integrator.step, sim.dt, sim.robot.nv
         ctrl_step = self.ctrl.step
         report = self.ctrl.report if self.ctrl.reports else None
@@ -323,6 +338,8 @@ class _Loop:
             q, v = q_next, v_next
             if bar is not None and (k % 200 == 0 or k == n_steps - 1):
                 bar((k + 1) / n_steps)
+        if bar is not None:
+            bar(1.0)
 
 
 class _Log:

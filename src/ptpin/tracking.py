@@ -271,17 +271,15 @@ def run_tracking(
         duration: Simulated time [s].
         dt: Control and physics step [s].
         disturbance: A tau_d function or a :func:`parse_disturbance` text.
-        payload: Mass [kg] added at the end effector of the plant only
-            (unknown to the controller).
+        payload: Mass [kg] at the end effector of the plant only (unknown to the controller).
         plant: The simulated robot, if not ``robot`` (+ payload).
         saturate: Saturate at the URDF effort limits.
         log_every: Log decimation.
         progress: Progress bar (see :meth:`ptpin.Simulator.run`).
         check: Refuse a reference that leaves the limits before running.
         on_sample: Passed to :meth:`ptpin.Simulator.run` (live view).
-        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`; the
-            prescribed-time controller, a sinusoid reference, no or a
-            sinusoidal disturbance, no live view).
+        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`: the prescribed-time
+            controller, a sinusoid reference and disturbance, no live view).
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
@@ -290,9 +288,8 @@ def run_tracking(
     ctrl = make_controller(controller, robot, dt=dt) if isinstance(controller, str) else controller
     reference = reference if reference is not None else default_reference(robot, q_start=q0)
     if reference.n != robot.nv:
-        raise ConfigurationError(
-            f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
-        )
+        msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
+        raise ConfigurationError(msg)
     if check:
         check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
     if isinstance(disturbance, str):
