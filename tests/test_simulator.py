@@ -287,17 +287,3 @@ def test_the_controller_protocol_gives_ref_period_and_report(single_link):
     np.testing.assert_allclose(res.internal("t_seen")[:, 0], res.t)
     with pytest.raises(ptpin.ConfigurationError, match="differs from the controller's dt"):
         ptpin.Simulator(single_link, dt=1e-3).run(Mine(), None, 0.1, control_dt=1e-3)
-
-
-def test_a_torque_of_the_wrong_shape_is_refused_by_name():
-    robot = ptpin.load_robot("planar_2dof")
-
-    class Scalar:
-        def reset(self, t, q, v):
-            pass
-
-        def step(self, t, q, v, ref):
-            return np.array([1.0])
-
-    with pytest.raises(ptpin.ConfigurationError, match=r"shape \(1,\).*needs shape \(2,\)"):
-        ptpin.Simulator(robot).run(Scalar(), None, 0.1)

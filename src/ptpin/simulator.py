@@ -401,8 +401,9 @@ class _Loop:
                     tau_cmd = out
                 if k == 0 and tau_cmd.shape != (nv,):
                     raise ConfigurationError(
-                        f"controller {self.ctrl!r} returned a torque of shape {tau_cmd.shape}; "
-                        f"robot {sim.robot.name!r} needs shape ({nv},)"
+                        f"the controller returned a torque of shape {tau_cmd.shape} at t = {t:.6g} s; "
+                        f"it must have shape ({nv},), one value per joint of {sim.robot.name!r} "
+                        "(no broadcasting)"
                     )
                 if on_sample is not None:
                     on_sample(t, q, ref.q)
