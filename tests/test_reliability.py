@@ -503,3 +503,160 @@ def test_a_batch_shorter_than_T_scores_nan_after_T():
 @pytest.fixture(scope="module")
 def planar():
     return ptpin.load_robot("planar_2dof")
+
+
+# ---- ptpin.fast: inputs and the kernel cache (a fake compiler: no 2-minute build) --------
+def _fast_case(robot):
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    return ctrl, ptpin.default_reference(robot)
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"q0": [np.nan, 0.0]}, r"q0 must be finite"),
+        ({"q0": [np.inf, 0.0]}, r"q0 must be finite"),
+        ({"q0": [0.0, 0.0, 0.0]}, r"q0 must have shape \(2,\), got \(3,\)"),
+        ({"v0": [0.0]}, r"v0 must have shape \(2,\)"),
+        ({"duration": np.nan}, r"duration must be finite and > 0 \[s\], got nan"),
+        ({"duration": -1.0}, r"duration must be finite and > 0"),
+        ({"duration": 1e-5}, r"at least one step"),
+    ],
+)
+def test_fast_validates_its_inputs_before_running(planar, kw, match):
+    from ptpin import fast
+
+    ctrl, ref = _fast_case(planar)
+    kw = {"duration": 1.0, **kw}
+    with pytest.raises(ptpin.ConfigurationError, match=match):
+        fast.simulate(planar, ctrl, ref, kw.pop("duration"), **kw)
+
+
+def test_fast_batch_validates_q0():
+    from ptpin import fast
+
+    robot = ptpin.load_robot("double_pendulum")
+    ctrl = ptpin.PrescribedTimeController(robot, [ptpin.tracking_params(robot)] * 2, batch=2)
+    ref = ptpin.default_reference(robot)
+    with pytest.raises(ptpin.ConfigurationError, match=r"q0 must have shape \(2,\) or \(2, 2\)"):
+        fast.simulate_batch(robot, ctrl, ref, 1.0, q0=np.zeros((3, 2)))
+    with pytest.raises(ptpin.ConfigurationError, match="q0 must be finite"):
+        fast.simulate_batch(robot, ctrl, ref, 1.0, q0=[[0.0, np.nan], [0.0, 0.0]])
+
+
+FAKE_CXX = """#!{python}
+import os, sys, time
+if "--version" in sys.argv:
+    print(os.environ.get("FAKECC_VERSION", "fakecc 1.0"))
+    sys.exit(0)
+with open(os.environ["FAKECC_LOG"], "a") as fh:
+    fh.write(" ".join(sys.argv[1:]) + "\\n")
+time.sleep(float(os.environ.get("FAKECC_SLEEP", "0")))
+if os.environ.get("FAKECC_FAIL"):
+    print("kernel.cpp:12:3: error: 'boom' was not declared", file=sys.stderr)
+    sys.exit(1)
+out = sys.argv[sys.argv.index("-o") + 1]
+with open(out, "wb") as fh:
+    fh.write(b"not an ELF file")
+"""
+
+
+@pytest.fixture
+def fake_cxx(tmp_path, monkeypatch):
+    from ptpin import fast
+
+    cxx = tmp_path / "fakecc"
+    cxx.write_text(FAKE_CXX.format(python=sys.executable))
+    cxx.chmod(0o755)
+    log = tmp_path / "cc.log"
+    monkeypatch.setenv("CXX", str(cxx))
+    monkeypatch.setenv("FAKECC_LOG", str(log))
+    monkeypatch.setenv("PTPIN_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(fast, "_lib", None)
+    fast._compiler_id.cache_clear()
+    yield log
+    fast._compiler_id.cache_clear()
+
+
+def _builds(log: Path) -> int:
+    return len(log.read_text().splitlines()) if log.exists() else 0
+
+
+def test_kernel_cache_key_covers_compiler_and_install(fake_cxx, monkeypatch, tmp_path):
+    from ptpin import fast
+
+    first = fast._cached_path()
+    monkeypatch.setenv("FAKECC_VERSION", "fakecc 2.0")
+    fast._compiler_id.cache_clear()
+    assert fast._cached_path() != first  # another compiler version
+    monkeypatch.setattr(fast, "_prefix", lambda: tmp_path / "other-venv" / "cmeel.prefix")
+    assert fast._cached_path() not in (first,)
+    cmd = fast._command("g++", tmp_path / "k.so")
+    assert not any("rpath" in a for a in cmd)  # nothing ties the kernel to the venv that built it
+
+
+def test_kernel_is_built_once_and_a_damaged_file_is_rebuilt(fake_cxx):
+    from ptpin import fast
+
+    lib = fast.build()
+    assert _builds(fake_cxx) == 1 and lib.read_bytes() == b"not an ELF file"
+    assert fast.build() == lib and _builds(fake_cxx) == 1  # cached
+    lib.write_bytes(b"truncated")  # damaged (or someone else's file)
+    assert fast.build() == lib and _builds(fake_cxx) == 2
+    lib.with_suffix(".json").unlink()  # a foreign file without our manifest
+    fast.build()
+    assert _builds(fake_cxx) == 3
+    assert sorted(p.suffix for p in lib.parent.iterdir()) == [".json", ".lock", ".so"]
+
+
+def _build_in_subprocess(env: dict) -> subprocess.Popen:
+    code = "import ptpin.fast as f; print(f.build())"
+    src = str(Path(ptpin.__file__).parents[1])
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        env={**os.environ, **env, "PYTHONPATH": src},
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_concurrent_first_builds_compile_once(fake_cxx):
+    env = {k: os.environ[k] for k in ("CXX", "FAKECC_LOG", "PTPIN_CACHE")}
+    procs = [_build_in_subprocess({**env, "FAKECC_SLEEP": "1.5"}) for _ in range(3)]
+    paths = {p.communicate(timeout=60)[0].strip() for p in procs}
+    assert all(p.returncode == 0 for p in procs) and len(paths) == 1
+    assert _builds(fake_cxx) == 1
+
+
+def test_unwritable_cache_falls_back_to_a_private_folder(fake_cxx, tmp_path, monkeypatch):
+    from ptpin import fast
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv("PTPIN_CACHE", str(blocker / "cache"))  # under a file: cannot be created
+    with pytest.warns(ptpin.errors.KernelCacheWarning, match="cannot be written"):
+        lib = fast.build()
+    assert not str(lib).startswith(str(blocker)) and lib.is_file()
+
+
+def test_compiler_failure_is_a_kernel_build_error_with_its_output(fake_cxx, monkeypatch, capsys):
+    from ptpin import fast
+    from ptpin.cli import main
+
+    monkeypatch.setenv("FAKECC_FAIL", "1")
+    with pytest.raises(ptpin.KernelBuildError, match="failed") as info:
+        fast.build()
+    assert "'boom' was not declared" in info.value.output
+    args = ["track", "--robot", "planar_2dof", "--compiled", "--duration", "0.1", "--quiet"]
+    monkeypatch.chdir(fake_cxx.parent)
+    assert main(args) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1 and "--debug shows the compiler's output" in err[0]
+
+
+def test_a_library_that_cannot_be_loaded_is_a_kernel_build_error(fake_cxx, planar):
+    from ptpin import fast
+
+    ctrl, ref = _fast_case(planar)
+    with pytest.raises(ptpin.KernelBuildError, match="cannot be loaded"):
+        fast.simulate(planar, ctrl, ref, 0.1)

@@ -11,7 +11,15 @@ one to floating-point tolerance (``tests/test_fast.py``).
 The kernel is compiled on first use (about 1.5 min with g++) into
 ``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it needs a C++17
 compiler and the Eigen headers (``pip install cmeel-eigen``, in the ``fast``
-extra). :func:`available` says whether it can be built here.
+extra). :func:`available` says whether it can be built here. The cache is
+keyed by the kernel's source, the compiler (path and version), the flags,
+the Python and the Pinocchio install (prefix and version), so installs that
+share a cache never load each other's kernel; a build holds a file lock (one
+compile per key, however many processes start at once); a file whose bytes
+differ from what was built (damaged, or put there by something else) is
+rebuilt; a cache that cannot be written falls back to a private temporary
+folder with a :class:`~ptpin.errors.KernelCacheWarning`. Failures are a
+:class:`~ptpin.errors.KernelBuildError` carrying the compiler's output.
 
 :func:`simulate_batch` runs B such loops at once (OpenMP over the items),
 scored as :meth:`ptpin.batch.BatchSimulator.run` scores them.
@@ -26,18 +34,30 @@ Anything else raises :class:`~ptpin.errors.ConfigurationError` naming it.
 from __future__ import annotations
 
 import ctypes
+import fcntl
+import functools
 import hashlib
+import json
 import os
 import shutil
 import subprocess
 import sys
+import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigurationError, PtpinError, SimulationDivergedError
+from ._validation import check_real
+from .errors import (
+    ConfigurationError,
+    KernelBuildError,
+    KernelCacheWarning,
+    PtpinError,
+    SimulationDivergedError,
+)
 from .joint_friction import JointFriction
 from .observer import LinearESOParams
 from .plant import SinusoidalDisturbance
@@ -68,10 +88,18 @@ def _compiler() -> str | None:
     return os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
 
 
+@functools.cache
+def _compiler_id(cxx: str) -> str:
+    """The compiler's resolved path and ``--version`` text (part of the cache key)."""
+    try:
+        proc = subprocess.run([cxx, "--version"], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError) as exc:
+        raise KernelBuildError(f"the C++ compiler {cxx!r} cannot be run: {exc}") from exc
+    return f"{shutil.which(cxx) or cxx}\n{proc.stdout}{proc.stderr}"
+
+
 def available() -> bool:
-    """Whether the kernel is built, or can be: a C++ compiler, Pinocchio's and Eigen's headers."""
-    if _cached_path().exists():
-        return True
+    """Whether the kernel can be built (or loaded) here: a C++ compiler, Pinocchio's and Eigen's headers."""
     inc = _prefix() / "include"
     return (
         _compiler() is not None
@@ -80,61 +108,162 @@ def available() -> bool:
     )
 
 
-def _cached_path() -> Path:
-    key = hashlib.sha1(
-        _SOURCE.read_bytes()
-        + pin.__version__.encode()
-        + " ".join(_DEFINES).encode()
-        + sys.version.encode()
-    ).hexdigest()[:16]
-    cache = Path(os.environ.get("PTPIN_CACHE", Path.home() / ".cache" / "ptpin"))
-    return cache / f"kernel-{key}.so"
-
-
-def build(*, verbose: bool = False) -> Path:
-    """Compile the kernel (once; later calls return the cached library).
-
-    Raises:
-        PtpinError: No compiler or headers, or the compilation failed (with its output).
-    """
-    out = _cached_path()
-    if out.exists():
-        return out
-    cxx = _compiler()
+def _command(cxx: str, out: Path) -> list[str]:
+    """The compile command. No RPATH: the kernel finds libboost_serialization through
+    the copy the running Pinocchio loaded (see :func:`_preload`), never through the
+    folder of whichever install happened to build it."""
     prefix = _prefix()
-    if cxx is None or not (prefix / "include" / "eigen3").is_dir():
-        raise PtpinError(
+    return [
+        cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
+        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}",
+        "-fopenmp", str(_SOURCE), "-o", str(out), f"-L{prefix / 'lib'}", "-lboost_serialization",
+    ]  # fmt: skip
+
+
+def _key(cxx: str) -> str:
+    """Cache key: kernel source, compiler (path and version), flags, Python, and the
+    Pinocchio install (prefix and version) the kernel is compiled against."""
+    h = hashlib.sha256()
+    flags = [a for a in _command(cxx, Path("OUT")) if a != str(_SOURCE)]
+    parts = (
+        _SOURCE.read_bytes(),
+        _compiler_id(cxx).encode(),
+        "\0".join(flags).encode(),
+        f"{sys.version}\0{sys.implementation.cache_tag}\0{sys.platform}".encode(),
+        f"{_prefix()}\0{pin.__version__}".encode(),
+    )
+    for part in parts:
+        h.update(len(part).to_bytes(8, "little") + part)
+    return h.hexdigest()[:24]
+
+
+_private_cache: dict[str, Path] = {}
+
+
+def _cache_dir() -> Path:
+    """``$PTPIN_CACHE`` (default ``~/.cache/ptpin``), or, if it cannot be written, a
+    private temporary folder for this process (with a :class:`KernelCacheWarning`)."""
+    base = Path(os.environ.get("PTPIN_CACHE", Path.home() / ".cache" / "ptpin")).expanduser()
+    if str(base) in _private_cache:
+        return _private_cache[str(base)]
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=base):
+            pass
+        return base
+    except OSError as exc:
+        private = Path(tempfile.mkdtemp(prefix="ptpin-kernel-"))
+        warnings.warn(
+            KernelCacheWarning(
+                f"the kernel cache {str(base)!r} cannot be written ({exc.strerror or exc}); "
+                f"building into the private folder {str(private)!r} instead (set PTPIN_CACHE "
+                "to a writable folder to keep the kernel between runs)"
+            ),
+            stacklevel=3,
+        )
+        _private_cache[str(base)] = private
+        return private
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _valid(lib: Path, key: str) -> bool:
+    """Whether ``lib`` is the kernel this key describes, byte for byte as built."""
+    try:
+        manifest = json.loads(lib.with_suffix(".json").read_text())
+        return manifest.get("key") == key and manifest.get("sha256") == _digest(lib)
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _cached_path() -> Path:
+    cxx = _compiler()
+    if cxx is None:
+        raise KernelBuildError(
             "the compiled kernel needs a C++17 compiler (g++) and Eigen's headers: "
             "pip install 'ptpin[fast]' (cmeel-eigen) and install g++"
         )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(f".{os.getpid()}.tmp")
-    cmd = [
-        cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
-        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}",
-        "-fopenmp", str(_SOURCE), "-o", str(tmp),
-        f"-L{prefix / 'lib'}", "-lboost_serialization", f"-Wl,-rpath,{prefix / 'lib'}",
-    ]  # fmt: skip
+    return _cache_dir() / f"kernel-{_key(cxx)}.so"
+
+
+def build(*, verbose: bool = False) -> Path:
+    """Compile the kernel once, under a file lock; later calls (any process) return
+    the cached library. A damaged or foreign file in its place is rebuilt.
+
+    Raises:
+        KernelBuildError: No compiler or headers, or the compilation failed
+            (``.output`` holds the compiler's output).
+    """
+    out = _cached_path()
+    key = out.stem.removeprefix("kernel-")
+    if _valid(out, key):
+        return out
+    cxx = _compiler()
+    assert cxx is not None
+    if not (_prefix() / "include" / "eigen3").is_dir():
+        raise KernelBuildError(
+            "the compiled kernel needs Eigen's headers: pip install 'ptpin[fast]' (cmeel-eigen)"
+        )
+    with open(out.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # one build per key at a time, across processes
+        if _valid(out, key):  # another process built it while we waited
+            return out
+        _compile(cxx, out, key, verbose)
+    return out
+
+
+def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     if verbose:
         print("ptpin.fast: compiling the kernel (about 1.5 min)...", file=sys.stderr)
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise PtpinError(f"compiling the kernel failed:\n{proc.stderr[-4000:]}")
-    tmp.replace(out)
-    return out
+    try:
+        proc = subprocess.run(_command(cxx, tmp), capture_output=True, text=True)
+        if proc.returncode != 0 or not tmp.is_file():
+            output = proc.stdout + proc.stderr
+            raise KernelBuildError(
+                f"compiling the kernel with {cxx!r} failed (exit {proc.returncode}):\n{output[-4000:]}",
+                output=output,
+            )
+        manifest = {"key": key, "sha256": _digest(tmp), "compiler": _compiler_id(cxx).strip(),
+                    "prefix": str(_prefix()), "python": sys.version}  # fmt: skip
+        tmp.replace(out)
+        out.with_suffix(".json.tmp").write_text(json.dumps(manifest, indent=1))
+        out.with_suffix(".json.tmp").replace(out.with_suffix(".json"))
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _preload() -> None:
+    """Load the Pinocchio install's libboost_serialization globally, so that the
+    kernel (built without RPATH) binds to the running install's copy."""
+    for lib in sorted((_prefix() / "lib").glob("libboost_serialization.so*")):
+        try:
+            ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+            return
+        except OSError:
+            continue
 
 
 def _load() -> Any:
     global _lib
     if _lib is None:
-        lib = ctypes.CDLL(str(build(verbose=True)))
-        f = lib.ptpin_simulate
+        path = build(verbose=True)
+        _preload()
+        try:
+            lib = ctypes.CDLL(str(path))
+            f, g = lib.ptpin_simulate, lib.ptpin_simulate_batch
+        except (OSError, AttributeError) as exc:
+            raise KernelBuildError(
+                f"the compiled kernel {str(path)!r} cannot be loaded: {exc}; delete it to rebuild",
+                output=str(exc),
+            ) from exc
         dp = ctypes.POINTER(ctypes.c_double)
         f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_double, dp, dp,
                       ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp, dp,
                       ctypes.POINTER(ctypes.c_ubyte), dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
         f.restype = ctypes.c_int
-        g = lib.ptpin_simulate_batch
         lp = ctypes.POINTER(ctypes.c_longlong)
         g.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,
                       dp, dp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, ctypes.c_double, lp, lp, lp,
@@ -172,8 +301,7 @@ def simulate(
     robot = controller.robot
     n, nq, dt = robot.nv, robot.nq, controller.dt
     n_steps = _steps(duration, dt)
-    q = np.array(plant.q0 if q0 is None else q0, dtype=float).reshape(nq)
-    v = np.zeros(n) if v0 is None else np.array(v0, dtype=float).reshape(n)
+    q, v = _initial_state(plant, q0, v0, None)
     controller.reset(
         0.0, q.copy(), v.copy(), ref=reference(0.0)
     )  # A2, eta0, observer and LTD start
@@ -263,7 +391,43 @@ def _check_inputs(
         )
 
 
+def _initial_state(
+    plant: Robot, q0: Any, v0: Any, batch: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """q0 [nq] and v0 [nv] (or (B, nq), (B, nv), broadcast), checked: shape, finite,
+    continuous joints on the unit circle; a ConfigurationError naming what is wrong."""
+    nq, nv = plant.nq, plant.nv
+    out = []
+    for name, value, size in (("q0", plant.q0 if q0 is None else q0, nq), ("v0", v0, nv)):
+        value = np.zeros(size) if value is None else value
+        shape = (size,) if batch is None else (batch, size)
+        arr = np.asarray(value, dtype=float)
+        if arr.shape not in ((size,), shape):
+            raise ConfigurationError(
+                f"{name} must have shape {shape if batch is None else f'({size},) or {shape}'}, "
+                f"got {arr.shape}"
+            )
+        arr = np.array(np.broadcast_to(arr, shape), dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ConfigurationError(f"{name} must be finite, got {arr.tolist()}")
+        out.append(arr)
+    q = out[0]
+    if plant.one_dof and not np.allclose(_round_trip(plant, q), q, atol=1e-6):
+        raise ConfigurationError(
+            "q0 of a continuous joint must be (cos, sin) of an angle; use robot.configuration(angles)"
+        )
+    return q, out[1]
+
+
+def _round_trip(plant: Robot, q: np.ndarray) -> np.ndarray:
+    theta = plant.joint_positions(q)
+    rows = np.atleast_2d(theta)
+    back = np.array([plant.configuration(th) for th in rows])
+    return back.reshape(q.shape)
+
+
 def _steps(duration: float, dt: float) -> int:
+    duration = check_real("duration", duration, gt=0, unit="s")
     n_steps = round(duration / dt)
     if n_steps < 1:
         raise ConfigurationError(f"duration must be at least one step dt={dt} s, got {duration}")
@@ -360,8 +524,7 @@ def simulate_batch(
     _check_inputs(plant, controller, reference, disturbance, batch=True)
     robot, Bn = controller.robot, controller.batch
     n, nq, dt = robot.nv, robot.nq, controller.dt
-    q = np.array(np.broadcast_to(plant.q0 if q0 is None else q0, (Bn, nq)), dtype=float)
-    v = np.array(np.broadcast_to(np.zeros(n) if v0 is None else v0, (Bn, n)), dtype=float)
+    q, v = _initial_state(plant, q0, v0, Bn)
     controller.reset(0.0, q.copy(), v.copy(), ref=reference(0.0))
     scal, per, qidx = _pack(
         plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity
