@@ -50,7 +50,12 @@ def per_joint(
     Returns a 0-d array for a scalar when ``n`` is None, else shape (n,).
     With ``n`` None a (B, n) array (one row per batch item) is accepted too.
     """
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigurationError(
+            f"{name} must be a real number or one per joint, got {value!r}"
+        ) from None
     if arr.ndim > (1 if n is not None else 2):
         raise ConfigurationError(
             f"{name} must be a scalar or one value per joint, got shape {arr.shape}"

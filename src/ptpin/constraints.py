@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import check_real
+from ._validation import check_real, per_joint
 from .errors import ConfigurationError
 from .performance import PerformanceFunction
 from .robot import Robot
@@ -99,14 +99,17 @@ def tracking_params(
     from .controllers.prescribed_time import PrescribedTimeParams
     from .observer import PTESOParams
 
+    def peak(name: str, default: float) -> float:  # the largest of a scalar or per-joint gain
+        return float(np.max(per_joint(name, overrides.get(name, default), gt=0)))
+
     b = default_bounds(
         robot,
         dt=dt,
-        k_alpha=float(np.max(overrides.get("k_alpha", 1.0))),
-        c_alpha=float(np.max(overrides.get("c_alpha", 2.0))),
-        k_u=float(np.max(overrides.get("k_u", 1.0))),
+        k_alpha=peak("k_alpha", 1.0),
+        c_alpha=peak("c_alpha", 2.0),
+        k_u=peak("k_u", 1.0),
         T=overrides.get("T", 1.0),
-        m=float(overrides.get("m", 4.0)),
+        m=check_real("m", overrides.get("m", 4.0), gt=0),
     )
     fields: dict[str, Any] = {
         "eta_T": tuple(b["eta_T"].tolist()),

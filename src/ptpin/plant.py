@@ -16,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from .errors import ConfigurationError
 from .joint_friction import JointFriction
 from .robot import Robot
 
@@ -43,6 +44,10 @@ class SinusoidalDisturbance:
             x.copy() for x in np.broadcast_arrays(*arrays)
         )
         self._w = 2.0 * np.pi * self.frequency
+        if not all(np.all(np.isfinite(x)) for x in (self.amplitude, self._w, self.offset)):
+            raise ConfigurationError(  # issue 10: a NaN here would be a NaN torque
+                f"disturbance amplitude, frequency and offset must be finite, got {self!r}"
+            )
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return self.amplitude * np.sin(self._w * t) + self.offset

@@ -87,11 +87,14 @@ def _split_spec(spec: str, what: str) -> tuple[str, list[float]]:
     """``"kind:1:2"`` -> ("kind", [1.0, 2.0]), or a ConfigurationError naming ``what``."""
     kind, *fields = spec.split(":")
     try:
-        return kind, [float(x) for x in fields]
+        vals = [float(x) for x in fields]
     except ValueError:
         raise ConfigurationError(
             f"{what} {spec!r}: fields after the kind must be numbers"
         ) from None
+    if not all(math.isfinite(x) for x in vals):
+        raise ConfigurationError(f"{what} {spec!r}: fields after the kind must be finite numbers")
+    return kind, vals
 
 
 def default_disturbance_amplitude(robot: Robot) -> np.ndarray:

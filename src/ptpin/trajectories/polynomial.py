@@ -84,9 +84,28 @@ class MinimumJerk(Trajectory):
         self.waypoints = pts
         self.n = pts.shape[1]
         rest = [(1, np.zeros(self.n)), (2, np.zeros(self.n))]
-        self._spline = make_interp_spline(self.times, pts, k=5, bc_type=(rest, rest))
+        # fitted in normalised time u = (t - t0) / total, so that long or short moves
+        # do not overflow t^5; derivatives are scaled back in sample()
+        self._total = float(self.times[-1] - self.t0)
+        knots = (self.times - self.t0) / self._total
+        try:
+            self._spline = make_interp_spline(knots, pts, k=5, bc_type=(rest, rest))
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise ConfigurationError(
+                f"no minimum-jerk path through these waypoints and durations {dur.tolist()} [s]: {exc}"
+            ) from None
         self._d1 = self._spline.derivative(1)
         self._d2 = self._spline.derivative(2)
+        mids = 0.5 * (self.times[1:] + self.times[:-1])
+        for t in mids:
+            s = self.sample(float(t))
+            if not (
+                np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.v)) and np.all(np.isfinite(s.a))
+            ):
+                raise ConfigurationError(
+                    f"durations {dur.tolist()} [s] give a non-finite minimum-jerk path "
+                    "(too long or too short for floating point)"
+                )
 
     @property
     def duration(self) -> float:
@@ -98,4 +117,7 @@ class MinimumJerk(Trajectory):
             q = self.waypoints[0] if t <= self.times[0] else self.waypoints[-1]
             z = np.zeros(self.n)
             return ReferenceSample(q.copy(), z, z.copy())
-        return ReferenceSample(self._spline(t), self._d1(t), self._d2(t))
+        u = (t - self.t0) / self._total
+        return ReferenceSample(
+            self._spline(u), self._d1(u) / self._total, self._d2(u) / self._total / self._total
+        )

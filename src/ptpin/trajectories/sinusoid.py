@@ -66,6 +66,12 @@ class Sinusoid(Trajectory):
         self._omega = 2 * np.pi * self.frequency
         self._v_amp = self.amplitude * self._omega  # A w and -A w^2, once
         self._a_amp = -self.amplitude * self._omega**2
+        if not all(np.all(np.isfinite(x)) for x in (self._omega, self._v_amp, self._a_amp)):
+            raise ConfigurationError(
+                "sinusoid frequency and amplitude must give a finite velocity A 2 pi f and "
+                f"acceleration A (2 pi f)^2, got amplitude {self.amplitude.tolist()}, "
+                f"frequency {self.frequency.tolist()} [Hz]"
+            )
 
     def sample(self, t: float) -> ReferenceSample:
         arg = self._omega * t + self.phase
