@@ -262,16 +262,24 @@ class Scorer:
     def reset(self) -> None:
         """Forget every sample."""
         s, c = self.shape, self.shape[:-1]
-        self.n_samples = 0
+        self.times: list[float] = []
         self.n_after = 0
         self.max_e, self.sum_e2 = np.zeros(s), np.zeros(s)
-        self.enter_final, self.enter_mrad = np.zeros(s), np.zeros(s)
+        # index of the last sample outside the bound, -1 if none (-> the entry times)
+        self.out_final, self.out_mrad = np.full(s, -1, np.int64), np.full(s, -1, np.int64)
         self.max_tau, self.tv, self.sat = np.zeros(s), np.zeros(s), np.zeros(s)
         self.prev_tau: np.ndarray | None = None
         self.bound = np.zeros(c, dtype=np.int64)
         self.has_bound = False
         self.position = np.zeros(c, dtype=np.int64)
         self.velocity = np.zeros(c, dtype=np.int64)
+        self._check_position = bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
+        self._check_velocity = bool(np.isfinite(self.velocity_limit).any())
+
+    @property
+    def n_samples(self) -> int:
+        """Samples seen so far."""
+        return len(self.times)
 
     def update(
         self,
@@ -285,8 +293,8 @@ class Scorer:
         eta: np.ndarray | None = None,
         alive: np.ndarray | None = None,
     ) -> None:
-        """Add K samples: ``t`` of shape (K,) (or a scalar for K = 1), the
-        others (K, *shape) (or ``shape`` for K = 1).
+        """Add one sample (``t`` a scalar, the others of shape ``shape``) or K
+        samples (``t`` of shape (K,), the others (K, *shape)).
 
         Args:
             t: Sample times [s].
@@ -299,45 +307,90 @@ class Scorer:
             alive: Per run, bool of shape ``shape[:-1]``: ``False`` items are
                 no longer scored (a diverged batch item).
         """
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        e, tau, theta, v, saturated = (_chunk(x, self.shape) for x in (e, tau, theta, v, saturated))
         live = None if alive is None or alive.all() else alive
+        if np.ndim(t) == 0:
+            self._one(float(t), e, tau, theta, v, saturated, eta, live)
+        else:
+            self._many(np.asarray(t, dtype=float), e, tau, theta, v, saturated, eta, live)
+
+    def _one(self, t, e, tau, theta, v, saturated, eta, live) -> None:
+        """One sample (the per-step path of a batch: a few ufuncs on (B, n)).
+
+        The last ``tau`` is kept by reference (for the total variation): pass
+        a fresh array each time.
+        """
+        k = len(self.times)
         abs_e = np.abs(e)
-        self._errors(t, e, abs_e)
-        self._torques(tau, saturated, live)
-        count = lambda x: np.sum(x if live is None else x & live, axis=0)  # noqa: E731
+        if t >= self.T:
+            np.maximum(self.max_e, abs_e, out=self.max_e)
+            self.sum_e2 += e * e
+            self.n_after += 1
+        if self.final_bound is not None:
+            np.copyto(self.out_final, k, where=abs_e >= self.final_bound)
+        np.copyto(self.out_mrad, k, where=abs_e >= ONE_MRAD)
+        abs_tau = np.abs(tau)
+        jump = None if self.prev_tau is None else np.abs(tau - self.prev_tau)
+        if live is not None:
+            keep = live[..., None]
+            abs_tau, saturated = abs_tau * keep, saturated & keep
+            jump = None if jump is None else jump * keep
+        np.maximum(self.max_tau, abs_tau, out=self.max_tau)
+        if jump is not None:
+            self.tv += jump
+        self.sat += saturated
+        self.prev_tau = tau
         if eta is not None:
             self.has_bound = True
-            self.bound += count(np.any(abs_e >= _chunk(eta, self.shape), axis=-1))
-        self.position += count(np.any((theta < self.lower) | (theta > self.upper), axis=-1))
-        self.velocity += count(np.any(np.abs(v) > self.velocity_limit, axis=-1))
-        self.n_samples += t.shape[0]
+            self.bound += _hits(abs_e >= eta, live)
+        if self._check_position and not _inside(theta, self.lower, self.upper):
+            self.position += _hits((theta < self.lower) | (theta > self.upper), live)
+        if self._check_velocity and not _inside(v, -self.velocity_limit, self.velocity_limit):
+            self.velocity += _hits(np.abs(v) > self.velocity_limit, live)
+        self.times.append(t)
 
-    def _errors(self, t: np.ndarray, e: np.ndarray, abs_e: np.ndarray) -> None:
+    def _many(self, t, e, tau, theta, v, saturated, eta, live) -> None:
+        """K samples at once (a whole log)."""
+        k0, abs_e = len(self.times), np.abs(e)
         after = t >= self.T
-        if after.all():
-            np.maximum(self.max_e, abs_e.max(axis=0), out=self.max_e)
-            self.sum_e2 += np.einsum("k...,k...->...", e, e)
-            self.n_after += t.shape[0]
-        elif after.any():
+        if after.any():
             np.maximum(self.max_e, abs_e[after].max(axis=0), out=self.max_e)
             self.sum_e2 += np.square(e[after]).sum(axis=0)
             self.n_after += int(after.sum())
         if self.final_bound is not None:
-            self.enter_final = _enter(self.enter_final, t, abs_e >= self.final_bound)
-        self.enter_mrad = _enter(self.enter_mrad, t, abs_e >= ONE_MRAD)
-
-    def _torques(self, tau: np.ndarray, saturated: np.ndarray, live: np.ndarray | None) -> None:
-        abs_tau = np.abs(tau)
+            _last_outside(self.out_final, k0, abs_e >= self.final_bound)
+        _last_outside(self.out_mrad, k0, abs_e >= ONE_MRAD)
         prev = tau[:1] if self.prev_tau is None else self.prev_tau[None]
         jumps = np.abs(np.diff(np.concatenate([prev, tau]), axis=0))
+        abs_tau = np.abs(tau)
         if live is not None:
             keep = live[..., None]
             abs_tau, jumps, saturated = abs_tau * keep, jumps * keep, saturated & keep
         np.maximum(self.max_tau, abs_tau.max(axis=0), out=self.max_tau)
         self.tv += jumps.sum(axis=0)
         self.sat += saturated.sum(axis=0)
-        self.prev_tau = tau[-1].copy()
+        self.prev_tau = np.array(tau[-1], dtype=float)
+        self._counts(abs_e, theta, v, eta, live)
+        self.times.extend(t.tolist())
+
+    def _counts(self, abs_e, theta, v, eta, live) -> None:
+        """Samples (leading axis) with some joint out of the bound or the limits."""
+
+        def count(bad: np.ndarray) -> np.ndarray:
+            hit = np.any(bad, axis=-1)
+            return np.sum(hit if live is None else hit & live, axis=0)
+
+        if eta is not None:
+            self.has_bound = True
+            self.bound += count(abs_e >= eta)
+        if self._check_position:
+            self.position += count((theta < self.lower) | (theta > self.upper))
+        if self._check_velocity:
+            self.velocity += count(np.abs(v) > self.velocity_limit)
+
+    def _entry_times(self, last_out: np.ndarray) -> np.ndarray:
+        """First sample time after the last one outside (0 if none was, inf if the last was)."""
+        times = np.append(np.asarray(self.times, dtype=float), np.inf)
+        return np.where(last_out < 0, 0.0, times[last_out + 1])
 
     def values(self, diverged_at: np.ndarray | float | None = None) -> dict[str, np.ndarray]:
         """The streaming metrics of the schema (the others ``nan``), as arrays of
@@ -356,8 +409,8 @@ class Scorer:
         out["rms_e1_after_T"] = np.sqrt(self.sum_e2 / n_after) if n_after else np.full(s, np.nan)
         out["max_abs_e1_after_T"] = self.max_e.copy() if n_after else np.full(s, np.nan)
         if self.final_bound is not None:
-            out["time_to_enter_final_bound"] = self.enter_final.copy()
-        out["time_to_1mrad"] = self.enter_mrad.copy()
+            out["time_to_enter_final_bound"] = self._entry_times(self.out_final)
+        out["time_to_1mrad"] = self._entry_times(self.out_mrad)
         out["max_abs_tau"] = self.max_tau.copy()
         out["torque_total_variation"] = self.tv.copy()
         out["saturated_fraction"] = self.sat / self.n_samples if self.n_samples else np.zeros(s)
@@ -398,21 +451,24 @@ def _blank(s: tuple[int, ...], c: tuple[int, ...]) -> dict[str, np.ndarray]:
     return {m.name: np.full(s if m.per_joint else c, np.nan) for m in SCHEMA}
 
 
-def _chunk(x: Any, shape: tuple[int, ...]) -> np.ndarray:
-    x = np.asarray(x)
-    return x[None] if x.shape == shape else x
+def _inside(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Every sample's every joint within [lo, hi] (two reductions: the usual case)."""
+    flat = x.reshape(-1, x.shape[-1])
+    return bool((flat.min(axis=0) >= lo).all() and (flat.max(axis=0) <= hi).all())
 
 
-def _enter(enter: np.ndarray, t: np.ndarray, outside: np.ndarray) -> np.ndarray:
-    """Running "first time after which inside for good": inf while outside,
-    the time of the first inside sample after the last outside one."""
+def _hits(bad: np.ndarray, live: np.ndarray | None) -> np.ndarray:
+    """Per run (the sample's leading axes), whether some joint is ``bad`` (0/1)."""
+    hit = np.any(bad, axis=-1)
+    return hit if live is None else hit & live
+
+
+def _last_outside(last: np.ndarray, k0: int, outside: np.ndarray) -> None:
+    """Update (in place) the index of the last outside sample from a chunk starting at k0."""
     any_out = outside.any(axis=0)
-    if not any_out.any():
-        return np.where(np.isinf(enter), t[0], enter)
-    k = t.shape[0]
-    last = k - 1 - np.argmax(outside[::-1], axis=0)
-    t_next = np.append(t, np.inf)[last + 1]
-    return np.where(any_out, t_next, np.where(np.isinf(enter), t[0], enter))
+    if any_out.any():
+        k = outside.shape[0]
+        np.copyto(last, k0 + k - 1 - np.argmax(outside[::-1], axis=0), where=any_out)
 
 
 def hf_torque_share(t: np.ndarray, tau: np.ndarray, T: float) -> np.ndarray:
