@@ -170,3 +170,24 @@ def test_run_tracking_forwards_the_live_callback_and_runs_compiled():
         assert compiled.metrics["bound_violations"] == python.metrics["bound_violations"]
         with pytest.raises(ptpin.ConfigurationError, match="no live view"):
             run_tracking(robot, duration=0.5, compiled=True, on_sample=lambda *a: None)
+
+
+@pytest.mark.parametrize("margin", [1.25, 3.0])
+def test_the_error_band_checked_before_a_run_is_the_controllers(margin, monkeypatch):
+    """run_tracking checks q_d +- eta0 with eta0 as the controller resolves it (eta0_margin)."""
+    import ptpin.tracking as tracking
+    from ptpin.constraints import ReferenceLimitError
+
+    robot = ptpin.load_robot("planar_2dof")  # limits +-2.6
+    e0 = 0.03  # the start is e0 below a reference held 0.05 inside the upper limit
+    ref = ptpin.Sinusoid(amplitude=[0.0, 0.0], frequency=0.5, offset=[2.55, 0.0])
+    monkeypatch.setattr(
+        tracking, "start_configuration", lambda r: robot.configuration(np.array([2.55 - e0, 0.0]))
+    )
+    params = ptpin.tracking_params(robot, eta0=0.025, eta_T=0.02, eta0_margin=margin)
+    ctrl = ptpin.PrescribedTimeController(robot, params)  # auto_eta0: eta0 -> margin * e0
+    if margin * e0 > 0.05:
+        with pytest.raises(ReferenceLimitError, match=f"eta = {margin * e0:.4g}"):
+            run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
+    else:
+        run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
