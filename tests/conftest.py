@@ -70,3 +70,14 @@ def without_damping(robot: ptpin.Robot) -> ptpin.Robot:
 def rod_energy(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """Independent energy of the paper's rod: kinetic + potential (theta from horizontal)."""
     return 0.5 * I_ROD * omega**2 + M_ROD * G * L_HALF * np.sin(theta)
+
+
+@pytest.fixture(scope="session")
+def kernel():
+    """The compiled kernel (``ptpin.fast``), built at most once per test session, into
+    the shared cache (``$PTPIN_CACHE``, default ``~/.cache/ptpin``); skips without a compiler."""
+    from ptpin import fast
+
+    if not fast.available():
+        pytest.skip("needs g++ and cmeel-eigen (the fast extra)")
+    return fast.build(verbose=True)

@@ -154,8 +154,7 @@ def test_numpy_batch_keeps_a_diverged_item_at_its_state_of_divergence():
     assert np.isnan(res.rms_e1_after_T[0]).all() and np.isfinite(res.rms_e1_after_T[1]).all()
 
 
-@pytest.mark.skipif(not ptpin.fast.available(), reason="needs g++ and cmeel-eigen")
-def test_divergence_is_the_same_in_the_numpy_and_compiled_batches():
+def test_divergence_is_the_same_in_the_numpy_and_compiled_batches(kernel):
     rod, ref, kick, make = _kicked_batch()
     a = BatchSimulator(rod, 2, max_velocity=50.0).run(make(), ref, 2.0, q0=[0.5], disturbance=kick)
     b = ptpin.fast.simulate_batch(
@@ -167,3 +166,17 @@ def test_divergence_is_the_same_in_the_numpy_and_compiled_batches():
     np.testing.assert_allclose(a.v_final, b.v_final, rtol=1e-9)
     for key in ("max_abs_tau", "saturated_fraction", "rms_e1_after_T", "bound_violations"):
         np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-9, err_msg=key)
+
+
+def test_pool_workers_default_to_one_kernel_thread(monkeypatch):
+    import concurrent.futures as cf
+    import os
+
+    from ptpin.dynamics import default_threads
+
+    monkeypatch.delenv("PTPIN_THREADS", raising=False)
+    assert default_threads() == max(1, os.cpu_count() or 1)
+    with cf.ProcessPoolExecutor(1) as ex:  # sibling workers share the cores
+        assert ex.submit(default_threads).result() == 1
+    monkeypatch.setenv("PTPIN_THREADS", "3")
+    assert default_threads() == 3

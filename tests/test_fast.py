@@ -10,9 +10,10 @@ from ptpin import fast
 from ptpin.paper import paper_disturbance
 from ptpin.plant import SinusoidalDisturbance
 
-pytestmark = pytest.mark.skipif(
-    not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
-)
+pytestmark = [
+    pytest.mark.skipif(not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"),
+    pytest.mark.usefixtures("kernel"),  # built once per session
+]
 
 
 def _both(plant, make, ref, duration, **kw):

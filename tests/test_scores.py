@@ -110,7 +110,7 @@ def test_batch_scores_equal_the_formulas_on_its_log():
     assert rows[1]["torque_total_variation"] == pytest.approx(np.sum(res.torque_total_variation[1]))
 
 
-def test_no_sample_after_T_gives_nan_in_every_backend():
+def test_no_sample_after_T_gives_nan_in_every_backend(request):
     robot, q0, ref = _panda()
 
     def make(B=None):
@@ -124,6 +124,7 @@ def test_no_sample_after_T_gives_nan_in_every_backend():
     assert np.all(np.isnan(batch.rms_e1_after_T)) and np.all(np.isnan(batch.max_abs_e1_after_T))
     assert np.all(batch.max_abs_tau > 0)  # the rest is scored
     if fast.available():
+        request.getfixturevalue("kernel")  # built once per session
         comp = fast.simulate_batch(robot, make(2), ref, 0.3, q0=q0)
         assert np.all(np.isnan(comp.rms_e1_after_T)) and np.all(np.isnan(comp.max_abs_e1_after_T))
 

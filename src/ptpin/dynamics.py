@@ -10,6 +10,7 @@ way in.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 
 import numpy as np
@@ -21,9 +22,16 @@ __all__ = ["Dynamics", "default_threads"]
 
 
 def default_threads() -> int:
-    """Threads for the parallel kernels: the machine's cores (``PTPIN_THREADS`` overrides)."""
+    """Threads for the parallel kernels: the machine's cores, or 1 in a worker
+    process of a pool (a sweep's: its sibling workers use the other cores, and
+    oversubscribed parallel kernels wait for each other, measured 20x slower on
+    notebook 04); ``PTPIN_THREADS`` overrides both."""
     env = os.environ.get("PTPIN_THREADS")
-    return max(1, int(env)) if env else max(1, os.cpu_count() or 1)
+    if env:
+        return max(1, int(env))
+    if multiprocessing.parent_process() is not None:
+        return 1
+    return max(1, os.cpu_count() or 1)
 
 
 class Dynamics:
