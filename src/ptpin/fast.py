@@ -294,7 +294,7 @@ def _pack(plant, controller, reference, disturbance, saturate, friction_smoothin
         B = (0.0, 0.0, 0.0)
     cf = controller.friction
     pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
-    w_after = getattr(controller.observer, "w_after", 1.0)
+    w_after = controller.observer.w_after if isinstance(obs, PTESOParams) else 1.0
     comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
     rho_max = np.broadcast_to(
         np.asarray(controller.rho_max, dtype=float), (controller.batch or 1, 1)
