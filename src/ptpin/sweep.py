@@ -110,6 +110,7 @@ def run_scenarios(
     from .batch import BatchSimulator
     from .controllers import PrescribedTimeController
     from .model_error import with_payload
+    from .plant import SinusoidalDisturbance
     from .robot import load_robot
     from .tracking import default_reference, start_configuration
 
@@ -133,14 +134,9 @@ def run_scenarios(
     except ConfigurationError:
         sim = None  # e.g. a batch controller refusing Coulomb friction: run them one by one below
     if sim is not None:
-        w = 2 * math.pi * freq
-        res = sim.run(
-            ctrl,
-            ref,
-            duration,
-            q0=np.array([robot.configuration(th) for th in theta0]),
-            disturbance=lambda t, q, v: amp * np.sin(w * t) + 0.4 * amp,
-        )
+        q0s = np.array([robot.configuration(th) for th in theta0])
+        dist = SinusoidalDisturbance(amp, freq, 0.4 * amp)  # amp sin(2 pi f t) + 0.4 amp
+        res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
     from .tracking import run_tracking
 
