@@ -170,7 +170,7 @@ def test_public_gains_friction_saturation_and_last_step():
     p = PrescribedTimeParams(eta_T=[0.1, 0.2], L2=[5.0, 6.0], saturate=False)
     ctrl = PrescribedTimeController(robot, p)
     g = ctrl.gains
-    assert [f.name for f in fields(g)] == [*JOINT_PARAMETERS, "rho_max", "w_max", "t_F"]
+    assert [f.name for f in fields(g)] == [*JOINT_PARAMETERS, "cross", "rho_max", "w_max", "t_F"]
     assert g.eta_T.tolist() == [0.1, 0.2] and g.L2.tolist() == [5.0, 6.0]
     assert g.k_u.shape == (2,) and g.rho_max == ctrl.rho_max and g.t_F == p.T
     with pytest.raises(ValueError, match="read-only"):

@@ -21,7 +21,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["barrier_v1", "barrier_v2", "clip_to_barrier", "control_law", "virtual_control"]
+__all__ = [
+    "barrier_v1",
+    "barrier_v2",
+    "clip_to_barrier",
+    "control_law",
+    "virtual_control",
+    "weighted_control_law",
+]
 
 
 def virtual_control(xi1, rho, eta_dot, v_ref, k_alpha, c_alpha):
@@ -63,3 +70,16 @@ def clip_to_barrier(
     if hit.any():
         return np.clip(x, -lim, lim), hit
     return x, hit  # the common case: no copy
+
+
+def weighted_control_law(xi1, xi2, eta, z3, alpha1_dot, k_u, gamma, L2):
+    """u [rad/s²] of the bandwidth design (:mod:`ptpin.tuning`), for V = V1 + V2 / gamma:
+
+        u = -k_u xi2 - z3 + alpha1' - gamma xi1 (L2^2 - xi2^2) / (eta (1 - xi1^2)).
+
+    Then V' = -k_alpha xi1^2 / (eta (1 - xi1^2)) - k_u xi2^2 / (gamma (L2^2 - xi2^2))
+    + xi2 (x3 - z3) / (gamma (L2^2 - xi2^2)): the cross term xi1 xi2 / (eta (1 - xi1^2))
+    of V1' cancels whatever gamma > 0, which sets the loop's stiffness instead of L2 and eta.
+    """
+    room = L2 * L2 - xi2 * xi2
+    return -k_u * xi2 - z3 + alpha1_dot - gamma * xi1 * room / (eta * (1.0 - xi1 * xi1))

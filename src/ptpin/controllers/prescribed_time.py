@@ -49,7 +49,8 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import check_real, per_joint
-from ..backstepping import clip_to_barrier, control_law, virtual_control
+from ..arrival import PrescribedTimeBlend
+from ..backstepping import clip_to_barrier, control_law, virtual_control, weighted_control_law
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
@@ -60,6 +61,13 @@ from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
+from ..tuning import (
+    LinearisedGains,
+    bandwidth_gains,
+    bandwidth_linearisation,
+    default_bandwidth,
+    paper_linearisation,
+)
 
 __all__ = [
     "COMPENSATIONS",
@@ -72,6 +80,8 @@ __all__ = [
 
 #: Model compensation modes.
 COMPENSATIONS = ("none", "gravity", "full")
+#: Control laws: the paper's (3)-(22), or the prescribed-time blend (:mod:`ptpin.arrival`).
+VARIANTS = ("paper", "blend")
 _OBSERVER_INITS = ("zero", "measured")
 
 Compensation = Literal["none", "gravity", "full"]
@@ -83,11 +93,12 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-def _joint(unit: str, **check: float) -> dict[str, Any]:
+def _joint(unit: str, optional: bool = False, **check: float) -> dict[str, Any]:
     """Field metadata of a per-joint parameter: a scalar or one value per joint,
-    checked by ``check`` (``gt``/``ge``/``lt``) in ``unit``. The controller
-    resolves every such field to an array (see :data:`JOINT_PARAMETERS`)."""
-    return {"per_joint": True, "unit": unit, "check": check}
+    checked by ``check`` (``gt``/``ge``/``lt``) in ``unit`` (``optional``: None
+    allowed, resolved by the controller). The controller resolves every such
+    field to an array (see :data:`JOINT_PARAMETERS`)."""
+    return {"per_joint": True, "unit": unit, "check": check, "optional": optional}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -111,6 +122,21 @@ class PrescribedTimeParams:
         c_u: c_u of (22), >= 2.
         L2: Barrier width on xi2 = x2 - alpha1 (20) [rad/s], > 0.
         r1: LTD rate (19) [1/s], > 0.
+        bandwidth: Closed-loop bandwidth omega [rad/s] of the loop after T, per
+            joint. ``"blend"``: the gains k_alpha, k_u and the barrier cross
+            weight are derived from it (:mod:`ptpin.tuning`), whatever eta_T
+            and L2; ``None`` is :func:`ptpin.tuning.default_bandwidth` of the
+            control step (50 rad/s at 1 ms). ``"paper"``: ``None`` keeps the
+            given k_alpha, k_u, L2 (the bandwidth is then what they imply,
+            :meth:`PrescribedTimeController.linearised_gains`); a value derives
+            k_alpha, k_u and L2 = omega eta_T sqrt(1 - 0.75 zeta^2) for law (22).
+        damping: Damping ratio zeta of that loop, in (0, 1.155).
+        variant: ``"paper"`` (the laws (3)-(22) unchanged) or ``"blend"`` (the
+            reference blended from the start state so that every joint arrives
+            at T, :mod:`ptpin.arrival`, tracked at ``bandwidth`` with the
+            barrier on x - x_r at eta_T; the rho(t) gains are not used).
+        observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
+            observer, a linear ESO at k_o x bandwidth is used instead.
         observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
             :class:`~ptpin.observer.LinearESOParams`.
         compensation: ``"none"`` (the paper: tau = M u, the observer
@@ -163,6 +189,10 @@ class PrescribedTimeParams:
     c_u: Any = field(default=2.0, metadata=_joint("", ge=2))
     L2: Any = field(default=10.0, metadata=_joint("rad/s", gt=0))
     r1: Any = field(default=50.0, metadata=_joint("1/s", gt=0))
+    bandwidth: Any = field(default=None, metadata=_joint("rad/s", optional=True, gt=0))
+    damping: Any = field(default=1.0, metadata=_joint("", gt=0, lt=1.155))
+    variant: Literal["paper", "blend"] = "paper"
+    observer_ratio: float = 4.0
     observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
     compensation: Compensation = "none"
     rho_max: float | None = None
@@ -180,7 +210,9 @@ class PrescribedTimeParams:
         s(self, "T", check_real("T", self.T, gt=0, unit="s"))
         s(self, "m", check_real("m", self.m, gt=0))
         for f in fields(self):
-            if f.metadata.get("per_joint"):
+            if f.metadata.get("per_joint") and not (
+                f.metadata["optional"] and getattr(self, f.name) is None
+            ):
                 arr = per_joint(
                     f.name, getattr(self, f.name), unit=f.metadata["unit"], **f.metadata["check"]
                 )
@@ -193,6 +225,9 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
             )
+        if self.variant not in VARIANTS:
+            raise UnknownNameError("variant", str(self.variant), VARIANTS)
+        s(self, "observer_ratio", check_real("observer_ratio", self.observer_ratio, gt=1))
         if self.compensation not in COMPENSATIONS:
             raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
         if self.saturation not in EffortLimiter.METHODS:
@@ -238,7 +273,10 @@ def _gains_doc() -> str:
         "The gains a :class:`PrescribedTimeController` uses, resolved per joint.\n\n"
         "One read-only float array per per-joint parameter of :class:`PrescribedTimeParams` "
         f"({', '.join(JOINT_PARAMETERS)}), of shape (n,) or (B, n) for a batch with per-item "
-        "gains, plus the caps the step allows: ``rho_max`` [1/s] (a float, or (B, 1) per item), "
+        "gains (k_alpha, k_u, L2, bandwidth, damping as used, derived or given), the barrier "
+        "cross weight ``cross`` (gamma of :mod:`ptpin.tuning`; 1 in the paper's law), "
+        "and the caps the step allows: ``rho_max`` [1/s] (a float, or (B, 1) per item; 0 "
+        "for the blend, which does not use rho), "
         "``w_max`` (the PTESO's W cap) and ``t_F`` [s] (inf for a linear ESO)."
     )
 
@@ -251,7 +289,7 @@ def _gains_as_dict(self: Any) -> dict[str, np.ndarray]:
 ResolvedGains = make_dataclass(
     "ResolvedGains",
     [(name, np.ndarray) for name in JOINT_PARAMETERS]
-    + [("rho_max", Any), ("w_max", float), ("t_F", float)],
+    + [("cross", np.ndarray), ("rho_max", Any), ("w_max", float), ("t_F", float)],
     frozen=True,
     kw_only=True,
     namespace={"__doc__": _gains_doc(), "as_dict": _gains_as_dict},
@@ -279,16 +317,51 @@ def _parameter_list(
     return plist, batch, True
 
 
+def _joint_value(q: PrescribedTimeParams, name: str, n: int) -> np.ndarray:
+    value = getattr(q, name)
+    return np.full(n, np.nan) if value is None else per_joint(name, value, n)
+
+
 def _joint_arrays(
     plist: list[PrescribedTimeParams], n: int, per_item: bool
 ) -> dict[str, np.ndarray]:
-    """Every per-joint parameter as an array, (n,) or (B, n) with per-item sets."""
+    """Every per-joint parameter as an array, (n,) or (B, n) with per-item sets
+    (NaN where an optional one is None)."""
     if per_item:
         return {
-            name: np.stack([per_joint(name, getattr(q, name), n) for q in plist])
-            for name in JOINT_PARAMETERS
+            name: np.stack([_joint_value(q, name, n) for q in plist]) for name in JOINT_PARAMETERS
         }
-    return {name: per_joint(name, getattr(plist[0], name), n) for name in JOINT_PARAMETERS}
+    return {name: _joint_value(plist[0], name, n) for name in JOINT_PARAMETERS}
+
+
+def _design(p: PrescribedTimeParams, g: dict[str, np.ndarray], h: float) -> np.ndarray:
+    """Resolve bandwidth and damping in ``g`` (in place) and derive the gains from
+    them (:mod:`ptpin.tuning`); return the barrier cross weight gamma per joint
+    (1 for the paper's law)."""
+    w = g["bandwidth"]
+    if p.variant == "blend":
+        default = default_bandwidth(h, gain_step=p.gain_step, observer_ratio=p.observer_ratio)
+        g["bandwidth"] = np.where(np.isnan(w), default, w)
+        d = bandwidth_gains(g["bandwidth"], g["damping"], g["eta_T"], g["L2"])
+        g["k_alpha"], g["k_u"] = d["k_alpha"], d["k_u"]
+        return d["cross"]
+    if np.isnan(w).all():
+        lin = paper_linearisation(g["k_alpha"], g["k_u"], g["L2"], g["eta_T"])
+        g["bandwidth"], g["damping"] = lin.omega_n, lin.zeta
+        return np.ones_like(w)
+    if np.isnan(w).any():
+        raise ConfigurationError("bandwidth must be given for every joint or for none")
+    zeta, eta_T = g["damping"], g["eta_T"]
+    d = bandwidth_gains(w, zeta, eta_T, 1.0)
+    g["L2"] = np.sqrt(d["cross"])  # gamma = 1: c = L2^2 / eta_T^2
+    g["k_alpha"] = d["k_alpha"]
+    g["k_u"] = d["k_u"] - g["L2"] ** 2
+    if np.any(g["k_u"] <= 0):
+        raise ConfigurationError(
+            f"bandwidth {np.ravel(w).tolist()} rad/s with eta_T {np.ravel(eta_T).tolist()} needs "
+            "k_u <= 0 in the paper's law; lower eta_T or the bandwidth, or use variant='blend'"
+        )
+    return np.ones_like(w)
 
 
 def _check_fixed_gains(
@@ -425,11 +498,18 @@ class PrescribedTimeController:
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
         self._g = _joint_arrays(plist, n, per_item)
+        self._cross = _design(p, self._g, self.dt)
+        self._observer_params = p.observer
+        if p.variant == "blend" and isinstance(p.observer, PTESOParams):
+            w_obs = p.observer_ratio * float(np.max(self._g["bandwidth"]))
+            self._observer_params = LinearESOParams(bandwidth=w_obs)
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
-        self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
+        obs = self._observer_params
+        self.t_F = (obs.t_F or p.T) if isinstance(obs, PTESOParams) else math.inf
         self._gains = ResolvedGains(
             **{k: _read_only(v) for k, v in self._g.items()},
+            cross=_read_only(self._cross),
             rho_max=self.rho_max,
             w_max=self.w_max,
             t_F=self.t_F,
@@ -493,8 +573,21 @@ class PrescribedTimeController:
     # ---- gain caps ---------------------------------------------------------
     def _gain_caps(self) -> tuple[Any, float]:
         p, g, h = self.params, self._g, self.dt
+        obs_cap = _observer_cap(self._observer_params, h, p.gain_step)
+        if p.variant == "blend":
+            fixed = 2.0 * g["damping"] * g["bandwidth"]  # k_d, the fastest fixed gain
+            _check_fixed_gains({**g, "k_u": fixed, "L2": 0.0 * fixed}, h, self.robot.joint_names)
+            return 0.0, obs_cap
         fixed_inner = _check_fixed_gains(g, h, self.robot.joint_names)
-        return _rate_cap(p, g, h, fixed_inner), _observer_cap(p.observer, h, p.gain_step)
+        return _rate_cap(p, g, h, fixed_inner), obs_cap
+
+    def linearised_gains(self) -> LinearisedGains:
+        """The loop after T as e'' + kd e' + kp e = residual, per joint
+        (:mod:`ptpin.tuning`): kp [1/s²], kd [1/s], omega_n [rad/s], zeta."""
+        g = self._g
+        if self.params.variant == "blend":
+            return bandwidth_linearisation(g["bandwidth"], g["damping"])
+        return paper_linearisation(g["k_alpha"], g["k_u"], g["L2"], g["eta_T"])
 
     # ---- simulator interface -------------------------------------------------
     def reset(
@@ -520,9 +613,35 @@ class PrescribedTimeController:
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        eta0 = g[
-            "eta0"
-        ]  # kept (n,) when shared: the bound is then computed once per step, not per item
+        self.blend = None
+        if p.variant == "blend":
+            self.blend = PrescribedTimeBlend(e0=e1, de0=self._v0 - ref.v, T=p.T)
+            self.eta0_used = g["eta_T"] + np.abs(e1)
+        else:
+            self._start_bound(e1)
+        obs = self._observer_params
+        self.observer = (
+            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
+            if isinstance(obs, PTESOParams)
+            else LinearESO(obs, self.shape)
+        )
+        self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
+        if p.observer_init == "measured":
+            x1 = self.robot.joint_positions(self._q0)
+            self.observer.reset(x1, self._v0, np.zeros(self.shape))
+            if self.blend is None:
+                eta, eta_dot = self.performance.evaluate(0.0)
+                rho = self.scaling.rate(0.0, self.rho_max)
+                alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+            else:
+                alpha1 = np.broadcast_to(self._v0, self.shape)
+            self.ltd.reset(alpha1, np.zeros(self.shape))
+        self._started = True
+
+    def _start_bound(self, e1: np.ndarray) -> None:
+        """The paper's bound eta(t), after checking Assumption A2 (or raising eta0)."""
+        p, g = self.params, self._g
+        eta0 = g["eta0"]  # kept (n,) when shared: the bound is then computed once per step
         bad = np.abs(e1) >= eta0
         if bad.any():
             if not p.auto_eta0:
@@ -542,43 +661,46 @@ class PrescribedTimeController:
         self.performance = PrescribedTimePerformance(
             eta0=eta0, eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=p.T, m=p.m
         )
-        obs = p.observer
-        self.observer = (
-            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
-            if isinstance(obs, PTESOParams)
-            else LinearESO(obs, self.shape)
-        )
-        self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
-        if p.observer_init == "measured":
-            x1 = self.robot.joint_positions(self._q0)
-            self.observer.reset(x1, self._v0, np.zeros(self.shape))
-            eta, eta_dot = self.performance.evaluate(0.0)
-            rho = self.scaling.rate(0.0, self.rho_max)
-            alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
-            self.ltd.reset(alpha1, np.zeros(self.shape))
-        self._started = True
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
         """Torque [N·m] for the measured state at time t and the reference sample."""
         if not self._started:
             self._start(ref)
-        g = self._g
         tl = t - self._t0
+        self._advance(tl)
+        law = self._law_paper if self.blend is None else self._law_blend
+        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2 = law(tl, q, v, ref)
+        if hit1.any() or hit2.any():
+            self.barrier_events += 1
+        tau, u_obs = self._limit(q, v, u, self._torque(q, v, u))
+        # state for the next update and for report()
+        self._phi1 = self.robot.joint_error(q, self.observer.z1)
+        self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
+        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl)
+        return tau
+
+    def _advance(self, tl: float) -> None:
+        """Advance the observer and the LTD from the previous call to tl [s]."""
         prev = self._prev_t
-        if prev is not None:
-            h = tl - prev
-            if h > 0:
-                if h > self.dt * (1 + 1e-6) and not self._warned_step:
-                    self._warned_step = True
-                    warnings.warn(
-                        f"the controller is called every {h:.3g} s but was designed for dt={self.dt} s; "
-                        "its gain caps may be too high for this step",
-                        GainResolutionWarning,
-                        stacklevel=2,
-                    )
-                self.observer.update(prev, self._phi1, self._u, h)
-                self.ltd.update(self._alpha1, h)
-        # tracking errors and bounds
+        if prev is None:
+            return
+        h = tl - prev
+        if h <= 0:
+            return
+        if h > self.dt * (1 + 1e-6) and not self._warned_step:
+            self._warned_step = True
+            warnings.warn(
+                f"the controller is called every {h:.3g} s but was designed for dt={self.dt} s; "
+                "its gain caps may be too high for this step",
+                GainResolutionWarning,
+                stacklevel=3,
+            )
+        self.observer.update(prev, self._phi1, self._u, h)
+        self.ltd.update(self._alpha1, h)
+
+    def _law_paper(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
+        """Laws (7), (16), (19), (22) of the paper."""
+        g = self._g
         e1 = self.robot.joint_error(q, ref.q)
         eta, eta_dot = self.performance.evaluate(tl)
         rho = self.scaling.rate(tl, self.rho_max)
@@ -586,27 +708,41 @@ class PrescribedTimeController:
         xi1, hit1 = clip_to_barrier(e1 / eta, 1.0, margin)
         alpha1 = virtual_control(xi1, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], margin)
-        if hit1.any() or hit2.any():
-            self.barrier_events += 1
-        obs, ltd = self.observer, self.ltd
-        u = control_law(xi1, xi2, eta, rho, obs.z3, ltd.rate, g["k_u"], g["c_u"], g["L2"])
-        tau = self._torque(q, v, u)
-        u_obs = u
-        if self._saturate and self._limiter.exceeded(tau):
-            if self._limiter.method == "scale":
-                tau, s = self._limiter.scale(q, u, tau)
-                u_obs = s * u
-                if np.any(
-                    s < 0.0
-                ):  # gravity alone beyond the limits: what does the clipped torque give?
-                    u_obs = np.where(s >= 0.0, u_obs, self._input_of(q, v, tau))
-            else:
-                tau, u_obs = self._limiter.fit(q, u, tau)
-        # state for the next update and for report()
-        self._phi1 = self.robot.joint_error(q, obs.z1)
-        self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
-        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl)
-        return tau
+        z3, rate = self.observer.z3, self.ltd.rate
+        u = control_law(xi1, xi2, eta, rho, z3, rate, g["k_u"], g["c_u"], g["L2"])
+        return e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2
+
+    def _law_blend(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
+        """Backstepping on x - x_r, x_r = x_d + delta (:mod:`ptpin.arrival`), gains
+        from the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
+        g = self._g
+        d, dv, da = self.blend.evaluate(tl)
+        e1 = self.robot.joint_error(q, ref.q)
+        eta_e = g["eta_T"]
+        xi1, hit1 = clip_to_barrier((e1 - d) / eta_e, 1.0, self.params.barrier_margin)
+        v_r = ref.v + dv
+        alpha1 = v_r - g["k_alpha"] * xi1
+        xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
+        alpha1_dot = ref.a + da - g["k_alpha"] * (v - v_r) / eta_e
+        u = weighted_control_law(
+            xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
+        )
+        zero = np.zeros_like(e1)
+        return e1, eta_e + np.abs(d), -np.sign(d) * dv, xi1, xi2, alpha1, u, zero, hit1, hit2
+
+    def _limit(
+        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(torque inside the effort limits, the u it realises) when saturating."""
+        if not (self._saturate and self._limiter.exceeded(tau)):
+            return tau, u
+        if self._limiter.method != "scale":
+            return self._limiter.fit(q, u, tau)
+        tau, s = self._limiter.scale(q, u, tau)
+        u_obs = s * u
+        if np.any(s < 0.0):  # gravity alone beyond the limits: what does the clipped torque give?
+            u_obs = np.where(s >= 0.0, u_obs, self._input_of(q, v, tau))
+        return tau, u_obs
 
     def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         mode = self.params.compensation
@@ -671,13 +807,15 @@ class PrescribedTimeController:
     def describe(self) -> dict[str, Any]:
         """Plain-data description for the result's metadata (parameters and caps used)."""
         p = self.params
-        obs = p.observer
+        obs = self._observer_params
         return {
             "type": "PrescribedTimeController",
+            "variant": p.variant,
             "compensation": p.compensation,
             "T": p.T,
             "m": p.m,
             **{k: v.tolist() for k, v in self._g.items()},
+            "cross": self._cross.tolist(),
             "eta0_used": getattr(self, "eta0_used", self._g["eta0"]).tolist(),
             "observer": {
                 "type": type(obs).__name__,

@@ -1,0 +1,106 @@
+"""The prescribed-time arrival: a blend of the reference from the start state.
+
+Why a blend. The paper's rho(t) gains make the error converge at the fixed
+gains' own pace (long before T when they are stiff), and its bound eta(t)
+closes like (1 - t/T)^(c m), which no smooth motion from a large start error
+can follow without a torque spike near the start. T then does not govern
+anything a user sees. Here T governs the motion itself: the controller tracks
+
+    x_r(t) = x_d(t) + delta(t),   delta(t) = e0 beta(t / T) + e0' T gamma(t / T)  on [0, T),
+    delta = 0 after T,
+
+with e0 = x(0) - x_d(0), e0' = x'(0) - x_d'(0) and the quintic Hermite blends
+
+    beta(s)  = 1 - 10 s^3 + 15 s^4 - 6 s^5     (beta(0) = 1, beta'(0) = beta''(0) = 0),
+    gamma(s) = s - 6 s^3 + 8 s^4 - 3 s^5       (gamma(0) = 0, gamma'(0) = 1, gamma''(0) = 0),
+
+both with value, slope and curvature zero at s = 1. So x_r starts exactly at
+the measured state (x_r(0) = x(0), x_r'(0) = x'(0): the barrier errors start
+at zero, Assumption A2 holds by construction), reaches x_d at T with matching
+velocity and acceleration, and its acceleration, the torque the transient
+asks for, is at most 10 / sqrt(3) |e0| / T^2 + c |e0'| / T: T trades time for
+torque, as 1 / T^2. Every joint's blend ends at the same T, so the joints
+arrive together; the error to x_d falls below eta_T when |delta| does, at
+0.6-0.9 T for e0 / eta_T from 3 to 50, never at the fixed gains' pace.
+
+The bound the user sees is eta(t) = eta_T + |delta(t)| (the barrier keeps
+|x - x_r| < eta_T), reaching eta_T at T.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validation import check_real
+
+__all__ = ["BETA_PEAK_ACCELERATION", "GAMMA_PEAK_ACCELERATION", "PrescribedTimeBlend"]
+
+#: max |beta''(s)| on [0, 1] (at s = 1/2 -+ sqrt(3)/6): 10 / sqrt(3).
+BETA_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
+#: max |gamma''(s)| on [0, 1], numerically (at s = 1).
+GAMMA_PEAK_ACCELERATION = float(
+    np.max(np.abs([-36 * s + 96 * s**2 - 60 * s**3 for s in np.linspace(0, 1, 10001)]))
+)
+
+
+def _beta(s: float) -> tuple[float, float, float]:
+    s2 = s * s
+    return (
+        1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2),
+        -30.0 * s2 * (1.0 - s) ** 2,
+        -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s),
+    )
+
+
+def _gamma(s: float) -> tuple[float, float, float]:
+    s2 = s * s
+    return (
+        s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s,
+        1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2,
+        -36.0 * s + 96.0 * s2 - 60.0 * s2 * s,
+    )
+
+
+@dataclass(frozen=True, kw_only=True)
+class PrescribedTimeBlend:
+    """delta(t), the offset of the tracked reference from x_d (module doc).
+
+    Attributes:
+        e0: Start position error x(0) - x_d(0) per joint [rad or m].
+        de0: Start velocity error [rad/s or m/s].
+        T: Arrival time [s], > 0.
+    """
+
+    e0: np.ndarray
+    de0: np.ndarray
+    T: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T", check_real("T", self.T, gt=0, unit="s"))
+        object.__setattr__(self, "e0", np.asarray(self.e0, dtype=float))
+        object.__setattr__(self, "de0", np.asarray(self.de0, dtype=float))
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(delta, delta', delta'') at t [s] since the start; zero from T on."""
+        if t >= self.T:
+            z = np.zeros(np.broadcast_shapes(self.e0.shape, self.de0.shape))
+            return z, z, z.copy()
+        T = self.T
+        s = max(float(t), 0.0) / T
+        b0, b1, b2 = _beta(s)
+        g0, g1, g2 = _gamma(s)
+        e0, de0 = self.e0, self.de0
+        return (
+            e0 * b0 + de0 * (T * g0),
+            e0 * (b1 / T) + de0 * g1,
+            e0 * (b2 / T**2) + de0 * (g2 / T),
+        )
+
+    def peak_acceleration(self) -> np.ndarray:
+        """An upper bound on max_t |delta''(t)| per joint [rad/s²]."""
+        return (
+            BETA_PEAK_ACCELERATION * np.abs(self.e0) / self.T**2
+            + GAMMA_PEAK_ACCELERATION * np.abs(self.de0) / self.T
+        )
