@@ -9,12 +9,14 @@ from __future__ import annotations
 
 from . import metrics
 from .constraints import check_reference, default_bounds, tracking_params
+from .feasibility import FeasibilityReport, check_feasibility
 from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
 from .errors import (
     AssumptionError,
     ConfigurationError,
     GainResolutionWarning,
+    InfeasibleError,
     MeshNotFoundError,
     PtpinError,
     RobotNotFoundError,
@@ -48,7 +50,9 @@ __all__ = [
     "ConfigurationError",
     "Constant",
     "Controller",
+    "FeasibilityReport",
     "GainResolutionWarning",
+    "InfeasibleError",
     "Integrator",
     "JointFriction",
     "MeshNotFoundError",
@@ -73,6 +77,7 @@ __all__ = [
     "ZeroTorque",
     "__version__",
     "available_robots",
+    "check_feasibility",
     "check_reference",
     "default_bounds",
     "default_reference",

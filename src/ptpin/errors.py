@@ -18,6 +18,7 @@ __all__ = [
     "AssumptionError",
     "ConfigurationError",
     "GainResolutionWarning",
+    "InfeasibleError",
     "MeshNotFoundError",
     "PtpinError",
     "RobotNotFoundError",
@@ -88,6 +89,35 @@ class SimulationDivergedError(PtpinError, FloatingPointError):
         self.q = q
         self.v = v
         self.result = result
+
+
+class InfeasibleError(PtpinError, ValueError):
+    """A run is refused because a joint cannot meet its bound with the effort it has.
+
+    Attributes:
+        joint: Name of the joint.
+        time: Time at which the need exceeds what is available [s].
+        needed: Effort the bound needs there [N·m or N].
+        available: Effort the joint has [N·m or N].
+        min_T: Smallest prescribed time T that would be feasible [s] (``nan`` if none).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        joint: str,
+        time: float,
+        needed: float,
+        available: float,
+        min_T: float = float("nan"),
+    ) -> None:
+        super().__init__(message)
+        self.joint = joint
+        self.time = time
+        self.needed = needed
+        self.available = available
+        self.min_T = min_T
 
 
 class GainResolutionWarning(UserWarning):

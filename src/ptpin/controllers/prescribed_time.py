@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, make_dataclass, replace
 from typing import Any, Literal
 
@@ -154,7 +154,9 @@ class PrescribedTimeParams:
         observer_init: ``"zero"`` (the paper: z = 0, alpha1_hat = 0) or
             ``"measured"`` (z1 = x1, z2 = x2, z3 = 0, alpha1_hat = alpha1(0)).
         auto_eta0: If |e1(0)| >= eta0 on a joint, raise eta0 there to
-            ``eta0_margin`` |e1(0)| instead of refusing to start.
+            ``eta0_margin`` |e1(0)| instead of refusing to start; and where
+            |xi2(0)| >= L2 (the velocity half of A2), warn and start clipped
+            instead of raising InfeasibleError.
         eta0_margin: Factor > 1 for ``auto_eta0``.
         barrier_margin: Relative distance to a barrier at which the law is
             clipped, in (0, 0.5).
@@ -470,6 +472,10 @@ class PrescribedTimeController:
             B independent copies at once (arrays of shape (B, n), dynamics
             through Pinocchio's parallel kernels; see :mod:`ptpin.batch`).
         num_threads: Threads of the parallel kernels (batch only).
+        reference: The reference the run will follow, if known: the start
+            then runs :func:`ptpin.check_feasibility` on it (single runs).
+            Without it, only what the start sample tells is checked (A2, both
+            halves).
 
     The controller implements the simulator interface: ``reset(t, q, v)``,
     ``step(t, q, v, ref) -> tau`` [N·m], ``report()``. Its time origin is the
@@ -478,6 +484,9 @@ class PrescribedTimeController:
     Raises:
         ConfigurationError: Parameters of the wrong size, or a control step
             too coarse for the fixed gains.
+        InfeasibleError: At the start (``reset`` with the reference sample, or
+            the first ``step``): |xi2(0)| >= L2 (paper variant), or, given
+            ``reference``, any finding of :func:`ptpin.check_feasibility`.
     """
 
     def __init__(
@@ -488,8 +497,10 @@ class PrescribedTimeController:
         dt: float = 1e-3,
         batch: int | None = None,
         num_threads: int | None = None,
+        reference: Callable[[float], ReferenceSample] | None = None,
     ) -> None:
         robot._require_one_dof()
+        self.reference = reference
         self.robot = robot
         self.dt = check_real("dt", dt, gt=0, unit="s")
         n = self.n = robot.nv
@@ -619,6 +630,7 @@ class PrescribedTimeController:
             self.eta0_used = g["eta_T"] + np.abs(e1)
         else:
             self._start_bound(e1)
+        self._check_start(e1, ref)
         obs = self._observer_params
         self.observer = (
             PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
@@ -637,6 +649,30 @@ class PrescribedTimeController:
                 alpha1 = np.broadcast_to(self._v0, self.shape)
             self.ltd.reset(alpha1, np.zeros(self.shape))
         self._started = True
+
+    def _check_start(self, e1: np.ndarray, ref: ReferenceSample) -> None:
+        """Refuse an infeasible start (InfeasibleError); batches are not checked."""
+        from ..feasibility import check_feasibility, check_start
+
+        if self.batch is not None:
+            return
+        if self.reference is not None:
+            report = check_feasibility(
+                self.robot, self.params, self.reference, self._q0, self._v0, dt=self.dt
+            )
+        else:
+            report = check_start(self.robot, self.params, e1, self._v0 - ref.v, dt=self.dt)
+            if not report.feasible and self.params.auto_eta0:
+                f = report.findings[0]
+                warnings.warn(
+                    f"Assumption A2 fails on the velocity half for joint {f.joint!r}: |xi2(0)| = "
+                    f"{f.needed:.4g} >= L2 = {f.available:.4g}; the law starts clipped at its barrier "
+                    f"(auto_eta0 on; a T >= {report.min_T:.3g} s would meet it)",
+                    GainResolutionWarning,
+                    stacklevel=4,
+                )
+                return
+        report.raise_if_infeasible()
 
     def _start_bound(self, e1: np.ndarray) -> None:
         """The paper's bound eta(t), after checking Assumption A2 (or raising eta0)."""

@@ -1,0 +1,81 @@
+"""check_feasibility and the controller's refusal (issue 12, point 1)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.controllers import PrescribedTimeController
+from ptpin.feasibility import check_feasibility
+from ptpin.tracking import default_reference, start_configuration
+
+
+@pytest.fixture(scope="module")
+def panda():
+    robot = ptpin.load_robot("panda")
+    qs = start_configuration(robot)
+    return robot, qs, default_reference(robot, q_start=qs)
+
+
+def _off(robot, qs, e):
+    return robot.configuration(robot.joint_positions(qs) + e)
+
+
+def test_paper_velocity_half_of_a2_is_checked_and_refused(panda):
+    robot, qs, ref = panda
+    q0 = _off(robot, qs, 0.15)
+    p = ptpin.tracking_params(robot, T=0.5)
+    rep = check_feasibility(robot, p, ref, q0)
+    assert not rep.feasible
+    f = rep.findings[0]
+    assert f.condition == "A2 xi2" and f.time == 0.0
+    assert f.needed == pytest.approx(14.66, abs=0.02) and f.available == pytest.approx(
+        8.944, abs=1e-3
+    )
+    ctrl = PrescribedTimeController(robot, p.with_(auto_eta0=True), reference=ref)
+    with pytest.raises(ptpin.InfeasibleError, match=r"'panda_joint1', A2 xi2") as info:
+        ptpin.Simulator(robot).run(ctrl, ref, 0.1, q0=q0)
+    assert isinstance(info.value, ValueError)
+    assert info.value.joint == "panda_joint1" and info.value.needed == pytest.approx(f.needed)
+
+
+def test_paper_torque_budget_is_what_the_law_commands_at_the_start(panda):
+    robot, qs, ref = panda
+    q0 = _off(robot, qs, 0.15)
+    p = ptpin.tracking_params(robot, T=1.0, saturate=False)
+    rep = check_feasibility(robot, p, ref, q0)
+    torque = {f.joint: f for f in rep.findings if f.condition == "torque"}
+    assert torque and math.isnan(rep.min_T)  # the barrier terms, not rho: no T helps
+    ctrl = PrescribedTimeController(robot, p)
+    ctrl.reset(0.0, q0, np.zeros(robot.nv), ref(0.0))
+    tau = ctrl.step(0.0, q0, np.zeros(robot.nv), ref(0.0))  # the command, not limited
+    for j, name in enumerate(robot.joint_names):
+        if name in torque:
+            assert torque[name].needed == pytest.approx(abs(tau[j]), rel=0.02)
+            assert torque[name].available == pytest.approx(0.9 * robot.effort_limit[j])
+
+
+def test_blend_min_T_is_the_boundary_of_the_torque_budget(panda):
+    robot, qs, ref = panda
+    from ptpin.model_error import with_effort_limits
+
+    weak = with_effort_limits(robot, 0.5 * robot.effort_limit)
+    q0 = _off(weak, qs, 0.3)
+    p = ptpin.tracking_params(weak, variant="blend", T=0.3)
+    rep = check_feasibility(weak, p, ref, q0)
+    assert not rep.feasible and any(f.condition == "torque" for f in rep.findings)
+    assert rep.min_T > 0.3
+    assert check_feasibility(weak, p.with_(T=rep.min_T), ref, q0).feasible
+    assert not check_feasibility(weak, p.with_(T=0.95 * rep.min_T), ref, q0).feasible
+
+
+def test_blend_meets_a2_by_construction_and_is_feasible_from_a_large_error(panda):
+    robot, qs, ref = panda
+    q0 = _off(robot, qs, np.where(np.arange(7) % 2 == 0, 0.2, -0.2))
+    p = ptpin.tracking_params(robot, variant="blend", T=1.0)
+    rep = check_feasibility(robot, p, ref, q0)
+    assert rep.feasible and rep.findings == () and rep.min_T < 1.0
+    assert not check_feasibility(robot, p.with_(T=0.9 * rep.min_T), ref, q0).feasible
