@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from . import metrics
 from .constraints import check_reference, default_bounds, tracking_params
-from .feasibility import FeasibilityReport, check_feasibility
 from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
 from .errors import (
@@ -24,6 +23,7 @@ from .errors import (
     UnknownNameError,
     URDFError,
 )
+from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
 from .model_error import scale_masses, with_payload
