@@ -79,3 +79,31 @@ def test_blend_meets_a2_by_construction_and_is_feasible_from_a_large_error(panda
     rep = check_feasibility(robot, p, ref, q0)
     assert rep.feasible and rep.findings == () and rep.min_T < 1.0
     assert not check_feasibility(robot, p.with_(T=0.9 * rep.min_T), ref, q0).feasible
+
+
+def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path, capsys):
+    import json
+
+    from ptpin.cli import main
+
+    args = ["track", "--robot", "panda", "--T", "0.3", "--initial-error", "0.3", "--quiet"]
+    assert main([*args, "--duration", "0.5", "--out", str(tmp_path / "a")]) == 4
+    err = capsys.readouterr().err
+    assert "refused as infeasible" in err and "smallest feasible T is" in err
+    min_T = float(err.split("smallest feasible T is ")[1].split(" s")[0])
+    out = tmp_path / "b"
+    assert main([*args, "--auto-T", "--duration", "1.5", "--out", str(out)]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["T"] == pytest.approx(min_T, rel=0.01)
+    assert m["T"] > 0.3 and max(m["time_to_enter_final_bound"]) <= m["T"]
+    for key in (
+        "diverged",
+        "position_limit_violations",
+        "velocity_limit_violations",
+        "eta_relaxation_max",
+    ):
+        assert key in m
+    assert m["diverged"] is False and m["velocity_limit_violations"] == 0
+    assert len(m["max_abs_feedback_torque"]) == 7
+    text = capsys.readouterr().out
+    assert "entered eta_T at [s]" in text and "peak feedback torque" in text

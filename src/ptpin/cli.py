@@ -129,12 +129,14 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from . import plots
+    from .errors import InfeasibleError
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
     robot = load_robot(args.robot)
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    ptc_params = _ptc_options(args)
     long_run = args.duration / args.dt > 2000
     viewer = None
     if args.viz:
@@ -142,8 +144,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
         viewer = Viewer(robot)
         print(f"meshcat (live, real time): open {viewer.url}", file=sys.stderr)
-    run = run_tracking(
-        robot,
+    run_kwargs = dict(
+        robot=robot,
         controller=args.controller,
         reference=reference,
         duration=args.duration,
@@ -153,7 +155,15 @@ def _cmd_track(args: argparse.Namespace) -> int:
         progress=_progress_wanted(args) and long_run and viewer is None,
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
+        initial_error=args.initial_error,
+        controller_params=ptc_params,
+        auto_T=args.auto_T,
     )
+    try:
+        run = run_tracking(**run_kwargs)
+    except InfeasibleError as exc:
+        print(f"ptpin: refused as infeasible: {exc}", file=sys.stderr)
+        return 4
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
@@ -162,7 +172,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     figs = {
         "tracking": plots.plot_tracking(res),
         "errors": plots.plot_errors(
-            res, eta=None if "eta" in res.internals else _funnel(robot, res)
+            res, eta=None if "eta" in res.internals else _funnel(robot, res), log=True
         ),
         "torques": plots.plot_torques(res),
     }
@@ -194,14 +204,53 @@ def _cmd_track(args: argparse.Namespace) -> int:
             f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>20.3g}  {m['rms_e1_after_T'][j]:>19.3g}  "
             f"{m['max_abs_tau'][j]:>14.3g}  {100 * m['saturated_fraction'][j]:>8.1f}%"
         )
-    if run.velocity_bound is not None:
+    _print_arrival(m, names, width)
+    if run.velocity_bound is not None and m.get("variant") != "blend":
         vb = run.velocity_bound
         ok = "within" if np.all(vb.within_limit_after_T) else "NOT within"
         print(
             f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)"
         )
     print(f"wrote metrics.json, trajectory.csv, result.npz and plots to {out}")
-    return 0
+    held = not m.get("diverged") and not m.get("bound_violations")
+    return 0 if held else 3
+
+
+def _ptc_options(args: argparse.Namespace) -> dict:
+    """Prescribed-time parameters from --T, --eta-T, --bandwidth, --variant (ptc only)."""
+    if not args.controller.startswith("ptc"):
+        return {}
+    out: dict = {"variant": args.variant}
+    if args.T is not None:
+        out["T"] = args.T
+    if args.eta_T is not None:
+        out["eta_T"] = args.eta_T
+        out["eta0"] = 4.0 * args.eta_T
+    if args.bandwidth is not None:
+        out["bandwidth"] = args.bandwidth
+    return out
+
+
+def _print_arrival(m: dict, names, width: int) -> None:
+    """T, eta_T, entry time into eta_T and peak feedback torque per joint."""
+    if "eta_T" not in m:
+        return
+    bw = m["bandwidth"]
+    print(
+        f"T = {m['T']:.3g} s, eta_T = {min(m['eta_T']):.3g}..{max(m['eta_T']):.3g}, "
+        f"bandwidth {min(bw):.3g}..{max(bw):.3g} rad/s, variant {m['variant']}"
+    )
+    print(f"{'joint':<{width}}  entered eta_T at [s]  peak feedback torque [N·m]")
+    for j, n in enumerate(names):
+        print(
+            f"{n:<{width}}  {m['time_to_enter_final_bound'][j]:>20.3g}  "
+            f"{m['max_abs_feedback_torque'][j]:>26.3g}"
+        )
+    print(
+        f"diverged: {m['diverged']}   position-limit violations: {m['position_limit_violations']}   "
+        f"velocity-limit violations: {m['velocity_limit_violations']}   "
+        f"eta relaxation max: {m['eta_relaxation_max']:.3g}"
+    )
 
 
 def _funnel(robot, res):
@@ -391,10 +440,13 @@ def _build_parser() -> argparse.ArgumentParser:
     pa.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
     pa.set_defaults(func=_cmd_paper)
 
-    from .tracking import CONTROLLERS
+    from .tracking import CONTROLLERS, DEFAULT_INITIAL_ERROR
 
     t = sub.add_parser(
-        "track", help="track a trajectory on any robot and write metrics, CSV and plots"
+        "track",
+        help="track a trajectory on any robot and write metrics, CSV and plots",
+        description="Exit status: 0 every bound held, 3 the bound was violated or the run "
+        "diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
     )
     t.add_argument("--robot", default="panda", help="robot name (ptpin robots) or URDF path")
     t.add_argument(
@@ -430,6 +482,28 @@ def _build_parser() -> argparse.ArgumentParser:
         help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--T", type=float, default=None, help="prescribed time [s] (ptc; default 1)")
+    t.add_argument(
+        "--eta-T", dest="eta_T", type=float, default=None, help="final error bound [rad] (ptc)"
+    )
+    t.add_argument(
+        "--initial-error",
+        type=float,
+        default=DEFAULT_INITIAL_ERROR,
+        help=f"start error per joint, alternating signs [rad] (default {DEFAULT_INITIAL_ERROR})",
+    )
+    t.add_argument(
+        "--bandwidth", type=float, default=None, help="closed-loop bandwidth after T [rad/s] (ptc)"
+    )
+    t.add_argument(
+        "--auto-T", dest="auto_T", action="store_true", help="use the smallest feasible T (ptc)"
+    )
+    t.add_argument(
+        "--variant",
+        default="blend",
+        choices=("blend", "paper"),
+        help="ptc law: blend (arrival at T, default) or paper (the paper's laws)",
+    )
     t.set_defaults(func=_cmd_track)
 
     c = sub.add_parser(

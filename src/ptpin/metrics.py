@@ -14,14 +14,17 @@ from .result import SimulationResult
 
 __all__ = [
     "bound_violations",
+    "eta_relaxation_max",
     "limit_violations",
     "max_abs_after",
+    "max_abs_feedback_torque",
     "observer_errors",
     "rms_after",
     "summary",
     "time_to_enter",
     "torque_total_variation",
     "total_disturbance",
+    "velocity_limit_violations",
 ]
 
 
@@ -65,6 +68,52 @@ def limit_violations(result: SimulationResult) -> int:
         return 0
     q = result.joint_pos
     return int(np.any((q < lo) | (q > hi), axis=1).sum())
+
+
+def velocity_limit_violations(result: SimulationResult) -> int:
+    """Number of samples in which some joint's |v| exceeds its URDF velocity limit."""
+    vmax = np.asarray(result.meta.get("velocity_limit", []), dtype=float)
+    if vmax.size == 0 or len(result) == 0:
+        return 0
+    return int(np.any(np.abs(result.v) > vmax, axis=1).sum())
+
+
+def eta_relaxation_max(result: SimulationResult) -> float:
+    """The largest relaxation of the bound the controller logged (``eta_relaxation``
+    [rad]: how far it widened eta while the torque was not available); 0 if none."""
+    r = result.internals.get("eta_relaxation")
+    return float(np.max(r)) if r is not None and np.size(r) else 0.0
+
+
+def max_abs_feedback_torque(result: SimulationResult, robot: Any) -> np.ndarray:
+    """Per joint, the peak torque beyond what the reference alone needs [N·m].
+
+    "What the reference alone needs" is the controller's torque at zero error:
+    with the same model terms and disturbance estimate, the acceleration the
+    reference asks for. For a controller that logs its law ``u`` [rad/s²] and
+    disturbance estimate ``z3`` (the prescribed-time one), tau - tau(e = 0) =
+    M(q) (u + z3 - a_ref). Otherwise it is tau_cmd - (M(q) a_ref + C(q, v) v
+    + G(q) + URDF damping and friction), the torque beyond the reference's
+    inverse dynamics at the measured state.
+    """
+    import pinocchio as pin
+
+    model, data = robot.model, robot.model.createData()
+    has_law = {"u", "z3"} <= result.internals.keys()
+    peak = np.zeros(robot.nv)
+    for k in range(len(result)):
+        q = result.q[k]
+        if has_law:
+            M = pin.crba(model, data, q)
+            M = np.triu(M) + np.triu(M, 1).T
+            fb = M @ (result.internals["u"][k] + result.internals["z3"][k] - result.a_ref[k])
+        else:
+            v = result.v[k]
+            ff = pin.rnea(model, data, q, v, result.a_ref[k])
+            ff = ff + robot.damping * v + robot.friction * np.tanh(v / 0.1)
+            fb = result.tau_cmd[k] - ff
+        np.maximum(peak, np.abs(fb), out=peak)
+    return peak
 
 
 def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.ndarray:

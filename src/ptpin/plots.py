@@ -90,12 +90,27 @@ def plot_velocity_tracking(result: SimulationResult, joints: Sequence[int] | Non
 
 
 def plot_errors(
-    result: SimulationResult, joints: Sequence[int] | None = None, *, eta: np.ndarray | None = None
+    result: SimulationResult,
+    joints: Sequence[int] | None = None,
+    *,
+    eta: np.ndarray | None = None,
+    log: bool = False,
 ) -> Figure:
-    """Tracking error e1 [rad] with the bounds +-eta(t) (logged, or given)."""
+    """Tracking error e1 [rad] with the bounds +-eta(t) (logged, or given); with
+    ``log``, |e1| on a log scale under eta(t)."""
     js = _joints(result, joints)
     bound = result.internals.get("eta") if eta is None else np.broadcast_to(eta, result.error.shape)
     fig, axes = _figure(len(js))
+    if log:
+        for ax, j in zip(axes[:, 0], js):
+            ax.semilogy(result.t, np.maximum(np.abs(result.error[:, j]), 1e-12), label="|e1|")
+            if bound is not None:
+                ax.semilogy(result.t, bound[:, j], "r--", lw=1, label="eta")
+            ax.set_ylabel(f"{result.joint_names[j]} [rad]")
+            _mark_T(ax, result)
+        axes[0, 0].legend(loc="upper right")
+        axes[-1, 0].set_xlabel("t [s]")
+        return fig
     for ax, j in zip(axes[:, 0], js):
         ax.plot(result.t, result.error[:, j], label="e1")
         if bound is not None:

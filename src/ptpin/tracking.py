@@ -22,9 +22,11 @@ from .trajectories import Sinusoid, Trajectory
 
 __all__ = [
     "CONTROLLERS",
+    "DEFAULT_INITIAL_ERROR",
     "TrackingRun",
     "default_disturbance_amplitude",
     "default_reference",
+    "initial_configuration",
     "make_controller",
     "parse_disturbance",
     "parse_trajectory",
@@ -49,6 +51,25 @@ def start_configuration(robot: Robot) -> np.ndarray:
     theta = np.where(np.isfinite(lo), np.maximum(theta, lo + margin), theta)
     theta = np.where(np.isfinite(hi), np.minimum(theta, hi - margin), theta)
     return robot.configuration(theta)
+
+
+#: The start error [rad or m] of the ``ptpin track`` default run: the run starts off the
+#: reference so that convergence by T shows.
+DEFAULT_INITIAL_ERROR = 0.05
+
+
+def initial_configuration(
+    robot: Robot, q_start: np.ndarray, error: float | np.ndarray
+) -> np.ndarray:
+    """``q_start`` moved by ``error`` per joint with alternating signs (+, -, +, ...),
+    each at most 5 % of the joint's range (a short prismatic joint, a gripper) [nq]."""
+    theta = robot.joint_positions(q_start)
+    lo, hi = robot.position_limits
+    span = hi - lo
+    e = np.broadcast_to(np.asarray(error, dtype=float), theta.shape)
+    e = np.where(np.isfinite(span), np.minimum(np.abs(e), 0.05 * span), np.abs(e))
+    sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
+    return robot.configuration(theta + sign * e)
 
 
 def default_reference(
@@ -261,6 +282,9 @@ def run_tracking(
     check: bool = True,
     on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
     compiled: bool = False,
+    initial_error: float | np.ndarray = 0.0,
+    controller_params: dict[str, Any] | None = None,
+    auto_T: bool = False,
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -282,19 +306,32 @@ def run_tracking(
         compiled: Run the loop compiled (:func:`ptpin.fast.simulate`; the
             prescribed-time controller, a sinusoid reference, no or a
             sinusoidal disturbance, no live view).
+        initial_error: Start error per joint [rad or m], alternating signs
+            (:func:`initial_configuration`); the reference starts at the
+            start configuration, the robot this far off it.
+        controller_params: Keyword arguments for a controller given by name.
+        auto_T: Prescribed-time controller by name: use the smallest feasible
+            T (:func:`ptpin.check_feasibility`) instead of the given one.
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
+        InfeasibleError: ``check`` and a prescribed-time run that
+            :func:`ptpin.check_feasibility` refuses.
     """
-    q0 = start_configuration(robot)
-    ctrl = make_controller(controller, robot, dt=dt) if isinstance(controller, str) else controller
-    reference = reference if reference is not None else default_reference(robot, q_start=q0)
+    q_ref0 = start_configuration(robot)
+    reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, initial_error)
+    ctrl = _controller(
+        controller, robot, dt, dict(controller_params or {}), reference, q0, check, auto_T
+    )
     if reference.n != robot.nv:
         raise ConfigurationError(
             f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
         )
     band = None
-    if hasattr(ctrl, "params") and hasattr(ctrl.params, "eta_T"):
+    if getattr(getattr(ctrl, "params", None), "variant", None) == "blend":
+        band = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (robot.nv,))
+    elif hasattr(ctrl, "params") and hasattr(ctrl.params, "eta_T"):
         eta_T = np.broadcast_to(np.asarray(ctrl.params.eta_T, dtype=float), (robot.nv,))
         eta0 = np.broadcast_to(np.asarray(ctrl.params.eta0, dtype=float), (robot.nv,))
         e0 = np.abs(robot.joint_error(q0, np.asarray(reference(0.0).q)))
@@ -312,6 +349,11 @@ def run_tracking(
 
         if on_sample is not None or log_every != 1:
             raise ConfigurationError("the compiled loop logs every sample and has no live view")
+        if getattr(getattr(ctrl, "params", None), "variant", "paper") != "paper":
+            raise ConfigurationError(
+                "the compiled loop implements the paper's laws only; got variant "
+                f"{ctrl.params.variant!r} (use variant='paper' or the Python loop)"
+            )
         result = fast.simulate(
             sim_robot,
             ctrl,
@@ -353,6 +395,67 @@ def run_tracking(
         vb = implied_velocity_bound(ctrl, reference, duration)
         metrics["velocity_bound_after_T"] = vb.after_T.tolist()
         metrics["velocity_bound_before_T"] = vb.before_T.tolist()
+    metrics.update(_limit_metrics(result, robot, ctrl))
     metrics["max_abs_velocity"] = np.max(np.abs(result.v), axis=0).tolist()
     metrics["velocity_limit"] = robot.velocity_limit.tolist()
     return TrackingRun(result=result, metrics=metrics, velocity_bound=vb)
+
+
+def _controller(
+    controller: str | Any,
+    robot: Robot,
+    dt: float,
+    params: dict[str, Any],
+    reference: Trajectory,
+    q0: np.ndarray,
+    check: bool,
+    auto_T: bool,
+) -> Any:
+    """The controller by name (or as given), checked for feasibility before the run."""
+    from .controllers import PrescribedTimeController
+    from .feasibility import check_feasibility
+
+    ctrl = (
+        make_controller(controller, robot, dt=dt, **params)
+        if isinstance(controller, str)
+        else controller
+    )
+    if not isinstance(ctrl, PrescribedTimeController) or ctrl.batch is not None:
+        return ctrl
+    if not (check or auto_T):
+        return ctrl
+    report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
+    if auto_T and isinstance(controller, str) and math.isfinite(report.min_T):
+        ctrl = make_controller(controller, robot, dt=dt, **{**params, "T": report.min_T})
+        report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
+    if check:
+        report.raise_if_infeasible()
+    return ctrl
+
+
+def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[str, Any]:
+    """diverged, position and velocity limit violations, the bound's relaxation,
+    peak feedback torque per joint, and what the prescribed-time controller used."""
+    from .metrics import (
+        eta_relaxation_max,
+        limit_violations,
+        max_abs_feedback_torque,
+        velocity_limit_violations,
+    )
+
+    finite = bool(np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.v)))
+    out: dict[str, Any] = {
+        "diverged": not finite,
+        "position_limit_violations": limit_violations(result),
+        "velocity_limit_violations": velocity_limit_violations(result),
+        "eta_relaxation_max": eta_relaxation_max(result),
+        "max_abs_feedback_torque": max_abs_feedback_torque(result, robot).tolist(),
+    }
+    from .controllers import PrescribedTimeController
+
+    if isinstance(ctrl, PrescribedTimeController):
+        gains = ctrl.gains
+        out["eta_T"] = np.ravel(gains.eta_T).tolist()
+        out["bandwidth"] = np.ravel(gains.bandwidth).tolist()
+        out["variant"] = ctrl.params.variant
+    return out
