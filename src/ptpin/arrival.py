@@ -25,6 +25,25 @@ arrive together; the error to x_d falls below eta_T when |delta| does, at
 
 The bound the user sees is eta(t) = eta_T + |delta(t)| (the barrier keeps
 |x - x_r| < eta_T), reaching eta_T at T.
+
+Where the limits bind (:class:`SaturationRelaxation`). When the effort
+limits cut the command u to u_a, the plant's error is driven by the missing
+acceleration u_a - u. An auxiliary state zeta,
+
+    zeta'' = -k_r' zeta' - k_r zeta + (u_a - u),
+
+is added to the tracked reference (x_r = x_d + delta + zeta), with only its
+own part, -k_r' zeta' - k_r zeta, fed forward (feeding the excess forward
+too would command again what the limits just cut: windup). Then
+w = x - x_r obeys the unsaturated loop w'' = -k_d w' - k_p w whatever k_r,
+k_r' are: the barrier acts on w, not on the error the saturation made, so the
+controller does not wind up against its barrier (which is what spins an arm
+off). zeta returns to zero at its own, slower pace, omega_r = omega / 5
+(k_r = omega_r^2, k_r' = 2 omega_r), so that the way back asks for
+1/25 of the acceleration the loop itself would. The bound relaxes to eta_T + |delta| + |zeta|, logged
+as ``eta_relaxation`` = |zeta|; once torque is available again zeta decays at
+the loop's bandwidth and the bound recovers. x_d + delta + zeta is kept inside
+the position limits less eta_T.
 """
 
 from __future__ import annotations
@@ -35,7 +54,12 @@ import numpy as np
 
 from ._validation import check_real
 
-__all__ = ["BETA_PEAK_ACCELERATION", "GAMMA_PEAK_ACCELERATION", "PrescribedTimeBlend"]
+__all__ = [
+    "BETA_PEAK_ACCELERATION",
+    "GAMMA_PEAK_ACCELERATION",
+    "PrescribedTimeBlend",
+    "SaturationRelaxation",
+]
 
 #: max |beta''(s)| on [0, 1] (at s = 1/2 -+ sqrt(3)/6): 10 / sqrt(3).
 BETA_PEAK_ACCELERATION = 10.0 / np.sqrt(3.0)
@@ -104,3 +128,37 @@ class PrescribedTimeBlend:
             BETA_PEAK_ACCELERATION * np.abs(self.e0) / self.T**2
             + GAMMA_PEAK_ACCELERATION * np.abs(self.de0) / self.T
         )
+
+
+class SaturationRelaxation:
+    """The auxiliary system zeta'' = -kd zeta' - kp zeta + (u_applied - u) (module doc).
+
+    Args:
+        kp: Stiffness of its return to zero per joint [1/s²] (omega_r^2).
+        kd: Its damping [1/s] (2 omega_r).
+        shape: (n,) or (B, n).
+    """
+
+    def __init__(self, kp: np.ndarray, kd: np.ndarray, shape: tuple[int, ...]) -> None:
+        self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
+        self.z = np.zeros(shape)
+        self.zv = np.zeros(shape)
+        self.za = np.zeros(shape)
+
+    def update(self, excess: np.ndarray, h: float) -> None:
+        """Advance by h [s] with the acceleration the limits removed, u_applied - u [rad/s²]
+        (semi-implicit Euler: stable for h sqrt(kp) < 2). ``za`` is the loop part of
+        zeta'', the feed-forward (module doc)."""
+        self.zv = self.zv + h * (excess - self.kd * self.zv - self.kp * self.z)
+        self.z = self.z + h * self.zv
+        self.za = -self.kd * self.zv - self.kp * self.z
+
+    def keep_inside(self, target: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+        """Clip zeta so that target + zeta stays in [lo, hi] (stopping it there)."""
+        x = target + self.z
+        stop = (x < lo) | (x > hi)
+        if np.any(stop):
+            moved = np.clip(x, lo, hi) - target
+            self.z = np.where(stop, moved, self.z)
+            self.zv = np.where(stop, 0.0, self.zv)
+            self.za = np.where(stop, 0.0, self.za)

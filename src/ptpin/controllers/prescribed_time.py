@@ -49,7 +49,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import check_real, per_joint
-from ..arrival import PrescribedTimeBlend
+from ..arrival import PrescribedTimeBlend, SaturationRelaxation
 from ..backstepping import clip_to_barrier, control_law, virtual_control, weighted_control_law
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
@@ -628,6 +628,10 @@ class PrescribedTimeController:
         if p.variant == "blend":
             self.blend = PrescribedTimeBlend(e0=e1, de0=self._v0 - ref.v, T=p.T)
             self.eta0_used = g["eta_T"] + np.abs(e1)
+            w_r = 0.2 * g["bandwidth"]  # the relaxation's return, omega / 5 (ptpin.arrival)
+            self.relaxation = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=self.shape)
+            lo, hi = self.robot.position_limits
+            self._band_lo, self._band_hi = lo + g["eta_T"], hi - g["eta_T"]
         else:
             self._start_bound(e1)
         self._check_start(e1, ref)
@@ -733,6 +737,8 @@ class PrescribedTimeController:
             )
         self.observer.update(prev, self._phi1, self._u, h)
         self.ltd.update(self._alpha1, h)
+        if self.blend is not None:
+            self.relaxation.update(self._u - self._last[6], h)
 
     def _law_paper(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
         """Laws (7), (16), (19), (22) of the paper."""
@@ -749,22 +755,27 @@ class PrescribedTimeController:
         return e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2
 
     def _law_blend(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
-        """Backstepping on x - x_r, x_r = x_d + delta (:mod:`ptpin.arrival`), gains
-        from the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
+        """Backstepping on x - x_r, x_r = x_d + delta + zeta (:mod:`ptpin.arrival`; zeta the
+        saturation's relaxation, :class:`~ptpin.arrival.SaturationRelaxation`), gains from
+        the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
         g = self._g
         d, dv, da = self.blend.evaluate(tl)
+        zeta = self.relaxation
+        theta_d = np.asarray(ref.q, dtype=float) + d
+        zeta.keep_inside(theta_d, self._band_lo, self._band_hi)
         e1 = self.robot.joint_error(q, ref.q)
         eta_e = g["eta_T"]
-        xi1, hit1 = clip_to_barrier((e1 - d) / eta_e, 1.0, self.params.barrier_margin)
-        v_r = ref.v + dv
+        offset = d + zeta.z
+        xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
+        v_r = ref.v + dv + zeta.zv
         alpha1 = v_r - g["k_alpha"] * xi1
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
-        alpha1_dot = ref.a + da - g["k_alpha"] * (v - v_r) / eta_e
+        alpha1_dot = ref.a + da + zeta.za - g["k_alpha"] * (v - v_r) / eta_e
         u = weighted_control_law(
             xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
         )
-        zero = np.zeros_like(e1)
-        return e1, eta_e + np.abs(d), -np.sign(d) * dv, xi1, xi2, alpha1, u, zero, hit1, hit2
+        eta = eta_e + np.abs(d) + np.abs(zeta.z)
+        return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, np.zeros_like(e1), hit1, hit2
 
     def _limit(
         self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
@@ -838,6 +849,9 @@ class PrescribedTimeController:
             "P": 1.0 if tl < self.t_F else 0.0,
             "xi1_clipped": hit1.astype(float),
             "xi2_clipped": hit2.astype(float),
+            "eta_relaxation": np.abs(self.relaxation.z)
+            if self.blend is not None
+            else np.zeros_like(e1),
         }
 
     def describe(self) -> dict[str, Any]:

@@ -1,0 +1,128 @@
+"""Where the limits bind, the blend controller degrades gracefully (issue 12, point 3)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ptpin
+from ptpin.comparison import gravity_effort_limits
+from ptpin.model_error import with_effort_limits
+from ptpin.tracking import default_reference, run_tracking, start_configuration
+from ptpin.trajectories import Sinusoid
+
+
+class _ComputedTorqueESO:
+    """The reference: tau = M (a_d - kd e' - kp e - z3) + C v + G + friction, a linear ESO
+    at k_o omega on the acceleration channel (b0 = 1), torque clipped at the effort limits
+    and the ESO fed the acceleration the clipped torque gives (anti-windup)."""
+
+    def __init__(self, robot, omega=50.0, k_o=4.0, dt=1e-3):
+        self.r, self.h = robot, dt
+        self.kp, self.kd = omega**2, 2.0 * omega
+        wo = k_o * omega
+        self.b = (3 * wo, 3 * wo**2, wo**3)
+        self.m, self.d = robot.model, robot.model.createData()
+
+    def _friction(self, v):
+        return self.r.damping * v + self.r.friction * np.tanh(v / 0.1)
+
+    def reset(self, t, q, v, ref=None):
+        self.z = [self.r.joint_positions(q), np.array(v, dtype=float), np.zeros(len(v))]
+        self.u = None
+
+    def step(self, t, q, v, ref):
+        if self.u is not None:
+            z1, z2, z3 = self.z
+            phi = self.r.joint_error(q, z1)
+            b1, b2, b3 = self.b
+            h = self.h
+            self.z = [
+                z1 + h * (z2 + b1 * phi),
+                z2 + h * (z3 + self.u + b2 * phi),
+                z3 + h * b3 * phi,
+            ]
+        e = self.r.joint_error(q, ref.q)
+        u = ref.a - self.kd * (v - ref.v) - self.kp * e - self.z[2]
+        tau = pin.rnea(self.m, self.d, q, v, u) + self._friction(v)
+        lim = self.r.effort_limit
+        clipped = np.clip(tau, -lim, lim)
+        self.u = (
+            u
+            if np.array_equal(clipped, tau)
+            else pin.aba(self.m, self.d, q, v, clipped - self._friction(v))
+        )
+        return clipped
+
+
+def _ur5_effort_limited():
+    robot = ptpin.load_robot("ur5")
+    ref0 = default_reference(robot, q_start=start_configuration(robot))
+    ref = Sinusoid(
+        amplitude=ref0.amplitude, frequency=2 * ref0.frequency, phase=ref0.phase, offset=ref0.offset
+    )
+    return with_effort_limits(robot, gravity_effort_limits(robot, ref, 5.0, 0.2)), ref
+
+
+def test_ur5_effort_limited_relaxes_the_bound_instead_of_spinning_off():
+    robot, ref = _ur5_effort_limited()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ptc = run_tracking(
+            robot, reference=ref, duration=5.0, check=False, controller_params={"variant": "blend"}
+        )
+        ct = run_tracking(
+            robot, controller=_ComputedTorqueESO(robot), reference=ref, duration=5.0, check=False
+        )
+    m, res = ptc.metrics, ptc.result
+    assert max(m["saturated_fraction"]) > 0.1  # the limits do bind
+    assert m["diverged"] is False
+    assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0
+    assert m["eta_relaxation_max"] > 0.01  # the bound was relaxed...
+    assert m["bound_violations"] < 0.02 * len(res)  # the relaxed bound holds (nearly)
+    # ...and the error is no worse than twice computed torque + ESO at the same bandwidth
+    assert max(m["rms_e1_after_T"]) <= 2.0 * max(ct.metrics["rms_e1_after_T"])
+
+
+def test_relaxation_is_zero_when_nothing_binds_and_recovers_after_a_push():
+    robot = ptpin.load_robot("talos_arm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = run_tracking(
+            robot,
+            duration=3.0,
+            payload=0.5,
+            disturbance="sine",
+            controller_params={"variant": "blend"},
+        )
+    m = run.metrics
+    assert m["diverged"] is False and m["bound_violations"] == 0
+    assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0
+    assert m["eta_relaxation_max"] < 0.03
+
+
+def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
+    robot = ptpin.load_robot("panda")
+    lim = robot.effort_limit
+
+    def push(t, q, v):  # 1.1 x the effort limit of joints 1 and 4 for 0.1 s
+        on = 1.5 <= t < 1.6
+        return np.where(on & np.isin(np.arange(7), [0, 3]), 1.1 * lim, 0.0)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        run = run_tracking(
+            robot, duration=3.2, disturbance=push, controller_params={"variant": "blend"}
+        )
+    res, m = run.result, run.metrics
+    relax = res.internal("eta_relaxation").max(axis=1)
+    t = res.t
+    assert relax[t < 1.5].max() < 1e-6  # nothing binds before
+    assert relax[(t >= 1.5) & (t < 1.6)].max() > 0.05  # the bound relaxes while it binds
+    assert relax[t >= 2.9].max() < 2e-3  # and recovers once torque is available
+    assert np.abs(res.error[t >= 2.9]).max() < 0.05  # back inside eta_T
+    assert m["diverged"] is False and m["position_limit_violations"] == 0
+    assert m["bound_violations"] <= 5  # the relaxed bound held (it trails the excess by a step)
