@@ -6,7 +6,6 @@ import warnings
 
 import numpy as np
 import pinocchio as pin
-import pytest
 
 import ptpin
 from ptpin.comparison import gravity_effort_limits
