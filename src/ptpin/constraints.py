@@ -72,11 +72,19 @@ def default_bounds(
     gain_step: float = 0.5,
     T: float = 1.0,
     m: float = 4.0,
+    variant: str = "paper",
 ) -> dict[str, np.ndarray]:
-    """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
+    """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc).
+
+    ``variant="blend"`` (:mod:`ptpin.arrival`): the bound no longer sets a loop
+    gain (:mod:`ptpin.tuning`), so eta_T = 2 % of the range clipped to
+    [1e-3, 0.05] only, which keeps the band inside any joint of at least 5 mm.
+    """
     lo, hi = robot.position_limits
     span = hi - lo
     eta_min = min((k_alpha + 2.0 * c_alpha * m / T) * dt / gain_step, 0.05)
+    if variant == "blend":
+        eta_min = 1e-3
     eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, eta_min, 0.05), 0.05)
     l_min = 2.0 * np.sqrt(k_alpha / eta_T)
     l_max = np.sqrt(max(0.5 * gain_step / dt - k_u, 0.0))
@@ -105,6 +113,7 @@ def tracking_params(
         k_u=float(np.max(overrides.get("k_u", 1.0))),
         T=float(overrides.get("T", 1.0)),
         m=float(overrides.get("m", 4.0)),
+        variant=str(overrides.get("variant", "paper")),
     )
     fields: dict[str, Any] = {
         "eta_T": tuple(b["eta_T"].tolist()),
