@@ -26,7 +26,7 @@ def random_chain(seed: int) -> str:
     lengths; the last link a small gripper finger on a short prismatic joint."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(2, 6))
-    parts = ['<robot name="chain%d">' % seed, _link("base", 1.0, 0.05)]
+    parts = [f'<robot name="chain{seed}">', _link("base", 1.0, 0.05)]
     parent = "base"
     for j in range(n):
         last = j == n - 1
