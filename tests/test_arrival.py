@@ -115,3 +115,44 @@ def test_joints_arrive_together_at_T_and_T_trades_time_for_torque(robot_name, e)
         after = res.t >= T
         assert np.abs(res.error[after]).max() < 0.01
     assert peaks[2.0] <= 0.5 * peaks[0.5], peaks
+
+
+class _Noisy:
+    """Measurement noise on q and v (sigma_q [rad], sigma_v [rad/s]) in front of a controller."""
+
+    def __init__(self, ctrl, robot, sq=1e-4, sv=1e-3, seed=0):
+        self.c, self.r, self.sq, self.sv = ctrl, robot, sq, sv
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, t, q, v, ref=None):
+        self.c.reset(t, q, v, ref) if ref is not None else self.c.reset(t, q, v)
+
+    def step(self, t, q, v, ref):
+        theta = self.r.joint_positions(q) + self.rng.normal(0.0, self.sq, self.r.nv)
+        noisy_v = v + self.rng.normal(0.0, self.sv, self.r.nv)
+        return self.c.step(t, self.r.configuration(theta), noisy_v, ref)
+
+
+def test_noise_torque_variation_within_twice_computed_torque_eso_at_the_same_bandwidth():
+    from ptpin.metrics import torque_total_variation
+    from ptpin.tracking import run_tracking
+    from test_degradation import _ComputedTorqueESO
+
+    robot = ptpin.load_robot("panda")
+    ptc = PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="blend"))
+    omega = float(ptc.linearised_gains().omega_n[0])
+    runs = [
+        run_tracking(
+            robot, controller=_Noisy(c, robot), duration=1.5, disturbance="sine", check=False
+        )
+        for c in (ptc, _ComputedTorqueESO(robot, omega=omega))
+    ]
+    tv = [torque_total_variation(r.result).sum() for r in runs]
+    rms = [max(r.metrics["rms_e1_after_T"]) for r in runs]
+    assert tv[0] <= 2.0 * tv[1], tv
+    assert rms[0] <= 1.5 * rms[1], rms
+    paper = PrescribedTimeController(robot, ptpin.tracking_params(robot))  # the old default
+    old = run_tracking(
+        robot, controller=_Noisy(paper, robot), duration=1.5, disturbance="sine", check=False
+    )
+    assert torque_total_variation(old.result).sum() > 3.0 * tv[0]  # what the bandwidth design fixed
