@@ -28,6 +28,7 @@ from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, 
     URDFError,
     URDFNotFoundError,
 )
+from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
 from .model_error import scale_masses, with_payload
@@ -54,7 +55,9 @@ __all__ = [
     "ConfigurationError",
     "Constant",
     "Controller",
+    "FeasibilityReport",
     "GainResolutionWarning",
+    "InfeasibleError",
     "Integrator",
     "JointFriction",
     "MeshNotFoundError",
@@ -79,6 +82,7 @@ __all__ = [
     "ZeroTorque",
     "__version__",
     "available_robots",
+    "check_feasibility",
     "check_reference",
     "default_bounds",
     "default_reference",

@@ -73,12 +73,20 @@ def default_bounds(
     gain_step: float = 0.5,
     T: float = 1.0,
     m: float = 4.0,
+    variant: str = "paper",
 ) -> dict[str, np.ndarray]:
-    """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc)."""
+    """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc).
+
+    ``variant="blend"`` (:mod:`ptpin.arrival`): the bound no longer sets a loop
+    gain (:mod:`ptpin.tuning`), so eta_T = 2 % of the range clipped to
+    [1e-3, 0.05] only, which keeps the band inside any joint of at least 5 mm.
+    """
     dt, T = check_real("dt", dt, gt=0, unit="s"), check_real("T", T, gt=0, unit="s")
     lo, hi = robot.position_limits
     span = hi - lo
     eta_min = min((k_alpha + 2.0 * c_alpha * m / T) * dt / gain_step, 0.05)
+    if variant == "blend":
+        eta_min = 1e-3
     eta_T = np.where(np.isfinite(span), np.clip(0.02 * span, eta_min, 0.05), 0.05)
     l_min = 2.0 * np.sqrt(k_alpha / eta_T)
     l_max = np.sqrt(max(0.5 * gain_step / dt - k_u, 0.0))
@@ -110,6 +118,7 @@ def tracking_params(
         k_u=peak("k_u", 1.0),
         T=overrides.get("T", 1.0),
         m=check_real("m", overrides.get("m", 4.0), gt=0),
+        variant=str(overrides.get("variant", "paper")),
     )
     fields: dict[str, Any] = {
         "eta_T": tuple(b["eta_T"].tolist()),

@@ -42,14 +42,15 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields, make_dataclass, replace
 from typing import Any, Literal
 
 import numpy as np
 
 from .._validation import check_real, per_joint
-from ..backstepping import clip_to_barrier, control_law, virtual_control
+from ..arrival import PrescribedTimeBlend, SaturationRelaxation
+from ..backstepping import clip_to_barrier, control_law, virtual_control, weighted_control_law
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
@@ -61,6 +62,13 @@ from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
 from .base import Controller
+from ..tuning import (
+    LinearisedGains,
+    bandwidth_gains,
+    bandwidth_linearisation,
+    default_bandwidth,
+    paper_linearisation,
+)
 
 __all__ = [
     "COMPENSATIONS",
@@ -73,6 +81,8 @@ __all__ = [
 
 #: Model compensation modes.
 COMPENSATIONS = ("none", "gravity", "full")
+#: Control laws: the paper's (3)-(22), or the prescribed-time blend (:mod:`ptpin.arrival`).
+VARIANTS = ("paper", "blend")
 _OBSERVER_INITS = ("zero", "measured")
 
 Compensation = Literal["none", "gravity", "full"]
@@ -84,11 +94,12 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
-def _joint(unit: str, **check: float) -> dict[str, Any]:
+def _joint(unit: str, optional: bool = False, **check: float) -> dict[str, Any]:
     """Field metadata of a per-joint parameter: a scalar or one value per joint,
-    checked by ``check`` (``gt``/``ge``/``lt``) in ``unit``. The controller
-    resolves every such field to an array (see :data:`JOINT_PARAMETERS`)."""
-    return {"per_joint": True, "unit": unit, "check": check}
+    checked by ``check`` (``gt``/``ge``/``lt``) in ``unit`` (``optional``: None
+    allowed, resolved by the controller). The controller resolves every such
+    field to an array (see :data:`JOINT_PARAMETERS`)."""
+    return {"per_joint": True, "unit": unit, "check": check, "optional": optional}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -112,6 +123,21 @@ class PrescribedTimeParams:
         c_u: c_u of (22), >= 2.
         L2: Barrier width on xi2 = x2 - alpha1 (20) [rad/s], > 0.
         r1: LTD rate (19) [1/s], > 0.
+        bandwidth: Closed-loop bandwidth omega [rad/s] of the loop after T, per
+            joint. ``"blend"``: the gains k_alpha, k_u and the barrier cross
+            weight are derived from it (:mod:`ptpin.tuning`), whatever eta_T
+            and L2; ``None`` is :func:`ptpin.tuning.default_bandwidth` of the
+            control step (50 rad/s at 1 ms). ``"paper"``: ``None`` keeps the
+            given k_alpha, k_u, L2 (the bandwidth is then what they imply,
+            :meth:`PrescribedTimeController.linearised_gains`); a value derives
+            k_alpha, k_u and L2 = omega eta_T sqrt(1 - 0.75 zeta^2) for law (22).
+        damping: Damping ratio zeta of that loop, in (0, 1.155).
+        variant: ``"paper"`` (the laws (3)-(22) unchanged) or ``"blend"`` (the
+            reference blended from the start state so that every joint arrives
+            at T, :mod:`ptpin.arrival`, tracked at ``bandwidth`` with the
+            barrier on x - x_r at eta_T; the rho(t) gains are not used).
+        observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
+            observer, a linear ESO at k_o x bandwidth is used instead.
         observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
             :class:`~ptpin.observer.LinearESOParams`.
         compensation: ``"none"`` (the paper: tau = M u, the observer
@@ -129,7 +155,9 @@ class PrescribedTimeParams:
         observer_init: ``"zero"`` (the paper: z = 0, alpha1_hat = 0) or
             ``"measured"`` (z1 = x1, z2 = x2, z3 = 0, alpha1_hat = alpha1(0)).
         auto_eta0: If |e1(0)| >= eta0 on a joint, raise eta0 there to
-            ``eta0_margin`` |e1(0)| instead of refusing to start.
+            ``eta0_margin`` |e1(0)| instead of refusing to start; and where
+            |xi2(0)| >= L2 (the velocity half of A2), warn and start clipped
+            instead of raising InfeasibleError.
         eta0_margin: Factor > 1 for ``auto_eta0``.
         barrier_margin: Relative distance to a barrier at which the law is
             clipped, in (0, 0.5).
@@ -164,6 +192,10 @@ class PrescribedTimeParams:
     c_u: Any = field(default=2.0, metadata=_joint("", ge=2))
     L2: Any = field(default=10.0, metadata=_joint("rad/s", gt=0))
     r1: Any = field(default=50.0, metadata=_joint("1/s", gt=0))
+    bandwidth: Any = field(default=None, metadata=_joint("rad/s", optional=True, gt=0))
+    damping: Any = field(default=1.0, metadata=_joint("", gt=0, lt=1.155))
+    variant: Literal["paper", "blend"] = "paper"
+    observer_ratio: float = 4.0
     observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
     compensation: Compensation = "none"
     rho_max: float | None = None
@@ -181,7 +213,9 @@ class PrescribedTimeParams:
         s(self, "T", check_real("T", self.T, gt=0, unit="s"))
         s(self, "m", check_real("m", self.m, gt=0))
         for f in fields(self):
-            if f.metadata.get("per_joint"):
+            if f.metadata.get("per_joint") and not (
+                f.metadata["optional"] and getattr(self, f.name) is None
+            ):
                 arr = per_joint(
                     f.name, getattr(self, f.name), unit=f.metadata["unit"], **f.metadata["check"]
                 )
@@ -194,6 +228,9 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
             )
+        if self.variant not in VARIANTS:
+            raise UnknownNameError("variant", str(self.variant), VARIANTS)
+        s(self, "observer_ratio", check_real("observer_ratio", self.observer_ratio, gt=1))
         if self.compensation not in COMPENSATIONS:
             raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
         if self.saturation not in EffortLimiter.METHODS:
@@ -239,7 +276,10 @@ def _gains_doc() -> str:
         "The gains a :class:`PrescribedTimeController` uses, resolved per joint.\n\n"
         "One read-only float array per per-joint parameter of :class:`PrescribedTimeParams` "
         f"({', '.join(JOINT_PARAMETERS)}), of shape (n,) or (B, n) for a batch with per-item "
-        "gains, plus the caps the step allows: ``rho_max`` [1/s] (a float, or (B, 1) per item), "
+        "gains (k_alpha, k_u, L2, bandwidth, damping as used, derived or given), the barrier "
+        "cross weight ``cross`` (gamma of :mod:`ptpin.tuning`; 1 in the paper's law), "
+        "and the caps the step allows: ``rho_max`` [1/s] (a float, or (B, 1) per item; 0 "
+        "for the blend, which does not use rho), "
         "``w_max`` (the PTESO's W cap) and ``t_F`` [s] (inf for a linear ESO)."
     )
 
@@ -252,7 +292,7 @@ def _gains_as_dict(self: Any) -> dict[str, np.ndarray]:
 ResolvedGains = make_dataclass(
     "ResolvedGains",
     [(name, np.ndarray) for name in JOINT_PARAMETERS]
-    + [("rho_max", Any), ("w_max", float), ("t_F", float)],
+    + [("cross", np.ndarray), ("rho_max", Any), ("w_max", float), ("t_F", float)],
     frozen=True,
     kw_only=True,
     namespace={"__doc__": _gains_doc(), "as_dict": _gains_as_dict},
@@ -280,16 +320,51 @@ def _parameter_list(
     return plist, batch, True
 
 
+def _joint_value(q: PrescribedTimeParams, name: str, n: int) -> np.ndarray:
+    value = getattr(q, name)
+    return np.full(n, np.nan) if value is None else per_joint(name, value, n)
+
+
 def _joint_arrays(
     plist: list[PrescribedTimeParams], n: int, per_item: bool
 ) -> dict[str, np.ndarray]:
-    """Every per-joint parameter as an array, (n,) or (B, n) with per-item sets."""
+    """Every per-joint parameter as an array, (n,) or (B, n) with per-item sets
+    (NaN where an optional one is None)."""
     if per_item:
         return {
-            name: np.stack([per_joint(name, getattr(q, name), n) for q in plist])
-            for name in JOINT_PARAMETERS
+            name: np.stack([_joint_value(q, name, n) for q in plist]) for name in JOINT_PARAMETERS
         }
-    return {name: per_joint(name, getattr(plist[0], name), n) for name in JOINT_PARAMETERS}
+    return {name: _joint_value(plist[0], name, n) for name in JOINT_PARAMETERS}
+
+
+def _design(p: PrescribedTimeParams, g: dict[str, np.ndarray], h: float) -> np.ndarray:
+    """Resolve bandwidth and damping in ``g`` (in place) and derive the gains from
+    them (:mod:`ptpin.tuning`); return the barrier cross weight gamma per joint
+    (1 for the paper's law)."""
+    w = g["bandwidth"]
+    if p.variant == "blend":
+        default = default_bandwidth(h, gain_step=p.gain_step, observer_ratio=p.observer_ratio)
+        g["bandwidth"] = np.where(np.isnan(w), default, w)
+        d = bandwidth_gains(g["bandwidth"], g["damping"], g["eta_T"], g["L2"])
+        g["k_alpha"], g["k_u"] = d["k_alpha"], d["k_u"]
+        return d["cross"]
+    if np.isnan(w).all():
+        lin = paper_linearisation(g["k_alpha"], g["k_u"], g["L2"], g["eta_T"])
+        g["bandwidth"], g["damping"] = lin.omega_n, lin.zeta
+        return np.ones_like(w)
+    if np.isnan(w).any():
+        raise ConfigurationError("bandwidth must be given for every joint or for none")
+    zeta, eta_T = g["damping"], g["eta_T"]
+    d = bandwidth_gains(w, zeta, eta_T, 1.0)
+    g["L2"] = np.sqrt(d["cross"])  # gamma = 1: c = L2^2 / eta_T^2
+    g["k_alpha"] = d["k_alpha"]
+    g["k_u"] = d["k_u"] - g["L2"] ** 2
+    if np.any(g["k_u"] <= 0):
+        raise ConfigurationError(
+            f"bandwidth {np.ravel(w).tolist()} rad/s with eta_T {np.ravel(eta_T).tolist()} needs "
+            "k_u <= 0 in the paper's law; lower eta_T or the bandwidth, or use variant='blend'"
+        )
+    return np.ones_like(w)
 
 
 def _check_fixed_gains(
@@ -398,6 +473,10 @@ class PrescribedTimeController(Controller):
             B independent copies at once (arrays of shape (B, n), dynamics
             through Pinocchio's parallel kernels; see :mod:`ptpin.batch`).
         num_threads: Threads of the parallel kernels (batch only).
+        reference: The reference the run will follow, if known: the start
+            then runs :func:`ptpin.check_feasibility` on it (single runs).
+            Without it, only what the start sample tells is checked (A2, both
+            halves).
 
     The controller implements the simulator interface: ``reset(t, q, v)``,
     ``step(t, q, v, ref) -> tau`` [N·m], ``report()``. Its time origin is the
@@ -406,6 +485,9 @@ class PrescribedTimeController(Controller):
     Raises:
         ConfigurationError: Parameters of the wrong size, or a control step
             too coarse for the fixed gains.
+        InfeasibleError: At the start (``reset`` with the reference sample, or
+            the first ``step``): |xi2(0)| >= L2 (paper variant), or, given
+            ``reference``, any finding of :func:`ptpin.check_feasibility`.
     """
 
     def __init__(
@@ -416,8 +498,10 @@ class PrescribedTimeController(Controller):
         dt: float = 1e-3,
         batch: int | None = None,
         num_threads: int | None = None,
+        reference: Callable[[float], ReferenceSample] | None = None,
     ) -> None:
         robot.require_one_dof()
+        self.reference = reference
         self.robot = robot
         self.dt = check_real("dt", dt, gt=0, unit="s")
         self.control_dt = self.dt
@@ -427,11 +511,18 @@ class PrescribedTimeController(Controller):
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
         self._g = _joint_arrays(plist, n, per_item)
+        self._cross = _design(p, self._g, self.dt)
+        self._observer_params = p.observer
+        if p.variant == "blend" and isinstance(p.observer, PTESOParams):
+            w_obs = p.observer_ratio * float(np.max(self._g["bandwidth"]))
+            self._observer_params = LinearESOParams(bandwidth=w_obs)
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
-        self.t_F = (p.observer.t_F or p.T) if isinstance(p.observer, PTESOParams) else math.inf
+        obs = self._observer_params
+        self.t_F = (obs.t_F or p.T) if isinstance(obs, PTESOParams) else math.inf
         self._gains = ResolvedGains(
             **{k: _read_only(v) for k, v in self._g.items()},
+            cross=_read_only(self._cross),
             rho_max=self.rho_max,
             w_max=self.w_max,
             t_F=self.t_F,
@@ -495,8 +586,21 @@ class PrescribedTimeController(Controller):
     # ---- gain caps ---------------------------------------------------------
     def _gain_caps(self) -> tuple[Any, float]:
         p, g, h = self.params, self._g, self.dt
+        obs_cap = _observer_cap(self._observer_params, h, p.gain_step)
+        if p.variant == "blend":
+            fixed = 2.0 * g["damping"] * g["bandwidth"]  # k_d, the fastest fixed gain
+            _check_fixed_gains({**g, "k_u": fixed, "L2": 0.0 * fixed}, h, self.robot.joint_names)
+            return 0.0, obs_cap
         fixed_inner = _check_fixed_gains(g, h, self.robot.joint_names)
-        return _rate_cap(p, g, h, fixed_inner), _observer_cap(p.observer, h, p.gain_step)
+        return _rate_cap(p, g, h, fixed_inner), obs_cap
+
+    def linearised_gains(self) -> LinearisedGains:
+        """The loop after T as e'' + kd e' + kp e = residual, per joint
+        (:mod:`ptpin.tuning`): kp [1/s²], kd [1/s], omega_n [rad/s], zeta."""
+        g = self._g
+        if self.params.variant == "blend":
+            return bandwidth_linearisation(g["bandwidth"], g["damping"])
+        return paper_linearisation(g["k_alpha"], g["k_u"], g["L2"], g["eta_T"])
 
     # ---- simulator interface -------------------------------------------------
     def reset(
@@ -522,9 +626,64 @@ class PrescribedTimeController(Controller):
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        eta0 = g[
-            "eta0"
-        ]  # kept (n,) when shared: the bound is then computed once per step, not per item
+        self.blend = None
+        if p.variant == "blend":
+            self.blend = PrescribedTimeBlend(e0=e1, de0=self._v0 - ref.v, T=p.T)
+            self.eta0_used = g["eta_T"] + np.abs(e1)
+            w_r = 0.2 * g["bandwidth"]  # the relaxation's return, omega / 5 (ptpin.arrival)
+            self.relaxation = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=self.shape)
+            lo, hi = self.robot.position_limits
+            self._band_lo, self._band_hi = lo + g["eta_T"], hi - g["eta_T"]
+        else:
+            self._start_bound(e1)
+        self._check_start(e1, ref)
+        obs = self._observer_params
+        self.observer = (
+            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
+            if isinstance(obs, PTESOParams)
+            else LinearESO(obs, self.shape)
+        )
+        self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
+        if p.observer_init == "measured":
+            x1 = self.robot.joint_positions(self._q0)
+            self.observer.reset(x1, self._v0, np.zeros(self.shape))
+            if self.blend is None:
+                eta, eta_dot = self.performance.evaluate(0.0)
+                rho = self.scaling.rate(0.0, self.rho_max)
+                alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+            else:
+                alpha1 = np.broadcast_to(self._v0, self.shape)
+            self.ltd.reset(alpha1, np.zeros(self.shape))
+        self._started = True
+
+    def _check_start(self, e1: np.ndarray, ref: ReferenceSample) -> None:
+        """Refuse an infeasible start (InfeasibleError); batches are not checked."""
+        from ..feasibility import check_feasibility, check_start
+
+        if self.batch is not None:
+            return
+        if self.reference is not None:
+            report = check_feasibility(
+                self.robot, self.params, self.reference, self._q0, self._v0, dt=self.dt
+            )
+        else:
+            report = check_start(self.robot, self.params, e1, self._v0 - ref.v, dt=self.dt)
+            if not report.feasible and self.params.auto_eta0:
+                f = report.findings[0]
+                warnings.warn(
+                    f"Assumption A2 fails on the velocity half for joint {f.joint!r}: |xi2(0)| = "
+                    f"{f.needed:.4g} >= L2 = {f.available:.4g}; the law starts clipped at its barrier "
+                    f"(auto_eta0 on; a T >= {report.min_T:.3g} s would meet it)",
+                    GainResolutionWarning,
+                    stacklevel=4,
+                )
+                return
+        report.raise_if_infeasible()
+
+    def _start_bound(self, e1: np.ndarray) -> None:
+        """The paper's bound eta(t), after checking Assumption A2 (or raising eta0)."""
+        p, g = self.params, self._g
+        eta0 = g["eta0"]  # kept (n,) when shared: the bound is then computed once per step
         bad = np.abs(e1) >= eta0
         if bad.any():
             if not p.auto_eta0:
@@ -544,43 +703,48 @@ class PrescribedTimeController(Controller):
         self.performance = PrescribedTimePerformance(
             eta0=eta0, eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=p.T, m=p.m
         )
-        obs = p.observer
-        self.observer = (
-            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
-            if isinstance(obs, PTESOParams)
-            else LinearESO(obs, self.shape)
-        )
-        self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
-        if p.observer_init == "measured":
-            x1 = self.robot.joint_positions(self._q0)
-            self.observer.reset(x1, self._v0, np.zeros(self.shape))
-            eta, eta_dot = self.performance.evaluate(0.0)
-            rho = self.scaling.rate(0.0, self.rho_max)
-            alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
-            self.ltd.reset(alpha1, np.zeros(self.shape))
-        self._started = True
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
         """Torque [N·m] for the measured state at time t and the reference sample."""
         if not self._started:
             self._start(ref)
-        g = self._g
         tl = t - self._t0
+        self._advance(tl)
+        law = self._law_paper if self.blend is None else self._law_blend
+        e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2 = law(tl, q, v, ref)
+        if hit1.any() or hit2.any():
+            self.barrier_events += 1
+        tau, u_obs = self._limit(q, v, u, self._torque(q, v, u))
+        # state for the next update and for report()
+        self._phi1 = self.robot.joint_error(q, self.observer.z1)
+        self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
+        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl)
+        return tau
+
+    def _advance(self, tl: float) -> None:
+        """Advance the observer and the LTD from the previous call to tl [s]."""
         prev = self._prev_t
-        if prev is not None:
-            h = tl - prev
-            if h > 0:
-                if h > self.dt * (1 + 1e-6) and not self._warned_step:
-                    self._warned_step = True
-                    warnings.warn(
-                        f"the controller is called every {h:.3g} s but was designed for dt={self.dt} s; "
-                        "its gain caps may be too high for this step",
-                        GainResolutionWarning,
-                        stacklevel=2,
-                    )
-                self.observer.update(prev, self._phi1, self._u, h)
-                self.ltd.update(self._alpha1, h)
-        # tracking errors and bounds
+        if prev is None:
+            return
+        h = tl - prev
+        if h <= 0:
+            return
+        if h > self.dt * (1 + 1e-6) and not self._warned_step:
+            self._warned_step = True
+            warnings.warn(
+                f"the controller is called every {h:.3g} s but was designed for dt={self.dt} s; "
+                "its gain caps may be too high for this step",
+                GainResolutionWarning,
+                stacklevel=3,
+            )
+        self.observer.update(prev, self._phi1, self._u, h)
+        self.ltd.update(self._alpha1, h)
+        if self.blend is not None:
+            self.relaxation.update(self._u - self._last[6], h)
+
+    def _law_paper(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
+        """Laws (7), (16), (19), (22) of the paper."""
+        g = self._g
         e1 = self.robot.joint_error(q, ref.q)
         eta, eta_dot = self.performance.evaluate(tl)
         rho = self.scaling.rate(tl, self.rho_max)
@@ -588,27 +752,46 @@ class PrescribedTimeController(Controller):
         xi1, hit1 = clip_to_barrier(e1 / eta, 1.0, margin)
         alpha1 = virtual_control(xi1, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], margin)
-        if hit1.any() or hit2.any():
-            self.barrier_events += 1
-        obs, ltd = self.observer, self.ltd
-        u = control_law(xi1, xi2, eta, rho, obs.z3, ltd.rate, g["k_u"], g["c_u"], g["L2"])
-        tau = self._torque(q, v, u)
-        u_obs = u
-        if self._saturate and self._limiter.exceeded(tau):
-            if self._limiter.method == "scale":
-                tau, s = self._limiter.scale(q, u, tau)
-                u_obs = s * u
-                if np.any(
-                    s < 0.0
-                ):  # gravity alone beyond the limits: what does the clipped torque give?
-                    u_obs = np.where(s >= 0.0, u_obs, self._input_of(q, v, tau))
-            else:
-                tau, u_obs = self._limiter.fit(q, u, tau)
-        # state for the next update and for report()
-        self._phi1 = self.robot.joint_error(q, obs.z1)
-        self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
-        self._last = (e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2, tl)
-        return tau
+        z3, rate = self.observer.z3, self.ltd.rate
+        u = control_law(xi1, xi2, eta, rho, z3, rate, g["k_u"], g["c_u"], g["L2"])
+        return e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2
+
+    def _law_blend(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
+        """Backstepping on x - x_r, x_r = x_d + delta + zeta (:mod:`ptpin.arrival`; zeta the
+        saturation's relaxation, :class:`~ptpin.arrival.SaturationRelaxation`), gains from
+        the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
+        g = self._g
+        d, dv, da = self.blend.evaluate(tl)
+        zeta = self.relaxation
+        theta_d = np.asarray(ref.q, dtype=float) + d
+        zeta.keep_inside(theta_d, self._band_lo, self._band_hi)
+        e1 = self.robot.joint_error(q, ref.q)
+        eta_e = g["eta_T"]
+        offset = d + zeta.z
+        xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
+        v_r = ref.v + dv + zeta.zv
+        alpha1 = v_r - g["k_alpha"] * xi1
+        xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
+        alpha1_dot = ref.a + da + zeta.za - g["k_alpha"] * (v - v_r) / eta_e
+        u = weighted_control_law(
+            xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
+        )
+        eta = eta_e + np.abs(d) + np.abs(zeta.z)
+        return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, np.zeros_like(e1), hit1, hit2
+
+    def _limit(
+        self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(torque inside the effort limits, the u it realises) when saturating."""
+        if not (self._saturate and self._limiter.exceeded(tau)):
+            return tau, u
+        if self._limiter.method != "scale":
+            return self._limiter.fit(q, u, tau)
+        tau, s = self._limiter.scale(q, u, tau)
+        u_obs = s * u
+        if np.any(s < 0.0):  # gravity alone beyond the limits: what does the clipped torque give?
+            u_obs = np.where(s >= 0.0, u_obs, self._input_of(q, v, tau))
+        return tau, u_obs
 
     def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         mode = self.params.compensation
@@ -668,18 +851,23 @@ class PrescribedTimeController(Controller):
             "P": 1.0 if tl < self.t_F else 0.0,
             "xi1_clipped": hit1.astype(float),
             "xi2_clipped": hit2.astype(float),
+            "eta_relaxation": np.abs(self.relaxation.z)
+            if self.blend is not None
+            else np.zeros_like(e1),
         }
 
     def describe(self) -> dict[str, Any]:
         """Plain-data description for the result's metadata (parameters and caps used)."""
         p = self.params
-        obs = p.observer
+        obs = self._observer_params
         return {
             "type": "PrescribedTimeController",
+            "variant": p.variant,
             "compensation": p.compensation,
             "T": p.T,
             "m": p.m,
             **{k: v.tolist() for k, v in self._g.items()},
+            "cross": self._cross.tolist(),
             "eta0_used": getattr(self, "eta0_used", self._g["eta0"]).tolist(),
             "observer": {
                 "type": type(obs).__name__,
