@@ -155,6 +155,7 @@ class BatchSimulator:
         self.friction_smoothing = float(friction_smoothing)
         self.integrator = SemiImplicitEuler()
         self.limit = robot.effort_limit
+        self._plant: Plant | None = None  # for integrate()
 
     def plant(self, disturbance: BatchDisturbance | None = None) -> Plant:
         """The batch plant this simulator steps."""
@@ -168,7 +169,9 @@ class BatchSimulator:
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """``pin.integrate`` for a batch of configurations (:meth:`ptpin.plant.Plant.integrate`)."""
-        return self.plant().integrate(q, dq)
+        if self._plant is None:
+            self._plant = self.plant()
+        return self._plant.integrate(q, dq)
 
     def run(
         self,
