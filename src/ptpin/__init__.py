@@ -11,16 +11,22 @@ from . import metrics
 from .constraints import check_reference, default_bounds, tracking_params
 from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
-from .errors import (
+from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, outputs, kernel
     AssumptionError,
+    CallbackError,
     ConfigurationError,
+    ControllerError,
     GainResolutionWarning,
+    InfeasibleError,
+    KernelBuildError,
     MeshNotFoundError,
+    OutputExistsError,
     PtpinError,
     RobotNotFoundError,
     SimulationDivergedError,
     UnknownNameError,
     URDFError,
+    URDFNotFoundError,
 )
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
@@ -85,6 +91,15 @@ __all__ = [
     "start_configuration",
     "tracking_params",
     "with_payload",
+]
+
+__all__ += [
+    "CallbackError",
+    "ControllerError",
+    "InfeasibleError",
+    "KernelBuildError",
+    "OutputExistsError",
+    "URDFNotFoundError",
 ]
 
 

@@ -206,9 +206,13 @@ class BatchSimulator:
             raise ConfigurationError(
                 f"controller must be built for a batch of {B} (batch={B}), got batch={controller.batch}"
             )
+        n_steps = round(duration / self.dt)
+        if n_steps < 1:
+            raise ConfigurationError(
+                f"duration {duration} s is shorter than one step dt={self.dt} s"
+            )
         run = _BatchRun(self, controller, reference, disturbance, q, T)
         controller.reset(0.0, q.copy(), v.copy(), reference(0.0))
-        n_steps = round(duration / self.dt)
         q, v = run.loop(q, v, n_steps, log_every)
         return run.result(n_steps, q, v)
 

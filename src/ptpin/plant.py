@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from .dynamics import Dynamics
+from .errors import ConfigurationError
 from .joint_friction import JointFriction
 from .robot import Robot
 
@@ -45,6 +46,10 @@ class SinusoidalDisturbance:
             x.copy() for x in np.broadcast_arrays(*arrays)
         )
         self._w = 2.0 * np.pi * self.frequency
+        if not all(np.all(np.isfinite(x)) for x in (self.amplitude, self._w, self.offset)):
+            raise ConfigurationError(  # issue 10: a NaN here would be a NaN torque
+                f"disturbance amplitude, frequency and offset must be finite, got {self!r}"
+            )
 
     @property
     def angular_frequency(self) -> np.ndarray:

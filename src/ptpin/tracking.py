@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from ._validation import check_real
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
 from .errors import ConfigurationError, UnknownNameError
 from .metrics import summary
@@ -86,11 +87,14 @@ def _split_spec(spec: str, what: str) -> tuple[str, list[float]]:
     """``"kind:1:2"`` -> ("kind", [1.0, 2.0]), or a ConfigurationError naming ``what``."""
     kind, *fields = spec.split(":")
     try:
-        return kind, [float(x) for x in fields]
+        vals = [float(x) for x in fields]
     except ValueError:
         raise ConfigurationError(
             f"{what} {spec!r}: fields after the kind must be numbers"
         ) from None
+    if not all(math.isfinite(x) for x in vals):
+        raise ConfigurationError(f"{what} {spec!r}: fields after the kind must be finite numbers")
+    return kind, vals
 
 
 def default_disturbance_amplitude(robot: Robot) -> np.ndarray:
@@ -178,7 +182,7 @@ def parse_trajectory(
         d = vals[1] if len(vals) > 1 else 2.0
         return MinimumJerk([theta, out, theta], [d, d])
     if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
-        ref = from_csv(spec)
+        ref = from_csv(spec, joint_names=robot.joint_names)
         if ref.n != robot.nv:
             raise ConfigurationError(
                 f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}"
@@ -209,6 +213,7 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
         PrescribedTimeController,
     )
 
+    dt = check_real("dt", dt, gt=0, unit="s")
     if name == "ptc":
         return PrescribedTimeController(
             robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt
@@ -290,6 +295,7 @@ def run_tracking(
     if reference.n != robot.nv:
         msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
         raise ConfigurationError(msg)
+    Simulator(robot, dt=dt).check_memory(duration, log_every=log_every)  # before any allocation
     if check:
         check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
     if isinstance(disturbance, str):
