@@ -127,25 +127,18 @@ class Simulator:
         ctrl = ZeroTorque(self.robot.nv) if controller is None else as_controller(controller)
         ctrl_dt, ratio, n_steps = self._steps(ctrl, control_dt, duration, log_every)
         reference, ref0 = self._reference(reference, q)
-        loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every))
         meta = self.metadata(ctrl_dt, float(duration))
+        loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every), meta)
         ctrl.reset(0.0, q.copy(), v.copy(), ref0)
         try:
             loop.run(q, v, _progress_bar(progress), on_sample)
         except _Diverged as d:
-            raise self._diverged(d, loop.result(meta)) from None
-        except _Raised as r:
-            cls = ControllerError if r.what == "controller" else CallbackError
-            raise cls(
-                f"the {r.what} raised {type(r.exc).__name__} at t = {r.t:.6g} s: {r.exc}; "
-                "the log up to that instant is in .result",
-                what=r.what,
-                t=r.t,
-                result=loop.result(meta),
-            ) from r.exc
+            raise self._diverged(d, loop.result()) from None
+        except _Failed as f:
+            raise _callback_error(f, loop.result()) from f.__cause__
         if progress is True:
             sys.stderr.write("\n")
-        return loop.result(meta)
+        return loop.result()
 
     def _steps(
         self, ctrl: Controller, control_dt: float | None, duration: float, log_every: int
@@ -160,22 +153,7 @@ class Simulator:
             raise ConfigurationError(
                 f"duration {duration} s is shorter than one step dt={self.dt} s"
             )
-        ratio = round(ctrl_dt / self.dt)
-        n_log = -(-(-(-n_steps // ratio)) // log_every)  # ceil(ceil(steps / ratio) / log_every)
-        _check_log_size(n_log, self.robot.nq, self.robot.nv, log_every)
-        return ctrl_dt, ratio, n_steps
-
-    def check_memory(self, duration: float, *, log_every: int = 1) -> None:
-        """Refuse a run whose log would not fit in memory, before anything is allocated.
-
-        Raises:
-            ConfigurationError: The estimate (given in the message) exceeds half the
-                machine's memory; the message suggests a ``log_every``.
-        """
-        n_steps = round(_positive("duration", duration, "s") / self.dt)
-        _check_log_size(
-            -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
-        )
+        return ctrl_dt, round(ctrl_dt / self.dt), n_steps
 
     def _start_state(self, q0: Any, v0: Any) -> tuple[np.ndarray, np.ndarray]:
         """(q0, v0) checked: sizes, finite, continuous joints on the unit circle."""
@@ -203,6 +181,18 @@ class Simulator:
             "position_upper": [float(x) for x in r.position_limits[1]],
             "velocity_limit": [float(x) for x in r.velocity_limit],
         }
+
+    def check_memory(self, duration: float, *, log_every: int = 1) -> None:
+        """Refuse a run whose log would not fit in memory, before anything is allocated.
+
+        Raises:
+            ConfigurationError: The estimate (given in the message) exceeds half the
+                machine's memory; the message suggests a ``log_every``.
+        """
+        n_steps = round(_positive("duration", duration, "s") / self.dt)
+        _check_log_size(
+            -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
+        )
 
     def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
@@ -289,140 +279,97 @@ class _Diverged(Exception):
         self.t, self.q, self.v = t, q, v
 
 
-class _Raised(Exception):
-    """Raised inside the loop: a user callable (``what``) raised ``exc`` at time ``t``."""
+class _Failed(Exception):
+    """Raised inside the loop: the user's ``what`` (reference, controller, on_sample) raised."""
 
-    def __init__(self, what: str, t: float, exc: Exception) -> None:
+    def __init__(self, what: str, t: float) -> None:
         super().__init__(what)
-        self.what, self.t, self.exc = what, t, exc
-
-
-def _guard(fn: Callable[..., Any], what: str) -> Callable[..., Any]:
-    """``fn`` whose exceptions other than ptpin's own become :class:`_Raised`, so the
-    simulator can stop with a typed error that keeps the log so far."""
-
-    def call(t: float, *args: Any) -> Any:
-        try:
-            return fn(t, *args)
-        except PtpinError:
-            raise
-        except Exception as exc:
-            raise _Raised(what, t, exc) from exc
-
-    return call
-
-
-def _check_log_size(n_log: int, nq: int, nv: int, log_every: int) -> None:
-    """Refuse a log that would not fit in memory, before allocating it."""
-    per_sample = 8 * (1 + nq + 9 * nv) + nv + 8 * 12 * nv  # arrays + room for internals
-    need = n_log * per_sample
-    try:
-        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
-        total = 16 * 2**30
-    if need > total // 2:
-        k = -(-need // (total // 4)) * log_every
-        raise ConfigurationError(
-            f"the log of this run would take about {_size(need)} ({n_log} samples x "
-            f"{per_sample} bytes), more than half this machine's memory ({_size(total)}); "
-            f"shorten the duration or pass log_every={k} (or more) to keep one sample in {k}"
-        )
-
-
-def _size(n: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if n < 1024 or unit == "PiB":
-            return f"{n:.3g} {unit}"
-        n /= 1024
-    return f"{n:.3g} EiB"  # pragma: no cover
+        self.what, self.t = what, t
 
 
 class _Loop:
     """The closed loop of one run: everything the per-step code needs, bound once."""
 
-    def __init__(self, sim, ctrl, reference, disturbance, steps) -> None:
-        self.sim, self.ctrl = sim, ctrl
+    def __init__(self, sim, ctrl, reference, disturbance, steps, meta) -> None:
+        self.sim, self.ctrl, self.meta = sim, ctrl, meta
         self.reference, self.ref0 = reference
         self.n_steps, self.ratio, log_every = steps
         robot = sim.robot
+        n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
+        n_log = -(-n_ctrl // log_every)
+        _check_log_size(n_log, robot.nq, robot.nv, log_every)
+        self.log = _Log(robot.nq, robot.nv, n_log)
         if disturbance is not None:
-            disturbance = _guard(disturbance, "disturbance")
+            disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant = Plant(
             robot, friction_smoothing=sim.friction_smoothing, disturbance=disturbance
         )
-        n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
-        n_log = -(-n_ctrl // log_every)
-        self.log = _Log(robot.nq, robot.nv, n_log)
         self.every = self.ratio * log_every
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
 
-    def result(self, meta: dict[str, Any]) -> SimulationResult:
+    def result(self) -> SimulationResult:
         """What was logged so far, with the controller's description in ``meta``."""
-        meta["controller"] = self.ctrl.describe()
-        return self.log.result(self.sim.robot, meta, self.sim.saturation_level())
+        self.meta["controller"] = self.ctrl.describe()
+        return self.log.result(self.sim.robot, self.meta, self.sim.saturation_level())
 
     def run(self, q, v, bar, on_sample) -> None:
         """Advance ``n_steps`` physics steps from (q, v), logging as configured.
 
         Raises:
             _Diverged: The state became non-finite or ran away.
+            _Failed: The reference, the controller or ``on_sample`` raised (the cause).
         """
-        sim, plant, log, ref = self.sim, self.plant, self.log, self.ref0
-        reference = _guard(self.reference, "reference")
-        n_steps = self.n_steps
-        step, dt, nv = sim.integrator.step, sim.dt, sim.robot.nv
-        ctrl_step = _guard(self.ctrl.step, "controller")
-        if on_sample is not None:
-            on_sample = _guard(on_sample, "on_sample")
-        report = self.ctrl.report if self.ctrl.reports else None
+        sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
+        n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
+        step, dt, shape, saturate = sim.integrator.step, sim.dt, (sim.robot.nv,), self.saturate
+        ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         max_v = sim.max_velocity
         max_v2 = max_v * max_v
-        ratio, every, saturate, lo, hi = (
-            self.ratio,
-            self.every,
-            self.saturate,
-            self.lower,
-            self.upper,
-        )
         minimum, maximum, array, ndarray, f8 = np.minimum, np.maximum, np.array, np.ndarray, _F8
-        tau = tau_cmd = out = np.zeros(nv)
-        for k in range(n_steps):
-            t = k * dt
-            if k % ratio == 0:
-                if k:
-                    ref = reference(t)
-                last, out = out, ctrl_step(t, q, v, ref)
-                # the log keeps the command itself: copy it only if it may be reused
-                if out is last or type(out) is not ndarray or out.dtype is not f8:
-                    tau_cmd = array(out, dtype=float)
-                else:
-                    tau_cmd = out
-                if k == 0 and tau_cmd.shape != (nv,):
-                    raise ConfigurationError(
-                        f"the controller returned a torque of shape {tau_cmd.shape} at t = {t:.6g} s; "
-                        f"it must have shape ({nv},), one value per joint of {sim.robot.name!r} "
-                        "(no broadcasting)"
-                    )
-                if on_sample is not None:
-                    on_sample(t, q, ref.q)
-                if saturate:
-                    tau = maximum(tau_cmd, lo)
-                    minimum(tau, hi, out=tau)
-                else:
-                    tau = tau_cmd
-            q_next, v_next, a = step(plant, t, q, v, tau, dt)
-            if k % every == 0:
-                log.append((t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance))
-                if report is not None:
-                    log.record_internals(report())
-            # |v|^2 <= max^2 implies every |v_j| <= max (and is False for NaN): one cheap test
-            if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
-                raise _Diverged(t + dt, q_next, v_next)
-            q, v = q_next, v_next
-            if bar is not None and (k % 200 == 0 or k == n_steps - 1):
-                bar((k + 1) / n_steps)
+        tau = tau_cmd = out = np.zeros(shape)
+        t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
+        try:
+            for k in range(n_steps):
+                t = k * dt
+                if k % ratio == 0:
+                    stage = "reference"
+                    if k:
+                        ref = reference(t)
+                    stage = "controller"
+                    last, out = out, ctrl_step(t, q, v, ref)
+                    # the log keeps the command itself: copy it only if it may be reused
+                    if out is last or type(out) is not ndarray or out.dtype is not f8:
+                        tau_cmd = array(out, dtype=float)
+                    else:
+                        tau_cmd = out
+                    if tau_cmd.shape != shape:
+                        raise _bad_torque(tau_cmd, t, sim.robot)
+                    if on_sample is not None:
+                        stage = "on_sample"
+                        on_sample(t, q, ref.q)
+                    stage = "plant"
+                    if saturate:
+                        tau = maximum(tau_cmd, lo)
+                        minimum(tau, hi, out=tau)
+                    else:
+                        tau = tau_cmd
+                q_next, v_next, a = step(plant, t, q, v, tau, dt)
+                if k % every == 0:
+                    log.append((t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance))
+                    if report is not None:
+                        log.record_internals(report())
+                # |v|^2 <= max^2 implies every |v_j| <= max (and is False for NaN): one test
+                if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
+                    raise _Diverged(t + dt, q_next, v_next)
+                q, v = q_next, v_next
+                if bar is not None and (k % 200 == 0 or k == n_steps - 1):
+                    bar((k + 1) / n_steps)
+        except Exception as exc:
+            if stage == "plant" or isinstance(exc, (PtpinError, _Diverged)):
+                raise
+            raise _Failed(stage, t) from exc
         if bar is not None:
             bar(1.0)
 
@@ -486,6 +433,77 @@ class _Log:
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
         )
+
+
+def _callback_error(f: _Failed, partial: SimulationResult) -> CallbackError:
+    """The typed error of a raising user callback, with the log so far."""
+    exc = f.__cause__
+    cls = ControllerError if f.what == "controller" else CallbackError
+    return cls(
+        f"the {f.what} raised {type(exc).__name__} at t = {f.t:.6g} s: {exc}; "
+        "the log up to that instant is in .result",
+        what=f.what,
+        t=f.t,
+        result=partial,
+    )
+
+
+def _guard(
+    fn: Callable[..., Any],
+    what: str,
+    cls: type[CallbackError],
+    partial: Callable[[], SimulationResult],
+) -> Callable[..., Any]:
+    """``fn`` whose non-ptpin exceptions become ``cls`` naming ``what`` and the time,
+    carrying the log so far (``partial()``) as ``.result``."""
+
+    def call(t: float, *args: Any) -> Any:
+        try:
+            return fn(t, *args)
+        except PtpinError:
+            raise
+        except Exception as exc:
+            raise cls(
+                f"the {what} raised {type(exc).__name__} at t = {t:.6g} s: {exc}; "
+                "the log up to that instant is in .result",
+                what=what,
+                t=t,
+                result=partial(),
+            ) from exc
+
+    return call
+
+
+def _check_log_size(n_log: int, nq: int, nv: int, log_every: int) -> None:
+    """Refuse a log that would not fit in memory, before allocating it."""
+    per_sample = 8 * (1 + nq + 9 * nv) + nv + 8 * 12 * nv  # arrays + room for internals
+    need = n_log * per_sample
+    try:
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        total = 16 * 2**30
+    if need > total // 2:
+        k = -(-need // (total // 4)) * log_every
+        raise ConfigurationError(
+            f"the log of this run would take about {_size(need)} ({n_log} samples x "
+            f"{per_sample} bytes), more than half this machine's memory ({_size(total)}); "
+            f"shorten the duration or pass log_every={k} (or more) to keep one sample in {k}"
+        )
+
+
+def _size(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+    return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
+    return ConfigurationError(
+        f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
+        f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
+    )
 
 
 def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
