@@ -122,11 +122,13 @@ gain = st.one_of(st.floats(1e-3, 1e3), nasty, st.just("x"), st.just(None))
     dt=st.one_of(st.floats(1e-4, 1e-2), nasty),
 )
 def test_random_parameters_build_a_controller_or_raise_a_ptpin_error(planar, overrides, dt):
-    try:
-        params = ptpin.tracking_params(planar, dt=dt, **overrides)
-        ctrl = ptpin.PrescribedTimeController(planar, params, dt=dt)
-    except ptpin.PtpinError:
-        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ptpin.GainResolutionWarning)
+        try:
+            params = ptpin.tracking_params(planar, dt=dt, **overrides)
+            ctrl = ptpin.PrescribedTimeController(planar, params, dt=dt)
+        except ptpin.PtpinError:
+            return
     q0 = ptpin.start_configuration(planar)
     ctrl.reset(0.0, q0, np.zeros(2), ref=ptpin.default_reference(planar)(0.0))
     with warnings.catch_warnings():

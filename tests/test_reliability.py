@@ -205,9 +205,14 @@ def test_a_hung_scenario_times_out_and_the_sweep_goes_on(hooks):
     assert time.monotonic() - t0 < 30
 
 
-def test_sweep_timeout_is_validated():
+def test_sweep_timeout_is_validated(tmp_path, capsys):
+    from ptpin.cli import main
+
     with pytest.raises(ptpin.ConfigurationError, match=r"timeout must be finite and > 0 \[s\]"):
         ptpin.sweep.sweep("planar_2dof", SCENARIOS, timeout=0)
+    cfg = _write_config(tmp_path / "s.toml")
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "s.csv"), "--timeout", "-1"]) == 2
+    assert "timeout must be finite and > 0" in capsys.readouterr().err
 
 
 def _write_config(path: Path, extra: str = "") -> Path:
@@ -461,17 +466,26 @@ def test_a_raising_callback_keeps_the_log(planar, what):
     assert info.value.what == what and len(info.value.result) in (20, 21)
 
 
-@pytest.mark.parametrize("tau", [1.0, [1.0]])
-def test_a_scalar_torque_for_several_joints_is_refused(planar, tau):
-    class Scalar:
-        def reset(self, t, q, v):
-            pass
+class _Constant:
+    def __init__(self, tau):
+        self.tau = tau
 
-        def step(self, t, q, v, ref):
-            return tau
+    def reset(self, t, q, v):
+        pass
 
+    def step(self, t, q, v, ref):
+        return self.tau
+
+
+@pytest.mark.parametrize("tau", [1.0, [1.0], [1.0, 2.0, 3.0], [[1.0, 2.0]]])
+def test_a_torque_of_the_wrong_shape_is_refused(planar, tau):
     with pytest.raises(ptpin.ConfigurationError, match=r"it must have shape \(2,\)"):
-        ptpin.Simulator(planar).run(Scalar(), None, 0.1)
+        ptpin.Simulator(planar).run(_Constant(tau), None, 0.1)
+
+
+def test_a_scalar_torque_for_a_single_joint_is_applied(single_link):
+    res = ptpin.Simulator(single_link).run(_Constant(0.5), None, 0.01)
+    assert res.tau.shape == (10, 1) and np.all(res.tau == 0.5)
 
 
 def test_a_log_too_large_is_refused_before_allocating(planar):

@@ -198,7 +198,9 @@ class Simulator:
                 ref = reference(t) if k else ref0
                 tau_cmd = np.asarray(ctrl_step(t, q, v, ref), dtype=float)
                 if tau_cmd.shape != (nv,):
-                    raise _bad_torque(tau_cmd, t, robot)
+                    if nv != 1 or tau_cmd.size != 1:
+                        raise _bad_torque(tau_cmd, t, robot)
+                    tau_cmd = tau_cmd.reshape(1)  # a scalar for a single joint is unambiguous
                 if on_sample is not None:
                     on_sample(t, q, ref.q)
                 if saturate:

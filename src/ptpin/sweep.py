@@ -28,9 +28,12 @@ worker that dies (out of memory, a segfault) breaks only its own task: the
 scenarios it was running are retried once, each alone on a fresh pool, and
 the other tasks are rerun untouched; a scenario that crashes its worker
 twice is recorded with an error. ``timeout`` bounds each scenario [s] (a
-task of k scenarios gets k times it): a task that overruns has its worker
-killed and is recorded as timed out (its scenarios are retried one by one
-first when it held several). An interrupt (Ctrl-C) stops the workers and
+task of k scenarios gets k times it, counted from its start): on the default
+pool a task that overruns has its worker killed and is recorded as timed
+out (its scenarios are retried one by one first when it held several); on
+another executor it is recorded as timed out and abandoned (its future
+cancelled; a thread cannot be killed), and without a shared temporary folder
+(a remote Dask worker) the start is unknown and no timeout applies. An interrupt (Ctrl-C) stops the workers and
 propagates; the records delivered so far stay delivered.
 
 Engines: ``executor=None`` uses a local process pool on this machine. For a
@@ -177,6 +180,22 @@ def run_scenarios(
             disturbance=lambda t, q, v: amp * np.sin(w * t) + 0.4 * amp,
         )
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
+    return _run_one_by_one(robot, plant, scenarios, params, ref, amp, freq, duration, dt)
+
+
+def _run_one_by_one(
+    robot: Any,
+    plant: Any,
+    scenarios: Sequence[dict[str, Any]],
+    params: list[Any],
+    ref: Any,
+    amp: np.ndarray,
+    freq: np.ndarray,
+    duration: float,
+    dt: float,
+) -> list[dict[str, Any]]:
+    """The scenarios of a task one after another (a robot the batch path does not run)."""
+    from .controllers import PrescribedTimeController
     from .tracking import run_tracking
 
     rows = []
@@ -479,9 +498,6 @@ def sweep(
         timeout = check_real("timeout", timeout, gt=0, unit="s")
     duration = check_real("duration", duration, gt=0, unit="s")
     dt = check_real("dt", dt, gt=0, unit="s")
-    groups: dict[float, list[int]] = {}
-    for i, s in enumerate(scenarios):
-        groups.setdefault(float(s.get("payload", 0.0)), []).append(i)
     out: list[dict[str, Any] | None] = [None] * len(scenarios)
 
     def deliver(i: int, row: dict[str, Any]) -> None:
@@ -492,14 +508,18 @@ def sweep(
             progress(sum(r is not None for r in out), len(out))
 
     sched = _Scheduler(robot, scenarios, duration, dt, executor, max_workers, timeout, deliver)
-    sched.run(
-        [
-            sched.task(idx[k : k + batch_size])
-            for idx in groups.values()
-            for k in range(0, len(idx), batch_size)
-        ]
-    )
+    sched.run([sched.task(idx) for idx in _group(scenarios, batch_size)])
     return [r if r is not None else {**scenarios[i], "error": "not run"} for i, r in enumerate(out)]
+
+
+def _group(scenarios: Sequence[dict[str, Any]], batch_size: int) -> list[list[int]]:
+    """Scenario indices in tasks of up to ``batch_size`` that share a payload."""
+    groups: dict[float, list[int]] = {}
+    for i, s in enumerate(scenarios):
+        groups.setdefault(float(s.get("payload", 0.0)), []).append(i)
+    return [
+        idx[k : k + batch_size] for idx in groups.values() for k in range(0, len(idx), batch_size)
+    ]
 
 
 class Journal:
