@@ -291,6 +291,8 @@ def test_sweep_output_is_checked_before_any_work(tmp_path, capsys):
         ("[grid]\npayload = 1.0", r"grid.payload must be a list of numbers, got 1.0"),
         ("[monte_carlo]\nn = 2\npayload = [1]", r"monte_carlo.payload must be a \[low, high\]"),
         ('[monte_carlo]\nn = "2"', r"monte_carlo.n must be an integer"),
+        ("workers = 0\n[grid]\npayload = [0.0]", r"workers must be an integer >= 1, got 0"),
+        ('robot = "nosuch"\n[grid]\npayload = [0.0]', r"unknown robot 'nosuch'"),
     ],
 )
 def test_sweep_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, toml, match):
@@ -350,6 +352,16 @@ def test_exit_codes_for_infeasible_and_internal_errors(monkeypatch, capsys):
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("ptpin: error: joint 'j' needs 80")
     assert err[1].startswith("ptpin: error: internal error IndexError") and len(err) == 2
+
+
+def test_html_into_a_missing_folder_is_refused_before_the_run(tmp_path, capsys):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    html = tmp_path / "nope" / "x.html"
+    args = ["track", "--robot", "planar_2dof", "--out", str(out), "--html", str(html)]
+    assert main([*args, "--quiet"]) == 2
+    assert "its folder does not exist" in capsys.readouterr().err and not out.exists()
 
 
 def test_out_into_a_non_empty_folder_needs_force(tmp_path, capsys):

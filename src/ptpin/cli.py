@@ -196,6 +196,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    if args.html and not Path(args.html).resolve().parent.is_dir():
+        raise ConfigurationError(f"--html {args.html!r}: its folder does not exist")
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
@@ -382,6 +384,9 @@ def _check_sweep_config(cfg: dict, name: str) -> None:
             raise ConfigurationError(
                 f"{name}: monte_carlo.{key} must be a [low, high] pair of numbers, got {val!r}"
             )
+    for key in ("batch_size", "workers"):
+        if key in cfg and cfg[key] < 1:
+            raise ConfigurationError(f"{name}: {key} must be an integer >= 1, got {cfg[key]}")
     if "dask" in cfg and not isinstance(cfg["dask"].get("scheduler"), str):
         raise ConfigurationError(f"{name}: dask.scheduler must be a string (an address)")
 
@@ -459,6 +464,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out or cfg.get("out", "sweep.csv"))
     journal = Journal(out.with_name(out.name + ".journal"))
     _check_sweep_out(out, journal.path, args)
+    from .robot import load_robot
+
+    load_robot(cfg.get("robot", "panda"))  # a bad robot is an input error, found before any work
     records = journal.load(scenarios) if args.resume else {}
     todo = [i for i in range(len(scenarios)) if i not in records]
     if records:
