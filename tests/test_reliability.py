@@ -205,9 +205,14 @@ def test_a_hung_scenario_times_out_and_the_sweep_goes_on(hooks):
     assert time.monotonic() - t0 < 30
 
 
-def test_sweep_timeout_is_validated():
+def test_sweep_timeout_is_validated(tmp_path, capsys):
+    from ptpin.cli import main
+
     with pytest.raises(ptpin.ConfigurationError, match=r"timeout must be finite and > 0 \[s\]"):
         ptpin.sweep.sweep("planar_2dof", SCENARIOS, timeout=0)
+    cfg = _write_config(tmp_path / "s.toml")
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "s.csv"), "--timeout", "-1"]) == 2
+    assert "timeout must be finite and > 0" in capsys.readouterr().err
 
 
 def _write_config(path: Path, extra: str = "") -> Path:
@@ -286,6 +291,8 @@ def test_sweep_output_is_checked_before_any_work(tmp_path, capsys):
         ("[grid]\npayload = 1.0", r"grid.payload must be a list of numbers, got 1.0"),
         ("[monte_carlo]\nn = 2\npayload = [1]", r"monte_carlo.payload must be a \[low, high\]"),
         ('[monte_carlo]\nn = "2"', r"monte_carlo.n must be an integer"),
+        ("workers = 0\n[grid]\npayload = [0.0]", r"workers must be an integer >= 1, got 0"),
+        ('robot = "nosuch"\n[grid]\npayload = [0.0]', r"unknown robot 'nosuch'"),
     ],
 )
 def test_sweep_config_values_of_the_wrong_type_name_the_key(tmp_path, capsys, toml, match):
@@ -345,6 +352,16 @@ def test_exit_codes_for_infeasible_and_internal_errors(monkeypatch, capsys):
     err = capsys.readouterr().err.splitlines()
     assert err[0].startswith("ptpin: error: joint 'j' needs 80")
     assert err[1].startswith("ptpin: error: internal error IndexError") and len(err) == 2
+
+
+def test_html_into_a_missing_folder_is_refused_before_the_run(tmp_path, capsys):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    html = tmp_path / "nope" / "x.html"
+    args = ["track", "--robot", "planar_2dof", "--out", str(out), "--html", str(html)]
+    assert main([*args, "--quiet"]) == 2
+    assert "its folder does not exist" in capsys.readouterr().err and not out.exists()
 
 
 def test_out_into_a_non_empty_folder_needs_force(tmp_path, capsys):
@@ -461,17 +478,26 @@ def test_a_raising_callback_keeps_the_log(planar, what):
     assert info.value.what == what and len(info.value.result) in (20, 21)
 
 
-@pytest.mark.parametrize("tau", [1.0, [1.0]])
-def test_a_scalar_torque_for_several_joints_is_refused(planar, tau):
-    class Scalar:
-        def reset(self, t, q, v):
-            pass
+class _Constant:
+    def __init__(self, tau):
+        self.tau = tau
 
-        def step(self, t, q, v, ref):
-            return tau
+    def reset(self, t, q, v):
+        pass
 
+    def step(self, t, q, v, ref):
+        return self.tau
+
+
+@pytest.mark.parametrize("tau", [1.0, [1.0], [1.0, 2.0, 3.0], [[1.0, 2.0]]])
+def test_a_torque_of_the_wrong_shape_is_refused(planar, tau):
     with pytest.raises(ptpin.ConfigurationError, match=r"it must have shape \(2,\)"):
-        ptpin.Simulator(planar).run(Scalar(), None, 0.1)
+        ptpin.Simulator(planar).run(_Constant(tau), None, 0.1)
+
+
+def test_a_scalar_torque_for_a_single_joint_is_applied(single_link):
+    res = ptpin.Simulator(single_link).run(_Constant(0.5), None, 0.01)
+    assert res.tau.shape == (10, 1) and np.all(res.tau == 0.5)
 
 
 def test_a_log_too_large_is_refused_before_allocating(planar):
