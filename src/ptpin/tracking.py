@@ -62,13 +62,14 @@ def initial_configuration(
     robot: Robot, q_start: np.ndarray, error: float | np.ndarray
 ) -> np.ndarray:
     """``q_start`` moved by ``error`` per joint with alternating signs (+, -, +, ...),
-    each at most 5 % of the joint's range (a short prismatic joint, a gripper) [nq]."""
+    each at most half the room to the joint's limit on that side (a short
+    prismatic joint, a gripper: the start stays inside the limits) [nq]."""
     theta = robot.joint_positions(q_start)
     lo, hi = robot.position_limits
-    span = hi - lo
-    e = np.broadcast_to(np.asarray(error, dtype=float), theta.shape)
-    e = np.where(np.isfinite(span), np.minimum(np.abs(e), 0.05 * span), np.abs(e))
     sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
+    room = np.where(sign > 0, hi - theta, theta - lo)
+    e = np.abs(np.broadcast_to(np.asarray(error, dtype=float), theta.shape))
+    e = np.minimum(e, 0.5 * np.maximum(room, 0.0))
     return robot.configuration(theta + sign * e)
 
 

@@ -14,6 +14,25 @@ Every law acts per joint, vectorised, each joint with its own parameters:
 The torque is tau = M(q) u plus, by ``compensation``, the terms the model
 knows (see :class:`PrescribedTimeParams`).
 
+Two variants (``PrescribedTimeParams.variant``):
+
+- ``"paper"``: the laws above, unchanged (Section 4 is reproduced with it).
+- ``"blend"``: the same backstepping structure made to deliver what a user
+  sees. T governs the arrival: the controller tracks the reference blended
+  from the measured start state, which reaches x_d at T for every joint
+  (:mod:`ptpin.arrival`; why a blend rather than the rho(t) gains is argued
+  there). The bandwidth is the user's: the gains come from it, not from the
+  bound (:mod:`ptpin.tuning`, :meth:`PrescribedTimeController.linearised_gains`).
+  The barrier keeps |x - x_r| < eta_T, so the bound on the error to x_d is
+  eta_T + |delta(t)| (+ the saturation relaxation |zeta|, logged as
+  ``eta_relaxation``). The rho(t) gains, the PTPPF and the LTD are not used
+  (alpha1' is computed from the measured velocity); the default observer is a
+  linear ESO at ``observer_ratio`` x bandwidth.
+
+Before the first step the start is checked (:mod:`ptpin.feasibility`): the
+velocity half of A2 (paper) always, everything :func:`ptpin.check_feasibility`
+checks when the controller is given the ``reference``.
+
 Discrete time. Internal states (observer, LTD) advance by explicit Euler with
 the time elapsed between calls. The unbounded gains are capped: rho at
 ``rho_max`` and W at ``w_max``. With the default ``gain_step`` = kappa = 0.5
@@ -110,7 +129,7 @@ class PrescribedTimeParams:
     paper's initialisation (all observer and LTD states zero).
 
     Attributes:
-        T: Prescribed time [s] of the scaling (3).
+        T: Prescribed time [s]: of the scaling (3) (paper), of the arrival (blend).
         m: Exponent of the scaling (3), > 0.
         eta0: eta(0) of the PTPPF (7) [rad]; must exceed |e1(0)| (A2).
         eta_T: Final error bound [rad], > 0.
