@@ -125,3 +125,18 @@ def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
     assert np.abs(res.error[t >= 2.9]).max() < 0.05  # back inside eta_T
     assert m["diverged"] is False and m["position_limit_violations"] == 0
     assert m["bound_violations"] <= 5  # the relaxed bound held (it trails the excess by a step)
+
+
+def test_track_cli_exits_3_when_the_bound_is_not_held(tmp_path, capsys):
+    """SO-101 with 0.5 kg (most of its own mass) at the gripper: neither this controller
+    nor computed torque + ESO holds it; the CLI says so by its exit status."""
+    import json
+
+    from ptpin.cli import main
+
+    out = tmp_path / "so"
+    args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
+    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["bound_violations"] > 0
+    assert "bound violations: " in capsys.readouterr().out

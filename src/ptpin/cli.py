@@ -129,7 +129,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from . import plots
-    from .errors import InfeasibleError
+    from .errors import InfeasibleError, SimulationDivergedError
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
@@ -164,6 +164,12 @@ def _cmd_track(args: argparse.Namespace) -> int:
     except InfeasibleError as exc:
         print(f"ptpin: refused as infeasible: {exc}", file=sys.stderr)
         return 4
+    except SimulationDivergedError as exc:
+        print(f"ptpin: diverged: {exc}", file=sys.stderr)
+        if args.out and exc.result is not None:
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            exc.result.save(Path(args.out) / "partial_result.npz")
+        return 3
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
