@@ -190,7 +190,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     matplotlib.use("Agg")
     from . import plots
-    from .errors import InfeasibleError
+    from .errors import InfeasibleError, SimulationDivergedError
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
