@@ -44,7 +44,8 @@ def test_example_robot_data_by_name_with_locked_fingers_and_srdf_pose():
     assert panda.nv == 7 and "panda_finger_joint1" in panda.locked_joints
     assert panda.q0[3] == pytest.approx(-2.35619)  # SRDF "default" pose
     full = ptpin.load_robot("panda", lock_joints=())
-    assert full.nv == 9
+    # 7 arm joints and finger 1; finger 2 mimics finger 1 (honoured: no DOF of its own)
+    assert full.nv == 8 and full.mimic_joints == ("panda_finger_joint2",)
     assert full.total_mass == pytest.approx(panda.total_mass)
 
 

@@ -26,7 +26,10 @@ def _final_state(robot, integrator, dt, duration=1.0, q0=0.3, v0=0.0):
 
 def test_passive_rod_conserves_energy_with_rk4(single_link):
     rod = without_damping(single_link)
-    res = ptpin.Simulator(rod, dt=1e-3, integrator="rk4").run(None, None, 10.0, q0=[0.0])
+    # from horizontal the rod swings to -pi, which its URDF limit (-3.14159) stops: no stops here
+    res = ptpin.Simulator(rod, dt=1e-3, integrator="rk4", stops=False).run(
+        None, None, 10.0, q0=[0.0]
+    )
     e = rod_energy(res.q[:, 0], res.v[:, 0])
     assert np.ptp(res.q[:, 0]) > 3.0  # it really swings
     assert np.max(np.abs(e - e[0])) < 1e-8 * (M_ROD * G * L_HALF)
@@ -141,7 +144,8 @@ def test_coulomb_friction_holds_below_and_slips_above_its_level(tmp_path):
     # below the friction level the smoothed model creeps at v_s atanh(tau / f), no faster
     assert held.v[-1, 0] == pytest.approx(0.01 * np.arctanh(0.8), rel=1e-6)
     assert np.max(np.abs(held.v)) <= 0.01 * np.arctanh(0.8) * (1 + 1e-9)
-    slip = ptpin.Simulator(rotor, dt=1e-3).run(_ConstantTorque([1.5]), None, 1.0)
+    # it spins 25 rad in 1 s, past its +-3 rad limits, which are not the subject here
+    slip = ptpin.Simulator(rotor, dt=1e-3, stops=False).run(_ConstantTorque([1.5]), None, 1.0)
     accel = np.diff(slip.v[500:, 0]).mean() / 1e-3
     assert accel == pytest.approx((1.5 - 1.0) / 0.01, rel=1e-3)
 
@@ -181,7 +185,7 @@ def test_result_round_trips_npz_and_csv(single_link, tmp_path):
     )
     assert back.meta["robot"] == "single_link" and back.joint_names == ["theta"]
     csv = res.to_csv(tmp_path / "run.csv").read_text().splitlines()
-    assert csv[0].split(",")[:3] == ["t", "joint_pos[theta]", "q_ref[theta]"]
+    assert csv[0].split(",")[:3] == ["t [s]", "joint_pos[theta] [rad]", "q_ref[theta] [rad]"]
     assert "gain[theta]" in csv[0] and len(csv) == len(res) + 1
     with pytest.raises(ptpin.ConfigurationError, match=r"no internal 'xi'.*gain"):
         res.internal("xi")

@@ -72,7 +72,7 @@ def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
         "--payload",
         "0.3",
     ]
-    assert main([*args, "--out", str(out), "--quiet"]) == 0
+    assert main([*args, "--out", str(out), "--quiet", "--csv"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     for key in (
         "bound_violations",
@@ -85,7 +85,7 @@ def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
     assert m["bound_violations"] == 0 and len(m["max_abs_e1_after_T"]) == 2
     for png in ("tracking", "errors", "observer", "torques"):
         assert (out / f"{png}.png").stat().st_size > 5000
-    assert (out / "trajectory.csv").read_text().startswith("t,")
+    assert (out / "trajectory.csv").read_text().startswith("t [s],")
     text = capsys.readouterr().out
     assert "bound violations: 0" in text and "shoulder" in text
 

@@ -44,24 +44,70 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from .robot import load_robot
     from .simulator import Simulator
 
-    robot = load_robot(args.robot)
-    sim = Simulator(robot, dt=args.dt, integrator=args.integrator)
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
+    sim = Simulator(
+        robot, dt=args.dt, integrator=args.integrator, stops=not args.no_stops, plant=args.plant
+    )
     res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
     out = _fresh_dir(args.out, "simulate")
-    res.to_csv(out / "trajectory.csv")
-    res.save(out / "result.npz")
-    q_range = np.ptp(res.joint_pos, axis=0) if robot.one_dof else np.ptp(res.q, axis=0)
+    files = _write_result(res, out, csv=args.csv)
     print(
-        f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt={args.dt} s ({args.integrator})"
+        f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt = {args.dt} s "
+        f"({args.integrator}, {args.plant} plant, hard stops {'off' if args.no_stops else 'on'})"
     )
-    print("joint travel [rad]: " + ", ".join(f"{x:.3f}" for x in q_range))
-    print(f"wrote {out}/trajectory.csv and {out}/result.npz")
+    for line in _limit_lines(robot, res, sim.stops):
+        print(line)
+    print(f"wrote {', '.join(files)} to {out}")
     return 0
+
+
+def _write_result(res, out: Path, *, csv: bool) -> list[str]:
+    """result.npz (compressed) always, trajectory.csv on request; the names written."""
+    res.save(out / "result.npz")
+    if csv:
+        res.to_csv(out / "trajectory.csv")
+    return ["result.npz", *(["trajectory.csv"] if csv else [])]
+
+
+def _limit_lines(robot, res, stops) -> list[str]:
+    """Per joint: travel, how far past a limit, top speed against the limit, stop contacts."""
+    import numpy as np
+
+    from . import metrics
+
+    pos = res.joint_pos if robot.one_dof else res.q[:, : robot.nv]
+    lo, hi = robot.position_limits
+    past = np.maximum(pos - hi, lo - pos).max(axis=0) if len(res) else np.zeros(robot.nv)
+    speed = np.abs(res.v).max(axis=0) if len(res) else np.zeros(robot.nv)
+    contact = res.stop_contact.sum(axis=0) if res.stop_contact is not None else None
+    names = robot.joint_names
+    width = max(len(n) for n in names)
+    lines = [f"{'joint':<{width}}  {'travel':>10}  {'past limit':>11}  {'top speed':>16}  contacts"]
+    for j, n in enumerate(names):
+        pu, vu, _ = robot.joint_units[j]
+        beyond = f"{past[j]:.2g} {pu}" if np.isfinite(past[j]) and past[j] > 0 else "-"
+        vlim = robot.velocity_limit[j]
+        top = f"{speed[j]:.3g}/{vlim:.3g} {vu}" if np.isfinite(vlim) else f"{speed[j]:.3g} {vu}"
+        count = int(contact[j]) if contact is not None else "off"
+        lines.append(
+            f"{n:<{width}}  {np.ptp(pos[:, j]):>7.3g} {pu:<3}{'':>0}  {beyond:>11}  {top:>16}  {count}"
+        )
+    lines.append(
+        f"position-limit violations: {metrics.position_limit_violations(res)} samples, "
+        f"velocity-limit violations: {metrics.velocity_limit_violations(res)} samples, "
+        f"stop contacts: {metrics.stop_contacts(res)} samples"
+    )
+    if stops is not None and stops.active:
+        worst = float(np.max(stops.stated_penetration))
+        held = bool(np.all(past <= stops.stated_penetration + 1e-12))
+        lines.append(
+            f"hard stops: stated penetration <= {worst:.2g} (impact at 50 rad/s or m/s); "
+            + ("held" if held else "EXCEEDED")
+        )
+    return lines
 
 
 def _json_safe(x: object) -> object:
@@ -125,14 +171,12 @@ def _progress_wanted(args: argparse.Namespace) -> bool:
 
 def _cmd_track(args: argparse.Namespace) -> int:
     import matplotlib
-    import numpy as np
 
     matplotlib.use("Agg")
-    from . import plots
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
     long_run = args.duration / args.dt > 2000
@@ -153,12 +197,34 @@ def _cmd_track(args: argparse.Namespace) -> int:
         progress=_progress_wanted(args) and long_run and viewer is None,
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
+        stops=not args.no_stops,
+        engine=args.plant,
     )
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
-    res.to_csv(out / "trajectory.csv")
-    res.save(out / "result.npz")
+    files = ["metrics.json", *_write_result(res, out, csv=args.csv)]
+    files += _track_plots(robot, res, out)
+    if args.html:
+        from .viz import export_html
+
+        try:
+            files.append(str(export_html(robot, res, args.html)))
+        except ImportError as exc:  # the viz extra is missing: the run is still written
+            print(f"ptpin: no HTML animation: {exc}", file=sys.stderr)
+    if viewer is not None:
+        if sys.stdin.isatty():
+            input(f"meshcat still serving {viewer.url}; press Enter to close it ")
+        viewer.close()
+    for line in _track_summary(robot, args, run):
+        print(line)
+    print(f"wrote {', '.join(files)} to {out}")
+    return 0
+
+
+def _track_plots(robot, res, out: Path) -> list[str]:
+    from . import plots
+
     figs = {
         "tracking": plots.plot_tracking(res),
         "errors": plots.plot_errors(
@@ -171,37 +237,62 @@ def _cmd_track(args: argparse.Namespace) -> int:
         figs["barriers"] = plots.plot_barriers(res)
     for name, fig in figs.items():
         fig.savefig(out / f"{name}.png", dpi=100)
-    if args.html:
-        from .viz import export_html
+    return [f"{name}.png" for name in figs]
 
-        print(f"wrote {export_html(robot, res, args.html)}")
-    if viewer is not None:
-        if sys.stdin.isatty():
-            input(f"meshcat still serving {viewer.url}; press Enter to close it ")
-        viewer.close()
-    names = res.joint_names
-    print(
-        f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at dt = {args.dt} s, "
-        f"disturbance {args.disturbance or 'none'}, payload {args.payload} kg"
+
+def _na(x: object, fmt: str = "{}") -> str:
+    """A value for people: ``n/a`` for None (a metric that does not apply)."""
+    return "n/a" if x is None else fmt.format(x)
+
+
+def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
+    """What happened: bounds held or not, the worst joint, limits, per-joint table."""
+    import numpy as np
+
+    m, names = run.metrics, run.result.joint_names
+    lines = [
+        f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at "
+        f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, payload {args.payload} kg, "
+        f"{args.plant} plant"
+    ]
+    err = np.asarray(m["max_abs_e1_after_T"], dtype=float)
+    worst = int(np.nanargmax(err)) if np.isfinite(err).any() else 0
+    wu = robot.joint_units[worst][0]
+    bv = m["bound_violations"]
+    verdict = (
+        "error bound: n/a (this controller imposes none; scored against the prescribed-time bound in compare)"
+        if bv is None
+        else (
+            "error bound held at every sample"
+            if bv == 0
+            else f"error bound VIOLATED in {bv} samples"
+        )
     )
-    print(f"bound violations: {m['bound_violations']}   limit violations: {m['limit_violations']}")
+    lines.append(f"{verdict}; worst joint after T: {names[worst]} ({err[worst]:.3g} {wu})")
+    lines.append(
+        f"bound violations: {_na(bv)}   position-limit violations: {m['position_limit_violations']}   "
+        f"velocity-limit violations: {m['velocity_limit_violations']}   stop contacts: {m['stop_contacts']}"
+    )
     width = max(len(n) for n in names)
-    print(
-        f"{'joint':<{width}}  max|e| after T [rad]  rms e after T [rad]  max|tau| [N·m]  saturated"
+    lines.append(
+        f"{'joint':<{width}}  {'max|e| after T':>18}  {'rms e after T':>18}  {'max|tau|':>14}  saturated"
     )
     for j, n in enumerate(names):
-        print(
-            f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>20.3g}  {m['rms_e1_after_T'][j]:>19.3g}  "
-            f"{m['max_abs_tau'][j]:>14.3g}  {100 * m['saturated_fraction'][j]:>8.1f}%"
+        pu, _, eu = robot.joint_units[j]
+        lines.append(
+            f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>14.3g} {pu:<3}  "
+            f"{m['rms_e1_after_T'][j]:>14.3g} {pu:<3}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
+            f"{100 * m['saturated_fraction'][j]:>8.1f}%"
         )
     if run.velocity_bound is not None:
         vb = run.velocity_bound
         ok = "within" if np.all(vb.within_limit_after_T) else "NOT within"
-        print(
-            f"speed bound implied by L2 after T: max {vb.after_T.max():.3g} rad/s ({ok} the URDF velocity limits)"
+        j = int(np.argmax(vb.after_T))
+        lines.append(
+            f"speed bound implied by L2 after T: max {vb.after_T[j]:.3g} {robot.joint_units[j][1]} "
+            f"({ok} the URDF velocity limits)"
         )
-    print(f"wrote metrics.json, trajectory.csv, result.npz and plots to {out}")
-    return 0
+    return lines
 
 
 def _funnel(robot, res):
@@ -333,8 +424,44 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         w.writeheader()
         w.writerows(records)
     failed = sum(1 for r in records if r.get("error"))
+    for line in _sweep_table(records, list(cfg.get("grid", {}))):
+        print(line)
     print(f"{len(records)} scenarios, {failed} failed; wrote {out}")
     return 0
+
+
+def _sweep_table(records: list[dict], keys: list[str]) -> list[str]:
+    """Statistics per grid cell (Monte-Carlo draws pooled in each cell): runs,
+    failures, runs outside the bound, median and worst error, worst torque."""
+    import math
+    from collections import defaultdict
+
+    import numpy as np
+
+    cells: dict[tuple, list[dict]] = defaultdict(list)
+    for r in records:
+        cells[tuple(r.get(k) for k in keys)].append(r)
+    head = "  ".join(f"{k:>12}" for k in keys)
+    lines = [
+        f"{head}  {'runs':>5}  {'failed':>6}  {'outside bound':>13}  "
+        f"{'median max|e| after T':>21}  {'worst max|e|':>12}  {'worst max|tau|':>14}"
+    ]
+    for cell, rows in cells.items():
+        ok = [r for r in rows if not r.get("error")]
+        err = np.array([float(r.get("max_abs_e1_after_T", math.nan)) for r in ok], dtype=float)
+        tau = np.array([float(r.get("max_abs_tau", math.nan)) for r in ok], dtype=float)
+        outside = sum(1 for r in ok if (r.get("bound_violations") or 0) > 0)
+        fin = err[np.isfinite(err)]
+        med = f"{np.median(fin):.3g}" if fin.size else "n/a"
+        worst = f"{fin.max():.3g}" if fin.size else "n/a"
+        top = f"{np.nanmax(tau):.3g}" if np.isfinite(tau).any() else "n/a"
+        vals = "  ".join(f"{_na(v, '{:g}'):>12}" for v in cell)
+        lines.append(
+            f"{vals}  {len(rows):>5}  {len(rows) - len(ok):>6}  {outside:>13}  "
+            f"{med:>21}  {worst:>12}  {top:>14}"
+        )
+    lines.append("(errors in rad or m, torques in N·m or N, each the worst joint of a run)")
+    return lines
 
 
 def _progress_bar_tasks(enabled: bool):
@@ -377,6 +504,7 @@ def _build_parser() -> argparse.ArgumentParser:
     s.add_argument("--integrator", default="euler", help="euler or rk4")
     s.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _physics_options(s)
     s.set_defaults(func=_cmd_simulate)
 
     pa = sub.add_parser("paper", help="reproduce Section 4 of the paper: figures 2-8 and metrics")
@@ -400,14 +528,25 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--trajectory",
         default="default",
-        help="default, sine[:A[:F]], minjerk[:A[:D]], or a CSV file (t, one column per joint)",
+        help="default = sine:0.4. sine[:A[:F]] = a swing of A [rad or m] (not +-A) from the "
+        "start pose towards the side with more room and back, q0 -> q0 +- A -> q0 in a 1 - cos "
+        "shape, A reduced where the limits leave less room, at F [Hz] (default 0.2 + 0.05 j Hz "
+        "for joint j, slowed to half the velocity limit). minjerk[:A[:D]] = a minimum-jerk move "
+        "by A (default 0.3) in D [s] (default 2) and back. Or a CSV file: column t [s], one "
+        "column per joint",
     )
     t.add_argument(
         "--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)"
     )
     t.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     t.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
-    t.add_argument("--disturbance", default="none", help="none, sine[:A[:F]], step[:A[:T0]], paper")
+    t.add_argument(
+        "--disturbance",
+        default="none",
+        help="none; sine[:A[:F]] = A sin(2 pi F t) + 0.4 A per joint [N·m or N] (default A: 5 %% "
+        "of the effort limit or 10 rad/s² times the joint inertia, F = 0.5 Hz); step[:A[:T0]] = A "
+        "from T0 [s] (default 2) on; paper = 0.5 sin t + 0.2",
+    )
     t.add_argument(
         "--payload",
         type=float,
@@ -430,6 +569,7 @@ def _build_parser() -> argparse.ArgumentParser:
         help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    _physics_options(t)
     t.set_defaults(func=_cmd_track)
 
     c = sub.add_parser(
@@ -463,6 +603,31 @@ def _build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _physics_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by simulate and track: plant, hard stops, CSV, meshes."""
+    p.add_argument(
+        "--plant",
+        default="pinocchio",
+        choices=["pinocchio", "mujoco"],
+        help="physics engine of the plant (mujoco: the 'sim' extra; the controller keeps Pinocchio)",
+    )
+    p.add_argument(
+        "--no-stops",
+        action="store_true",
+        help="let joints pass their URDF position limits (default: hard stops)",
+    )
+    p.add_argument(
+        "--csv", action="store_true", help="also write trajectory.csv (default: result.npz only)"
+    )
+    p.add_argument(
+        "--mesh-dir",
+        action="append",
+        default=None,
+        metavar="DIR",
+        help="a folder holding the package:// roots of the URDF's meshes (repeatable)",
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status."""
     parser = _build_parser()
@@ -472,10 +637,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PtpinError as exc:
         print(f"ptpin: error: {exc}", file=sys.stderr)
         result = getattr(exc, "result", None)
-        if result is not None and getattr(args, "out", None):
-            path = Path(args.out) / "partial_result.npz"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            result.save(path)
+        if result is not None:
+            folder = Path(args.out) if getattr(args, "out", None) else _fresh_dir(None, "failed")
+            folder.mkdir(parents=True, exist_ok=True)
+            path = result.save(folder / "partial_result.npz")
             print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
         return 2
 

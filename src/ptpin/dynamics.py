@@ -15,7 +15,8 @@ import os
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigurationError
+from .errors import ConfigurationError, UnsupportedJointError
+from .robot import forward_dynamics, has_mimic
 
 __all__ = ["Dynamics", "default_threads"]
 
@@ -55,6 +56,11 @@ class Dynamics:
         else:
             if not (isinstance(batch, int) and batch >= 1):
                 raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
+            if has_mimic(self.model):  # abaInParallel refuses them
+                names = [self.model.names[int(j)] for j in self.model.mimicking_joints]
+                raise UnsupportedJointError(
+                    "a batch (abaInParallel)", self.model.name, names, "ptpin.Simulator"
+                )
             self.num_threads = min(
                 num_threads or default_threads(), batch
             )  # the pool needs a Data per thread
@@ -77,8 +83,8 @@ class Dynamics:
 
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q'' = M(q)^-1 (tau - C(q, v) v - G(q)) [rad/s²]."""
-        if self.batch is None:
-            return pin.aba(self.model, self.data, q, v, tau)
+        if self.batch is None:  # ABA, or CRBA + RNEA for mimic joints
+            return forward_dynamics(self.model, self.data, q, v, tau)
         out = np.empty((self.batch, self.nv))
         pin.abaInParallel(self.num_threads, self.pool, _f(q), _f(v), _f(tau), out.T)
         return out

@@ -24,6 +24,7 @@ __all__ = [
     "SimulationDivergedError",
     "URDFError",
     "UnknownNameError",
+    "UnsupportedJointError",
 ]
 
 
@@ -60,6 +61,25 @@ class RobotNotFoundError(UnknownNameError):
 
 class URDFError(PtpinError, ValueError):
     """A URDF file cannot be read, parsed or used (no movable joint, bad limits...)."""
+
+
+class UnsupportedJointError(PtpinError, NotImplementedError):
+    """A code path cannot honour a robot's joints (e.g. mimic joints in a batch).
+
+    Args:
+        path: What refuses them, e.g. ``"the batch simulator"``.
+        robot: The robot's name.
+        joints: The joints concerned.
+        alternative: What to use instead.
+    """
+
+    def __init__(self, path: str, robot: str, joints: Iterable[str], alternative: str) -> None:
+        self.joints = tuple(joints)
+        super().__init__(
+            f"{path} cannot honour the mimic joints {list(self.joints)} of robot {robot!r} "
+            f"(Pinocchio's ABA refuses them); use {alternative}, or lock them with "
+            "load_robot(..., lock_joints=[...])"
+        )
 
 
 class MeshNotFoundError(PtpinError, FileNotFoundError):

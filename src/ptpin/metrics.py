@@ -17,11 +17,14 @@ __all__ = [
     "limit_violations",
     "max_abs_after",
     "observer_errors",
+    "position_limit_violations",
     "rms_after",
+    "stop_contacts",
     "summary",
     "time_to_enter",
     "torque_total_variation",
     "total_disturbance",
+    "velocity_limit_violations",
 ]
 
 
@@ -65,6 +68,28 @@ def limit_violations(result: SimulationResult) -> int:
         return 0
     q = result.joint_pos
     return int(np.any((q < lo) | (q > hi), axis=1).sum())
+
+
+def position_limit_violations(result: SimulationResult) -> int:
+    """Number of samples in which some joint is outside its URDF position limits
+    (with hard stops on, by at most the stops' penetration)."""
+    return limit_violations(result)
+
+
+def velocity_limit_violations(result: SimulationResult) -> int:
+    """Number of samples in which some joint moves faster than its URDF velocity limit."""
+    vmax = np.asarray(result.meta.get("velocity_limit", []), dtype=float)
+    if vmax.size == 0 or len(result) == 0:
+        return 0
+    return int(np.any(np.abs(result.v) > vmax, axis=1).sum())
+
+
+def stop_contacts(result: SimulationResult) -> int:
+    """Number of samples in which some joint presses against a hard stop
+    (0 when the run did not model stops)."""
+    if result.stop_contact is None or len(result) == 0:
+        return 0
+    return int(np.any(result.stop_contact, axis=1).sum())
 
 
 def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.ndarray:
@@ -131,6 +156,9 @@ def summary(
         "joints": result.joint_names,
         "bound_violations": bound_violations(result) if has_eta else None,
         "limit_violations": limit_violations(result),
+        "position_limit_violations": position_limit_violations(result),
+        "velocity_limit_violations": velocity_limit_violations(result),
+        "stop_contacts": stop_contacts(result),
         "max_abs_e1_after_T": max_abs_after(e, result, T).tolist(),
         "rms_e1_after_T": rms_after(e, result, T).tolist(),
         "time_to_enter_final_bound": time_to_enter(result, eta_T).tolist()

@@ -17,7 +17,8 @@ import numpy as np
 import pinocchio as pin
 
 from .joint_friction import JointFriction
-from .robot import Robot
+from .joint_stops import JointStops
+from .robot import Robot, forward_dynamics, has_mimic
 
 __all__ = ["Disturbance", "Plant", "SinusoidalDisturbance"]
 
@@ -62,6 +63,7 @@ class Plant:
             does not change the plant).
         friction_smoothing: Coulomb tanh smoothing speed v_s [rad/s].
         disturbance: tau_d(t, q, v) [N·m], or ``None``.
+        stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`), or ``None``.
     """
 
     def __init__(
@@ -70,6 +72,7 @@ class Plant:
         *,
         friction_smoothing: float = 0.01,
         disturbance: Disturbance | None = None,
+        stops: JointStops | None = None,
     ) -> None:
         self.robot = robot
         self.model = robot.model.copy()
@@ -78,6 +81,10 @@ class Plant:
             damping=robot.damping, coulomb=robot.friction, smoothing=friction_smoothing
         )
         self.disturbance = disturbance
+        self.stops = stops if stops is not None and stops.active else None
+        self.last_contact = np.zeros(self.model.nv, dtype=bool)
+        self._stop_h = stops.dt if stops is not None else 0.0
+        self._aba = forward_dynamics if has_mimic(self.model) else pin.aba  # ABA refuses mimics
         self._armature = np.asarray(self.model.armature, dtype=float).copy()
         # A second model whose armature carries h * d tau_f / d v, for the
         # linearly implicit treatment of friction (see acceleration()).
@@ -110,13 +117,20 @@ class Plant:
         tau_d = self.disturbance_torque(t, q, v)
         self.last_disturbance = tau_d
         rhs = tau - tau_d
+        stop_arm = None
+        if self.stops is not None:  # hard stops, beside friction (see ptpin.joint_stops)
+            tau_s, stop_arm, self.last_contact = self.stops.torque_and_slope(q, v, self._stop_h)
+            rhs = rhs + tau_s
+            stop_arm = stop_arm if self.last_contact.any() else None
+        implicit_friction = self.friction.active and implicit_dt > 0.0
         if self.friction.active:
             rhs = rhs - self.friction.torque(v)
-            if implicit_dt > 0.0:
-                if self.friction.has_coulomb or implicit_dt != self._implicit_h:
-                    self._implicit_model.armature = (
-                        self._armature + implicit_dt * self.friction.slope(v)
-                    )
-                    self._implicit_h = implicit_dt
-                return pin.aba(self._implicit_model, self._implicit_data, q, v, rhs)
-        return pin.aba(self.model, self.data, q, v, rhs)
+        if not implicit_friction and stop_arm is None:
+            return self._aba(self.model, self.data, q, v, rhs)
+        if stop_arm is not None or self.friction.has_coulomb or implicit_dt != self._implicit_h:
+            arm = self._armature if stop_arm is None else self._armature + stop_arm
+            if implicit_friction:
+                arm = arm + implicit_dt * self.friction.slope(v)
+            self._implicit_model.armature = arm
+            self._implicit_h = implicit_dt if stop_arm is None else -1.0
+        return self._aba(self._implicit_model, self._implicit_data, q, v, rhs)

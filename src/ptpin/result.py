@@ -31,6 +31,20 @@ _ARRAYS = (
 )
 
 
+#: Joint signals written to CSV, with the kind of unit each carries.
+_CSV_SIGNALS = (
+    ("joint_pos", "pos"),
+    ("q_ref", "pos"),
+    ("error", "pos"),
+    ("v", "vel"),
+    ("v_ref", "vel"),
+    ("ddq", "acc"),
+    ("tau_cmd", "eff"),
+    ("tau", "eff"),
+    ("disturbance", "eff"),
+)
+
+
 @dataclass
 class SimulationResult:
     """What one run logged, one row per logged control instant.
@@ -48,7 +62,10 @@ class SimulationResult:
         joint_pos: Joint positions (angles; continuous joints wrapped), (N, nv).
         error: Tracking error e1 = q - q_ref (wrapped on continuous joints), (N, nv).
         internals: Whatever the controller reported, each (N, ...).
-        meta: Plain data about the run (robot, joint names, dt, integrator...).
+        meta: Plain data about the run (robot, joint names, joint units, dt,
+            integrator, stop parameters...).
+        stop_contact: Where a joint was pressed against a hard stop, bool
+            (N, nv); ``None`` when the run did not model stops.
     """
 
     t: np.ndarray
@@ -66,6 +83,7 @@ class SimulationResult:
     error: np.ndarray
     internals: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+    stop_contact: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -74,6 +92,14 @@ class SimulationResult:
     def joint_names(self) -> list[str]:
         """Names of the velocity coordinates."""
         return list(self.meta.get("joint_names", [f"j{i}" for i in range(self.v.shape[1])]))
+
+    def units(self, j: int) -> tuple[str, str, str]:
+        """(position, velocity, effort) units of joint ``j``: ("rad", "rad/s", "N·m")
+        or, for a prismatic joint, ("m", "m/s", "N")."""
+        units = self.meta.get("joint_units")
+        if units and j < len(units):
+            return tuple(units[j])  # type: ignore[return-value]
+        return ("rad", "rad/s", "N·m")
 
     @property
     def saturated_fraction(self) -> np.ndarray:
@@ -89,6 +115,7 @@ class SimulationResult:
             **kw,
             internals={k: a[:n].copy() for k, a in self.internals.items()},
             meta=dict(self.meta),
+            stop_contact=None if self.stop_contact is None else self.stop_contact[:n].copy(),
         )
 
     # ---- persistence -----------------------------------------------------
@@ -97,6 +124,8 @@ class SimulationResult:
         path = Path(path)
         arrays = {k: getattr(self, k) for k in (*_ARRAYS, "joint_pos", "error")}
         arrays.update({f"internal__{k}": a for k, a in self.internals.items()})
+        if self.stop_contact is not None:
+            arrays["stop_contact"] = self.stop_contact
         arrays["meta_json"] = np.array(json.dumps(self.meta, default=_jsonable))
         np.savez_compressed(path, **arrays)
         return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
@@ -110,33 +139,33 @@ class SimulationResult:
                 k[len("internal__") :]: f[k] for k in f.files if k.startswith("internal__")
             }
             meta = json.loads(str(f["meta_json"]))
-        return cls(**kw, internals=internals, meta=meta)
+            contact = f["stop_contact"] if "stop_contact" in f.files else None
+        return cls(**kw, internals=internals, meta=meta, stop_contact=contact)
 
     def to_csv(self, path: str | os.PathLike[str]) -> Path:
         """Write one row per sample, one column per scalar signal.
 
-        Columns: ``t``, then ``<signal>[<joint>]`` for the joint signals and
-        ``<internal>[<i>]`` for the controller's internals (flattened).
+        Columns: ``t [s]``, then ``<signal>[<joint>] [<unit>]`` for the joint
+        signals (rad, rad/s, rad/s², N·m; m, m/s, m/s², N on prismatic joints)
+        and ``<internal>[<i>]`` for the controller's internals (flattened).
         """
         path = Path(path)
         names = self.joint_names
-        cols: list[tuple[str, np.ndarray]] = [("t", self.t)]
-        for key in (
-            "joint_pos",
-            "q_ref",
-            "error",
-            "v",
-            "v_ref",
-            "ddq",
-            "tau_cmd",
-            "tau",
-            "disturbance",
-        ):
+        cols: list[tuple[str, np.ndarray]] = [("t [s]", self.t)]
+        for key, kind in _CSV_SIGNALS:
             arr = getattr(self, key)
-            cols += [(f"{key}[{names[j]}]", arr[:, j]) for j in range(arr.shape[1])]
+            cols += [
+                (f"{key}[{names[j]}] [{self._unit(j, kind)}]", arr[:, j])
+                for j in range(arr.shape[1])
+            ]
         cols += [
             (f"saturated[{names[j]}]", self.saturated[:, j].astype(int)) for j in range(len(names))
         ]
+        if self.stop_contact is not None:
+            cols += [
+                (f"stop_contact[{names[j]}]", self.stop_contact[:, j].astype(int))
+                for j in range(len(names))
+            ]
         for key, arr in self.internals.items():
             flat = arr.reshape(len(self), -1)
             labels = (
@@ -151,6 +180,10 @@ class SimulationResult:
             )
             w.writerows(np.asarray(row).tolist() for row in data)
         return path
+
+    def _unit(self, j: int, kind: str) -> str:
+        pos, vel, eff = self.units(j)
+        return {"pos": pos, "vel": vel, "acc": f"{pos}/s²", "eff": eff}[kind]
 
     def internal(self, name: str) -> np.ndarray:
         """One of the controller's logged internals.

@@ -12,6 +12,19 @@ joints (Pinocchio's ``RUB`` joints, nq = 2, nv = 1) have no angle limit:
 Pinocchio stores bounds on their cos/sin coordinates, which ptpin reports as
 ``-inf``/``+inf``. URDF limits of 0 effort or 0 velocity mean "not given" and
 are reported as ``inf``; a revolute joint with ``lower == upper`` likewise.
+
+Mimic joints (URDF ``<mimic joint= multiplier= offset=>``, e.g. a gripper's
+second finger) are honoured with Pinocchio's own support
+(``buildModelFromUrdf(path, mimic=True)``): a mimic joint is no degree of
+freedom (nq = nv = 0), its angle is multiplier * q_master + offset in the
+kinematics, and CRBA / RNEA include its inertia through the constraint
+Jacobian. Pinocchio's ABA does not accept mimic joints, so the forward
+dynamics of such a model is M(q)^-1 (tau - C v - G) from CRBA and RNEA
+(:func:`forward_dynamics`). What Pinocchio's parser drops is mapped onto the
+master joint by hand (:func:`_fold_mimic_dynamics`): the mimic joint's
+damping d and friction f add m² d and |m| f to the master's, and its
+position range, divided through q = m q_master + c, narrows the master's.
+Locking a master locks its mimic joints too.
 """
 
 from __future__ import annotations
@@ -42,6 +55,8 @@ __all__ = [
     "available_robots",
     "describe",
     "example_robot_data_dir",
+    "forward_dynamics",
+    "has_mimic",
     "load_robot",
 ]
 
@@ -207,6 +222,7 @@ class Robot:
         q0: Start configuration (SRDF reference pose, or neutral) [nq].
         locked_joints: Names of the joints removed by locking.
         srdf_path: SRDF file, if any.
+        mimic_joints: Names of the mimic joints the model honours (no DOF of their own).
     """
 
     name: str
@@ -218,6 +234,8 @@ class Robot:
     srdf_path: Path | None = None
     _locked_ids: tuple[int, ...] = field(default=(), repr=False)
     _full_q_ref: np.ndarray | None = field(default=None, repr=False)
+    mimic_joints: tuple[str, ...] = ()
+    _urdf_has_mimic: bool = field(default=False, repr=False)
 
     # --- sizes and names -------------------------------------------------
     @property
@@ -249,9 +267,27 @@ class Robot:
         return mask
 
     @cached_property
+    def prismatic(self) -> np.ndarray:
+        """Boolean mask [nv]: velocity coordinates of prismatic (sliding) joints."""
+        mask = np.zeros(self.nv, dtype=bool)
+        for jid in range(1, self.model.njoints):
+            j = self.model.joints[jid]
+            kind = j.shortname()
+            if j.nv == 1 and kind.startswith("JointModelP") and "Planar" not in kind:
+                mask[j.idx_v] = True
+        return mask
+
+    @cached_property
+    def joint_units(self) -> tuple[tuple[str, str, str], ...]:
+        """Per velocity coordinate, the (position, velocity, effort) units:
+        ("rad", "rad/s", "N·m"), or ("m", "m/s", "N") for a prismatic joint."""
+        return tuple(("m", "m/s", "N") if p else ("rad", "rad/s", "N·m") for p in self.prismatic)
+
+    @cached_property
     def one_dof(self) -> bool:
-        """True when every joint has nv = 1 (revolute, prismatic or continuous)."""
-        return all(self.model.joints[j].nv == 1 for j in range(1, self.model.njoints))
+        """True when every joint has nv = 1 (revolute, prismatic or continuous;
+        mimic joints, with nv = 0, follow their master)."""
+        return all(self.model.joints[j].nv in (0, 1) for j in range(1, self.model.njoints))
 
     # --- limits ----------------------------------------------------------
     @cached_property
@@ -359,7 +395,8 @@ class Robot:
         lin, cos = [], []
         for jid in range(1, self.model.njoints):
             j = self.model.joints[jid]
-            (cos if j.nq == 2 else lin).append(j.idx_q)
+            if j.nq > 0:  # mimic joints have no coordinate of their own
+                (cos if j.nq == 2 else lin).append(j.idx_q)
         return np.array(lin, dtype=int), np.array(cos, dtype=int)
 
     def _to_angles(self, q: np.ndarray) -> np.ndarray:
@@ -394,7 +431,7 @@ class Robot:
 
     def _geometry(self, kind: pin.GeometryType) -> pin.GeometryModel:
         _check_meshes(self.urdf_path, self.package_dirs)
-        full = pin.buildModelFromUrdf(str(self.urdf_path))
+        full = pin.buildModelFromUrdf(str(self.urdf_path), mimic=self._urdf_has_mimic)
         try:
             geom = pin.buildGeomFromUrdf(
                 full, str(self.urdf_path), kind, None, list(self.package_dirs)
@@ -504,8 +541,9 @@ def load_robot(
         ET.parse(urdf)
     except ET.ParseError as exc:
         raise URDFError(f"URDF file {str(urdf)!r} is not well-formed XML: {exc}") from exc
+    mimics = _urdf_mimics(urdf)
     try:
-        full = pin.buildModelFromUrdf(str(urdf))
+        full = pin.buildModelFromUrdf(str(urdf), mimic=bool(mimics))
     except (ValueError, RuntimeError) as exc:
         raise URDFError(f"URDF file {str(urdf)!r} could not be parsed: {exc}") from exc
     if full.nv == 0:
@@ -524,12 +562,15 @@ def load_robot(
     q_full = poses[pose_name] if pose_name is not None else pin.neutral(full)
 
     lock = tuple(info.lock if (lock_joints is None and info) else (lock_joints or ()))
+    lock = _with_locked_mimics(lock, mimics)
     ids = []
     for joint in lock:
         if not full.existJointName(joint):
             raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
         ids.append(full.getJointId(joint))
     model = pin.buildReducedModel(full, ids, q_full) if ids else full
+    kept_mimics = {n: mm for n, mm in mimics.items() if n not in lock}
+    _fold_mimic_dynamics(model, kept_mimics)
     if model.nv == 0:
         raise URDFError(f"locking {list(lock)} leaves robot {name!r} with no movable joint")
     keep = [full.names[j] for j in range(1, full.njoints) if j not in ids]
@@ -556,6 +597,8 @@ def load_robot(
         srdf_path=srdf_path,
         _locked_ids=tuple(ids),
         _full_q_ref=q_full,
+        mimic_joints=tuple(kept_mimics),
+        _urdf_has_mimic=bool(mimics),
     )
 
 
@@ -571,6 +614,101 @@ def _check_limits(model: pin.Model, urdf: Path) -> None:
                 f"joint {model.names[jid]!r} of {str(urdf)!r} has lower limit {lo.tolist()} "
                 f"above upper limit {hi.tolist()}"
             )
+
+
+@dataclass(frozen=True)
+class _Mimic:
+    """A URDF mimic joint: q = multiplier * q_master + offset, and its own dynamics."""
+
+    master: str
+    multiplier: float
+    offset: float
+    lower: float
+    upper: float
+    damping: float
+    friction: float
+
+
+def _urdf_mimics(urdf: Path) -> dict[str, _Mimic]:
+    """The URDF's mimic joints by name (an empty dict when it has none)."""
+    out: dict[str, _Mimic] = {}
+    for joint in ET.parse(urdf).getroot().iter("joint"):
+        tag = joint.find("mimic")
+        if tag is None or joint.attrib.get("type") == "fixed":
+            continue
+        limit = joint.find("limit")
+        dyn = joint.find("dynamics")
+        lim = limit.attrib if limit is not None else {}
+        dy = dyn.attrib if dyn is not None else {}
+        out[joint.attrib["name"]] = _Mimic(
+            master=tag.attrib["joint"],
+            multiplier=float(tag.attrib.get("multiplier", 1.0)),
+            offset=float(tag.attrib.get("offset", 0.0)),
+            lower=float(lim.get("lower", -np.inf))
+            if joint.attrib.get("type") != "continuous"
+            else -np.inf,
+            upper=float(lim.get("upper", np.inf))
+            if joint.attrib.get("type") != "continuous"
+            else np.inf,
+            damping=float(dy.get("damping", 0.0)),
+            friction=float(dy.get("friction", 0.0)),
+        )
+    return out
+
+
+def _with_locked_mimics(lock: tuple[str, ...], mimics: dict[str, _Mimic]) -> tuple[str, ...]:
+    """``lock`` plus the mimic joints of every locked master (a mimic cannot outlive it)."""
+    extra = tuple(n for n, m in mimics.items() if m.master in lock and n not in lock)
+    return lock + extra
+
+
+def _fold_mimic_dynamics(model: pin.Model, mimics: dict[str, _Mimic]) -> None:
+    """Map what Pinocchio's parser drops of each mimic joint onto its master.
+
+    The mimic's damping d and friction f act on q_m = m q + c, so they add
+    m² d and |m| f on the master; its range [lo, hi] bounds q to
+    [(lo - c) / m, (hi - c) / m] (swapped for m < 0), which narrows the
+    master's range.
+    """
+    damping, friction = model.damping.copy(), model.friction.copy()
+    lower, upper = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    for name, mm in mimics.items():
+        if not model.existJointName(mm.master) or mm.multiplier == 0.0:
+            continue
+        j = model.joints[model.getJointId(mm.master)]
+        damping[j.idx_v] += mm.multiplier**2 * mm.damping
+        friction[j.idx_v] += abs(mm.multiplier) * mm.friction
+        if j.nq != 1 or not (np.isfinite(mm.lower) and np.isfinite(mm.upper)):
+            continue
+        a, b = sorted(
+            ((mm.lower - mm.offset) / mm.multiplier, (mm.upper - mm.offset) / mm.multiplier)
+        )
+        lower[j.idx_q] = max(lower[j.idx_q], a)
+        upper[j.idx_q] = min(upper[j.idx_q], b)
+        if lower[j.idx_q] > upper[j.idx_q]:
+            raise URDFError(
+                f"mimic joint {name!r} (q = {mm.multiplier} {mm.master} + {mm.offset}) leaves "
+                f"its master {mm.master!r} no range: its own limits are [{mm.lower}, {mm.upper}]"
+            )
+    model.damping, model.friction = damping, friction
+    model.lowerPositionLimit, model.upperPositionLimit = lower, upper
+
+
+def has_mimic(model: pin.Model) -> bool:
+    """Whether ``model`` has mimic joints (which Pinocchio's ABA refuses)."""
+    return len(model.mimicking_joints) > 0
+
+
+def forward_dynamics(
+    model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray
+) -> np.ndarray:
+    """q'' = M(q)^-1 (tau - C(q, v) v - G(q)) [rad/s² or m/s²]: ``pin.aba``, or for
+    a model with mimic joints CRBA and RNEA (which honour them) and a linear solve."""
+    if not has_mimic(model):
+        return pin.aba(model, data, q, v, tau)
+    M = pin.crba(model, data, q)
+    b = pin.nonLinearEffects(model, data, q, v)
+    return np.linalg.solve(M, tau - b)
 
 
 def describe(robot: Robot) -> dict[str, Any]:

@@ -15,6 +15,7 @@ import numpy as np
 from .controllers.base import Controller, ZeroTorque
 from .errors import ConfigurationError, SimulationDivergedError
 from .integrators import Integrator, get_integrator
+from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
 from .result import SimulationResult
 from .robot import Robot
@@ -44,6 +45,12 @@ class Simulator:
         saturate: Clip commands at the URDF effort limits (logged per sample).
         friction_smoothing: Coulomb friction smoothing speed [rad/s].
         max_velocity: A joint speed above this [rad/s] counts as divergence.
+        stops: Model the URDF position limits as hard stops
+            (:mod:`ptpin.joint_stops`); ``False`` lets joints pass their limits.
+            ``True`` uses :class:`~ptpin.joint_stops.StopParams` defaults.
+        plant: ``"pinocchio"`` (ABA, default) or ``"mujoco"`` (the same URDF
+            stepped by MuJoCo, the ``sim`` extra; see :mod:`ptpin.mujoco_plant`);
+            the controller keeps its Pinocchio model either way.
 
     Example:
         >>> robot = ptpin.load_robot("panda")
@@ -60,6 +67,8 @@ class Simulator:
         saturate: bool = True,
         friction_smoothing: float = 0.01,
         max_velocity: float = 1e3,
+        stops: bool | StopParams = True,
+        plant: str = "pinocchio",
     ) -> None:
         self.robot = robot
         self.dt = _positive("dt", dt, "s")
@@ -68,11 +77,25 @@ class Simulator:
         self.friction_smoothing = _positive("friction_smoothing", friction_smoothing, "rad/s")
         self.max_velocity = _positive("max_velocity", max_velocity, "rad/s")
         self.effort_limit = robot.effort_limit.copy()
+        self.stops = (
+            JointStops.for_robot(robot, self.dt, stops if isinstance(stops, StopParams) else None)
+            if stops is not False
+            else None
+        )
+        if plant not in ("pinocchio", "mujoco"):
+            from .errors import UnknownNameError
+
+            raise UnknownNameError("plant", str(plant), ["pinocchio", "mujoco"])
+        self.plant = plant
+        if plant == "mujoco":
+            from .mujoco_plant import MujocoPlant
+
+            MujocoPlant.check(robot)  # refuse early what it cannot load
 
     def __repr__(self) -> str:
         return (
             f"Simulator({self.robot.name!r}, dt={self.dt}, integrator={self.integrator.name!r}, "
-            f"saturate={self.saturate})"
+            f"saturate={self.saturate}, stops={self.stops is not None}, plant={self.plant!r})"
         )
 
     # ------------------------------------------------------------------
@@ -156,12 +179,11 @@ class Simulator:
 
         meta = self._meta(ctrl_dt, duration)
         describe = getattr(controller, "describe", None)
-        plant = Plant(robot, friction_smoothing=self.friction_smoothing, disturbance=disturbance)
+        plant, step = self._plant(disturbance)
         log = _Log(n_log, nq, nv)
         limit = self.effort_limit
         saturate = self.saturate and bool(np.isfinite(limit).any())
         at_limit = limit * (1.0 - 1e-12)  # a command at the limit counts as saturated
-        step = self.integrator.step
         dt = self.dt
         max_velocity = self.max_velocity
         report = getattr(controller, "report", None)
@@ -192,6 +214,7 @@ class Simulator:
             q_next, v_next, a = step(plant, t, q, v, tau, dt)
             if is_ctrl and (k // ratio) % log_every == 0:
                 log.record(i_log, t, q, v, a, ref, tau_cmd, tau, sat, plant.last_disturbance)
+                log.contact[i_log] = plant.last_contact
                 if report is not None:
                     log.record_internals(i_log, report())
                 i_log += 1
@@ -201,9 +224,7 @@ class Simulator:
                     meta["controller"] = describe()
                 partial = log.result(i_log, robot, meta)
                 raise SimulationDivergedError(
-                    f"simulation diverged at t = {t + dt:.6g} s: q = {np.array2string(q_next, precision=4)}, "
-                    f"v = {np.array2string(v_next, precision=4)} (non-finite or |v| > {self.max_velocity} "
-                    f"rad/s); the result up to t = {t:.6g} s is in .result",
+                    _divergence_message(robot, t + dt, q_next, v_next, self.max_velocity, t),
                     t=t + dt,
                     q=q_next,
                     v=v_next,
@@ -221,6 +242,21 @@ class Simulator:
         return log.result(i_log, robot, meta)
 
     # ------------------------------------------------------------------
+    def _plant(self, disturbance: Disturbance | None) -> tuple[Any, Callable[..., Any]]:
+        """The plant of one run and its step function (plant, t, q, v, tau, dt)."""
+        if self.plant == "mujoco":
+            from .mujoco_plant import MujocoPlant
+
+            mj = MujocoPlant(self.robot, dt=self.dt, disturbance=disturbance, stops=self.stops)
+            return mj, MujocoPlant.step
+        plant = Plant(
+            self.robot,
+            friction_smoothing=self.friction_smoothing,
+            disturbance=disturbance,
+            stops=self.stops,
+        )
+        return plant, self.integrator.step
+
     def _meta(self, ctrl_dt: float, duration: float) -> dict[str, Any]:
         r = self.robot
         return {
@@ -236,6 +272,9 @@ class Simulator:
             "position_lower": [float(x) for x in r.position_limits[0]],
             "position_upper": [float(x) for x in r.position_limits[1]],
             "velocity_limit": [float(x) for x in r.velocity_limit],
+            "joint_units": [list(u) for u in r.joint_units],
+            "plant": self.plant,
+            "stops": self.stops.describe() if self.stops is not None else None,
         }
 
     def _control_period(self, controller: Any, control_dt: float | None) -> float:
@@ -296,6 +335,7 @@ class _Log:
         self.v, self.ddq, self.q_ref, self.v_ref, self.a_ref = z(), z(), z(), z(), z()
         self.tau_cmd, self.tau, self.disturbance = z(), z(), z()
         self.saturated = np.zeros((n, nv), dtype=bool)
+        self.contact = np.zeros((n, nv), dtype=bool)
         self.internals: dict[str, np.ndarray] = {}
 
     def record(self, i, t, q, v, a, ref, tau_cmd, tau, sat, dist) -> None:
@@ -345,7 +385,29 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
+            stop_contact=self.contact[:n].copy(),
         )
+
+
+def _divergence_message(
+    robot: Robot, t: float, q: np.ndarray, v: np.ndarray, max_velocity: float, t_ok: float
+) -> str:
+    """Where and how a run diverged, per joint (nv values), for a person."""
+    if robot.one_dof and np.all(np.isfinite(q)):
+        pos = robot.joint_positions(q)
+    else:
+        pos = np.full(robot.nv, np.nan)
+    units = robot.joint_units
+    fast = int(np.nanargmax(np.where(np.isfinite(v), np.abs(v), np.inf)))
+    rows = ", ".join(
+        f"{n} {p:.4g} {u[0]} at {w:.4g} {u[1]}"
+        for n, p, w, u in zip(robot.joint_names, pos, v, units)
+    )
+    return (
+        f"simulation diverged at t = {t:.6g} s: joint {robot.joint_names[fast]!r} reached "
+        f"{v[fast]:.4g} {units[fast][1]} (non-finite or faster than {max_velocity:g}); "
+        f"joints: {rows}. The log up to t = {t_ok:.6g} s is kept"
+    )
 
 
 def _progress_bar(progress: bool | Callable[[float], None]) -> Callable[[float], None] | None:

@@ -261,6 +261,8 @@ def run_tracking(
     check: bool = True,
     on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
     compiled: bool = False,
+    stops: bool = True,
+    engine: str = "pinocchio",
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -282,6 +284,9 @@ def run_tracking(
         compiled: Run the loop compiled (:func:`ptpin.fast.simulate`; the
             prescribed-time controller, a sinusoid reference, no or a
             sinusoidal disturbance, no live view).
+        stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`).
+        engine: The plant's physics engine, ``"pinocchio"`` or ``"mujoco"``
+            (:mod:`ptpin.mujoco_plant`); the controller keeps Pinocchio's model.
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
@@ -310,8 +315,10 @@ def run_tracking(
     if compiled:
         from . import fast
 
-        if on_sample is not None or log_every != 1:
-            raise ConfigurationError("the compiled loop logs every sample and has no live view")
+        if on_sample is not None or log_every != 1 or engine != "pinocchio":
+            raise ConfigurationError(
+                "the compiled loop logs every sample, runs Pinocchio's ABA and has no live view"
+            )
         result = fast.simulate(
             sim_robot,
             ctrl,
@@ -322,7 +329,7 @@ def run_tracking(
             saturate=saturate,  # type: ignore[arg-type]
         )
     else:
-        sim = Simulator(sim_robot, dt=dt, saturate=saturate)
+        sim = Simulator(sim_robot, dt=dt, saturate=saturate, stops=stops, plant=engine)
         result = sim.run(
             ctrl,
             reference,

@@ -1,0 +1,213 @@
+"""Hard joint stops: the URDF position limits as stiff, damped, one-sided springs.
+
+Model. Joint i with limits [lo_i, hi_i] (revolute or prismatic; continuous
+joints and joints without limits have no stop) has penetration
+p_i = q_i - hi_i at its upper stop (p_i = lo_i - q_i at the lower one); the
+stop pushes it back with a spring-damper that only pushes, evaluated at the
+end of the physics step h (linearly implicit, like the joint friction):
+
+    tau_s,i = -s_i max(0, k_i (p_i + h s_i v_i) + c_i s_i v_i) - (h c_i + h² k_i) q''_i
+
+with s_i = +1 at the upper stop and -1 at the lower one. The stop acts when
+the joint is in contact (p_i > 0) or would enter within the step
+(p_i + h s_i v_i > 0: a speculative contact, so that a fast joint is caught
+at the stop instead of a step beyond it), and only while it pushes, so it
+releases cleanly and never holds a joint at a distance at rest. The last
+term, implicit in q'', goes into the joint's armature for that step (ABA
+then solves (M + h C + h² K) q'' = ...). The torque enters the plant's
+right-hand side beside the joint friction (:mod:`ptpin.plant`); both
+integrators (semi-implicit Euler and RK4) see the same implicit stop.
+
+Parameters, derived from the joint's inertia and the physics step h:
+
+- stiffness k_i = I_i omega², damping c_i = 2 zeta I_i omega, with I_i the
+  diagonal of M(q0) plus the armature [kg·m² or kg], omega = W / h with
+  W = ``StopParams.omega_h`` = 2 (2000 rad/s at h = 1 ms) and zeta = 1
+  (critically damped: a contact dissipates energy and does not bounce).
+- Stability: implicit, the stop is stable for any W (a contact on a joint of
+  inertia I multiplies its speed into the stop by 1 / (1 + W)² per step).
+- Penetration (semi-implicit Euler, the default): a joint arriving at speed
+  v under a steady torque tau ends at most h v / (1 + W)² + tau / k inside
+  the stop (:meth:`JointStops.max_penetration`). :attr:`JointStops.stated_penetration`
+  is that bound at ``design_speed`` = 50 rad/s (or m/s) and the effort limit
+  (100 N·m where the URDF gives none): 5.6-6.0 mrad on a Panda at 1 ms, where a
+  passive run reaches 43 rad/s on the wrist and penetrates 1.8 mrad at most
+  (tests/test_joint_stops.py). RK4 detects contacts at its stages, which
+  can be up to half a step late: measured up to 0.3 h v.
+
+Contacts (stop force non-zero) are logged per sample and joint
+(``SimulationResult.stop_contact``) and counted by
+:func:`ptpin.metrics.stop_contacts`. ``ptpin.batch`` and ``ptpin.fast`` do
+not model stops (their references are checked inside the limits).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigurationError
+
+__all__ = ["JointStops", "StopParams"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class StopParams:
+    """How stiff and how damped the stops are.
+
+    Attributes:
+        omega_h: Stop natural frequency times the physics step, W = omega h, in (0, 100].
+        damping_ratio: zeta of the spring-damper, in (0, 10] (1 is critical).
+        design_speed: Impact speed [rad/s or m/s] at which the stated
+            penetration is computed, > 0.
+    """
+
+    omega_h: float = 2.0
+    damping_ratio: float = 1.0
+    design_speed: float = 50.0
+
+    def __post_init__(self) -> None:
+        for name, value, hi in (
+            ("omega_h", self.omega_h, 100.0),
+            ("damping_ratio", self.damping_ratio, 10.0),
+            ("design_speed", self.design_speed, math.inf),
+        ):
+            if not (math.isfinite(value) and 0.0 < value <= hi):
+                raise ConfigurationError(f"{name} must be in (0, {hi:g}], got {value}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class JointStops:
+    """The stops of a robot for one physics step.
+
+    Build with :meth:`for_robot`. Arrays are per velocity coordinate [nv];
+    joints without a stop have k = c = 0.
+
+    Attributes:
+        lower: Lower limits [rad or m] (-inf: none).
+        upper: Upper limits [rad or m] (+inf: none).
+        stiffness: k per joint [N·m/rad or N/m].
+        damping: c per joint [N·m·s/rad or N·s/m].
+        omega: Natural frequency per joint [rad/s] (0 where no stop).
+        q_index: Configuration index of each stopped joint.
+        v_index: Velocity index of each stopped joint.
+        dt: The physics step h the stops are built for [s].
+        stated_penetration: Penetration bound at the design speed and the
+            effort limit [rad or m] (0 where no stop).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    omega: np.ndarray
+    q_index: np.ndarray
+    v_index: np.ndarray
+    dt: float
+    stated_penetration: np.ndarray = field(repr=False)
+
+    @classmethod
+    def for_robot(cls, robot: object, dt: float, params: StopParams | None = None) -> JointStops:
+        """The stops of ``robot`` (a :class:`~ptpin.robot.Robot`) for a physics step ``dt`` [s]."""
+        params = params or StopParams()
+        if not (math.isfinite(dt) and dt > 0):
+            raise ConfigurationError(f"dt must be a finite number > 0 [s], got {dt}")
+        model = robot.model  # type: ignore[attr-defined]
+        lo, hi = robot.position_limits  # type: ignore[attr-defined]
+        q_idx, v_idx = _stopped_joints(model, lo, hi)
+        M = pin.crba(model, model.createData(), robot.q0)  # type: ignore[attr-defined]
+        inertia = np.diag(M) + np.asarray(model.armature, dtype=float)
+        omega = np.zeros(model.nv)
+        omega[v_idx] = params.omega_h / dt
+        k = inertia * omega**2
+        c = 2.0 * params.damping_ratio * inertia * omega
+        stops = cls(
+            lower=np.where(np.isin(np.arange(model.nv), v_idx), lo, -np.inf),
+            upper=np.where(np.isin(np.arange(model.nv), v_idx), hi, np.inf),
+            stiffness=k,
+            damping=c,
+            omega=omega,
+            q_index=q_idx,
+            v_index=v_idx,
+            dt=float(dt),
+            stated_penetration=np.zeros(model.nv),
+        )
+        elim = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, 100.0)  # type: ignore[attr-defined]
+        stated = stops.max_penetration(params.design_speed, elim)
+        object.__setattr__(stops, "stated_penetration", stated)
+        return stops
+
+    @property
+    def active(self) -> bool:
+        """Whether any joint has a stop."""
+        return self.v_index.size > 0
+
+    def penetration(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(p, s) for the stopped joints: penetration [rad or m] (> 0 in
+        contact) and the side (+1 upper, -1 lower)."""
+        x = q[self.q_index]
+        j = self.v_index
+        above = x - self.upper[j]
+        below = self.lower[j] - x
+        upper_side = above >= below
+        return np.where(upper_side, above, below), np.where(upper_side, 1.0, -1.0)
+
+    def torque_and_slope(
+        self, q: np.ndarray, v: np.ndarray, h: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tau_s [nv], extra armature [nv], contact mask [nv]).
+
+        With ``h > 0`` (the plant passes the physics step) the stop is
+        evaluated at the end of the step: tau_s = -s (k (p + h s v) + c s v)
+        - (h c + h² k) q'', the last term going into the armature. With
+        ``h = 0`` it is explicit (-s (k p + c s v)) and the extra armature is 0.
+        """
+        nv = v.shape[0]
+        tau, extra, contact = np.zeros(nv), np.zeros(nv), np.zeros(nv, dtype=bool)
+        if not self.active:
+            return tau, extra, contact
+        p, s = self.penetration(q)
+        j = self.v_index
+        k, c, vs = self.stiffness[j], self.damping[j], s * v[j]
+        push = k * (p + h * vs) + c * vs
+        on = (np.maximum(p, p + h * vs) > 0.0) & (push > 0.0)
+        tau[j] = np.where(on, -s * push, 0.0)
+        extra[j] = np.where(on, h * c + h * h * k, 0.0)
+        contact[j] = on
+        return tau, extra, contact
+
+    def max_penetration(self, speed: np.ndarray | float, torque: np.ndarray | float) -> np.ndarray:
+        """Penetration bound h v / (1 + omega h)² + tau / k per joint [rad or m]
+        (semi-implicit Euler) for an impact at ``speed`` v [rad/s or m/s] under a
+        steady ``torque`` tau [N·m or N]."""
+        speed = np.broadcast_to(np.abs(np.asarray(speed, dtype=float)), self.omega.shape)
+        torque = np.broadcast_to(np.abs(np.asarray(torque, dtype=float)), self.omega.shape)
+        out = np.zeros(self.omega.shape)
+        j = self.v_index
+        w = self.omega[j] * self.dt
+        out[j] = self.dt * speed[j] / (1.0 + w) ** 2 + torque[j] / self.stiffness[j]
+        return out
+
+    def describe(self) -> dict[str, list[float]]:
+        """Plain data for a result's metadata."""
+        return {
+            "stiffness": self.stiffness.tolist(),
+            "damping": self.damping.tolist(),
+            "stated_penetration": self.stated_penetration.tolist(),
+        }
+
+
+def _stopped_joints(
+    model: pin.Model, lo: np.ndarray, hi: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(q indices, v indices) of the 1-DOF joints with nq = nv = 1 and a finite range."""
+    q_idx, v_idx = [], []
+    for jid in range(1, model.njoints):
+        j = model.joints[jid]
+        if j.nq == 1 and j.nv == 1 and np.isfinite(lo[j.idx_v]) and np.isfinite(hi[j.idx_v]):
+            q_idx.append(j.idx_q)
+            v_idx.append(j.idx_v)
+    return np.array(q_idx, dtype=int), np.array(v_idx, dtype=int)
