@@ -20,10 +20,12 @@ from .errors import (
     RobotNotFoundError,
     SimulationDivergedError,
     UnknownNameError,
+    UnsupportedJointError,
     URDFError,
 )
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
+from .joint_stops import JointStops, StopParams
 from .model_error import scale_masses, with_payload
 from .plant import Plant
 from .result import SimulationResult
@@ -59,6 +61,7 @@ __all__ = [
     "PtpinError",
     "Quintic",
     "ReferenceSample",
+    "JointStops",
     "Robot",
     "RobotNotFoundError",
     "SemiImplicitEuler",
@@ -67,9 +70,11 @@ __all__ = [
     "Simulator",
     "Sinusoid",
     "Spline",
+    "StopParams",
     "Trajectory",
     "URDFError",
     "UnknownNameError",
+    "UnsupportedJointError",
     "ZeroTorque",
     "__version__",
     "available_robots",
@@ -90,7 +95,7 @@ __all__ = [
 
 def __getattr__(name: str):
     """Import the optional, heavier parts on first use (matplotlib, meshcat)."""
-    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch", "fast"):
+    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch", "fast", "mujoco_plant"):
         import importlib
 
         return importlib.import_module(f".{name}", __name__)

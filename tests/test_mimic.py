@@ -1,0 +1,148 @@
+"""Mimic joints: honoured in the simulator and the controllers (checked against
+the plain model with the mimic coordinate written out), refused by name where
+Pinocchio's ABA is needed (batches, the compiled loop)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ptpin
+
+MULT, OFFSET, D_MIMIC = -0.5, 0.1, 0.3
+
+_LINK = (
+    '<link name="{n}"><inertial><origin xyz="{x} 0 0"/><mass value="{m}"/>'
+    '<inertia ixx="0.001" iyy="{i}" izz="{i}" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+)
+
+
+def _urdf(path, *, mimic: bool = True):
+    """Three links in a vertical plane; j3 = MULT * j1 + OFFSET when ``mimic``."""
+    tag = f'<mimic joint="j1" multiplier="{MULT}" offset="{OFFSET}"/>' if mimic else ""
+    path.write_text(
+        f"""<?xml version="1.0"?>
+<robot name="mimic_arm">
+  <link name="base"/>
+  {_LINK.format(n="a", x=0.25, m=1.0, i=0.02)}
+  {_LINK.format(n="b", x=0.1, m=0.5, i=0.005)}
+  {_LINK.format(n="c", x=0.1, m=0.3, i=0.004)}
+  <joint name="j1" type="revolute"><parent link="base"/><child link="a"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="50" velocity="10"/></joint>
+  <joint name="j2" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0.5 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="50" velocity="10"/></joint>
+  <joint name="j3" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0.2 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="50" velocity="10"/>
+    <dynamics damping="{D_MIMIC}"/>{tag}</joint>
+</robot>
+"""
+    )
+    return path
+
+
+@pytest.fixture
+def arms(tmp_path):
+    robot = ptpin.load_robot(_urdf(tmp_path / "mimic.urdf"))
+    plain = pin.buildModelFromUrdf(str(_urdf(tmp_path / "plain.urdf", mimic=False)))
+    return robot, plain
+
+
+# q_full = G q + c: the plain model's coordinates from the mimic model's
+G = np.array([[1.0, 0.0], [0.0, 1.0], [MULT, 0.0]])
+C = np.array([0.0, 0.0, OFFSET])
+
+
+def test_mimic_joint_is_no_dof_and_narrows_the_master_range(arms):
+    robot, _ = arms
+    assert robot.nv == 2 and robot.joint_names == ("j1", "j2")
+    assert robot.mimic_joints == ("j3",)
+    lo, hi = robot.position_limits
+    # j3 in [-1, 1] with j3 = -0.5 j1 + 0.1  =>  j1 in [-1.8, 2.2]
+    assert lo[0] == pytest.approx(-1.8) and hi[0] == pytest.approx(2.2)
+    assert robot.damping[0] == pytest.approx(MULT**2 * D_MIMIC)
+
+
+def test_mimic_link_follows_multiplier_q_plus_offset_in_simulation(arms):
+    robot, plain = arms
+    res = ptpin.Simulator(robot, dt=1e-3).run(None, None, 1.0, q0=[0.3, -0.4])
+    assert np.ptp(res.q[:, 0]) > 0.5  # it swings
+    data, pdata = robot.model.createData(), plain.createData()
+    c_id, pc_id = robot.model.getFrameId("c"), plain.getFrameId("c")
+    for q in res.q[::50]:
+        pin.framesForwardKinematics(robot.model, data, q)
+        pin.framesForwardKinematics(plain, pdata, G @ q + C)
+        assert np.allclose(data.oMf[c_id].homogeneous, pdata.oMf[pc_id].homogeneous, atol=1e-12)
+
+
+def test_simulated_acceleration_is_the_constrained_dynamics_of_the_plain_model(arms):
+    robot, plain = arms
+    res = ptpin.Simulator(robot, dt=1e-3, integrator="rk4", stops=False).run(
+        None, None, 0.5, q0=[0.3, -0.4], v0=[1.0, -2.0]
+    )
+    pdata = plain.createData()
+    D = np.diag([0.0, 0.0, D_MIMIC])
+    for q, v, a in zip(res.q[::25], res.v[::25], res.ddq[::25]):
+        qf, vf = G @ q + C, G @ v
+        M = pin.crba(plain, pdata, qf)
+        b = pin.nonLinearEffects(plain, pdata, qf, vf)
+        expected = np.linalg.solve(G.T @ M @ G, -G.T @ (b + D @ vf))
+        assert np.allclose(a, expected, rtol=1e-9, atol=1e-9)
+
+
+def test_free_swing_with_a_mimic_conserves_the_plain_model_energy(tmp_path):
+    path = _urdf(tmp_path / "m.urdf")
+    path.write_text(path.read_text().replace(f'damping="{D_MIMIC}"', 'damping="0"'))
+    robot = ptpin.load_robot(path)
+    plain = pin.buildModelFromUrdf(str(_urdf(tmp_path / "p.urdf", mimic=False)))
+    res = ptpin.Simulator(robot, dt=1e-3, integrator="rk4", stops=False).run(
+        None, None, 2.0, q0=[0.3, -0.4]
+    )
+    d = plain.createData()
+    energy = [
+        pin.computeKineticEnergy(plain, d, G @ q + C, G @ v)
+        + pin.computePotentialEnergy(plain, d, G @ q + C)
+        for q, v in zip(res.q, res.v)
+    ]
+    assert np.ptp(res.q[:, 1]) > 0.5
+    assert np.ptp(energy) < 1e-7
+
+
+def test_controller_tracks_a_robot_with_a_mimic_joint(arms):
+    robot, _ = arms
+    run = ptpin.run_tracking(robot, duration=2.0)
+    assert run.metrics["bound_violations"] == 0
+    assert run.metrics["position_limit_violations"] == 0
+
+
+def test_batches_and_the_compiled_loop_refuse_mimic_joints_by_name(arms):
+    from ptpin.batch import BatchSimulator
+
+    robot, _ = arms
+    with pytest.raises(
+        ptpin.UnsupportedJointError, match=r"mimic joints \['j3'\].*ptpin.Simulator"
+    ):
+        BatchSimulator(robot, 4)
+    with pytest.raises(NotImplementedError, match="mimic_arm"):
+        ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3, batch=3)
+    from ptpin import fast
+
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3)
+    ref = ptpin.default_reference(robot)
+    with pytest.raises(ptpin.UnsupportedJointError, match=r"ptpin.fast .*\['j3'\]"):
+        fast.simulate(robot, ctrl, ref, 1.0)  # refused before anything is compiled
+
+
+def test_panda_fingers_unlocked_move_together():
+    panda = ptpin.load_robot("panda", lock_joints=())
+    assert panda.mimic_joints == ("panda_finger_joint2",)
+    q = panda.q0.copy()
+    q[-1] = 0.03
+    data = panda.model.createData()
+    pin.framesForwardKinematics(panda.model, data, q)
+    left = data.oMf[panda.model.getFrameId("panda_leftfinger")]
+    right = data.oMf[panda.model.getFrameId("panda_rightfinger")]
+    hand = data.oMf[panda.model.getFrameId("panda_hand")]
+    gap = hand.actInv(left).translation - hand.actInv(right).translation
+    assert np.linalg.norm(gap) == pytest.approx(2 * 0.03, abs=1e-9)  # each finger opens by 0.03 m
+    assert panda.joint_units[-1] == ("m", "m/s", "N")  # a prismatic finger
