@@ -223,6 +223,7 @@ class Robot:
         locked_joints: Names of the joints removed by locking.
         srdf_path: SRDF file, if any.
         mimic_joints: Names of the mimic joints the model honours (no DOF of their own).
+        mimic_relations: mimic joint -> (master, multiplier, offset): q = m q_master + c.
     """
 
     name: str
@@ -235,7 +236,9 @@ class Robot:
     _locked_ids: tuple[int, ...] = field(default=(), repr=False)
     _full_q_ref: np.ndarray | None = field(default=None, repr=False)
     mimic_joints: tuple[str, ...] = ()
+    mimic_relations: dict[str, tuple[str, float, float]] = field(default_factory=dict, repr=False)
     _urdf_has_mimic: bool = field(default=False, repr=False)
+    _urdf_mimics: dict[str, tuple[str, float, float]] = field(default_factory=dict, repr=False)
 
     # --- sizes and names -------------------------------------------------
     @property
@@ -413,6 +416,27 @@ class Robot:
                 f"robot {self.name!r} has joints with more than one DOF; joint-space "
                 "tracking needs revolute, prismatic or continuous joints only"
             )
+
+    @cached_property
+    def locked_positions(self) -> dict[str, float]:
+        """Locked joint -> the position it is locked at [rad or m] (1-DOF joints;
+        a continuous joint's angle)."""
+        if not self._locked_ids:
+            return {}
+        full = pin.buildModelFromUrdf(str(self.urdf_path), mimic=self._urdf_has_mimic)
+        assert self._full_q_ref is not None
+        out = {}
+        for jid in self._locked_ids:
+            j = full.joints[jid]
+            x = self._full_q_ref[j.idx_q : j.idx_q + j.nq]
+            if j.nq == 1:
+                out[str(full.names[jid])] = float(x[0])
+            elif j.nq == 2 and j.nv == 1:
+                out[str(full.names[jid])] = float(np.arctan2(x[1], x[0]))
+        for name, (master, mult, offset) in self._urdf_mimics.items():
+            if name in self.locked_joints and master in out:  # a locked mimic follows its master
+                out[name] = mult * out[master] + offset
+        return out
 
     # --- geometry (loaded on first use) ---------------------------------------
     @cached_property
@@ -598,7 +622,9 @@ def load_robot(
         _locked_ids=tuple(ids),
         _full_q_ref=q_full,
         mimic_joints=tuple(kept_mimics),
+        mimic_relations={n: (mm.master, mm.multiplier, mm.offset) for n, mm in kept_mimics.items()},
         _urdf_has_mimic=bool(mimics),
+        _urdf_mimics={n: (mm.master, mm.multiplier, mm.offset) for n, mm in mimics.items()},
     )
 
 
