@@ -45,6 +45,22 @@ def _joints(result: SimulationResult, joints: Sequence[int] | None) -> list[int]
     return list(range(result.v.shape[1])) if joints is None else list(joints)
 
 
+def _unit(result: SimulationResult, j: int, kind: str) -> str:
+    """Unit of joint j for a signal kind: pos, vel, acc, eff (rad... or m... on prismatic joints)."""
+    pos, vel, eff = result.units(j)
+    return {"pos": pos, "vel": vel, "acc": f"{pos}/s²", "eff": eff}[kind]
+
+
+def _title(fig: Figure, result: SimulationResult, what: str) -> None:
+    """``what`` and the run it comes from, as the figure title."""
+    robot = result.meta.get("robot", "")
+    ctrl = (result.meta.get("controller") or {}).get("name") or (
+        result.meta.get("controller") or {}
+    ).get("type", "")
+    run = ", ".join(str(x) for x in (robot, ctrl) if x)
+    fig.suptitle(f"{what}" + (f" — {run}" if run else ""), fontsize=10)
+
+
 def _controller_meta(result: SimulationResult, key: str) -> Any:
     return (result.meta.get("controller") or {}).get(key)
 
@@ -60,39 +76,53 @@ def _actual_and_desired(
     actual: np.ndarray,
     desired: np.ndarray,
     names: tuple[str, str],
-    unit: str,
+    kind: str,
     joints: Sequence[int] | None,
+    title: str,
 ) -> Figure:
     js = _joints(result, joints)
     fig, axes = _figure(len(js))
     for ax, j in zip(axes[:, 0], js):
         ax.plot(result.t, actual[:, j], label=names[0])
         ax.plot(result.t, desired[:, j], "--", label=names[1])
-        ax.set_ylabel(f"{result.joint_names[j]} [{unit}]")
+        ax.set_ylabel(f"{result.joint_names[j]} [{_unit(result, j, kind)}]")
         _mark_T(ax, result)
     axes[0, 0].legend(loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
+    _title(fig, result, title)
     return fig
 
 
 def plot_tracking(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
-    """Joint position and its reference [rad], one row per joint."""
+    """Joint position and its reference [rad or m], one row per joint."""
     return _actual_and_desired(
-        result, result.joint_pos, result.q_ref, ("x1 (actual)", "x_d (desired)"), "rad", joints
+        result,
+        result.joint_pos,
+        result.q_ref,
+        ("x1 (actual)", "x_d (desired)"),
+        "pos",
+        joints,
+        "Joint positions and reference",
     )
 
 
 def plot_velocity_tracking(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
-    """Joint velocity and reference velocity [rad/s]."""
+    """Joint velocity and reference velocity [rad/s or m/s]."""
     return _actual_and_desired(
-        result, result.v, result.v_ref, ("x2 (actual)", "x_d' (desired)"), "rad/s", joints
+        result,
+        result.v,
+        result.v_ref,
+        ("x2 (actual)", "x_d' (desired)"),
+        "vel",
+        joints,
+        "Joint velocities and reference",
     )
 
 
 def plot_errors(
     result: SimulationResult, joints: Sequence[int] | None = None, *, eta: np.ndarray | None = None
 ) -> Figure:
-    """Tracking error e1 [rad] with the bounds +-eta(t) (logged, or given)."""
+    """Tracking error e1 [rad or m] with the bounds +-eta(t) (logged, or given)."""
     js = _joints(result, joints)
     bound = result.internals.get("eta") if eta is None else np.broadcast_to(eta, result.error.shape)
     fig, axes = _figure(len(js))
@@ -101,22 +131,24 @@ def plot_errors(
         if bound is not None:
             ax.plot(result.t, bound[:, j], "r--", lw=1, label="+eta")
             ax.plot(result.t, -bound[:, j], "r--", lw=1, label="-eta")
-        ax.set_ylabel(f"{result.joint_names[j]} [rad]")
+        ax.set_ylabel(f"{result.joint_names[j]} [{_unit(result, j, 'pos')}]")
         _mark_T(ax, result)
     axes[0, 0].legend(loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
+    _title(fig, result, "Tracking error e1 and its bound ±eta(t)")
     return fig
 
 
 def plot_observer(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
-    """The ESO's estimate z3 against the true total disturbance x3 = q'' - u [rad/s²]."""
+    """The ESO's estimate z3 against the true total disturbance x3 = q'' - u [rad/s² or m/s²]."""
     return _actual_and_desired(
         result,
         total_disturbance(result),
         result.internal("z3"),
         ("x3 (true)", "z3 (estimate)"),
-        "rad/s²",
+        "acc",
         joints,
+        "Observer: total disturbance x3 and its estimate z3",
     )
 
 
@@ -124,13 +156,14 @@ def plot_observer_errors(result: SimulationResult, joint: int = 0) -> Figure:
     """phi1, phi2, phi3 of one joint, one panel each."""
     phis = observer_errors(result)
     fig, axes = _figure(3)
-    for ax, phi, name, unit in zip(
-        axes[:, 0], phis, ("phi1", "phi2", "phi3"), ("rad", "rad/s", "rad/s²")
+    for ax, phi, name, kind in zip(
+        axes[:, 0], phis, ("phi1", "phi2", "phi3"), ("pos", "vel", "acc")
     ):
         ax.plot(result.t, phi[:, joint])
-        ax.set_ylabel(f"{name} [{unit}]")
+        ax.set_ylabel(f"{name} [{_unit(result, joint, kind)}]")
         _mark_T(ax, result)
     axes[-1, 0].set_xlabel("t [s]")
+    _title(fig, result, f"Observer errors of joint {result.joint_names[joint]}")
     return fig
 
 
@@ -144,7 +177,7 @@ def plot_barriers(result: SimulationResult, joints: Sequence[int] | None = None)
         a.plot(result.t, result.internal("xi1")[:, j])
         a.set_ylabel(f"{result.joint_names[j]}\nxi1")
         b.plot(result.t, result.internal("xi2")[:, j])
-        b.set_ylabel("xi2 [rad/s]")
+        b.set_ylabel(f"xi2 [{_unit(result, j, 'vel')}]")
         if L2 is not None:
             lim = np.broadcast_to(np.asarray(L2, dtype=float), (result.v.shape[1],))[j]
             for s in (-1, 1):
@@ -155,6 +188,7 @@ def plot_barriers(result: SimulationResult, joints: Sequence[int] | None = None)
         _mark_T(b, result)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
+    _title(fig, result, "Barriers: xi1 = e1 / eta (limit ±1) and xi2 (limit ±L2)")
     return fig
 
 
@@ -170,11 +204,12 @@ def plot_signal(
         ax.set_ylabel(f"{result.joint_names[j]}\n{name}" + (f" [{unit}]" if unit else ""))
         _mark_T(ax, result)
     axes[-1, 0].set_xlabel("t [s]")
+    _title(fig, result, f"Controller signal {name}")
     return fig
 
 
 def plot_torques(result: SimulationResult, joints: Sequence[int] | None = None) -> Figure:
-    """Commanded and applied torque [N·m] with the effort limits."""
+    """Commanded and applied torque [N·m, or N on prismatic joints] with the effort limits."""
     js = _joints(result, joints)
     limits = np.asarray(result.meta.get("effort_limit", [np.inf] * result.v.shape[1]), dtype=float)
     fig, axes = _figure(len(js))
@@ -184,10 +219,11 @@ def plot_torques(result: SimulationResult, joints: Sequence[int] | None = None) 
         if np.isfinite(limits[j]):
             for s in (-1, 1):
                 ax.axhline(s * limits[j], color="r", ls="--", lw=0.8)
-        ax.set_ylabel(f"{result.joint_names[j]} [N·m]")
+        ax.set_ylabel(f"{result.joint_names[j]} [{_unit(result, j, 'eff')}]")
         _mark_T(ax, result)
     axes[0, 0].legend(loc="upper right")
     axes[-1, 0].set_xlabel("t [s]")
+    _title(fig, result, "Joint torques, commanded and applied (dashed: effort limits)")
     return fig
 
 
@@ -213,6 +249,7 @@ def plot_comparison(rows: Sequence[dict[str, Any]], metric: str, *, log: bool = 
         ax.bar(x + i * width, vals, width, label=c)
     ax.set_xticks(x + 0.4 - width / 2, scenarios)
     ax.set_ylabel(metric)
+    ax.set_title(f"{metric} per scenario and controller", fontsize=10)
     if log and all(v > 0 for r in rows for v in [float(r[metric])] if np.isfinite(v)):
         ax.set_yscale("log")
     ax.legend(fontsize=8)

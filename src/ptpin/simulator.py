@@ -405,8 +405,9 @@ def _divergence_message(
     )
     return (
         f"simulation diverged at t = {t:.6g} s: joint {robot.joint_names[fast]!r} reached "
-        f"{v[fast]:.4g} {units[fast][1]} (non-finite or faster than {max_velocity:g}); "
-        f"joints: {rows}. The log up to t = {t_ok:.6g} s is kept"
+        f"{v[fast]:.4g} {units[fast][1]} (non-finite, or faster than max_velocity = "
+        f"{max_velocity:g} rad/s or m/s); "
+        f"joints: {rows}. The run up to t = {t_ok:.6g} s is kept"
     )
 
 
