@@ -32,7 +32,7 @@ def test_passive_panda_never_passes_a_limit_by_more_than_the_stated_penetration(
     from ptpin.cli import main
 
     out = tmp_path / "sim"
-    assert main(["simulate", "--robot", "panda", "--out", str(out), "--quiet"]) == 0
+    assert main(["simulate", "--robot", "panda", "--out", str(out), "--quiet", "--full-log"]) == 0
     res = ptpin.SimulationResult.load(out / "result.npz")
     panda = ptpin.load_robot("panda")
     stops = JointStops.for_robot(panda, 1e-3)

@@ -19,12 +19,16 @@ from ptpin.viz import Viewer, export_html
 
 
 def _commands(html: str) -> list[dict]:
+    """The scene commands of a static HTML page (gunzipped where compressed)."""
+    import gzip
+
     import umsgpack
 
-    return [
-        umsgpack.unpackb(base64.b64decode(b))
-        for b in re.findall(r'base64,([A-Za-z0-9+/=]+)"', html)
-    ]
+    out = []
+    for b in re.findall(r'base64,([A-Za-z0-9+/=]+)"', html):
+        raw = base64.b64decode(b)
+        out.append(umsgpack.unpackb(gzip.decompress(raw) if raw[:2] == b"\x1f\x8b" else raw))
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -172,5 +176,101 @@ def test_missing_meshcat_names_the_extra(monkeypatch):
     import ptpin.viz as viz
 
     monkeypatch.setitem(sys.modules, "meshcat", None)
-    with pytest.raises(ImportError, match=r"pip install 'ptpin\[viz\]'"):
+    with pytest.raises(ImportError, match=r'pip install "\.\[viz\]"'):
         viz._meshcat()
+
+
+def test_html_export_is_compressed_decimated_and_light(tmp_path):
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    html = tmp_path / "run.html"
+    assert (
+        main(["track", "--robot", "panda", "--out", str(out), "--html", str(html), "--quiet"]) == 0
+    )
+    written = sum(f.stat().st_size for f in out.iterdir())
+    assert written < 2e6  # a 5 s Panda track: metrics, result.npz at 200 Hz, plots
+    assert html.stat().st_size < 5e6
+    res = ptpin.SimulationResult.load(out / "result.npz")
+    assert len(res) == 1000 and res.meta["decimated_every"] == 5  # 200 Hz of a 1 kHz run
+    text = html.read_text()
+    assert "DecompressionStream" in text and "data:application/gzip;base64," in text
+    anims = [c for c in _commands(text) if c["type"] == "set_animation"]
+    frames = max(len(a["clip"]["tracks"][0]["keys"]) for a in anims[0]["animations"])
+    assert frames == pytest.approx(30 * 5.0, abs=2)  # 30 frames per simulated second
+
+
+def _meshless_urdf(folder: Path) -> Path:
+    """A two-link arm whose links are meshes under package://arm_pkg/ (not shipped)."""
+    mesh = (
+        '<visual><geometry><mesh filename="package://arm_pkg/meshes/link.stl"/></geometry></visual>'
+    )
+    urdf = folder / "arm.urdf"
+    urdf.write_text(
+        f"""<?xml version="1.0"?>
+<robot name="arm">
+  <link name="base"/>
+  <link name="l1"><inertial><origin xyz="0.2 0 0"/><mass value="1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>{mesh}</link>
+  <link name="l2"><inertial><origin xyz="0.2 0 0"/><mass value="1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>{mesh}</link>
+  <link name="tip"/>
+  <joint name="a" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-2" upper="2" effort="20" velocity="3"/></joint>
+  <joint name="b" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.4 0 0"/>
+    <axis xyz="0 0 1"/><limit lower="-2" upper="2" effort="20" velocity="3"/></joint>
+  <joint name="t" type="fixed"><parent link="l2"/><child link="tip"/><origin xyz="0.4 0 0"/></joint>
+</robot>
+"""
+    )
+    return urdf
+
+
+def test_missing_meshes_draw_capsules_with_one_line_and_the_run_is_kept(tmp_path, capsys):
+    from ptpin.cli import main
+
+    urdf = _meshless_urdf(tmp_path)
+    out, html = tmp_path / "run", tmp_path / "arm.html"
+    args = ["track", "--robot", str(urdf), "--duration", "1.5", "--quiet"]
+    assert main([*args, "--out", str(out), "--html", str(html)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert (
+        len(err) == 1 and "not found" in err[0] and "capsules" in err[0] and "--mesh-dir" in err[0]
+    )
+    objects = {c["path"] for c in _commands(html.read_text()) if c["type"] == "set_object"}
+    links = {p.rsplit("/", 1)[1] for p in objects if "/robot/" in p}
+    # a capsule from each joint to the next joint or frame, a sphere at each joint
+    assert links == {"link_0", "link_1", "joint_a", "joint_b"}
+    assert (out / "metrics.json").is_file()
+
+
+def test_mesh_dir_finds_package_roots(tmp_path, capsys):
+    from ptpin.cli import main
+    from ptpin.viz import robot_geometry
+
+    (tmp_path / "urdf_only").mkdir()
+    urdf = _meshless_urdf(tmp_path / "urdf_only")
+    root = tmp_path / "elsewhere"
+    (root / "arm_pkg" / "meshes").mkdir(parents=True)
+    (root / "arm_pkg" / "meshes" / "link.stl").write_bytes(_cube_stl())
+    robot = ptpin.load_robot(urdf, package_dirs=[root])
+    geom = robot_geometry(robot, "visual")
+    assert {g.name.rsplit("_", 1)[0] for g in geom.geometryObjects} == {"l1", "l2"}
+    assert capsys.readouterr().err == ""
+    html = tmp_path / "arm.html"
+    args = ["track", "--robot", str(urdf), "--duration", "1.5", "--quiet", "--mesh-dir", str(root)]
+    assert main([*args, "--out", str(tmp_path / "run"), "--html", str(html)]) == 0
+    assert "capsules" not in capsys.readouterr().err
+
+
+def _cube_stl() -> bytes:
+    """A binary STL of a 5 cm cube (12 triangles)."""
+    import struct
+
+    h = 0.025
+    v = [np.array(p) * h for p in np.ndindex(2, 2, 2)]
+    v = [2 * p - h for p in v]
+    faces = [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1)]
+    faces += [(2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)]
+    body = b"".join(struct.pack("<12fH", 0, 0, 0, *v[a], *v[b], *v[c], 0) for a, b, c in faces)
+    return b"\0" * 80 + struct.pack("<I", len(faces)) + body

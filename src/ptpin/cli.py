@@ -53,7 +53,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     )
     res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
     out = _fresh_dir(args.out, "simulate")
-    files = _write_result(res, out, csv=args.csv)
+    files = _write_result(res, out, csv=args.csv, full=args.full_log)
     print(
         f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt = {args.dt} s "
         f"({args.integrator}, {args.plant} plant, hard stops {'off' if args.no_stops else 'on'})"
@@ -64,9 +64,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_result(res, out: Path, *, csv: bool) -> list[str]:
-    """result.npz (compressed) always, trajectory.csv on request; the names written."""
-    res.save(out / "result.npz")
+#: Sample rate of the written log unless --full-log [Hz] (metrics use every sample).
+SAVED_RATE = 200.0
+
+
+def _write_result(res, out: Path, *, csv: bool, full: bool) -> list[str]:
+    """result.npz (compressed; at SAVED_RATE unless ``full``) always,
+    trajectory.csv (every sample) on request; the names written."""
+    every = 1
+    if not full and len(res) > 1:
+        every = max(1, round(1.0 / (SAVED_RATE * float(res.t[1] - res.t[0]))))
+    res.decimated(every).save(out / "result.npz")
     if csv:
         res.to_csv(out / "trajectory.csv")
     return ["result.npz", *(["trajectory.csv"] if csv else [])]
@@ -203,7 +211,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     out = _fresh_dir(args.out, "track")
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
-    files = ["metrics.json", *_write_result(res, out, csv=args.csv)]
+    files = ["metrics.json", *_write_result(res, out, csv=args.csv, full=args.full_log)]
     files += _track_plots(robot, res, out)
     if args.html:
         from .viz import export_html
@@ -617,7 +625,14 @@ def _physics_options(p: argparse.ArgumentParser) -> None:
         help="let joints pass their URDF position limits (default: hard stops)",
     )
     p.add_argument(
-        "--csv", action="store_true", help="also write trajectory.csv (default: result.npz only)"
+        "--csv",
+        action="store_true",
+        help="also write trajectory.csv, every sample (default: result.npz only)",
+    )
+    p.add_argument(
+        "--full-log",
+        action="store_true",
+        help=f"write every sample to result.npz (default: {SAVED_RATE:g} Hz; metrics always use every sample)",
     )
     p.add_argument(
         "--mesh-dir",

@@ -118,6 +118,20 @@ class SimulationResult:
             stop_contact=None if self.stop_contact is None else self.stop_contact[:n].copy(),
         )
 
+    def decimated(self, every: int) -> SimulationResult:
+        """Every ``every``-th sample (a copy; ``meta["decimated_every"]`` records it)."""
+        if not isinstance(every, int) or every < 1:
+            raise ConfigurationError(f"every must be an integer >= 1, got {every!r}")
+        kw = {k: getattr(self, k)[::every].copy() for k in (*_ARRAYS, "joint_pos", "error")}
+        meta = dict(self.meta)
+        meta["decimated_every"] = every * int(meta.get("decimated_every", 1))
+        return SimulationResult(
+            **kw,
+            internals={k: a[::every].copy() for k, a in self.internals.items()},
+            meta=meta,
+            stop_contact=None if self.stop_contact is None else self.stop_contact[::every].copy(),
+        )
+
     # ---- persistence -----------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write the result to a compressed ``.npz`` file and return its path."""

@@ -8,7 +8,17 @@
   time.
 - :func:`export_html` writes a self-contained HTML animation of a result
   (meshcat's static export, with its JavaScript inlined): it opens in a
-  browser with no server and no network.
+  browser with no server and no network. It is kept light: the animation is
+  sampled at ``fps`` = 30 frames per simulated second, the robots are drawn
+  with their collision geometry (usually coarse meshes or primitives; pass
+  ``geometry="visual"`` for the full visual meshes), and every scene command
+  is gzip-compressed and inflated by the browser (``DecompressionStream``):
+  a 5 s Panda run is about 1.5 MB instead of 29 MB.
+- Without meshes (a URDF whose mesh files are missing), every entry point
+  draws simple shapes instead — a capsule along each link, from each joint
+  to the next joint or frame, and a sphere at each joint — and prints one
+  line saying so. Meshes under ``package://`` roots elsewhere are found with
+  ``load_robot(..., package_dirs=[...])`` (``--mesh-dir``).
 
 The meshcat server is started on 127.0.0.1 only. Without the ``meshcat``
 package every entry point raises ``ImportError`` naming the extra to install.
@@ -17,8 +27,11 @@ package every entry point raises ``ImportError`` naming the extra to install.
 from __future__ import annotations
 
 import atexit
+import base64
 import contextlib
+import gzip
 import io
+import re
 import subprocess
 import sys
 import time
@@ -31,9 +44,22 @@ import numpy as np
 from .result import SimulationResult
 from .robot import Robot
 
-__all__ = ["Viewer", "export_html", "replay"]
+__all__ = [
+    "GEOMETRIES",
+    "Viewer",
+    "compress_html",
+    "export_html",
+    "link_shapes",
+    "replay",
+    "robot_geometry",
+]
 
-_INSTALL = "meshcat visualisation needs the 'viz' extra: pip install 'ptpin[viz]'"
+_INSTALL = (
+    "meshcat visualisation needs the 'viz' extra: pip install \".[viz]\" (in a ptpin checkout)"
+)
+
+#: What a viewer can draw the robot with.
+GEOMETRIES = ("visual", "collision", "shapes")
 
 
 def _meshcat() -> Any:
@@ -81,6 +107,9 @@ class Viewer:
         reference: Also show the reference as a translucent robot.
         reference_color: RGBA of the reference robot.
         zmq_url: An existing meshcat server; default a new one on 127.0.0.1.
+        geometry: ``"visual"`` (meshes, default), ``"collision"`` (lighter) or
+            ``"shapes"`` (capsules along the links, no files needed); missing
+            meshes fall back to shapes with a one-line message on stderr.
     """
 
     def __init__(
@@ -90,6 +119,7 @@ class Viewer:
         reference: bool = True,
         reference_color: tuple[float, float, float, float] = (0.2, 0.6, 1.0, 0.35),
         zmq_url: str | None = None,
+        geometry: str = "visual",
     ) -> None:
         meshcat = _meshcat()
         import pinocchio as pin
@@ -99,8 +129,8 @@ class Viewer:
         self._server = None if zmq_url else _LoopbackServer()
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; self.url has it
             self.viewer = meshcat.Visualizer(zmq_url=zmq_url or self._server.zmq_url)  # type: ignore[union-attr]
-        visual = robot.visual_model
-        # visual geometry only: collision meshes would double the scene (and the HTML)
+        visual = robot_geometry(robot, geometry)
+        # one geometry model only: a second one would double the scene (and the HTML)
         self.actual = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual, copy_models=True)
         self.actual.initViewer(viewer=self.viewer)
         self.actual.loadViewerModel(rootNodeName="robot")
@@ -180,6 +210,92 @@ class Viewer:
             self._server.close()
 
 
+def robot_geometry(robot: Robot, geometry: str = "visual") -> Any:
+    """The ``pin.GeometryModel`` to draw ``robot`` with: its visual or collision
+    geometry, or :func:`link_shapes`; missing meshes fall back to shapes (one
+    line on stderr)."""
+    from .errors import MeshNotFoundError, UnknownNameError
+
+    if geometry not in GEOMETRIES:
+        raise UnknownNameError("geometry", geometry, GEOMETRIES)
+    if geometry == "shapes":
+        return link_shapes(robot)
+    try:
+        return robot.visual_model if geometry == "visual" else robot.collision_model
+    except MeshNotFoundError as exc:
+        first = str(exc).split(";")[0]
+        print(
+            f"ptpin: {first}; drawing {robot.name} as capsules along its links "
+            "(give the meshes' package:// root with --mesh-dir / package_dirs)",
+            file=sys.stderr,
+        )
+        return link_shapes(robot)
+
+
+def link_shapes(robot: Robot, radius: float | None = None) -> Any:
+    """Simple shapes for a robot without meshes: a capsule from each joint to
+    each child joint and child frame, and a sphere at each joint [m].
+
+    Args:
+        robot: The robot.
+        radius: Capsule radius [m]; default 6 % of the median link length,
+            within [5 mm, 40 mm].
+    """
+    import pinocchio as pin
+
+    model = robot.model
+    segments = _capsule_segments(model)
+    lengths = [float(np.linalg.norm(b - a)) for _, a, b in segments]
+    r = radius or float(np.clip(0.06 * np.median(lengths) if lengths else 0.02, 0.005, 0.04))
+    geom = pin.GeometryModel()
+    for i, (joint, a, b) in enumerate(segments):
+        geom.addGeometryObject(_shape(f"link_{i}", model, joint, a, b, r))
+    for jid in range(1, model.njoints):
+        p = np.zeros(3)
+        geom.addGeometryObject(_shape(f"joint_{model.names[jid]}", model, jid, p, p, 1.3 * r))
+    return geom
+
+
+def _capsule_segments(model: Any) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    """(joint, start, end) in the joint's frame [m]: from each joint to its child
+    joints and to the frames attached to it (a link's tip, a flange)."""
+    segments = []
+    for jid in range(1, model.njoints):
+        ends = [
+            model.jointPlacements[c].translation
+            for c in range(1, model.njoints)
+            if model.parents[c] == jid
+        ]
+        ends += [f.placement.translation for f in model.frames if f.parentJoint == jid]
+        if not ends:  # a bare link: towards its centre of mass and as far again
+            ends = [2.0 * model.inertias[jid].lever]
+        seen: list[np.ndarray] = []
+        for end in ends:
+            end = np.array(end, dtype=float)
+            if np.linalg.norm(end) > 1e-4 and not any(np.allclose(end, e) for e in seen):
+                seen.append(end)
+                segments.append((jid, np.zeros(3), end))
+    return segments
+
+
+def _shape(name: str, model: Any, joint: int, a: np.ndarray, b: np.ndarray, r: float) -> Any:
+    """A capsule from a to b (a sphere when a == b) fixed to ``joint`` [m]."""
+    import coal
+    import pinocchio as pin
+
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    if length < 1e-9:
+        return pin.GeometryObject(name, joint, pin.SE3(np.eye(3), a), coal.Sphere(r))
+    z = axis / length
+    x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= np.linalg.norm(x)
+    rot = np.column_stack([x, np.cross(z, x), z])
+    return pin.GeometryObject(
+        name, joint, pin.SE3(rot, 0.5 * (a + b)), coal.Capsule(r, 0.5 * length)
+    )
+
+
 def _frame_indices(result: SimulationResult, fps: float) -> list[int]:
     if len(result) == 0:
         return []
@@ -188,17 +304,65 @@ def _frame_indices(result: SimulationResult, fps: float) -> list[int]:
 
 
 def export_html(
-    robot: Robot, result: SimulationResult, path: str | Path, *, fps: float = 30.0
+    robot: Robot,
+    result: SimulationResult,
+    path: str | Path,
+    *,
+    fps: float = 30.0,
+    geometry: str = "collision",
+    compress: bool = True,
 ) -> Path:
-    """Write a self-contained HTML animation of ``result`` to ``path``."""
-    viewer = Viewer(robot)
+    """Write a self-contained HTML animation of ``result`` to ``path``.
+
+    Args:
+        robot: The robot.
+        result: The run to animate.
+        path: The HTML file.
+        fps: Frames per simulated second (the log is sampled at this rate).
+        geometry: What to draw (see :class:`Viewer`); ``"collision"`` keeps it light.
+        compress: gzip every scene command (the browser inflates it).
+    """
+    viewer = Viewer(robot, geometry=geometry)
     try:
         html = viewer.html(result, fps=fps)
     finally:
         viewer.close()
     path = Path(path)
-    path.write_text(html)
+    path.write_text(compress_html(html) if compress else html)
     return path
+
+
+_FETCH = re.compile(
+    r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)\s*'
+    r"\.then\(res => res\.arrayBuffer\(\)\)\s*"
+    r"\.then\(buffer => viewer\.handle_command_bytearray\(new Uint8Array\(buffer\)\)\);"
+)
+
+_INFLATE = """const ptpinScene = [{blobs}];
+Promise.all(ptpinScene.map(url => {{
+  const packed = Uint8Array.from(atob(url.slice(url.indexOf(",") + 1)), c => c.charCodeAt(0));
+  const inflated = new Blob([packed]).stream().pipeThrough(new DecompressionStream("gzip"));
+  return new Response(inflated).arrayBuffer();
+}})).then(scene => {{
+  for (const command of scene) viewer.handle_command_bytearray(new Uint8Array(command));
+}});"""
+
+
+def compress_html(html: str) -> str:
+    """meshcat's static HTML with each scene command gzip-compressed; the
+    browser inflates them all (``DecompressionStream``, no ``fetch``) and then
+    hands them to the viewer in their order."""
+    blobs: list[str] = []
+
+    def take(match: re.Match[str]) -> str:
+        packed = gzip.compress(base64.b64decode(match.group(1)), 9, mtime=0)
+        blobs.append(f'"data:application/gzip;base64,{base64.b64encode(packed).decode()}"')
+        return "" if len(blobs) > 1 else "@@PTPIN_SCENE@@"
+
+    out = _FETCH.sub(take, html)
+    if not blobs:
+        return html
+    return out.replace("@@PTPIN_SCENE@@", _INFLATE.format(blobs=",\n".join(blobs)))
 
 
 def replay(robot: Robot, result: SimulationResult, *, speed: float = 1.0) -> Viewer:
