@@ -1,24 +1,91 @@
-"""The README's Python example runs and does what it says."""
+"""The README is executable: every Python block runs on its own in a fresh
+interpreter and does what it says; its install lines work from a checkout."""
 
 from __future__ import annotations
 
+import importlib.util
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+BLOCKS = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
-def test_python_example_runs(capsys):
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
-    assert blocks, "README has no python example"
-    namespace: dict = {}
-    exec(compile(blocks[0], "README.md", "exec"), namespace)
-    result = namespace["result"]
-    assert len(result) == 3000
-    errors = np.array(eval(capsys.readouterr().out.strip().replace("array", "")))
+def _run_alone(code: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter, importing this checkout's ptpin."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
+    env["MPLBACKEND"] = "Agg"
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Each README Python block run once, alone, in its own empty folder."""
+    out = []
+    for i, code in enumerate(BLOCKS):
+        folder = tmp_path_factory.mktemp(f"block{i + 1}")
+        if "ptpin.viz" in code and importlib.util.find_spec("meshcat") is None:
+            out.append((code, folder, None))
+            continue
+        out.append((code, folder, _run_alone(code, folder)))
+    return out
+
+
+def test_every_python_block_runs_on_its_own_in_a_fresh_interpreter(runs):
+    assert len(runs) >= 2, "README has the Python example and the Watch it block"
+    for i, (_, _, proc) in enumerate(runs):
+        if proc is None:
+            continue  # needs the viz extra
+        assert proc.returncode == 0, f"README python block {i + 1} failed:\n{proc.stderr[-3000:]}"
+
+
+def test_python_example_does_what_it_says(runs, tmp_path):
+    code, _, proc = runs[0]
+    assert proc.returncode == 0
+    errors = np.array(eval(proc.stdout.strip().splitlines()[-1].replace("array", "")))
     assert errors.shape == (7,) and np.all(errors < 0.05)  # inside eta_T of every joint
+    checked = _run_alone(code + "\nprint(len(result), result.stop_contact.any())\n", tmp_path)
+    assert checked.stdout.strip().splitlines()[-1] == "3000 False"  # 3 s at 1 ms, no stop hit
+
+
+def test_watch_it_block_writes_the_animation(runs):
+    pytest.importorskip("meshcat")
+    _, folder, proc = next(r for r in runs if "export_html" in r[0])
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    html = folder / "run.html"
+    assert proc.stdout.strip().endswith("run.html") and html.stat().st_size > 1e5
+
+
+def test_install_lines_work_from_a_checkout():
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+
+    text = README.read_text()
+    assert not re.search(r"pip install \S*ptpin\[", text), "ptpin is not on the index"
+    extras = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    )
+    named = {
+        x for group in re.findall(r'pip install "\.\[([a-z,]+)\]"', text) for x in group.split(",")
+    }
+    assert {"viz", "sim", "test"} <= named and named <= extras
+    assert "mujoco" in " ".join(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"][
+            "sim"
+        ]
+    )
 
 
 def test_quickstart_is_two_commands_and_ci_runs_the_second():
