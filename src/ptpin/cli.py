@@ -463,7 +463,7 @@ def _sweep_table(records: list[dict], keys: list[str]) -> list[str]:
         med = f"{np.median(fin):.3g}" if fin.size else "n/a"
         worst = f"{fin.max():.3g}" if fin.size else "n/a"
         top = f"{np.nanmax(tau):.3g}" if np.isfinite(tau).any() else "n/a"
-        vals = "  ".join(f"{_na(v, '{:g}'):>12}" for v in cell)
+        vals = "  ".join(f"{'-' if v is None else format(v, 'g'):>12}" for v in cell)
         lines.append(
             f"{vals}  {len(rows):>5}  {len(rows) - len(ok):>6}  {outside:>13}  "
             f"{med:>21}  {worst:>12}  {top:>14}"
