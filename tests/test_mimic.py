@@ -146,3 +146,12 @@ def test_panda_fingers_unlocked_move_together():
     gap = hand.actInv(left).translation - hand.actInv(right).translation
     assert np.linalg.norm(gap) == pytest.approx(2 * 0.03, abs=1e-9)  # each finger opens by 0.03 m
     assert panda.joint_units[-1] == ("m", "m/s", "N")  # a prismatic finger
+
+
+def test_a_sweep_runs_a_mimic_robot_one_scenario_at_a_time(tmp_path):
+    from ptpin.sweep import run_scenarios
+
+    urdf = _urdf(tmp_path / "m.urdf")
+    rows = run_scenarios(str(urdf), [{"disturbance": 0.0}, {"disturbance": 0.5}], 2.0, 1e-3)
+    assert [r["error"] for r in rows] == ["", ""]
+    assert all(r["bound_violations"] == 0 for r in rows)

@@ -194,10 +194,12 @@ def write_csv(rows: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> P
 
 
 def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """A Markdown table of the rows (errors in mrad, torques in N·m)."""
+    """A Markdown table of the rows (errors in mrad, torques in N·m; mm and N
+    on prismatic joints: each cell is the worst joint)."""
     head = (
-        "| controller | scenario | RMS e after T [mrad] | max e after T [mrad] | enter eta_T [s] "
-        "| bound viol. | limit viol. | peak tau [N·m] | tau TV [N·m] | saturated |\n"
+        "| controller | scenario | RMS e after T [mrad or mm] | max e after T [mrad or mm] "
+        "| enter eta_T [s] | bound viol. | limit viol. | peak tau [N·m or N] | tau TV [N·m or N] "
+        "| saturated |\n"
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n"
     )
 

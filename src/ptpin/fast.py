@@ -221,7 +221,7 @@ def _result(
     robot = controller.robot
     q, ref = log["q"][:k], log["ref"][:k]
     theta = robot.joint_positions(q)
-    meta = Simulator(plant, dt=dt)._meta(dt, duration)
+    meta = Simulator(plant, dt=dt, stops=False)._meta(dt, duration)  # no stops compiled
     meta["controller"] = controller.describe()
     meta["backend"] = "compiled"
     ints = {name: log["int"][:k, i].copy() for i, name in enumerate(INTERNALS)}

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError
+from .errors import ConfigurationError, UnsupportedJointError
 
 __all__ = ["KNOBS", "grid", "monte_carlo", "run_scenarios", "sweep", "to_dataframe"]
 
@@ -126,8 +126,8 @@ def run_scenarios(
     params = [_params(robot, s, dt) for s in scenarios]
     try:
         sim = BatchSimulator(plant, B, dt=dt)
-    except ConfigurationError:
-        sim = None  # e.g. Coulomb friction: run them one by one below
+    except (ConfigurationError, UnsupportedJointError):
+        sim = None  # e.g. Coulomb friction or mimic joints: run them one by one below
     if sim is not None:
         ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
         w = 2 * math.pi * freq
