@@ -166,9 +166,9 @@ class JointStops:
         ``h = 0`` it is explicit (-s (k p + c s v)) and the extra armature is 0.
         """
         nv = v.shape[0]
+        if not self.active or self._clear(q, v, h):  # the common case: far from every stop
+            return self._none
         tau, extra, contact = np.zeros(nv), np.zeros(nv), np.zeros(nv, dtype=bool)
-        if not self.active:
-            return tau, extra, contact
         p, s = self.penetration(q)
         j = self.v_index
         k, c, vs = self.stiffness[j], self.damping[j], s * v[j]
@@ -178,6 +178,32 @@ class JointStops:
         extra[j] = np.where(on, h * c + h * h * k, 0.0)
         contact[j] = on
         return tau, extra, contact
+
+    @property
+    def _none(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero torque, zero armature, no contact (shared, read-only arrays)."""
+        cached = self.__dict__.get("_none_cache")
+        if cached is None:
+            n = self.omega.shape[0]
+            cached = (np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
+            for a in cached:
+                a.flags.writeable = False
+            object.__setattr__(self, "_none_cache", cached)
+        return cached
+
+    def _clear(self, q: np.ndarray, v: np.ndarray, h: float) -> bool:
+        """No stopped joint is, or will be within the step, beyond a limit."""
+        cache = self.__dict__.get("_range_cache")
+        if cache is None:
+            j = self.v_index
+            centre = 0.5 * (self.lower[j] + self.upper[j])
+            inv_half = 2.0 / (self.upper[j] - self.lower[j])
+            cache = (centre, inv_half)
+            object.__setattr__(self, "_range_cache", cache)
+        centre, inv_half = cache
+        u = (q[self.q_index] - centre) * inv_half  # in (-1, 1) inside the range
+        uh = u + (h * inv_half) * v[self.v_index]
+        return bool(np.maximum(np.abs(u), np.abs(uh)).max() < 1.0)
 
     def max_penetration(self, speed: np.ndarray | float, torque: np.ndarray | float) -> np.ndarray:
         """Penetration bound h v / (1 + omega h)² + tau / k per joint [rad or m]

@@ -120,8 +120,10 @@ class Plant:
         stop_arm = None
         if self.stops is not None:  # hard stops, beside friction (see ptpin.joint_stops)
             tau_s, stop_arm, self.last_contact = self.stops.torque_and_slope(q, v, self._stop_h)
-            rhs = rhs + tau_s
-            stop_arm = stop_arm if self.last_contact.any() else None
+            if self.last_contact.any():
+                rhs = rhs + tau_s
+            else:
+                stop_arm = None
         implicit_friction = self.friction.active and implicit_dt > 0.0
         if self.friction.active:
             rhs = rhs - self.friction.torque(v)
