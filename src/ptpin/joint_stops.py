@@ -14,7 +14,7 @@ the joint is in contact (p_i > 0) or would enter within the step
 at the stop instead of a step beyond it), and only while it pushes, so it
 releases cleanly and never holds a joint at a distance at rest. The last
 term, implicit in q'', goes into the joint's armature for that step (ABA
-then solves (M + h C + h² K) q'' = ...). The torque enters the plant's
+then solves (M + diag(h c + h² k)) q'' = ...). The torque enters the plant's
 right-hand side beside the joint friction (:mod:`ptpin.plant`); both
 integrators (semi-implicit Euler and RK4) see the same implicit stop.
 
@@ -26,9 +26,10 @@ Parameters, derived from the joint's inertia and the physics step h:
   (critically damped: a contact dissipates energy and does not bounce).
 - Stability: implicit, the stop is stable for any W (a contact on a joint of
   inertia I multiplies its speed into the stop by 1 / (1 + W)² per step).
-- Penetration (semi-implicit Euler, the default): a joint arriving at speed
-  v under a steady torque tau ends at most h v / (1 + W)² + tau / k inside
-  the stop (:meth:`JointStops.max_penetration`). :attr:`JointStops.stated_penetration`
+- Penetration (semi-implicit Euler, the default): a single joint of
+  inertia I arriving at speed v under a steady torque tau ends at most
+  h v / (1 + W)² + tau / k inside the stop (coupling through M(q) changes
+  the inertia the stop sees; the Panda below stays well inside the bound) (:meth:`JointStops.max_penetration`). :attr:`JointStops.stated_penetration`
   is that bound at ``design_speed`` = 50 rad/s (or m/s) and the effort limit
   (100 N·m where the URDF gives none): 5.6-6.0 mrad on a Panda at 1 ms, where a
   passive run reaches 43 rad/s on the wrist and penetrates 1.8 mrad at most
