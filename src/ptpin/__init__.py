@@ -25,12 +25,14 @@ from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, 
     RobotNotFoundError,
     SimulationDivergedError,
     UnknownNameError,
+    UnsupportedJointError,
     URDFError,
     URDFNotFoundError,
 )
 from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
 from .joint_friction import JointFriction
+from .joint_stops import JointStops, StopParams
 from .model_error import scale_masses, with_payload
 from .plant import Plant
 from .result import SimulationResult
@@ -60,6 +62,7 @@ __all__ = [
     "InfeasibleError",
     "Integrator",
     "JointFriction",
+    "JointStops",
     "MeshNotFoundError",
     "MinimumJerk",
     "Plant",
@@ -76,9 +79,11 @@ __all__ = [
     "Simulator",
     "Sinusoid",
     "Spline",
+    "StopParams",
     "Trajectory",
     "URDFError",
     "UnknownNameError",
+    "UnsupportedJointError",
     "ZeroTorque",
     "__version__",
     "available_robots",
@@ -109,7 +114,7 @@ __all__ += [
 
 def __getattr__(name: str):
     """Import the optional, heavier parts on first use (matplotlib, meshcat)."""
-    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch", "fast"):
+    if name in ("plots", "viz", "paper", "comparison", "sweep", "batch", "fast", "mujoco_plant"):
         import importlib
 
         return importlib.import_module(f".{name}", __name__)

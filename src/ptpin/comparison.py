@@ -201,7 +201,8 @@ _MARKDOWN = (
 
 
 def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """A Markdown table of the rows (errors in mrad, torques in N·m)."""
+    """A Markdown table of the rows (errors in mrad, torques in N·m; mm and N
+    on prismatic joints: each cell is the worst joint)."""
     head = (
         "| controller | scenario | "
         + " | ".join(h for _, h, _, _ in _MARKDOWN)

@@ -24,6 +24,7 @@ __all__ = [
     "observer_errors",
     "position_limit_violations",
     "rms_after",
+    "stop_contacts",
     "summary",
     "time_to_enter",
     "torque_total_variation",
@@ -78,14 +79,6 @@ def velocity_limit_violations(result: SimulationResult) -> int:
 limit_violations = position_limit_violations
 
 
-def velocity_limit_violations(result: SimulationResult) -> int:
-    """Number of samples in which some joint's |v| exceeds its URDF velocity limit."""
-    vmax = np.asarray(result.meta.get("velocity_limit", []), dtype=float)
-    if vmax.size == 0 or len(result) == 0:
-        return 0
-    return int(np.any(np.abs(result.v) > vmax, axis=1).sum())
-
-
 def eta_relaxation_max(result: SimulationResult) -> float:
     """The largest relaxation of the bound the controller logged (``eta_relaxation``
     [rad]: how far it widened eta while the torque was not available); 0 if none."""
@@ -122,6 +115,14 @@ def max_abs_feedback_torque(result: SimulationResult, robot: Any) -> np.ndarray:
             fb = result.tau_cmd[k] - ff
         np.maximum(peak, np.abs(fb), out=peak)
     return peak
+
+
+def stop_contacts(result: SimulationResult) -> int:
+    """Number of samples in which some joint presses against a hard stop
+    (0 when the run did not model stops)."""
+    if result.stop_contact is None or len(result) == 0:
+        return 0
+    return int(np.any(result.stop_contact, axis=1).sum())
 
 
 def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.ndarray:
@@ -192,6 +193,7 @@ def summary(
             out[m.name] = int(val) if np.isfinite(val) else None
         else:
             out[m.name] = float(val)
+    out["stop_contacts"] = stop_contacts(result)
     return out
 
 

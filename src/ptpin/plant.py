@@ -20,7 +20,8 @@ import pinocchio as pin
 from .dynamics import Dynamics
 from .errors import ConfigurationError
 from .joint_friction import JointFriction
-from .robot import Robot
+from .joint_stops import JointStops
+from .robot import Robot, forward_dynamics, has_mimic
 
 __all__ = ["Disturbance", "Plant", "SinusoidalDisturbance"]
 
@@ -78,6 +79,8 @@ class Plant:
         batch: ``None`` for one state, else the batch size B (robots of
             1-DOF joints; dynamics through Pinocchio's parallel kernels).
         num_threads: Threads of the parallel kernels (batch only).
+        stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`), or
+            ``None`` (one state only: batches do not model stops).
     """
 
     def __init__(
@@ -88,6 +91,7 @@ class Plant:
         disturbance: Disturbance | None = None,
         batch: int | None = None,
         num_threads: int | None = None,
+        stops: JointStops | None = None,
     ) -> None:
         self.robot = robot
         self.model = robot.model.copy()
@@ -107,10 +111,19 @@ class Plant:
         self.zero = np.zeros(self.shape)
         self.last_disturbance = self.zero
         self._minus_damping = -self.friction.damping
+        self.stops = stops if stops is not None and stops.active else None
+        if self.stops is not None and batch is not None:
+            raise ConfigurationError(
+                "hard stops are modelled for one state, not for a batch (stops=None)"
+            )
+        self.last_contact = np.zeros(robot.nv, dtype=bool)
+        self._stop_h = stops.dt if stops is not None else 0.0
         # the solvers, bound once (they run every step)
         if batch is None:
-            self._aba = partial(pin.aba, self.model, self.data)
-            self._implicit_aba = partial(pin.aba, self.implicit_model, self.implicit_data)
+            fd = forward_dynamics if has_mimic(self.model) else pin.aba  # ABA refuses mimics
+            self._fd = fd
+            self._aba = partial(fd, self.model, self.data)
+            self._implicit_aba = partial(fd, self.implicit_model, self.implicit_data)
             self.integrate = partial(pin.integrate, self.model)  # type: ignore[method-assign]
         else:
             robot.require_one_dof()
@@ -146,6 +159,10 @@ class Plant:
             tau_d = self.disturbance_torque(t, q, v)
             self.last_disturbance = tau_d
             rhs = tau - tau_d
+        if self.stops is not None:  # hard stops, beside friction (see ptpin.joint_stops)
+            tau_s, stop_arm, self.last_contact = self.stops.torque_and_slope(q, v, self._stop_h)
+            if self.last_contact.any():
+                return self._stopped_aba(q, v, rhs + tau_s, stop_arm, implicit_dt)
         fr = self.friction
         if not fr.active:
             return self._aba(q, v, rhs)
@@ -163,6 +180,20 @@ class Plant:
             self._set_implicit_armature(self.armature + implicit_dt * fr.damping, implicit_dt)
         return self._implicit_aba(q, v, rhs)
 
+    def _stopped_aba(
+        self, q: np.ndarray, v: np.ndarray, rhs: np.ndarray, stop_arm: np.ndarray, h: float
+    ) -> np.ndarray:
+        """ABA for a state in contact with a stop: the stop's implicit term (and the
+        friction's, with ``h`` > 0) in the armature of this step (one state only)."""
+        fr, arm = self.friction, self.armature + stop_arm
+        if fr.active:
+            rhs = rhs - fr.torque(v)
+            if h > 0.0:
+                arm = arm + h * fr.slope(v)
+        self.implicit_model.armature = arm
+        self.implicit_h = -1.0  # the next step sets its own armature again
+        return self._fd(self.implicit_model, self.implicit_data, q, v, rhs)
+
     def _set_implicit_armature(self, armature: np.ndarray, h: float) -> None:
         self.implicit_model.armature = armature
         if self.batch is not None:
@@ -176,7 +207,7 @@ class Plant:
         self.implicit_h = -1.0
         if self.batch is None:
             m.armature = arm
-            return pin.aba(m, d, q, v, rhs)
+            return self._fd(m, d, q, v, rhs)
         out = np.empty(self.shape)
         for b in range(self.batch):
             m.armature = arm[b]

@@ -19,14 +19,19 @@ from .errors import (
     ControllerError,
     PtpinError,
     SimulationDivergedError,
+    UnknownNameError,
 )
 from .integrators import Integrator, get_integrator
+from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
 from .result import SimulationResult
 from .robot import Robot
 from .trajectories import Constant, ReferenceSample, Trajectory
 
-__all__ = ["Simulator"]
+__all__ = ["PLANTS", "Simulator"]
+
+#: The physics engines a :class:`Simulator` can step.
+PLANTS = ("pinocchio", "mujoco")
 
 Reference = Trajectory | Callable[[float], ReferenceSample]
 
@@ -50,6 +55,12 @@ class Simulator:
         saturate: Clip commands at the URDF effort limits (logged per sample).
         friction_smoothing: Coulomb friction smoothing speed [rad/s].
         max_velocity: A joint speed above this [rad/s] counts as divergence.
+        stops: Model the URDF position limits as hard stops
+            (:mod:`ptpin.joint_stops`); ``False`` lets joints pass their limits.
+            ``True`` uses :class:`~ptpin.joint_stops.StopParams` defaults.
+        plant: ``"pinocchio"`` (ABA, default) or ``"mujoco"`` (the same URDF
+            stepped by MuJoCo, the ``sim`` extra; see :mod:`ptpin.mujoco_plant`);
+            the controller keeps its Pinocchio model either way.
 
     Example:
         >>> robot = ptpin.load_robot("panda")
@@ -66,6 +77,8 @@ class Simulator:
         saturate: bool = True,
         friction_smoothing: float = 0.01,
         max_velocity: float = 1e3,
+        stops: bool | StopParams = True,
+        plant: str = "pinocchio",
     ) -> None:
         self.robot = robot
         self.dt = _positive("dt", dt, "s")
@@ -74,11 +87,23 @@ class Simulator:
         self.friction_smoothing = _positive("friction_smoothing", friction_smoothing, "rad/s")
         self.max_velocity = _positive("max_velocity", max_velocity, "rad/s")
         self.effort_limit = robot.effort_limit.copy()
+        self.stops = (
+            JointStops.for_robot(robot, self.dt, stops if isinstance(stops, StopParams) else None)
+            if stops is not False
+            else None
+        )
+        if plant not in PLANTS:
+            raise UnknownNameError("plant", str(plant), list(PLANTS))
+        self.plant = plant
+        if plant == "mujoco":
+            from .mujoco_plant import MujocoPlant
+
+            MujocoPlant.check(robot)  # refuse early what it cannot load
 
     def __repr__(self) -> str:
         return (
             f"Simulator({self.robot.name!r}, dt={self.dt}, integrator={self.integrator.name!r}, "
-            f"saturate={self.saturate})"
+            f"saturate={self.saturate}, stops={self.stops is not None}, plant={self.plant!r})"
         )
 
     # ------------------------------------------------------------------
@@ -180,6 +205,9 @@ class Simulator:
             "position_lower": [float(x) for x in r.position_limits[0]],
             "position_upper": [float(x) for x in r.position_limits[1]],
             "velocity_limit": [float(x) for x in r.velocity_limit],
+            "joint_units": [list(u) for u in r.joint_units],
+            "plant": self.plant,
+            "stops": self.stops.describe() if self.stops is not None else None,
         }
 
     def check_memory(self, duration: float, *, log_every: int = 1) -> None:
@@ -194,6 +222,21 @@ class Simulator:
             -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
         )
 
+    def plant_for_run(self, disturbance: Disturbance | None) -> tuple[Any, Callable[..., Any]]:
+        """A fresh plant for one run and its step function ``(plant, t, q, v, tau, dt)``."""
+        if self.plant == "mujoco":
+            from .mujoco_plant import MujocoPlant
+
+            mj = MujocoPlant(self.robot, dt=self.dt, disturbance=disturbance, stops=self.stops)
+            return mj, MujocoPlant.step
+        plant = Plant(
+            self.robot,
+            friction_smoothing=self.friction_smoothing,
+            disturbance=disturbance,
+            stops=self.stops,
+        )
+        return plant, self.integrator.step
+
     def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
         limit = self.effort_limit
@@ -204,9 +247,7 @@ class Simulator:
     def _diverged(self, d: _Diverged, partial: SimulationResult) -> SimulationDivergedError:
         t = d.t
         return SimulationDivergedError(
-            f"simulation diverged at t = {t:.6g} s: q = {np.array2string(d.q, precision=4)}, "
-            f"v = {np.array2string(d.v, precision=4)} (non-finite or |v| > {self.max_velocity} "
-            f"rad/s); the result up to t = {t - self.dt:.6g} s is in .result",
+            _divergence_message(self.robot, t, d.q, d.v, self.max_velocity, t - self.dt),
             t=t,
             q=d.q,
             v=d.v,
@@ -301,9 +342,7 @@ class _Loop:
         self.log = _Log(robot.nq, robot.nv, n_log)
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
-        self.plant = Plant(
-            robot, friction_smoothing=sim.friction_smoothing, disturbance=disturbance
-        )
+        self.plant, self.step = sim.plant_for_run(disturbance)
         self.every = self.ratio * log_every
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
@@ -323,7 +362,7 @@ class _Loop:
         """
         sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
-        step, dt, shape, saturate = sim.integrator.step, sim.dt, (sim.robot.nv,), self.saturate
+        step, dt, shape, saturate = self.step, sim.dt, (sim.robot.nv,), self.saturate
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         max_v = sim.max_velocity
         max_v2 = max_v * max_v
@@ -345,9 +384,7 @@ class _Loop:
                     else:
                         tau_cmd = out
                     if tau_cmd.shape != shape:
-                        if shape != (1,) or tau_cmd.size != 1:
-                            raise _bad_torque(tau_cmd, t, sim.robot)
-                        tau_cmd = tau_cmd.reshape(1)  # a scalar for a single joint is unambiguous
+                        raise _bad_torque(tau_cmd, t, sim.robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
@@ -359,7 +396,9 @@ class _Loop:
                         tau = tau_cmd
                 q_next, v_next, a = step(plant, t, q, v, tau, dt)
                 if k % every == 0:
-                    log.append((t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance))
+                    log.append(
+                        (t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
+                    )
                     if report is not None:
                         log.record_internals(report())
                 # |v|^2 <= max^2 implies every |v_j| <= max (and is False for NaN): one test
@@ -402,7 +441,7 @@ class _Log:
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
         n, nv = len(self.rows), self.nv
-        t, q, v, a, ref, tau_cmd, tau, dist = zip(*self.rows) if n else ((),) * 8
+        t, q, v, a, ref, tau_cmd, tau, dist, contact = zip(*self.rows) if n else ((),) * 9
         made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
         given = lambda x: np.array(x, dtype=float).reshape(n, nv)  # noqa: E731
         cols = {
@@ -434,6 +473,7 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
+            stop_contact=np.array(contact, dtype=bool).reshape(n, nv),
         )
 
 
@@ -443,7 +483,7 @@ def _callback_error(f: _Failed, partial: SimulationResult) -> CallbackError:
     cls = ControllerError if f.what == "controller" else CallbackError
     return cls(
         f"the {f.what} raised {type(exc).__name__} at t = {f.t:.6g} s: {exc}; "
-        "the log up to that instant is in .result",
+        "the run up to then is kept (in the error's result)",
         what=f.what,
         t=f.t,
         result=partial,
@@ -467,7 +507,7 @@ def _guard(
         except Exception as exc:
             raise cls(
                 f"the {what} raised {type(exc).__name__} at t = {t:.6g} s: {exc}; "
-                "the log up to that instant is in .result",
+                "the run up to then is kept (in the error's result)",
                 what=what,
                 t=t,
                 result=partial(),
@@ -518,6 +558,28 @@ def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndar
     if len(buf) != 8 * n * width:
         return np.array(arrays, dtype=float).reshape(n, width)
     return np.frombuffer(buf, dtype=float).reshape(n, width).copy()
+
+
+def _divergence_message(
+    robot: Robot, t: float, q: np.ndarray, v: np.ndarray, max_velocity: float, t_ok: float
+) -> str:
+    """Where and how a run diverged, per joint (nv values), for a person."""
+    if robot.one_dof and np.all(np.isfinite(q)):
+        pos = robot.joint_positions(q)
+    else:
+        pos = np.full(robot.nv, np.nan)
+    units = robot.joint_units
+    fast = int(np.nanargmax(np.where(np.isfinite(v), np.abs(v), np.inf)))
+    rows = ", ".join(
+        f"{n} {p:.4g} {u[0]} at {w:.4g} {u[1]}"
+        for n, p, w, u in zip(robot.joint_names, pos, v, units)
+    )
+    return (
+        f"simulation diverged at t = {t:.6g} s: joint {robot.joint_names[fast]!r} reached "
+        f"{v[fast]:.4g} {units[fast][1]} (non-finite, or faster than max_velocity = "
+        f"{max_velocity:g} rad/s or m/s); "
+        f"joints: {rows}. The run up to t = {t_ok:.6g} s is kept"
+    )
 
 
 def _progress_bar(progress: bool | Callable[[float], None]) -> Callable[[float], None] | None:

@@ -291,6 +291,8 @@ def run_tracking(
     initial_error: float | np.ndarray = 0.0,
     controller_params: dict[str, Any] | None = None,
     auto_T: bool = False,
+    stops: bool = True,
+    engine: str = "pinocchio",
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -316,6 +318,9 @@ def run_tracking(
         controller_params: Keyword arguments for a controller given by name.
         auto_T: Prescribed-time controller by name: use the smallest feasible
             T (:func:`ptpin.check_feasibility`) instead of the given one.
+        stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`).
+        engine: The plant's physics engine, ``"pinocchio"`` or ``"mujoco"``
+            (:mod:`ptpin.mujoco_plant`); the controller keeps Pinocchio's model.
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
@@ -341,9 +346,13 @@ def run_tracking(
         sim_robot = with_payload(sim_robot, payload)
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     if compiled:
+        if engine != "pinocchio":
+            raise ConfigurationError(
+                "the compiled loop runs Pinocchio's ABA: use engine='pinocchio'"
+            )
         result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, **run)
     else:
-        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"))
+        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
         result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
     return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
