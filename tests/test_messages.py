@@ -64,7 +64,7 @@ def test_track_help_explains_the_trajectory_syntax(capsys):
 def test_divergence_on_the_command_line_keeps_the_log(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["simulate", "--robot", "double_pendulum", "--dt", "0.05", "--integrator", "rk4"]
-    assert main([*args, "--no-stops", "--out", str(out), "--quiet"]) == 2
+    assert main([*args, "--no-stops", "--out", str(out), "--quiet"]) == 3  # diverged
     err = capsys.readouterr().err
     assert "simulation diverged at t = " in err and ".result" not in err
     assert "joint1" in err and "joint2" in err and "rad/s" in err
