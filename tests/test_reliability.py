@@ -265,6 +265,41 @@ def test_sweep_interrupt_writes_what_is_done_and_resume_finishes(tmp_path):
     assert not journal.exists()
 
 
+def test_sweep_interrupted_before_any_scenario_finished_can_resume(tmp_path):
+    cfg = _write_config(tmp_path / "s.toml", '_fault = ["sleep:30"]\n')
+    out, journal = tmp_path / "s.csv", tmp_path / "s.csv.journal"
+    proc = _cli("sweep", str(cfg), "--out", str(out), "--quiet", env={"PTPIN_TEST_HOOKS": "1"})
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not journal.exists():
+        time.sleep(0.05)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "0 of 8 scenarios done" in err
+    assert journal.exists() and not out.exists()  # unfinished, and nothing empty written
+    _write_config(cfg)  # without the sleep; the journal is empty, so all 8 run
+    resumed = _cli("sweep", str(cfg), "--out", str(out), "--quiet", "--resume")
+    assert resumed.wait(timeout=120) == 0 and len(out.read_text().splitlines()) == 9
+
+
+def test_journal_keeps_records_ignores_a_cut_line_and_refuses_another_sweep(tmp_path):
+    from ptpin.sweep import Journal
+
+    j = Journal(tmp_path / "s.journal")
+    scen = [{"payload": 0.0}, {"payload": 0.5}]
+    j.append(1, scen[1], {"payload": 0.5, "rms_e1_after_T": float("nan"), "error": ""})
+    with j.path.open("a") as fh:
+        fh.write('{"i": 0, "scenario": {"payload": 0.0}, "rec')  # killed mid-write
+    done = Journal(j.path).load(scen)
+    assert list(done) == [1] and math.isnan(done[1]["rms_e1_after_T"])
+    j.append(0, scen[0], {"payload": 0.0, "error": ""})  # a resumed sweep goes on appending
+    j.append(1, scen[1], {"payload": 0.5, "error": ""})
+    assert sorted(Journal(j.path).load(scen)) == [0, 1]
+    assert len(j.path.read_text().splitlines()) == 4  # one new line after the cut one, no blanks
+    with pytest.raises(ptpin.ConfigurationError, match="written for another sweep"):
+        Journal(j.path).load([{"payload": 0.0}, {"payload": 0.7}])
+
+
 def test_sweep_output_is_checked_before_any_work(tmp_path, capsys):
     from ptpin.cli import main
 

@@ -468,6 +468,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     load_robot(cfg.get("robot", "panda"))  # a bad robot is an input error, found before any work
     records = journal.load(scenarios) if args.resume else {}
+    journal.path.touch()  # marks the sweep unfinished until the full CSV is written
     todo = [i for i in range(len(scenarios)) if i not in records]
     if records:
         print(
@@ -482,7 +483,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         _run_sweep(cfg, [scenarios[i] for i in todo], on_record, args, timeout)
     except KeyboardInterrupt:
-        write_csv([records[i] for i in sorted(records)], out)
+        if records:
+            write_csv([records[i] for i in sorted(records)], out)
         print(
             f"ptpin: interrupted; {len(records)} of {len(scenarios)} scenarios done, written to "
             f"{out} (continue with --resume)",

@@ -562,8 +562,12 @@ class Journal:
     def append(self, i: int, scenario: dict[str, Any], record: dict[str, Any]) -> None:
         """Add one finished scenario, flushed and synced to disk."""
         line = json.dumps({"i": i, "scenario": scenario, "record": record}, default=float)
-        with self.path.open("a") as fh:
-            fh.write(line + "\n")
+        with self.path.open("a+b") as fh:
+            cut = False
+            if fh.seek(0, os.SEEK_END) > 0:
+                fh.seek(-1, os.SEEK_END)
+                cut = fh.read(1) != b"\n"
+            fh.write((b"\n" if cut else b"") + line.encode() + b"\n")  # after a cut line: a new one
             fh.flush()
             os.fsync(fh.fileno())
 
