@@ -28,7 +28,6 @@ from pathlib import Path
 from .errors import (
     ConfigurationError,
     InfeasibleError,
-    InputFileNotFoundError,
     OutputExistsError,
     PtpinError,
     SimulationDivergedError,
@@ -338,96 +337,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
-_SWEEP_TYPES: dict[str, tuple[type, ...]] = {
-    "robot": (str,),
-    "duration": (int, float),
-    "dt": (int, float),
-    "batch_size": (int,),
-    "workers": (int,),
-    "out": (str,),
-    "timeout": (int, float),
-    "grid": (dict,),
-    "monte_carlo": (dict,),
-    "dask": (dict,),
-}
-
-
-def _type_name(types: tuple[type, ...]) -> str:
-    return {(str,): "a string", (int,): "an integer", (dict,): "a table"}.get(types, "a number")
-
-
-def _check_sweep_config(cfg: dict, name: str) -> None:
-    """Refuse unknown keys and values of the wrong type, naming the key and the type."""
-    unknown = set(cfg) - set(_SWEEP_TYPES)
-    if unknown:
-        raise ConfigurationError(
-            f"unknown keys in {name}: {sorted(unknown)}; valid: {sorted(_SWEEP_TYPES)}"
-        )
-    for key, val in cfg.items():
-        types = _SWEEP_TYPES[key]
-        if isinstance(val, bool) or not isinstance(val, types):
-            raise ConfigurationError(
-                f"{name}: {key} must be {_type_name(types)}, got {type(val).__name__} {val!r}"
-            )
-    for key, val in cfg.get("grid", {}).items():
-        if key == "_fault" and os.environ.get("PTPIN_TEST_HOOKS") == "1":
-            continue  # the sweep's test-only fault knob (a string)
-        if not (isinstance(val, list) and val and all(_is_number(x) for x in val)):
-            raise ConfigurationError(f"{name}: grid.{key} must be a list of numbers, got {val!r}")
-    for key, val in cfg.get("monte_carlo", {}).items():
-        if key in ("n", "seed"):
-            if not isinstance(val, int) or isinstance(val, bool):
-                raise ConfigurationError(
-                    f"{name}: monte_carlo.{key} must be an integer, got {val!r}"
-                )
-        elif not (isinstance(val, list) and len(val) == 2 and all(_is_number(x) for x in val)):
-            raise ConfigurationError(
-                f"{name}: monte_carlo.{key} must be a [low, high] pair of numbers, got {val!r}"
-            )
-    for key in ("batch_size", "workers"):
-        if key in cfg and cfg[key] < 1:
-            raise ConfigurationError(f"{name}: {key} must be an integer >= 1, got {cfg[key]}")
-    if "dask" in cfg and not isinstance(cfg["dask"].get("scheduler"), str):
-        raise ConfigurationError(f"{name}: dask.scheduler must be a string (an address)")
-
-
-def _is_number(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
-def _read_sweep_config(path: Path) -> dict:
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-
-    if not path.is_file():
-        raise InputFileNotFoundError(f"sweep config {str(path)!r} does not exist")
-    try:
-        cfg = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigurationError(f"sweep config {str(path)!r} is not valid TOML: {exc}") from None
-    _check_sweep_config(cfg, path.name)
-    return cfg
-
-
-def _sweep_scenarios(cfg: dict, name: str) -> list[dict]:
-    from .sweep import grid, monte_carlo
-
-    scenarios = []
-    if "grid" in cfg:
-        scenarios += grid(**cfg["grid"])
-    if "monte_carlo" in cfg:
-        mc = dict(cfg["monte_carlo"])
-        n, seed = mc.pop("n", 100), mc.pop("seed", 0)
-        scenarios += monte_carlo(n, seed=seed, **{k: tuple(v) for k, v in mc.items()})
-    if not scenarios:
-        raise ConfigurationError(
-            f"{name} defines no scenarios: add a [grid] or [monte_carlo] table"
-        )
-    return scenarios
-
-
 def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None:
     """Before any work: the CSV's folder exists and is writable, the CSV is no folder,
     and nothing is overwritten without --force (or continued without --resume)."""
@@ -456,11 +365,10 @@ def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import Journal, write_csv
+    from .sweep import Journal, read_config, write_csv
 
     path = Path(args.config)
-    cfg = _read_sweep_config(path)
-    scenarios = _sweep_scenarios(cfg, path.name)
+    cfg, scenarios = read_config(path)
     out = Path(args.out or cfg.get("out", "sweep.csv"))
     journal = Journal(out.with_name(out.name + ".journal"))
     _check_sweep_out(out, journal.path, args)
