@@ -156,3 +156,32 @@ def test_noise_torque_variation_within_twice_computed_torque_eso_at_the_same_ban
         robot, controller=_Noisy(paper, robot), duration=1.5, disturbance="sine", check=False
     )
     assert torque_total_variation(old.result).sum() > 3.0 * tv[0]  # what the bandwidth design fixed
+
+
+def test_blend_runs_as_a_batch_exactly_as_single_runs():
+    from ptpin.batch import BatchSimulator
+    from test_batch import _setup
+
+    B = 3
+    robot, ref, q0s, amp, params = _setup(B)
+    params = [p.with_(variant="blend") for p in params]
+    ctrl = PrescribedTimeController(robot, params, dt=1e-3, batch=B)
+    res = BatchSimulator(robot, B, dt=1e-3).run(
+        ctrl, ref, 0.6, q0=q0s, disturbance=lambda t, q, v: amp * np.sin(3.0 * t), log_every=1
+    )
+    for b in range(B):
+        single = ptpin.Sinusoid(
+            amplitude=ref.amplitude[b],
+            frequency=ref.frequency[b],
+            phase=ref.phase[b],
+            offset=ref.offset[b],
+        )
+        r1 = ptpin.Simulator(robot, dt=1e-3).run(
+            PrescribedTimeController(robot, params[b], dt=1e-3),
+            single,
+            0.6,
+            q0=q0s[b],
+            disturbance=lambda t, q, v, b=b: amp[b] * np.sin(3.0 * t),
+        )
+        np.testing.assert_allclose(res.log["error"][:, b], r1.error, atol=1e-12)
+        assert np.abs(r1.error).max() > 1e-3  # the start error was there to remove
