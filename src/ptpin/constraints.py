@@ -228,11 +228,18 @@ class VelocityBound:
 def implied_velocity_bound(
     controller: Any, reference: Trajectory | Callable[[float], ReferenceSample], duration: float
 ) -> VelocityBound:
-    """The speed bound a :class:`~ptpin.controllers.PrescribedTimeController` guarantees while its barriers hold."""
+    """The speed bound a :class:`~ptpin.controllers.PrescribedTimeController` guarantees while its barriers hold.
+
+    For the blend variant (:mod:`ptpin.arrival`) alpha1 - x_r' = -k_alpha xi1, so
+    |x2| < |x_d' + delta'| + k_alpha + L2 (delta' from the controller's blend once it
+    has started, else 0).
+    """
     g = controller.gains.as_dict()
     T = controller.params.T
     t = _grid(duration, None)
     vd = np.abs(np.array([np.asarray(reference(float(ti)).v, dtype=float) for ti in t]))
+    if controller.params.variant == "blend":
+        return _blend_velocity_bound(controller, reference, t, g)
     before = t < T
     from .performance import PrescribedTimePerformance
 
@@ -255,3 +262,20 @@ def implied_velocity_bound(
         + g["L2"]
     )
     return VelocityBound(before_T=b_before, after_T=b_after, limit=controller.robot.velocity_limit)
+
+
+def _blend_velocity_bound(controller: Any, reference, t: np.ndarray, g: dict) -> VelocityBound:
+    blend = getattr(controller, "blend", None)
+    speed = []
+    for ti in t:
+        v = np.asarray(reference(float(ti)).v, dtype=float)
+        dv = blend.evaluate(float(ti))[1] if blend is not None else 0.0
+        speed.append(np.abs(v + dv))
+    speed = np.array(speed) + g["k_alpha"] + g["L2"]
+    before = t < controller.params.T
+    n = controller.n
+    return VelocityBound(
+        before_T=speed[before].max(axis=0) if before.any() else np.zeros(n),
+        after_T=speed[~before].max(axis=0) if (~before).any() else np.zeros(n),
+        limit=controller.robot.velocity_limit,
+    )
