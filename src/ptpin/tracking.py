@@ -233,7 +233,7 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
 
     if name == "ptc":
         return PrescribedTimeController(
-            robot, tracking_params(robot, dt=dt, compensation="full", **params), dt=dt
+            robot, tracking_params(robot, dt=dt, **{"compensation": "full", **params}), dt=dt
         )
     if name == "ptc-paper":
         return PrescribedTimeController(
