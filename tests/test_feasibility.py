@@ -107,3 +107,27 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
     assert len(m["max_abs_feedback_torque"]) == 7
     text = capsys.readouterr().out
     assert "entered eta_T at [s]" in text and "peak feedback torque" in text
+
+
+def test_position_and_velocity_findings_name_the_joint_and_the_values(panda):
+    robot, qs, _ = panda
+    _, hi = robot.position_limits
+    theta = robot.joint_positions(qs).copy()
+    theta[3] = hi[3] - 0.004  # joint 4 held 0.004 rad from its upper limit
+    hold = ptpin.Constant(theta)
+    p = ptpin.tracking_params(robot, variant="blend", eta_T=0.01, eta0=0.04)
+    rep = check_feasibility(robot, p, hold, robot.configuration(theta))
+    (f,) = [f for f in rep.findings if f.condition == "position limit"]
+    assert f.joint == "panda_joint4"
+    assert f.needed == pytest.approx(hi[3] + 0.006) and f.available == pytest.approx(hi[3])
+    assert math.isnan(rep.min_T)  # no T moves a band that is outside already
+    fast = ptpin.Sinusoid(  # starts at rest, on the reference: the path is x_d itself
+        amplitude=0.3, frequency=np.full(7, 2.0), phase=-np.pi / 2, offset=robot.joint_positions(qs)
+    )
+    rep = check_feasibility(robot, p, fast, robot.configuration(fast(0.0).q))
+    speed = {f.joint: f for f in rep.findings if f.condition == "velocity limit"}
+    assert set(speed) == set(robot.joint_names)  # 2 pi 2 0.3 = 3.8 rad/s > every limit
+    f = speed["panda_joint1"]
+    k_alpha = PrescribedTimeController(robot, p).gains.k_alpha[0]
+    assert f.needed == pytest.approx(2 * np.pi * 2.0 * 0.3 + k_alpha, rel=2e-3)  # |v_d| + k_alpha
+    assert f.available == pytest.approx(robot.velocity_limit[0])
