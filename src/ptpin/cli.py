@@ -93,7 +93,9 @@ def _limit_lines(robot, res, stops) -> list[str]:
     contact = res.stop_contact.sum(axis=0) if res.stop_contact is not None else None
     names = robot.joint_names
     width = max(len(n) for n in names)
-    lines = [f"{'joint':<{width}}  {'travel':>10}  {'past limit':>11}  {'top speed/limit':>16}  contacts"]
+    lines = [
+        f"{'joint':<{width}}  {'travel':>10}  {'past limit':>11}  {'top speed/limit':>16}  contacts"
+    ]
     for j, n in enumerate(names):
         pu, vu, _ = robot.joint_units[j]
         beyond = f"{past[j]:.2g} {pu}" if np.isfinite(past[j]) and past[j] > 0 else "-"
