@@ -106,3 +106,11 @@ def test_divergence_message_is_per_joint_in_joint_units_without_internals(cart_p
     assert f"slider {q[0]:.4g} m at {v[0]:.4g} m/s, hinge {q[1]:.4g} rad at {v[1]:.4g} rad/s" in msg
     assert ".result" not in msg
     assert info.value.result is not None and len(info.value.result) > 0
+
+
+def test_describe_gives_units_and_mimic_joints(cart_pole):
+    from ptpin.robot import describe
+
+    info = describe(cart_pole)
+    assert [j["units"] for j in info["joints"]] == [["m", "m/s", "N"], ["rad", "rad/s", "N·m"]]
+    assert info["mimic_joints"] == {}

@@ -754,7 +754,9 @@ def describe(robot: Robot) -> dict[str, Any]:
                 "damping": float(robot.damping[i]),
                 "friction": float(robot.friction[i]),
                 "continuous": bool(robot.continuous[i]),
+                "units": list(robot.joint_units[i]),
             }
             for i in range(robot.nv)
         ],
+        "mimic_joints": {n: list(r) for n, r in robot.mimic_relations.items()},
     }
