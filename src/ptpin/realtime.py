@@ -127,6 +127,9 @@ class LoopParams:
         spin: The last part of each wait spent spinning instead of sleeping [s].
         max_deadline_misses: A safe stop once more deadlines than this are missed.
         watchdog_timeout: A safe stop when two commands are further apart [s].
+            Unpaced, wall-clock timing is not enforced: deadline misses (cycles
+            longer than the period) are counted, and neither they nor the
+            watchdog stop the loop; the bound check still does.
         error_bound: A fixed bound on |q - q_ref| [rad] per joint, used when the
             controller exposes no bound of its own (``None``: no bound check then).
         check_bound: Stop when the error leaves its bound.
@@ -438,11 +441,11 @@ class LoopRunner:
             gap = 0.0 if last_write is None else done - last_write
             last_write = done
             pacer.advance(done)
-            if gap > p.watchdog_timeout:
+            if p.pace and gap > p.watchdog_timeout:
                 return "watchdog", reference
             if p.check_bound and bool(np.any(np.abs(e) >= bound)):
                 return "bound", reference
-            if misses > p.max_deadline_misses:
+            if p.pace and misses > p.max_deadline_misses:
                 return "deadline", reference
         return "completed", reference
 
