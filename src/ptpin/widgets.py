@@ -85,12 +85,12 @@ def explore(
 
 
 def _sweep(draw, values, chosen, figsize) -> Any:
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
+    # a bare Figure, not pyplot's: the notebook shows it once, as the cell's value
     n = len(values)
-    fig, axes = plt.subplots(
-        1, n, figsize=(figsize[0] * n, figsize[1]), layout="constrained", squeeze=False
-    )
+    fig = Figure(figsize=(figsize[0] * n, figsize[1]), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)
     for ax, (name, options) in zip(axes[0], values.items()):
         for value in options:
             draw(ax, f"{name} = {value:g}", **{**chosen, name: value})

@@ -1,0 +1,87 @@
+"""The documentation site builds with warnings as errors and documents the whole API.
+
+One build (about 15 s: notebooks are rendered from their stored outputs, not run).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import ptpin
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory):
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_nb")
+    out = tmp_path_factory.mktemp("site")
+    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q"]
+    cmd += ["-d", str(out / "doctrees"), str(ROOT / "docs"), str(out / "html")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert proc.returncode == 0, f"sphinx failed:\n{proc.stdout}\n{proc.stderr}"
+    return out / "html"
+
+
+def _text(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+def test_every_public_name_has_an_api_entry(site):
+    pages = "".join(_text(p) for p in (site / "api").glob("*.html"))
+    ids = set(re.findall(r'id="(?:module-)?(ptpin\.[\w.]+)"', pages))
+    missing = [name for name in ptpin.__all__ if f"ptpin.{name}" not in ids]
+    assert not missing, f"names in ptpin.__all__ without an API entry: {missing}"
+
+
+def test_the_realtime_module_is_documented(site):
+    import ptpin.realtime as rt
+
+    page = _text(site / "api" / "realtime.html")
+    for name in rt.__all__:
+        assert f'id="ptpin.realtime.{name}"' in page, name
+
+
+def test_concepts_render_the_laws_as_math(site):
+    page = _text(site / "concepts.html")
+    # MathJax display blocks for the laws, cited by the paper's equation numbers
+    assert page.count('class="math') >= 10
+    for law in ("(3)", "(7)", "(10)", "(16)", "(22)"):
+        assert law in page
+    assert "k_p" in page and "k_d" in page  # the linearised gains after T
+
+
+def _has_images(nb_path: Path) -> bool:
+    nb = json.loads(nb_path.read_text(encoding="utf-8"))
+    return any(
+        "image/png" in o.get("data", {})
+        for c in nb["cells"]
+        if c["cell_type"] == "code"
+        for o in c.get("outputs", [])
+    )
+
+
+def test_notebooks_are_rendered_with_their_stored_figures(site):
+    notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
+    with_figures = [nb for nb in notebooks if _has_images(nb)]
+    assert {nb.stem[:2] for nb in with_figures} >= {"01", "03", "05"}
+    for nb in notebooks:
+        page = site / "notebooks" / f"{nb.stem}.html"
+        assert page.is_file(), nb.name
+        if nb in with_figures:
+            assert "<img" in _text(page), f"{nb.name}: stored figures not rendered"
+
+
+def test_guides_benchmarks_and_results_are_there(site):
+    for guide in ("urdf", "controller", "trajectory-csv", "dask", "realtime"):
+        assert (site / "howto" / f"{guide}.html").is_file()
+    assert "scaling.png" in _text(site / "benchmarks.html")
+    assert (site / "_images" / "scaling.png").is_file()
+    assert "computed-torque" in _text(site / "results.html")
