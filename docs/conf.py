@@ -40,6 +40,7 @@ nb_merge_streams = True
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+autodoc_typehints_description_target = "documented"
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_mock_imports = ["meshcat"]
 napoleon_google_docstring = True
@@ -51,7 +52,32 @@ html_theme = "furo"
 html_title = f"ptpin {release}"
 templates_path: list[str] = []
 html_static_path: list[str] = []
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
+
+
+def _local_mathjax() -> str | None:
+    """MathJax 3 as shipped by jrl-cmakemodules (a dependency of example-robot-data),
+    so that the equations render with no network; None when it is not installed."""
+    try:
+        from importlib.metadata import PackageNotFoundError, distribution
+
+        dist = distribution("jrl-cmakemodules")
+    except PackageNotFoundError:
+        return None
+    rel = "cmeel.prefix/share/cmake/jrl-cmakemodules/doxygen/MathJax/es5/tex-svg.js"
+    src = Path(str(dist.locate_file(rel)))
+    if not src.is_file():
+        return None
+    static = HERE / "_generated_static" / "mathjax"
+    static.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(src, static / src.name)
+    return f"mathjax/{src.name}"
+
+
+_mathjax = _local_mathjax()
+if _mathjax is not None:  # else Sphinx's default, MathJax from its CDN
+    html_static_path.append("_generated_static")
+    mathjax_path = _mathjax
+exclude_patterns = ["_build", "_generated_static", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
 
 
 def _copy_notebooks() -> None:

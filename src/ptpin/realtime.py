@@ -64,9 +64,9 @@ __all__ = [
     "safe_torque",
 ]
 
-#: Safe torques: ``"damping"`` (tau = -D v [N·m]) or ``"zero"``.
+#: The safe torques, ``"damping"`` (tau = -D v [N·m]) and ``"zero"``.
 SAFE_STOPS = ("damping", "zero")
-#: Why a loop ended.
+#: The reasons a loop ends.
 STOP_REASONS = ("completed", "bound", "deadline", "watchdog")
 
 
@@ -186,11 +186,14 @@ class LoopTiming:
     Attributes:
         nominal_period: 1 / frequency [s].
         cycles: Control cycles run (the safe-stop phase excluded).
-        period_mean, period_std, period_p99, period_max: Of the time between
-            consecutive wake-ups [s].
-        lateness_p99, lateness_max: Wake-up time after the release [s] (jitter).
-        compute_mean, compute_max: Time from reading the state to writing the
-            torque [s].
+        period_mean: Mean time between consecutive wake-ups [s].
+        period_std: Its standard deviation [s].
+        period_p99: Its 99th percentile [s].
+        period_max: Its maximum [s].
+        lateness_p99: 99th percentile of the wake-up time after the release [s] (jitter).
+        lateness_max: Maximum lateness [s].
+        compute_mean: Mean time from reading the state to writing the torque [s].
+        compute_max: Maximum compute time [s].
         deadline_misses: Cycles that ended after their release slot.
         skipped_slots: Release slots skipped after overruns.
     """
@@ -252,12 +255,16 @@ class LoopResult:
 
     Attributes:
         t: Robot time at each cycle's read [s], shape (N,).
-        q: Measured configuration (N, nq); v: measured velocity (N, nv) [rad/s].
-        q_ref: Reference positions (N, nv); error: q - q_ref (N, nv) [rad].
+        q: Measured configuration, (N, nq).
+        v: Measured velocity [rad/s], (N, nv).
+        q_ref: Reference positions [rad], (N, nv).
+        error: q - q_ref [rad], (N, nv).
         bound: The error bound the cycle was checked against (N, nv) [rad]
             (inf without a bound).
         tau: Torque written (N, nv) [N·m].
-        wake, release, done: Wall-clock times since the start [s] (N,).
+        wake: When each cycle woke up, wall-clock time since the start [s], (N,).
+        release: When each cycle was due [s], (N,).
+        done: When each cycle had written its torque [s], (N,).
         deadline_missed: (N,) bool.
         safe: (N,) bool, True in the safe-stop phase after a stop.
         reason: One of :data:`STOP_REASONS`.
@@ -522,7 +529,8 @@ class SimulatedRobot:
         watchdog_timeout: With no write for this long [s] of robot time the
             robot applies the safe torque by itself and latches
             :attr:`watchdog_tripped` (``None``: no watchdog).
-        safe_stop: ``"damping"`` or ``"zero"``; stop_damping: D [N·m·s/rad].
+        safe_stop: ``"damping"`` or ``"zero"``.
+        stop_damping: D of the damping torque [N·m·s/rad].
     """
 
     def __init__(
