@@ -85,3 +85,38 @@ def test_guides_benchmarks_and_results_are_there(site):
     assert "scaling.png" in _text(site / "benchmarks.html")
     assert (site / "_images" / "scaling.png").is_file()
     assert "computed-torque" in _text(site / "results.html")
+
+
+def _blocks(page: str, lang: str) -> list[str]:
+    text = (ROOT / "docs" / page).read_text(encoding="utf-8")
+    return re.findall(rf"```{lang}\n(.*?)```", text, re.S)
+
+
+def _max_error_after_T(ns: dict) -> float:
+    if "run" in ns:
+        return max(ns["run"].metrics["max_abs_e1_after_T"])
+    return max(ns["ptpin"].metrics.summary(ns["result"], T=1.0)["max_abs_e1_after_T"])
+
+
+# what each guide claims of its example: the largest error after T [rad]
+GUIDES = {
+    "getting-started.md": 0.01,  # Panda, unknown 1.5 kg payload, disturbance: inside eta_T
+    "howto/controller.md": 0.2,  # computed torque with an unknown 2 kg payload: it works, coarsely
+    "howto/trajectory-csv.md": 0.001,  # UR5 started on the CSV path
+}
+
+
+@pytest.mark.parametrize("page", sorted(GUIDES))
+def test_the_guides_python_examples_run_as_written(page, tmp_path, monkeypatch):
+    """The examples run as written (the CSV guide's table is its path.csv) and do what they say."""
+    monkeypatch.chdir(tmp_path)
+    tables = _blocks(page, "text")
+    if tables:
+        (tmp_path / "path.csv").write_text(tables[0], encoding="utf-8")
+    ns: dict = {}
+    code = _blocks(page, "python")
+    assert code
+    for block in code:
+        exec(compile(block, f"{page} example", "exec"), ns)
+    error = _max_error_after_T(ns)
+    assert 0.0 < error < GUIDES[page]
