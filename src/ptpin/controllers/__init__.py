@@ -4,6 +4,11 @@ it is compared with. All follow :class:`Controller` (``reset``, ``step``)."""
 from .adrc import ADRCController, ADRCParams
 from .base import Controller, ZeroTorque
 from .computed_torque import ComputedTorqueController, ComputedTorqueParams
+from .computed_torque_eso import (
+    ADRCFeedforwardController,
+    ComputedTorqueESOController,
+    ComputedTorqueESOParams,
+)
 from .pd_gravity import PDGravityController, PDGravityParams
 from .pid import PIDController, PIDParams
 from .prescribed_time import COMPENSATIONS, PrescribedTimeController, PrescribedTimeParams
@@ -11,8 +16,11 @@ from .prescribed_time import COMPENSATIONS, PrescribedTimeController, Prescribed
 __all__ = [
     "COMPENSATIONS",
     "ADRCController",
+    "ADRCFeedforwardController",
     "ADRCParams",
     "ComputedTorqueController",
+    "ComputedTorqueESOController",
+    "ComputedTorqueESOParams",
     "ComputedTorqueParams",
     "Controller",
     "PDGravityController",

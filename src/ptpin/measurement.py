@@ -1,0 +1,174 @@
+"""Measurement models: controller wrappers that change what the controller sees.
+
+- :class:`Noisy`: white Gaussian noise on the measured q and v. Position
+  noise is a tangent vector, q_meas = pin.integrate(model, q, sigma_q n_q),
+  so a continuous joint's (cos, sin) pair stays on the unit circle; velocity
+  noise is added, v_meas = v + sigma_v n_v. Draws per call (``reset`` and
+  every ``step``), from ``numpy.random.default_rng(seed)``: first nv normals
+  for q, then nv for v.
+- :class:`Delayed`: the controller sees the state of ``steps`` control steps
+  before (measurement latency); until that many steps have passed it sees
+  the first state. Time and reference are current.
+
+Both pass ``report()`` and ``describe()`` through and take the wrapped
+controller's control period (``dt``), so the simulator runs them as it
+would the controller itself. They nest: ``Delayed(Noisy(c, ...), 1)``.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections import deque
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from ._validation import check_real
+from .errors import ConfigurationError
+from .robot import Robot
+from .trajectories import ReferenceSample
+
+__all__ = ["Delayed", "MeasurementWrapper", "Noisy"]
+
+
+def _accepts_ref(method: Any) -> bool:
+    try:
+        return "ref" in inspect.signature(method).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+class MeasurementWrapper:
+    """A controller seen through a measurement model (base of :class:`Noisy`, :class:`Delayed`).
+
+    Subclasses implement :meth:`measure` (t, q, v) -> (q_seen, v_seen) and
+    :meth:`restart`.
+    """
+
+    def __init__(self, controller: Any) -> None:
+        if not (
+            callable(getattr(controller, "reset", None))
+            and callable(getattr(controller, "step", None))
+        ):
+            raise ConfigurationError(
+                f"controller {controller!r} must have reset(t, q, v) and step(t, q, v, ref) methods"
+            )
+        self.controller = controller
+        own = getattr(controller, "dt", None)
+        self.dt = None if own is None else float(own)
+        self.control_dt = self.dt
+
+    def restart(self) -> None:
+        """Reset the measurement model's state (streams, buffers)."""
+
+    def measure(self, t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """What the controller sees of the state (q, v) at time t [s]."""
+        raise NotImplementedError
+
+    def reset(
+        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
+    ) -> None:
+        """Restart the measurement model, then the controller on the measured state."""
+        self.restart()
+        qm, vm = self.measure(t, q, v)
+        if ref is not None and _accepts_ref(self.controller.reset):
+            self.controller.reset(t, qm, vm, ref=ref)
+        else:
+            self.controller.reset(t, qm, vm)
+
+    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
+        """The controller's torque [N·m] for the measured state."""
+        qm, vm = self.measure(t, q, v)
+        return self.controller.step(t, qm, vm, ref)
+
+    def report(self) -> dict[str, Any]:
+        """The wrapped controller's report (empty if it has none)."""
+        report = getattr(self.controller, "report", None)
+        return report() if callable(report) else {}
+
+    def describe(self) -> dict[str, Any]:
+        """The wrapped controller's description plus the measurement model's."""
+        describe = getattr(self.controller, "describe", None)
+        inner = describe() if callable(describe) else {"type": type(self.controller).__name__}
+        return {**inner, "measurement": [*inner.get("measurement", []), self.settings()]}
+
+    def settings(self) -> dict[str, Any]:
+        """The measurement model's parameters, as plain data."""
+        return {"type": type(self).__name__}
+
+
+class Noisy(MeasurementWrapper):
+    """White Gaussian measurement noise on q and v (module doc).
+
+    Args:
+        controller: The controller to wrap.
+        robot: The model whose configuration space q lives in.
+        sigma_q: Position noise standard deviation [rad] (tangent space), >= 0.
+        sigma_v: Velocity noise standard deviation [rad/s], >= 0.
+        seed: Seed of the noise stream (restarted by ``reset``).
+    """
+
+    def __init__(
+        self, controller: Any, robot: Robot, *, sigma_q: float, sigma_v: float, seed: int
+    ) -> None:
+        super().__init__(controller)
+        self.robot = robot
+        self.sigma_q = check_real("sigma_q", sigma_q, ge=0, unit="rad")
+        self.sigma_v = check_real("sigma_v", sigma_v, ge=0, unit="rad/s")
+        if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+            raise ConfigurationError(f"noise seed must be an integer >= 0, got {seed!r}")
+        self.seed = int(seed)
+        self._rng = np.random.default_rng(self.seed)
+
+    def restart(self) -> None:
+        """Restart the noise stream at ``seed``."""
+        self._rng = np.random.default_rng(self.seed)
+
+    def measure(self, t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(pin.integrate(q, sigma_q n_q), v + sigma_v n_v)."""
+        nv = self.robot.nv
+        dq = self.sigma_q * self._rng.standard_normal(nv)
+        dv = self.sigma_v * self._rng.standard_normal(nv)
+        return pin.integrate(self.robot.model, np.asarray(q, dtype=float), dq), v + dv
+
+    def settings(self) -> dict[str, Any]:
+        """sigma_q [rad], sigma_v [rad/s] and the seed."""
+        return {
+            "type": "Noisy",
+            "sigma_q": self.sigma_q,
+            "sigma_v": self.sigma_v,
+            "seed": self.seed,
+        }
+
+
+class Delayed(MeasurementWrapper):
+    """The controller sees the state of ``steps`` control steps before (module doc).
+
+    Args:
+        controller: The controller to wrap.
+        steps: Delay in control steps, an integer >= 0.
+    """
+
+    def __init__(self, controller: Any, steps: int) -> None:
+        super().__init__(controller)
+        if not isinstance(steps, (int, np.integer)) or isinstance(steps, bool) or steps < 0:
+            raise ConfigurationError(f"delay steps must be an integer >= 0, got {steps!r}")
+        self.steps = int(steps)
+        self._buffer: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.steps + 1)
+
+    def restart(self) -> None:
+        """Forget the stored states."""
+        self._buffer = deque(maxlen=self.steps + 1)
+
+    def measure(self, t: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state ``steps`` calls before this one (the first state until then)."""
+        sample = (np.array(q, dtype=float), np.array(v, dtype=float))
+        if not self._buffer:
+            self._buffer.extend([sample] * self.steps)
+        self._buffer.append(sample)
+        return self._buffer[0]
+
+    def settings(self) -> dict[str, Any]:
+        """The delay in control steps."""
+        return {"type": "Delayed", "steps": self.steps}
