@@ -1,0 +1,97 @@
+"""Bootstrap intervals and verdicts against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ptpin.errors import ConfigurationError, UnknownNameError
+from ptpin.statistics import (
+    NO_DIFFERENCE,
+    Interval,
+    best,
+    bootstrap_median,
+    columns,
+    compare,
+    summarise,
+)
+
+
+def test_interval_is_the_percentiles_of_bootstrap_medians_drawn_with_the_same_rng():
+    x = np.random.default_rng(11).lognormal(size=10)
+    iv = bootstrap_median(x, seed=5)
+    rng = np.random.default_rng(5)
+    medians = []
+    for _ in range(2000):  # one resample at a time, an independent loop
+        idx = rng.integers(0, 10, 10)
+        medians.append(np.median(x[idx]))
+    medians = np.sort(medians)
+    assert iv.median == np.median(x) and iv.n == 10
+    # order statistics: the lower 2.5 % and upper 97.5 % bootstrap medians
+    assert iv.low == medians[int(np.floor(0.025 * 1999))]
+    assert iv.high == medians[int(np.ceil(0.975 * 1999))]
+    assert iv.low <= iv.median <= iv.high
+
+
+def test_interval_covers_the_true_median_about_95_percent_of_the_time():
+    rng = np.random.default_rng(0)
+    hits = 0
+    for k in range(200):
+        x = rng.normal(3.0, 1.0, size=25)
+        iv = bootstrap_median(x, resamples=500, seed=k)
+        hits += iv.low <= 3.0 <= iv.high
+    assert 0.88 <= hits / 200 <= 1.0
+
+
+def test_diverged_runs_as_inf_keep_the_interval_defined_and_nan_is_left_out():
+    iv = bootstrap_median([1.0, 2.0, np.inf, np.inf, np.inf, np.nan])
+    assert iv.n == 5 and iv.median == np.inf and iv.high == np.inf and np.isfinite(iv.low)
+    assert np.isnan(bootstrap_median([np.nan]).median)
+
+
+def test_separated_samples_give_a_verdict_overlapping_ones_none():
+    a = bootstrap_median(np.linspace(1.0, 2.0, 10))
+    b = bootstrap_median(np.linspace(3.0, 4.0, 10))
+    c = bootstrap_median(np.linspace(1.2, 2.4, 10))
+    assert a.low < c.high and c.low < a.high  # overlapping
+    assert compare("A", a, "B", b, "rms_e1_after_T") == "A"
+    assert compare("B", b, "A", a, "rms_e1_after_T") == "A"
+    assert compare("A", a, "C", c, "rms_e1_after_T") == NO_DIFFERENCE
+    assert compare("A", a, "C", c, "max_abs_tau") == NO_DIFFERENCE
+    # equal degenerate intervals (both 0 violations): no difference, not a win
+    zero = bootstrap_median([0.0] * 10)
+    assert compare("A", zero, "B", zero, "bound_violations") == NO_DIFFERENCE
+
+
+def test_best_names_the_winner_only_where_it_separates_from_every_other():
+    a, b, c = (
+        Interval(1.0, 0.8, 1.2, 10),
+        Interval(2.0, 1.8, 2.2, 10),
+        Interval(1.1, 1.0, 1.3, 10),
+    )
+    assert best({"a": a, "b": b}, "rms_e1_after_T").winner == "a"
+    v = best({"a": a, "b": b, "c": c}, "rms_e1_after_T")
+    assert v.winner is None and v.tied == ("a", "c")
+    assert str(v) == "no difference (a, c)"
+
+
+def test_columns_and_summary_rows():
+    runs = [{"rms_e1_after_T": float(k), "diverged": 0.0} for k in range(10)]
+    row = summarise(runs, ["rms_e1_after_T", "diverged"])
+    assert list(row) == columns(["rms_e1_after_T", "diverged"])
+    assert list(row)[:3] == [
+        "rms_e1_after_T_median",
+        "rms_e1_after_T_ci_low",
+        "rms_e1_after_T_ci_high",
+    ]
+    assert row["rms_e1_after_T_median"] == 4.5 and row["seeds"] == 10
+    assert row["diverged_ci_low"] == row["diverged_ci_high"] == 0.0
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(UnknownNameError, match="unknown metric 'speed'; valid: rms_e1_after_T"):
+        compare("a", Interval(1, 1, 1, 1), "b", Interval(1, 1, 1, 1), "speed")
+    with pytest.raises(ConfigurationError, match=r"resamples must be an integer >= 1, got 0"):
+        bootstrap_median([1.0], resamples=0)
+    with pytest.raises(ConfigurationError, match=r"level must be in \(0, 1\), got 1.5"):
+        bootstrap_median([1.0], level=1.5)
