@@ -1,0 +1,281 @@
+"""Every controller from one closed-loop bandwidth, and peak-torque matching
+(``/shared/spec/evaluation.md``, "Matching").
+
+After the transient every controller here linearises, per joint and model
+compensated, to e'' + k_d e' + k_p e = residual. :func:`tune` builds a
+controller by name for a bandwidth omega [rad/s] and returns what it was
+tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
+
+- ``pd-gravity``, ``computed-torque``: k_p = omega^2, k_d = 2 zeta omega
+  (PD + gravity per joint with the start inertia M_jj(q0) as the torque gain);
+- ``pid``: the triple pole at -omega (k_p = 3 omega^2, k_d = 3 omega,
+  k_i = omega^3); it has no zeta, reported as nan;
+- ``adrc`` (no model but M), ``adrc-ff`` (ADRC with model feed-forward),
+  ``computed-torque-eso``: k_p = omega^2, k_d = 2 zeta omega, ESO poles at
+  k_o omega (``adrc`` has zeta = 1 built in and refuses another);
+- ``ptc`` (the prescribed-time controller, paper variant, full
+  compensation, its PTESO), ``ptc-paper`` (the same with tau = M u), ``ptc-blend``
+  (the blend variant, a linear ESO at k_o omega): the gains derived from
+  omega and zeta (:mod:`ptpin.tuning`); kp and kd are read back from
+  :meth:`~ptpin.controllers.PrescribedTimeController.linearised_gains`. With
+  the PTESO, k_o does not set the observer (reported as nan).
+
+:func:`match_peak_torque` finds the bandwidth at which a controller's peak
+|tau| equals a target within a relative tolerance (default 2 %), by
+a bracketing root search on log omega (Brent's method, then bisection),
+assuming the peak grows with omega; a diverged run counts as an infinite peak.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._validation import check_real
+from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
+from .robot import Robot
+
+__all__ = ["TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
+
+#: Controllers :func:`tune` builds from one bandwidth.
+TUNABLE = (
+    "ptc",
+    "ptc-paper",
+    "ptc-blend",
+    "pd-gravity",
+    "computed-torque",
+    "pid",
+    "adrc",
+    "adrc-ff",
+    "computed-torque-eso",
+)
+
+NAN = float("nan")
+
+
+def _values(omega: float, zeta: float, k_o: float, kp: float, kd: float) -> dict[str, float]:
+    return {"omega": omega, "zeta": zeta, "k_o": k_o, "kp": kp, "kd": kd}
+
+
+def _ptc(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    from .tracking import make_controller
+
+    extra: dict[str, Any] = {"bandwidth": omega, "damping": zeta, "observer_ratio": k_o}
+    if name == "ptc-blend":
+        extra["variant"] = "blend"
+    ctrl = make_controller("ptc-paper" if name == "ptc-paper" else "ptc", robot, dt=dt, **extra)
+    lin = ctrl.linearised_gains()
+    kp, kd = float(np.max(lin.kp)), float(np.max(lin.kd))
+    ko = k_o if name == "ptc-blend" else NAN
+    return ctrl, _values(float(np.max(lin.omega_n)), float(np.max(lin.zeta)), ko, kp, kd)
+
+
+def _baseline(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    from . import controllers as c
+
+    pd = _values(omega, zeta, NAN, omega**2, 2.0 * zeta * omega)
+    if name == "pd-gravity":
+        return c.PDGravityController(
+            robot, c.PDGravityParams(bandwidth=omega, damping_ratio=zeta), dt=dt
+        ), pd
+    if name == "computed-torque":
+        params = c.ComputedTorqueParams(bandwidth=omega, damping_ratio=zeta)
+        return c.ComputedTorqueController(robot, params, dt=dt), pd
+    if name == "pid":
+        pid = _values(omega, NAN, NAN, 3.0 * omega**2, 3.0 * omega) | {"ki": omega**3}
+        return c.PIDController(robot, c.PIDParams(bandwidth=omega), dt=dt), pid
+    eso = {**pd, "k_o": k_o}
+    if name == "adrc":
+        if zeta != 1.0:
+            raise ConfigurationError(
+                f"adrc has zeta = 1 built in (k_d = 2 omega), got zeta={zeta}; "
+                "use adrc-ff or computed-torque-eso for another damping"
+            )
+        return c.ADRCController(
+            robot, c.ADRCParams(bandwidth=omega, observer_ratio=k_o), dt=dt
+        ), eso
+    params = c.ComputedTorqueESOParams(bandwidth=omega, damping_ratio=zeta, observer_ratio=k_o)
+    cls = c.ADRCFeedforwardController if name == "adrc-ff" else c.ComputedTorqueESOController
+    return cls(robot, params, dt=dt), eso
+
+
+def tune(
+    name: str,
+    robot: Robot,
+    bandwidth: float,
+    *,
+    dt: float = 1e-3,
+    k_o: float = 4.0,
+    zeta: float = 1.0,
+) -> tuple[Any, dict[str, float]]:
+    """A controller of :data:`TUNABLE` tuned to one closed-loop bandwidth.
+
+    Args:
+        name: Controller name.
+        robot: The controller's model.
+        bandwidth: omega [rad/s], > 0.
+        dt: Control period [s].
+        k_o: Observer poles at k_o omega (ESO-based controllers), > 0.
+        zeta: Damping ratio, > 0.
+
+    Returns:
+        (controller, {"omega", "zeta", "k_o", "kp", "kd"} as tuned; nan where
+        the controller has no such value).
+    """
+    omega = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
+    k_o = check_real("k_o", k_o, gt=0)
+    zeta = check_real("zeta", zeta, gt=0)
+    if name not in TUNABLE:
+        raise UnknownNameError("controller", name, TUNABLE)
+    build = _ptc if name.startswith("ptc") else _baseline
+    return build(name, robot, omega, float(dt), k_o, zeta)
+
+
+def factory(
+    name: str, bandwidth: float, *, k_o: float = 4.0, zeta: float = 1.0
+) -> Callable[[Robot, float], Any]:
+    """(model, control period) -> :func:`tune`'s controller: a scenario's controller factory."""
+
+    def make(model: Robot, dt: float) -> Any:
+        return tune(name, model, bandwidth, dt=dt, k_o=k_o, zeta=zeta)[0]
+
+    return make
+
+
+@dataclass(frozen=True)
+class Match:
+    """The outcome of :func:`match_peak_torque`.
+
+    Attributes:
+        omega: The matched bandwidth [rad/s].
+        peak: The peak |tau| there [N·m].
+        target: The target peak [N·m].
+        evaluations: Runs made.
+        tuned: :func:`tune`'s values at ``omega``.
+    """
+
+    omega: float
+    peak: float
+    target: float
+    evaluations: int
+    tuned: dict[str, float] = field(default_factory=dict)
+
+
+def _log_peak(peak_of: Callable[[float], float], omega: float, target: float) -> float:
+    """log(peak / target) at omega, +inf where the run diverged."""
+    try:
+        peak = float(peak_of(omega))
+    except SimulationDivergedError:
+        return math.inf
+    return math.log(peak / target) if peak > 0 else -math.inf
+
+
+def match_peak_torque(
+    name: str,
+    robot: Robot,
+    target: float,
+    peak_of: Callable[[float], float],
+    *,
+    dt: float = 1e-3,
+    k_o: float = 4.0,
+    zeta: float = 1.0,
+    bounds: tuple[float, float] | None = None,
+    rtol: float = 0.02,
+    xtol: float = 0.01,
+    max_evaluations: int = 40,
+) -> Match:
+    """The largest bandwidth whose peak |tau| is at most ``target`` (1 + rtol),
+    found to ``xtol`` (relative, in omega), and whose peak is at least
+    ``target`` (1 - rtol): the peak equals the target within ``rtol``.
+
+    Where the peak hardly depends on omega (gravity and feed-forward make it),
+    many bandwidths meet the target; the largest is taken, the most a torque
+    budget allows.
+
+    Args:
+        name: Controller name (for the tuned values and messages).
+        robot: The controller's model.
+        target: Peak |tau| to reach [N·m], > 0.
+        peak_of: omega [rad/s] -> the controller's peak |tau| [N·m] on the
+            matching scenario (it may raise SimulationDivergedError: infinite).
+        dt, k_o, zeta: As for :func:`tune`.
+        bounds: Search interval [rad/s]; default (1, 1.9 / (k_o dt)), the
+            fastest ESO the control step resolves.
+        rtol: Relative tolerance on the peak, in (0, 1).
+        xtol: Relative tolerance on omega, in (0, 1).
+        max_evaluations: Runs allowed.
+
+    Raises:
+        ConfigurationError: The target is not reached inside the bounds, or
+            the peak jumps across it (e.g. where a run diverges).
+    """
+    target = check_real("target peak torque", target, gt=0, unit="N·m")
+    tol = math.log1p(check_real("rtol", rtol, gt=0, lt=1))
+    width = math.log1p(check_real("xtol", xtol, gt=0, lt=1))
+    lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
+    check_real("lower bound", lo, gt=0)
+    check_real("upper bound", hi, gt=lo)
+
+    def f(log_omega: float) -> float:  # log(peak / (target (1 + rtol)))
+        return _log_peak(peak_of, math.exp(log_omega), target) - tol
+
+    a, b = math.log(lo), math.log(hi)
+    fa, fb = f(a), f(b)
+    if fa > 0 or fb + 2 * tol < 0:
+        raise ConfigurationError(
+            f"{name}: the target peak torque {target:.4g} N·m is not between the peaks at "
+            f"omega = {lo:g} rad/s ({target * math.exp(fa + tol):.4g} N·m) and {hi:g} rad/s "
+            f"({target * math.exp(fb + tol):.4g} N·m); widen the bounds"
+        )
+    if fb <= 0:
+        return _matched(name, robot, b, fb + tol, target, 2, dt, k_o, zeta)
+    a, fa, n = _crossing(f, (a, fa), (b, fb), width, max_evaluations, name)
+    if fa + 2 * tol < 0:
+        raise ConfigurationError(
+            f"{name}: the peak torque jumps across the target {target:.4g} N·m between "
+            f"omega = {math.exp(a):.4g} and {math.exp(a + width):.4g} rad/s"
+        )
+    return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+
+
+def _crossing(
+    f: Callable[[float], float],
+    low: tuple[float, float],
+    high: tuple[float, float],
+    width: float,
+    max_evaluations: int,
+    name: str,
+) -> tuple[float, float, int]:
+    """(a, f(a), runs) with f(a) <= 0 < f(b) for some evaluated b <= a + width:
+    the bracket (low, high) narrowed by Brent's method (scipy's ``brentq``),
+    finished by bisection."""
+    from scipy.optimize import brentq
+
+    seen = dict((low, high))
+
+    def g(x: float) -> float:
+        if x not in seen:
+            if len(seen) >= max_evaluations:
+                raise ConfigurationError(
+                    f"{name}: the peak-torque match did not converge in {max_evaluations} runs"
+                )
+            seen[x] = f(x)
+        return min(seen[x], 50.0)  # brentq needs finite values; diverged is +inf
+
+    brentq(g, low[0], high[0], xtol=0.5 * width)
+    while True:
+        a = max(x for x, v in seen.items() if v <= 0)
+        b = min(x for x, v in seen.items() if v > 0 and x > a)
+        if b - a <= width:
+            return a, seen[a], len(seen)
+        g(0.5 * (a + b))
+
+
+def _matched(name, robot, x, fx, target, n, dt, k_o, zeta) -> Match:
+    omega = math.exp(x)
+    _, tuned = tune(name, robot, omega, dt=dt, k_o=k_o, zeta=zeta)
+    return Match(omega=omega, peak=target * math.exp(fx), target=target, evaluations=n, tuned=tuned)

@@ -1,0 +1,94 @@
+"""One-bandwidth tuning and peak-torque matching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.controllers import (
+    ADRCController,
+    ADRCFeedforwardController,
+    ComputedTorqueESOController,
+    PIDController,
+    PrescribedTimeController,
+)
+from ptpin.errors import ConfigurationError, UnknownNameError
+from ptpin.matching import TUNABLE, factory, match_peak_torque, tune
+from ptpin.scenarios import get_scenario
+
+
+@pytest.fixture(scope="module")
+def arm() -> ptpin.Robot:
+    return ptpin.load_robot("planar_2dof")
+
+
+@pytest.mark.parametrize("name", TUNABLE)
+def test_every_controller_is_tuned_to_the_bandwidth_it_reports(arm, name):
+    ctrl, v = tune(name, arm, 40.0, dt=1e-3, k_o=4.0, zeta=1.0)
+    assert v["omega"] == pytest.approx(40.0) and v["kp"] > 0 and v["kd"] > 0
+    if name == "pid":
+        assert isinstance(ctrl, PIDController) and np.isnan(v["zeta"])
+        assert (v["kp"], v["kd"], v["ki"]) == pytest.approx((3 * 40.0**2, 3 * 40.0, 40.0**3))
+        return
+    assert v["zeta"] == pytest.approx(1.0)
+    assert v["kp"] == pytest.approx(1600.0) and v["kd"] == pytest.approx(80.0)
+    if isinstance(ctrl, PrescribedTimeController):  # read back from the controller itself
+        lin = ctrl.linearised_gains()
+        assert np.allclose(lin.omega_n, 40.0) and np.allclose(lin.zeta, 1.0)
+    if isinstance(ctrl, (ComputedTorqueESOController, ADRCController)):
+        assert v["k_o"] == 4.0
+        assert ctrl.eso_params.bandwidth == pytest.approx(160.0)
+        assert (ctrl.kp, ctrl.kd) == pytest.approx((1600.0, 80.0))
+
+
+def test_adrc_ff_feeds_back_the_observer_and_adrc_refuses_another_damping(arm):
+    assert isinstance(tune("adrc-ff", arm, 30.0)[0], ADRCFeedforwardController)
+    assert tune("adrc-ff", arm, 30.0)[0].feedback == "observer"
+    with pytest.raises(ConfigurationError, match=r"adrc has zeta = 1 built in .* got zeta=0.7"):
+        tune("adrc", arm, 30.0, zeta=0.7)
+    with pytest.raises(UnknownNameError, match="unknown controller 'lqr'; valid: ptc"):
+        tune("lqr", arm, 30.0)
+    with pytest.raises(
+        ConfigurationError, match=r"bandwidth must be finite and > 0 \[rad/s\], got -1"
+    ):
+        tune("pid", arm, -1)
+
+
+def _peak_on(arm, name, scenario, duration=0.5):
+    def peak_of(omega):
+        res = scenario.build(arm, 0, factory(name, omega), duration=duration).run()
+        return float(np.max(np.abs(res.tau)))
+
+    return peak_of
+
+
+def test_peak_torque_match_reaches_the_target_within_two_percent(arm):
+    """A start error of 0.1 rad makes the peak k_p e(0) M, growing with omega^2."""
+    sc = get_scenario("disturbance").with_(e0=0.0, initial_offset=0.1)
+    target = _peak_on(arm, "computed-torque", sc)(30.0)
+    peak_of = _peak_on(arm, "computed-torque-eso", sc)
+    m = match_peak_torque("computed-torque-eso", arm, target, peak_of, bounds=(2.0, 400.0))
+    assert m.target == target and abs(m.peak / target - 1) <= 0.02
+    assert abs(peak_of(m.omega) / target - 1) <= 0.02  # re-run independently
+    assert m.tuned["omega"] == pytest.approx(m.omega) and m.evaluations <= 40
+    same = match_peak_torque(
+        "computed-torque", arm, target, _peak_on(arm, "computed-torque", sc), bounds=(2.0, 400.0)
+    )
+    assert abs(same.peak / target - 1) <= 0.02 and same.omega == pytest.approx(30.0, rel=0.05)
+
+
+def test_where_the_peak_hardly_depends_on_omega_the_largest_matching_one_is_taken(arm):
+    """On the plain disturbance scenario gravity makes most of the peak."""
+    peak_of = _peak_on(arm, "computed-torque", get_scenario("disturbance"), duration=1.0)
+    target = peak_of(30.0)
+    assert abs(peak_of(5.0) / target - 1) < 0.05  # flat: many bandwidths would do
+    m = match_peak_torque("computed-torque", arm, target, peak_of, bounds=(2.0, 400.0))
+    assert abs(m.peak / target - 1) <= 0.02 and m.omega > 30.0
+    assert peak_of(m.omega * 1.02) > 1.02 * target  # just above it the budget is exceeded
+
+
+def test_a_target_outside_the_bounds_is_refused(arm):
+    peak_of = _peak_on(arm, "computed-torque", get_scenario("disturbance"))
+    with pytest.raises(ConfigurationError, match=r"target peak torque 1e\+06 N·m is not between"):
+        match_peak_torque("computed-torque", arm, 1e6, peak_of, bounds=(5.0, 50.0))
