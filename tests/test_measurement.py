@@ -16,7 +16,7 @@ class Recorder:
     """A controller that logs what it is given and returns a fixed torque."""
 
     def __init__(self, nv: int, dt: float = 2e-3) -> None:
-        self.dt = dt
+        self.control_dt = dt
         self.nv = nv
         self.seen: list[tuple[float, np.ndarray, np.ndarray]] = []
 

@@ -11,13 +11,12 @@
   the first state. Time and reference are current.
 
 Both pass ``report()`` and ``describe()`` through and take the wrapped
-controller's control period (``dt``), so the simulator runs them as it
+controller's control period (``control_dt``), so the simulator runs them as it
 would the controller itself. They nest: ``Delayed(Noisy(c, ...), 1)``.
 """
 
 from __future__ import annotations
 
-import inspect
 from collections import deque
 from typing import Any
 
@@ -25,6 +24,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._validation import check_real
+from .controllers.base import Controller, as_controller
 from .errors import ConfigurationError
 from .robot import Robot
 from .trajectories import ReferenceSample
@@ -32,14 +32,7 @@ from .trajectories import ReferenceSample
 __all__ = ["Delayed", "MeasurementWrapper", "Noisy"]
 
 
-def _accepts_ref(method: Any) -> bool:
-    try:
-        return "ref" in inspect.signature(method).parameters
-    except (TypeError, ValueError):
-        return False
-
-
-class MeasurementWrapper:
+class MeasurementWrapper(Controller):
     """A controller seen through a measurement model (base of :class:`Noisy`, :class:`Delayed`).
 
     Subclasses implement :meth:`measure` (t, q, v) -> (q_seen, v_seen) and
@@ -47,17 +40,9 @@ class MeasurementWrapper:
     """
 
     def __init__(self, controller: Any) -> None:
-        if not (
-            callable(getattr(controller, "reset", None))
-            and callable(getattr(controller, "step", None))
-        ):
-            raise ConfigurationError(
-                f"controller {controller!r} must have reset(t, q, v) and step(t, q, v, ref) methods"
-            )
-        self.controller = controller
-        own = getattr(controller, "dt", None)
-        self.dt = None if own is None else float(own)
-        self.control_dt = self.dt
+        self.controller = as_controller(controller)  # a ConfigurationError if it is none
+        self.control_dt = self.controller.control_dt
+        self.dt = self.control_dt
 
     def restart(self) -> None:
         """Reset the measurement model's state (streams, buffers)."""
@@ -72,10 +57,7 @@ class MeasurementWrapper:
         """Restart the measurement model, then the controller on the measured state."""
         self.restart()
         qm, vm = self.measure(t, q, v)
-        if ref is not None and _accepts_ref(self.controller.reset):
-            self.controller.reset(t, qm, vm, ref=ref)
-        else:
-            self.controller.reset(t, qm, vm)
+        self.controller.reset(t, qm, vm, ref=ref)
 
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
         """The controller's torque [N·m] for the measured state."""
@@ -83,14 +65,17 @@ class MeasurementWrapper:
         return self.controller.step(t, qm, vm, ref)
 
     def report(self) -> dict[str, Any]:
-        """The wrapped controller's report (empty if it has none)."""
-        report = getattr(self.controller, "report", None)
-        return report() if callable(report) else {}
+        """The wrapped controller's report."""
+        return self.controller.report()
+
+    @property
+    def reports(self) -> bool:
+        """Whether the wrapped controller reports anything."""
+        return self.controller.reports
 
     def describe(self) -> dict[str, Any]:
         """The wrapped controller's description plus the measurement model's."""
-        describe = getattr(self.controller, "describe", None)
-        inner = describe() if callable(describe) else {"type": type(self.controller).__name__}
+        inner = self.controller.describe()
         return {**inner, "measurement": [*inner.get("measurement", []), self.settings()]}
 
     def settings(self) -> dict[str, Any]:
