@@ -166,10 +166,11 @@ class Match:
 
 
 def _log_peak(peak_of: Callable[[float], float], omega: float, target: float) -> float:
-    """log(peak / target) at omega, +inf where the run diverged."""
+    """log(peak / target) at omega, +inf where the run diverged or the
+    controller cannot be built (e.g. a bandwidth the control step cannot resolve)."""
     try:
         peak = float(peak_of(omega))
-    except SimulationDivergedError:
+    except (SimulationDivergedError, ConfigurationError):
         return math.inf
     return math.log(peak / target) if peak > 0 else -math.inf
 
@@ -193,25 +194,21 @@ def match_peak_torque(
     ``target`` (1 - rtol): the peak equals the target within ``rtol``.
 
     Where the peak hardly depends on omega (gravity and feed-forward make it),
-    many bandwidths meet the target; the largest is taken, the most a torque
-    budget allows.
+    the largest of the bandwidths that meet it is taken.
 
     Args:
         name: Controller name (for the tuned values and messages).
         robot: The controller's model.
         target: Peak |tau| to reach [N·m], > 0.
-        peak_of: omega [rad/s] -> the controller's peak |tau| [N·m] on the
-            matching scenario (it may raise SimulationDivergedError: infinite).
+        peak_of: omega [rad/s] -> peak |tau| [N·m] (diverged or unbuildable: infinite).
         dt, k_o, zeta: As for :func:`tune`.
-        bounds: Search interval [rad/s]; default (1, 1.9 / (k_o dt)), the
-            fastest ESO the control step resolves.
+        bounds: Search interval [rad/s]; default (1, 1.9 / (k_o dt)).
         rtol: Relative tolerance on the peak, in (0, 1).
-        xtol: Relative tolerance on omega, in (0, 1).
-        max_evaluations: Runs allowed.
+        xtol: Relative tolerance on omega, in (0, 1); max_evaluations: runs allowed.
 
     Raises:
         ConfigurationError: The target is not reached inside the bounds, or
-            the peak jumps across it (e.g. where a run diverges).
+        the peak jumps across it (e.g. where a run diverges).
     """
     target = check_real("target peak torque", target, gt=0, unit="N·m")
     tol = math.log1p(check_real("rtol", rtol, gt=0, lt=1))
@@ -226,11 +223,8 @@ def match_peak_torque(
     a, b = math.log(lo), math.log(hi)
     fa, fb = f(a), f(b)
     if fa > 0 or fb + 2 * tol < 0:
-        raise ConfigurationError(
-            f"{name}: the target peak torque {target:.4g} N·m is not between the peaks at "
-            f"omega = {lo:g} rad/s ({target * math.exp(fa + tol):.4g} N·m) and {hi:g} rad/s "
-            f"({target * math.exp(fb + tol):.4g} N·m); widen the bounds"
-        )
+        peaks = (target * math.exp(fa + tol), target * math.exp(fb + tol))
+        raise _unreachable(name, target, (lo, hi), peaks)
     if fb <= 0:
         return _matched(name, robot, b, fb + tol, target, 2, dt, k_o, zeta)
     a, fa, n = _crossing(f, (a, fa), (b, fb), width, max_evaluations, name)
@@ -240,6 +234,14 @@ def match_peak_torque(
             f"omega = {math.exp(a):.4g} and {math.exp(a + width):.4g} rad/s"
         )
     return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+
+
+def _unreachable(name: str, target: float, bounds: tuple, peaks: tuple) -> ConfigurationError:
+    return ConfigurationError(
+        f"{name}: the target peak torque {target:.4g} N·m is not between the peaks at "
+        f"omega = {bounds[0]:g} rad/s ({peaks[0]:.4g} N·m) and {bounds[1]:g} rad/s "
+        f"({peaks[1]:.4g} N·m); widen the bounds"
+    )
 
 
 def _crossing(

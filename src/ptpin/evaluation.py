@@ -1,0 +1,568 @@
+"""The fair comparison: every controller, every scenario, seeds, matched
+tuning, statistics and verdicts (``/shared/spec/evaluation.md``).
+
+:func:`evaluate` tunes each controller (:func:`tune_all`: ``bandwidth``, every
+one at the same omega; ``peak-torque``, each baseline's omega matched to the
+reference controller's peak |tau| on the ``disturbance`` scenario, seed
+``seeds[0]``; ``none``, every controller's own defaults), runs every
+(controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
+pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
+and reduces the seeds to medians and bootstrap intervals
+(:mod:`ptpin.statistics`).
+
+Scoring: every controller is scored against the same bound, the
+prescribed-time controller's default eta(t)
+(:func:`~ptpin.constraints.default_performance`) and its eta_T, "after T"
+from T = 1 s. A run that diverges is scored on its log up to divergence,
+``diverged`` = 1, and its error metrics are +inf (the worst value, so a
+diverging controller cannot win on them; the interval's ends stay defined,
+see :func:`~ptpin.statistics.bootstrap_median`).
+
+:func:`write` saves ``comparison.csv`` (one row per controller and
+scenario), ``comparison.md`` (:func:`to_markdown`: the tuning table and, per
+scenario, the median [95 % interval] per metric and the verdict) and
+``comparison.png`` (:func:`plot`: a box plot per metric; matplotlib is
+imported only there).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
+from .matching import TUNABLE, match_peak_torque, tune
+from .robot import Robot
+from .scenarios import SCENARIOS, Scenario, get_scenario
+from .scores import EVALUATION_METRICS, row, score_result
+from .statistics import Interval, best, columns, summarise
+
+__all__ = [
+    "CONTROLLERS",
+    "MATCHES",
+    "METRICS",
+    "Evaluation",
+    "evaluate",
+    "plot",
+    "to_markdown",
+    "tune_all",
+    "write",
+]
+
+#: Controllers of a full comparison (the reference first).
+CONTROLLERS = TUNABLE
+#: Tuning rules.
+MATCHES = ("bandwidth", "peak-torque", "none")
+#: Metrics per run (the protocol's; ``diverged_at`` is in the per-run records only).
+METRICS = tuple(m for m in EVALUATION_METRICS if m != "diverged_at")
+#: Metrics that mean nothing after a divergence: +inf there.
+_ERROR_METRICS = (
+    "rms_e1_after_T",
+    "max_abs_e1_after_T",
+    "time_to_enter_final_bound",
+    "time_to_1mrad",
+)
+#: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's own design).
+_DEFAULT_BANDWIDTH: dict[str, float | None] = {
+    "ptc": None,
+    "ptc-paper": None,
+    "ptc-blend": None,
+    "pd-gravity": 20.0,
+    "computed-torque": 20.0,
+    "pid": 15.0,
+    "adrc": 20.0,
+    "adrc-ff": 20.0,
+    "computed-torque-eso": 20.0,
+}
+#: Start of the "after T" metrics [s] (the prescribed-time controller's default T).
+T_AFTER = 1.0
+
+
+@dataclass(frozen=True)
+class Setup:
+    """What every cell of one evaluation shares (sent once to each worker)."""
+
+    robot: Robot
+    dt: float
+    duration: float
+    k_o: float
+    zeta: float
+    eta: Any  # the bound eta(t): a PerformanceFunction
+    eta_T: np.ndarray
+
+
+def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) -> Setup:
+    from .constraints import default_performance
+
+    funnel = default_performance(robot, dt=dt)
+    eta_T = np.broadcast_to(np.asarray(funnel.eta_T, dtype=float), (robot.nv,)).copy()
+    return Setup(robot, dt, duration, k_o, zeta, funnel, eta_T)
+
+
+def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float) -> tuple:
+    """(controller, tuned values) at omega, or the controller's own default if omega is None."""
+    if omega is not None:
+        return tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
+    from .tracking import make_controller
+
+    extra = {"variant": "blend"} if name == "ptc-blend" else {}
+    ctrl = make_controller("ptc" if name == "ptc-blend" else name, model, dt=dt, **extra)
+    lin = ctrl.linearised_gains()
+    w, z = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
+    ko = ctrl.params.observer_ratio if name == "ptc-blend" else math.nan
+    return ctrl, {
+        "omega": w,
+        "zeta": z,
+        "k_o": ko,
+        "kp": float(np.max(lin.kp)),
+        "kd": float(np.max(lin.kd)),
+    }
+
+
+def run_cell(
+    setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
+) -> dict[str, Any]:
+    """One run scored: the metric values (worst joint) plus controller, scenario, seed."""
+
+    def make(model: Robot, dt: float) -> Any:
+        return _make(setup, name, omega, model, dt)[0]
+
+    head = {"controller": name, "scenario": scenario.name, "seed": int(seed)}
+    try:
+        cell = scenario.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration)
+    except ConfigurationError as exc:  # e.g. a control step too coarse for the gains
+        return {**head, **{m: math.nan for m in EVALUATION_METRICS}, "error": str(exc)}
+    diverged_at = math.nan
+    try:
+        result = cell.run()
+    except SimulationDivergedError as exc:
+        result, diverged_at = exc.result, float(exc.t)
+    eta = _bound(setup, result.t)
+    values = row(
+        score_result(result, T_AFTER, final_bound=setup.eta_T, eta=eta), EVALUATION_METRICS
+    )
+    if math.isfinite(diverged_at):
+        values.update({m: math.inf for m in _ERROR_METRICS}, diverged=True, diverged_at=diverged_at)
+    values["diverged"] = float(values["diverged"])
+    return {**head, **values, "error": ""}
+
+
+_BOUNDS: dict[tuple, np.ndarray] = {}
+
+
+def _bound(setup: Setup, t: np.ndarray) -> np.ndarray:
+    """eta(t) on the run's time grid (N, nv), cached per grid (every run on it shares it)."""
+    key = (id(setup.eta), len(t), float(t[-1]) if len(t) else 0.0)
+    if key not in _BOUNDS:
+        _BOUNDS[key] = np.array([setup.eta.value(float(x)) for x in t]).reshape(len(t), -1)
+    return _BOUNDS[key]
+
+
+def _peak_of(setup: Setup, name: str, seed: int) -> Callable[[float], float]:
+    sc = get_scenario("disturbance")
+
+    def peak(omega: float) -> float:
+        def make(model: Robot, dt: float) -> Any:
+            return _make(setup, name, omega, model, dt)[0]
+
+        res = sc.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration).run()
+        return float(np.max(np.abs(res.tau)))
+
+    return peak
+
+
+def _match_one(setup: Setup, name: str, target: float, seed: int) -> dict[str, Any]:
+    m = match_peak_torque(
+        name,
+        setup.robot,
+        target,
+        _peak_of(setup, name, seed),
+        dt=setup.dt,
+        k_o=setup.k_o,
+        zeta=setup.zeta,
+    )
+    return {**m.tuned, "peak": m.peak, "target": m.target, "evaluations": m.evaluations}
+
+
+# ---- process pool: the setup is sent once per worker ---------------------------------
+_WORKER: dict[str, Setup] = {}
+
+
+def _init_worker(setup: Setup) -> None:
+    _WORKER["setup"] = setup
+
+
+def _cell_job(args: tuple) -> dict[str, Any]:
+    return run_cell(_WORKER["setup"], *args)
+
+
+def _match_job(args: tuple) -> dict[str, Any]:
+    return _match_one(_WORKER["setup"], *args)
+
+
+class _Runner:
+    """Runs jobs in this process (workers <= 1) or on a process pool."""
+
+    def __init__(self, setup: Setup, workers: int) -> None:
+        self.setup, self.pool = setup, None
+        if workers > 1:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+            self.pool = ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=_init_worker, initargs=(setup,)
+            )
+
+    def map(
+        self, job: Callable, local: Callable, jobs: Sequence[tuple], tick: Callable[[], None]
+    ) -> list:
+        if self.pool is None:
+            out = []
+            for args in jobs:
+                out.append(local(self.setup, *args))
+                tick()
+            return out
+        futures = [self.pool.submit(job, args) for args in jobs]
+        results = []
+        for f in futures:
+            results.append(f.result())
+            tick()
+        return results
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown()
+
+
+def tune_all(
+    runner: _Runner,
+    controllers: Sequence[str],
+    *,
+    match: str,
+    bandwidth: float,
+    reference: str,
+    seed: int,
+    tick: Callable[[], None] = lambda: None,
+) -> dict[str, dict[str, Any]]:
+    """Per controller, the bandwidth it runs at and its tuned values (module doc)."""
+    setup = runner.setup
+    robot, dt = setup.robot, setup.dt
+    if match == "none":
+        return {n: _make(setup, n, _DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
+    tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
+    if match == "peak-torque":
+        target = _peak_of(setup, reference, seed)(bandwidth)
+        tuned[reference] = {**tuned[reference], "peak": target, "target": target, "evaluations": 1}
+        others = [n for n in controllers if n != reference]
+        jobs = [(n, target, seed) for n in others]
+        for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
+            tuned[n] = m
+    return tuned
+
+
+@dataclass
+class Evaluation:
+    """The outcome of :func:`evaluate`, as plain data.
+
+    Attributes:
+        rows: One per (controller, scenario): controller, scenario, match,
+            bandwidth [rad/s], zeta, k_o, the :func:`~ptpin.statistics.columns`
+            (``seeds`` counts the runs made) and ``error`` (why runs were refused).
+        runs: One per run: controller, scenario, seed, the metric values and
+            ``error`` (non-empty where the controller refused the cell).
+        tuned: Per controller, its tuned values (omega, zeta, k_o, kp, kd...).
+        match: The tuning rule.
+        robot: The robot's name.
+        seconds: Wall time of the whole evaluation [s].
+    """
+
+    rows: list[dict[str, Any]]
+    runs: list[dict[str, Any]]
+    tuned: dict[str, dict[str, Any]]
+    match: str
+    robot: str
+    seconds: float = 0.0
+    metrics: tuple[str, ...] = field(default=METRICS)
+
+
+def _check(
+    controllers: Sequence[str], scenarios: Sequence[Scenario], seeds: Sequence[int], match: str
+) -> None:
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise UnknownNameError("controller", c, CONTROLLERS)
+    if match not in MATCHES:
+        raise UnknownNameError("match", match, MATCHES)
+    if not controllers or not scenarios or not seeds:
+        raise ConfigurationError(
+            f"an evaluation needs controllers, scenarios and seeds, got {len(controllers)}, "
+            f"{len(scenarios)} and {len(seeds)}"
+        )
+
+
+def evaluate(
+    robot: Robot,
+    controllers: Sequence[str] = CONTROLLERS,
+    scenarios: Sequence[Scenario] = SCENARIOS,
+    seeds: Sequence[int] = tuple(range(10)),
+    *,
+    match: str = "bandwidth",
+    bandwidth: float | None = None,
+    reference: str = "ptc",
+    dt: float = 1e-3,
+    duration: float = 5.0,
+    k_o: float = 4.0,
+    zeta: float = 1.0,
+    workers: int | None = None,
+    resamples: int = 2000,
+    progress: bool | Callable[[int, int], None] = False,
+) -> Evaluation:
+    """Run and reduce the comparison (module doc).
+
+    Args:
+        robot: The robot.
+        controllers: Names from :data:`CONTROLLERS`.
+        scenarios: :class:`~ptpin.scenarios.Scenario` objects.
+        seeds: Seeds (integers >= 0), the same for every controller.
+        match: ``"bandwidth"``, ``"peak-torque"`` or ``"none"``.
+        bandwidth: omega [rad/s]; default :func:`ptpin.tuning.default_bandwidth` of dt.
+        reference: The controller whose peak torque the others match.
+        dt: Physics step [s] (and control period, unless a scenario sets its own).
+        duration: Simulated time per run [s].
+        k_o: Observer poles at k_o omega.
+        zeta: Damping ratio.
+        workers: Processes; default min(2, cpu count).
+        resamples: Bootstrap resamples.
+        progress: True for a bar with ETA on stderr, or a callable (done, total).
+    """
+    from .tuning import default_bandwidth
+
+    _check(controllers, scenarios, seeds, match)
+    if match == "peak-torque" and reference not in controllers:
+        raise ConfigurationError(
+            f"the peak-torque reference {reference!r} must be one of the controllers"
+        )
+    start = time.perf_counter()
+    omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
+    setup = _setup(robot, dt, duration, k_o, zeta)
+    workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
+    runner = _Runner(setup, workers)
+    try:
+        tuned, runs = _run(runner, controllers, scenarios, seeds, match, omega, reference, progress)
+    finally:
+        runner.close()
+    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
+    return Evaluation(rows, runs, tuned, match, robot.name, time.perf_counter() - start)
+
+
+def _run(runner, controllers, scenarios, seeds, match, omega, reference, progress) -> tuple:
+    """(tuned values, per-run records): the tuning, then every cell."""
+    n_match = len(controllers) - 1 if match == "peak-torque" else 0
+    tick = _progress(progress, n_match + len(controllers) * len(scenarios) * len(seeds))
+    tuned = tune_all(
+        runner,
+        controllers,
+        match=match,
+        bandwidth=omega,
+        reference=reference,
+        seed=seeds[0],
+        tick=tick,
+    )
+    jobs = [
+        (sc, s, n, tuned[n]["omega"] if _tunable(match, n) else None)
+        for sc in scenarios
+        for n in controllers
+        for s in seeds
+    ]
+    return tuned, runner.map(_cell_job, run_cell, jobs, tick)
+
+
+def _tunable(match: str, name: str) -> bool:
+    return match != "none" or _DEFAULT_BANDWIDTH[name] is not None
+
+
+def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[str, Any]]:
+    rows = []
+    for sc in scenarios:
+        for n in controllers:
+            cell = [r for r in runs if r["controller"] == n and r["scenario"] == sc.name]
+            t = tuned[n]
+            head = {
+                "controller": n,
+                "scenario": sc.name,
+                "match": match,
+                "bandwidth": t["omega"],
+                "zeta": t["zeta"],
+                "k_o": t["k_o"],
+            }
+            ran = [r for r in cell if not r["error"]]
+            errors = sorted({r["error"] for r in cell if r["error"]})
+            stats = summarise(ran, METRICS, resamples=resamples)
+            rows.append({**head, **stats, "error": "; ".join(errors)})
+    return rows
+
+
+def _progress(progress: bool | Callable[[int, int], None], total: int) -> Callable[[], None]:
+    done = [0]
+    start = time.perf_counter()
+
+    def tick() -> None:
+        done[0] += 1
+        if callable(progress):
+            progress(done[0], total)
+        elif progress:
+            frac = done[0] / total
+            el = time.perf_counter() - start
+            eta = el * (1 - frac) / frac if frac else math.inf
+            bar = "#" * round(30 * frac)
+            sys.stderr.write(f"\r[{bar:<30}] {done[0]}/{total} runs, {el:5.0f} s, ETA {eta:4.0f} s")
+            if done[0] == total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    return tick
+
+
+# ---- outputs -------------------------------------------------------------------------
+def csv_columns() -> list[str]:
+    """The columns of ``comparison.csv``."""
+    return [
+        "controller",
+        "scenario",
+        "match",
+        "bandwidth",
+        "zeta",
+        "k_o",
+        *columns(METRICS),
+        "error",
+    ]
+
+
+def _fmt(x: float) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if math.isinf(x):
+        return "inf"
+    return f"{x:.3g}"
+
+
+def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
+    """The tuning table, then per scenario the median [95 % interval] per
+    metric and controller, and the verdict: the best controller where its
+    interval separates from every other's, else "no difference (tied...)"."""
+    names = list(ev.tuned)
+    out = [
+        f"# Comparison on {ev.robot} (match: {ev.match})\n",
+        "| controller | omega [rad/s] | zeta | k_o | kp [1/s²] | kd [1/s] |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for n, t in ev.tuned.items():
+        out.append(
+            f"| {n} | {_fmt(t['omega'])} | {_fmt(t['zeta'])} | {_fmt(t['k_o'])} | {_fmt(t['kp'])} | {_fmt(t['kd'])} |"
+        )
+    for sc in dict.fromkeys(r["scenario"] for r in ev.rows):
+        cells = {r["controller"]: r for r in ev.rows if r["scenario"] == sc}
+        out += [
+            "",
+            f"## {sc}",
+            "",
+            "| metric | verdict | " + " | ".join(names) + " |",
+            "|---|---|" + "---:|" * len(names),
+        ]
+        for m in metrics:
+            iv = {n: _interval(cells[n], m) for n in names if n in cells}
+            shown = " | ".join(
+                f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
+            )
+            out.append(f"| {m} | {best(iv, m)} | {shown} |")
+    return "\n".join(out) + "\n"
+
+
+def _interval(r: dict[str, Any], m: str) -> Interval:
+    return Interval(r[f"{m}_median"], r[f"{m}_ci_low"], r[f"{m}_ci_high"], int(r["seeds"]))
+
+
+def plot(ev: Evaluation, path: str | os.PathLike[str], metrics: Sequence[str] = METRICS) -> Path:
+    """A box plot per metric: per scenario one box per controller over the seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(ev.tuned)
+    scen = list(dict.fromkeys(r["scenario"] for r in ev.runs))
+    cols = 3
+    rows_n = -(-len(metrics) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(6 * cols, 3.2 * rows_n), squeeze=False)
+    colours = plt.cm.tab10(np.arange(len(names)) % 10)
+    width = len(names) + 1
+    for ax, m in zip(axes.flat, metrics):
+        for j, n in enumerate(names):
+            data = [
+                [
+                    r[m]
+                    for r in ev.runs
+                    if r["controller"] == n and r["scenario"] == s and math.isfinite(r[m])
+                ]
+                for s in scen
+            ]
+            pos = [i * width + j for i in range(len(scen))]
+            keep = [(p, d) for p, d in zip(pos, data) if d]
+            if keep:
+                bp = ax.boxplot(
+                    [d for _, d in keep],
+                    positions=[p for p, _ in keep],
+                    widths=0.8,
+                    patch_artist=True,
+                    showfliers=False,
+                )
+                for box in bp["boxes"]:
+                    box.set_facecolor(colours[j])
+        finite = [r[m] for r in ev.runs if math.isfinite(r[m]) and r[m] > 0]
+        if finite and max(finite) / min(finite) > 100:
+            ax.set_yscale("log")
+        ax.set_title(m, fontsize=9)
+        ax.set_xticks(
+            [i * width + (len(names) - 1) / 2 for i in range(len(scen))],
+            scen,
+            rotation=60,
+            fontsize=7,
+        )
+    for ax in axes.flat[len(metrics) :]:
+        ax.axis("off")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=colours[j]) for j in range(len(names))]
+    fig.legend(handles, names, loc="upper center", ncol=min(len(names), 9), fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    path = Path(path)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def write(
+    ev: Evaluation, folder: str | os.PathLike[str], *, picture: bool = True
+) -> dict[str, Path]:
+    """comparison.csv, comparison.md and (``picture``) comparison.png in ``folder``."""
+    import csv
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {"csv": folder / "comparison.csv", "md": folder / "comparison.md"}
+    with paths["csv"].open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=csv_columns())
+        w.writeheader()
+        for r in ev.rows:
+            w.writerow({k: r.get(k, "") for k in csv_columns()})
+    paths["md"].write_text(to_markdown(ev))
+    if picture:
+        paths["png"] = plot(ev, folder / "comparison.png")
+    return paths

@@ -1,0 +1,156 @@
+"""The comparison runner: rows, statistics, verdicts, outputs, matching and refusals."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.errors import ConfigurationError, UnknownNameError
+from ptpin.evaluation import METRICS, csv_columns, evaluate, plot, to_markdown, write
+from ptpin.scenarios import get_scenario
+from ptpin.statistics import bootstrap_median
+
+
+@pytest.fixture(scope="module")
+def arm() -> ptpin.Robot:
+    return ptpin.load_robot("planar_2dof")
+
+
+@pytest.fixture(scope="module")
+def small(arm):
+    scen = [get_scenario("nominal"), get_scenario("disturbance")]
+    return evaluate(
+        arm,
+        ["computed-torque", "computed-torque-eso", "ptc-blend"],
+        scen,
+        seeds=(0, 1, 2),
+        bandwidth=30.0,
+        duration=1.5,
+        workers=1,
+        resamples=500,
+    )
+
+
+def test_rows_carry_the_tuning_and_the_bootstrap_of_the_runs(small):
+    assert len(small.rows) == 6 and len(small.runs) == 18
+    r = next(
+        r
+        for r in small.rows
+        if r["controller"] == "computed-torque-eso" and r["scenario"] == "disturbance"
+    )
+    assert (r["match"], r["bandwidth"], r["zeta"], r["k_o"], r["seeds"]) == (
+        "bandwidth",
+        30.0,
+        1.0,
+        4.0,
+        3,
+    )
+    vals = [
+        x["rms_e1_after_T"]
+        for x in small.runs
+        if x["controller"] == r["controller"] and x["scenario"] == "disturbance"
+    ]
+    iv = bootstrap_median(vals, resamples=500)
+    assert r["rms_e1_after_T_median"] == np.median(vals) == iv.median
+    assert (r["rms_e1_after_T_ci_low"], r["rms_e1_after_T_ci_high"]) == (iv.low, iv.high)
+    assert set(csv_columns()) <= set(r)
+
+
+def test_the_eso_removes_the_disturbance_error_computed_torque_leaves(small):
+    def rms(c):
+        return next(
+            r for r in small.rows if r["controller"] == c and r["scenario"] == "disturbance"
+        )["rms_e1_after_T_ci_high"]
+
+    ct = next(
+        r
+        for r in small.rows
+        if r["controller"] == "computed-torque" and r["scenario"] == "disturbance"
+    )
+    assert rms("computed-torque-eso") < ct["rms_e1_after_T_ci_low"] / 3
+    md = to_markdown(small)
+    assert "## disturbance" in md and "| computed-torque-eso | 30 | 1 | 4 | 900 | 60 |" in md
+    line = next(x for x in md.splitlines() if x.startswith("| rms_e1_after_T |") and "[" in x)
+    assert "computed-torque-eso" in line.split("|")[2] or "no difference" in line.split("|")[2]
+
+
+def test_write_makes_the_csv_and_the_markdown_and_plot_the_picture(small, tmp_path):
+    paths = write(small, tmp_path, picture=False)
+    with paths["csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == csv_columns() and len(rows) == 6
+    assert paths["md"].read_text() == to_markdown(small)
+    png = plot(small, tmp_path / "c.png", metrics=("rms_e1_after_T", "max_abs_tau"))
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_peak_torque_match_puts_every_baseline_at_the_references_peak(arm):
+    ev = evaluate(
+        arm,
+        ["computed-torque", "computed-torque-eso"],
+        [get_scenario("nominal")],
+        seeds=(0,),
+        match="peak-torque",
+        reference="computed-torque",
+        bandwidth=30.0,
+        duration=0.5,
+        workers=1,
+        resamples=100,
+    )
+    t = ev.tuned["computed-torque-eso"]
+    assert (
+        abs(t["peak"] / t["target"] - 1) <= 0.02
+        and t["target"] == ev.tuned["computed-torque"]["peak"]
+    )
+    assert ev.rows[1]["bandwidth"] == t["omega"] and ev.rows[1]["match"] == "peak-torque"
+
+
+def test_diverged_runs_score_inf_and_refused_cells_say_why():
+    unlimited = ptpin.load_robot("double_pendulum")  # no effort limit holds the runaway back
+    ev = evaluate(
+        unlimited,
+        ["computed-torque", "computed-torque-eso"],
+        [get_scenario("slow-rate-4ms")],
+        seeds=(0, 1),
+        bandwidth=400.0,  # k_d h = 3.2: the sampled PD is unstable; the ESO cannot be built
+        duration=1.0,
+        workers=1,
+        resamples=100,
+    )
+    ct, eso = ev.rows
+    assert (
+        ct["diverged_median"] == 1.0
+        and ct["rms_e1_after_T_median"] == math.inf
+        and ct["seeds"] == 2
+    )
+    assert eso["seeds"] == 0 and math.isnan(eso["rms_e1_after_T_median"])
+    assert "cannot resolve the ESO bandwidth 1600 rad/s" in eso["error"]
+
+
+def test_a_pool_gives_the_same_rows_as_one_process(arm):
+    kw = dict(seeds=(0, 1), bandwidth=30.0, duration=0.5, resamples=100)
+    one = evaluate(arm, ["adrc-ff", "pid"], [get_scenario("noise")], workers=1, **kw)
+    two = evaluate(arm, ["adrc-ff", "pid"], [get_scenario("noise")], workers=2, **kw)
+    assert [r["torque_total_variation_median"] for r in one.rows] == [
+        r["torque_total_variation_median"] for r in two.rows
+    ]
+    assert set(METRICS) <= set(one.runs[0])
+
+
+def test_bad_requests_are_refused(arm):
+    with pytest.raises(
+        UnknownNameError, match="unknown match 'speed'; valid: bandwidth, peak-torque, none"
+    ):
+        evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match="speed")
+    with pytest.raises(UnknownNameError, match="unknown controller 'lqr'"):
+        evaluate(arm, ["lqr"], [get_scenario("nominal")], (0,))
+    with pytest.raises(
+        ConfigurationError, match="needs controllers, scenarios and seeds, got 1, 1 and 0"
+    ):
+        evaluate(arm, ["pid"], [get_scenario("nominal")], ())
+    with pytest.raises(ConfigurationError, match="peak-torque reference 'ptc' must be one of"):
+        evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match="peak-torque")
