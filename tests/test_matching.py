@@ -90,5 +90,23 @@ def test_where_the_peak_hardly_depends_on_omega_the_largest_matching_one_is_take
 
 def test_a_target_outside_the_bounds_is_refused(arm):
     peak_of = _peak_on(arm, "computed-torque", get_scenario("disturbance"))
-    with pytest.raises(ConfigurationError, match=r"target peak torque 1e\+06 N·m is not between"):
+    with pytest.raises(
+        ConfigurationError,
+        match=r"no bandwidth within the bounds reaches the target peak torque 1e\+06 N·m \(peaks found: [\d.]+ N·m at omega = 50 rad/s\)",
+    ):
         match_peak_torque("computed-torque", arm, 1e6, peak_of, bounds=(5.0, 50.0))
+
+
+def test_the_bracket_grows_from_the_start_onto_the_rising_branch_of_a_u_shaped_peak(arm):
+    """peak = 100 / omega + omega: too soft a loop also peaks high (the arm swings away)."""
+    calls = []
+
+    def peak_of(omega):
+        calls.append(omega)
+        return 100.0 / omega + omega
+
+    m = match_peak_torque("pd-gravity", arm, 30.0, peak_of, start=10.0, bounds=(1.0, 400.0))
+    largest = (30.6 + np.sqrt(30.6**2 - 400.0)) / 2  # the rising root of peak = 1.02 target
+    assert largest / 1.01 <= m.omega <= largest
+    assert abs(m.peak / 30.0 - 1) <= 0.02 and m.evaluations == len(calls) <= 15
+    assert min(calls) >= 10.0  # never went down to the falling branch

@@ -179,16 +179,23 @@ def _peak_of(setup: Setup, name: str, seed: int) -> Callable[[float], float]:
     return peak
 
 
-def _match_one(setup: Setup, name: str, target: float, seed: int) -> dict[str, Any]:
-    m = match_peak_torque(
-        name,
-        setup.robot,
-        target,
-        _peak_of(setup, name, seed),
-        dt=setup.dt,
-        k_o=setup.k_o,
-        zeta=setup.zeta,
-    )
+def _match_one(setup: Setup, name: str, target: float, seed: int, omega: float) -> dict[str, Any]:
+    """The matched tuning, or (where no bandwidth reaches the target) the
+    tuning at the reference's ``omega`` with the reason in ``"unmatched"``."""
+    try:
+        m = match_peak_torque(
+            name,
+            setup.robot,
+            target,
+            _peak_of(setup, name, seed),
+            dt=setup.dt,
+            k_o=setup.k_o,
+            zeta=setup.zeta,
+            start=omega,
+        )
+    except ConfigurationError as exc:
+        values = _make(setup, name, omega, setup.robot, setup.dt)[1]
+        return {**values, "peak": math.nan, "target": target, "unmatched": str(exc)}
     return {**m.tuned, "peak": m.peak, "target": m.target, "evaluations": m.evaluations}
 
 
@@ -263,7 +270,7 @@ def tune_all(
         target = _peak_of(setup, reference, seed)(bandwidth)
         tuned[reference] = {**tuned[reference], "peak": target, "target": target, "evaluations": 1}
         others = [n for n in controllers if n != reference]
-        jobs = [(n, target, seed) for n in others]
+        jobs = [(n, target, seed, bandwidth) for n in others]
         for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
             tuned[n] = m
     return tuned
@@ -406,6 +413,8 @@ def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[
             }
             ran = [r for r in cell if not r["error"]]
             errors = sorted({r["error"] for r in cell if r["error"]})
+            if t.get("unmatched"):
+                errors.insert(0, f"not matched, run at the reference bandwidth: {t['unmatched']}")
             stats = summarise(ran, METRICS, resamples=resamples)
             rows.append({**head, **stats, "error": "; ".join(errors)})
     return rows

@@ -184,6 +184,7 @@ def match_peak_torque(
     dt: float = 1e-3,
     k_o: float = 4.0,
     zeta: float = 1.0,
+    start: float | None = None,
     bounds: tuple[float, float] | None = None,
     rtol: float = 0.02,
     xtol: float = 0.01,
@@ -193,8 +194,10 @@ def match_peak_torque(
     found to ``xtol`` (relative, in omega), and whose peak is at least
     ``target`` (1 - rtol): the peak equals the target within ``rtol``.
 
-    Where the peak hardly depends on omega (gravity and feed-forward make it),
-    the largest of the bandwidths that meet it is taken.
+    The bracket grows from ``start`` by factors of 2 (a very soft loop lets
+    the disturbance swing the arm into its limits, so the peak is not
+    monotone far below any sensible bandwidth); where the peak hardly depends
+    on omega, the largest of the bandwidths that meet it is taken.
 
     Args:
         name: Controller name (for the tuned values and messages).
@@ -202,6 +205,7 @@ def match_peak_torque(
         target: Peak |tau| to reach [N·m], > 0.
         peak_of: omega [rad/s] -> peak |tau| [N·m] (diverged or unbuildable: infinite).
         dt, k_o, zeta: As for :func:`tune`.
+        start: First bandwidth tried [rad/s]; default the geometric mean of the bounds.
         bounds: Search interval [rad/s]; default (1, 1.9 / (k_o dt)).
         rtol: Relative tolerance on the peak, in (0, 1).
         xtol: Relative tolerance on omega, in (0, 1); max_evaluations: runs allowed.
@@ -216,18 +220,21 @@ def match_peak_torque(
     lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
     check_real("lower bound", lo, gt=0)
     check_real("upper bound", hi, gt=lo)
+    x0 = math.sqrt(lo * hi) if start is None else min(max(check_real("start", start, gt=0), lo), hi)
 
     def f(log_omega: float) -> float:  # log(peak / (target (1 + rtol)))
         return _log_peak(peak_of, math.exp(log_omega), target) - tol
 
-    a, b = math.log(lo), math.log(hi)
-    fa, fb = f(a), f(b)
-    if fa > 0 or fb + 2 * tol < 0:
-        peaks = (target * math.exp(fa + tol), target * math.exp(fb + tol))
-        raise _unreachable(name, target, (lo, hi), peaks)
-    if fb <= 0:
-        return _matched(name, robot, b, fb + tol, target, 2, dt, k_o, zeta)
-    a, fa, n = _crossing(f, (a, fa), (b, fb), width, max_evaluations, name)
+    low, high, n = _bracket(f, math.log(x0), (math.log(lo), math.log(hi)))
+    if high is None:  # even the fastest bandwidth stays within the budget
+        if low[1] + 2 * tol >= 0:
+            return _matched(name, robot, low[0], low[1] + tol, target, n, dt, k_o, zeta)
+    if low is None or high is None:
+        ends = [p for p in (low, high) if p is not None]
+        raise _unreachable(
+            name, target, [(math.exp(x), target * math.exp(v + tol)) for x, v in ends]
+        )
+    a, fa, n = _crossing(f, low, high, width, max_evaluations, name, n)
     if fa + 2 * tol < 0:
         raise ConfigurationError(
             f"{name}: the peak torque jumps across the target {target:.4g} N·m between "
@@ -236,11 +243,32 @@ def match_peak_torque(
     return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
 
 
-def _unreachable(name: str, target: float, bounds: tuple, peaks: tuple) -> ConfigurationError:
+def _bracket(f: Callable[[float], float], x0: float, limits: tuple[float, float]) -> tuple:
+    """(low, high, runs): points (x, f(x)) with f(low) <= 0 < f(high), found by
+    doubling or halving omega from x0 within ``limits``; None for a side not found."""
+    step, n = math.log(2.0), 1
+    low, high = None, None
+    point = (x0, f(x0))
+    while True:
+        if point[1] <= 0:
+            low = point
+            if high is not None or point[0] >= limits[1]:
+                return low, high, n
+            x = min(point[0] + step, limits[1])
+        else:
+            high = point
+            if low is not None or point[0] <= limits[0]:
+                return low, high, n
+            x = max(point[0] - step, limits[0])
+        point = (x, f(x))
+        n += 1
+
+
+def _unreachable(name: str, target: float, peaks: list) -> ConfigurationError:
+    seen = ", ".join(f"{p:.4g} N·m at omega = {w:.4g} rad/s" for w, p in peaks)
     return ConfigurationError(
-        f"{name}: the target peak torque {target:.4g} N·m is not between the peaks at "
-        f"omega = {bounds[0]:g} rad/s ({peaks[0]:.4g} N·m) and {bounds[1]:g} rad/s "
-        f"({peaks[1]:.4g} N·m); widen the bounds"
+        f"{name}: no bandwidth within the bounds reaches the target peak torque {target:.4g} N·m "
+        f"(peaks found: {seen}); widen the bounds"
     )
 
 
@@ -251,6 +279,7 @@ def _crossing(
     width: float,
     max_evaluations: int,
     name: str,
+    runs: int = 2,
 ) -> tuple[float, float, int]:
     """(a, f(a), runs) with f(a) <= 0 < f(b) for some evaluated b <= a + width:
     the bracket (low, high) narrowed by Brent's method (scipy's ``brentq``),
@@ -258,10 +287,11 @@ def _crossing(
     from scipy.optimize import brentq
 
     seen = dict((low, high))
+    extra = runs - 2  # runs made before (the bracket)
 
     def g(x: float) -> float:
         if x not in seen:
-            if len(seen) >= max_evaluations:
+            if len(seen) + extra >= max_evaluations:
                 raise ConfigurationError(
                     f"{name}: the peak-torque match did not converge in {max_evaluations} runs"
                 )
@@ -273,7 +303,7 @@ def _crossing(
         a = max(x for x, v in seen.items() if v <= 0)
         b = min(x for x, v in seen.items() if v > 0 and x > a)
         if b - a <= width:
-            return a, seen[a], len(seen)
+            return a, seen[a], len(seen) + extra
         g(0.5 * (a + b))
 
 
