@@ -11,6 +11,7 @@ import pytest
 import ptpin
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS, csv_columns, evaluate, plot, to_markdown, write
+from ptpin.matching import factory
 from ptpin.scenarios import get_scenario
 from ptpin.statistics import bootstrap_median
 
@@ -93,19 +94,21 @@ def test_peak_torque_match_puts_every_baseline_at_the_references_peak(arm):
         arm,
         ["computed-torque", "computed-torque-eso"],
         [get_scenario("nominal")],
-        seeds=(0,),
+        seeds=(0, 1, 2),
         match="peak-torque",
+        match_seeds=2,
         reference="computed-torque",
         bandwidth=30.0,
         duration=0.5,
         workers=1,
         resamples=100,
     )
+    ref = factory("computed-torque", 30.0)
+    sc = get_scenario("disturbance")
+    peaks = [np.max(np.abs(sc.build(arm, s, ref, duration=0.5).run().tau)) for s in (0, 1)]
     t = ev.tuned["computed-torque-eso"]
-    assert (
-        abs(t["peak"] / t["target"] - 1) <= 0.02
-        and t["target"] == ev.tuned["computed-torque"]["peak"]
-    )
+    assert t["target"] == ev.tuned["computed-torque"]["peak"] == pytest.approx(np.median(peaks))
+    assert abs(t["peak"] / t["target"] - 1) <= 0.02
     assert ev.rows[1]["bandwidth"] == t["omega"] and ev.rows[1]["match"] == "peak-torque"
 
 
@@ -152,5 +155,9 @@ def test_bad_requests_are_refused(arm):
         ConfigurationError, match="needs controllers, scenarios and seeds, got 1, 1 and 0"
     ):
         evaluate(arm, ["pid"], [get_scenario("nominal")], ())
+    with pytest.raises(
+        ConfigurationError, match=r"match_seeds must be an integer in \[1, 1\], got 2"
+    ):
+        evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match_seeds=2)
     with pytest.raises(ConfigurationError, match="peak-torque reference 'ptc' must be one of"):
         evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match="peak-torque")

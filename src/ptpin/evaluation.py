@@ -3,8 +3,8 @@ tuning, statistics and verdicts (``/shared/spec/evaluation.md``).
 
 :func:`evaluate` tunes each controller (:func:`tune_all`: ``bandwidth``, every
 one at the same omega; ``peak-torque``, each baseline's omega matched to the
-reference controller's peak |tau| on the ``disturbance`` scenario, seed
-``seeds[0]``; ``none``, every controller's own defaults), runs every
+reference controller's peak |tau| on the ``disturbance`` scenario, the
+median over the first ``match_seeds`` seeds (default 1); ``none``, every controller's own defaults), runs every
 (controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
 pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
 and reduces the seeds to medians and bootstrap intervals
@@ -97,6 +97,7 @@ class Setup:
     zeta: float
     eta: Any  # the bound eta(t): a PerformanceFunction
     eta_T: np.ndarray
+    bounds: dict[tuple[int, float], np.ndarray] = field(default_factory=dict)  # eta on run grids
 
 
 def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) -> Setup:
@@ -155,31 +156,34 @@ def run_cell(
     return {**head, **values, "error": ""}
 
 
-_BOUNDS: dict[tuple, np.ndarray] = {}
-
-
 def _bound(setup: Setup, t: np.ndarray) -> np.ndarray:
-    """eta(t) on the run's time grid (N, nv), cached per grid (every run on it shares it)."""
-    key = (id(setup.eta), len(t), float(t[-1]) if len(t) else 0.0)
-    if key not in _BOUNDS:
-        _BOUNDS[key] = np.array([setup.eta.value(float(x)) for x in t]).reshape(len(t), -1)
-    return _BOUNDS[key]
+    """eta(t) on the run's time grid (N, nv), cached in the setup per grid."""
+    key = (len(t), float(t[-1]) if len(t) else 0.0)
+    if key not in setup.bounds:
+        setup.bounds[key] = np.array([setup.eta.value(float(x)) for x in t]).reshape(len(t), -1)
+    return setup.bounds[key]
 
 
-def _peak_of(setup: Setup, name: str, seed: int) -> Callable[[float], float]:
+def _peak_of(setup: Setup, name: str, seeds: tuple[int, ...]) -> Callable[[float], float]:
+    """omega -> the median over ``seeds`` of the peak |tau| [N·m] on the disturbance scenario."""
     sc = get_scenario("disturbance")
 
     def peak(omega: float) -> float:
         def make(model: Robot, dt: float) -> Any:
             return _make(setup, name, omega, model, dt)[0]
 
-        res = sc.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration).run()
-        return float(np.max(np.abs(res.tau)))
+        peaks = []
+        for seed in seeds:
+            res = sc.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration).run()
+            peaks.append(float(np.max(np.abs(res.tau))))
+        return float(np.median(peaks))
 
     return peak
 
 
-def _match_one(setup: Setup, name: str, target: float, seed: int, omega: float) -> dict[str, Any]:
+def _match_one(
+    setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
+) -> dict[str, Any]:
     """The matched tuning, or (where no bandwidth reaches the target) the
     tuning at the reference's ``omega`` with the reason in ``"unmatched"``."""
     try:
@@ -187,7 +191,7 @@ def _match_one(setup: Setup, name: str, target: float, seed: int, omega: float) 
             name,
             setup.robot,
             target,
-            _peak_of(setup, name, seed),
+            _peak_of(setup, name, seeds),
             dt=setup.dt,
             k_o=setup.k_o,
             zeta=setup.zeta,
@@ -257,7 +261,7 @@ def tune_all(
     match: str,
     bandwidth: float,
     reference: str,
-    seed: int,
+    seeds: tuple[int, ...],
     tick: Callable[[], None] = lambda: None,
 ) -> dict[str, dict[str, Any]]:
     """Per controller, the bandwidth it runs at and its tuned values (module doc)."""
@@ -267,10 +271,10 @@ def tune_all(
         return {n: _make(setup, n, _DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
-        target = _peak_of(setup, reference, seed)(bandwidth)
+        target = _peak_of(setup, reference, seeds)(bandwidth)
         tuned[reference] = {**tuned[reference], "peak": target, "target": target, "evaluations": 1}
         others = [n for n in controllers if n != reference]
-        jobs = [(n, target, seed, bandwidth) for n in others]
+        jobs = [(n, target, seeds, bandwidth) for n in others]
         for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
             tuned[n] = m
     return tuned
@@ -302,7 +306,11 @@ class Evaluation:
 
 
 def _check(
-    controllers: Sequence[str], scenarios: Sequence[Scenario], seeds: Sequence[int], match: str
+    controllers: Sequence[str],
+    scenarios: Sequence[Scenario],
+    seeds: Sequence[int],
+    match: str,
+    match_seeds: int,
 ) -> None:
     for c in controllers:
         if c not in CONTROLLERS:
@@ -313,6 +321,10 @@ def _check(
         raise ConfigurationError(
             f"an evaluation needs controllers, scenarios and seeds, got {len(controllers)}, "
             f"{len(scenarios)} and {len(seeds)}"
+        )
+    if not (isinstance(match_seeds, int) and 1 <= match_seeds <= len(seeds)):
+        raise ConfigurationError(
+            f"match_seeds must be an integer in [1, {len(seeds)}], got {match_seeds!r}"
         )
 
 
@@ -331,6 +343,7 @@ def evaluate(
     zeta: float = 1.0,
     workers: int | None = None,
     resamples: int = 2000,
+    match_seeds: int = 1,
     progress: bool | Callable[[int, int], None] = False,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
@@ -349,11 +362,14 @@ def evaluate(
         zeta: Damping ratio.
         workers: Processes; default min(2, cpu count).
         resamples: Bootstrap resamples.
+        match_seeds: ``peak-torque``: the peak matched is the median over the
+            first this many seeds (1: seed ``seeds[0]`` alone; each more
+            multiplies the matching runs).
         progress: True for a bar with ETA on stderr, or a callable (done, total).
     """
     from .tuning import default_bandwidth
 
-    _check(controllers, scenarios, seeds, match)
+    _check(controllers, scenarios, seeds, match, match_seeds)
     if match == "peak-torque" and reference not in controllers:
         raise ConfigurationError(
             f"the peak-torque reference {reference!r} must be one of the controllers"
@@ -364,15 +380,18 @@ def evaluate(
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers)
     try:
-        tuned, runs = _run(runner, controllers, scenarios, seeds, match, omega, reference, progress)
+        tuned, runs = _run(
+            runner, controllers, scenarios, seeds, match, (omega, reference, match_seeds), progress
+        )
     finally:
         runner.close()
     rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
     return Evaluation(rows, runs, tuned, match, robot.name, time.perf_counter() - start)
 
 
-def _run(runner, controllers, scenarios, seeds, match, omega, reference, progress) -> tuple:
+def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tuple:
     """(tuned values, per-run records): the tuning, then every cell."""
+    omega, reference, match_seeds = matching
     n_match = len(controllers) - 1 if match == "peak-torque" else 0
     tick = _progress(progress, n_match + len(controllers) * len(scenarios) * len(seeds))
     tuned = tune_all(
@@ -381,7 +400,7 @@ def _run(runner, controllers, scenarios, seeds, match, omega, reference, progres
         match=match,
         bandwidth=omega,
         reference=reference,
-        seed=seeds[0],
+        seeds=tuple(seeds[:match_seeds]),
         tick=tick,
     )
     jobs = [
