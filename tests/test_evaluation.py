@@ -161,3 +161,31 @@ def test_bad_requests_are_refused(arm):
         evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match_seeds=2)
     with pytest.raises(ConfigurationError, match="peak-torque reference 'ptc' must be one of"):
         evaluate(arm, ["pid"], [get_scenario("nominal")], (0,), match="peak-torque")
+
+
+def test_markdown_compares_the_ablation_pair_alone_and_lists_refusals():
+    from ptpin.evaluation import Evaluation
+
+    def row(name, rms, err=""):
+        stats = {}
+        for m in METRICS:
+            v = rms if m == "rms_e1_after_T" else 0.0
+            stats |= {f"{m}_median": v, f"{m}_ci_low": 0.9 * v, f"{m}_ci_high": 1.1 * v}
+        return {"controller": name, "scenario": "noise", "seeds": 10, "error": err, **stats}
+
+    tuned = {
+        n: {"omega": 50.0, "zeta": 1.0, "k_o": 4.0, "kp": 2500.0, "kd": 100.0}
+        for n in ("ptc", "computed-torque-eso", "pid")
+    }
+    rows = [
+        row("ptc", 2.0),
+        row("computed-torque-eso", 1.0),
+        row("pid", 1.05, "refused: too coarse"),
+    ]
+    md = to_markdown(Evaluation(rows, [], tuned, "bandwidth", "arm"))
+    line = next(x for x in md.splitlines() if x.startswith("| rms_e1_after_T |"))
+    cols = [c.strip() for c in line.split("|")]
+    assert cols[2].startswith("no difference (computed-torque-eso, pid")  # overlaps pid
+    assert cols[3] == "computed-torque-eso"  # but beats ptc
+    assert "| metric | verdict | ptc vs computed-torque-eso |" in md
+    assert "- pid: refused: too coarse" in md

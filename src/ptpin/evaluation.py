@@ -43,9 +43,10 @@ from .matching import TUNABLE, match_peak_torque, tune
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
-from .statistics import Interval, best, columns, summarise
+from .statistics import Interval, best, columns, compare, summarise
 
 __all__ = [
+    "ABLATION",
     "CONTROLLERS",
     "MATCHES",
     "METRICS",
@@ -483,11 +484,15 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}"
 
 
+#: The ablation pair (``evaluation.md``, "The ablation"): a column where both ran.
+ABLATION = ("ptc", "computed-torque-eso")
+
+
 def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
     """The tuning table, then per scenario the median [95 % interval] per
-    metric and controller, and the verdict: the best controller where its
-    interval separates from every other's, else "no difference (tied...)"."""
-    names = list(ev.tuned)
+    metric and controller, the verdict (the best controller where its
+    interval separates from every other's, else "no difference (tied...)"),
+    the ablation :data:`ABLATION` compared alone, and why runs were refused."""
     out = [
         f"# Comparison on {ev.robot} (match: {ev.match})\n",
         "| controller | omega [rad/s] | zeta | k_o | kp [1/s²] | kd [1/s] |",
@@ -498,21 +503,35 @@ def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
             f"| {n} | {_fmt(t['omega'])} | {_fmt(t['zeta'])} | {_fmt(t['k_o'])} | {_fmt(t['kp'])} | {_fmt(t['kd'])} |"
         )
     for sc in dict.fromkeys(r["scenario"] for r in ev.rows):
-        cells = {r["controller"]: r for r in ev.rows if r["scenario"] == sc}
-        out += [
-            "",
-            f"## {sc}",
-            "",
-            "| metric | verdict | " + " | ".join(names) + " |",
-            "|---|---|" + "---:|" * len(names),
-        ]
-        for m in metrics:
-            iv = {n: _interval(cells[n], m) for n in names if n in cells}
-            shown = " | ".join(
-                f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
-            )
-            out.append(f"| {m} | {best(iv, m)} | {shown} |")
+        out += _scenario_table(ev, sc, metrics)
     return "\n".join(out) + "\n"
+
+
+def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> list[str]:
+    names = list(ev.tuned)
+    cells = {r["controller"]: r for r in ev.rows if r["scenario"] == scenario}
+    pair = all(n in cells for n in ABLATION)
+    extra = f" {ABLATION[0]} vs {ABLATION[1]} |" if pair else ""
+    out = [
+        "",
+        f"## {scenario}",
+        "",
+        "| metric | verdict |" + extra + " " + " | ".join(names) + " |",
+        "|---|---|" + ("---|" if pair else "") + "---:|" * len(names),
+    ]
+    for m in metrics:
+        iv = {n: _interval(cells[n], m) for n in names if n in cells}
+        shown = " | ".join(
+            f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
+        )
+        ablation = (
+            f" {compare(ABLATION[0], iv[ABLATION[0]], ABLATION[1], iv[ABLATION[1]], m)} |"
+            if pair
+            else ""
+        )
+        out.append(f"| {m} | {best(iv, m)} |{ablation} {shown} |")
+    notes = [f"- {n}: {cells[n]['error']}" for n in names if n in cells and cells[n]["error"]]
+    return out + (["", *notes] if notes else [])
 
 
 def _interval(r: dict[str, Any], m: str) -> Interval:
