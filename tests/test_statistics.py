@@ -95,3 +95,13 @@ def test_bad_arguments_are_refused():
         bootstrap_median([1.0], resamples=0)
     with pytest.raises(ConfigurationError, match=r"level must be in \(0, 1\), got 1.5"):
         bootstrap_median([1.0], level=1.5)
+
+
+def test_floating_point_noise_between_deterministic_runs_is_no_verdict():
+    a, b = bootstrap_median([1.0] * 10), bootstrap_median([1.0 + 1e-9] * 10)
+    assert compare("A", a, "B", b, "rms_e1_after_T") == NO_DIFFERENCE
+    c = bootstrap_median([1.001] * 10)  # a real, if small, deterministic difference
+    assert compare("A", a, "C", c, "rms_e1_after_T") == "A"
+    inf = bootstrap_median([np.inf] * 10)
+    assert compare("A", a, "D", inf, "rms_e1_after_T") == "A"
+    assert compare("D", inf, "E", inf, "rms_e1_after_T") == NO_DIFFERENCE

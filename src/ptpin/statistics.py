@@ -11,7 +11,9 @@ bootstrap interval of it, and verdicts that claim only what the intervals carry
   interpolation happens and a run scored ``inf`` (diverged) keeps the
   interval defined. NaN samples are left out.
 - :func:`compare`: A beats B on a metric only where A's interval lies wholly
-  on the better side of B's; otherwise ``"no difference"``.
+  on the better side of B's (by more than a relative 1e-6,
+  :data:`SEPARATION_RTOL`, so that floating-point noise between otherwise
+  identical deterministic runs is no verdict); otherwise ``"no difference"``.
 - :func:`best`: per metric, the controller whose interval beats every other
   one's, or ``None`` with the controllers that tie with the best median.
 - :func:`summarise` and :func:`columns`: the CSV columns
@@ -20,6 +22,7 @@ bootstrap interval of it, and verdicts that claim only what the intervals carry
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -31,6 +34,7 @@ from .errors import ConfigurationError, UnknownNameError
 __all__ = [
     "BETTER",
     "NO_DIFFERENCE",
+    "SEPARATION_RTOL",
     "Interval",
     "Verdict",
     "best",
@@ -113,10 +117,15 @@ def better_of(metric: str) -> Literal["lower", "higher"]:
         raise UnknownNameError("metric", metric, BETTER) from None
 
 
+#: Relative gap below which two interval ends count as equal: runs that differ
+#: only by floating-point noise (deterministic cells, degenerate intervals) tie.
+SEPARATION_RTOL = 1e-6
+
+
 def _beats(a: Interval, b: Interval, better: str) -> bool:
-    if better == "lower":
-        return a.high < b.low
-    return a.low > b.high
+    """a's interval wholly on the better side of b's, by more than :data:`SEPARATION_RTOL`."""
+    lo, hi = (a.high, b.low) if better == "lower" else (b.high, a.low)
+    return hi - lo > SEPARATION_RTOL * max(abs(lo), abs(hi)) if math.isfinite(hi - lo) else lo < hi
 
 
 def compare(name_a: str, a: Interval, name_b: str, b: Interval, metric: str) -> str:
