@@ -106,7 +106,7 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
     assert m["diverged"] is False and m["velocity_limit_violations"] == 0
     assert len(m["max_abs_feedback_torque"]) == 7
     text = capsys.readouterr().out
-    assert "entered eta_T at [s]" in text and "peak feedback torque" in text
+    assert "entered eta_T" in text and "peak feedback tau" in text
 
 
 def test_position_and_velocity_findings_name_the_joint_and_the_values(panda):

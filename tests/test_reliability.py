@@ -99,10 +99,10 @@ def test_a_thin_rod_with_zero_axial_inertia_still_loads():
     assert ptpin.load_robot("single_link").nv == 1  # the paper's rod: ixx = 0
 
 
-def test_mimic_joint_is_refused_unless_locked(tmp_path):
+def test_mimic_joint_is_honoured_never_ignored(tmp_path):
     path = chain_urdf(tmp_path / "c.urdf", mimic=True)
-    with pytest.raises(ptpin.URDFError, match=r"joint 'elbow' .* mimics 'shoulder'; .*lock it"):
-        ptpin.load_robot(path)
+    robot = ptpin.load_robot(path)  # the elbow follows the shoulder: no DOF of its own
+    assert robot.nv == 1 and robot.mimic_joints == ("elbow",)
     assert ptpin.load_robot(path, lock_joints=["elbow"]).nv == 1
 
 
@@ -385,7 +385,7 @@ def test_exit_codes_for_infeasible_and_internal_errors(monkeypatch, capsys):
     monkeypatch.setattr(cli, "_cmd_robots", lambda args: [][1])
     assert cli.main(["robots"]) == 1
     err = capsys.readouterr().err.splitlines()
-    assert err[0].startswith("ptpin: error: joint 'j' needs 80")
+    assert err[0].startswith("ptpin: error: refused as infeasible: joint 'j' needs 80")
     assert err[1].startswith("ptpin: error: internal error IndexError") and len(err) == 2
 
 
@@ -409,8 +409,8 @@ def test_out_into_a_non_empty_folder_needs_force(tmp_path, capsys):
     assert main(args) == 2
     assert "not empty" in capsys.readouterr().err
     assert (out / "trajectory.csv").read_text() == "mine\n"
-    assert main([*args, "--force"]) == 0
-    assert (out / "trajectory.csv").read_text().startswith("t,")
+    assert main([*args, "--force", "--csv"]) == 0
+    assert (out / "trajectory.csv").read_text().startswith("t [s],")
     assert sorted(p.name for p in out.iterdir()) == ["result.npz", "trajectory.csv"]  # no temp
 
 
@@ -426,7 +426,15 @@ def test_divergence_without_out_saves_the_partial_log_and_exits_3(tmp_path, monk
     from ptpin.cli import main
 
     monkeypatch.chdir(tmp_path)
-    args = ["track", "--robot", "planar_2dof", "--duration", "2", "--quiet"]
+    args = [
+        "track",
+        "--robot",
+        "planar_2dof",
+        "--duration",
+        "2",
+        "--quiet",
+        "--no-stops",
+    ]  # stops would hold it
     assert main([*args, "--disturbance", "step:1000:1"]) == 3
     (folder,) = tmp_path.iterdir()
     partial = ptpin.SimulationResult.load(folder / "partial_result.npz")
@@ -708,7 +716,8 @@ def test_compiler_failure_is_a_kernel_build_error_with_its_output(fake_cxx, monk
     with pytest.raises(ptpin.KernelBuildError, match="failed") as info:
         fast.build()
     assert "'boom' was not declared" in info.value.output
-    args = ["track", "--robot", "planar_2dof", "--compiled", "--duration", "0.1", "--quiet"]
+    args = ["track", "--robot", "planar_2dof", "--compiled", "--variant", "paper"]
+    args += ["--initial-error", "0", "--duration", "0.1", "--quiet"]
     monkeypatch.chdir(fake_cxx.parent)
     assert main(args) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]

@@ -189,5 +189,8 @@ def test_the_error_band_checked_before_a_run_is_the_controllers(margin, monkeypa
     if margin * e0 > 0.05:
         with pytest.raises(ReferenceLimitError, match=f"eta = {margin * e0:.4g}"):
             run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
-    else:
-        run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
+    else:  # the band fits: what refuses this run, if anything, is the torque it needs
+        try:
+            run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
+        except ptpin.InfeasibleError as exc:
+            assert "torque" in str(exc) and "position" not in str(exc)

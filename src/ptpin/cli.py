@@ -295,7 +295,6 @@ def _cmd_track(args: argparse.Namespace) -> int:
         viewer.close()
     for line in _track_summary(robot, args, run):
         print(line)
-    _print_arrival(m, res.joint_names, max(len(n) for n in res.joint_names))
     print(f"wrote {', '.join(files)} to {out}")
     failed = m.get("diverged") or m.get("bound_violations")
     if failed:
@@ -360,18 +359,26 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
         f"bound violations: {_na(bv)}   position-limit violations: {m['position_limit_violations']}   "
         f"velocity-limit violations: {m['velocity_limit_violations']}   stop contacts: {m['stop_contacts']}"
     )
+    lines += _arrival_lines(m)
     width = max(len(n) for n in names)
+    arrival = "eta_T" in m  # the prescribed-time controller: when each joint entered eta_T
     lines.append(
         f"{'joint':<{width}}  {'max|e| after T':>18}  {'rms e after T':>18}  {'max|tau|':>14}  saturated"
+        + (f"  {'entered eta_T':>13}  {'peak feedback tau':>17}" if arrival else "")
     )
     for j, n in enumerate(names):
         pu, _, eu = robot.joint_units[j]
-        lines.append(
+        row = (
             f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>14.3g} {pu:<3}  "
             f"{m['rms_e1_after_T'][j]:>14.3g} {pu:<3}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
             f"{100 * m['saturated_fraction'][j]:>8.1f}%"
         )
-    _print_arrival(m, names, width)
+        if arrival:
+            row += (
+                f"  {m['time_to_enter_final_bound'][j]:>11.3g} s  "
+                f"{m['max_abs_feedback_torque'][j]:>13.3g} {eu:<3}"
+            )
+        lines.append(row)
     if run.velocity_bound is not None and m.get("variant") != "blend":
         vb = run.velocity_bound
         ok = "within" if np.all(vb.within_limit_after_T) else "NOT within"
@@ -405,26 +412,16 @@ def _ptc_options(args: argparse.Namespace) -> dict:
     return out
 
 
-def _print_arrival(m: dict, names, width: int) -> None:
-    """T, eta_T, entry time into eta_T and peak feedback torque per joint."""
+def _arrival_lines(m: dict) -> list[str]:
+    """T, eta_T, bandwidth and variant of a prescribed-time run, and what it held."""
     if "eta_T" not in m:
-        return
+        return []
     bw = m["bandwidth"]
-    print(
+    return [
         f"T = {m['T']:.3g} s, eta_T = {min(m['eta_T']):.3g}..{max(m['eta_T']):.3g}, "
-        f"bandwidth {min(bw):.3g}..{max(bw):.3g} rad/s, variant {m['variant']}"
-    )
-    print(f"{'joint':<{width}}  entered eta_T at [s]  peak feedback torque [N·m]")
-    for j, n in enumerate(names):
-        print(
-            f"{n:<{width}}  {m['time_to_enter_final_bound'][j]:>20.3g}  "
-            f"{m['max_abs_feedback_torque'][j]:>26.3g}"
-        )
-    print(
-        f"diverged: {m['diverged']}   position-limit violations: {m['position_limit_violations']}   "
-        f"velocity-limit violations: {m['velocity_limit_violations']}   "
-        f"eta relaxation max: {m['eta_relaxation_max']:.3g}"
-    )
+        f"bandwidth {min(bw):.3g}..{max(bw):.3g} rad/s, variant {m['variant']}; "
+        f"diverged: {m['diverged']}, eta relaxation max: {m['eta_relaxation_max']:.3g}"
+    ]
 
 
 def _funnel(robot, res):
@@ -598,10 +595,24 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
             client.close()
 
 
+def _number(x: object) -> float:
+    """A sweep record's value as a float (records read back from a journal hold text)."""
+    try:
+        return float(x)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _cell_value(v: object) -> str:
+    if v is None or v == "":
+        return "-"
+    x = _number(v)
+    return format(x, "g") if x == x else str(v)
+
+
 def _sweep_table(records: list[dict], keys: list[str]) -> list[str]:
     """Statistics per grid cell (Monte-Carlo draws pooled in each cell): runs,
     failures, runs outside the bound, median and worst error, worst torque."""
-    import math
     from collections import defaultdict
 
     import numpy as np
@@ -616,14 +627,14 @@ def _sweep_table(records: list[dict], keys: list[str]) -> list[str]:
     ]
     for cell, rows in cells.items():
         ok = [r for r in rows if not r.get("error")]
-        err = np.array([float(r.get("max_abs_e1_after_T", math.nan)) for r in ok], dtype=float)
-        tau = np.array([float(r.get("max_abs_tau", math.nan)) for r in ok], dtype=float)
-        outside = sum(1 for r in ok if (r.get("bound_violations") or 0) > 0)
+        err = np.array([_number(r.get("max_abs_e1_after_T")) for r in ok], dtype=float)
+        tau = np.array([_number(r.get("max_abs_tau")) for r in ok], dtype=float)
+        outside = sum(1 for r in ok if _number(r.get("bound_violations")) > 0)
         fin = err[np.isfinite(err)]
         med = f"{np.median(fin):.3g}" if fin.size else "n/a"
         worst = f"{fin.max():.3g}" if fin.size else "n/a"
         top = f"{np.nanmax(tau):.3g}" if np.isfinite(tau).any() else "n/a"
-        vals = "  ".join(f"{'-' if v is None else format(v, 'g'):>12}" for v in cell)
+        vals = "  ".join(f"{_cell_value(v):>12}" for v in cell)
         lines.append(
             f"{vals}  {len(rows):>5}  {len(rows) - len(ok):>6}  {outside:>13}  "
             f"{med:>21}  {worst:>12}  {top:>14}"

@@ -384,7 +384,9 @@ class _Loop:
                     else:
                         tau_cmd = out
                     if tau_cmd.shape != shape:
-                        raise _bad_torque(tau_cmd, t, sim.robot)
+                        if shape != (1,) or tau_cmd.size != 1:
+                            raise _bad_torque(tau_cmd, t, sim.robot)
+                        tau_cmd = tau_cmd.reshape(1)  # a scalar for a single joint is unambiguous
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)

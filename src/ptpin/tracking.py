@@ -330,7 +330,7 @@ def run_tracking(
     q_ref0 = start_configuration(robot)
     reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
     q0 = initial_configuration(robot, q_ref0, initial_error)
-    ctrl = _controller(
+    ctrl, feasibility = _controller(
         controller, robot, dt, dict(controller_params or {}), reference, q0, check, auto_T
     )
     if reference.n != robot.nv:
@@ -339,6 +339,8 @@ def run_tracking(
     Simulator(robot, dt=dt).check_memory(duration, log_every=log_every)  # before any allocation
     if check:
         check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
+        if feasibility is not None:  # after the reference: the simpler refusal first
+            feasibility.raise_if_infeasible()
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = plant if plant is not None else robot
@@ -429,8 +431,9 @@ def _controller(
     q0: np.ndarray,
     check: bool,
     auto_T: bool,
-) -> Any:
-    """The controller by name (or as given), checked for feasibility before the run."""
+) -> tuple[Any, Any]:
+    """The controller by name (or as given) and, for the prescribed-time controller,
+    its feasibility report (:func:`ptpin.check_feasibility`; ``None`` otherwise)."""
     from .controllers import PrescribedTimeController
     from .feasibility import check_feasibility
 
@@ -440,16 +443,14 @@ def _controller(
         else controller
     )
     if not isinstance(ctrl, PrescribedTimeController) or ctrl.batch is not None:
-        return ctrl
+        return ctrl, None
     if not (check or auto_T):
-        return ctrl
+        return ctrl, None
     report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
     if auto_T and isinstance(controller, str) and math.isfinite(report.min_T):
         ctrl = make_controller(controller, robot, dt=dt, **{**params, "T": report.min_T})
         report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
-    if check:
-        report.raise_if_infeasible()
-    return ctrl
+    return ctrl, report
 
 
 def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[str, Any]:

@@ -80,7 +80,6 @@ from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
 from ..trajectories import ReferenceSample
-from .base import Controller
 from ..tuning import (
     LinearisedGains,
     bandwidth_gains,
@@ -88,6 +87,7 @@ from ..tuning import (
     default_bandwidth,
     paper_linearisation,
 )
+from .base import Controller
 
 __all__ = [
     "COMPENSATIONS",
