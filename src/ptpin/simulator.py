@@ -299,6 +299,7 @@ class _Loop:
         n_log = -(-n_ctrl // log_every)
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
         self.log = _Log(robot.nq, robot.nv, n_log)
+        self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant = Plant(
@@ -386,6 +387,7 @@ class _Log:
         self.append = self.rows.append  # (t, q, v, a, ref, tau_cmd, tau, disturbance)
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
+        self.disturbed = True  # False: every logged disturbance is zero (none was given)
 
     def record_internals(self, values: dict[str, Any]) -> None:
         bufs, i = self.internals, self.n_internals
@@ -413,7 +415,7 @@ class _Log:
             "a_ref": given([r.a for r in ref]),
             "tau_cmd": made(tau_cmd),
             "tau": made(tau),
-            "disturbance": given(dist),
+            "disturbance": given(dist) if self.disturbed else np.zeros((n, nv)),
         }
         if saturation_level is None:
             saturated = np.zeros((n, self.nv), dtype=bool)
