@@ -21,7 +21,7 @@ Panda 7-DOF, 1 kHz, the default reference of ``ptpin track`` (a sinusoid).
 The cases run interleaved, best of ``--repeats`` each (a shared machine's
 load moves all of them together).
 
-    python benchmarks/step_cost.py [--robot panda] [--steps 1000] [--repeats 15] [--json]
+    python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--repeats 9] [--json]
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ def measure(fns: dict, repeats: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="panda")
-    ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)

@@ -5,6 +5,7 @@ period with a zero-order hold, effort saturation, and logging."""
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 from collections.abc import Callable
@@ -269,6 +270,7 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
+_DTYPE = operator.attrgetter("dtype")
 
 
 class _Diverged(Exception):
@@ -383,8 +385,8 @@ class _Log:
 
     def __init__(self, nq: int, nv: int, capacity: int) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
-        self.rows: list[tuple[Any, ...]] = []
-        self.append = self.rows.append  # (t, q, v, a, ref, tau_cmd, tau, disturbance)
+        self.rows: list[Any] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, t, ...
+        self.append = self.rows.extend
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
         self.disturbed = True  # False: every logged disturbance is zero (none was given)
@@ -401,10 +403,11 @@ class _Log:
     def result(
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
-        n, nv = len(self.rows), self.nv
-        t, q, v, a, ref, tau_cmd, tau, dist = zip(*self.rows) if n else ((),) * 8
+        rows, nv = self.rows, self.nv
+        n = len(rows) // 8
+        t, q, v, a, ref, tau_cmd, tau, dist = (rows[i::8] for i in range(8))
         made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
-        given = lambda x: np.array(x, dtype=float).reshape(n, nv)  # noqa: E731
+        given = lambda x: _stack_given(x, n, nv)  # noqa: E731
         cols = {
             "t": np.array(t, dtype=float),
             "q": made(q, self.nq),
@@ -506,6 +509,13 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
         f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
         f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
     )
+
+
+def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
+    """Stack n samples of ``width`` values from user code (any array-likes)."""
+    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {_F8}:
+        return _stack_floats(arrays, n, width)
+    return np.array(arrays, dtype=float).reshape(n, width)
 
 
 def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
