@@ -300,9 +300,8 @@ def run_tracking(
         check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
-    sim_robot = plant if plant is not None else robot
-    if payload:
-        sim_robot = with_payload(sim_robot, payload)
+    base = plant if plant is not None else robot
+    sim_robot = with_payload(base, payload) if payload else base
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     if compiled:
         result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, **run)
