@@ -114,10 +114,10 @@ class Plant:
             self.integrate = partial(pin.integrate, self.model)  # type: ignore[method-assign]
         else:
             robot.require_one_dof()
-            self.dynamics = Dynamics(self.model, batch=batch, num_threads=num_threads)
-            self.implicit_dynamics = Dynamics(self.model, batch=batch, num_threads=num_threads)
-            self._aba = self.dynamics.aba
-            self._implicit_aba = self.implicit_dynamics.aba
+            self._threads = num_threads
+            self._pools: dict[str, Dynamics] = {}  # built on first use: a Data per item each
+            self._aba = lambda q, v, tau: self._batch_dynamics("plain").aba(q, v, tau)
+            self._implicit_aba = lambda q, v, tau: self._batch_dynamics("implicit").aba(q, v, tau)
 
     def disturbance_torque(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """tau_d(t, q, v) [N·m], zeros when there is none."""
@@ -166,8 +166,16 @@ class Plant:
     def _set_implicit_armature(self, armature: np.ndarray, h: float) -> None:
         self.implicit_model.armature = armature
         if self.batch is not None:
-            self.implicit_dynamics.set_armature(armature)
+            self._pools.pop("implicit", None)  # rebuilt with this armature when next used
         self.implicit_h = h
+
+    def _batch_dynamics(self, which: str) -> Dynamics:
+        """The batch's parallel kernels on the plain or the implicit model (built once)."""
+        dyn = self._pools.get(which)
+        if dyn is None:
+            model = self.model if which == "plain" else self.implicit_model
+            dyn = self._pools[which] = Dynamics(model, batch=self.batch, num_threads=self._threads)
+        return dyn
 
     def _coulomb_aba(self, q: np.ndarray, v: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
         """ABA with the armature + h D(v) of each state (D varies per item and step)."""
