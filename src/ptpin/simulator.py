@@ -5,6 +5,7 @@ period with a zero-order hold, effort saturation, and logging."""
 from __future__ import annotations
 
 import math
+import operator
 import os
 import sys
 from collections.abc import Callable
@@ -310,6 +311,7 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
+_DTYPE = operator.attrgetter("dtype")
 
 
 class _Diverged(Exception):
@@ -340,6 +342,7 @@ class _Loop:
         n_log = -(-n_ctrl // log_every)
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
         self.log = _Log(robot.nq, robot.nv, n_log)
+        self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance)
@@ -425,10 +428,11 @@ class _Log:
 
     def __init__(self, nq: int, nv: int, capacity: int) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
-        self.rows: list[tuple[Any, ...]] = []
-        self.append = self.rows.append  # (t, q, v, a, ref, tau_cmd, tau, disturbance)
+        self.rows: list[Any] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, contact, t, ...
+        self.append = self.rows.extend
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
+        self.disturbed = True  # False: every logged disturbance is zero (none was given)
 
     def record_internals(self, values: dict[str, Any]) -> None:
         bufs, i = self.internals, self.n_internals
@@ -442,10 +446,11 @@ class _Log:
     def result(
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
-        n, nv = len(self.rows), self.nv
-        t, q, v, a, ref, tau_cmd, tau, dist, contact = zip(*self.rows) if n else ((),) * 9
+        rows, nv = self.rows, self.nv
+        n = len(rows) // 9
+        t, q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::9] for i in range(9))
         made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
-        given = lambda x: np.array(x, dtype=float).reshape(n, nv)  # noqa: E731
+        given = lambda x: _stack_given(x, n, nv)  # noqa: E731
         cols = {
             "t": np.array(t, dtype=float),
             "q": made(q, self.nq),
@@ -456,7 +461,7 @@ class _Log:
             "a_ref": given([r.a for r in ref]),
             "tau_cmd": made(tau_cmd),
             "tau": made(tau),
-            "disturbance": given(dist),
+            "disturbance": given(dist) if self.disturbed else np.zeros((n, nv)),
         }
         if saturation_level is None:
             saturated = np.zeros((n, self.nv), dtype=bool)
@@ -548,6 +553,13 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
         f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
         f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
     )
+
+
+def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
+    """Stack n samples of ``width`` values from user code (any array-likes)."""
+    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {_F8}:
+        return _stack_floats(arrays, n, width)
+    return np.array(arrays, dtype=float).reshape(n, width)
 
 
 def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
