@@ -368,7 +368,7 @@ class _Loop:
         step, dt, shape, saturate = self.step, sim.dt, (sim.robot.nv,), self.saturate
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         max_v = sim.max_velocity
-        max_v2 = max_v * max_v
+        max_v2 = max_v * max_v  # |v|^2 <= max^2 implies every |v_j| <= max (False for NaN)
         minimum, maximum, array, ndarray, f8 = np.minimum, np.maximum, np.array, np.ndarray, _F8
         tau = tau_cmd = out = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
@@ -387,9 +387,7 @@ class _Loop:
                     else:
                         tau_cmd = out
                     if tau_cmd.shape != shape:
-                        if shape != (1,) or tau_cmd.size != 1:
-                            raise _bad_torque(tau_cmd, t, sim.robot)
-                        tau_cmd = tau_cmd.reshape(1)  # a scalar for a single joint is unambiguous
+                        tau_cmd = _one_per_joint(tau_cmd, t, sim.robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
@@ -406,7 +404,6 @@ class _Loop:
                     )
                     if report is not None:
                         log.record_internals(report())
-                # |v|^2 <= max^2 implies every |v_j| <= max (and is False for NaN): one test
                 if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
                     raise _Diverged(t + dt, q_next, v_next)
                 q, v = q_next, v_next
@@ -428,7 +425,9 @@ class _Log:
 
     def __init__(self, nq: int, nv: int, capacity: int) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
-        self.rows: list[Any] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, contact, t, ...
+        self.rows: list[
+            Any
+        ] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, contact, t, ...
         self.append = self.rows.extend
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
@@ -546,6 +545,14 @@ def _size(n: float) -> str:
             return f"{n:.3g} {unit}"
         n /= 1024
     return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def _one_per_joint(tau: np.ndarray, t: float, robot: Robot) -> np.ndarray:
+    """A torque of the wrong shape: a scalar for a single joint is unambiguous and
+    applied; anything else is refused (no broadcasting over joints)."""
+    if robot.nv == 1 and tau.size == 1:
+        return tau.reshape(1)
+    raise _bad_torque(tau, t, robot)
 
 
 def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:

@@ -330,9 +330,30 @@ def run_tracking(
     q_ref0 = start_configuration(robot)
     reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
     q0 = initial_configuration(robot, q_ref0, initial_error)
-    ctrl, feasibility = _controller(
-        controller, robot, dt, dict(controller_params or {}), reference, q0, check, auto_T
-    )
+    ctrl = _checked_controller(
+        robot, controller, dict(controller_params or {}), reference, q0,
+        dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T,
+    )  # fmt: skip
+    if isinstance(disturbance, str):
+        disturbance = parse_disturbance(disturbance, robot)
+    base = plant if plant is not None else robot
+    sim_robot = with_payload(base, payload) if payload else base
+    run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
+    if compiled:
+        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, engine, **run)
+    else:
+        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
+        result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
+    name = controller if isinstance(controller, str) else type(ctrl).__name__
+    return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+
+
+def _checked_controller(
+    robot, controller, params, reference, q0, *, dt, duration, log_every, check, auto_T
+) -> Any:
+    """The run's controller, after every check that can refuse the run before it starts:
+    sizes, memory, the reference and its error band in the limits, feasibility."""
+    ctrl, feasibility = _controller(controller, robot, dt, params, reference, q0, check, auto_T)
     if reference.n != robot.nv:
         msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
         raise ConfigurationError(msg)
@@ -341,22 +362,7 @@ def run_tracking(
         check_reference(robot, reference, duration, eta=_error_band(ctrl, robot, q0, reference))
         if feasibility is not None:  # after the reference: the simpler refusal first
             feasibility.raise_if_infeasible()
-    if isinstance(disturbance, str):
-        disturbance = parse_disturbance(disturbance, robot)
-    base = plant if plant is not None else robot
-    sim_robot = with_payload(base, payload) if payload else base
-    run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
-    if compiled:
-        if engine != "pinocchio":
-            raise ConfigurationError(
-                "the compiled loop runs Pinocchio's ABA: use engine='pinocchio'"
-            )
-        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, **run)
-    else:
-        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
-        result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
-    name = controller if isinstance(controller, str) else type(ctrl).__name__
-    return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+    return ctrl
 
 
 def _ptc(ctrl: Any) -> bool:
@@ -378,9 +384,12 @@ def _error_band(ctrl: Any, robot: Robot, q0: np.ndarray, reference: Trajectory) 
 
 
 def _run_compiled(
-    plant, ctrl, reference, duration, on_sample, *, q0, disturbance, saturate, log_every
+    plant, ctrl, reference, duration, on_sample, engine, *, q0, disturbance, saturate, log_every
 ):
     from . import fast
+
+    if engine != "pinocchio":
+        raise ConfigurationError("the compiled loop runs Pinocchio's ABA: use engine='pinocchio'")
 
     if on_sample is not None or log_every != 1:
         raise ConfigurationError("the compiled loop logs every sample and has no live view")
