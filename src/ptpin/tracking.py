@@ -297,35 +297,24 @@ def run_tracking(
     """Check, simulate and score one tracking run.
 
     Args:
-        robot: The controller's model.
-        controller: A name from :data:`CONTROLLERS` or a controller object.
-        reference: Default :func:`default_reference`.
-        duration: Simulated time [s].
-        dt: Control and physics step [s].
+        robot: The controller's model; ``plant`` (default ``robot``) plus ``payload`` [kg]
+            at the end effector (unknown to the controller) is what is simulated.
+        controller: A name from :data:`CONTROLLERS` (``controller_params`` its keyword
+            arguments) or a controller object.
+        reference: Default :func:`default_reference`; ``initial_error`` [rad or m] per joint,
+            alternating signs (:func:`initial_configuration`), starts the robot off it.
+        duration, dt: Simulated time and control (= physics) step [s]; ``log_every``: decimation.
         disturbance: A tau_d function or a :func:`parse_disturbance` text.
-        payload: Mass [kg] at the end effector of the plant only (unknown to the controller).
-        plant: The simulated robot, if not ``robot`` (+ payload).
-        saturate: Saturate at the URDF effort limits.
-        log_every: Log decimation.
-        progress: Progress bar (see :meth:`ptpin.Simulator.run`).
-        check: Refuse a reference that leaves the limits before running.
-        on_sample: Passed to :meth:`ptpin.Simulator.run` (live view).
-        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`: the prescribed-time
-            controller, a sinusoid reference and disturbance, no live view).
-        initial_error: Start error per joint [rad or m], alternating signs
-            (:func:`initial_configuration`); the reference starts at the
-            start configuration, the robot this far off it.
-        controller_params: Keyword arguments for a controller given by name.
-        auto_T: Prescribed-time controller by name: use the smallest feasible
-            T (:func:`ptpin.check_feasibility`) instead of the given one.
-        stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`).
-        engine: The plant's physics engine, ``"pinocchio"`` or ``"mujoco"``
-            (:mod:`ptpin.mujoco_plant`); the controller keeps Pinocchio's model.
+        saturate, stops, engine: Effort saturation, hard stops (:mod:`ptpin.joint_stops`) and
+            the plant's engine (``"pinocchio"`` or ``"mujoco"``, :mod:`ptpin.mujoco_plant`).
+        check, auto_T: Refuse before the run what leaves the limits or is infeasible
+            (:func:`ptpin.check_feasibility`); use the smallest feasible T instead of the given.
+        progress, on_sample: See :meth:`ptpin.Simulator.run` (progress bar, live view).
+        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`).
 
     Raises:
         ReferenceLimitError: The reference (or its error band) leaves the limits.
-        InfeasibleError: ``check`` and a prescribed-time run that
-            :func:`ptpin.check_feasibility` refuses.
+        InfeasibleError: ``check`` and a prescribed-time run the feasibility check refuses.
     """
     q_ref0 = start_configuration(robot)
     reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
