@@ -309,20 +309,16 @@ def run_tracking(
             the plant's engine (``"pinocchio"`` or ``"mujoco"``, :mod:`ptpin.mujoco_plant`).
         check, auto_T: Refuse before the run what leaves the limits or is infeasible
             (:func:`ptpin.check_feasibility`); use the smallest feasible T instead of the given.
-        progress, on_sample: See :meth:`ptpin.Simulator.run` (progress bar, live view).
-        compiled: Run the loop compiled (:func:`ptpin.fast.simulate`).
+        progress, on_sample, compiled: Progress bar and live view (:meth:`ptpin.Simulator.run`);
+            run the loop compiled (:func:`ptpin.fast.simulate`).
 
     Raises:
-        ReferenceLimitError: The reference (or its error band) leaves the limits.
-        InfeasibleError: ``check`` and a prescribed-time run the feasibility check refuses.
-    """
+        ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
     q_ref0 = start_configuration(robot)
     reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
     q0 = initial_configuration(robot, q_ref0, initial_error)
-    ctrl = _checked_controller(
-        robot, controller, dict(controller_params or {}), reference, q0,
-        dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T,
-    )  # fmt: skip
+    checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
+    ctrl = _checked_controller(robot, controller, controller_params, reference, q0, **checks)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     base = plant if plant is not None else robot
@@ -342,6 +338,7 @@ def _checked_controller(
 ) -> Any:
     """The run's controller, after every check that can refuse the run before it starts:
     sizes, memory, the reference and its error band in the limits, feasibility."""
+    params = dict(params or {})
     ctrl, feasibility = _controller(controller, robot, dt, params, reference, q0, check, auto_T)
     if reference.n != robot.nv:
         msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
