@@ -1,8 +1,10 @@
-"""Mimic joints: honoured in the simulator and the controllers (checked against
-the plain model with the mimic coordinate written out), refused by name where
-Pinocchio's ABA is needed (batches, the compiled loop)."""
+"""Mimic joints: honoured in the simulator, the controllers and batches (checked
+against the plain model with the mimic coordinate written out, and a batch
+against single runs)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pinocchio as pin
@@ -115,22 +117,57 @@ def test_controller_tracks_a_robot_with_a_mimic_joint(arms):
     assert run.metrics["position_limit_violations"] == 0
 
 
-def test_batches_and_the_compiled_loop_refuse_mimic_joints_by_name(arms):
+@pytest.mark.parametrize("coulomb", [0.0, 0.2])
+def test_a_batch_of_mimic_runs_equals_single_runs(arms, tmp_path, coulomb):
     from ptpin.batch import BatchSimulator
 
     robot, _ = arms
-    with pytest.raises(
-        ptpin.UnsupportedJointError, match=r"mimic joints \['j3'\].*ptpin.Simulator"
-    ):
-        BatchSimulator(robot, 4)
-    with pytest.raises(NotImplementedError, match="mimic_arm"):
-        ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3, batch=3)
-    from ptpin import fast
-
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3)
+    if coulomb:  # dry friction: the per-item implicit path of the batch plant
+        path = _urdf(tmp_path / "dry.urdf")
+        path.write_text(path.read_text().replace("<dynamics ", f'<dynamics friction="{coulomb}" '))
+        robot = ptpin.load_robot(path)
+        assert robot.friction[0] > 0
+    B, dt, rng = 3, 1e-3, np.random.default_rng(4)
+    q0s = ptpin.start_configuration(robot) + rng.uniform(-0.05, 0.05, (B, 2))
+    amp = rng.uniform(0.2, 1.0, (B, 1)) * np.ones((1, 2))
     ref = ptpin.default_reference(robot)
-    with pytest.raises(ptpin.UnsupportedJointError, match=r"ptpin.fast .*\['j3'\]"):
-        fast.simulate(robot, ctrl, ref, 1.0)  # refused before anything is compiled
+    # a batch controller compensates dry friction in no batch: gravity only then
+    params = dataclasses.replace(
+        ptpin.tracking_params(robot), compensation="gravity" if coulomb else "full"
+    )
+    ctrl = ptpin.PrescribedTimeController(robot, params, dt=dt, batch=B)
+    res = BatchSimulator(robot, B, dt=dt).run(
+        ctrl, ref, 1.0, q0=q0s, disturbance=lambda t, q, v: amp * np.sin(3.0 * t), log_every=1
+    )
+    for b in range(B):
+        one = ptpin.PrescribedTimeController(robot, params, dt=dt)
+        r1 = ptpin.Simulator(robot, dt=dt, stops=False).run(
+            one, ref, 1.0, q0=q0s[b], disturbance=lambda t, q, v, b=b: amp[b] * np.sin(3.0 * t)
+        )
+        assert np.ptp(r1.q[:, 1]) > 0.05  # the second joint moves
+        np.testing.assert_allclose(res.log["error"][:, b], r1.error, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["tau"][:, b], r1.tau, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["q"][:, b], r1.q, rtol=0, atol=1e-10)
+
+
+def test_batch_dynamics_of_a_mimic_model_is_the_constrained_plain_model(arms):
+    from ptpin.dynamics import Dynamics
+
+    robot, plain = arms
+    rng = np.random.default_rng(2)
+    q, v, tau = (rng.normal(size=(4, 2)) for _ in range(3))
+    dyn = Dynamics(robot.model, batch=4, num_threads=2)
+    acc = dyn.aba(q, v, tau)
+    back = dyn.rnea(q, v, acc)
+    np.testing.assert_allclose(back, tau, rtol=0, atol=1e-10)  # RNEA inverts it
+    pdata = plain.createData()
+    for b in range(4):
+        qf, vf = G @ q[b] + C, G @ v[b]
+        M = pin.crba(plain, pdata, qf)
+        h = pin.nonLinearEffects(plain, pdata, qf, vf)
+        # with G constant, the constrained acceleration solves (G^T M G) a = tau - G^T h
+        expected = np.linalg.solve(G.T @ M @ G, tau[b] - G.T @ h)
+        np.testing.assert_allclose(acc[b], expected, rtol=1e-9, atol=1e-9)
 
 
 def test_panda_fingers_unlocked_move_together():

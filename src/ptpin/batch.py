@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import Controller
-from .errors import ConfigurationError, UnsupportedJointError
+from .errors import ConfigurationError
 from .integrators import SemiImplicitEuler
 from .plant import Plant
 from .robot import Robot
@@ -144,10 +144,6 @@ class BatchSimulator:
         friction_smoothing: float = 0.01,
     ) -> None:
         robot.require_one_dof()
-        if robot.mimic_joints:  # abaInParallel refuses them
-            raise UnsupportedJointError(
-                "the batch simulator", robot.name, robot.mimic_joints, "ptpin.Simulator"
-            )
         if not (isinstance(batch, int) and batch >= 1):
             raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
         if not (math.isfinite(dt) and dt > 0):

@@ -3,7 +3,9 @@
 :class:`Dynamics` hides whether a controller or the simulator works on one
 state (arrays of shape (n,)) or on B states at once (shape (B, n)). A batch
 goes through Pinocchio's ``rneaInParallel`` / ``abaInParallel`` on a
-``ModelPool``; arrays are kept C-ordered (B, n), whose transposes are the
+``ModelPool`` (for a model with mimic joints, which ``abaInParallel`` does not
+handle in Pinocchio 4.1 -- it crashes -- the forward dynamics runs item by item
+through :func:`ptpin.robot.forward_dynamics`, CRBA + RNEA); arrays are kept C-ordered (B, n), whose transposes are the
 column-major (n, B) matrices Pinocchio wants, so nothing is copied on the
 way in.
 """
@@ -16,7 +18,7 @@ import os
 import numpy as np
 import pinocchio as pin
 
-from .errors import ConfigurationError, UnsupportedJointError
+from .errors import ConfigurationError
 from .robot import forward_dynamics, has_mimic
 
 __all__ = ["Dynamics", "default_threads"]
@@ -58,17 +60,13 @@ class Dynamics:
             self.model.gravity = pin.Motion.Zero()
         self.batch = batch
         self.nv = self.model.nv
+        self.data = self.model.createData()
+        self.mimic = has_mimic(self.model)
         if batch is None:
-            self.data = self.model.createData()
             self.zero = np.zeros(self.nv)
         else:
             if not (isinstance(batch, int) and batch >= 1):
                 raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
-            if has_mimic(self.model):  # abaInParallel refuses them
-                names = [self.model.names[int(j)] for j in self.model.mimicking_joints]
-                raise UnsupportedJointError(
-                    "a batch (abaInParallel)", self.model.name, names, "ptpin.Simulator"
-                )
             self.num_threads = min(
                 num_threads or default_threads(), batch
             )  # the pool needs a Data per thread
@@ -94,6 +92,10 @@ class Dynamics:
         if self.batch is None:  # ABA, or CRBA + RNEA for mimic joints
             return forward_dynamics(self.model, self.data, q, v, tau)
         out = np.empty((self.batch, self.nv))
+        if self.mimic:  # abaInParallel crashes on mimic joints: CRBA + RNEA per item
+            for b in range(self.batch):
+                out[b] = forward_dynamics(self.model, self.data, q[b], v[b], tau[b])
+            return out
         pin.abaInParallel(self.num_threads, self.pool, _f(q), _f(v), _f(tau), out.T)
         return out
 

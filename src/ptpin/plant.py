@@ -119,9 +119,9 @@ class Plant:
         self.last_contact = np.zeros(robot.nv, dtype=bool)
         self._stop_h = stops.dt if stops is not None else 0.0
         # the solvers, bound once (they run every step)
+        fd = forward_dynamics if has_mimic(self.model) else pin.aba  # ABA refuses mimics
+        self._fd = fd
         if batch is None:
-            fd = forward_dynamics if has_mimic(self.model) else pin.aba  # ABA refuses mimics
-            self._fd = fd
             self._aba = partial(fd, self.model, self.data)
             self._implicit_aba = partial(fd, self.implicit_model, self.implicit_data)
             self.integrate = partial(pin.integrate, self.model)  # type: ignore[method-assign]
@@ -219,7 +219,7 @@ class Plant:
         out = np.empty(self.shape)
         for b in range(self.batch):
             m.armature = arm[b]
-            out[b] = pin.aba(m, d, q[b], v[b], rhs[b])
+            out[b] = self._fd(m, d, q[b], v[b], rhs[b])
         return out
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
