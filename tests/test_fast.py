@@ -129,3 +129,49 @@ def test_compiled_batch_equals_the_numpy_batch():
             getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-11, err_msg=key
         )
     assert np.all(np.isnan(b.diverged_at))
+
+
+def _weak_arm(path, effort):
+    """Two links in a vertical plane whose motors (``effort`` [N·m]) cannot hold them up."""
+    link = (
+        '<link name="{n}"><inertial><origin xyz="0.2 0 0"/><mass value="{m}"/>'
+        '<inertia ixx="0.001" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    )
+    joint = (
+        '<joint name="{n}" type="revolute"><parent link="{p}"/><child link="{c}"/>'
+        '<origin xyz="{x} 0 0"/><axis xyz="0 1 0"/>'
+        f'<limit lower="-3" upper="3" effort="{effort}" velocity="10"/></joint>'
+    )
+    path.write_text(
+        '<?xml version="1.0"?><robot name="weak_arm"><link name="base"/>'
+        + link.format(n="a", m=1.0)
+        + link.format(n="b", m=0.5)
+        + joint.format(n="j1", p="base", c="a", x=0)
+        + joint.format(n="j2", p="a", c="b", x=0.4)
+        + "</robot>"
+    )
+    return ptpin.load_robot(path)
+
+
+def test_compiled_clips_the_torque_like_python_when_gravity_alone_exceeds_the_limits(tmp_path):
+    import pinocchio as pin
+
+    arm = _weak_arm(tmp_path / "weak.urdf", effort=2.0)  # gravity at q = 0: about 6.9 N.m on j1
+    q0 = np.zeros(2)
+    ref = ptpin.default_reference(arm, q_start=q0)
+    make = lambda: ptpin.PrescribedTimeController(arm, ptpin.tracking_params(arm))  # noqa: E731
+    r_py = ptpin.Simulator(arm, dt=1e-3, stops=False).run(make(), ref, 0.5, q0=q0)
+    r_c = fast.simulate(arm, make(), ref, 0.5, q0=q0)
+    data = arm.model.createData()
+    bias = np.array([pin.rnea(arm.model, data, q, v, np.zeros(2)) for q, v in zip(r_py.q, r_py.v)])
+    beyond = (np.abs(bias) > arm.effort_limit).any(axis=1)
+    assert beyond.sum() > 100  # the case s < 0 of EffortLimiter.scale, many times
+    # the torque clipped per joint keeps each joint's sign of demand: some joint then
+    # pushes against its own bias (clipping the bias would push with it everywhere)
+    assert np.any(np.sign(r_py.tau_cmd[beyond]) == -np.sign(bias[beyond]))
+    for key in ("q", "v", "tau_cmd", "tau", "error"):
+        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
+    # the barrier terms reach 1e6 here (the arm cannot track), so relative for these
+    np.testing.assert_allclose(r_c.ddq, r_py.ddq, rtol=1e-9, atol=1e-9)
+    for key in fast.INTERNALS:
+        np.testing.assert_allclose(r_c.internals[key], r_py.internals[key], rtol=1e-8, atol=1e-9)

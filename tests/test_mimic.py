@@ -1,6 +1,6 @@
 """Mimic joints: honoured in the simulator, the controllers and batches (checked
-against the plain model with the mimic coordinate written out, and a batch
-against single runs)."""
+against the plain model with the mimic coordinate written out, a batch against
+single runs, the compiled loop against the Python one)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 import ptpin
+import ptpin.fast
 
 MULT, OFFSET, D_MIMIC = -0.5, 0.1, 0.3
 
@@ -168,6 +169,51 @@ def test_batch_dynamics_of_a_mimic_model_is_the_constrained_plain_model(arms):
         # with G constant, the constrained acceleration solves (G^T M G) a = tau - G^T h
         expected = np.linalg.solve(G.T @ M @ G, tau[b] - G.T @ h)
         np.testing.assert_allclose(acc[b], expected, rtol=1e-9, atol=1e-9)
+
+
+_needs_kernel = pytest.mark.skipif(
+    not ptpin.fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
+)
+
+
+@_needs_kernel
+def test_compiled_loop_equals_python_on_the_mimic_robot(arms, kernel):
+    from ptpin import fast
+    from ptpin.plant import SinusoidalDisturbance
+
+    robot, _ = arms
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.default_reference(robot, q_start=q0)
+    dist = SinusoidalDisturbance(np.full(2, 0.5), 0.5, 0.1)
+    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))  # noqa: E731
+    r_py = ptpin.Simulator(robot, dt=1e-3, stops=False).run(
+        make(), ref, 2.0, q0=q0, disturbance=dist
+    )
+    r_c = fast.simulate(robot, make(), ref, 2.0, q0=q0, disturbance=dist)
+    assert r_c.meta["backend"] == "compiled" and len(r_c) == len(r_py) == 2000
+    for key in ("q", "v", "ddq", "tau_cmd", "tau", "error"):
+        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
+    for key in fast.INTERNALS:
+        np.testing.assert_allclose(r_c.internals[key], r_py.internals[key], rtol=1e-9, atol=1e-9)
+
+
+@_needs_kernel
+def test_compiled_batch_equals_the_numpy_batch_on_the_mimic_robot(arms, kernel):
+    from ptpin import fast
+    from ptpin.batch import BatchSimulator
+
+    robot, _ = arms
+    B, rng = 4, np.random.default_rng(3)
+    q0s = ptpin.start_configuration(robot) + rng.uniform(-0.05, 0.05, (B, 2))
+    ref = ptpin.default_reference(robot)
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        robot, ptpin.tracking_params(robot), batch=B
+    )
+    a = BatchSimulator(robot, B).run(make(), ref, 1.0, q0=q0s)
+    b = fast.simulate_batch(robot, make(), ref, 1.0, q0=q0s)
+    assert np.array_equal(a.bound_violations, b.bound_violations)
+    for key in ("max_abs_e1_after_T", "rms_e1_after_T", "max_abs_tau", "q_final", "v_final"):
+        np.testing.assert_allclose(getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-11)
 
 
 def test_panda_fingers_unlocked_move_together():

@@ -389,15 +389,6 @@ def _check_inputs(
     if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
         raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
     robot = controller.robot
-    if plant.mimic_joints or robot.mimic_joints:
-        from .errors import UnsupportedJointError
-
-        raise UnsupportedJointError(
-            "ptpin.fast (compiled ABA)",
-            plant.name,
-            plant.mimic_joints or robot.mimic_joints,
-            "ptpin.Simulator",
-        )
     if plant.nv != robot.nv or plant.nq != robot.nq:
         raise ConfigurationError(
             f"plant {plant.name!r} and controller model {robot.name!r} differ in size"

@@ -5,6 +5,7 @@
 // give the same result to floating-point tolerance.
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/joint-configuration.hpp>
 #include <pinocchio/serialization.hpp>
@@ -58,6 +59,31 @@ struct Joints {
     }
   }
 };
+
+// Pinocchio 4.1's deserialisation of a JointModelMimic leaves its extended sizes
+// (nq/nvExtended) at -1, and every algorithm then reads out of bounds: rebuild each
+// mimic joint from what was loaded (mimicked joint, scaling, offset, indexes).
+void repair_mimics(Model& m) {
+  using Mimic = pinocchio::JointModelMimicTpl<double, 0, pinocchio::JointCollectionDefaultTpl>;
+  for (std::size_t i = 1; i < m.joints.size(); ++i) {
+    Mimic* jm = boost::get<Mimic>(&m.joints[i].toVariant());
+    if (!jm) continue;
+    Mimic fixed(jm->jmodel(), jm->scaling(), jm->offset());
+    fixed.setMimicIndexes(jm->jmodel().id(), jm->idx_q(), jm->idx_v(), jm->jmodel().idx_vExtended());
+    fixed.setIndexes(jm->id(), 0, 0, jm->idx_vExtended());
+    m.joints[i] = fixed;
+  }
+}
+
+// q'' = M^-1 (tau - C v - G): ABA, or for a model with mimic joints (which ABA
+// refuses) CRBA + nonLinearEffects and a Cholesky solve (ptpin.robot.forward_dynamics).
+Vec forward_dynamics(const Model& m, Data& d, const Vec& q, const Vec& v, const Vec& tau) {
+  if (m.mimicking_joints.empty()) return pinocchio::aba(m, d, q, v, tau);
+  pinocchio::crba(m, d, q, pinocchio::Convention::WORLD);
+  d.M.triangularView<Eigen::StrictlyLower>() = d.M.transpose().triangularView<Eigen::StrictlyLower>();
+  const Vec b = pinocchio::nonLinearEffects(m, d, q, v);
+  return d.M.llt().solve(tau - b);
+}
 
 }  // namespace
 
@@ -214,10 +240,11 @@ static int run_one(const Model& mc_in, const Model& mp_in, int n_steps, double d
           sc = std::fmin(sc, 1.0);
           if (sc >= 0.0) { tau = bias + sc * mu; u_obs = sc * u; }
           else {
-            for (int j = 0; j < n; ++j) tau[j] = std::fmax(-par(P_LIM_C, j), std::fmin(par(P_LIM_C, j), bias[j]));
-            if (comp == 0) u_obs = pinocchio::aba(mc0, dc0, q, zero, tau);
-            else if (comp == 1) u_obs = pinocchio::aba(mc, dc, q, zero, tau);
-            else { rhs.noalias() = tau - fric_c; u_obs = pinocchio::aba(mc, dc, q, v, rhs); }
+            // tau clipped per joint, as EffortLimiter.scale does (not the bias: that drops the feedback)
+            for (int j = 0; j < n; ++j) tau[j] = std::fmax(-par(P_LIM_C, j), std::fmin(par(P_LIM_C, j), tau[j]));
+            if (comp == 0) u_obs = forward_dynamics(mc0, dc0, q, zero, tau);
+            else if (comp == 1) u_obs = forward_dynamics(mc, dc, q, zero, tau);
+            else { rhs.noalias() = tau - fric_c; u_obs = forward_dynamics(mc, dc, q, v, rhs); }
           }
         }
       }
@@ -236,7 +263,7 @@ static int run_one(const Model& mc_in, const Model& mp_in, int n_steps, double d
           if (plant_coul) mp.armature[j] = arm_p[j] + dt * (par(P_PD, j) + par(P_PF, j) / vs_p * (1.0 - th * th));
         }
       }
-      a = pinocchio::aba(mp, dp, q, v, rhs);
+      a = forward_dynamics(mp, dp, q, v, rhs);
       // ---- log the sample, or score it
       if (logs) {
         logs->t[k] = t;
@@ -294,6 +321,8 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int n
     Model mc, mp;
     mc.loadFromString(std::string(ctrl_txt));
     mp.loadFromString(std::string(plant_txt));
+    repair_mimics(mc);
+    repair_mimics(mp);
     Logs logs{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_sat, log_dist, log_int};
     return run_one(mc, mp, n_steps, dt, s, p, qidx, state, &logs, nullptr);
   } catch (const std::exception& ex) {
@@ -315,6 +344,8 @@ extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt,
     Model mc, mp;
     mc.loadFromString(std::string(ctrl_txt));
     mp.loadFromString(std::string(plant_txt));
+    repair_mimics(mc);
+    repair_mimics(mp);
     const int n = mc.nv, nq = mc.nq, stride = nq + 6 * n;
     bool failed = false;
 #pragma omp parallel for num_threads(threads) schedule(dynamic, 8)
