@@ -198,6 +198,20 @@ def test_compiled_loop_equals_python_on_the_mimic_robot(arms, kernel):
 
 
 @_needs_kernel
+def test_compiled_loop_equals_python_on_the_panda_with_its_fingers(kernel):
+    from ptpin import fast
+
+    panda = ptpin.load_robot("panda", lock_joints=())  # prismatic finger 2 mimics finger 1
+    q0 = ptpin.start_configuration(panda)
+    ref = ptpin.default_reference(panda, q_start=q0)
+    make = lambda: ptpin.PrescribedTimeController(panda, ptpin.tracking_params(panda))  # noqa: E731
+    r_py = ptpin.Simulator(panda, dt=1e-3, stops=False).run(make(), ref, 1.0, q0=q0)
+    r_c = fast.simulate(panda, make(), ref, 1.0, q0=q0)
+    for key in ("q", "v", "ddq", "tau", "error"):
+        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
+
+
+@_needs_kernel
 def test_compiled_batch_equals_the_numpy_batch_on_the_mimic_robot(arms, kernel):
     from ptpin import fast
     from ptpin.batch import BatchSimulator
@@ -231,7 +245,7 @@ def test_panda_fingers_unlocked_move_together():
     assert panda.joint_units[-1] == ("m", "m/s", "N")  # a prismatic finger
 
 
-def test_a_sweep_runs_a_mimic_robot_one_scenario_at_a_time(tmp_path):
+def test_a_sweep_runs_a_mimic_robot(tmp_path):
     from ptpin.sweep import run_scenarios
 
     urdf = _urdf(tmp_path / "m.urdf")
