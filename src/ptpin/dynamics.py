@@ -3,11 +3,12 @@
 :class:`Dynamics` hides whether a controller or the simulator works on one
 state (arrays of shape (n,)) or on B states at once (shape (B, n)). A batch
 goes through Pinocchio's ``rneaInParallel`` / ``abaInParallel`` on a
-``ModelPool`` (for a model with mimic joints, which ``abaInParallel`` does not
-handle in Pinocchio 4.1 -- it crashes -- the forward dynamics runs item by item
-through :func:`ptpin.robot.forward_dynamics`, CRBA + RNEA); arrays are kept C-ordered (B, n), whose transposes are the
+``ModelPool``; arrays are kept C-ordered (B, n), whose transposes are the
 column-major (n, B) matrices Pinocchio wants, so nothing is copied on the
-way in.
+way in. For a model with mimic joints ``rneaInParallel`` is right, but
+``abaInParallel`` crashes (Pinocchio 4.1: a segmentation fault), so its
+forward dynamics runs item by item through
+:func:`ptpin.robot.forward_dynamics` (CRBA + RNEA and a linear solve).
 """
 
 from __future__ import annotations
