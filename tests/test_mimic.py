@@ -1,14 +1,17 @@
-"""Mimic joints: honoured in the simulator and the controllers (checked against
-the plain model with the mimic coordinate written out), refused by name where
-Pinocchio's ABA is needed (batches, the compiled loop)."""
+"""Mimic joints: honoured in the simulator, the controllers and batches (checked
+against the plain model with the mimic coordinate written out, a batch against
+single runs, the compiled loop against the Python one)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import ptpin
+import ptpin.fast
 
 MULT, OFFSET, D_MIMIC = -0.5, 0.1, 0.3
 
@@ -115,22 +118,116 @@ def test_controller_tracks_a_robot_with_a_mimic_joint(arms):
     assert run.metrics["position_limit_violations"] == 0
 
 
-def test_batches_and_the_compiled_loop_refuse_mimic_joints_by_name(arms):
+@pytest.mark.parametrize("coulomb", [0.0, 0.2])
+def test_a_batch_of_mimic_runs_equals_single_runs(arms, tmp_path, coulomb):
     from ptpin.batch import BatchSimulator
 
     robot, _ = arms
-    with pytest.raises(
-        ptpin.UnsupportedJointError, match=r"mimic joints \['j3'\].*ptpin.Simulator"
-    ):
-        BatchSimulator(robot, 4)
-    with pytest.raises(NotImplementedError, match="mimic_arm"):
-        ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3, batch=3)
+    if coulomb:  # dry friction: the per-item implicit path of the batch plant
+        path = _urdf(tmp_path / "dry.urdf")
+        path.write_text(path.read_text().replace("<dynamics ", f'<dynamics friction="{coulomb}" '))
+        robot = ptpin.load_robot(path)
+        assert robot.friction[0] > 0
+    B, dt, rng = 3, 1e-3, np.random.default_rng(4)
+    q0s = ptpin.start_configuration(robot) + rng.uniform(-0.05, 0.05, (B, 2))
+    amp = rng.uniform(0.2, 1.0, (B, 1)) * np.ones((1, 2))
+    ref = ptpin.default_reference(robot)
+    # a batch controller compensates dry friction in no batch: gravity only then
+    params = dataclasses.replace(
+        ptpin.tracking_params(robot), compensation="gravity" if coulomb else "full"
+    )
+    ctrl = ptpin.PrescribedTimeController(robot, params, dt=dt, batch=B)
+    res = BatchSimulator(robot, B, dt=dt).run(
+        ctrl, ref, 1.0, q0=q0s, disturbance=lambda t, q, v: amp * np.sin(3.0 * t), log_every=1
+    )
+    for b in range(B):
+        one = ptpin.PrescribedTimeController(robot, params, dt=dt)
+        r1 = ptpin.Simulator(robot, dt=dt, stops=False).run(
+            one, ref, 1.0, q0=q0s[b], disturbance=lambda t, q, v, b=b: amp[b] * np.sin(3.0 * t)
+        )
+        assert np.ptp(r1.q[:, 1]) > 0.05  # the second joint moves
+        np.testing.assert_allclose(res.log["error"][:, b], r1.error, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["tau"][:, b], r1.tau, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["q"][:, b], r1.q, rtol=0, atol=1e-10)
+
+
+def test_batch_dynamics_of_a_mimic_model_is_the_constrained_plain_model(arms):
+    from ptpin.dynamics import Dynamics
+
+    robot, plain = arms
+    rng = np.random.default_rng(2)
+    q, v, tau = (rng.normal(size=(4, 2)) for _ in range(3))
+    dyn = Dynamics(robot.model, batch=4, num_threads=2)
+    acc = dyn.aba(q, v, tau)
+    back = dyn.rnea(q, v, acc)
+    np.testing.assert_allclose(back, tau, rtol=0, atol=1e-10)  # RNEA inverts it
+    pdata = plain.createData()
+    for b in range(4):
+        qf, vf = G @ q[b] + C, G @ v[b]
+        M = pin.crba(plain, pdata, qf)
+        h = pin.nonLinearEffects(plain, pdata, qf, vf)
+        # with G constant, the constrained acceleration solves (G^T M G) a = tau - G^T h
+        expected = np.linalg.solve(G.T @ M @ G, tau[b] - G.T @ h)
+        np.testing.assert_allclose(acc[b], expected, rtol=1e-9, atol=1e-9)
+
+
+_needs_kernel = pytest.mark.skipif(
+    not ptpin.fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
+)
+
+
+@_needs_kernel
+def test_compiled_loop_equals_python_on_the_mimic_robot(arms, kernel):
+    from ptpin import fast
+    from ptpin.plant import SinusoidalDisturbance
+
+    robot, _ = arms
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.default_reference(robot, q_start=q0)
+    dist = SinusoidalDisturbance(np.full(2, 0.5), 0.5, 0.1)
+    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))  # noqa: E731
+    r_py = ptpin.Simulator(robot, dt=1e-3, stops=False).run(
+        make(), ref, 2.0, q0=q0, disturbance=dist
+    )
+    r_c = fast.simulate(robot, make(), ref, 2.0, q0=q0, disturbance=dist)
+    assert r_c.meta["backend"] == "compiled" and len(r_c) == len(r_py) == 2000
+    for key in ("q", "v", "ddq", "tau_cmd", "tau", "error"):
+        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
+    for key in fast.INTERNALS:
+        np.testing.assert_allclose(r_c.internals[key], r_py.internals[key], rtol=1e-9, atol=1e-9)
+
+
+@_needs_kernel
+def test_compiled_loop_equals_python_on_the_panda_with_its_fingers(kernel):
     from ptpin import fast
 
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=1e-3)
+    panda = ptpin.load_robot("panda", lock_joints=())  # prismatic finger 2 mimics finger 1
+    q0 = ptpin.start_configuration(panda)
+    ref = ptpin.default_reference(panda, q_start=q0)
+    make = lambda: ptpin.PrescribedTimeController(panda, ptpin.tracking_params(panda))  # noqa: E731
+    r_py = ptpin.Simulator(panda, dt=1e-3, stops=False).run(make(), ref, 1.0, q0=q0)
+    r_c = fast.simulate(panda, make(), ref, 1.0, q0=q0)
+    for key in ("q", "v", "ddq", "tau", "error"):
+        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
+
+
+@_needs_kernel
+def test_compiled_batch_equals_the_numpy_batch_on_the_mimic_robot(arms, kernel):
+    from ptpin import fast
+    from ptpin.batch import BatchSimulator
+
+    robot, _ = arms
+    B, rng = 4, np.random.default_rng(3)
+    q0s = ptpin.start_configuration(robot) + rng.uniform(-0.05, 0.05, (B, 2))
     ref = ptpin.default_reference(robot)
-    with pytest.raises(ptpin.UnsupportedJointError, match=r"ptpin.fast .*\['j3'\]"):
-        fast.simulate(robot, ctrl, ref, 1.0)  # refused before anything is compiled
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        robot, ptpin.tracking_params(robot), batch=B
+    )
+    a = BatchSimulator(robot, B).run(make(), ref, 1.0, q0=q0s)
+    b = fast.simulate_batch(robot, make(), ref, 1.0, q0=q0s)
+    assert np.array_equal(a.bound_violations, b.bound_violations)
+    for key in ("max_abs_e1_after_T", "rms_e1_after_T", "max_abs_tau", "q_final", "v_final"):
+        np.testing.assert_allclose(getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-11)
 
 
 def test_panda_fingers_unlocked_move_together():
@@ -148,7 +245,7 @@ def test_panda_fingers_unlocked_move_together():
     assert panda.joint_units[-1] == ("m", "m/s", "N")  # a prismatic finger
 
 
-def test_a_sweep_runs_a_mimic_robot_one_scenario_at_a_time(tmp_path):
+def test_a_sweep_runs_a_mimic_robot(tmp_path):
     from ptpin.sweep import run_scenarios
 
     urdf = _urdf(tmp_path / "m.urdf")
