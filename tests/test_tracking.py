@@ -111,6 +111,12 @@ def test_compare_cli_writes_the_table(tmp_path):
                 "1.5",
                 "--scenarios",
                 "nominal,payload",
+                "--controllers",
+                "ptc,pd-gravity",
+                "--seeds",
+                "2",
+                "--workers",
+                "1",
                 "--out",
                 str(out),
                 "--quiet",
@@ -119,14 +125,16 @@ def test_compare_cli_writes_the_table(tmp_path):
         == 0
     )
     rows = list(csv.DictReader((out / "comparison.csv").open()))
-    assert len(rows) == 12
-    assert list(rows[0])[:3] == ["controller", "scenario", "rms_e1_after_T"]
+    assert len(rows) == 4
+    assert list(rows[0])[:4] == ["controller", "scenario", "match", "bandwidth"]
     by = {(r["controller"], r["scenario"]): r for r in rows}
-    assert int(by[("ptc", "payload")]["bound_violations"]) == 0
-    assert float(by[("ptc", "nominal")]["rms_e1_after_T"]) < float(
-        by[("pd-gravity", "nominal")]["rms_e1_after_T"]
+    assert float(by[("ptc", "payload")]["bound_violations_ci_high"]) == 0
+    # at the same bandwidth, ptc's nominal error interval lies below PD + gravity's
+    assert float(by[("ptc", "nominal")]["rms_e1_after_T_ci_high"]) < float(
+        by[("pd-gravity", "nominal")]["rms_e1_after_T_ci_low"]
     )
-    assert "| ptc | nominal |" in (out / "comparison.md").read_text()
+    md = (out / "comparison.md").read_text()
+    assert "## nominal" in md and "| rms_e1_after_T | ptc |" in md
     assert (out / "comparison.png").read_bytes()[:4] == b"\x89PNG"
 
 

@@ -435,51 +435,31 @@ def _funnel(robot, res):
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .comparison import SCENARIOS, compare, to_markdown, write_csv
+    from .comparison import CompareParams, compare, to_markdown, write
     from .robot import load_robot
-    from .tracking import CONTROLLERS
 
-    robot = load_robot(args.robot)
-    out = _fresh_dir(args.out, "compare", args)
-    controllers = args.controllers.split(",") if args.controllers else list(CONTROLLERS)
-    scenarios = [s for s in SCENARIOS if not args.scenarios or s.name in args.scenarios.split(",")]
-    total = len(controllers) * len(scenarios)
-    done = [0]
+    def names(text: str | None) -> tuple[str, ...] | None:
+        return None if text is None else tuple(n.strip() for n in text.split(",") if n.strip())
 
-    def tick(row: dict) -> None:
-        done[0] += 1
-        if not args.quiet:
-            print(
-                f"[{done[0]}/{total}] {row['scenario']:<15} {row['controller']:<16} {row['error'] or 'ok'}",
-                file=sys.stderr,
-            )
-
-    rows = compare(
-        robot,
-        controllers=controllers,
-        scenarios=scenarios,
+    params = CompareParams(  # validated before any folder is made or run started
+        controllers=names(args.controllers),
+        scenarios=names(args.scenarios),
+        seeds=args.seeds,
+        match=args.match,
+        bandwidth=args.bandwidth,
+        sigma_q=args.noise_q,
+        sigma_v=args.noise_v,
         duration=args.duration,
         dt=args.dt,
-        on_row=tick,
+        workers=args.workers,
     )
-    from .result import atomic_write
-
-    with atomic_write(out / "comparison.csv") as tmp:
-        write_csv(rows, tmp)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from .plots import plot_comparison
-
-    finite = [r for r in rows if not r["error"]]
-    if finite:
-        _savefig(plot_comparison(finite, "rms_e1_after_T"), out / "comparison.png")
-    md = to_markdown(rows)
-    with atomic_write(out / "comparison.md") as tmp:
-        tmp.write_text(f"# {robot.name}: {args.duration} s at dt = {args.dt} s\n\n" + md)
-    print(md)
+    robot = load_robot(args.robot)
+    out = _fresh_dir(args.out, "compare", args)
+    ev = compare(robot, params, progress=not args.quiet)
+    write(ev, out, params)
+    print(to_markdown(ev, params))
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
-    return 0
+    return EXIT_OK
 
 
 def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None:
@@ -784,21 +764,10 @@ def _build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=_cmd_track)
 
     c = sub.add_parser(
-        "compare", help="every controller on the same scenarios: comparison.csv and a table"
+        "compare",
+        help="the fair comparison: matched tuning, seeded scenarios, medians, intervals, verdicts",
     )
-    c.add_argument("--robot", default="panda", help="robot name or URDF path")
-    c.add_argument(
-        "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
-    )
-    c.add_argument(
-        "--scenarios",
-        default=None,
-        help="comma-separated subset of nominal,disturbance,payload,effort-limited",
-    )
-    c.add_argument("--duration", type=float, default=5.0, help="simulated time per run [s]")
-    c.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
-    c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
-    c.add_argument("--quiet", action="store_true", help="no per-run progress lines")
+    _compare_options(c)
     _add_common(c)
     c.set_defaults(func=_cmd_compare)
 
@@ -825,6 +794,48 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_common(w)
     w.set_defaults(func=_cmd_sweep)
     return p
+
+
+def _compare_options(c: argparse.ArgumentParser) -> None:
+    """The options of ``ptpin compare`` (:class:`ptpin.comparison.CompareParams`)."""
+    from .evaluation import CONTROLLERS
+    from .scenarios import SCENARIOS
+
+    c.add_argument("--robot", default="panda", help="robot name or URDF path")
+    c.add_argument(
+        "--match",
+        default="bandwidth",
+        help="tuning rule: bandwidth (all at one omega, default), peak-torque (each "
+        "baseline's omega bisected to ptc's peak |tau| on disturbance) or none (own defaults)",
+    )
+    c.add_argument(
+        "--bandwidth",
+        type=float,
+        default=None,
+        help="omega [rad/s] (default: ptpin.tuning.default_bandwidth of --dt)",
+    )
+    c.add_argument("--seeds", type=int, default=10, help="seeds per cell (default 10)")
+    c.add_argument(
+        "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
+    )
+    c.add_argument(
+        "--scenarios",
+        default=None,
+        help=f"comma-separated subset of {','.join(s.name for s in SCENARIOS)} (or mujoco-plant)",
+    )
+    c.add_argument(
+        "--noise-q", dest="noise_q", type=float, default=None, help="sigma_q of noise [rad]"
+    )
+    c.add_argument(
+        "--noise-v", dest="noise_v", type=float, default=None, help="sigma_v of noise [rad/s]"
+    )
+    c.add_argument("--duration", type=float, default=5.0, help="simulated time per run [s]")
+    c.add_argument("--dt", type=float, default=1e-3, help="physics (and control) step [s]")
+    c.add_argument(
+        "--workers", type=int, default=None, help="processes (default: min(2, CPU count))"
+    )
+    c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:

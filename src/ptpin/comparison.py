@@ -1,84 +1,280 @@
-"""Every controller on the same scenarios (``ptpin compare``).
+"""The ``ptpin compare`` job: the fair comparison of ``/shared/spec/evaluation.md``
+on one robot, written as ``comparison.csv``, ``comparison.md`` and ``comparison.png``.
 
-Scenarios, each on the robot's default reference (:func:`ptpin.tracking.default_reference`):
+:class:`CompareParams` names what is compared (controllers, scenarios, seeds,
+the tuning rule and bandwidth, the noise of the ``noise`` scenario, run length
+and step, processes) and validates it before any run; :func:`compare` runs
+:func:`ptpin.evaluation.evaluate` on it; :func:`write` saves the three files
+through :func:`ptpin.result.atomic_write` (a reader never sees half a file):
 
-- ``nominal``: the plant is the model;
-- ``disturbance``: tau_d = A sin(2 pi 0.5 t) + 0.4 A per joint, A from
-  :func:`~ptpin.tracking.default_disturbance_amplitude`;
-- ``payload``: 20 % of the robot's mass at the end effector, unknown to every controller;
-- ``effort-limited``: the reference twice as fast (four times the
-  acceleration) and the effort limits of plant and controllers cut to
-  1.2 x the largest gravity torque along the reference (+ 5 % of the URDF
-  limit, never above it): the arm can hold itself, but not accelerate as
-  the reference asks, so the limits bind.
+- ``comparison.csv``: one row per (controller, scenario) with
+  :func:`csv_columns`: the :func:`ptpin.evaluation.csv_columns` (controller,
+  scenario, match, bandwidth, zeta, k_o, ``<metric>_median``,
+  ``<metric>_ci_low``, ``<metric>_ci_high``, seeds, error), then the other
+  tuned values :data:`TUNED_COLUMNS` (empty where the rule does not set them);
+- ``comparison.md`` (:func:`to_markdown`): the run's set-up, the tuning table,
+  per scenario the median [95 % interval] per metric with the verdict (the
+  best controller where the intervals separate, "no difference" where they
+  overlap) and, for ``peak-torque``, the peaks matched;
+- ``comparison.png``: :func:`ptpin.evaluation.plot`, a box plot per metric.
 
-Baselines are scored against the same bound eta(t) the prescribed-time
-controller imposes (its PTPPF with the robot's default eta0 and eta_T), so
-"bound violations" asks the same question of every controller.
+:func:`gravity_effort_limits` sets the effort limits of the
+``effort-limited`` scenario (:mod:`ptpin.scenarios`).
 """
 
 from __future__ import annotations
 
 import csv
+import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .constraints import default_performance
-from .errors import SimulationDivergedError, UnknownNameError
-from .metrics import summary
-from .model_error import with_effort_limits
+from ._validation import check_real
+from .errors import ConfigurationError, UnknownNameError
 from .robot import Robot
-from .scores import EVALUATION_METRICS, row
-from .tracking import CONTROLLERS, default_reference, run_tracking, start_configuration
-from .trajectories import Sinusoid, Trajectory
+from .trajectories import Trajectory
+
+if TYPE_CHECKING:  # evaluation imports scenarios, which imports this module
+    from .evaluation import Evaluation
+    from .scenarios import Scenario
 
 __all__ = [
-    "COLUMNS",
-    "SCENARIOS",
-    "Scenario",
+    "MATCHES",
+    "TUNED_COLUMNS",
+    "CompareParams",
     "compare",
+    "csv_columns",
+    "csv_rows",
     "gravity_effort_limits",
     "to_markdown",
-    "write_csv",
+    "write",
 ]
 
-#: Columns of ``comparison.csv``: the run metrics of :data:`ptpin.scores.SCHEMA`
-#: (:data:`~ptpin.scores.EVALUATION_METRICS`, reduced over the joints by
-#: :func:`~ptpin.scores.row`) between the run's names and its error.
-COLUMNS = ("controller", "scenario", *EVALUATION_METRICS, "error")
+#: Tuning rules (:data:`ptpin.evaluation.MATCHES`).
+MATCHES = ("bandwidth", "peak-torque", "none")
+#: Tuned values beside bandwidth, zeta and k_o: CSV column -> key of ``Evaluation.tuned``.
+#: kp [1/s²], kd [1/s] (the linearised gains after T), and for ``peak-torque``
+#: the controller's peak |tau| on the disturbance scenario [N·m], the reference's
+#: (the target) [N·m] and the number of bisection runs.
+TUNED_COLUMNS = {
+    "kp": "kp",
+    "kd": "kd",
+    "matched_peak_torque": "peak",
+    "target_peak_torque": "target",
+    "match_evaluations": "evaluations",
+}
 
 
-@dataclass(frozen=True)
-class Scenario:
-    """A named run set-up.
+def csv_columns() -> tuple[str, ...]:
+    """The header of ``comparison.csv`` (module doc)."""
+    from .evaluation import csv_columns as evaluation_columns
+
+    return (*evaluation_columns(), *TUNED_COLUMNS)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompareParams:
+    """What one comparison runs (validated on construction).
 
     Attributes:
-        name: Scenario name.
-        disturbance: A :func:`~ptpin.tracking.parse_disturbance` text.
-        payload_fraction: Payload at the end effector, as a fraction of the robot's mass.
-        speedup: Time scaling of the default reference (2 = twice as fast).
-        gravity_margin: If set, effort limits = (1 + margin) x max |G(q_d(t))|
-            + 5 % of the URDF limit, capped at the URDF limit.
+        controllers: Names from :data:`ptpin.evaluation.CONTROLLERS`; None: all.
+        scenarios: Names of :mod:`ptpin.scenarios` (``mujoco-plant`` too); None:
+            :data:`ptpin.scenarios.SCENARIOS`.
+        seeds: Number of seeds (0, 1, ..., seeds - 1), the same for every controller.
+        match: ``"bandwidth"``, ``"peak-torque"`` or ``"none"``.
+        bandwidth: omega [rad/s]; None: :func:`ptpin.tuning.default_bandwidth` of dt.
+        sigma_q: Position noise of the ``noise`` scenario [rad]; None: the protocol's.
+        sigma_v: Velocity noise of the ``noise`` scenario [rad/s]; None: the protocol's.
+        duration: Simulated time per run [s].
+        dt: Physics step (and control period unless the scenario sets one) [s].
+        workers: Processes; None: min(2, cpu count).
     """
 
-    name: str
-    disturbance: str | None = None
-    payload_fraction: float = 0.0
-    speedup: float = 1.0
-    gravity_margin: float | None = None
+    controllers: tuple[str, ...] | None = None
+    scenarios: tuple[str, ...] | None = None
+    seeds: int = 10
+    match: str = "bandwidth"
+    bandwidth: float | None = None
+    sigma_q: float | None = None
+    sigma_v: float | None = None
+    duration: float = 5.0
+    dt: float = 1e-3
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        from .evaluation import CONTROLLERS
+
+        s = object.__setattr__
+        if self.match not in MATCHES:
+            raise UnknownNameError("match", str(self.match), MATCHES)
+        if self.controllers is not None:
+            s(self, "controllers", tuple(self.controllers))
+            if not self.controllers:
+                raise ConfigurationError("controllers: give at least one name, got none")
+            for c in self.controllers:
+                if c not in CONTROLLERS:
+                    raise UnknownNameError("controller", c, CONTROLLERS)
+        _check_count("seeds", self.seeds)
+        if self.workers is not None:
+            _check_count("workers", self.workers)
+        if self.bandwidth is not None:
+            s(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        s(self, "duration", check_real("duration", self.duration, gt=0, unit="s"))
+        s(self, "dt", check_real("dt", self.dt, gt=0, unit="s"))
+        if self.scenarios is not None:
+            s(self, "scenarios", tuple(self.scenarios))
+        self.selected_scenarios()  # names and noise checked here
+
+    def selected_scenarios(self) -> tuple[Scenario, ...]:
+        """The scenarios to run, the ``noise`` one with sigma_q / sigma_v applied.
+
+        Raises:
+            UnknownNameError: A scenario name is not known.
+            ConfigurationError: A noise level is given but ``noise`` is not run.
+        """
+        from .scenarios import SCENARIOS, get_scenario
+
+        chosen = SCENARIOS if self.scenarios is None else tuple(map(get_scenario, self.scenarios))
+        if not chosen:
+            raise ConfigurationError("scenarios: give at least one scenario name, got none")
+        noise = {
+            k: check_real(k, v, ge=0, unit=u)
+            for k, v, u in (("sigma_q", self.sigma_q, "rad"), ("sigma_v", self.sigma_v, "rad/s"))
+            if v is not None
+        }
+        if noise and "noise" not in [sc.name for sc in chosen]:
+            raise ConfigurationError(
+                "the noise levels (--noise-q, --noise-v) set the 'noise' scenario, which is "
+                f"not among the scenarios run ({', '.join(sc.name for sc in chosen)})"
+            )
+        return tuple(sc.with_(**noise) if sc.name == "noise" else sc for sc in chosen)
 
 
-SCENARIOS = (
-    Scenario("nominal"),
-    Scenario("disturbance", disturbance="sine"),
-    Scenario("payload", payload_fraction=0.2),
-    Scenario("effort-limited", speedup=2.0, gravity_margin=0.2),
-)
+def _check_count(name: str, value: Any) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise ConfigurationError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+def compare(
+    robot: Robot,
+    params: CompareParams | None = None,
+    *,
+    progress: bool | Callable[[int, int], None] = False,
+) -> Evaluation:
+    """Tune, run and reduce the comparison (:func:`ptpin.evaluation.evaluate`).
+
+    Args:
+        robot: The robot.
+        params: What to compare; default :class:`CompareParams` ().
+        progress: True for a bar with ETA on stderr, or a callable (done, total).
+
+    Returns:
+        The :class:`~ptpin.evaluation.Evaluation` (rows, per-run records, tuned values).
+    """
+    from .evaluation import CONTROLLERS, evaluate
+
+    p = CompareParams() if params is None else params
+    return evaluate(
+        robot,
+        p.controllers or CONTROLLERS,
+        p.selected_scenarios(),
+        tuple(range(p.seeds)),
+        match=p.match,
+        bandwidth=p.bandwidth,
+        dt=p.dt,
+        duration=p.duration,
+        workers=p.workers,
+        progress=progress,
+    )
+
+
+def csv_rows(ev: Evaluation) -> list[dict[str, Any]]:
+    """The rows of ``comparison.csv``: each evaluation row with its tuned values."""
+    out = []
+    for r in ev.rows:
+        tuned = ev.tuned[r["controller"]]
+        extra = {col: tuned.get(key, "") for col, key in TUNED_COLUMNS.items()}
+        out.append({**r, **extra})
+    return out
+
+
+def to_markdown(ev: Evaluation, params: CompareParams | None = None) -> str:
+    """``comparison.md``: :func:`ptpin.evaluation.to_markdown` after a line on
+    the set-up, with the peaks matched (``peak-torque``) after the tuning table."""
+    from .evaluation import to_markdown as tables
+
+    head, _, rest = tables(ev).partition("\n")
+    tuning, _, scenarios = rest.partition("\n\n## ")
+    peaks = ["", *_peak_lines(ev)] if ev.match == "peak-torque" else []
+    lines = [head, "", _setup_line(ev, params), tuning, *peaks, "", "## " + scenarios]
+    return "\n".join(lines)
+
+
+def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
+    seeds = max((int(r["seeds"]) for r in ev.rows), default=0)
+    text = f"{seeds} seeds per cell, {len(ev.runs)} runs in {ev.seconds:.0f} s"
+    if params is not None:
+        text += f"; {params.duration:g} s per run at dt = {params.dt:g} s"
+    return text + "; medians [95 % bootstrap interval], worst joint."
+
+
+def _peak_lines(ev: Evaluation) -> list[str]:
+    """The peak-torque matching: per controller its peak, the target and the runs it took."""
+    out = [
+        "Peak |tau| on the disturbance scenario, matched by bisection on omega:",
+        "",
+        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | runs | note |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
+    for n, t in ev.tuned.items():
+        cells = [_num(t.get(k)) for k in ("omega", "peak", "target", "evaluations")]
+        out.append(f"| {n} | " + " | ".join(cells) + f" | {t.get('unmatched', '')} |")
+    return out
+
+
+def _num(x: Any) -> str:
+    if not isinstance(x, (int, float)) or math.isnan(x):
+        return "-"
+    return f"{x:.4g}"
+
+
+def write(
+    ev: Evaluation,
+    folder: str | os.PathLike[str],
+    params: CompareParams | None = None,
+    *,
+    picture: bool = True,
+) -> dict[str, Path]:
+    """Write comparison.csv, comparison.md and (``picture``) comparison.png into
+    ``folder`` (which must exist), each atomically; returns their paths."""
+    from .evaluation import plot
+    from .result import atomic_write
+
+    folder = Path(folder)
+    paths = {k: folder / f"comparison.{k}" for k in ("csv", "md", "png")}
+    cols = csv_columns()
+    with atomic_write(paths["csv"]) as tmp, tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(cols))
+        w.writeheader()
+        w.writerows({k: r.get(k, "") for k in cols} for r in csv_rows(ev))
+    with atomic_write(paths["md"]) as tmp:
+        tmp.write_text(to_markdown(ev, params))
+    if not picture:
+        del paths["png"]
+        return paths
+    with atomic_write(paths["png"]) as tmp:
+        png = tmp.with_name(tmp.name + ".png")  # matplotlib reads the format from the suffix
+        try:
+            plot(ev, png)
+            png.replace(tmp)
+        finally:
+            png.unlink(missing_ok=True)
+    return paths
 
 
 def gravity_effort_limits(
@@ -95,135 +291,3 @@ def gravity_effort_limits(
     urdf = robot.effort_limit
     extra = np.where(np.isfinite(urdf), 0.05 * urdf, 0.5)
     return np.minimum((1.0 + margin) * g_max + extra, urdf)
-
-
-def compare(
-    robot: Robot,
-    *,
-    controllers: Sequence[str] = CONTROLLERS,
-    scenarios: Sequence[Scenario] = SCENARIOS,
-    duration: float = 5.0,
-    dt: float = 1e-3,
-    on_row: Callable[[dict[str, Any]], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Run each controller on each scenario; one row of :data:`COLUMNS` per pair.
-
-    A run that diverges is recorded with its error (metrics ``nan``,
-    ``diverged`` true, ``diverged_at`` its time); the comparison goes on.
-    """
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise UnknownNameError("controller", c, CONTROLLERS)
-    q0 = start_configuration(robot)
-    reference = default_reference(robot, q_start=q0)
-    funnel = default_performance(robot, dt=dt)
-    rows: list[dict[str, Any]] = []
-    for sc in scenarios:
-        ref, model = _scenario_set_up(robot, sc, reference, duration)
-        for name in controllers:
-            r = _compare_one(model, name, sc, ref, funnel, duration=duration, dt=dt, robot=robot)
-            rows.append(r)
-            if on_row is not None:
-                on_row(r)
-    return rows
-
-
-def _scenario_set_up(
-    robot: Robot, sc: Scenario, reference: Sinusoid, duration: float
-) -> tuple[Sinusoid, Robot]:
-    """The scenario's reference (sped up) and controller model (effort limits)."""
-    ref = reference
-    if sc.speedup != 1.0:
-        ref = Sinusoid(
-            amplitude=reference.amplitude,
-            frequency=reference.frequency * sc.speedup,
-            phase=reference.phase,
-            offset=reference.offset,
-        )
-    model = robot
-    if sc.gravity_margin is not None:
-        model = with_effort_limits(
-            robot, gravity_effort_limits(robot, ref, duration, sc.gravity_margin)
-        )
-    return ref, model
-
-
-def _compare_one(model, name, sc, ref, funnel, *, duration, dt, robot) -> dict[str, Any]:
-    """One row: the controller on the scenario, scored against the shared bound ``funnel``."""
-    out: dict[str, Any] = {"controller": name, "scenario": sc.name}
-    try:
-        run = run_tracking(
-            model,
-            controller=name,
-            reference=ref,
-            duration=duration,
-            dt=dt,
-            disturbance=sc.disturbance,
-            payload=sc.payload_fraction * robot.total_mass,
-            check=False,
-        )
-    except SimulationDivergedError as exc:
-        out.update(row({}, EVALUATION_METRICS))
-        out.update(diverged=True, diverged_at=float(exc.t), error=f"diverged at t = {exc.t:.3g} s")
-        return out
-    res = run.result
-    eta = np.array([funnel.value(float(t)) for t in res.t]).reshape(len(res), -1)
-    m = summary(res, run.metrics["T"], np.asarray(funnel.eta_T), eta=eta)
-    out.update(row(m, EVALUATION_METRICS))
-    out["error"] = ""
-    return out
-
-
-def write_csv(rows: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
-    """Write comparison rows with the :data:`COLUMNS` header."""
-    path = Path(path)
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(COLUMNS))
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: r.get(k, "") for k in COLUMNS})
-    return path
-
-
-#: Columns of :func:`to_markdown`: (metric, header, scale, format).
-_MARKDOWN = (
-    ("rms_e1_after_T", "RMS e after T [mrad]", 1e3, "{:.3g}"),
-    ("max_abs_e1_after_T", "max e after T [mrad]", 1e3, "{:.3g}"),
-    ("time_to_enter_final_bound", "enter eta_T [s]", 1.0, "{:.3g}"),
-    ("bound_violations", "bound viol.", 1.0, "{:.0f}"),
-    ("position_limit_violations", "pos. limit viol.", 1.0, "{:.0f}"),
-    ("velocity_limit_violations", "vel. limit viol.", 1.0, "{:.0f}"),
-    ("max_abs_tau", "peak tau [N·m]", 1.0, "{:.3g}"),
-    ("torque_total_variation", "tau TV [N·m]", 1.0, "{:.3g}"),
-    ("hf_torque_share", "tau > 50 Hz", 100.0, "{:.1f} %"),
-    ("saturated_fraction", "saturated", 100.0, "{:.1f} %"),
-)
-
-
-def to_markdown(rows: Sequence[dict[str, Any]]) -> str:
-    """A Markdown table of the rows (errors in mrad, torques in N·m; mm and N
-    on prismatic joints: each cell is the worst joint)."""
-    head = (
-        "| controller | scenario | "
-        + " | ".join(h for _, h, _, _ in _MARKDOWN)
-        + " |\n|---|---|"
-        + "---:|" * len(_MARKDOWN)
-        + "\n"
-    )
-
-    def f(x: Any, scale: float, fmt: str) -> str:
-        try:
-            v = float(x) * scale
-        except (TypeError, ValueError):
-            return str(x)
-        return "inf" if v == float("inf") else ("-" if v != v else fmt.format(v))
-
-    body = "".join(
-        f"| {r['controller']} | {r['scenario']} | "
-        + " | ".join(f(r.get(k), sc, fmt) for k, _, sc, fmt in _MARKDOWN)
-        + " |"
-        + (f" {r['error']}" if r.get("error") else "")
-        + "\n"
-        for r in rows
-    )
-    return head + body

@@ -1,0 +1,198 @@
+"""``ptpin compare``: the fair-comparison job on the command line (issue 14)."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import math
+
+import pytest
+
+from ptpin.cli import main
+from ptpin.comparison import CompareParams, csv_columns
+from ptpin.errors import ConfigurationError, UnknownNameError
+from ptpin.evaluation import METRICS
+from ptpin.scenarios import get_scenario
+from ptpin.statistics import BETTER
+
+CONTROLLERS = ("ptc", "computed-torque", "computed-torque-eso")
+SCENARIOS = ("nominal", "disturbance")
+BANDWIDTH = 40.0
+
+
+def _run(out, *extra):
+    argv = [
+        "compare",
+        "--robot",
+        "planar_2dof",
+        "--seeds",
+        "2",
+        "--scenarios",
+        ",".join(SCENARIOS),
+        "--controllers",
+        ",".join(CONTROLLERS),
+        "--duration",
+        "1.5",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        *extra,
+    ]
+    return main(argv)
+
+
+# the runs are module-scoped (capsys is not): their output is captured here
+@pytest.fixture(scope="module")
+def bandwidth_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bw") / "cmp"
+    err, std = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
+        code = _run(out, "--bandwidth", str(BANDWIDTH))
+    return code, out, std.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def peak_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pk") / "cmp"
+    err, std = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
+        code = _run(out, "--match", "peak-torque", "--bandwidth", str(BANDWIDTH), "--quiet")
+    return code, out, std.getvalue(), err.getvalue()
+
+
+def _rows(out):
+    with (out / "comparison.csv").open() as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_compare_writes_the_three_files_and_prints_the_markdown(bandwidth_run):
+    code, out, printed, err = bandwidth_run
+    assert code == 0
+    assert sorted(p.name for p in out.iterdir()) == [
+        "comparison.csv",
+        "comparison.md",
+        "comparison.png",
+    ]
+    assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    md = (out / "comparison.md").read_text()
+    assert printed.startswith(md)
+    assert "ETA" in err and "14/14 runs" not in err  # 2 x 3 x 2 = 12 runs, no matching
+    assert "12/12 runs" in err
+
+
+def test_compare_csv_has_the_protocol_columns_and_the_tuning(bandwidth_run):
+    _, out, _, _ = bandwidth_run
+    rows = _rows(out)
+    header = list(rows[0])
+    assert header == list(csv_columns())
+    for m in METRICS:
+        assert {f"{m}_median", f"{m}_ci_low", f"{m}_ci_high"} <= set(header)
+    assert {"seeds", "controller", "scenario", "match", "bandwidth", "kp", "kd"} <= set(header)
+    assert {(r["controller"], r["scenario"]) for r in rows} == {
+        (c, s) for c in CONTROLLERS for s in SCENARIOS
+    }
+    for r in rows:
+        assert (r["match"], float(r["bandwidth"]), int(r["seeds"])) == ("bandwidth", BANDWIDTH, 2)
+        for m in METRICS:
+            lo, med, hi = (float(r[f"{m}_{k}"]) for k in ("ci_low", "median", "ci_high"))
+            assert lo <= med <= hi or math.isnan(med)
+    ct = next(r for r in rows if r["controller"] == "computed-torque")
+    zeta = float(ct["zeta"])
+    # evaluation.md, "Matching": computed torque k_p = omega^2, k_d = 2 zeta omega
+    assert float(ct["kp"]) == pytest.approx(BANDWIDTH**2)
+    assert float(ct["kd"]) == pytest.approx(2 * zeta * BANDWIDTH)
+    eso = next(r for r in rows if r["controller"] == "computed-torque-eso")
+    assert float(eso["k_o"]) > 1
+
+
+def _verdicts(md: str, scenario: str) -> dict[str, str]:
+    part = md.split(f"## {scenario}\n", 1)[1].split("\n## ", 1)[0]
+    lines = [ln for ln in part.splitlines() if ln.startswith("| ")]
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert head[:2] == ["metric", "verdict"]
+    cells = {}
+    for ln in lines[1:]:
+        c = [x.strip() for x in ln.strip("|").split("|")]
+        cells[c[0]] = c[1]
+    return cells
+
+
+def test_compare_markdown_verdicts_follow_the_intervals_in_the_csv(bandwidth_run):
+    _, out, _, _ = bandwidth_run
+    md = (out / "comparison.md").read_text()
+    rows = {(r["controller"], r["scenario"]): r for r in _rows(out)}
+    for sc in SCENARIOS:
+        verdicts = _verdicts(md, sc)
+        assert set(verdicts) == set(METRICS)
+        for m, v in verdicts.items():
+            ivs = {
+                c: (float(rows[c, sc][f"{m}_ci_low"]), float(rows[c, sc][f"{m}_ci_high"]))
+                for c in CONTROLLERS
+            }
+            if v.startswith("no difference"):
+                continue
+            assert v in CONTROLLERS
+            lo, hi = ivs[v]
+            for other, (olo, ohi) in ivs.items():
+                if other != v:  # the winner's interval lies wholly on the better side
+                    assert hi < olo if BETTER[m] == "lower" else lo > ohi
+    # the disturbance rejection of the ESO is a separation this small run must see
+    assert _verdicts(md, "disturbance")["rms_e1_after_T"] == "computed-torque-eso"
+
+
+def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
+    code, out, printed, err = peak_run
+    assert code == 0 and err == ""  # --quiet: no progress bar
+    rows = _rows(out)
+    by = {r["controller"]: r for r in rows if r["scenario"] == "nominal"}
+    assert {r["match"] for r in rows} == {"peak-torque"}
+    assert float(by["ptc"]["bandwidth"]) == BANDWIDTH
+    target = float(by["ptc"]["target_peak_torque"])
+    for c in ("computed-torque", "computed-torque-eso"):
+        w = float(by[c]["bandwidth"])
+        assert w != BANDWIDTH
+        assert float(by[c]["target_peak_torque"]) == target
+        assert float(by[c]["matched_peak_torque"]) == pytest.approx(target, rel=0.02)
+        assert f"| {c} | {w:.4g} |" in printed  # the tuned omega is in what is printed
+    assert "Peak |tau| on the disturbance scenario" in printed
+
+
+def test_compare_bad_match_is_one_line_and_exit_2(tmp_path, capsys):
+    out = tmp_path / "never"
+    assert _run(out, "--match", "fastest") == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1
+    assert "unknown match 'fastest'" in lines[0]
+    assert "bandwidth, peak-torque, none" in lines[0]
+    assert not out.exists()  # refused before any folder or run
+
+
+def test_compare_refuses_a_non_empty_out_without_force(tmp_path, capsys):
+    (tmp_path / "keep.txt").write_text("x")
+    assert _run(tmp_path) == 2
+    assert "--force" in capsys.readouterr().err
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.txt"]
+
+
+def test_compare_params_set_the_noise_scenario_and_refuse_it_missing():
+    default = get_scenario("noise")
+    sc = CompareParams(scenarios=("noise",), sigma_q=3e-4).selected_scenarios()
+    assert (sc[0].sigma_q, sc[0].sigma_v) == (3e-4, default.sigma_v)
+    with pytest.raises(ConfigurationError, match="'noise' scenario, which is not among"):
+        CompareParams(scenarios=("nominal",), sigma_v=1e-2)
+    with pytest.raises(ConfigurationError, match=r"sigma_q must be .*>= 0.*-1"):
+        CompareParams(scenarios=("noise",), sigma_q=-1.0)
+
+
+def test_compare_params_refuse_bad_names_and_counts():
+    with pytest.raises(UnknownNameError, match="unknown controller 'lqr'; valid: ptc"):
+        CompareParams(controllers=("ptc", "lqr"))
+    with pytest.raises(UnknownNameError, match="unknown scenario 'storm'"):
+        CompareParams(scenarios=("storm",))
+    with pytest.raises(ConfigurationError, match="seeds must be an integer >= 1, got 0"):
+        CompareParams(seeds=0)
+    with pytest.raises(ConfigurationError, match=r"workers must be an integer >= 1, got 1\.5"):
+        CompareParams(workers=1.5)
