@@ -78,8 +78,8 @@ def test_compare_writes_the_three_files_and_prints_the_markdown(bandwidth_run):
     assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "comparison.md").read_text()
     assert printed.startswith(md)
-    assert "ETA" in err and "14/14 runs" not in err  # 2 x 3 x 2 = 12 runs, no matching
-    assert "12/12 runs" in err
+    assert "ETA" in err  # a progress bar without --quiet
+    assert "12/12 runs" in err  # 2 scenarios x 3 controllers x 2 seeds, no matching runs
 
 
 def test_compare_csv_has_the_protocol_columns_and_the_tuning(bandwidth_run):
