@@ -32,7 +32,6 @@ __all__ = [
     "URDFError",
     "URDFNotFoundError",
     "UnknownNameError",
-    "UnsupportedJointError",
 ]
 
 
@@ -81,25 +80,6 @@ class InputFileNotFoundError(ConfigurationError, FileNotFoundError):
 
 class OutputExistsError(PtpinError, FileExistsError):
     """An output path already holds files ptpin would overwrite (pass ``--force`` / ``force=True``)."""
-
-
-class UnsupportedJointError(PtpinError, NotImplementedError):
-    """A code path cannot honour a robot's joints (e.g. mimic joints in a batch).
-
-    Args:
-        path: What refuses them, e.g. ``"the batch simulator"``.
-        robot: The robot's name.
-        joints: The joints concerned.
-        alternative: What to use instead.
-    """
-
-    def __init__(self, path: str, robot: str, joints: Iterable[str], alternative: str) -> None:
-        self.joints = tuple(joints)
-        super().__init__(
-            f"{path} cannot honour the mimic joints {list(self.joints)} of robot {robot!r} "
-            f"(Pinocchio's ABA refuses them); use {alternative}, or lock them with "
-            "load_robot(..., lock_joints=[...])"
-        )
 
 
 class MeshNotFoundError(PtpinError, FileNotFoundError):

@@ -64,7 +64,7 @@ from typing import Any
 import numpy as np
 
 from .controllers.prescribed_time import JOINT_PARAMETERS
-from .errors import ConfigurationError, InputFileNotFoundError, UnsupportedJointError
+from .errors import ConfigurationError, InputFileNotFoundError
 from .scores import EVALUATION_METRICS
 from .scores import row as metric_row
 
@@ -173,8 +173,8 @@ def run_scenarios(
     try:
         sim = BatchSimulator(plant, B, dt=dt)
         ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
-    except (ConfigurationError, UnsupportedJointError):
-        sim = None  # e.g. mimic joints, or a batch controller refusing Coulomb friction: one by one
+    except ConfigurationError:
+        sim = None  # e.g. a batch controller refusing Coulomb friction: run them one by one
     if sim is not None:
         q0s = np.array([robot.configuration(th) for th in theta0])
         dist = SinusoidalDisturbance(amp, freq, 0.4 * amp)  # amp sin(2 pi f t) + 0.4 amp
