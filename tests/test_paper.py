@@ -76,7 +76,7 @@ def test_without_the_observer_cap_the_loop_is_lost():
 def test_paper_cli_writes_figures_metrics_and_csv(tmp_path, capsys):
     from ptpin.cli import main
 
-    assert main(["paper", "--out", str(tmp_path), "--duration", "2"]) == 0
+    assert main(["paper", "--out", str(tmp_path), "--duration", "2", "--csv"]) == 0
     for k in range(2, 9):
         png = tmp_path / f"figure{k}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000

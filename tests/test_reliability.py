@@ -730,3 +730,25 @@ def test_a_library_that_cannot_be_loaded_is_a_kernel_build_error(fake_cxx, plana
     ctrl, ref = _fast_case(planar)
     with pytest.raises(ptpin.KernelBuildError, match="cannot be loaded"):
         fast.simulate(planar, ctrl, ref, 0.1)
+
+
+def test_html_onto_an_existing_file_is_refused_before_the_run(tmp_path, capsys):
+    from ptpin.cli import main
+
+    page = tmp_path / "run.html"
+    page.write_text("mine\n")
+    args = ["track", "--robot", "single_link", "--duration", "0.05", "--quiet"]
+    assert main([*args, "--out", str(tmp_path / "run"), "--html", str(page)]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert page.read_text() == "mine\n" and not (tmp_path / "run").exists()
+
+
+def test_paper_writes_compressed_npz_and_csv_only_on_request(tmp_path):
+    from ptpin.cli import main
+
+    assert main(["paper", "--out", str(tmp_path / "a"), "--duration", "0.2"]) == 0
+    names = {p.name for p in (tmp_path / "a").iterdir()}
+    assert "result.npz" in names and "trajectory.csv" not in names
+    assert not any(n.endswith(".tmp") for n in names)
+    res = ptpin.SimulationResult.load(tmp_path / "a" / "result.npz")
+    assert len(res) == 200

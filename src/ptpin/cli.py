@@ -216,7 +216,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
         case = PaperCase(mode=mode, dt=args.dt, duration=args.duration)
         result = run_paper(case)
         folder = out / mode if len(modes) > 1 else out
-        metrics = _json_safe(write_paper_outputs(result, folder))
+        metrics = _json_safe(write_paper_outputs(result, folder, csv=args.csv))
         _dump_json(folder / "metrics.json", metrics)
         all_metrics[mode] = metrics
     width = max(len(r[1]) for r in _PAPER_ROWS)
@@ -252,6 +252,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
     ptc_params = _ptc_options(args)
     if args.html and not Path(args.html).resolve().parent.is_dir():
         raise ConfigurationError(f"--html {args.html!r}: its folder does not exist")
+    if args.html and Path(args.html).exists() and not args.force:
+        raise OutputExistsError(f"--html {args.html!r} exists; pass --force to replace it")
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
@@ -681,6 +683,9 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     pa.add_argument("--dt", type=float, default=1e-3, help="control and integration step [s]")
     pa.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    pa.add_argument(
+        "--csv", action="store_true", help="also write trajectory.csv (default: result.npz only)"
+    )
     _add_common(pa)
     pa.set_defaults(func=_cmd_paper)
 

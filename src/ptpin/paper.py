@@ -237,14 +237,23 @@ def paper_figures(result: SimulationResult) -> dict[str, Figure]:
     return figs
 
 
-def write_paper_outputs(result: SimulationResult, out: Path) -> dict[str, Any]:
-    """Write figures (PNG), ``metrics.json`` and ``trajectory.csv`` into ``out``; return the metrics."""
+def write_paper_outputs(
+    result: SimulationResult, out: Path, *, csv: bool = False
+) -> dict[str, Any]:
+    """Write figures (PNG), ``metrics.json``, ``result.npz`` (compressed) and, with ``csv``,
+    ``trajectory.csv`` into ``out``, each under a temporary name then renamed; return the metrics."""
     import json
+
+    from .result import atomic_write
 
     out.mkdir(parents=True, exist_ok=True)
     for name, fig in paper_figures(result).items():
-        fig.savefig(out / f"{name}.png", dpi=110)
+        with atomic_write(out / f"{name}.png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     metrics = paper_metrics(result)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float) + "\n")
-    result.to_csv(out / "trajectory.csv")
+    with atomic_write(out / "metrics.json") as tmp:
+        tmp.write_text(json.dumps(metrics, indent=2, default=float) + "\n")
+    result.save(out / "result.npz")
+    if csv:
+        result.to_csv(out / "trajectory.csv")
     return metrics

@@ -327,8 +327,11 @@ def export_html(
         html = viewer.html(result, fps=fps)
     finally:
         viewer.close()
+    from .result import atomic_write
+
     path = Path(path)
-    path.write_text(compress_html(html) if compress else html)
+    with atomic_write(path) as tmp:
+        tmp.write_text(compress_html(html) if compress else html)
     return path
 
 
