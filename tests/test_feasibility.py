@@ -131,3 +131,24 @@ def test_position_and_velocity_findings_name_the_joint_and_the_values(panda):
     k_alpha = PrescribedTimeController(robot, p).gains.k_alpha[0]
     assert f.needed == pytest.approx(2 * np.pi * 2.0 * 0.3 + k_alpha, rel=2e-3)  # |v_d| + k_alpha
     assert f.available == pytest.approx(robot.velocity_limit[0])
+
+
+def test_feasibility_resolves_eta0_exactly_as_the_controller_does(panda):
+    """One auto_eta0 policy: the report's A2 check uses the eta(0) the controller starts with."""
+    import numpy as np
+
+    from ptpin.controllers.prescribed_time import raised_eta0
+
+    eta0 = np.array([0.1, 0.1, 0.1])
+    e1 = np.array([0.05, -0.2, 0.1])  # inside, outside, on the bound
+    assert raised_eta0(eta0, e1, 1.25) == pytest.approx([0.1, 0.25, 0.125])
+    assert raised_eta0(eta0, np.zeros(3), 1.25) is eta0  # A2 holds: kept as given
+    robot, qs, ref = panda
+    e = 0.3 * np.where(np.arange(robot.nv) % 2, 1.0, -1.0)  # beyond eta0 on every joint
+    params = ptpin.tracking_params(robot, compensation="full", auto_eta0=True)
+    ctrl = ptpin.PrescribedTimeController(robot, params, dt=1e-3)
+    ctrl.reset(0.0, _off(robot, qs, e), np.zeros(robot.nv), ref(0.0))
+    assert ctrl.eta0_used == pytest.approx(raised_eta0(ctrl.gains.eta0, e, params.eta0_margin))
+    report = check_feasibility(robot, params, ref, _off(robot, qs, e))
+    a2 = [f for f in report.findings if f.condition == "A2 e1"]
+    assert a2 == []  # raised eta0 admits the start, as in the controller

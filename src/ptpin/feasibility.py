@@ -151,14 +151,12 @@ def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray
 
 
 def _paper_path(ctrl: Any, reference: Reference, e0: np.ndarray) -> _Path:
-    from .performance import PrescribedTimePerformance
 
     p, g = ctrl.params, ctrl.gains
     T = p.T
     t = _grid(T)
     qd, vd, ad = _reference_arrays(reference, t)
-    eta0 = np.maximum(g.eta0, p.eta0_margin * np.abs(e0)) if p.auto_eta0 else g.eta0
-    perf = PrescribedTimePerformance(eta0=eta0, eta_T=g.eta_T, k=g.k_eta, c=g.c_eta, T=T, m=p.m)
+    eta0, perf = _start_bound(ctrl, e0)
     eta = np.array([perf.value(float(ti)) for ti in t])
     eta_dot = np.array([perf.derivative(float(ti)) for ti in t])
     xi1 = e0 / eta0
@@ -223,23 +221,14 @@ def _torque(robot: Robot, path: _Path, effort_share: float) -> list[Finding]:
 def _a2(ctrl: Any, e0: np.ndarray, de0: np.ndarray) -> list[Finding]:
     """Both halves of A2 for the paper's law at t = 0."""
     from .backstepping import virtual_control
-    from .performance import PrescribedTimePerformance
 
     p, g = ctrl.params, ctrl.gains
     names = list(ctrl.robot.joint_names)
-    eta0 = np.maximum(g.eta0, p.eta0_margin * np.abs(e0)) if p.auto_eta0 else g.eta0
+    eta0, perf = _start_bound(ctrl, e0)
     out = [
         Finding(names[j], "A2 e1", 0.0, float(abs(e0[j])), float(eta0[j]))
         for j in np.nonzero(np.abs(e0) >= eta0)[0]
     ]
-    perf = PrescribedTimePerformance(
-        eta0=np.maximum(eta0, g.eta_T * (1 + 1e-9)),
-        eta_T=g.eta_T,
-        k=g.k_eta,
-        c=g.c_eta,
-        T=p.T,
-        m=p.m,
-    )
     eta, eta_dot = perf.evaluate(0.0)
     rho = ctrl.scaling.rate(0.0, ctrl.rho_max)
     xi2 = de0 - (virtual_control(e0 / eta, rho, eta_dot, 0.0, g.k_alpha, g.c_alpha))
@@ -250,17 +239,14 @@ def _a2(ctrl: Any, e0: np.ndarray, de0: np.ndarray) -> list[Finding]:
     ]
 
 
-def _paper_start_torque(
-    ctrl: Any, q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, de0: np.ndarray, effort_share: float
-) -> list[Finding]:
-    """The torque law (22) commands at t = 0 (zero observer and LTD states), with the
-    model's M, C, G and friction, against ``effort_share`` of the limits: where the
-    funnel's rate and the rho(0) gains ask for more than the joint has."""
-    from .backstepping import control_law, virtual_control
+def _start_bound(ctrl: Any, e0: np.ndarray) -> tuple[np.ndarray, Any]:
+    """eta(0) as the controller resolves it from the start error ``e0`` (``auto_eta0``:
+    :func:`~ptpin.controllers.prescribed_time.raised_eta0`) and the bound (7) from it."""
+    from .controllers.prescribed_time import raised_eta0
     from .performance import PrescribedTimePerformance
 
-    p, g, robot = ctrl.params, ctrl.gains, ctrl.robot
-    eta0 = np.maximum(g.eta0, p.eta0_margin * np.abs(e0)) if p.auto_eta0 else g.eta0
+    p, g = ctrl.params, ctrl.gains
+    eta0 = raised_eta0(g.eta0, e0, p.eta0_margin) if p.auto_eta0 else g.eta0
     perf = PrescribedTimePerformance(
         eta0=np.maximum(eta0, g.eta_T * (1 + 1e-9)),
         eta_T=g.eta_T,
@@ -269,6 +255,19 @@ def _paper_start_torque(
         T=p.T,
         m=p.m,
     )
+    return eta0, perf
+
+
+def _paper_start_torque(
+    ctrl: Any, q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, de0: np.ndarray, effort_share: float
+) -> list[Finding]:
+    """The torque law (22) commands at t = 0 (zero observer and LTD states), with the
+    model's M, C, G and friction, against ``effort_share`` of the limits: where the
+    funnel's rate and the rho(0) gains ask for more than the joint has."""
+    from .backstepping import control_law, virtual_control
+
+    p, g, robot = ctrl.params, ctrl.gains, ctrl.robot
+    _, perf = _start_bound(ctrl, e0)
     eta, eta_dot = perf.evaluate(0.0)
     rho = ctrl.scaling.rate(0.0, ctrl.rho_max)
     xi1 = np.clip(e0 / eta, -(1 - p.barrier_margin), 1 - p.barrier_margin)

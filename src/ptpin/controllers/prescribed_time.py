@@ -477,6 +477,18 @@ def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) ->
     return obs.w_max
 
 
+def raised_eta0(eta0: np.ndarray, e1: np.ndarray, margin: float) -> np.ndarray:
+    """eta(0) under ``auto_eta0`` [rad]: where Assumption A2 |e1(0)| < eta(0) fails, raised
+    to ``margin`` |e1(0)|; kept elsewhere (and returned as given when A2 holds everywhere).
+    The one statement of this policy: the controller and :mod:`ptpin.feasibility` use it."""
+    bad = np.abs(e1) >= eta0
+    if not bad.any():
+        return eta0
+    out = np.array(np.broadcast_to(eta0, np.shape(e1)), dtype=float)
+    out[bad] = margin * np.abs(np.asarray(e1))[bad]
+    return out
+
+
 class PrescribedTimeController(Controller):
     """The paper's tracking controller for any robot of 1-DOF joints.
 
@@ -716,8 +728,7 @@ class PrescribedTimeController(Controller):
                     f"Assumption A2 |e1(0)| < eta(0) fails on {rows}; raise eta0, start closer to the "
                     "reference, or set auto_eta0=True"
                 )
-            eta0 = np.broadcast_to(eta0, e1.shape).copy()
-            eta0[bad] = p.eta0_margin * np.abs(e1[bad])
+            eta0 = raised_eta0(eta0, e1, p.eta0_margin)
         self.eta0_used = eta0
         self.performance = PrescribedTimePerformance(
             eta0=eta0, eta_T=g["eta_T"], k=g["k_eta"], c=g["c_eta"], T=p.T, m=p.m
