@@ -716,7 +716,7 @@ def test_compiler_failure_is_a_kernel_build_error_with_its_output(fake_cxx, monk
     with pytest.raises(ptpin.KernelBuildError, match="failed") as info:
         fast.build()
     assert "'boom' was not declared" in info.value.output
-    args = ["track", "--robot", "planar_2dof", "--compiled", "--variant", "paper"]
+    args = ["track", "--robot", "planar_2dof", "--compiled", "--no-stops", "--variant", "paper"]
     args += ["--initial-error", "0", "--duration", "0.1", "--quiet"]
     monkeypatch.chdir(fake_cxx.parent)
     assert main(args) == 2

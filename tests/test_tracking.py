@@ -172,12 +172,15 @@ def test_run_tracking_forwards_the_live_callback_and_runs_compiled():
     from ptpin import fast
 
     if fast.available():
-        compiled = run_tracking(robot, duration=0.5, disturbance="sine", compiled=True)
-        python = run_tracking(robot, duration=0.5, disturbance="sine")
+        with pytest.raises(ptpin.ConfigurationError, match="does not model the hard stops"):
+            run_tracking(robot, duration=0.5, compiled=True)  # stops on by default: refused
+        run = dict(duration=0.5, disturbance="sine", stops=False)
+        compiled = run_tracking(robot, compiled=True, **run)
+        python = run_tracking(robot, **run)
         np.testing.assert_allclose(compiled.result.error, python.result.error, atol=1e-9)
         assert compiled.metrics["bound_violations"] == python.metrics["bound_violations"]
         with pytest.raises(ptpin.ConfigurationError, match="no live view"):
-            run_tracking(robot, duration=0.5, compiled=True, on_sample=lambda *a: None)
+            run_tracking(robot, compiled=True, on_sample=lambda *a: None, **run)
 
 
 @pytest.mark.parametrize("margin", [1.25, 3.0])

@@ -739,7 +739,8 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--compiled",
         action="store_true",
-        help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference; built on first use)",
+        help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference, no hard stops: "
+        "with --no-stops; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_common(t)

@@ -325,7 +325,9 @@ def run_tracking(
     sim_robot = with_payload(base, payload) if payload else base
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     if compiled:
-        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, engine, **run)
+        result = _run_compiled(
+            sim_robot, ctrl, reference, duration, on_sample, (engine, stops), **run
+        )
     else:
         sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
         result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
@@ -370,12 +372,18 @@ def _error_band(ctrl: Any, robot: Robot, q0: np.ndarray, reference: Trajectory) 
 
 
 def _run_compiled(
-    plant, ctrl, reference, duration, on_sample, engine, *, q0, disturbance, saturate, log_every
+    plant, ctrl, reference, duration, on_sample, physics, *, q0, disturbance, saturate, log_every
 ):
     from . import fast
 
+    engine, stops = physics
     if engine != "pinocchio":
         raise ConfigurationError("the compiled loop runs Pinocchio's ABA: use engine='pinocchio'")
+    if stops and np.isfinite(plant.position_limits).any():
+        raise ConfigurationError(
+            "the compiled loop does not model the hard stops at the position limits; pass "
+            "stops=False (--no-stops) to run it without them, or run the Python loop"
+        )
 
     if on_sample is not None or log_every != 1:
         raise ConfigurationError("the compiled loop logs every sample and has no live view")
