@@ -180,3 +180,99 @@ def test_pool_workers_default_to_one_kernel_thread(monkeypatch):
         assert ex.submit(default_threads).result() == 1
     monkeypatch.setenv("PTPIN_THREADS", "3")
     assert default_threads() == 3
+
+
+class _Passive(ptpin.Controller):
+    """Zero torque for a batch (a passive arm falls onto its stops)."""
+
+    def __init__(self, n, batch):
+        self.n, self.batch = n, batch
+
+    def reset(self, t, q, v, ref=None):
+        pass
+
+    def step(self, t, q, v, ref):
+        return np.zeros((self.batch, self.n))
+
+
+def _passive_panda(B):
+    panda = ptpin.load_robot("panda")
+    lo, hi = panda.position_limits
+    q0s, v0s = np.tile(panda.q0, (4, 1)), np.zeros((4, 7))
+    q0s[0, 6], v0s[0, 6] = hi[6] - 0.05, 20.0  # the wrist thrown into its upper stop
+    q0s[1, 0], v0s[1, 0] = lo[0] + 0.05, -10.0  # the base into its lower stop
+    q0s[2, 3], v0s[2, 3] = hi[3] - 0.02, 3.0  # the elbow, slowly
+    ref = ptpin.Sinusoid(amplitude=np.zeros(7), offset=panda.q0)  # only for the error
+    return panda, q0s[:B], v0s[:B], ref
+
+
+def test_batch_with_stops_equals_single_runs_with_stops():
+    B, duration = 4, 0.15  # item 3 starts at rest at q0: it reaches no stop by then
+    panda, q0s, v0s, ref = _passive_panda(B)
+    res = BatchSimulator(panda, B).run(_Passive(7, B), ref, duration, q0=q0s, v0=v0s, log_every=1)
+    contacts = []
+    for b in range(B):
+        r1 = ptpin.Simulator(panda).run(None, None, duration, q0=q0s[b], v0=v0s[b])
+        np.testing.assert_allclose(res.log["q"][:, b], r1.q, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["v"][:, b], r1.v, rtol=0, atol=1e-10)
+        np.testing.assert_array_equal(res.log["stop_contact"][:, b], r1.stop_contact)
+        contacts.append(ptpin.metrics.stop_contacts(r1))
+    assert res.stop_contacts.tolist() == contacts
+    assert min(contacts[:3]) > 5 and contacts[3] == 0  # items on a stop and one free
+
+
+def test_no_batch_item_passes_a_limit_by_more_than_the_stated_penetration():
+    from ptpin.joint_stops import JointStops
+
+    B = 3
+    panda, q0s, v0s, ref = _passive_panda(B)
+    res = BatchSimulator(panda, B).run(_Passive(7, B), ref, 1.0, q0=q0s, v0=v0s, log_every=1)
+    lo, hi = panda.position_limits
+    past = np.maximum(res.log["q"] - hi, lo - res.log["q"]).max(axis=0)  # (B, nv)
+    stated = JointStops.for_robot(panda, 1e-3).stated_penetration
+    assert past.max() > 0.0 and np.all(res.stop_contacts > 100)  # they fall onto their stops
+    assert np.all(past <= stated)
+    assert np.abs(res.log["v"]).max() > 20.0  # at speed
+
+
+def test_batch_without_stops_passes_the_limits_as_single_runs_do():
+    B = 2
+    panda, q0s, v0s, ref = _passive_panda(B)
+    res = BatchSimulator(panda, B, stops=False).run(
+        _Passive(7, B), ref, 0.3, q0=q0s, v0=v0s, log_every=1
+    )
+    lo, hi = panda.position_limits
+    assert np.maximum(res.log["q"] - hi, lo - res.log["q"]).max() > 0.1
+    assert not res.log["stop_contact"].any() and res.stop_contacts.tolist() == [0, 0]
+    for b in range(B):
+        r1 = ptpin.Simulator(panda, stops=False).run(None, None, 0.3, q0=q0s[b], v0=v0s[b])
+        np.testing.assert_allclose(res.log["q"][:, b], r1.q, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(res.log["v"][:, b], r1.v, rtol=0, atol=1e-10)
+
+
+def test_stop_torque_of_a_batch_is_the_torque_of_each_item():
+    from ptpin.joint_stops import JointStops
+
+    panda = ptpin.load_robot("panda")
+    stops = JointStops.for_robot(panda, 1e-3)
+    lo, hi = panda.position_limits
+    rng = np.random.default_rng(2)
+    q = 0.5 * (lo + hi) + rng.uniform(-0.3, 0.3, (6, 7)) * (hi - lo)
+    v = rng.normal(0.0, 2.0, (6, 7))
+    q[0, 6], v[0, 6] = hi[6] + 0.002, 1.0  # in contact, pressing on
+    q[1, 0], v[1, 0] = lo[0] - 0.003, -0.5  # at the lower stop
+    q[2, 3], v[2, 3] = hi[3] - 0.0005, 2.0  # enters within the step (speculative)
+    q[3, 1], v[3, 1] = hi[1] + 0.001, -5.0  # leaving fast: released
+    tau, arm, contact = stops.torque_and_slope(q, v, 1e-3)
+    assert tau.shape == arm.shape == contact.shape == (6, 7)
+    assert np.argwhere(contact).tolist() == [[0, 6], [1, 0], [2, 3]]
+    assert np.all(arm[contact] > 0) and np.all(arm[~contact] == 0) and tau[1, 0] > 0
+    for b in range(6):
+        t1, a1, c1 = stops.torque_and_slope(q[b], v[b], 1e-3)
+        np.testing.assert_array_equal(tau[b], t1)
+        np.testing.assert_array_equal(arm[b], a1)
+        np.testing.assert_array_equal(contact[b], c1)
+    # an item beyond its upper limit and moving on is pushed back by k p + c v
+    k, c = stops.stiffness, stops.damping
+    on = contact & (q > hi) & (v > 0)
+    np.testing.assert_allclose(tau[on], -(k * (q - hi + 1e-3 * v) + c * v)[on], rtol=1e-12)

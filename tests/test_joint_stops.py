@@ -88,6 +88,11 @@ def test_a_steady_push_rests_at_tau_over_k(tmp_path):
     assert stops.stiffness[0] == pytest.approx(k)
     assert res.q[-1, 0] == pytest.approx(0.5 + 2.0 / k, rel=1e-6)
     assert res.stop_contact[-100:, 0].all()
+    # the schema's streaming count (what batches report) is the log's count
+    from ptpin.scores import score_result
+
+    count = int(res.stop_contact[:, 0].sum())
+    assert 100 < count < len(res) and score_result(res, 1.0)["stop_contacts"] == count
 
 
 def test_continuous_joints_have_no_stops(tmp_path):

@@ -12,7 +12,11 @@ runs may differ in initial state, disturbance, gains (one parameter set per
 item) and reference (a :class:`~ptpin.trajectories.Sinusoid` whose
 parameters have shape (B, n)). A batch result matches B single runs to
 floating-point tolerance (tested). Joints other than revolute, prismatic
-and continuous are not supported.
+and continuous are not supported. The URDF position limits are hard stops
+(:mod:`ptpin.joint_stops`, on by default, ``stops=False`` to let joints
+pass), as in a single run: an item in contact with a stop gets its own ABA
+for that step, the others keep the parallel kernel; the contacts are
+counted per item (``stop_contacts``).
 
 Scores come from the streaming :class:`~ptpin.scores.Scorer` (O(B n)
 memory, the names of :data:`~ptpin.scores.SCHEMA`); a full log is optional
@@ -34,6 +38,7 @@ import numpy as np
 from .controllers.base import Controller
 from .errors import ConfigurationError
 from .integrators import SemiImplicitEuler
+from .joint_stops import JointStops, StopParams
 from .plant import Plant
 from .robot import Robot
 from .scores import EVALUATION_METRICS, METRIC_NAMES, SCHEMA, Scorer, finish, row
@@ -58,8 +63,8 @@ class BatchResult:
         metrics: The metrics by name.
         q_final, v_final: Final states, (B, nq) and (B, nv) (a diverged
             item: its state at divergence).
-        log: With ``log_every``: ``t`` (N,), ``q`` (N, B, nq), ``v``, ``error`` and
-            ``tau`` (N, B, nv).
+        log: With ``log_every``: ``t`` (N,), ``q`` (N, B, nq), ``v``, ``error``,
+            ``tau`` (N, B, nv) and ``stop_contact`` (N, B, nv, bool).
     """
 
     t_end: float
@@ -130,6 +135,12 @@ class BatchSimulator:
         num_threads: Threads of the parallel kernels (default: all cores).
         max_velocity: Joint speed [rad/s] above which an item counts as diverged.
         friction_smoothing: Coulomb friction smoothing speed [rad/s].
+        stops: Model the URDF position limits as hard stops, as a single
+            :class:`~ptpin.simulator.Simulator` does (:mod:`ptpin.joint_stops`;
+            ``True``: :class:`~ptpin.joint_stops.StopParams` defaults); ``False``
+            lets joints pass their limits. The compiled batch
+            (:func:`ptpin.fast.simulate_batch`) has no stops: it equals this
+            one with ``stops=False``.
     """
 
     def __init__(
@@ -142,6 +153,7 @@ class BatchSimulator:
         num_threads: int | None = None,
         max_velocity: float = 1e3,
         friction_smoothing: float = 0.01,
+        stops: bool | StopParams = True,
     ) -> None:
         robot.require_one_dof()
         if not (isinstance(batch, int) and batch >= 1):
@@ -155,6 +167,11 @@ class BatchSimulator:
         self.friction_smoothing = float(friction_smoothing)
         self.integrator = SemiImplicitEuler()
         self.limit = robot.effort_limit
+        self.stops = (
+            JointStops.for_robot(robot, self.dt, stops if isinstance(stops, StopParams) else None)
+            if stops is not False
+            else None
+        )
         self._plant: Plant | None = None  # for integrate()
 
     def plant(self, disturbance: BatchDisturbance | None = None) -> Plant:
@@ -165,6 +182,7 @@ class BatchSimulator:
             disturbance=disturbance,
             batch=self.batch,
             num_threads=self.num_threads,
+            stops=self.stops,
         )
 
     def integrate(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
@@ -195,7 +213,8 @@ class BatchSimulator:
             v0: (B, nv) or (nv,); default zero.
             disturbance: tau_d(t, q, v) -> (B, nv) [N·m], entering as in the paper's (1).
             T: Start of the "after T" metrics [s]; default the controller's T, else 0.
-            log_every: Keep a full log every this many steps (``None``: metrics only).
+            log_every: Keep a full log every this many steps (``None``: metrics only;
+                the log's ``stop_contact`` (N, B, nv) says which joints pressed on a stop).
         """
         B, nv, nq = self.batch, self.robot.nv, self.robot.nq
         q = np.array(np.broadcast_to(self.robot.q0 if q0 is None else q0, (B, nq)), dtype=float)
@@ -242,7 +261,9 @@ class _BatchRun:
         self.diverged_at = np.full(B, np.nan)
         self.q_div = np.full_like(q0, np.nan)
         self.v_div = np.full((B, robot.nv), np.nan)
-        self.logs: dict[str, list[np.ndarray]] = {"t": [], "q": [], "v": [], "error": [], "tau": []}
+        self.logs: dict[str, list[np.ndarray]] = {
+            "t": [], "q": [], "v": [], "error": [], "tau": [], "stop_contact": []
+        }  # fmt: skip
         lim = sim.limit
         self.saturate = sim.saturate and bool(np.isfinite(lim).any())
         self.at_limit = lim * (1.0 - 1e-12)
@@ -271,10 +292,18 @@ class _BatchRun:
             else:
                 e, eta = robot.joint_error(q, ref.q), None
             theta = robot.joint_positions(q) if continuous else q
-            scorer.update(t, e, tau, theta=theta, v=v, saturated=sat, eta=eta, alive=self.alive)
-            if log_every and k % log_every == 0:
+            log = log_every and k % log_every == 0
+            if log:
                 self._log(t, q, v, e, tau)
-            q, v, _ = step(plant, t, q, v, tau, dt)
+            q1, v1, _ = step(plant, t, q, v, tau, dt)
+            contact = plant.last_contact  # of this sample's state (the step's start)
+            scorer.update(
+                t, e, tau, theta=theta, v=v, saturated=sat, eta=eta, alive=self.alive,
+                contact=contact if plant.stops is not None else None,
+            )  # fmt: skip
+            if log:
+                self.logs["stop_contact"].append(np.array(contact, dtype=bool))
+            q, v = q1, v1
             self._check(t + dt, q, v)
         return q, v
 

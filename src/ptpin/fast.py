@@ -29,6 +29,12 @@ Supported: a :class:`~ptpin.controllers.PrescribedTimeController` with
 reference, no disturbance or a
 :class:`~ptpin.plant.SinusoidalDisturbance`, control step = physics step.
 Anything else raises :class:`~ptpin.errors.ConfigurationError` naming it.
+
+Not modelled: hard stops (:mod:`ptpin.joint_stops`). The compiled loops let
+joints pass their position limits: :func:`simulate` equals
+``Simulator(plant, stops=False)`` and :func:`simulate_batch` equals
+``BatchSimulator(plant, B, stops=False)``, not the defaults (stops on); the
+sweep therefore runs the numpy batch, never this one.
 """
 
 from __future__ import annotations
@@ -291,7 +297,8 @@ def simulate(
     max_velocity: float = 1e3,
 ) -> SimulationResult:
     """Run the closed loop compiled; the arguments mean what they mean for
-    :meth:`ptpin.Simulator.run` (``dt`` is the controller's).
+    :meth:`ptpin.Simulator.run` (``dt`` is the controller's). No hard stops:
+    the plant is that of ``Simulator(plant, stops=False)``.
 
     Raises:
         ConfigurationError: Something this path does not support (named).
@@ -549,6 +556,10 @@ def simulate_batch(
     parameters may have shape (B, n). Items run in parallel (OpenMP, one
     item per thread at a time). Returns a :class:`~ptpin.batch.BatchResult`
     (without a log; a diverged item keeps its state at divergence).
+
+    No hard stops: joints pass their position limits, as in
+    ``BatchSimulator(plant, B, stops=False)`` (the numpy batch's default
+    models them); ``stop_contacts`` is ``nan`` here.
     """
     from .batch import BatchResult
     from .dynamics import default_threads

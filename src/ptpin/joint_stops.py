@@ -38,8 +38,9 @@ Parameters, derived from the joint's inertia and the physics step h:
 
 Contacts (stop force non-zero) are logged per sample and joint
 (``SimulationResult.stop_contact``) and counted by
-:func:`ptpin.metrics.stop_contacts`. ``ptpin.batch`` and ``ptpin.fast`` do
-not model stops (their references are checked inside the limits).
+:func:`ptpin.metrics.stop_contacts`. Batches (:mod:`ptpin.batch`) model
+the same stops, item by item (an item in contact gets its own ABA for the
+step); the compiled loops (:mod:`ptpin.fast`) do not model stops.
 """
 
 from __future__ import annotations
@@ -148,8 +149,8 @@ class JointStops:
 
     def penetration(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(p, s) for the stopped joints: penetration [rad or m] (> 0 in
-        contact) and the side (+1 upper, -1 lower)."""
-        x = q[self.q_index]
+        contact) and the side (+1 upper, -1 lower); ``q`` of shape (nq,) or (B, nq)."""
+        x = q[..., self.q_index]
         j = self.v_index
         above = x - self.upper[j]
         below = self.lower[j] - x
@@ -159,37 +160,41 @@ class JointStops:
     def torque_and_slope(
         self, q: np.ndarray, v: np.ndarray, h: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(tau_s [nv], extra armature [nv], contact mask [nv]).
+        """(tau_s, extra armature, contact mask), each of the shape of ``v``.
 
-        With ``h > 0`` (the plant passes the physics step) the stop is
-        evaluated at the end of the step: tau_s = -s (k (p + h s v) + c s v)
+        ``q`` and ``v`` are one state, (nq,) and (nv,), or a batch, (B, nq)
+        and (B, nv) (every item is treated as it would be alone). With
+        ``h > 0`` (the plant passes the physics step) the stop is evaluated
+        at the end of the step: tau_s = -s (k (p + h s v) + c s v)
         - (h c + h² k) q'', the last term going into the armature. With
         ``h = 0`` it is explicit (-s (k p + c s v)) and the extra armature is 0.
         """
-        nv = v.shape[0]
         if not self.active or self._clear(q, v, h):  # the common case: far from every stop
-            return self._none
-        tau, extra, contact = np.zeros(nv), np.zeros(nv), np.zeros(nv, dtype=bool)
+            return self._none(v.shape)
+        tau, extra = np.zeros(v.shape), np.zeros(v.shape)
+        contact = np.zeros(v.shape, dtype=bool)
         p, s = self.penetration(q)
         j = self.v_index
-        k, c, vs = self.stiffness[j], self.damping[j], s * v[j]
+        k, c, vs = self.stiffness[j], self.damping[j], s * v[..., j]
         push = k * (p + h * vs) + c * vs
         on = (np.maximum(p, p + h * vs) > 0.0) & (push > 0.0)
-        tau[j] = np.where(on, -s * push, 0.0)
-        extra[j] = np.where(on, h * c + h * h * k, 0.0)
-        contact[j] = on
+        tau[..., j] = np.where(on, -s * push, 0.0)
+        extra[..., j] = np.where(on, h * c + h * h * k, 0.0)
+        contact[..., j] = on
         return tau, extra, contact
 
-    @property
-    def _none(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Zero torque, zero armature, no contact (shared, read-only arrays)."""
-        cached = self.__dict__.get("_none_cache")
+    def _none(self, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero torque, zero armature, no contact of ``shape`` (shared, read-only arrays)."""
+        cache = self.__dict__.get("_none_cache")
+        if cache is None:
+            cache = {}
+            object.__setattr__(self, "_none_cache", cache)
+        cached = cache.get(shape)
         if cached is None:
-            n = self.omega.shape[0]
-            cached = (np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
+            cached = (np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool))
             for a in cached:
                 a.flags.writeable = False
-            object.__setattr__(self, "_none_cache", cached)
+            cache[shape] = cached
         return cached
 
     def _clear(self, q: np.ndarray, v: np.ndarray, h: float) -> bool:
@@ -202,8 +207,8 @@ class JointStops:
             cache = (centre, inv_half)
             object.__setattr__(self, "_range_cache", cache)
         centre, inv_half = cache
-        u = (q[self.q_index] - centre) * inv_half  # in (-1, 1) inside the range
-        uh = u + (h * inv_half) * v[self.v_index]
+        u = (q[..., self.q_index] - centre) * inv_half  # in (-1, 1) inside the range
+        uh = u + (h * inv_half) * v[..., self.v_index]
         return bool(np.maximum(np.abs(u), np.abs(uh)).max() < 1.0)
 
     def max_penetration(self, speed: np.ndarray | float, torque: np.ndarray | float) -> np.ndarray:

@@ -80,7 +80,9 @@ class Plant:
             1-DOF joints; dynamics through Pinocchio's parallel kernels).
         num_threads: Threads of the parallel kernels (batch only).
         stops: Hard stops at the position limits (:mod:`ptpin.joint_stops`), or
-            ``None`` (one state only: batches do not model stops).
+            ``None``. In a batch, the items in contact with a stop in a step
+            get their own ABA for it (the stop's implicit term in their
+            armature); the others keep the parallel kernel.
     """
 
     def __init__(
@@ -112,12 +114,10 @@ class Plant:
         self.last_disturbance = self.zero
         self._minus_damping = -self.friction.damping
         self.stops = stops if stops is not None and stops.active else None
-        if self.stops is not None and batch is not None:
-            raise ConfigurationError(
-                "hard stops are modelled for one state, not for a batch (stops=None)"
-            )
-        self.last_contact = np.zeros(robot.nv, dtype=bool)
+        self.last_contact = np.zeros(self.shape, dtype=bool)
         self._stop_h = stops.dt if stops is not None else 0.0
+        self._stop_model: pin.Model | None = None  # a batch's per-item ABA in contact
+        self._stop_data: pin.Data | None = None
         # the solvers, bound once (they run every step)
         fd = forward_dynamics if has_mimic(self.model) else pin.aba  # ABA refuses mimics
         self._fd = fd
@@ -162,7 +162,16 @@ class Plant:
         if self.stops is not None:  # hard stops, beside friction (see ptpin.joint_stops)
             tau_s, stop_arm, self.last_contact = self.stops.torque_and_slope(q, v, self._stop_h)
             if self.last_contact.any():
-                return self._stopped_aba(q, v, rhs + tau_s, stop_arm, implicit_dt)
+                if self.batch is None:
+                    return self._stopped_aba(q, v, rhs + tau_s, stop_arm, implicit_dt)
+                a = self._free_acceleration(q, v, rhs, implicit_dt)
+                return self._stopped_items(a, q, v, rhs + tau_s, stop_arm, implicit_dt)
+        return self._free_acceleration(q, v, rhs, implicit_dt)
+
+    def _free_acceleration(
+        self, q: np.ndarray, v: np.ndarray, rhs: np.ndarray, implicit_dt: float
+    ) -> np.ndarray:
+        """q'' with friction (implicit for ``implicit_dt`` > 0) and no stop acting."""
         fr = self.friction
         if not fr.active:
             return self._aba(q, v, rhs)
@@ -193,6 +202,32 @@ class Plant:
         self.implicit_model.armature = arm
         self.implicit_h = -1.0  # the next step sets its own armature again
         return self._fd(self.implicit_model, self.implicit_data, q, v, rhs)
+
+    def _stopped_items(
+        self,
+        a: np.ndarray,
+        q: np.ndarray,
+        v: np.ndarray,
+        rhs: np.ndarray,
+        stop_arm: np.ndarray,
+        h: float,
+    ) -> np.ndarray:
+        """``a`` (the batch's q'' without stops) with the rows of the items in
+        contact replaced by their own ABA, as :meth:`_stopped_aba` does for one
+        state (on a model of their own: the parallel kernels keep theirs)."""
+        if self._stop_model is None:
+            self._stop_model = self.model.copy()
+            self._stop_data = self._stop_model.createData()
+        m, d, fr = self._stop_model, self._stop_data, self.friction
+        for b in np.flatnonzero(self.last_contact.any(axis=1)):
+            arm, r = self.armature + stop_arm[b], rhs[b]
+            if fr.active:
+                r = r - fr.torque(v[b])
+                if h > 0.0:
+                    arm = arm + h * fr.slope(v[b])
+            m.armature = arm
+            a[b] = self._fd(m, d, q[b], v[b], r)
+        return a
 
     def _set_implicit_armature(self, armature: np.ndarray, h: float) -> None:
         self.implicit_model.armature = armature

@@ -174,6 +174,15 @@ SCHEMA: tuple[Metric, ...] = (
         row="value",
     ),
     Metric(
+        name="stop_contacts",
+        unit="samples",
+        meaning="samples in which some joint presses against a hard stop "
+        "(ptpin.joint_stops; 0 when the run did not model stops)",
+        per_joint=False,
+        row="value",
+        compiled=False,
+    ),
+    Metric(
         name="max_abs_xi1",
         unit="1",
         meaning="max |xi1| = |e1| / eta (prescribed-time controllers; nan otherwise)",
@@ -273,6 +282,7 @@ class Scorer:
         self.has_bound = False
         self.position = np.zeros(c, dtype=np.int64)
         self.velocity = np.zeros(c, dtype=np.int64)
+        self.contacts = np.zeros(c, dtype=np.int64)
         self._check_position = bool(np.isfinite(self.lower).any() or np.isfinite(self.upper).any())
         self._check_velocity = bool(np.isfinite(self.velocity_limit).any())
 
@@ -292,6 +302,7 @@ class Scorer:
         saturated: np.ndarray,
         eta: np.ndarray | None = None,
         alive: np.ndarray | None = None,
+        contact: np.ndarray | None = None,
     ) -> None:
         """Add one sample (``t`` a scalar, the others of shape ``shape``) or K
         samples (``t`` of shape (K,), the others (K, *shape)).
@@ -306,8 +317,13 @@ class Scorer:
             eta: The bound eta(t) [rad] the error is checked against, or ``None``.
             alive: Per run, bool of shape ``shape[:-1]``: ``False`` items are
                 no longer scored (a diverged batch item).
+            contact: Where a joint pressed against a hard stop (bool), or
+                ``None`` (no stops modelled).
         """
         live = None if alive is None or alive.all() else alive
+        if contact is not None and contact.any():
+            hit = np.any(contact, axis=-1) if live is None else np.any(contact, axis=-1) & live
+            self.contacts += hit.sum(axis=0) if np.ndim(t) else hit
         if np.ndim(t) == 0:
             self._one(float(t), e, tau, theta, v, saturated, eta, live)
         else:
@@ -418,6 +434,7 @@ class Scorer:
             out["bound_violations"] = self.bound.copy()
         out["position_limit_violations"] = self.position.copy()
         out["velocity_limit_violations"] = self.velocity.copy()
+        out["stop_contacts"] = self.contacts.copy()
         return finish(out, diverged_at=diverged_at, dead=dead)
 
 
@@ -530,6 +547,7 @@ def score_result(
             v=result.v,
             saturated=result.saturated,
             eta=bound,
+            contact=result.stop_contact,
         )
     out = scorer.values()
     out["hf_torque_share"] = hf_torque_share(result.t, result.tau, T)
