@@ -276,3 +276,37 @@ def test_stop_torque_of_a_batch_is_the_torque_of_each_item():
     k, c = stops.stiffness, stops.damping
     on = contact & (q > hi) & (v > 0)
     np.testing.assert_allclose(tau[on], -(k * (q - hi + 1e-3 * v) + c * v)[on], rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["xarm7", "panda"])
+def test_batch_euler_step_with_items_on_a_stop_equals_single_steps(name):
+    """Items in contact (some joints beyond a limit, one entering within the step) and
+    items free, in one (B, n) step = B single steps, Coulomb friction included (xarm7)."""
+    from ptpin.integrators import SemiImplicitEuler
+    from ptpin.joint_stops import JointStops
+    from ptpin.plant import Plant
+
+    robot = ptpin.load_robot(name)
+    B, n = 5, robot.nv
+    lo, hi = robot.position_limits
+    rng = np.random.default_rng(11)
+    q = 0.5 * (lo + hi) + rng.uniform(-0.3, 0.3, (B, n)) * (hi - lo)
+    v = rng.normal(0.0, 0.5, (B, n))
+    q[0, 1], v[0, 1] = hi[1] + 0.003, 0.5
+    q[1, 0], v[1, 0] = lo[0] - 0.001, -2.0
+    q[1, 3], v[1, 3] = hi[3] + 0.002, 0.0
+    q[2, 2], v[2, 2] = hi[2] - 0.001, 3.0  # enters within the step
+    tau = rng.normal(0.0, 2.0, (B, n))
+    stops = JointStops.for_robot(robot, 1e-3)
+    euler = SemiImplicitEuler()
+    batch = Plant(robot, batch=B, stops=stops)
+    qb, vb, ab = euler.step(batch, 0.0, q, v, tau, 1e-3)
+    assert batch.last_contact.any(axis=1).tolist() == [True, True, True, False, False]
+    for b in range(B):
+        single = Plant(robot, stops=stops)
+        q1, v1, a1 = euler.step(single, 0.0, q[b], v[b], tau[b], 1e-3)
+        np.testing.assert_array_equal(batch.last_contact[b], single.last_contact)
+        np.testing.assert_allclose(ab[b], a1, rtol=0, atol=1e-12 * max(1.0, np.abs(a1).max()))
+        np.testing.assert_allclose(vb[b], v1, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qb[b], q1, rtol=0, atol=1e-12)
+    assert np.all(vb[0, 1] < v[0, 1]) and vb[1, 0] > v[1, 0]  # pushed back into the range

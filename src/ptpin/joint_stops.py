@@ -207,8 +207,12 @@ class JointStops:
             cache = (centre, inv_half)
             object.__setattr__(self, "_range_cache", cache)
         centre, inv_half = cache
-        u = (q[..., self.q_index] - centre) * inv_half  # in (-1, 1) inside the range
-        uh = u + (h * inv_half) * v[..., self.v_index]
+        if q.ndim == 1:  # plain indexing: twice as fast as q[..., idx] (every step)
+            x, w = q[self.q_index], v[self.v_index]
+        else:
+            x, w = q[:, self.q_index], v[:, self.v_index]
+        u = (x - centre) * inv_half  # in (-1, 1) inside the range
+        uh = u + (h * inv_half) * w
         return bool(np.maximum(np.abs(u), np.abs(uh)).max() < 1.0)
 
     def max_penetration(self, speed: np.ndarray | float, torque: np.ndarray | float) -> np.ndarray:
