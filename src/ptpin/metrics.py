@@ -119,10 +119,9 @@ def max_abs_feedback_torque(result: SimulationResult, robot: Any) -> np.ndarray:
 
 def stop_contacts(result: SimulationResult) -> int:
     """Number of samples in which some joint presses against a hard stop
-    (0 when the run did not model stops)."""
-    if result.stop_contact is None or len(result) == 0:
-        return 0
-    return int(np.any(result.stop_contact, axis=1).sum())
+    (0 when the run did not model stops; :mod:`ptpin.scores`)."""
+    n = score_result(result, np.inf)["stop_contacts"]
+    return int(n) if np.isfinite(n) else 0
 
 
 def time_to_enter(result: SimulationResult, bound: np.ndarray | float) -> np.ndarray:
@@ -193,7 +192,6 @@ def summary(
             out[m.name] = int(val) if np.isfinite(val) else None
         else:
             out[m.name] = float(val)
-    out["stop_contacts"] = stop_contacts(result)
     return out
 
 
