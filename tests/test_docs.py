@@ -6,6 +6,7 @@ One build (about 15 s: notebooks are rendered from their stored outputs, not run
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -80,7 +81,7 @@ def test_notebooks_are_rendered_with_their_stored_figures(site):
 
 
 def test_guides_benchmarks_and_results_are_there(site):
-    for guide in ("urdf", "controller", "trajectory-csv", "dask", "realtime"):
+    for guide in ("urdf", "controller", "trajectory-csv", "dask", "realtime", "watch"):
         assert (site / "howto" / f"{guide}.html").is_file()
     assert "scaling.png" in _text(site / "benchmarks.html")
     assert (site / "_images" / "scaling.png").is_file()
@@ -120,3 +121,22 @@ def test_the_guides_python_examples_run_as_written(page, tmp_path, monkeypatch):
         exec(compile(block, f"{page} example", "exec"), ns)
     error = _max_error_after_T(ns)
     assert 0.0 < error < GUIDES[page]
+
+
+def test_the_watch_guide_writes_the_animation(tmp_path):
+    """docs/howto/watch.md's example, run alone in a fresh interpreter, writes run.html."""
+    pytest.importorskip("meshcat")
+    (code,) = _blocks("howto/watch.md", "python")
+    env = dict(os.environ, MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT / "src"), env.get("PYTHONPATH")) if p)
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    html = tmp_path / "run.html"
+    assert proc.stdout.strip().endswith("run.html") and html.stat().st_size > 1e5

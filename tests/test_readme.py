@@ -42,7 +42,7 @@ def runs(tmp_path_factory):
 
 
 def test_every_python_block_runs_on_its_own_in_a_fresh_interpreter(runs):
-    assert len(runs) >= 2, "README has the Python example and the Watch it block"
+    assert len(runs) >= 1, "README has the Python example"
     for i, (_, _, proc) in enumerate(runs):
         if proc is None:
             continue  # needs the viz extra
@@ -58,12 +58,14 @@ def test_python_example_does_what_it_says(runs, tmp_path):
     assert checked.stdout.strip().splitlines()[-1] == "3000 False"  # 3 s at 1 ms, no stop hit
 
 
-def test_watch_it_block_writes_the_animation(runs):
-    pytest.importorskip("meshcat")
-    _, folder, proc = next(r for r in runs if "export_html" in r[0])
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    html = folder / "run.html"
-    assert proc.stdout.strip().endswith("run.html") and html.stat().st_size > 1e5
+def test_readme_states_the_docs_build_and_its_links_exist():
+    """The README gets out of the way: it names the docs build and every relative link resolves."""
+    text = README.read_text()
+    assert "python -m sphinx -W -b html docs docs/_build/html" in text
+    links = re.findall(r"\]\(((?!https?://|#)[^)#\s]+)(?:#[^)]*)?\)", text)
+    assert any(link.startswith("docs/") for link in links)
+    missing = [link for link in links if not (ROOT / link).exists()]
+    assert not missing, f"README links to missing files: {missing}"
 
 
 def test_install_lines_work_from_a_checkout():
