@@ -72,7 +72,7 @@ def _has_images(nb_path: Path) -> bool:
 def test_notebooks_are_rendered_with_their_stored_figures(site):
     notebooks = sorted((ROOT / "notebooks").glob("*.ipynb"))
     with_figures = [nb for nb in notebooks if _has_images(nb)]
-    assert {nb.stem[:2] for nb in with_figures} >= {"01", "03", "05"}
+    assert {nb.stem[:2] for nb in with_figures} == {"01", "02", "03", "04", "05"}
     for nb in notebooks:
         page = site / "notebooks" / f"{nb.stem}.html"
         assert page.is_file(), nb.name
