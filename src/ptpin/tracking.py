@@ -321,13 +321,11 @@ def run_tracking(
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, **checks)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
-    base = plant if plant is not None else robot
-    sim_robot = with_payload(base, payload) if payload else base
+    sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
+    physics = (engine, stops)
     if compiled:
-        result = _run_compiled(
-            sim_robot, ctrl, reference, duration, on_sample, (engine, stops), **run
-        )
+        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, physics, **run)
     else:
         sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
         result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
