@@ -249,11 +249,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
-    ptc_params = _ptc_options(args)
-    if args.html and not Path(args.html).resolve().parent.is_dir():
-        raise ConfigurationError(f"--html {args.html!r}: its folder does not exist")
-    if args.html and Path(args.html).exists() and not args.force:
-        raise OutputExistsError(f"--html {args.html!r} exists; pass --force to replace it")
+    _check_html_target(args)
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
@@ -262,7 +258,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
         viewer = Viewer(robot)
         print(f"meshcat (live, real time): open {viewer.url}", file=sys.stderr)
-    run_kwargs = dict(
+    run = run_tracking(
         robot=robot,
         controller=args.controller,
         reference=reference,
@@ -274,12 +270,11 @@ def _cmd_track(args: argparse.Namespace) -> int:
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
         initial_error=args.initial_error,
-        controller_params=ptc_params,
+        controller_params=_ptc_options(args),
         auto_T=args.auto_T,
         stops=not args.no_stops,
         engine=args.plant,
     )
-    run = run_tracking(**run_kwargs)
     res, m = run.result, run.metrics
     _dump_json(out / "metrics.json", _json_safe(m))
     files = ["metrics.json", *_write_result(res, out, csv=args.csv, full=args.full_log)]
@@ -298,16 +293,30 @@ def _cmd_track(args: argparse.Namespace) -> int:
     for line in _track_summary(robot, args, run):
         print(line)
     print(f"wrote {', '.join(files)} to {out}")
-    failed = m.get("diverged") or m.get("bound_violations")
-    if failed:
-        what = (
-            "diverged"
-            if m.get("diverged")
-            else f"the bound was violated in {m['bound_violations']} samples"
-        )
-        print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
-        return EXIT_BOUND
-    return EXIT_OK
+    return _track_exit(m)
+
+
+def _check_html_target(args: argparse.Namespace) -> None:
+    """Refuse an --html path before the run: a missing folder, or a file not to overwrite."""
+    if not args.html:
+        return
+    if not Path(args.html).resolve().parent.is_dir():
+        raise ConfigurationError(f"--html {args.html!r}: its folder does not exist")
+    if Path(args.html).exists() and not args.force:
+        raise OutputExistsError(f"--html {args.html!r} exists; pass --force to replace it")
+
+
+def _track_exit(m: dict) -> int:
+    """EXIT_BOUND (with one line on stderr) if the run diverged or left its bound, else EXIT_OK."""
+    if not (m.get("diverged") or m.get("bound_violations")):
+        return EXIT_OK
+    what = (
+        "diverged"
+        if m.get("diverged")
+        else f"the bound was violated in {m['bound_violations']} samples"
+    )
+    print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
+    return EXIT_BOUND
 
 
 def _track_plots(robot, res, out: Path) -> list[str]:

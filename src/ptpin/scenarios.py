@@ -154,8 +154,7 @@ class Cell:
 
     def run(self) -> SimulationResult:
         """Simulate the cell (raises SimulationDivergedError if it diverges)."""
-        extra = {} if self.plant_engine == "pinocchio" else {"plant": self.plant_engine}
-        sim = Simulator(self.plant, dt=self.dt, **extra)
+        sim = Simulator(self.plant, dt=self.dt, plant=self.plant_engine)
         return sim.run(
             self.controller,
             self.reference,
