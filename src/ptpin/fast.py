@@ -114,15 +114,29 @@ def available() -> bool:
     )
 
 
-def _command(cxx: str, out: Path) -> list[str]:
-    """The compile command. No RPATH: the kernel finds libboost_serialization through
-    the copy the running Pinocchio loaded (see :func:`_preload`), never through the
-    folder of whichever install happened to build it."""
+def _sources() -> list[Path]:
+    """The kernel's translation units: every ``_fast/*.cpp``."""
+    return sorted(_SOURCE.parent.glob("*.cpp"))
+
+
+def _generated_header() -> str:
+    """``ptpin_layout.hpp``, the C++ views of every layout (:mod:`ptpin._fast.schema`)."""
+    from ._fast import controller_layouts, plant_layouts
+    from ._fast.schema import render_header
+
+    return render_header(plant_layouts.LAYOUTS + controller_layouts.LAYOUTS)
+
+
+def _command(cxx: str, out: Path, gen: Path = Path("GEN")) -> list[str]:
+    """The compile command (``gen``: the folder of the generated header). No RPATH: the
+    kernel finds libboost_serialization through the copy the running Pinocchio loaded
+    (see :func:`_preload`), never through the folder of whichever install built it."""
     prefix = _prefix()
     return [
         cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
-        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}",
-        "-fopenmp", str(_SOURCE), "-o", str(out), f"-L{prefix / 'lib'}", "-lboost_serialization",
+        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}", f"-I{gen}",
+        f"-I{_SOURCE.parent}", "-fopenmp", *map(str, _sources()), "-o", str(out),
+        f"-L{prefix / 'lib'}", "-lboost_serialization",
     ]  # fmt: skip
 
 
@@ -130,9 +144,12 @@ def _key(cxx: str) -> str:
     """Cache key: kernel source, compiler (path and version), flags, Python, and the
     Pinocchio install (prefix and version) the kernel is compiled against."""
     h = hashlib.sha256()
-    flags = [a for a in _command(cxx, Path("OUT")) if a != str(_SOURCE)]
+    sources = {str(p) for p in _sources()}
+    flags = [a for a in _command(cxx, Path("OUT")) if a not in sources]
+    texts = [p.read_bytes() for p in sorted(_SOURCE.parent.glob("*.[ch]pp"))]
     parts = (
-        _SOURCE.read_bytes(),
+        *texts,
+        _generated_header().encode(),
         _compiler_id(cxx).encode(),
         "\0".join(flags).encode(),
         f"{sys.version}\0{sys.implementation.cache_tag}\0{sys.platform}".encode(),
@@ -225,7 +242,10 @@ def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
     if verbose:
         print("ptpin.fast: compiling the kernel (about 1.5 min)...", file=sys.stderr)
     try:
-        proc = subprocess.run(_command(cxx, tmp), capture_output=True, text=True)
+        gen = Path(tempfile.mkdtemp(prefix="ptpin-gen-"))
+        (gen / "ptpin_layout.hpp").write_text(_generated_header())
+        proc = subprocess.run(_command(cxx, tmp, gen), capture_output=True, text=True)
+        shutil.rmtree(gen, ignore_errors=True)
         if proc.returncode != 0 or not tmp.is_file():
             output = proc.stdout + proc.stderr
             raise KernelBuildError(

@@ -16,6 +16,8 @@
 #include <string>
 #include <vector>
 
+#include "ptpin_layout.hpp"  // generated from ptpin/_fast/*_layouts.py
+
 using Model = pinocchio::Model;
 using Data = pinocchio::Data;
 using Vec = Eigen::VectorXd;

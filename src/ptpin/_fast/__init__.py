@@ -1,0 +1,1 @@
+"""Sources and layouts of the compiled kernel (:mod:`ptpin.fast`)."""

@@ -1,0 +1,184 @@
+"""One definition of every block of numbers that crosses into the compiled kernel.
+
+A :class:`Layout` is an ordered list of named fields, each a scalar or a
+per-joint array of n values. From that one list come both sides of the
+boundary: :meth:`Layout.pack` fills the flat float64 array Python hands to
+the kernel (by field name, every field required, nothing else accepted), and
+:meth:`Layout.header` writes the C++ view the kernel reads it through (one
+accessor per field, named as the field). The generated header is part of the
+kernel's source, hence of its cache key: a field added, removed or moved on
+the Python side rebuilds the kernel, and the two sides cannot disagree on an
+order written twice by hand.
+
+Memory order of a block of a kernel with n joints: the scalars in field
+order, then each per-joint array (n values) in field order. A batch of B
+items is B such blocks one after the other (:meth:`Layout.pack_batch`).
+
+Example (C++ side, for ``Layout("pd_gravity", (Field("kp", True), ...))``)::
+
+    ptpin::layout::pd_gravity::View P{params, n};
+    double k = P.kp(j);          // per-joint value of joint j
+    const double* all = P.kp();  // the n values
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ConfigurationError
+
+__all__ = ["Field", "Layout", "render_header"]
+
+
+@dataclass(frozen=True)
+class Field:
+    """One named field of a layout.
+
+    Attributes:
+        name: Its name, a C++ identifier (also the accessor's name).
+        per_joint: Whether it holds n values (one per joint) or one.
+    """
+
+    name: str
+    per_joint: bool = False
+
+    def __post_init__(self) -> None:
+        if not self.name.isidentifier() or self.name.startswith("_"):
+            raise ConfigurationError(
+                f"layout field name {self.name!r} must be an identifier not starting with '_'"
+            )
+
+
+@dataclass(frozen=True)
+class Layout:
+    """An ordered set of fields: one block of the kernel's parameters or state.
+
+    Attributes:
+        name: The C++ namespace of its view (``ptpin::layout::<name>``).
+        fields: The fields, in order.
+    """
+
+    name: str
+    fields: tuple[Field, ...]
+
+    def __post_init__(self) -> None:
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names):
+            raise ConfigurationError(f"layout {self.name!r} has repeated field names: {names}")
+        if not self.name.isidentifier():
+            raise ConfigurationError(f"layout name {self.name!r} must be an identifier")
+
+    @classmethod
+    def of(cls, name: str, scalars: Iterable[str] = (), per_joint: Iterable[str] = ()) -> Layout:
+        """A layout from two lists of names (scalars first, then per-joint arrays)."""
+        fields = [Field(s) for s in scalars] + [Field(p, True) for p in per_joint]
+        return cls(name, tuple(fields))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The field names, in memory order."""
+        return tuple(f.name for f in self._ordered())
+
+    def _ordered(self) -> list[Field]:
+        return [f for f in self.fields if not f.per_joint] + [f for f in self.fields if f.per_joint]
+
+    def size(self, n: int) -> int:
+        """Number of float64 values of one block for n joints."""
+        k = sum(f.per_joint for f in self.fields)
+        return len(self.fields) - k + k * n
+
+    def offset(self, name: str, n: int) -> int:
+        """Index of a field's first value in a block for n joints."""
+        pos = 0
+        for f in self._ordered():
+            if f.name == name:
+                return pos
+            pos += n if f.per_joint else 1
+        raise ConfigurationError(
+            f"layout {self.name!r} has no field {name!r}; fields: {', '.join(self.names)}"
+        )
+
+    def pack(self, n: int, values: Mapping[str, object]) -> np.ndarray:
+        """One block: every field from ``values`` (per-joint ones broadcast to n).
+
+        Raises:
+            ConfigurationError: A field is missing, an unknown name is given,
+                a value is not finite-or-inf real, or has the wrong shape.
+        """
+        missing = [f for f in self.names if f not in values]
+        extra = [k for k in values if k not in self.names]
+        if missing or extra:
+            raise ConfigurationError(
+                f"layout {self.name!r}: missing fields {missing}, unknown fields {extra}; "
+                f"fields: {', '.join(self.names)}"
+            )
+        out = np.empty(self.size(n))
+        pos = 0
+        for f in self._ordered():
+            raw = np.asarray(values[f.name], dtype=float)
+            width = n if f.per_joint else 1
+            try:
+                out[pos : pos + width] = np.broadcast_to(raw, (width,)) if raw.ndim <= 1 else raw
+            except ValueError as exc:
+                shape = f"({n},) or a scalar" if f.per_joint else "a scalar"
+                raise ConfigurationError(
+                    f"layout {self.name!r}: field {f.name!r} must be {shape}, got shape {raw.shape}"
+                ) from exc
+            pos += width
+        if np.isnan(out).any():
+            bad = [name for name in self.names if np.isnan(self.unpack(out, n)[name]).any()]
+            raise ConfigurationError(f"layout {self.name!r}: fields {bad} are NaN")
+        return out
+
+    def pack_batch(self, n: int, items: Iterable[Mapping[str, object]]) -> np.ndarray:
+        """B blocks one after the other, shape (B, size(n))."""
+        return np.stack([self.pack(n, v) for v in items])
+
+    def unpack(self, block: np.ndarray, n: int) -> dict[str, np.ndarray | float]:
+        """The fields of one block by name (the inverse of :meth:`pack`)."""
+        out: dict[str, np.ndarray | float] = {}
+        pos = 0
+        for f in self._ordered():
+            if f.per_joint:
+                out[f.name] = np.array(block[pos : pos + n])
+                pos += n
+            else:
+                out[f.name] = float(block[pos])
+                pos += 1
+        return out
+
+    def header(self) -> str:
+        """The C++ view of this layout (see the module docstring)."""
+        lines = [
+            f"namespace ptpin {{ namespace layout {{ namespace {self.name} {{",
+            "struct View {",
+            "  const double* p;",
+            "  int n;",
+        ]
+        scalars = [f for f in self.fields if not f.per_joint]
+        arrays = [f for f in self.fields if f.per_joint]
+        for i, f in enumerate(scalars):
+            lines.append(f"  double {f.name}() const {{ return p[{i}]; }}")
+        base = len(scalars)
+        for k, f in enumerate(arrays):
+            at = f"{base} + {k} * n"
+            lines.append(f"  const double* {f.name}() const {{ return p + {at}; }}")
+            lines.append(f"  double {f.name}(int j) const {{ return p[{at} + j]; }}")
+        lines += [
+            "};",
+            f"inline int size(int n) {{ return {len(scalars)} + {len(arrays)} * n; }}",
+            "}}}",
+        ]
+        return "\n".join(lines)
+
+
+def render_header(layouts: Iterable[Layout]) -> str:
+    """The generated header ``ptpin_layout.hpp``: the views of all layouts."""
+    body = "\n\n".join(layout.header() for layout in layouts)
+    return (
+        "// Generated by ptpin._fast.schema from the Python layouts: do not edit.\n"
+        "#pragma once\n\n" + body + "\n"
+    )

@@ -1,0 +1,52 @@
+"""The kernel's one schema: Python packing and the generated C++ views agree."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from ptpin._fast.schema import Field, Layout, render_header
+from ptpin.errors import ConfigurationError
+
+LAYOUT = Layout("demo", (Field("T"), Field("kp", True), Field("m"), Field("kd", True)))
+
+
+def test_pack_orders_scalars_then_arrays_and_round_trips():
+    block = LAYOUT.pack(3, {"T": 1.5, "kp": [1, 2, 3], "m": 2.0, "kd": 7.0})
+    np.testing.assert_array_equal(block, [1.5, 2.0, 1, 2, 3, 7, 7, 7])
+    assert LAYOUT.size(3) == 8 and LAYOUT.offset("kd", 3) == 5
+    back = LAYOUT.unpack(block, 3)
+    assert back["T"] == 1.5 and list(back["kd"]) == [7, 7, 7]
+
+
+def test_pack_refuses_missing_unknown_and_misshaped_fields():
+    with pytest.raises(
+        ConfigurationError, match=r"missing fields \['kd'\].*unknown fields \['x'\]"
+    ):
+        LAYOUT.pack(3, {"T": 1, "kp": 1, "m": 1, "x": 0})
+    with pytest.raises(ConfigurationError, match="'kp' must be \\(3,\\) or a scalar"):
+        LAYOUT.pack(3, {"T": 1, "kp": [1, 2], "m": 1, "kd": 1})
+    with pytest.raises(ConfigurationError, match=r"\['m'\] are NaN"):
+        LAYOUT.pack(3, {"T": 1, "kp": 1, "m": float("nan"), "kd": 1})
+    with pytest.raises(ConfigurationError, match="repeated"):
+        Layout("x", (Field("a"), Field("a", True)))
+
+
+@pytest.mark.skipif(shutil.which("g++") is None, reason="needs g++")
+def test_generated_header_reads_what_pack_wrote(tmp_path):
+    (tmp_path / "ptpin_layout.hpp").write_text(render_header([LAYOUT]))
+    src = tmp_path / "main.cpp"
+    src.write_text(
+        '#include "ptpin_layout.hpp"\n#include <cstdio>\n'
+        "int main() { double p[8] = {1.5, 2.0, 1, 2, 3, 7, 8, 9};\n"
+        "  ptpin::layout::demo::View v{p, 3};\n"
+        '  std::printf("%g %g %g %g %d", v.T(), v.m(), v.kp(2), v.kd(1), ptpin::layout::demo::size(3));\n'
+        "  return 0; }\n"
+    )
+    exe = tmp_path / "main"
+    subprocess.run(["g++", "-std=c++17", str(src), "-o", str(exe)], check=True)
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    assert out == "1.5 2 3 8 8"
