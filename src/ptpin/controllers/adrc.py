@@ -73,7 +73,7 @@ class ADRCController(JointSpaceBase):
         self.kp, self.kd = p.bandwidth**2, 2.0 * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=w_o)
         self._limiter = EffortLimiter(robot)
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
     def reset(
@@ -95,9 +95,9 @@ class ADRCController(JointSpaceBase):
         e = phi1 - robot.joint_error(q, ref.q)  # q_d - z1, wrapped
         u = np.asarray(ref.a) + self.kp * e + self.kd * (np.asarray(ref.v) - eso.z2) - eso.z3
         if self.params.inertia == "full":
-            if self._friction.active:
+            if self.friction.active:
                 self._limiter.set_armature(
-                    self._friction.sampled_armature(self._armature, self.dt, v)
+                    self.friction.sampled_armature(self._armature, self.dt, v)
                 )
             tau = self._limiter.inertia_times(q, u)
             if self._limiter.exceeded(tau):

@@ -57,7 +57,7 @@ class ComputedTorqueController(JointSpaceBase):
         self.params = p = params or ComputedTorqueParams()
         self.kp = p.bandwidth**2
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
     def reset(
@@ -68,7 +68,7 @@ class ComputedTorqueController(JointSpaceBase):
     def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
         """tau [N·m]."""
         e, ed = self.errors(q, v, ref)
-        fr = self._friction
+        fr = self.friction
         use_friction = self.params.friction and fr.active
         if use_friction:
             self.model.armature = fr.sampled_armature(self._armature, self.dt, v)

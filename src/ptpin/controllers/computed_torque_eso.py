@@ -108,8 +108,8 @@ class ComputedTorqueESOController(JointSpaceBase):
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=w_o)
         self._limiter = EffortLimiter(robot, "scale")
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
-        self._use_friction = p.friction and self._friction.active
+        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self._use_friction = p.friction and self.friction.active
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
         self.eso = LinearESO(self.eso_params, self.n)
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
@@ -143,12 +143,12 @@ class ComputedTorqueESOController(JointSpaceBase):
     def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tau, the acceleration the plant gets): M u + C v + G (+ tau_f), fitted to the limits."""
         if self._use_friction:
-            armature = self._friction.sampled_armature(self._armature, self.dt, v)
+            armature = self.friction.sampled_armature(self._armature, self.dt, v)
             self.model.armature = armature
             self._limiter.set_armature(armature)
         tau = pin.rnea(self.model, self.data, q, v, u)
         if self._use_friction:
-            tau = tau + self._friction.torque(v)
+            tau = tau + self.friction.torque(v)
         if self.params.saturate and self._limiter.exceeded(tau):
             return self._limiter.fit(q, u, tau)
         return tau, u
