@@ -128,9 +128,17 @@ def test_position_and_velocity_findings_name_the_joint_and_the_values(panda):
     speed = {f.joint: f for f in rep.findings if f.condition == "velocity limit"}
     assert set(speed) == set(robot.joint_names)  # 2 pi 2 0.3 = 3.8 rad/s > every limit
     f = speed["panda_joint1"]
-    k_alpha = PrescribedTimeController(robot, p).gains.k_alpha[0]
-    assert f.needed == pytest.approx(2 * np.pi * 2.0 * 0.3 + k_alpha, rel=2e-3)  # |v_d| + k_alpha
-    assert f.available == pytest.approx(robot.velocity_limit[0])
+    assert f.needed == pytest.approx(2 * np.pi * 2.0 * 0.3, rel=2e-3)  # |v_d|
+    # against the share of the limit the blend's velocity governor allows
+    assert f.available == pytest.approx(p.velocity_share * robot.velocity_limit[0])
+    slower = ptpin.Sinusoid(  # 0.35 rad/s at most: inside 0.9 of every limit (2.175 rad/s)
+        amplitude=0.03,
+        frequency=np.full(7, 2.0),
+        phase=-np.pi / 2,
+        offset=robot.joint_positions(qs),
+    )
+    rep = check_feasibility(robot, p, slower, robot.configuration(slower(0.0).q))
+    assert not [f for f in rep.findings if f.condition == "velocity limit"]
 
 
 def test_feasibility_resolves_eta0_exactly_as_the_controller_does(panda):

@@ -44,6 +44,24 @@ off). zeta returns to zero at its own, slower pace, omega_r = omega / 5
 as ``eta_relaxation`` = |zeta|; once torque is available again zeta decays at
 the loop's bandwidth and the bound recovers. x_d + delta + zeta is kept inside
 the position limits less eta_T.
+
+Two more cuts feed the same excess u_a - u, so that nothing the controller
+cannot deliver winds the barrier up:
+
+- the velocity limits: the acceleration asked of the plant, u + z3, is kept in
+  omega ([-v_bar, v_bar] - v), v_bar = ``velocity_share`` x the URDF limit,
+  so a joint approaches v_bar no faster than a first-order lag at the
+  bandwidth and never passes it while the model holds (the controller's
+  ``_govern``);
+- the model: where |x - x_r| would pass ``barrier_hold`` x eta_T (a plant far
+  from the model: a payload several times a wrist's inertia), zeta takes up
+  the excess (:meth:`SaturationRelaxation.hold`) rather than the barrier's
+  term growing without bound; so the barrier yields, the bound relaxes, and
+  both recover at omega_r once the error falls back.
+
+A relaxed bound is not the bound the user set: runs report the samples
+outside eta_T + |delta| (``unrelaxed_bound_violations``), and ``ptpin track``
+exits 3 on them.
 """
 
 from __future__ import annotations
@@ -152,6 +170,15 @@ class SaturationRelaxation:
         self.zv = self.zv + h * (excess - self.kd * self.zv - self.kp * self.z)
         self.z = self.z + h * self.zv
         self.za = -self.kd * self.zv - self.kp * self.z
+
+    def hold(self, offset: np.ndarray, limit: np.ndarray | float) -> None:
+        """Move zeta by what |offset - zeta| exceeds ``limit`` (offset = x - x_d - delta, the
+        error the relaxed reference must absorb): the barrier on x - x_r then never passes
+        ``limit``; zeta returns at its own pace once the error falls back."""
+        w = offset - self.z
+        excess = w - np.clip(w, -limit, limit)
+        if np.any(excess):
+            self.z = self.z + excess
 
     def keep_inside(self, target: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
         """Clip zeta so that target + zeta stays in [lo, hi] (stopping it there)."""

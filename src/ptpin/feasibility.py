@@ -11,9 +11,12 @@ the robot has:
 - Position limits: the band the bound allows, x_c(t) +- eta_T around the
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
-- Velocity limits: the path's speed plus the speed the fixed position gain
-  adds at the path's error share (k_alpha for the blend, k_alpha |xi1(0)| for
-  the paper). Not the worst case the barrier allows
+- Velocity limits: for the blend, the path's speed against ``velocity_share``
+  of the limit (the law itself keeps every joint below that share,
+  :class:`~ptpin.controllers.PrescribedTimeParams`); for the paper, the
+  path's speed plus the speed the fixed position gain adds at the path's
+  error share, k_alpha |xi1(0)|, against the limit. Not the worst case the
+  barrier allows
   (:class:`~ptpin.constraints.VelocityBound`: with rho at its cap that
   exceeds every URDF limit, so it would refuse every run).
 - Torque budget: the torque the path demands from the controller's model,
@@ -48,7 +51,7 @@ from .joint_friction import JointFriction
 from .robot import Robot
 from .trajectories import ReferenceSample
 
-__all__ = ["FeasibilityReport", "Finding", "check_feasibility", "check_start"]
+__all__ = ["FeasibilityReport", "Finding", "check_feasibility", "check_payload", "check_start"]
 
 Reference = Callable[[float], ReferenceSample]
 
@@ -60,7 +63,8 @@ class Finding:
     Attributes:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
-            ``"velocity limit"`` or ``"torque"``.
+            ``"velocity limit"``, ``"torque"`` or ``"payload"``
+            (:func:`check_payload`).
         time: Time [s] of the largest excess.
         needed: What the run needs there (|e1|, |xi2| [rad/s], position
             [rad or m], speed, or torque [N·m or N]).
@@ -123,6 +127,7 @@ class _Path:
     a: np.ndarray
     band: np.ndarray
     speed_margin: np.ndarray
+    speed_limit: np.ndarray
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -145,9 +150,8 @@ def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray
     g = ctrl.gains
     n = len(e0)
     band = np.broadcast_to(g.eta_T, (len(t), n))
-    return _Path(
-        t, qd + d[:, 0], vd + d[:, 1], ad + d[:, 2], band, np.broadcast_to(g.k_alpha, (len(t), n))
-    )
+    vmax = ctrl.params.velocity_share * ctrl.robot.velocity_limit
+    return _Path(t, qd + d[:, 0], vd + d[:, 1], ad + d[:, 2], band, np.zeros((len(t), n)), vmax)
 
 
 def _paper_path(ctrl: Any, reference: Reference, e0: np.ndarray) -> _Path:
@@ -162,7 +166,8 @@ def _paper_path(ctrl: Any, reference: Reference, e0: np.ndarray) -> _Path:
     xi1 = e0 / eta0
     eta_dd = np.gradient(eta_dot, t, axis=0)
     speed = np.broadcast_to(g.k_alpha * np.abs(xi1), eta.shape)
-    return _Path(t, qd + xi1 * eta, vd + xi1 * eta_dot, ad + xi1 * eta_dd, eta, speed)
+    vmax = ctrl.robot.velocity_limit
+    return _Path(t, qd + xi1 * eta, vd + xi1 * eta_dot, ad + xi1 * eta_dd, eta, speed, vmax)
 
 
 def _first(
@@ -200,7 +205,7 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
         np.broadcast_to(hi, (N, robot.nv)),
     )
     speed = np.abs(path.v) + path.speed_margin
-    vmax = np.broadcast_to(robot.velocity_limit, speed.shape)
+    vmax = np.broadcast_to(path.speed_limit, speed.shape)
     return out + _first(speed > vmax, path.t, names, "velocity limit", speed, vmax)
 
 
@@ -346,6 +351,26 @@ def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> float:
         mid = math.sqrt(lo * hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi
+
+
+def check_payload(
+    robot: Robot, mass: float, reference: Reference, duration: float, *, samples: int = 200
+) -> list[Finding]:
+    """Where the robot cannot even hold a payload: the static torque G(q) of the robot
+    carrying ``mass`` [kg] at its last frame (:func:`ptpin.model_error.with_payload`),
+    along the reference over ``duration`` [s], against each finite effort limit. One
+    finding (condition ``"payload"``) per joint, at its worst sample; no T helps these."""
+    from .model_error import with_payload
+
+    plant = with_payload(robot, mass)
+    model, data = plant.model, plant.model.createData()
+    t = np.linspace(0.0, duration, samples + 1)
+    qd = _reference_arrays(reference, t)[0]
+    g = np.array(
+        [np.abs(pin.computeGeneralizedGravity(model, data, robot.configuration(x))) for x in qd]
+    )
+    limit = np.broadcast_to(robot.effort_limit, g.shape)
+    return _first(g > limit, t, list(robot.joint_names), "payload", g, limit)
 
 
 def check_start(

@@ -21,6 +21,15 @@ sliding-mode (Levant-type) observer that holds the errors at zero only while
 
 :class:`LinearESO` is the plain fixed-bandwidth ESO with Gao's
 parameterisation (ACC 2003): gains 3 w0, 3 w0^2, w0^3 (all poles at -w0).
+It may start faster (``LinearESOParams.start_bandwidth`` w_s > w0): started
+at the measured state (z1 = x1, z2 = x2), its only initial error is the
+unknown disturbance z3 - x3, which a loop at w0 must cover with feedback for
+~3 / w0 (a T-independent transient in the feedback torque). The start window
+holds the bandwidth at w_s for 6 / w_s (the estimate has then converged to a
+few per cent), then lowers it to w0 along the quintic blend
+1 - 10 s^3 + 15 s^4 - 6 s^5 over 10 / w0, and keeps w0 after: the paper's
+idea of a time-varying observer gain, turned round (high first, where the
+error is), at the price of a noisier estimate during the window.
 
 Both advance by explicit Euler at the control step h. A linear observer with
 pole lambda is stable under explicit Euler only if h |lambda| < 2, so W(t) is
@@ -118,19 +127,44 @@ class LinearESOParams:
 
     Attributes:
         bandwidth: Observer bandwidth w0 [rad/s]; all three poles at -w0.
+        start_bandwidth: w_s >= w0 [rad/s] of the start window (module doc);
+            ``None``: no start window.
     """
 
     bandwidth: float = 50.0
+    start_bandwidth: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(
             self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s")
         )
+        if self.start_bandwidth is not None:
+            object.__setattr__(
+                self,
+                "start_bandwidth",
+                check_real(
+                    "start_bandwidth", self.start_bandwidth, ge=self.bandwidth, unit="rad/s"
+                ),
+            )
+
+    def bandwidth_at(self, t: float) -> float:
+        """The bandwidth [rad/s] at t [s] since the start: w_s held for 6 / w_s, blended
+        down to w0 over 10 / w0, then w0 (module doc)."""
+        w0, ws = self.bandwidth, self.start_bandwidth
+        if ws is None or ws == w0:
+            return w0
+        t_hold = 6.0 / ws
+        if t < t_hold:
+            return ws
+        s = (t - t_hold) * w0 / 10.0
+        if s >= 1.0:
+            return w0
+        return w0 + (ws - w0) * (1.0 - s**3 * (10.0 - 15.0 * s + 6.0 * s * s))
 
     @property
     def fastest_pole(self) -> float:
-        """w0 [rad/s]."""
-        return self.bandwidth
+        """The largest bandwidth it runs at, w_s or w0 [rad/s]."""
+        return self.bandwidth if self.start_bandwidth is None else self.start_bandwidth
 
 
 def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
@@ -208,23 +242,23 @@ class PrescribedTimeESO(_ESOBase):
 
 
 class LinearESO(_ESOBase):
-    """Linear ESO with all poles at -w0, advanced by explicit Euler."""
+    """Linear ESO with all poles at -w(t), advanced by explicit Euler: w(t) = w0, or
+    the start window's schedule (:meth:`LinearESOParams.bandwidth_at`)."""
 
     def __init__(self, params: LinearESOParams, n: int | tuple[int, ...]) -> None:
         super().__init__(n)
         self.params = params
-        w = params.bandwidth
-        self._b1, self._b2, self._b3 = 3.0 * w, 3.0 * w * w, w**3
 
     def W(self, t: float) -> float:
-        """1 (fixed gains), for logs comparable with the PTESO."""
-        return 1.0
+        """w(t) / w0 (1 outside the start window), for logs comparable with the PTESO."""
+        return self.params.bandwidth_at(t) / self.params.bandwidth
 
     def update(self, t: float, phi1: np.ndarray, u: np.ndarray, h: float) -> None:
         """Advance from t to t + h (see :meth:`PrescribedTimeESO.update`)."""
-        d1 = self.z2 + self._b1 * phi1
-        d2 = self.z3 + u + self._b2 * phi1
-        d3 = self._b3 * phi1
+        w = self.params.bandwidth_at(t)
+        d1 = self.z2 + (3.0 * w) * phi1
+        d2 = self.z3 + u + (3.0 * w * w) * phi1
+        d3 = (w * w * w) * phi1
         self.z1 = self.z1 + h * d1
         self.z2 = self.z2 + h * d2
         self.z3 = self.z3 + h * d3

@@ -42,7 +42,7 @@ class EffortLimiter:
             default one of its own for a single state.
     """
 
-    METHODS = ("closest", "scale")
+    METHODS = ("closest", "scale", "clip")
 
     def __init__(
         self, robot: Robot, method: str = "closest", *, inertia: Dynamics | None = None
@@ -77,6 +77,8 @@ class EffortLimiter:
             fitted, s = self.scale(q, u, tau)
             if np.all(s >= 0.0):
                 return fitted, s * u
+        if self.method == "clip":
+            return self.clip(q, u, tau)
         mu = self.inertia_times(q, u)
         bias = tau - mu
         dyn = self.inertia
@@ -87,6 +89,12 @@ class EffortLimiter:
         sol = lsq_linear(Minv, u + Minv @ bias, bounds=(-lim, lim), method="bvls")
         fitted = np.clip(sol.x, -lim, lim)
         return fitted, Minv @ (fitted - bias)
+
+    def clip(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tau clipped joint by joint, the acceleration it gives: u + M^-1 (tau_fit - tau))."""
+        fitted = np.clip(tau, -self.limit, self.limit)
+        dyn = self.inertia
+        return fitted, u + dyn.aba(q, dyn.zero, fitted - tau)
 
     def scale(self, q: np.ndarray, u: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tau_fit, s) with tau = b + M u on entry and tau_fit = b + s M u inside the limits.

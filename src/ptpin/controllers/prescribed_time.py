@@ -27,7 +27,11 @@ Two variants (``PrescribedTimeParams.variant``):
   eta_T + |delta(t)| (+ the saturation relaxation |zeta|, logged as
   ``eta_relaxation``). The rho(t) gains, the PTPPF and the LTD are not used
   (alpha1' is computed from the measured velocity); the default observer is a
-  linear ESO at ``observer_ratio`` x bandwidth.
+  linear ESO at ``observer_ratio`` x bandwidth that starts faster, at the
+  step's cap gain_step / h, and slows to it within ~10 / (observer_ratio x
+  bandwidth) (:mod:`ptpin.observer`): started at the measured state, its one
+  initial error is the unknown disturbance, which a slow observer leaves the
+  feedback to cover (a transient that T cannot shorten).
 
 Before the first step the start is checked (:mod:`ptpin.feasibility`): the
 velocity half of A2 (paper) always, everything :func:`ptpin.check_feasibility`
@@ -156,7 +160,8 @@ class PrescribedTimeParams:
             at T, :mod:`ptpin.arrival`, tracked at ``bandwidth`` with the
             barrier on x - x_r at eta_T; the rho(t) gains are not used).
         observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
-            observer, a linear ESO at k_o x bandwidth is used instead.
+            observer, a linear ESO at k_o x bandwidth is used instead (with a
+            start window at gain_step / dt, :mod:`ptpin.observer`).
         observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
             :class:`~ptpin.observer.LinearESOParams`.
         compensation: ``"none"`` (the paper: tau = M u, the observer
@@ -190,13 +195,31 @@ class PrescribedTimeParams:
             the input the plant then receives (anti-windup): an observer fed
             the unlimited u would read the missing torque as a disturbance
             and wind up.
-        saturation: How the limits are met: ``"scale"`` (u shortened as a
-            whole, the default) or ``"closest"`` (the feasible acceleration
-            closest to u). Measured on UR5 with effort limits near gravity
-            (``ptpin compare``, scenario effort-limited): with "closest" the
-            barrier's near-infinite demand on one joint takes all the torque
-            and the arm spins off (thousands of limit violations); "scale"
-            keeps it inside its limits, though out of the funnel.
+        saturation: How the limits are met (:class:`~ptpin.saturation.EffortLimiter`):
+            ``"scale"`` (u shortened as a whole), ``"closest"`` (the feasible
+            acceleration closest to u) or ``"clip"`` (tau clipped joint by
+            joint); ``None``: "clip" for the blend, "scale" for the paper.
+            Measured on UR5 with effort limits near gravity (scenario
+            effort-limited), paper variant: with "closest" the barrier's
+            near-infinite demand on one joint takes all the torque and the arm
+            spins off; "scale" keeps it inside its limits, though out of the
+            funnel. The blend relaxes its reference by what the limits cut
+            (:class:`~ptpin.arrival.SaturationRelaxation`), so the cut can stay
+            on the joints that hit their limits: with "scale" every joint pays
+            for one (TALOS arm, 0.5 kg + sine: RMS error after T 4.8 mrad against
+            1.95 with "clip"; ``benchmarks/degradation.py``).
+        velocity_share: Blend: the share of each URDF velocity limit v_bar the
+            law may drive a joint to, in (0, 1]. The acceleration it asks of the
+            plant, u + z3, is cut to bandwidth x ([-v_bar, v_bar] - v), so a
+            joint nears v_bar no faster than a first-order lag; the cut feeds
+            the relaxation like a saturation (Kinova, 0.5 kg + sine: 41 samples
+            over the wrist's limit without it, 0 with it).
+        barrier_hold: Blend: the share of eta_T beyond which the tracked
+            reference yields (the relaxation zeta takes up the excess of
+            |x - x_r|, :meth:`~ptpin.arrival.SaturationRelaxation.hold`) instead of
+            the barrier term growing without bound, in (0, 1). A model far from
+            the plant (SO-101 with 0.5 kg, ten times its wrist's inertia) otherwise
+            drives the barrier into its clip, and the arm spins off.
     """
 
     T: float = 1.0
@@ -225,7 +248,9 @@ class PrescribedTimeParams:
     barrier_margin: float = 1e-3
     friction_smoothing: float = 0.1
     saturate: bool = True
-    saturation: Literal["closest", "scale"] = "scale"
+    saturation: Literal["closest", "scale", "clip"] | None = None
+    velocity_share: float = 0.9
+    barrier_hold: float = 0.5
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -252,6 +277,8 @@ class PrescribedTimeParams:
         s(self, "observer_ratio", check_real("observer_ratio", self.observer_ratio, gt=1))
         if self.compensation not in COMPENSATIONS:
             raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
+        if self.saturation is None:
+            s(self, "saturation", "clip" if self.variant == "blend" else "scale")
         if self.saturation not in EffortLimiter.METHODS:
             raise UnknownNameError("saturation", str(self.saturation), EffortLimiter.METHODS)
         if self.observer_init not in _OBSERVER_INITS:
@@ -261,6 +288,12 @@ class PrescribedTimeParams:
         s(self, "gain_step", check_real("gain_step", self.gain_step, gt=0, lt=2))
         s(self, "eta0_margin", check_real("eta0_margin", self.eta0_margin, gt=1))
         s(self, "barrier_margin", check_real("barrier_margin", self.barrier_margin, gt=0, lt=0.5))
+        s(self, "velocity_share", check_real("velocity_share", self.velocity_share, gt=0))
+        if self.velocity_share > 1.0:
+            raise ConfigurationError(
+                f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
+            )
+        s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
         s(
             self,
             "friction_smoothing",
@@ -546,7 +579,8 @@ class PrescribedTimeController(Controller):
         self._observer_params = p.observer
         if p.variant == "blend" and isinstance(p.observer, PTESOParams):
             w_obs = p.observer_ratio * float(np.max(self._g["bandwidth"]))
-            self._observer_params = LinearESOParams(bandwidth=w_obs)
+            w_start = max(w_obs, p.gain_step / self.dt)  # the start window (ptpin.observer)
+            self._observer_params = LinearESOParams(bandwidth=w_obs, start_bandwidth=w_start)
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
         obs = self._observer_params
@@ -665,6 +699,8 @@ class PrescribedTimeController(Controller):
             self.relaxation = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=self.shape)
             lo, hi = self.robot.position_limits
             self._band_lo, self._band_hi = lo + g["eta_T"], hi - g["eta_T"]
+            self._v_bar = p.velocity_share * self.robot.velocity_limit
+            self._k_v = g["bandwidth"]
         else:
             self._start_bound(e1)
         self._check_start(e1, ref)
@@ -744,7 +780,8 @@ class PrescribedTimeController(Controller):
         e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2 = law(tl, q, v, ref)
         if hit1.any() or hit2.any():
             self.barrier_events += 1
-        tau, u_obs = self._limit(q, v, u, self._torque(q, v, u))
+        u_cmd = u if self.blend is None else self._govern(v, u)
+        tau, u_obs = self._limit(q, v, u_cmd, self._torque(q, v, u_cmd))
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, self.observer.z1)
         self._u, self._alpha1, self._prev_t = u_obs, alpha1, tl
@@ -793,10 +830,10 @@ class PrescribedTimeController(Controller):
         g = self._g
         d, dv, da = self.blend.evaluate(tl)
         zeta = self.relaxation
-        theta_d = np.asarray(ref.q, dtype=float) + d
-        zeta.keep_inside(theta_d, self._band_lo, self._band_hi)
         e1 = self.robot.joint_error(q, ref.q)
         eta_e = g["eta_T"]
+        zeta.hold(e1 - d, self.params.barrier_hold * eta_e)  # yield before the barrier
+        zeta.keep_inside(np.asarray(ref.q, dtype=float) + d, self._band_lo, self._band_hi)
         offset = d + zeta.z
         xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
         v_r = ref.v + dv + zeta.zv
@@ -808,6 +845,16 @@ class PrescribedTimeController(Controller):
         )
         eta = eta_e + np.abs(d) + np.abs(zeta.z)
         return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, np.zeros_like(e1), hit1, hit2
+
+    def _govern(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """u cut so that the acceleration it asks of the plant, u + z3, stays in
+        k_v ([-v_bar, v_bar] - v): v approaches v_bar = ``velocity_share`` x the limit at
+        most like a first-order lag at k_v = bandwidth, never beyond (blend; the cut feeds
+        the relaxation, as a saturation does)."""
+        a = u + self.observer.z3
+        lo = self._k_v * (-self._v_bar - v)
+        hi = self._k_v * (self._v_bar - v)
+        return np.clip(a, lo, hi) - self.observer.z3
 
     def _limit(
         self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
