@@ -127,9 +127,10 @@ def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
     assert m["bound_violations"] <= 5  # the relaxed bound held (it trails the excess by a step)
 
 
-def test_track_cli_exits_3_when_the_bound_is_not_held(tmp_path, capsys):
-    """SO-101 with 0.5 kg (most of its own mass) at the gripper: neither this controller
-    nor computed torque + ESO holds it; the CLI says so by its exit status."""
+def test_track_cli_exits_3_when_the_bound_holds_only_relaxed(tmp_path, capsys):
+    """SO-101 with 0.5 kg (most of its own mass, ten times its wrist's inertia) at the
+    gripper: the blend stays inside every limit but only by relaxing its bound, and the
+    CLI says so by its exit status."""
     import json
 
     from ptpin.cli import main
@@ -138,5 +139,117 @@ def test_track_cli_exits_3_when_the_bound_is_not_held(tmp_path, capsys):
     args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
     assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
     m = json.loads((out / "metrics.json").read_text())
-    assert m["bound_violations"] > 0
-    assert "bound violations: " in capsys.readouterr().out
+    assert m["unrelaxed_bound_violations"] > 0 and m["eta_relaxation_max"] > 0.05
+    assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0
+    assert "RELAXED by up to" in capsys.readouterr().out
+
+
+# ---- issue 12, point 3: the cases that must hold ------------------------------------
+
+
+def _both(robot, duration, *, T=1.0, **run):
+    """(ptc blend metrics, computed torque + ESO metrics at the blend's bandwidth)."""
+    from ptpin.matching import tune
+
+    ptc = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="blend", T=T))
+    omega = float(np.max(ptc.gains.bandwidth))
+    ct = tune("computed-torque-eso", robot, omega)[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = run_tracking(robot, controller=ptc, duration=duration, **run)
+        b = run_tracking(robot, controller=ct, duration=duration, check=False, **run)
+    return a, b
+
+
+def _held(a, b, T=1.0):
+    """Zero limit violations, no divergence, RMS error after T within 2x computed torque."""
+    from ptpin.metrics import rms_after
+
+    m = a.metrics
+    assert m["diverged"] is False
+    assert m["position_limit_violations"] == 0
+    assert m["velocity_limit_violations"] == 0
+    rms = rms_after(a.result.error, a.result, T).max()
+    assert rms <= 2.0 * rms_after(b.result.error, b.result, T).max()
+
+
+def test_kinova_with_payload_stays_inside_its_velocity_limits():
+    """Without the velocity governor its wrist (model inertia 7.8e-4 kg m², four times that
+    with the payload) overshoots its 0.84 rad/s limit in the first 0.1 s; computed torque +
+    ESO does too."""
+    robot = ptpin.load_robot("kinova")
+    a, b = _both(robot, 1.5, payload=0.5, disturbance="sine", initial_error=0.05)
+    _held(a, b)
+    assert b.metrics["velocity_limit_violations"] > 0  # the case is not trivial
+
+
+def test_so101_with_payload_stays_inside_its_limits():
+    """G(q0) with the payload is 1.75 N·m against 10 N·m: holdable; the model's wrist is a
+    tenth of the plant's, which spun the barrier law off (velocities near 20 rad/s)."""
+    robot = ptpin.load_robot("so101")
+    a, b = _both(robot, 1.5, payload=0.5, disturbance="sine", initial_error=0.05)
+    _held(a, b)
+    assert b.metrics["velocity_limit_violations"] > 0
+
+
+def test_talos_arm_with_payload_saturating_tracks_within_twice_computed_torque():
+    """The shoulder saturates from t = 2.4 s; the relaxation stays on the joints cut
+    (saturation "clip")."""
+    robot = ptpin.load_robot("talos_arm")
+    a, b = _both(robot, 3.0, payload=0.5, disturbance="sine", initial_error=0.05)
+    _held(a, b)
+    assert max(a.metrics["saturated_fraction"]) > 0.01  # the limits do bind
+
+
+def test_panda_from_far_at_short_T_stays_inside_its_limits():
+    robot = ptpin.load_robot("panda")
+    a, b = _both(robot, 1.0, T=0.5, initial_error=0.4)
+    _held(a, b, T=0.5)
+
+
+def test_ur5_effort_limited_scenario_holds_its_limits():
+    from ptpin.matching import tune
+    from ptpin.metrics import rms_after
+
+    robot = ptpin.load_robot("ur5")
+    scenario = ptpin.scenarios.get_scenario("effort-limited")
+
+    def ptc(model, dt):
+        return ptpin.PrescribedTimeController(
+            model, ptpin.tracking_params(model, dt=dt, variant="blend"), dt=dt
+        )
+
+    def ct(model, dt):
+        return tune("computed-torque-eso", model, 50.0, dt=dt)[0]
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = scenario.build(robot, 0, ptc, duration=2.0).run()
+        b = scenario.build(robot, 0, ct, duration=2.0).run()
+    assert np.all(np.isfinite(a.q))
+    assert ptpin.metrics.position_limit_violations(a) == 0
+    assert ptpin.metrics.velocity_limit_violations(a) == 0
+    assert np.abs(a.tau).max() > 0.99 * np.min(a.tau.max(axis=0))  # some joint saturates
+    assert rms_after(a.error, a, 1.0).max() <= 2.0 * rms_after(b.error, b, 1.0).max()
+
+
+def test_a_payload_beyond_the_effort_limits_is_refused_before_the_run_with_the_numbers():
+    """SO-101 (10 N·m per joint) with 5 kg: G(q) with the payload, computed here by
+    Pinocchio on the loaded model, exceeds the shoulder's limit; track says so first."""
+    from ptpin.errors import InfeasibleError
+    from ptpin.model_error import with_payload
+
+    robot = ptpin.load_robot("so101")
+    loaded = with_payload(robot, 5.0)
+    q = start_configuration(robot)
+    g0 = np.abs(pin.computeGeneralizedGravity(loaded.model, loaded.model.createData(), q))
+    assert g0.max() > robot.effort_limit.max()  # the premise, independently
+    try:
+        run_tracking(robot, payload=5.0, duration=1.0)
+    except InfeasibleError as exc:
+        assert exc.available == robot.effort_limit[robot.joint_names.index(exc.joint)]
+        assert exc.needed > exc.available and exc.needed >= 0.99 * g0.max()
+        assert "payload 5 kg is beyond the effort limits" in str(exc) and exc.joint in str(exc)
+    else:
+        raise AssertionError("a 5 kg payload on SO-101 was not refused")
+    run_tracking(robot, payload=0.5, duration=0.01)  # a holdable one runs

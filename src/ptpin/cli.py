@@ -307,13 +307,18 @@ def _check_html_target(args: argparse.Namespace) -> None:
 
 
 def _track_exit(m: dict) -> int:
-    """EXIT_BOUND (with one line on stderr) if the run diverged or left its bound, else EXIT_OK."""
-    if not (m.get("diverged") or m.get("bound_violations")):
+    """EXIT_BOUND (with one line on stderr) if the run diverged or left its bound (the one
+    set, before any relaxation), else EXIT_OK."""
+    relaxed = m.get("unrelaxed_bound_violations")
+    if not (m.get("diverged") or m.get("bound_violations") or relaxed):
         return EXIT_OK
     what = (
         "diverged"
         if m.get("diverged")
         else f"the bound was violated in {m['bound_violations']} samples"
+        if m.get("bound_violations")
+        else f"the bound held only relaxed (by up to {m['eta_relaxation_max']:.3g}): the error "
+        f"left the bound set in {relaxed} samples"
     )
     print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
     return EXIT_BOUND
@@ -360,7 +365,10 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
         "error bound: n/a (this controller imposes none; scored against the prescribed-time bound in compare)"
         if bv is None
         else (
-            "error bound held at every sample"
+            f"error bound held at every sample, RELAXED by up to {m['eta_relaxation_max']:.3g} "
+            f"(outside the bound set in {m['unrelaxed_bound_violations']} samples)"
+            if bv == 0 and m.get("unrelaxed_bound_violations")
+            else "error bound held at every sample"
             if bv == 0
             else f"error bound VIOLATED in {bv} samples"
         )
@@ -698,7 +706,7 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_common(pa)
     pa.set_defaults(func=_cmd_paper)
 
-    from .tracking import CONTROLLERS, DEFAULT_INITIAL_ERROR
+    from .tracking import CONTROLLERS, INITIAL_ERROR_BOUNDS
 
     t = sub.add_parser(
         "track",
@@ -760,8 +768,9 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--initial-error",
         type=float,
-        default=DEFAULT_INITIAL_ERROR,
-        help=f"start error per joint, alternating signs [rad] (default {DEFAULT_INITIAL_ERROR})",
+        default=None,
+        help=f"start error per joint, alternating signs [rad] (default {INITIAL_ERROR_BOUNDS:g} "
+        "eta_T, at most 0.2 x velocity limit x T, halved near a position limit)",
     )
     t.add_argument(
         "--bandwidth", type=float, default=None, help="closed-loop bandwidth after T [rad/s] (ptc)"

@@ -29,6 +29,7 @@ __all__ = [
     "time_to_enter",
     "torque_total_variation",
     "total_disturbance",
+    "unrelaxed_bound_violations",
     "velocity_limit_violations",
 ]
 
@@ -84,6 +85,16 @@ def eta_relaxation_max(result: SimulationResult) -> float:
     [rad]: how far it widened eta while the torque was not available); 0 if none."""
     r = result.internals.get("eta_relaxation")
     return float(np.max(r)) if r is not None and np.size(r) else 0.0
+
+
+def unrelaxed_bound_violations(result: SimulationResult) -> int:
+    """Samples in which some joint has |e1| >= eta - eta_relaxation: outside the bound the
+    user set (eta_T + |delta| for the blend) before the controller relaxed it; 0 without a
+    logged relaxation (then see :func:`bound_violations`)."""
+    r = result.internals.get("eta_relaxation")
+    if r is None or "eta" not in result.internals or not np.any(r):
+        return 0
+    return bound_violations(result, eta=result.internals["eta"] - r)
 
 
 def max_abs_feedback_torque(result: SimulationResult, robot: Any) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 
 from ._validation import check_real
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
-from .errors import ConfigurationError, UnknownNameError
+from .errors import ConfigurationError, InfeasibleError, UnknownNameError
 from .metrics import summary
 from .model_error import with_payload
 from .plant import Disturbance, SinusoidalDisturbance
@@ -24,8 +24,10 @@ from .trajectories import Sinusoid, Trajectory
 __all__ = [
     "CONTROLLERS",
     "DEFAULT_INITIAL_ERROR",
+    "INITIAL_ERROR_BOUNDS",
     "TrackingRun",
     "default_disturbance_amplitude",
+    "default_initial_error",
     "default_reference",
     "initial_configuration",
     "make_controller",
@@ -54,9 +56,26 @@ def start_configuration(robot: Robot) -> np.ndarray:
     return robot.configuration(theta)
 
 
-#: The start error [rad or m] of the ``ptpin track`` default run: the run starts off the
-#: reference so that convergence by T shows.
+#: A fixed start error [rad or m] (the benchmarks' cases; ``ptpin track`` uses
+#: :func:`default_initial_error`).
 DEFAULT_INITIAL_ERROR = 0.05
+#: The default start error in units of eta_T: well outside the final bound, so that the
+#: arrival at T shows (the error enters eta_T at ~0.7 T, :mod:`ptpin.arrival`).
+INITIAL_ERROR_BOUNDS = 5.0
+
+
+def default_initial_error(
+    robot: Robot, *, eta_T: np.ndarray | float | None = None, T: float = 1.0
+) -> np.ndarray:
+    """The start error of the ``ptpin track`` default run per joint [rad or m]:
+    ``INITIAL_ERROR_BOUNDS`` x eta_T (default the blend's :func:`~ptpin.constraints.default_bounds`),
+    at most 0.2 v_max T. The blend then adds at most 1.875 e0 / T = 0.375 v_max to the
+    reference's speed (at most v_max / 2, :func:`default_reference`), inside the 0.9 v_max the
+    controller allows; :func:`initial_configuration` halves it further where a limit is near."""
+    if eta_T is None:
+        eta_T = default_bounds(robot, variant="blend")["eta_T"]
+    e0 = INITIAL_ERROR_BOUNDS * np.broadcast_to(np.asarray(eta_T, dtype=float), (robot.nv,))
+    return np.minimum(e0, 0.2 * robot.velocity_limit * float(T))
 
 
 def initial_configuration(
@@ -288,7 +307,7 @@ def run_tracking(
     check: bool = True,
     on_sample: Callable[[float, np.ndarray, np.ndarray], None] | None = None,
     compiled: bool = False,
-    initial_error: float | np.ndarray = 0.0,
+    initial_error: float | np.ndarray | None = 0.0,
     controller_params: dict[str, Any] | None = None,
     auto_T: bool = False,
     stops: bool = True,
@@ -302,23 +321,24 @@ def run_tracking(
         controller: A name from :data:`CONTROLLERS` (``controller_params`` its keyword
             arguments) or a controller object.
         reference: Default :func:`default_reference`; ``initial_error`` [rad or m] per joint,
-            alternating signs (:func:`initial_configuration`), starts the robot off it.
+            alternating signs (:func:`initial_configuration`), starts the robot off it
+            (``None``: :func:`default_initial_error`, as ``ptpin track`` does).
         duration, dt: Simulated time and control (= physics) step [s]; ``log_every``: decimation.
         disturbance: A tau_d function or a :func:`parse_disturbance` text.
         saturate, stops, engine: Effort saturation, hard stops (:mod:`ptpin.joint_stops`) and
             the plant's engine (``"pinocchio"`` or ``"mujoco"``, :mod:`ptpin.mujoco_plant`).
-        check, auto_T: Refuse before the run what leaves the limits or is infeasible
-            (:func:`ptpin.check_feasibility`); use the smallest feasible T instead of the given.
+        check, auto_T: Refuse what leaves the limits or is infeasible (:func:`ptpin.check_feasibility`,
+            a payload beyond the effort limits); use the smallest feasible T, not the given.
         progress, on_sample, compiled: Progress bar and live view (:meth:`ptpin.Simulator.run`);
             run the loop compiled (:func:`ptpin.fast.simulate`).
 
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
-    q_ref0 = start_configuration(robot)
-    reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
-    q0 = initial_configuration(robot, q_ref0, initial_error)
+    reference, q0 = _start_state(robot, reference, initial_error, controller, controller_params)
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, **checks)
+    if payload and check:
+        _check_payload(plant or robot, payload, reference, duration)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
@@ -349,6 +369,46 @@ def _checked_controller(
         if feasibility is not None:  # after the reference: the simpler refusal first
             feasibility.raise_if_infeasible()
     return ctrl
+
+
+def _start_state(robot, reference, initial_error, controller, params) -> tuple[Any, np.ndarray]:
+    """(the reference, default :func:`default_reference`; the start configuration)."""
+    q_ref0 = start_configuration(robot)
+    reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
+    if initial_error is None:
+        initial_error = _default_error(robot, controller, params)
+    return reference, initial_configuration(robot, q_ref0, initial_error)
+
+
+def _default_error(robot: Robot, controller: Any, params: dict[str, Any] | None) -> np.ndarray:
+    """:func:`default_initial_error` for the run's eta_T and T (the prescribed-time
+    controller's, as given or its defaults)."""
+    params = params or {}
+    if _ptc(controller):
+        return default_initial_error(
+            robot, eta_T=controller.gains.eta_T, T=float(controller.params.T)
+        )
+    return default_initial_error(robot, eta_T=params.get("eta_T"), T=params.get("T", 1.0))
+
+
+def _check_payload(robot: Robot, mass: float, reference: Trajectory, duration: float) -> None:
+    """Refuse a payload the joints cannot even hold (:func:`ptpin.feasibility.check_payload`)."""
+    from .feasibility import check_payload
+
+    found = check_payload(robot, mass, reference, duration)
+    if not found:
+        return
+    f = max(found, key=lambda x: x.needed / x.available)
+    raise InfeasibleError(
+        f"payload {mass:g} kg is beyond the effort limits: joint {f.joint!r} must hold a static "
+        f"torque G(q) = {f.needed:.4g} at t = {f.time:.3g} s of the reference against its limit "
+        f"{f.available:.4g} (N·m or N){f' (and {len(found) - 1} more joints)' if len(found) > 1 else ''}; "
+        "no T makes it feasible: lighten the payload",
+        joint=f.joint,
+        time=f.time,
+        needed=f.needed,
+        available=f.available,
+    )
 
 
 def _ptc(ctrl: Any) -> bool:
@@ -460,6 +520,7 @@ def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[st
         eta_relaxation_max,
         limit_violations,
         max_abs_feedback_torque,
+        unrelaxed_bound_violations,
         velocity_limit_violations,
     )
 
@@ -469,6 +530,7 @@ def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[st
         "position_limit_violations": limit_violations(result),
         "velocity_limit_violations": velocity_limit_violations(result),
         "eta_relaxation_max": eta_relaxation_max(result),
+        "unrelaxed_bound_violations": unrelaxed_bound_violations(result),
         "max_abs_feedback_torque": max_abs_feedback_torque(result, robot).tolist(),
     }
     from .controllers import PrescribedTimeController
