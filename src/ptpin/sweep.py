@@ -14,6 +14,11 @@ Knobs (all optional):
 - any field of :class:`~ptpin.controllers.PrescribedTimeParams` that is a gain
   or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint.
 
+Before it runs, each scenario is put to :func:`ptpin.check_feasibility` (as a
+single run's controller would be; a batch controller skips it): a refused one is
+not run, and its record says so (``status`` "infeasible", the report's ``min_T``
+and first ``finding``); the others have ``status`` "ran".
+
 Scenarios are grouped into tasks of up to ``batch_size`` that share a plant
 (same payload); each task runs them as one batch
 (:mod:`ptpin.batch`, hard stops on as in a single run; never the compiled
@@ -137,13 +142,42 @@ def _params(robot: Any, scenario: dict[str, Any], dt: float) -> Any:
 
 
 def _metrics_row(scenario: dict[str, Any], metrics: dict[str, Any]) -> dict[str, Any]:
-    return {**scenario, **metrics, "error": ""}
+    return {**scenario, **metrics, "status": "ran", "error": ""}
+
+
+def _refusal(robot: Any, scenario: dict[str, Any], params: Any, ref: Any, q0: Any, dt: float):
+    """The record of a scenario :func:`ptpin.check_feasibility` refuses (``status``
+    "infeasible", its ``min_T`` and first ``finding``; every metric nan), or None."""
+    from .feasibility import check_feasibility
+
+    rep = check_feasibility(robot, params, ref, q0, dt=dt)
+    if rep.feasible:
+        return None
+    f = rep.findings[0]
+    finding = f"{f.joint}: {f.condition} at t = {f.time:.3g} s, needs {f.needed:.4g}, has {f.available:.4g}"
+    nan = metric_row({}, EVALUATION_METRICS)  # the metrics' keys, nan: nothing ran
+    return {
+        **scenario,
+        **nan,
+        "status": "infeasible",
+        "min_T": rep.min_T,
+        "finding": finding,
+        "error": "",
+    }
 
 
 def run_scenarios(
-    robot_name: str, scenarios: Sequence[dict[str, Any]], duration: float, dt: float
+    robot_name: str,
+    scenarios: Sequence[dict[str, Any]],
+    duration: float,
+    dt: float,
+    check: bool = True,
 ) -> list[dict[str, Any]]:
     """Run scenarios that share a plant (one task); a batch when possible.
+
+    With ``check``, each scenario is first put to :func:`ptpin.check_feasibility`
+    (the single-run controller's start check, which a batch skips); a refused one is
+    not run and its record says so (``status`` "infeasible", ``min_T``, ``finding``).
 
     This is the function the executor runs; it must stay importable and
     picklable (top level, plain arguments).
@@ -171,6 +205,15 @@ def run_scenarios(
     offset = np.array([float(s.get("initial_error", 0.0)) for s in scenarios])[:, None]
     theta0 = robot.joint_positions(q0) + offset
     params = [_params(robot, s, dt) for s in scenarios]
+    if check:
+        refused = [
+            _refusal(robot, s, p, ref, robot.configuration(th), dt)
+            for s, p, th in zip(scenarios, params, theta0)
+        ]
+        if any(refused):
+            kept = [s for s, r in zip(scenarios, refused) if r is None]
+            ran = iter(run_scenarios(robot_name, kept, duration, dt, check=False) if kept else [])
+            return [r if r is not None else next(ran) for r in refused]
     try:
         sim = BatchSimulator(plant, B, dt=dt)
         ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
