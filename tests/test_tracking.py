@@ -205,3 +205,29 @@ def test_the_error_band_checked_before_a_run_is_the_controllers(margin, monkeypa
             run_tracking(robot, controller=ctrl, reference=ref, duration=0.05)
         except ptpin.InfeasibleError as exc:
             assert "torque" in str(exc) and "position" not in str(exc)
+
+
+def test_default_track_run_starts_outside_the_bound_and_arrives_between_half_T_and_T(
+    tmp_path, capsys
+):
+    """Issue 12, point 6: the default start is 5 eta_T off (at most 0.2 v_max T), so the
+    joints enter eta_T late in [0, T], not at once; the summary prints those times."""
+    from ptpin.tracking import default_initial_error
+
+    robot = ptpin.load_robot("panda")
+    e0 = default_initial_error(robot)
+    assert e0 == pytest.approx(np.full(7, 0.25))  # 5 x eta_T = 0.05 rad, inside 0.2 x 2.175
+    slow = default_initial_error(robot, eta_T=0.05, T=0.1)
+    assert slow == pytest.approx(0.2 * robot.velocity_limit * 0.1)  # capped by the speed
+    from ptpin.cli import main
+
+    out = tmp_path / "run"
+    assert (
+        main(["track", "--robot", "panda", "--duration", "1.2", "--quiet", "--out", str(out)]) == 0
+    )
+    m = json.loads((out / "metrics.json").read_text())
+    entry = np.array(m["time_to_enter_final_bound"])
+    assert np.all((entry >= 0.5) & (entry <= 1.0)), entry
+    lines = capsys.readouterr().out.splitlines()
+    row = next(line for line in lines if line.startswith("panda_joint1"))
+    assert f"{entry[0]:.3g} s" in row
