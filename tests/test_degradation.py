@@ -253,3 +253,34 @@ def test_a_payload_beyond_the_effort_limits_is_refused_before_the_run_with_the_n
     else:
         raise AssertionError("a 5 kg payload on SO-101 was not refused")
     run_tracking(robot, payload=0.5, duration=0.01)  # a holdable one runs
+
+
+def test_clip_saturation_and_governor_run_as_a_batch_exactly_as_single_runs():
+    """The blend's per-joint clip, velocity governor and hold in a batch: item by item the
+    single run, with the limits binding (Panda, effort limits at a third, a 1 rad/s cap)."""
+    from ptpin.batch import BatchSimulator
+    from ptpin.model_error import with_effort_limits
+
+    base = ptpin.load_robot("panda")
+    robot = with_effort_limits(base, base.effort_limit / 3.0)
+    robot.model.velocityLimit[:] = 1.0
+    q0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q0)
+    starts = [
+        robot.configuration(robot.joint_positions(q0) + s * np.array([0.3, -0.3] * 3 + [0.3]))
+        for s in (1.0, -0.5)
+    ]
+    p = ptpin.tracking_params(robot, variant="blend", T=0.3)
+    assert p.saturation == "clip"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = ptpin.PrescribedTimeController(robot, [p, p], batch=2)
+        res = BatchSimulator(robot, 2, dt=1e-3).run(
+            ctrl, ref, 0.4, q0=np.array(starts), log_every=1
+        )
+        for b, q in enumerate(starts):
+            single = ptpin.Simulator(robot, stops=False).run(
+                ptpin.PrescribedTimeController(robot, p), ref, 0.4, q0=q
+            )
+            np.testing.assert_allclose(res.log["error"][:, b], single.error, atol=1e-9)
+            assert single.internal("eta_relaxation").max() > 1e-3  # the limits did bind

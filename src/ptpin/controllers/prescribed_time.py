@@ -957,6 +957,9 @@ class PrescribedTimeController(Controller):
             "w_max": self.w_max,
             "gain_step": p.gain_step,
             "observer_init": p.observer_init,
+            "saturation": p.saturation,
+            "velocity_share": p.velocity_share,
+            "barrier_hold": p.barrier_hold,
             "dt": self.dt,
         }
 
