@@ -86,7 +86,11 @@ class EffortLimiter:
         M = np.triu(M) + np.triu(M, 1).T
         Minv = np.linalg.inv(M)
         lim = np.where(np.isfinite(self.limit), self.limit, 1e12)
-        sol = lsq_linear(Minv, u + Minv @ bias, bounds=(-lim, lim), method="bvls")
+        # BVLS is exact but stops after max_iter active-set moves (default: one per
+        # joint, too few when many limits bind): allow it to finish.
+        sol = lsq_linear(
+            Minv, u + Minv @ bias, bounds=(-lim, lim), method="bvls", max_iter=50 * len(u)
+        )
         fitted = np.clip(sol.x, -lim, lim)
         return fitted, Minv @ (fitted - bias)
 
