@@ -160,3 +160,98 @@ def test_feasibility_resolves_eta0_exactly_as_the_controller_does(panda):
     report = check_feasibility(robot, params, ref, _off(robot, qs, e))
     a2 = [f for f in report.findings if f.condition == "A2 e1"]
     assert a2 == []  # raised eta0 admits the start, as in the controller
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    robot = ptpin.load_robot("ur5")
+    qs = start_configuration(robot)
+    return robot, qs, default_reference(robot, q_start=qs)
+
+
+def _disturbed_run(robot, plant, p, ref, q0, duration):
+    """The sweep's run: sine disturbance 1.5 sin(pi t) + 0.6 N·m on every joint."""
+    from ptpin.plant import SinusoidalDisturbance
+
+    amp = 1.5 * np.ones(robot.nv)
+    dist = SinusoidalDisturbance(amp, 0.5, 0.4 * amp)
+    ctrl = PrescribedTimeController(robot, p)
+    return ptpin.Simulator(plant).run(ctrl, ref, duration, q0=q0, disturbance=dist)
+
+
+def _law_torque(robot, ctrl, r):
+    """|tau| the law asked for at each logged sample (before the limiter), full compensation."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    u = r.internals["u"]
+    return np.abs(
+        [
+            pin.rnea(robot.model, data, r.q[k], r.v[k], u[k]) + ctrl.friction.torque(r.v[k])
+            for k in range(len(r.t))
+        ]
+    )
+
+
+def test_paper_start_transient_the_limiter_absorbs_is_accepted(ur5):
+    """UR5, 18 mrad below the reference on every joint: the law's first command is several
+    times the effort limits (the torque-at-t=0 rule refused it), yet the saturated run holds
+    its bound under the sweep's disturbance; the rollout of the start transient accepts it."""
+    robot, qs, ref = ur5
+    q0 = _off(robot, qs, -0.018)
+    p = ptpin.tracking_params(robot)
+    raw = PrescribedTimeController(robot, p.with_(saturate=False))
+    raw.reset(0.0, q0, np.zeros(robot.nv), ref(0.0))
+    tau0 = raw.step(0.0, q0, np.zeros(robot.nv), ref(0.0))
+    assert np.max(np.abs(tau0) / (0.9 * robot.effort_limit)) > 3.0
+    assert check_feasibility(robot, p, ref, q0, search=False).feasible
+    r = _disturbed_run(robot, robot, p, ref, q0, 1.0)
+    assert r.saturated.any()  # the limiter did cut the start
+    assert not np.any(np.abs(r.error) >= r.internals["eta"])
+
+
+def test_paper_start_transient_refuses_a_start_that_leaves_the_bound(ur5):
+    """The same arm carrying 2 kg the controller does not know, 19 mrad below: the check,
+    given that plant, refuses; its finding's needed torque is the peak the run's law asks for
+    (to 2 %), and the run does leave the bound. Without the plant the model alone accepts."""
+    from ptpin.model_error import with_payload
+
+    robot, qs, ref = ur5
+    q0 = _off(robot, qs, -0.019)
+    p = ptpin.tracking_params(robot)
+    plant = with_payload(robot, 2.0)
+    assert check_feasibility(robot, p, ref, q0, search=False).feasible
+    rep = check_feasibility(robot, p, ref, q0, plant=plant)
+    assert not rep.feasible and rep.min_T > p.T
+    f = rep.findings[0]
+    j = list(robot.joint_names).index(f.joint)
+    assert f.condition == "torque" and f.available == pytest.approx(0.9 * robot.effort_limit[j])
+    ctrl = PrescribedTimeController(robot, p)
+    nominal = ptpin.Simulator(plant).run(ctrl, ref, f.time + 0.002, q0=q0)
+    peak = _law_torque(robot, ctrl, nominal)[: round(f.time / 1e-3) + 1, j].max()
+    assert f.needed == pytest.approx(peak, rel=0.02) and f.needed > f.available
+    with pytest.raises(ptpin.InfeasibleError, match=rf"{f.joint!r}, torque, at t = .* smallest"):
+        rep.raise_if_infeasible()
+    r = _disturbed_run(robot, plant, p, ref, q0, 0.6)
+    assert np.any(np.abs(r.error) >= r.internals["eta"])
+
+
+def test_paper_start_transient_is_rolled_out_under_a_known_disturbance(panda):
+    """Panda carrying 1 kg it does not know, 26 mrad above: undisturbed, the start transient
+    keeps its room and the check accepts; under the sweep's 2.9 N·m sine (given to the check)
+    the wrist leaves the funnel, the check refuses, and so does the run."""
+    from ptpin.model_error import with_payload
+    from ptpin.plant import SinusoidalDisturbance
+
+    robot, qs, ref = panda
+    q0 = _off(robot, qs, 0.026)
+    p = ptpin.tracking_params(robot)
+    plant = with_payload(robot, 1.0)
+    amp = 2.9 * np.ones(robot.nv)
+    dist = SinusoidalDisturbance(amp, 0.5, 0.4 * amp)
+    assert check_feasibility(robot, p, ref, q0, plant=plant, search=False).feasible
+    rep = check_feasibility(robot, p, ref, q0, plant=plant, disturbance=dist, search=False)
+    assert not rep.feasible and rep.findings[0].condition == "torque" and math.isnan(rep.min_T)
+    ctrl = PrescribedTimeController(robot, p)
+    r = ptpin.Simulator(plant).run(ctrl, ref, 0.3, q0=q0, disturbance=dist)
+    assert np.any(np.abs(r.error) >= r.internals["eta"])

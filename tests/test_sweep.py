@@ -37,15 +37,16 @@ def test_sweep_records_failures_and_keeps_the_rest():
 
 
 def test_sweep_refuses_what_check_feasibility_refuses_and_runs_the_rest():
-    """UR5, the paper's law: a start 0.1 rad off on every joint asks the shoulder for more
-    than its limit at t = 0 (check_feasibility says so); it is recorded, not run."""
+    """UR5, the paper's law: a start 0.1 rad off on every joint saturates the shoulder so long
+    that the error leaves the funnel's room (check_feasibility's rollout says so); it is
+    recorded, not run."""
     from ptpin.sweep import run_scenarios
 
     rows = run_scenarios("ur5", [{"initial_error": 0.0}, {"initial_error": 0.1}], 0.2, 1e-3)
     ok, refused = rows
     assert ok["status"] == "ran" and ok["error"] == "" and ok["bound_violations"] == 0
     assert refused["status"] == "infeasible" and refused["error"] == ""
-    assert "shoulder_pan_joint: torque at t = 0 s" in refused["finding"]
+    assert refused["finding"].startswith("shoulder_lift_joint: torque at t = ")
     needed, has = (float(x) for x in refused["finding"].split("needs ")[1].split(", has "))
     assert needed > has == 150.0 * 0.9  # the URDF's 150 N·m, the check's 90 % share
     assert math.isnan(refused["bound_violations"]) and math.isnan(refused["rms_e1_after_T"])

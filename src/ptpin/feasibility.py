@@ -24,10 +24,33 @@ the robot has:
   ``effort_share`` (default 0.9) of each finite effort limit, the rest left
   for the feedback on what the model misses. For the blend the path is x_r;
   for the paper, the error that keeps its share of the bound,
-  e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t), and also the
-  torque law (22) itself commands at t = 0 (its rho(0) gains and barrier
-  terms at xi1(0), xi2(0); this is what makes Panda at T = 1 from 0.15 rad
-  ask for ~1000 N·m).
+  e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
+- The paper law's start transient. Its first commands (the rho(0) gains and
+  barrier terms at xi1(0), xi2(0)) ask several times the effort limits on
+  almost every start (UR5, 18 mrad: ~800 N·m on a 150 N·m shoulder for
+  ~0.1 s); with ``saturate`` on, the limiter cuts that and most such runs
+  hold, so the torque at t = 0 is no verdict. Instead the saturated law is
+  rolled out on the plant (``plant``: the model, or the arm with a payload
+  the controller does not know), without disturbance, at the control step,
+  until its command has stayed inside the limits for 50 ms (or t = T). It
+  is refused (condition ``"torque"``: the joint whose command most exceeded
+  its limit, when, that peak, ``effort_share`` of the limit) when the error
+  takes more than ``room_share`` (default 1/2) of the room the start leaves
+  in the funnel, |xi1| > |xi1(0)| + room_share (1 - |xi1(0)|): the rest is
+  the margin for what the rollout does not see. A ``disturbance`` the run
+  is known to meet (a sweep's scenario) is rolled out with it; without one
+  the margin must also cover the disturbance. The rollout is the
+  simulator's own step (semi-implicit Euler at the control step), so on the
+  same plant and disturbance its peak command is the run's (tested).
+  Measured (sweep scenarios, plant and disturbance given; the
+  torque-at-t=0 rule in brackets): notebook 04's UR5 sample, 96 starts
+  (half with 2 kg), refused 10 of the 10 runs that leave the bound and 0 of
+  the 86 that hold [10, 68]; Panda, 48 starts of +-50 mrad with 1 or 3 kg
+  and A up to 3 N·m, 14 of 14 and 1 of 34 [14, 25]. Without the disturbance
+  (plant only, room_share 1/4) Panda accepts 3 that fail: the margin is then
+  too small for a 3 N·m sine on a 12 N·m wrist. With ``saturate`` off
+  nothing cuts a command, and the law's torque at t = 0 is checked against
+  the limits.
 
 ``min_T`` is the smallest prescribed time for which every condition holds
 (bisection over T in [``t_min``, ``t_max``], to 2 %; the blend's demand falls
@@ -46,7 +69,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import GainResolutionWarning, InfeasibleError
+from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
 from .joint_friction import JointFriction
 from .robot import Robot
 from .trajectories import ReferenceSample
@@ -266,9 +289,9 @@ def _start_bound(ctrl: Any, e0: np.ndarray) -> tuple[np.ndarray, Any]:
 def _paper_start_torque(
     ctrl: Any, q0: np.ndarray, v0: np.ndarray, e0: np.ndarray, de0: np.ndarray, effort_share: float
 ) -> list[Finding]:
-    """The torque law (22) commands at t = 0 (zero observer and LTD states), with the
-    model's M, C, G and friction, against ``effort_share`` of the limits: where the
-    funnel's rate and the rho(0) gains ask for more than the joint has."""
+    """Without saturation (``saturate=False``): the torque law (22) commands at t = 0
+    (zero observer and LTD states), with the model's M, C, G and friction, against
+    ``effort_share`` of the limits; nothing cuts a command beyond them."""
     from .backstepping import control_law, virtual_control
 
     p, g, robot = ctrl.params, ctrl.gains, ctrl.robot
@@ -288,9 +311,86 @@ def _paper_start_torque(
     )
 
 
-def _findings(
-    robot: Robot, params: Any, reference: Reference, q0, v0, dt: float, effort_share: float
+#: How long [s] the law's command must stay inside the limits for the start transient
+#: to count as over (the rollout then stops).
+_SETTLE = 0.05
+
+
+@dataclass
+class _Transient:
+    """What the nominal rollout of the start transient saw (:func:`_paper_transient`)."""
+
+    peak: np.ndarray  # the law's largest |tau| per joint [N·m], before the limiter
+    when: np.ndarray  # its time [s]
+    used: float = 0.0  # the largest share of the room 1 - |xi1(0)| the error took
+    left: bool = False  # it took more than ``room_share``
+
+
+def _rollout(
+    ctrl: Any, plant: Robot, reference: Reference, q0, v0, have: np.ndarray, share: float, dist=None
+) -> _Transient:
+    """The saturated law driving ``plant`` (with the disturbance ``dist`` tau_d(t, q, v)
+    if given, entering as in the paper's (1); semi-implicit Euler at the control step) from (q0, v0) until its command has stayed inside ``have`` for
+    :data:`_SETTLE` s, its error |xi1| = |e1| / eta has taken more than ``share`` of the
+    room the start left, 1 - |xi1(0)|, or t = T."""
+    robot, h = ctrl.robot, ctrl.dt
+    model, data, pdata = robot.model, robot.model.createData(), plant.model.createData()
+    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=0.01)
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    out = _Transient(np.zeros(robot.nv), np.zeros(robot.nv))
+    ctrl.reset(0.0, q, v, reference(0.0))
+    quiet, xi0 = 0.0, None
+    for k in range(round(ctrl.params.T / h)):
+        t = k * h
+        tau = ctrl.step(t, q, v, reference(t))
+        rep = ctrl.report()
+        law = np.abs(pin.rnea(model, data, q, v, rep["u"]) + ctrl.friction.torque(v))
+        new = law > out.peak
+        out.peak, out.when = np.where(new, law, out.peak), np.where(new, t, out.when)
+        xi = np.abs(rep["e1"]) / rep["eta"]
+        xi0 = xi if xi0 is None else xi0
+        out.used = max(out.used, float(np.max((xi - xi0) / (1.0 - xi0))))
+        if out.used > share or not np.all(np.isfinite(q)):
+            out.left = True
+            return out
+        quiet = quiet + h if np.all(law <= have) else 0.0
+        if quiet >= _SETTLE:
+            return out
+        tau_d = 0.0 if dist is None else np.asarray(dist(t, q, v), dtype=float)
+        a = pin.aba(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
+        v = v + h * a
+        q = pin.integrate(plant.model, q, h * v)
+    return out
+
+
+def _paper_transient(
+    ctrl: Any, reference: Reference, q0, v0, effort_share: float, how: dict[str, Any]
 ) -> list[Finding]:
+    """The start transient of the saturated paper law, rolled out on ``plant`` (module
+    doc): one ``"torque"`` finding, on the joint whose command most exceeded its limit
+    (needed: that peak; available: ``effort_share`` of the limit), when the error took
+    more than ``how["room_share"]`` of the room the start left in the funnel (on
+    ``how["plant"]``, under ``how["disturbance"]``)."""
+    have = effort_share * ctrl.robot.effort_limit
+    plant, share, dist = how["plant"] or ctrl.robot, how["room_share"], how["disturbance"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GainResolutionWarning)
+        seen = _rollout(ctrl, plant, reference, q0, v0, have, share, dist)
+    if not seen.left:
+        return []
+    j = int(np.argmax(seen.peak / have))
+    return [
+        Finding(
+            ctrl.robot.joint_names[j], "torque", float(seen.when[j]), float(seen.peak[j]), have[j]
+        )
+    ]
+
+
+def _findings(
+    robot: Robot, params: Any, reference: Reference, q0, v0, dt: float, effort_share: float, **how
+) -> list[Finding]:
+    """Every finding at ``params.T``; ``how``: ``plant``, ``disturbance`` and
+    ``room_share`` (the paper variant's start transient)."""
     from .controllers.prescribed_time import PrescribedTimeController
 
     with warnings.catch_warnings():  # a short T may warn of flat rate caps: judged below
@@ -303,7 +403,11 @@ def _findings(
         path, out = _blend_path(ctrl, reference, e0, de0), []
     else:
         path = _paper_path(ctrl, reference, e0)
-        out = _a2(ctrl, e0, de0) + _paper_start_torque(ctrl, q0, v0, e0, de0, effort_share)
+        out = _a2(ctrl, e0, de0)
+        if not params.saturate:
+            out += _paper_start_torque(ctrl, q0, v0, e0, de0, effort_share)
+        elif not out:  # A2 met: the saturated start transient, rolled out
+            out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
     return out + _limits(robot, path) + _torque(robot, path, effort_share)
 
 
@@ -318,6 +422,10 @@ def check_feasibility(
     effort_share: float = 0.9,
     t_min: float = 0.05,
     t_max: float = 30.0,
+    plant: Robot | None = None,
+    disturbance: Callable[[float, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    room_share: float = 0.5,
+    search: bool = True,
 ) -> FeasibilityReport:
     """Check a prescribed-time run before it starts (module doc).
 
@@ -330,15 +438,34 @@ def check_feasibility(
         dt: Control step [s] (the gains the controller resolves depend on it).
         effort_share: Share of each effort limit the path may use, in (0, 1].
         t_min, t_max: The range searched for ``min_T`` [s].
+        plant: The robot the run drives, if it differs from the model (e.g.
+            :func:`ptpin.model_error.with_payload`); the paper variant's start
+            transient is rolled out on it. Default: the model.
+        disturbance: tau_d(t, q, v) [N·m] the run is known to meet (a sweep's
+            scenario), included in that rollout; default none.
+        room_share: The share, in (0, 1], of the room the start leaves in the
+            funnel (1 - |xi1(0)|) the paper variant's rolled-out start transient
+            may take; the rest is left for what the rollout does not see
+            (a disturbance not given, the plant's difference from ``plant``).
+            Module doc.
+        search: Search for ``min_T`` (False: the verdict at T only, ``min_T`` nan).
 
     Returns:
         The report; :meth:`FeasibilityReport.raise_if_infeasible` turns it into an
         :class:`~ptpin.errors.InfeasibleError`.
     """
     v0 = np.zeros(robot.nv) if v0 is None else np.asarray(v0, dtype=float)
-    found = _findings(robot, params, reference, q0, v0, dt, effort_share)
-    ok = lambda T: not _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share)  # noqa: E731
-    if not found:
+    if not 0.0 < room_share <= 1.0:
+        raise ConfigurationError(f"room_share must be in (0, 1], got {room_share!r}")
+    how = {"plant": plant, "disturbance": disturbance, "room_share": room_share}
+    found = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
+
+    def ok(T: float) -> bool:
+        return not _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share, **how)
+
+    if not search:
+        min_T = math.nan
+    elif not found:
         min_T = _bisect(ok, t_min, params.T) if ok(t_min) is False else t_min
     else:
         min_T = _bisect(ok, params.T, t_max) if ok(t_max) else math.nan

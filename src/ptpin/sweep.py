@@ -15,7 +15,10 @@ Knobs (all optional):
   or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint.
 
 Before it runs, each scenario is put to :func:`ptpin.check_feasibility` (as a
-single run's controller would be; a batch controller skips it): a refused one is
+single run's controller would be; a batch controller skips it), given the
+scenario's plant and disturbance (payload included, so the paper law's start
+transient is rolled out on the arm it will drive, under the disturbance it
+will meet): a refused one is
 not run, and its record says so (``status`` "infeasible", the report's ``min_T``
 and first ``finding``); the others have ``status`` "ran".
 
@@ -145,14 +148,25 @@ def _metrics_row(scenario: dict[str, Any], metrics: dict[str, Any]) -> dict[str,
     return {**scenario, **metrics, "status": "ran", "error": ""}
 
 
-def _refusal(robot: Any, scenario: dict[str, Any], params: Any, ref: Any, q0: Any, dt: float):
+def _refusal(
+    robot: Any,
+    arm: tuple[Any, Any],
+    scenario: dict[str, Any],
+    params: Any,
+    ref: Any,
+    q0: Any,
+    dt: float,
+):
     """The record of a scenario :func:`ptpin.check_feasibility` refuses (``status``
-    "infeasible", its ``min_T`` and first ``finding``; every metric nan), or None."""
+    "infeasible", its ``min_T`` and first ``finding``; every metric nan), or None.
+    ``arm``: the scenario's plant (its payload, unknown to the controller) and
+    disturbance, both given to the check; ``min_T`` is searched only for a refused one."""
     from .feasibility import check_feasibility
 
-    rep = check_feasibility(robot, params, ref, q0, dt=dt)
-    if rep.feasible:
+    known = {"dt": dt, "plant": arm[0], "disturbance": arm[1]}
+    if check_feasibility(robot, params, ref, q0, search=False, **known).feasible:
         return None
+    rep = check_feasibility(robot, params, ref, q0, **known)
     f = rep.findings[0]
     finding = f"{f.joint}: {f.condition} at t = {f.time:.3g} s, needs {f.needed:.4g}, has {f.available:.4g}"
     nan = metric_row({}, EVALUATION_METRICS)  # the metrics' keys, nan: nothing ran
@@ -207,8 +221,8 @@ def run_scenarios(
     params = [_params(robot, s, dt) for s in scenarios]
     if check:
         refused = [
-            _refusal(robot, s, p, ref, robot.configuration(th), dt)
-            for s, p, th in zip(scenarios, params, theta0)
+            _refusal(robot, (plant, dist), s, p, ref, robot.configuration(th), dt)
+            for s, p, th, dist in zip(scenarios, params, theta0, _disturbances(amp, freq))
         ]
         if any(refused):
             kept = [s for s, r in zip(scenarios, refused) if r is None]
@@ -225,6 +239,13 @@ def run_scenarios(
         res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
     return _run_one_by_one(robot, plant, scenarios, params, ref, amp, freq, duration, dt)
+
+
+def _disturbances(amp: np.ndarray, freq: np.ndarray) -> list[Any]:
+    """Each scenario's disturbance, amp sin(2 pi f t) + 0.4 amp, as one tau_d(t, q, v)."""
+    from .plant import SinusoidalDisturbance
+
+    return [SinusoidalDisturbance(a, f, 0.4 * a) for a, f in zip(amp, freq)]
 
 
 def _run_one_by_one(
