@@ -129,3 +129,78 @@ def test_no_stops_option_on_the_command_line(tmp_path, capsys):
     args = ["simulate", "--robot", "panda", "--duration", "0.5", "--quiet", "--no-stops"]
     assert main([*args, "--out", str(tmp_path / "a")]) == 0
     assert "hard stops off" in capsys.readouterr().out
+
+
+def test_clear_is_false_whenever_a_stop_acts():
+    # random states near and beyond the Panda's limits: a stop that pushes is never skipped,
+    # and mid-range states at ordinary speeds are recognised as clear
+    panda = ptpin.load_robot("panda")
+    stops = JointStops.for_robot(panda, 1e-3)
+    lo, hi = panda.position_limits
+    rng = np.random.default_rng(3)
+    acting = 0
+    for _ in range(3000):
+        q = rng.uniform(lo - 0.01, hi + 0.01) if rng.random() < 0.5 else hi - rng.random(7) * 0.01
+        v = rng.normal(0.0, 5.0, 7)
+        _, _, contact = stops.torque_and_slope(q, v, 1e-3)
+        if contact.any():
+            acting += 1
+            assert not stops.clear(q, v, 1e-3), (q, v)
+    assert acting > 100
+    mid = 0.5 * (lo + hi)
+    assert stops.clear(mid, np.full(7, 2.0), 1e-3)
+    # within h |v| of a limit (not yet touching) it is not clear: the step could enter
+    near = mid.copy()
+    near[3] = hi[3] - 1e-3 * 2.0 * 0.5
+    assert not stops.clear(near, np.full(7, 2.0), 1e-3)
+    assert stops.clear(near, np.zeros(7), 1e-3)
+
+
+def test_joint_stops_derive_once_and_stay_frozen(tmp_path):
+    import dataclasses
+
+    stops = JointStops.for_robot(_rotor(tmp_path), 1e-3)
+    before = dict(vars(stops))
+    stops.torque_and_slope(np.array([0.0]), np.array([1.0]), 1e-3)
+    stops.torque_and_slope(np.zeros((3, 1)), np.zeros((3, 1)), 1e-3)  # a batch too
+    stops.clear(np.array([0.49]), np.array([20.0]), 1e-3)
+    assert vars(stops).keys() == before.keys()  # nothing cached later into the instance
+    assert all(vars(stops)[k] is v for k, v in before.items())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        stops.dt = 2e-3  # type: ignore[misc]
+    zero = stops.torque_and_slope(np.array([0.0]), np.array([1.0]), 1e-3)
+    assert not any(a.flags.writeable for a in zero)  # shared: nobody may write into them
+    # the stated penetration is the bound at the design speed and the effort limit (10 N.m)
+    assert stops.stated_penetration[0] == pytest.approx(
+        1e-3 * 50.0 / 9 + 10.0 / (0.1 * 2000.0**2), rel=1e-12
+    )
+
+
+def test_joint_stops_refuse_inconsistent_arrays():
+    good = dict(
+        lower=[-1.0, -np.inf],
+        upper=[1.0, np.inf],
+        stiffness=[4e5, 0.0],
+        damping=[400.0, 0.0],
+        omega=[2000.0, 0.0],
+        q_index=[0],
+        v_index=[0],
+        dt=1e-3,
+        stated_penetration=[0.0, 0.0],
+    )
+    JointStops(**good)
+    cases = [
+        ({"upper": [1.0]}, r"arrays must all have nv values, got sizes"),
+        ({"lower": [2.0, -np.inf]}, r"finite with lower < upper, got lower \[2.0\], upper \[1.0\]"),
+        ({"stiffness": [0.0, 0.0]}, r"stiffness of the stopped joints must be finite and > 0"),
+        ({"damping": [-1.0, 0.0]}, r"damping finite and >= 0, got stiffness \[400000.0\]"),
+        ({"v_index": [2]}, r"v_index must be distinct indices in \[0, 2\), .* got v_index \[2\]"),
+        ({"v_index": [0, 1]}, r"one entry per stopped joint, got \[0\] and \[0, 1\]"),
+        ({"q_index": [0.5]}, r"q_index must hold integers, got \[0.5\]"),
+        ({"dt": 0.0}, r"dt must be a finite number > 0 \[s\], got 0.0"),
+    ]
+    for change, match in cases:
+        with pytest.raises(ptpin.ConfigurationError, match=match):
+            JointStops(**{**good, **change})
+    with pytest.raises(ValueError):  # the built-in it also derives from
+        JointStops(**{**good, "dt": -1.0})

@@ -86,7 +86,9 @@ class JointStops:
     """The stops of a robot for one physics step.
 
     Build with :meth:`for_robot`. Arrays are per velocity coordinate [nv];
-    joints without a stop have k = c = 0.
+    joints without a stop have k = c = 0. The instance is validated and its
+    derived quantities (normalised ranges, shared zero results) are computed
+    once, at construction.
 
     Attributes:
         lower: Lower limits [rad or m] (-inf: none).
@@ -99,6 +101,11 @@ class JointStops:
         dt: The physics step h the stops are built for [s].
         stated_penetration: Penetration bound at the design speed and the
             effort limit [rad or m] (0 where no stop).
+
+    Raises:
+        ConfigurationError: Arrays of different lengths, a stopped joint
+            without a finite range (lower < upper) or a positive stiffness,
+            indices out of range, negative damping, or a bad ``dt``.
     """
 
     lower: np.ndarray
@@ -110,6 +117,26 @@ class JointStops:
     v_index: np.ndarray
     dt: float
     stated_penetration: np.ndarray = field(repr=False)
+    _centre: np.ndarray = field(init=False, repr=False, compare=False)
+    _inv_half: np.ndarray = field(init=False, repr=False, compare=False)
+    _q_take: slice | np.ndarray = field(init=False, repr=False, compare=False)
+    _inv_half_max: float = field(init=False, repr=False, compare=False)
+    _zero: tuple[np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        j = self.v_index
+        lo, hi = self.lower[j], self.upper[j]
+        inv_half = 2.0 / (hi - lo)
+        derived = {
+            "_centre": 0.5 * (lo + hi),
+            "_inv_half": inv_half,  # u = (q - centre) inv_half is in (-1, 1) inside the range
+            "_inv_half_max": float(inv_half.max()) if j.size else 0.0,
+            "_q_take": _as_slice(self.q_index),
+            "_zero": _read_only_zeros((self.lower.size,)),
+        }
+        for name, value in derived.items():
+            object.__setattr__(self, name, value)
 
     @classmethod
     def for_robot(cls, robot: object, dt: float, params: StopParams | None = None) -> JointStops:
@@ -125,22 +152,21 @@ class JointStops:
         omega = np.zeros(model.nv)
         omega[v_idx] = params.omega_h / dt
         k = inertia * omega**2
-        c = 2.0 * params.damping_ratio * inertia * omega
-        stops = cls(
-            lower=np.where(np.isin(np.arange(model.nv), v_idx), lo, -np.inf),
-            upper=np.where(np.isin(np.arange(model.nv), v_idx), hi, np.inf),
+        stopped = np.isin(np.arange(model.nv), v_idx)
+        elim = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, 100.0)  # type: ignore[attr-defined]
+        return cls(
+            lower=np.where(stopped, lo, -np.inf),
+            upper=np.where(stopped, hi, np.inf),
             stiffness=k,
-            damping=c,
+            damping=2.0 * params.damping_ratio * inertia * omega,
             omega=omega,
             q_index=q_idx,
             v_index=v_idx,
             dt=float(dt),
-            stated_penetration=np.zeros(model.nv),
+            stated_penetration=_penetration_bound(
+                float(dt), omega, k, v_idx, params.design_speed, elim
+            ),
         )
-        elim = np.where(np.isfinite(robot.effort_limit), robot.effort_limit, 100.0)  # type: ignore[attr-defined]
-        stated = stops.max_penetration(params.design_speed, elim)
-        object.__setattr__(stops, "stated_penetration", stated)
-        return stops
 
     @property
     def active(self) -> bool:
@@ -157,6 +183,18 @@ class JointStops:
         upper_side = above >= below
         return np.where(upper_side, above, below), np.where(upper_side, 1.0, -1.0)
 
+    def clear(self, q: np.ndarray, v: np.ndarray, h: float = 0.0) -> bool:
+        """Whether no stop can act in a step of ``h`` [s] from one state (q, v):
+        every stopped joint is, and stays within the step, inside its range by
+        more than ``h`` |v| (a conservative test, cheap far from the limits;
+        ``False`` means :meth:`torque_and_slope` has to look)."""
+        if not self.active:
+            return True
+        u = q[self._q_take] - self._centre
+        u *= self._inv_half  # the stopped joints, in (-1, 1) inside their ranges
+        reach = h * self._inv_half_max * math.sqrt(v.dot(v))  # >= h |v_j| / half range_j
+        return max(map(abs, u.tolist())) + reach < 1.0 - 1e-9  # (NaN: the divergence check)
+
     def torque_and_slope(
         self, q: np.ndarray, v: np.ndarray, h: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -168,9 +206,11 @@ class JointStops:
         at the end of the step: tau_s = -s (k (p + h s v) + c s v)
         - (h c + h² k) q'', the last term going into the armature. With
         ``h = 0`` it is explicit (-s (k p + c s v)) and the extra armature is 0.
+        Far from every stop the three are zeros (for one state, shared
+        read-only arrays).
         """
         if not self.active or self._clear(q, v, h):  # the common case: far from every stop
-            return self._none(v.shape)
+            return self._zero if v.shape == self._zero[0].shape else _read_only_zeros(v.shape)
         tau, extra = np.zeros(v.shape), np.zeros(v.shape)
         contact = np.zeros(v.shape, dtype=bool)
         p, s = self.penetration(q)
@@ -183,49 +223,22 @@ class JointStops:
         contact[..., j] = on
         return tau, extra, contact
 
-    def _none(self, shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Zero torque, zero armature, no contact of ``shape`` (shared, read-only arrays)."""
-        cache = self.__dict__.get("_none_cache")
-        if cache is None:
-            cache = {}
-            object.__setattr__(self, "_none_cache", cache)
-        cached = cache.get(shape)
-        if cached is None:
-            cached = (np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool))
-            for a in cached:
-                a.flags.writeable = False
-            cache[shape] = cached
-        return cached
-
     def _clear(self, q: np.ndarray, v: np.ndarray, h: float) -> bool:
-        """No stopped joint is, or will be within the step, beyond a limit."""
-        cache = self.__dict__.get("_range_cache")
-        if cache is None:
-            j = self.v_index
-            centre = 0.5 * (self.lower[j] + self.upper[j])
-            inv_half = 2.0 / (self.upper[j] - self.lower[j])
-            cache = (centre, inv_half)
-            object.__setattr__(self, "_range_cache", cache)
-        centre, inv_half = cache
-        if q.ndim == 1:  # plain indexing: twice as fast as q[..., idx] (every step)
-            x, w = q[self.q_index], v[self.v_index]
+        """No stopped joint is, or will be within the step, beyond a limit (exact
+        up to rounding; one state or a batch)."""
+        if q.ndim == 1:
+            x, w = q[self._q_take], v[self.v_index]
         else:
-            x, w = q[:, self.q_index], v[:, self.v_index]
-        u = (x - centre) * inv_half  # in (-1, 1) inside the range
-        uh = u + (h * inv_half) * w
+            x, w = q[:, self._q_take], v[:, self.v_index]
+        u = (x - self._centre) * self._inv_half  # in (-1, 1) inside the range
+        uh = u + (h * self._inv_half) * w
         return bool(np.maximum(np.abs(u), np.abs(uh)).max() < 1.0)
 
     def max_penetration(self, speed: np.ndarray | float, torque: np.ndarray | float) -> np.ndarray:
         """Penetration bound h v / (1 + omega h)² + tau / k per joint [rad or m]
         (semi-implicit Euler) for an impact at ``speed`` v [rad/s or m/s] under a
         steady ``torque`` tau [N·m or N]."""
-        speed = np.broadcast_to(np.abs(np.asarray(speed, dtype=float)), self.omega.shape)
-        torque = np.broadcast_to(np.abs(np.asarray(torque, dtype=float)), self.omega.shape)
-        out = np.zeros(self.omega.shape)
-        j = self.v_index
-        w = self.omega[j] * self.dt
-        out[j] = self.dt * speed[j] / (1.0 + w) ** 2 + torque[j] / self.stiffness[j]
-        return out
+        return _penetration_bound(self.dt, self.omega, self.stiffness, self.v_index, speed, torque)
 
     def describe(self) -> dict[str, list[float]]:
         """Plain data for a result's metadata."""
@@ -234,6 +247,92 @@ class JointStops:
             "damping": self.damping.tolist(),
             "stated_penetration": self.stated_penetration.tolist(),
         }
+
+
+def _validate(stops: JointStops) -> None:
+    """Refuse inconsistent stops (see :class:`JointStops`), arrays made float/int."""
+    names = ("lower", "upper", "stiffness", "damping", "omega", "stated_penetration")
+    arrays = {n: np.asarray(getattr(stops, n), dtype=float).reshape(-1) for n in names}
+    nv = arrays["lower"].size
+    sizes = {n: a.size for n, a in arrays.items()}
+    if set(sizes.values()) != {nv}:
+        raise ConfigurationError(f"JointStops arrays must all have nv values, got sizes {sizes}")
+    idx = {n: np.asarray(getattr(stops, n)).reshape(-1) for n in ("q_index", "v_index")}
+    for n, a in idx.items():
+        if a.size and not np.issubdtype(a.dtype, np.integer):
+            raise ConfigurationError(f"JointStops {n} must hold integers, got {a.tolist()}")
+    if idx["q_index"].size != idx["v_index"].size:
+        raise ConfigurationError(
+            f"JointStops q_index and v_index must have one entry per stopped joint, got "
+            f"{idx['q_index'].tolist()} and {idx['v_index'].tolist()}"
+        )
+    dt = float(stops.dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigurationError(f"JointStops dt must be a finite number > 0 [s], got {dt}")
+    j = idx["v_index"].astype(int)
+    _validate_stopped(arrays, j, idx["q_index"], nv)
+    for n, a in arrays.items():
+        object.__setattr__(stops, n, a)
+    for n, a in idx.items():
+        object.__setattr__(stops, n, a.astype(int))
+    object.__setattr__(stops, "dt", dt)
+
+
+def _validate_stopped(
+    arrays: dict[str, np.ndarray], j: np.ndarray, jq: np.ndarray, nv: int
+) -> None:
+    """The stopped joints have a finite range, k > 0 and c >= 0; indices in range."""
+    if j.size and (j.min() < 0 or j.max() >= nv or np.unique(j).size != j.size or jq.min() < 0):
+        raise ConfigurationError(
+            f"JointStops v_index must be distinct indices in [0, {nv}), q_index >= 0, "
+            f"got v_index {j.tolist()}, q_index {jq.tolist()}"
+        )
+    lo, hi = arrays["lower"][j], arrays["upper"][j]
+    if not (np.all(np.isfinite(lo) & np.isfinite(hi)) and np.all(lo < hi)):
+        raise ConfigurationError(
+            f"JointStops limits of the stopped joints must be finite with lower < upper, "
+            f"got lower {lo.tolist()}, upper {hi.tolist()}"
+        )
+    k, c = arrays["stiffness"][j], arrays["damping"][j]
+    if not (np.all(np.isfinite(k) & (k > 0)) and np.all(np.isfinite(c) & (c >= 0))):
+        raise ConfigurationError(
+            f"JointStops stiffness of the stopped joints must be finite and > 0, damping "
+            f"finite and >= 0, got stiffness {k.tolist()}, damping {c.tolist()}"
+        )
+
+
+def _penetration_bound(
+    dt: float,
+    omega: np.ndarray,
+    stiffness: np.ndarray,
+    v_index: np.ndarray,
+    speed: np.ndarray | float,
+    torque: np.ndarray | float,
+) -> np.ndarray:
+    """h v / (1 + omega h)² + tau / k at the stopped joints, 0 elsewhere [rad or m]."""
+    speed = np.broadcast_to(np.abs(np.asarray(speed, dtype=float)), omega.shape)
+    torque = np.broadcast_to(np.abs(np.asarray(torque, dtype=float)), omega.shape)
+    out = np.zeros(omega.shape)
+    j = v_index
+    w = omega[j] * dt
+    out[j] = dt * speed[j] / (1.0 + w) ** 2 + torque[j] / stiffness[j]
+    return out
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """``index`` as a slice when it is a contiguous increasing run (a view, cheaper
+    to take every step), else the index array itself."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
+def _read_only_zeros(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Zero torque, zero armature, no contact of ``shape``, read-only."""
+    zeros = (np.zeros(shape), np.zeros(shape), np.zeros(shape, dtype=bool))
+    for a in zeros:
+        a.flags.writeable = False
+    return zeros
 
 
 def _stopped_joints(

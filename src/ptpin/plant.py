@@ -115,6 +115,8 @@ class Plant:
         self._minus_damping = -self.friction.damping
         self.stops = stops if stops is not None and stops.active else None
         self.last_contact = np.zeros(self.shape, dtype=bool)
+        self._no_contact = np.zeros(self.shape, dtype=bool)  # shared: never written
+        self._no_contact.flags.writeable = False
         self._stop_h = stops.dt if stops is not None else 0.0
         self._stop_model: pin.Model | None = None  # a batch's per-item ABA in contact
         self._stop_data: pin.Data | None = None
@@ -159,13 +161,16 @@ class Plant:
             tau_d = self.disturbance_torque(t, q, v)
             self.last_disturbance = tau_d
             rhs = tau - tau_d
-        if self.stops is not None:  # hard stops, beside friction (see ptpin.joint_stops)
-            tau_s, stop_arm, self.last_contact = self.stops.torque_and_slope(q, v, self._stop_h)
+        stops = self.stops  # hard stops, beside friction (see ptpin.joint_stops)
+        if stops is not None and not (self.batch is None and stops.clear(q, v, self._stop_h)):
+            tau_s, stop_arm, self.last_contact = stops.torque_and_slope(q, v, self._stop_h)
             if self.last_contact.any():
                 if self.batch is None:
                     return self._stopped_aba(q, v, rhs + tau_s, stop_arm, implicit_dt)
                 a = self._free_acceleration(q, v, rhs, implicit_dt)
                 return self._stopped_items(a, q, v, rhs + tau_s, stop_arm, implicit_dt)
+        elif stops is not None:
+            self.last_contact = self._no_contact
         return self._free_acceleration(q, v, rhs, implicit_dt)
 
     def _free_acceleration(
