@@ -24,6 +24,7 @@ import tempfile
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 from .errors import (
     ConfigurationError,
@@ -666,11 +667,20 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
+    for add in (_add_robots, _add_simulate, _add_paper, _add_track, _add_compare, _add_sweep):
+        add(sub)
+    return p
 
+
+def _add_robots(sub: Any) -> None:
+    """``ptpin robots``."""
     r = sub.add_parser("robots", help="list the robots available by name")
     _add_common(r, out=False)
     r.set_defaults(func=_cmd_robots)
 
+
+def _add_simulate(sub: Any) -> None:
+    """``ptpin simulate``: a passive run."""
     s = sub.add_parser("simulate", help="simulate a robot under zero torque (passive)")
     s.add_argument("--robot", default="double_pendulum", help="robot name or URDF path")
     s.add_argument("--duration", type=float, default=2.0, help="simulated time [s]")
@@ -682,6 +692,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _physics_options(s)
     s.set_defaults(func=_cmd_simulate)
 
+
+def _add_paper(sub: Any) -> None:
+    """``ptpin paper``: the paper's Section 4."""
     pa = sub.add_parser("paper", help="reproduce Section 4 of the paper: figures 2-8 and metrics")
     pa.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     pa.add_argument(
@@ -698,14 +711,27 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_common(pa)
     pa.set_defaults(func=_cmd_paper)
 
-    from .tracking import CONTROLLERS, DEFAULT_INITIAL_ERROR
 
+def _add_track(sub: Any) -> None:
+    """``ptpin track``: the run, its outputs, the ptc gains, the plant."""
     t = sub.add_parser(
         "track",
         help="track a trajectory on any robot and write metrics, CSV and plots",
         description="Exit status: 0 every bound held, 3 the bound was violated or the run "
         "diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
     )
+    _track_run_options(t)
+    _track_output_options(t)
+    _add_common(t)
+    _track_gain_options(t)
+    _physics_options(t)
+    t.set_defaults(func=_cmd_track)
+
+
+def _track_run_options(t: argparse.ArgumentParser) -> None:
+    """What ``ptpin track`` runs: robot, trajectory, controller, durations, disturbance."""
+    from .tracking import CONTROLLERS
+
     t.add_argument("--robot", default="panda", help="robot name (ptpin robots) or URDF path")
     t.add_argument(
         "--trajectory",
@@ -735,6 +761,10 @@ def _build_parser() -> argparse.ArgumentParser:
         default=0.0,
         help="end-effector payload unknown to the controller [kg]",
     )
+
+
+def _track_output_options(t: argparse.ArgumentParser) -> None:
+    """Where ``ptpin track`` writes and shows its run, and which loop runs it."""
     t.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     t.add_argument(
         "--viz", action="store_true", help="replay the run in meshcat (needs the viz extra)"
@@ -752,7 +782,12 @@ def _build_parser() -> argparse.ArgumentParser:
         "with --no-stops; built on first use)",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
-    _add_common(t)
+
+
+def _track_gain_options(t: argparse.ArgumentParser) -> None:
+    """The prescribed-time controller's options of ``ptpin track``."""
+    from .tracking import DEFAULT_INITIAL_ERROR
+
     t.add_argument("--T", type=float, default=None, help="prescribed time [s] (ptc; default 1)")
     t.add_argument(
         "--eta-T", dest="eta_T", type=float, default=None, help="final error bound [rad] (ptc)"
@@ -775,9 +810,10 @@ def _build_parser() -> argparse.ArgumentParser:
         choices=("blend", "paper"),
         help="ptc law: blend (arrival at T, default) or paper (the paper's laws)",
     )
-    _physics_options(t)
-    t.set_defaults(func=_cmd_track)
 
+
+def _add_compare(sub: Any) -> None:
+    """``ptpin compare``: the fair comparison."""
     c = sub.add_parser(
         "compare",
         help="the fair comparison: matched tuning, seeded scenarios, medians, intervals, verdicts",
@@ -786,6 +822,9 @@ def _build_parser() -> argparse.ArgumentParser:
     _add_common(c)
     c.set_defaults(func=_cmd_compare)
 
+
+def _add_sweep(sub: Any) -> None:
+    """``ptpin sweep``: a grid or Monte-Carlo sweep."""
     w = sub.add_parser("sweep", help="run a grid or Monte-Carlo sweep from a TOML file, write CSV")
     w.add_argument(
         "config",
@@ -808,7 +847,6 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     _add_common(w)
     w.set_defaults(func=_cmd_sweep)
-    return p
 
 
 def _compare_options(c: argparse.ArgumentParser) -> None:
