@@ -593,6 +593,40 @@ def load_robot(
     """
     name, urdf, default_srdf, info, dirs = _resolve_source(source)
     dirs = [*map(os.fspath, package_dirs), *dirs]
+    full, mimics = _full_model(urdf)
+    srdf_path = Path(srdf) if srdf is not None else default_srdf
+    q_full = _start_pose(
+        full, srdf_path, pose if pose is not None else (info.pose if info else None)
+    )
+    lock = tuple(info.lock if (lock_joints is None and info) else (lock_joints or ()))
+    lock = _with_locked_mimics(lock, mimics)
+    ids = _joint_ids(full, lock)
+    kept_mimics = {n: mm for n, mm in mimics.items() if n not in lock}
+    model = _reduced_model(full, ids, q_full, kept_mimics, urdf, lock, name)
+    return Robot(
+        name=name,
+        model=model,
+        urdf_path=urdf,
+        package_dirs=tuple(dirs),
+        q0=_kept_configuration(full, ids, q_full),
+        locked_joints=lock,
+        srdf_path=srdf_path,
+        _locked_ids=tuple(ids),
+        _full_q_ref=q_full,
+        mimic_joints=tuple(kept_mimics),
+        mimic_relations={n: (mm.master, mm.multiplier, mm.offset) for n, mm in kept_mimics.items()},
+        _urdf_has_mimic=bool(mimics),
+        _urdf_mimics={n: (mm.master, mm.multiplier, mm.offset) for n, mm in mimics.items()},
+    )
+
+
+def _full_model(urdf: Path) -> tuple[pin.Model, dict[str, _Mimic]]:
+    """The URDF's model before any joint is locked, checked, and its mimic joints.
+
+    Raises:
+        URDFError: Malformed XML, bad inertials, unparsable, no movable joint, or a
+            lower limit above the upper one.
+    """
     try:
         root = ET.parse(urdf).getroot()
     except ET.ParseError as exc:
@@ -606,60 +640,70 @@ def load_robot(
     if full.nv == 0:
         raise URDFError(f"URDF file {str(urdf)!r} has no movable joint")
     _check_limits(full, urdf)
+    return full, mimics
 
-    srdf_path = Path(srdf) if srdf is not None else default_srdf
+
+def _start_pose(full: pin.Model, srdf_path: Path | None, pose_name: str | None) -> np.ndarray:
+    """The full model's start configuration: the SRDF pose ``pose_name`` (its poses
+    loaded into ``full``), else the neutral one [nq of the full model].
+
+    Raises:
+        URDFNotFoundError: The SRDF file does not exist.
+        UnknownNameError: No pose of that name.
+    """
     if srdf_path is not None:
         if not srdf_path.is_file():
             raise URDFNotFoundError(f"SRDF file {str(srdf_path)!r} does not exist")
         pin.loadReferenceConfigurations(full, str(srdf_path), False)
     poses = {str(e.key()): np.array(e.data(), dtype=float) for e in full.referenceConfigurations}
-    pose_name = pose if pose is not None else (info.pose if info else None)
     if pose_name is not None and pose_name not in poses:
         raise UnknownNameError("pose", pose_name, sorted(poses) or ["(robot has no SRDF poses)"])
-    q_full = poses[pose_name] if pose_name is not None else pin.neutral(full)
+    return poses[pose_name] if pose_name is not None else pin.neutral(full)
 
-    lock = tuple(info.lock if (lock_joints is None and info) else (lock_joints or ()))
-    lock = _with_locked_mimics(lock, mimics)
-    ids = []
-    for joint in lock:
-        if not full.existJointName(joint):
-            raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
-        ids.append(full.getJointId(joint))
+
+def _reduced_model(
+    full: pin.Model,
+    ids: list[int],
+    q_full: np.ndarray,
+    mimics: dict[str, _Mimic],
+    urdf: Path,
+    lock: tuple[str, ...],
+    name: str,
+) -> pin.Model:
+    """``full`` with the joints ``ids`` locked at ``q_full`` and the dynamics of the
+    kept ``mimics`` folded in, checked.
+
+    Raises:
+        URDFError: Nothing movable is left, or a moving body has no mass.
+    """
     model = pin.buildReducedModel(full, ids, q_full) if ids else full
-    kept_mimics = {n: mm for n, mm in mimics.items() if n not in lock}
-    _fold_mimic_dynamics(model, kept_mimics)
+    _fold_mimic_dynamics(model, mimics)
     if model.nv == 0:
         raise URDFError(f"locking {list(lock)} leaves robot {name!r} with no movable joint")
     _check_moving_bodies(model, urdf)
-    keep = [full.names[j] for j in range(1, full.njoints) if j not in ids]
-    q0 = (
-        np.concatenate(
-            [
-                q_full[
-                    full.idx_qs[full.getJointId(n)] : full.idx_qs[full.getJointId(n)]
-                    + full.nqs[full.getJointId(n)]
-                ]
-                for n in keep
-            ]
-        )
-        if keep
-        else np.zeros(0)
-    )
-    return Robot(
-        name=name,
-        model=model,
-        urdf_path=urdf,
-        package_dirs=tuple(dirs),
-        q0=q0,
-        locked_joints=lock,
-        srdf_path=srdf_path,
-        _locked_ids=tuple(ids),
-        _full_q_ref=q_full,
-        mimic_joints=tuple(kept_mimics),
-        mimic_relations={n: (mm.master, mm.multiplier, mm.offset) for n, mm in kept_mimics.items()},
-        _urdf_has_mimic=bool(mimics),
-        _urdf_mimics={n: (mm.master, mm.multiplier, mm.offset) for n, mm in mimics.items()},
-    )
+    return model
+
+
+def _joint_ids(full: pin.Model, names: Sequence[str]) -> list[int]:
+    """The ids of the joints to lock.
+
+    Raises:
+        UnknownNameError: A name is no joint of the model (the message lists them).
+    """
+    ids = []
+    for joint in names:
+        if not full.existJointName(joint):
+            raise UnknownNameError("joint to lock", joint, list(full.names)[1:])
+        ids.append(full.getJointId(joint))
+    return ids
+
+
+def _kept_configuration(full: pin.Model, locked: list[int], q_full: np.ndarray) -> np.ndarray:
+    """The part of ``q_full`` of the joints not locked, in model order [nq of the reduced model]."""
+    keep = [j for j in range(1, full.njoints) if j not in locked]
+    if not keep:
+        return np.zeros(0)
+    return np.concatenate([q_full[full.idx_qs[j] : full.idx_qs[j] + full.nqs[j]] for j in keep])
 
 
 def _check_limits(model: pin.Model, urdf: Path) -> None:
