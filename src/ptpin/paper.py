@@ -167,68 +167,90 @@ def figure2() -> Figure:
 
 def paper_figures(result: SimulationResult) -> dict[str, Figure]:
     """Figures 2-8 of the paper for a Section 4 run, keyed ``figure2`` ... ``figure8``."""
+    mode = result.meta.get("paper_mode", "")
+    return {
+        "figure2": figure2(),
+        **_tracking_figures(result, mode),
+        "figure6": _observer_figure(result, mode),
+        **_internal_figures(result, mode),
+    }
+
+
+def _single(title: str, ylabel: str, mode: str) -> tuple[Figure, Any]:
+    """A one-axes figure over t [s] with the prescribed time T = 1 s marked."""
     from matplotlib.figure import Figure
 
-    from .metrics import observer_errors
+    fig = Figure(figsize=(7, 3.6), layout="constrained")
+    ax = fig.subplots()
+    ax.set_title(f"{title} ({mode} mode)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.axvline(1.0, color="0.6", ls=":", lw=0.8)
+    return fig, ax
 
+
+def _tracking_figures(result: SimulationResult, mode: str) -> dict[str, Figure]:
+    """Figures 3-5: angle, angular velocity, and the error inside its bounds."""
     t = result.t
-    mode = result.meta.get("paper_mode", "")
-    figs: dict[str, Figure] = {"figure2": figure2()}
-
-    def single(title: str, ylabel: str) -> tuple[Figure, Any]:
-        fig = Figure(figsize=(7, 3.6), layout="constrained")
-        ax = fig.subplots()
-        ax.set_title(f"{title} ({mode} mode)")
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.axvline(1.0, color="0.6", ls=":", lw=0.8)
-        return fig, ax
-
-    fig, ax = single("Fig. 3: angle tracking", "angle [rad]")
+    fig3, ax = _single("Fig. 3: angle tracking", "angle [rad]", mode)
     ax.plot(t, result.joint_pos[:, 0], label="x1 (actual)")
     ax.plot(t, result.q_ref[:, 0], "--", label="x_d (desired)")
     ax.legend()
-    figs["figure3"] = fig
 
-    fig, ax = single("Fig. 4: angular velocity tracking", "velocity [rad/s]")
+    fig4, ax = _single("Fig. 4: angular velocity tracking", "velocity [rad/s]", mode)
     ax.plot(t, result.v[:, 0], label="x2 (actual)")
     ax.plot(t, result.v_ref[:, 0], "--", label="x_d' (desired)")
     ax.legend()
-    figs["figure4"] = fig
 
-    fig, ax = single("Fig. 5: tracking error and prescribed-time bounds", "e1 [rad]")
+    fig5, ax = _single("Fig. 5: tracking error and prescribed-time bounds", "e1 [rad]", mode)
     eta = result.internal("eta")[:, 0]
     ax.plot(t, result.error[:, 0], label="e1")
     ax.plot(t, eta, "r--", lw=1, label="eta")
     ax.plot(t, -eta, "r-.", lw=1, label="-eta")
     ax.legend()
-    figs["figure5"] = fig
+    return {"figure3": fig3, "figure4": fig4, "figure5": fig5}
+
+
+def _observer_figure(result: SimulationResult, mode: str) -> Figure:
+    """Figure 6: the three PTESO observation errors."""
+    from matplotlib.figure import Figure
+
+    from .metrics import observer_errors
 
     phis = observer_errors(result)
     fig = Figure(figsize=(7, 6), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     for a, phi, name, unit in zip(axes, phis, ("phi1", "phi2", "phi3"), ("rad", "rad/s", "rad/s²")):
-        a.plot(t, phi[:, 0])
+        a.plot(result.t, phi[:, 0])
         a.set_ylabel(f"{name} [{unit}]")
         a.axvline(1.0, color="0.6", ls=":", lw=0.8)
     axes[0].set_title(f"Fig. 6: PTESO observation errors ({mode} mode)")
     axes[-1].set_xlabel("t [s]")
-    figs["figure6"] = fig
+    return fig
 
-    for key, (title, pairs) in {
-        "figure7": (
-            "Fig. 7",
-            (("xi1", "(a) transformed error xi1", ""), ("xi2", "(b) error xi2", "rad/s")),
-        ),
-        "figure8": (
-            "Fig. 8",
-            (("alpha1", "(a) virtual control alpha1", "rad/s"), ("u", "(b) control u", "rad/s²")),
-        ),
-    }.items():
+
+_INTERNAL_FIGURES = {
+    "figure7": (
+        "Fig. 7",
+        (("xi1", "(a) transformed error xi1", ""), ("xi2", "(b) error xi2", "rad/s")),
+    ),
+    "figure8": (
+        "Fig. 8",
+        (("alpha1", "(a) virtual control alpha1", "rad/s"), ("u", "(b) control u", "rad/s²")),
+    ),
+}
+
+
+def _internal_figures(result: SimulationResult, mode: str) -> dict[str, Figure]:
+    """Figures 7 and 8: two of the controller's internals each."""
+    from matplotlib.figure import Figure
+
+    figs = {}
+    for key, (title, pairs) in _INTERNAL_FIGURES.items():
         fig = Figure(figsize=(7, 5.5), layout="constrained")
         axes = fig.subplots(2, 1, sharex=True)
         for a, (name, label, unit) in zip(axes, pairs):
-            a.plot(t, result.internal(name)[:, 0])
+            a.plot(result.t, result.internal(name)[:, 0])
             a.set_title(f"{title}{label} ({mode} mode)", fontsize=10)
             a.set_ylabel(f"{name}" + (f" [{unit}]" if unit else ""))
             a.axvline(1.0, color="0.6", ls=":", lw=0.8)
