@@ -9,6 +9,10 @@ with Coulomb friction. Every logged array must be bit-identical
 elsewhere (other rounding) to 1e-9.
 
 Regenerate only on purpose: ``python tests/test_loop_identity.py --store``.
+
+The loop's bound pieces give exactly what the general ones give, state by
+state: ``Plant.bound_acceleration`` is ``Plant.acceleration``, an
+integrator's ``stepper`` is its ``step``.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ import pytest
 
 import ptpin
 from conftest import one_joint_urdf
-from ptpin.plant import SinusoidalDisturbance
+from ptpin.integrators import Integrator, get_integrator
+from ptpin.joint_stops import JointStops
+from ptpin.plant import Plant, SinusoidalDisturbance
 
 DATA = Path(__file__).parent / "data" / "loop_runs.npz"
 FIELDS = (
@@ -140,6 +146,90 @@ def test_the_stored_runs_exercise_what_the_loop_does(stored):
     assert np.abs(stored["ct__disturbance"]).max() > 0.5
     assert np.allclose(np.diff(stored["rk4__t"]), 4e-3)
     assert stored["rotor__q"].shape == (300, 1)
+
+
+def _plants(tmp: Path):
+    """Plants covering the branches of the bound acceleration: damping, stops,
+    a disturbance, no friction at all, Coulomb friction, a batch."""
+    panda = ptpin.load_robot("panda")
+    bare = ptpin.load_robot(one_joint_urdf(tmp / "bare.urdf"))
+    dry = ptpin.load_robot(one_joint_urdf(tmp / "dry.urdf", friction=0.3, damping=0.05))
+    stops = JointStops.for_robot(panda, 1e-3)
+    dist = SinusoidalDisturbance(np.linspace(0.5, 2.0, 7), 3.0, 0.1)
+    return {
+        "panda": (Plant(panda, stops=stops), panda),
+        "panda-disturbed": (Plant(panda, stops=stops, disturbance=dist), panda),
+        "panda-no-stops": (Plant(panda), panda),
+        "frictionless": (Plant(bare, stops=JointStops.for_robot(bare, 1e-3)), bare),
+        "coulomb": (Plant(dry), dry),
+    }
+
+
+def _states(robot, rng, n=40):
+    """Random states, a third of them at or beyond a position limit."""
+    lo, hi = robot.position_limits
+    for i in range(n):
+        theta = rng.uniform(lo, hi) if i % 3 else hi + rng.uniform(-1e-3, 2e-3, robot.nv)
+        yield (
+            robot.configuration(theta),
+            rng.normal(0.0, 3.0, robot.nv),
+            rng.normal(0, 20, robot.nv),
+        )
+
+
+@pytest.mark.parametrize("h", [1e-3, 0.0])
+def test_the_bound_acceleration_is_the_acceleration(tmp_path, h):
+    rng = np.random.default_rng(5)
+    contacts = 0
+    for name, (plant, robot) in _plants(tmp_path).items():
+        bound = plant.bound_acceleration(h)
+        for q, v, tau in _states(robot, rng):
+            t = float(rng.uniform(0, 2))
+            want = plant.acceleration(t, q, v, tau, h)
+            want_contact, want_d = plant.last_contact.copy(), plant.last_disturbance
+            got = bound(t, q, v, tau)
+            assert np.array_equal(got, want), name
+            assert np.array_equal(plant.last_contact, want_contact), name
+            assert np.array_equal(plant.last_disturbance, want_d), name
+            contacts += int(want_contact.any())
+    assert contacts > 20  # the stop branch was taken
+
+
+def test_a_batch_plant_binds_its_general_acceleration(tmp_path):
+    robot = ptpin.load_robot(one_joint_urdf(tmp_path / "r.urdf", damping=0.05))
+    plant = Plant(robot, batch=3, stops=JointStops.for_robot(robot, 1e-3))
+    q, v, tau = (
+        np.array([[0.0], [2.999], [-3.1]]),
+        np.array([[1.0], [5.0], [-2.0]]),
+        np.ones((3, 1)),
+    )
+    got = plant.bound_acceleration(1e-3)(0.0, q, v, tau)
+    assert np.array_equal(got, plant.acceleration(0.0, q, v, tau, 1e-3))
+    assert plant.last_contact[:, 0].tolist() == [False, True, True]
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4", "custom"])
+def test_the_stepper_is_the_step(tmp_path, integrator):
+    class Midpoint(Integrator):  # a user's integrator: the default stepper calls its step
+        name = "midpoint-test"
+
+        def step(self, plant, t, q, v, tau, dt):
+            a = plant.acceleration(t, q, v, tau)
+            vm = v + 0.5 * dt * a
+            am = plant.acceleration(t + 0.5 * dt, plant.integrate(q, 0.5 * dt * v), vm, tau)
+            return plant.integrate(q, dt * vm), v + dt * am, a
+
+    method = Midpoint() if integrator == "custom" else get_integrator(integrator)
+    rng = np.random.default_rng(7)
+    for name, (plant, robot) in _plants(tmp_path).items():
+        stepper = method.stepper(plant, 1e-3)
+        for q, v, tau in _states(robot, rng, 15):
+            want = method.step(plant, 0.3, q, v, tau, 1e-3)
+            contact = plant.last_contact.copy()
+            got = stepper(0.3, q, v, tau)
+            for g, w in zip(got, want):
+                assert np.array_equal(g, w), name
+            assert np.array_equal(plant.last_contact, contact), name
 
 
 if __name__ == "__main__" and "--store" in sys.argv:

@@ -22,6 +22,7 @@ New integrators subclass :class:`Integrator` and are added with
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,6 +30,10 @@ from .errors import UnknownNameError
 from .plant import Plant
 
 __all__ = ["RK4", "Integrator", "SemiImplicitEuler", "get_integrator", "register_integrator"]
+
+_State = tuple[np.ndarray, np.ndarray, np.ndarray]
+#: One step of a run: (t, q, v, tau) -> (q_next, v_next, a0).
+Stepper = Callable[[float, np.ndarray, np.ndarray, np.ndarray], _State]
 
 
 class Integrator(ABC):
@@ -53,6 +58,13 @@ class Integrator(ABC):
             the step (what the simulator logs at time t).
         """
 
+    def stepper(self, plant: Plant, dt: float) -> Stepper:
+        """``step`` bound to one plant and step for a run: ``stepper(t, q, v, tau)``
+        returns what ``step(plant, t, q, v, tau, dt)`` does (the built-in integrators
+        look up the plant's fixed parts once, :meth:`ptpin.plant.Plant.bound_acceleration`)."""
+        step = self.step
+        return lambda t, q, v, tau: step(plant, t, q, v, tau, dt)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
@@ -69,6 +81,17 @@ class SemiImplicitEuler(Integrator):
         v_next += v
         return plant.integrate(q, dt * v_next), v_next, a
 
+    def stepper(self, plant: Plant, dt: float) -> Stepper:
+        acceleration, integrate = plant.bound_acceleration(dt), plant.integrate
+
+        def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
+            a = acceleration(t, q, v, tau)  # the operations of step(), in its order
+            v_next = dt * a
+            v_next += v
+            return integrate(q, dt * v_next), v_next, a
+
+        return step
+
 
 class RK4(Integrator):
     """Classical fourth-order Runge-Kutta on (q, v). Order 4."""
@@ -77,23 +100,40 @@ class RK4(Integrator):
     order = 4
 
     def step(self, plant, t, q, v, tau, dt):  # type: ignore[override]
-        integrate = plant.integrate
-        h2 = 0.5 * dt
-        a1 = plant.acceleration(t, q, v, tau)
-        tau_d0 = plant.last_disturbance  # the disturbance at the sample, kept for the log
-        v2 = v + h2 * a1
-        q2 = integrate(q, h2 * v)
-        a2 = plant.acceleration(t + h2, q2, v2, tau)
-        v3 = v + h2 * a2
-        q3 = integrate(q, h2 * v2)
-        a3 = plant.acceleration(t + h2, q3, v3, tau)
-        v4 = v + dt * a3
-        q4 = integrate(q, dt * v3)
-        a4 = plant.acceleration(t + dt, q4, v4, tau)
-        dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-        v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        plant.last_disturbance = tau_d0
-        return integrate(q, dq), v_next, a1
+        return _rk4(plant, plant.acceleration, t, q, v, tau, dt)
+
+    def stepper(self, plant: Plant, dt: float) -> Stepper:
+        acceleration = plant.bound_acceleration(0.0)
+        return lambda t, q, v, tau: _rk4(plant, acceleration, t, q, v, tau, dt)
+
+
+def _rk4(
+    plant: Plant,
+    acceleration: Callable[..., np.ndarray],
+    t: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    tau: np.ndarray,
+    dt: float,
+) -> _State:
+    """One RK4 step of ``plant`` with its ``acceleration(t, q, v, tau)``."""
+    integrate = plant.integrate
+    h2 = 0.5 * dt
+    a1 = acceleration(t, q, v, tau)
+    tau_d0 = plant.last_disturbance  # the disturbance at the sample, kept for the log
+    v2 = v + h2 * a1
+    q2 = integrate(q, h2 * v)
+    a2 = acceleration(t + h2, q2, v2, tau)
+    v3 = v + h2 * a2
+    q3 = integrate(q, h2 * v2)
+    a3 = acceleration(t + h2, q3, v3, tau)
+    v4 = v + dt * a3
+    q4 = integrate(q, dt * v3)
+    a4 = acceleration(t + dt, q4, v4, tau)
+    dq = (dt / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+    v_next = v + (dt / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    plant.last_disturbance = tau_d0
+    return integrate(q, dq), v_next, a1
 
 
 _REGISTRY: dict[str, Integrator] = {}

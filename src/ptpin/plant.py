@@ -155,12 +155,54 @@ class Plant:
         stiff friction. ABA solves it directly: h D is added to the armature
         (per item of a batch when D depends on v, i.e. with Coulomb friction).
         """
-        if self.disturbance is None:
-            rhs = tau
-        else:
-            tau_d = self.disturbance_torque(t, q, v)
-            self.last_disturbance = tau_d
-            rhs = tau - tau_d
+        rhs = tau if self.disturbance is None else self._minus_disturbance(t, q, v, tau)
+        return self._with_stops(q, v, rhs, implicit_dt)
+
+    def bound_acceleration(
+        self, implicit_dt: float = 0.0
+    ) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """``acceleration(t, q, v, tau, implicit_dt)`` as a function of (t, q, v, tau)
+        with what stays fixed during a run looked up once: the same numbers, less work
+        per call (what a simulation loop calls every step). Far from every stop, the
+        stops cost one cheap test (:meth:`ptpin.joint_stops.JointStops.clear`)."""
+        fr = self.friction
+        if self.batch is not None or fr.has_coulomb:
+            return partial(self.acceleration, implicit_dt=implicit_dt)
+        stops, h_stop, no_contact = self.stops, self._stop_h, self._no_contact
+        disturbed, active, implicit = self.disturbance is not None, fr.active, implicit_dt > 0.0
+        minus_d, aba, implicit_aba = self._minus_damping, self._aba, self._implicit_aba
+        arm = self.armature + implicit_dt * fr.damping
+
+        def acceleration(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            rhs = self._minus_disturbance(t, q, v, tau) if disturbed else tau
+            if stops is not None:
+                if not stops.clear(q, v, h_stop):
+                    return self._with_stops(q, v, rhs, implicit_dt)
+                self.last_contact = no_contact
+            if not active:
+                return aba(q, v, rhs)
+            damped = minus_d * v
+            damped += rhs
+            if not implicit:
+                return aba(q, v, damped)
+            if self.implicit_h != implicit_dt:
+                self._set_implicit_armature(arm, implicit_dt)
+            return implicit_aba(q, v, damped)
+
+        return acceleration
+
+    def _minus_disturbance(
+        self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
+    ) -> np.ndarray:
+        """tau - tau_d(t, q, v), keeping tau_d as ``last_disturbance``."""
+        tau_d = self.disturbance_torque(t, q, v)
+        self.last_disturbance = tau_d
+        return tau - tau_d
+
+    def _with_stops(
+        self, q: np.ndarray, v: np.ndarray, rhs: np.ndarray, implicit_dt: float
+    ) -> np.ndarray:
+        """q'' for the right-hand side ``rhs`` (tau - tau_d), the stops acting if in contact."""
         stops = self.stops  # hard stops, beside friction (see ptpin.joint_stops)
         if stops is not None and not (self.batch is None and stops.clear(q, v, self._stop_h)):
             tau_s, stop_arm, self.last_contact = stops.torque_and_slope(q, v, self._stop_h)

@@ -22,7 +22,7 @@ from .errors import (
     SimulationDivergedError,
     UnknownNameError,
 )
-from .integrators import Integrator, get_integrator
+from .integrators import Integrator, Stepper, get_integrator
 from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
 from .result import SimulationResult
@@ -223,20 +223,22 @@ class Simulator:
             -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
         )
 
-    def plant_for_run(self, disturbance: Disturbance | None) -> tuple[Any, Callable[..., Any]]:
-        """A fresh plant for one run and its step function ``(plant, t, q, v, tau, dt)``."""
+    def plant_for_run(self, disturbance: Disturbance | None) -> tuple[Any, Stepper]:
+        """A fresh plant for one run and its step at ``dt``: ``step(t, q, v, tau)`` ->
+        (q_next, v_next, a0) (:meth:`ptpin.integrators.Integrator.stepper`)."""
+        dt = self.dt
         if self.plant == "mujoco":
             from .mujoco_plant import MujocoPlant
 
-            mj = MujocoPlant(self.robot, dt=self.dt, disturbance=disturbance, stops=self.stops)
-            return mj, MujocoPlant.step
+            mj = MujocoPlant(self.robot, dt=dt, disturbance=disturbance, stops=self.stops)
+            return mj, lambda t, q, v, tau: mj.step(t, q, v, tau, dt)
         plant = Plant(
             self.robot,
             friction_smoothing=self.friction_smoothing,
             disturbance=disturbance,
             stops=self.stops,
         )
-        return plant, self.integrator.step
+        return plant, self.integrator.stepper(plant, dt)
 
     def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
@@ -397,7 +399,7 @@ class _Loop:
                         minimum(tau, hi, out=tau)
                     else:
                         tau = tau_cmd
-                q_next, v_next, a = step(plant, t, q, v, tau, dt)
+                q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:
                     log.append(
                         (t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
