@@ -46,8 +46,9 @@ def test_passive_rod_semi_implicit_euler_energy_error_bounded(single_link):
 
 
 def test_damped_rod_loses_energy_at_rate_d_v_squared(single_link):
+    # 1 s: the balance error peaks in the first swing (the same maximum as over 3 s)
     res = ptpin.Simulator(single_link, dt=1e-4, integrator="rk4").run(
-        None, None, 3.0, q0=[1.0], v0=[2.0]
+        None, None, 1.0, q0=[1.0], v0=[2.0]
     )
     e = rod_energy(res.q[:, 0], res.v[:, 0])
     dissipated = np.concatenate(
