@@ -149,11 +149,16 @@ def test_clear_is_false_whenever_a_stop_acts():
     assert acting > 100
     mid = 0.5 * (lo + hi)
     assert stops.clear(mid, np.full(7, 2.0), 1e-3)
-    # within h |v| of a limit (not yet touching) it is not clear: the step could enter
+    # the margins: dt * CLEAR_SPEED (50 mrad at 1 ms) inside each limit, |v| < CLEAR_SPEED
     near = mid.copy()
-    near[3] = hi[3] - 1e-3 * 2.0 * 0.5
-    assert not stops.clear(near, np.full(7, 2.0), 1e-3)
-    assert stops.clear(near, np.zeros(7), 1e-3)
+    near[3] = hi[3] - 0.051
+    assert stops.clear(near, np.full(7, 2.0), 1e-3)
+    near[3] = hi[3] - 0.049  # within the margin: left to the exact test
+    assert not stops.clear(near, np.zeros(7), 1e-3)
+    assert not stops.clear(mid, np.full(7, 19.0), 1e-3)  # |v| = 50.3 rad/s
+    assert not stops.clear(mid, np.full(7, np.nan), 1e-3)
+    # a step longer than dt: the general test, h |v| inside every limit
+    assert stops.clear(near, np.zeros(7), 2e-3) and not stops.clear(near, np.full(7, 30.0), 2e-3)
 
 
 def test_joint_stops_derive_once_and_stay_frozen(tmp_path):

@@ -46,6 +46,7 @@ step); the compiled loops (:mod:`ptpin.fast`) do not model stops.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,7 +54,11 @@ import pinocchio as pin
 
 from .errors import ConfigurationError
 
-__all__ = ["JointStops", "StopParams"]
+__all__ = ["CLEAR_SPEED", "JointStops", "StopParams"]
+
+#: Joint speed [rad/s or m/s] below which :meth:`JointStops.clear` decides from
+#: fixed margins (dt times this speed inside each limit) alone.
+CLEAR_SPEED = 50.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,6 +126,7 @@ class JointStops:
     _inv_half: np.ndarray = field(init=False, repr=False, compare=False)
     _q_take: slice | np.ndarray = field(init=False, repr=False, compare=False)
     _inv_half_max: float = field(init=False, repr=False, compare=False)
+    _inner: list[float] = field(init=False, repr=False, compare=False)
     _zero: tuple[np.ndarray, np.ndarray, np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -132,6 +138,8 @@ class JointStops:
             "_centre": 0.5 * (lo + hi),
             "_inv_half": inv_half,  # u = (q - centre) inv_half is in (-1, 1) inside the range
             "_inv_half_max": float(inv_half.max()) if j.size else 0.0,
+            # half ranges less the most a joint below CLEAR_SPEED moves in a step dt
+            "_inner": np.maximum(1.0 / inv_half - self.dt * CLEAR_SPEED, 0.0).tolist(),
             "_q_take": _as_slice(self.q_index),
             "_zero": _read_only_zeros((self.lower.size,)),
         }
@@ -184,16 +192,21 @@ class JointStops:
         return np.where(upper_side, above, below), np.where(upper_side, 1.0, -1.0)
 
     def clear(self, q: np.ndarray, v: np.ndarray, h: float = 0.0) -> bool:
-        """Whether no stop can act in a step of ``h`` [s] from one state (q, v):
-        every stopped joint is, and stays within the step, inside its range by
-        more than ``h`` |v| (a conservative test, cheap far from the limits;
-        ``False`` means :meth:`torque_and_slope` has to look)."""
+        """Whether no stop can act in a step of ``h`` [s] from one state (q, v): a
+        conservative test, cheap far from the limits (``False`` means
+        :meth:`torque_and_slope` has to look). For ``h`` up to :attr:`dt`: |v| below
+        ``CLEAR_SPEED`` and every stopped joint farther than ``dt * CLEAR_SPEED``
+        from its limits (so that it cannot reach one within the step); a NaN is
+        never clear."""
         if not self.active:
             return True
-        u = q[self._q_take] - self._centre
-        u *= self._inv_half  # the stopped joints, in (-1, 1) inside their ranges
-        reach = h * self._inv_half_max * math.sqrt(v.dot(v))  # >= h |v_j| / half range_j
-        return max(map(abs, u.tolist())) + reach < 1.0 - 1e-9  # (NaN: the divergence check)
+        if h > self.dt:  # a longer step than the margins are made for
+            u = q[self._q_take] - self._centre
+            u *= self._inv_half  # the stopped joints, in (-1, 1) inside their ranges
+            reach = h * self._inv_half_max * math.sqrt(v.dot(v))  # >= h |v_j| / half range_j
+            return max(map(abs, u.tolist())) + reach < 1.0 - 1e-9
+        offset = (q[self._q_take] - self._centre).tolist()
+        return v.dot(v) < CLEAR_SPEED**2 and all(map(operator.lt, map(abs, offset), self._inner))
 
     def torque_and_slope(
         self, q: np.ndarray, v: np.ndarray, h: float = 0.0
