@@ -156,7 +156,13 @@ def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
         assert float(by[c]["target_peak_torque"]) == target
         assert float(by[c]["matched_peak_torque"]) == pytest.approx(target, rel=0.02)
         assert f"| {c} | {w:.4g} |" in printed  # the tuned omega is in what is printed
-    assert "Peak |tau| on the disturbance scenario" in printed
+    assert "Peak |tau| on the disturbance scenario (median over the first 2 seeds)" in printed
+    for c in ("computed-torque", "computed-torque-eso"):  # the achieved deviation, printed
+        line = next(x for x in printed.splitlines() if x.startswith(f"| {c} | ") and " % |" in x)
+        achieved = float(line.split("|")[5].replace("%", ""))
+        peak, target = (float(by[c][k]) for k in ("matched_peak_torque", "target_peak_torque"))
+        assert achieved == pytest.approx(100 * (peak / target - 1), abs=0.051)
+        assert abs(achieved) <= 2.0
 
 
 def test_compare_bad_match_is_one_line_and_exit_2(tmp_path, capsys):
@@ -196,3 +202,7 @@ def test_compare_params_refuse_bad_names_and_counts():
         CompareParams(seeds=0)
     with pytest.raises(ConfigurationError, match=r"workers must be an integer >= 1, got 1\.5"):
         CompareParams(workers=1.5)
+    with pytest.raises(ConfigurationError, match=r"match_seeds must be at most seeds \(2\), got 3"):
+        CompareParams(seeds=2, match_seeds=3)
+    with pytest.raises(ConfigurationError, match="match_seeds must be an integer >= 1, got 0"):
+        CompareParams(match_seeds=0)

@@ -27,9 +27,17 @@ def arm() -> ptpin.Robot:
 def test_every_controller_is_tuned_to_the_bandwidth_it_reports(arm, name):
     ctrl, v = tune(name, arm, 40.0, dt=1e-3, k_o=4.0, zeta=1.0)
     assert v["omega"] == pytest.approx(40.0) and v["kp"] > 0 and v["kd"] > 0
-    if name == "pid":
-        assert isinstance(ctrl, PIDController) and np.isnan(v["zeta"])
-        assert (v["kp"], v["kd"], v["ki"]) == pytest.approx((3 * 40.0**2, 3 * 40.0, 40.0**3))
+    if name == "pid":  # the same omega_n = sqrt(kp) as the others, its triple pole kept
+        assert isinstance(ctrl, PIDController) and v["zeta"] == pytest.approx(np.sqrt(3) / 2)
+        w = 40.0 / np.sqrt(3.0)
+        assert (v["kp"], v["kd"], v["ki"]) == pytest.approx((1600.0, 3 * w, w**3))
+        assert v["kd"] / (2 * np.sqrt(v["kp"])) == pytest.approx(v["zeta"])
+        q0 = arm.q0
+        ctrl.reset(0.0, q0, np.zeros(arm.nv))
+        J = ctrl.inertia_diagonal(q0)  # the controller's own gains, per unit inertia
+        assert np.allclose(ctrl.kp / J, v["kp"]) and np.allclose(ctrl.kd / J, v["kd"])
+        # s^3 + kd s^2 + kp s + ki: every root at -omega / sqrt(3)
+        assert np.allclose(np.roots([1, v["kd"], v["kp"], v["ki"]]), -w, atol=1e-3 * w)
         return
     assert v["zeta"] == pytest.approx(1.0)
     assert v["kp"] == pytest.approx(1600.0) and v["kd"] == pytest.approx(80.0)

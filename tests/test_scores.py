@@ -171,3 +171,29 @@ def test_schema_is_the_one_table_of_names():
     assert math.isnan(r["rms_e1_after_T"])
     with pytest.raises(ptpin.UnknownNameError, match="unknown metric 'peak_torque'"):
         ptpin.scores.metric("peak_torque")
+
+
+def test_saturated_any_fraction_counts_samples_with_some_joint_clipped():
+    # 5 samples, 2 joints; clipped: (j0 at k=0, 1), (j1 at k=1, 3): any joint at k = 0, 1, 3
+    sat = np.array([[1, 0], [1, 1], [0, 0], [0, 1], [0, 0]], dtype=bool)
+    t, z = np.arange(5) * 0.1, np.zeros((5, 2))
+    lim = (np.full(2, -np.inf), np.full(2, np.inf))
+    for chunked in (False, True):
+        sc = Scorer((2,), T=0.0, position_limits=lim, velocity_limit=np.full(2, np.inf))
+        if chunked:
+            sc.update(t, z, z, theta=z, v=z, saturated=sat)
+        else:
+            for k in range(5):
+                sc.update(t[k], z[k], z[k].copy(), theta=z[k], v=z[k], saturated=sat[k])
+        got = sc.values()
+        assert got["saturated_any_fraction"] == pytest.approx(3 / 5)  # not max(2, 2) / 5
+        np.testing.assert_allclose(got["saturated_fraction"], [2 / 5, 2 / 5])
+        assert row(got)["saturated_any_fraction"] == pytest.approx(0.6)
+    # a batch: item 1 dead from sample 2 on is not counted there
+    sc = Scorer((2, 2), T=0.0, position_limits=lim, velocity_limit=np.full(2, np.inf))
+    for k in range(5):
+        both = np.stack([sat[k], sat[k]])
+        alive = np.array([True, k < 2])
+        zz = np.zeros((2, 2))
+        sc.update(t[k], zz, zz.copy(), theta=zz, v=zz, saturated=both, alive=alive)
+    np.testing.assert_allclose(sc.values()["saturated_any_fraction"], [3 / 5, 2 / 5])

@@ -463,6 +463,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         duration=args.duration,
         dt=args.dt,
         workers=args.workers,
+        match_seeds=args.match_seeds,
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
@@ -830,6 +831,14 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         help="omega [rad/s] (default: ptpin.tuning.default_bandwidth of --dt)",
     )
     c.add_argument("--seeds", type=int, default=10, help="seeds per cell (default 10)")
+    c.add_argument(
+        "--match-seeds",
+        dest="match_seeds",
+        type=int,
+        default=None,
+        help="peak-torque: each matched peak is the median over this many seeds "
+        "(default min(3, --seeds))",
+    )
     c.add_argument(
         "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
     )

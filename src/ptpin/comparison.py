@@ -93,6 +93,10 @@ class CompareParams:
         duration: Simulated time per run [s].
         dt: Physics step (and control period unless the scenario sets one) [s].
         workers: Processes; None: min(2, cpu count).
+        match_seeds: ``peak-torque``: the peaks matched (the reference's, the
+            target, and each baseline's in the bisection) are medians over the
+            first this many seeds (one seed's peak is noisy); at most ``seeds``;
+            None: min(3, seeds).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -105,6 +109,7 @@ class CompareParams:
     duration: float = 5.0
     dt: float = 1e-3
     workers: int | None = None
+    match_seeds: int | None = None
 
     def __post_init__(self) -> None:
         from .evaluation import CONTROLLERS
@@ -122,6 +127,12 @@ class CompareParams:
         _check_count("seeds", self.seeds)
         if self.workers is not None:
             _check_count("workers", self.workers)
+        if self.match_seeds is not None:
+            _check_count("match_seeds", self.match_seeds)
+        if self.match_seeds is not None and self.match_seeds > self.seeds:
+            raise ConfigurationError(
+                f"match_seeds must be at most seeds ({self.seeds}), got {self.match_seeds}"
+            )
         if self.bandwidth is not None:
             s(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
         s(self, "duration", check_real("duration", self.duration, gt=0, unit="s"))
@@ -189,6 +200,7 @@ def compare(
         dt=p.dt,
         duration=p.duration,
         workers=p.workers,
+        match_seeds=p.match_seeds,
         progress=progress,
     )
 
@@ -225,16 +237,26 @@ def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
 
 def _peak_lines(ev: Evaluation) -> list[str]:
     """The peak-torque matching: per controller its peak, the target and the runs it took."""
+    seeds = ev.match_seeds
     out = [
-        "Peak |tau| on the disturbance scenario, matched by bisection on omega:",
+        "Peak |tau| on the disturbance scenario (median over the first "
+        f"{seeds} seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
         "",
-        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | runs | note |",
-        "|---|---:|---:|---:|---:|---|",
+        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs | note |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for n, t in ev.tuned.items():
-        cells = [_num(t.get(k)) for k in ("omega", "peak", "target", "evaluations")]
+        cells = [_num(t.get(k)) for k in ("omega", "peak", "target")]
+        cells += [_deviation(t.get("peak"), t.get("target")), _num(t.get("evaluations"))]
         out.append(f"| {n} | " + " | ".join(cells) + f" | {t.get('unmatched', '')} |")
     return out
+
+
+def _deviation(peak: Any, target: Any) -> str:
+    """peak / target - 1 [%], or "-"."""
+    if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in (peak, target)):
+        return "-"
+    return f"{100.0 * (peak / target - 1.0):+.1f} %"
 
 
 def _num(x: Any) -> str:

@@ -3,8 +3,9 @@ tuning, statistics and verdicts (``/shared/spec/evaluation.md``).
 
 :func:`evaluate` tunes each controller (:func:`tune_all`: ``bandwidth``, every
 one at the same omega; ``peak-torque``, each baseline's omega matched to the
-reference controller's peak |tau| on the ``disturbance`` scenario, the
-median over the first ``match_seeds`` seeds (default 1); ``none``, every controller's own defaults), runs every
+reference controller's peak |tau| on the ``disturbance`` scenario, each
+peak the median over the first ``match_seeds`` seeds (default 3: one seed's
+peak is noisy); ``none``, every controller's own defaults), runs every
 (controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
 pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
 and reduces the seeds to medians and bootstrap intervals
@@ -62,8 +63,10 @@ __all__ = [
 CONTROLLERS = TUNABLE
 #: Tuning rules.
 MATCHES = ("bandwidth", "peak-torque", "none")
-#: Metrics per run (the protocol's; ``diverged_at`` is in the per-run records only).
-METRICS = tuple(m for m in EVALUATION_METRICS if m != "diverged_at")
+#: Metrics per run (the protocol's; ``diverged_at`` is in the per-run records only). The
+#: saturated fraction is the protocol's, samples where any joint was limited
+#: (``saturated_any_fraction``), not the worst joint's share (``saturated_fraction``).
+METRICS = tuple(m for m in EVALUATION_METRICS if m not in ("diverged_at", "saturated_fraction"))
 #: Metrics that mean nothing after a divergence: +inf there.
 _ERROR_METRICS = (
     "rms_e1_after_T",
@@ -78,7 +81,7 @@ _DEFAULT_BANDWIDTH: dict[str, float | None] = {
     "ptc-blend": None,
     "pd-gravity": 20.0,
     "computed-torque": 20.0,
-    "pid": 15.0,
+    "pid": 15.0 * math.sqrt(3.0),  # omega_n of PIDParams() (its triple pole at 15 rad/s)
     "adrc": 20.0,
     "adrc-ff": 20.0,
     "computed-torque-eso": 20.0,
@@ -295,6 +298,7 @@ class Evaluation:
         match: The tuning rule.
         robot: The robot's name.
         seconds: Wall time of the whole evaluation [s].
+        match_seeds: ``peak-torque``: the seeds each matched peak is the median over.
     """
 
     rows: list[dict[str, Any]]
@@ -304,6 +308,7 @@ class Evaluation:
     robot: str
     seconds: float = 0.0
     metrics: tuple[str, ...] = field(default=METRICS)
+    match_seeds: int = 1
 
 
 def _check(
@@ -344,7 +349,7 @@ def evaluate(
     zeta: float = 1.0,
     workers: int | None = None,
     resamples: int = 2000,
-    match_seeds: int = 1,
+    match_seeds: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
@@ -363,13 +368,15 @@ def evaluate(
         zeta: Damping ratio.
         workers: Processes; default min(2, cpu count).
         resamples: Bootstrap resamples.
-        match_seeds: ``peak-torque``: the peak matched is the median over the
+        match_seeds: ``peak-torque``: each peak matched is the median over the
             first this many seeds (1: seed ``seeds[0]`` alone; each more
-            multiplies the matching runs).
+            multiplies the matching runs); default min(3, len(seeds)).
         progress: True for a bar with ETA on stderr, or a callable (done, total).
     """
     from .tuning import default_bandwidth
 
+    if match_seeds is None:
+        match_seeds = min(3, len(seeds))
     _check(controllers, scenarios, seeds, match, match_seeds)
     if match == "peak-torque" and reference not in controllers:
         raise ConfigurationError(
@@ -387,7 +394,8 @@ def evaluate(
     finally:
         runner.close()
     rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
-    return Evaluation(rows, runs, tuned, match, robot.name, time.perf_counter() - start)
+    seconds = time.perf_counter() - start
+    return Evaluation(rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds)
 
 
 def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tuple:

@@ -8,8 +8,10 @@ tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
 
 - ``pd-gravity``, ``computed-torque``: k_p = omega^2, k_d = 2 zeta omega
   (PD + gravity per joint with the start inertia M_jj(q0) as the torque gain);
-- ``pid``: the triple pole at -omega (k_p = 3 omega^2, k_d = 3 omega,
-  k_i = omega^3); it has no zeta, reported as nan;
+- ``pid``: the same omega_n = omega with its three closed-loop poles together
+  (the usual PID design), i.e. the triple pole at -omega / sqrt(3): k_p =
+  omega^2, k_d = sqrt(3) omega, k_i = omega^3 / (3 sqrt(3)); its zeta is fixed
+  at sqrt(3) / 2 ~ 0.87 (:data:`PID_ZETA`; the ``zeta`` argument does not apply);
 - ``adrc`` (no model but M), ``adrc-ff`` (ADRC with model feed-forward),
   ``computed-torque-eso``: k_p = omega^2, k_d = 2 zeta omega, ESO poles at
   k_o omega (``adrc`` has zeta = 1 built in and refuses another);
@@ -39,7 +41,7 @@ from ._validation import check_real
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
+__all__ = ["PID_ZETA", "TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
 
 #: Controllers :func:`tune` builds from one bandwidth.
 TUNABLE = (
@@ -55,6 +57,8 @@ TUNABLE = (
 )
 
 NAN = float("nan")
+#: The PID's damping ratio: its triple pole gives k_d = sqrt(3) omega_n, zeta = sqrt(3) / 2.
+PID_ZETA = math.sqrt(3.0) / 2.0
 
 
 def _values(omega: float, zeta: float, k_o: float, kp: float, kd: float) -> dict[str, float]:
@@ -85,9 +89,10 @@ def _baseline(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta
     if name == "computed-torque":
         params = c.ComputedTorqueParams(bandwidth=omega, damping_ratio=zeta)
         return c.ComputedTorqueController(robot, params, dt=dt), pd
-    if name == "pid":
-        pid = _values(omega, NAN, NAN, 3.0 * omega**2, 3.0 * omega) | {"ki": omega**3}
-        return c.PIDController(robot, c.PIDParams(bandwidth=omega), dt=dt), pid
+    if name == "pid":  # the triple pole at omega / sqrt(3): omega_n = omega, zeta = sqrt(3) / 2
+        pole = omega / math.sqrt(3.0)
+        pid = _values(omega, PID_ZETA, NAN, omega**2, 3.0 * pole) | {"ki": pole**3}
+        return c.PIDController(robot, c.PIDParams(bandwidth=pole), dt=dt), pid
     eso = {**pd, "k_o": k_o}
     if name == "adrc":
         if zeta != 1.0:

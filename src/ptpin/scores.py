@@ -138,6 +138,15 @@ SCHEMA: tuple[Metric, ...] = (
         row="max",
     ),
     Metric(
+        name="saturated_any_fraction",
+        unit="1",
+        meaning="fraction of the samples in which some joint's command was clipped at the "
+        "effort limit (the protocol's saturated fraction)",
+        per_joint=False,
+        row="value",
+        compiled=False,
+    ),
+    Metric(
         name="bound_violations",
         unit="samples",
         meaning="samples in which some joint has |e1| >= eta(t) (needs the bound)",
@@ -277,6 +286,7 @@ class Scorer:
         # index of the last sample outside the bound, -1 if none (-> the entry times)
         self.out_final, self.out_mrad = np.full(s, -1, np.int64), np.full(s, -1, np.int64)
         self.max_tau, self.tv, self.sat = np.zeros(s), np.zeros(s), np.zeros(s)
+        self.sat_any = np.zeros(c, dtype=np.int64)  # samples with some joint clipped
         self.prev_tau: np.ndarray | None = None
         self.bound = np.zeros(c, dtype=np.int64)
         self.has_bound = False
@@ -354,6 +364,7 @@ class Scorer:
         if jump is not None:
             self.tv += jump
         self.sat += saturated
+        self.sat_any += np.any(saturated, axis=-1)
         self.prev_tau = tau
         if eta is not None:
             self.has_bound = True
@@ -384,6 +395,7 @@ class Scorer:
         np.maximum(self.max_tau, abs_tau.max(axis=0), out=self.max_tau)
         self.tv += jumps.sum(axis=0)
         self.sat += saturated.sum(axis=0)
+        self.sat_any += np.any(saturated, axis=-1).sum(axis=0)
         self.prev_tau = np.array(tau[-1], dtype=float)
         self._counts(abs_e, theta, v, eta, live)
         self.times.extend(t.tolist())
@@ -430,6 +442,9 @@ class Scorer:
         out["max_abs_tau"] = self.max_tau.copy()
         out["torque_total_variation"] = self.tv.copy()
         out["saturated_fraction"] = self.sat / self.n_samples if self.n_samples else np.zeros(s)
+        out["saturated_any_fraction"] = (
+            self.sat_any / self.n_samples if self.n_samples else np.zeros(c)
+        )
         if self.has_bound:
             out["bound_violations"] = self.bound.copy()
         out["position_limit_violations"] = self.position.copy()

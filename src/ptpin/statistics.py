@@ -55,6 +55,7 @@ BETTER: dict[str, Literal["lower", "higher"]] = {
     "torque_total_variation": "lower",
     "hf_torque_share": "lower",
     "saturated_fraction": "lower",
+    "saturated_any_fraction": "lower",
     "bound_violations": "lower",
     "position_limit_violations": "lower",
     "velocity_limit_violations": "lower",
