@@ -206,3 +206,19 @@ def test_compare_params_refuse_bad_names_and_counts():
         CompareParams(seeds=2, match_seeds=3)
     with pytest.raises(ConfigurationError, match="match_seeds must be an integer >= 1, got 0"):
         CompareParams(match_seeds=0)
+
+
+def test_a_default_scenario_left_out_is_noted_in_one_line(monkeypatch):
+    import ptpin.scenarios
+    from ptpin.comparison import to_markdown
+    from ptpin.evaluation import evaluate
+    from ptpin.scenarios import get_scenario
+
+    robot = ptpin.load_robot("planar_2dof")
+    ev = evaluate(robot, ["pid"], [get_scenario("nominal")], (0,), duration=0.2, workers=1)
+    note = "mujoco-plant: skipped, the mujoco package is not installed (pip install 'ptpin[sim]')"
+    monkeypatch.setattr(ptpin.scenarios, "SKIPPED", (note,))
+    assert f"\n\n{note}\n\n| controller |" in to_markdown(ev, CompareParams())
+    assert note not in to_markdown(ev, CompareParams(scenarios=("nominal",)))
+    monkeypatch.setattr(ptpin.scenarios, "SKIPPED", ())
+    assert "skipped" not in to_markdown(ev, CompareParams())

@@ -12,7 +12,15 @@ from ptpin.comparison import gravity_effort_limits
 from ptpin.controllers import ComputedTorqueController, PDGravityController
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.measurement import Delayed, Noisy
-from ptpin.scenarios import SCENARIOS, Draws, Scenario, get_scenario
+from ptpin.scenarios import (
+    PROTOCOL_SCENARIOS,
+    SCENARIOS,
+    SKIPPED,
+    Draws,
+    Scenario,
+    default_scenarios,
+    get_scenario,
+)
 from ptpin.tracking import default_disturbance_amplitude, default_reference, start_configuration
 
 
@@ -30,11 +38,18 @@ def pd(model, dt):
 
 
 def test_the_table_has_the_protocols_scenarios():
-    names = [s.name for s in SCENARIOS]
+    names = [s.name for s in PROTOCOL_SCENARIOS]
     assert names == [
         "nominal", "disturbance", "payload", "effort-limited", "noise", "slow-rate-2ms",
         "slow-rate-4ms", "latency-1", "latency-2", "initial-error", "friction-error",
     ]  # fmt: skip
+    with_mj, none = default_scenarios(True)
+    assert [s.name for s in with_mj] == [*names, "mujoco-plant"] and none == ()
+    without, notes = default_scenarios(False)
+    assert [s.name for s in without] == names
+    assert notes == (
+        "mujoco-plant: skipped, the mujoco package is not installed (pip install 'ptpin[sim]')",
+    )
     assert get_scenario("noise").sigma_q == 1e-4 and get_scenario("noise").sigma_v == 1e-3
     with pytest.raises(
         UnknownNameError, match="unknown scenario 'wind'; valid: nominal, disturbance"
@@ -122,3 +137,14 @@ def test_bad_scenarios_are_refused():
         Scenario(name="x", sigma_q=-1)
     with pytest.raises(ConfigurationError, match=r"scenario seed must be an integer >= 0, got -1"):
         Draws.of(-1, 2)
+
+
+def test_mujoco_plant_is_run_by_default_where_mujoco_imports(arm):
+    pytest.importorskip("mujoco")
+    assert SCENARIOS[-1].name == "mujoco-plant" and SKIPPED == ()
+    cell = get_scenario("mujoco-plant").build(arm, 0, ct, duration=0.3)
+    res = cell.run()
+    assert res.meta["plant"] == "mujoco" and cell.plant_engine == "mujoco"
+    pin = get_scenario("nominal").build(arm, 0, ct, duration=0.3).run()
+    # the same robot, start and controller in another engine: close, not identical
+    assert np.max(np.abs(res.q - pin.q)) < 1e-3 and not np.array_equal(res.q, pin.q)

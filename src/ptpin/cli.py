@@ -815,7 +815,7 @@ def _build_parser() -> argparse.ArgumentParser:
 def _compare_options(c: argparse.ArgumentParser) -> None:
     """The options of ``ptpin compare`` (:class:`ptpin.comparison.CompareParams`)."""
     from .evaluation import CONTROLLERS
-    from .scenarios import SCENARIOS
+    from .scenarios import PROTOCOL_SCENARIOS
 
     c.add_argument("--robot", default="panda", help="robot name or URDF path")
     c.add_argument(
@@ -845,7 +845,8 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
     c.add_argument(
         "--scenarios",
         default=None,
-        help=f"comma-separated subset of {','.join(s.name for s in SCENARIOS)} (or mujoco-plant)",
+        help=f"comma-separated subset of {','.join(s.name for s in PROTOCOL_SCENARIOS)},"
+        "mujoco-plant (default: all; mujoco-plant where mujoco is installed)",
     )
     c.add_argument(
         "--noise-q", dest="noise_q", type=float, default=None, help="sigma_q of noise [rad]"

@@ -15,7 +15,8 @@ through :func:`ptpin.result.atomic_write` (a reader never sees half a file):
 - ``comparison.md`` (:func:`to_markdown`): the run's set-up, the tuning table,
   per scenario the median [95 % interval] per metric with the verdict (the
   best controller where the intervals separate, "no difference" where they
-  overlap) and, for ``peak-torque``, the peaks matched;
+  overlap), for ``peak-torque`` the peaks matched, and a note on any default
+  scenario left out (``mujoco-plant`` without the ``mujoco`` package);
 - ``comparison.png``: :func:`ptpin.evaluation.plot`, a box plot per metric.
 
 :func:`gravity_effort_limits` sets the effort limits of the
@@ -223,8 +224,18 @@ def to_markdown(ev: Evaluation, params: CompareParams | None = None) -> str:
     head, _, rest = tables(ev).partition("\n")
     tuning, _, scenarios = rest.partition("\n\n## ")
     peaks = ["", *_peak_lines(ev)] if ev.match == "peak-torque" else []
-    lines = [head, "", _setup_line(ev, params), tuning, *peaks, "", "## " + scenarios]
+    lines = [head, "", _setup_line(ev, params), *_skipped(params), tuning, *peaks]
+    lines += ["", "## " + scenarios]
     return "\n".join(lines)
+
+
+def _skipped(params: CompareParams | None) -> list[str]:
+    """The one-line notes on default scenarios left out (mujoco-plant without mujoco)."""
+    from . import scenarios
+
+    if params is None or params.scenarios is not None or not scenarios.SKIPPED:
+        return []
+    return ["", *scenarios.SKIPPED]
 
 
 def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:

@@ -22,13 +22,16 @@ left of the plant's equation (1)).
 
 Departures from the protocol's table, stated: ``initial-error`` adds the
 alternating 0.1 rad to the per-seed U(+-0.02) draw (set ``e0=0`` for the
-literal, seed-independent start); ``mujoco-plant`` (:data:`MUJOCO_PLANT`)
-is not in :data:`SCENARIOS`: it needs ``Simulator(plant="mujoco")``.
+literal, seed-independent start). ``mujoco-plant`` (:data:`MUJOCO_PLANT`,
+the same robot stepped by MuJoCo through ``Simulator(plant="mujoco")``) is in
+:data:`SCENARIOS` where the ``mujoco`` package is installed (the ``sim``
+extra); otherwise it is left out and :data:`SKIPPED` says so in one line.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -49,12 +52,15 @@ from .trajectories import Sinusoid, Trajectory
 
 __all__ = [
     "MUJOCO_PLANT",
+    "PROTOCOL_SCENARIOS",
     "SCENARIOS",
+    "SKIPPED",
     "Cell",
     "ControllerFactory",
     "Draws",
     "PhasedSinusoid",
     "Scenario",
+    "default_scenarios",
     "get_scenario",
     "without_friction",
 ]
@@ -312,7 +318,7 @@ class Scenario:
 
 
 #: The protocol's scenarios, in its order.
-SCENARIOS: tuple[Scenario, ...] = (
+PROTOCOL_SCENARIOS: tuple[Scenario, ...] = (
     Scenario(name="nominal"),
     Scenario(name="disturbance", disturbance=True),
     Scenario(name="payload", payload_fraction=0.2),
@@ -330,9 +336,23 @@ SCENARIOS: tuple[Scenario, ...] = (
 MUJOCO_PLANT = Scenario(name="mujoco-plant", plant="mujoco")
 
 
+def default_scenarios(mujoco: bool) -> tuple[tuple[Scenario, ...], tuple[str, ...]]:
+    """(the scenarios a full comparison runs, one-line notes on those left out):
+    :data:`PROTOCOL_SCENARIOS`, then :data:`MUJOCO_PLANT` if ``mujoco`` (installed)."""
+    if mujoco:
+        return (*PROTOCOL_SCENARIOS, MUJOCO_PLANT), ()
+    note = "mujoco-plant: skipped, the mujoco package is not installed (pip install 'ptpin[sim]')"
+    return PROTOCOL_SCENARIOS, (note,)
+
+
+#: The scenarios of a full comparison, and why any of the protocol's is left out.
+SCENARIOS, SKIPPED = default_scenarios(importlib.util.find_spec("mujoco") is not None)
+
+
 def get_scenario(name: str) -> Scenario:
-    """A scenario of :data:`SCENARIOS` (or :data:`MUJOCO_PLANT`) by name."""
-    for sc in (*SCENARIOS, MUJOCO_PLANT):
+    """A scenario of :data:`PROTOCOL_SCENARIOS` or :data:`MUJOCO_PLANT` by name."""
+    known = (*PROTOCOL_SCENARIOS, MUJOCO_PLANT)
+    for sc in known:
         if sc.name == name:
             return sc
-    raise UnknownNameError("scenario", name, [s.name for s in (*SCENARIOS, MUJOCO_PLANT)])
+    raise UnknownNameError("scenario", name, [s.name for s in known])
