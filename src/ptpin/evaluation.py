@@ -315,9 +315,12 @@ def _check(
     controllers: Sequence[str],
     scenarios: Sequence[Scenario],
     seeds: Sequence[int],
-    match: str,
-    match_seeds: int,
-) -> None:
+    matching: tuple[str, str, int | None],
+) -> int:
+    """Refuse a bad request; the number of matching seeds (None: min(3, len(seeds)))."""
+    match, reference, match_seeds = matching
+    if match_seeds is None:
+        match_seeds = min(3, len(seeds))
     for c in controllers:
         if c not in CONTROLLERS:
             raise UnknownNameError("controller", c, CONTROLLERS)
@@ -332,6 +335,11 @@ def _check(
         raise ConfigurationError(
             f"match_seeds must be an integer in [1, {len(seeds)}], got {match_seeds!r}"
         )
+    if match == "peak-torque" and reference not in controllers:
+        raise ConfigurationError(
+            f"the peak-torque reference {reference!r} must be one of the controllers"
+        )
+    return match_seeds
 
 
 def evaluate(
@@ -375,13 +383,7 @@ def evaluate(
     """
     from .tuning import default_bandwidth
 
-    if match_seeds is None:
-        match_seeds = min(3, len(seeds))
-    _check(controllers, scenarios, seeds, match, match_seeds)
-    if match == "peak-torque" and reference not in controllers:
-        raise ConfigurationError(
-            f"the peak-torque reference {reference!r} must be one of the controllers"
-        )
+    match_seeds = _check(controllers, scenarios, seeds, (match, reference, match_seeds))
     start = time.perf_counter()
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)

@@ -222,18 +222,31 @@ def match_peak_torque(
     target = check_real("target peak torque", target, gt=0, unit="N·m")
     tol = math.log1p(check_real("rtol", rtol, gt=0, lt=1))
     width = math.log1p(check_real("xtol", xtol, gt=0, lt=1))
-    lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
-    check_real("lower bound", lo, gt=0)
-    check_real("upper bound", hi, gt=lo)
-    x0 = math.sqrt(lo * hi) if start is None else min(max(check_real("start", start, gt=0), lo), hi)
+    limits, x0 = _search_interval(bounds, start, k_o, dt)
 
     def f(log_omega: float) -> float:  # log(peak / (target (1 + rtol)))
         return _log_peak(peak_of, math.exp(log_omega), target) - tol
 
-    low, high, n = _bracket(f, math.log(x0), (math.log(lo), math.log(hi)))
-    if high is None:  # even the fastest bandwidth stays within the budget
-        if low[1] + 2 * tol >= 0:
-            return _matched(name, robot, low[0], low[1] + tol, target, n, dt, k_o, zeta)
+    low, high, n = _bracket(f, x0, limits)
+    a, fa, n = _settle(f, low, high, n, (name, target, tol, width, max_evaluations))
+    return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+
+
+def _search_interval(bounds, start, k_o: float, dt: float) -> tuple[tuple[float, float], float]:
+    """((log lo, log hi), log of the first omega tried), checked."""
+    lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
+    check_real("lower bound", lo, gt=0)
+    check_real("upper bound", hi, gt=lo)
+    x0 = math.sqrt(lo * hi) if start is None else min(max(check_real("start", start, gt=0), lo), hi)
+    return (math.log(lo), math.log(hi)), math.log(x0)
+
+
+def _settle(f: Callable[[float], float], low, high, n: int, job: tuple) -> tuple:
+    """(log omega, f there, runs) of the match from the bracket (low, high), or
+    a ConfigurationError saying why there is none."""
+    name, target, tol, width, max_evaluations = job
+    if high is None and low[1] + 2 * tol >= 0:  # even the fastest bandwidth keeps the budget
+        return low[0], low[1], n
     if low is None or high is None:
         ends = [p for p in (low, high) if p is not None]
         raise _unreachable(
@@ -245,7 +258,7 @@ def match_peak_torque(
             f"{name}: the peak torque jumps across the target {target:.4g} N·m between "
             f"omega = {math.exp(a):.4g} and {math.exp(a + width):.4g} rad/s"
         )
-    return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+    return a, fa, n
 
 
 def _bracket(f: Callable[[float], float], x0: float, limits: tuple[float, float]) -> tuple:
