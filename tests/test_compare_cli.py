@@ -222,3 +222,30 @@ def test_a_default_scenario_left_out_is_noted_in_one_line(monkeypatch):
     assert note not in to_markdown(ev, CompareParams(scenarios=("nominal",)))
     monkeypatch.setattr(ptpin.scenarios, "SKIPPED", ())
     assert "skipped" not in to_markdown(ev, CompareParams())
+
+
+def test_the_time_section_adds_up_the_runs_cpu_seconds():
+    from ptpin.comparison import time_lines
+    from ptpin.evaluation import Evaluation
+
+    runs = [
+        {"controller": c, "scenario": s, "seconds": x}
+        for c, s, x in [("a", "n", 1.0), ("a", "d", 2.0), ("b", "n", 4.0), ("b", "d", 8.0)]
+    ]
+    tuned = {"a": {"seconds": 10.0}, "b": {"seconds": 20.0}}
+    lines = time_lines(Evaluation([], runs, tuned, "peak-torque", "arm", seconds=30.0))
+    assert lines[2] == (
+        "45 CPU-s in all (22 s on 2 free cores), 30 s wall; the peak-torque matching 30 CPU-s."
+    )
+    assert lines[6:] == ["| n | 5 | a | 3 |", "| d | 10 | b | 12 |"]
+
+
+def test_compare_prints_where_the_time_went(bandwidth_run):
+    code, out, printed, _ = bandwidth_run
+    runs = len(CONTROLLERS) * len(SCENARIOS) * 2
+    assert f"{runs} runs in" in printed and "## Where the time went" in printed
+    table = printed.split("## Where the time went")[1].split("\n| ")[2:]
+    cells = [row.split(" | ") for row in table]
+    cpu = {c[0]: float(c[1]) for c in cells if c[0].strip()}
+    assert len(cells) == max(len(CONTROLLERS), len(SCENARIOS))
+    assert set(SCENARIOS) <= set(cpu) and all(cpu[s] > 0 for s in SCENARIOS)

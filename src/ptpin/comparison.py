@@ -52,6 +52,7 @@ __all__ = [
     "csv_columns",
     "csv_rows",
     "gravity_effort_limits",
+    "time_lines",
     "to_markdown",
     "write",
 ]
@@ -225,8 +226,39 @@ def to_markdown(ev: Evaluation, params: CompareParams | None = None) -> str:
     tuning, _, scenarios = rest.partition("\n\n## ")
     peaks = ["", *_peak_lines(ev)] if ev.match == "peak-torque" else []
     lines = [head, "", _setup_line(ev, params), *_skipped(params), tuning, *peaks]
-    lines += ["", "## " + scenarios]
-    return "\n".join(lines)
+    lines += ["", "## " + scenarios.rstrip("\n"), "", *time_lines(ev)]
+    return "\n".join(lines) + "\n"
+
+
+def time_lines(ev: Evaluation) -> list[str]:
+    """Where the CPU time went [s]: per scenario and per controller (the runs'
+    ``seconds``), and the peak-torque matching; the sum over 2 cores is the
+    wall time a free 2-core machine needs, at best."""
+    cpu = [float(r.get("seconds", math.nan)) for r in ev.runs]
+    match = sum(float(t.get("seconds", 0.0)) for t in ev.tuned.values())
+    total = math.fsum(cpu) + match
+    out = [
+        "## Where the time went",
+        "",
+        f"{total:.0f} CPU-s in all ({total / 2:.0f} s on 2 free cores), {ev.seconds:.0f} s wall"
+        + (f"; the peak-torque matching {match:.0f} CPU-s." if ev.match == "peak-torque" else "."),
+        "",
+        "| scenario | CPU-s | controller | CPU-s |",
+        "|---|---:|---|---:|",
+    ]
+    per = [_cpu_by(ev.runs, cpu, key) for key in ("scenario", "controller")]
+    rows = max(len(p) for p in per)
+    cells = [list(p.items()) + [("", None)] * (rows - len(p)) for p in per]
+    for (a, ta), (b, tb) in zip(*cells):
+        out.append(f"| {a} | {_num(ta) if a else ''} | {b} | {_num(tb) if b else ''} |")
+    return out
+
+
+def _cpu_by(runs: list[dict[str, Any]], cpu: list[float], key: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for r, c in zip(runs, cpu):
+        out[r[key]] = out.get(r[key], 0.0) + c
+    return out
 
 
 def _skipped(params: CompareParams | None) -> list[str]:

@@ -135,8 +135,16 @@ def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float)
 def run_cell(
     setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
 ) -> dict[str, Any]:
-    """One run scored: the metric values (worst joint) plus controller, scenario, seed."""
+    """One run scored: the metric values (worst joint) plus controller, scenario,
+    seed and ``seconds``, the CPU time of building, running and scoring it [s]."""
+    start = time.process_time()
+    out = _score_cell(setup, scenario, seed, name, omega)
+    return {**out, "seconds": time.process_time() - start}
 
+
+def _score_cell(
+    setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
+) -> dict[str, Any]:
     def make(model: Robot, dt: float) -> Any:
         return _make(setup, name, omega, model, dt)[0]
 
@@ -189,7 +197,16 @@ def _match_one(
     setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
 ) -> dict[str, Any]:
     """The matched tuning, or (where no bandwidth reaches the target) the
-    tuning at the reference's ``omega`` with the reason in ``"unmatched"``."""
+    tuning at the reference's ``omega`` with the reason in ``"unmatched"``;
+    ``seconds``: the CPU time of the matching runs [s]."""
+    start = time.process_time()
+    out = _match(setup, name, target, seeds, omega)
+    return {**out, "seconds": time.process_time() - start}
+
+
+def _match(
+    setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
+) -> dict[str, Any]:
     try:
         m = match_peak_torque(
             name,
@@ -275,8 +292,16 @@ def tune_all(
         return {n: _make(setup, n, _DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
+        start = time.process_time()
         target = _peak_of(setup, reference, seeds)(bandwidth)
-        tuned[reference] = {**tuned[reference], "peak": target, "target": target, "evaluations": 1}
+        cpu = time.process_time() - start
+        tuned[reference] = {
+            **tuned[reference],
+            "peak": target,
+            "target": target,
+            "evaluations": 1,
+            "seconds": cpu,
+        }
         others = [n for n in controllers if n != reference]
         jobs = [(n, target, seeds, bandwidth) for n in others]
         for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
