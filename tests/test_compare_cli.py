@@ -241,7 +241,8 @@ def test_the_time_section_adds_up_the_runs_cpu_seconds():
 
 
 def test_compare_prints_where_the_time_went(bandwidth_run):
-    code, out, printed, _ = bandwidth_run
+    code, _, printed, _ = bandwidth_run
+    assert code == 0
     runs = len(CONTROLLERS) * len(SCENARIOS) * 2
     assert f"{runs} runs in" in printed and "## Where the time went" in printed
     table = printed.split("## Where the time went")[1].split("\n| ")[2:]
