@@ -10,7 +10,7 @@ import math
 import pytest
 
 from ptpin.cli import main
-from ptpin.comparison import CompareParams, csv_columns
+from ptpin.comparison import PROTOCOL_NOTES, CompareParams, csv_columns
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS
 from ptpin.scenarios import get_scenario
@@ -78,6 +78,7 @@ def test_compare_writes_the_three_files_and_prints_the_markdown(bandwidth_run):
     assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "comparison.md").read_text()
     assert printed.startswith(md)
+    assert md.split("\n\n")[2] == PROTOCOL_NOTES[0]  # the departures, under the set-up line
     assert "ETA" in err  # a progress bar without --quiet
     assert "12/12 runs" in err  # 2 scenarios x 3 controllers x 2 seeds, no matching runs
 
@@ -218,7 +219,7 @@ def test_a_default_scenario_left_out_is_noted_in_one_line(monkeypatch):
     ev = evaluate(robot, ["pid"], [get_scenario("nominal")], (0,), duration=0.2, workers=1)
     note = "mujoco-plant: skipped, the mujoco package is not installed (pip install 'ptpin[sim]')"
     monkeypatch.setattr(ptpin.scenarios, "SKIPPED", (note,))
-    assert f"\n\n{note}\n\n| controller |" in to_markdown(ev, CompareParams())
+    assert f"\n\n{note}\n\nProtocol notes:" in to_markdown(ev, CompareParams())
     assert note not in to_markdown(ev, CompareParams(scenarios=("nominal",)))
     monkeypatch.setattr(ptpin.scenarios, "SKIPPED", ())
     assert "skipped" not in to_markdown(ev, CompareParams())

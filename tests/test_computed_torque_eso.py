@@ -89,3 +89,15 @@ def test_observer_feedback_ignores_velocity_noise_that_measured_feedback_passes_
         res = ptpin.Simulator(pendulum).run(noisy, ref, 1.0, q0=ref.value)
         tv[cls.feedback] = np.sum(np.abs(np.diff(res.tau, axis=0)))
     assert tv["observer"] < 0.1 * tv["measured"]
+
+
+def test_the_friction_model_compensated_is_public_and_read_only():
+    from ptpin.controllers import ADRCController, ComputedTorqueESOController
+
+    robot = ptpin.load_robot("panda")
+    for cls in (ComputedTorqueESOController, ADRCController):
+        f = cls(robot).friction
+        np.testing.assert_array_equal(f.damping, robot.damping)
+        np.testing.assert_array_equal(f.coulomb, robot.friction)
+        with pytest.raises(AttributeError):
+            cls(robot).friction = f

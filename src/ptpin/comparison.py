@@ -46,6 +46,7 @@ if TYPE_CHECKING:  # evaluation imports scenarios, which imports this module
 
 __all__ = [
     "MATCHES",
+    "PROTOCOL_NOTES",
     "TUNED_COLUMNS",
     "CompareParams",
     "compare",
@@ -70,6 +71,20 @@ TUNED_COLUMNS = {
     "target_peak_torque": "target",
     "match_evaluations": "evaluations",
 }
+
+
+#: How this comparison reads ``/shared/spec/evaluation.md`` where it leaves a
+#: choice, or departs from it (printed under the set-up line of ``comparison.md``).
+PROTOCOL_NOTES = (
+    "Protocol notes: omega, zeta, k_o, kp, kd below are each controller's linearised "
+    "loop after T (ptc's from `linearised_gains()`: its omega_n and zeta, not the "
+    "bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
+    "zeta is sqrt(3)/2; adrc (no model) has zeta = 1 built in; every controller is scored "
+    "against the same bound, ptc's default eta(t), after T = 1 s; initial-error adds the "
+    "alternating 0.1 rad to the seeded U(±0.02) draw; peak-torque matches medians over "
+    "the first match_seeds seeds; saturated_any_fraction counts the samples where any "
+    "joint was limited.",
+)
 
 
 def csv_columns() -> tuple[str, ...]:
@@ -225,7 +240,8 @@ def to_markdown(ev: Evaluation, params: CompareParams | None = None) -> str:
     head, _, rest = tables(ev).partition("\n")
     tuning, _, scenarios = rest.partition("\n\n## ")
     peaks = ["", *_peak_lines(ev)] if ev.match == "peak-torque" else []
-    lines = [head, "", _setup_line(ev, params), *_skipped(params), tuning, *peaks]
+    lines = [head, "", _setup_line(ev, params), *_skipped(params), "", *PROTOCOL_NOTES]
+    lines += [tuning, *peaks]
     lines += ["", "## " + scenarios.rstrip("\n"), "", *time_lines(ev)]
     return "\n".join(lines) + "\n"
 

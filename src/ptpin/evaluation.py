@@ -440,7 +440,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
         tick=tick,
     )
     jobs = [
-        (sc, s, n, tuned[n]["omega"] if _tunable(match, n) else None)
+        (sc, s, n, tuned[n].get("asked", tuned[n]["omega"]) if _tunable(match, n) else None)
         for sc in scenarios
         for n in controllers
         for s in seeds

@@ -128,8 +128,10 @@ def tune(
         zeta: Damping ratio, > 0.
 
     Returns:
-        (controller, {"omega", "zeta", "k_o", "kp", "kd"} as tuned; nan where
-        the controller has no such value).
+        (controller, {"omega", "zeta", "k_o", "kp", "kd"} as tuned, nan where
+        the controller has no such value, and "asked": ``bandwidth``; a
+        prescribed-time controller's "omega" is its linearised omega_n, which
+        need not equal it).
     """
     omega = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
     k_o = check_real("k_o", k_o, gt=0)
@@ -137,7 +139,8 @@ def tune(
     if name not in TUNABLE:
         raise UnknownNameError("controller", name, TUNABLE)
     build = _ptc if name.startswith("ptc") else _baseline
-    return build(name, robot, omega, float(dt), k_o, zeta)
+    ctrl, values = build(name, robot, omega, float(dt), k_o, zeta)
+    return ctrl, {**values, "asked": omega}
 
 
 def factory(

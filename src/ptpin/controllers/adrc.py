@@ -76,6 +76,13 @@ class ADRCController(JointSpaceBase):
         self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
+    @property
+    def friction(self) -> JointFriction:
+        """The friction model the torque compensates (URDF damping and Coulomb
+        friction, smoothing 0.1 rad/s; read-only; compensated only where it is
+        active)."""
+        return self._friction
+
     def reset(
         self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
     ) -> None:

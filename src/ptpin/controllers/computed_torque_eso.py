@@ -115,6 +115,13 @@ class ComputedTorqueESOController(JointSpaceBase):
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] = {}
 
+    @property
+    def friction(self) -> JointFriction:
+        """The friction model the torque compensates (URDF damping and Coulomb
+        friction, smoothing 0.1 rad/s; read-only; compensated only where it is
+        active and ``params.friction``)."""
+        return self._friction
+
     def reset(
         self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
     ) -> None:
