@@ -118,3 +118,12 @@ def test_the_bracket_grows_from_the_start_onto_the_rising_branch_of_a_u_shaped_p
     assert largest / 1.01 <= m.omega <= largest
     assert abs(m.peak / 30.0 - 1) <= 0.02 and m.evaluations == len(calls) <= 15
     assert min(calls) >= 10.0  # never went down to the falling branch
+
+
+def test_match_none_keeps_the_pids_own_default_triple_pole(arm):
+    from ptpin.controllers import PIDParams
+    from ptpin.evaluation import DEFAULT_BANDWIDTH
+
+    ctrl, v = tune("pid", arm, DEFAULT_BANDWIDTH["pid"])
+    assert ctrl.params.bandwidth == pytest.approx(PIDParams().bandwidth)  # 15 rad/s
+    assert v["omega"] == pytest.approx(np.sqrt(3) * PIDParams().bandwidth)

@@ -49,6 +49,7 @@ from .statistics import Interval, best, columns, compare, summarise
 __all__ = [
     "ABLATION",
     "CONTROLLERS",
+    "DEFAULT_BANDWIDTH",
     "MATCHES",
     "METRICS",
     "Evaluation",
@@ -75,7 +76,7 @@ _ERROR_METRICS = (
     "time_to_1mrad",
 )
 #: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's own design).
-_DEFAULT_BANDWIDTH: dict[str, float | None] = {
+DEFAULT_BANDWIDTH: dict[str, float | None] = {
     "ptc": None,
     "ptc-paper": None,
     "ptc-blend": None,
@@ -289,7 +290,7 @@ def tune_all(
     setup = runner.setup
     robot, dt = setup.robot, setup.dt
     if match == "none":
-        return {n: _make(setup, n, _DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
+        return {n: _make(setup, n, DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
         start = time.process_time()
@@ -449,7 +450,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
 
 
 def _tunable(match: str, name: str) -> bool:
-    return match != "none" or _DEFAULT_BANDWIDTH[name] is not None
+    return match != "none" or DEFAULT_BANDWIDTH[name] is not None
 
 
 def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[str, Any]]:
