@@ -10,7 +10,7 @@ import math
 import pytest
 
 from ptpin.cli import main
-from ptpin.comparison import CompareParams, csv_columns
+from ptpin.comparison import PROTOCOL_NOTES, CompareParams, csv_columns
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS
 from ptpin.scenarios import get_scenario
@@ -78,6 +78,7 @@ def test_compare_writes_the_three_files_and_prints_the_markdown(bandwidth_run):
     assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     md = (out / "comparison.md").read_text()
     assert printed.startswith(md)
+    assert md.split("\n\n")[2] == PROTOCOL_NOTES[0]  # the departures, under the set-up line
     assert "ETA" in err  # a progress bar without --quiet
     assert "12/12 runs" in err  # 2 scenarios x 3 controllers x 2 seeds, no matching runs
 
@@ -156,7 +157,13 @@ def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
         assert float(by[c]["target_peak_torque"]) == target
         assert float(by[c]["matched_peak_torque"]) == pytest.approx(target, rel=0.02)
         assert f"| {c} | {w:.4g} |" in printed  # the tuned omega is in what is printed
-    assert "Peak |tau| on the disturbance scenario" in printed
+    assert "Peak |tau| on the disturbance scenario (median over the first 2 seeds)" in printed
+    for c in ("computed-torque", "computed-torque-eso"):  # the achieved deviation, printed
+        line = next(x for x in printed.splitlines() if x.startswith(f"| {c} | ") and " % |" in x)
+        achieved = float(line.split("|")[5].replace("%", ""))
+        peak, target = (float(by[c][k]) for k in ("matched_peak_torque", "target_peak_torque"))
+        assert achieved == pytest.approx(100 * (peak / target - 1), abs=0.051)
+        assert abs(achieved) <= 2.0
 
 
 def test_compare_bad_match_is_one_line_and_exit_2(tmp_path, capsys):
@@ -196,3 +203,51 @@ def test_compare_params_refuse_bad_names_and_counts():
         CompareParams(seeds=0)
     with pytest.raises(ConfigurationError, match=r"workers must be an integer >= 1, got 1\.5"):
         CompareParams(workers=1.5)
+    with pytest.raises(ConfigurationError, match=r"match_seeds must be at most seeds \(2\), got 3"):
+        CompareParams(seeds=2, match_seeds=3)
+    with pytest.raises(ConfigurationError, match="match_seeds must be an integer >= 1, got 0"):
+        CompareParams(match_seeds=0)
+
+
+def test_a_default_scenario_left_out_is_noted_in_one_line(monkeypatch):
+    import ptpin.scenarios
+    from ptpin.comparison import to_markdown
+    from ptpin.evaluation import evaluate
+    from ptpin.scenarios import get_scenario
+
+    robot = ptpin.load_robot("planar_2dof")
+    ev = evaluate(robot, ["pid"], [get_scenario("nominal")], (0,), duration=0.2, workers=1)
+    note = "mujoco-plant: skipped, the mujoco package is not installed (pip install 'ptpin[sim]')"
+    monkeypatch.setattr(ptpin.scenarios, "SKIPPED", (note,))
+    assert f"\n\n{note}\n\nProtocol notes:" in to_markdown(ev, CompareParams())
+    assert note not in to_markdown(ev, CompareParams(scenarios=("nominal",)))
+    monkeypatch.setattr(ptpin.scenarios, "SKIPPED", ())
+    assert "skipped" not in to_markdown(ev, CompareParams())
+
+
+def test_the_time_section_adds_up_the_runs_cpu_seconds():
+    from ptpin.comparison import time_lines
+    from ptpin.evaluation import Evaluation
+
+    runs = [
+        {"controller": c, "scenario": s, "seconds": x}
+        for c, s, x in [("a", "n", 1.0), ("a", "d", 2.0), ("b", "n", 4.0), ("b", "d", 8.0)]
+    ]
+    tuned = {"a": {"seconds": 10.0}, "b": {"seconds": 20.0}}
+    lines = time_lines(Evaluation([], runs, tuned, "peak-torque", "arm", seconds=30.0))
+    assert lines[2] == (
+        "45 CPU-s in all (22 s on 2 free cores), 30 s wall; the peak-torque matching 30 CPU-s."
+    )
+    assert lines[6:] == ["| n | 5 | a | 3 |", "| d | 10 | b | 12 |"]
+
+
+def test_compare_prints_where_the_time_went(bandwidth_run):
+    code, _, printed, _ = bandwidth_run
+    assert code == 0
+    runs = len(CONTROLLERS) * len(SCENARIOS) * 2
+    assert f"{runs} runs in" in printed and "## Where the time went" in printed
+    table = printed.split("## Where the time went")[1].split("\n| ")[2:]
+    cells = [row.split(" | ") for row in table]
+    cpu = {c[0]: float(c[1]) for c in cells if c[0].strip()}
+    assert len(cells) == max(len(CONTROLLERS), len(SCENARIOS))
+    assert set(SCENARIOS) <= set(cpu) and all(cpu[s] > 0 for s in SCENARIOS)

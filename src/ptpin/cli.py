@@ -472,6 +472,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         duration=args.duration,
         dt=args.dt,
         workers=args.workers,
+        match_seeds=args.match_seeds,
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
@@ -861,7 +862,7 @@ def _add_sweep(sub: Any) -> None:
 def _compare_options(c: argparse.ArgumentParser) -> None:
     """The options of ``ptpin compare`` (:class:`ptpin.comparison.CompareParams`)."""
     from .evaluation import CONTROLLERS
-    from .scenarios import SCENARIOS
+    from .scenarios import PROTOCOL_SCENARIOS
 
     c.add_argument("--robot", default="panda", help="robot name or URDF path")
     c.add_argument(
@@ -878,12 +879,21 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
     )
     c.add_argument("--seeds", type=int, default=10, help="seeds per cell (default 10)")
     c.add_argument(
+        "--match-seeds",
+        dest="match_seeds",
+        type=int,
+        default=None,
+        help="peak-torque: each matched peak is the median over this many seeds "
+        "(default min(3, --seeds))",
+    )
+    c.add_argument(
         "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
     )
     c.add_argument(
         "--scenarios",
         default=None,
-        help=f"comma-separated subset of {','.join(s.name for s in SCENARIOS)} (or mujoco-plant)",
+        help=f"comma-separated subset of {','.join(s.name for s in PROTOCOL_SCENARIOS)},"
+        "mujoco-plant (default: all; mujoco-plant where mujoco is installed)",
     )
     c.add_argument(
         "--noise-q", dest="noise_q", type=float, default=None, help="sigma_q of noise [rad]"

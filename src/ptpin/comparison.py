@@ -15,7 +15,8 @@ through :func:`ptpin.result.atomic_write` (a reader never sees half a file):
 - ``comparison.md`` (:func:`to_markdown`): the run's set-up, the tuning table,
   per scenario the median [95 % interval] per metric with the verdict (the
   best controller where the intervals separate, "no difference" where they
-  overlap) and, for ``peak-torque``, the peaks matched;
+  overlap), for ``peak-torque`` the peaks matched, and a note on any default
+  scenario left out (``mujoco-plant`` without the ``mujoco`` package);
 - ``comparison.png``: :func:`ptpin.evaluation.plot`, a box plot per metric.
 
 :func:`gravity_effort_limits` sets the effort limits of the
@@ -45,12 +46,14 @@ if TYPE_CHECKING:  # evaluation imports scenarios, which imports this module
 
 __all__ = [
     "MATCHES",
+    "PROTOCOL_NOTES",
     "TUNED_COLUMNS",
     "CompareParams",
     "compare",
     "csv_columns",
     "csv_rows",
     "gravity_effort_limits",
+    "time_lines",
     "to_markdown",
     "write",
 ]
@@ -68,6 +71,20 @@ TUNED_COLUMNS = {
     "target_peak_torque": "target",
     "match_evaluations": "evaluations",
 }
+
+
+#: How this comparison reads ``/shared/spec/evaluation.md`` where it leaves a
+#: choice, or departs from it (printed under the set-up line of ``comparison.md``).
+PROTOCOL_NOTES = (
+    "Protocol notes: omega, zeta, k_o, kp, kd below are each controller's linearised "
+    "loop after T (ptc's from `linearised_gains()`: its omega_n and zeta, not the "
+    "bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
+    "zeta is sqrt(3)/2; adrc (no model) has zeta = 1 built in; every controller is scored "
+    "against the same bound, ptc's default eta(t), after T = 1 s; initial-error adds the "
+    "alternating 0.1 rad to the seeded U(±0.02) draw; peak-torque matches medians over "
+    "the first match_seeds seeds; saturated_any_fraction counts the samples where any "
+    "joint was limited.",
+)
 
 
 def csv_columns() -> tuple[str, ...]:
@@ -93,6 +110,10 @@ class CompareParams:
         duration: Simulated time per run [s].
         dt: Physics step (and control period unless the scenario sets one) [s].
         workers: Processes; None: min(2, cpu count).
+        match_seeds: ``peak-torque``: the peaks matched (the reference's, the
+            target, and each baseline's in the bisection) are medians over the
+            first this many seeds (one seed's peak is noisy); at most ``seeds``;
+            None: min(3, seeds).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -105,6 +126,7 @@ class CompareParams:
     duration: float = 5.0
     dt: float = 1e-3
     workers: int | None = None
+    match_seeds: int | None = None
 
     def __post_init__(self) -> None:
         from .evaluation import CONTROLLERS
@@ -122,6 +144,12 @@ class CompareParams:
         _check_count("seeds", self.seeds)
         if self.workers is not None:
             _check_count("workers", self.workers)
+        if self.match_seeds is not None:
+            _check_count("match_seeds", self.match_seeds)
+        if self.match_seeds is not None and self.match_seeds > self.seeds:
+            raise ConfigurationError(
+                f"match_seeds must be at most seeds ({self.seeds}), got {self.match_seeds}"
+            )
         if self.bandwidth is not None:
             s(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
         s(self, "duration", check_real("duration", self.duration, gt=0, unit="s"))
@@ -189,6 +217,7 @@ def compare(
         dt=p.dt,
         duration=p.duration,
         workers=p.workers,
+        match_seeds=p.match_seeds,
         progress=progress,
     )
 
@@ -211,8 +240,50 @@ def to_markdown(ev: Evaluation, params: CompareParams | None = None) -> str:
     head, _, rest = tables(ev).partition("\n")
     tuning, _, scenarios = rest.partition("\n\n## ")
     peaks = ["", *_peak_lines(ev)] if ev.match == "peak-torque" else []
-    lines = [head, "", _setup_line(ev, params), tuning, *peaks, "", "## " + scenarios]
-    return "\n".join(lines)
+    lines = [head, "", _setup_line(ev, params), *_skipped(params), "", *PROTOCOL_NOTES]
+    lines += [tuning, *peaks]
+    lines += ["", "## " + scenarios.rstrip("\n"), "", *time_lines(ev)]
+    return "\n".join(lines) + "\n"
+
+
+def time_lines(ev: Evaluation) -> list[str]:
+    """Where the CPU time went [s]: per scenario and per controller (the runs'
+    ``seconds``), and the peak-torque matching; the sum over 2 cores is the
+    wall time a free 2-core machine needs, at best."""
+    cpu = [float(r.get("seconds", math.nan)) for r in ev.runs]
+    match = sum(float(t.get("seconds", 0.0)) for t in ev.tuned.values())
+    total = math.fsum(cpu) + match
+    out = [
+        "## Where the time went",
+        "",
+        f"{total:.0f} CPU-s in all ({total / 2:.0f} s on 2 free cores), {ev.seconds:.0f} s wall"
+        + (f"; the peak-torque matching {match:.0f} CPU-s." if ev.match == "peak-torque" else "."),
+        "",
+        "| scenario | CPU-s | controller | CPU-s |",
+        "|---|---:|---|---:|",
+    ]
+    per = [_cpu_by(ev.runs, cpu, key) for key in ("scenario", "controller")]
+    rows = max(len(p) for p in per)
+    cells = [list(p.items()) + [("", None)] * (rows - len(p)) for p in per]
+    for (a, ta), (b, tb) in zip(*cells):
+        out.append(f"| {a} | {_num(ta) if a else ''} | {b} | {_num(tb) if b else ''} |")
+    return out
+
+
+def _cpu_by(runs: list[dict[str, Any]], cpu: list[float], key: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for r, c in zip(runs, cpu):
+        out[r[key]] = out.get(r[key], 0.0) + c
+    return out
+
+
+def _skipped(params: CompareParams | None) -> list[str]:
+    """The one-line notes on default scenarios left out (mujoco-plant without mujoco)."""
+    from . import scenarios
+
+    if params is None or params.scenarios is not None or not scenarios.SKIPPED:
+        return []
+    return ["", *scenarios.SKIPPED]
 
 
 def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
@@ -225,16 +296,26 @@ def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
 
 def _peak_lines(ev: Evaluation) -> list[str]:
     """The peak-torque matching: per controller its peak, the target and the runs it took."""
+    seeds = ev.match_seeds
     out = [
-        "Peak |tau| on the disturbance scenario, matched by bisection on omega:",
+        "Peak |tau| on the disturbance scenario (median over the first "
+        f"{seeds} seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
         "",
-        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | runs | note |",
-        "|---|---:|---:|---:|---:|---|",
+        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs | note |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for n, t in ev.tuned.items():
-        cells = [_num(t.get(k)) for k in ("omega", "peak", "target", "evaluations")]
+        cells = [_num(t.get(k)) for k in ("omega", "peak", "target")]
+        cells += [_deviation(t.get("peak"), t.get("target")), _num(t.get("evaluations"))]
         out.append(f"| {n} | " + " | ".join(cells) + f" | {t.get('unmatched', '')} |")
     return out
+
+
+def _deviation(peak: Any, target: Any) -> str:
+    """peak / target - 1 [%], or "-"."""
+    if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in (peak, target)):
+        return "-"
+    return f"{100.0 * (peak / target - 1.0):+.1f} %"
 
 
 def _num(x: Any) -> str:

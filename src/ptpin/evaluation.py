@@ -3,8 +3,9 @@ tuning, statistics and verdicts (``/shared/spec/evaluation.md``).
 
 :func:`evaluate` tunes each controller (:func:`tune_all`: ``bandwidth``, every
 one at the same omega; ``peak-torque``, each baseline's omega matched to the
-reference controller's peak |tau| on the ``disturbance`` scenario, the
-median over the first ``match_seeds`` seeds (default 1); ``none``, every controller's own defaults), runs every
+reference controller's peak |tau| on the ``disturbance`` scenario, each
+peak the median over the first ``match_seeds`` seeds (default 3: one seed's
+peak is noisy); ``none``, every controller's own defaults), runs every
 (controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
 pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
 and reduces the seeds to medians and bootstrap intervals
@@ -48,6 +49,7 @@ from .statistics import Interval, best, columns, compare, summarise
 __all__ = [
     "ABLATION",
     "CONTROLLERS",
+    "DEFAULT_BANDWIDTH",
     "MATCHES",
     "METRICS",
     "Evaluation",
@@ -62,8 +64,10 @@ __all__ = [
 CONTROLLERS = TUNABLE
 #: Tuning rules.
 MATCHES = ("bandwidth", "peak-torque", "none")
-#: Metrics per run (the protocol's; ``diverged_at`` is in the per-run records only).
-METRICS = tuple(m for m in EVALUATION_METRICS if m != "diverged_at")
+#: Metrics per run (the protocol's; ``diverged_at`` is in the per-run records only). The
+#: saturated fraction is the protocol's, samples where any joint was limited
+#: (``saturated_any_fraction``), not the worst joint's share (``saturated_fraction``).
+METRICS = tuple(m for m in EVALUATION_METRICS if m not in ("diverged_at", "saturated_fraction"))
 #: Metrics that mean nothing after a divergence: +inf there.
 _ERROR_METRICS = (
     "rms_e1_after_T",
@@ -72,13 +76,13 @@ _ERROR_METRICS = (
     "time_to_1mrad",
 )
 #: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's own design).
-_DEFAULT_BANDWIDTH: dict[str, float | None] = {
+DEFAULT_BANDWIDTH: dict[str, float | None] = {
     "ptc": None,
     "ptc-paper": None,
     "ptc-blend": None,
     "pd-gravity": 20.0,
     "computed-torque": 20.0,
-    "pid": 15.0,
+    "pid": 15.0 * math.sqrt(3.0),  # omega_n of PIDParams() (its triple pole at 15 rad/s)
     "adrc": 20.0,
     "adrc-ff": 20.0,
     "computed-torque-eso": 20.0,
@@ -132,8 +136,16 @@ def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float)
 def run_cell(
     setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
 ) -> dict[str, Any]:
-    """One run scored: the metric values (worst joint) plus controller, scenario, seed."""
+    """One run scored: the metric values (worst joint) plus controller, scenario,
+    seed and ``seconds``, the CPU time of building, running and scoring it [s]."""
+    start = time.process_time()
+    out = _score_cell(setup, scenario, seed, name, omega)
+    return {**out, "seconds": time.process_time() - start}
 
+
+def _score_cell(
+    setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
+) -> dict[str, Any]:
     def make(model: Robot, dt: float) -> Any:
         return _make(setup, name, omega, model, dt)[0]
 
@@ -186,7 +198,16 @@ def _match_one(
     setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
 ) -> dict[str, Any]:
     """The matched tuning, or (where no bandwidth reaches the target) the
-    tuning at the reference's ``omega`` with the reason in ``"unmatched"``."""
+    tuning at the reference's ``omega`` with the reason in ``"unmatched"``;
+    ``seconds``: the CPU time of the matching runs [s]."""
+    start = time.process_time()
+    out = _match(setup, name, target, seeds, omega)
+    return {**out, "seconds": time.process_time() - start}
+
+
+def _match(
+    setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
+) -> dict[str, Any]:
     try:
         m = match_peak_torque(
             name,
@@ -269,11 +290,19 @@ def tune_all(
     setup = runner.setup
     robot, dt = setup.robot, setup.dt
     if match == "none":
-        return {n: _make(setup, n, _DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
+        return {n: _make(setup, n, DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
+        start = time.process_time()
         target = _peak_of(setup, reference, seeds)(bandwidth)
-        tuned[reference] = {**tuned[reference], "peak": target, "target": target, "evaluations": 1}
+        cpu = time.process_time() - start
+        tuned[reference] = {
+            **tuned[reference],
+            "peak": target,
+            "target": target,
+            "evaluations": 1,
+            "seconds": cpu,
+        }
         others = [n for n in controllers if n != reference]
         jobs = [(n, target, seeds, bandwidth) for n in others]
         for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
@@ -295,6 +324,7 @@ class Evaluation:
         match: The tuning rule.
         robot: The robot's name.
         seconds: Wall time of the whole evaluation [s].
+        match_seeds: ``peak-torque``: the seeds each matched peak is the median over.
     """
 
     rows: list[dict[str, Any]]
@@ -304,15 +334,19 @@ class Evaluation:
     robot: str
     seconds: float = 0.0
     metrics: tuple[str, ...] = field(default=METRICS)
+    match_seeds: int = 1
 
 
 def _check(
     controllers: Sequence[str],
     scenarios: Sequence[Scenario],
     seeds: Sequence[int],
-    match: str,
-    match_seeds: int,
-) -> None:
+    matching: tuple[str, str, int | None],
+) -> int:
+    """Refuse a bad request; the number of matching seeds (None: min(3, len(seeds)))."""
+    match, reference, match_seeds = matching
+    if match_seeds is None:
+        match_seeds = min(3, len(seeds))
     for c in controllers:
         if c not in CONTROLLERS:
             raise UnknownNameError("controller", c, CONTROLLERS)
@@ -327,6 +361,11 @@ def _check(
         raise ConfigurationError(
             f"match_seeds must be an integer in [1, {len(seeds)}], got {match_seeds!r}"
         )
+    if match == "peak-torque" and reference not in controllers:
+        raise ConfigurationError(
+            f"the peak-torque reference {reference!r} must be one of the controllers"
+        )
+    return match_seeds
 
 
 def evaluate(
@@ -344,7 +383,7 @@ def evaluate(
     zeta: float = 1.0,
     workers: int | None = None,
     resamples: int = 2000,
-    match_seeds: int = 1,
+    match_seeds: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
@@ -363,18 +402,14 @@ def evaluate(
         zeta: Damping ratio.
         workers: Processes; default min(2, cpu count).
         resamples: Bootstrap resamples.
-        match_seeds: ``peak-torque``: the peak matched is the median over the
+        match_seeds: ``peak-torque``: each peak matched is the median over the
             first this many seeds (1: seed ``seeds[0]`` alone; each more
-            multiplies the matching runs).
+            multiplies the matching runs); default min(3, len(seeds)).
         progress: True for a bar with ETA on stderr, or a callable (done, total).
     """
     from .tuning import default_bandwidth
 
-    _check(controllers, scenarios, seeds, match, match_seeds)
-    if match == "peak-torque" and reference not in controllers:
-        raise ConfigurationError(
-            f"the peak-torque reference {reference!r} must be one of the controllers"
-        )
+    match_seeds = _check(controllers, scenarios, seeds, (match, reference, match_seeds))
     start = time.perf_counter()
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)
@@ -387,7 +422,8 @@ def evaluate(
     finally:
         runner.close()
     rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
-    return Evaluation(rows, runs, tuned, match, robot.name, time.perf_counter() - start)
+    seconds = time.perf_counter() - start
+    return Evaluation(rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds)
 
 
 def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tuple:
@@ -405,7 +441,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
         tick=tick,
     )
     jobs = [
-        (sc, s, n, tuned[n]["omega"] if _tunable(match, n) else None)
+        (sc, s, n, tuned[n].get("asked", tuned[n]["omega"]) if _tunable(match, n) else None)
         for sc in scenarios
         for n in controllers
         for s in seeds
@@ -414,7 +450,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
 
 
 def _tunable(match: str, name: str) -> bool:
-    return match != "none" or _DEFAULT_BANDWIDTH[name] is not None
+    return match != "none" or DEFAULT_BANDWIDTH[name] is not None
 
 
 def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[str, Any]]:

@@ -8,8 +8,10 @@ tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
 
 - ``pd-gravity``, ``computed-torque``: k_p = omega^2, k_d = 2 zeta omega
   (PD + gravity per joint with the start inertia M_jj(q0) as the torque gain);
-- ``pid``: the triple pole at -omega (k_p = 3 omega^2, k_d = 3 omega,
-  k_i = omega^3); it has no zeta, reported as nan;
+- ``pid``: the same omega_n = omega with its three closed-loop poles together
+  (the usual PID design), i.e. the triple pole at -omega / sqrt(3): k_p =
+  omega^2, k_d = sqrt(3) omega, k_i = omega^3 / (3 sqrt(3)); its zeta is fixed
+  at sqrt(3) / 2 ~ 0.87 (:data:`PID_ZETA`; the ``zeta`` argument does not apply);
 - ``adrc`` (no model but M), ``adrc-ff`` (ADRC with model feed-forward),
   ``computed-torque-eso``: k_p = omega^2, k_d = 2 zeta omega, ESO poles at
   k_o omega (``adrc`` has zeta = 1 built in and refuses another);
@@ -39,7 +41,7 @@ from ._validation import check_real
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
+__all__ = ["PID_ZETA", "TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
 
 #: Controllers :func:`tune` builds from one bandwidth.
 TUNABLE = (
@@ -55,6 +57,8 @@ TUNABLE = (
 )
 
 NAN = float("nan")
+#: The PID's damping ratio: its triple pole gives k_d = sqrt(3) omega_n, zeta = sqrt(3) / 2.
+PID_ZETA = math.sqrt(3.0) / 2.0
 
 
 def _values(omega: float, zeta: float, k_o: float, kp: float, kd: float) -> dict[str, float]:
@@ -85,9 +89,10 @@ def _baseline(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta
     if name == "computed-torque":
         params = c.ComputedTorqueParams(bandwidth=omega, damping_ratio=zeta)
         return c.ComputedTorqueController(robot, params, dt=dt), pd
-    if name == "pid":
-        pid = _values(omega, NAN, NAN, 3.0 * omega**2, 3.0 * omega) | {"ki": omega**3}
-        return c.PIDController(robot, c.PIDParams(bandwidth=omega), dt=dt), pid
+    if name == "pid":  # the triple pole at omega / sqrt(3): omega_n = omega, zeta = sqrt(3) / 2
+        pole = omega / math.sqrt(3.0)
+        pid = _values(omega, PID_ZETA, NAN, omega**2, 3.0 * pole) | {"ki": pole**3}
+        return c.PIDController(robot, c.PIDParams(bandwidth=pole), dt=dt), pid
     eso = {**pd, "k_o": k_o}
     if name == "adrc":
         if zeta != 1.0:
@@ -123,8 +128,10 @@ def tune(
         zeta: Damping ratio, > 0.
 
     Returns:
-        (controller, {"omega", "zeta", "k_o", "kp", "kd"} as tuned; nan where
-        the controller has no such value).
+        (controller, {"omega", "zeta", "k_o", "kp", "kd"} as tuned, nan where
+        the controller has no such value, and "asked": ``bandwidth``; a
+        prescribed-time controller's "omega" is its linearised omega_n, which
+        need not equal it).
     """
     omega = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
     k_o = check_real("k_o", k_o, gt=0)
@@ -132,7 +139,8 @@ def tune(
     if name not in TUNABLE:
         raise UnknownNameError("controller", name, TUNABLE)
     build = _ptc if name.startswith("ptc") else _baseline
-    return build(name, robot, omega, float(dt), k_o, zeta)
+    ctrl, values = build(name, robot, omega, float(dt), k_o, zeta)
+    return ctrl, {**values, "asked": omega}
 
 
 def factory(
@@ -217,18 +225,31 @@ def match_peak_torque(
     target = check_real("target peak torque", target, gt=0, unit="N·m")
     tol = math.log1p(check_real("rtol", rtol, gt=0, lt=1))
     width = math.log1p(check_real("xtol", xtol, gt=0, lt=1))
-    lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
-    check_real("lower bound", lo, gt=0)
-    check_real("upper bound", hi, gt=lo)
-    x0 = math.sqrt(lo * hi) if start is None else min(max(check_real("start", start, gt=0), lo), hi)
+    limits, x0 = _search_interval(bounds, start, k_o, dt)
 
     def f(log_omega: float) -> float:  # log(peak / (target (1 + rtol)))
         return _log_peak(peak_of, math.exp(log_omega), target) - tol
 
-    low, high, n = _bracket(f, math.log(x0), (math.log(lo), math.log(hi)))
-    if high is None:  # even the fastest bandwidth stays within the budget
-        if low[1] + 2 * tol >= 0:
-            return _matched(name, robot, low[0], low[1] + tol, target, n, dt, k_o, zeta)
+    low, high, n = _bracket(f, x0, limits)
+    a, fa, n = _settle(f, low, high, n, (name, target, tol, width, max_evaluations))
+    return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+
+
+def _search_interval(bounds, start, k_o: float, dt: float) -> tuple[tuple[float, float], float]:
+    """((log lo, log hi), log of the first omega tried), checked."""
+    lo, hi = bounds if bounds is not None else (1.0, 1.9 / (k_o * dt))
+    check_real("lower bound", lo, gt=0)
+    check_real("upper bound", hi, gt=lo)
+    x0 = math.sqrt(lo * hi) if start is None else min(max(check_real("start", start, gt=0), lo), hi)
+    return (math.log(lo), math.log(hi)), math.log(x0)
+
+
+def _settle(f: Callable[[float], float], low, high, n: int, job: tuple) -> tuple:
+    """(log omega, f there, runs) of the match from the bracket (low, high), or
+    a ConfigurationError saying why there is none."""
+    name, target, tol, width, max_evaluations = job
+    if high is None and low[1] + 2 * tol >= 0:  # even the fastest bandwidth keeps the budget
+        return low[0], low[1], n
     if low is None or high is None:
         ends = [p for p in (low, high) if p is not None]
         raise _unreachable(
@@ -240,7 +261,7 @@ def match_peak_torque(
             f"{name}: the peak torque jumps across the target {target:.4g} N·m between "
             f"omega = {math.exp(a):.4g} and {math.exp(a + width):.4g} rad/s"
         )
-    return _matched(name, robot, a, fa + tol, target, n, dt, k_o, zeta)
+    return a, fa, n
 
 
 def _bracket(f: Callable[[float], float], x0: float, limits: tuple[float, float]) -> tuple:
