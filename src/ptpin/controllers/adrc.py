@@ -73,7 +73,7 @@ class ADRCController(JointSpaceBase):
         self.kp, self.kd = p.bandwidth**2, 2.0 * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=w_o)
         self._limiter = EffortLimiter(robot)
-        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
 
     @property

@@ -108,7 +108,7 @@ class ComputedTorqueESOController(JointSpaceBase):
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=w_o)
         self._limiter = EffortLimiter(robot, "scale")
-        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
         self._use_friction = p.friction and self.friction.active
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
         self.eso = LinearESO(self.eso_params, self.n)
