@@ -5,7 +5,7 @@
 // into ptpin_layout.hpp by ptpin/_fast/schema.py).
 #pragma once
 
-#include <pinocchio/multibody/model.hpp>
+#include <pinocchio/multibody.hpp>
 
 #include <memory>
 

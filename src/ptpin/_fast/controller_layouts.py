@@ -1,10 +1,298 @@
-"""Layouts of the controller blocks the compiled kernel reads (:mod:`ptpin._fast.schema`)."""
+"""Layouts of the controller blocks the compiled kernel reads (:mod:`ptpin._fast.schema`).
+
+Each built-in controller has a *kind* (:data:`KINDS`, the index the C++
+``ptpin::make_controller`` dispatches on), one :class:`~ptpin._fast.schema.Layout`
+of its parameters and the names of the internal signals it logs
+(:data:`INTERNALS`, keys of the Python controller's ``report()``, each nv
+values per step). :func:`pack_controller` fills a block from the controller's
+*public resolved* parameters (its params dataclass read through
+:func:`dataclasses.fields`, ``controller.gains``, ``controller.friction``...),
+so a field added to a parameter dataclass appears here without a second list.
+
+Kinds are laws, not CLI names: the CLI's ``ptc`` and ``ptc-paper`` (and any
+compensation mode) are kind ``"ptc"``, whose block carries the compensation.
+Anything a compiled law does not implement raises
+:class:`~ptpin.errors.ConfigurationError` naming it, never different numbers.
+"""
 
 from __future__ import annotations
 
-from .schema import Layout
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
 
-__all__ = ["LAYOUTS"]
+import numpy as np
 
-#: Every controller layout; the kernel's generated header has a view for each.
-LAYOUTS: tuple[Layout, ...] = ()
+from ..errors import ConfigurationError
+from .schema import Field, Layout
+
+__all__ = ["INTERNALS", "KINDS", "LAYOUTS", "Packed", "kind_of", "pack_controller", "run_steps"]
+
+#: The compiled laws, in the order of the C++ dispatch (``make_controller``'s ``kind``).
+KINDS: tuple[str, ...] = ("pd-gravity", "ptc")
+
+# codes of the string-valued choices, as the C++ laws read them (controllers.cpp)
+_CODES = {
+    "compensation": {"none": 0, "gravity": 1, "full": 2},
+    "observer_init": {"zero": 0, "measured": 1},
+    "variant": {"paper": 0, "blend": 1},
+    "saturation": {"scale": 0},  # "closest" (a bounded least-squares solve) is not compiled
+}
+_OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2}  # PTESO after t_F, or a linear ESO
+
+
+def _numeric_fields(cls: type) -> list[str]:
+    """The fields of a parameter dataclass that are one number (or a bool) by default."""
+    return [
+        f.name
+        for f in dataclasses.fields(cls)
+        if isinstance(f.default, (bool, int, float)) and f.metadata.get("per_joint") is not True
+    ]
+
+
+def _optional_fields(cls: type) -> list[str]:
+    """The fields of a parameter dataclass that default to None (given per joint, or resolved)."""
+    return [f.name for f in dataclasses.fields(cls) if f.default is None]
+
+
+def _pd_gravity_layout() -> Layout:
+    from ..controllers import PDGravityParams
+
+    opt = _optional_fields(PDGravityParams)
+    return Layout.of(
+        "pd_gravity",
+        scalars=[*_numeric_fields(PDGravityParams), *(f"has_{k}" for k in opt)],
+        per_joint=[*opt, "effort_limit"],
+    )
+
+
+#: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
+_PTC_RESOLVED = ("rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
+                 "friction_has_coulomb", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
+                 "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth")  # fmt: skip
+
+
+def _ptc_layout() -> Layout:
+    from ..controllers.prescribed_time import JOINT_PARAMETERS, PrescribedTimeParams
+
+    scalars = [*_numeric_fields(PrescribedTimeParams), *_CODES, *_PTC_RESOLVED]
+    per_joint = [*JOINT_PARAMETERS, "cross", "effort_limit", "friction_damping", "friction_coulomb"]
+    return Layout("ptc", tuple([Field(s) for s in scalars] + [Field(p, True) for p in per_joint]))
+
+
+#: One layout per kind, in the order of :data:`KINDS`.
+LAYOUTS: tuple[Layout, ...] = (_pd_gravity_layout(), _ptc_layout())
+
+#: Per kind, the internal signals (``report()`` keys) the compiled law writes, nv values each.
+INTERNALS: dict[str, tuple[str, ...]] = {
+    "pd-gravity": (),
+    "ptc": ("e1", "eta", "eta_dot", "xi1", "xi2", "alpha1", "alpha1_hat", "alpha1_hat_dot",
+            "u", "u_applied", "z1", "z2", "z3", "phi1", "rho", "W", "P", "xi1_clipped",
+            "xi2_clipped", "eta_relaxation"),
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Packed:
+    """A controller ready for the kernel.
+
+    Attributes:
+        kind: Index into :data:`KINDS`.
+        params: One block of the kind's layout, shape (size,), or (B, size) for a batch.
+        internals: Names of the internal signals the compiled law writes, in order.
+    """
+
+    kind: int
+    params: np.ndarray
+    internals: tuple[str, ...]
+
+    @property
+    def name(self) -> str:
+        """The kind's name."""
+        return KINDS[self.kind]
+
+    @property
+    def layout(self) -> Layout:
+        """The kind's layout."""
+        return LAYOUTS[self.kind]
+
+
+def _refuse(controller: Any, what: str) -> ConfigurationError:
+    return ConfigurationError(
+        f"the compiled kernel does not implement {what} of {type(controller).__name__} "
+        "(run it in the Python Simulator)"
+    )
+
+
+def kind_of(controller: Any) -> str:
+    """The compiled kind of a built-in controller (exact type, not a subclass)."""
+    from ..controllers import PDGravityController, PrescribedTimeController
+
+    table = {PDGravityController: "pd-gravity", PrescribedTimeController: "ptc"}
+    kind = table.get(type(controller))
+    if kind is None:
+        raise ConfigurationError(
+            f"the compiled kernel has no law for {type(controller).__name__}; compiled: "
+            f"{', '.join(KINDS)} (a user's controller runs in the Python Simulator)"
+        )
+    return kind
+
+
+def pack_controller(controller: Any) -> Packed:
+    """The kind, parameter block(s) and internals of a built-in controller.
+
+    Reads public resolved parameters only; the controller need not have been reset.
+
+    Raises:
+        ConfigurationError: A controller, or an option of one, that is not compiled (named).
+    """
+    kind = kind_of(controller)
+    pack = {"pd-gravity": _pack_pd_gravity, "ptc": _pack_ptc}[kind]
+    index = KINDS.index(kind)
+    items = pack(controller)
+    layout, n = LAYOUTS[index], controller.robot.nv
+    params = layout.pack(n, items[0]) if len(items) == 1 else layout.pack_batch(n, items)
+    return Packed(index, params, INTERNALS[kind])
+
+
+def _numeric_values(params: Any) -> dict[str, float]:
+    return {k: float(getattr(params, k)) for k in _numeric_fields(type(params))}
+
+
+def _pack_pd_gravity(c: Any) -> list[dict[str, Any]]:
+    from .._validation import per_joint
+
+    p, n = c.params, c.robot.nv
+    out: dict[str, Any] = _numeric_values(p)
+    for k in _optional_fields(type(p)):
+        value = getattr(p, k)
+        out[f"has_{k}"] = float(value is not None)
+        out[k] = np.zeros(n) if value is None else per_joint(k, value, n, ge=0)
+    out["effort_limit"] = c.robot.effort_limit
+    return [out]
+
+
+def _observer(c: Any) -> Any:
+    """The observer parameters the controller resolved (its describe(), public)."""
+    from ..observer import LinearESOParams, PTESOParams
+
+    d = dict(c.describe()["observer"])
+    cls = {"PTESOParams": PTESOParams, "LinearESOParams": LinearESOParams}[d.pop("type")]
+    return cls(**d)
+
+
+def _observer_values(c: Any) -> dict[str, float]:
+    from ..observer import LinearESOParams, PrescribedTimeESO
+
+    obs = _observer(c)
+    zeros = dict.fromkeys(("obs_G1", "obs_G2", "obs_G3", "obs_K", "obs_k1", "obs_k2", "obs_k3",
+                           "obs_w_after", "obs_bandwidth"), 0.0)  # fmt: skip
+    if isinstance(obs, LinearESOParams):
+        return {**zeros, "obs_kind": _OBSERVER_KINDS["eso"], "obs_bandwidth": obs.bandwidth}
+    g = c.gains
+    eso = PrescribedTimeESO(obs, c.robot.nv, t_F=g.t_F, w_max=g.w_max)
+    return {
+        **zeros,
+        "obs_kind": _OBSERVER_KINDS[obs.after_t_F],
+        **{f"obs_{k}": float(getattr(obs, k)) for k in ("G1", "G2", "G3", "K", "k1", "k2", "k3")},
+        "obs_w_after": float(eso.w_after),
+    }
+
+
+def _codes(c: Any) -> dict[str, float]:
+    p = c.params
+    out = {}
+    for name, codes in _CODES.items():
+        value = getattr(p, name)
+        if value not in codes:
+            if name == "saturation" and not c.saturates:
+                out[name] = 0.0  # never applied
+                continue
+            raise _refuse(c, f"{name}={value!r}")
+        out[name] = float(codes[value])
+    return out
+
+
+def _pack_ptc(c: Any) -> list[dict[str, Any]]:
+    p, g, fr = c.params, c.gains, c.friction
+    if p.variant != "paper":
+        raise _refuse(c, f"variant={p.variant!r} (compiled: 'paper')")
+    base: dict[str, Any] = {**_numeric_values(p), **_codes(c), **_observer_values(c)}
+    base.update(
+        w_max=float(g.w_max), t_F=float(g.t_F) if math.isfinite(g.t_F) else math.inf,
+        dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
+        friction_has_coulomb=float(fr.has_coulomb), effort_limit=c.robot.effort_limit,
+        friction_damping=fr.damping, friction_coulomb=fr.coulomb,
+    )  # fmt: skip
+    arrays = {**g.as_dict(), "cross": g.cross}
+    rho = np.asarray(g.rho_max, dtype=float)
+    if c.batch is None:
+        per = {k: np.asarray(v, dtype=float) for k, v in arrays.items()}
+        return [{**base, **per, "rho_max": float(rho)}]
+    raise _refuse(c, "a batch (batch=B)")
+
+
+def _library() -> Any:
+    """The compiled kernel with ``ptpin_controller_run``'s argument types set."""
+    import ctypes
+
+    from .. import fast
+
+    lib = ctypes.CDLL(str(fast.build(verbose=True)))
+    f = lib.ptpin_controller_run
+    dp = ctypes.POINTER(ctypes.c_double)
+    f.argtypes = [ctypes.c_char_p, ctypes.c_int, dp, ctypes.c_int, dp, dp, dp, dp, dp, dp,
+                  dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
+    f.restype = ctypes.c_int
+    return lib
+
+
+def run_steps(
+    controller: Any,
+    t: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    qd: np.ndarray,
+    vd: np.ndarray,
+    ad: np.ndarray,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The compiled twin of ``controller`` reset at call 0 and stepped at every call k with
+    (t[k], q[k], v[k], reference qd[k], vd[k], ad[k]) (``ptpin_controller_run``).
+
+    Returns:
+        The torques (K, nv) [N·m] and the internals by name, each (K, nv).
+
+    Raises:
+        ConfigurationError: The controller is not compiled.
+        PtpinError: The compiled law refused the input (its message).
+    """
+    import ctypes
+
+    from ..errors import PtpinError
+
+    packed = pack_controller(controller)
+    if packed.params.ndim != 1:
+        raise ConfigurationError("run_steps runs one controller, not a batch")
+    robot = controller.robot
+    k, nv = len(t), robot.nv
+    arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, v, qd, vd, ad)]
+    shapes = [(k,), (k, robot.nq), (k, nv), (k, nv), (k, nv), (k, nv)]
+    for name, a, shape in zip(("t", "q", "v", "qd", "vd", "ad"), arrays, shapes, strict=True):
+        if a.shape != shape:
+            raise ConfigurationError(f"{name} must have shape {shape}, got {a.shape}")
+    tau = np.zeros((k, nv))
+    ints = np.zeros((k, len(packed.internals), nv))
+    err = ctypes.create_string_buffer(2048)
+
+    def ptr(a: np.ndarray) -> Any:
+        return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    params = np.ascontiguousarray(packed.params)
+    ret = _library().ptpin_controller_run(
+        robot.model.saveToString().encode(), packed.kind, ptr(params), k,
+        *map(ptr, arrays), ptr(tau), ptr(ints), err, len(err),
+    )  # fmt: skip
+    if ret < 0:
+        raise PtpinError(f"the compiled {packed.name} controller failed: {err.value.decode()}")
+    return tau, {name: ints[:, i].copy() for i, name in enumerate(packed.internals)}

@@ -1,0 +1,194 @@
+"""Every compiled controller equals its Python twin step by step.
+
+Each Python controller and its compiled twin (``ptpin_controller_run``) are fed
+the same sequence of random, reproducible states around a reference (not a
+closed loop: each step's state is drawn afresh, so the observers and filters see
+arbitrary inputs), and must give the same torque and internals to ~1e-9
+relative. The sequences include states beyond the barriers and beyond the
+effort limits, continuous joints, and joints with different parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin import fast
+from ptpin._fast import controller_layouts as cl
+from ptpin.controllers import PDGravityController, PDGravityParams
+from ptpin.errors import ConfigurationError
+from ptpin.observer import LinearESOParams, PTESOParams
+
+pytestmark = pytest.mark.skipif(
+    not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
+)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def kernel():
+    fast.build(verbose=True)
+
+
+def _states(robot, ref, times, rng, *, spread=0.02, vspread=0.05, wild=()):
+    """Configurations and velocities near the reference at ``times``; at the indices
+    ``wild`` far from it (barrier clips, effort limits)."""
+    samples = [ref(t) for t in times]
+    qd = np.array([s.q for s in samples])
+    vd = np.array([s.v for s in samples])
+    ad = np.array([s.a for s in samples])
+    theta = qd + spread * rng.standard_normal(qd.shape)
+    v = vd + vspread * rng.standard_normal(vd.shape)
+    for k in wild:
+        theta[k] = qd[k] + rng.uniform(-1.5, 1.5, robot.nv)
+        v[k] = vd[k] + rng.uniform(-8.0, 8.0, robot.nv)
+    theta[0], v[0] = qd[0] + 0.5 * spread, vd[0]  # a feasible start
+    q = np.array([robot.configuration(th) for th in theta])
+    return q, v, qd, vd, ad, samples
+
+
+def _python(controller, times, q, v, samples, names):
+    controller.reset(times[0], q[0], v[0], ref=samples[0])
+    taus, ints = [], {k: [] for k in names}
+    for k, t in enumerate(times):
+        taus.append(np.array(controller.step(t, q[k], v[k], samples[k]), dtype=float))
+        rep = controller.report() if names else {}
+        for name in names:
+            ints[name].append(np.broadcast_to(np.asarray(rep[name], dtype=float), taus[-1].shape))
+    return np.array(taus), {k: np.array(x) for k, x in ints.items()}
+
+
+def _close(a, b, what, rtol=1e-9):
+    scale = max(float(np.max(np.abs(b))), 1.0)
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale, err_msg=what)
+
+
+def _compare(make, robot, ref, *, n_steps=600, t0=0.0, seed=0, dt=1e-3, wild=(), rtol=1e-9):
+    rng = np.random.default_rng(seed)
+    times = t0 + dt * np.arange(n_steps)
+    q, v, qd, vd, ad, samples = _states(robot, ref, times, rng, wild=wild)
+    tau_c, ints_c = cl.run_steps(make(), times, q, v, qd, vd, ad)
+    tau_p, ints_p = _python(make(), times, q, v, samples, tuple(ints_c))
+    _close(tau_c, tau_p, "tau", rtol)
+    for name in ints_c:
+        _close(ints_c[name], ints_p[name], name, rtol)
+    return tau_p, ints_p
+
+
+def _ref(robot, amp=0.3, freq=0.5):
+    q0 = ptpin.start_configuration(robot)
+    theta0 = robot.joint_positions(q0)
+    return ptpin.Sinusoid(amplitude=np.full(robot.nv, amp), frequency=freq, offset=theta0)
+
+
+# ---------------------------------------------------------------- pd-gravity
+@pytest.mark.parametrize("name", ["panda", "double_pendulum_continuous"])
+def test_pd_gravity_equals_python(name):
+    robot = ptpin.load_robot(name)
+    ref = _ref(robot)
+    tau, _ = _compare(lambda: PDGravityController(robot), robot, ref, wild=range(50, 400, 7))
+    if np.isfinite(robot.effort_limit).all():
+        assert np.any(np.abs(tau) >= robot.effort_limit * (1 - 1e-12)), "no state hit the limits"
+
+
+def test_pd_gravity_with_explicit_per_joint_gains_equals_python():
+    robot = ptpin.load_robot("panda")
+    kp = np.linspace(50.0, 400.0, robot.nv)
+    params = PDGravityParams(kp=kp, kd=0.1 * kp, bandwidth=7.0)
+    _compare(lambda: PDGravityController(robot, params), robot, _ref(robot), n_steps=100)
+
+
+# ---------------------------------------------------------------- ptc (paper variant)
+def _ptc(robot, **overrides):
+    params = ptpin.tracking_params(robot, **{"T": 0.4, **overrides})
+    return lambda: ptpin.PrescribedTimeController(robot, params)
+
+
+@pytest.mark.parametrize("compensation", ["full", "none", "gravity"])
+def test_ptc_equals_python_on_panda(compensation):
+    robot = ptpin.load_robot("panda")
+    _, ints = _compare(
+        _ptc(robot, compensation=compensation), robot, _ref(robot), wild=range(60, 600, 11)
+    )
+    assert ints["xi1_clipped"].any() and ints["xi2_clipped"].any()
+    assert np.any(ints["u_applied"] != ints["u"]), "no step was effort-limited"
+    assert ints["P"][0, 0] == 1.0 and ints["P"][-1, 0] == 0.0  # t_F passed
+
+
+def test_ptc_equals_python_with_dry_friction_and_per_joint_gains():
+    robot = ptpin.load_robot("xarm7")
+    n = robot.nv
+    k_u = np.linspace(1.0, 3.0, n)
+    make = _ptc(robot, k_u=k_u, c_u=np.linspace(2.0, 3.0, n), r1=np.linspace(30.0, 60.0, n))
+    assert make().friction.has_coulomb
+    _compare(make, robot, _ref(robot), t0=0.25, wild=range(30, 600, 13))
+
+
+def test_ptc_equals_python_on_a_continuous_joint_robot():
+    robot = ptpin.load_robot("double_pendulum_continuous")
+    ref = ptpin.Sinusoid(amplitude=np.full(robot.nv, 2.0), frequency=0.8, offset=3.0)
+    _compare(_ptc(robot), robot, ref, wild=range(40, 600, 9))
+
+
+@pytest.mark.parametrize(
+    "observer",
+    [PTESOParams(G1=6, G2=8, G3=2, K=4, k3=5), LinearESOParams(bandwidth=80.0)],
+    ids=["pteso-sign", "linear-eso"],
+)
+def test_ptc_papers_case_equals_python(observer):
+    rod = ptpin.load_robot("single_link")
+    params = ptpin.PrescribedTimeParams.paper(T=0.15, observer=observer)
+    ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
+    make = lambda: ptpin.PrescribedTimeController(rod, params)  # noqa: E731
+    _compare(make, rod, ref, n_steps=300, wild=range(100, 300, 17))
+
+
+def test_ptc_auto_eta0_raises_the_bound_as_python():
+    robot = ptpin.load_robot("panda")
+    make = _ptc(robot, eta0=0.06, eta_T=0.05)
+    ref = _ref(robot)
+    rng = np.random.default_rng(3)
+    times = 1e-3 * np.arange(50)
+    q, v, qd, vd, ad, samples = _states(robot, ref, times, rng)
+    q[0] = robot.configuration(qd[0] + 0.1)  # |e1(0)| = 0.1 > eta0
+    tau_c, ints_c = cl.run_steps(make(), times, q, v, qd, vd, ad)
+    tau_p, ints_p = _python(make(), times, q, v, samples, ("eta",))
+    assert ints_c["eta"][0, 0] > 0.1  # raised to eta0_margin |e1(0)|
+    _close(tau_c, tau_p, "tau")
+    _close(ints_c["eta"], ints_p["eta"], "eta")
+
+
+# ---------------------------------------------------------------- packing
+def test_pack_controller_reads_the_resolved_gains():
+    robot = ptpin.load_robot("panda")
+    c = _ptc(robot, k_u=np.linspace(1.0, 2.0, robot.nv))()
+    packed = cl.pack_controller(c)
+    assert packed.name == "ptc" and packed.internals == cl.INTERNALS["ptc"]
+    block = packed.layout.unpack(packed.params, robot.nv)
+    np.testing.assert_array_equal(block["k_u"], c.gains.k_u)
+    np.testing.assert_array_equal(block["L2"], c.gains.L2)
+    assert block["rho_max"] == c.gains.rho_max and block["w_max"] == c.gains.w_max
+    assert block["compensation"] == 2.0  # "full"
+    # every numeric field of the parameters is in the block, by its own name
+    for f in dataclasses.fields(c.params):
+        if isinstance(f.default, (bool, float, int)) and not f.metadata.get("per_joint"):
+            assert block[f.name] == float(getattr(c.params, f.name)), f.name
+
+
+@pytest.mark.parametrize(
+    ("make", "named"),
+    [
+        (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, saturation="closest")),
+         "saturation='closest'"),
+        (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, variant="blend")),
+         "variant='blend'"),
+        (lambda r: ptpin.controllers.ZeroTorque(r.nv), "ZeroTorque"),
+    ],
+)  # fmt: skip
+def test_pack_controller_refuses_what_is_not_compiled(make, named):
+    robot = ptpin.load_robot("panda")
+    with pytest.raises(ConfigurationError, match=named.replace("(", r"\(")) as info:
+        cl.pack_controller(make(robot))
+    assert isinstance(info.value, ValueError)
