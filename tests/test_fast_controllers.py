@@ -147,7 +147,7 @@ def test_ptc_papers_case_equals_python(observer):
 
 def test_ptc_auto_eta0_raises_the_bound_as_python():
     robot = ptpin.load_robot("panda")
-    make = _ptc(robot, eta0=0.06, eta_T=0.05)
+    make = _ptc(robot, eta0=0.06, eta_T=0.05, T=1.0)
     ref = _ref(robot)
     rng = np.random.default_rng(3)
     times = 1e-3 * np.arange(50)
