@@ -192,3 +192,16 @@ def test_pack_controller_refuses_what_is_not_compiled(make, named):
     with pytest.raises(ConfigurationError, match=named.replace("(", r"\(")) as info:
         cl.pack_controller(make(robot))
     assert isinstance(info.value, ValueError)
+
+
+def test_pack_controller_gives_one_block_per_batch_item():
+    robot = ptpin.load_robot("panda")
+    base = ptpin.tracking_params(robot, T=0.4)
+    c = ptpin.PrescribedTimeController(robot, [base.with_(k_u=1.0 + b) for b in range(3)], batch=3)
+    packed = cl.pack_controller(c)
+    assert packed.params.shape == (3, packed.layout.size(robot.nv))
+    blocks = [packed.layout.unpack(row, robot.nv) for row in packed.params]
+    assert [b["k_u"][0] for b in blocks] == [1.0, 2.0, 3.0]
+    assert all(b["rho_max"] == float(np.ravel(c.gains.rho_max)[i]) for i, b in enumerate(blocks))
+    single = cl.pack_controller(ptpin.PrescribedTimeController(robot, base.with_(k_u=2.0)))
+    np.testing.assert_array_equal(packed.params[1], single.params)  # item 1 is that controller

@@ -27,7 +27,16 @@ import numpy as np
 from ..errors import ConfigurationError
 from .schema import Field, Layout
 
-__all__ = ["INTERNALS", "KINDS", "LAYOUTS", "Packed", "kind_of", "pack_controller", "run_steps"]
+__all__ = [
+    "INTERNALS",
+    "KINDS",
+    "LAYOUTS",
+    "SCALAR_INTERNALS",
+    "Packed",
+    "kind_of",
+    "pack_controller",
+    "run_steps",
+]
 
 #: The compiled laws, in the order of the C++ dispatch (``make_controller``'s ``kind``).
 KINDS: tuple[str, ...] = ("pd-gravity", "ptc")
@@ -91,6 +100,9 @@ INTERNALS: dict[str, tuple[str, ...]] = {
             "u", "u_applied", "z1", "z2", "z3", "phi1", "rho", "W", "P", "xi1_clipped",
             "xi2_clipped", "eta_relaxation"),
 }  # fmt: skip
+#: Per kind, the internals that are one value per step (``report()`` gives a scalar); the
+#: compiled law writes them broadcast over the nv joints.
+SCALAR_INTERNALS: dict[str, tuple[str, ...]] = {"pd-gravity": (), "ptc": ("rho", "W", "P")}
 
 
 @dataclass(frozen=True)
@@ -143,6 +155,7 @@ def pack_controller(controller: Any) -> Packed:
     """The kind, parameter block(s) and internals of a built-in controller.
 
     Reads public resolved parameters only; the controller need not have been reset.
+    A batch controller (``controller.batch = B``) gives B blocks, shape (B, size).
 
     Raises:
         ConfigurationError: A controller, or an option of one, that is not compiled (named).
@@ -152,7 +165,8 @@ def pack_controller(controller: Any) -> Packed:
     index = KINDS.index(kind)
     items = pack(controller)
     layout, n = LAYOUTS[index], controller.robot.nv
-    params = layout.pack(n, items[0]) if len(items) == 1 else layout.pack_batch(n, items)
+    batch = getattr(controller, "batch", None)
+    params = layout.pack(n, items[0]) if batch is None else layout.pack_batch(n, items)
     return Packed(index, params, INTERNALS[kind])
 
 
@@ -230,7 +244,12 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     if c.batch is None:
         per = {k: np.asarray(v, dtype=float) for k, v in arrays.items()}
         return [{**base, **per, "rho_max": float(rho)}]
-    raise _refuse(c, "a batch (batch=B)")
+    B, n = c.batch, c.robot.nv
+    rows = {k: np.broadcast_to(np.asarray(v, dtype=float), (B, n)) for k, v in arrays.items()}
+    rho = np.broadcast_to(np.asarray(g.rho_max, dtype=float).reshape(-1), (B,))
+    return [
+        {**base, **{k: v[b] for k, v in rows.items()}, "rho_max": float(rho[b])} for b in range(B)
+    ]
 
 
 def _library() -> Any:
