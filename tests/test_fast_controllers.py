@@ -160,6 +160,117 @@ def test_ptc_auto_eta0_raises_the_bound_as_python():
     _close(ints_c["eta"], ints_p["eta"], "eta")
 
 
+# ---------------------------------------------------------------- ptc (blend variant)
+def test_ptc_blend_equals_python_with_the_saturation_relaxation():
+    robot = ptpin.load_robot("panda")
+    make = _ptc(robot, variant="blend")
+    _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
+    assert np.any(ints["eta_relaxation"] > 0), "no step was effort-limited"
+    assert ints["xi1_clipped"].any() and ints["xi2_clipped"].any()
+
+
+def test_ptc_blend_equals_python_on_a_continuous_joint_robot_with_dry_friction():
+    robot = ptpin.load_robot("double_pendulum_continuous")
+    ref = ptpin.Sinusoid(amplitude=np.full(robot.nv, 2.0), frequency=0.8, offset=3.0)
+    _compare(
+        _ptc(robot, variant="blend", bandwidth=(30.0, 45.0)), robot, ref, wild=range(40, 600, 9)
+    )
+    # xArm7 (Coulomb friction): held at the barrier clip, u sums terms of 1e4-1e7 whose
+    # rounding (1e-13 relative) the states fed back amplify; compare the first 240 steps
+    arm = ptpin.load_robot("xarm7")
+    _compare(
+        _ptc(arm, variant="blend"), arm, _ref(arm), n_steps=240, t0=0.1, wild=range(30, 240, 13)
+    )
+
+
+# ---------------------------------------------------------------- joint-space baselines
+@pytest.fixture
+def converged_lsq(monkeypatch):
+    """EffortLimiter's "closest" fit with a BVLS that converges: scipy's lsq_linear(method=
+    "bvls") stops at max_iter = n by default and returns a non-optimal torque (Panda, step
+    265 of the ct-eso case below: cost 668.0 against the optimum 656.1, found by the compiled
+    active-set solve and by method="trf"); the compiled law solves to the optimum."""
+    from scipy.optimize import lsq_linear
+
+    import ptpin.saturation
+
+    def converged(*args, **kwargs):
+        return lsq_linear(*args, **{**kwargs, "max_iter": 100})
+
+    monkeypatch.setattr(ptpin.saturation, "lsq_linear", converged)
+
+
+def _baseline(cls, robot, params=None):
+    return lambda: cls(robot, params) if params is not None else cls(robot)
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "xarm7", "double_pendulum_continuous"])
+@pytest.mark.parametrize(
+    "kind", ["computed-torque", "pid", "adrc", "adrc-ff", "computed-torque-eso"]
+)
+def test_baseline_equals_python(kind, robot_name, converged_lsq):
+    from ptpin import controllers as c
+
+    robot = ptpin.load_robot(robot_name)
+    cls = {"computed-torque": c.ComputedTorqueController, "pid": c.PIDController,
+           "adrc": c.ADRCController, "adrc-ff": c.ADRCFeedforwardController,
+           "computed-torque-eso": c.ComputedTorqueESOController}[kind]  # fmt: skip
+    make = _baseline(cls, robot)
+    assert cl.pack_controller(make()).name == kind
+    tau, ints = _compare(make, robot, _ref(robot), n_steps=300, wild=range(20, 300, 7))
+    if np.isfinite(robot.effort_limit).all():
+        assert np.any(np.abs(tau) >= robot.effort_limit * (1 - 1e-9)), "no state hit the limits"
+    if "u_applied" in ints and np.isfinite(robot.effort_limit).all():
+        assert np.any(ints["u_applied"] != ints["u"]), "no step was effort-limited"
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        ptpin.controllers.ComputedTorqueParams(friction=False, bandwidth=35.0),
+        ptpin.controllers.ADRCParams(inertia="diagonal", bandwidth=10.0),
+        ptpin.controllers.ComputedTorqueESOParams(friction=False, saturate=False),
+    ],
+    ids=["ct-no-friction", "adrc-diagonal", "ct-eso-unsaturated"],
+)
+def test_baseline_options_equal_python(params, converged_lsq):
+    from ptpin import controllers as c
+
+    cls = {c.ComputedTorqueParams: c.ComputedTorqueController, c.ADRCParams: c.ADRCController,
+           c.ComputedTorqueESOParams: c.ComputedTorqueESOController}[type(params)]  # fmt: skip
+    robot = ptpin.load_robot("xarm7")
+    _compare(_baseline(cls, robot, params), robot, _ref(robot), n_steps=200, wild=range(20, 200, 9))
+
+
+# ---------------------------------------------------------------- batch
+def test_batch_ptc_packs_one_block_per_item_each_equal_to_the_python_batch():
+    robot = ptpin.load_robot("panda")
+    B, n = 3, robot.nv
+    base = ptpin.tracking_params(robot, T=0.4)
+    plist = [base.with_(k_u=1.0 + b, r1=40.0 + 5 * b) for b in range(B)]
+    make = lambda: ptpin.PrescribedTimeController(robot, plist, batch=B)  # noqa: E731
+    packed = cl.pack_controller(make())
+    assert packed.params.shape == (B, packed.layout.size(n))
+    blocks = [packed.layout.unpack(row, n) for row in packed.params]
+    assert [blk["k_u"][0] for blk in blocks] == [1.0, 2.0, 3.0]
+    rng = np.random.default_rng(7)
+    ref = _ref(robot)
+    times = 1e-3 * np.arange(300)
+    states = [_states(robot, ref, times, rng, wild=range(30, 300, 11)) for _ in range(B)]
+    samples = states[0][5]
+    ctrl = make()
+    q = np.stack([s[0] for s in states], axis=1)  # (K, B, nq)
+    v = np.stack([s[1] for s in states], axis=1)
+    ctrl.reset(times[0], q[0], v[0], ref=samples[0])
+    tau_p = np.array([ctrl.step(t, q[k], v[k], samples[k]) for k, t in enumerate(times)])
+    for b in range(B):
+        qd, vd, ad = states[b][2:5]
+        tau_c, _ = cl.run_steps(make(), times, q[:, b], v[:, b], qd, vd, ad, item=b)
+        _close(tau_c, tau_p[:, b], f"tau of item {b}")
+    with pytest.raises(ConfigurationError, match=r"item must be one of 0\.\.2"):
+        cl.run_steps(make(), times, q[:, 0], v[:, 0], qd, vd, ad)
+
+
 # ---------------------------------------------------------------- packing
 def test_pack_controller_reads_the_resolved_gains():
     robot = ptpin.load_robot("panda")
@@ -182,8 +293,6 @@ def test_pack_controller_reads_the_resolved_gains():
     [
         (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, saturation="closest")),
          "saturation='closest'"),
-        (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, variant="blend")),
-         "variant='blend'"),
         (lambda r: ptpin.controllers.ZeroTorque(r.nv), "ZeroTorque"),
     ],
 )  # fmt: skip

@@ -2,15 +2,16 @@
 
 Each built-in controller has a *kind* (:data:`KINDS`, the index the C++
 ``ptpin::make_controller`` dispatches on), one :class:`~ptpin._fast.schema.Layout`
-of its parameters and the names of the internal signals it logs
-(:data:`INTERNALS`, keys of the Python controller's ``report()``, each nv
-values per step). :func:`pack_controller` fills a block from the controller's
-*public resolved* parameters (its params dataclass read through
-:func:`dataclasses.fields`, ``controller.gains``, ``controller.friction``...),
-so a field added to a parameter dataclass appears here without a second list.
+of its parameters (:data:`LAYOUT_OF`; kinds that share a law share a layout)
+and the names of the internal signals it logs (:data:`INTERNALS`, keys of the
+Python controller's ``report()``, each nv values per step).
+:func:`pack_controller` fills a block from the controller's *public resolved*
+parameters (its params dataclass read through :func:`dataclasses.fields`,
+``controller.gains``, ``controller.friction``...), so a numeric field added to
+a parameter dataclass appears here without a second list.
 
-Kinds are laws, not CLI names: the CLI's ``ptc`` and ``ptc-paper`` (and any
-compensation mode) are kind ``"ptc"``, whose block carries the compensation.
+Kinds are laws, not CLI names: the CLI's ``ptc`` and ``ptc-paper`` (either
+variant, any compensation mode) are kind ``"ptc"``, whose block carries them.
 Anything a compiled law does not implement raises
 :class:`~ptpin.errors.ConfigurationError` naming it, never different numbers.
 """
@@ -31,6 +32,7 @@ __all__ = [
     "INTERNALS",
     "KINDS",
     "LAYOUTS",
+    "LAYOUT_OF",
     "SCALAR_INTERNALS",
     "Packed",
     "kind_of",
@@ -39,7 +41,15 @@ __all__ = [
 ]
 
 #: The compiled laws, in the order of the C++ dispatch (``make_controller``'s ``kind``).
-KINDS: tuple[str, ...] = ("pd-gravity", "ptc")
+KINDS: tuple[str, ...] = (
+    "pd-gravity",
+    "ptc",
+    "computed-torque",
+    "pid",
+    "adrc",
+    "adrc-ff",
+    "computed-torque-eso",
+)
 
 # codes of the string-valued choices, as the C++ laws read them (controllers.cpp)
 _CODES = {
@@ -49,6 +59,11 @@ _CODES = {
     "saturation": {"scale": 0},  # "closest" (a bounded least-squares solve) is not compiled
 }
 _OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2}  # PTESO after t_F, or a linear ESO
+_ADRC_INERTIA = {"full": 0, "diagonal": 1}
+_FEEDBACK = {"measured": 0, "observer": 1}
+#: The friction model a law compensates (JointFriction), as resolved scalars and per-joint arrays.
+_FRICTION_SCALARS = ("friction_active", "friction_has_coulomb", "friction_smoothing")
+_FRICTION_JOINTS = ("friction_damping", "friction_coulomb")
 
 
 def _numeric_fields(cls: type) -> list[str]:
@@ -86,23 +101,58 @@ def _ptc_layout() -> Layout:
     from ..controllers.prescribed_time import JOINT_PARAMETERS, PrescribedTimeParams
 
     scalars = [*_numeric_fields(PrescribedTimeParams), *_CODES, *_PTC_RESOLVED]
-    per_joint = [*JOINT_PARAMETERS, "cross", "effort_limit", "friction_damping", "friction_coulomb"]
+    per_joint = [*JOINT_PARAMETERS, "cross", "effort_limit", *_FRICTION_JOINTS,
+                 "position_lower", "position_upper"]  # fmt: skip
     return Layout("ptc", tuple([Field(s) for s in scalars] + [Field(p, True) for p in per_joint]))
 
 
-#: One layout per kind, in the order of :data:`KINDS`.
-LAYOUTS: tuple[Layout, ...] = (_pd_gravity_layout(), _ptc_layout())
+def _model_based_layout(name: str, params: type, *resolved: str) -> Layout:
+    """A joint-space law with gains kp, kd, its friction model and the effort limits."""
+    return Layout.of(
+        name,
+        scalars=[*_numeric_fields(params), *resolved, "kp", "kd", "dt", *_FRICTION_SCALARS],
+        per_joint=["effort_limit", *_FRICTION_JOINTS],
+    )
 
+
+def _layouts() -> dict[str, Layout]:
+    from ..controllers import ADRCParams, ComputedTorqueESOParams, ComputedTorqueParams, PIDParams
+
+    ct_eso = _model_based_layout(
+        "computed_torque_eso", ComputedTorqueESOParams, "observer_bandwidth_resolved", "feedback"
+    )
+    return {
+        "pd-gravity": _pd_gravity_layout(),
+        "ptc": _ptc_layout(),
+        "computed-torque": _model_based_layout("computed_torque", ComputedTorqueParams),
+        "pid": Layout.of("pid", scalars=_numeric_fields(PIDParams), per_joint=["effort_limit"]),
+        "adrc": _model_based_layout("adrc", ADRCParams, "inertia", "observer_bandwidth_resolved"),
+        "adrc-ff": ct_eso,
+        "computed-torque-eso": ct_eso,
+    }
+
+
+#: The layout of each kind's block.
+LAYOUT_OF: dict[str, Layout] = _layouts()
+#: Every controller layout (each once); the kernel's generated header has a view for each.
+LAYOUTS: tuple[Layout, ...] = tuple({id(x): x for x in LAYOUT_OF.values()}.values())
+
+_ESO_INTERNALS = ("z1", "z2", "z3", "u", "u_applied", "phi1")
 #: Per kind, the internal signals (``report()`` keys) the compiled law writes, nv values each.
 INTERNALS: dict[str, tuple[str, ...]] = {
     "pd-gravity": (),
     "ptc": ("e1", "eta", "eta_dot", "xi1", "xi2", "alpha1", "alpha1_hat", "alpha1_hat_dot",
             "u", "u_applied", "z1", "z2", "z3", "phi1", "rho", "W", "P", "xi1_clipped",
             "xi2_clipped", "eta_relaxation"),
+    "computed-torque": (),
+    "pid": (),
+    "adrc": (),
+    "adrc-ff": _ESO_INTERNALS,
+    "computed-torque-eso": _ESO_INTERNALS,
 }  # fmt: skip
 #: Per kind, the internals that are one value per step (``report()`` gives a scalar); the
 #: compiled law writes them broadcast over the nv joints.
-SCALAR_INTERNALS: dict[str, tuple[str, ...]] = {"pd-gravity": (), "ptc": ("rho", "W", "P")}
+SCALAR_INTERNALS: dict[str, tuple[str, ...]] = {k: () for k in KINDS} | {"ptc": ("rho", "W", "P")}
 
 
 @dataclass(frozen=True)
@@ -127,7 +177,7 @@ class Packed:
     @property
     def layout(self) -> Layout:
         """The kind's layout."""
-        return LAYOUTS[self.kind]
+        return LAYOUT_OF[self.name]
 
 
 def _refuse(controller: Any, what: str) -> ConfigurationError:
@@ -139,9 +189,17 @@ def _refuse(controller: Any, what: str) -> ConfigurationError:
 
 def kind_of(controller: Any) -> str:
     """The compiled kind of a built-in controller (exact type, not a subclass)."""
-    from ..controllers import PDGravityController, PrescribedTimeController
+    from .. import controllers as c
 
-    table = {PDGravityController: "pd-gravity", PrescribedTimeController: "ptc"}
+    table = {
+        c.PDGravityController: "pd-gravity",
+        c.PrescribedTimeController: "ptc",
+        c.ComputedTorqueController: "computed-torque",
+        c.PIDController: "pid",
+        c.ADRCController: "adrc",
+        c.ADRCFeedforwardController: "adrc-ff",
+        c.ComputedTorqueESOController: "computed-torque-eso",
+    }
     kind = table.get(type(controller))
     if kind is None:
         raise ConfigurationError(
@@ -161,13 +219,14 @@ def pack_controller(controller: Any) -> Packed:
         ConfigurationError: A controller, or an option of one, that is not compiled (named).
     """
     kind = kind_of(controller)
-    pack = {"pd-gravity": _pack_pd_gravity, "ptc": _pack_ptc}[kind]
-    index = KINDS.index(kind)
-    items = pack(controller)
-    layout, n = LAYOUTS[index], controller.robot.nv
+    packers = {"pd-gravity": _pack_pd_gravity, "ptc": _pack_ptc, "pid": _pack_pid,
+               "computed-torque": _pack_model_based, "adrc": _pack_adrc,
+               "adrc-ff": _pack_ct_eso, "computed-torque-eso": _pack_ct_eso}  # fmt: skip
+    items = packers[kind](controller)
+    layout, n = LAYOUT_OF[kind], controller.robot.nv
     batch = getattr(controller, "batch", None)
     params = layout.pack(n, items[0]) if batch is None else layout.pack_batch(n, items)
-    return Packed(index, params, INTERNALS[kind])
+    return Packed(KINDS.index(kind), params, INTERNALS[kind])
 
 
 def _numeric_values(params: Any) -> dict[str, float]:
@@ -185,6 +244,50 @@ def _pack_pd_gravity(c: Any) -> list[dict[str, Any]]:
         out[k] = np.zeros(n) if value is None else per_joint(k, value, n, ge=0)
     out["effort_limit"] = c.robot.effort_limit
     return [out]
+
+
+def _pack_pid(c: Any) -> list[dict[str, Any]]:
+    return [{**_numeric_values(c.params), "effort_limit": c.robot.effort_limit}]
+
+
+def _friction_of(c: Any) -> Any:
+    """The friction model a joint-space law compensates (its public ``friction``)."""
+    fr = getattr(c, "friction", None)
+    if fr is None:  # TODO(K2): until the baselines expose it (board, 21:44); their literal 0.1
+        from ..joint_friction import JointFriction
+
+        fr = JointFriction(damping=c.robot.damping, coulomb=c.robot.friction, smoothing=0.1)
+    return fr
+
+
+def _friction_values(fr: Any) -> dict[str, Any]:
+    return {
+        "friction_active": float(fr.active), "friction_has_coulomb": float(fr.has_coulomb),
+        "friction_smoothing": float(fr.smoothing), "friction_damping": fr.damping,
+        "friction_coulomb": fr.coulomb,
+    }  # fmt: skip
+
+
+def _pack_model_based(c: Any, **resolved: float) -> list[dict[str, Any]]:
+    """Computed torque and the ESO laws: params, kp, kd, dt, friction, effort limits."""
+    return [{
+        **_numeric_values(c.params), **resolved, "kp": float(c.kp), "kd": float(c.kd),
+        "dt": float(c.dt), **_friction_values(_friction_of(c)), "effort_limit": c.robot.effort_limit,
+    }]  # fmt: skip
+
+
+def _pack_ct_eso(c: Any) -> list[dict[str, Any]]:
+    return _pack_model_based(
+        c, observer_bandwidth_resolved=float(c.eso_params.bandwidth),
+        feedback=float(_FEEDBACK[c.feedback]),
+    )  # fmt: skip
+
+
+def _pack_adrc(c: Any) -> list[dict[str, Any]]:
+    return _pack_model_based(
+        c, inertia=float(_ADRC_INERTIA[c.params.inertia]),
+        observer_bandwidth_resolved=float(c.eso_params.bandwidth),
+    )  # fmt: skip
 
 
 def _observer(c: Any) -> Any:
@@ -229,21 +332,21 @@ def _codes(c: Any) -> dict[str, float]:
 
 
 def _pack_ptc(c: Any) -> list[dict[str, Any]]:
+    """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
-    if p.variant != "paper":
-        raise _refuse(c, f"variant={p.variant!r} (compiled: 'paper')")
+    lo, hi = c.robot.position_limits
     base: dict[str, Any] = {**_numeric_values(p), **_codes(c), **_observer_values(c)}
     base.update(
         w_max=float(g.w_max), t_F=float(g.t_F) if math.isfinite(g.t_F) else math.inf,
         dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
         friction_has_coulomb=float(fr.has_coulomb), effort_limit=c.robot.effort_limit,
-        friction_damping=fr.damping, friction_coulomb=fr.coulomb,
+        friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
+        position_upper=hi,
     )  # fmt: skip
     arrays = {**g.as_dict(), "cross": g.cross}
-    rho = np.asarray(g.rho_max, dtype=float)
     if c.batch is None:
         per = {k: np.asarray(v, dtype=float) for k, v in arrays.items()}
-        return [{**base, **per, "rho_max": float(rho)}]
+        return [{**base, **per, "rho_max": float(np.asarray(g.rho_max))}]
     B, n = c.batch, c.robot.nv
     rows = {k: np.broadcast_to(np.asarray(v, dtype=float), (B, n)) for k, v in arrays.items()}
     rho = np.broadcast_to(np.asarray(g.rho_max, dtype=float).reshape(-1), (B,))
@@ -275,9 +378,12 @@ def run_steps(
     qd: np.ndarray,
     vd: np.ndarray,
     ad: np.ndarray,
+    *,
+    item: int | None = None,
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The compiled twin of ``controller`` reset at call 0 and stepped at every call k with
-    (t[k], q[k], v[k], reference qd[k], vd[k], ad[k]) (``ptpin_controller_run``).
+    (t[k], q[k], v[k], reference qd[k], vd[k], ad[k]) (``ptpin_controller_run``); of a
+    batch controller, the twin of its item ``item``.
 
     Returns:
         The torques (K, nv) [N·m] and the internals by name, each (K, nv).
@@ -291,8 +397,13 @@ def run_steps(
     from ..errors import PtpinError
 
     packed = pack_controller(controller)
-    if packed.params.ndim != 1:
-        raise ConfigurationError("run_steps runs one controller, not a batch")
+    block = packed.params
+    if block.ndim != 1:
+        if item is None or not 0 <= item < len(block):
+            raise ConfigurationError(
+                f"item must be one of 0..{len(block) - 1} for a batch controller, got {item!r}"
+            )
+        block = block[item]
     robot = controller.robot
     k, nv = len(t), robot.nv
     arrays = [np.ascontiguousarray(x, dtype=float) for x in (t, q, v, qd, vd, ad)]
@@ -307,7 +418,7 @@ def run_steps(
     def ptr(a: np.ndarray) -> Any:
         return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
-    params = np.ascontiguousarray(packed.params)
+    params = np.ascontiguousarray(block)
     ret = _library().ptpin_controller_run(
         robot.model.saveToString().encode(), packed.kind, ptr(params), k,
         *map(ptr, arrays), ptr(tau), ptr(ints), err, len(err),

@@ -29,7 +29,9 @@ using Vec = Eigen::VectorXd;
 using util::JointMap;
 
 // kinds, in the order of controller_layouts.KINDS
-enum Kind { K_PD_GRAVITY = 0, K_PTC = 1, K_COUNT };
+enum Kind {
+  K_PD_GRAVITY, K_PTC, K_COMPUTED_TORQUE, K_PID, K_ADRC, K_ADRC_FF, K_COMPUTED_TORQUE_ESO, K_COUNT
+};
 // codes of controller_layouts._CODES / _OBSERVER_KINDS
 enum Compensation { C_NONE = 0, C_GRAVITY = 1, C_FULL = 2 };
 enum ObserverKind { O_SIGN = 0, O_LINEAR = 1, O_ESO = 2 };
@@ -46,6 +48,139 @@ struct Owned {
   int n;
   Owned(const Model& m, const double* params, int size)
       : model(m), data(model), joints(model), block(params, params + size), n(model.nv) {}
+};
+
+// ---------------------------------------------------------------- shared pieces
+// JointFriction (ptpin/joint_friction.py): torque and the sampled-data armature.
+struct Friction {
+  const double *d, *c;
+  double vs;
+  bool coulomb;
+  double torque(double v, int j) const {
+    return coulomb ? d[j] * v + c[j] * std::tanh(v / vs) : d[j] * v;
+  }
+  double slope(double v, int j) const {
+    if (!coulomb) return d[j];
+    const double th = std::tanh(v / vs);
+    return d[j] + c[j] / vs * (1.0 - th * th);
+  }
+};
+
+// A linear ESO (LinearESO, ptpin/observer.py), gains 3 w, 3 w^2, w^3, explicit Euler.
+struct LinearEso {
+  Vec z1, z2, z3;
+  double b1 = 0, b2 = 0, b3 = 0;
+  void init(int n, double w) {
+    z1.setZero(n); z2.setZero(n); z3.setZero(n);
+    b1 = 3.0 * w; b2 = 3.0 * w * w; b3 = std::pow(w, 3.0);
+  }
+  void update(const Vec& phi1, const Vec& u, double h) {
+    for (int j = 0; j < z1.size(); ++j) {
+      const double d1 = z2[j] + b1 * phi1[j], d2 = z3[j] + u[j] + b2 * phi1[j], d3 = b3 * phi1[j];
+      z1[j] += h * d1; z2[j] += h * d2; z3[j] += h * d3;
+    }
+  }
+};
+
+// argmin ||A x - b|| over lo <= x <= hi (scipy's lsq_linear, method "bvls"): a primal
+// active-set method whose sub-problems are least-squares solves on the free columns, so
+// the unique minimiser (A invertible) is found to rounding.
+Vec box_least_squares(const Eigen::MatrixXd& A, const Vec& b, const Vec& lo, const Vec& hi) {
+  const int n = int(A.cols());
+  Vec x = Vec::Zero(n).cwiseMax(lo).cwiseMin(hi);
+  std::vector<int> state(n, 0);  // 0 free, -1 at lo, +1 at hi
+  for (int iter = 0; iter < 10 * n + 20; ++iter) {
+    std::vector<int> F;
+    for (int j = 0; j < n; ++j) if (state[j] == 0) F.push_back(j);
+    Vec r = b;
+    for (int j = 0; j < n; ++j) if (state[j] != 0) r -= A.col(j) * x[j];
+    Vec z = x;
+    if (!F.empty()) {
+      Eigen::MatrixXd AF(A.rows(), F.size());
+      for (std::size_t k = 0; k < F.size(); ++k) AF.col(k) = A.col(F[k]);
+      const Vec zF = AF.colPivHouseholderQr().solve(r);
+      for (std::size_t k = 0; k < F.size(); ++k) z[F[k]] = zF[k];
+    }
+    double alpha = 1.0;
+    int hit = -1;
+    for (int j : F) {
+      if (z[j] < lo[j] && x[j] - z[j] > 0) {
+        const double a = (x[j] - lo[j]) / (x[j] - z[j]);
+        if (a < alpha) { alpha = a; hit = j; }
+      } else if (z[j] > hi[j] && z[j] - x[j] > 0) {
+        const double a = (hi[j] - x[j]) / (z[j] - x[j]);
+        if (a < alpha) { alpha = a; hit = j; }
+      }
+    }
+    if (hit >= 0) {  // step to the first bound crossed; fix what reached a bound
+      for (int j : F) x[j] += alpha * (z[j] - x[j]);
+      state[hit] = z[hit] < lo[hit] ? -1 : 1;
+      x[hit] = state[hit] < 0 ? lo[hit] : hi[hit];
+      for (int j : F) {
+        if (state[j] != 0) continue;
+        if (x[j] <= lo[j]) { x[j] = lo[j]; state[j] = -1; }
+        else if (x[j] >= hi[j]) { x[j] = hi[j]; state[j] = 1; }
+      }
+      continue;
+    }
+    for (int j : F) x[j] = z[j];
+    const Vec w = A.transpose() * (b - A * x);  // -gradient / 2
+    int best = -1;
+    double worst = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const double viol = state[j] < 0 ? w[j] : state[j] > 0 ? -w[j] : 0.0;
+      if (viol > worst) { worst = viol; best = j; }
+    }
+    if (best < 0) break;
+    state[best] = 0;
+  }
+  return x;
+}
+
+// EffortLimiter (ptpin/saturation.py) on a gravity-free model: M u, "scale" and "closest".
+struct Limiter {
+  Model m0;  // gravity-free
+  Data d0;
+  Vec zero, mu, bias, lo, hi;
+  explicit Limiter(const Model& m) : m0(m), d0(m) {
+    m0.gravity.setZero();
+    d0 = Data(m0);
+    zero = Vec::Zero(m.nv);
+  }
+  template <class Q>
+  const Vec& inertia_times(const Q& q, const Vec& u) { mu = pinocchio::rnea(m0, d0, q, zero, u); return mu; }
+  // EffortLimiter.scale: the largest s <= 1 with |b + s M u| inside; tau_fit (in tau) and s
+  template <class Q>
+  double scale(const Q& q, const Vec& u, Vec& tau, const double* lim) {
+    inertia_times(q, u);
+    bias = tau - mu;
+    double sc = INFINITY;
+    for (int j = 0; j < tau.size(); ++j) {
+      double room = INFINITY;
+      if (mu[j] > 0) room = (lim[j] - bias[j]) / mu[j];
+      else if (mu[j] < 0) room = (-lim[j] - bias[j]) / mu[j];
+      sc = std::fmin(sc, room);
+    }
+    sc = std::fmin(sc, 1.0);
+    if (sc >= 0.0) tau = bias + sc * mu;
+    else for (int j = 0; j < tau.size(); ++j) tau[j] = clip(tau[j], lim[j]);
+    return sc;
+  }
+  // EffortLimiter.fit, method "closest" (after "scale" failed, or directly): tau and u in place
+  template <class Q>
+  void closest(const Q& q, Vec& u, Vec& tau, const double* lim) {
+    inertia_times(q, u);
+    bias = tau - mu;
+    pinocchio::crba(m0, d0, q, pinocchio::Convention::WORLD);
+    d0.M.triangularView<Eigen::StrictlyLower>() = d0.M.transpose().triangularView<Eigen::StrictlyLower>();
+    const Eigen::MatrixXd Minv = d0.M.inverse();
+    const int n = int(u.size());
+    lo.resize(n); hi.resize(n);
+    for (int j = 0; j < n; ++j) { hi[j] = std::isfinite(lim[j]) ? lim[j] : 1e12; lo[j] = -hi[j]; }
+    const Vec x = box_least_squares(Minv, u + Minv * bias, lo, hi);
+    tau = x.cwiseMax(lo).cwiseMin(hi);
+    u = Minv * (tau - bias);
+  }
 };
 
 // ---------------------------------------------------------------- PD + gravity
@@ -80,6 +215,188 @@ class PDGravity final : public Controller, Owned {
   }
 };
 
+// ---------------------------------------------------------------- computed torque
+// ptpin.controllers.computed_torque.ComputedTorqueController: one rnea with the desired
+// acceleration a_d + Kp e + Kd e' (+ the friction model, with the sampled-data inertia).
+class ComputedTorque final : public Controller, Owned {
+  layout::computed_torque::View P;
+  Friction fr;
+  bool use_friction;
+  Vec arm, a, tau;
+
+ public:
+  ComputedTorque(const Model& m, const double* params)
+      : Owned(m, params, layout::computed_torque::size(m.nv)), P{block.data(), m.nv},
+        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
+        use_friction(P.friction() != 0 && P.friction_active() != 0), arm(m.armature), a(n), tau(n) {}
+
+  void reset(const Sample&) override {}
+
+  void step(const Sample& s, double* out) override {
+    const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
+    for (int j = 0; j < n; ++j) {
+      const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
+      a[j] = s.ad[j] + P.kp() * e + P.kd() * ed;
+      if (use_friction) model.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
+    }
+    tau = pinocchio::rnea(model, data, q, v, a);
+    for (int j = 0; j < n; ++j) {
+      const double t = use_friction ? tau[j] + fr.torque(v[j], j) : tau[j];
+      out[j] = clip(t, P.effort_limit(j));
+    }
+  }
+};
+
+// ---------------------------------------------------------------- PID
+// ptpin.controllers.pid.PIDController: back-calculation anti-windup, tuned at q0.
+class PID final : public Controller, Owned {
+  layout::pid::View P;
+  Vec kp, kd, ki, t_track, integral, e_prev, wind;
+  double t_prev = 0.0;
+  bool have_prev = false;
+
+ public:
+  PID(const Model& m, const double* params)
+      : Owned(m, params, layout::pid::size(m.nv)), P{block.data(), m.nv},
+        kp(n), kd(n), ki(n), t_track(n), integral(n), e_prev(n), wind(n) {}
+
+  void reset(const Sample& s) override {
+    const Eigen::Map<const Vec> q(s.q, model.nq);
+    pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+    const double w = P.bandwidth();
+    for (int j = 0; j < n; ++j) {
+      const double J = data.M(j, j);
+      kd[j] = 3 * J * w; kp[j] = 3 * J * w * w; ki[j] = J * std::pow(w, 3.0);
+      t_track[j] = std::sqrt((kp[j] / ki[j]) * (kd[j] / kp[j]));
+    }
+    integral = pinocchio::computeGeneralizedGravity(model, data, q);
+    have_prev = false;
+  }
+
+  void step(const Sample& s, double* out) override {
+    for (int j = 0; j < n; ++j) {
+      const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
+      if (have_prev) integral[j] = integral[j] + (s.t - t_prev) * (ki[j] * e_prev[j] + wind[j]);
+      const double raw = kp[j] * e + integral[j] + kd[j] * ed;
+      out[j] = clip(raw, P.effort_limit(j));
+      e_prev[j] = e;
+      wind[j] = (out[j] - raw) / t_track[j];
+    }
+    t_prev = s.t;
+    have_prev = true;
+  }
+};
+
+// ---------------------------------------------------------------- computed torque + ESO
+// ptpin.controllers.computed_torque_eso: ComputedTorqueESOController (feedback on the
+// measurement) and ADRCFeedforwardController (feedback on z1, z2). Internals: z1, z2, z3,
+// u, u_applied, phi1.
+class ComputedTorqueESO final : public Controller, Owned {
+  layout::computed_torque_eso::View P;
+  Friction fr;
+  bool use_friction, observer_feedback;
+  Limiter lim;
+  LinearEso eso;
+  Vec arm, phi1, phi_prev, u, u_applied, u_prev, tau;
+  double t_prev = 0.0;
+  bool have_prev = false;
+
+ public:
+  ComputedTorqueESO(const Model& m, const double* params)
+      : Owned(m, params, layout::computed_torque_eso::size(m.nv)), P{block.data(), m.nv},
+        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
+        use_friction(P.friction() != 0 && P.friction_active() != 0),
+        observer_feedback(P.feedback() != 0), lim(m), arm(m.armature),
+        phi1(n), phi_prev(n), u(n), u_applied(n), u_prev(n), tau(n) {}
+
+  int n_internals() const override { return 6; }
+  void internals(double* out) const override {
+    const Vec* rows[] = {&eso.z1, &eso.z2, &eso.z3, &u, &u_applied, &phi1};
+    for (int i = 0; i < 6; ++i) std::memcpy(out + i * n, rows[i]->data(), n * sizeof(double));
+  }
+
+  void reset(const Sample& s) override {
+    eso.init(n, P.observer_bandwidth_resolved());
+    for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
+    have_prev = false;
+  }
+
+  void step(const Sample& s, double* out) override {
+    const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
+    if (have_prev) eso.update(phi_prev, u_prev, s.t - t_prev);
+    for (int j = 0; j < n; ++j) {
+      phi1[j] = joints.error(s.q, eso.z1.data(), j);
+      double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
+      if (observer_feedback) { e = e + phi1[j]; ed = s.vd[j] - eso.z2[j]; }
+      u[j] = s.ad[j] + P.kd() * ed + P.kp() * e - eso.z3[j];
+      if (use_friction) model.armature[j] = lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
+    }
+    tau = pinocchio::rnea(model, data, q, v, u);
+    if (use_friction) for (int j = 0; j < n; ++j) tau[j] += fr.torque(v[j], j);
+    u_applied = u;
+    bool over = false;
+    for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
+    if (P.saturate() != 0 && over) {
+      Vec tau_in = tau;
+      const double sc = lim.scale(q, u, tau, P.effort_limit());
+      if (sc >= 0.0) u_applied = sc * u;
+      else { tau = tau_in; lim.closest(q, u_applied, tau, P.effort_limit()); }
+    }
+    phi_prev = phi1; u_prev = u_applied; t_prev = s.t; have_prev = true;
+    std::memcpy(out, tau.data(), n * sizeof(double));
+  }
+};
+
+// ---------------------------------------------------------------- ADRC
+// ptpin.controllers.adrc.ADRCController: u = a_d + Kp (q_d - z1) + Kd (v_d - z2) - z3;
+// tau = M(q) u fitted by "closest" (inertia "full"), or u / b0 clipped ("diagonal").
+class ADRC final : public Controller, Owned {
+  layout::adrc::View P;
+  Friction fr;
+  Limiter lim;
+  LinearEso eso;
+  Vec arm, b0, phi1, phi_prev, u, u_prev, tau;
+  double t_prev = 0.0;
+  bool have_prev = false;
+
+ public:
+  ADRC(const Model& m, const double* params)
+      : Owned(m, params, layout::adrc::size(m.nv)), P{block.data(), m.nv},
+        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
+        lim(m), arm(m.armature), b0(n), phi1(n), phi_prev(n), u(n), u_prev(n), tau(n) {}
+
+  void reset(const Sample& s) override {
+    const Eigen::Map<const Vec> q(s.q, model.nq);
+    pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+    for (int j = 0; j < n; ++j) b0[j] = 1.0 / data.M(j, j);
+    eso.init(n, P.observer_bandwidth_resolved());
+    for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
+    have_prev = false;
+  }
+
+  void step(const Sample& s, double* out) override {
+    const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
+    if (have_prev) eso.update(phi_prev, u_prev, s.t - t_prev);
+    for (int j = 0; j < n; ++j) {
+      phi1[j] = joints.error(s.q, eso.z1.data(), j);
+      const double e = phi1[j] - joints.error(s.q, s.qd, j);
+      u[j] = s.ad[j] + P.kp() * e + P.kd() * (s.vd[j] - eso.z2[j]) - eso.z3[j];
+    }
+    if (P.inertia() == 0) {  // "full"
+      if (P.friction_active() != 0)
+        for (int j = 0; j < n; ++j) lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
+      tau = lim.inertia_times(q, u);
+      bool over = false;
+      for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
+      if (over) lim.closest(q, u, tau, P.effort_limit());
+    } else {
+      for (int j = 0; j < n; ++j) { tau[j] = clip(u[j] / b0[j], P.effort_limit(j)); u[j] = b0[j] * tau[j]; }
+    }
+    phi_prev = phi1; u_prev = u; t_prev = s.t; have_prev = true;
+    std::memcpy(out, tau.data(), n * sizeof(double));
+  }
+};
+
 // ---------------------------------------------------------------- prescribed time
 // ptpin.controllers.prescribed_time.PrescribedTimeController, variant "paper".
 // Internals in the order of controller_layouts.INTERNALS["ptc"].
@@ -97,10 +414,11 @@ class PrescribedTime final : public Controller {
   JointMap joints;
   int n;
   int comp, obs;
-  bool saturates, fric, coulomb;
-  double t0 = 0.0, t_prev = 0.0, rho = 0.0, W = 1.0;
+  bool saturates, fric, coulomb, blend;
+  double t0 = 0.0, t_prev = 0.0, rho = 0.0, W = 1.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
-  Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, phi_prev;
+  Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
+  Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi;  // blend: delta, relaxation zeta, band
   Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
   std::vector<double> ints;
@@ -111,7 +429,7 @@ class PrescribedTime final : public Controller {
         block(params, params + layout::ptc::size(m.nv)),
         mc(m), mc0(m), dc(m), dc0(m), joints(m), n(m.nv) {
     P.p = block.data();
-    if (int(P.variant()) != 0) throw std::invalid_argument("ptc: only variant 'paper' is compiled");
+    blend = int(P.variant()) == 1;
     comp = int(P.compensation());
     obs = int(P.obs_kind());
     saturates = P.saturates() != 0;
@@ -125,10 +443,13 @@ class PrescribedTime final : public Controller {
     }
     dc = Data(mc);
     dc0 = Data(mc0);
-    for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &phi_prev, &e1, &eta,
-                   &eta_dot, &xi1, &xi2, &alpha1, &u, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias,
-                   &fric_tau, &rhs})
+    for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
+                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &e1, &eta, &eta_dot, &xi1, &xi2,
+                   &alpha1, &u, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
       x->setZero(n);
+    c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0);
+    c2 = P.obs_k2() * std::pow(P.obs_K(), 2.0 / 3.0);
+    c3 = P.obs_k3() * P.obs_K();
     zero = Vec::Zero(n);
     ints.assign(std::size_t(I_COUNT) * n, 0.0);
   }
@@ -173,6 +494,8 @@ class PrescribedTime final : public Controller {
   }
   void advance(double tl);
   void law(double tl, const Sample& s);
+  void law_blend(double tl, const Sample& s);
+  void start_blend(const Sample& s);
   void torque(const Sample& s);
   void limit(const Sample& s);
   void log(double tl);
@@ -181,6 +504,8 @@ class PrescribedTime final : public Controller {
 void PrescribedTime::reset(const Sample& s) {
   t0 = s.t;
   have_prev = false;
+  z1.setZero(); z2.setZero(); z3.setZero(); lv.setZero(); lr.setZero();
+  if (blend) { start_blend(s); return; }
   const double margin = P.eta0_margin();
   for (int j = 0; j < n; ++j) {
     e1[j] = joints.error(s.q, s.qd, j);
@@ -190,7 +515,6 @@ void PrescribedTime::reset(const Sample& s) {
   if (P.auto_eta0() == 0)
     for (int j = 0; j < n; ++j)
       if (std::fabs(e1[j]) >= eta0[j]) throw std::domain_error("ptc: Assumption A2 |e1(0)| < eta0 fails");
-  z1.setZero(); z2.setZero(); z3.setZero(); lv.setZero(); lr.setZero();
   if (int(P.observer_init()) == 1) {  // "measured"
     bound(0.0);
     const double r = rate(0.0);
@@ -215,8 +539,6 @@ void PrescribedTime::advance(double tl) {
   } else {
     g1 = w * P.obs_G1(); g2 = w * w * P.obs_G2(); g3 = w * w * w * P.obs_G3();
   }
-  const double c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0),
-               c2 = P.obs_k2() * std::pow(P.obs_K(), 2.0 / 3.0), c3 = P.obs_k3() * P.obs_K();
   for (int j = 0; j < n; ++j) {
     const double ph = phi_prev[j];
     double d1, d2, d3;
@@ -231,6 +553,11 @@ void PrescribedTime::advance(double tl) {
     const double r1 = P.r1(j);
     const double acc = -2.0 * r1 * lr[j] - r1 * r1 * (lv[j] - alpha_prev[j]);
     lv[j] += h * lr[j]; lr[j] += h * acc;
+    if (blend) {  // SaturationRelaxation.update with the excess u_applied - u
+      zr_v[j] = zr_v[j] + h * ((u_prev[j] - u_law_prev[j]) - kr_d[j] * zr_v[j] - kr[j] * zr[j]);
+      zr[j] = zr[j] + h * zr_v[j];
+      zr_a[j] = -kr_d[j] * zr_v[j] - kr[j] * zr[j];
+    }
   }
 }
 
@@ -321,19 +648,89 @@ void PrescribedTime::log(double tl) {
     ints[I_P * n + j] = Pv;
     ints[I_XI1_CLIPPED * n + j] = hit1[j];
     ints[I_XI2_CLIPPED * n + j] = hit2[j];
-    ints[I_ETA_RELAXATION * n + j] = 0.0;
+    ints[I_ETA_RELAXATION * n + j] = blend ? std::fabs(zr[j]) : 0.0;
+  }
+}
+
+// PrescribedTimeController._start for the blend: delta's start errors, relaxation, band
+void PrescribedTime::start_blend(const Sample& s) {
+  for (int j = 0; j < n; ++j) {
+    const double w_r = 0.2 * P.bandwidth(j);  // the relaxation's return, omega / 5
+    kr[j] = w_r * w_r;
+    kr_d[j] = 2.0 * w_r;
+    e1[j] = joints.error(s.q, s.qd, j);
+    e0[j] = e1[j];
+    de0[j] = s.v[j] - s.vd[j];
+    eta0[j] = P.eta_T(j) + std::fabs(e1[j]);
+    band_lo[j] = P.position_lower(j) + P.eta_T(j);
+    band_hi[j] = P.position_upper(j) - P.eta_T(j);
+  }
+  zr.setZero(); zr_v.setZero(); zr_a.setZero();
+  if (int(P.observer_init()) == 1) {
+    for (int j = 0; j < n; ++j) { z1[j] = joints.angle(s.q, j); z2[j] = s.v[j]; lv[j] = s.v[j]; }
+  }
+}
+
+// PrescribedTimeBlend.evaluate: (delta, delta', delta'') of joint j at t
+static inline void blend_offset(double t, double T, double e0, double de0, double& d, double& dv,
+                                double& da) {
+  if (t >= T) { d = dv = da = 0.0; return; }
+  const double s = std::fmax(t, 0.0) / T, s2 = s * s;
+  const double b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2),
+               b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0),
+               b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s);
+  const double g0 = s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s,
+               g1 = 1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2,
+               g2 = -36.0 * s + 96.0 * s2 - 60.0 * s2 * s;
+  d = e0 * b0 + de0 * (T * g0);
+  dv = e0 * (b1 / T) + de0 * g1;
+  da = e0 * (b2 / std::pow(T, 2.0)) + de0 * (g2 / T);
+}
+
+// PrescribedTimeController._law_blend: backstepping on x - x_r, x_r = x_d + delta + zeta
+void PrescribedTime::law_blend(double tl, const Sample& s) {
+  rho = 0.0;
+  const double lim = 1.0 - P.barrier_margin();
+  for (int j = 0; j < n; ++j) {
+    double d, dv, da;
+    blend_offset(tl, P.T(), e0[j], de0[j], d, dv, da);
+    const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
+    if (x < band_lo[j] || x > band_hi[j]) {
+      zr[j] = std::fmax(band_lo[j], std::fmin(band_hi[j], x)) - (s.qd[j] + d);
+      zr_v[j] = 0.0;
+      zr_a[j] = 0.0;
+    }
+    e1[j] = joints.error(s.q, s.qd, j);
+    const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
+    double x1 = (e1[j] - (d + zr[j])) / eta_e;
+    hit1[j] = std::fabs(x1) > lim;
+    if (hit1[j] != 0) x1 = clip(x1, lim);
+    xi1[j] = x1;
+    const double v_r = s.vd[j] + dv + zr_v[j];
+    alpha1[j] = v_r - ka * x1;
+    double x2 = s.v[j] - alpha1[j];
+    hit2[j] = std::fabs(x2) > lim * L2;
+    if (hit2[j] != 0) x2 = clip(x2, lim * L2);
+    xi2[j] = x2;
+    const double alpha1_dot = s.ad[j] + da + zr_a[j] - ka * (s.v[j] - v_r) / eta_e;
+    const double room = L2 * L2 - x2 * x2;
+    u[j] = -P.k_u(j) * x2 - z3[j] + alpha1_dot - P.cross(j) * x1 * room / (eta_e * (1.0 - x1 * x1));
+    eta[j] = eta_e + std::fabs(d) + std::fabs(zr[j]);
+    eta_dot[j] = -double((d > 0) - (d < 0)) * dv;
   }
 }
 
 void PrescribedTime::step(const Sample& s, double* out) {
   const double tl = s.t - t0;
   advance(tl);
-  law(tl, s);
+  if (blend) law_blend(tl, s);
+  else law(tl, s);
   torque(s);
   limit(s);
   for (int j = 0; j < n; ++j) phi1[j] = joints.error(s.q, z1.data(), j);
   alpha_prev = alpha1;
   u_prev = u_obs;
+  u_law_prev = u;
   phi_prev = phi1;
   t_prev = tl;
   have_prev = true;
@@ -348,6 +745,11 @@ std::unique_ptr<Controller> make_controller(int kind, const pinocchio::Model& mo
   switch (kind) {
     case K_PD_GRAVITY: return std::make_unique<PDGravity>(model, params);
     case K_PTC: return std::make_unique<PrescribedTime>(model, params);
+    case K_COMPUTED_TORQUE: return std::make_unique<ComputedTorque>(model, params);
+    case K_PID: return std::make_unique<PID>(model, params);
+    case K_ADRC: return std::make_unique<ADRC>(model, params);
+    case K_ADRC_FF:
+    case K_COMPUTED_TORQUE_ESO: return std::make_unique<ComputedTorqueESO>(model, params);
     default:
       throw std::invalid_argument("make_controller: unknown controller kind " + std::to_string(kind));
   }
