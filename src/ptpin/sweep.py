@@ -14,6 +14,14 @@ Knobs (all optional):
 - any field of :class:`~ptpin.controllers.PrescribedTimeParams` that is a gain
   or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint.
 
+Before it runs, each scenario is put to :func:`ptpin.check_feasibility` (as a
+single run's controller would be; a batch controller skips it), given the
+scenario's plant and disturbance (payload included, so the paper law's start
+transient is rolled out on the arm it will drive, under the disturbance it
+will meet): a refused one is
+not run, and its record says so (``status`` "infeasible", the report's ``min_T``
+and first ``finding``); the others have ``status`` "ran".
+
 Scenarios are grouped into tasks of up to ``batch_size`` that share a plant
 (same payload); each task runs them as one batch
 (:mod:`ptpin.batch`, hard stops on as in a single run; never the compiled
@@ -137,13 +145,53 @@ def _params(robot: Any, scenario: dict[str, Any], dt: float) -> Any:
 
 
 def _metrics_row(scenario: dict[str, Any], metrics: dict[str, Any]) -> dict[str, Any]:
-    return {**scenario, **metrics, "error": ""}
+    return {**scenario, **metrics, "status": "ran", "error": ""}
+
+
+def _refusal(
+    robot: Any,
+    arm: tuple[Any, Any],
+    scenario: dict[str, Any],
+    params: Any,
+    ref: Any,
+    q0: Any,
+    dt: float,
+):
+    """The record of a scenario :func:`ptpin.check_feasibility` refuses (``status``
+    "infeasible", its ``min_T`` and first ``finding``; every metric nan), or None.
+    ``arm``: the scenario's plant (its payload, unknown to the controller) and
+    disturbance, both given to the check; ``min_T`` is searched only for a refused one."""
+    from .feasibility import check_feasibility
+
+    known = {"dt": dt, "plant": arm[0], "disturbance": arm[1]}
+    if check_feasibility(robot, params, ref, q0, search=False, **known).feasible:
+        return None
+    rep = check_feasibility(robot, params, ref, q0, **known)
+    f = rep.findings[0]
+    finding = f"{f.joint}: {f.condition} at t = {f.time:.3g} s, needs {f.needed:.4g}, has {f.available:.4g}"
+    nan = metric_row({}, EVALUATION_METRICS)  # the metrics' keys, nan: nothing ran
+    return {
+        **scenario,
+        **nan,
+        "status": "infeasible",
+        "min_T": rep.min_T,
+        "finding": finding,
+        "error": "",
+    }
 
 
 def run_scenarios(
-    robot_name: str, scenarios: Sequence[dict[str, Any]], duration: float, dt: float
+    robot_name: str,
+    scenarios: Sequence[dict[str, Any]],
+    duration: float,
+    dt: float,
+    check: bool = True,
 ) -> list[dict[str, Any]]:
     """Run scenarios that share a plant (one task); a batch when possible.
+
+    With ``check``, each scenario is first put to :func:`ptpin.check_feasibility`
+    (the single-run controller's start check, which a batch skips); a refused one is
+    not run and its record says so (``status`` "infeasible", ``min_T``, ``finding``).
 
     This is the function the executor runs; it must stay importable and
     picklable (top level, plain arguments).
@@ -171,6 +219,15 @@ def run_scenarios(
     offset = np.array([float(s.get("initial_error", 0.0)) for s in scenarios])[:, None]
     theta0 = robot.joint_positions(q0) + offset
     params = [_params(robot, s, dt) for s in scenarios]
+    if check:
+        refused = [
+            _refusal(robot, (plant, dist), s, p, ref, robot.configuration(th), dt)
+            for s, p, th, dist in zip(scenarios, params, theta0, _disturbances(amp, freq))
+        ]
+        if any(refused):
+            kept = [s for s, r in zip(scenarios, refused) if r is None]
+            ran = iter(run_scenarios(robot_name, kept, duration, dt, check=False) if kept else [])
+            return [r if r is not None else next(ran) for r in refused]
     try:
         sim = BatchSimulator(plant, B, dt=dt)
         ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
@@ -182,6 +239,13 @@ def run_scenarios(
         res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
     return _run_one_by_one(robot, plant, scenarios, params, ref, amp, freq, duration, dt)
+
+
+def _disturbances(amp: np.ndarray, freq: np.ndarray) -> list[Any]:
+    """Each scenario's disturbance, amp sin(2 pi f t) + 0.4 amp, as one tau_d(t, q, v)."""
+    from .plant import SinusoidalDisturbance
+
+    return [SinusoidalDisturbance(a, f, 0.4 * a) for a, f in zip(amp, freq)]
 
 
 def _run_one_by_one(
