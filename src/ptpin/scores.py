@@ -346,10 +346,10 @@ class Scorer:
         np.copyto(self.out_mrad, k, where=abs_e >= ONE_MRAD)
         abs_tau = np.abs(tau)
         jump = None if self.prev_tau is None else np.abs(tau - self.prev_tau)
-        if live is not None:
+        if live is not None:  # np.where, not a product: a diverged item's NaN must not leak
             keep = live[..., None]
-            abs_tau, saturated = abs_tau * keep, saturated & keep
-            jump = None if jump is None else jump * keep
+            abs_tau, saturated = np.where(keep, abs_tau, 0.0), saturated & keep
+            jump = None if jump is None else np.where(keep, jump, 0.0)
         np.maximum(self.max_tau, abs_tau, out=self.max_tau)
         if jump is not None:
             self.tv += jump
@@ -380,7 +380,11 @@ class Scorer:
         abs_tau = np.abs(tau)
         if live is not None:
             keep = live[..., None]
-            abs_tau, jumps, saturated = abs_tau * keep, jumps * keep, saturated & keep
+            abs_tau, jumps, saturated = (
+                np.where(keep, abs_tau, 0.0),
+                np.where(keep, jumps, 0.0),
+                saturated & keep,
+            )
         np.maximum(self.max_tau, abs_tau.max(axis=0), out=self.max_tau)
         self.tv += jumps.sum(axis=0)
         self.sat += saturated.sum(axis=0)
