@@ -230,7 +230,13 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     if c.batch is None:
         per = {k: np.asarray(v, dtype=float) for k, v in arrays.items()}
         return [{**base, **per, "rho_max": float(rho)}]
-    raise _refuse(c, "a batch (batch=B)")
+    # a batch: one block per item (gains and bounds may differ per item, the rest is shared)
+    B, n = c.batch, c.robot.nv
+    rows = {k: np.broadcast_to(np.asarray(v, dtype=float), (B, n)) for k, v in arrays.items()}
+    rhos = np.broadcast_to(rho.reshape(-1), (B,))  # a scalar, (B,) or (B, 1)
+    return [
+        {**base, **{k: v[b] for k, v in rows.items()}, "rho_max": float(rhos[b])} for b in range(B)
+    ]
 
 
 def _library() -> Any:
