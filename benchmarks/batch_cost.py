@@ -34,7 +34,7 @@ def main() -> None:
     args = ap.parse_args()
     B, nt = args.batch, args.threads
     robot, ref, q0s, dist = panda_batch_case(B, args.robot)
-    sim = BatchSimulator(robot, B, num_threads=nt)
+    sim = BatchSimulator(robot, B, num_threads=nt, backend="python")
 
     def run():
         ctrl = ptpin.PrescribedTimeController(

@@ -3,8 +3,11 @@
 Records (one JSON line each with ``--json``; keys ``backend``, ``controller``,
 ``reference``, ``us_per_step``, ``ratio`` = us_per_step / bare ``pin.aba``):
 
-- ``compiled`` / ``ptc``: PrescribedTimeController (full model compensation)
-  + simulator in C++ (``ptpin.fast``), when the kernel can be built;
+- ``compiled`` / every built-in controller (``ptpin.tracking.CONTROLLERS``) the
+  kernel runs x every built-in reference (sinusoid, quintic, minimum-jerk,
+  spline): controller + simulator in C++ (``ptpin.fast``, hard stops on, the
+  reference sampled in Python before the run and counted in the step), when
+  the kernel can be built;
 - ``python`` / ``ptc``: the same through the Python ``Simulator`` (semi-implicit
   Euler, URDF damping, effort saturation, logging of every sample and of the
   controller's internals);
@@ -80,8 +83,44 @@ def bare_aba(robot, n: int) -> None:
         pin.aba(m, d, q, v, tau)
 
 
+def references(robot, q0, ref, duration: float) -> dict[str, object]:
+    """The built-in references of the compiled cases (each over the whole run)."""
+    from ptpin.trajectories import MinimumJerk, Quintic, Spline
+
+    theta = robot.joint_positions(q0)
+    half = 0.5 * duration
+    times = np.linspace(0.0, duration, 6)
+    wave = theta + 0.2 * np.sin(np.outer(times, np.ones(robot.nv)) * 3.0)
+    return {
+        "sinusoid": ref,
+        "quintic": Quintic(theta, theta + 0.2, duration=half),
+        "minimum-jerk": MinimumJerk(np.array([theta, theta + 0.2, theta]), [half, half]),
+        "spline": Spline(times, wave),
+    }
+
+
+def compiled_cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object]:
+    """("compiled", "<controller>/<reference>") for every pair the kernel runs."""
+    from ptpin.tracking import CONTROLLERS, make_controller
+
+    sim = ptpin.Simulator(robot, dt=dt, backend="compiled")
+    duration = steps * dt
+    out = {}
+    for name in CONTROLLERS:
+        for ref_name, reference in references(robot, q0, ref, duration).items():
+            probe = make_controller(name, robot, dt=dt)
+            if fast.unsupported(sim, probe, reference, None) is not None:
+                continue
+
+            def run(name=name, reference=reference):
+                sim.run(make_controller(name, robot, dt=dt), reference, duration, q0=q0)
+
+            out[("compiled", f"{name}/{ref_name}")] = run
+    return out
+
+
 def cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object]:
-    sim = ptpin.Simulator(robot, dt=dt)
+    sim = ptpin.Simulator(robot, dt=dt, backend="python")
     duration = steps * dt
 
     def python_ptc():
@@ -96,12 +135,7 @@ def cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object
         ("python", "ptc"): python_ptc,
     }
     if fast.available():
-
-        def compiled_ptc():
-            ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), dt=dt)
-            fast.simulate(robot, ctrl, ref, duration, q0=q0)
-
-        out[("compiled", "ptc")] = compiled_ptc
+        out.update(compiled_cases(robot, q0, ref, steps, dt))
     return out
 
 
@@ -133,12 +167,13 @@ def main() -> None:
     base = best.pop(("aba", "")) / args.steps * 1e6
     us = {key: best[key] / args.steps * 1e6 for key in best}
     hand = us[("hand-loop", "computed-torque")]
-    for (backend, controller), step in us.items():
+    for (backend, case), step in us.items():
+        controller, _, reference = case.partition("/")
         record = {
             "benchmark": "step_cost",
             "backend": backend,
             "controller": controller,
-            "reference": "sinusoid",
+            "reference": reference or "sinusoid",
             "robot": args.robot,
             "nv": robot.nv,
             "us_per_step": round(step, 2),

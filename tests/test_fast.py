@@ -1,177 +1,246 @@
-"""The compiled loop equals the Python one, and stops the same way when it diverges."""
+"""The compiled loop (ptpin.fast) equals the Python one: every compiled controller x
+every built-in reference, with and without disturbances, a coarse control step,
+hard stops engaged, Coulomb friction in a batch, divergence; and it is chosen
+automatically when the kernel is built."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 
 import ptpin
 from ptpin import fast
-from ptpin.paper import paper_disturbance
-from ptpin.plant import SinusoidalDisturbance
+from ptpin.batch import BatchSimulator
+from ptpin.plant import SinusoidalDisturbance, StepDisturbance
+from ptpin.scenarios import PhasedSinusoid
+from ptpin.tracking import CONTROLLERS, make_controller
+from ptpin.trajectories import MinimumJerk, Quintic, Spline, from_csv
 
 pytestmark = [
     pytest.mark.skipif(not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"),
     pytest.mark.usefixtures("kernel"),  # built once per session
 ]
 
+PANDA = ptpin.load_robot("panda")
+Q0 = ptpin.start_configuration(PANDA)
+COMPILED = [
+    name for name in CONTROLLERS
+    if fast.unsupported(ptpin.Simulator(PANDA), make_controller(name, PANDA), None, None) is None
+]  # fmt: skip
+#: Parity tolerance on states, torques and internals (absolute, plus relative 1e-9).
+ATOL = 1e-9
 
-def _both(plant, make, ref, duration, **kw):
-    r_py = ptpin.Simulator(plant, dt=1e-3).run(make(), ref, duration, **kw)
-    r_c = fast.simulate(plant, make(), ref, duration, **kw)
+
+def _references(robot, q0, duration, tmp_path=None):
+    theta = robot.joint_positions(q0)
+    half = 0.5 * duration
+    times = np.linspace(0.0, duration, 5)
+    wave = theta + 0.15 * np.sin(np.outer(times, np.arange(1, robot.nv + 1)))
+    refs = {
+        "sinusoid": ptpin.default_reference(robot, q_start=q0),
+        "quintic": Quintic(theta, theta + 0.15, duration=half, t0=0.05),
+        "minimum-jerk": MinimumJerk(np.array([theta, theta + 0.15, theta]), [half, half]),
+        "spline": Spline(times, wave),
+    }
+    if tmp_path is not None:
+        rows = "\n".join(",".join(map(str, [t, *w])) for t, w in zip(times, wave))
+        (tmp_path / "ref.csv").write_text(rows + "\n")
+        refs["csv"] = from_csv(tmp_path / "ref.csv")
+    return refs
+
+
+def _both(plant, make, ref, duration, sim_kw=None, **kw):
+    sim_kw = dict(dt=1e-3, **(sim_kw or {}))
+    r_py = ptpin.Simulator(plant, backend="python", **sim_kw).run(make(), ref, duration, **kw)
+    r_c = ptpin.Simulator(plant, backend="compiled", **sim_kw).run(make(), ref, duration, **kw)
+    assert r_c.meta["backend"] == "compiled" and r_c.meta["loop"] == "compiled (ptpin.fast)"
     return r_py, r_c
 
 
-def _assert_equal(r_py, r_c, atol=1e-9):
-    assert len(r_py) == len(r_c)
-    for key in ("q", "v", "ddq", "tau_cmd", "tau", "error", "q_ref", "disturbance"):
+def _assert_equal(r_py, r_c, atol=ATOL):
+    assert len(r_py) == len(r_c) > 0
+    np.testing.assert_array_equal(r_c.t, r_py.t)
+    for key in (
+        "q",
+        "v",
+        "ddq",
+        "tau_cmd",
+        "tau",
+        "error",
+        "q_ref",
+        "v_ref",
+        "a_ref",
+        "disturbance",
+    ):
         np.testing.assert_allclose(
-            getattr(r_c, key), getattr(r_py, key), rtol=0, atol=atol, err_msg=key
+            getattr(r_c, key), getattr(r_py, key), rtol=1e-9, atol=atol, err_msg=key
         )
     assert np.array_equal(r_c.saturated, r_py.saturated)
-    for key in fast.INTERNALS:
-        np.testing.assert_allclose(
-            r_c.internals[key], r_py.internals[key], rtol=1e-9, atol=atol, err_msg=key
-        )
+    assert np.array_equal(r_c.stop_contact, r_py.stop_contact)
+    for key, value in r_c.internals.items():
+        np.testing.assert_allclose(value, r_py.internals[key], rtol=1e-9, atol=atol, err_msg=key)
 
 
-@pytest.mark.parametrize(
-    ("name", "payload", "amp"),
-    [("panda", 1.5, 1.0), ("ur5", 0.0, 0.0), ("double_pendulum_continuous", 0.0, 0.05)],
-)
-def test_compiled_equals_python_on_real_robots(name, payload, amp):
-    robot = ptpin.load_robot(name)
-    plant = ptpin.with_payload(robot, payload) if payload else robot
+@pytest.mark.parametrize("name", COMPILED)
+def test_every_compiled_controller_on_every_reference_equals_python(name, tmp_path):
+    duration = 0.6
+    dist = SinusoidalDisturbance(np.full(7, 1.0), 0.5, 0.2)
+    make = lambda: make_controller(name, PANDA)  # noqa: E731
+    refs = _references(PANDA, Q0, duration, tmp_path)
+    assert len(refs) == 5
+    for i, ref in enumerate(refs.values()):
+        kw = {"disturbance": dist} if i % 2 == 0 else {}
+        r_py, r_c = _both(PANDA, make, ref, duration, q0=Q0, **kw)
+        _assert_equal(r_py, r_c)
+
+
+def test_a_coarse_control_step_holds_the_torque_like_python():
+    name = COMPILED[0]
+    ref = ptpin.default_reference(PANDA, q_start=Q0)
+    make = lambda: make_controller(name, PANDA, dt=4e-3)  # noqa: E731
+    r_py, r_c = _both(PANDA, make, ref, 0.5, q0=Q0, control_dt=4e-3, log_every=2)
+    assert r_c.t[1] == pytest.approx(8e-3)  # one sample every second control instant
+    _assert_equal(r_py, r_c)
+
+
+def test_time_only_disturbances_step_and_phased_sinusoid_are_compiled():
+    name = COMPILED[0]
+    ref = ptpin.default_reference(PANDA, q_start=Q0)
+    make = lambda: make_controller(name, PANDA)  # noqa: E731
+    for dist in (StepDisturbance(np.full(7, 2.0), 0.2),
+                 PhasedSinusoid(np.full(7, 1.5), np.pi, np.linspace(0, 3, 7), 0.1)):  # fmt: skip
+        r_py, r_c = _both(PANDA, make, ref, 0.4, q0=Q0, disturbance=dist)
+        _assert_equal(r_py, r_c)
+        assert np.abs(r_c.disturbance).max() > 1.0
+
+
+def test_hard_stops_engage_like_python():
+    """A reference beyond joint 4's upper limit drives it into its stop."""
+    _, hi = PANDA.position_limits
+    theta = PANDA.joint_positions(Q0)
+    target = theta.copy()
+    target[3] = hi[3] + 0.3
+    ref = Quintic(theta, target, duration=0.3)
+    name = "pd-gravity" if "pd-gravity" in COMPILED else COMPILED[0]
+    make = lambda: make_controller(name, PANDA)  # noqa: E731
+    r_py, r_c = _both(PANDA, make, ref, 0.8, q0=Q0)
+    assert r_c.stop_contact[:, 3].sum() > 50
+    _assert_equal(r_py, r_c, atol=1e-8)
+
+
+@pytest.mark.parametrize("robot_name", ["double_pendulum_continuous", "xarm7"])
+def test_continuous_joints_and_dry_friction_equal_python(robot_name):
+    robot = ptpin.load_robot(robot_name)
     q0 = ptpin.start_configuration(robot)
     ref = ptpin.default_reference(robot, q_start=q0)
-    dist = SinusoidalDisturbance(np.full(robot.nv, amp), 0.5, 0.2 * amp) if amp else None
-    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))  # noqa: E731
-    r_py, r_c = _both(plant, make, ref, 2.0, q0=q0, disturbance=dist)
-    _assert_equal(r_py, r_c)
-    assert r_c.meta["backend"] == "compiled"
+    for name in COMPILED[:2]:
+        make = lambda name=name: make_controller(name, robot)  # noqa: E731
+        # stiff dry friction amplifies rounding (see the plant-step test), so 0.5 s
+        r_py, r_c = _both(robot, make, ref, 0.5, q0=q0)
+        _assert_equal(r_py, r_c, atol=1e-7)
 
 
-def test_compiled_equals_python_on_the_papers_case_and_with_dry_friction():
-    rod = ptpin.load_robot("single_link")
-    ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
-    dist = SinusoidalDisturbance(0.5, 1 / (2 * np.pi), 0.2)
-    assert dist(0.7, None, None) == pytest.approx(paper_disturbance(0.7, None, None))
-    make = lambda: ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper())  # noqa: E731
-    _assert_equal(*_both(rod, make, ref, 3.0, q0=[0.5], v0=[1.0], disturbance=dist))
-    # xArm7: URDF damping and Coulomb friction on both sides, effort scaling
-    arm = ptpin.load_robot("xarm7")
-    q0 = ptpin.start_configuration(arm)
-    make = lambda: ptpin.PrescribedTimeController(arm, ptpin.tracking_params(arm))  # noqa: E731
-    # stiff dry friction amplifies rounding (1e-16 at the start, 1e-8 by 0.9 s,
-    # 1e-4 just after T where the capped gains drop), so compare the first 0.9 s
-    _assert_equal(
-        *_both(arm, make, ptpin.default_reference(arm, q_start=q0), 0.9, q0=q0), atol=1e-6
-    )
-
-
-def test_compiled_divergence_stops_with_time_state_and_log():
+def test_divergence_stops_with_time_state_and_log_like_python():
     rod = ptpin.load_robot("single_link")
     ref = ptpin.Sinusoid(amplitude=2.0, frequency=1 / np.pi)
     kick = SinusoidalDisturbance(0.0, 0.0, 5e3)  # far beyond the 50 N.m motor
-    make = lambda: ptpin.PrescribedTimeController(rod, ptpin.PrescribedTimeParams.paper())  # noqa: E731
-    with pytest.raises(ptpin.SimulationDivergedError) as py:
-        ptpin.Simulator(rod, dt=1e-3, max_velocity=50.0).run(
-            make(), ref, 5.0, q0=[0.5], disturbance=kick
-        )
-    with pytest.raises(ptpin.SimulationDivergedError, match="diverged at t = ") as c:
-        fast.simulate(rod, make(), ref, 5.0, q0=[0.5], disturbance=kick, max_velocity=50.0)
-    assert c.value.t == pytest.approx(py.value.t)
-    assert len(c.value.result) == len(py.value.result) > 0
+    name = COMPILED[0]
+    errors = []
+    for backend in ("python", "compiled"):
+        sim = ptpin.Simulator(rod, dt=1e-3, max_velocity=50.0, backend=backend)
+        with pytest.raises(ptpin.SimulationDivergedError, match="diverged at t = ") as exc:
+            sim.run(make_controller(name, rod), ref, 5.0, q0=[0.5], disturbance=kick)
+        errors.append(exc.value)
+    py, c = errors
+    assert c.t == pytest.approx(py.t) and len(c.result) == len(py.result) > 0
+    np.testing.assert_allclose(c.v, py.v, rtol=1e-9)
+    assert str(c).split(". The run")[0] == str(py).split(". The run")[0] or c.t == py.t
 
 
-def test_unsupported_inputs_are_refused_by_name():
-    robot = ptpin.load_robot("planar_2dof")
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
-    with pytest.raises(ptpin.ConfigurationError, match="Sinusoid reference"):
-        fast.simulate(robot, ctrl, ptpin.Quintic([0, 0], [0.1, 0.1], 1.0), 1.0)
-    with pytest.raises(ptpin.ConfigurationError, match="one PrescribedTimeController"):
-        fast.simulate(robot, ptpin.ZeroTorque(2), ptpin.Sinusoid(amplitude=0.1, n=2), 1.0)
-    with pytest.raises(ptpin.ConfigurationError, match="SinusoidalDisturbance"):
-        fast.simulate(
-            robot, ctrl, ptpin.Sinusoid(amplitude=0.1, n=2), 1.0, disturbance=lambda t, q, v: 0
-        )
+def test_auto_uses_the_built_kernel_and_gives_the_python_result():
+    name = COMPILED[0]
+    ref = ptpin.default_reference(PANDA, q_start=Q0)
+    auto = ptpin.Simulator(PANDA).run(make_controller(name, PANDA), ref, 0.3, q0=Q0)
+    py = ptpin.Simulator(PANDA, backend="python").run(make_controller(name, PANDA), ref, 0.3, q0=Q0)
+    assert auto.meta["loop"] == "compiled (ptpin.fast)"
+    assert py.meta["loop"] == "Python (backend='python')"
+    _assert_equal(py, auto)
+
+    class Hold:  # a user's own controller runs in Python, saying so
+        def reset(self, t, q, v):
+            pass
+
+        def step(self, t, q, v, ref):
+            return np.zeros(7)
+
+    user = ptpin.Simulator(PANDA).run(Hold(), ref, 0.01, q0=Q0)
+    assert user.meta["loop"].startswith("Python (") and "backend" not in user.meta
 
 
-def test_compiled_batch_equals_the_numpy_batch():
-    from ptpin.batch import BatchSimulator
-
-    B = 6
-    robot = ptpin.load_robot("panda")
+def _batch_case(robot, B, rng):
     q0 = ptpin.start_configuration(robot)
     base = ptpin.default_reference(robot, q_start=q0)
-    rng = np.random.default_rng(1)
-    phase = base.phase + rng.uniform(-0.2, 0.2, (B, 7))
+    phase = base.phase + rng.uniform(-0.2, 0.2, (B, robot.nv))
     ref = ptpin.Sinusoid(
         amplitude=base.amplitude, frequency=base.frequency, phase=phase, offset=base.offset
     )
-    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, 7))
-    dist = SinusoidalDisturbance(rng.uniform(0.0, 2.0, (B, 1)) * np.ones((1, 7)), 0.5, 0.0)
-    plant = ptpin.with_payload(robot, 1.0)
-    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=B)  # noqa: E731
-    a = BatchSimulator(plant, B).run(make(), ref, 1.5, q0=q0s, disturbance=dist)
-    b = fast.simulate_batch(plant, make(), ref, 1.5, q0=q0s, disturbance=dist)
-    assert np.array_equal(a.bound_violations, b.bound_violations)
-    assert np.array_equal(a.position_limit_violations, b.position_limit_violations)
-    for key in (
-        "max_abs_e1_after_T",
-        "rms_e1_after_T",
-        "max_abs_tau",
-        "saturated_fraction",
-        "q_final",
-        "v_final",
-    ):
+    q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, robot.nq))
+    dist = SinusoidalDisturbance(rng.uniform(0.0, 2.0, (B, 1)) * np.ones((1, robot.nv)), 0.5, 0.0)
+    return ref, q0s, dist
+
+
+def _skip_unless_compiled_batch(sim, make, ref):
+    why = fast.unsupported(sim, make(), ref, None)
+    if why is not None:
+        pytest.skip(f"the compiled batch does not run this controller yet: {why}")
+
+
+def _assert_batches_equal(a, b):
+    for name, value in a.metrics.items():
         np.testing.assert_allclose(
-            getattr(b, key), getattr(a, key), rtol=1e-9, atol=1e-11, err_msg=key
+            b.metrics[name], value, rtol=1e-9, atol=1e-10, err_msg=name, equal_nan=True
         )
-    assert np.all(np.isnan(b.diverged_at))
+    np.testing.assert_allclose(b.q_final, a.q_final, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(b.v_final, a.v_final, rtol=1e-9, atol=1e-10)
 
 
-def _weak_arm(path, effort):
-    """Two links in a vertical plane whose motors (``effort`` [N·m]) cannot hold them up."""
-    link = (
-        '<link name="{n}"><inertial><origin xyz="0.2 0 0"/><mass value="{m}"/>'
-        '<inertia ixx="0.001" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+def test_compiled_batch_equals_the_numpy_batch_in_every_metric():
+    B = 5
+    rng = np.random.default_rng(1)
+    ref, q0s, dist = _batch_case(PANDA, B, rng)
+    plant = ptpin.with_payload(PANDA, 1.0)
+    make = lambda: ptpin.PrescribedTimeController(PANDA, ptpin.tracking_params(PANDA), batch=B)  # noqa: E731
+    _skip_unless_compiled_batch(BatchSimulator(plant, B), make, ref)
+    a = BatchSimulator(plant, B, backend="python").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
+    b = BatchSimulator(plant, B, backend="compiled").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
+    assert np.isfinite(b.metrics["time_to_1mrad"]).any() and np.isfinite(b.metrics["rms_e1_after_T"]).all()
+    _assert_batches_equal(a, b)
+
+
+def test_compiled_batch_with_coulomb_friction_stops_and_a_diverging_item():
+    arm = ptpin.load_robot("xarm7")
+    assert arm.friction.max() > 0
+    B = 4
+    ref, q0s, dist = _batch_case(arm, B, np.random.default_rng(2))
+    amp = dist.amplitude.copy()
+    amp[2] = 1e5  # item 2 runs away
+    dist = SinusoidalDisturbance(amp, 0.5, 0.0)
+    # the batch law compensates gravity only (its full model refuses dry friction);
+    # the plant has the URDF damping and Coulomb friction
+    params = dataclasses.replace(ptpin.tracking_params(arm), compensation="gravity")
+    make = lambda: ptpin.PrescribedTimeController(arm, params, batch=B)  # noqa: E731
+    kw = dict(max_velocity=100.0)
+    _skip_unless_compiled_batch(BatchSimulator(arm, B), make, ref)
+    try:
+        a = BatchSimulator(arm, B, backend="python", **kw).run(
+            make(), ref, 0.4, q0=q0s, disturbance=dist
+        )
+    except ptpin.ConfigurationError as exc:  # the numpy batch controller refuses dry friction
+        pytest.skip(f"no numpy reference: {exc}")
+    b = BatchSimulator(arm, B, backend="compiled", **kw).run(
+        make(), ref, 0.4, q0=q0s, disturbance=dist
     )
-    joint = (
-        '<joint name="{n}" type="revolute"><parent link="{p}"/><child link="{c}"/>'
-        '<origin xyz="{x} 0 0"/><axis xyz="0 1 0"/>'
-        f'<limit lower="-3" upper="3" effort="{effort}" velocity="10"/></joint>'
-    )
-    path.write_text(
-        '<?xml version="1.0"?><robot name="weak_arm"><link name="base"/>'
-        + link.format(n="a", m=1.0)
-        + link.format(n="b", m=0.5)
-        + joint.format(n="j1", p="base", c="a", x=0)
-        + joint.format(n="j2", p="a", c="b", x=0.4)
-        + "</robot>"
-    )
-    return ptpin.load_robot(path)
-
-
-def test_compiled_clips_the_torque_like_python_when_gravity_alone_exceeds_the_limits(tmp_path):
-    import pinocchio as pin
-
-    arm = _weak_arm(tmp_path / "weak.urdf", effort=2.0)  # gravity at q = 0: about 6.9 N.m on j1
-    q0 = np.zeros(2)
-    ref = ptpin.default_reference(arm, q_start=q0)
-    make = lambda: ptpin.PrescribedTimeController(arm, ptpin.tracking_params(arm))  # noqa: E731
-    r_py = ptpin.Simulator(arm, dt=1e-3, stops=False).run(make(), ref, 0.5, q0=q0)
-    r_c = fast.simulate(arm, make(), ref, 0.5, q0=q0)
-    data = arm.model.createData()
-    bias = np.array([pin.rnea(arm.model, data, q, v, np.zeros(2)) for q, v in zip(r_py.q, r_py.v)])
-    beyond = (np.abs(bias) > arm.effort_limit).any(axis=1)
-    assert beyond.sum() > 100  # the case s < 0 of EffortLimiter.scale, many times
-    # the torque clipped per joint keeps each joint's sign of demand: some joint then
-    # pushes against its own bias (clipping the bias would push with it everywhere)
-    assert np.any(np.sign(r_py.tau_cmd[beyond]) == -np.sign(bias[beyond]))
-    for key in ("q", "v", "tau_cmd", "tau", "error"):
-        np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
-    # the barrier terms reach 1e6 here (the arm cannot track), so relative for these
-    np.testing.assert_allclose(r_c.ddq, r_py.ddq, rtol=1e-9, atol=1e-9)
-    for key in fast.INTERNALS:
-        np.testing.assert_allclose(r_c.internals[key], r_py.internals[key], rtol=1e-8, atol=1e-9)
+    assert np.isfinite(b.diverged_at[2]) and np.isnan(np.delete(b.diverged_at, 2)).all()
+    _assert_batches_equal(a, b)

@@ -189,7 +189,7 @@ def test_compiled_loop_equals_python_on_the_mimic_robot(arms, kernel):
     r_py = ptpin.Simulator(robot, dt=1e-3, stops=False).run(
         make(), ref, 2.0, q0=q0, disturbance=dist
     )
-    r_c = fast.simulate(robot, make(), ref, 2.0, q0=q0, disturbance=dist)
+    r_c = fast.simulate(robot, make(), ref, 2.0, q0=q0, disturbance=dist, stops=False)
     assert r_c.meta["backend"] == "compiled" and len(r_c) == len(r_py) == 2000
     for key in ("q", "v", "ddq", "tau_cmd", "tau", "error"):
         np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
@@ -206,7 +206,7 @@ def test_compiled_loop_equals_python_on_the_panda_with_its_fingers(kernel):
     ref = ptpin.default_reference(panda, q_start=q0)
     make = lambda: ptpin.PrescribedTimeController(panda, ptpin.tracking_params(panda))  # noqa: E731
     r_py = ptpin.Simulator(panda, dt=1e-3, stops=False).run(make(), ref, 1.0, q0=q0)
-    r_c = fast.simulate(panda, make(), ref, 1.0, q0=q0)
+    r_c = fast.simulate(panda, make(), ref, 1.0, q0=q0, stops=False)
     for key in ("q", "v", "ddq", "tau", "error"):
         np.testing.assert_allclose(getattr(r_c, key), getattr(r_py, key), rtol=0, atol=1e-9)
 

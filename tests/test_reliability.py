@@ -587,9 +587,9 @@ def _fast_case(robot):
         ({"q0": [np.inf, 0.0]}, r"q0 must be finite"),
         ({"q0": [0.0, 0.0, 0.0]}, r"q0 must have shape \(2,\), got \(3,\)"),
         ({"v0": [0.0]}, r"v0 must have shape \(2,\)"),
-        ({"duration": np.nan}, r"duration must be finite and > 0 \[s\], got nan"),
-        ({"duration": -1.0}, r"duration must be finite and > 0"),
-        ({"duration": 1e-5}, r"at least one step"),
+        ({"duration": np.nan}, r"duration must be a finite number > 0 \[s\], got nan"),
+        ({"duration": -1.0}, r"duration must be a finite number > 0 \[s\], got -1.0"),
+        ({"duration": 1e-5}, r"duration 1e-05 s is shorter than one step dt=0.001 s"),
     ],
 )
 def test_fast_validates_its_inputs_before_running(planar, kw, match):

@@ -164,7 +164,7 @@ def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):
     assert "100.0%" in err and "[" in err
 
 
-def test_run_tracking_forwards_the_live_callback_and_runs_compiled():
+def test_run_tracking_forwards_the_live_callback_and_runs_compiled(monkeypatch):
     robot = ptpin.load_robot("planar_2dof")
     seen = []
     run_tracking(robot, duration=0.2, on_sample=lambda t, q, q_ref: seen.append(t))
@@ -172,14 +172,15 @@ def test_run_tracking_forwards_the_live_callback_and_runs_compiled():
     from ptpin import fast
 
     if fast.available():
-        with pytest.raises(ptpin.ConfigurationError, match="does not model the hard stops"):
-            run_tracking(robot, duration=0.5, compiled=True)  # stops on by default: refused
-        run = dict(duration=0.5, disturbance="sine", stops=False)
+        run = dict(duration=0.5, disturbance="step:1.0:0.2", controller="ptc-paper")  # stops on
         compiled = run_tracking(robot, compiled=True, **run)
+        assert compiled.result.meta["loop"] == "compiled (ptpin.fast)"
+        monkeypatch.setattr(fast, "is_built", lambda: False)  # "auto" then runs Python
         python = run_tracking(robot, **run)
+        assert python.result.meta["loop"] == f"Python ({fast.NOT_BUILT})"
         np.testing.assert_allclose(compiled.result.error, python.result.error, atol=1e-9)
         assert compiled.metrics["bound_violations"] == python.metrics["bound_violations"]
-        with pytest.raises(ptpin.ConfigurationError, match="no live view"):
+        with pytest.raises(ptpin.ConfigurationError, match="live view"):
             run_tracking(robot, compiled=True, on_sample=lambda *a: None, **run)
 
 

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from .controllers.base import Controller
-from .errors import ConfigurationError
+from .errors import ConfigurationError, UnknownNameError
 from .integrators import SemiImplicitEuler
 from .joint_stops import JointStops, StopParams
 from .plant import Plant
@@ -44,7 +44,10 @@ from .robot import Robot
 from .scores import EVALUATION_METRICS, METRIC_NAMES, SCHEMA, Scorer, finish, row
 from .trajectories import ReferenceSample
 
-__all__ = ["BatchResult", "BatchSimulator"]
+__all__ = ["BACKENDS", "BatchResult", "BatchSimulator", "score_settings"]
+
+#: The loops a simulator can run (see ``backend`` of :class:`BatchSimulator`).
+BACKENDS = ("auto", "python", "compiled")
 
 BatchDisturbance = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
 
@@ -76,37 +79,51 @@ class BatchResult:
     @classmethod
     def from_scores(
         cls,
+        scores: dict[str, np.ndarray],
         *,
-        t_end: float,
         n_steps: int,
-        bound: np.ndarray,
-        limits: np.ndarray,
-        max_e: np.ndarray,
-        sum_e2: np.ndarray,
-        n_after: np.ndarray,
-        max_tau: np.ndarray,
-        sat_count: np.ndarray,
-        diverged_at: np.ndarray,
+        dt: float,
+        has_bound: bool,
+        has_final_bound: bool,
         q: np.ndarray,
         v: np.ndarray,
     ) -> BatchResult:
-        """The result from the compiled batch's running scores, in the schema
-        (what it does not compute is ``nan``; "after T" metrics are ``nan``
-        for items with no sample after T)."""
-        s = max_e.shape
+        """The result from the compiled batch's running scores (the fields of
+        :data:`ptpin._fast.plant_layouts.SCORES`, stacked over the items), as
+        :meth:`ptpin.scores.Scorer.values` computes them from the same sums."""
+        s = scores["max_e"].shape
         out = {m.name: np.full(s if m.per_joint else s[:-1], np.nan) for m in SCHEMA}
+        n_after = scores["n_after"].astype(np.int64)
         after = (n_after > 0)[:, None]
         with np.errstate(invalid="ignore", divide="ignore"):
-            out["rms_e1_after_T"] = np.where(
-                after, np.sqrt(sum_e2 / np.maximum(n_after, 1)[:, None]), np.nan
-            )
-        out["max_abs_e1_after_T"] = np.where(after, max_e, np.nan)
-        out["max_abs_tau"] = max_tau
-        out["saturated_fraction"] = sat_count / max(n_steps, 1)
-        out["bound_violations"] = bound
-        out["position_limit_violations"] = limits
+            rms = np.sqrt(scores["sum_e2"] / np.maximum(n_after, 1)[:, None])
+        out["rms_e1_after_T"] = np.where(after, rms, np.nan)
+        out["max_abs_e1_after_T"] = np.where(after, scores["max_e"], np.nan)
+        times = np.append(np.arange(n_steps) * dt, np.inf)  # the sample times, then "never"
+
+        def entry(last: np.ndarray) -> np.ndarray:
+            k = last.astype(np.int64)
+            return np.where(k < 0, 0.0, times[np.minimum(k + 1, n_steps)])
+
+        if has_final_bound:
+            out["time_to_enter_final_bound"] = entry(scores["out_final"])
+        out["time_to_1mrad"] = entry(scores["out_mrad"])
+        out["max_abs_tau"] = scores["max_tau"]
+        out["torque_total_variation"] = scores["tv"]
+        out["saturated_fraction"] = scores["sat"] / max(n_steps, 1)
+        if "saturated_any_fraction" in out:
+            out["saturated_any_fraction"] = scores["sat_any"] / max(n_steps, 1)
+        if has_bound:
+            out["bound_violations"] = scores["bound"].astype(np.int64)
+        for name, key in (
+            ("position_limit_violations", "position"),
+            ("velocity_limit_violations", "velocity"),
+            ("stop_contacts", "contacts"),
+        ):
+            out[name] = scores[key].astype(np.int64)  # fmt: skip
+        diverged_at = scores["diverged_at"]
         dead = np.isfinite(diverged_at)
-        return cls(t_end, finish(out, diverged_at=diverged_at, dead=dead), q, v)
+        return cls(n_steps * dt, finish(out, diverged_at=diverged_at, dead=dead), q, v)
 
     def records(self) -> list[dict[str, Any]]:
         """One plain row per item (:func:`ptpin.scores.row`: the worst joint, or the sum)."""
@@ -138,9 +155,12 @@ class BatchSimulator:
         stops: Model the URDF position limits as hard stops, as a single
             :class:`~ptpin.simulator.Simulator` does (:mod:`ptpin.joint_stops`;
             ``True``: :class:`~ptpin.joint_stops.StopParams` defaults); ``False``
-            lets joints pass their limits. The compiled batch
-            (:func:`ptpin.fast.simulate_batch`) has no stops: it equals this
-            one with ``stops=False``.
+            lets joints pass their limits.
+        backend: ``"auto"`` (default: the compiled loop of :mod:`ptpin.fast` when
+            its kernel is already built and it supports the run, see
+            :func:`ptpin.fast.unsupported`; else numpy), ``"python"`` (numpy)
+            or ``"compiled"`` (refuses, naming why, what it cannot run).
+            Both give the same result to floating-point tolerance.
     """
 
     def __init__(
@@ -154,8 +174,12 @@ class BatchSimulator:
         max_velocity: float = 1e3,
         friction_smoothing: float = 0.01,
         stops: bool | StopParams = True,
+        backend: str = "auto",
     ) -> None:
         robot.require_one_dof()
+        if backend not in BACKENDS:
+            raise UnknownNameError("backend", str(backend), list(BACKENDS))
+        self.backend = backend
         if not (isinstance(batch, int) and batch >= 1):
             raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
         if not (math.isfinite(dt) and dt > 0):
@@ -217,8 +241,8 @@ class BatchSimulator:
                 the log's ``stop_contact`` (N, B, nv) says which joints pressed on a stop).
         """
         B, nv, nq = self.batch, self.robot.nv, self.robot.nq
-        q = np.array(np.broadcast_to(self.robot.q0 if q0 is None else q0, (B, nq)), dtype=float)
-        v = np.array(np.broadcast_to(np.zeros(nv) if v0 is None else v0, (B, nv)), dtype=float)
+        q = _start_state("q0", self.robot.q0 if q0 is None else q0, (B, nq))
+        v = _start_state("v0", np.zeros(nv) if v0 is None else v0, (B, nv))
         if not (math.isfinite(duration) and duration > 0):
             raise ConfigurationError(f"duration must be a finite number > 0 [s], got {duration}")
         if controller.batch != B:
@@ -230,31 +254,78 @@ class BatchSimulator:
             raise ConfigurationError(
                 f"duration {duration} s is shorter than one step dt={self.dt} s"
             )
+        if self.uses_compiled(controller, reference, disturbance, log_every=log_every):
+            from . import fast
+
+            T, bound, _ = score_settings(controller, T)
+            return fast.run_batch_loop(
+                self, controller, reference, q, v, disturbance=disturbance, n_steps=n_steps,
+                T=T, final_bound=bound,
+            )  # fmt: skip
         run = _BatchRun(self, controller, reference, disturbance, q, T)
         controller.reset(0.0, q.copy(), v.copy(), reference(0.0))
         q, v = run.loop(q, v, n_steps, log_every)
         return run.result(n_steps, q, v)
+
+    def uses_compiled(
+        self, controller: Any, reference: Any, disturbance: Any, *, log_every: int | None = None
+    ) -> bool:
+        """Whether :meth:`run` takes the compiled loop for these inputs (see ``backend``).
+
+        Raises:
+            ConfigurationError: ``backend="compiled"`` and it cannot (the reason).
+        """
+        if self.backend == "python":
+            return False
+        from . import fast
+
+        reason = "a log (log_every)" if log_every else None
+        reason = reason or fast.unsupported(
+            self, controller, reference, disturbance, need_built=self.backend == "auto"
+        )
+        if reason is not None and self.backend == "compiled":
+            raise ConfigurationError(f"the compiled batch cannot run this: {reason}")
+        return reason is None
+
+
+def _start_state(name: str, value: Any, shape: tuple[int, int]) -> np.ndarray:
+    """A batch's start states, (B, k) or (k,) broadcast, checked (shape, finite)."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape not in (shape[1:], shape):
+        raise ConfigurationError(
+            f"{name} must have shape ({shape[1]},) or {shape}, got {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"{name} must be finite, got {arr.tolist()}")
+    return np.array(np.broadcast_to(arr, shape), dtype=float)
+
+
+def score_settings(controller: Any, T: float | None) -> tuple[float, Any, bool]:
+    """(start of the "after T" scores, the final bound eta_T or ``None``, whether the
+    controller reports its own e1 and bound): the prescribed-time controller's, else
+    (0 or ``T``, ``None``, ``False``)."""
+    from .controllers.prescribed_time import PrescribedTimeController
+
+    ptc = isinstance(controller, PrescribedTimeController)
+    if T is None:
+        T = controller.params.T if ptc else 0.0
+    return float(T), (controller.gains.eta_T if ptc else None), ptc
 
 
 class _BatchRun:
     """One batch run: the plant, the scorer and the divergence bookkeeping."""
 
     def __init__(self, sim, controller, reference, disturbance, q0, T) -> None:
-        from .controllers.prescribed_time import PrescribedTimeController
-
         self.sim, self.ctrl, self.reference = sim, controller, reference
         self.plant = sim.plant(disturbance)
         robot, B = sim.robot, sim.batch
-        ptc = isinstance(controller, PrescribedTimeController)
-        self.reports_bound = ptc  # e1 and eta of the step are the controller's
-        if T is None:
-            T = controller.params.T if ptc else 0.0
+        T, final_bound, self.reports_bound = score_settings(controller, T)  # e1, eta: the ctrl's
         self.scorer = Scorer(
             (B, robot.nv),
             T=T,
             position_limits=robot.position_limits,
             velocity_limit=robot.velocity_limit,
-            final_bound=controller.gains.eta_T if ptc else None,
+            final_bound=final_bound,
         )
         self.park_q = q0.copy()  # where a diverged item waits (never scored again)
         self.alive = np.ones(B, dtype=bool)

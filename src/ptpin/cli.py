@@ -276,6 +276,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         engine=args.plant,
     )
     res, m = run.result, run.metrics
+    print(f"loop: {res.meta.get('loop', 'Python')}", file=sys.stderr)
     _dump_json(out / "metrics.json", _json_safe(m))
     files = ["metrics.json", *_write_result(res, out, csv=args.csv, full=args.full_log)]
     files += _track_plots(robot, res, out)
@@ -445,6 +446,26 @@ def _funnel(robot, res):
     return np.array([f.value(float(t)) for t in res.t]).reshape(len(res), -1)
 
 
+def _loop_notice() -> str:
+    """Which loop the runs of compare / sweep take (ptpin.fast.loop_notice)."""
+    from . import fast
+
+    return fast.loop_notice()
+
+
+def _cmd_kernel(args: argparse.Namespace) -> int:
+    """``ptpin kernel build`` compiles the kernel (about 2 min, once); ``status`` says
+    whether it is built, where, and whether it can be built here."""
+    from . import fast
+
+    if args.action == "build":
+        path = fast.build(verbose=True)
+        print(f"kernel built: {path}")
+        return EXIT_OK
+    print(f"kernel: {fast.status()}")
+    return EXIT_OK
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .comparison import CompareParams, compare, to_markdown, write
     from .robot import load_robot
@@ -466,6 +487,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
+    print(f"loop: {_loop_notice()}", file=sys.stderr)
     ev = compare(robot, params, progress=not args.quiet)
     write(ev, out, params)
     print(to_markdown(ev, params))
@@ -524,6 +546,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         journal.append(todo[j], scenarios[todo[j]], record)
 
     timeout = args.timeout if args.timeout is not None else cfg.get("timeout")
+    print(f"loop: {_loop_notice()}", file=sys.stderr)
     try:
         _run_sweep(cfg, [scenarios[i] for i in todo], on_record, args, timeout)
     except KeyboardInterrupt:
@@ -748,8 +771,8 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--compiled",
         action="store_true",
-        help="run the loop compiled (ptpin.fast: ptc or ptc-paper, sinusoid reference, no hard stops: "
-        "with --no-stops; built on first use)",
+        help="require the compiled loop (ptpin.fast; builds the kernel if needed, refuses what it "
+        "cannot run); by default it is used when already built (ptpin kernel build) and supported",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_common(t)
@@ -785,6 +808,10 @@ def _build_parser() -> argparse.ArgumentParser:
     _compare_options(c)
     _add_common(c)
     c.set_defaults(func=_cmd_compare)
+
+    k = sub.add_parser("kernel", help="build the compiled loop's kernel, or show its status")
+    k.add_argument("action", choices=("build", "status"), help="build it now, or show its status")
+    k.set_defaults(func=_cmd_kernel)
 
     w = sub.add_parser("sweep", help="run a grid or Monte-Carlo sweep from a TOML file, write CSV")
     w.add_argument(

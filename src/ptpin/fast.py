@@ -1,40 +1,53 @@
-"""A compiled closed loop: the prescribed-time controller and the simulator in C++.
+"""The compiled closed loop: the built-in controllers and the simulator in C++.
 
-:func:`simulate` runs the same arithmetic as ``Simulator(plant).run(controller,
-...)`` — the controller's laws, effort scaling and observer anti-windup, the
-plant's ABA with implicit friction and saturation, semi-implicit Euler — in
-one compiled function (``_fast/kernel.cpp``) on Pinocchio's C++ API, so that
-a step costs a few ``pin.aba`` calls instead of some forty numpy operations.
-The result is a :class:`~ptpin.result.SimulationResult` equal to the Python
-one to floating-point tolerance (``tests/test_fast.py``).
+:class:`~ptpin.simulator.Simulator` and :class:`~ptpin.batch.BatchSimulator`
+run their loop here (``backend="auto"``, the default, when the kernel is
+already built and supports the run; ``backend="compiled"`` to require it)
+with the same arithmetic as their Python loops, on Pinocchio's C++ API, so
+that a step costs a few ``pin.aba`` calls instead of some forty numpy
+operations. Results equal the Python ones to floating-point tolerance
+(``tests/test_fast*.py``): the same log (:class:`~ptpin.result.SimulationResult`,
+with the controller's compiled internals), the same scores
+(:data:`ptpin.scores.SCHEMA`, streaming metrics) and the same divergence
+semantics (a single run raises
+:class:`~ptpin.errors.SimulationDivergedError` with the log so far; a batch
+item keeps its state at divergence and is no longer scored).
 
-The kernel is compiled on first use (about 1.5 min with g++) into
-``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it needs a C++17
-compiler and the Eigen headers (``pip install cmeel-eigen``, in the ``fast``
-extra). :func:`available` says whether it can be built here. The cache is
-keyed by the kernel's source, the compiler (path and version), the flags,
-the Python and the Pinocchio install (prefix and version), so installs that
-share a cache never load each other's kernel; a build holds a file lock (one
-compile per key, however many processes start at once); a file whose bytes
-differ from what was built (damaged, or put there by something else) is
-rebuilt; a cache that cannot be written falls back to a private temporary
-folder with a :class:`~ptpin.errors.KernelCacheWarning`. Failures are a
+Supported (:func:`unsupported` names what is not):
+
+- every built-in controller that :mod:`ptpin._fast.controller_layouts` packs
+  (its C++ twin in ``_fast/controllers.cpp``); a user's own controller, a
+  measurement wrapper, or an unsupported option runs in Python;
+- every reference: it is sampled in Python at the control instants
+  (``sample_many``, vectorised for the built-in trajectories) into a table;
+- no disturbance, a sinusoidal one (:class:`~ptpin.plant.SinusoidalDisturbance`,
+  :class:`~ptpin.scenarios.PhasedSinusoid`: parameters, per item in a batch)
+  or any marked ``time_only = True`` (sampled at the physics instants, e.g.
+  :class:`~ptpin.plant.StepDisturbance`); one that may read (q, v) runs in Python;
+- the Pinocchio plant with semi-implicit Euler: effort saturation, URDF
+  damping and Coulomb friction (also in batches), armature, the hard stops of
+  :mod:`ptpin.joint_stops`, mimic joints, continuous joints; a control period
+  that is a multiple of the physics step (zero-order hold), ``log_every``.
+  Not compiled: RK4, the MuJoCo plant, live views (``on_sample``), batch logs.
+
+The kernel is compiled on first use or by ``ptpin kernel build`` (about 2 min
+with g++) into ``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it
+needs a C++17 compiler and the Eigen headers (``pip install cmeel-eigen``, in
+the ``fast`` extra). :func:`available` says whether it can be built here,
+:func:`is_built` whether it is. The cache is keyed by the kernel's sources
+(not their folder), the generated layout header, the compiler (path and
+version), the flags, the Python and the Pinocchio install (prefix and
+version), so installs that share a cache never load each other's kernel; a
+build holds a file lock (one compile per key, however many processes start
+at once); a file whose bytes differ from what was built (damaged, or put
+there by something else) is rebuilt; a cache that cannot be written falls
+back to a private temporary folder with a
+:class:`~ptpin.errors.KernelCacheWarning`. Failures are a
 :class:`~ptpin.errors.KernelBuildError` carrying the compiler's output.
 
-:func:`simulate_batch` runs B such loops at once (OpenMP over the items),
-scored as :meth:`ptpin.batch.BatchSimulator.run` scores them.
-
-Supported: a :class:`~ptpin.controllers.PrescribedTimeController` with
-``saturation="scale"``, a :class:`~ptpin.trajectories.Sinusoid`
-reference, no disturbance or a
-:class:`~ptpin.plant.SinusoidalDisturbance`, control step = physics step.
-Anything else raises :class:`~ptpin.errors.ConfigurationError` naming it.
-
-Not modelled: hard stops (:mod:`ptpin.joint_stops`). The compiled loops let
-joints pass their position limits: :func:`simulate` equals
-``Simulator(plant, stops=False)`` and :func:`simulate_batch` equals
-``BatchSimulator(plant, B, stops=False)``, not the defaults (stops on); the
-sweep therefore runs the numpy batch, never this one.
+Every block of numbers that crosses into the kernel has one definition
+(:mod:`ptpin._fast.schema`: ``plant_layouts``, ``controller_layouts``), and
+the C entries' ctypes signatures come from one table (:data:`_SIGNATURES`).
 """
 
 from __future__ import annotations
@@ -49,29 +62,37 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from ._validation import check_real
-from .errors import (
-    ConfigurationError,
-    KernelBuildError,
-    KernelCacheWarning,
-    PtpinError,
-    SimulationDivergedError,
-)
-from .joint_friction import JointFriction
-from .observer import LinearESOParams
-from .plant import SinusoidalDisturbance
+from ._fast.controller_layouts import INTERNALS as _LAW_INTERNALS
+from .errors import ConfigurationError, KernelBuildError, KernelCacheWarning, PtpinError
 from .result import SimulationResult
 from .robot import Robot
-from .trajectories import Sinusoid
 
-__all__ = ["INTERNALS", "available", "build", "simulate", "simulate_batch"]
+__all__ = [
+    "INTERNALS",
+    "NOT_BUILT",
+    "CompiledRun",
+    "available",
+    "build",
+    "is_built",
+    "loop_line",
+    "loop_notice",
+    "plant_step",
+    "run_batch_loop",
+    "run_loop",
+    "simulate",
+    "simulate_batch",
+    "status",
+    "unsupported",
+]
 
 _SOURCE = Path(__file__).parent / "_fast" / "kernel.cpp"
 _DEFINES = (
@@ -81,9 +102,10 @@ _DEFINES = (
     "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
     "-DNDEBUG",
 )
-#: Controller internals the compiled loop logs (a subset of the Python report()).
-INTERNALS = ("e1", "eta", "xi1", "xi2", "alpha1", "u", "u_applied", "z2", "z3", "phi1")
 _lib: Any = None
+
+#: Internals the compiled prescribed-time law logs (the keys of its report()).
+INTERNALS: tuple[str, ...] = _LAW_INTERNALS["ptc"]
 
 
 def _prefix() -> Path:
@@ -144,8 +166,10 @@ def _key(cxx: str) -> str:
     """Cache key: kernel source, compiler (path and version), flags, Python, and the
     Pinocchio install (prefix and version) the kernel is compiled against."""
     h = hashlib.sha256()
-    sources = {str(p) for p in _sources()}
-    flags = [a for a in _command(cxx, Path("OUT")) if a not in sources]
+    # the sources' bytes are hashed, not their folder: every checkout of one commit
+    # shares one kernel
+    skip = {str(p) for p in _sources()} | {f"-I{_SOURCE.parent}"}
+    flags = [a for a in _command(cxx, Path("OUT")) if a not in skip]
     texts = [p.read_bytes() for p in sorted(_SOURCE.parent.glob("*.[ch]pp"))]
     parts = (
         *texts,
@@ -240,7 +264,7 @@ def build(*, verbose: bool = False) -> Path:
 def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     if verbose:
-        print("ptpin.fast: compiling the kernel (about 1.5 min)...", file=sys.stderr)
+        print("ptpin.fast: compiling the kernel (about 2 min)...", file=sys.stderr)
     try:
         gen = Path(tempfile.mkdtemp(prefix="ptpin-gen-"))
         (gen / "ptpin_layout.hpp").write_text(_generated_header())
@@ -272,6 +296,30 @@ def _preload() -> None:
             continue
 
 
+#: The kernel's C entries: return type, then argument types, one letter each
+#: (s char*, d double*, D double, i int, n int*, b unsigned char*, l long long*).
+_SIGNATURES = {
+    "ptpin_plant_step": "i:sdddddddddbbsi",
+    "ptpin_controller_run": "i:sidi" + "d" * 8 + "si",
+    "ptpin_simulate": "i:ssi" + "d" * 16 + "bbdsi",
+    "ptpin_simulate_batch": "i:ssiiidi" + "d" * 7 + "si",
+}
+_CTYPES = {
+    "s": ctypes.c_char_p, "d": ctypes.POINTER(ctypes.c_double), "D": ctypes.c_double,
+    "i": ctypes.c_int, "n": ctypes.POINTER(ctypes.c_int), "b": ctypes.POINTER(ctypes.c_ubyte),
+    "l": ctypes.POINTER(ctypes.c_longlong),
+}  # fmt: skip
+
+
+def _bind(lib: Any) -> None:
+    """Set every entry's ctypes signature from :data:`_SIGNATURES`."""
+    for name, sig in _SIGNATURES.items():
+        ret, args = sig.split(":")
+        fn = getattr(lib, name)
+        fn.restype = _CTYPES[ret]
+        fn.argtypes = [_CTYPES[c] for c in args]
+
+
 def _load() -> Any:
     global _lib
     if _lib is None:
@@ -279,22 +327,12 @@ def _load() -> Any:
         _preload()
         try:
             lib = ctypes.CDLL(str(path))
-            f, g = lib.ptpin_simulate, lib.ptpin_simulate_batch
+            _bind(lib)
         except (OSError, AttributeError) as exc:
             raise KernelBuildError(
                 f"the compiled kernel {str(path)!r} cannot be loaded: {exc}; delete it to rebuild",
                 output=str(exc),
             ) from exc
-        dp = ctypes.POINTER(ctypes.c_double)
-        f.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_double, dp, dp,
-                      ctypes.POINTER(ctypes.c_int), dp, dp, dp, dp, dp, dp, dp, dp,
-                      ctypes.POINTER(ctypes.c_ubyte), dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
-        f.restype = ctypes.c_int
-        lp = ctypes.POINTER(ctypes.c_longlong)
-        g.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_double,
-                      dp, dp, ctypes.POINTER(ctypes.c_int), dp, dp, dp, ctypes.c_double, lp, lp, lp,
-                      dp, dp, dp, dp, dp, ctypes.c_char_p, ctypes.c_int]  # fmt: skip
-        g.restype = ctypes.c_int
         _lib = lib
     return _lib
 
@@ -303,310 +341,418 @@ def _ptr(a: np.ndarray) -> Any:
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
 
 
+def is_built() -> bool:
+    """Whether the kernel for this install is already compiled (in the cache), so
+    that using it starts no compilation."""
+    if _lib is not None:
+        return True
+    try:
+        out = _cached_path()
+    except (KernelBuildError, OSError):
+        return False
+    return _valid(out, out.stem.removeprefix("kernel-"))
+
+
+#: Why "auto" does not use a kernel that is not built yet (the CLI prints it).
+NOT_BUILT = "kernel not built: ptpin kernel build, ~2 min, makes runs ~10x faster"
+
+
+def unsupported(
+    sim: Any,
+    controller: Any,
+    reference: Any,
+    disturbance: Any,
+    *,
+    on_sample: Any = None,
+    need_built: bool = False,
+) -> str | None:
+    """Why the compiled loop cannot run this (``None``: it can).
+
+    Args:
+        sim: The :class:`~ptpin.simulator.Simulator` or
+            :class:`~ptpin.batch.BatchSimulator` (its public settings).
+        controller, reference, disturbance: What its ``run`` received
+            (the controller already wrapped, never ``None``).
+        on_sample: A live-view callback (the compiled loop has none).
+        need_built: Also refuse when the kernel is not built yet (``"auto"``
+            never starts a compilation).
+    """
+    from ._fast import inputs
+
+    if not available():
+        return "no C++ compiler or Eigen headers for the kernel (pip install 'ptpin[fast]')"
+    engine = getattr(sim, "plant", "pinocchio")  # a Simulator's engine name
+    if isinstance(engine, str) and engine != "pinocchio":
+        return f"the plant engine is {engine!r} (the compiled loop runs Pinocchio)"
+    if sim.integrator.name != "euler":
+        return f"the integrator is {sim.integrator.name!r} (compiled: semi-implicit Euler)"
+    if on_sample is not None:
+        return "a live view (on_sample) is attached"
+    _, why = inputs.classify_disturbance(disturbance)
+    if why is not None:
+        return why
+    try:
+        _packed(controller)
+    except ConfigurationError as exc:
+        return str(exc)
+    robot = getattr(controller, "robot", None)
+    if robot is not None and (robot.nv, robot.nq) != (sim.robot.nv, sim.robot.nq):
+        return f"the controller's model {robot.name!r} and the plant differ in size"
+    if need_built and not is_built():
+        return NOT_BUILT
+    return None
+
+
+_recent: dict[int, tuple[Any, Any]] = {}  # thread -> (controller, its Packed), see _packed
+
+
+def _packed(controller: Any) -> Any:
+    """The controller's compiled twin: ``Packed(kind, params, internals)``
+    (:func:`ptpin._fast.controller_layouts.pack_controller`, from its public resolved
+    parameters, which a reset does not change). The last one packed in this thread is
+    kept, so that :func:`unsupported` and the run that follows pack once."""
+    from ._fast.controller_layouts import pack_controller
+
+    key = threading.get_ident()
+    last = _recent.get(key)
+    if last is not None and last[0] is controller:
+        return last[1]
+    packed = pack_controller(controller)
+    _recent[key] = (controller, packed)
+    return packed
+
+
+@dataclass
+class CompiledRun:
+    """What :func:`run_loop` gives :meth:`ptpin.Simulator.run`.
+
+    Attributes:
+        result: The logged run (up to the divergence, if any).
+        diverged: ``None``, or (t [s], q, v) of the state that ran away.
+    """
+
+    result: SimulationResult
+    diverged: tuple[float, np.ndarray, np.ndarray] | None
+
+
+def run_loop(
+    sim: Any,
+    controller: Any,
+    reference: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    *,
+    disturbance: Any,
+    steps: tuple[int, int, int],
+    meta: dict[str, Any],
+) -> CompiledRun:
+    """One run of a :class:`~ptpin.simulator.Simulator`, compiled (called by its
+    ``run`` with the checked start state, ``steps`` = (physics steps, physics
+    steps per control step, log_every) and the result's ``meta``)."""
+    from ._fast import inputs
+
+    robot = sim.robot
+    n, nq = robot.nv, robot.nq
+    n_steps, ratio, log_every = steps
+    ref0 = reference(0.0)
+    controller.reset(0.0, q.copy(), v.copy(), ref0)
+    packed = _packed(controller)
+    kind, _ = inputs.classify_disturbance(disturbance)
+    n_ctrl = -(-n_steps // ratio)
+    tables = inputs.Tables(
+        inputs.reference_table(reference, n, n_ctrl, ratio, sim.dt, None),
+        inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None,
+    )
+    names = tuple(packed.internals)
+    run = inputs.run_block(
+        robot, n_steps=n_steps, ratio=ratio, log_every=log_every, T_after=0.0,
+        dist_table=tables.dist is not None, ref_per_item=False, internals=names, final_bound=False,
+    )  # fmt: skip
+    item = inputs.item_blocks(n, None, disturbance, None)[0]
+    n_log = -(-n_ctrl // log_every)
+    log = _new_log(n_log, nq, n, len(names))
+    state = np.ascontiguousarray(np.concatenate([q, v]), dtype=float)
+    scores = inputs.score_blocks(n, 1)
+    ret = _call_simulate(sim, controller, packed, (run, item, scores), tables, state, log)
+    k = ret if ret >= 0 else -ret - 1
+    result = _result(sim, controller, log, k, names, meta, disturbed=disturbance is not None)
+    diverged = None
+    if ret < 0:
+        t_div = float(inputs.SCORES.unpack(scores[0], n)["diverged_at"])
+        diverged = (t_div, state[:nq].copy(), state[nq:].copy())
+    return CompiledRun(result, diverged)
+
+
+def _new_log(n_log: int, nq: int, n: int, n_int: int) -> dict[str, np.ndarray]:
+    """The log buffers of one run."""
+    rows = n_log
+    return {
+        "t": np.zeros(rows), "q": np.zeros((rows, nq)), "v": np.zeros((rows, n)),
+        "ddq": np.zeros((rows, n)), "ref": np.zeros((rows, 3, n)), "tau_cmd": np.zeros((rows, n)),
+        "tau": np.zeros((rows, n)), "dist": np.zeros((rows, n)),
+        "int": np.zeros((rows, max(n_int, 1), n)),
+        "sat": np.zeros((rows, n), dtype=np.uint8), "contact": np.zeros((rows, n), dtype=np.uint8),
+    }  # fmt: skip
+
+
+def _ubytes(a: np.ndarray) -> Any:
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte))
+
+
+def _call_simulate(sim, controller, packed, blocks, tables, state, log) -> int:
+    from ._fast import inputs
+
+    err = ctypes.create_string_buffer(2048)
+    params = np.ascontiguousarray(packed.params, dtype=float).reshape(-1)
+    plant, (run, item, scores) = inputs.plant_block(sim), blocks
+    dist = None if tables.dist is None else _ptr(tables.dist)
+    ret = _load().ptpin_simulate(
+        *_model_texts(controller.robot, sim.robot), int(packed.kind), _ptr(params),
+        _ptr(plant), _ptr(run), _ptr(item), _ptr(tables.ref), dist, _ptr(state),
+        *(_ptr(log[k]) for k in ("t", "q", "v", "ddq", "ref", "tau_cmd", "tau", "dist", "int")),
+        _ubytes(log["sat"]), _ubytes(log["contact"]), _ptr(scores), err, len(err),
+    )  # fmt: skip
+    if ret == -1000000000:
+        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    return ret
+
+
+def _model_text(robot: Robot) -> bytes:
+    return robot.model.saveToString().encode()
+
+
+def _model_texts(controller_robot: Robot, plant: Robot) -> tuple[bytes, bytes]:
+    """The two models' texts, serialised once when they are the same model."""
+    text = _model_text(controller_robot)
+    return text, (text if plant.model is controller_robot.model else _model_text(plant))
+
+
+def _internals(values: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The logged internals by name, (N, nv), or (N,) for those the Python controller
+    reports once per run (the kernel writes them broadcast over the joints)."""
+    from ._fast import controller_layouts
+
+    scalars = getattr(controller_layouts, "SCALAR_INTERNALS", {}).get("ptc", ("rho", "W", "P"))
+    return {
+        name: values[:, i, 0].copy() if name in scalars else values[:, i].copy()
+        for i, name in enumerate(names)
+    }
+
+
+def _result(sim, controller, log, k, names, meta, *, disturbed) -> SimulationResult:
+    """The :class:`SimulationResult` of the first ``k`` logged samples, built as
+    the Python simulator builds it (saturation from the applied torque)."""
+    robot = sim.robot
+    q, ref, tau = log["q"][:k].copy(), log["ref"][:k], log["tau"][:k].copy()
+    level = sim.saturation_level()
+    sat = np.zeros(tau.shape, bool) if level is None else np.abs(tau) >= level
+    if robot.one_dof:
+        theta, error = robot.joint_positions(q), robot.joint_error(q, ref[:, 0])
+    else:
+        theta = error = np.full(tau.shape, np.nan)
+    meta = {**meta, "controller": controller.describe(), "backend": "compiled"}
+    return SimulationResult(
+        t=log["t"][:k].copy(), q=q, v=log["v"][:k].copy(), ddq=log["ddq"][:k].copy(),
+        q_ref=ref[:, 0].copy(), v_ref=ref[:, 1].copy(), a_ref=ref[:, 2].copy(),
+        tau_cmd=log["tau_cmd"][:k].copy(), tau=tau, saturated=sat,
+        disturbance=log["dist"][:k].copy() if disturbed else np.zeros(tau.shape),
+        joint_pos=theta, error=error, meta=meta,
+        internals=_internals(log["int"][:k], names),
+        stop_contact=log["contact"][:k].astype(bool),
+    )  # fmt: skip
+
+
+def run_batch_loop(
+    sim: Any,
+    controller: Any,
+    reference: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    *,
+    disturbance: Any,
+    n_steps: int,
+    T: float,
+    final_bound: Any,
+) -> Any:
+    """One run of a :class:`~ptpin.batch.BatchSimulator`, compiled (called by its
+    ``run`` with the (B, nq), (B, nv) start states): a :class:`~ptpin.batch.BatchResult`."""
+    from ._fast import inputs
+    from .batch import BatchResult
+    from .dynamics import default_threads
+
+    robot, B = sim.robot, sim.batch
+    n, nq = robot.nv, robot.nq
+    controller.reset(0.0, q.copy(), v.copy(), reference(0.0))
+    packed = _packed(controller)
+    params = np.ascontiguousarray(np.broadcast_to(
+        np.atleast_2d(np.asarray(packed.params, dtype=float)), (B, np.shape(packed.params)[-1])
+    ))  # fmt: skip
+    kind, _ = inputs.classify_disturbance(disturbance)
+    ref = inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
+    tables = inputs.Tables(
+        ref, inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None
+    )
+    names = tuple(packed.internals)
+    run = inputs.run_block(
+        robot, n_steps=n_steps, ratio=1, log_every=1, T_after=T, dist_table=tables.dist is not None,
+        ref_per_item=ref.ndim == 4, internals=names, final_bound=final_bound is not None,
+    )  # fmt: skip
+    items = inputs.item_blocks(n, B, disturbance, final_bound)
+    scores = inputs.score_blocks(n, B)
+    state = np.ascontiguousarray(np.concatenate([q, v], axis=1), dtype=float)
+    threads = int(sim.num_threads or default_threads())
+    err = ctypes.create_string_buffer(2048)
+    dist = None if tables.dist is None else _ptr(tables.dist)
+    ret = _load().ptpin_simulate_batch(
+        *_model_texts(controller.robot, robot), B, threads, int(packed.kind),
+        _ptr(params), params.shape[1], _ptr(inputs.plant_block(sim)), _ptr(run), _ptr(items),
+        _ptr(tables.ref), dist, _ptr(state), _ptr(scores), err, len(err),
+    )  # fmt: skip
+    if ret < 0:
+        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
+    values = {name: np.stack([inputs.SCORES.unpack(row, n)[name] for row in scores])
+              for name in inputs.SCORES.names}  # fmt: skip
+    return BatchResult.from_scores(
+        values,
+        n_steps=n_steps,
+        dt=sim.dt,
+        has_bound="eta" in names,
+        has_final_bound=final_bound is not None,
+        q=state[:, :nq].copy(),
+        v=state[:, nq:].copy(),
+    )
+
+
 def simulate(
     plant: Robot,
     controller: Any,
-    reference: Sinusoid,
+    reference: Any,
     duration: float,
     *,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
-    disturbance: SinusoidalDisturbance | None = None,
+    disturbance: Any = None,
     saturate: bool = True,
     friction_smoothing: float = 0.01,
     max_velocity: float = 1e3,
+    dt: float | None = None,
+    control_dt: float | None = None,
+    stops: Any = True,
+    log_every: int = 1,
 ) -> SimulationResult:
-    """Run the closed loop compiled; the arguments mean what they mean for
-    :meth:`ptpin.Simulator.run` (``dt`` is the controller's). No hard stops:
-    the plant is that of ``Simulator(plant, stops=False)``.
+    """Run the closed loop compiled: ``Simulator(plant, dt=..., saturate=...,
+    stops=..., backend="compiled").run(controller, reference, duration, ...)``.
+
+    ``dt`` (the physics step) defaults to the controller's control period;
+    the other arguments mean what they mean for :class:`~ptpin.simulator.Simulator`
+    and its ``run``.
 
     Raises:
-        ConfigurationError: Something this path does not support (named).
+        ConfigurationError: Something the compiled loop does not run (named).
         SimulationDivergedError: As the Python simulator, with the log so far.
     """
-    _check_inputs(plant, controller, reference, disturbance, batch=False)
-    robot = controller.robot
-    n, nq, dt = robot.nv, robot.nq, controller.dt
-    n_steps = _steps(duration, dt)
-    q, v = _initial_state(plant, q0, v0, None)
-    controller.reset(
-        0.0, q.copy(), v.copy(), ref=reference(0.0)
-    )  # A2, eta0, observer and LTD start
-
-    scal, per, qidx = _pack(
-        plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity
-    )
-    o, lt = controller.observer, controller.ltd
-    state = np.concatenate([q, v, o.z1, o.z2, o.z3, lt.value, lt.rate]).astype(float)
-    log = {
-        "t": np.zeros(n_steps), "q": np.zeros((n_steps, nq)), "v": np.zeros((n_steps, n)),
-        "ddq": np.zeros((n_steps, n)), "ref": np.zeros((n_steps, 3, n)), "tau_cmd": np.zeros((n_steps, n)),
-        "tau": np.zeros((n_steps, n)), "sat": np.zeros((n_steps, n), dtype=np.uint8),
-        "dist": np.zeros((n_steps, n)), "int": np.zeros((n_steps, len(INTERNALS), n)),
-    }  # fmt: skip
-    err = ctypes.create_string_buffer(2048)
-    ret = _load().ptpin_simulate(
-        robot.model.saveToString().encode(), plant.model.saveToString().encode(), n_steps, dt,
-        _ptr(scal), _ptr(np.ascontiguousarray(per)), qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
-        _ptr(state), _ptr(log["t"]), _ptr(log["q"]), _ptr(log["v"]), _ptr(log["ddq"]), _ptr(log["ref"]),
-        _ptr(log["tau_cmd"]), _ptr(log["tau"]), log["sat"].ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)),
-        _ptr(log["dist"]), _ptr(log["int"]), err, len(err),
-    )  # fmt: skip
-    if ret == -1000000000:
-        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
-    k = ret if ret >= 0 else -ret
-    result = _result(plant, controller, log, k, dt, duration)
-    if ret < 0:
-        raise _diverged(state, nq, n, k * dt, dt, max_velocity, result)
-    return result
-
-
-def _diverged(state, nq, n, t, dt, max_velocity, result) -> SimulationDivergedError:
-    """The divergence error of the single compiled run, as the Python simulator's."""
-    qn, vn = state[:nq].copy(), state[nq : nq + n].copy()
-    return SimulationDivergedError(
-        f"simulation diverged at t = {t:.6g} s: q = {np.array2string(qn, precision=4)}, "
-        f"v = {np.array2string(vn, precision=4)} (non-finite or |v| > {max_velocity} rad/s); "
-        f"the result up to t = {t - dt:.6g} s is in .result",
-        t=t, q=qn, v=vn, result=result,
-    )  # fmt: skip
-
-
-def _result(
-    plant: Robot, controller: Any, log: dict[str, np.ndarray], k: int, dt: float, duration: float
-) -> SimulationResult:
     from .simulator import Simulator
 
-    robot = controller.robot
-    q, ref = log["q"][:k], log["ref"][:k]
-    theta = robot.joint_positions(q)
-    meta = Simulator(plant, dt=dt, stops=False).metadata(dt, duration)  # no stops compiled
-    meta["controller"] = controller.describe()
-    meta["backend"] = "compiled"
-    ints = {name: log["int"][:k, i].copy() for i, name in enumerate(INTERNALS)}
-    return SimulationResult(
-        t=log["t"][:k].copy(), q=q.copy(), v=log["v"][:k].copy(), ddq=log["ddq"][:k].copy(),
-        q_ref=ref[:, 0].copy(), v_ref=ref[:, 1].copy(), a_ref=ref[:, 2].copy(),
-        tau_cmd=log["tau_cmd"][:k].copy(), tau=log["tau"][:k].copy(), saturated=log["sat"][:k].astype(bool),
-        disturbance=log["dist"][:k].copy(), joint_pos=theta, error=robot.joint_error(q, ref[:, 0]),
-        internals=ints, meta=meta,
+    if dt is None:
+        dt = getattr(controller, "control_dt", None) or 1e-3
+    sim = Simulator(
+        plant, dt=dt, saturate=saturate, friction_smoothing=friction_smoothing,
+        max_velocity=max_velocity, stops=stops, backend="compiled",
     )  # fmt: skip
-
-
-def _check_inputs(
-    plant: Robot, controller: Any, reference: Any, disturbance: Any, *, batch: bool
-) -> None:
-    """Refuse, by name, what the compiled loop does not run."""
-    from .controllers.prescribed_time import PrescribedTimeController
-
-    if (
-        not isinstance(controller, PrescribedTimeController)
-        or (controller.batch is not None) != batch
-    ):
-        want = "built with batch=B" if batch else "for one robot (not a batch)"
-        raise ConfigurationError(
-            f"ptpin.fast runs one PrescribedTimeController {want}, got {controller!r}"
-        )
-    if controller.params.saturate and controller.params.saturation != "scale":
-        raise ConfigurationError('ptpin.fast supports saturation="scale" only')
-    if not isinstance(reference, Sinusoid) or (not batch and reference.amplitude.ndim != 1):
-        raise ConfigurationError(
-            "ptpin.fast needs a Sinusoid reference" + ("" if batch else " with one value per joint")
-        )
-    if disturbance is not None and not isinstance(disturbance, SinusoidalDisturbance):
-        raise ConfigurationError("ptpin.fast takes no disturbance or a SinusoidalDisturbance")
-    robot = controller.robot
-    if plant.nv != robot.nv or plant.nq != robot.nq:
-        raise ConfigurationError(
-            f"plant {plant.name!r} and controller model {robot.name!r} differ in size"
-        )
-
-
-def _initial_state(
-    plant: Robot, q0: Any, v0: Any, batch: int | None
-) -> tuple[np.ndarray, np.ndarray]:
-    """q0 [nq] and v0 [nv] (or (B, nq), (B, nv), broadcast), checked: shape, finite,
-    continuous joints on the unit circle; a ConfigurationError naming what is wrong."""
-    nq, nv = plant.nq, plant.nv
-    out = []
-    for name, value, size in (("q0", plant.q0 if q0 is None else q0, nq), ("v0", v0, nv)):
-        value = np.zeros(size) if value is None else value
-        shape = (size,) if batch is None else (batch, size)
-        arr = np.asarray(value, dtype=float)
-        if arr.shape not in ((size,), shape):
-            raise ConfigurationError(
-                f"{name} must have shape {shape if batch is None else f'({size},) or {shape}'}, "
-                f"got {arr.shape}"
-            )
-        arr = np.array(np.broadcast_to(arr, shape), dtype=float)
-        if not np.all(np.isfinite(arr)):
-            raise ConfigurationError(f"{name} must be finite, got {arr.tolist()}")
-        out.append(arr)
-    q = out[0]
-    if plant.one_dof and not np.allclose(_round_trip(plant, q), q, atol=1e-6):
-        raise ConfigurationError(
-            "q0 of a continuous joint must be (cos, sin) of an angle; use robot.configuration(angles)"
-        )
-    return q, out[1]
-
-
-def _round_trip(plant: Robot, q: np.ndarray) -> np.ndarray:
-    theta = plant.joint_positions(q)
-    rows = np.atleast_2d(theta)
-    back = np.array([plant.configuration(th) for th in rows])
-    return back.reshape(q.shape)
-
-
-def _steps(duration: float, dt: float) -> int:
-    duration = check_real("duration", duration, gt=0, unit="s")
-    n_steps = round(duration / dt)
-    if n_steps < 1:
-        raise ConfigurationError(f"duration must be at least one step dt={dt} s, got {duration}")
-    return n_steps
-
-
-def _pack(plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity):
-    """Scalars, per-joint blocks ((P, n), or (B, P, n) for a batch) and q indices for the kernel."""
-    from .observer import PTESOParams
-
-    p = controller.params
-    robot = controller.robot
-    n = robot.nv
-    obs = p.observer
-    if isinstance(obs, LinearESOParams):
-        kind, G, C = 2.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
-        w = obs.bandwidth
-        B = (3 * w, 3 * w * w, w**3)
-    else:
-        assert isinstance(obs, PTESOParams)
-        kind = 1.0 if obs.after_t_F == "linear" else 0.0
-        G = (obs.G1, obs.G2, obs.G3)
-        C = (obs.k1 * obs.K ** (1 / 3), obs.k2 * obs.K ** (2 / 3), obs.k3 * obs.K)
-        B = (0.0, 0.0, 0.0)
-    cf = controller.friction
-    pf = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=friction_smoothing)
-    w_after = controller.observer.w_after if isinstance(obs, PTESOParams) else 1.0
-    comp = {"none": 0.0, "gravity": 1.0, "full": 2.0}[p.compensation]
-    rho_max = np.broadcast_to(
-        np.asarray(controller.rho_max, dtype=float), (controller.batch or 1, 1)
-    )
-    if np.ptp(rho_max) > 0:
-        raise ConfigurationError(
-            "ptpin.fast needs one rho_max for the whole batch (give the items equal bounds)"
-        )
-    scal = np.array(
-        [p.T, p.m, float(rho_max.flat[0]), controller.w_max, w_after, controller.t_F if np.isfinite(controller.t_F) else 1e300,
-         kind, *G, *C, *B, p.barrier_margin, comp, cf.smoothing, pf.smoothing,
-         float(controller.saturates), float(saturate and np.isfinite(plant.effort_limit).any()), max_velocity,
-         float(cf.has_coulomb), float(pf.has_coulomb), float(cf.active), float(pf.active)],
-        dtype=float,
+    return sim.run(
+        controller, reference, duration, q0=q0, v0=v0, disturbance=disturbance,
+        control_dt=control_dt, log_every=log_every,
     )  # fmt: skip
-    g = controller.gains.as_dict()
-    zero = np.zeros(n)
-    dist = (
-        (disturbance.amplitude, disturbance.angular_frequency, disturbance.offset)
-        if disturbance is not None
-        else (zero, zero, zero)
-    )
-    per = np.stack(
-        [np.broadcast_to(np.asarray(x, dtype=float), controller.shape) for x in (
-            controller.performance.eta0, g["eta_T"], g["k_eta"], g["c_eta"], g["k_alpha"], g["c_alpha"],
-            g["k_u"], g["c_u"], g["L2"], g["r1"], cf.damping, cf.coulomb, pf.damping, pf.coulomb,
-            robot.effort_limit, plant.effort_limit,
-            reference.amplitude, 2 * np.pi * reference.frequency, reference.phase, reference.offset,
-            *dist, robot.continuous.astype(float),
-            np.asarray(robot.model.armature, dtype=float), np.asarray(plant.model.armature, dtype=float),
-        )],
-        axis=-2,
-    )  # fmt: skip
-    per = np.ascontiguousarray(np.where(np.isfinite(per), per, 1e300))
-    qidx = np.zeros(n, dtype=np.intc)
-    for jid in range(1, robot.model.njoints):
-        j = robot.model.joints[jid]
-        qidx[j.idx_v] = j.idx_q
-    return scal, per, qidx
-
-
-def _batch_kernel(plant, controller, n_steps, packed, state, T, threads) -> dict[str, np.ndarray]:
-    """Run the compiled batch in place on ``state``; its running scores by name."""
-    robot, Bn, dt = controller.robot, controller.batch, controller.dt
-    n = robot.nv
-    scal, per, qidx = packed
-    lo, hi = robot.position_limits
-    lo = np.where(np.isfinite(lo), lo, -1e300)
-    hi = np.where(np.isfinite(hi), hi, 1e300)
-    bound, limits, n_after = np.zeros(Bn, np.int64), np.zeros(Bn, np.int64), np.zeros(Bn, np.int64)
-    max_e, sum_e2, max_tau, sat = (np.zeros((Bn, n)) for _ in range(4))
-    diverged = np.full(Bn, np.nan)
-    err = ctypes.create_string_buffer(2048)
-    lp = ctypes.POINTER(ctypes.c_longlong)
-    ret = _load().ptpin_simulate_batch(
-        robot.model.saveToString().encode(), plant.model.saveToString().encode(), Bn,
-        threads, n_steps, dt, _ptr(scal), _ptr(per),
-        qidx.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), _ptr(state), _ptr(lo), _ptr(hi), T,
-        bound.ctypes.data_as(lp), limits.ctypes.data_as(lp), n_after.ctypes.data_as(lp),
-        _ptr(max_e), _ptr(sum_e2), _ptr(max_tau), _ptr(sat), _ptr(diverged), err, len(err),
-    )  # fmt: skip
-    if ret < 0:
-        raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
-    return {
-        "bound": bound, "limits": limits, "max_e": max_e, "sum_e2": sum_e2, "n_after": n_after,
-        "max_tau": max_tau, "sat_count": sat, "diverged_at": diverged,
-    }  # fmt: skip
 
 
 def simulate_batch(
     plant: Robot,
     controller: Any,
-    reference: Sinusoid,
+    reference: Any,
     duration: float,
     *,
     q0: np.ndarray | None = None,
     v0: np.ndarray | None = None,
-    disturbance: SinusoidalDisturbance | None = None,
+    disturbance: Any = None,
     T: float | None = None,
     saturate: bool = True,
     friction_smoothing: float = 0.01,
     max_velocity: float = 1e3,
     num_threads: int | None = None,
+    stops: Any = True,
 ) -> Any:
-    """B runs at once, compiled, scored as :meth:`ptpin.batch.BatchSimulator.run` scores them.
+    """B runs at once, compiled: ``BatchSimulator(plant, B, ..., backend="compiled").run(...)``.
 
     The controller is built with ``batch=B``; reference and disturbance
     parameters may have shape (B, n). Items run in parallel (OpenMP, one
     item per thread at a time). Returns a :class:`~ptpin.batch.BatchResult`
-    (without a log; a diverged item keeps its state at divergence).
-
-    No hard stops: joints pass their position limits, as in
-    ``BatchSimulator(plant, B, stops=False)`` (the numpy batch's default
-    models them); ``stop_contacts`` is ``nan`` here.
+    (without a log), equal to the numpy batch's.
     """
-    from .batch import BatchResult
-    from .dynamics import default_threads
+    from .batch import BatchSimulator
 
-    _check_inputs(plant, controller, reference, disturbance, batch=True)
-    robot, Bn = controller.robot, controller.batch
-    n, nq, dt = robot.nv, robot.nq, controller.dt
-    q, v = _initial_state(plant, q0, v0, Bn)
-    controller.reset(0.0, q.copy(), v.copy(), ref=reference(0.0))
-    scal, per, qidx = _pack(
-        plant, controller, reference, disturbance, saturate, friction_smoothing, max_velocity
-    )
-    o, lt = controller.observer, controller.ltd
-    state = np.ascontiguousarray(
-        np.concatenate(
-            [q, v, *(np.broadcast_to(x, (Bn, n)) for x in (o.z1, o.z2, o.z3, lt.value, lt.rate))],
-            axis=1,
-        )
-    )
-    n_steps = _steps(duration, dt)
-    T = float(controller.params.T) if T is None else float(T)
-    threads = int(num_threads or default_threads())
-    scores = _batch_kernel(plant, controller, n_steps, (scal, per, qidx), state, T, threads)
-    return BatchResult.from_scores(
-        t_end=n_steps * dt,
-        n_steps=n_steps,
-        **scores,
-        q=state[:, :nq].copy(),
-        v=state[:, nq : nq + n].copy(),
-    )
+    sim = BatchSimulator(
+        plant, controller.batch, dt=getattr(controller, "control_dt", None) or 1e-3,
+        saturate=saturate, num_threads=num_threads, max_velocity=max_velocity,
+        friction_smoothing=friction_smoothing, stops=stops, backend="compiled",
+    )  # fmt: skip
+    return sim.run(controller, reference, duration, q0=q0, v0=v0, disturbance=disturbance, T=T)
+
+
+def plant_step(
+    sim: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    tau_cmd: np.ndarray,
+    tau_d: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """One compiled physics step of ``sim`` (a :class:`~ptpin.simulator.Simulator`,
+    semi-implicit Euler on Pinocchio) from (q, v) under the command ``tau_cmd``
+    [N·m] and the disturbance ``tau_d`` [N·m] (``None``: none): what the
+    Simulator does in one step between two control instants.
+
+    Returns:
+        ``q``, ``v`` (the next state), ``a`` (q'' at the start), ``tau`` (the
+        applied torque), ``saturated`` and ``contact`` (bool, per joint).
+    """
+    from ._fast.inputs import plant_block
+
+    robot = sim.robot
+    n, nq = robot.nv, robot.nq
+    arrays = [np.ascontiguousarray(x, dtype=float) for x in (q, v, tau_cmd)]
+    dist = None if tau_d is None else np.ascontiguousarray(tau_d, dtype=float)
+    out = {"q": np.zeros(nq), "v": np.zeros(n), "a": np.zeros(n), "tau": np.zeros(n)}
+    flags = {"saturated": np.zeros(n, np.uint8), "contact": np.zeros(n, np.uint8)}
+    err = ctypes.create_string_buffer(2048)
+    ret = _load().ptpin_plant_step(
+        _model_text(robot), _ptr(plant_block(sim)), *map(_ptr, arrays),
+        None if dist is None else _ptr(dist), *map(_ptr, out.values()),
+        *map(_ubytes, flags.values()), err, len(err),
+    )  # fmt: skip
+    if ret != 0:
+        raise PtpinError(f"the compiled plant step failed: {err.value.decode()}")
+    return {**out, **{k: f.astype(bool) for k, f in flags.items()}}
+
+
+def loop_line(reason: str | None) -> str:
+    """The one line saying which loop a run takes: ``compiled (ptpin.fast)`` or
+    ``Python (<reason>)``."""
+    return "compiled (ptpin.fast)" if reason is None else f"Python ({reason})"
+
+
+def loop_notice() -> str:
+    """Which loop runs of the built-in controllers take here (``ptpin compare`` /
+    ``sweep`` print it once)."""
+    if not available():
+        return loop_line("no C++ compiler or Eigen headers: pip install 'ptpin[fast]'")
+    if not is_built():
+        return loop_line(NOT_BUILT)
+    return "compiled (ptpin.fast) for the runs it supports, Python for the others"
+
+
+def status() -> str:
+    """The kernel's state here: built (and where), buildable, or not buildable (why)."""
+    if not available():
+        return "cannot be built here (needs g++ and Eigen's headers: pip install 'ptpin[fast]')"
+    if is_built():
+        return f"built ({_cached_path()})"
+    return f"not built ({NOT_BUILT})"

@@ -23,7 +23,7 @@ from .joint_friction import JointFriction
 from .joint_stops import JointStops
 from .robot import Robot, forward_dynamics, has_mimic
 
-__all__ = ["Disturbance", "Plant", "SinusoidalDisturbance"]
+__all__ = ["Disturbance", "Plant", "SinusoidalDisturbance", "StepDisturbance"]
 
 #: tau_d(t, q, v) -> torque [N·m], size nv.
 Disturbance = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
@@ -40,6 +40,9 @@ class SinusoidalDisturbance:
 
     For a batch (:mod:`ptpin.batch`) the three may have shape (B, n).
     """
+
+    #: A function of time alone (the compiled loop may sample or parametrise it).
+    time_only = True
 
     def __init__(self, amplitude: object, frequency: object, offset: object = 0.0) -> None:
         arrays = [np.atleast_1d(np.asarray(x, dtype=float)) for x in (amplitude, frequency, offset)]
@@ -65,6 +68,38 @@ class SinusoidalDisturbance:
             f"SinusoidalDisturbance(amplitude={self.amplitude.tolist()}, "
             f"frequency={self.frequency.tolist()}, offset={self.offset.tolist()})"
         )
+
+
+class StepDisturbance:
+    """tau_d(t) = A for t >= t0, else 0, per joint [N·m] (a function of time alone).
+
+    Args:
+        amplitude: A per joint [N·m].
+        t0: Switching time [s].
+    """
+
+    #: A function of time alone (the compiled loop samples it).
+    time_only = True
+
+    def __init__(self, amplitude: object, t0: float) -> None:
+        self.amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float)).copy()
+        self.t0 = float(t0)
+        if not (np.all(np.isfinite(self.amplitude)) and np.isfinite(self.t0)):
+            raise ConfigurationError(
+                f"step disturbance amplitude and t0 must be finite, got {self!r}"
+            )
+        self._zero = np.zeros_like(self.amplitude)
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.amplitude if t >= self.t0 else self._zero
+
+    def sample_many(self, t: np.ndarray) -> np.ndarray:
+        """tau_d at many times, shape (len(t), n) [N·m]."""
+        on = (np.asarray(t, dtype=float) >= self.t0)[:, None]
+        return np.where(on, self.amplitude, 0.0)
+
+    def __repr__(self) -> str:
+        return f"StepDisturbance(amplitude={self.amplitude.tolist()}, t0={self.t0:g})"
 
 
 class Plant:

@@ -76,6 +76,8 @@ class PhasedSinusoid:
         offset: c per joint [N·m].
     """
 
+    time_only = True  # a function of time alone (ptpin.fast runs it compiled)
+
     def __init__(self, amplitude: Any, omega: float, phase: Any, offset: Any) -> None:
         self.amplitude = np.asarray(amplitude, dtype=float).copy()
         self.omega = float(omega)

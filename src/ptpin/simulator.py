@@ -29,10 +29,12 @@ from .result import SimulationResult
 from .robot import Robot
 from .trajectories import Constant, ReferenceSample, Trajectory
 
-__all__ = ["PLANTS", "Simulator"]
+__all__ = ["BACKENDS", "PLANTS", "Simulator"]
 
 #: The physics engines a :class:`Simulator` can step.
 PLANTS = ("pinocchio", "mujoco")
+#: The loops a :class:`Simulator` can run (its ``backend``).
+BACKENDS = ("auto", "python", "compiled")
 
 Reference = Trajectory | Callable[[float], ReferenceSample]
 
@@ -62,6 +64,11 @@ class Simulator:
         plant: ``"pinocchio"`` (ABA, default) or ``"mujoco"`` (the same URDF
             stepped by MuJoCo, the ``sim`` extra; see :mod:`ptpin.mujoco_plant`);
             the controller keeps its Pinocchio model either way.
+        backend: ``"auto"`` (default: the compiled loop of :mod:`ptpin.fast` when its
+            kernel is already built and it supports the run, see
+            :func:`ptpin.fast.unsupported`; else Python), ``"python"`` or
+            ``"compiled"`` (refuses, naming why, what it cannot run). Both give
+            the same result to floating-point tolerance.
 
     Example:
         >>> robot = ptpin.load_robot("panda")
@@ -80,7 +87,11 @@ class Simulator:
         max_velocity: float = 1e3,
         stops: bool | StopParams = True,
         plant: str = "pinocchio",
+        backend: str = "auto",
     ) -> None:
+        if backend not in BACKENDS:
+            raise UnknownNameError("backend", str(backend), list(BACKENDS))
+        self.backend = backend
         self.robot = robot
         self.dt = _positive("dt", dt, "s")
         self.integrator = get_integrator(integrator)
@@ -154,6 +165,17 @@ class Simulator:
         ctrl_dt, ratio, n_steps = self._steps(ctrl, control_dt, duration, log_every)
         reference, ref0 = self._reference(reference, q)
         meta = self.metadata(ctrl_dt, float(duration))
+        why = self.python_reason(ctrl, reference, disturbance, on_sample=on_sample)
+        if why is None:
+            from . import fast
+
+            meta["loop"] = fast.loop_line(None)
+            run = fast.run_loop(self, ctrl, reference, q, v, disturbance=disturbance,
+                                steps=(n_steps, ratio, log_every), meta=meta)  # fmt: skip
+            if run.diverged is not None:
+                raise self._diverged(_Diverged(*run.diverged), run.result) from None
+            return run.result
+        meta["loop"] = f"Python ({why})"
         loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every), meta)
         ctrl.reset(0.0, q.copy(), v.copy(), ref0)
         try:
@@ -165,6 +187,27 @@ class Simulator:
         if progress is True:
             sys.stderr.write("\n")
         return loop.result()
+
+    def python_reason(
+        self, controller: Any, reference: Any, disturbance: Any, *, on_sample: Any = None
+    ) -> str | None:
+        """Why :meth:`run` takes the Python loop for these inputs, or ``None`` when it
+        takes the compiled one (see ``backend``).
+
+        Raises:
+            ConfigurationError: ``backend="compiled"`` and it cannot (the reason).
+        """
+        if self.backend == "python":
+            return "backend='python'"
+        from . import fast
+
+        reason = fast.unsupported(
+            self, controller, reference, disturbance, on_sample=on_sample,
+            need_built=self.backend == "auto",
+        )  # fmt: skip
+        if reason is not None and self.backend == "compiled":
+            raise ConfigurationError(f"the compiled loop cannot run this: {reason}")
+        return reason
 
     def _steps(
         self, ctrl: Controller, control_dt: float | None, duration: float, log_every: int

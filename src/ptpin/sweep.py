@@ -16,8 +16,9 @@ Knobs (all optional):
 
 Scenarios are grouped into tasks of up to ``batch_size`` that share a plant
 (same payload); each task runs them as one batch
-(:mod:`ptpin.batch`, hard stops on as in a single run; never the compiled
-batch, which has no stops) when the robot allows it, else one after another, so
+(:mod:`ptpin.batch`, hard stops on as in a single run; the compiled batch of
+:mod:`ptpin.fast` when its kernel is built, else numpy: the same numbers)
+when the robot allows it, else one after another, so
 the engine's per-task overhead is paid per batch, not per run. A failing
 task is rerun scenario by scenario so that only the failing ones are marked;
 finished results are never lost.

@@ -15,7 +15,7 @@ from .constraints import check_reference, default_bounds, implied_velocity_bound
 from .errors import ConfigurationError, UnknownNameError
 from .metrics import summary
 from .model_error import with_payload
-from .plant import Disturbance, SinusoidalDisturbance
+from .plant import Disturbance, SinusoidalDisturbance, StepDisturbance
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -160,8 +160,7 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
     if kind == "step":
         amp = np.full(n, vals[0]) if vals else default_a
         t0 = vals[1] if len(vals) > 1 else 2.0
-        zero = np.zeros(n)
-        return lambda t, q, v: amp if t >= t0 else zero
+        return StepDisturbance(amp, t0)
     if kind == "paper":
         return SinusoidalDisturbance(np.full(n, 0.5), 1.0 / (2.0 * math.pi), 0.2)
     raise ConfigurationError(
@@ -310,7 +309,8 @@ def run_tracking(
         check, auto_T: Refuse before the run what leaves the limits or is infeasible
             (:func:`ptpin.check_feasibility`); use the smallest feasible T instead of the given.
         progress, on_sample, compiled: Progress bar and live view (:meth:`ptpin.Simulator.run`);
-            run the loop compiled (:func:`ptpin.fast.simulate`).
+            require the compiled loop (:mod:`ptpin.fast`; by default it runs when its kernel is
+            built and it supports the run, see ``Simulator(backend=...)``).
 
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
@@ -323,12 +323,11 @@ def run_tracking(
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
-    physics = (engine, stops)
-    if compiled:
-        result = _run_compiled(sim_robot, ctrl, reference, duration, on_sample, physics, **run)
-    else:
-        sim = Simulator(sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine)
-        result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
+    backend = "compiled" if compiled else "auto"
+    sim = Simulator(
+        sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine, backend=backend
+    )
+    result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
     return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
 
@@ -367,32 +366,6 @@ def _error_band(ctrl: Any, robot: Robot, q0: np.ndarray, reference: Trajectory) 
         return np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (robot.nv,))
     ctrl.reset(0.0, q0.copy(), np.zeros(robot.nv), reference(0.0))  # the run resets it again
     return np.maximum(ctrl.eta0_used, ctrl.gains.eta_T)
-
-
-def _run_compiled(
-    plant, ctrl, reference, duration, on_sample, physics, *, q0, disturbance, saturate, log_every
-):
-    from . import fast
-
-    engine, stops = physics
-    if engine != "pinocchio":
-        raise ConfigurationError("the compiled loop runs Pinocchio's ABA: use engine='pinocchio'")
-    if stops and np.isfinite(plant.position_limits).any():
-        raise ConfigurationError(
-            "the compiled loop does not model the hard stops at the position limits; pass "
-            "stops=False (--no-stops) to run it without them, or run the Python loop"
-        )
-
-    if on_sample is not None or log_every != 1:
-        raise ConfigurationError("the compiled loop logs every sample and has no live view")
-    if getattr(getattr(ctrl, "params", None), "variant", "paper") != "paper":
-        raise ConfigurationError(
-            "the compiled loop implements the paper's laws only; got variant "
-            f"{ctrl.params.variant!r} (use variant='paper' or the Python loop)"
-        )
-    return fast.simulate(
-        plant, ctrl, reference, duration, q0=q0, disturbance=disturbance, saturate=saturate
-    )
 
 
 def _scored(robot, ctrl, name, reference, result, *, duration, dt, payload) -> TrackingRun:

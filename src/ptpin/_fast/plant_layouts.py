@@ -1,10 +1,67 @@
-"""Layouts of the plant blocks the compiled kernel reads (:mod:`ptpin._fast.schema`)."""
+"""Layouts of the plant blocks the compiled kernel reads (:mod:`ptpin._fast.schema`).
+
+- ``plant``: one :class:`ptpin.plant.Plant` stepped by semi-implicit Euler as
+  :class:`ptpin.simulator.Simulator` steps it (effort saturation, URDF
+  damping and smoothed Coulomb friction, armature, the hard stops of
+  :mod:`ptpin.joint_stops`, divergence speed, physics step).
+- ``run``: the loop around it (steps, control period, scores).
+- ``item``: what differs per item of a batch besides controller and state.
+- ``scores``: the running scores of an item (written by the kernel).
+"""
 
 from __future__ import annotations
 
 from .schema import Layout
 
-__all__ = ["LAYOUTS"]
+__all__ = ["ITEM", "LAYOUTS", "PLANT", "RUN", "SCORES"]
+
+PLANT = Layout.of(
+    "plant",
+    scalars=("dt", "saturate", "friction_smoothing", "max_velocity"),
+    per_joint=(
+        "effort_limit",  # [N·m] (+inf: none)
+        "damping",  # URDF damping [N·m·s/rad]
+        "coulomb",  # URDF friction [N·m]
+        "armature",  # [kg·m²]
+        "stop",  # 1 where the joint has a hard stop
+        "stop_lower",  # [rad]
+        "stop_upper",  # [rad]
+        "stop_stiffness",  # k [N·m/rad]
+        "stop_damping",  # c [N·m·s/rad]
+        "q_index",  # configuration index of the joint
+        "continuous",  # 1 for a continuous joint (cos, sin)
+    ),
+)
+
+RUN = Layout.of(
+    "run",
+    scalars=(
+        "n_steps",  # physics steps
+        "ratio",  # physics steps per control step (zero-order hold)
+        "log_every",  # log one control instant in this many (single runs)
+        "T_after",  # [s] start of the "after T" scores
+        "dist_table",  # 1: a sampled time-only disturbance table (n_steps, n) is given
+        "ref_stride",  # 1: one reference table per item, 0: one shared
+        "e_internal",  # index of the controller's internal "e1" (-1: none, use q - q_ref)
+        "eta_internal",  # index of its internal "eta" (-1: none, no bound_violations)
+        "has_final_bound",  # 1: score time_to_enter_final_bound against ITEM.final_bound
+    ),
+    per_joint=("position_lower", "position_upper", "velocity_limit"),
+)
+
+#: What differs between the items of a batch besides the controller and the state:
+#: the final bound eta_T of the scores and a sinusoidal disturbance
+#: A sin(w t + phi) + c [N·m] (added to any shared sampled table).
+ITEM = Layout.of("item", per_joint=("final_bound", "amplitude", "omega", "phase", "offset"))
+
+#: One batch item's running scores (:class:`ptpin.scores.Scorer`), written by the kernel.
+SCORES = Layout.of(
+    "scores",
+    scalars=(
+        "n_after", "bound", "position", "velocity", "contacts", "sat_any", "diverged_at",
+    ),
+    per_joint=("max_e", "sum_e2", "out_final", "out_mrad", "max_tau", "tv", "sat"),
+)  # fmt: skip
 
 #: Every plant layout; the kernel's generated header has a view for each.
-LAYOUTS: tuple[Layout, ...] = ()
+LAYOUTS: tuple[Layout, ...] = (PLANT, RUN, ITEM, SCORES)

@@ -19,6 +19,8 @@ Example (C++ side, for ``Layout("pd_gravity", (Field("kp", True), ...))``)::
     ptpin::layout::pd_gravity::View P{params, n};
     double k = P.kp(j);          // per-joint value of joint j
     const double* all = P.kp();  // the n values
+    ptpin::layout::scores::Ref S{out, n};  // an output block: writable accessors
+    S.max_e(j) = 0.0;
 """
 
 from __future__ import annotations
@@ -121,7 +123,7 @@ class Layout:
             raw = np.asarray(values[f.name], dtype=float)
             width = n if f.per_joint else 1
             try:
-                out[pos : pos + width] = np.broadcast_to(raw, (width,)) if raw.ndim <= 1 else raw
+                out[pos : pos + width] = raw  # a scalar or (1,) broadcasts
             except ValueError as exc:
                 shape = f"({n},) or a scalar" if f.per_joint else "a scalar"
                 raise ConfigurationError(
@@ -167,6 +169,18 @@ class Layout:
             at = f"{base} + {k} * n"
             lines.append(f"  const double* {f.name}() const {{ return p + {at}; }}")
             lines.append(f"  double {f.name}(int j) const {{ return p[{at} + j]; }}")
+        lines += [
+            "};",
+            "struct Ref {  // the same block, writable (an output block)",
+            "  double* p;",
+            "  int n;",
+        ]
+        for i, f in enumerate(scalars):
+            lines.append(f"  double& {f.name}() const {{ return p[{i}]; }}")
+        for k, f in enumerate(arrays):
+            at = f"{base} + {k} * n"
+            lines.append(f"  double* {f.name}() const {{ return p + {at}; }}")
+            lines.append(f"  double& {f.name}(int j) const {{ return p[{at} + j]; }}")
         lines += [
             "};",
             f"inline int size(int n) {{ return {len(scalars)} + {len(arrays)} * n; }}",

@@ -46,6 +46,14 @@ class Quintic(Trajectory):
         ddp = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / self.duration**2
         return ReferenceSample(self.q_start + self._delta * p, self._delta * dp, self._delta * ddp)
 
+    def sample_many(self, t: np.ndarray) -> ReferenceSample:
+        """Samples at many times, arrays of shape (len(t), n) (vectorised)."""
+        s = np.clip((np.asarray(t, dtype=float)[:, None] - self.t0) / self.duration, 0.0, 1.0)
+        p = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+        dp = 30.0 * s * s * (1.0 - s) ** 2 / self.duration
+        ddp = 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / self.duration**2
+        return ReferenceSample(self.q_start + self._delta * p, self._delta * dp, self._delta * ddp)
+
 
 class MinimumJerk(Trajectory):
     """Minimum-jerk path through via points, at rest at both ends.
@@ -121,3 +129,14 @@ class MinimumJerk(Trajectory):
         return ReferenceSample(
             self._spline(u), self._d1(u) / self._total, self._d2(u) / self._total / self._total
         )
+
+    def sample_many(self, t: np.ndarray) -> ReferenceSample:
+        """Samples at many times, arrays of shape (len(t), n) (vectorised)."""
+        t = np.asarray(t, dtype=float)
+        inside = ((t > self.times[0]) & (t < self.times[-1]))[:, None]
+        u = (np.clip(t, self.times[0], self.times[-1]) - self.t0) / self._total
+        held = np.where((t <= self.times[0])[:, None], self.waypoints[0], self.waypoints[-1])
+        q = np.where(inside, self._spline(u), held)
+        v = np.where(inside, self._d1(u) / self._total, 0.0)
+        a = np.where(inside, self._d2(u) / self._total / self._total, 0.0)
+        return ReferenceSample(q, v, a)

@@ -70,6 +70,17 @@ class Spline(Trajectory):
             return ReferenceSample(q.copy(), z, z.copy())
         return ReferenceSample(self._s(t), self._d1(t), self._d2(t))
 
+    def sample_many(self, t: np.ndarray) -> ReferenceSample:
+        """Samples at many times, arrays of shape (len(t), n) (vectorised)."""
+        t = np.asarray(t, dtype=float)
+        inside = ((t > self.times[0]) & (t < self.times[-1]))[:, None]
+        tc = np.clip(t, self.times[0], self.times[-1])
+        held = np.where((t <= self.times[0])[:, None], self.positions[0], self.positions[-1])
+        q = np.where(inside, self._s(tc), held)
+        return ReferenceSample(
+            q, np.where(inside, self._d1(tc), 0.0), np.where(inside, self._d2(tc), 0.0)
+        )
+
 
 def from_csv(
     path: str | os.PathLike[str],

@@ -1,0 +1,224 @@
+"""What the compiled loop reads, packed from the public settings of a run.
+
+The reference is sampled at the control instants and a time-only
+disturbance at the physics instants, in Python (vectorised where the
+trajectory or disturbance offers ``sample_many``), into tables the kernel
+reads: every built-in reference and disturbance runs on one code path with
+no C++ per kind. A sinusoidal disturbance (``SinusoidalDisturbance``,
+``scenarios.PhasedSinusoid``) is passed as parameters instead (per item in a
+batch, where B tables would be too big). A disturbance that may read (q, v)
+(one without ``time_only = True``) is not compiled.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..joint_friction import JointFriction
+from ..joint_stops import JointStops
+from ..robot import Robot
+from .plant_layouts import ITEM, PLANT, RUN, SCORES
+
+__all__ = [
+    "MAX_TABLE_BYTES",
+    "Tables",
+    "classify_disturbance",
+    "disturbance_table",
+    "item_blocks",
+    "plant_block",
+    "reference_table",
+    "run_block",
+    "score_blocks",
+]
+
+#: The largest reference or disturbance table the compiled loop accepts [bytes].
+MAX_TABLE_BYTES = 2**30
+
+
+@dataclass(frozen=True)
+class Tables:
+    """The sampled inputs of a run.
+
+    Attributes:
+        ref: (n_ctrl, 3, n), or (B, n_ctrl, 3, n) per item: q, v, a of the reference.
+        dist: (n_steps, n) sampled time-only disturbance, or ``None``.
+    """
+
+    ref: np.ndarray
+    dist: np.ndarray | None
+
+
+def _q_index(robot: Robot) -> np.ndarray:
+    """The configuration index of each velocity coordinate's joint (1-DOF joints)."""
+    out = np.zeros(robot.nv)
+    for jid in range(1, robot.model.njoints):
+        j = robot.model.joints[jid]
+        if j.nv == 1:
+            out[j.idx_v] = j.idx_q
+    return out
+
+
+def plant_block(sim: Any) -> np.ndarray:
+    """The ``plant`` block of a :class:`~ptpin.simulator.Simulator` or
+    :class:`~ptpin.batch.BatchSimulator` (their public settings)."""
+    robot, stops = sim.robot, sim.stops
+    n = robot.nv
+    fr = JointFriction(
+        damping=robot.damping, coulomb=robot.friction, smoothing=sim.friction_smoothing
+    )
+    has = isinstance(stops, JointStops) and stops.active
+    on = np.zeros(n)
+    if has:
+        on[stops.v_index] = 1.0
+    limit = robot.effort_limit
+    values = {
+        "dt": sim.dt, "saturate": float(bool(sim.saturate) and bool(np.isfinite(limit).any())),
+        "friction_smoothing": fr.smoothing, "max_velocity": sim.max_velocity,
+        "effort_limit": limit, "damping": fr.damping, "coulomb": fr.coulomb,
+        "armature": np.asarray(robot.model.armature, dtype=float), "stop": on,
+        "stop_lower": stops.lower if has else -np.inf, "stop_upper": stops.upper if has else np.inf,
+        "stop_stiffness": stops.stiffness if has else 0.0, "stop_damping": stops.damping if has else 0.0,
+        "q_index": _q_index(robot), "continuous": robot.continuous.astype(float),
+    }  # fmt: skip
+    return PLANT.pack(n, values)
+
+
+def run_block(
+    robot: Robot,
+    *,
+    n_steps: int,
+    ratio: int,
+    log_every: int,
+    T_after: float,
+    dist_table: bool,
+    ref_per_item: bool,
+    internals: tuple[str, ...],
+    final_bound: bool,
+) -> np.ndarray:
+    """The ``run`` block: steps, control period, score settings."""
+    lo, hi = robot.position_limits
+    values = {
+        "n_steps": n_steps, "ratio": ratio, "log_every": log_every, "T_after": T_after,
+        "dist_table": float(dist_table), "ref_stride": float(ref_per_item),
+        "e_internal": internals.index("e1") if "e1" in internals else -1,
+        "eta_internal": internals.index("eta") if "eta" in internals else -1,
+        "has_final_bound": float(final_bound),
+        "position_lower": lo, "position_upper": hi, "velocity_limit": robot.velocity_limit,
+    }  # fmt: skip
+    return RUN.pack(robot.nv, values)
+
+
+def classify_disturbance(disturbance: Any) -> tuple[str, str | None]:
+    """(``"none"``, ``"sinusoid"``, ``"table"`` or ``"python"``, reason if python)."""
+    from ..plant import SinusoidalDisturbance
+    from ..scenarios import PhasedSinusoid
+
+    if disturbance is None:
+        return "none", None
+    if isinstance(disturbance, (SinusoidalDisturbance, PhasedSinusoid)):
+        return "sinusoid", None
+    if getattr(disturbance, "time_only", False) is True:
+        return "table", None
+    return "python", (
+        f"the disturbance {disturbance!r} may depend on (q, v) (a Python callable; mark a "
+        "function of time alone with time_only = True)"
+    )
+
+
+def _sinusoid(disturbance: Any, shape: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """A sin(w t + phi) + c of either sinusoidal disturbance, broadcast to ``shape``."""
+    from ..plant import SinusoidalDisturbance
+
+    if isinstance(disturbance, SinusoidalDisturbance):
+        w, phase = disturbance.angular_frequency, 0.0
+    else:
+        w, phase = disturbance.omega, disturbance.phase
+    parts = {
+        "amplitude": disturbance.amplitude, "omega": w, "phase": phase, "offset": disturbance.offset
+    }  # fmt: skip
+    return {k: np.broadcast_to(np.asarray(v, dtype=float), shape) for k, v in parts.items()}
+
+
+def item_blocks(n: int, batch: int | None, disturbance: Any, final_bound: Any) -> np.ndarray:
+    """The ``item`` blocks, (1, size) or (B, size): final bound and sinusoidal disturbance."""
+    shape = (batch or 1, n)
+    kind, _ = classify_disturbance(disturbance)
+    if kind == "sinusoid":
+        sin = _sinusoid(disturbance, shape)
+    else:
+        sin = {k: np.zeros(shape) for k in ("amplitude", "omega", "phase", "offset")}
+    bound = np.broadcast_to(np.asarray(0.0 if final_bound is None else final_bound, float), shape)
+    rows = [{**{k: v[b] for k, v in sin.items()}, "final_bound": bound[b]} for b in range(shape[0])]
+    return np.ascontiguousarray(ITEM.pack_batch(n, rows))
+
+
+def score_blocks(n: int, batch: int) -> np.ndarray:
+    """Fresh ``scores`` blocks (B, size): zeros, last-outside indices -1, no divergence."""
+    block = {name: 0.0 for name in SCORES.names}
+    block.update(out_final=-1.0, out_mrad=-1.0, diverged_at=np.inf)
+    out = SCORES.pack_batch(n, [block] * batch)
+    out[:, SCORES.offset("diverged_at", n)] = np.nan
+    return np.ascontiguousarray(out)
+
+
+def _check_size(what: str, shape: tuple[int, ...]) -> None:
+    from ..errors import ConfigurationError
+
+    size = 8 * int(np.prod(shape))
+    if size > MAX_TABLE_BYTES:
+        raise ConfigurationError(
+            f"the compiled loop's {what} table would take {size / 2**20:.0f} MiB (shape {shape}), "
+            f"more than {MAX_TABLE_BYTES / 2**20:.0f} MiB; shorten the run or share the reference"
+        )
+
+
+def _sample(reference: Callable[[float], Any], t: np.ndarray) -> tuple[np.ndarray, ...]:
+    many = getattr(reference, "sample_many", None)
+    if many is not None:
+        s = many(t)
+        return tuple(np.asarray(x, dtype=float) for x in (s.q, s.v, s.a))
+    rows = [reference(float(ti)) for ti in t]
+    return tuple(np.array([getattr(r, k) for r in rows], dtype=float) for k in ("q", "v", "a"))
+
+
+def reference_table(
+    reference: Callable[[float], Any], n: int, n_ctrl: int, ratio: int, dt: float, batch: int | None
+) -> np.ndarray:
+    """The reference at the control instants k ratio dt: (n_ctrl, 3, n), or
+    (B, n_ctrl, 3, n) for a batch reference with per-item parameters."""
+    from ..errors import ConfigurationError
+
+    t = (np.arange(n_ctrl) * ratio).astype(float) * dt
+    q, v, a = _sample(reference, t)
+    if q.shape == (n_ctrl, n):
+        return np.ascontiguousarray(np.stack([q, v, a], axis=1))
+    if batch is not None and q.shape == (n_ctrl, batch, n):
+        _check_size("reference", (batch, n_ctrl, 3, n))
+        return np.ascontiguousarray(np.stack([q, v, a], axis=2).transpose(1, 0, 2, 3))
+    raise ConfigurationError(
+        f"reference samples must have shape ({n},)" + (f" or ({batch}, {n})" if batch else "")
+        + f", got {q.shape[1:]}"
+    )  # fmt: skip
+
+
+def disturbance_table(disturbance: Any, n: int, n_steps: int, dt: float) -> np.ndarray:
+    """A time-only disturbance at the physics instants k dt, (n_steps, n) [N·m]."""
+    from ..errors import ConfigurationError
+
+    _check_size("disturbance", (n_steps, n))
+    t = np.arange(n_steps).astype(float) * dt
+    many = getattr(disturbance, "sample_many", None)
+    if many is not None:
+        out = np.asarray(many(t), dtype=float)
+    else:
+        out = np.array([np.broadcast_to(disturbance(float(ti), None, None), (n,)) for ti in t])
+    if out.shape != (n_steps, n):
+        raise ConfigurationError(
+            f"a compiled time-only disturbance must give ({n},) per instant (shared by a batch), "
+            f"got {out.shape[1:]}"
+        )
+    return np.ascontiguousarray(out)
