@@ -110,8 +110,9 @@ class Layout:
             ConfigurationError: A field is missing, an unknown name is given,
                 a value is not finite-or-inf real, or has the wrong shape.
         """
-        missing = [f for f in self.names if f not in values]
-        extra = [k for k in values if k not in self.names]
+        names = self.names
+        missing = [f for f in names if f not in values]
+        extra = [k for k in values if k not in names]
         if missing or extra:
             raise ConfigurationError(
                 f"layout {self.name!r}: missing fields {missing}, unknown fields {extra}; "
