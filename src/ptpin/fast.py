@@ -755,4 +755,4 @@ def status() -> str:
         return "cannot be built here (needs g++ and Eigen's headers: pip install 'ptpin[fast]')"
     if is_built():
         return f"built ({_cached_path()})"
-    return f"not built ({NOT_BUILT})"
+    return "not built (ptpin kernel build: ~2 min, makes runs ~10x faster)"

@@ -178,7 +178,8 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
                               unsigned char* log_sat, unsigned char* log_contact, double* scores,
                               char* err, int errlen) {
   try {
-    const pinocchio::Model mc = ptpin::load_model(ctrl_txt), mp = ptpin::load_model(plant_txt);
+    const pinocchio::Model mc = ptpin::load_model(ctrl_txt);
+    const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
             log_sat, log_contact};
     Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist}};
@@ -197,7 +198,8 @@ extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt,
                                     const double* ref, const double* dist, double* states,
                                     double* scores, char* err, int errlen) {
   try {
-    const pinocchio::Model mc = ptpin::load_model(ctrl_txt), mp = ptpin::load_model(plant_txt);
+    const pinocchio::Model mc = ptpin::load_model(ctrl_txt);
+    const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
     const int n = mc.nv, nq = mc.nq;
     L::run::View R{run, n};
     const std::size_t n_ctrl = std::size_t(R.n_steps() + R.ratio() - 1) / std::size_t(R.ratio());

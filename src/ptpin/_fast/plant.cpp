@@ -86,7 +86,10 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
     arm_[j] += h * (damping_[j] + coulomb_[j] / vs_ * (1.0 - th * th));
   }
   model_.armature = arm_;
-  a = util::forward_dynamics(model_, data_, q, v, rhs_);
+  if (model_.mimicking_joints.empty())
+    a = pinocchio::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
+  else
+    a = util::forward_dynamics(model_, data_, q, v, rhs_);
   v_next.noalias() = h * a;
   v_next += v;
   dq_.noalias() = h * v_next;
