@@ -215,7 +215,10 @@ def test_compiled_batch_equals_the_numpy_batch_in_every_metric():
     _skip_unless_compiled_batch(BatchSimulator(plant, B), make, ref)
     a = BatchSimulator(plant, B, backend="python").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
     b = BatchSimulator(plant, B, backend="compiled").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
-    assert np.isfinite(b.metrics["time_to_1mrad"]).any() and np.isfinite(b.metrics["rms_e1_after_T"]).all()
+    assert (
+        np.isfinite(b.metrics["time_to_1mrad"]).any()
+        and np.isfinite(b.metrics["rms_e1_after_T"]).all()
+    )
     _assert_batches_equal(a, b)
 
 
