@@ -106,12 +106,13 @@ def _ptc(robot, **overrides):
     return lambda: ptpin.PrescribedTimeController(robot, params)
 
 
-@pytest.mark.parametrize("compensation", ["full", "none", "gravity"])
-def test_ptc_equals_python_on_panda(compensation):
+@pytest.mark.parametrize(
+    ("compensation", "saturation"), [("full", "scale"), ("none", "scale"), ("gravity", "clip")]
+)
+def test_ptc_equals_python_on_panda(compensation, saturation):
     robot = ptpin.load_robot("panda")
-    _, ints = _compare(
-        _ptc(robot, compensation=compensation), robot, _ref(robot), wild=range(60, 600, 11)
-    )
+    make = _ptc(robot, compensation=compensation, saturation=saturation)
+    _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
     assert ints["xi1_clipped"].any() and ints["xi2_clipped"].any()
     assert np.any(ints["u_applied"] != ints["u"]), "no step was effort-limited"
     assert ints["P"][0, 0] == 1.0 and ints["P"][-1, 0] == 0.0  # t_F passed
@@ -161,12 +162,15 @@ def test_ptc_auto_eta0_raises_the_bound_as_python():
 
 
 # ---------------------------------------------------------------- ptc (blend variant)
-def test_ptc_blend_equals_python_with_the_saturation_relaxation():
+@pytest.mark.parametrize("saturation", ["clip", "scale"])
+def test_ptc_blend_equals_python_with_the_saturation_relaxation(saturation):
     robot = ptpin.load_robot("panda")
-    make = _ptc(robot, variant="blend")
+    make = _ptc(robot, variant="blend", saturation=saturation)
+    assert make().params.saturation == saturation
     _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
     assert np.any(ints["eta_relaxation"] > 0), "no step was effort-limited"
-    assert ints["xi1_clipped"].any() and ints["xi2_clipped"].any()
+    assert np.any(ints["u_applied"] != ints["u"])  # cut by the limits or the velocity governor
+    assert np.any(ints["W"] > 1.0) and ints["W"][-1, 0] == 1.0  # the observer's start window
 
 
 def test_ptc_blend_equals_python_on_a_continuous_joint_robot_with_dry_friction():
@@ -175,31 +179,11 @@ def test_ptc_blend_equals_python_on_a_continuous_joint_robot_with_dry_friction()
     _compare(
         _ptc(robot, variant="blend", bandwidth=(30.0, 45.0)), robot, ref, wild=range(40, 600, 9)
     )
-    # xArm7 (Coulomb friction): held at the barrier clip, u sums terms of 1e4-1e7 whose
-    # rounding (1e-13 relative) the states fed back amplify; compare the first 240 steps
     arm = ptpin.load_robot("xarm7")
-    _compare(
-        _ptc(arm, variant="blend"), arm, _ref(arm), n_steps=240, t0=0.1, wild=range(30, 240, 13)
-    )
+    _compare(_ptc(arm, variant="blend"), arm, _ref(arm), t0=0.1, wild=range(30, 600, 13))
 
 
 # ---------------------------------------------------------------- joint-space baselines
-@pytest.fixture
-def converged_lsq(monkeypatch):
-    """EffortLimiter's "closest" fit with a BVLS that converges: scipy's lsq_linear(method=
-    "bvls") stops at max_iter = n by default and returns a non-optimal torque (Panda, step
-    265 of the ct-eso case below: cost 668.0 against the optimum 656.1, found by the compiled
-    active-set solve and by method="trf"); the compiled law solves to the optimum."""
-    from scipy.optimize import lsq_linear
-
-    import ptpin.saturation
-
-    def converged(*args, **kwargs):
-        return lsq_linear(*args, **{**kwargs, "max_iter": 100})
-
-    monkeypatch.setattr(ptpin.saturation, "lsq_linear", converged)
-
-
 def _baseline(cls, robot, params=None):
     return lambda: cls(robot, params) if params is not None else cls(robot)
 
@@ -208,7 +192,7 @@ def _baseline(cls, robot, params=None):
 @pytest.mark.parametrize(
     "kind", ["computed-torque", "pid", "adrc", "adrc-ff", "computed-torque-eso"]
 )
-def test_baseline_equals_python(kind, robot_name, converged_lsq):
+def test_baseline_equals_python(kind, robot_name):
     from ptpin import controllers as c
 
     robot = ptpin.load_robot(robot_name)
@@ -233,7 +217,7 @@ def test_baseline_equals_python(kind, robot_name, converged_lsq):
     ],
     ids=["ct-no-friction", "adrc-diagonal", "ct-eso-unsaturated"],
 )
-def test_baseline_options_equal_python(params, converged_lsq):
+def test_baseline_options_equal_python(params):
     from ptpin import controllers as c
 
     cls = {c.ComputedTorqueParams: c.ComputedTorqueController, c.ADRCParams: c.ADRCController,

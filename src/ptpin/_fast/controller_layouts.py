@@ -56,7 +56,7 @@ _CODES = {
     "compensation": {"none": 0, "gravity": 1, "full": 2},
     "observer_init": {"zero": 0, "measured": 1},
     "variant": {"paper": 0, "blend": 1},
-    "saturation": {"scale": 0},  # "closest" (a bounded least-squares solve) is not compiled
+    "saturation": {"scale": 0, "clip": 1},  # "closest" (bounded least squares): not for ptc
 }
 _OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2}  # PTESO after t_F, or a linear ESO
 _ADRC_INERTIA = {"full": 0, "diagonal": 1}
@@ -94,7 +94,8 @@ def _pd_gravity_layout() -> Layout:
 #: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
 _PTC_RESOLVED = ("rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
                  "friction_has_coulomb", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
-                 "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth")  # fmt: skip
+                 "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth",
+                 "obs_start_bandwidth")  # fmt: skip
 
 
 def _ptc_layout() -> Layout:
@@ -102,7 +103,7 @@ def _ptc_layout() -> Layout:
 
     scalars = [*_numeric_fields(PrescribedTimeParams), *_CODES, *_PTC_RESOLVED]
     per_joint = [*JOINT_PARAMETERS, "cross", "effort_limit", *_FRICTION_JOINTS,
-                 "position_lower", "position_upper"]  # fmt: skip
+                 "position_lower", "position_upper", "velocity_limit"]  # fmt: skip
     return Layout("ptc", tuple([Field(s) for s in scalars] + [Field(p, True) for p in per_joint]))
 
 
@@ -252,12 +253,7 @@ def _pack_pid(c: Any) -> list[dict[str, Any]]:
 
 def _friction_of(c: Any) -> Any:
     """The friction model a joint-space law compensates (its public ``friction``)."""
-    fr = getattr(c, "friction", None)
-    if fr is None:  # TODO(K2): until the baselines expose it (board, 21:44); their literal 0.1
-        from ..joint_friction import JointFriction
-
-        fr = JointFriction(damping=c.robot.damping, coulomb=c.robot.friction, smoothing=0.1)
-    return fr
+    return c.friction
 
 
 def _friction_values(fr: Any) -> dict[str, Any]:
@@ -304,9 +300,11 @@ def _observer_values(c: Any) -> dict[str, float]:
 
     obs = _observer(c)
     zeros = dict.fromkeys(("obs_G1", "obs_G2", "obs_G3", "obs_K", "obs_k1", "obs_k2", "obs_k3",
-                           "obs_w_after", "obs_bandwidth"), 0.0)  # fmt: skip
+                           "obs_w_after", "obs_bandwidth", "obs_start_bandwidth"), 0.0)  # fmt: skip
     if isinstance(obs, LinearESOParams):
-        return {**zeros, "obs_kind": _OBSERVER_KINDS["eso"], "obs_bandwidth": obs.bandwidth}
+        start = 0.0 if obs.start_bandwidth is None else float(obs.start_bandwidth)
+        return {**zeros, "obs_kind": _OBSERVER_KINDS["eso"], "obs_bandwidth": obs.bandwidth,
+                "obs_start_bandwidth": start}  # fmt: skip
     g = c.gains
     eso = PrescribedTimeESO(obs, c.robot.nv, t_F=g.t_F, w_max=g.w_max)
     return {
@@ -341,7 +339,7 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
         dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
         friction_has_coulomb=float(fr.has_coulomb), effort_limit=c.robot.effort_limit,
         friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
-        position_upper=hi,
+        position_upper=hi, velocity_limit=c.robot.velocity_limit,
     )  # fmt: skip
     arrays = {**g.as_dict(), "cross": g.cross}
     if c.batch is None:

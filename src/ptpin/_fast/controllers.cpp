@@ -66,17 +66,30 @@ struct Friction {
   }
 };
 
-// A linear ESO (LinearESO, ptpin/observer.py), gains 3 w, 3 w^2, w^3, explicit Euler.
+// LinearESOParams.bandwidth_at: w_s held for 6 / w_s, blended down to w0 over 10 / w0
+// (ws <= 0: no start window).
+inline double eso_bandwidth_at(double t, double w0, double ws) {
+  if (ws <= 0.0 || ws == w0) return w0;
+  const double t_hold = 6.0 / ws;
+  if (t < t_hold) return ws;
+  const double s = (t - t_hold) * w0 / 10.0;
+  if (s >= 1.0) return w0;
+  return w0 + (ws - w0) * (1.0 - std::pow(s, 3.0) * (10.0 - 15.0 * s + 6.0 * s * s));
+}
+
+// A linear ESO (LinearESO, ptpin/observer.py), gains 3 w, 3 w^2, w^3 at w(t), explicit Euler.
 struct LinearEso {
   Vec z1, z2, z3;
-  double b1 = 0, b2 = 0, b3 = 0;
-  void init(int n, double w) {
+  double w0 = 0, ws = 0;
+  void init(int n, double bandwidth, double start_bandwidth = 0.0) {
     z1.setZero(n); z2.setZero(n); z3.setZero(n);
-    b1 = 3.0 * w; b2 = 3.0 * w * w; b3 = std::pow(w, 3.0);
+    w0 = bandwidth; ws = start_bandwidth;
   }
-  void update(const Vec& phi1, const Vec& u, double h) {
+  void update(double t, const Vec& phi1, const Vec& u, double h) {
+    const double w = eso_bandwidth_at(t, w0, ws);
     for (int j = 0; j < z1.size(); ++j) {
-      const double d1 = z2[j] + b1 * phi1[j], d2 = z3[j] + u[j] + b2 * phi1[j], d3 = b3 * phi1[j];
+      const double d1 = z2[j] + (3.0 * w) * phi1[j], d2 = z3[j] + u[j] + (3.0 * w * w) * phi1[j],
+                   d3 = (w * w * w) * phi1[j];
       z1[j] += h * d1; z2[j] += h * d2; z3[j] += h * d3;
     }
   }
@@ -323,7 +336,7 @@ class ComputedTorqueESO final : public Controller, Owned {
 
   void step(const Sample& s, double* out) override {
     const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
-    if (have_prev) eso.update(phi_prev, u_prev, s.t - t_prev);
+    if (have_prev) eso.update(t_prev, phi_prev, u_prev, s.t - t_prev);
     for (int j = 0; j < n; ++j) {
       phi1[j] = joints.error(s.q, eso.z1.data(), j);
       double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
@@ -376,7 +389,7 @@ class ADRC final : public Controller, Owned {
 
   void step(const Sample& s, double* out) override {
     const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
-    if (have_prev) eso.update(phi_prev, u_prev, s.t - t_prev);
+    if (have_prev) eso.update(t_prev, phi_prev, u_prev, s.t - t_prev);
     for (int j = 0; j < n; ++j) {
       phi1[j] = joints.error(s.q, eso.z1.data(), j);
       const double e = phi1[j] - joints.error(s.q, s.qd, j);
@@ -419,7 +432,7 @@ class PrescribedTime final : public Controller {
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
   Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi;  // blend: delta, relaxation zeta, band
-  Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
+  Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
   std::vector<double> ints;
 
@@ -445,7 +458,7 @@ class PrescribedTime final : public Controller {
     dc0 = Data(mc0);
     for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
                    &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &e1, &eta, &eta_dot, &xi1, &xi2,
-                   &alpha1, &u, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
+                   &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
       x->setZero(n);
     c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0);
     c2 = P.obs_k2() * std::pow(P.obs_K(), 2.0 / 3.0);
@@ -487,7 +500,7 @@ class PrescribedTime final : public Controller {
   }
   // PrescribedTimeESO.W / LinearESO.W
   double observer_gain(double t) const {
-    if (obs == O_ESO) return 1.0;
+    if (obs == O_ESO) return eso_bandwidth_at(t, P.obs_bandwidth(), P.obs_start_bandwidth()) / P.obs_bandwidth();
     if (t >= P.t_F()) return obs == O_LINEAR ? P.obs_w_after() : 0.0;
     const double c = std::cos(0.5 * M_PI * t / P.t_F()), c2 = c * c;
     return c2 * P.w_max() <= 1.0 ? P.w_max() : 1.0 / c2;
@@ -534,8 +547,8 @@ void PrescribedTime::advance(double tl) {
   const bool linear = obs == O_ESO || obs == O_LINEAR || t_prev < P.t_F();
   double g1, g2, g3;
   if (obs == O_ESO) {
-    const double b = P.obs_bandwidth();
-    g1 = 3.0 * b; g2 = 3.0 * b * b; g3 = std::pow(b, 3.0);
+    const double b = eso_bandwidth_at(t_prev, P.obs_bandwidth(), P.obs_start_bandwidth());
+    g1 = 3.0 * b; g2 = 3.0 * b * b; g3 = b * b * b;
   } else {
     g1 = w * P.obs_G1(); g2 = w * w * P.obs_G2(); g3 = w * w * w * P.obs_G3();
   }
@@ -587,9 +600,9 @@ void PrescribedTime::law(double tl, const Sample& s) {
 // tau by compensation mode (PrescribedTimeController._torque)
 void PrescribedTime::torque(const Sample& s) {
   const Eigen::Map<const Vec> q(s.q, mc.nq), v(s.v, n);
-  if (comp == C_NONE) { tau = pinocchio::rnea(mc0, dc0, q, zero, u); return; }
-  if (comp == C_GRAVITY) { tau = pinocchio::rnea(mc, dc, q, zero, u); return; }
-  if (!fric) { tau = pinocchio::rnea(mc, dc, q, v, u); return; }
+  if (comp == C_NONE) { tau = pinocchio::rnea(mc0, dc0, q, zero, u_cmd); return; }
+  if (comp == C_GRAVITY) { tau = pinocchio::rnea(mc, dc, q, zero, u_cmd); return; }
+  if (!fric) { tau = pinocchio::rnea(mc, dc, q, v, u_cmd); return; }
   const double vs = P.friction_smoothing();
   for (int j = 0; j < n; ++j) {
     const double th = coulomb ? std::tanh(v[j] / vs) : 0.0;
@@ -598,19 +611,25 @@ void PrescribedTime::torque(const Sample& s) {
       mc.armature[j] = arm[j] + P.dt() * (P.friction_damping(j) + P.friction_coulomb(j) / vs * (1.0 - th * th));
   }
   if (coulomb) mc0.armature = mc.armature;
-  tau = pinocchio::rnea(mc, dc, q, v, u);
+  tau = pinocchio::rnea(mc, dc, q, v, u_cmd);
   tau += fric_tau;
 }
 
 // EffortLimiter.scale with the observer's anti-windup (PrescribedTimeController._limit)
 void PrescribedTime::limit(const Sample& s) {
-  u_obs = u;
+  u_obs = u_cmd;
   if (!saturates) return;
   bool over = false;
   for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
   if (!over) return;
   const Eigen::Map<const Vec> q(s.q, mc.nq), v(s.v, n);
-  mu = pinocchio::rnea(mc0, dc0, q, zero, u);
+  if (int(P.saturation()) == 1) {  // EffortLimiter.clip: u + M^-1 (tau_fit - tau)
+    for (int j = 0; j < n; ++j) rhs[j] = clip(tau[j], P.effort_limit(j)) - tau[j];
+    tau += rhs;
+    u_obs = u_cmd + util::forward_dynamics(mc0, dc0, q, zero, rhs);
+    return;
+  }
+  mu = pinocchio::rnea(mc0, dc0, q, zero, u_cmd);
   bias = tau - mu;
   double sc = INFINITY;
   for (int j = 0; j < n; ++j) {
@@ -623,7 +642,7 @@ void PrescribedTime::limit(const Sample& s) {
   sc = std::fmin(sc, 1.0);
   if (sc >= 0.0) {
     tau = bias + sc * mu;
-    u_obs = sc * u;
+    u_obs = sc * u_cmd;
     return;
   }
   for (int j = 0; j < n; ++j) tau[j] = clip(tau[j], P.effort_limit(j));  // keeps each joint's sign
@@ -694,14 +713,19 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
   for (int j = 0; j < n; ++j) {
     double d, dv, da;
     blend_offset(tl, P.T(), e0[j], de0[j], d, dv, da);
+    e1[j] = joints.error(s.q, s.qd, j);
+    const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
+    {  // SaturationRelaxation.hold: yield before the barrier
+      const double hold = P.barrier_hold() * eta_e, w = (e1[j] - d) - zr[j];
+      const double excess = w - clip(w, hold);
+      if (excess != 0.0) zr[j] = zr[j] + excess;
+    }
     const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
     if (x < band_lo[j] || x > band_hi[j]) {
       zr[j] = std::fmax(band_lo[j], std::fmin(band_hi[j], x)) - (s.qd[j] + d);
       zr_v[j] = 0.0;
       zr_a[j] = 0.0;
     }
-    e1[j] = joints.error(s.q, s.qd, j);
-    const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
     double x1 = (e1[j] - (d + zr[j])) / eta_e;
     hit1[j] = std::fabs(x1) > lim;
     if (hit1[j] != 0) x1 = clip(x1, lim);
@@ -725,6 +749,14 @@ void PrescribedTime::step(const Sample& s, double* out) {
   advance(tl);
   if (blend) law_blend(tl, s);
   else law(tl, s);
+  u_cmd = u;
+  if (blend) {  // PrescribedTimeController._govern: u + z3 kept in k_v ([-v_bar, v_bar] - v)
+    for (int j = 0; j < n; ++j) {
+      const double vb = P.velocity_share() * P.velocity_limit(j), kv = P.bandwidth(j);
+      const double lo = kv * (-vb - s.v[j]), hi = kv * (vb - s.v[j]);
+      u_cmd[j] = std::fmin(std::fmax(u[j] + z3[j], lo), hi) - z3[j];
+    }
+  }
   torque(s);
   limit(s);
   for (int j = 0; j < n; ++j) phi1[j] = joints.error(s.q, z1.data(), j);
