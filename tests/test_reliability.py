@@ -648,7 +648,9 @@ def fake_cxx(tmp_path, monkeypatch):
 
 
 def _builds(log: Path) -> int:
-    return len(log.read_text().splitlines()) if log.exists() else 0
+    """Number of kernel builds: one link (``-shared``) per build, after one compile per source."""
+    lines = log.read_text().splitlines() if log.exists() else []
+    return sum("-shared" in line.split() for line in lines)
 
 
 def test_kernel_cache_key_covers_compiler_and_install(fake_cxx, monkeypatch, tmp_path):

@@ -64,6 +64,7 @@ import sys
 import tempfile
 import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -150,16 +151,42 @@ def _generated_header() -> str:
 
 
 def _command(cxx: str, out: Path, gen: Path = Path("GEN")) -> list[str]:
-    """The compile command (``gen``: the folder of the generated header). No RPATH: the
-    kernel finds libboost_serialization through the copy the running Pinocchio loaded
-    (see :func:`_preload`), never through the folder of whichever install built it."""
+    """The flags of the build, as one command line (``gen``: the folder of the generated
+    header); :func:`_compile` runs it as one compile per source, in parallel, and a link.
+    No RPATH: the kernel finds libboost_serialization through the copy the running
+    Pinocchio loaded (see :func:`_preload`), never through the folder of whichever
+    install built it."""
+    return [cxx, *_compile_flags(gen), *map(str, _sources()), "-o", str(out), *_link_flags()]
+
+
+def _compile_flags(gen: Path) -> list[str]:
     prefix = _prefix()
     return [
-        cxx, "-O2", "-std=c++17", "-fPIC", "-shared", *_DEFINES,
-        f"-I{prefix / 'include'}", f"-I{prefix / 'include' / 'eigen3'}", f"-I{gen}",
-        f"-I{_SOURCE.parent}", "-fopenmp", *map(str, _sources()), "-o", str(out),
-        f"-L{prefix / 'lib'}", "-lboost_serialization",
+        "-O2", "-std=c++17", "-fPIC", *_DEFINES, f"-I{prefix / 'include'}",
+        f"-I{prefix / 'include' / 'eigen3'}", f"-I{gen}", f"-I{_SOURCE.parent}", "-fopenmp",
     ]  # fmt: skip
+
+
+def _link_flags() -> list[str]:
+    return ["-shared", "-fopenmp", f"-L{_prefix() / 'lib'}", "-lboost_serialization"]
+
+
+def _run_compiler(cxx: str, out: Path, gen: Path) -> subprocess.CompletedProcess:
+    """Compile every source to an object file (as many at once as there are cores),
+    then link them into ``out``; the first failure's output is returned."""
+    jobs = max(1, min(len(_sources()), os.cpu_count() or 1))
+    objects = [gen / f"{src.stem}.o" for src in _sources()]
+    commands = [
+        [cxx, *_compile_flags(gen), "-c", str(src), "-o", str(obj)]
+        for src, obj in zip(_sources(), objects, strict=True)
+    ]
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        done = list(pool.map(lambda c: subprocess.run(c, capture_output=True, text=True), commands))
+    for proc in done:
+        if proc.returncode != 0:
+            return proc
+    link = [cxx, *map(str, objects), "-o", str(out), *_link_flags()]
+    return subprocess.run(link, capture_output=True, text=True)
 
 
 def _key(cxx: str) -> str:
@@ -268,7 +295,7 @@ def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
     try:
         gen = Path(tempfile.mkdtemp(prefix="ptpin-gen-"))
         (gen / "ptpin_layout.hpp").write_text(_generated_header())
-        proc = subprocess.run(_command(cxx, tmp, gen), capture_output=True, text=True)
+        proc = _run_compiler(cxx, tmp, gen)
         shutil.rmtree(gen, ignore_errors=True)
         if proc.returncode != 0 or not tmp.is_file():
             output = proc.stdout + proc.stderr
