@@ -32,7 +32,7 @@ def _python_step(sim, q, v, tau_cmd, tau_d):
     plant, step = sim.plant_for_run(dist)
     lim = sim.effort_limit
     tau = np.clip(tau_cmd, -lim, lim) if sim.saturate else tau_cmd
-    q1, v1, a = step(plant, 0.0, q, v, tau, sim.dt)
+    q1, v1, a = step(0.0, q, v, tau)
     return q1, v1, a, tau, np.asarray(plant.last_contact, dtype=bool).copy()
 
 

@@ -138,10 +138,14 @@ def test_compare_cli_writes_the_table(tmp_path):
     assert (out / "comparison.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys):
+def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys, monkeypatch):
     import warnings
 
+    from ptpin import fast
     from ptpin.cli import main
+
+    # the bar is the Python loop's (a compiled run of 3 s takes milliseconds)
+    monkeypatch.setattr(fast, "is_built", lambda: False)
 
     warnings.simplefilter("error", ptpin.GainResolutionWarning)  # URDF defaults must resolve
 

@@ -277,7 +277,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         engine=args.plant,
     )
     res, m = run.result, run.metrics
-    print(f"loop: {res.meta.get('loop', 'Python')}", file=sys.stderr)
+    if not args.quiet:
+        print(f"loop: {res.meta.get('loop', 'Python')}", file=sys.stderr)
     _dump_json(out / "metrics.json", _json_safe(m))
     files = ["metrics.json", *_write_result(res, out, csv=args.csv, full=args.full_log)]
     files += _track_plots(robot, res, out)
@@ -497,7 +498,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
-    print(f"loop: {_loop_notice()}", file=sys.stderr)
+    if not args.quiet:
+        print(f"loop: {_loop_notice()}", file=sys.stderr)
     ev = compare(robot, params, progress=not args.quiet)
     write(ev, out, params)
     print(to_markdown(ev, params))
@@ -813,7 +815,7 @@ def _track_output_options(t: argparse.ArgumentParser) -> None:
         help="require the compiled loop (ptpin.fast; builds the kernel if needed, refuses what it "
         "cannot run); by default it is used when already built (ptpin kernel build) and supported",
     )
-    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
 
 
 def _track_gain_options(t: argparse.ArgumentParser) -> None:
@@ -934,7 +936,7 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=None, help="processes (default: min(2, CPU count))"
     )
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
 
 
 def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:

@@ -71,7 +71,7 @@ import pinocchio as pin
 
 from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
 from .joint_friction import JointFriction
-from .robot import Robot
+from .robot import Robot, forward_dynamics
 from .trajectories import ReferenceSample
 
 __all__ = ["FeasibilityReport", "Finding", "check_feasibility", "check_payload", "check_start"]
@@ -357,7 +357,7 @@ def _rollout(
         if quiet >= _SETTLE:
             return out
         tau_d = 0.0 if dist is None else np.asarray(dist(t, q, v), dtype=float)
-        a = pin.aba(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
+        a = forward_dynamics(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
         v = v + h * a
         q = pin.integrate(plant.model, q, h * v)
     return out

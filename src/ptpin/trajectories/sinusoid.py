@@ -79,7 +79,7 @@ class Sinusoid(Trajectory):
         return ReferenceSample(self.offset + self.amplitude * s, self._v_amp * c, self._a_amp * s)
 
     def sample_many(self, t: np.ndarray) -> ReferenceSample:
-        """Samples at many times, arrays of shape (len(t), *parameter shape) (vectorised)."""
+        """Samples at many times, arrays of shape ``(len(t),) + parameter shape`` (vectorised)."""
         tt = np.asarray(t, dtype=float).reshape((-1,) + (1,) * self.amplitude.ndim)
         arg = self._omega * tt + self.phase
         s, c = np.sin(arg), np.cos(arg)
