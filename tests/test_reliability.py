@@ -648,7 +648,7 @@ def fake_cxx(tmp_path, monkeypatch):
 
 
 def _builds(log: Path) -> int:
-    """Number of kernel builds: one link (``-shared``) per build, after one compile per source."""
+    """Number of kernel builds (compiler calls that link: ``-shared``)."""
     lines = log.read_text().splitlines() if log.exists() else []
     return sum("-shared" in line.split() for line in lines)
 

@@ -64,7 +64,6 @@ import sys
 import tempfile
 import threading
 import warnings
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -152,7 +151,7 @@ def _generated_header() -> str:
 
 def _command(cxx: str, out: Path, gen: Path = Path("GEN")) -> list[str]:
     """The flags of the build, as one command line (``gen``: the folder of the generated
-    header); :func:`_compile` runs it as one compile per source, in parallel, and a link.
+    header); :func:`_run_compiler` runs it on one unity translation unit.
     No RPATH: the kernel finds libboost_serialization through the copy the running
     Pinocchio loaded (see :func:`_preload`), never through the folder of whichever
     install built it."""
@@ -172,21 +171,13 @@ def _link_flags() -> list[str]:
 
 
 def _run_compiler(cxx: str, out: Path, gen: Path) -> subprocess.CompletedProcess:
-    """Compile every source to an object file (as many at once as there are cores),
-    then link them into ``out``; the first failure's output is returned."""
-    jobs = max(1, min(len(_sources()), os.cpu_count() or 1))
-    objects = [gen / f"{src.stem}.o" for src in _sources()]
-    commands = [
-        [cxx, *_compile_flags(gen), "-c", str(src), "-o", str(obj)]
-        for src, obj in zip(_sources(), objects, strict=True)
-    ]
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
-        done = list(pool.map(lambda c: subprocess.run(c, capture_output=True, text=True), commands))
-    for proc in done:
-        if proc.returncode != 0:
-            return proc
-    link = [cxx, *map(str, objects), "-o", str(out), *_link_flags()]
-    return subprocess.run(link, capture_output=True, text=True)
+    """Compile the sources as one translation unit (``gen/unity.cpp`` includes each) and
+    link it into ``out``. One unit parses Pinocchio's headers once: 2.4 min here, where
+    one unit per source took 5 min of compiler time."""
+    unity = gen / "unity.cpp"
+    unity.write_text("".join(f'#include "{src.name}"\n' for src in _sources()))
+    command = [cxx, *_compile_flags(gen), str(unity), "-o", str(out), *_link_flags()]
+    return subprocess.run(command, capture_output=True, text=True)
 
 
 def _key(cxx: str) -> str:
