@@ -180,6 +180,10 @@ def _run_compiler(cxx: str, out: Path, gen: Path) -> subprocess.CompletedProcess
     return subprocess.run(command, capture_output=True, text=True)
 
 
+#: How the sources become one library (part of the cache key): one unity unit.
+_BUILD = "unity-1"
+
+
 def _key(cxx: str) -> str:
     """Cache key: kernel source, compiler (path and version), flags, Python, and the
     Pinocchio install (prefix and version) the kernel is compiled against."""
@@ -190,6 +194,7 @@ def _key(cxx: str) -> str:
     flags = [a for a in _command(cxx, Path("OUT")) if a not in skip]
     texts = [p.read_bytes() for p in sorted(_SOURCE.parent.glob("*.[ch]pp"))]
     parts = (
+        _BUILD.encode(),
         *texts,
         _generated_header().encode(),
         _compiler_id(cxx).encode(),
