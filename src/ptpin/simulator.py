@@ -119,6 +119,18 @@ class Simulator:
         )
 
     # ------------------------------------------------------------------
+    def _run_compiled(self, ctrl, reference, q, v, disturbance, steps, meta) -> SimulationResult:
+        """The same run through the compiled loop (:func:`ptpin.fast.run_loop`)."""
+        from . import fast
+
+        meta["loop"] = fast.loop_line(None)
+        run = fast.run_loop(
+            self, ctrl, reference, q, v, disturbance=disturbance, steps=steps, meta=meta
+        )
+        if run.diverged is not None:
+            raise self._diverged(_Diverged(*run.diverged), run.result) from None
+        return run.result
+
     def run(
         self,
         controller: Controller | Any | None,
@@ -167,14 +179,9 @@ class Simulator:
         meta = self.metadata(ctrl_dt, float(duration))
         why = self.python_reason(ctrl, reference, disturbance, on_sample=on_sample)
         if why is None:
-            from . import fast
-
-            meta["loop"] = fast.loop_line(None)
-            run = fast.run_loop(self, ctrl, reference, q, v, disturbance=disturbance,
-                                steps=(n_steps, ratio, log_every), meta=meta)  # fmt: skip
-            if run.diverged is not None:
-                raise self._diverged(_Diverged(*run.diverged), run.result) from None
-            return run.result
+            return self._run_compiled(
+                ctrl, reference, q, v, disturbance, (n_steps, ratio, log_every), meta
+            )
         meta["loop"] = f"Python ({why})"
         loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every), meta)
         ctrl.reset(0.0, q.copy(), v.copy(), ref0)
