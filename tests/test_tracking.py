@@ -200,7 +200,9 @@ def test_the_error_band_checked_before_a_run_is_the_controllers(margin, monkeypa
     monkeypatch.setattr(
         tracking, "start_configuration", lambda r: robot.configuration(np.array([2.55 - e0, 0.0]))
     )
-    params = ptpin.tracking_params(robot, eta0=0.025, eta_T=0.02, eta0_margin=margin)
+    params = ptpin.tracking_params(
+        robot, variant="paper", eta0=0.025, eta_T=0.02, eta0_margin=margin
+    )
     ctrl = ptpin.PrescribedTimeController(robot, params)  # auto_eta0: eta0 -> margin * e0
     if margin * e0 > 0.05:
         with pytest.raises(ReferenceLimitError, match=f"eta = {margin * e0:.4g}"):

@@ -26,6 +26,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
+from .constraints import DEFAULT_VARIANT
+from .controllers.prescribed_time import VARIANTS
 from .errors import (
     ConfigurationError,
     InfeasibleError,
@@ -423,7 +425,7 @@ def _ptc_options(args: argparse.Namespace) -> dict:
     """Prescribed-time parameters from --T, --eta-T, --bandwidth, --variant (ptc only)."""
     if not args.controller.startswith("ptc"):
         return {}
-    out: dict = {"variant": args.variant}
+    out: dict = {} if args.variant is None else {"variant": args.variant}
     if args.T is not None:
         out["T"] = args.T
     if args.eta_T is not None:
@@ -841,9 +843,9 @@ def _track_gain_options(t: argparse.ArgumentParser) -> None:
     )
     t.add_argument(
         "--variant",
-        default="blend",
-        choices=("blend", "paper"),
-        help="ptc law: blend (arrival at T, default) or paper (the paper's laws)",
+        default=None,
+        choices=VARIANTS,
+        help=f"ptc law: blend (arrival at T) or paper (the paper's laws); default {DEFAULT_VARIANT}",
     )
 
 

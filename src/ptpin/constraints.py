@@ -39,6 +39,7 @@ from .robot import Robot
 from .trajectories import ReferenceSample, Trajectory
 
 __all__ = [
+    "DEFAULT_VARIANT",
     "ReferenceLimitError",
     "VelocityBound",
     "check_reference",
@@ -63,6 +64,12 @@ class ReferenceLimitError(ConfigurationError):
         self.t = t
 
 
+#: The prescribed-time variant of :func:`tracking_params` (and so of ``make_controller("ptc")``
+#: and ``ptpin track``): the arrival blend (:mod:`ptpin.arrival`). The bare
+#: :class:`~ptpin.controllers.PrescribedTimeParams` keep the paper's Section 4 set-up.
+DEFAULT_VARIANT = "blend"
+
+
 def default_bounds(
     robot: Robot,
     *,
@@ -73,7 +80,7 @@ def default_bounds(
     gain_step: float = 0.5,
     T: float = 1.0,
     m: float = 4.0,
-    variant: str = "paper",
+    variant: str = DEFAULT_VARIANT,
 ) -> dict[str, np.ndarray]:
     """Per-joint ``eta_T`` and ``L2`` from the robot's URDF limits (see the module doc).
 
@@ -98,8 +105,9 @@ def default_bounds(
 def tracking_params(
     robot: Robot, *, dt: float = 1e-3, compensation: str = "full", **overrides: Any
 ):
-    """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: bounds
-    from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
+    """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: the
+    :data:`DEFAULT_VARIANT` (the arrival blend; ``variant="paper"`` for the
+    paper's laws), bounds from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
     the given compensation, and the PTESO kept linear after t_F
     (``after_t_F="linear"``: the paper's sign-based phase assumes a bound K
     on the disturbance's rate that an arbitrary robot and disturbance do not
@@ -118,9 +126,10 @@ def tracking_params(
         k_u=peak("k_u", 1.0),
         T=overrides.get("T", 1.0),
         m=check_real("m", overrides.get("m", 4.0), gt=0),
-        variant=str(overrides.get("variant", "paper")),
+        variant=str(overrides.get("variant", DEFAULT_VARIANT)),
     )
     fields: dict[str, Any] = {
+        "variant": DEFAULT_VARIANT,
         "eta_T": tuple(b["eta_T"].tolist()),
         "eta0": tuple((4.0 * b["eta_T"]).tolist()),
         "L2": tuple(b["L2"].tolist()),

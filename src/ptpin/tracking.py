@@ -38,7 +38,16 @@ __all__ = [
 ]
 
 #: Controllers by name: the prescribed-time one in two modes and four baselines.
-CONTROLLERS = ("ptc", "ptc-paper", "pd-gravity", "computed-torque", "pid", "adrc")
+CONTROLLERS = (
+    "ptc",
+    "ptc-paper",
+    "pd-gravity",
+    "computed-torque",
+    "pid",
+    "adrc",
+    "adrc-ff",
+    "computed-torque-eso",
+)
 
 
 def start_configuration(robot: Robot) -> np.ndarray:
@@ -236,15 +245,25 @@ def parse_trajectory(
 def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any) -> Any:
     """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``.
 
-    ``ptc`` is the prescribed-time controller with full model compensation
-    and bounds from the URDF (:func:`~ptpin.constraints.tracking_params`);
-    ``ptc-paper`` the same with the paper's tau = M u. Keyword arguments go
-    to the controller's parameters.
+    ``ptc`` is the prescribed-time controller users get: the default variant
+    (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival blend) with full
+    model compensation and bounds from the URDF
+    (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper`` the paper's
+    laws (3)-(22) (``variant="paper"``), also with full compensation (the
+    paper's own tau = M u is ``compensation="none"``). Keyword arguments go to
+    the controller's parameters.
+
+    Raises:
+        UnknownNameError: ``name`` is not one of :data:`CONTROLLERS`.
+        ConfigurationError: ``ptc-paper`` asked for another variant.
     """
     from .controllers import (
         ADRCController,
+        ADRCFeedforwardController,
         ADRCParams,
         ComputedTorqueController,
+        ComputedTorqueESOController,
+        ComputedTorqueESOParams,
         ComputedTorqueParams,
         PDGravityController,
         PDGravityParams,
@@ -254,19 +273,22 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
     )
 
     dt = check_real("dt", dt, gt=0, unit="s")
-    if name == "ptc":
-        return PrescribedTimeController(
-            robot, tracking_params(robot, dt=dt, **{"compensation": "full", **params}), dt=dt
-        )
-    if name == "ptc-paper":
-        return PrescribedTimeController(
-            robot, tracking_params(robot, dt=dt, compensation="none", **params), dt=dt
-        )
+    if name in ("ptc", "ptc-paper"):
+        options = {"compensation": "full", **params}
+        if name == "ptc-paper":
+            if options.setdefault("variant", "paper") != "paper":
+                raise ConfigurationError(
+                    f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
+                    f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
+                )
+        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
     table: dict[str, tuple[Any, Any]] = {
         "pd-gravity": (PDGravityController, PDGravityParams),
         "computed-torque": (ComputedTorqueController, ComputedTorqueParams),
         "pid": (PIDController, PIDParams),
         "adrc": (ADRCController, ADRCParams),
+        "adrc-ff": (ADRCFeedforwardController, ComputedTorqueESOParams),
+        "computed-torque-eso": (ComputedTorqueESOController, ComputedTorqueESOParams),
     }
     if name not in table:
         raise UnknownNameError("controller", name, CONTROLLERS)
