@@ -59,6 +59,13 @@ cannot deliver winds the barrier up:
   term growing without bound; so the barrier yields, the bound relaxes, and
   both recover at omega_r once the error falls back.
 
+Dry friction. With full compensation the controller adds the URDF's Coulomb
+friction at x_r' (the tracked reference's velocity, smooth by construction),
+not at the measured velocity: cancelling it on the measured velocity needs a
+smooth model lest the sampled loop chatter about v = 0, and the residual such
+a model leaves at every velocity reversal is a feedback torque no T changes
+(:class:`~ptpin.controllers.PrescribedTimeParams`, ``friction_smoothing``).
+
 A relaxed bound is not the bound the user set: runs report the samples
 outside eta_T + |delta| (``unrelaxed_bound_violations``), and ``ptpin track``
 exits 3 on them.

@@ -232,9 +232,12 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
     return out + _first(speed > vmax, path.t, names, "velocity limit", speed, vmax)
 
 
-def _torque(robot: Robot, path: _Path, effort_share: float) -> list[Finding]:
+def _torque(
+    robot: Robot, path: _Path, effort_share: float, friction: JointFriction
+) -> list[Finding]:
+    """The torque the path asks (inverse dynamics and the controller's friction model)
+    against ``effort_share`` of the effort limits."""
     model, data = robot.model, robot.model.createData()
-    friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
     theta = path.q
     tau = np.empty_like(theta)
     for k in range(len(path.t)):
@@ -408,7 +411,7 @@ def _findings(
             out += _paper_start_torque(ctrl, q0, v0, e0, de0, effort_share)
         elif not out:  # A2 met: the saturated start transient, rolled out
             out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
-    return out + _limits(robot, path) + _torque(robot, path, effort_share)
+    return out + _limits(robot, path) + _torque(robot, path, effort_share, ctrl.friction)
 
 
 def check_feasibility(

@@ -65,11 +65,19 @@ class JointFriction:
         object.__setattr__(self, "active", bool(np.any(d > 0) or np.any(c > 0)))
         object.__setattr__(self, "has_coulomb", bool(np.any(c > 0)))
 
-    def torque(self, v: np.ndarray) -> np.ndarray:
-        """Passive torque opposing the motion [N·m] at joint velocity ``v``."""
+    def torque(self, v: np.ndarray, coulomb_v: np.ndarray | None = None) -> np.ndarray:
+        """Passive torque opposing the motion [N·m] at joint velocity ``v`` [rad/s].
+
+        Args:
+            v: Joint velocity [rad/s] (the viscous part, and the dry part by default).
+            coulomb_v: If given, the velocity [rad/s] at which the dry part is
+                evaluated instead: a controller's feed-forward of dry friction on
+                a smooth reference velocity.
+        """
         if not self.has_coulomb:
             return self.damping * v
-        return self.damping * v + self.coulomb * np.tanh(v / self.smoothing)
+        vc = v if coulomb_v is None else coulomb_v
+        return self.damping * v + self.coulomb * np.tanh(vc / self.smoothing)
 
     def slope(self, v: np.ndarray) -> np.ndarray:
         """d torque / d v per joint [N·m·s/rad] (the diagonal of the Jacobian)."""

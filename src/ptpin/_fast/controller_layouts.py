@@ -93,7 +93,7 @@ def _pd_gravity_layout() -> Layout:
 
 #: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
 _PTC_RESOLVED = ("rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
-                 "friction_has_coulomb", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
+                 "friction_has_coulomb", "friction_smoothing", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
                  "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth",
                  "obs_start_bandwidth")  # fmt: skip
 
@@ -337,8 +337,8 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     base.update(
         w_max=float(g.w_max), t_F=float(g.t_F) if math.isfinite(g.t_F) else math.inf,
         dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
-        friction_has_coulomb=float(fr.has_coulomb), effort_limit=c.robot.effort_limit,
-        friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
+        friction_has_coulomb=float(fr.has_coulomb), friction_smoothing=float(fr.smoothing),
+        effort_limit=c.robot.effort_limit, friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
         position_upper=hi, velocity_limit=c.robot.velocity_limit,
     )  # fmt: skip
     arrays = {**g.as_dict(), "cross": g.cross}

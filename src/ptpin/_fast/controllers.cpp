@@ -427,11 +427,11 @@ class PrescribedTime final : public Controller {
   JointMap joints;
   int n;
   int comp, obs;
-  bool saturates, fric, coulomb, blend;
+  bool saturates, fric, coulomb, coulomb_ff, blend;  // coulomb_ff: dry friction at x_r' (blend)
   double t0 = 0.0, t_prev = 0.0, rho = 0.0, W = 1.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
-  Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi;  // blend: delta, relaxation zeta, band
+  Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi, vr;  // blend: delta, relaxation zeta, band, x_r'
   Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
   std::vector<double> ints;
@@ -448,16 +448,17 @@ class PrescribedTime final : public Controller {
     saturates = P.saturates() != 0;
     fric = comp == C_FULL && P.friction_active() != 0;
     coulomb = fric && P.friction_has_coulomb() != 0;
+    coulomb_ff = blend && coulomb;
     mc0.gravity.setZero();
     arm = mc.armature;
-    if (fric && !coulomb) {  // constant sampled-data inertia M + h d, set once
+    if (fric && (!coulomb || coulomb_ff)) {  // constant sampled-data inertia M + h d, set once
       for (int j = 0; j < n; ++j) mc.armature[j] = arm[j] + P.dt() * P.friction_damping(j);
       mc0.armature = mc.armature;
     }
     dc = Data(mc);
     dc0 = Data(mc0);
     for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
-                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &e1, &eta, &eta_dot, &xi1, &xi2,
+                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
                    &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
       x->setZero(n);
     c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0);
@@ -605,12 +606,12 @@ void PrescribedTime::torque(const Sample& s) {
   if (!fric) { tau = pinocchio::rnea(mc, dc, q, v, u_cmd); return; }
   const double vs = P.friction_smoothing();
   for (int j = 0; j < n; ++j) {
-    const double th = coulomb ? std::tanh(v[j] / vs) : 0.0;
+    const double th = coulomb ? std::tanh((coulomb_ff ? vr[j] : v[j]) / vs) : 0.0;
     fric_tau[j] = P.friction_damping(j) * v[j] + (coulomb ? P.friction_coulomb(j) * th : 0.0);
-    if (coulomb)
+    if (coulomb && !coulomb_ff)
       mc.armature[j] = arm[j] + P.dt() * (P.friction_damping(j) + P.friction_coulomb(j) / vs * (1.0 - th * th));
   }
-  if (coulomb) mc0.armature = mc.armature;
+  if (coulomb && !coulomb_ff) mc0.armature = mc.armature;
   tau = pinocchio::rnea(mc, dc, q, v, u_cmd);
   tau += fric_tau;
 }
@@ -731,6 +732,7 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
     if (hit1[j] != 0) x1 = clip(x1, lim);
     xi1[j] = x1;
     const double v_r = s.vd[j] + dv + zr_v[j];
+    vr[j] = v_r;
     alpha1[j] = v_r - ka * x1;
     double x2 = s.v[j] - alpha1[j];
     hit2[j] = std::fabs(x2) > lim * L2;

@@ -186,10 +186,16 @@ class PrescribedTimeParams:
         barrier_margin: Relative distance to a barrier at which the law is
             clipped, in (0, 0.5).
         friction_smoothing: Coulomb smoothing speed [rad/s] of the friction
-            model used by ``"full"`` compensation. Ten times the simulator's
-            default on purpose: a sampled loop that cancels dry friction with
-            a steep tanh chatters about v = 0; the smoother model leaves the
-            residual near rest to the observer.
+            model used by ``"full"`` compensation; ``None`` resolves per variant.
+            ``"paper"``: 0.1, ten times the simulator's default on purpose: it
+            cancels dry friction at the *measured* velocity, and a sampled loop
+            that does so with a steep tanh chatters about v = 0; the smoother
+            model leaves the residual near rest to the observer. ``"blend"``:
+            0.01, the simulator's default: the blend feeds dry friction forward
+            at the tracked reference's velocity x_r', which is smooth, so a
+            sharp model cannot chatter, and a smooth one would leave up to
+            0.7 f of torque near every velocity reversal to the observer
+            (xArm7: the joints leave eta_T after T with 0.1).
         saturate: Keep the torque inside the model's URDF effort limits
             (:class:`~ptpin.saturation.EffortLimiter`) and feed the observer
             the input the plant then receives (anti-windup): an observer fed
@@ -246,7 +252,7 @@ class PrescribedTimeParams:
     auto_eta0: bool = False
     eta0_margin: float = 1.25
     barrier_margin: float = 1e-3
-    friction_smoothing: float = 0.1
+    friction_smoothing: float | None = None
     saturate: bool = True
     saturation: Literal["closest", "scale", "clip"] | None = None
     velocity_share: float = 0.9
@@ -294,6 +300,8 @@ class PrescribedTimeParams:
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
         s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
+        if self.friction_smoothing is None:
+            s(self, "friction_smoothing", 0.01 if self.variant == "blend" else 0.1)
         s(
             self,
             "friction_smoothing",
@@ -600,21 +608,32 @@ class PrescribedTimeController(Controller):
     def _build_dynamics(self, num_threads: int | None) -> None:
         """Friction model, the controller's dynamics (with the sampled-data inertia
         M + h D in "full" mode) and the effort limiter."""
-        robot, p, n, batch = self.robot, self.params, self.n, self.batch
+        robot, p, batch = self.robot, self.params, self.batch
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
-        self._friction = JointFriction(
+        fr = self._friction = JointFriction(
             damping=robot.damping, coulomb=robot.friction, smoothing=p.friction_smoothing
         )
+        # blend: dry friction fed forward at the tracked reference's velocity (smooth, so
+        # no chatter about v = 0, and the same torque as at zero error); only the viscous
+        # part then depends on the measured v, and M + h d is constant
+        self._coulomb_ff = p.variant == "blend" and fr.has_coulomb
+        self._coulomb_v: np.ndarray | None = None  # blend: x_r' of the last step
         model = robot.model
-        if p.compensation == "full" and self._friction.active and not self._friction.has_coulomb:
+        if p.compensation == "full" and fr.active and (self._coulomb_ff or not fr.has_coulomb):
             # constant slope: the sampled-data inertia M + h d is set once, here
             model = robot.model.copy()
-            model.armature = self._friction.sampled_armature(self._armature, self.dt, np.zeros(n))
+            model.armature = self._armature + self.dt * fr.damping
         self._armature_set = model is not robot.model
-        if batch is not None and p.compensation == "full" and self._friction.has_coulomb:
+        if (
+            batch is not None
+            and p.compensation == "full"
+            and fr.has_coulomb
+            and not self._coulomb_ff
+        ):
             raise ConfigurationError(
                 f"robot {robot.name!r} has Coulomb friction, whose sampled-data inertia varies per "
-                "batch item; batch runs support damping only (use the single-run controller)"
+                "batch item; batch runs of the paper variant support damping only (use the "
+                "single-run controller or the blend variant)"
             )
         self._dyn = Dynamics(model, batch=batch, num_threads=num_threads)
         self._dyn0 = Dynamics(model, batch=batch, gravity=False, num_threads=num_threads)
@@ -837,6 +856,8 @@ class PrescribedTimeController(Controller):
         offset = d + zeta.z
         xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
         v_r = ref.v + dv + zeta.zv
+        if self._coulomb_ff:
+            self._coulomb_v = v_r
         alpha1 = v_r - g["k_alpha"] * xi1
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
         alpha1_dot = ref.a + da + zeta.za - g["k_alpha"] * (v - v_r) / eta_e
@@ -844,7 +865,8 @@ class PrescribedTimeController(Controller):
             xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
         )
         eta = eta_e + np.abs(d) + np.abs(zeta.z)
-        return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, np.zeros_like(e1), hit1, hit2
+        rho = np.zeros_like(self.rho_max) if isinstance(self.rho_max, np.ndarray) else 0.0
+        return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, rho, hit1, hit2  # no rho(t) gains
 
     def _govern(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
         """u cut so that the acceleration it asks of the plant, u + z3, stays in
@@ -878,12 +900,11 @@ class PrescribedTimeController(Controller):
             return self._dyn.rnea(q, self._zero_v, u)
         fr = self._friction
         if fr.active:
-            if fr.has_coulomb or not self._armature_set:
+            if not self._armature_set:
                 arm = fr.sampled_armature(self._armature, self.dt, v)
                 self._dyn.set_armature(arm)
                 self._limiter.set_armature(arm)  # the shared gravity-free dynamics
-                self._armature_set = True
-            return self._dyn.rnea(q, v, u) + fr.torque(v)
+            return self._dyn.rnea(q, v, u) + fr.torque(v, self._coulomb_v)
         return self._dyn.rnea(q, v, u)
 
     def _input_of(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -894,7 +915,7 @@ class PrescribedTimeController(Controller):
         if mode == "gravity":
             return self._dyn.aba(q, self._zero_v, tau)
         if self._friction.active:
-            tau = tau - self._friction.torque(v)
+            tau = tau - self._friction.torque(v, self._coulomb_v)
         return self._dyn.aba(q, v, tau)
 
     def report(self) -> dict[str, Any]:
