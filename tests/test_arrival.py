@@ -46,7 +46,7 @@ def test_bandwidth_gains_give_the_chosen_loop_whatever_the_bound():
 
 def test_paper_linearisation_matches_the_spec_numbers():
     robot = ptpin.load_robot("panda")
-    ctrl = PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    ctrl = PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     lin = ctrl.linearised_gains()
     g = ctrl.gains
     kp = (g.k_u + g.L2**2) * g.k_alpha / g.eta_T + g.L2**2 / g.eta_T**2
@@ -151,7 +151,9 @@ def test_noise_torque_variation_within_twice_computed_torque_eso_at_the_same_ban
     rms = [max(r.metrics["rms_e1_after_T"]) for r in runs]
     assert tv[0] <= 2.0 * tv[1], tv
     assert rms[0] <= 1.5 * rms[1], rms
-    paper = PrescribedTimeController(robot, ptpin.tracking_params(robot))  # the old default
+    paper = PrescribedTimeController(
+        robot, ptpin.tracking_params(robot, variant="paper")
+    )  # the old default
     old = run_tracking(
         robot, controller=_Noisy(paper, robot), duration=1.5, disturbance="sine", check=False
     )

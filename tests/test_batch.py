@@ -22,7 +22,8 @@ def _setup(B):
     q0s = np.tile(q0, (B, 1)) + rng.uniform(-0.02, 0.02, (B, 7))
     amp = rng.uniform(0.0, 2.0, (B, 1)) * np.ones((1, 7))
     params = [
-        ptpin.tracking_params(robot, eta_T=tuple(np.full(7, e))) for e in rng.uniform(0.03, 0.05, B)
+        ptpin.tracking_params(robot, eta_T=tuple(np.full(7, e)), variant="paper")
+        for e in rng.uniform(0.03, 0.05, B)
     ]
     return robot, ref, q0s, amp, params
 
@@ -74,7 +75,7 @@ def test_batch_integrate_equals_pinocchio_on_continuous_joints():
 
 def test_batch_refuses_what_it_does_not_support():
     robot = ptpin.load_robot("panda")
-    single = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    single = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     with pytest.raises(ptpin.ConfigurationError, match="built for a batch of 4"):
         BatchSimulator(robot, 4).run(single, ptpin.default_reference(robot), 0.1)
 
@@ -113,7 +114,7 @@ def test_batch_with_coulomb_friction_matches_single_runs():
     q0 = ptpin.start_configuration(robot)
     ref = ptpin.default_reference(robot, q_start=q0)
     params = ptpin.tracking_params(
-        robot, compensation="gravity"
+        robot, compensation="gravity", variant="paper"
     )  # the batch controller refuses "full"
     B = 2
     q0s = q0 + np.array([[0.0] * robot.nq, [0.01] * robot.nq])

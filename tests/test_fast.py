@@ -211,7 +211,9 @@ def test_compiled_batch_equals_the_numpy_batch_in_every_metric():
     rng = np.random.default_rng(1)
     ref, q0s, dist = _batch_case(PANDA, B, rng)
     plant = ptpin.with_payload(PANDA, 1.0)
-    make = lambda: ptpin.PrescribedTimeController(PANDA, ptpin.tracking_params(PANDA), batch=B)  # noqa: E731
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        PANDA, ptpin.tracking_params(PANDA, variant="paper"), batch=B
+    )
     _skip_unless_compiled_batch(BatchSimulator(plant, B), make, ref)
     a = BatchSimulator(plant, B, backend="python").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
     b = BatchSimulator(plant, B, backend="compiled").run(make(), ref, 1.2, q0=q0s, disturbance=dist)
@@ -232,7 +234,9 @@ def test_compiled_batch_with_coulomb_friction_stops_and_a_diverging_item():
     dist = SinusoidalDisturbance(amp, 0.5, 0.0)
     # the batch law compensates gravity only (its full model refuses dry friction);
     # the plant has the URDF damping and Coulomb friction
-    params = dataclasses.replace(ptpin.tracking_params(arm), compensation="gravity")
+    params = dataclasses.replace(
+        ptpin.tracking_params(arm, variant="paper"), compensation="gravity"
+    )
     make = lambda: ptpin.PrescribedTimeController(arm, params, batch=B)  # noqa: E731
     kw = dict(max_velocity=100.0)
     _skip_unless_compiled_batch(BatchSimulator(arm, B), make, ref)

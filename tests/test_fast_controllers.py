@@ -102,7 +102,7 @@ def test_pd_gravity_with_explicit_per_joint_gains_equals_python():
 
 # ---------------------------------------------------------------- ptc (paper variant)
 def _ptc(robot, **overrides):
-    params = ptpin.tracking_params(robot, **{"T": 0.4, **overrides})
+    params = ptpin.tracking_params(robot, **{"variant": "paper", "T": 0.4, **overrides})
     return lambda: ptpin.PrescribedTimeController(robot, params)
 
 
@@ -230,7 +230,7 @@ def test_baseline_options_equal_python(params):
 def test_batch_ptc_packs_one_block_per_item_each_equal_to_the_python_batch():
     robot = ptpin.load_robot("panda")
     B, n = 3, robot.nv
-    base = ptpin.tracking_params(robot, T=0.4)
+    base = ptpin.tracking_params(robot, T=0.4, variant="paper")
     plist = [base.with_(k_u=1.0 + b, r1=40.0 + 5 * b) for b in range(B)]
     make = lambda: ptpin.PrescribedTimeController(robot, plist, batch=B)  # noqa: E731
     packed = cl.pack_controller(make())
@@ -275,7 +275,7 @@ def test_pack_controller_reads_the_resolved_gains():
 @pytest.mark.parametrize(
     ("make", "named"),
     [
-        (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, saturation="closest")),
+        (lambda r: ptpin.PrescribedTimeController(r, ptpin.tracking_params(r, saturation="closest", variant="paper")),
          "saturation='closest'"),
         (lambda r: ptpin.controllers.ZeroTorque(r.nv), "ZeroTorque"),
     ],
@@ -289,7 +289,7 @@ def test_pack_controller_refuses_what_is_not_compiled(make, named):
 
 def test_pack_controller_gives_one_block_per_batch_item():
     robot = ptpin.load_robot("panda")
-    base = ptpin.tracking_params(robot, T=0.4)
+    base = ptpin.tracking_params(robot, T=0.4, variant="paper")
     c = ptpin.PrescribedTimeController(robot, [base.with_(k_u=1.0 + b) for b in range(3)], batch=3)
     packed = cl.pack_controller(c)
     assert packed.params.shape == (3, packed.layout.size(robot.nv))

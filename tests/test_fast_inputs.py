@@ -88,7 +88,7 @@ def test_the_run_block_points_at_the_controllers_e1_and_eta():
 
 def test_unsupported_names_the_reason():
     robot = ptpin.load_robot("planar_2dof")
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     ref = Sinusoid(amplitude=0.1, n=2)
     rk4 = ptpin.Simulator(robot, integrator="rk4")
     if not fast.available():
@@ -109,7 +109,7 @@ def test_backend_names_are_checked_and_python_is_never_compiled():
         BatchSimulator(robot, 2, backend="fortran")
     res = ptpin.Simulator(robot, backend="python").run(None, None, 0.01)
     assert res.meta["loop"] == "Python (backend='python')"
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     sim = ptpin.Simulator(robot, backend="compiled", integrator="rk4")
     with pytest.raises(ptpin.ConfigurationError, match="compiled loop cannot run this"):
         sim.run(ctrl, Sinusoid(amplitude=0.1, n=2), 0.01)

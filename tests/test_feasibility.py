@@ -27,7 +27,7 @@ def _off(robot, qs, e):
 def test_paper_velocity_half_of_a2_is_checked_and_refused(panda):
     robot, qs, ref = panda
     q0 = _off(robot, qs, 0.15)
-    p = ptpin.tracking_params(robot, T=0.5)
+    p = ptpin.tracking_params(robot, T=0.5, variant="paper")
     rep = check_feasibility(robot, p, ref, q0)
     assert not rep.feasible
     f = rep.findings[0]
@@ -45,7 +45,7 @@ def test_paper_velocity_half_of_a2_is_checked_and_refused(panda):
 def test_paper_torque_budget_is_what_the_law_commands_at_the_start(panda):
     robot, qs, ref = panda
     q0 = _off(robot, qs, 0.15)
-    p = ptpin.tracking_params(robot, T=1.0, saturate=False)
+    p = ptpin.tracking_params(robot, T=1.0, saturate=False, variant="paper")
     rep = check_feasibility(robot, p, ref, q0)
     torque = {f.joint: f for f in rep.findings if f.condition == "torque"}
     assert torque and math.isnan(rep.min_T)  # the barrier terms, not rho: no T helps
@@ -153,7 +153,7 @@ def test_feasibility_resolves_eta0_exactly_as_the_controller_does(panda):
     assert raised_eta0(eta0, np.zeros(3), 1.25) is eta0  # A2 holds: kept as given
     robot, qs, ref = panda
     e = 0.3 * np.where(np.arange(robot.nv) % 2, 1.0, -1.0)  # beyond eta0 on every joint
-    params = ptpin.tracking_params(robot, compensation="full", auto_eta0=True)
+    params = ptpin.tracking_params(robot, compensation="full", auto_eta0=True, variant="paper")
     ctrl = ptpin.PrescribedTimeController(robot, params, dt=1e-3)
     ctrl.reset(0.0, _off(robot, qs, e), np.zeros(robot.nv), ref(0.0))
     assert ctrl.eta0_used == pytest.approx(raised_eta0(ctrl.gains.eta0, e, params.eta0_margin))
@@ -199,7 +199,7 @@ def test_paper_start_transient_the_limiter_absorbs_is_accepted(ur5):
     its bound under the sweep's disturbance; the rollout of the start transient accepts it."""
     robot, qs, ref = ur5
     q0 = _off(robot, qs, -0.018)
-    p = ptpin.tracking_params(robot)
+    p = ptpin.tracking_params(robot, variant="paper")
     raw = PrescribedTimeController(robot, p.with_(saturate=False))
     raw.reset(0.0, q0, np.zeros(robot.nv), ref(0.0))
     tau0 = raw.step(0.0, q0, np.zeros(robot.nv), ref(0.0))
@@ -218,7 +218,7 @@ def test_paper_start_transient_refuses_a_start_that_leaves_the_bound(ur5):
 
     robot, qs, ref = ur5
     q0 = _off(robot, qs, -0.019)
-    p = ptpin.tracking_params(robot)
+    p = ptpin.tracking_params(robot, variant="paper")
     plant = with_payload(robot, 2.0)
     assert check_feasibility(robot, p, ref, q0, search=False).feasible
     rep = check_feasibility(robot, p, ref, q0, plant=plant)
@@ -245,7 +245,7 @@ def test_paper_start_transient_is_rolled_out_under_a_known_disturbance(panda):
 
     robot, qs, ref = panda
     q0 = _off(robot, qs, 0.026)
-    p = ptpin.tracking_params(robot)
+    p = ptpin.tracking_params(robot, variant="paper")
     plant = with_payload(robot, 1.0)
     amp = 2.9 * np.ones(robot.nv)
     dist = SinusoidalDisturbance(amp, 0.5, 0.4 * amp)

@@ -134,7 +134,7 @@ def test_a_batch_of_mimic_runs_equals_single_runs(arms, tmp_path, coulomb):
     ref = ptpin.default_reference(robot)
     # a batch controller compensates dry friction in no batch: gravity only then
     params = dataclasses.replace(
-        ptpin.tracking_params(robot), compensation="gravity" if coulomb else "full"
+        ptpin.tracking_params(robot, variant="paper"), compensation="gravity" if coulomb else "full"
     )
     ctrl = ptpin.PrescribedTimeController(robot, params, dt=dt, batch=B)
     res = BatchSimulator(robot, B, dt=dt).run(
@@ -185,7 +185,9 @@ def test_compiled_loop_equals_python_on_the_mimic_robot(arms, kernel):
     q0 = ptpin.start_configuration(robot)
     ref = ptpin.default_reference(robot, q_start=q0)
     dist = SinusoidalDisturbance(np.full(2, 0.5), 0.5, 0.1)
-    make = lambda: ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))  # noqa: E731
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        robot, ptpin.tracking_params(robot, variant="paper")
+    )
     r_py = ptpin.Simulator(robot, dt=1e-3, stops=False).run(
         make(), ref, 2.0, q0=q0, disturbance=dist
     )
@@ -204,7 +206,9 @@ def test_compiled_loop_equals_python_on_the_panda_with_its_fingers(kernel):
     panda = ptpin.load_robot("panda", lock_joints=())  # prismatic finger 2 mimics finger 1
     q0 = ptpin.start_configuration(panda)
     ref = ptpin.default_reference(panda, q_start=q0)
-    make = lambda: ptpin.PrescribedTimeController(panda, ptpin.tracking_params(panda))  # noqa: E731
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        panda, ptpin.tracking_params(panda, variant="paper")
+    )
     r_py = ptpin.Simulator(panda, dt=1e-3, stops=False).run(make(), ref, 1.0, q0=q0)
     r_c = fast.simulate(panda, make(), ref, 1.0, q0=q0, stops=False)
     for key in ("q", "v", "ddq", "tau", "error"):
@@ -221,7 +225,7 @@ def test_compiled_batch_equals_the_numpy_batch_on_the_mimic_robot(arms, kernel):
     q0s = ptpin.start_configuration(robot) + rng.uniform(-0.05, 0.05, (B, 2))
     ref = ptpin.default_reference(robot)
     make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
-        robot, ptpin.tracking_params(robot), batch=B
+        robot, ptpin.tracking_params(robot, variant="paper"), batch=B
     )
     a = BatchSimulator(robot, B).run(make(), ref, 1.0, q0=q0s)
     b = fast.simulate_batch(robot, make(), ref, 1.0, q0=q0s)

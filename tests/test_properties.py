@@ -125,7 +125,7 @@ def test_random_parameters_build_a_controller_or_raise_a_ptpin_error(planar, ove
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ptpin.GainResolutionWarning)
         try:
-            params = ptpin.tracking_params(planar, dt=dt, **overrides)
+            params = ptpin.tracking_params(planar, dt=dt, **overrides, variant="paper")
             ctrl = ptpin.PrescribedTimeController(planar, params, dt=dt)
         except ptpin.PtpinError:
             return

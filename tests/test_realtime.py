@@ -33,7 +33,9 @@ def link():
 def _ptc(robot, dt=DT):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ptpin.GainResolutionWarning)
-        return ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, dt=dt), dt=dt)
+        return ptpin.PrescribedTimeController(
+            robot, ptpin.tracking_params(robot, dt=dt, variant="paper"), dt=dt
+        )
 
 
 def _run(params, ctrl, hw, ref):

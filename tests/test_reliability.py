@@ -356,7 +356,7 @@ def test_bad_dt_is_a_one_line_error_naming_dt(tmp_path, capsys, dt, monkeypatch)
 def test_tracking_params_T_zero_names_T():
     robot = ptpin.load_robot("single_link")
     with pytest.raises(ptpin.ConfigurationError, match=r"T must be finite and > 0 \[s\], got 0"):
-        ptpin.tracking_params(robot, T=0)
+        ptpin.tracking_params(robot, T=0, variant="paper")
     with pytest.raises(ptpin.ConfigurationError, match=r"dt must be finite and > 0 \[s\]"):
         ptpin.tracking.make_controller("pid", robot, dt=0.0)
 
@@ -555,7 +555,7 @@ def test_a_batch_shorter_than_T_scores_nan_after_T():
     from ptpin.controllers import PrescribedTimeController
 
     robot = ptpin.load_robot("double_pendulum")  # damping only: runs as a batch
-    params = ptpin.tracking_params(robot)
+    params = ptpin.tracking_params(robot, variant="paper")
     ctrl = PrescribedTimeController(robot, [params, params], batch=2)
     ref = ptpin.default_reference(robot)
     res = BatchSimulator(robot, 2).run(ctrl, ref, 0.5)  # T = 1 s
@@ -576,7 +576,7 @@ def planar():
 
 # ---- ptpin.fast: inputs and the kernel cache (a fake compiler: no 2-minute build) --------
 def _fast_case(robot):
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     return ctrl, ptpin.default_reference(robot)
 
 
@@ -605,7 +605,9 @@ def test_fast_batch_validates_q0():
     from ptpin import fast
 
     robot = ptpin.load_robot("double_pendulum")
-    ctrl = ptpin.PrescribedTimeController(robot, [ptpin.tracking_params(robot)] * 2, batch=2)
+    ctrl = ptpin.PrescribedTimeController(
+        robot, [ptpin.tracking_params(robot, variant="paper")] * 2, batch=2
+    )
     ref = ptpin.default_reference(robot)
     with pytest.raises(ptpin.ConfigurationError, match=r"q0 must have shape \(2,\) or \(2, 2\)"):
         fast.simulate_batch(robot, ctrl, ref, 1.0, q0=np.zeros((3, 2)))

@@ -65,7 +65,7 @@ def _tight_limits(robot):
 def test_single_run_scores_equal_the_formulas_on_its_log():
     robot, q0, ref = _panda()
     plant = _tight_limits(robot)
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot))
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     res = ptpin.Simulator(plant, dt=1e-3).run(ctrl, ref, 1.5, q0=q0)
     eta_T = ctrl.gains.eta_T
     lo, hi = plant.position_limits
@@ -87,7 +87,9 @@ def test_batch_scores_equal_the_formulas_on_its_log():
     B = 3
     rng = np.random.default_rng(3)
     q0s = q0 + rng.uniform(-0.03, 0.03, (B, robot.nq))
-    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=B)
+    ctrl = ptpin.PrescribedTimeController(
+        robot, ptpin.tracking_params(robot, variant="paper"), batch=B
+    )
     res = BatchSimulator(plant, B).run(ctrl, ref, 1.2, q0=q0s, log_every=1)
     lo, hi = plant.position_limits
     log = res.log
@@ -114,7 +116,9 @@ def test_no_sample_after_T_gives_nan_in_every_backend(request):
     robot, q0, ref = _panda()
 
     def make(B=None):
-        return ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=B)
+        return ptpin.PrescribedTimeController(
+            robot, ptpin.tracking_params(robot, variant="paper"), batch=B
+        )
 
     single = summary(ptpin.Simulator(robot).run(make(), ref, 0.3, q0=q0), T=1.0)
     assert np.all(np.isnan(single["rms_e1_after_T"])) and np.all(

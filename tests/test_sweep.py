@@ -42,7 +42,10 @@ def test_sweep_refuses_what_check_feasibility_refuses_and_runs_the_rest():
     recorded, not run."""
     from ptpin.sweep import run_scenarios
 
-    rows = run_scenarios("ur5", [{"initial_error": 0.0}, {"initial_error": 0.1}], 0.2, 1e-3)
+    paper = {"variant": "paper"}
+    rows = run_scenarios(
+        "ur5", [{"initial_error": 0.0, **paper}, {"initial_error": 0.1, **paper}], 0.2, 1e-3
+    )
     ok, refused = rows
     assert ok["status"] == "ran" and ok["error"] == "" and ok["bound_violations"] == 0
     assert refused["status"] == "infeasible" and refused["error"] == ""
@@ -50,8 +53,16 @@ def test_sweep_refuses_what_check_feasibility_refuses_and_runs_the_rest():
     needed, has = (float(x) for x in refused["finding"].split("needs ")[1].split(", has "))
     assert needed > has == 150.0 * 0.9  # the URDF's 150 N·m, the check's 90 % share
     assert math.isnan(refused["bound_violations"]) and math.isnan(refused["rms_e1_after_T"])
-    unchecked = run_scenarios("ur5", [{"initial_error": 0.1}], 0.2, 1e-3, check=False)
+    unchecked = run_scenarios("ur5", [{"initial_error": 0.1, **paper}], 0.2, 1e-3, check=False)
     assert unchecked[0]["status"] == "ran" and unchecked[0]["error"] == ""
+    # the default variant, the blend, starts on the measured state: the same start is feasible
+    blend = run_scenarios("ur5", [{"initial_error": 0.1}], 0.2, 1e-3)
+    assert blend[0]["status"] == "ran" and blend[0]["bound_violations"] == 0
+
+
+def test_a_sweep_refuses_an_unknown_variant_before_any_run():
+    with pytest.raises(ptpin.UnknownNameError, match="unknown variant 'papr'; valid: paper, blend"):
+        sweep("ur5", [{"variant": "papr"}], duration=0.1)
 
 
 def test_sweep_on_a_dask_local_cluster_on_loopback():

@@ -11,6 +11,8 @@ Knobs (all optional):
 - ``disturbance`` [N·m]: amplitude A of A sin(2 pi f t) + 0.4 A on every joint;
 - ``frequency`` [Hz]: f (default 0.5);
 - ``initial_error`` [rad]: offset of the start configuration on every joint;
+- ``variant``: the prescribed-time law, ``"blend"`` or ``"paper"`` (default
+  :data:`~ptpin.constraints.DEFAULT_VARIANT`, what ``ptpin track`` runs);
 - any field of :class:`~ptpin.controllers.PrescribedTimeParams` that is a gain
   or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint.
 
@@ -74,7 +76,7 @@ from typing import Any
 import numpy as np
 
 from .controllers.prescribed_time import JOINT_PARAMETERS
-from .errors import ConfigurationError, InputFileNotFoundError
+from .errors import ConfigurationError, InputFileNotFoundError, UnknownNameError
 from .scores import EVALUATION_METRICS
 from .scores import row as metric_row
 
@@ -91,7 +93,7 @@ __all__ = [
 ]
 
 #: Scenario knobs besides controller gains.
-KNOBS = ("payload", "disturbance", "frequency", "initial_error")
+KNOBS = ("payload", "disturbance", "frequency", "initial_error", "variant")
 _GAINS = JOINT_PARAMETERS  # the per-joint fields of PrescribedTimeParams
 
 
@@ -137,12 +139,17 @@ def _check_knobs(knobs: Iterable[str]) -> None:
 
 
 def _params(robot: Any, scenario: dict[str, Any], dt: float) -> Any:
-    from .constraints import tracking_params
+    from .constraints import DEFAULT_VARIANT, tracking_params
 
     gains = {
         k: tuple(np.full(robot.nv, float(scenario[k])).tolist()) for k in _GAINS if k in scenario
     }
-    return tracking_params(robot, dt=dt, **gains)
+    return tracking_params(robot, dt=dt, variant=_variant(scenario, DEFAULT_VARIANT), **gains)
+
+
+def _variant(scenario: dict[str, Any], default: str | None = None) -> str | None:
+    """The scenario's ``variant`` knob (``default`` when it has none)."""
+    return str(scenario["variant"]) if "variant" in scenario else default
 
 
 def _metrics_row(scenario: dict[str, Any], metrics: dict[str, Any]) -> dict[str, Any]:
@@ -544,6 +551,8 @@ def sweep(
     scenarios = [dict(s) for s in scenarios]
     for s in scenarios:
         _check_knobs(s)
+        if "variant" in s:
+            _check_variant(s["variant"])
     if not (isinstance(batch_size, int) and batch_size >= 1):
         raise ConfigurationError(f"batch_size must be an integer >= 1, got {batch_size!r}")
     if timeout is not None:
@@ -565,10 +574,10 @@ def sweep(
 
 
 def _group(scenarios: Sequence[dict[str, Any]], batch_size: int) -> list[list[int]]:
-    """Scenario indices in tasks of up to ``batch_size`` that share a payload."""
-    groups: dict[float, list[int]] = {}
+    """Scenario indices in tasks of up to ``batch_size`` that share a payload and a variant."""
+    groups: dict[tuple[float, str | None], list[int]] = {}
     for i, s in enumerate(scenarios):
-        groups.setdefault(float(s.get("payload", 0.0)), []).append(i)
+        groups.setdefault((float(s.get("payload", 0.0)), _variant(s)), []).append(i)
     return [
         idx[k : k + batch_size] for idx in groups.values() for k in range(0, len(idx), batch_size)
     ]
@@ -654,6 +663,14 @@ CONFIG_KEYS: dict[str, tuple[type, ...]] = {
 }
 
 
+def _check_variant(value: Any, what: str = "variant") -> None:
+    """Refuse a ``variant`` knob that is not a prescribed-time variant."""
+    from .controllers.prescribed_time import VARIANTS
+
+    if value not in VARIANTS:
+        raise UnknownNameError(what, str(value), VARIANTS)
+
+
 def _type_name(types: tuple[type, ...]) -> str:
     return {(str,): "a string", (int,): "an integer", (dict,): "a table"}.get(types, "a number")
 
@@ -674,6 +691,10 @@ def _check_config(cfg: dict, name: str) -> None:
     for key, val in cfg.get("grid", {}).items():
         if key == "_fault" and os.environ.get("PTPIN_TEST_HOOKS") == "1":
             continue  # the sweep's test-only fault knob (a string)
+        if key == "variant":
+            for x in val if isinstance(val, list) else [val]:
+                _check_variant(x, f"{name}: grid.variant")
+            continue
         if not (isinstance(val, list) and val and all(_is_number(x) for x in val)):
             raise ConfigurationError(f"{name}: grid.{key} must be a list of numbers, got {val!r}")
     for key, val in cfg.get("monte_carlo", {}).items():
