@@ -357,13 +357,14 @@ def run_tracking(
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
     reference, q0 = _start_state(robot, reference, initial_error, controller, controller_params)
-    checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
-    ctrl = _checked_controller(robot, controller, controller_params, reference, q0, **checks)
     if payload and check:
         _check_payload(plant or robot, payload, reference, duration)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
+    checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
+    world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
+    ctrl = _checked_controller(robot, controller, controller_params, reference, q0, world, **checks)
     run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     backend = "compiled" if compiled else "auto"
     sim = Simulator(
@@ -375,12 +376,15 @@ def run_tracking(
 
 
 def _checked_controller(
-    robot, controller, params, reference, q0, *, dt, duration, log_every, check, auto_T
+    robot, controller, params, reference, q0, world, *, dt, duration, log_every, check, auto_T
 ) -> Any:
     """The run's controller, after every check that can refuse the run before it starts:
-    sizes, memory, the reference and its error band in the limits, feasibility."""
+    sizes, memory, the reference and its error band in the limits, feasibility (on the
+    ``world`` the run drives: ``plant`` and ``disturbance``)."""
     params = dict(params or {})
-    ctrl, feasibility = _controller(controller, robot, dt, params, reference, q0, check, auto_T)
+    ctrl, feasibility = _controller(
+        controller, robot, dt, params, reference, q0, check, auto_T, world=world
+    )
     if reference.n != robot.nv:
         msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
         raise ConfigurationError(msg)
@@ -486,6 +490,8 @@ def _controller(
     q0: np.ndarray,
     check: bool,
     auto_T: bool,
+    *,
+    world: dict[str, Any] | None = None,
 ) -> tuple[Any, Any]:
     """The controller by name (or as given) and, for the prescribed-time controller,
     its feasibility report (:func:`ptpin.check_feasibility`; ``None`` otherwise)."""
@@ -501,10 +507,11 @@ def _controller(
         return ctrl, None
     if not (check or auto_T):
         return ctrl, None
-    report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
+    world = world or {}
+    report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt, **world)
     if auto_T and isinstance(controller, str) and math.isfinite(report.min_T):
         ctrl = make_controller(controller, robot, dt=dt, **{**params, "T": report.min_T})
-        report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt)
+        report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt, **world)
     return ctrl, report
 
 
