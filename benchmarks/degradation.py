@@ -85,7 +85,7 @@ def _run_track(robot, which, spec, duration, omega):
 def run_case(label, robot_name, spec, which, duration) -> dict:
     robot = ptpin.load_robot(robot_name)
     omega = float(np.max(_ptc(robot, 1e-3, T).gains.bandwidth))
-    row = {"case": label, "controller": "ptc-blend" if which == "ptc" else "computed-torque-eso"}
+    row = {"case": label, "controller": "ptc" if which == "ptc" else "computed-torque-eso"}
     try:
         if "scenario" in spec:
             row.update(_run_scenario(spec["scenario"], robot, which, duration, omega))
