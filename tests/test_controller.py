@@ -123,6 +123,25 @@ def test_effort_limiter_fits_torques_inside_the_limits(mode):
     assert np.linalg.norm(u_fit - u) <= best + 1e-9
 
 
+def test_effort_scale_never_leaves_a_joint_whose_bias_alone_is_past_its_limit():
+    """b alone beyond joint 0's limit, M u pulling it back a little: no s >= 0 fits, so the
+    fallback (each joint clipped, sign kept) must be taken; before, s came out >= 0 and
+    joint 0 was left at 1.1 x its limit."""
+    robot = ptpin.load_robot("planar_2dof")
+    ctrl = PrescribedTimeController(robot, PrescribedTimeParams(compensation="gravity"))
+    limiter, lim = ctrl._limiter, robot.effort_limit
+    q = np.array([0.3, -0.5])
+    u = np.array([-1.0, 0.5])
+    mu = limiter.inertia_times(q, u)
+    bias = np.array([1.2 * lim[0], 0.0])
+    u = u * (0.1 * lim[0] / abs(mu[0]))  # |M u| on joint 0: a tenth of its limit, inward
+    tau = bias + limiter.inertia_times(q, u)
+    fitted, s = limiter.scale(q, u, tau)
+    assert float(np.squeeze(s)) < 0.0
+    assert np.all(np.abs(fitted) <= lim + 1e-12)
+    assert fitted == pytest.approx(np.clip(tau, -lim, lim))
+
+
 def test_linear_eso_option_and_per_joint_gains_on_two_joints():
     robot = ptpin.load_robot("planar_2dof")
     params = PrescribedTimeParams(

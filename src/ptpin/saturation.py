@@ -104,7 +104,7 @@ class EffortLimiter:
         """(tau_fit, s) with tau = b + M u on entry and tau_fit = b + s M u inside the limits.
 
         Works on one state or a batch (s then has shape (B, 1)). s < 0 marks
-        a state whose b alone is outside the limits (e.g. Coriolis terms of a
+        a state whose b alone is outside the limits on some joint (e.g. Coriolis terms of a
         fast-moving arm): its tau_fit is tau clipped joint by joint, which keeps
         the sign of each joint's demand (clipping b alone would drop the
         feedback, and the deceleration with it).
@@ -114,6 +114,7 @@ class EffortLimiter:
         lim = self.limit
         with np.errstate(divide="ignore", invalid="ignore"):
             room = np.where(mu > 0, (lim - bias) / mu, np.where(mu < 0, (-lim - bias) / mu, np.inf))
+        room = np.where(np.abs(bias) > lim, -1.0, room)  # b alone outside: no s >= 0 fits
         s = np.minimum(np.min(room, axis=-1, keepdims=True), 1.0)
         fitted = np.where(s >= 0.0, bias + np.maximum(s, 0.0) * mu, np.clip(tau, -lim, lim))
         return fitted, s

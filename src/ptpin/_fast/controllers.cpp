@@ -172,6 +172,7 @@ struct Limiter {
       double room = INFINITY;
       if (mu[j] > 0) room = (lim[j] - bias[j]) / mu[j];
       else if (mu[j] < 0) room = (-lim[j] - bias[j]) / mu[j];
+      if (std::fabs(bias[j]) > lim[j]) room = -1.0;  // b alone outside: no s >= 0 fits
       sc = std::fmin(sc, room);
     }
     sc = std::fmin(sc, 1.0);
@@ -638,6 +639,7 @@ void PrescribedTime::limit(const Sample& s) {
     double room = INFINITY;
     if (mu[j] > 0) room = (lim - bias[j]) / mu[j];
     else if (mu[j] < 0) room = (-lim - bias[j]) / mu[j];
+    if (std::fabs(bias[j]) > lim) room = -1.0;  // b alone outside: no s >= 0 fits
     sc = std::fmin(sc, room);
   }
   sc = std::fmin(sc, 1.0);
