@@ -365,12 +365,10 @@ def run_tracking(
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
     world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, world, **checks)
-    run = dict(q0=q0, disturbance=disturbance, saturate=saturate, log_every=log_every)
     backend = "compiled" if compiled else "auto"
-    sim = Simulator(
-        sim_robot, dt=dt, saturate=run.pop("saturate"), stops=stops, plant=engine, backend=backend
-    )
-    result = sim.run(ctrl, reference, duration, progress=progress, on_sample=on_sample, **run)
+    sim = Simulator(sim_robot, dt=dt, saturate=saturate, stops=stops, plant=engine, backend=backend)
+    run = dict(q0=q0, disturbance=disturbance, log_every=log_every, on_sample=on_sample)
+    result = sim.run(ctrl, reference, duration, progress=progress, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
     return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
 
