@@ -57,6 +57,24 @@ def test_unknown_controller_lists_the_valid_ones():
         run_tracking(ptpin.load_robot("planar_2dof"), controller="lqr", duration=1.0)
 
 
+def test_one_default_variant_for_the_library_the_names_and_the_cli():
+    from ptpin.cli import _build_parser
+    from ptpin.constraints import DEFAULT_VARIANT
+    from ptpin.tracking import make_controller
+
+    robot = ptpin.load_robot("planar_2dof")
+    assert ptpin.tracking_params(robot).variant == DEFAULT_VARIANT == "blend"
+    assert make_controller("ptc", robot).params.variant == DEFAULT_VARIANT
+    paper = make_controller("ptc-paper", robot)
+    assert paper.params.variant == "paper" and paper.params.compensation == "full"
+    with pytest.raises(ptpin.ConfigurationError, match="'ptc-paper' is the paper's laws"):
+        make_controller("ptc-paper", robot, variant="blend")
+    args = _build_parser().parse_args(["track", "--robot", "planar_2dof"])
+    assert args.variant is None  # the library's default decides, not a second copy
+    for name in ("adrc-ff", "computed-torque-eso"):
+        assert make_controller(name, robot).robot is robot
+
+
 def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
     from ptpin.cli import main
 
