@@ -16,8 +16,12 @@ item keeps its state at divergence and is no longer scored).
 Supported (:func:`unsupported` names what is not):
 
 - every built-in controller that :mod:`ptpin._fast.controller_layouts` packs
-  (its C++ twin in ``_fast/controllers.cpp``); a user's own controller, a
-  measurement wrapper, or an unsupported option runs in Python;
+  (its C++ twin in ``_fast/controllers.cpp``); a user's own controller or an
+  unsupported option runs in Python;
+- the measurement models :class:`~ptpin.measurement.Noisy` and
+  :class:`~ptpin.measurement.Delayed`, nested either way, in single runs (the
+  noise drawn in Python by the wrapper's own stream, so runs equal the Python
+  ones; a batch has no measurement wrappers); another wrapper runs in Python;
 - every reference: it is sampled in Python at the control instants
   (``sample_many``, vectorised for the built-in trajectories) into a table;
 - no disturbance, a sinusoidal one (:class:`~ptpin.plant.SinusoidalDisturbance`,
@@ -324,7 +328,7 @@ def _preload() -> None:
 _SIGNATURES = {
     "ptpin_plant_step": "i:sdddddddddbbsi",
     "ptpin_controller_run": "i:sidi" + "d" * 8 + "si",
-    "ptpin_simulate": "i:ssi" + "d" * 16 + "bbdsi",
+    "ptpin_simulate": "i:ssi" + "d" * 18 + "bbdsi",
     "ptpin_simulate_batch": "i:ssiiidi" + "d" * 7 + "si",
 }
 _CTYPES = {
@@ -414,15 +418,36 @@ def unsupported(
     _, why = inputs.classify_disturbance(disturbance)
     if why is not None:
         return why
+    why = _measurement_reason(sim, controller)
+    if why is not None:
+        return why
+    inner = inputs.measurement(controller).controller
     try:
-        _packed(controller)
+        _packed(inner)
     except ConfigurationError as exc:
         return str(exc)
-    robot = getattr(controller, "robot", None)
+    robot = getattr(inner, "robot", None)
     if robot is not None and (robot.nv, robot.nq) != (sim.robot.nv, sim.robot.nq):
         return f"the controller's model {robot.name!r} and the plant differ in size"
     if need_built and not is_built():
         return NOT_BUILT
+    return None
+
+
+def _measurement_reason(sim: Any, controller: Any) -> str | None:
+    """Why the controller's measurement model is not compiled (``None``: it is, or it has none)."""
+    from ._fast import inputs
+    from .measurement import Noisy
+
+    seen = inputs.measurement(controller)
+    if seen.reason is not None or not seen.stages:
+        return seen.reason
+    if getattr(sim, "batch", None) is not None:
+        return "a measurement wrapper in a batch (BatchSimulator runs none)"
+    joints = [j.shortname() for j in sim.robot.model.joints]
+    for stage in seen.stages:
+        if isinstance(stage, Noisy) and [j.shortname() for j in stage.robot.model.joints] != joints:
+            return f"the noise model's robot {stage.robot.name!r} has other joints than the plant"
     return None
 
 
@@ -479,24 +504,28 @@ def run_loop(
     n_steps, ratio, log_every = steps
     ref0 = reference(0.0)
     controller.reset(0.0, q.copy(), v.copy(), ref0)
-    packed = _packed(controller)
+    seen = inputs.measurement(controller)
+    packed = _packed(seen.controller)
     kind, _ = inputs.classify_disturbance(disturbance)
     n_ctrl = -(-n_steps // ratio)
     tables = inputs.Tables(
         inputs.reference_table(reference, n, n_ctrl, ratio, sim.dt, None),
         inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None,
     )
+    measure = inputs.measurement_blocks(seen.stages, n, n_ctrl + 1)  # the reset: call 0
     names = tuple(packed.internals)
     run = inputs.run_block(
         robot, n_steps=n_steps, ratio=ratio, log_every=log_every, T_after=0.0,
         dist_table=tables.dist is not None, ref_per_item=False, internals=names, final_bound=False,
+        measurements=len(seen.stages),
     )  # fmt: skip
     item = inputs.item_blocks(n, None, disturbance, None)[0]
     n_log = -(-n_ctrl // log_every)
     log = _new_log(n_log, nq, n, len(names))
     state = np.ascontiguousarray(np.concatenate([q, v]), dtype=float)
     scores = inputs.score_blocks(n, 1)
-    ret = _call_simulate(sim, controller, packed, (run, item, scores), tables, state, log)
+    blocks = (run, item, scores, *measure)
+    ret = _call_simulate(sim, seen.controller.robot, packed, blocks, tables, state, log)
     k = ret if ret >= 0 else -ret - 1
     result = _result(sim, controller, log, k, names, meta, disturbed=disturbance is not None)
     diverged = None
@@ -522,16 +551,18 @@ def _ubytes(a: np.ndarray) -> Any:
     return a.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte))
 
 
-def _call_simulate(sim, controller, packed, blocks, tables, state, log) -> int:
+def _call_simulate(sim, model, packed, blocks, tables, state, log) -> int:
+    """ptpin_simulate with the controller's model ``model`` (a Robot) and ``blocks`` =
+    (run, item, scores, measure blocks, noise tables)."""
     from ._fast import inputs
 
     err = ctypes.create_string_buffer(2048)
     params = np.ascontiguousarray(packed.params, dtype=float).reshape(-1)
-    plant, (run, item, scores) = inputs.plant_block(sim), blocks
+    plant, (run, item, scores, measure, noise) = inputs.plant_block(sim), blocks
     dist = None if tables.dist is None else _ptr(tables.dist)
     ret = _load().ptpin_simulate(
-        *_model_texts(controller.robot, sim.robot), int(packed.kind), _ptr(params),
-        _ptr(plant), _ptr(run), _ptr(item), _ptr(tables.ref), dist, _ptr(state),
+        *_model_texts(model, sim.robot), int(packed.kind), _ptr(params), _ptr(plant),
+        _ptr(run), _ptr(item), _ptr(tables.ref), dist, _ptr(measure), _ptr(noise), _ptr(state),
         *(_ptr(log[k]) for k in ("t", "q", "v", "ddq", "ref", "tau_cmd", "tau", "dist", "int")),
         _ubytes(log["sat"]), _ubytes(log["contact"]), _ptr(scores), err, len(err),
     )  # fmt: skip

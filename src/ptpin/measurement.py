@@ -117,6 +117,19 @@ class Noisy(MeasurementWrapper):
         dv = self.sigma_v * self._rng.standard_normal(nv)
         return pin.integrate(self.robot.model, np.asarray(q, dtype=float), dq), v + dv
 
+    def offsets(self, calls: int) -> tuple[np.ndarray, np.ndarray]:
+        """The noise of the first ``calls`` measurements after a reset (the reset's
+        first), from a fresh stream at ``seed``: what :meth:`measure` adds, bit for bit.
+
+        Returns:
+            (dq, dv), each (calls, nv): the tangent offset [rad] and the velocity
+            offset [rad/s] of each call. The wrapper's own stream is not touched.
+        """
+        if not isinstance(calls, (int, np.integer)) or isinstance(calls, bool) or calls < 0:
+            raise ConfigurationError(f"noise calls must be an integer >= 0, got {calls!r}")
+        draws = np.random.default_rng(self.seed).standard_normal((int(calls), 2, self.robot.nv))
+        return self.sigma_q * draws[:, 0], self.sigma_v * draws[:, 1]
+
     def settings(self) -> dict[str, Any]:
         """sigma_q [rad], sigma_v [rad/s] and the seed."""
         return {

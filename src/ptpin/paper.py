@@ -50,6 +50,9 @@ def paper_disturbance(t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.array([0.5 * math.sin(t) + 0.2])
 
 
+paper_disturbance.time_only = True  # type: ignore[attr-defined]  # ptpin.fast samples it
+
+
 @dataclass(frozen=True, kw_only=True)
 class PaperCase:
     """The Section 4 set-up, each open choice overridable.

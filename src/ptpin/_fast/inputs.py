@@ -4,7 +4,10 @@ The reference is sampled at the control instants and a time-only
 disturbance at the physics instants, in Python (vectorised where the
 trajectory or disturbance offers ``sample_many``), into tables the kernel
 reads: every built-in reference and disturbance runs on one code path with
-no C++ per kind. A sinusoidal disturbance (``SinusoidalDisturbance``,
+no C++ per kind. The measurement wrappers of :mod:`ptpin.measurement`
+(``Noisy``, ``Delayed``, nested either way) become ``measure`` blocks, outermost
+first, and the noise is drawn here, by the wrapper itself
+(:meth:`~ptpin.measurement.Noisy.offsets`), for every call of the run. A sinusoidal disturbance (``SinusoidalDisturbance``,
 ``scenarios.PhasedSinusoid``) is passed as parameters instead (per item in a
 batch, where B tables would be too big). A disturbance that may read (q, v)
 (one without ``time_only = True``) is not compiled.
@@ -21,14 +24,17 @@ import numpy as np
 from ..joint_friction import JointFriction
 from ..joint_stops import JointStops
 from ..robot import Robot
-from .plant_layouts import ITEM, PLANT, RUN, SCORES
+from .plant_layouts import ITEM, MEASURE, MEASURE_KINDS, PLANT, RUN, SCORES
 
 __all__ = [
     "MAX_TABLE_BYTES",
+    "Measurement",
     "Tables",
     "classify_disturbance",
     "disturbance_table",
     "item_blocks",
+    "measurement",
+    "measurement_blocks",
     "plant_block",
     "reference_table",
     "run_block",
@@ -98,15 +104,16 @@ def run_block(
     ref_per_item: bool,
     internals: tuple[str, ...],
     final_bound: bool,
+    measurements: int = 0,
 ) -> np.ndarray:
-    """The ``run`` block: steps, control period, score settings."""
+    """The ``run`` block: steps, control period, score settings, number of measure blocks."""
     lo, hi = robot.position_limits
     values = {
         "n_steps": n_steps, "ratio": ratio, "log_every": log_every, "T_after": T_after,
         "dist_table": float(dist_table), "ref_stride": float(ref_per_item),
         "e_internal": internals.index("e1") if "e1" in internals else -1,
         "eta_internal": internals.index("eta") if "eta" in internals else -1,
-        "has_final_bound": float(final_bound),
+        "has_final_bound": float(final_bound), "measurements": measurements,
         "position_lower": lo, "position_upper": hi, "velocity_limit": robot.velocity_limit,
     }  # fmt: skip
     return RUN.pack(robot.nv, values)
@@ -222,3 +229,55 @@ def disturbance_table(disturbance: Any, n: int, n_steps: int, dt: float) -> np.n
             f"got {out.shape[1:]}"
         )
     return np.ascontiguousarray(out)
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """A controller's measurement model, unwrapped.
+
+    Attributes:
+        controller: The innermost controller (the one the kernel compiles).
+        stages: The wrappers (``Noisy`` / ``Delayed``), outermost first.
+        reason: Why the model is not compiled (``None``: it is).
+    """
+
+    controller: Any
+    stages: tuple[Any, ...]
+    reason: str | None
+
+
+def measurement(controller: Any) -> Measurement:
+    """Unwrap ``controller``'s :mod:`ptpin.measurement` wrappers (their public
+    ``controller``); a wrapper other than ``Noisy`` / ``Delayed`` is not compiled."""
+    from ..measurement import Delayed, MeasurementWrapper, Noisy
+
+    stages: list[Any] = []
+    while isinstance(controller, MeasurementWrapper):
+        if type(controller) not in (Noisy, Delayed):
+            why = f"the measurement model {type(controller).__name__} (compiled: Noisy, Delayed)"
+            return Measurement(controller, tuple(stages), why)
+        stages.append(controller)
+        controller = controller.controller
+    return Measurement(controller, tuple(stages), None)
+
+
+def measurement_blocks(
+    stages: tuple[Any, ...], n: int, calls: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``measure`` blocks (S, size), outermost first, and the noise array
+    (n_noise, calls, 2, n): each ``Noisy`` stage's (dq, dv) of every call, the
+    reset's first. Shapes are at least (1, ...) so the kernel always gets a pointer."""
+    from ..measurement import Noisy
+
+    blocks, noise = [], []
+    for stage in stages:
+        if isinstance(stage, Noisy):
+            _check_size("measurement noise", (len(noise) + 1, calls, 2, n))
+            noise.append(np.stack(stage.offsets(calls), axis=1))
+            row = {"kind": MEASURE_KINDS.index("noise"), "steps": 0, "noise_index": len(noise) - 1}
+        else:
+            row = {"kind": MEASURE_KINDS.index("delay"), "steps": stage.steps, "noise_index": -1}
+        blocks.append(row)
+    packed = MEASURE.pack_batch(n, blocks) if blocks else np.zeros((1, MEASURE.size(n)))
+    table = np.stack(noise) if noise else np.zeros((1, 1, 2, n))
+    return np.ascontiguousarray(packed), np.ascontiguousarray(table)

@@ -4,7 +4,11 @@
 // ptpin.batch.BatchSimulator (B items in parallel, the streaming scores of
 // ptpin.scores.Scorer). The reference and any time-only disturbance are sampled in
 // Python into tables the loop reads; a batch's sinusoidal disturbance is given per
-// item (layout "item"). tests/test_fast*.py check both against Python.
+// item (layout "item"). The measurement wrappers (ptpin.measurement: Noisy, Delayed)
+// are "measure" blocks applied to the state the controller sees, the noise pre-drawn in
+// Python. tests/test_fast*.py check both against Python.
+#include <pinocchio/algorithm/joint-configuration.hpp>
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -26,6 +30,68 @@ namespace L = ptpin::layout;
 struct Tables {  // what the loop reads besides the blocks
   const double* ref;   // (n_ctrl, 3, n): q, v, a of the reference at each control instant
   const double* dist;  // (n_steps, n) sampled disturbance, or nullptr
+  const double* measure = nullptr;  // (run.measurements, measure size) blocks, outermost first
+  const double* noise = nullptr;    // (n_noise, n_ctrl + 1, 2, n): dq, dv of every call
+};
+
+// What the controller sees (ptpin.measurement.MeasurementWrapper.measure, the wrappers
+// outermost first), at call c = 0 (the reset) and c = k + 1 (control step k): a noise
+// stage moves q along row c of its table (pin.integrate) and adds dv; a delay stage
+// keeps the last steps + 1 inputs (all the first one at c = 0) and gives the oldest.
+class Measurement {
+ public:
+  Measurement(const pinocchio::Model& model, int count, const Tables& tables, int calls)
+      : model_(model), nq_(model.nq), n_(model.nv), calls_(calls), noise_(tables.noise),
+        q_(model.nq), v_(model.nv), q1_(model.nq) {
+    for (int i = 0; i < count; ++i) {
+      L::measure::View M{tables.measure + std::size_t(i) * L::measure::size(n_), n_};
+      Stage s{int(M.kind()), int(M.steps()), int(M.noise_index()), {}};
+      if (s.kind == 1) s.ring.resize(std::size_t(s.steps + 1) * (nq_ + n_));
+      stages_.push_back(std::move(s));
+    }
+  }
+  bool empty() const { return stages_.empty(); }
+  // The state seen at call c from the true (q, v): pointers valid until the next call.
+  void measure(int c, const Vec& q, const Vec& v) {
+    if (c >= calls_) throw std::out_of_range("measurement call beyond the noise table");
+    q_ = q;
+    v_ = v;
+    for (Stage& s : stages_) {
+      if (s.kind == 0) {
+        const double* row = noise_ + (std::size_t(s.noise) * calls_ + c) * 2 * n_;
+        pinocchio::integrate(model_, q_, Eigen::Map<const Vec>(row, n_), q1_);
+        q_.swap(q1_);
+        v_ += Eigen::Map<const Vec>(row + n_, n_);
+      } else {
+        const std::size_t w = nq_ + n_, slots = s.steps + 1;
+        auto put = [&](std::size_t slot) {
+          std::memcpy(s.ring.data() + slot * w, q_.data(), nq_ * sizeof(double));
+          std::memcpy(s.ring.data() + slot * w + nq_, v_.data(), n_ * sizeof(double));
+        };
+        if (c == 0) {
+          for (std::size_t i = 0; i < slots; ++i) put(i);
+        } else {
+          put(std::size_t(c) % slots);
+        }
+        const double* old = s.ring.data() + (std::size_t(c) + 1) % slots * w;
+        q_ = Eigen::Map<const Vec>(old, nq_);
+        v_ = Eigen::Map<const Vec>(old + nq_, n_);
+      }
+    }
+  }
+  const double* q() const { return q_.data(); }
+  const double* v() const { return v_.data(); }
+
+ private:
+  struct Stage {
+    int kind, steps, noise;
+    std::vector<double> ring;  // delay: steps + 1 states (q, v), slot c % (steps + 1)
+  };
+  const pinocchio::Model& model_;
+  int nq_, n_, calls_;
+  const double* noise_;
+  std::vector<Stage> stages_;
+  Vec q_, v_, q1_;
 };
 
 struct Log {  // one run's log (ptpin.fast.simulate), one row per logged sample
@@ -109,13 +175,19 @@ int run_one(const Run& in, double* state, const Log* log, double* scores) {
   for (int j = 0; j < n; ++j) sinus |= I.amplitude(j) != 0.0 || I.offset(j) != 0.0;
   const bool disturbed = sinus || R.dist_table() != 0.0;
   const double* ref = in.tables.ref;
-  ctrl->reset(ptpin::Sample{0.0, q.data(), v.data(), ref, ref + n, ref + 2 * n});
+  Measurement seen(*in.mc, int(R.measurements()), in.tables, (n_steps + ratio - 1) / ratio + 1);
+  auto sample = [&](int call, double t) {  // what the controller is given at this call
+    if (seen.empty()) return ptpin::Sample{t, q.data(), v.data(), ref, ref + n, ref + 2 * n};
+    seen.measure(call, q, v);
+    return ptpin::Sample{t, seen.q(), seen.v(), ref, ref + n, ref + 2 * n};
+  };
+  ctrl->reset(sample(0, 0.0));
   int logged = 0;
   for (int k = 0; k < n_steps; ++k) {
     const double t = double(k) * dt;
     if (k % ratio == 0) {
       ref = in.tables.ref + std::size_t(k / ratio) * 3 * n;
-      ctrl->step(ptpin::Sample{t, q.data(), v.data(), ref, ref + n, ref + 2 * n}, tau_cmd.data());
+      ctrl->step(sample(k / ratio + 1, t), tau_cmd.data());
       plant.saturate(tau_cmd.data(), tau.data(), sat.data());
       if (n_int) ctrl->internals(ints.data());
     }
@@ -167,12 +239,13 @@ int fail(const std::exception& ex, char* err, int errlen) {
 
 }  // namespace
 
-// One run with its log and scores (ptpin.fast.simulate). Returns the logged samples, or
-// -(logged + 1) when it diverged, or -1e9 with the message in err.
+// One run with its log and scores (ptpin.fast.simulate); `measure` and `noise` are the
+// run.measurements measure blocks and their noise tables (see Measurement). Returns the
+// logged samples, or -(logged + 1) when it diverged, or -1e9 with the message in err.
 extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int kind,
                               const double* ctrl, const double* plant, const double* run,
                               const double* item, const double* ref, const double* dist,
-                              double* state, double* log_t, double* log_q, double* log_v,
+                              const double* measure, const double* noise, double* state, double* log_t, double* log_q, double* log_v,
                               double* log_ddq, double* log_ref, double* log_tau_cmd,
                               double* log_tau, double* log_dist, double* log_int,
                               unsigned char* log_sat, unsigned char* log_contact, double* scores,
@@ -182,7 +255,7 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
     const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
             log_sat, log_contact};
-    Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist}};
+    Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist, measure, noise}};
     return run_one(in, state, &log, scores);
   } catch (const std::exception& ex) {
     return fail(ex, err, errlen);

@@ -6,6 +6,8 @@
   :mod:`ptpin.joint_stops`, divergence speed, physics step).
 - ``run``: the loop around it (steps, control period, scores).
 - ``item``: what differs per item of a batch besides controller and state.
+- ``measure``: one stage of the measurement model between plant and controller
+  (:mod:`ptpin.measurement`: noise or delay), outermost wrapper first.
 - ``scores``: the running scores of an item (written by the kernel).
 """
 
@@ -13,7 +15,7 @@ from __future__ import annotations
 
 from .schema import Layout
 
-__all__ = ["ITEM", "LAYOUTS", "PLANT", "RUN", "SCORES"]
+__all__ = ["ITEM", "LAYOUTS", "MEASURE", "MEASURE_KINDS", "PLANT", "RUN", "SCORES"]
 
 PLANT = Layout.of(
     "plant",
@@ -45,6 +47,7 @@ RUN = Layout.of(
         "e_internal",  # index of the controller's internal "e1" (-1: none, use q - q_ref)
         "eta_internal",  # index of its internal "eta" (-1: none, no bound_violations)
         "has_final_bound",  # 1: score time_to_enter_final_bound against ITEM.final_bound
+        "measurements",  # number of MEASURE blocks (0: the controller sees the true state)
     ),
     per_joint=("position_lower", "position_upper", "velocity_limit"),
 )
@@ -53,6 +56,22 @@ RUN = Layout.of(
 #: the final bound eta_T of the scores and a sinusoidal disturbance
 #: A sin(w t + phi) + c [N·m] (added to any shared sampled table).
 ITEM = Layout.of("item", per_joint=("final_bound", "amplitude", "omega", "phase", "offset"))
+
+#: The measurement stages the kernel runs, by the code in MEASURE.kind.
+MEASURE_KINDS: tuple[str, ...] = ("noise", "delay")
+
+#: One stage of the measurement model (:class:`ptpin.measurement.Noisy` or
+#: :class:`ptpin.measurement.Delayed`), applied at the reset and every control step,
+#: outermost wrapper first. A noise stage adds row ``call`` of its pre-drawn table
+#: (:meth:`ptpin.measurement.Noisy.offsets`): q <- integrate(q, dq), v <- v + dv.
+MEASURE = Layout.of(
+    "measure",
+    scalars=(
+        "kind",  # index into MEASURE_KINDS
+        "steps",  # delay: control steps (the first state until that many have passed)
+        "noise_index",  # noise: which (calls, 2, nv) table of the noise array (-1: none)
+    ),
+)
 
 #: One batch item's running scores (:class:`ptpin.scores.Scorer`), written by the kernel.
 SCORES = Layout.of(
@@ -64,4 +83,4 @@ SCORES = Layout.of(
 )  # fmt: skip
 
 #: Every plant layout; the kernel's generated header has a view for each.
-LAYOUTS: tuple[Layout, ...] = (PLANT, RUN, ITEM, SCORES)
+LAYOUTS: tuple[Layout, ...] = (PLANT, RUN, ITEM, MEASURE, SCORES)
