@@ -12,7 +12,9 @@
 
 Both pass ``report()`` and ``describe()`` through and take the wrapped
 controller's control period (``control_dt``), so the simulator runs them as it
-would the controller itself. They nest: ``Delayed(Noisy(c, ...), 1)``.
+would the controller itself. They nest: ``Delayed(Noisy(c, ...), 1)``. The
+compiled loop (:mod:`ptpin.fast`) runs both, nested either way, with the same
+numbers: it takes the noise of a run from :meth:`Noisy.offsets`.
 """
 
 from __future__ import annotations
