@@ -97,6 +97,50 @@ class Measurement {
 struct Log {  // one run's log (ptpin.fast.simulate), one row per logged sample
   double *t, *q, *v, *ddq, *ref, *tau_cmd, *tau, *dist, *ints;
   unsigned char *sat, *contact;
+  // Row `row`: the sample at `time` (the state and q'' at the start of the step, the
+  // held reference and torques, the disturbance, n_int internals, the flags).
+  void append(int row, double time, const Vec& q_, const Vec& v_, const Vec& a,
+              const double* ref_, const Vec& cmd, const Vec& applied, const double* dist_,
+              const double* ints_, int n_int, const unsigned char* sat_,
+              const unsigned char* contact_) const {
+    const int nq = int(q_.size()), n = int(v_.size());
+    auto put = [row](double* dst, const double* src, int w) {
+      std::memcpy(dst + std::size_t(row) * w, src, w * sizeof(double));
+    };
+    t[row] = time;
+    put(q, q_.data(), nq); put(v, v_.data(), n); put(ddq, a.data(), n);
+    put(ref, ref_, 3 * n); put(tau_cmd, cmd.data(), n); put(tau, applied.data(), n);
+    put(dist, dist_, n);
+    if (n_int) put(ints, ints_, n_int * n);
+    std::memcpy(sat + std::size_t(row) * n, sat_, n);
+    std::memcpy(contact + std::size_t(row) * n, contact_, n);
+  }
+};
+
+// The disturbance at physics step k: the sampled time-only table (if any) plus the
+// item's sinusoid A sin(w t + phi) + c (if any); nullptr when the run has neither.
+class Disturbance {
+ public:
+  Disturbance(const L::run::View& R, const L::item::View& I, const double* table, int n)
+      : I_(I), table_(R.dist_table() != 0.0 ? table : nullptr), n_(n), dist_(Vec::Zero(n)) {
+    for (int j = 0; j < n; ++j) sinus_ |= I.amplitude(j) != 0.0 || I.offset(j) != 0.0;
+  }
+  const double* at(int k, double t) {
+    if (!table_ && !sinus_) return nullptr;
+    const double* row = table_ ? table_ + std::size_t(k) * n_ : nullptr;
+    for (int j = 0; j < n_; ++j)
+      dist_[j] = (row ? row[j] : 0.0) +
+                 (sinus_ ? I_.amplitude(j) * std::sin(I_.omega(j) * t + I_.phase(j)) + I_.offset(j) : 0.0);
+    return dist_.data();
+  }
+  const double* last() const { return dist_.data(); }  // zeros until a disturbed step
+
+ private:
+  L::item::View I_;
+  const double* table_;
+  int n_;
+  bool sinus_ = false;
+  Vec dist_;
 };
 
 // The running scores of one item (ptpin.scores.Scorer._one, sample by sample).
@@ -168,12 +212,10 @@ int run_one(const Run& in, double* state, const Log* log, double* scores) {
   std::unique_ptr<Scorer> scorer;
   if (scores) scorer = std::make_unique<Scorer>(R, I, scores, n);
   Vec q = Eigen::Map<Vec>(state, nq), v = Eigen::Map<Vec>(state + nq, n);
-  Vec q1(nq), v1(n), a(n), tau_cmd = Vec::Zero(n), tau = Vec::Zero(n), dist = Vec::Zero(n),
+  Vec q1(nq), v1(n), a(n), tau_cmd = Vec::Zero(n), tau = Vec::Zero(n),
       ints = Vec::Zero(std::max(n_int, 1) * n), e(n);
   std::vector<unsigned char> sat(n, 0), contact(n, 0);
-  bool sinus = false;
-  for (int j = 0; j < n; ++j) sinus |= I.amplitude(j) != 0.0 || I.offset(j) != 0.0;
-  const bool disturbed = sinus || R.dist_table() != 0.0;
+  Disturbance dist(R, I, in.tables.dist, n);
   const double* ref = in.tables.ref;
   Measurement seen(*in.mc, int(R.measurements()), in.tables, (n_steps + ratio - 1) / ratio + 1);
   auto sample = [&](int call, double t) {  // what the controller is given at this call
@@ -191,26 +233,10 @@ int run_one(const Run& in, double* state, const Log* log, double* scores) {
       plant.saturate(tau_cmd.data(), tau.data(), sat.data());
       if (n_int) ctrl->internals(ints.data());
     }
-    if (disturbed) {
-      const double* row = R.dist_table() != 0.0 ? in.tables.dist + std::size_t(k) * n : nullptr;
-      for (int j = 0; j < n; ++j)
-        dist[j] = (row ? row[j] : 0.0) +
-                  (sinus ? I.amplitude(j) * std::sin(I.omega(j) * t + I.phase(j)) + I.offset(j) : 0.0);
-    }
-    plant.step(q, v, tau, disturbed ? dist.data() : nullptr, a, v1, q1, contact.data());
-    if (log && k % every == 0) {
-      auto put = [&](double* dst, const double* src, int w) {
-        std::memcpy(dst + std::size_t(logged) * w, src, w * sizeof(double));
-      };
-      log->t[logged] = t;
-      put(log->q, q.data(), nq); put(log->v, v.data(), n); put(log->ddq, a.data(), n);
-      put(log->ref, ref, 3 * n); put(log->tau_cmd, tau_cmd.data(), n); put(log->tau, tau.data(), n);
-      put(log->dist, dist.data(), n);
-      if (n_int) put(log->ints, ints.data(), n_int * n);
-      std::memcpy(log->sat + std::size_t(logged) * n, sat.data(), n);
-      std::memcpy(log->contact + std::size_t(logged) * n, contact.data(), n);
-      ++logged;
-    }
+    plant.step(q, v, tau, dist.at(k, t), a, v1, q1, contact.data());
+    if (log && k % every == 0)
+      log->append(logged++, t, q, v, a, ref, tau_cmd, tau, dist.last(), ints.data(), n_int,
+                  sat.data(), contact.data());
     if (scorer) {
       const double* ep = e.data();
       if (e_at >= 0) ep = ints.data() + e_at * n; else plant.error(q, ref, e.data());
