@@ -140,3 +140,16 @@ def test_the_papers_disturbance_is_time_only_and_runs_compiled_as_in_python():
     _assert_equal(r_py, r_c)
     t = r_c.t
     np.testing.assert_allclose(r_c.disturbance[:, 0], 0.5 * np.sin(t) + 0.2, rtol=0, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore::ptpin.GainResolutionWarning")  # slow-rate-4ms
+@pytest.mark.parametrize("name", ["ptc", "adrc", "pid"])
+def test_every_protocol_scenario_runs_compiled(name):
+    from ptpin.scenarios import PROTOCOL_SCENARIOS
+
+    robot = ptpin.load_robot("double_pendulum")
+    for scenario in PROTOCOL_SCENARIOS:
+        cell = scenario.build(robot, 0, lambda model, dt: _controller(name, model, dt))
+        sim = ptpin.Simulator(cell.plant, dt=cell.dt)
+        why = fast.unsupported(sim, cell.controller, cell.reference, cell.disturbance)
+        assert why is None, (scenario.name, why)
