@@ -444,10 +444,12 @@ def _measurement_reason(sim: Any, controller: Any) -> str | None:
         return seen.reason
     if getattr(sim, "batch", None) is not None:
         return "a measurement wrapper in a batch (BatchSimulator runs none)"
-    joints = [j.shortname() for j in sim.robot.model.joints]
+    # the kernel moves q along the tangent with the controller's model
+    model = getattr(getattr(seen.controller, "robot", None), "model", sim.robot.model)
+    joints = [j.shortname() for j in model.joints]
     for stage in seen.stages:
         if isinstance(stage, Noisy) and [j.shortname() for j in stage.robot.model.joints] != joints:
-            return f"the noise model's robot {stage.robot.name!r} has other joints than the plant"
+            return f"the noise model's robot {stage.robot.name!r} has other joints than the controller's"
     return None
 
 

@@ -4,13 +4,13 @@ The reference is sampled at the control instants and a time-only
 disturbance at the physics instants, in Python (vectorised where the
 trajectory or disturbance offers ``sample_many``), into tables the kernel
 reads: every built-in reference and disturbance runs on one code path with
-no C++ per kind. The measurement wrappers of :mod:`ptpin.measurement`
-(``Noisy``, ``Delayed``, nested either way) become ``measure`` blocks, outermost
-first, and the noise is drawn here, by the wrapper itself
-(:meth:`~ptpin.measurement.Noisy.offsets`), for every call of the run. A sinusoidal disturbance (``SinusoidalDisturbance``,
+no C++ per kind. A sinusoidal disturbance (``SinusoidalDisturbance``,
 ``scenarios.PhasedSinusoid``) is passed as parameters instead (per item in a
 batch, where B tables would be too big). A disturbance that may read (q, v)
-(one without ``time_only = True``) is not compiled.
+(one without ``time_only = True``) is not compiled. The measurement wrappers of
+:mod:`ptpin.measurement` (``Noisy``, ``Delayed``, nested either way) become
+``measure`` blocks, outermost first, and the noise of every call of the run is
+drawn here by the wrapper itself (:meth:`~ptpin.measurement.Noisy.offsets`).
 """
 
 from __future__ import annotations
