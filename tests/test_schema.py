@@ -22,6 +22,26 @@ def test_pack_orders_scalars_then_arrays_and_round_trips():
     assert back["T"] == 1.5 and list(back["kd"]) == [7, 7, 7]
 
 
+def test_unpack_batch_is_unpack_row_by_row():
+    rows = [{"T": b, "kp": [b, 2 * b, 3 * b], "m": -b, "kd": 0.5 * b} for b in (1.0, 2.0, 4.0)]
+    blocks = LAYOUT.pack_batch(3, rows)
+    cols = LAYOUT.unpack_batch(blocks, 3)
+    for b, block in enumerate(blocks):
+        one = LAYOUT.unpack(block, 3)
+        for name in LAYOUT.names:
+            np.testing.assert_array_equal(cols[name][b], one[name])
+    assert cols["T"].shape == (3,) and cols["kd"].shape == (3, 3)
+    np.testing.assert_array_equal(blocks, np.stack([LAYOUT.pack(3, r) for r in rows]))
+    mixed = [dict(rows[0], kp=1.0), rows[1]]  # a scalar for one item, an array for the other
+    np.testing.assert_array_equal(
+        LAYOUT.pack_batch(3, mixed), np.stack([LAYOUT.pack(3, r) for r in mixed])
+    )
+    with pytest.raises(ConfigurationError, match=r"\['m'\] are NaN"):
+        LAYOUT.pack_batch(3, [rows[0], dict(rows[1], m=float("nan"))])
+    with pytest.raises(ConfigurationError, match=r"blocks must have shape \(B, 8\), got \(8,\)"):
+        LAYOUT.unpack_batch(blocks[0], 3)
+
+
 def test_pack_refuses_missing_unknown_and_misshaped_fields():
     with pytest.raises(
         ConfigurationError, match=r"missing fields \['kd'\].*unknown fields \['x'\]"

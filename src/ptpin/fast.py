@@ -666,8 +666,7 @@ def run_batch_loop(
     )  # fmt: skip
     if ret < 0:
         raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
-    values = {name: np.stack([inputs.SCORES.unpack(row, n)[name] for row in scores])
-              for name in inputs.SCORES.names}  # fmt: skip
+    values = inputs.SCORES.unpack_batch(scores, n)
     return BatchResult.from_scores(
         values,
         n_steps=n_steps,

@@ -72,6 +72,10 @@ class Layout:
             raise ConfigurationError(f"layout {self.name!r} has repeated field names: {names}")
         if not self.name.isidentifier():
             raise ConfigurationError(f"layout name {self.name!r} must be an identifier")
+        ordered = [f for f in self.fields if not f.per_joint] + [
+            f for f in self.fields if f.per_joint
+        ]
+        object.__setattr__(self, "_memory_order", tuple(ordered))  # fixed: computed once
 
     @classmethod
     def of(cls, name: str, scalars: Iterable[str] = (), per_joint: Iterable[str] = ()) -> Layout:
@@ -84,8 +88,8 @@ class Layout:
         """The field names, in memory order."""
         return tuple(f.name for f in self._ordered())
 
-    def _ordered(self) -> list[Field]:
-        return [f for f in self.fields if not f.per_joint] + [f for f in self.fields if f.per_joint]
+    def _ordered(self) -> tuple[Field, ...]:
+        return self._memory_order  # type: ignore[attr-defined, no-any-return]
 
     def size(self, n: int) -> int:
         """Number of float64 values of one block for n joints."""
@@ -137,8 +141,42 @@ class Layout:
         return out
 
     def pack_batch(self, n: int, items: Iterable[Mapping[str, object]]) -> np.ndarray:
-        """B blocks one after the other, shape (B, size(n))."""
-        return np.stack([self.pack(n, v) for v in items])
+        """B blocks one after the other, shape (B, size(n)): :meth:`pack` of each item
+        (the same checks), a field at a time when every item gives it in one shape."""
+        items = list(items)
+        names = set(self.names)
+        if not items or any(set(v) != names for v in items):
+            return np.stack([self.pack(n, v) for v in items])  # pack names what is wrong
+        out = np.empty((len(items), self.size(n)))
+        pos = 0
+        for f in self._ordered():
+            width = n if f.per_joint else 1
+            try:
+                col = np.asarray([v[f.name] for v in items], dtype=float)
+                out[:, pos : pos + width] = col.reshape(len(items), -1)
+            except ValueError:  # ragged or misshaped: item by item, with pack's message
+                return np.stack([self.pack(n, v) for v in items])
+            pos += width
+        if np.isnan(out).any():
+            return np.stack([self.pack(n, v) for v in items])  # pack names the NaN fields
+        return out
+
+    def unpack_batch(self, blocks: np.ndarray, n: int) -> dict[str, np.ndarray]:
+        """The fields of B blocks (shape (B, size(n))) by name: (B,) for a scalar field,
+        (B, n) for a per-joint one (what :meth:`unpack` gives row by row, stacked)."""
+        blocks = np.asarray(blocks, dtype=float)
+        if blocks.ndim != 2 or blocks.shape[1] != self.size(n):
+            raise ConfigurationError(
+                f"layout {self.name!r}: blocks must have shape (B, {self.size(n)}), got {blocks.shape}"
+            )
+        out: dict[str, np.ndarray] = {}
+        pos = 0
+        for f in self._ordered():
+            width = n if f.per_joint else 1
+            col = blocks[:, pos : pos + width]
+            out[f.name] = col.copy() if f.per_joint else col[:, 0].copy()
+            pos += width
+        return out
 
     def unpack(self, block: np.ndarray, n: int) -> dict[str, np.ndarray | float]:
         """The fields of one block by name (the inverse of :meth:`pack`)."""
