@@ -61,7 +61,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import itertools
 import json
-import math
 import os
 import shutil
 import signal
@@ -272,9 +271,8 @@ def _run_one_by_one(
     from .tracking import run_tracking
 
     rows = []
-    for b, s in enumerate(scenarios):
+    for b, (s, dist) in enumerate(zip(scenarios, _disturbances(amp, freq))):
         ctrl = PrescribedTimeController(robot, params[b], dt=dt)
-        a, wb = amp[b], 2 * math.pi * float(freq[b, 0])
         run = run_tracking(
             robot,
             controller=ctrl,
@@ -282,7 +280,7 @@ def _run_one_by_one(
             duration=duration,
             dt=dt,
             plant=plant,
-            disturbance=lambda t, q, v, a=a, wb=wb: a * np.sin(wb * t) + 0.4 * a,
+            disturbance=dist,  # the batch path's, so the compiled loop can run it
             check=False,
         )
         rows.append(_metrics_row(s, metric_row(run.metrics, EVALUATION_METRICS)))
