@@ -25,6 +25,7 @@ The cases run interleaved, best of ``--repeats`` each (a shared machine's
 load moves all of them together).
 
     python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--repeats 9] [--json]
+        [--no-compiled]  (the Python and hand-loop records only)
 """
 
 from __future__ import annotations
@@ -119,7 +120,9 @@ def compiled_cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str
     return out
 
 
-def cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object]:
+def cases(
+    robot, q0, ref, steps: int, dt: float, compiled: bool = True
+) -> dict[tuple[str, str], object]:
     sim = ptpin.Simulator(robot, dt=dt, backend="python")
     duration = steps * dt
 
@@ -134,7 +137,7 @@ def cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object
         ),
         ("python", "ptc"): python_ptc,
     }
-    if fast.available():
+    if compiled and fast.available():
         out.update(compiled_cases(robot, q0, ref, steps, dt))
     return out
 
@@ -156,12 +159,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--no-compiled", action="store_true", help="skip the compiled cases (Python loops only)"
+    )
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)
     dt = 1e-3
-    if fast.available():
+    compiled = not args.no_compiled
+    if compiled and fast.available():
         fast.build(verbose=not args.json)
-    fns = cases(robot, q0, ref, args.steps, dt)
+    fns = cases(robot, q0, ref, args.steps, dt, compiled)
     fns[("aba", "")] = lambda: bare_aba(robot, args.steps)  # in the same rounds
     best = measure(fns, args.repeats)
     base = best.pop(("aba", "")) / args.steps * 1e6

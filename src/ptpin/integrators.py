@@ -21,12 +21,14 @@ New integrators subclass :class:`Integrator` and are added with
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 import numpy as np
 
 from .errors import UnknownNameError
+from .joint_stops import CLEAR_SPEED
 from .plant import Plant
 
 __all__ = ["RK4", "Integrator", "SemiImplicitEuler", "get_integrator", "register_integrator"]
@@ -82,15 +84,47 @@ class SemiImplicitEuler(Integrator):
         return plant.integrate(q, dt * v_next), v_next, a
 
     def stepper(self, plant: Plant, dt: float) -> Stepper:
+        """``step`` bound to ``plant`` and ``dt``. Along a run (each call given the
+        q it returned last) the stops' test is skipped while a lower bound of
+        :meth:`ptpin.joint_stops.JointStops.slack` stays positive: q moves by
+        dt |v_next| at most per step, so the bound drops by that (rounding
+        allowed for) and the exact slack is taken again only when it runs out."""
         acceleration, integrate = plant.bound_acceleration(dt), plant.integrate
+        free, stops = plant.bound_free_acceleration(dt), plant.stops
+        if free is None or stops is None:
+            return _euler(acceleration, integrate, dt)
+        reach = dt * (1.0 + 1e-9)  # |dq_j| <= dt |v| in exact arithmetic; rounding allowed
+        clear2, slack_of, sqrt = CLEAR_SPEED**2, stops.slack, math.sqrt
+        last, slack = None, -1.0  # the q returned last, and a lower bound of its slack
 
         def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
-            a = acceleration(t, q, v, tau)  # the operations of step(), in its order
-            v_next = dt * a
+            nonlocal last, slack
+            vv = v.dot(v)
+            if vv < clear2:  # then clear(q, v) is slack(q) > 0 (False for NaN)
+                s = slack - reach * sqrt(vv) - 1e-9 if q is last else -1.0
+                slack = s if s > 0.0 else slack_of(q)
+                a = free(t, q, v, tau) if slack > 0.0 else acceleration(t, q, v, tau)
+            else:
+                slack = -1.0
+                a = acceleration(t, q, v, tau)
+            v_next = dt * a  # the operations of step(), in its order
             v_next += v
-            return integrate(q, dt * v_next), v_next, a
+            last = integrate(q, dt * v_next)
+            return last, v_next, a
 
         return step
+
+
+def _euler(acceleration: Callable[..., np.ndarray], integrate: Callable, dt: float) -> Stepper:
+    """Semi-implicit Euler with a bound ``acceleration(t, q, v, tau)``."""
+
+    def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
+        a = acceleration(t, q, v, tau)  # the operations of SemiImplicitEuler.step, in order
+        v_next = dt * a
+        v_next += v
+        return integrate(q, dt * v_next), v_next, a
+
+    return step
 
 
 class RK4(Integrator):

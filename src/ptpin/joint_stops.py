@@ -208,6 +208,19 @@ class JointStops:
         offset = (q[self._q_take] - self._centre).tolist()
         return v.dot(v) < CLEAR_SPEED**2 and all(map(operator.lt, map(abs, offset), self._inner))
 
+    def slack(self, q: np.ndarray) -> float:
+        """How far [rad or m] every stopped joint of one configuration ``q`` (nq,) is
+        inside the fixed margins of :meth:`clear`: min over the stopped joints of
+        (half range - ``dt * CLEAR_SPEED``) - |q_j - centre_j|; ``inf`` without stops,
+        NaN for a NaN joint. For ``h`` up to :attr:`dt`, ``clear(q, v, h)`` is
+        ``slack(q) > 0 and |v| < CLEAR_SPEED``; a joint that moves by at most d
+        lowers it by at most d (what :class:`ptpin.integrators.SemiImplicitEuler`
+        uses to skip the test along a run)."""
+        if not self.active:
+            return math.inf
+        offset = np.abs(q[self._q_take] - self._centre)
+        return float(np.min(np.subtract(self._inner, offset)))
+
     def torque_and_slope(
         self, q: np.ndarray, v: np.ndarray, h: float = 0.0
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -200,10 +200,33 @@ class Plant:
         with what stays fixed during a run looked up once: the same numbers, less work
         per call (what a simulation loop calls every step). Far from every stop, the
         stops cost one cheap test (:meth:`ptpin.joint_stops.JointStops.clear`)."""
+        free = self.bound_free_acceleration(implicit_dt)
+        if free is None:
+            return partial(self.acceleration, implicit_dt=implicit_dt)
+        stops, h_stop = self.stops, self._stop_h
+        if stops is None:
+            return free
+        disturbed = self.disturbance is not None
+
+        def acceleration(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            if stops.clear(q, v, h_stop):
+                return free(t, q, v, tau)
+            rhs = self._minus_disturbance(t, q, v, tau) if disturbed else tau
+            return self._with_stops(q, v, rhs, implicit_dt)
+
+        return acceleration
+
+    def bound_free_acceleration(
+        self, implicit_dt: float = 0.0
+    ) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None:
+        """:meth:`bound_acceleration` for states the caller knows to be clear of every
+        stop (:meth:`ptpin.joint_stops.JointStops.clear` true; ``last_contact`` is set to
+        no contact): the stops' test skipped. ``None`` for a batch or with Coulomb
+        friction (no bound form)."""
         fr = self.friction
         if self.batch is not None or fr.has_coulomb:
-            return partial(self.acceleration, implicit_dt=implicit_dt)
-        stops, h_stop, no_contact = self.stops, self._stop_h, self._no_contact
+            return None
+        stops, no_contact = self.stops, self._no_contact
         disturbed, active, implicit = self.disturbance is not None, fr.active, implicit_dt > 0.0
         minus_d, aba, implicit_aba = self._minus_damping, self._aba, self._implicit_aba
         arm = self.armature + implicit_dt * fr.damping
@@ -211,8 +234,6 @@ class Plant:
         def acceleration(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
             rhs = self._minus_disturbance(t, q, v, tau) if disturbed else tau
             if stops is not None:
-                if not stops.clear(q, v, h_stop):
-                    return self._with_stops(q, v, rhs, implicit_dt)
                 self.last_contact = no_contact
             if not active:
                 return aba(q, v, rhs)

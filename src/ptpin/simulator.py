@@ -363,6 +363,7 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
+_BOOL = np.dtype(bool)
 _DTYPE = operator.attrgetter("dtype")
 
 
@@ -531,7 +532,7 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
-            stop_contact=np.array(contact, dtype=bool).reshape(n, nv),
+            stop_contact=_stack_given(contact, n, nv, _BOOL),
         )
 
 
@@ -614,23 +615,25 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
     )
 
 
-def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
+def _stack_given(arrays: list[Any], n: int, width: int, dtype: np.dtype[Any] = _F8) -> np.ndarray:
     """Stack n samples of ``width`` values from user code (any array-likes)."""
-    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {_F8}:
-        return _stack_floats(arrays, n, width)
-    return np.array(arrays, dtype=float).reshape(n, width)
+    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {dtype}:
+        return _stack_floats(arrays, n, width, dtype)
+    return np.array(arrays, dtype=dtype).reshape(n, width)
 
 
-def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
-    """Stack n float64 arrays of ``width`` values that the loop itself created
-    (one memory copy; four times faster than ``np.array`` on a list)."""
+def _stack_floats(
+    arrays: tuple[np.ndarray, ...], n: int, width: int, dtype: np.dtype[Any] = _F8
+) -> np.ndarray:
+    """Stack n arrays of ``width`` values of ``dtype`` (float64 unless told) that the
+    loop itself created (one memory copy; four times faster than ``np.array`` on a list)."""
     try:
         buf = b"".join(arrays)
     except (TypeError, BufferError):  # e.g. a non-contiguous view
         buf = b""
-    if len(buf) != 8 * n * width:
-        return np.array(arrays, dtype=float).reshape(n, width)
-    return np.frombuffer(buf, dtype=float).reshape(n, width).copy()
+    if len(buf) != dtype.itemsize * n * width:
+        return np.array(arrays, dtype=dtype).reshape(n, width)
+    return np.frombuffer(buf, dtype=dtype).reshape(n, width).copy()
 
 
 def _divergence_message(

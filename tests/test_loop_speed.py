@@ -1,0 +1,112 @@
+"""The shortcuts of the Python loop's per-step cost (issue 9) change no number.
+
+Semi-implicit Euler skips the stops' test along a run while a lower bound of
+``JointStops.slack`` stays positive; the log stacks the contacts as one copy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import ptpin
+from ptpin.integrators import get_integrator
+from ptpin.joint_stops import CLEAR_SPEED, JointStops
+from ptpin.plant import Plant, SinusoidalDisturbance
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return ptpin.load_robot("panda")
+
+
+def test_slack_is_the_fixed_margin_test_of_clear(panda):
+    stops = JointStops.for_robot(panda, 1e-3)
+    lo, hi = panda.position_limits
+    rng = np.random.default_rng(11)
+    positive = 0
+    for _ in range(2000):
+        q = rng.uniform(lo - 0.02, hi + 0.02) if rng.random() < 0.3 else rng.uniform(lo, hi)
+        v = rng.normal(0.0, 20.0, 7)
+        slack = stops.slack(q)
+        assert stops.clear(q, v, 1e-3) == (slack > 0.0 and v.dot(v) < CLEAR_SPEED**2)
+        # slack is the distance to the margins: a move of d changes it by at most d
+        d = rng.uniform(-1e-3, 1e-3, 7)
+        assert stops.slack(q + d) >= slack - np.abs(d).max() - 1e-12
+        positive += slack > 0.0
+    assert 100 < positive < 1900
+    # by hand: joint 4 (index 3) nearest its upper margin, 50 mrad inside the limit
+    mid = 0.5 * (lo + hi)
+    mid[3] = hi[3] - 0.08
+    assert stops.slack(mid) == pytest.approx(0.03, abs=1e-12)
+    assert np.isnan(stops.slack(np.full(7, np.nan)))
+
+
+def _euler_run(robot, plant, step, n):
+    """n steps of joint 1 driven by computed torque into its upper stop (2.8973 rad),
+    held there, then out again (contact from about step 80 to 150)."""
+    m = robot.model
+    d = m.createData()
+    q, v = robot.q0.copy(), np.zeros(7)
+    q[0] = 2.4
+    out = []
+    for k in range(n):
+        target = robot.q0.copy()
+        target[0] = 3.4 if k < 150 else 2.2
+        M = pin.crba(m, d, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        tau = pin.computeGeneralizedGravity(m, d, q) + M @ (400.0 * (target - q) - 40.0 * v)
+        q, v, a = step(k * 1e-3, q, v, tau)
+        out.append((q, v, a, plant.last_contact.copy(), plant.last_disturbance))
+    return out
+
+
+@pytest.mark.parametrize("disturbed", [False, True])
+def test_the_euler_stepper_along_a_run_is_the_step(panda, monkeypatch, disturbed):
+    # free flight, contact, release: the stepper (fed its own output, as the simulator
+    # does) gives the very same numbers as step() while it skips most stop tests
+    dist = SinusoidalDisturbance(np.linspace(0.5, 2.0, 7), 3.0, 0.1) if disturbed else None
+    stops = JointStops.for_robot(panda, 1e-3)
+    euler = get_integrator("euler")
+    plant_a = Plant(panda, stops=stops, disturbance=dist)
+    want = _euler_run(panda, plant_a, lambda t, q, v, u: euler.step(plant_a, t, q, v, u, 1e-3), 300)
+    calls = []
+    clear = JointStops.clear
+    monkeypatch.setattr(
+        JointStops, "clear", lambda self, q, *a: calls.append(id(q)) or clear(self, q, *a)
+    )
+    plant_b = Plant(panda, stops=stops, disturbance=dist)
+    got = _euler_run(panda, plant_b, euler.stepper(plant_b, 1e-3), 300)
+    for k, (g, w) in enumerate(zip(got, want)):
+        for x, y in zip(g, w):
+            assert np.array_equal(x, y), k
+    contact = np.array([w[3][0] for w in want])
+    assert contact[85:145].all() and not contact[:60].any() and not contact[200:].any()
+    # the states tested: those near the stop only (about 100), not each of the 300
+    assert 60 < len(set(calls)) < 120
+
+
+def test_the_stepper_takes_the_exact_test_for_a_state_it_did_not_make(panda):
+    # a state passed in that the stepper did not return (here: moved into the stop
+    # in place of the one it returned) is tested afresh, never taken as clear
+    stops = JointStops.for_robot(panda, 1e-3)
+    plant = Plant(panda, stops=stops)
+    step = get_integrator("euler").stepper(plant, 1e-3)
+    q, v, _ = step(0.0, panda.q0.copy(), np.zeros(7), np.zeros(7))
+    assert not plant.last_contact.any()
+    inside = q.copy()
+    inside[0] = panda.position_limits[1][0] + 1e-3
+    step(1e-3, inside, v, np.zeros(7))
+    assert plant.last_contact[0]
+
+
+def test_the_log_stacks_contacts_as_they_were(panda):
+    thrown = panda.q0.copy()
+    thrown[0] = 2.8
+    v0 = np.zeros(7)
+    v0[0] = 3.0
+    res = ptpin.Simulator(panda, dt=1e-3).run(None, None, 0.1, q0=thrown, v0=v0)
+    assert res.stop_contact.dtype == bool and res.stop_contact.shape == (100, 7)
+    assert res.stop_contact[:, 0].any() and not res.stop_contact[:, 1:].any()
+    assert res.stop_contact.flags.writeable and res.stop_contact.flags.owndata
