@@ -94,14 +94,14 @@ class SemiImplicitEuler(Integrator):
         if free is None or stops is None:
             return _euler(acceleration, integrate, dt)
         reach = dt * (1.0 + 1e-9)  # |dq_j| <= dt |v| in exact arithmetic; rounding allowed
-        clear2, slack_of, sqrt = CLEAR_SPEED**2, stops.slack, math.sqrt
+        slack_of, hypot = stops.slack, math.hypot
         last, slack = None, -1.0  # the q returned last, and a lower bound of its slack
 
         def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
             nonlocal last, slack
-            vv = v.dot(v)
-            if vv < clear2:  # then clear(q, v) is slack(q) > 0 (False for NaN)
-                s = slack - reach * sqrt(vv) - 1e-9 if q is last else -1.0
+            speed = hypot(*v.tolist())  # |v| (cheaper than v.dot(v) for a few joints)
+            if speed < CLEAR_SPEED:  # then clear(q, v) is slack(q) > 0 (False for NaN)
+                s = slack - reach * speed - 1e-9 if q is last else -1.0
                 slack = s if s > 0.0 else slack_of(q)
                 a = free(t, q, v, tau) if slack > 0.0 else acceleration(t, q, v, tau)
             else:

@@ -388,7 +388,10 @@ class _Loop:
 
     def __init__(self, sim, ctrl, reference, disturbance, steps, meta) -> None:
         self.sim, self.ctrl, self.meta = sim, ctrl, meta
-        self.reference, self.ref0 = reference
+        reference, self.ref0 = reference
+        # a trajectory's own sample(), one call less per step (Trajectory.__call__ calls it)
+        own_call = type(reference).__call__ is Trajectory.__call__
+        self.reference = reference.sample if own_call else reference
         self.n_steps, self.ratio, log_every = steps
         robot = sim.robot
         n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
@@ -403,6 +406,7 @@ class _Loop:
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
+        self.robot, self.dt, self.shape = robot, sim.dt, (robot.nv,)
 
     def result(self) -> SimulationResult:
         """What was logged so far, with the controller's description in ``meta``."""
@@ -416,13 +420,13 @@ class _Loop:
             _Diverged: The state became non-finite or ran away.
             _Failed: The reference, the controller or ``on_sample`` raised (the cause).
         """
-        sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
+        plant, log, reference, step = self.plant, self.log, self.reference, self.step
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
-        step, dt, shape, saturate = self.step, sim.dt, (sim.robot.nv,), self.saturate
+        dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
-        max_v = sim.max_velocity
-        max_v2 = max_v * max_v  # |v|^2 <= max^2 implies every |v_j| <= max (False for NaN)
-        minimum, maximum, array, ndarray, f8 = np.minimum, np.maximum, np.array, np.ndarray, _F8
+        minimum, maximum, ndarray, f8, le = np.minimum, np.maximum, np.ndarray, _F8, operator.le
+        hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
+        limits, ref, robot = hi.tolist(), self.ref0, self.robot
         tau = tau_cmd = out = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
@@ -436,16 +440,15 @@ class _Loop:
                     last, out = out, ctrl_step(t, q, v, ref)
                     # the log keeps the command itself: copy it only if it may be reused
                     if out is last or type(out) is not ndarray or out.dtype is not f8:
-                        tau_cmd = array(out, dtype=float)
+                        tau_cmd = _command(out, t, robot)
                     else:
-                        tau_cmd = out
-                    if tau_cmd.shape != shape:
-                        tau_cmd = _one_per_joint(tau_cmd, t, sim.robot)
+                        tau_cmd = out if out.shape == shape else _command(out, t, robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
                     stage = "plant"
-                    if saturate:
+                    # the command as it is unless some |tau_j| exceeds its limit (or is NaN)
+                    if saturate and not all(map(le, map(abs, tau_cmd.tolist()), limits)):
                         tau = maximum(tau_cmd, lo)
                         minimum(tau, hi, out=tau)
                     else:
@@ -457,7 +460,7 @@ class _Loop:
                     )
                     if report is not None:
                         log.record_internals(report())
-                if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
+                if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
                     raise _Diverged(t + dt, q_next, v_next)
                 q, v = q_next, v_next
                 if bar is not None and (k % 200 == 0 or k == n_steps - 1):
@@ -598,6 +601,12 @@ def _size(n: float) -> str:
             return f"{n:.3g} {unit}"
         n /= 1024
     return f"{n:.3g} EiB"  # pragma: no cover
+
+
+def _command(out: Any, t: float, robot: Robot) -> np.ndarray:
+    """A controller's output as a fresh float array of one value per joint."""
+    tau = np.array(out, dtype=float)
+    return tau if tau.shape == (robot.nv,) else _one_per_joint(tau, t, robot)
 
 
 def _one_per_joint(tau: np.ndarray, t: float, robot: Robot) -> np.ndarray:
