@@ -397,12 +397,12 @@ class _Loop:
         n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
         n_log = -(-n_ctrl // log_every)
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
-        self.log = _Log(robot.nq, robot.nv, n_log)
+        self.every = self.ratio * log_every
+        self.log = _Log(robot.nq, robot.nv, n_log, (self.every, sim.dt))
         self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance)
-        self.every = self.ratio * log_every
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
@@ -456,7 +456,7 @@ class _Loop:
                 q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:
                     log.append(
-                        (t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
+                        (q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
                     )
                     if report is not None:
                         log.record_internals(report())
@@ -479,11 +479,10 @@ class _Log:
     the end; the controller's internals in preallocated buffers (they may be
     views of its state)."""
 
-    def __init__(self, nq: int, nv: int, capacity: int) -> None:
+    def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
-        self.rows: list[
-            Any
-        ] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, contact, t, ...
+        self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
+        self.rows: list[Any] = []  # flat: q, v, a, ref, tau_cmd, tau, disturbance, contact, q, ...
         self.append = self.rows.extend
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
@@ -502,12 +501,12 @@ class _Log:
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
         rows, nv = self.rows, self.nv
-        n = len(rows) // 9
-        t, q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::9] for i in range(9))
+        n = len(rows) // 8
+        q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::8] for i in range(8))
         made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
         given = lambda x: _stack_given(x, n, nv)  # noqa: E731
         cols = {
-            "t": np.array(t, dtype=float),
+            "t": (np.arange(n) * self.every).astype(float) * self.dt,  # as k * dt in the loop
             "q": made(q, self.nq),
             "v": made(v),
             "ddq": made(a),
