@@ -364,7 +364,6 @@ class Simulator:
 
 _F8 = np.dtype(float)
 _BOOL = np.dtype(bool)
-_DTYPE = operator.attrgetter("dtype")
 
 
 class _Diverged(Exception):
@@ -534,7 +533,7 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
-            stop_contact=_stack_given(contact, n, nv, _BOOL),
+            stop_contact=_stack_floats(contact, n, nv, _BOOL),  # the plant's bool arrays
         )
 
 
@@ -623,11 +622,12 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
     )
 
 
-def _stack_given(arrays: list[Any], n: int, width: int, dtype: np.dtype[Any] = _F8) -> np.ndarray:
-    """Stack n samples of ``width`` values from user code (any array-likes)."""
-    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {dtype}:
-        return _stack_floats(arrays, n, width, dtype)
-    return np.array(arrays, dtype=dtype).reshape(n, width)
+def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
+    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
+    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
+        return np.concatenate(arrays, dtype=float).reshape(n, width)
+    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
+        return np.array(arrays, dtype=float).reshape(n, width)
 
 
 def _stack_floats(
