@@ -178,13 +178,17 @@ class Simulator:
         reference, ref0 = self._reference(reference, q)
         meta = self.metadata(ctrl_dt, float(duration))
         why = self.python_reason(ctrl, reference, disturbance, on_sample=on_sample)
+        steps = (n_steps, ratio, log_every)
         if why is None:
-            return self._run_compiled(
-                ctrl, reference, q, v, disturbance, (n_steps, ratio, log_every), meta
-            )
+            return self._run_compiled(ctrl, reference, q, v, disturbance, steps, meta)
         meta["loop"] = f"Python ({why})"
-        loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every), meta)
+        loop = _Loop(self, ctrl, (reference, ref0), disturbance, steps, meta)
         ctrl.reset(0.0, q.copy(), v.copy(), ref0)
+        return self._run_python(loop, q, v, progress, on_sample)
+
+    def _run_python(self, loop: _Loop, q, v, progress, on_sample) -> SimulationResult:
+        """``loop`` run from (q, v); a divergence or a raising callback becomes its
+        typed error carrying the log so far."""
         try:
             loop.run(q, v, _progress_bar(progress), on_sample)
         except _Diverged as d:
