@@ -110,3 +110,42 @@ def test_the_log_stacks_contacts_as_they_were(panda):
     assert res.stop_contact.dtype == bool and res.stop_contact.shape == (100, 7)
     assert res.stop_contact[:, 0].any() and not res.stop_contact[:, 1:].any()
     assert res.stop_contact.flags.writeable and res.stop_contact.flags.owndata
+
+
+class _Constant:
+    def __init__(self, tau):
+        self.tau = tau
+
+    def reset(self, t, q, v):
+        pass
+
+    def step(self, t, q, v, ref):
+        return self.tau.copy()
+
+
+def test_a_command_is_clipped_only_where_it_exceeds_its_limit(panda):
+    # inside its limits a command is applied as it is; beyond, clipped joint by joint
+    lim = panda.effort_limit
+    cmd = 0.5 * lim
+    cmd[4], cmd[1] = 1.5 * lim[4], -2.0 * lim[1]
+    res = ptpin.Simulator(panda, dt=1e-3).run(_Constant(cmd), None, 0.005)
+    want = cmd.copy()
+    want[4], want[1] = lim[4], -lim[1]
+    assert np.array_equal(res.tau_cmd[0], cmd) and np.array_equal(res.tau[0], want)
+    assert res.saturated[0].tolist() == [False, True, False, False, True, False, False]
+    inside = ptpin.Simulator(panda, dt=1e-3).run(_Constant(0.5 * lim), None, 0.005)
+    assert np.array_equal(inside.tau, inside.tau_cmd) and not inside.saturated.any()
+
+
+def test_a_trajectory_that_redefines_call_is_called(panda):
+    # the loop calls a trajectory's sample() directly only when __call__ is the base one
+    class Shifted(ptpin.Sinusoid):
+        def __call__(self, t):
+            s = self.sample(t)
+            return type(s)(s.q + 0.01, s.v, s.a)
+
+    kw = dict(amplitude=np.full(7, 0.1), frequency=np.ones(7), offset=panda.q0)
+    sim = ptpin.Simulator(panda, dt=1e-3)
+    plain = sim.run(None, ptpin.Sinusoid(**kw), 0.01)
+    shifted = sim.run(None, Shifted(**kw), 0.01)
+    np.testing.assert_allclose(shifted.q_ref - plain.q_ref, 0.01, rtol=0, atol=1e-12)
