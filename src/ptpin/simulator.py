@@ -178,13 +178,17 @@ class Simulator:
         reference, ref0 = self._reference(reference, q)
         meta = self.metadata(ctrl_dt, float(duration))
         why = self.python_reason(ctrl, reference, disturbance, on_sample=on_sample)
+        steps = (n_steps, ratio, log_every)
         if why is None:
-            return self._run_compiled(
-                ctrl, reference, q, v, disturbance, (n_steps, ratio, log_every), meta
-            )
+            return self._run_compiled(ctrl, reference, q, v, disturbance, steps, meta)
         meta["loop"] = f"Python ({why})"
-        loop = _Loop(self, ctrl, (reference, ref0), disturbance, (n_steps, ratio, log_every), meta)
+        loop = _Loop(self, ctrl, (reference, ref0), disturbance, steps, meta)
         ctrl.reset(0.0, q.copy(), v.copy(), ref0)
+        return self._run_python(loop, q, v, progress, on_sample)
+
+    def _run_python(self, loop: _Loop, q, v, progress, on_sample) -> SimulationResult:
+        """``loop`` run from (q, v); a divergence or a raising callback becomes its
+        typed error carrying the log so far."""
         try:
             loop.run(q, v, _progress_bar(progress), on_sample)
         except _Diverged as d:
@@ -363,7 +367,7 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
-_DTYPE = operator.attrgetter("dtype")
+_BOOL = np.dtype(bool)
 
 
 class _Diverged(Exception):
@@ -387,21 +391,25 @@ class _Loop:
 
     def __init__(self, sim, ctrl, reference, disturbance, steps, meta) -> None:
         self.sim, self.ctrl, self.meta = sim, ctrl, meta
-        self.reference, self.ref0 = reference
+        reference, self.ref0 = reference
+        # a trajectory's own sample(), one call less per step (Trajectory.__call__ calls it)
+        own_call = type(reference).__call__ is Trajectory.__call__
+        self.reference = reference.sample if own_call else reference
         self.n_steps, self.ratio, log_every = steps
         robot = sim.robot
         n_ctrl = -(-self.n_steps // self.ratio)  # ceil: the control instants
         n_log = -(-n_ctrl // log_every)
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
-        self.log = _Log(robot.nq, robot.nv, n_log)
+        self.every = self.ratio * log_every
+        self.log = _Log(robot.nq, robot.nv, n_log, (self.every, sim.dt))
         self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance)
-        self.every = self.ratio * log_every
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
+        self.robot, self.dt, self.shape = robot, sim.dt, (robot.nv,)
 
     def result(self) -> SimulationResult:
         """What was logged so far, with the controller's description in ``meta``."""
@@ -415,13 +423,13 @@ class _Loop:
             _Diverged: The state became non-finite or ran away.
             _Failed: The reference, the controller or ``on_sample`` raised (the cause).
         """
-        sim, plant, log, reference, ref = self.sim, self.plant, self.log, self.reference, self.ref0
+        plant, log, reference, step = self.plant, self.log, self.reference, self.step
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
-        step, dt, shape, saturate = self.step, sim.dt, (sim.robot.nv,), self.saturate
+        dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
-        max_v = sim.max_velocity
-        max_v2 = max_v * max_v  # |v|^2 <= max^2 implies every |v_j| <= max (False for NaN)
-        minimum, maximum, array, ndarray, f8 = np.minimum, np.maximum, np.array, np.ndarray, _F8
+        minimum, maximum, ndarray, f8, le = np.minimum, np.maximum, np.ndarray, _F8, operator.le
+        hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
+        limits, ref, robot = hi.tolist(), self.ref0, self.robot
         tau = tau_cmd = out = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
@@ -435,16 +443,15 @@ class _Loop:
                     last, out = out, ctrl_step(t, q, v, ref)
                     # the log keeps the command itself: copy it only if it may be reused
                     if out is last or type(out) is not ndarray or out.dtype is not f8:
-                        tau_cmd = array(out, dtype=float)
+                        tau_cmd = _command(out, t, robot)
                     else:
-                        tau_cmd = out
-                    if tau_cmd.shape != shape:
-                        tau_cmd = _one_per_joint(tau_cmd, t, sim.robot)
+                        tau_cmd = out if out.shape == shape else _command(out, t, robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
                     stage = "plant"
-                    if saturate:
+                    # the command as it is unless some |tau_j| exceeds its limit (or is NaN)
+                    if saturate and not all(map(le, map(abs, tau_cmd.tolist()), limits)):
                         tau = maximum(tau_cmd, lo)
                         minimum(tau, hi, out=tau)
                     else:
@@ -452,11 +459,11 @@ class _Loop:
                 q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:
                     log.append(
-                        (t, q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
+                        (q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
                     )
                     if report is not None:
                         log.record_internals(report())
-                if not v_next.dot(v_next) <= max_v2 and not np.abs(v_next).max() <= max_v:
+                if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
                     raise _Diverged(t + dt, q_next, v_next)
                 q, v = q_next, v_next
                 if bar is not None and (k % 200 == 0 or k == n_steps - 1):
@@ -475,11 +482,10 @@ class _Log:
     the end; the controller's internals in preallocated buffers (they may be
     views of its state)."""
 
-    def __init__(self, nq: int, nv: int, capacity: int) -> None:
+    def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
-        self.rows: list[
-            Any
-        ] = []  # flat: t, q, v, a, ref, tau_cmd, tau, disturbance, contact, t, ...
+        self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
+        self.rows: list[Any] = []  # flat: q, v, a, ref, tau_cmd, tau, disturbance, contact, q, ...
         self.append = self.rows.extend
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
@@ -498,12 +504,12 @@ class _Log:
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
         rows, nv = self.rows, self.nv
-        n = len(rows) // 9
-        t, q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::9] for i in range(9))
+        n = len(rows) // 8
+        q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::8] for i in range(8))
         made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
         given = lambda x: _stack_given(x, n, nv)  # noqa: E731
         cols = {
-            "t": np.array(t, dtype=float),
+            "t": (np.arange(n) * self.every).astype(float) * self.dt,  # as k * dt in the loop
             "q": made(q, self.nq),
             "v": made(v),
             "ddq": made(a),
@@ -531,7 +537,7 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
-            stop_contact=np.array(contact, dtype=bool).reshape(n, nv),
+            stop_contact=_stack_floats(contact, n, nv, _BOOL),  # the plant's bool arrays
         )
 
 
@@ -599,6 +605,12 @@ def _size(n: float) -> str:
     return f"{n:.3g} EiB"  # pragma: no cover
 
 
+def _command(out: Any, t: float, robot: Robot) -> np.ndarray:
+    """A controller's output as a fresh float array of one value per joint."""
+    tau = np.array(out, dtype=float)
+    return tau if tau.shape == (robot.nv,) else _one_per_joint(tau, t, robot)
+
+
 def _one_per_joint(tau: np.ndarray, t: float, robot: Robot) -> np.ndarray:
     """A torque of the wrong shape: a scalar for a single joint is unambiguous and
     applied; anything else is refused (no broadcasting over joints)."""
@@ -615,22 +627,25 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
 
 
 def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
-    """Stack n samples of ``width`` values from user code (any array-likes)."""
-    if set(map(type, arrays)) == {np.ndarray} and set(map(_DTYPE, arrays)) == {_F8}:
-        return _stack_floats(arrays, n, width)
-    return np.array(arrays, dtype=float).reshape(n, width)
+    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
+    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
+        return np.concatenate(arrays, dtype=float).reshape(n, width)
+    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
+        return np.array(arrays, dtype=float).reshape(n, width)
 
 
-def _stack_floats(arrays: tuple[np.ndarray, ...], n: int, width: int) -> np.ndarray:
-    """Stack n float64 arrays of ``width`` values that the loop itself created
-    (one memory copy; four times faster than ``np.array`` on a list)."""
+def _stack_floats(
+    arrays: tuple[np.ndarray, ...], n: int, width: int, dtype: np.dtype[Any] = _F8
+) -> np.ndarray:
+    """Stack n arrays of ``width`` values of ``dtype`` (float64 unless told) that the
+    loop itself created (one memory copy; four times faster than ``np.array`` on a list)."""
     try:
         buf = b"".join(arrays)
     except (TypeError, BufferError):  # e.g. a non-contiguous view
         buf = b""
-    if len(buf) != 8 * n * width:
-        return np.array(arrays, dtype=float).reshape(n, width)
-    return np.frombuffer(buf, dtype=float).reshape(n, width).copy()
+    if len(buf) != dtype.itemsize * n * width:
+        return np.array(arrays, dtype=dtype).reshape(n, width)
+    return np.frombuffer(buf, dtype=dtype).reshape(n, width).copy()
 
 
 def _divergence_message(
