@@ -164,6 +164,9 @@ def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
         peak, target = (float(by[c][k]) for k in ("matched_peak_torque", "target_peak_torque"))
         assert achieved == pytest.approx(100 * (peak / target - 1), abs=0.051)
         assert abs(achieved) <= 2.0
+        assert float(by[c]["match_deviation"]) == pytest.approx(peak / target - 1)
+        assert by[c]["matched_on"] == line.split("|")[7].strip() == "max_abs_tau"
+        assert by[c]["unmatched"] == ""
 
 
 def test_compare_bad_match_is_one_line_and_exit_2(tmp_path, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import ptpin
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS, csv_columns, evaluate, plot, to_markdown, write
 from ptpin.matching import factory
+from ptpin.model_error import with_effort_limits
 from ptpin.scenarios import get_scenario
 from ptpin.statistics import bootstrap_median
 
@@ -109,7 +111,45 @@ def test_peak_torque_match_puts_every_baseline_at_the_references_peak(arm):
     t = ev.tuned["computed-torque-eso"]
     assert t["target"] == ev.tuned["computed-torque"]["peak"] == pytest.approx(np.median(peaks))
     assert abs(t["peak"] / t["target"] - 1) <= 0.02
+    assert t["deviation"] == pytest.approx(t["peak"] / t["target"] - 1)
+    assert t["matched_on"] == ev.tuned["computed-torque"]["matched_on"] == "max_abs_tau"
+    assert "unmatched" not in t and ev.rows[1]["error"] == ""
     assert ev.rows[1]["bandwidth"] == t["omega"] and ev.rows[1]["match"] == "peak-torque"
+
+
+def test_a_saturated_reference_is_no_target_and_the_baselines_say_why(arm):
+    """Joint 0 limited to 11 N·m: computed torque at 60 rad/s peaks there (14.7 N·m unlimited)."""
+    tight = with_effort_limits(arm, [11.0, 20.0])
+    ev = evaluate(
+        tight,
+        ["computed-torque", "computed-torque-eso"],
+        [get_scenario("nominal")],
+        seeds=(0,),
+        match="peak-torque",
+        reference="computed-torque",
+        bandwidth=60.0,
+        duration=0.5,
+        workers=1,
+        resamples=50,
+    )
+    ref, other = ev.tuned["computed-torque"], ev.tuned["computed-torque-eso"]
+    assert ref["target"] == pytest.approx(11.0, rel=0.02)  # the applied peak is the limit
+    note = (
+        r"seed 0: its peak \|tau\| 1[01](\.\d+)? N·m on joint 0 is within 2 % of that "
+        r"joint's effort limit 11 N·m"
+    )
+    assert re.fullmatch(r"target refused: computed-torque saturates, " + note, ref["unmatched"])
+    assert re.fullmatch(
+        r"target refused: the reference computed-torque saturates on the disturbance scenario "
+        rf"\({note}\); every bandwidth at which a baseline reaches that limit too would match "
+        r"it, so the peak torque identifies no bandwidth",
+        other["unmatched"],
+    )
+    assert ref["matched_on"] == other["matched_on"] == "none"
+    assert math.isnan(other["peak"]) and "evaluations" not in other  # no bisection was run
+    row = next(r for r in ev.rows if r["controller"] == "computed-torque-eso")
+    assert row["bandwidth"] == 60.0  # run at the reference's bandwidth, and the row says so
+    assert row["error"].startswith("not matched, run at the reference bandwidth: target refused")
 
 
 def test_diverged_runs_score_inf_and_refused_cells_say_why():

@@ -14,7 +14,7 @@ from ptpin.controllers import (
     PrescribedTimeController,
 )
 from ptpin.errors import ConfigurationError, UnknownNameError
-from ptpin.matching import TUNABLE, factory, match_peak_torque, tune
+from ptpin.matching import TUNABLE, factory, match_peak_torque, saturation_note, tune
 from ptpin.scenarios import get_scenario
 
 
@@ -127,3 +127,42 @@ def test_match_none_keeps_the_pids_own_default_triple_pole(arm):
     ctrl, v = tune("pid", arm, DEFAULT_BANDWIDTH["pid"])
     assert ctrl.params.bandwidth == pytest.approx(PIDParams().bandwidth)  # 15 rad/s
     assert v["omega"] == pytest.approx(np.sqrt(3) * PIDParams().bandwidth)
+
+
+def test_a_target_met_only_at_the_upper_bound_is_refused_not_returned(arm):
+    """A saturated peak is flat in omega: no crossing, so no bandwidth is identified."""
+
+    def peak_of(omega):  # capped at 50 N·m from omega = 50 rad/s on
+        return min(omega, 50.0)
+
+    with pytest.raises(
+        ConfigurationError,
+        match=r"pd-gravity: the peak torque reaches the target 50 N·m only at the upper bound "
+        r"omega = 400 rad/s \(50 N·m there\) and does not rise through it .*no bandwidth is "
+        r"identified",
+    ):
+        match_peak_torque("pd-gravity", arm, 50.0, peak_of, start=10.0, bounds=(1.0, 400.0))
+
+
+def test_a_peak_that_jumps_across_the_target_is_refused_with_where(arm):
+    def peak_of(omega):  # 30 N·m below 40 rad/s, 90 N·m above: never near 60
+        return 30.0 if omega < 40.0 else 90.0
+
+    with pytest.raises(
+        ConfigurationError,
+        match=r"pid: the peak torque jumps across the target 60 N·m between omega = (39\.\d+) "
+        r"and (40\.\d+) rad/s",
+    ):
+        match_peak_torque("pid", arm, 60.0, peak_of, start=10.0, bounds=(1.0, 400.0))
+
+
+def test_saturation_note_names_the_joint_its_peak_and_limit():
+    tau = np.array([[1.0, -19.7], [3.0, 5.0]])
+    note = saturation_note(tau, np.array([40.0, 20.0]))
+    assert note == (
+        "its peak |tau| 19.7 N·m on joint 1 is within 2 % of that joint's effort limit 20 N·m"
+    )
+    assert saturation_note(tau, np.array([40.0, 20.2])) == ""  # 19.7 < 0.98 x 20.2
+    # the joint where |tau| peaks decides: joint 0 at its limit does not count if joint 1 peaks
+    assert saturation_note(np.array([[2.0, 5.0]]), np.array([2.0, np.inf])) == ""
+    assert saturation_note(np.array([[2.0, 1.0]]), np.array([np.inf, 1.0])) == ""

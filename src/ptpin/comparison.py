@@ -63,13 +63,18 @@ MATCHES = ("bandwidth", "peak-torque", "none")
 #: Tuned values beside bandwidth, zeta and k_o: CSV column -> key of ``Evaluation.tuned``.
 #: kp [1/s²], kd [1/s] (the linearised gains after T), and for ``peak-torque``
 #: the controller's peak |tau| on the disturbance scenario [N·m], the reference's
-#: (the target) [N·m] and the number of bisection runs.
+#: (the target) [N·m], the number of bisection runs, what was matched
+#: (``max_abs_tau``, or "none"), the achieved deviation (peak / target - 1) and
+#: why a controller is unmatched (empty where it is matched).
 TUNED_COLUMNS = {
     "kp": "kp",
     "kd": "kd",
     "matched_peak_torque": "peak",
     "target_peak_torque": "target",
     "match_evaluations": "evaluations",
+    "matched_on": "matched_on",
+    "match_deviation": "deviation",
+    "unmatched": "unmatched",
 }
 
 
@@ -84,6 +89,19 @@ PROTOCOL_NOTES = (
     "alternating 0.1 rad to the seeded U(±0.02) draw; peak-torque matches medians over "
     "the first match_seeds seeds; saturated_any_fraction counts the samples where any "
     "joint was limited.",
+    "",
+    "Departure from the protocol (peak-torque): a saturated target is refused. Where, in any "
+    "matching seed, the reference's peak |tau| is within 2 % of the effort limit of the joint "
+    "where it peaks, every bandwidth at which a baseline reaches that limit too matches it, so "
+    "the peak identifies no bandwidth; the baselines then run at the reference's bandwidth, "
+    "marked unmatched with the reason (matched_on = none). The feedback torque "
+    "|tau - tau_id(reference)| is no way out: it is capped at the saturated samples too, so it "
+    "would understate the reference's demand. A bisection without a clean crossing (target met "
+    "only at the search bound, a peak that jumps across the target, a match at the "
+    "baseline's own limit) is reported unmatched the same way, never as the bracket's edge.",
+    "",
+    "time_to_enter_final_bound is 0 wherever the seeded U(±0.02 rad) start already lies inside "
+    "eta_T: it is informative only in initial-error.",
 )
 
 
@@ -301,13 +319,15 @@ def _peak_lines(ev: Evaluation) -> list[str]:
         "Peak |tau| on the disturbance scenario (median over the first "
         f"{seeds} seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
         "",
-        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs | note |",
-        "|---|---:|---:|---:|---:|---:|---|",
+        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs "
+        "| matched on | note |",
+        "|---|---:|---:|---:|---:|---:|---|---|",
     ]
     for n, t in ev.tuned.items():
         cells = [_num(t.get(k)) for k in ("omega", "peak", "target")]
         cells += [_deviation(t.get("peak"), t.get("target")), _num(t.get("evaluations"))]
-        out.append(f"| {n} | " + " | ".join(cells) + f" | {t.get('unmatched', '')} |")
+        cells += [str(t.get("matched_on", "")), t.get("unmatched", "")]
+        out.append(f"| {n} | " + " | ".join(cells) + " |")
     return out
 
 

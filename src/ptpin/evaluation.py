@@ -11,6 +11,22 @@ pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_resul
 and reduces the seeds to medians and bootstrap intervals
 (:mod:`ptpin.statistics`).
 
+Peak-torque matching departs from ``evaluation.md`` where the reference
+saturates: if, in any matching seed, the reference's peak |tau| is within
+2 % of the effort limit of the joint where it peaks
+(:func:`~ptpin.matching.saturation_note`), the target is refused and every
+baseline runs at the reference's bandwidth, marked ``unmatched`` with the
+reason. A capped peak is no target: every bandwidth at which a baseline
+reaches the same limit matches it (the search used to end at its upper
+bound). Matching the feedback torque |tau - tau_id(reference)| instead does
+not help: at the saturated samples it is capped too (limit - tau_id), so the
+target would understate the reference's demand and handicap the baselines.
+A baseline whose bisection finds no clean crossing (target only at the
+bound, a peak that jumps across the target, a match at its own
+effort limit) is ``unmatched`` the same way. Each tuned entry says what was
+matched (``matched_on``: :data:`MATCHED_ON` or "none") and the achieved
+``deviation`` (peak / target - 1).
+
 Scoring: every controller is scored against the same bound, the
 prescribed-time controller's default eta(t)
 (:func:`~ptpin.constraints.default_performance`) and its eta_T, "after T"
@@ -40,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
-from .matching import TUNABLE, match_peak_torque, tune
+from .matching import TUNABLE, match_peak_torque, saturation_note, tune
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
@@ -50,6 +66,7 @@ __all__ = [
     "ABLATION",
     "CONTROLLERS",
     "DEFAULT_BANDWIDTH",
+    "MATCHED_ON",
     "MATCHES",
     "METRICS",
     "Evaluation",
@@ -87,6 +104,8 @@ DEFAULT_BANDWIDTH: dict[str, float | None] = {
     "adrc-ff": 20.0,
     "computed-torque-eso": 20.0,
 }
+#: What ``peak-torque`` matches (``matched_on`` in the tuned values; "none" where unmatched).
+MATCHED_ON = "max_abs_tau"
 #: Start of the "after T" metrics [s] (the prescribed-time controller's default T).
 T_AFTER = 1.0
 
@@ -177,21 +196,32 @@ def _bound(setup: Setup, t: np.ndarray) -> np.ndarray:
     return setup.bounds[key]
 
 
-def _peak_of(setup: Setup, name: str, seeds: tuple[int, ...]) -> Callable[[float], float]:
-    """omega -> the median over ``seeds`` of the peak |tau| [N·m] on the disturbance scenario."""
-    sc = get_scenario("disturbance")
+class _PeakProbe:
+    """omega -> the median over ``seeds`` of the peak |tau| [N·m] on the
+    disturbance scenario; per omega run it remembers whether a seed's peak
+    was an effort limit (:func:`~ptpin.matching.saturation_note`)."""
 
-    def peak(omega: float) -> float:
+    def __init__(self, setup: Setup, name: str, seeds: tuple[int, ...]) -> None:
+        self.setup, self.name, self.seeds = setup, name, seeds
+        self.notes: dict[float, str] = {}
+
+    def __call__(self, omega: float) -> float:
+        setup, sc = self.setup, get_scenario("disturbance")
+
         def make(model: Robot, dt: float) -> Any:
-            return _make(setup, name, omega, model, dt)[0]
+            return _make(setup, self.name, omega, model, dt)[0]
 
-        peaks = []
-        for seed in seeds:
+        peaks, notes = [], []
+        for seed in self.seeds:
             res = sc.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration).run()
             peaks.append(float(np.max(np.abs(res.tau))))
+            notes.append(saturation_note(res.tau, setup.robot.effort_limit))
+        self.notes[omega] = next((f"seed {s}: {n}" for s, n in zip(self.seeds, notes) if n), "")
         return float(np.median(peaks))
 
-    return peak
+    def saturation(self, omega: float) -> str:
+        """Why the peak at omega (already run) is an effort limit, or ""."""
+        return self.notes[omega]
 
 
 def _match_one(
@@ -205,24 +235,42 @@ def _match_one(
     return {**out, "seconds": time.process_time() - start}
 
 
+def _unmatched(setup: Setup, name: str, omega: float, target: float, why: str) -> dict[str, Any]:
+    """The tuning at the reference's omega, marked unmatched with the reason."""
+    values = _make(setup, name, omega, setup.robot, setup.dt)[1]
+    return {**values, "peak": math.nan, "target": target, "matched_on": "none", "unmatched": why}
+
+
 def _match(
     setup: Setup, name: str, target: float, seeds: tuple[int, ...], omega: float
 ) -> dict[str, Any]:
+    probe = _PeakProbe(setup, name, seeds)
     try:
         m = match_peak_torque(
             name,
             setup.robot,
             target,
-            _peak_of(setup, name, seeds),
+            probe,
             dt=setup.dt,
             k_o=setup.k_o,
             zeta=setup.zeta,
             start=omega,
         )
     except ConfigurationError as exc:
-        values = _make(setup, name, omega, setup.robot, setup.dt)[1]
-        return {**values, "peak": math.nan, "target": target, "unmatched": str(exc)}
-    return {**m.tuned, "peak": m.peak, "target": m.target, "evaluations": m.evaluations}
+        return _unmatched(setup, name, omega, target, str(exc))
+    note = probe.saturation(m.omega)
+    if note:
+        why = f"{name}: at the matched omega = {m.omega:.4g} rad/s {note}: a match at a limit"
+        return _unmatched(setup, name, omega, target, why)
+    deviation = m.peak / m.target - 1.0
+    return {
+        **m.tuned,
+        "peak": m.peak,
+        "target": m.target,
+        "evaluations": m.evaluations,
+        "matched_on": MATCHED_ON,
+        "deviation": deviation,
+    }
 
 
 # ---- process pool: the setup is sent once per worker ---------------------------------
@@ -293,21 +341,39 @@ def tune_all(
         return {n: _make(setup, n, DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
-        start = time.process_time()
-        target = _peak_of(setup, reference, seeds)(bandwidth)
-        cpu = time.process_time() - start
-        tuned[reference] = {
-            **tuned[reference],
-            "peak": target,
-            "target": target,
-            "evaluations": 1,
-            "seconds": cpu,
-        }
-        others = [n for n in controllers if n != reference]
-        jobs = [(n, target, seeds, bandwidth) for n in others]
-        for n, m in zip(others, runner.map(_match_job, _match_one, jobs, tick)):
-            tuned[n] = m
+        tuned.update(_match_all(runner, controllers, bandwidth, reference, seeds, tick))
     return tuned
+
+
+def _match_all(runner, controllers, bandwidth, reference, seeds, tick) -> dict[str, dict]:
+    """The reference's peak (the target) and every other controller matched to it;
+    a saturated target is refused (:data:`MATCHED_ON`, module doc)."""
+    setup = runner.setup
+    start = time.process_time()
+    probe = _PeakProbe(setup, reference, seeds)
+    target = probe(bandwidth)
+    note = probe.saturation(bandwidth)
+    ref = _make(setup, reference, bandwidth, setup.robot, setup.dt)[1]
+    ref |= {"peak": target, "target": target, "evaluations": 1, "deviation": 0.0}
+    ref |= {"matched_on": "none", "unmatched": f"target refused: {reference} saturates, {note}"}
+    if not note:
+        del ref["unmatched"]
+        ref["matched_on"] = MATCHED_ON
+    out = {reference: {**ref, "seconds": time.process_time() - start}}
+    others = [n for n in controllers if n != reference]
+    if note:
+        why = (
+            f"target refused: the reference {reference} saturates on the disturbance scenario "
+            f"({note}); every bandwidth at which a baseline reaches that limit too would match "
+            "it, so the peak torque identifies no bandwidth"
+        )
+        for n in others:
+            out[n] = _unmatched(setup, n, bandwidth, target, why)
+            tick()
+        return out
+    jobs = [(n, target, seeds, bandwidth) for n in others]
+    out.update(zip(others, runner.map(_match_job, _match_one, jobs, tick)))
+    return out
 
 
 @dataclass

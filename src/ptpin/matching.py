@@ -26,6 +26,11 @@ tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
 |tau| equals a target within a relative tolerance (default 2 %), by
 a bracketing root search on log omega (Brent's method, then bisection),
 assuming the peak grows with omega; a diverged run counts as an infinite peak.
+It refuses (a :class:`~ptpin.errors.ConfigurationError` saying why) rather
+than return a bracket edge: a target met only at the upper bound (a flat,
+e.g. saturated, peak) or a peak that jumps across it (not monotone there).
+:func:`saturation_note` says whether a run's peak is an effort limit (a
+saturated reference is no target: see :mod:`ptpin.evaluation`).
 """
 
 from __future__ import annotations
@@ -41,7 +46,16 @@ from ._validation import check_real
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["PID_ZETA", "TUNABLE", "Match", "factory", "match_peak_torque", "tune"]
+__all__ = [
+    "PID_ZETA",
+    "SATURATION_RTOL",
+    "TUNABLE",
+    "Match",
+    "factory",
+    "match_peak_torque",
+    "saturation_note",
+    "tune",
+]
 
 #: Controllers :func:`tune` builds from one bandwidth.
 TUNABLE = (
@@ -57,6 +71,8 @@ TUNABLE = (
 )
 
 NAN = float("nan")
+#: A peak |tau| within this share of the joint's effort limit is saturated (:func:`saturation_note`).
+SATURATION_RTOL = 0.02
 #: The PID's damping ratio: its triple pole gives k_d = sqrt(3) omega_n, zeta = sqrt(3) / 2.
 PID_ZETA = math.sqrt(3.0) / 2.0
 
@@ -173,6 +189,30 @@ class Match:
     tuned: dict[str, float] = field(default_factory=dict)
 
 
+def saturation_note(tau: np.ndarray, limit: np.ndarray, rtol: float = SATURATION_RTOL) -> str:
+    """Why a run's peak |tau| is an effort limit, or "" where it is not.
+
+    The peak saturates where, on the joint where |tau| peaks, it is within
+    ``rtol`` of that joint's (finite) effort limit: the applied torque is
+    capped there, so it says nothing of what the controller asked for.
+
+    Args:
+        tau: Applied torque [N·m], (N, nv).
+        limit: Effort limits [N·m], (nv,) (inf: none).
+        rtol: Relative closeness to the limit, in (0, 1).
+    """
+    rtol = check_real("rtol", rtol, gt=0, lt=1)
+    peaks = np.max(np.abs(np.asarray(tau, dtype=float)), axis=0)
+    j = int(np.argmax(peaks))
+    lim = float(np.asarray(limit, dtype=float)[j])
+    if not (math.isfinite(lim) and peaks[j] >= (1.0 - rtol) * lim):
+        return ""
+    return (
+        f"its peak |tau| {peaks[j]:.4g} N·m on joint {j} is within {100 * rtol:g} % of that "
+        f"joint's effort limit {lim:.4g} N·m"
+    )
+
+
 def _log_peak(peak_of: Callable[[float], float], omega: float, target: float) -> float:
     """log(peak / target) at omega, +inf where the run diverged or the
     controller cannot be built (e.g. a bandwidth the control step cannot resolve)."""
@@ -219,8 +259,10 @@ def match_peak_torque(
         xtol: Relative tolerance on omega, in (0, 1); max_evaluations: runs allowed.
 
     Raises:
-        ConfigurationError: The target is not reached inside the bounds, or
-        the peak jumps across it (e.g. where a run diverges).
+        ConfigurationError: The target is not reached inside the bounds, is
+        met only at the upper bound (the peak is flat there: no crossing), or
+        the peak jumps across it (not monotone there, e.g. where a run
+        diverges). The message names the bandwidths and peaks seen.
     """
     target = check_real("target peak torque", target, gt=0, unit="N·m")
     tol = math.log1p(check_real("rtol", rtol, gt=0, lt=1))
@@ -248,8 +290,13 @@ def _settle(f: Callable[[float], float], low, high, n: int, job: tuple) -> tuple
     """(log omega, f there, runs) of the match from the bracket (low, high), or
     a ConfigurationError saying why there is none."""
     name, target, tol, width, max_evaluations = job
-    if high is None and low[1] + 2 * tol >= 0:  # even the fastest bandwidth keeps the budget
-        return low[0], low[1], n
+    if high is None and low[1] + 2 * tol >= 0:  # the target met only at the upper bound
+        raise ConfigurationError(
+            f"{name}: the peak torque reaches the target {target:.4g} N·m only at the upper "
+            f"bound omega = {math.exp(low[0]):.4g} rad/s ({target * math.exp(low[1] + tol):.4g} "
+            "N·m there) and does not rise through it inside the bounds (flat in omega, e.g. "
+            "saturated at an effort limit): no bandwidth is identified"
+        )
     if low is None or high is None:
         ends = [p for p in (low, high) if p is not None]
         raise _unreachable(
