@@ -898,7 +898,8 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         "--match",
         default="bandwidth",
         help="tuning rule: bandwidth (all at one omega, default), peak-torque (each "
-        "baseline's omega bisected to ptc's peak |tau| on disturbance) or none (own defaults)",
+        "baseline's omega bisected to ptc's peak |tau| on disturbance; a target at an effort "
+        "limit is refused, the baselines then run unmatched) or none (own defaults)",
     )
     c.add_argument(
         "--bandwidth",
