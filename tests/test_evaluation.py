@@ -152,6 +152,34 @@ def test_a_saturated_reference_is_no_target_and_the_baselines_say_why(arm):
     assert row["error"].startswith("not matched, run at the reference bandwidth: target refused")
 
 
+def test_a_baseline_that_cannot_reach_the_target_is_unmatched_with_the_reason(arm):
+    """ADRC at 1 rad/s peaks at 5.6 N·m; computed torque needs 9.5 N·m at any omega >= 1."""
+    ev = evaluate(
+        arm,
+        ["adrc", "computed-torque"],
+        [get_scenario("nominal")],
+        seeds=(0,),
+        match="peak-torque",
+        reference="adrc",
+        bandwidth=1.0,
+        duration=0.5,
+        workers=1,
+        resamples=50,
+    )
+    t = ev.tuned["computed-torque"]
+    assert ev.tuned["adrc"]["matched_on"] == "max_abs_tau"
+    target = ev.tuned["adrc"]["target"]
+    assert 5.0 < target < 6.0 and t["target"] == target
+    assert re.fullmatch(
+        rf"computed-torque: no bandwidth within the bounds reaches the target peak torque "
+        rf"{target:.4g} N·m \(peaks found: 9\.\d+ N·m at omega = 1 rad/s\); widen the bounds",
+        t["unmatched"],
+    )
+    assert t["matched_on"] == "none" and t["omega"] == 1.0 and math.isnan(t["peak"])
+    row = next(r for r in ev.rows if r["controller"] == "computed-torque")
+    assert row["error"] == "not matched, run at the reference bandwidth: " + t["unmatched"]
+
+
 def test_diverged_runs_score_inf_and_refused_cells_say_why():
     unlimited = ptpin.load_robot("double_pendulum")  # no effort limit holds the runaway back
     ev = evaluate(
