@@ -139,8 +139,11 @@ def test_compare_markdown_verdicts_follow_the_intervals_in_the_csv(bandwidth_run
             for other, (olo, ohi) in ivs.items():
                 if other != v:  # the winner's interval lies wholly on the better side
                     assert hi < olo if BETTER[m] == "lower" else lo > ohi
-    # the disturbance rejection of the ESO is a separation this small run must see
-    assert _verdicts(md, "disturbance")["rms_e1_after_T"] == "computed-torque-eso"
+    # the disturbance rejection of the ESOs (ptc's linear one too) is a separation this small
+    # run must see: plain computed torque is not among the best
+    top = _verdicts(md, "disturbance")["rms_e1_after_T"]
+    names = set(top.removeprefix("no difference (").rstrip(")").split(", "))
+    assert "computed-torque-eso" in names and "computed-torque" not in names
 
 
 def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):

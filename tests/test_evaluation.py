@@ -28,7 +28,7 @@ def small(arm):
     scen = [get_scenario("nominal"), get_scenario("disturbance")]
     return evaluate(
         arm,
-        ["computed-torque", "computed-torque-eso", "ptc-blend"],
+        ["computed-torque", "computed-torque-eso", "ptc"],
         scen,
         seeds=(0, 1, 2),
         bandwidth=30.0,

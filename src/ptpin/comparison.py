@@ -81,9 +81,11 @@ TUNED_COLUMNS = {
 #: How this comparison reads ``/shared/spec/evaluation.md`` where it leaves a
 #: choice, or departs from it (printed under the set-up line of ``comparison.md``).
 PROTOCOL_NOTES = (
-    "Protocol notes: omega, zeta, k_o, kp, kd below are each controller's linearised "
-    "loop after T (ptc's from `linearised_gains()`: its omega_n and zeta, not the "
-    "bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
+    "Protocol notes: ptc is the prescribed-time controller `ptpin track` runs (the blend "
+    "variant, full model compensation, a linear ESO at k_o omega), ptc-paper the paper's "
+    "laws with full compensation and its PTESO; omega, zeta, k_o, kp, kd below are each "
+    "controller's linearised loop after T (ptc's from `linearised_gains()`: its omega_n and "
+    "zeta, not the bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
     "zeta is sqrt(3)/2; adrc (no model) has zeta = 1 built in; every controller is scored "
     "against the same bound, ptc's default eta(t), after T = 1 s; initial-error adds the "
     "alternating 0.1 rad to the seeded U(±0.02) draw; peak-torque matches medians over "

@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
-from .matching import TUNABLE, match_peak_torque, saturation_note, tune
+from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_note, tune
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
@@ -96,7 +96,6 @@ _ERROR_METRICS = (
 DEFAULT_BANDWIDTH: dict[str, float | None] = {
     "ptc": None,
     "ptc-paper": None,
-    "ptc-blend": None,
     "pd-gravity": 20.0,
     "computed-torque": 20.0,
     "pid": 15.0 * math.sqrt(3.0),  # omega_n of PIDParams() (its triple pole at 15 rad/s)
@@ -138,18 +137,8 @@ def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float)
         return tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
     from .tracking import make_controller
 
-    extra = {"variant": "blend"} if name == "ptc-blend" else {}
-    ctrl = make_controller("ptc" if name == "ptc-blend" else name, model, dt=dt, **extra)
-    lin = ctrl.linearised_gains()
-    w, z = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
-    ko = ctrl.params.observer_ratio if name == "ptc-blend" else math.nan
-    return ctrl, {
-        "omega": w,
-        "zeta": z,
-        "k_o": ko,
-        "kp": float(np.max(lin.kp)),
-        "kd": float(np.max(lin.kd)),
-    }
+    ctrl = make_controller(name, model, dt=dt)
+    return ctrl, linearised_values(ctrl)
 
 
 def run_cell(

@@ -15,12 +15,14 @@ tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
 - ``adrc`` (no model but M), ``adrc-ff`` (ADRC with model feed-forward),
   ``computed-torque-eso``: k_p = omega^2, k_d = 2 zeta omega, ESO poles at
   k_o omega (``adrc`` has zeta = 1 built in and refuses another);
-- ``ptc`` (the prescribed-time controller, paper variant, full
-  compensation, its PTESO), ``ptc-paper`` (the same with tau = M u), ``ptc-blend``
-  (the blend variant, a linear ESO at k_o omega): the gains derived from
+- ``ptc`` (the prescribed-time controller users get: the blend variant, full
+  model compensation, a linear ESO at k_o omega) and ``ptc-paper`` (the
+  paper's laws, full model compensation, its PTESO): the gains derived from
   omega and zeta (:mod:`ptpin.tuning`); kp and kd are read back from
-  :meth:`~ptpin.controllers.PrescribedTimeController.linearised_gains`. With
-  the PTESO, k_o does not set the observer (reported as nan).
+  :meth:`~ptpin.controllers.PrescribedTimeController.linearised_gains`
+  (:func:`linearised_values`). With the PTESO, k_o does not set the observer
+  (reported as nan). The paper's tau = M u form is no named controller
+  (``compensation="none"`` of the parameters).
 
 :func:`match_peak_torque` finds the bandwidth at which a controller's peak
 |tau| equals a target within a relative tolerance (default 2 %), by
@@ -52,6 +54,7 @@ __all__ = [
     "TUNABLE",
     "Match",
     "factory",
+    "linearised_values",
     "match_peak_torque",
     "saturation_note",
     "tune",
@@ -61,7 +64,6 @@ __all__ = [
 TUNABLE = (
     "ptc",
     "ptc-paper",
-    "ptc-blend",
     "pd-gravity",
     "computed-torque",
     "pid",
@@ -81,17 +83,23 @@ def _values(omega: float, zeta: float, k_o: float, kp: float, kd: float) -> dict
     return {"omega": omega, "zeta": zeta, "k_o": k_o, "kp": kp, "kd": kd}
 
 
+def linearised_values(ctrl: Any) -> dict[str, float]:
+    """A prescribed-time controller's tuned values, read back from its
+    linearised loop after T (the largest over joints): omega [rad/s] = its
+    omega_n, zeta, k_o (its ``observer_ratio`` where the blend's linear ESO
+    runs, nan for the PTESO), kp [1/s²], kd [1/s]."""
+    lin = ctrl.linearised_gains()
+    ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
+    omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
+    return _values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
+
+
 def _ptc(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
     from .tracking import make_controller
 
     extra: dict[str, Any] = {"bandwidth": omega, "damping": zeta, "observer_ratio": k_o}
-    if name == "ptc-blend":
-        extra["variant"] = "blend"
-    ctrl = make_controller("ptc-paper" if name == "ptc-paper" else "ptc", robot, dt=dt, **extra)
-    lin = ctrl.linearised_gains()
-    kp, kd = float(np.max(lin.kp)), float(np.max(lin.kd))
-    ko = k_o if name == "ptc-blend" else NAN
-    return ctrl, _values(float(np.max(lin.omega_n)), float(np.max(lin.zeta)), ko, kp, kd)
+    ctrl = make_controller(name, robot, dt=dt, **extra)
+    return ctrl, linearised_values(ctrl)
 
 
 def _baseline(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
