@@ -74,11 +74,15 @@ def test_the_eso_removes_the_disturbance_error_computed_torque_leaves(small):
         for r in small.rows
         if r["controller"] == "computed-torque" and r["scenario"] == "disturbance"
     )
-    assert rms("computed-torque-eso") < ct["rms_e1_after_T_ci_low"] / 3
+    # both ESO designs (ptc's linear ESO after T too) remove it
+    assert max(rms("computed-torque-eso"), rms("ptc")) < ct["rms_e1_after_T_ci_low"] / 3
     md = to_markdown(small)
     assert "## disturbance" in md and "| computed-torque-eso | 30 | 1 | 4 | 900 | 60 |" in md
-    line = next(x for x in md.splitlines() if x.startswith("| rms_e1_after_T |") and "[" in x)
-    assert "computed-torque-eso" in line.split("|")[2] or "no difference" in line.split("|")[2]
+    block = md.split("## disturbance")[1]
+    line = next(x for x in block.splitlines() if x.startswith("| rms_e1_after_T |"))
+    verdict = line.split("|")[2].strip()
+    names = set(verdict.removeprefix("no difference (").rstrip(")").split(", "))
+    assert names <= {"computed-torque-eso", "ptc"} and names
 
 
 def test_write_makes_the_csv_and_the_markdown_and_plot_the_picture(small, tmp_path):
