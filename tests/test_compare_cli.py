@@ -160,7 +160,7 @@ def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
         assert float(by[c]["target_peak_torque"]) == target
         assert float(by[c]["matched_peak_torque"]) == pytest.approx(target, rel=0.02)
         assert f"| {c} | {w:.4g} |" in printed  # the tuned omega is in what is printed
-    assert "Peak |tau| on the disturbance scenario (median over the first 2 seeds)" in printed
+    assert "Peak |tau| on the disturbance scenario (median over all 2 seeds)" in printed
     for c in ("computed-torque", "computed-torque-eso"):  # the achieved deviation, printed
         line = next(x for x in printed.splitlines() if x.startswith(f"| {c} | ") and " % |" in x)
         achieved = float(line.split("|")[5].replace("%", ""))

@@ -121,6 +121,39 @@ def test_peak_torque_match_puts_every_baseline_at_the_references_peak(arm):
     assert ev.rows[1]["bandwidth"] == t["omega"] and ev.rows[1]["match"] == "peak-torque"
 
 
+def _peak_match(arm, match_seeds):
+    return evaluate(
+        arm,
+        ["ptc", "computed-torque", "computed-torque-eso"],
+        [get_scenario("disturbance")],
+        seeds=tuple(range(5)),
+        match="peak-torque",
+        match_seeds=match_seeds,
+        bandwidth=30.0,
+        duration=0.5,
+        workers=1,
+        resamples=100,
+    )
+
+
+def test_by_default_the_reported_peak_medians_are_the_matched_ones(arm):
+    """The match is on all the seeds the table reports: a baseline's peak grows with
+    each seed's initial error (ptc's does not), so a median over fewer seeds is not
+    the one reported."""
+    ev = _peak_match(arm, None)
+    assert ev.match_seeds == 5
+    rows = {r["controller"]: r for r in ev.rows}
+    target = rows["ptc"]["max_abs_tau_median"]
+    assert target == pytest.approx(ev.tuned["ptc"]["target"])
+    for c in ("computed-torque", "computed-torque-eso"):
+        peaks = [r["max_abs_tau"] for r in ev.runs if r["controller"] == c]
+        assert len(peaks) == 5 and rows[c]["max_abs_tau_median"] == pytest.approx(np.median(peaks))
+        assert abs(rows[c]["max_abs_tau_median"] / target - 1) <= 0.02
+        assert rows[c]["bandwidth"] < 30.0  # held to ptc's peak, slower than ptc
+    one = {r["controller"]: r for r in _peak_match(arm, 1).rows}  # matched on seed 0 alone
+    assert one["computed-torque-eso"]["max_abs_tau_median"] / target - 1 > 0.02
+
+
 def test_a_saturated_reference_is_no_target_and_the_baselines_say_why(arm):
     """Joint 0 limited to 11 N·m: computed torque at 60 rad/s peaks there (14.7 N·m unlimited)."""
     tight = with_effort_limits(arm, [11.0, 20.0])

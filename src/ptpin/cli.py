@@ -915,8 +915,9 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         dest="match_seeds",
         type=int,
         default=None,
-        help="peak-torque: each matched peak is the median over this many seeds "
-        "(default min(3, --seeds))",
+        help="peak-torque: each matched peak is the median over the first this many seeds "
+        "(default: all --seeds, so the reported medians are the matched ones; fewer save "
+        "runs, each bisection step runs this many, but match a median the table does not show)",
     )
     c.add_argument(
         "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"

@@ -132,8 +132,8 @@ class CompareParams:
         workers: Processes; None: min(2, cpu count).
         match_seeds: ``peak-torque``: the peaks matched (the reference's, the
             target, and each baseline's in the bisection) are medians over the
-            first this many seeds (one seed's peak is noisy); at most ``seeds``;
-            None: min(3, seeds).
+            first this many seeds; at most ``seeds``; None: all ``seeds``
+            (what :func:`~ptpin.evaluation.evaluate` defaults to).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -317,9 +317,10 @@ def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
 def _peak_lines(ev: Evaluation) -> list[str]:
     """The peak-torque matching: per controller its peak, the target and the runs it took."""
     seeds = ev.match_seeds
+    which = f"all {seeds}" if seeds == len({r["seed"] for r in ev.runs}) else f"the first {seeds}"
     out = [
-        "Peak |tau| on the disturbance scenario (median over the first "
-        f"{seeds} seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
+        f"Peak |tau| on the disturbance scenario (median over {which} "
+        f"seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
         "",
         "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs "
         "| matched on | note |",

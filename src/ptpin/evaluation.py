@@ -4,8 +4,9 @@ tuning, statistics and verdicts (``/shared/spec/evaluation.md``).
 :func:`evaluate` tunes each controller (:func:`tune_all`: ``bandwidth``, every
 one at the same omega; ``peak-torque``, each baseline's omega matched to the
 reference controller's peak |tau| on the ``disturbance`` scenario, each
-peak the median over the first ``match_seeds`` seeds (default 3: one seed's
-peak is noisy); ``none``, every controller's own defaults), runs every
+peak the median over the first ``match_seeds`` seeds (default: all the
+run's seeds, so that the reported medians are the matched ones: a baseline's
+peak grows with each seed's initial error); ``none``, every controller's own defaults), runs every
 (controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
 pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
 and reduces the seeds to medians and bootstrap intervals
@@ -398,10 +399,10 @@ def _check(
     seeds: Sequence[int],
     matching: tuple[str, str, int | None],
 ) -> int:
-    """Refuse a bad request; the number of matching seeds (None: min(3, len(seeds)))."""
+    """Refuse a bad request; the number of matching seeds (None: all, ``len(seeds)``)."""
     match, reference, match_seeds = matching
     if match_seeds is None:
-        match_seeds = min(3, len(seeds))
+        match_seeds = len(seeds)
     for c in controllers:
         if c not in CONTROLLERS:
             raise UnknownNameError("controller", c, CONTROLLERS)
@@ -458,8 +459,10 @@ def evaluate(
         workers: Processes; default min(2, cpu count).
         resamples: Bootstrap resamples.
         match_seeds: ``peak-torque``: each peak matched is the median over the
-            first this many seeds (1: seed ``seeds[0]`` alone; each more
-            multiplies the matching runs); default min(3, len(seeds)).
+            first this many seeds; default None, all of ``seeds``, so that
+            the medians reported are at the matched peak. Fewer cost fewer
+            runs (each bisection step runs this many) but match a median the
+            table does not report.
         progress: True for a bar with ETA on stderr, or a callable (done, total).
     """
     from .tuning import default_bandwidth
