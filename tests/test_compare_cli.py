@@ -139,8 +139,11 @@ def test_compare_markdown_verdicts_follow_the_intervals_in_the_csv(bandwidth_run
             for other, (olo, ohi) in ivs.items():
                 if other != v:  # the winner's interval lies wholly on the better side
                     assert hi < olo if BETTER[m] == "lower" else lo > ohi
-    # the disturbance rejection of the ESO is a separation this small run must see
-    assert _verdicts(md, "disturbance")["rms_e1_after_T"] == "computed-torque-eso"
+    # the disturbance rejection of the ESOs (ptc's linear one too) is a separation this small
+    # run must see: plain computed torque is not among the best
+    top = _verdicts(md, "disturbance")["rms_e1_after_T"]
+    names = set(top.removeprefix("no difference (").rstrip(")").split(", "))
+    assert "computed-torque-eso" in names and "computed-torque" not in names
 
 
 def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
@@ -157,13 +160,16 @@ def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):
         assert float(by[c]["target_peak_torque"]) == target
         assert float(by[c]["matched_peak_torque"]) == pytest.approx(target, rel=0.02)
         assert f"| {c} | {w:.4g} |" in printed  # the tuned omega is in what is printed
-    assert "Peak |tau| on the disturbance scenario (median over the first 2 seeds)" in printed
+    assert "Peak |tau| on the disturbance scenario (median over all 2 seeds)" in printed
     for c in ("computed-torque", "computed-torque-eso"):  # the achieved deviation, printed
         line = next(x for x in printed.splitlines() if x.startswith(f"| {c} | ") and " % |" in x)
         achieved = float(line.split("|")[5].replace("%", ""))
         peak, target = (float(by[c][k]) for k in ("matched_peak_torque", "target_peak_torque"))
         assert achieved == pytest.approx(100 * (peak / target - 1), abs=0.051)
         assert abs(achieved) <= 2.0
+        assert float(by[c]["match_deviation"]) == pytest.approx(peak / target - 1)
+        assert by[c]["matched_on"] == line.split("|")[7].strip() == "max_abs_tau"
+        assert by[c]["unmatched"] == ""
 
 
 def test_compare_bad_match_is_one_line_and_exit_2(tmp_path, capsys):

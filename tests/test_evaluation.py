@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import ptpin
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS, csv_columns, evaluate, plot, to_markdown, write
 from ptpin.matching import factory
+from ptpin.model_error import with_effort_limits
 from ptpin.scenarios import get_scenario
 from ptpin.statistics import bootstrap_median
 
@@ -26,7 +28,7 @@ def small(arm):
     scen = [get_scenario("nominal"), get_scenario("disturbance")]
     return evaluate(
         arm,
-        ["computed-torque", "computed-torque-eso", "ptc-blend"],
+        ["computed-torque", "computed-torque-eso", "ptc"],
         scen,
         seeds=(0, 1, 2),
         bandwidth=30.0,
@@ -72,11 +74,15 @@ def test_the_eso_removes_the_disturbance_error_computed_torque_leaves(small):
         for r in small.rows
         if r["controller"] == "computed-torque" and r["scenario"] == "disturbance"
     )
-    assert rms("computed-torque-eso") < ct["rms_e1_after_T_ci_low"] / 3
+    # both ESO designs (ptc's linear ESO after T too) remove it
+    assert max(rms("computed-torque-eso"), rms("ptc")) < ct["rms_e1_after_T_ci_low"] / 3
     md = to_markdown(small)
     assert "## disturbance" in md and "| computed-torque-eso | 30 | 1 | 4 | 900 | 60 |" in md
-    line = next(x for x in md.splitlines() if x.startswith("| rms_e1_after_T |") and "[" in x)
-    assert "computed-torque-eso" in line.split("|")[2] or "no difference" in line.split("|")[2]
+    block = md.split("## disturbance")[1]
+    line = next(x for x in block.splitlines() if x.startswith("| rms_e1_after_T |"))
+    verdict = line.split("|")[2].strip()
+    names = set(verdict.removeprefix("no difference (").rstrip(")").split(", "))
+    assert names <= {"computed-torque-eso", "ptc"} and names
 
 
 def test_write_makes_the_csv_and_the_markdown_and_plot_the_picture(small, tmp_path):
@@ -109,7 +115,106 @@ def test_peak_torque_match_puts_every_baseline_at_the_references_peak(arm):
     t = ev.tuned["computed-torque-eso"]
     assert t["target"] == ev.tuned["computed-torque"]["peak"] == pytest.approx(np.median(peaks))
     assert abs(t["peak"] / t["target"] - 1) <= 0.02
+    assert t["deviation"] == pytest.approx(t["peak"] / t["target"] - 1)
+    assert t["matched_on"] == ev.tuned["computed-torque"]["matched_on"] == "max_abs_tau"
+    assert "unmatched" not in t and ev.rows[1]["error"] == ""
     assert ev.rows[1]["bandwidth"] == t["omega"] and ev.rows[1]["match"] == "peak-torque"
+
+
+def _peak_match(arm, match_seeds):
+    return evaluate(
+        arm,
+        ["ptc", "computed-torque", "computed-torque-eso"],
+        [get_scenario("disturbance")],
+        seeds=tuple(range(5)),
+        match="peak-torque",
+        match_seeds=match_seeds,
+        bandwidth=30.0,
+        duration=0.5,
+        workers=1,
+        resamples=100,
+    )
+
+
+def test_by_default_the_reported_peak_medians_are_the_matched_ones(arm):
+    """The match is on all the seeds the table reports: a baseline's peak grows with
+    each seed's initial error (ptc's does not), so a median over fewer seeds is not
+    the one reported."""
+    ev = _peak_match(arm, None)
+    assert ev.match_seeds == 5
+    rows = {r["controller"]: r for r in ev.rows}
+    target = rows["ptc"]["max_abs_tau_median"]
+    assert target == pytest.approx(ev.tuned["ptc"]["target"])
+    for c in ("computed-torque", "computed-torque-eso"):
+        peaks = [r["max_abs_tau"] for r in ev.runs if r["controller"] == c]
+        assert len(peaks) == 5 and rows[c]["max_abs_tau_median"] == pytest.approx(np.median(peaks))
+        assert abs(rows[c]["max_abs_tau_median"] / target - 1) <= 0.02
+        assert rows[c]["bandwidth"] < 30.0  # held to ptc's peak, slower than ptc
+    one = {r["controller"]: r for r in _peak_match(arm, 1).rows}  # matched on seed 0 alone
+    assert one["computed-torque-eso"]["max_abs_tau_median"] / target - 1 > 0.02
+
+
+def test_a_saturated_reference_is_no_target_and_the_baselines_say_why(arm):
+    """Joint 0 limited to 11 N·m: computed torque at 60 rad/s peaks there (14.7 N·m unlimited)."""
+    tight = with_effort_limits(arm, [11.0, 20.0])
+    ev = evaluate(
+        tight,
+        ["computed-torque", "computed-torque-eso"],
+        [get_scenario("nominal")],
+        seeds=(0,),
+        match="peak-torque",
+        reference="computed-torque",
+        bandwidth=60.0,
+        duration=0.5,
+        workers=1,
+        resamples=50,
+    )
+    ref, other = ev.tuned["computed-torque"], ev.tuned["computed-torque-eso"]
+    assert ref["target"] == pytest.approx(11.0, rel=0.02)  # the applied peak is the limit
+    note = (
+        r"seed 0: its peak \|tau\| 1[01](\.\d+)? N·m on joint 0 is within 2 % of that "
+        r"joint's effort limit 11 N·m"
+    )
+    assert re.fullmatch(r"target refused: computed-torque saturates, " + note, ref["unmatched"])
+    assert re.fullmatch(
+        r"target refused: the reference computed-torque saturates on the disturbance scenario "
+        rf"\({note}\); every bandwidth at which a baseline reaches that limit too would match "
+        r"it, so the peak torque identifies no bandwidth",
+        other["unmatched"],
+    )
+    assert ref["matched_on"] == other["matched_on"] == "none"
+    assert math.isnan(other["peak"]) and "evaluations" not in other  # no bisection was run
+    row = next(r for r in ev.rows if r["controller"] == "computed-torque-eso")
+    assert row["bandwidth"] == 60.0  # run at the reference's bandwidth, and the row says so
+    assert row["error"].startswith("not matched, run at the reference bandwidth: target refused")
+
+
+def test_a_baseline_that_cannot_reach_the_target_is_unmatched_with_the_reason(arm):
+    """ADRC at 1 rad/s peaks at 5.6 N·m; computed torque needs 9.5 N·m at any omega >= 1."""
+    ev = evaluate(
+        arm,
+        ["adrc", "computed-torque"],
+        [get_scenario("nominal")],
+        seeds=(0,),
+        match="peak-torque",
+        reference="adrc",
+        bandwidth=1.0,
+        duration=0.5,
+        workers=1,
+        resamples=50,
+    )
+    t = ev.tuned["computed-torque"]
+    assert ev.tuned["adrc"]["matched_on"] == "max_abs_tau"
+    target = ev.tuned["adrc"]["target"]
+    assert 5.0 < target < 6.0 and t["target"] == target
+    assert re.fullmatch(
+        rf"computed-torque: no bandwidth within the bounds reaches the target peak torque "
+        rf"{target:.4g} N·m \(peaks found: 9\.\d+ N·m at omega = 1 rad/s\); widen the bounds",
+        t["unmatched"],
+    )
+    assert t["matched_on"] == "none" and t["omega"] == 1.0 and math.isnan(t["peak"])
+    row = next(r for r in ev.rows if r["controller"] == "computed-torque")
+    assert row["error"] == "not matched, run at the reference bandwidth: " + t["unmatched"]
 
 
 def test_diverged_runs_score_inf_and_refused_cells_say_why():

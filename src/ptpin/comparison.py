@@ -63,27 +63,47 @@ MATCHES = ("bandwidth", "peak-torque", "none")
 #: Tuned values beside bandwidth, zeta and k_o: CSV column -> key of ``Evaluation.tuned``.
 #: kp [1/s²], kd [1/s] (the linearised gains after T), and for ``peak-torque``
 #: the controller's peak |tau| on the disturbance scenario [N·m], the reference's
-#: (the target) [N·m] and the number of bisection runs.
+#: (the target) [N·m], the number of bisection runs, what was matched
+#: (``max_abs_tau``, or "none"), the achieved deviation (peak / target - 1) and
+#: why a controller is unmatched (empty where it is matched).
 TUNED_COLUMNS = {
     "kp": "kp",
     "kd": "kd",
     "matched_peak_torque": "peak",
     "target_peak_torque": "target",
     "match_evaluations": "evaluations",
+    "matched_on": "matched_on",
+    "match_deviation": "deviation",
+    "unmatched": "unmatched",
 }
 
 
 #: How this comparison reads ``/shared/spec/evaluation.md`` where it leaves a
 #: choice, or departs from it (printed under the set-up line of ``comparison.md``).
 PROTOCOL_NOTES = (
-    "Protocol notes: omega, zeta, k_o, kp, kd below are each controller's linearised "
-    "loop after T (ptc's from `linearised_gains()`: its omega_n and zeta, not the "
-    "bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
+    "Protocol notes: ptc is the prescribed-time controller `ptpin track` runs (the blend "
+    "variant, full model compensation, a linear ESO at k_o omega), ptc-paper the paper's "
+    "laws with full compensation and its PTESO; omega, zeta, k_o, kp, kd below are each "
+    "controller's linearised loop after T (ptc's from `linearised_gains()`: its omega_n and "
+    "zeta, not the bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
     "zeta is sqrt(3)/2; adrc (no model) has zeta = 1 built in; every controller is scored "
     "against the same bound, ptc's default eta(t), after T = 1 s; initial-error adds the "
     "alternating 0.1 rad to the seeded U(±0.02) draw; peak-torque matches medians over "
     "the first match_seeds seeds; saturated_any_fraction counts the samples where any "
     "joint was limited.",
+    "",
+    "Departure from the protocol (peak-torque): a saturated target is refused. Where, in any "
+    "matching seed, the reference's peak |tau| is within 2 % of the effort limit of the joint "
+    "where it peaks, every bandwidth at which a baseline reaches that limit too matches it, so "
+    "the peak identifies no bandwidth; the baselines then run at the reference's bandwidth, "
+    "marked unmatched with the reason (matched_on = none). The feedback torque "
+    "|tau - tau_id(reference)| is no way out: it is capped at the saturated samples too, so it "
+    "would understate the reference's demand. A bisection without a clean crossing (target met "
+    "only at the search bound, a peak that jumps across the target, a match at the "
+    "baseline's own limit) is reported unmatched the same way, never as the bracket's edge.",
+    "",
+    "time_to_enter_final_bound is 0 wherever the seeded U(±0.02 rad) start already lies inside "
+    "eta_T: it is informative only in initial-error.",
 )
 
 
@@ -112,8 +132,8 @@ class CompareParams:
         workers: Processes; None: min(2, cpu count).
         match_seeds: ``peak-torque``: the peaks matched (the reference's, the
             target, and each baseline's in the bisection) are medians over the
-            first this many seeds (one seed's peak is noisy); at most ``seeds``;
-            None: min(3, seeds).
+            first this many seeds; at most ``seeds``; None: all ``seeds``
+            (what :func:`~ptpin.evaluation.evaluate` defaults to).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -297,17 +317,20 @@ def _setup_line(ev: Evaluation, params: CompareParams | None) -> str:
 def _peak_lines(ev: Evaluation) -> list[str]:
     """The peak-torque matching: per controller its peak, the target and the runs it took."""
     seeds = ev.match_seeds
+    which = f"all {seeds}" if seeds == len({r["seed"] for r in ev.runs}) else f"the first {seeds}"
     out = [
-        "Peak |tau| on the disturbance scenario (median over the first "
-        f"{seeds} seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
+        f"Peak |tau| on the disturbance scenario (median over {which} "
+        f"seed{'s' * (seeds != 1)}), matched by bisection on omega to the target ±2 %:",
         "",
-        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs | note |",
-        "|---|---:|---:|---:|---:|---:|---|",
+        "| controller | omega [rad/s] | peak tau [N·m] | target [N·m] | achieved | runs "
+        "| matched on | note |",
+        "|---|---:|---:|---:|---:|---:|---|---|",
     ]
     for n, t in ev.tuned.items():
         cells = [_num(t.get(k)) for k in ("omega", "peak", "target")]
         cells += [_deviation(t.get("peak"), t.get("target")), _num(t.get("evaluations"))]
-        out.append(f"| {n} | " + " | ".join(cells) + f" | {t.get('unmatched', '')} |")
+        cells += [str(t.get("matched_on", "")), t.get("unmatched", "")]
+        out.append(f"| {n} | " + " | ".join(cells) + " |")
     return out
 
 
