@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -72,6 +77,54 @@ def rod_energy(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return 0.5 * I_ROD * omega**2 + M_ROD * G * L_HALF * np.sin(theta)
 
 
+_EARLY: dict[str, object] = {}  # the head-start build: its process and private cache
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Start compiling a missing kernel at once, in the background and into a private
+    cache, so that the compile overlaps the tests that come before the first one asking
+    for :func:`kernel`. Until that fixture publishes it, ``backend="auto"`` sees no
+    kernel, exactly as without the head start. ``PTPIN_NO_EARLY_BUILD=1`` turns it off."""
+    from ptpin import fast
+
+    if os.environ.get("PTPIN_NO_EARLY_BUILD") or not fast.available() or fast.is_built():
+        return
+    private = tempfile.mkdtemp(prefix="ptpin-early-kernel-")
+    _EARLY["dir"] = private
+    _EARLY["proc"] = subprocess.Popen(
+        [sys.executable, "-c", "from ptpin import fast; fast.build()"],
+        env={**os.environ, "PTPIN_CACHE": private},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    proc = _EARLY.pop("proc", None)
+    if isinstance(proc, subprocess.Popen) and proc.poll() is None:
+        proc.kill()  # no test asked for the kernel: do not leave a compiler running
+        proc.wait()
+    if "dir" in _EARLY:
+        shutil.rmtree(str(_EARLY.pop("dir")), ignore_errors=True)
+
+
+def _publish_early_build() -> None:
+    """Wait for the head-start build and move its kernel (and manifest) into the shared
+    cache; :func:`ptpin.fast.build` then finds it valid (or rebuilds, if it is not)."""
+    proc = _EARLY.pop("proc", None)
+    if not isinstance(proc, subprocess.Popen):
+        return
+    proc.wait()
+    cache = Path(os.environ.get("PTPIN_CACHE", Path.home() / ".cache" / "ptpin")).expanduser()
+    cache.mkdir(parents=True, exist_ok=True)
+    private = Path(str(_EARLY["dir"]))
+    for built in [*private.glob("kernel-*.so"), *private.glob("kernel-*.json")]:  # manifest last
+        if not (cache / built.name).exists():
+            tmp = cache / f".{built.name}.{os.getpid()}.early"
+            shutil.copy2(built, tmp)
+            os.replace(tmp, cache / built.name)
+
+
 @pytest.fixture(scope="session")
 def kernel():
     """The compiled kernel (``ptpin.fast``), built at most once per test session, into
@@ -80,4 +133,5 @@ def kernel():
 
     if not fast.available():
         pytest.skip("needs g++ and cmeel-eigen (the fast extra)")
+    _publish_early_build()
     return fast.build(verbose=True)
