@@ -83,8 +83,9 @@ _EARLY: dict[str, object] = {}  # the head-start build: its process and private 
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Start compiling a missing kernel at once, in the background and into a private
     cache, so that the compile overlaps the tests that come before the first one asking
-    for :func:`kernel`. Until that fixture publishes it, ``backend="auto"`` sees no
-    kernel, exactly as without the head start. ``PTPIN_NO_EARLY_BUILD=1`` turns it off."""
+    for :func:`kernel`. Until it is published, ``backend="auto"`` sees no
+    kernel; it is published between two tests once built (:func:`pytest_runtest_setup`).
+    ``PTPIN_NO_EARLY_BUILD=1`` turns it off."""
     from ptpin import fast
 
     if os.environ.get("PTPIN_NO_EARLY_BUILD") or not fast.available() or fast.is_built():
@@ -97,6 +98,19 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The tests that ask for :func:`kernel` last (otherwise in their order), so that a
+    head-start build has the rest of the suite to overlap."""
+    items.sort(key=lambda item: "kernel" in getattr(item, "fixturenames", ()))
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Publish the head-start build between two tests once it is done (never during one)."""
+    proc = _EARLY.get("proc")
+    if isinstance(proc, subprocess.Popen) and proc.poll() is not None:
+        _publish_early_build()
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
