@@ -47,6 +47,7 @@ import numpy as np
 from ._validation import check_real
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .robot import Robot
+from .tracking import CONTROLLERS
 
 __all__ = [
     "PID_ZETA",
@@ -60,17 +61,8 @@ __all__ = [
     "tune",
 ]
 
-#: Controllers :func:`tune` builds from one bandwidth.
-TUNABLE = (
-    "ptc",
-    "ptc-paper",
-    "pd-gravity",
-    "computed-torque",
-    "pid",
-    "adrc",
-    "adrc-ff",
-    "computed-torque-eso",
-)
+#: Controllers :func:`tune` builds from one bandwidth: every named controller.
+TUNABLE = CONTROLLERS
 
 NAN = float("nan")
 #: A peak |tau| within this share of the joint's effort limit is saturated (:func:`saturation_note`).

@@ -37,7 +37,7 @@ __all__ = [
     "start_configuration",
 ]
 
-#: Controllers by name: the prescribed-time one in two modes and four baselines.
+#: Controllers by name: the prescribed-time one in two variants and six baselines.
 CONTROLLERS = (
     "ptc",
     "ptc-paper",
