@@ -38,6 +38,7 @@ import numpy as np
 from .controllers.base import Controller
 from .errors import ConfigurationError, UnknownNameError
 from .integrators import SemiImplicitEuler
+from .joint_friction import SMOOTHING
 from .joint_stops import JointStops, StopParams
 from .plant import Plant
 from .robot import Robot
@@ -172,7 +173,7 @@ class BatchSimulator:
         saturate: bool = True,
         num_threads: int | None = None,
         max_velocity: float = 1e3,
-        friction_smoothing: float = 0.01,
+        friction_smoothing: float = SMOOTHING,
         stops: bool | StopParams = True,
         backend: str = "auto",
     ) -> None:

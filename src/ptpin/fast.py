@@ -77,6 +77,7 @@ import pinocchio as pin
 
 from ._fast.controller_layouts import INTERNALS as _LAW_INTERNALS
 from .errors import ConfigurationError, KernelBuildError, KernelCacheWarning, PtpinError
+from .joint_friction import SMOOTHING
 from .result import SimulationResult
 from .robot import Robot
 
@@ -688,7 +689,7 @@ def simulate(
     v0: np.ndarray | None = None,
     disturbance: Any = None,
     saturate: bool = True,
-    friction_smoothing: float = 0.01,
+    friction_smoothing: float = SMOOTHING,
     max_velocity: float = 1e3,
     dt: float | None = None,
     control_dt: float | None = None,
@@ -731,7 +732,7 @@ def simulate_batch(
     disturbance: Any = None,
     T: float | None = None,
     saturate: bool = True,
-    friction_smoothing: float = 0.01,
+    friction_smoothing: float = SMOOTHING,
     max_velocity: float = 1e3,
     num_threads: int | None = None,
     stops: Any = True,

@@ -70,7 +70,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
-from .joint_friction import JointFriction
+from .joint_friction import SMOOTHING, JointFriction
 from .robot import Robot, forward_dynamics
 from .trajectories import ReferenceSample
 
@@ -338,7 +338,7 @@ def _rollout(
     room the start left, 1 - |xi1(0)|, or t = T."""
     robot, h = ctrl.robot, ctrl.dt
     model, data, pdata = robot.model, robot.model.createData(), plant.model.createData()
-    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=0.01)
+    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=SMOOTHING)
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     out = _Transient(np.zeros(robot.nv), np.zeros(robot.nv))
     ctrl.reset(0.0, q, v, reference(0.0))

@@ -22,7 +22,11 @@ import numpy as np
 
 from .errors import ConfigurationError
 
-__all__ = ["JointFriction"]
+__all__ = ["SMOOTHING", "JointFriction"]
+
+#: The plant's Coulomb smoothing speed v_s [rad/s] unless told otherwise (the
+#: simulators, :class:`~ptpin.plant.Plant`, the feasibility rollout).
+SMOOTHING = 0.01
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -39,7 +43,7 @@ class JointFriction:
 
     damping: np.ndarray
     coulomb: np.ndarray
-    smoothing: float = 0.01
+    smoothing: float = SMOOTHING
     active: bool = field(init=False)
     has_coulomb: bool = field(init=False)
 

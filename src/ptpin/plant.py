@@ -19,7 +19,7 @@ import pinocchio as pin
 
 from .dynamics import Dynamics
 from .errors import ConfigurationError
-from .joint_friction import JointFriction
+from .joint_friction import SMOOTHING, JointFriction
 from .joint_stops import JointStops
 from .robot import Robot, forward_dynamics, has_mimic
 
@@ -124,7 +124,7 @@ class Plant:
         self,
         robot: Robot,
         *,
-        friction_smoothing: float = 0.01,
+        friction_smoothing: float = SMOOTHING,
         disturbance: Disturbance | None = None,
         batch: int | None = None,
         num_threads: int | None = None,

@@ -23,6 +23,7 @@ from .errors import (
     UnknownNameError,
 )
 from .integrators import Integrator, Stepper, get_integrator
+from .joint_friction import SMOOTHING
 from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
 from .result import SimulationResult
@@ -83,7 +84,7 @@ class Simulator:
         dt: float = 1e-3,
         integrator: str | Integrator = "euler",
         saturate: bool = True,
-        friction_smoothing: float = 0.01,
+        friction_smoothing: float = SMOOTHING,
         max_velocity: float = 1e3,
         stops: bool | StopParams = True,
         plant: str = "pinocchio",

@@ -77,7 +77,7 @@ from ..backstepping import clip_to_barrier, control_law, virtual_control, weight
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
-from ..joint_friction import JointFriction
+from ..joint_friction import SMOOTHING, JointFriction
 from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
 from ..performance import PrescribedTimePerformance
 from ..robot import Robot
@@ -301,7 +301,7 @@ class PrescribedTimeParams:
             )
         s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
         if self.friction_smoothing is None:
-            s(self, "friction_smoothing", 0.01 if self.variant == "blend" else 0.1)
+            s(self, "friction_smoothing", SMOOTHING if self.variant == "blend" else 0.1)
         s(
             self,
             "friction_smoothing",
