@@ -6,6 +6,9 @@ automatically when the kernel is built."""
 from __future__ import annotations
 
 import dataclasses
+import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -81,6 +84,31 @@ def _assert_equal(r_py, r_c, atol=ATOL):
     assert np.array_equal(r_c.stop_contact, r_py.stop_contact)
     for key, value in r_c.internals.items():
         np.testing.assert_allclose(value, r_py.internals[key], rtol=1e-9, atol=atol, err_msg=key)
+
+
+#: Pinocchio's algorithms the kernel calls (``_fast/pin_util.hpp``, namespace ``algo``), named
+#: where their implementation lives (rnea & co. are thin templates over ``impl::``).
+ALGORITHMS = (
+    "aba", "crba", "integrate", "impl::rnea", "impl::nonLinearEffects",
+    "impl::computeGeneralizedGravity",
+)  # fmt: skip
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="needs binutils' nm")
+def test_the_kernel_calls_pinocchios_compiled_algorithms_and_instantiates_none(kernel):
+    """Every algorithm is imported from libpinocchio_default, none compiled into the
+    kernel: a call with a non-instantiated signature (an Eigen::Map, say) would compile
+    the whole algorithm again, minutes of build time."""
+
+    def symbols(which: str) -> str:
+        args = ["nm", "-C", which, str(kernel)]
+        return subprocess.run(args, capture_output=True, text=True, check=True).stdout
+
+    pattern = r"pinocchio::{}<double"
+    defined, imported = symbols("--defined-only"), symbols("--undefined-only")
+    for name in ALGORITHMS:
+        assert re.search(pattern.format(name), imported), f"{name} is not imported"
+        assert not re.search(pattern.format(name), defined), f"{name} is compiled in the kernel"
 
 
 @pytest.mark.parametrize("name", COMPILED)

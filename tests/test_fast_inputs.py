@@ -124,5 +124,5 @@ def test_kernel_status_and_the_loop_notice_say_what_runs(capsys, monkeypatch):
     monkeypatch.setattr(fast, "is_built", lambda: False)
     if fast.available():
         assert fast.loop_notice() == f"Python ({fast.NOT_BUILT})"
-        assert "ptpin kernel build, ~2 min" in fast.loop_notice()
+        assert "ptpin kernel build, under a minute" in fast.loop_notice()
     assert fast.loop_line(None) == "compiled (ptpin.fast)"

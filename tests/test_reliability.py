@@ -574,7 +574,7 @@ def planar():
     return ptpin.load_robot("planar_2dof")
 
 
-# ---- ptpin.fast: inputs and the kernel cache (a fake compiler: no 2-minute build) --------
+# ---- ptpin.fast: inputs and the kernel cache (a fake compiler: no real build) --------
 def _fast_case(robot):
     ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
     return ctrl, ptpin.default_reference(robot)

@@ -466,7 +466,7 @@ def _loop_notice() -> str:
 
 
 def _cmd_kernel(args: argparse.Namespace) -> int:
-    """``ptpin kernel build`` compiles the kernel (about 2 min, once); ``status`` says
+    """``ptpin kernel build`` compiles the kernel (under a minute, once); ``status`` says
     whether it is built, where, and whether it can be built here."""
     from . import fast
 

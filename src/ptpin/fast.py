@@ -34,8 +34,8 @@ Supported (:func:`unsupported` names what is not):
   that is a multiple of the physics step (zero-order hold), ``log_every``.
   Not compiled: RK4, the MuJoCo plant, live views (``on_sample``), batch logs.
 
-The kernel is compiled on first use or by ``ptpin kernel build`` (about 2 min
-with g++) into ``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it
+The kernel is compiled on first use or by ``ptpin kernel build`` (about
+40 s with g++) into ``$PTPIN_CACHE`` (default ``~/.cache/ptpin``) and reused; it
 needs a C++17 compiler and the Eigen headers (``pip install cmeel-eigen``, in
 the ``fast`` extra). :func:`available` says whether it can be built here,
 :func:`is_built` whether it is. The cache is keyed by the kernel's sources
@@ -106,6 +106,8 @@ _DEFINES = (
     "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
     "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
     "-DNDEBUG",
+    # call Pinocchio's algorithms as compiled in libpinocchio_default (see _fast/pin_util.hpp)
+    "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
 )
 _lib: Any = None
 
@@ -172,13 +174,15 @@ def _compile_flags(gen: Path) -> list[str]:
 
 
 def _link_flags() -> list[str]:
-    return ["-shared", "-fopenmp", f"-L{_prefix() / 'lib'}", "-lboost_serialization"]
+    lib = f"-L{_prefix() / 'lib'}"
+    return ["-shared", "-fopenmp", lib, "-lpinocchio_default", "-lboost_serialization"]
 
 
 def _run_compiler(cxx: str, out: Path, gen: Path) -> subprocess.CompletedProcess:
     """Compile the sources as one translation unit (``gen/unity.cpp`` includes each) and
-    link it into ``out``. One unit parses Pinocchio's headers once: 2.4 min here, where
-    one unit per source took 5 min of compiler time."""
+    link it into ``out``. One unit parses Pinocchio's headers and instantiates the model's
+    (de)serialisation once; the algorithms come compiled from libpinocchio_default
+    (``_fast/pin_util.hpp``): 35 s here, where instantiating them in the kernel took 2.5 min."""
     unity = gen / "unity.cpp"
     unity.write_text("".join(f'#include "{src.name}"\n' for src in _sources()))
     command = [cxx, *_compile_flags(gen), str(unity), "-o", str(out), *_link_flags()]
@@ -292,7 +296,7 @@ def build(*, verbose: bool = False) -> Path:
 def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     if verbose:
-        print("ptpin.fast: compiling the kernel (about 2 min)...", file=sys.stderr)
+        print("ptpin.fast: compiling the kernel (under a minute)...", file=sys.stderr)
     try:
         gen = Path(tempfile.mkdtemp(prefix="ptpin-gen-"))
         (gen / "ptpin_layout.hpp").write_text(_generated_header())
@@ -314,14 +318,16 @@ def _compile(cxx: str, out: Path, key: str, verbose: bool) -> None:
 
 
 def _preload() -> None:
-    """Load the Pinocchio install's libboost_serialization globally, so that the
-    kernel (built without RPATH) binds to the running install's copy."""
-    for lib in sorted((_prefix() / "lib").glob("libboost_serialization.so*")):
-        try:
-            ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
-            return
-        except OSError:
-            continue
+    """Load the Pinocchio install's libboost_serialization and libpinocchio_default
+    globally, so that the kernel (built without RPATH) binds to the running install's
+    copies (the ones ``import pinocchio`` loaded)."""
+    for pattern in ("libboost_serialization.so*", "libpinocchio_default.so*"):
+        for lib in sorted((_prefix() / "lib").glob(pattern)):
+            try:
+                ctypes.CDLL(str(lib), mode=ctypes.RTLD_GLOBAL)
+                break
+            except OSError:
+                continue
 
 
 #: The kernel's C entries: return type, then argument types, one letter each
@@ -382,7 +388,7 @@ def is_built() -> bool:
 
 
 #: Why "auto" does not use a kernel that is not built yet (the CLI prints it).
-NOT_BUILT = "kernel not built: ptpin kernel build, ~2 min, makes runs ~10x faster"
+NOT_BUILT = "kernel not built: ptpin kernel build, under a minute, makes runs ~10x faster"
 
 
 def unsupported(
@@ -811,4 +817,4 @@ def status() -> str:
         return "cannot be built here (needs g++ and Eigen's headers: pip install 'ptpin[fast]')"
     if is_built():
         return f"built ({_cached_path()})"
-    return "not built (ptpin kernel build: ~2 min, makes runs ~10x faster)"
+    return "not built (ptpin kernel build: under a minute, makes runs ~10x faster)"

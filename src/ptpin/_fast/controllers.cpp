@@ -161,7 +161,7 @@ struct Limiter {
     zero = Vec::Zero(m.nv);
   }
   template <class Q>
-  const Vec& inertia_times(const Q& q, const Vec& u) { mu = pinocchio::rnea(m0, d0, q, zero, u); return mu; }
+  const Vec& inertia_times(const Q& q, const Vec& u) { mu = util::algo::rnea(m0, d0, q, zero, u); return mu; }
   // EffortLimiter.scale: the largest s <= 1 with |b + s M u| inside; tau_fit (in tau) and s
   template <class Q>
   double scale(const Q& q, const Vec& u, Vec& tau, const double* lim) {
@@ -185,7 +185,7 @@ struct Limiter {
   void closest(const Q& q, Vec& u, Vec& tau, const double* lim) {
     inertia_times(q, u);
     bias = tau - mu;
-    pinocchio::crba(m0, d0, q, pinocchio::Convention::WORLD);
+    util::algo::crba(m0, d0, q);
     d0.M.triangularView<Eigen::StrictlyLower>() = d0.M.transpose().triangularView<Eigen::StrictlyLower>();
     const Eigen::MatrixXd Minv = d0.M.inverse();
     const int n = int(u.size());
@@ -210,7 +210,7 @@ class PDGravity final : public Controller, Owned {
 
   void reset(const Sample& s) override {
     const Eigen::Map<const Vec> q(s.q, model.nq);
-    pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+    util::algo::crba(model, data, q);
     const double w = P.bandwidth(), z = P.damping_ratio();
     for (int j = 0; j < n; ++j) {
       const double J = data.M(j, j);
@@ -221,7 +221,7 @@ class PDGravity final : public Controller, Owned {
 
   void step(const Sample& s, double* out) override {
     const Eigen::Map<const Vec> q(s.q, model.nq);
-    const Vec& g = pinocchio::computeGeneralizedGravity(model, data, q);
+    const Vec& g = util::algo::gravity(model, data, q);
     for (int j = 0; j < n; ++j) {
       const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
       out[j] = clip(kp[j] * e + kd[j] * ed + g[j], P.effort_limit(j));
@@ -253,7 +253,7 @@ class ComputedTorque final : public Controller, Owned {
       a[j] = s.ad[j] + P.kp() * e + P.kd() * ed;
       if (use_friction) model.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
     }
-    tau = pinocchio::rnea(model, data, q, v, a);
+    tau = util::algo::rnea(model, data, q, v, a);
     for (int j = 0; j < n; ++j) {
       const double t = use_friction ? tau[j] + fr.torque(v[j], j) : tau[j];
       out[j] = clip(t, P.effort_limit(j));
@@ -276,14 +276,14 @@ class PID final : public Controller, Owned {
 
   void reset(const Sample& s) override {
     const Eigen::Map<const Vec> q(s.q, model.nq);
-    pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+    util::algo::crba(model, data, q);
     const double w = P.bandwidth();
     for (int j = 0; j < n; ++j) {
       const double J = data.M(j, j);
       kd[j] = 3 * J * w; kp[j] = 3 * J * w * w; ki[j] = J * std::pow(w, 3.0);
       t_track[j] = std::sqrt((kp[j] / ki[j]) * (kd[j] / kp[j]));
     }
-    integral = pinocchio::computeGeneralizedGravity(model, data, q);
+    integral = util::algo::gravity(model, data, q);
     have_prev = false;
   }
 
@@ -345,7 +345,7 @@ class ComputedTorqueESO final : public Controller, Owned {
       u[j] = s.ad[j] + P.kd() * ed + P.kp() * e - eso.z3[j];
       if (use_friction) model.armature[j] = lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
     }
-    tau = pinocchio::rnea(model, data, q, v, u);
+    tau = util::algo::rnea(model, data, q, v, u);
     if (use_friction) for (int j = 0; j < n; ++j) tau[j] += fr.torque(v[j], j);
     u_applied = u;
     bool over = false;
@@ -381,7 +381,7 @@ class ADRC final : public Controller, Owned {
 
   void reset(const Sample& s) override {
     const Eigen::Map<const Vec> q(s.q, model.nq);
-    pinocchio::crba(model, data, q, pinocchio::Convention::WORLD);
+    util::algo::crba(model, data, q);
     for (int j = 0; j < n; ++j) b0[j] = 1.0 / data.M(j, j);
     eso.init(n, P.observer_bandwidth_resolved());
     for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
@@ -602,9 +602,9 @@ void PrescribedTime::law(double tl, const Sample& s) {
 // tau by compensation mode (PrescribedTimeController._torque)
 void PrescribedTime::torque(const Sample& s) {
   const Eigen::Map<const Vec> q(s.q, mc.nq), v(s.v, n);
-  if (comp == C_NONE) { tau = pinocchio::rnea(mc0, dc0, q, zero, u_cmd); return; }
-  if (comp == C_GRAVITY) { tau = pinocchio::rnea(mc, dc, q, zero, u_cmd); return; }
-  if (!fric) { tau = pinocchio::rnea(mc, dc, q, v, u_cmd); return; }
+  if (comp == C_NONE) { tau = util::algo::rnea(mc0, dc0, q, zero, u_cmd); return; }
+  if (comp == C_GRAVITY) { tau = util::algo::rnea(mc, dc, q, zero, u_cmd); return; }
+  if (!fric) { tau = util::algo::rnea(mc, dc, q, v, u_cmd); return; }
   const double vs = P.friction_smoothing();
   for (int j = 0; j < n; ++j) {
     const double th = coulomb ? std::tanh((coulomb_ff ? vr[j] : v[j]) / vs) : 0.0;
@@ -613,7 +613,7 @@ void PrescribedTime::torque(const Sample& s) {
       mc.armature[j] = arm[j] + P.dt() * (P.friction_damping(j) + P.friction_coulomb(j) / vs * (1.0 - th * th));
   }
   if (coulomb && !coulomb_ff) mc0.armature = mc.armature;
-  tau = pinocchio::rnea(mc, dc, q, v, u_cmd);
+  tau = util::algo::rnea(mc, dc, q, v, u_cmd);
   tau += fric_tau;
 }
 
@@ -631,7 +631,7 @@ void PrescribedTime::limit(const Sample& s) {
     u_obs = u_cmd + util::forward_dynamics(mc0, dc0, q, zero, rhs);
     return;
   }
-  mu = pinocchio::rnea(mc0, dc0, q, zero, u_cmd);
+  mu = util::algo::rnea(mc0, dc0, q, zero, u_cmd);
   bias = tau - mu;
   double sc = INFINITY;
   for (int j = 0; j < n; ++j) {

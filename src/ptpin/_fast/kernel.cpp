@@ -19,6 +19,7 @@
 #include <vector>
 
 #include "controller.hpp"
+#include "pin_util.hpp"
 #include "plant.hpp"
 #include "ptpin_layout.hpp"  // generated from ptpin/_fast/*_layouts.py
 
@@ -42,7 +43,7 @@ class Measurement {
  public:
   Measurement(const pinocchio::Model& model, int count, const Tables& tables, int calls)
       : model_(model), nq_(model.nq), n_(model.nv), calls_(calls), noise_(tables.noise),
-        q_(model.nq), v_(model.nv), q1_(model.nq) {
+        q_(model.nq), v_(model.nv), q1_(model.nq), dq_(model.nv) {
     for (int i = 0; i < count; ++i) {
       L::measure::View M{tables.measure + std::size_t(i) * L::measure::size(n_), n_};
       Stage s{int(M.kind()), int(M.steps()), int(M.noise_index()), {}};
@@ -59,7 +60,8 @@ class Measurement {
     for (Stage& s : stages_) {
       if (s.kind == 0) {
         const double* row = noise_ + (std::size_t(s.noise) * calls_ + c) * 2 * n_;
-        pinocchio::integrate(model_, q_, Eigen::Map<const Vec>(row, n_), q1_);
+        dq_ = Eigen::Map<const Vec>(row, n_);
+        ptpin::util::algo::integrate(model_, q_, dq_, q1_);
         q_.swap(q1_);
         v_ += Eigen::Map<const Vec>(row + n_, n_);
       } else {
@@ -91,7 +93,7 @@ class Measurement {
   int nq_, n_, calls_;
   const double* noise_;
   std::vector<Stage> stages_;
-  Vec q_, v_, q1_;
+  Vec q_, v_, q1_, dq_;
 };
 
 struct Log {  // one run's log (ptpin.fast.simulate), one row per logged sample

@@ -8,6 +8,7 @@
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/algorithm/joint-configuration.hpp>
 
 #include <cmath>
 #include <vector>
@@ -45,14 +46,42 @@ struct JointMap {
   }
 };
 
+// Pinocchio's algorithms, called only through the signatures that libpinocchio_default
+// instantiates (the build defines PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION and links it):
+// inputs as Eigen::Ref<const VectorXd>, integrate on VectorXd. The kernel then compiles none
+// of these templates itself (a test unit calling all six: 72 s -> 5 s of g++ -O2), and runs
+// the same machine code as pin.aba & co. called from Python.
+namespace algo {
+using In = Eigen::Ref<const Eigen::VectorXd>;
+using Vec = Eigen::VectorXd;
+inline const Vec& aba(const pinocchio::Model& m, pinocchio::Data& d, In q, In v, In tau) {
+  return pinocchio::aba(m, d, q, v, tau, pinocchio::Convention::LOCAL);
+}
+// The joint-space inertia M(q) in d.M (upper triangle only).
+inline const Eigen::MatrixXd& crba(const pinocchio::Model& m, pinocchio::Data& d, In q) {
+  return pinocchio::crba(m, d, q, pinocchio::Convention::WORLD);
+}
+inline const Vec& rnea(const pinocchio::Model& m, pinocchio::Data& d, In q, In v, In a) {
+  return pinocchio::rnea(m, d, q, v, a);
+}
+inline const Vec& nle(const pinocchio::Model& m, pinocchio::Data& d, In q, In v) {
+  return pinocchio::nonLinearEffects(m, d, q, v);
+}
+inline const Vec& gravity(const pinocchio::Model& m, pinocchio::Data& d, In q) {
+  return pinocchio::computeGeneralizedGravity(m, d, q);
+}
+inline void integrate(const pinocchio::Model& m, const Vec& q, const Vec& dq, Vec& out) {
+  pinocchio::integrate(m, q, dq, out);
+}
+}  // namespace algo
+
 // q'' = M^-1 (tau - C v - G): ABA, or for a model with mimic joints CRBA + NLE and a solve.
-template <class V1, class V2, class V3>
-inline Eigen::VectorXd forward_dynamics(const pinocchio::Model& m, pinocchio::Data& d, const V1& q,
-                                        const V2& v, const V3& tau) {
-  if (m.mimicking_joints.empty()) return pinocchio::aba(m, d, q, v, tau);
-  pinocchio::crba(m, d, q, pinocchio::Convention::WORLD);
+inline Eigen::VectorXd forward_dynamics(const pinocchio::Model& m, pinocchio::Data& d, algo::In q,
+                                        algo::In v, algo::In tau) {
+  if (m.mimicking_joints.empty()) return algo::aba(m, d, q, v, tau);
+  algo::crba(m, d, q);
   d.M.triangularView<Eigen::StrictlyLower>() = d.M.transpose().triangularView<Eigen::StrictlyLower>();
-  const Eigen::VectorXd b = pinocchio::nonLinearEffects(m, d, q, v);
+  const Eigen::VectorXd b = algo::nle(m, d, q, v);
   return d.M.llt().solve(tau - b);
 }
 

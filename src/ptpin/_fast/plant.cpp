@@ -87,13 +87,13 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
   }
   model_.armature = arm_;
   if (model_.mimicking_joints.empty())
-    a = pinocchio::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
+    a = util::algo::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
   else
     a = util::forward_dynamics(model_, data_, q, v, rhs_);
   v_next.noalias() = h * a;
   v_next += v;
   dq_.noalias() = h * v_next;
-  pinocchio::integrate(model_, q, dq_, q_next);
+  util::algo::integrate(model_, q, dq_, q_next);
 }
 
 double Plant::position(const Vec& q, int j) const {
