@@ -68,17 +68,16 @@ class Dynamics:
         else:
             if not (isinstance(batch, int) and batch >= 1):
                 raise ConfigurationError(f"batch size must be an integer >= 1, got {batch!r}")
-            self.num_threads = min(
-                num_threads or default_threads(), batch
-            )  # the pool needs a Data per thread
-            self.pool = pin.ModelPool(self.model, batch)
+            self.num_threads = min(num_threads or default_threads(), batch)
+            # the parallel kernels use one (Model, Data) per thread, not per item
+            self.pool = pin.ModelPool(self.model, self.num_threads)
             self.zero = np.zeros((batch, self.nv))
 
     def set_armature(self, armature: np.ndarray) -> None:
         """Use ``armature`` [kg·m²] (one per joint, the same for every batch item)."""
         self.model.armature = np.asarray(armature, dtype=float)
         if self.batch is not None:
-            self.pool = pin.ModelPool(self.model, self.batch)
+            self.pool = pin.ModelPool(self.model, self.num_threads)
 
     def rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """tau = M(q) a + C(q, v) v + G(q) (+ armature a) [N·m]."""
