@@ -279,3 +279,50 @@ def test_compiled_batch_with_coulomb_friction_stops_and_a_diverging_item():
     )
     assert np.isfinite(b.diverged_at[2]) and np.isnan(np.delete(b.diverged_at, 2)).all()
     _assert_batches_equal(a, b)
+
+
+def test_a_thread_reusing_its_controller_gives_each_item_its_own_run():
+    """One thread runs every item on one reconfigured controller: items with their own
+    bounds score as each run alone in a fresh kernel controller (the bandwidth, which
+    sets the batch's shared observer, is left alike)."""
+    B = 4
+    ref, q0s, dist = _batch_case(PANDA, B, np.random.default_rng(3))
+    base = ptpin.tracking_params(PANDA)
+    plist = [dataclasses.replace(base, eta_T=e) for e in (0.01, 0.02, 0.005, 0.015)]
+    make = lambda: ptpin.PrescribedTimeController(PANDA, plist, batch=B)  # noqa: E731
+    sim = BatchSimulator(PANDA, B, backend="compiled", num_threads=1)
+    together = sim.run(make(), ref, 1.5, q0=q0s, disturbance=dist)
+    for b in range(B):
+        one = BatchSimulator(PANDA, 1, backend="compiled", num_threads=1).run(
+            ptpin.PrescribedTimeController(PANDA, [plist[b]], batch=1),
+            ptpin.Sinusoid(amplitude=ref.amplitude[b : b + 1], frequency=ref.frequency[b : b + 1],
+                           phase=ref.phase[b : b + 1], offset=ref.offset[b : b + 1]),
+            1.5, q0=q0s[b : b + 1],
+            disturbance=SinusoidalDisturbance(dist.amplitude[b : b + 1], 0.5, 0.0),
+        )  # fmt: skip
+        for name, value in one.metrics.items():
+            assert np.array_equal(together.metrics[name][b], value[0], equal_nan=True), name
+    assert len(np.unique(together.metrics["rms_e1_after_T"], axis=0)) == B  # items differ
+
+
+class _SampledSinusoid(ptpin.Sinusoid):
+    """The same reference through the sampled-table path (a subclass is not compiled)."""
+
+
+def test_a_per_item_sinusoid_reference_equals_its_sampled_table():
+    B = 3
+    ref, q0s, dist = _batch_case(PANDA, B, np.random.default_rng(4))
+    table = _SampledSinusoid(
+        amplitude=ref.amplitude, frequency=ref.frequency, phase=ref.phase, offset=ref.offset
+    )
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        PANDA, ptpin.tracking_params(PANDA), batch=B
+    )
+    sim = BatchSimulator(PANDA, B, backend="compiled")
+    a = sim.run(make(), ref, 0.6, q0=q0s, disturbance=dist)
+    b = sim.run(make(), table, 0.6, q0=q0s, disturbance=dist)
+    _assert_batches_equal(a, b)
+    from ptpin._fast import inputs
+
+    assert inputs.item_sinusoid(ref, B, PANDA.nv) is not None
+    assert inputs.item_sinusoid(table, B, PANDA.nv) is None

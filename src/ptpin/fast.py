@@ -651,7 +651,12 @@ def run_batch_loop(
         np.atleast_2d(np.asarray(packed.params, dtype=float)), (B, np.shape(packed.params)[-1])
     ))  # fmt: skip
     kind, _ = inputs.classify_disturbance(disturbance)
-    ref = inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
+    sinusoid = inputs.item_sinusoid(reference, B, n)  # per-item parameters, no table
+    ref = (
+        inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
+        if sinusoid is None
+        else np.zeros((1, 3, n))
+    )
     tables = inputs.Tables(
         ref, inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None
     )
@@ -659,8 +664,9 @@ def run_batch_loop(
     run = inputs.run_block(
         robot, n_steps=n_steps, ratio=1, log_every=1, T_after=T, dist_table=tables.dist is not None,
         ref_per_item=ref.ndim == 4, internals=names, final_bound=final_bound is not None,
+        ref_sinusoid=sinusoid is not None,
     )  # fmt: skip
-    items = inputs.item_blocks(n, B, disturbance, final_bound)
+    items = inputs.item_blocks(n, B, disturbance, final_bound, sinusoid)
     scores = inputs.score_blocks(n, B)
     state = np.ascontiguousarray(np.concatenate([q, v], axis=1), dtype=float)
     threads = int(sim.num_threads or default_threads())

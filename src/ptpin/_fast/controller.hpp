@@ -33,6 +33,12 @@ class Controller {
   virtual int n_internals() const { return 0; }
   // After step(): the internal signals, n_internals() * nv values.
   virtual void internals(double* /*out*/) const {}
+  // After step(): internal signal i's nv values where the controller keeps them (valid
+  // until the next step), else nullptr (then read it through internals()).
+  virtual const double* internal(int /*i*/) const { return nullptr; }
+  // Take another parameter block of this kind on the same model (a batch thread reusing
+  // one controller for its items); false: not supported, build a new one.
+  virtual bool configure(const double* /*params*/) { return false; }
 };
 
 // kind: index into controller_layouts.KINDS; params: one block of that kind's layout;

@@ -11,6 +11,7 @@
 #include <pinocchio/serialization.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -155,11 +156,7 @@ struct Limiter {
   Model m0;  // gravity-free
   Data d0;
   Vec zero, mu, bias, lo, hi;
-  explicit Limiter(const Model& m) : m0(m), d0(m) {
-    m0.gravity.setZero();
-    d0 = Data(m0);
-    zero = Vec::Zero(m.nv);
-  }
+  explicit Limiter(const Model& m) : m0(util::gravity_free(m)), d0(m0), zero(Vec::Zero(m.nv)) {}
   template <class Q>
   const Vec& inertia_times(const Q& q, const Vec& u) { mu = util::algo::rnea(m0, d0, q, zero, u); return mu; }
   // EffortLimiter.scale: the largest s <= 1 with |b + s M u| inside; tau_fit (in tau) and s
@@ -429,19 +426,29 @@ class PrescribedTime final : public Controller {
   int n;
   int comp, obs;
   bool saturates, fric, coulomb, coulomb_ff, blend;  // coulomb_ff: dry friction at x_r' (blend)
-  double t0 = 0.0, t_prev = 0.0, rho = 0.0, W = 1.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
+  double t0 = 0.0, t_prev = 0.0, rho = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
   Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi, vr;  // blend: delta, relaxation zeta, band, x_r'
   Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
-  std::vector<double> ints;
 
  public:
   PrescribedTime(const Model& m, const double* params)
-      : P{params, m.nv},
-        block(params, params + layout::ptc::size(m.nv)),
-        mc(m), mc0(m), dc(m), dc0(m), joints(m), n(m.nv) {
+      : P{params, m.nv}, mc(m), mc0(util::gravity_free(m)), dc(mc), dc0(mc0), joints(m), n(m.nv),
+        arm(m.armature) {
+    for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
+                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
+                   &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
+      x->setZero(n);
+    zero = Vec::Zero(n);
+    configure(params);
+  }
+
+  // The parameter block of another item on the same model: what the constructor reads
+  // from it, without copying the models again (a batch thread reuses one controller).
+  bool configure(const double* params) override {
+    block.assign(params, params + layout::ptc::size(n));
     P.p = block.data();
     blend = int(P.variant()) == 1;
     comp = int(P.compensation());
@@ -450,29 +457,19 @@ class PrescribedTime final : public Controller {
     fric = comp == C_FULL && P.friction_active() != 0;
     coulomb = fric && P.friction_has_coulomb() != 0;
     coulomb_ff = blend && coulomb;
-    mc0.gravity.setZero();
-    arm = mc.armature;
-    if (fric && (!coulomb || coulomb_ff)) {  // constant sampled-data inertia M + h d, set once
+    mc.armature = arm;
+    if (fric && (!coulomb || coulomb_ff))  // constant sampled-data inertia M + h d, set once
       for (int j = 0; j < n; ++j) mc.armature[j] = arm[j] + P.dt() * P.friction_damping(j);
-      mc0.armature = mc.armature;
-    }
-    dc = Data(mc);
-    dc0 = Data(mc0);
-    for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
-                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
-                   &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
-      x->setZero(n);
+    mc0.armature = mc.armature;
     c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0);
     c2 = P.obs_k2() * std::pow(P.obs_K(), 2.0 / 3.0);
     c3 = P.obs_k3() * P.obs_K();
-    zero = Vec::Zero(n);
-    ints.assign(std::size_t(I_COUNT) * n, 0.0);
+    return true;
   }
 
   int n_internals() const override { return I_COUNT; }
-  void internals(double* out) const override {
-    std::memcpy(out, ints.data(), ints.size() * sizeof(double));
-  }
+  void internals(double* out) const override;
+  const double* internal(int i) const override { return i < I_RHO ? rows()[i]->data() : nullptr; }
 
   void reset(const Sample& s) override;
   void step(const Sample& s, double* out) override;
@@ -513,7 +510,10 @@ class PrescribedTime final : public Controller {
   void start_blend(const Sample& s);
   void torque(const Sample& s);
   void limit(const Sample& s);
-  void log(double tl);
+  // The vector internals, in PtcInternal order up to I_RHO.
+  std::array<const Vec*, I_RHO> rows() const {
+    return {&e1, &eta, &eta_dot, &xi1, &xi2, &alpha1, &lv, &lr, &u, &u_obs, &z1, &z2, &z3, &phi1};
+  }
 };
 
 void PrescribedTime::reset(const Sample& s) {
@@ -658,19 +658,18 @@ void PrescribedTime::limit(const Sample& s) {
   }
 }
 
-void PrescribedTime::log(double tl) {
-  W = observer_gain(tl);
-  const double Pv = tl < P.t_F() ? 1.0 : 0.0;
-  const Vec* rows[] = {&e1, &eta, &eta_dot, &xi1, &xi2, &alpha1, &lv, &lr, &u, &u_obs,
-                       &z1, &z2, &z3, &phi1};
-  for (int i = 0; i < I_RHO; ++i) std::memcpy(&ints[i * n], rows[i]->data(), n * sizeof(double));
+// After step(): the internals of the step at t_prev (computed here, not in step())
+void PrescribedTime::internals(double* out) const {
+  const double W = observer_gain(t_prev), Pv = t_prev < P.t_F() ? 1.0 : 0.0;
+  const auto vectors = rows();
+  for (int i = 0; i < I_RHO; ++i) std::memcpy(out + i * n, vectors[i]->data(), n * sizeof(double));
   for (int j = 0; j < n; ++j) {
-    ints[I_RHO * n + j] = rho;
-    ints[I_W * n + j] = W;
-    ints[I_P * n + j] = Pv;
-    ints[I_XI1_CLIPPED * n + j] = hit1[j];
-    ints[I_XI2_CLIPPED * n + j] = hit2[j];
-    ints[I_ETA_RELAXATION * n + j] = blend ? std::fabs(zr[j]) : 0.0;
+    out[I_RHO * n + j] = rho;
+    out[I_W * n + j] = W;
+    out[I_P * n + j] = Pv;
+    out[I_XI1_CLIPPED * n + j] = hit1[j];
+    out[I_XI2_CLIPPED * n + j] = hit2[j];
+    out[I_ETA_RELAXATION * n + j] = blend ? std::fabs(zr[j]) : 0.0;
   }
 }
 
@@ -770,7 +769,6 @@ void PrescribedTime::step(const Sample& s, double* out) {
   phi_prev = phi1;
   t_prev = tl;
   have_prev = true;
-  log(tl);
   std::memcpy(out, tau.data(), n * sizeof(double));
 }
 

@@ -6,7 +6,8 @@ trajectory or disturbance offers ``sample_many``), into tables the kernel
 reads: every built-in reference and disturbance runs on one code path with
 no C++ per kind. A sinusoidal disturbance (``SinusoidalDisturbance``,
 ``scenarios.PhasedSinusoid``) is passed as parameters instead (per item in a
-batch, where B tables would be too big). A disturbance that may read (q, v)
+batch, where B tables would be too big), and so is a batch :class:`~ptpin.Sinusoid`
+reference with per-item parameters (:func:`item_sinusoid`). A disturbance that may read (q, v)
 (one without ``time_only = True``) is not compiled. The measurement wrappers of
 :mod:`ptpin.measurement` (``Noisy``, ``Delayed``, nested either way) become
 ``measure`` blocks, outermost first, and the noise of every call of the run is
@@ -33,6 +34,7 @@ __all__ = [
     "classify_disturbance",
     "disturbance_table",
     "item_blocks",
+    "item_sinusoid",
     "measurement",
     "measurement_blocks",
     "plant_block",
@@ -105,12 +107,14 @@ def run_block(
     internals: tuple[str, ...],
     final_bound: bool,
     measurements: int = 0,
+    ref_sinusoid: bool = False,
 ) -> np.ndarray:
     """The ``run`` block: steps, control period, score settings, number of measure blocks."""
     lo, hi = robot.position_limits
     values = {
         "n_steps": n_steps, "ratio": ratio, "log_every": log_every, "T_after": T_after,
         "dist_table": float(dist_table), "ref_stride": float(ref_per_item),
+        "ref_sinusoid": float(ref_sinusoid),
         "e_internal": internals.index("e1") if "e1" in internals else -1,
         "eta_internal": internals.index("eta") if "eta" in internals else -1,
         "has_final_bound": float(final_bound), "measurements": measurements,
@@ -150,16 +154,42 @@ def _sinusoid(disturbance: Any, shape: tuple[int, ...]) -> dict[str, np.ndarray]
     return {k: np.broadcast_to(np.asarray(v, dtype=float), shape) for k, v in parts.items()}
 
 
-def item_blocks(n: int, batch: int | None, disturbance: Any, final_bound: Any) -> np.ndarray:
-    """The ``item`` blocks, (1, size) or (B, size): final bound and sinusoidal disturbance."""
+def item_sinusoid(reference: Any, batch: int | None, n: int) -> dict[str, np.ndarray] | None:
+    """The ``item`` blocks' ``ref_*`` fields of a batch :class:`~ptpin.Sinusoid` with
+    per-item parameters, shape (B, n) each; ``None`` for any other reference (sampled
+    into a table). A subclass is sampled: it may redefine ``sample``."""
+    from ..trajectories import Sinusoid
+
+    if batch is None or type(reference) is not Sinusoid or reference.amplitude.shape != (batch, n):
+        return None
+    return {
+        "ref_offset": reference.offset, "ref_amplitude": reference.amplitude,
+        "ref_omega": reference.angular_frequency, "ref_phase": reference.phase,
+        "ref_v_amp": reference.velocity_amplitude, "ref_a_amp": reference.acceleration_amplitude,
+    }  # fmt: skip
+
+
+def item_blocks(
+    n: int,
+    batch: int | None,
+    disturbance: Any,
+    final_bound: Any,
+    reference: dict[str, np.ndarray] | None = None,
+) -> np.ndarray:
+    """The ``item`` blocks, (1, size) or (B, size): final bound, sinusoidal disturbance
+    and the per-item sinusoid reference of :func:`item_sinusoid` (zeros without one)."""
     shape = (batch or 1, n)
     kind, _ = classify_disturbance(disturbance)
     if kind == "sinusoid":
-        sin = _sinusoid(disturbance, shape)
+        fields = _sinusoid(disturbance, shape)
     else:
-        sin = {k: np.zeros(shape) for k in ("amplitude", "omega", "phase", "offset")}
-    bound = np.broadcast_to(np.asarray(0.0 if final_bound is None else final_bound, float), shape)
-    rows = [{**{k: v[b] for k, v in sin.items()}, "final_bound": bound[b]} for b in range(shape[0])]
+        fields = {k: np.zeros(shape) for k in ("amplitude", "omega", "phase", "offset")}
+    refs = [name for name in ITEM.names if name.startswith("ref_")]
+    fields.update(reference or {k: np.zeros(shape) for k in refs})
+    fields["final_bound"] = np.broadcast_to(
+        np.asarray(0.0 if final_bound is None else final_bound, float), shape
+    )
+    rows = [{k: v[b] for k, v in fields.items()} for b in range(shape[0])]
     return np.ascontiguousarray(ITEM.pack_batch(n, rows))
 
 

@@ -145,6 +145,32 @@ class Disturbance {
   Vec dist_;
 };
 
+// The reference at control call c (time t [s]): row c of the sampled table, or, for a
+// batch Sinusoid with per-item parameters (run.ref_sinusoid), the item's own
+// offset + A sin(w t + phi), A w cos(w t + phi), -A w^2 sin(w t + phi) (Sinusoid.sample).
+class Reference {
+ public:
+  Reference(const L::run::View& R, const L::item::View& I, const double* table, int n)
+      : I_(I), table_(table), n_(n), sinus_(R.ref_sinusoid() != 0.0), row_(sinus_ ? 3 * n : 0) {}
+  const double* at(int c, double t) {
+    if (!sinus_) return table_ + std::size_t(c) * 3 * n_;
+    for (int j = 0; j < n_; ++j) {
+      const double arg = I_.ref_omega(j) * t + I_.ref_phase(j), s = std::sin(arg);
+      row_[j] = I_.ref_offset(j) + I_.ref_amplitude(j) * s;
+      row_[n_ + j] = I_.ref_v_amp(j) * std::cos(arg);
+      row_[2 * n_ + j] = I_.ref_a_amp(j) * s;
+    }
+    return row_.data();
+  }
+
+ private:
+  L::item::View I_;
+  const double* table_;
+  int n_;
+  bool sinus_;
+  std::vector<double> row_;
+};
+
 // The running scores of one item (ptpin.scores.Scorer._one, sample by sample).
 class Scorer {
  public:
@@ -199,16 +225,15 @@ struct Run {  // everything one closed-loop run reads
   Tables tables;
 };
 
-// One closed-loop run from the state (q, v) in `state` (left there at the end, or at
-// divergence). Logs into `log` or scores into `scores` (either may be null). Returns
-// the number of logged samples, negated (minus one) when the run diverged.
-int run_one(const Run& in, double* state, const Log* log, double* scores) {
-  ptpin::Plant plant(*in.mp, in.plant);
-  std::unique_ptr<ptpin::Controller> ctrl = ptpin::make_controller(in.kind, *in.mc, in.ctrl);
+// One closed-loop run of `ctrl` on `plant` from the state (q, v) in `state` (left there
+// at the end, or at divergence). Logs into `log` or scores into `scores` (either may be
+// null). Returns the number of logged samples, negated (minus one) when it diverged.
+int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double* state,
+            const Log* log, double* scores) {
   L::run::View R{in.run, plant.nv()};
   L::item::View I{in.item, plant.nv()};
   const int n = plant.nv(), nq = plant.nq(), n_steps = int(R.n_steps()), ratio = int(R.ratio());
-  const int every = ratio * int(R.log_every()), n_int = ctrl->n_internals();
+  const int every = ratio * int(R.log_every()), n_int = ctrl.n_internals();
   const int e_at = int(R.e_internal()), eta_at = int(R.eta_internal());
   const double dt = plant.dt(), maxv = plant.max_velocity();
   std::unique_ptr<Scorer> scorer;
@@ -218,22 +243,35 @@ int run_one(const Run& in, double* state, const Log* log, double* scores) {
       ints = Vec::Zero(std::max(n_int, 1) * n), e(n);
   std::vector<unsigned char> sat(n, 0), contact(n, 0);
   Disturbance dist(R, I, in.tables.dist, n);
-  const double* ref = in.tables.ref;
+  Reference reference(R, I, in.tables.ref, n);
   Measurement seen(*in.mc, int(R.measurements()), in.tables, (n_steps + ratio - 1) / ratio + 1);
+  const double* ref = reference.at(0, 0.0);
   auto sample = [&](int call, double t) {  // what the controller is given at this call
     if (seen.empty()) return ptpin::Sample{t, q.data(), v.data(), ref, ref + n, ref + 2 * n};
     seen.measure(call, q, v);
     return ptpin::Sample{t, seen.q(), seen.v(), ref, ref + n, ref + 2 * n};
   };
-  ctrl->reset(sample(0, 0.0));
+  // internal i of the last control step: the controller's own storage, else a copy
+  bool copied = false;
+  auto internal = [&](int i) {
+    if (const double* p = ctrl.internal(i)) return p;
+    if (!copied) ctrl.internals(ints.data());
+    copied = true;
+    return static_cast<const double*>(ints.data() + std::size_t(i) * n);
+  };
+  ctrl.reset(sample(0, 0.0));
   int logged = 0;
   for (int k = 0; k < n_steps; ++k) {
     const double t = double(k) * dt;
     if (k % ratio == 0) {
-      ref = in.tables.ref + std::size_t(k / ratio) * 3 * n;
-      ctrl->step(sample(k / ratio + 1, t), tau_cmd.data());
+      ref = reference.at(k / ratio, t);
+      ctrl.step(sample(k / ratio + 1, t), tau_cmd.data());
       plant.saturate(tau_cmd.data(), tau.data(), sat.data());
-      if (n_int) ctrl->internals(ints.data());
+      copied = false;
+      if (n_int && log) {  // the log keeps every internal
+        ctrl.internals(ints.data());
+        copied = true;
+      }
     }
     plant.step(q, v, tau, dist.at(k, t), a, v1, q1, contact.data());
     if (log && k % every == 0)
@@ -241,8 +279,8 @@ int run_one(const Run& in, double* state, const Log* log, double* scores) {
                   sat.data(), contact.data());
     if (scorer) {
       const double* ep = e.data();
-      if (e_at >= 0) ep = ints.data() + e_at * n; else plant.error(q, ref, e.data());
-      const double* eta = eta_at >= 0 ? ints.data() + eta_at * n : nullptr;
+      if (e_at >= 0) ep = internal(e_at); else plant.error(q, ref, e.data());
+      const double* eta = eta_at >= 0 ? internal(eta_at) : nullptr;
       scorer->update(k, t, ep, eta, tau.data(), sat.data(), contact.data(), plant, q, v);
     }
     if (!(v1.cwiseAbs().maxCoeff() <= maxv)) {  // Simulator / BatchSimulator: diverged
@@ -284,7 +322,9 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
             log_sat, log_contact};
     Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist, measure, noise}};
-    return run_one(in, state, &log, scores);
+    ptpin::Plant p(mp, plant);
+    std::unique_ptr<ptpin::Controller> c = ptpin::make_controller(kind, mc, ctrl);
+    return run_one(in, p, *c, state, &log, scores);
   } catch (const std::exception& ex) {
     return fail(ex, err, errlen);
   }
@@ -292,7 +332,8 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
 
 // B runs in parallel (ptpin.fast.simulate_batch): item b reads row b of the controller
 // blocks (ctrl_size values each), of the item blocks, of the states (nq + nv), and of
-// the reference tables when run.ref_stride is 1; writes row b of the score blocks.
+// the reference tables when run.ref_stride is 1 (none with run.ref_sinusoid); writes row
+// b of the score blocks.
 extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt, int batch,
                                     int threads, int kind, const double* ctrl, int ctrl_size,
                                     const double* plant, const double* run, const double* items,
@@ -306,16 +347,25 @@ extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt,
     const std::size_t n_ctrl = std::size_t(R.n_steps() + R.ratio() - 1) / std::size_t(R.ratio());
     const std::size_t ref_stride = R.ref_stride() != 0.0 ? n_ctrl * 3 * n : 0;
     std::string first_error;
-#pragma omp parallel for num_threads(threads) schedule(dynamic, 4)
-    for (int b = 0; b < batch; ++b) {
-      try {
-        Run in{&mc, &mp, plant, run, kind, ctrl + std::size_t(b) * ctrl_size,
-               items + std::size_t(b) * L::item::size(n), Tables{ref + b * ref_stride, dist}};
-        run_one(in, states + std::size_t(b) * (nq + n), nullptr,
-                scores + std::size_t(b) * L::scores::size(n));
-      } catch (const std::exception& ex) {
+#pragma omp parallel num_threads(threads)
+    {
+      // one plant and one controller per thread, reconfigured for each of its items
+      std::unique_ptr<ptpin::Plant> p;
+      std::unique_ptr<ptpin::Controller> c;
+#pragma omp for schedule(dynamic, 4)
+      for (int b = 0; b < batch; ++b) {
+        try {
+          const double* block = ctrl + std::size_t(b) * ctrl_size;
+          Run in{&mc, &mp, plant, run, kind, block, items + std::size_t(b) * L::item::size(n),
+                 Tables{ref + b * ref_stride, dist}};
+          if (!p) p = std::make_unique<ptpin::Plant>(mp, plant);
+          if (!c || !c->configure(block)) c = ptpin::make_controller(kind, mc, block);
+          run_one(in, *p, *c, states + std::size_t(b) * (nq + n), nullptr,
+                  scores + std::size_t(b) * L::scores::size(n));
+        } catch (const std::exception& ex) {
 #pragma omp critical
-        if (first_error.empty()) first_error = "batch item " + std::to_string(b) + ": " + ex.what();
+          if (first_error.empty()) first_error = "batch item " + std::to_string(b) + ": " + ex.what();
+        }
       }
     }
     if (!first_error.empty()) throw std::runtime_error(first_error);

@@ -75,6 +75,13 @@ inline void integrate(const pinocchio::Model& m, const Vec& q, const Vec& dq, Ve
 }
 }  // namespace algo
 
+// A copy of m without gravity (RNEA at v = 0 then gives M a).
+inline pinocchio::Model gravity_free(const pinocchio::Model& m) {
+  pinocchio::Model out(m);
+  out.gravity.setZero();
+  return out;
+}
+
 // q'' = M^-1 (tau - C v - G): ABA, or for a model with mimic joints CRBA + NLE and a solve.
 inline Eigen::VectorXd forward_dynamics(const pinocchio::Model& m, pinocchio::Data& d, algo::In q,
                                         algo::In v, algo::In tau) {

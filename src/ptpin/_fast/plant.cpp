@@ -80,7 +80,11 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
     }
   }
   for (int j = 0; j < n_; ++j) {  // JointFriction.torque / slope, linearly implicit
-    if (damping_[j] == 0.0 && coulomb_[j] == 0.0) continue;
+    if (coulomb_[j] == 0.0) {  // viscous only: no tanh (its terms would be 0 * tanh)
+      rhs_[j] -= damping_[j] * v[j];
+      arm_[j] += h * damping_[j];
+      continue;
+    }
     const double th = std::tanh(v[j] / vs_);
     rhs_[j] -= damping_[j] * v[j] + coulomb_[j] * th;
     arm_[j] += h * (damping_[j] + coulomb_[j] / vs_ * (1.0 - th * th));

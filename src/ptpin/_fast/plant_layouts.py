@@ -44,6 +44,7 @@ RUN = Layout.of(
         "T_after",  # [s] start of the "after T" scores
         "dist_table",  # 1: a sampled time-only disturbance table (n_steps, n) is given
         "ref_stride",  # 1: one reference table per item, 0: one shared
+        "ref_sinusoid",  # 1: no table, each item's sinusoid reference (ITEM ref_*)
         "e_internal",  # index of the controller's internal "e1" (-1: none, use q - q_ref)
         "eta_internal",  # index of its internal "eta" (-1: none, no bound_violations)
         "has_final_bound",  # 1: score time_to_enter_final_bound against ITEM.final_bound
@@ -53,9 +54,18 @@ RUN = Layout.of(
 )
 
 #: What differs between the items of a batch besides the controller and the state:
-#: the final bound eta_T of the scores and a sinusoidal disturbance
-#: A sin(w t + phi) + c [N·m] (added to any shared sampled table).
-ITEM = Layout.of("item", per_joint=("final_bound", "amplitude", "omega", "phase", "offset"))
+#: the final bound eta_T of the scores, a sinusoidal disturbance A sin(w t + phi) + c
+#: [N·m] (added to any shared sampled table), and with RUN.ref_sinusoid the item's
+#: sinusoid reference (:class:`ptpin.Sinusoid`'s resolved coefficients: q = offset +
+#: A sin(w t + phi), v = (A w) cos(.), a = (-A w^2) sin(.)), where B sampled tables
+#: would take B times the memory and their sampling a tenth of the run.
+ITEM = Layout.of(
+    "item",
+    per_joint=(
+        "final_bound", "amplitude", "omega", "phase", "offset",
+        "ref_offset", "ref_amplitude", "ref_omega", "ref_phase", "ref_v_amp", "ref_a_amp",
+    ),
+)  # fmt: skip
 
 #: The measurement stages the kernel runs, by the code in MEASURE.kind.
 MEASURE_KINDS: tuple[str, ...] = ("noise", "delay")

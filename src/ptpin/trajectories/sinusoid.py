@@ -73,6 +73,21 @@ class Sinusoid(Trajectory):
                 f"frequency {self.frequency.tolist()} [Hz]"
             )
 
+    @property
+    def angular_frequency(self) -> np.ndarray:
+        """2π·frequency [rad/s], per joint (and per run of a batch)."""
+        return self._omega
+
+    @property
+    def velocity_amplitude(self) -> np.ndarray:
+        """A·ω, the amplitude of q_d' [rad/s] (the value :meth:`sample` multiplies)."""
+        return self._v_amp
+
+    @property
+    def acceleration_amplitude(self) -> np.ndarray:
+        """-A·ω², the factor of sin in q_d'' [rad/s²] (the value :meth:`sample` multiplies)."""
+        return self._a_amp
+
     def sample(self, t: float) -> ReferenceSample:
         arg = self._omega * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
