@@ -45,6 +45,19 @@ def best_of(fn, repeats: int = 5) -> float:
     return best
 
 
+def interleaved_best(fns: dict, repeats: int) -> dict:
+    """Best wall time [s] of each function, the functions run in turn in every round
+    (a shared machine's load then moves all of them alike, and the best of each is the
+    least disturbed)."""
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            best[key] = min(best[key], time.perf_counter() - t0)
+    return best
+
+
 def aba_us(robot, n: int = 20000) -> float:
     """One bare ``pin.aba`` call [us] at the start pose."""
     m, d = robot.model, robot.model.createData()

@@ -31,11 +31,10 @@ load moves all of them together).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 import pinocchio as pin
-from _common import emit, panda_case
+from _common import emit, interleaved_best, panda_case
 
 import ptpin
 from ptpin import fast
@@ -142,17 +141,6 @@ def cases(
     return out
 
 
-def measure(fns: dict, repeats: int) -> dict:
-    """Best wall time [s] of each function, the functions run interleaved."""
-    best = dict.fromkeys(fns, float("inf"))
-    for _ in range(repeats):
-        for key, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            best[key] = min(best[key], time.perf_counter() - t0)
-    return best
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="panda")
@@ -170,7 +158,7 @@ def main() -> None:
         fast.build(verbose=not args.json)
     fns = cases(robot, q0, ref, args.steps, dt, compiled)
     fns[("aba", "")] = lambda: bare_aba(robot, args.steps)  # in the same rounds
-    best = measure(fns, args.repeats)
+    best = interleaved_best(fns, args.repeats)
     base = best.pop(("aba", "")) / args.steps * 1e6
     us = {key: best[key] / args.steps * 1e6 for key in best}
     hand = us[("hand-loop", "computed-torque")]
