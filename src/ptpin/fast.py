@@ -625,6 +625,39 @@ def _result(sim, controller, log, k, names, meta, *, disturbed) -> SimulationRes
     )  # fmt: skip
 
 
+def _batch_inputs(
+    sim: Any,
+    reference: Any,
+    disturbance: Any,
+    names: tuple[str, ...],
+    n_steps: int,
+    T: float,
+    final_bound: Any,
+) -> tuple[Any, np.ndarray, np.ndarray]:
+    """The tables, ``run`` block and ``item`` blocks of a compiled batch: a batch
+    :class:`~ptpin.Sinusoid` with per-item parameters goes into the item blocks, any
+    other reference into a sampled table."""
+    from ._fast import inputs
+
+    robot, B, n = sim.robot, sim.batch, sim.robot.nv
+    kind, _ = inputs.classify_disturbance(disturbance)
+    sinusoid = inputs.item_sinusoid(reference, B, n)
+    ref = (
+        inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
+        if sinusoid is None
+        else np.zeros((1, 3, n))
+    )
+    tables = inputs.Tables(
+        ref, inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None
+    )
+    run = inputs.run_block(
+        robot, n_steps=n_steps, ratio=1, log_every=1, T_after=T, dist_table=tables.dist is not None,
+        ref_per_item=ref.ndim == 4, internals=names, final_bound=final_bound is not None,
+        ref_sinusoid=sinusoid is not None,
+    )  # fmt: skip
+    return tables, run, inputs.item_blocks(n, B, disturbance, final_bound, sinusoid)
+
+
 def run_batch_loop(
     sim: Any,
     controller: Any,
@@ -650,23 +683,8 @@ def run_batch_loop(
     params = np.ascontiguousarray(np.broadcast_to(
         np.atleast_2d(np.asarray(packed.params, dtype=float)), (B, np.shape(packed.params)[-1])
     ))  # fmt: skip
-    kind, _ = inputs.classify_disturbance(disturbance)
-    sinusoid = inputs.item_sinusoid(reference, B, n)  # per-item parameters, no table
-    ref = (
-        inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
-        if sinusoid is None
-        else np.zeros((1, 3, n))
-    )
-    tables = inputs.Tables(
-        ref, inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None
-    )
     names = tuple(packed.internals)
-    run = inputs.run_block(
-        robot, n_steps=n_steps, ratio=1, log_every=1, T_after=T, dist_table=tables.dist is not None,
-        ref_per_item=ref.ndim == 4, internals=names, final_bound=final_bound is not None,
-        ref_sinusoid=sinusoid is not None,
-    )  # fmt: skip
-    items = inputs.item_blocks(n, B, disturbance, final_bound, sinusoid)
+    tables, run, items = _batch_inputs(sim, reference, disturbance, names, n_steps, T, final_bound)
     scores = inputs.score_blocks(n, B)
     state = np.ascontiguousarray(np.concatenate([q, v], axis=1), dtype=float)
     threads = int(sim.num_threads or default_threads())

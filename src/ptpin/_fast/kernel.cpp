@@ -225,6 +225,36 @@ struct Run {  // everything one closed-loop run reads
   Tables tables;
 };
 
+// The controller's internal signals of its last step: read where it keeps them
+// (Controller::internal), else copied, once per step, through Controller::internals.
+class Signals {
+ public:
+  Signals(const ptpin::Controller& c, int n)
+      : c_(c), n_(n), count_(c.n_internals()), buf_(std::max(count_, 1) * std::size_t(n), 0.0) {}
+  int count() const { return count_; }
+  void stepped() { copied_ = false; }
+  const double* all() {  // every signal, count() x n values
+    if (count_ && !copied_) c_.internals(buf_.data());
+    copied_ = true;
+    return buf_.data();
+  }
+  const double* at(int i) {
+    const double* p = c_.internal(i);
+    return p ? p : all() + std::size_t(i) * n_;
+  }
+
+ private:
+  const ptpin::Controller& c_;
+  int n_, count_;
+  bool copied_ = false;
+  std::vector<double> buf_;
+};
+
+void store(double* state, const Vec& q, const Vec& v) {
+  std::memcpy(state, q.data(), q.size() * sizeof(double));
+  std::memcpy(state + q.size(), v.data(), v.size() * sizeof(double));
+}
+
 // One closed-loop run of `ctrl` on `plant` from the state (q, v) in `state` (left there
 // at the end, or at divergence). Logs into `log` or scores into `scores` (either may be
 // null). Returns the number of logged samples, negated (minus one) when it diverged.
@@ -233,31 +263,23 @@ int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double*
   L::run::View R{in.run, plant.nv()};
   L::item::View I{in.item, plant.nv()};
   const int n = plant.nv(), nq = plant.nq(), n_steps = int(R.n_steps()), ratio = int(R.ratio());
-  const int every = ratio * int(R.log_every()), n_int = ctrl.n_internals();
+  const int every = ratio * int(R.log_every());
   const int e_at = int(R.e_internal()), eta_at = int(R.eta_internal());
   const double dt = plant.dt(), maxv = plant.max_velocity();
   std::unique_ptr<Scorer> scorer;
   if (scores) scorer = std::make_unique<Scorer>(R, I, scores, n);
   Vec q = Eigen::Map<Vec>(state, nq), v = Eigen::Map<Vec>(state + nq, n);
-  Vec q1(nq), v1(n), a(n), tau_cmd = Vec::Zero(n), tau = Vec::Zero(n),
-      ints = Vec::Zero(std::max(n_int, 1) * n), e(n);
+  Vec q1(nq), v1(n), a(n), tau_cmd = Vec::Zero(n), tau = Vec::Zero(n), e(n);
   std::vector<unsigned char> sat(n, 0), contact(n, 0);
   Disturbance dist(R, I, in.tables.dist, n);
   Reference reference(R, I, in.tables.ref, n);
   Measurement seen(*in.mc, int(R.measurements()), in.tables, (n_steps + ratio - 1) / ratio + 1);
+  Signals ints(ctrl, n);
   const double* ref = reference.at(0, 0.0);
   auto sample = [&](int call, double t) {  // what the controller is given at this call
     if (seen.empty()) return ptpin::Sample{t, q.data(), v.data(), ref, ref + n, ref + 2 * n};
     seen.measure(call, q, v);
     return ptpin::Sample{t, seen.q(), seen.v(), ref, ref + n, ref + 2 * n};
-  };
-  // internal i of the last control step: the controller's own storage, else a copy
-  bool copied = false;
-  auto internal = [&](int i) {
-    if (const double* p = ctrl.internal(i)) return p;
-    if (!copied) ctrl.internals(ints.data());
-    copied = true;
-    return static_cast<const double*>(ints.data() + std::size_t(i) * n);
   };
   ctrl.reset(sample(0, 0.0));
   int logged = 0;
@@ -267,33 +289,28 @@ int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double*
       ref = reference.at(k / ratio, t);
       ctrl.step(sample(k / ratio + 1, t), tau_cmd.data());
       plant.saturate(tau_cmd.data(), tau.data(), sat.data());
-      copied = false;
-      if (n_int && log) {  // the log keeps every internal
-        ctrl.internals(ints.data());
-        copied = true;
-      }
+      ints.stepped();
+      if (log) ints.all();  // the log keeps every internal, held between control steps
     }
     plant.step(q, v, tau, dist.at(k, t), a, v1, q1, contact.data());
     if (log && k % every == 0)
-      log->append(logged++, t, q, v, a, ref, tau_cmd, tau, dist.last(), ints.data(), n_int,
+      log->append(logged++, t, q, v, a, ref, tau_cmd, tau, dist.last(), ints.all(), ints.count(),
                   sat.data(), contact.data());
     if (scorer) {
       const double* ep = e.data();
-      if (e_at >= 0) ep = internal(e_at); else plant.error(q, ref, e.data());
-      const double* eta = eta_at >= 0 ? internal(eta_at) : nullptr;
+      if (e_at >= 0) ep = ints.at(e_at); else plant.error(q, ref, e.data());
+      const double* eta = eta_at >= 0 ? ints.at(eta_at) : nullptr;
       scorer->update(k, t, ep, eta, tau.data(), sat.data(), contact.data(), plant, q, v);
     }
     if (!(v1.cwiseAbs().maxCoeff() <= maxv)) {  // Simulator / BatchSimulator: diverged
-      std::memcpy(state, q1.data(), nq * sizeof(double));
-      std::memcpy(state + nq, v1.data(), n * sizeof(double));
+      store(state, q1, v1);
       if (scorer) scorer->diverged(t + dt);
       return -logged - 1;
     }
     q.swap(q1);
     v.swap(v1);
   }
-  std::memcpy(state, q.data(), nq * sizeof(double));
-  std::memcpy(state + nq, v.data(), n * sizeof(double));
+  store(state, q, v);
   return logged;
 }
 
