@@ -226,6 +226,8 @@ class Plant:
         fr = self.friction
         if self.batch is not None or fr.has_coulomb:
             return None
+        if self.disturbance is None and fr.active and implicit_dt > 0.0:
+            return self._bound_damped(implicit_dt)
         stops, no_contact = self.stops, self._no_contact
         disturbed, active, implicit = self.disturbance is not None, fr.active, implicit_dt > 0.0
         minus_d, aba, implicit_aba = self._minus_damping, self._aba, self._implicit_aba
@@ -244,6 +246,27 @@ class Plant:
             if self.implicit_h != implicit_dt:
                 self._set_implicit_armature(arm, implicit_dt)
             return implicit_aba(q, v, damped)
+
+        return acceleration
+
+    def _bound_damped(
+        self, h: float
+    ) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """:meth:`bound_free_acceleration` of the common case (no disturbance, damping
+        treated implicitly over a step ``h`` > 0): the same operations, its tests decided
+        once and ABA called on the implicit model directly."""
+        fd, model, data = self._fd, self.implicit_model, self.implicit_data
+        minus_d, arm = self._minus_damping, self.armature + h * self.friction.damping
+        stops, no_contact = self.stops is not None, self._no_contact
+
+        def acceleration(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            if stops:
+                self.last_contact = no_contact
+            damped = minus_d * v
+            damped += tau
+            if self.implicit_h != h:
+                self._set_implicit_armature(arm, h)
+            return fd(model, data, q, v, damped)
 
         return acceleration
 

@@ -4,8 +4,9 @@ period with a zero-order hold, effort saturation, and logging."""
 
 from __future__ import annotations
 
+import functools
+import io
 import math
-import operator
 import os
 import sys
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from .errors import (
     SimulationDivergedError,
     UnknownNameError,
 )
-from .integrators import Integrator, Stepper, get_integrator
+from .integrators import RK4, Integrator, SemiImplicitEuler, Stepper, get_integrator
 from .joint_friction import SMOOTHING
 from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
@@ -403,13 +404,15 @@ class _Loop:
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
         self.every = self.ratio * log_every
         self.log = _Log(robot.nq, robot.nv, n_log, (self.every, sim.dt))
-        self.log.disturbed = disturbance is not None
+        # the arrays of ptpin's own plants and integrators are float64 (others are converted)
+        self.log.trusted = type(sim.integrator) in (SemiImplicitEuler, RK4)
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance)
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
+        self.within = _within(tuple(limit.tolist()))
         self.robot, self.dt, self.shape = robot, sim.dt, (robot.nv,)
 
     def result(self) -> SimulationResult:
@@ -428,10 +431,10 @@ class _Loop:
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
         dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
-        minimum, maximum, ndarray, f8, le = np.minimum, np.maximum, np.ndarray, _F8, operator.le
+        minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
         hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
-        limits, ref, robot = hi.tolist(), self.ref0, self.robot
-        tau = tau_cmd = out = np.zeros(shape)
+        ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
+        tau = tau_cmd = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
             for k in range(n_steps):
@@ -441,27 +444,31 @@ class _Loop:
                     if k:
                         ref = reference(t)
                     stage = "controller"
-                    last, out = out, ctrl_step(t, q, v, ref)
-                    # the log keeps the command itself: copy it only if it may be reused
-                    if out is last or type(out) is not ndarray or out.dtype is not f8:
-                        tau_cmd = _command(out, t, robot)
+                    out = ctrl_step(t, q, v, ref)  # the log copies it: it may be reused
+                    if type(out) is ndarray and out.dtype is f8 and out.shape == shape:
+                        tau_cmd = out
                     else:
-                        tau_cmd = out if out.shape == shape else _command(out, t, robot)
+                        tau_cmd = _command(out, t, robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
                     stage = "plant"
                     # the command as it is unless some |tau_j| exceeds its limit (or is NaN)
-                    if saturate and not all(map(le, map(abs, tau_cmd.tolist()), limits)):
+                    if saturate and not within(*tau_cmd.tolist()):
                         tau = maximum(tau_cmd, lo)
                         minimum(tau, hi, out=tau)
                     else:
                         tau = tau_cmd
                 q_next, v_next, a = step(t, q, v, tau)
-                if k % every == 0:
-                    log.append(
-                        (q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
-                    )
+                if k % every == 0:  # the sample's bytes, copied now (see _Log)
+                    row = (q, v, a, tau_cmd, tau, ref.q, ref.v, ref.a, plant.last_disturbance)
+                    try:  # a reference of float64 arrays (else AttributeError: converted)
+                        if ref.q.dtype is f8 is ref.v.dtype is ref.a.dtype and trusted:
+                            write(join((*row, plant.last_contact)))
+                        else:
+                            log.convert(row, plant.last_contact)
+                    except (AttributeError, BufferError, TypeError):  # e.g. not contiguous
+                        log.convert(row, plant.last_contact)
                     if report is not None:
                         log.record_internals(report())
                 if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
@@ -478,19 +485,40 @@ class _Loop:
 
 
 class _Log:
-    """The samples of one run: one tuple per sample of the arrays the loop
-    produced (no copies: the loop creates fresh ones each step), stacked at
-    the end; the controller's internals in preallocated buffers (they may be
-    views of its state)."""
+    """The samples of one run, each copied when it is taken into one growing buffer
+    of fixed-size records (q, v, ddq, tau_cmd, tau, q_ref, v_ref, a_ref,
+    disturbance as float64, then the stop contacts as bools), read as columns at
+    the end: no array is kept alive between steps, so the loop's small arrays
+    reuse their memory. The controller's internals in preallocated buffers."""
 
     def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
         self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
-        self.rows: list[Any] = []  # flat: q, v, a, ref, tau_cmd, tau, disturbance, contact, q, ...
-        self.append = self.rows.extend
+        self.record = _record(nq, nv)
+        self.buffer = io.BytesIO()
+        self.write = self.buffer.write  # the loop writes a sample's bytes: one record
+        self.trusted = True  # the loop's own arrays are float64 (else each sample is converted)
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
-        self.disturbed = True  # False: every logged disturbance is zero (none was given)
+
+    def convert(self, row: tuple[Any, ...], contact: Any) -> None:
+        """Write one sample (the arrays of ``_FLOATS`` in order, then the contacts)
+        of any array-likes: each converted to float64 (bool), one value per joint.
+
+        Raises:
+            ConfigurationError: A signal has the wrong number of values.
+        """
+        fields = self.record.fields
+        parts = []
+        for name, x in zip((*_FLOATS, "stop_contact"), (*row, contact)):
+            dtype, shape = fields[name][0].base, fields[name][0].shape
+            arr = np.ascontiguousarray(x, dtype=dtype)  # refuses what it cannot hold
+            if arr.size != shape[0]:
+                raise ConfigurationError(
+                    f"{name} must have {shape[0]} values per sample, got shape {arr.shape}"
+                )
+            parts.append(arr.tobytes())
+        self.write(b"".join(parts))
 
     def record_internals(self, values: dict[str, Any]) -> None:
         bufs, i = self.internals, self.n_internals
@@ -501,36 +529,31 @@ class _Log:
             bufs[key][i] = val
         self.n_internals = i + 1
 
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every signal logged so far, one array (samples, values) each, the time included."""
+        with self.buffer.getbuffer() as buf:
+            records = np.frombuffer(buf, dtype=self.record)
+            cols = {name: records[name].copy() for name in self.record.names}
+            del records  # the buffer is released: the log may grow again
+        n = len(cols["q"])
+        cols["t"] = (np.arange(n) * self.every).astype(float) * self.dt  # as k * dt in the loop
+        return cols
+
     def result(
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
-        rows, nv = self.rows, self.nv
-        n = len(rows) // 8
-        q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::8] for i in range(8))
-        made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
-        given = lambda x: _stack_given(x, n, nv)  # noqa: E731
-        cols = {
-            "t": (np.arange(n) * self.every).astype(float) * self.dt,  # as k * dt in the loop
-            "q": made(q, self.nq),
-            "v": made(v),
-            "ddq": made(a),
-            "q_ref": given([r.q for r in ref]),
-            "v_ref": given([r.v for r in ref]),
-            "a_ref": given([r.a for r in ref]),
-            "tau_cmd": made(tau_cmd),
-            "tau": made(tau),
-            "disturbance": given(dist) if self.disturbed else np.zeros((n, nv)),
-        }
+        cols = self.columns()
+        n, nv = len(cols["t"]), self.nv
         if saturation_level is None:
-            saturated = np.zeros((n, self.nv), dtype=bool)
+            saturated = np.zeros((n, nv), dtype=bool)
         else:
             saturated = np.abs(cols["tau"]) >= saturation_level
         if robot.one_dof:
             joint_pos = robot.joint_positions(cols["q"])  # vectorised over the samples
             error = robot.joint_error(cols["q"], cols["q_ref"])
         else:
-            joint_pos = np.full((n, self.nv), np.nan)
-            error = np.full((n, self.nv), np.nan)
+            joint_pos = np.full((n, nv), np.nan)
+            error = np.full((n, nv), np.nan)
         return SimulationResult(
             **cols,
             saturated=saturated,
@@ -538,8 +561,31 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
-            stop_contact=_stack_floats(contact, n, nv, _BOOL),  # the plant's bool arrays
         )
+
+
+#: The float64 signals of a log record, in order.
+_FLOATS = ("q", "v", "ddq", "tau_cmd", "tau", "q_ref", "v_ref", "a_ref", "disturbance")
+
+
+@functools.lru_cache(maxsize=64)
+def _record(nq: int, nv: int) -> np.dtype[Any]:
+    """The packed record of one logged sample: ``_FLOATS``, then the contacts."""
+    fields = [(name, _F8, (nq if name == "q" else nv,)) for name in _FLOATS]
+    return np.dtype([*fields, ("stop_contact", _BOOL, (nv,))])
+
+
+@functools.lru_cache(maxsize=64)
+def _within(limits: tuple[float, ...]) -> Callable[..., bool]:
+    """``within(tau_0, ..., tau_n-1)``: whether every -limit_j <= tau_j <= limit_j, i.e.
+    |tau_j| <= limit_j (``False`` for a NaN), as one chain of float comparisons
+    written for these limits (the loop tests each command: a third fewer
+    instructions than ``all(map(le, map(abs, tau), limits))`` on a Panda)."""
+    args = [f"x{j}" for j in range(len(limits))]
+    test = " and ".join(f"-{lim!r} <= {x} <= {lim!r}" for x, lim in zip(args, limits))
+    namespace = {"inf": math.inf, "nan": math.nan}  # the repr of non-finite limits
+    exec(f"def within({', '.join(args)}):\n    return {test or 'True'}\n", namespace)
+    return namespace["within"]
 
 
 def _callback_error(f: _Failed, partial: SimulationResult) -> CallbackError:
@@ -625,28 +671,6 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
         f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
         f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
     )
-
-
-def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
-    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
-    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
-        return np.concatenate(arrays, dtype=float).reshape(n, width)
-    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
-        return np.array(arrays, dtype=float).reshape(n, width)
-
-
-def _stack_floats(
-    arrays: tuple[np.ndarray, ...], n: int, width: int, dtype: np.dtype[Any] = _F8
-) -> np.ndarray:
-    """Stack n arrays of ``width`` values of ``dtype`` (float64 unless told) that the
-    loop itself created (one memory copy; four times faster than ``np.array`` on a list)."""
-    try:
-        buf = b"".join(arrays)
-    except (TypeError, BufferError):  # e.g. a non-contiguous view
-        buf = b""
-    if len(buf) != dtype.itemsize * n * width:
-        return np.array(arrays, dtype=dtype).reshape(n, width)
-    return np.frombuffer(buf, dtype=dtype).reshape(n, width).copy()
 
 
 def _divergence_message(
