@@ -6,14 +6,17 @@ Semi-implicit Euler skips the stops' test along a run while a lower bound of
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import ptpin
-from ptpin.integrators import get_integrator
+from ptpin.integrators import Integrator, get_integrator
 from ptpin.joint_stops import CLEAR_SPEED, JointStops
 from ptpin.plant import Plant, SinusoidalDisturbance
+from ptpin.trajectories import ReferenceSample
 
 
 @pytest.fixture(scope="module")
@@ -149,3 +152,80 @@ def test_a_trajectory_that_redefines_call_is_called(panda):
     plain = sim.run(None, ptpin.Sinusoid(**kw), 0.01)
     shifted = sim.run(None, Shifted(**kw), 0.01)
     np.testing.assert_allclose(shifted.q_ref - plain.q_ref, 0.01, rtol=0, atol=1e-12)
+
+
+def test_the_effort_test_is_abs_within_the_limits():
+    # the generated chain of comparisons is |tau_j| <= limit_j for every j, False for a NaN
+    from ptpin.simulator import _within
+
+    limits = (87.0, math.inf, 0.0, 12.0, 1e-300)
+    within = _within(limits)
+    rng = np.random.default_rng(3)
+    specials = [0.0, -0.0, 12.0, -12.0, np.nextafter(12.0, 13.0), math.inf, -math.inf, math.nan]
+    for _ in range(3000):
+        x = rng.normal(0.0, 30.0, 5)
+        x[rng.random(5) < 0.3] = rng.choice(specials)
+        want = bool(np.all(np.abs(x) <= np.array(limits)))
+        assert within(*x.tolist()) is want, x
+    assert _within(())() is True
+
+
+class _OneBuffer:
+    """Returns its one torque buffer, overwritten in place at every step."""
+
+    def __init__(self, view: bool = False):
+        self.buf = np.zeros(14 if view else 7)
+        self.out = self.buf[::2] if view else self.buf
+        self.k = 0
+
+    def reset(self, t, q, v):
+        self.k = 0
+
+    def step(self, t, q, v, ref):
+        self.k += 1
+        self.out[:] = 0.01 * self.k
+        return self.out
+
+
+@pytest.mark.parametrize("view", [False, True])
+def test_the_log_keeps_each_sample_as_it_was(panda, view):
+    # a controller reusing its output (or returning a strided view) is logged step by step
+    res = ptpin.Simulator(panda, dt=1e-3).run(_OneBuffer(view), None, 0.005)
+    want = 0.01 * np.arange(1, 6)[:, None] * np.ones(7)
+    assert np.array_equal(res.tau_cmd, want) and np.array_equal(res.tau, want)
+    assert res.q.flags.owndata and res.tau_cmd.flags.c_contiguous
+
+
+def test_a_reference_of_other_array_likes_is_converted_and_checked(panda):
+    q0 = panda.q0
+
+    def lists(t):  # lists, integers and float32: logged as float64 values
+        return ReferenceSample(q0.tolist(), np.zeros(7, dtype=int), np.ones(7, np.float32))
+
+    res = ptpin.Simulator(panda, dt=1e-3).run(None, lists, 0.003)
+    assert res.q_ref.dtype == float and np.array_equal(res.q_ref, np.tile(q0, (3, 1)))
+    assert np.array_equal(res.v_ref, np.zeros((3, 7)))
+    assert np.array_equal(res.a_ref, np.ones((3, 7)))
+
+    def shrinking(t):  # the right shape at t = 0 only
+        return ReferenceSample(q0 if t == 0.0 else q0[:6], np.zeros(7), np.zeros(7))
+
+    with pytest.raises(ptpin.ConfigurationError, match=r"q_ref must have 7 values .*\(6,\)"):
+        ptpin.Simulator(panda, dt=1e-3).run(None, shrinking, 0.003)
+
+
+class _SinglePrecisionEuler(Integrator):
+    """Semi-implicit Euler whose state is rounded to float32 (a user's integrator)."""
+
+    name = "euler32"
+    order = 1
+
+    def step(self, plant, t, q, v, tau, dt):
+        q1, v1, a = get_integrator("euler").step(plant, t, q, v, tau, dt)
+        return q1.astype(np.float32), v1.astype(np.float32), a.astype(np.float32)
+
+
+def test_the_arrays_of_a_users_integrator_are_converted(panda):
+    res = ptpin.Simulator(panda, dt=1e-3, integrator=_SinglePrecisionEuler()).run(None, None, 0.004)
+    assert res.q.dtype == float and np.array_equal(res.q[1:], res.q[1:].astype(np.float32))
+    assert not np.array_equal(res.q[1], res.q[0])  # it moved (under gravity)

@@ -434,6 +434,7 @@ class _Loop:
         minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
         hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
         ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
+        size = log.record.itemsize
         tau = tau_cmd = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
@@ -445,30 +446,25 @@ class _Loop:
                         ref = reference(t)
                     stage = "controller"
                     out = ctrl_step(t, q, v, ref)  # the log copies it: it may be reused
-                    if type(out) is ndarray and out.dtype is f8 and out.shape == shape:
-                        tau_cmd = out
-                    else:
-                        tau_cmd = _command(out, t, robot)
+                    own = type(out) is ndarray and out.dtype is f8 and out.shape == shape
+                    tau_cmd = out if own else _command(out, t, robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
                     stage = "plant"
-                    # the command as it is unless some |tau_j| exceeds its limit (or is NaN)
+                    tau = tau_cmd  # as it is unless some |tau_j| exceeds its limit (or is NaN)
                     if saturate and not within(*tau_cmd.tolist()):
-                        tau = maximum(tau_cmd, lo)
-                        minimum(tau, hi, out=tau)
-                    else:
-                        tau = tau_cmd
+                        tau = minimum(maximum(tau_cmd, lo), hi)
                 q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
                     row = (q, v, a, tau_cmd, tau, ref.q, ref.v, ref.a, plant.last_disturbance)
-                    try:  # a reference of float64 arrays (else AttributeError: converted)
-                        if ref.q.dtype is f8 is ref.v.dtype is ref.a.dtype and trusted:
-                            write(join((*row, plant.last_contact)))
-                        else:
-                            log.convert(row, plant.last_contact)
-                    except (AttributeError, BufferError, TypeError):  # e.g. not contiguous
-                        log.convert(row, plant.last_contact)
+                    try:  # float64 arrays (else converted), contiguous (else BufferError)
+                        f = ref.q.dtype is f8 is ref.v.dtype is ref.a.dtype and trusted
+                        data = join((*row, plant.last_contact)) if f else b""
+                    except (AttributeError, BufferError, TypeError):
+                        data = b""
+                    # else converted, or refused naming the signal of the wrong size
+                    write(data) if len(data) == size else log.convert(row, plant.last_contact)
                     if report is not None:
                         log.record_internals(report())
                 if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
