@@ -457,14 +457,15 @@ class _Loop:
                         tau = minimum(maximum(tau_cmd, lo), hi)
                 q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
-                    row = (q, v, a, tau_cmd, tau, ref.q, ref.v, ref.a, plant.last_disturbance)
+                    rq, rv, ra, d = ref.q, ref.v, ref.a, plant.last_disturbance
+                    row = (q, v, a, tau_cmd, tau, rq, rv, ra, d, plant.last_contact)
                     try:  # float64 arrays (else converted), contiguous (else BufferError)
-                        f = ref.q.dtype is f8 is ref.v.dtype is ref.a.dtype and trusted
-                        data = join((*row, plant.last_contact)) if f else b""
+                        f8_ref = rq.dtype is f8 is rv.dtype is ra.dtype and trusted
+                        data = join(row) if f8_ref else b""
                     except (AttributeError, BufferError, TypeError):
                         data = b""
                     # else converted, or refused naming the signal of the wrong size
-                    write(data) if len(data) == size else log.convert(row, plant.last_contact)
+                    write(data) if len(data) == size else log.convert(row)
                     if report is not None:
                         log.record_internals(report())
                 if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
@@ -497,7 +498,7 @@ class _Log:
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
 
-    def convert(self, row: tuple[Any, ...], contact: Any) -> None:
+    def convert(self, row: tuple[Any, ...]) -> None:
         """Write one sample (the arrays of ``_FLOATS`` in order, then the contacts)
         of any array-likes: each converted to float64 (bool), one value per joint.
 
@@ -506,7 +507,7 @@ class _Log:
         """
         fields = self.record.fields
         parts = []
-        for name, x in zip((*_FLOATS, "stop_contact"), (*row, contact)):
+        for name, x in zip((*_FLOATS, "stop_contact"), row):
             dtype, shape = fields[name][0].base, fields[name][0].shape
             arr = np.ascontiguousarray(x, dtype=dtype)  # refuses what it cannot hold
             if arr.size != shape[0]:
