@@ -166,8 +166,8 @@ def test_the_effort_test_is_abs_within_the_limits():
         x = rng.normal(0.0, 30.0, 5)
         x[rng.random(5) < 0.3] = rng.choice(specials)
         want = bool(np.all(np.abs(x) <= np.array(limits)))
-        assert within(*x.tolist()) is want, x
-    assert _within(())() is True
+        assert within(x.tolist()) is want, x
+    assert _within(())([]) is True
 
 
 class _OneBuffer:

@@ -453,7 +453,7 @@ class _Loop:
                         on_sample(t, q, ref.q)
                     stage = "plant"
                     tau = tau_cmd  # as it is unless some |tau_j| exceeds its limit (or is NaN)
-                    if saturate and not within(*tau_cmd.tolist()):
+                    if saturate and not within(tau_cmd.tolist()):
                         tau = minimum(maximum(tau_cmd, lo), hi)
                 q_next, v_next, a = step(t, q, v, tau)
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
@@ -573,15 +573,15 @@ def _record(nq: int, nv: int) -> np.dtype[Any]:
 
 
 @functools.lru_cache(maxsize=64)
-def _within(limits: tuple[float, ...]) -> Callable[..., bool]:
-    """``within(tau_0, ..., tau_n-1)``: whether every -limit_j <= tau_j <= limit_j, i.e.
-    |tau_j| <= limit_j (``False`` for a NaN), as one chain of float comparisons
-    written for these limits (the loop tests each command: a third fewer
-    instructions than ``all(map(le, map(abs, tau), limits))`` on a Panda)."""
-    args = [f"x{j}" for j in range(len(limits))]
-    test = " and ".join(f"-{lim!r} <= {x} <= {lim!r}" for x, lim in zip(args, limits))
+def _within(limits: tuple[float, ...]) -> Callable[[list[float]], bool]:
+    """``within(tau)``, ``tau`` a list of n floats: whether every
+    -limit_j <= tau[j] <= limit_j, i.e. |tau_j| <= limit_j (``False`` for a NaN), as
+    one chain of float comparisons written for these limits (the loop tests each
+    command: a quarter to a third less time than ``all(map(le, map(abs, tau), limits))``
+    on a Panda, measured)."""
+    test = " and ".join(f"-{lim!r} <= x[{j}] <= {lim!r}" for j, lim in enumerate(limits))
     namespace = {"inf": math.inf, "nan": math.nan}  # the repr of non-finite limits
-    exec(f"def within({', '.join(args)}):\n    return {test or 'True'}\n", namespace)
+    exec(f"def within(x):\n    return {test or 'True'}\n", namespace)
     return namespace["within"]
 
 
