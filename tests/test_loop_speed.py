@@ -229,3 +229,27 @@ def test_the_arrays_of_a_users_integrator_are_converted(panda):
     res = ptpin.Simulator(panda, dt=1e-3, integrator=_SinglePrecisionEuler()).run(None, None, 0.004)
     assert res.q.dtype == float and np.array_equal(res.q[1:], res.q[1:].astype(np.float32))
     assert not np.array_equal(res.q[1], res.q[0])  # it moved (under gravity)
+
+
+@pytest.mark.parametrize("name", ["euler", "rk4"])
+def test_the_checked_stepper_tells_whether_the_speed_is_within(panda, name):
+    # the same numbers as step(), and ok == (|v_next| <= max_speed), False for a NaN
+    method = get_integrator(name)
+    stops = JointStops.for_robot(panda, 1e-3)
+    plant_a, plant_b = Plant(panda, stops=stops), Plant(panda, stops=stops)
+    checked = method.checked_stepper(plant_b, 1e-3, 2.0)
+    q, v = panda.q0.copy(), np.zeros(7)
+    rng = np.random.default_rng(5)
+    seen = set()
+    for k in range(60):
+        tau = rng.normal(0.0, 30.0, 7)
+        want = method.step(plant_a, k * 1e-3, q, v, tau, 1e-3)
+        *got, ok = checked(k * 1e-3, q, v, tau)
+        for x, y in zip(got, want):
+            assert np.array_equal(x, y), k
+        assert ok is bool(np.linalg.norm(want[1]) <= 2.0)
+        seen.add(ok)
+        q, v = got[0], got[1]
+    assert seen == {True, False}
+    nan = np.full(7, np.nan)
+    assert checked(0.0, panda.q0.copy(), np.zeros(7), nan)[3] is False

@@ -31,11 +31,24 @@ from .errors import UnknownNameError
 from .joint_stops import CLEAR_SPEED
 from .plant import Plant
 
-__all__ = ["RK4", "Integrator", "SemiImplicitEuler", "get_integrator", "register_integrator"]
+__all__ = [
+    "RK4",
+    "CheckedStepper",
+    "Integrator",
+    "SemiImplicitEuler",
+    "Stepper",
+    "checked",
+    "get_integrator",
+    "register_integrator",
+]
 
 _State = tuple[np.ndarray, np.ndarray, np.ndarray]
 #: One step of a run: (t, q, v, tau) -> (q_next, v_next, a0).
 Stepper = Callable[[float, np.ndarray, np.ndarray, np.ndarray], _State]
+#: A step that also tells whether |v_next| <= a speed: (t, q, v, tau) -> (q_next, v_next, a0, ok).
+CheckedStepper = Callable[
+    [float, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, bool]
+]
 
 
 class Integrator(ABC):
@@ -67,6 +80,12 @@ class Integrator(ABC):
         step = self.step
         return lambda t, q, v, tau: step(plant, t, q, v, tau, dt)
 
+    def checked_stepper(self, plant: Plant, dt: float, max_speed: float) -> CheckedStepper:
+        """:meth:`stepper` whose step also returns whether |v_next| (2-norm) <= ``max_speed``
+        [rad/s] (``False`` for a NaN): what a simulation's divergence test needs.
+        Semi-implicit Euler computes |v_next| anyway (for its stop test) and returns it."""
+        return checked(self.stepper(plant, dt), max_speed)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
@@ -84,22 +103,31 @@ class SemiImplicitEuler(Integrator):
         return plant.integrate(q, dt * v_next), v_next, a
 
     def stepper(self, plant: Plant, dt: float) -> Stepper:
-        """``step`` bound to ``plant`` and ``dt``. Along a run (each call given the
-        q it returned last) the stops' test is skipped while a lower bound of
+        """``step`` bound to ``plant`` and ``dt`` (:meth:`checked_stepper` without the
+        speed test)."""
+        checked = self.checked_stepper(plant, dt, math.inf)
+        return lambda t, q, v, tau: checked(t, q, v, tau)[:3]
+
+    def checked_stepper(self, plant: Plant, dt: float, max_speed: float) -> CheckedStepper:
+        """``step`` bound to ``plant`` and ``dt``, also telling whether |v_next| <=
+        ``max_speed``. Along a run (each call given the q and v it returned last, not
+        changed in place) the stops' test is skipped while a lower bound of
         :meth:`ptpin.joint_stops.JointStops.slack` stays positive: q moves by
         dt |v_next| at most per step, so the bound drops by that (rounding
-        allowed for) and the exact slack is taken again only when it runs out."""
+        allowed for) and the exact slack is taken again only when it runs out.
+        |v_next| is computed once, for the speed test and the next step's stop test."""
         acceleration, integrate = plant.bound_acceleration(dt), plant.integrate
         free, stops = plant.bound_free_acceleration(dt), plant.stops
         if free is None or stops is None:
-            return _euler(acceleration, integrate, dt)
+            return _euler(acceleration, integrate, dt, max_speed)
         reach = dt * (1.0 + 1e-9)  # |dq_j| <= dt |v| in exact arithmetic; rounding allowed
         slack_of, hypot = stops.slack, math.hypot
         last, slack = None, -1.0  # the q returned last, and a lower bound of its slack
+        last_v, last_speed = None, 0.0  # the v returned last, and its 2-norm
 
-        def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
-            nonlocal last, slack
-            speed = hypot(*v.tolist())  # |v| (cheaper than v.dot(v) for a few joints)
+        def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
+            nonlocal last, slack, last_v, last_speed
+            speed = last_speed if v is last_v else hypot(*v.tolist())  # |v|
             if speed < CLEAR_SPEED:  # then clear(q, v) is slack(q) > 0 (False for NaN)
                 s = slack - reach * speed - 1e-9 if q is last else -1.0
                 slack = s if s > 0.0 else slack_of(q)
@@ -110,19 +138,35 @@ class SemiImplicitEuler(Integrator):
             v_next = dt * a  # the operations of step(), in its order
             v_next += v
             last = integrate(q, dt * v_next)
-            return last, v_next, a
+            last_v, last_speed = v_next, hypot(*v_next.tolist())
+            return last, v_next, a, last_speed <= max_speed
 
         return step
 
 
-def _euler(acceleration: Callable[..., np.ndarray], integrate: Callable, dt: float) -> Stepper:
-    """Semi-implicit Euler with a bound ``acceleration(t, q, v, tau)``."""
+def checked(step: Stepper, max_speed: float) -> CheckedStepper:
+    """``step`` whose result also tells whether |v_next| (2-norm) <= ``max_speed``
+    (``False`` for a NaN)."""
+    hypot = math.hypot
 
-    def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _State:
+    def checked_step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
+        q_next, v_next, a = step(t, q, v, tau)
+        return q_next, v_next, a, hypot(*v_next.tolist()) <= max_speed
+
+    return checked_step
+
+
+def _euler(
+    acceleration: Callable[..., np.ndarray], integrate: Callable, dt: float, max_speed: float
+) -> CheckedStepper:
+    """Semi-implicit Euler with a bound ``acceleration(t, q, v, tau)``, checked."""
+    hypot = math.hypot
+
+    def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
         a = acceleration(t, q, v, tau)  # the operations of SemiImplicitEuler.step, in order
         v_next = dt * a
         v_next += v
-        return integrate(q, dt * v_next), v_next, a
+        return integrate(q, dt * v_next), v_next, a, hypot(*v_next.tolist()) <= max_speed
 
     return step
 

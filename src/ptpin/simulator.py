@@ -23,7 +23,15 @@ from .errors import (
     SimulationDivergedError,
     UnknownNameError,
 )
-from .integrators import RK4, Integrator, SemiImplicitEuler, Stepper, get_integrator
+from .integrators import (
+    RK4,
+    CheckedStepper,
+    Integrator,
+    SemiImplicitEuler,
+    Stepper,
+    checked,
+    get_integrator,
+)
 from .joint_friction import SMOOTHING
 from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
@@ -279,22 +287,30 @@ class Simulator:
             -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
         )
 
-    def plant_for_run(self, disturbance: Disturbance | None) -> tuple[Any, Stepper]:
+    def plant_for_run(
+        self, disturbance: Disturbance | None, *, max_speed: float | None = None
+    ) -> tuple[Any, Stepper | CheckedStepper]:
         """A fresh plant for one run and its step at ``dt``: ``step(t, q, v, tau)`` ->
-        (q_next, v_next, a0) (:meth:`ptpin.integrators.Integrator.stepper`)."""
+        (q_next, v_next, a0) (:meth:`ptpin.integrators.Integrator.stepper`); with
+        ``max_speed`` [rad/s] it also returns whether |v_next| <= max_speed
+        (:meth:`~ptpin.integrators.Integrator.checked_stepper`)."""
         dt = self.dt
         if self.plant == "mujoco":
             from .mujoco_plant import MujocoPlant
 
             mj = MujocoPlant(self.robot, dt=dt, disturbance=disturbance, stops=self.stops)
-            return mj, lambda t, q, v, tau: mj.step(t, q, v, tau, dt)
+            if max_speed is None:
+                return mj, lambda t, q, v, tau: mj.step(t, q, v, tau, dt)
+            return mj, checked(lambda t, q, v, tau: mj.step(t, q, v, tau, dt), max_speed)
         plant = Plant(
             self.robot,
             friction_smoothing=self.friction_smoothing,
             disturbance=disturbance,
             stops=self.stops,
         )
-        return plant, self.integrator.stepper(plant, dt)
+        if max_speed is None:
+            return plant, self.integrator.stepper(plant, dt)
+        return plant, self.integrator.checked_stepper(plant, dt, max_speed)
 
     def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
@@ -408,7 +424,7 @@ class _Loop:
         self.log.trusted = type(sim.integrator) in (SemiImplicitEuler, RK4)
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
-        self.plant, self.step = sim.plant_for_run(disturbance)
+        self.plant, self.step = sim.plant_for_run(disturbance, max_speed=sim.max_velocity)
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
@@ -432,7 +448,6 @@ class _Loop:
         dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
-        hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
         ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
         size = log.record.itemsize
         tau = tau_cmd = np.zeros(shape)
@@ -455,7 +470,7 @@ class _Loop:
                     tau = tau_cmd  # as it is unless some |tau_j| exceeds its limit (or is NaN)
                     if saturate and not within(tau_cmd.tolist()):
                         tau = minimum(maximum(tau_cmd, lo), hi)
-                q_next, v_next, a = step(t, q, v, tau)
+                q_next, v_next, a, slow = step(t, q, v, tau)  # slow: |v_next| <= max_v
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
                     rq, rv, ra, d = ref.q, ref.v, ref.a, plant.last_disturbance
                     row = (q, v, a, tau_cmd, tau, rq, rv, ra, d, plant.last_contact)
@@ -468,7 +483,7 @@ class _Loop:
                     write(data) if len(data) == size else log.convert(row)
                     if report is not None:
                         log.record_internals(report())
-                if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
+                if not slow and not np.abs(v_next).max() <= max_v:  # every |v_j| <= max_v
                     raise _Diverged(t + dt, q_next, v_next)
                 q, v = q_next, v_next
                 if bar is not None and (k % 200 == 0 or k == n_steps - 1):
