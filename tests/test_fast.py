@@ -6,6 +6,9 @@ automatically when the kernel is built."""
 from __future__ import annotations
 
 import dataclasses
+import re
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -81,6 +84,31 @@ def _assert_equal(r_py, r_c, atol=ATOL):
     assert np.array_equal(r_c.stop_contact, r_py.stop_contact)
     for key, value in r_c.internals.items():
         np.testing.assert_allclose(value, r_py.internals[key], rtol=1e-9, atol=atol, err_msg=key)
+
+
+#: Pinocchio's algorithms the kernel calls (``_fast/pin_util.hpp``, namespace ``algo``), named
+#: where their implementation lives (rnea & co. are thin templates over ``impl::``).
+ALGORITHMS = (
+    "aba", "crba", "integrate", "impl::rnea", "impl::nonLinearEffects",
+    "impl::computeGeneralizedGravity",
+)  # fmt: skip
+
+
+@pytest.mark.skipif(shutil.which("nm") is None, reason="needs binutils' nm")
+def test_the_kernel_calls_pinocchios_compiled_algorithms_and_instantiates_none(kernel):
+    """Every algorithm is imported from libpinocchio_default, none compiled into the
+    kernel: a call with a non-instantiated signature (an Eigen::Map, say) would compile
+    the whole algorithm again, minutes of build time."""
+
+    def symbols(which: str) -> str:
+        args = ["nm", "-C", which, str(kernel)]
+        return subprocess.run(args, capture_output=True, text=True, check=True).stdout
+
+    pattern = r"pinocchio::{}<double"
+    defined, imported = symbols("--defined-only"), symbols("--undefined-only")
+    for name in ALGORITHMS:
+        assert re.search(pattern.format(name), imported), f"{name} is not imported"
+        assert not re.search(pattern.format(name), defined), f"{name} is compiled in the kernel"
 
 
 @pytest.mark.parametrize("name", COMPILED)
@@ -251,3 +279,50 @@ def test_compiled_batch_with_coulomb_friction_stops_and_a_diverging_item():
     )
     assert np.isfinite(b.diverged_at[2]) and np.isnan(np.delete(b.diverged_at, 2)).all()
     _assert_batches_equal(a, b)
+
+
+def test_a_thread_reusing_its_controller_gives_each_item_its_own_run():
+    """One thread runs every item on one reconfigured controller: items with their own
+    bounds score as each run alone in a fresh kernel controller (the bandwidth, which
+    sets the batch's shared observer, is left alike)."""
+    B = 4
+    ref, q0s, dist = _batch_case(PANDA, B, np.random.default_rng(3))
+    base = ptpin.tracking_params(PANDA)
+    plist = [dataclasses.replace(base, eta_T=e) for e in (0.01, 0.02, 0.005, 0.015)]
+    make = lambda: ptpin.PrescribedTimeController(PANDA, plist, batch=B)  # noqa: E731
+    sim = BatchSimulator(PANDA, B, backend="compiled", num_threads=1)
+    together = sim.run(make(), ref, 1.5, q0=q0s, disturbance=dist)
+    for b in range(B):
+        one = BatchSimulator(PANDA, 1, backend="compiled", num_threads=1).run(
+            ptpin.PrescribedTimeController(PANDA, [plist[b]], batch=1),
+            ptpin.Sinusoid(amplitude=ref.amplitude[b : b + 1], frequency=ref.frequency[b : b + 1],
+                           phase=ref.phase[b : b + 1], offset=ref.offset[b : b + 1]),
+            1.5, q0=q0s[b : b + 1],
+            disturbance=SinusoidalDisturbance(dist.amplitude[b : b + 1], 0.5, 0.0),
+        )  # fmt: skip
+        for name, value in one.metrics.items():
+            assert np.array_equal(together.metrics[name][b], value[0], equal_nan=True), name
+    assert len(np.unique(together.metrics["rms_e1_after_T"], axis=0)) == B  # items differ
+
+
+class _SampledSinusoid(ptpin.Sinusoid):
+    """The same reference through the sampled-table path (a subclass is not compiled)."""
+
+
+def test_a_per_item_sinusoid_reference_equals_its_sampled_table():
+    B = 3
+    ref, q0s, dist = _batch_case(PANDA, B, np.random.default_rng(4))
+    table = _SampledSinusoid(
+        amplitude=ref.amplitude, frequency=ref.frequency, phase=ref.phase, offset=ref.offset
+    )
+    make = lambda: ptpin.PrescribedTimeController(  # noqa: E731
+        PANDA, ptpin.tracking_params(PANDA), batch=B
+    )
+    sim = BatchSimulator(PANDA, B, backend="compiled")
+    a = sim.run(make(), ref, 0.6, q0=q0s, disturbance=dist)
+    b = sim.run(make(), table, 0.6, q0=q0s, disturbance=dist)
+    _assert_batches_equal(a, b)
+    from ptpin._fast import inputs
+
+    assert inputs.item_sinusoid(ref, B, PANDA.nv) is not None
+    assert inputs.item_sinusoid(table, B, PANDA.nv) is None

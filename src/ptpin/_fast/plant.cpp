@@ -80,20 +80,24 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
     }
   }
   for (int j = 0; j < n_; ++j) {  // JointFriction.torque / slope, linearly implicit
-    if (damping_[j] == 0.0 && coulomb_[j] == 0.0) continue;
+    if (coulomb_[j] == 0.0) {  // viscous only: no tanh (its terms would be 0 * tanh)
+      rhs_[j] -= damping_[j] * v[j];
+      arm_[j] += h * damping_[j];
+      continue;
+    }
     const double th = std::tanh(v[j] / vs_);
     rhs_[j] -= damping_[j] * v[j] + coulomb_[j] * th;
     arm_[j] += h * (damping_[j] + coulomb_[j] / vs_ * (1.0 - th * th));
   }
   model_.armature = arm_;
   if (model_.mimicking_joints.empty())
-    a = pinocchio::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
+    a = util::algo::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
   else
     a = util::forward_dynamics(model_, data_, q, v, rhs_);
   v_next.noalias() = h * a;
   v_next += v;
   dq_.noalias() = h * v_next;
-  pinocchio::integrate(model_, q, dq_, q_next);
+  util::algo::integrate(model_, q, dq_, q_next);
 }
 
 double Plant::position(const Vec& q, int j) const {
