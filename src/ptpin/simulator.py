@@ -422,6 +422,7 @@ class _Loop:
         self.log = _Log(robot.nq, robot.nv, n_log, (self.every, sim.dt))
         # the arrays of ptpin's own plants and integrators are float64 (others are converted)
         self.log.trusted = type(sim.integrator) in (SemiImplicitEuler, RK4)
+        self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance, max_speed=sim.max_velocity)
@@ -437,19 +438,15 @@ class _Loop:
         return self.log.result(self.sim.robot, self.meta, self.sim.saturation_level())
 
     def run(self, q, v, bar, on_sample) -> None:
-        """Advance ``n_steps`` physics steps from (q, v), logging as configured.
-
-        Raises:
-            _Diverged: The state became non-finite or ran away.
-            _Failed: The reference, the controller or ``on_sample`` raised (the cause).
-        """
+        """Advance ``n_steps`` physics steps from (q, v), logging as configured. Raises
+        _Diverged (the state ran away) or _Failed (the reference, controller or on_sample raised)."""
         plant, log, reference, step = self.plant, self.log, self.reference, self.step
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
         dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
         ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
-        size = log.record.itemsize
+        size, disturbed = log.record.itemsize, log.disturbed
         tau = tau_cmd = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
@@ -472,8 +469,8 @@ class _Loop:
                         tau = minimum(maximum(tau_cmd, lo), hi)
                 q_next, v_next, a, slow = step(t, q, v, tau)  # slow: |v_next| <= max_v
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
-                    rq, rv, ra, d = ref.q, ref.v, ref.a, plant.last_disturbance
-                    row = (q, v, a, tau_cmd, tau, rq, rv, ra, d, plant.last_contact)
+                    rq, rv, ra = ref.q, ref.v, ref.a
+                    row = (q, v, a, tau_cmd, rq, rv, ra, plant.last_contact)
                     try:  # float64 arrays (else converted), contiguous (else BufferError)
                         f8_ref = rq.dtype is f8 is rv.dtype is ra.dtype and trusted
                         data = join(row) if f8_ref else b""
@@ -481,6 +478,10 @@ class _Loop:
                         data = b""
                     # else converted, or refused naming the signal of the wrong size
                     write(data) if len(data) == size else log.convert(row)
+                    if tau is not tau_cmd:  # clipped: the command applied differs
+                        log.clipped[k] = tau
+                    if disturbed:
+                        log.disturbances.append(plant.last_disturbance)
                     if report is not None:
                         log.record_internals(report())
                 if not slow and not np.abs(v_next).max() <= max_v:  # every |v_j| <= max_v
@@ -498,10 +499,12 @@ class _Loop:
 
 class _Log:
     """The samples of one run, each copied when it is taken into one growing buffer
-    of fixed-size records (q, v, ddq, tau_cmd, tau, q_ref, v_ref, a_ref,
-    disturbance as float64, then the stop contacts as bools), read as columns at
-    the end: no array is kept alive between steps, so the loop's small arrays
-    reuse their memory. The controller's internals in preallocated buffers."""
+    of fixed-size records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref as float64,
+    then the stop contacts as bools), read as columns at the end: no array is kept
+    alive between steps, so the loop's small arrays reuse their memory. The applied
+    torque is the command but where it was clipped (``clipped``, by step); the
+    disturbances, when one is given, are kept as arrays. The controller's internals
+    in preallocated buffers."""
 
     def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
@@ -510,6 +513,9 @@ class _Log:
         self.buffer = io.BytesIO()
         self.write = self.buffer.write  # the loop writes a sample's bytes: one record
         self.trusted = True  # the loop's own arrays are float64 (else each sample is converted)
+        self.clipped: dict[int, np.ndarray] = {}  # step -> the torque applied, if not the command
+        self.disturbed = False  # True: the disturbances are appended to ``disturbances``
+        self.disturbances: list[Any] = []
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
 
@@ -547,8 +553,14 @@ class _Log:
             records = np.frombuffer(buf, dtype=self.record)
             cols = {name: records[name].copy() for name in self.record.names}
             del records  # the buffer is released: the log may grow again
-        n = len(cols["q"])
-        cols["t"] = (np.arange(n) * self.every).astype(float) * self.dt  # as k * dt in the loop
+        n, every, nv = len(cols["q"]), self.every, self.nv
+        cols["t"] = (np.arange(n) * every).astype(float) * self.dt  # as k * dt in the loop
+        cols["tau"] = cols["tau_cmd"].copy()
+        for k, tau in self.clipped.items():
+            if k % every == 0 and k // every < n:
+                cols["tau"][k // every] = tau
+        dist = self.disturbances[:n]
+        cols["disturbance"] = _stack(dist, n, nv) if self.disturbed else np.zeros((n, nv))
         return cols
 
     def result(
@@ -577,7 +589,15 @@ class _Log:
 
 
 #: The float64 signals of a log record, in order.
-_FLOATS = ("q", "v", "ddq", "tau_cmd", "tau", "q_ref", "v_ref", "a_ref", "disturbance")
+_FLOATS = ("q", "v", "ddq", "tau_cmd", "q_ref", "v_ref", "a_ref")
+
+
+def _stack(arrays: list[Any], n: int, width: int) -> np.ndarray:
+    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
+    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
+        return np.concatenate(arrays, dtype=float).reshape(n, width)
+    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
+        return np.array(arrays, dtype=float).reshape(n, width)
 
 
 @functools.lru_cache(maxsize=64)
