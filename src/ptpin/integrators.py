@@ -15,6 +15,10 @@ built with ``batch=B``) does the dynamics and the integration of either.
   which is exact RK4 on vector spaces and on the commutative SO(2) of
   continuous joints.
 
+A run steps through :meth:`Integrator.stepper` (or
+:meth:`Integrator.checked_stepper`, which also tells whether |v_next| stays
+under a speed: the simulator's divergence test).
+
 New integrators subclass :class:`Integrator` and are added with
 :func:`register_integrator`.
 """
@@ -45,10 +49,9 @@ __all__ = [
 _State = tuple[np.ndarray, np.ndarray, np.ndarray]
 #: One step of a run: (t, q, v, tau) -> (q_next, v_next, a0).
 Stepper = Callable[[float, np.ndarray, np.ndarray, np.ndarray], _State]
+_Checked = tuple[np.ndarray, np.ndarray, np.ndarray, bool]
 #: A step that also tells whether |v_next| <= a speed: (t, q, v, tau) -> (q_next, v_next, a0, ok).
-CheckedStepper = Callable[
-    [float, np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray, bool]
-]
+CheckedStepper = Callable[[float, np.ndarray, np.ndarray, np.ndarray], _Checked]
 
 
 class Integrator(ABC):
@@ -125,7 +128,7 @@ class SemiImplicitEuler(Integrator):
         last, slack = None, -1.0  # the q returned last, and a lower bound of its slack
         last_v, last_speed = None, 0.0  # the v returned last, and its 2-norm
 
-        def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
+        def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _Checked:
             nonlocal last, slack, last_v, last_speed
             speed = last_speed if v is last_v else hypot(*v.tolist())  # |v|
             if speed < CLEAR_SPEED:  # then clear(q, v) is slack(q) > 0 (False for NaN)
@@ -149,7 +152,7 @@ def checked(step: Stepper, max_speed: float) -> CheckedStepper:
     (``False`` for a NaN)."""
     hypot = math.hypot
 
-    def checked_step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
+    def checked_step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _Checked:
         q_next, v_next, a = step(t, q, v, tau)
         return q_next, v_next, a, hypot(*v_next.tolist()) <= max_speed
 
@@ -162,7 +165,7 @@ def _euler(
     """Semi-implicit Euler with a bound ``acceleration(t, q, v, tau)``, checked."""
     hypot = math.hypot
 
-    def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray):
+    def step(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> _Checked:
         a = acceleration(t, q, v, tau)  # the operations of SemiImplicitEuler.step, in order
         v_next = dt * a
         v_next += v
