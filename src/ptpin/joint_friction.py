@@ -16,6 +16,7 @@ semi-implicit Euler integrator treats this slope implicitly (see
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,20 +55,17 @@ class JointFriction:
             raise ConfigurationError(
                 f"damping and coulomb must be 1-D of equal size, got {d.shape} and {c.shape}"
             )
-        if (
-            np.any(d < 0)
-            or np.any(c < 0)
-            or not (np.all(np.isfinite(d)) and np.all(np.isfinite(c)))
-        ):
+        dl, cl = d.tolist(), c.tolist()  # Python floats: a plant is built for every run
+        if not all(0.0 <= x < math.inf for x in dl + cl):  # False for a NaN
             raise ConfigurationError(
-                f"damping and coulomb must be finite and >= 0, got {d.tolist()} and {c.tolist()}"
+                f"damping and coulomb must be finite and >= 0, got {dl} and {cl}"
             )
         if not (np.isfinite(self.smoothing) and self.smoothing > 0):
             raise ConfigurationError(f"smoothing must be > 0 [rad/s], got {self.smoothing}")
         object.__setattr__(self, "damping", d)
         object.__setattr__(self, "coulomb", c)
-        object.__setattr__(self, "active", bool(np.any(d > 0) or np.any(c > 0)))
-        object.__setattr__(self, "has_coulomb", bool(np.any(c > 0)))
+        object.__setattr__(self, "active", any(x > 0.0 for x in dl + cl))
+        object.__setattr__(self, "has_coulomb", any(x > 0.0 for x in cl))
 
     def torque(self, v: np.ndarray, coulomb_v: np.ndarray | None = None) -> np.ndarray:
         """Passive torque opposing the motion [N·m] at joint velocity ``v`` [rad/s].
