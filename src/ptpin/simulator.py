@@ -549,10 +549,16 @@ class _Log:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every signal logged so far, one array (samples, values) each, the time included."""
+        record = self.record
+        end = record.fields["stop_contact"][1]  # the float64 part, then the contacts
         with self.buffer.getbuffer() as buf:
-            records = np.frombuffer(buf, dtype=self.record)
-            cols = {name: records[name].copy() for name in self.record.names}
-            del records  # the buffer is released: the log may grow again
+            raw = np.frombuffer(buf, dtype=np.uint8).reshape(-1, record.itemsize)
+            floats = raw[:, :end].copy().view(_F8)  # aligned (records are not): fast copies
+            cols = {"stop_contact": raw[:, end:].view(_BOOL).copy()}
+            del raw  # the buffer is released: the log may grow again
+        for name in _FLOATS:
+            sub, offset = record.fields[name]
+            cols[name] = floats[:, offset // 8 : offset // 8 + sub.shape[0]].copy()
         n, every, nv = len(cols["q"]), self.every, self.nv
         cols["t"] = (np.arange(n) * every).astype(float) * self.dt  # as k * dt in the loop
         cols["tau"] = cols["tau_cmd"].copy()
