@@ -149,9 +149,10 @@ class Plant:
         self.last_disturbance = self.zero
         self._minus_damping = -self.friction.damping
         self.stops = stops if stops is not None and stops.active else None
-        self.last_contact = np.zeros(self.shape, dtype=bool)
-        self._no_contact = np.zeros(self.shape, dtype=bool)  # shared: never written
-        self._no_contact.flags.writeable = False
+        #: The read-only all-False mask that ``last_contact`` is while no stop acts.
+        self.no_contact = np.zeros(self.shape, dtype=bool)
+        self.no_contact.flags.writeable = False
+        self.last_contact = self.no_contact
         self._stop_h = stops.dt if stops is not None else 0.0
         self._stop_model: pin.Model | None = None  # a batch's per-item ABA in contact
         self._stop_data: pin.Data | None = None
@@ -228,7 +229,7 @@ class Plant:
             return None
         if self.disturbance is None and fr.active and implicit_dt > 0.0:
             return self._bound_damped(implicit_dt)
-        stops, no_contact = self.stops, self._no_contact
+        stops, no_contact = self.stops, self.no_contact
         disturbed, active, implicit = self.disturbance is not None, fr.active, implicit_dt > 0.0
         minus_d, aba, implicit_aba = self._minus_damping, self._aba, self._implicit_aba
         arm = self.armature + implicit_dt * fr.damping
@@ -257,7 +258,7 @@ class Plant:
         once and ABA called on the implicit model directly."""
         fd, model, data = self._fd, self.implicit_model, self.implicit_data
         minus_d, arm = self._minus_damping, self.armature + h * self.friction.damping
-        stops, no_contact = self.stops is not None, self._no_contact
+        stops, no_contact = self.stops is not None, self.no_contact
 
         def acceleration(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
             if stops:
@@ -291,7 +292,7 @@ class Plant:
                 a = self._free_acceleration(q, v, rhs, implicit_dt)
                 return self._stopped_items(a, q, v, rhs + tau_s, stop_arm, implicit_dt)
         elif stops is not None:
-            self.last_contact = self._no_contact
+            self.last_contact = self.no_contact
         return self._free_acceleration(q, v, rhs, implicit_dt)
 
     def _free_acceleration(

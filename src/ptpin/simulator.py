@@ -385,7 +385,6 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
-_BOOL = np.dtype(bool)
 
 
 class _Diverged(Exception):
@@ -426,6 +425,7 @@ class _Loop:
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
         self.plant, self.step = sim.plant_for_run(disturbance, max_speed=sim.max_velocity)
+        self.no_contact = getattr(self.plant, "no_contact", None)  # MuJoCo's: a new one each step
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
@@ -446,7 +446,7 @@ class _Loop:
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
         minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
         ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
-        size, disturbed = log.record.itemsize, log.disturbed
+        size, disturbed, no_contact = log.record.itemsize, log.disturbed, self.no_contact
         tau = tau_cmd = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
@@ -470,7 +470,7 @@ class _Loop:
                 q_next, v_next, a, slow = step(t, q, v, tau)  # slow: |v_next| <= max_v
                 if k % every == 0:  # the sample's bytes, copied now (see _Log)
                     rq, rv, ra = ref.q, ref.v, ref.a
-                    row = (q, v, a, tau_cmd, rq, rv, ra, plant.last_contact)
+                    row = (q, v, a, tau_cmd, rq, rv, ra)
                     try:  # float64 arrays (else converted), contiguous (else BufferError)
                         f8_ref = rq.dtype is f8 is rv.dtype is ra.dtype and trusted
                         data = join(row) if f8_ref else b""
@@ -480,6 +480,8 @@ class _Loop:
                     write(data) if len(data) == size else log.convert(row)
                     if tau is not tau_cmd:  # clipped: the command applied differs
                         log.clipped[k] = tau
+                    if plant.last_contact is not no_contact:  # a stop acts (or a MuJoCo plant)
+                        log.contacts[k] = plant.last_contact
                     if disturbed:
                         log.disturbances.append(plant.last_disturbance)
                     if report is not None:
@@ -499,12 +501,12 @@ class _Loop:
 
 class _Log:
     """The samples of one run, each copied when it is taken into one growing buffer
-    of fixed-size records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref as float64,
-    then the stop contacts as bools), read as columns at the end: no array is kept
-    alive between steps, so the loop's small arrays reuse their memory. The applied
-    torque is the command but where it was clipped (``clipped``, by step); the
-    disturbances, when one is given, are kept as arrays. The controller's internals
-    in preallocated buffers."""
+    of fixed-size float64 records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref), read
+    as columns at the end: no array is kept alive between steps, so the loop's
+    small arrays reuse their memory. The applied torque is the command but where it
+    was clipped (``clipped``, by step), the stop contacts none but where a stop
+    acted (``contacts``, by step); the disturbances, when one is given, are kept as
+    arrays. The controller's internals in preallocated buffers."""
 
     def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
@@ -514,23 +516,24 @@ class _Log:
         self.write = self.buffer.write  # the loop writes a sample's bytes: one record
         self.trusted = True  # the loop's own arrays are float64 (else each sample is converted)
         self.clipped: dict[int, np.ndarray] = {}  # step -> the torque applied, if not the command
+        self.contacts: dict[int, Any] = {}  # step -> the stop contacts, where a stop acted
         self.disturbed = False  # True: the disturbances are appended to ``disturbances``
         self.disturbances: list[Any] = []
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
 
     def convert(self, row: tuple[Any, ...]) -> None:
-        """Write one sample (the arrays of ``_FLOATS`` in order, then the contacts)
-        of any array-likes: each converted to float64 (bool), one value per joint.
+        """Write one sample (the arrays of ``_FLOATS`` in order) of any array-likes,
+        each converted to float64, one value per joint (one per coordinate for q).
 
         Raises:
             ConfigurationError: A signal has the wrong number of values.
         """
         fields = self.record.fields
         parts = []
-        for name, x in zip((*_FLOATS, "stop_contact"), row):
-            dtype, shape = fields[name][0].base, fields[name][0].shape
-            arr = np.ascontiguousarray(x, dtype=dtype)  # refuses what it cannot hold
+        for name, x in zip(_FLOATS, row):
+            shape = fields[name][0].shape
+            arr = np.ascontiguousarray(x, dtype=_F8)  # refuses what it cannot hold
             if arr.size != shape[0]:
                 raise ConfigurationError(
                     f"{name} must have {shape[0]} values per sample, got shape {arr.shape}"
@@ -549,22 +552,21 @@ class _Log:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every signal logged so far, one array (samples, values) each, the time included."""
-        record = self.record
-        end = record.fields["stop_contact"][1]  # the float64 part, then the contacts
+        record, cols = self.record, {}
         with self.buffer.getbuffer() as buf:
-            raw = np.frombuffer(buf, dtype=np.uint8).reshape(-1, record.itemsize)
-            floats = raw[:, :end].copy().view(_F8)  # aligned (records are not): fast copies
-            cols = {"stop_contact": raw[:, end:].view(_BOOL).copy()}
-            del raw  # the buffer is released: the log may grow again
-        for name in _FLOATS:
-            sub, offset = record.fields[name]
-            cols[name] = floats[:, offset // 8 : offset // 8 + sub.shape[0]].copy()
+            floats = np.frombuffer(buf, dtype=_F8).reshape(-1, record.itemsize // 8)
+            for name in _FLOATS:
+                sub, offset = record.fields[name]
+                cols[name] = floats[:, offset // 8 : offset // 8 + sub.shape[0]].copy()
+            del floats  # the buffer is released: the log may grow again
         n, every, nv = len(cols["q"]), self.every, self.nv
         cols["t"] = (np.arange(n) * every).astype(float) * self.dt  # as k * dt in the loop
         cols["tau"] = cols["tau_cmd"].copy()
-        for k, tau in self.clipped.items():
-            if k % every == 0 and k // every < n:
-                cols["tau"][k // every] = tau
+        cols["stop_contact"] = np.zeros((n, nv), dtype=bool)
+        for key, where in (("tau", self.clipped), ("stop_contact", self.contacts)):
+            for k, x in where.items():
+                if k % every == 0 and k // every < n:
+                    cols[key][k // every] = x
         dist = self.disturbances[:n]
         cols["disturbance"] = _stack(dist, n, nv) if self.disturbed else np.zeros((n, nv))
         return cols
@@ -608,9 +610,8 @@ def _stack(arrays: list[Any], n: int, width: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _record(nq: int, nv: int) -> np.dtype[Any]:
-    """The packed record of one logged sample: ``_FLOATS``, then the contacts."""
-    fields = [(name, _F8, (nq if name == "q" else nv,)) for name in _FLOATS]
-    return np.dtype([*fields, ("stop_contact", _BOOL, (nv,))])
+    """The packed record of one logged sample: the signals of ``_FLOATS``."""
+    return np.dtype([(name, _F8, (nq if name == "q" else nv,)) for name in _FLOATS])
 
 
 @functools.lru_cache(maxsize=64)
