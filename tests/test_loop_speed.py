@@ -253,3 +253,17 @@ def test_the_checked_stepper_tells_whether_the_speed_is_within(panda, name):
     assert seen == {True, False}
     nan = np.full(7, np.nan)
     assert checked(0.0, panda.q0.copy(), np.zeros(7), nan)[3] is False
+
+
+def test_last_contact_is_the_shared_no_contact_mask_while_no_stop_acts(panda):
+    # the log records contacts only where last_contact is not Plant.no_contact
+    stops = JointStops.for_robot(panda, 1e-3)
+    plant = Plant(panda, stops=stops)
+    assert plant.last_contact is plant.no_contact and not plant.no_contact.flags.writeable
+    step = get_integrator("euler").stepper(plant, 1e-3)
+    step(0.0, panda.q0.copy(), np.zeros(7), np.zeros(7))
+    assert plant.last_contact is plant.no_contact and not plant.no_contact.any()
+    inside = panda.q0.copy()
+    inside[0] = panda.position_limits[1][0] + 1e-3
+    step(1e-3, inside, np.zeros(7), np.zeros(7))
+    assert plant.last_contact is not plant.no_contact and plant.last_contact[0]
