@@ -4,8 +4,9 @@ period with a zero-order hold, effort saturation, and logging."""
 
 from __future__ import annotations
 
+import functools
+import io
 import math
-import operator
 import os
 import sys
 from collections.abc import Callable
@@ -22,7 +23,15 @@ from .errors import (
     SimulationDivergedError,
     UnknownNameError,
 )
-from .integrators import Integrator, Stepper, get_integrator
+from .integrators import (
+    RK4,
+    CheckedStepper,
+    Integrator,
+    SemiImplicitEuler,
+    Stepper,
+    checked,
+    get_integrator,
+)
 from .joint_friction import SMOOTHING
 from .joint_stops import JointStops, StopParams
 from .plant import Disturbance, Plant
@@ -278,22 +287,30 @@ class Simulator:
             -(-n_steps // max(int(log_every), 1)), self.robot.nq, self.robot.nv, log_every
         )
 
-    def plant_for_run(self, disturbance: Disturbance | None) -> tuple[Any, Stepper]:
+    def plant_for_run(
+        self, disturbance: Disturbance | None, *, max_speed: float | None = None
+    ) -> tuple[Any, Stepper | CheckedStepper]:
         """A fresh plant for one run and its step at ``dt``: ``step(t, q, v, tau)`` ->
-        (q_next, v_next, a0) (:meth:`ptpin.integrators.Integrator.stepper`)."""
+        (q_next, v_next, a0) (:meth:`ptpin.integrators.Integrator.stepper`); with
+        ``max_speed`` [rad/s] it also returns whether |v_next| <= max_speed
+        (:meth:`~ptpin.integrators.Integrator.checked_stepper`)."""
         dt = self.dt
         if self.plant == "mujoco":
             from .mujoco_plant import MujocoPlant
 
             mj = MujocoPlant(self.robot, dt=dt, disturbance=disturbance, stops=self.stops)
-            return mj, lambda t, q, v, tau: mj.step(t, q, v, tau, dt)
+            if max_speed is None:
+                return mj, lambda t, q, v, tau: mj.step(t, q, v, tau, dt)
+            return mj, checked(lambda t, q, v, tau: mj.step(t, q, v, tau, dt), max_speed)
         plant = Plant(
             self.robot,
             friction_smoothing=self.friction_smoothing,
             disturbance=disturbance,
             stops=self.stops,
         )
-        return plant, self.integrator.stepper(plant, dt)
+        if max_speed is None:
+            return plant, self.integrator.stepper(plant, dt)
+        return plant, self.integrator.checked_stepper(plant, dt, max_speed)
 
     def saturation_level(self) -> np.ndarray | None:
         """|tau| at or above which a sample counts as saturated, or ``None`` (no saturation)."""
@@ -368,7 +385,6 @@ class Simulator:
 
 
 _F8 = np.dtype(float)
-_BOOL = np.dtype(bool)
 
 
 class _Diverged(Exception):
@@ -403,13 +419,17 @@ class _Loop:
         _check_log_size(n_log, robot.nq, robot.nv, log_every)
         self.every = self.ratio * log_every
         self.log = _Log(robot.nq, robot.nv, n_log, (self.every, sim.dt))
+        # the arrays of ptpin's own plants and integrators are float64 (others are converted)
+        self.log.trusted = type(sim.integrator) in (SemiImplicitEuler, RK4)
         self.log.disturbed = disturbance is not None
         if disturbance is not None:
             disturbance = _guard(disturbance, "disturbance", CallbackError, self.result)
-        self.plant, self.step = sim.plant_for_run(disturbance)
+        self.plant, self.step = sim.plant_for_run(disturbance, max_speed=sim.max_velocity)
+        self.no_contact = getattr(self.plant, "no_contact", None)  # MuJoCo's: a new one each step
         limit = sim.effort_limit
         self.saturate = sim.saturate and bool(np.isfinite(limit).any())
         self.upper, self.lower = limit, -limit
+        self.within = _within(tuple(limit.tolist()))
         self.robot, self.dt, self.shape = robot, sim.dt, (robot.nv,)
 
     def result(self) -> SimulationResult:
@@ -418,20 +438,16 @@ class _Loop:
         return self.log.result(self.sim.robot, self.meta, self.sim.saturation_level())
 
     def run(self, q, v, bar, on_sample) -> None:
-        """Advance ``n_steps`` physics steps from (q, v), logging as configured.
-
-        Raises:
-            _Diverged: The state became non-finite or ran away.
-            _Failed: The reference, the controller or ``on_sample`` raised (the cause).
-        """
+        """Advance ``n_steps`` physics steps from (q, v), logging as configured. Raises
+        _Diverged (the state ran away) or _Failed (the reference, controller or on_sample raised)."""
         plant, log, reference, step = self.plant, self.log, self.reference, self.step
         n_steps, ratio, every, lo, hi = self.n_steps, self.ratio, self.every, self.lower, self.upper
         dt, shape, saturate, max_v = self.dt, self.shape, self.saturate, self.sim.max_velocity
         ctrl_step, report = self.ctrl.step, (self.ctrl.report if self.ctrl.reports else None)
-        minimum, maximum, ndarray, f8, le = np.minimum, np.maximum, np.ndarray, _F8, operator.le
-        hypot = math.hypot  # |v| <= max implies every |v_j| <= max (False for NaN)
-        limits, ref, robot = hi.tolist(), self.ref0, self.robot
-        tau = tau_cmd = out = np.zeros(shape)
+        minimum, maximum, ndarray, f8, within = np.minimum, np.maximum, np.ndarray, _F8, self.within
+        ref, robot, write, join, trusted = self.ref0, self.robot, log.write, b"".join, log.trusted
+        size, disturbed, no_contact = log.record.itemsize, log.disturbed, self.no_contact
+        tau = tau_cmd = np.zeros(shape)
         t, stage = 0.0, "plant"  # which user code runs (zero-cost try in Python >= 3.11)
         try:
             for k in range(n_steps):
@@ -441,30 +457,36 @@ class _Loop:
                     if k:
                         ref = reference(t)
                     stage = "controller"
-                    last, out = out, ctrl_step(t, q, v, ref)
-                    # the log keeps the command itself: copy it only if it may be reused
-                    if out is last or type(out) is not ndarray or out.dtype is not f8:
-                        tau_cmd = _command(out, t, robot)
-                    else:
-                        tau_cmd = out if out.shape == shape else _command(out, t, robot)
+                    out = ctrl_step(t, q, v, ref)  # the log copies it: it may be reused
+                    own = type(out) is ndarray and out.dtype is f8 and out.shape == shape
+                    tau_cmd = out if own else _command(out, t, robot)
                     if on_sample is not None:
                         stage = "on_sample"
                         on_sample(t, q, ref.q)
                     stage = "plant"
-                    # the command as it is unless some |tau_j| exceeds its limit (or is NaN)
-                    if saturate and not all(map(le, map(abs, tau_cmd.tolist()), limits)):
-                        tau = maximum(tau_cmd, lo)
-                        minimum(tau, hi, out=tau)
-                    else:
-                        tau = tau_cmd
-                q_next, v_next, a = step(t, q, v, tau)
-                if k % every == 0:
-                    log.append(
-                        (q, v, a, ref, tau_cmd, tau, plant.last_disturbance, plant.last_contact)
-                    )
+                    tau = tau_cmd  # as it is unless some |tau_j| exceeds its limit (or is NaN)
+                    if saturate and not within(tau_cmd.tolist()):
+                        tau = minimum(maximum(tau_cmd, lo), hi)
+                q_next, v_next, a, slow = step(t, q, v, tau)  # slow: |v_next| <= max_v
+                if k % every == 0:  # the sample's bytes, copied now (see _Log)
+                    rq, rv, ra = ref.q, ref.v, ref.a
+                    row = (q, v, a, tau_cmd, rq, rv, ra)
+                    try:  # float64 arrays (else converted), contiguous (else BufferError)
+                        f8_ref = rq.dtype is f8 is rv.dtype is ra.dtype and trusted
+                        data = join(row) if f8_ref else b""
+                    except (AttributeError, BufferError, TypeError):
+                        data = b""
+                    # else converted, or refused naming the signal of the wrong size
+                    write(data) if len(data) == size else log.convert(row)
+                    if tau is not tau_cmd:  # clipped: the command applied differs
+                        log.clipped[k] = tau
+                    if plant.last_contact is not no_contact:  # a stop acts (or a MuJoCo plant)
+                        log.contacts[k] = plant.last_contact
+                    if disturbed:
+                        log.disturbances.append(plant.last_disturbance)
                     if report is not None:
                         log.record_internals(report())
-                if not hypot(*v_next.tolist()) <= max_v and not np.abs(v_next).max() <= max_v:
+                if not slow and not np.abs(v_next).max() <= max_v:  # every |v_j| <= max_v
                     raise _Diverged(t + dt, q_next, v_next)
                 q, v = q_next, v_next
                 if bar is not None and (k % 200 == 0 or k == n_steps - 1):
@@ -478,19 +500,46 @@ class _Loop:
 
 
 class _Log:
-    """The samples of one run: one tuple per sample of the arrays the loop
-    produced (no copies: the loop creates fresh ones each step), stacked at
-    the end; the controller's internals in preallocated buffers (they may be
-    views of its state)."""
+    """The samples of one run, each copied when it is taken into one growing buffer
+    of fixed-size float64 records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref), read
+    as columns at the end: no array is kept alive between steps, so the loop's
+    small arrays reuse their memory. The applied torque is the command but where it
+    was clipped (``clipped``, by step), the stop contacts none but where a stop
+    acted (``contacts``, by step); the disturbances, when one is given, are kept as
+    arrays. The controller's internals in preallocated buffers."""
 
     def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
         self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
-        self.rows: list[Any] = []  # flat: q, v, a, ref, tau_cmd, tau, disturbance, contact, q, ...
-        self.append = self.rows.extend
+        self.record = _record(nq, nv)
+        self.buffer = io.BytesIO()
+        self.write = self.buffer.write  # the loop writes a sample's bytes: one record
+        self.trusted = True  # the loop's own arrays are float64 (else each sample is converted)
+        self.clipped: dict[int, np.ndarray] = {}  # step -> the torque applied, if not the command
+        self.contacts: dict[int, Any] = {}  # step -> the stop contacts, where a stop acted
+        self.disturbed = False  # True: the disturbances are appended to ``disturbances``
+        self.disturbances: list[Any] = []
         self.internals: dict[str, np.ndarray] = {}
         self.n_internals = 0
-        self.disturbed = True  # False: every logged disturbance is zero (none was given)
+
+    def convert(self, row: tuple[Any, ...]) -> None:
+        """Write one sample (the arrays of ``_FLOATS`` in order) of any array-likes,
+        each converted to float64, one value per joint (one per coordinate for q).
+
+        Raises:
+            ConfigurationError: A signal has the wrong number of values.
+        """
+        fields = self.record.fields
+        parts = []
+        for name, x in zip(_FLOATS, row):
+            shape = fields[name][0].shape
+            arr = np.ascontiguousarray(x, dtype=_F8)  # refuses what it cannot hold
+            if arr.size != shape[0]:
+                raise ConfigurationError(
+                    f"{name} must have {shape[0]} values per sample, got shape {arr.shape}"
+                )
+            parts.append(arr.tobytes())
+        self.write(b"".join(parts))
 
     def record_internals(self, values: dict[str, Any]) -> None:
         bufs, i = self.internals, self.n_internals
@@ -501,36 +550,42 @@ class _Log:
             bufs[key][i] = val
         self.n_internals = i + 1
 
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every signal logged so far, one array (samples, values) each, the time included."""
+        record, cols = self.record, {}
+        with self.buffer.getbuffer() as buf:
+            floats = np.frombuffer(buf, dtype=_F8).reshape(-1, record.itemsize // 8)
+            for name in _FLOATS:
+                sub, offset = record.fields[name]
+                cols[name] = floats[:, offset // 8 : offset // 8 + sub.shape[0]].copy()
+            del floats  # the buffer is released: the log may grow again
+        n, every, nv = len(cols["q"]), self.every, self.nv
+        cols["t"] = (np.arange(n) * every).astype(float) * self.dt  # as k * dt in the loop
+        cols["tau"] = cols["tau_cmd"].copy()
+        cols["stop_contact"] = np.zeros((n, nv), dtype=bool)
+        for key, where in (("tau", self.clipped), ("stop_contact", self.contacts)):
+            for k, x in where.items():
+                if k % every == 0 and k // every < n:
+                    cols[key][k // every] = x
+        dist = self.disturbances[:n]
+        cols["disturbance"] = _stack(dist, n, nv) if self.disturbed else np.zeros((n, nv))
+        return cols
+
     def result(
         self, robot: Robot, meta: dict[str, Any], saturation_level: np.ndarray | None
     ) -> SimulationResult:
-        rows, nv = self.rows, self.nv
-        n = len(rows) // 8
-        q, v, a, ref, tau_cmd, tau, dist, contact = (rows[i::8] for i in range(8))
-        made = lambda x, w=nv: _stack_floats(x, n, w)  # noqa: E731  # arrays the loop made
-        given = lambda x: _stack_given(x, n, nv)  # noqa: E731
-        cols = {
-            "t": (np.arange(n) * self.every).astype(float) * self.dt,  # as k * dt in the loop
-            "q": made(q, self.nq),
-            "v": made(v),
-            "ddq": made(a),
-            "q_ref": given([r.q for r in ref]),
-            "v_ref": given([r.v for r in ref]),
-            "a_ref": given([r.a for r in ref]),
-            "tau_cmd": made(tau_cmd),
-            "tau": made(tau),
-            "disturbance": given(dist) if self.disturbed else np.zeros((n, nv)),
-        }
+        cols = self.columns()
+        n, nv = len(cols["t"]), self.nv
         if saturation_level is None:
-            saturated = np.zeros((n, self.nv), dtype=bool)
+            saturated = np.zeros((n, nv), dtype=bool)
         else:
             saturated = np.abs(cols["tau"]) >= saturation_level
         if robot.one_dof:
             joint_pos = robot.joint_positions(cols["q"])  # vectorised over the samples
             error = robot.joint_error(cols["q"], cols["q_ref"])
         else:
-            joint_pos = np.full((n, self.nv), np.nan)
-            error = np.full((n, self.nv), np.nan)
+            joint_pos = np.full((n, nv), np.nan)
+            error = np.full((n, nv), np.nan)
         return SimulationResult(
             **cols,
             saturated=saturated,
@@ -538,8 +593,38 @@ class _Log:
             error=error,
             internals={k: b[:n].copy() for k, b in self.internals.items()},
             meta=meta,
-            stop_contact=_stack_floats(contact, n, nv, _BOOL),  # the plant's bool arrays
         )
+
+
+#: The float64 signals of a log record, in order.
+_FLOATS = ("q", "v", "ddq", "tau_cmd", "q_ref", "v_ref", "a_ref")
+
+
+def _stack(arrays: list[Any], n: int, width: int) -> np.ndarray:
+    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
+    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
+        return np.concatenate(arrays, dtype=float).reshape(n, width)
+    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
+        return np.array(arrays, dtype=float).reshape(n, width)
+
+
+@functools.lru_cache(maxsize=64)
+def _record(nq: int, nv: int) -> np.dtype[Any]:
+    """The packed record of one logged sample: the signals of ``_FLOATS``."""
+    return np.dtype([(name, _F8, (nq if name == "q" else nv,)) for name in _FLOATS])
+
+
+@functools.lru_cache(maxsize=64)
+def _within(limits: tuple[float, ...]) -> Callable[[list[float]], bool]:
+    """``within(tau)``, ``tau`` a list of n floats: whether every
+    -limit_j <= tau[j] <= limit_j, i.e. |tau_j| <= limit_j (``False`` for a NaN), as
+    one chain of float comparisons written for these limits (the loop tests each
+    command: a quarter to a third less time than ``all(map(le, map(abs, tau), limits))``
+    on a Panda, measured)."""
+    test = " and ".join(f"-{lim!r} <= x[{j}] <= {lim!r}" for j, lim in enumerate(limits))
+    namespace = {"inf": math.inf, "nan": math.nan}  # the repr of non-finite limits
+    exec(f"def within(x):\n    return {test or 'True'}\n", namespace)
+    return namespace["within"]
 
 
 def _callback_error(f: _Failed, partial: SimulationResult) -> CallbackError:
@@ -625,28 +710,6 @@ def _bad_torque(tau: np.ndarray, t: float, robot: Robot) -> ConfigurationError:
         f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; it must "
         f"have shape ({robot.nv},), one value per joint of {robot.name!r} (no broadcasting)"
     )
-
-
-def _stack_given(arrays: list[Any], n: int, width: int) -> np.ndarray:
-    """Stack n samples of ``width`` values from user code (any array-likes) as floats."""
-    try:  # one pass in C; refuses what float64 cannot hold (e.g. complex)
-        return np.concatenate(arrays, dtype=float).reshape(n, width)
-    except (TypeError, ValueError):  # e.g. scalars or ragged samples: the general path
-        return np.array(arrays, dtype=float).reshape(n, width)
-
-
-def _stack_floats(
-    arrays: tuple[np.ndarray, ...], n: int, width: int, dtype: np.dtype[Any] = _F8
-) -> np.ndarray:
-    """Stack n arrays of ``width`` values of ``dtype`` (float64 unless told) that the
-    loop itself created (one memory copy; four times faster than ``np.array`` on a list)."""
-    try:
-        buf = b"".join(arrays)
-    except (TypeError, BufferError):  # e.g. a non-contiguous view
-        buf = b""
-    if len(buf) != dtype.itemsize * n * width:
-        return np.array(arrays, dtype=dtype).reshape(n, width)
-    return np.frombuffer(buf, dtype=dtype).reshape(n, width).copy()
 
 
 def _divergence_message(
