@@ -117,3 +117,13 @@ def test_default_bounds_follow_the_documented_rule():
     assert b["L2"] == pytest.approx(np.clip(panda.velocity_limit, l_min, np.sqrt(0.25 / 1e-3 - 1)))
     dp = default_bounds(ptpin.load_robot("double_pendulum_continuous"))
     assert dp["eta_T"] == pytest.approx([0.05, 0.05]) and dp["L2"] == pytest.approx([10.0, 10.0])
+
+
+def test_a_spline_that_would_overflow_between_its_waypoints_is_refused():
+    """Waypoints 1e103 s apart give coefficients whose samples overflow (inf * 0 = nan
+    inside the interval): refused up front, naming the time steps."""
+    with pytest.raises(ptpin.ConfigurationError, match=r"overflows \(time steps 1\.12876e\+103"):
+        Spline([-1.1287606188244725e103, 0.0], [[0.0], [0.0]])
+    wide = Spline([0.0, 1.0], [[0.0], [1e300]])  # large but finite everywhere
+    s = wide.sample_many(np.linspace(0.0, 1.0, 11))
+    assert all(np.isfinite(x).all() for x in (s.q, s.v, s.a))

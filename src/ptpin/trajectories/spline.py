@@ -62,6 +62,12 @@ class Spline(Trajectory):
         self.n = q.shape[1]
         self._s = CubicSpline(t, q, axis=0, bc_type=bc_type)
         self._d1, self._d2 = self._s.derivative(1), self._s.derivative(2)
+        if not _finite_inside(self._s.c, np.diff(t)):
+            raise ConfigurationError(
+                f"the spline through these waypoints overflows (time steps {np.diff(t).min():g} "
+                f"to {np.diff(t).max():g} s, positions up to {np.abs(q).max():g}): rescale the "
+                "times or the positions"
+            )
 
     def sample(self, t: float) -> ReferenceSample:
         if t <= self.times[0] or t >= self.times[-1]:
@@ -80,6 +86,21 @@ class Spline(Trajectory):
         return ReferenceSample(
             q, np.where(inside, self._d1(tc), 0.0), np.where(inside, self._d2(tc), 0.0)
         )
+
+
+def _finite_inside(c: np.ndarray, h: np.ndarray) -> bool:
+    """Whether position, velocity and acceleration stay finite inside every interval:
+    with x = t - t_i in [0, h_i], p(x) = sum_k c[k] x^(3-k) (scipy's layout), so each
+    is bounded by a sum of |c[k]| h^j terms; all those sums finite means every sample is."""
+    h = h.reshape((-1,) + (1,) * (c.ndim - 2))
+    a = np.abs(c)
+    with np.errstate(over="ignore", invalid="ignore"):
+        bounds = (
+            a[0] * h**3 + a[1] * h**2 + a[2] * h + a[3],
+            3 * a[0] * h**2 + 2 * a[1] * h + a[2],
+            6 * a[0] * h + 2 * a[1],
+        )
+        return all(bool(np.all(np.isfinite(b))) for b in bounds)
 
 
 def from_csv(
