@@ -135,6 +135,8 @@ def _compiler_id(cxx: str) -> str:
 
 def available() -> bool:
     """Whether the kernel can be built (or loaded) here: a C++ compiler, Pinocchio's and Eigen's headers."""
+    if _lib is not None:  # loaded already (no look-up of the compiler on every run)
+        return True
     inc = _prefix() / "include"
     return (
         _compiler() is not None
@@ -545,13 +547,15 @@ def run_loop(
 
 
 def _new_log(n_log: int, nq: int, n: int, n_int: int) -> dict[str, np.ndarray]:
-    """The log buffers of one run."""
+    """The log buffers of one run: (rows, width) per quantity, the reference as
+    (3, rows, n) and the internals as (n_int, rows, n), so that each signal is one
+    contiguous array the result keeps as it is (kernel.cpp, Log)."""
     rows = n_log
     return {
         "t": np.zeros(rows), "q": np.zeros((rows, nq)), "v": np.zeros((rows, n)),
-        "ddq": np.zeros((rows, n)), "ref": np.zeros((rows, 3, n)), "tau_cmd": np.zeros((rows, n)),
+        "ddq": np.zeros((rows, n)), "ref": np.zeros((3, rows, n)), "tau_cmd": np.zeros((rows, n)),
         "tau": np.zeros((rows, n)), "dist": np.zeros((rows, n)),
-        "int": np.zeros((rows, max(n_int, 1), n)),
+        "int": np.zeros((max(n_int, 1), rows, n)),
         "sat": np.zeros((rows, n), dtype=np.uint8), "contact": np.zeros((rows, n), dtype=np.uint8),
     }  # fmt: skip
 
@@ -597,30 +601,31 @@ def _internals(values: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarr
 
     scalars = getattr(controller_layouts, "SCALAR_INTERNALS", {}).get("ptc", ("rho", "W", "P"))
     return {
-        name: values[:, i, 0].copy() if name in scalars else values[:, i].copy()
+        name: values[i, :, 0].copy() if name in scalars else values[i]
         for i, name in enumerate(names)
     }
 
 
 def _result(sim, controller, log, k, names, meta, *, disturbed) -> SimulationResult:
     """The :class:`SimulationResult` of the first ``k`` logged samples, built as
-    the Python simulator builds it (saturation from the applied torque)."""
+    the Python simulator builds it (saturation from the applied torque); its arrays
+    are views of this run's own log buffers (none copied)."""
     robot = sim.robot
-    q, ref, tau = log["q"][:k].copy(), log["ref"][:k], log["tau"][:k].copy()
+    q, ref, tau = log["q"][:k], log["ref"][:, :k], log["tau"][:k]
     level = sim.saturation_level()
     sat = np.zeros(tau.shape, bool) if level is None else np.abs(tau) >= level
     if robot.one_dof:
-        theta, error = robot.joint_positions(q), robot.joint_error(q, ref[:, 0])
+        theta, error = robot.joint_positions(q), robot.joint_error(q, ref[0])
     else:
         theta = error = np.full(tau.shape, np.nan)
     meta = {**meta, "controller": controller.describe(), "backend": "compiled"}
     return SimulationResult(
-        t=log["t"][:k].copy(), q=q, v=log["v"][:k].copy(), ddq=log["ddq"][:k].copy(),
-        q_ref=ref[:, 0].copy(), v_ref=ref[:, 1].copy(), a_ref=ref[:, 2].copy(),
-        tau_cmd=log["tau_cmd"][:k].copy(), tau=tau, saturated=sat,
-        disturbance=log["dist"][:k].copy() if disturbed else np.zeros(tau.shape),
+        t=log["t"][:k], q=q, v=log["v"][:k], ddq=log["ddq"][:k],
+        q_ref=ref[0], v_ref=ref[1], a_ref=ref[2],
+        tau_cmd=log["tau_cmd"][:k], tau=tau, saturated=sat,
+        disturbance=log["dist"][:k] if disturbed else np.zeros(tau.shape),
         joint_pos=theta, error=error, meta=meta,
-        internals=_internals(log["int"][:k], names),
+        internals=_internals(log["int"][:, :k], names),
         stop_contact=log["contact"][:k].astype(bool),
     )  # fmt: skip
 

@@ -96,26 +96,30 @@ class Measurement {
   Vec q_, v_, q1_, dq_;
 };
 
-struct Log {  // one run's log (ptpin.fast.simulate), one row per logged sample
+struct Log {  // one run's log (ptpin.fast.simulate): `rows` samples
   double *t, *q, *v, *ddq, *ref, *tau_cmd, *tau, *dist, *ints;
   unsigned char *sat, *contact;
-  // Row `row`: the sample at `time` (the state and q'' at the start of the step, the
-  // held reference and torques, the disturbance, n_int internals, the flags).
-  void append(int row, double time, const Vec& q_, const Vec& v_, const Vec& a,
+  std::size_t rows;
+  // Sample `row`: at `time`, the state and q'' at the start of the step, the held reference
+  // and torques, the disturbance, the flags; one (rows, width) block per quantity, and
+  // per component of the reference (q, v, a) and per internal signal, so that each is
+  // one contiguous (rows, n) array on the Python side.
+  void append(std::size_t row, double time, const Vec& q_, const Vec& v_, const Vec& a,
               const double* ref_, const Vec& cmd, const Vec& applied, const double* dist_,
               const double* ints_, int n_int, const unsigned char* sat_,
               const unsigned char* contact_) const {
     const int nq = int(q_.size()), n = int(v_.size());
-    auto put = [row](double* dst, const double* src, int w) {
-      std::memcpy(dst + std::size_t(row) * w, src, w * sizeof(double));
+    auto put = [](double* dst, std::size_t at, const double* src, int w) {
+      std::memcpy(dst + at * w, src, w * sizeof(double));
     };
     t[row] = time;
-    put(q, q_.data(), nq); put(v, v_.data(), n); put(ddq, a.data(), n);
-    put(ref, ref_, 3 * n); put(tau_cmd, cmd.data(), n); put(tau, applied.data(), n);
-    put(dist, dist_, n);
-    if (n_int) put(ints, ints_, n_int * n);
-    std::memcpy(sat + std::size_t(row) * n, sat_, n);
-    std::memcpy(contact + std::size_t(row) * n, contact_, n);
+    put(q, row, q_.data(), nq); put(v, row, v_.data(), n); put(ddq, row, a.data(), n);
+    for (int c = 0; c < 3; ++c) put(ref, c * rows + row, ref_ + c * n, n);
+    put(tau_cmd, row, cmd.data(), n); put(tau, row, applied.data(), n);
+    put(dist, row, dist_, n);
+    for (int i = 0; i < n_int; ++i) put(ints, i * rows + row, ints_ + i * n, n);
+    std::memcpy(sat + row * n, sat_, n);
+    std::memcpy(contact + row * n, contact_, n);
   }
 };
 
@@ -336,8 +340,10 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
   try {
     const pinocchio::Model mc = ptpin::load_model(ctrl_txt);
     const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
+    L::run::View R{run, mc.nv};
+    const std::size_t every = std::size_t(R.ratio() * R.log_every());
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
-            log_sat, log_contact};
+            log_sat, log_contact, (std::size_t(R.n_steps()) + every - 1) / every};
     Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist, measure, noise}};
     ptpin::Plant p(mp, plant);
     std::unique_ptr<ptpin::Controller> c = ptpin::make_controller(kind, mc, ctrl);
