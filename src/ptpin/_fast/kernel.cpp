@@ -218,13 +218,9 @@ class Scorer {
   Vec prev_;
 };
 
-struct Run {  // everything one closed-loop run reads
-  const pinocchio::Model* mc;
-  const pinocchio::Model* mp;
-  const double* plant;
+struct Run {  // what one closed-loop run reads besides its plant and controller
+  const pinocchio::Model* mc;  // the controller's model (the measurement's noise moves q on it)
   const double* run;
-  int kind;
-  const double* ctrl;
   const double* item;
   Tables tables;
 };
@@ -344,7 +340,7 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
     const std::size_t every = std::size_t(R.ratio() * R.log_every());
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
             log_sat, log_contact, (std::size_t(R.n_steps()) + every - 1) / every};
-    Run in{&mc, &mp, plant, run, kind, ctrl, item, Tables{ref, dist, measure, noise}};
+    Run in{&mc, run, item, Tables{ref, dist, measure, noise}};
     ptpin::Plant p(mp, plant);
     std::unique_ptr<ptpin::Controller> c = ptpin::make_controller(kind, mc, ctrl);
     return run_one(in, p, *c, state, &log, scores);
@@ -379,7 +375,7 @@ extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt,
       for (int b = 0; b < batch; ++b) {
         try {
           const double* block = ctrl + std::size_t(b) * ctrl_size;
-          Run in{&mc, &mp, plant, run, kind, block, items + std::size_t(b) * L::item::size(n),
+          Run in{&mc, run, items + std::size_t(b) * L::item::size(n),
                  Tables{ref + b * ref_stride, dist}};
           if (!p) p = std::make_unique<ptpin::Plant>(mp, plant);
           if (!c || !c->configure(block)) c = ptpin::make_controller(kind, mc, block);
