@@ -469,7 +469,11 @@ class PrescribedTime final : public Controller {
 
   int n_internals() const override { return I_COUNT; }
   void internals(double* out) const override;
-  const double* internal(int i) const override { return i < I_RHO ? rows()[i]->data() : nullptr; }
+  const double* internal(int i) const override {
+    if (i == I_E1) return e1.data();  // what the scorer reads at every step
+    if (i == I_ETA) return eta.data();
+    return i < I_RHO ? rows()[i]->data() : nullptr;
+  }
 
   void reset(const Sample& s) override;
   void step(const Sample& s, double* out) override;
@@ -692,29 +696,30 @@ void PrescribedTime::start_blend(const Sample& s) {
   }
 }
 
-// PrescribedTimeBlend.evaluate: (delta, delta', delta'') of joint j at t
-static inline void blend_offset(double t, double T, double e0, double de0, double& d, double& dv,
-                                double& da) {
-  if (t >= T) { d = dv = da = 0.0; return; }
-  const double s = std::fmax(t, 0.0) / T, s2 = s * s;
-  const double b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2),
-               b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0),
-               b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s);
-  const double g0 = s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s,
-               g1 = 1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2,
-               g2 = -36.0 * s + 96.0 * s2 - 60.0 * s2 * s;
-  d = e0 * b0 + de0 * (T * g0);
-  dv = e0 * (b1 / T) + de0 * g1;
-  da = e0 * (b2 / std::pow(T, 2.0)) + de0 * (g2 / T);
-}
+// PrescribedTimeBlend.evaluate at t: the quintic's weights on e0 and de0 for delta,
+// delta' and delta'', the same for every joint (computed once per step); zeros from T on.
+struct BlendWeights {
+  double b0 = 0, b1 = 0, b2 = 0, g0 = 0, g1 = 0, g2 = 0;  // delta = e0 b0 + de0 g0, ...
+  BlendWeights(double t, double T) {
+    if (t >= T) return;
+    const double s = std::fmax(t, 0.0) / T, s2 = s * s;
+    b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2);
+    b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0) / T;
+    b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / std::pow(T, 2.0);
+    g0 = T * (s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s);
+    g1 = 1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2;
+    g2 = (-36.0 * s + 96.0 * s2 - 60.0 * s2 * s) / T;
+  }
+};
 
 // PrescribedTimeController._law_blend: backstepping on x - x_r, x_r = x_d + delta + zeta
 void PrescribedTime::law_blend(double tl, const Sample& s) {
   rho = 0.0;
   const double lim = 1.0 - P.barrier_margin();
+  const BlendWeights bw(tl, P.T());
   for (int j = 0; j < n; ++j) {
-    double d, dv, da;
-    blend_offset(tl, P.T(), e0[j], de0[j], d, dv, da);
+    const double d = e0[j] * bw.b0 + de0[j] * bw.g0, dv = e0[j] * bw.b1 + de0[j] * bw.g1,
+                 da = e0[j] * bw.b2 + de0[j] * bw.g2;
     e1[j] = joints.error(s.q, s.qd, j);
     const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
     {  // SaturationRelaxation.hold: yield before the barrier

@@ -134,9 +134,16 @@ class Disturbance {
   const double* at(int k, double t) {
     if (!table_ && !sinus_) return nullptr;
     const double* row = table_ ? table_ + std::size_t(k) * n_ : nullptr;
-    for (int j = 0; j < n_; ++j)
-      dist_[j] = (row ? row[j] : 0.0) +
-                 (sinus_ ? I_.amplitude(j) * std::sin(I_.omega(j) * t + I_.phase(j)) + I_.offset(j) : 0.0);
+    double arg = NAN, sin_arg = 0.0;  // joints sharing w and phi share one sin
+    for (int j = 0; j < n_; ++j) {
+      double sinus = 0.0;
+      if (sinus_) {
+        const double a = I_.omega(j) * t + I_.phase(j);
+        if (!(a == arg)) sin_arg = std::sin(arg = a);
+        sinus = I_.amplitude(j) * sin_arg + I_.offset(j);
+      }
+      dist_[j] = (row ? row[j] : 0.0) + sinus;
+    }
     return dist_.data();
   }
   const double* last() const { return dist_.data(); }  // zeros until a disturbed step
