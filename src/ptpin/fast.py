@@ -517,12 +517,8 @@ def run_loop(
     controller.reset(0.0, q.copy(), v.copy(), ref0)
     seen = inputs.measurement(controller)
     packed = _packed(seen.controller)
-    kind, _ = inputs.classify_disturbance(disturbance)
     n_ctrl = -(-n_steps // ratio)
-    tables = inputs.Tables(
-        inputs.reference_table(reference, n, n_ctrl, ratio, sim.dt, None),
-        inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None,
-    )
+    tables, _ = inputs.sampled_inputs(reference, disturbance, n, n_steps, ratio, sim.dt, None)
     measure = inputs.measurement_blocks(seen.stages, n, n_ctrl + 1)  # the reset: call 0
     names = tuple(packed.internals)
     run = inputs.run_block(
@@ -639,25 +635,15 @@ def _batch_inputs(
     T: float,
     final_bound: Any,
 ) -> tuple[Any, np.ndarray, np.ndarray]:
-    """The tables, ``run`` block and ``item`` blocks of a compiled batch: a batch
-    :class:`~ptpin.Sinusoid` with per-item parameters goes into the item blocks, any
-    other reference into a sampled table."""
+    """The tables, ``run`` block and ``item`` blocks of a compiled batch
+    (:func:`ptpin._fast.inputs.sampled_inputs`)."""
     from ._fast import inputs
 
     robot, B, n = sim.robot, sim.batch, sim.robot.nv
-    kind, _ = inputs.classify_disturbance(disturbance)
-    sinusoid = inputs.item_sinusoid(reference, B, n)
-    ref = (
-        inputs.reference_table(reference, n, n_steps, 1, sim.dt, B)
-        if sinusoid is None
-        else np.zeros((1, 3, n))
-    )
-    tables = inputs.Tables(
-        ref, inputs.disturbance_table(disturbance, n, n_steps, sim.dt) if kind == "table" else None
-    )
+    tables, sinusoid = inputs.sampled_inputs(reference, disturbance, n, n_steps, 1, sim.dt, B)
     run = inputs.run_block(
         robot, n_steps=n_steps, ratio=1, log_every=1, T_after=T, dist_table=tables.dist is not None,
-        ref_per_item=ref.ndim == 4, internals=names, final_bound=final_bound is not None,
+        ref_per_item=tables.ref.ndim == 4, internals=names, final_bound=final_bound is not None,
         ref_sinusoid=sinusoid is not None,
     )  # fmt: skip
     return tables, run, inputs.item_blocks(n, B, disturbance, final_bound, sinusoid)

@@ -40,6 +40,7 @@ __all__ = [
     "plant_block",
     "reference_table",
     "run_block",
+    "sampled_inputs",
     "score_blocks",
 ]
 
@@ -240,6 +241,32 @@ def reference_table(
         f"reference samples must have shape ({n},)" + (f" or ({batch}, {n})" if batch else "")
         + f", got {q.shape[1:]}"
     )  # fmt: skip
+
+
+def sampled_inputs(
+    reference: Callable[[float], Any],
+    disturbance: Any,
+    n: int,
+    n_steps: int,
+    ratio: int,
+    dt: float,
+    batch: int | None,
+) -> tuple[Tables, dict[str, np.ndarray] | None]:
+    """What a run reads of its reference and disturbance: the reference sampled at the
+    control instants (:func:`reference_table`), except a batch :class:`~ptpin.Sinusoid`
+    with per-item parameters, returned as its ``item`` fields instead
+    (:func:`item_sinusoid`; its table is then a placeholder); a time-only disturbance
+    sampled at the physics instants (:func:`disturbance_table`), ``None`` otherwise."""
+    sinusoid = item_sinusoid(reference, batch, n)
+    n_ctrl = -(-n_steps // ratio)
+    ref = (
+        reference_table(reference, n, n_ctrl, ratio, dt, batch)
+        if sinusoid is None
+        else np.zeros((1, 3, n))
+    )
+    kind, _ = classify_disturbance(disturbance)
+    dist = disturbance_table(disturbance, n, n_steps, dt) if kind == "table" else None
+    return Tables(ref, dist), sinusoid
 
 
 def disturbance_table(disturbance: Any, n: int, n_steps: int, dt: float) -> np.ndarray:
