@@ -11,7 +11,6 @@
 #include <pinocchio/serialization.hpp>
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -470,9 +469,7 @@ class PrescribedTime final : public Controller {
   int n_internals() const override { return I_COUNT; }
   void internals(double* out) const override;
   const double* internal(int i) const override {
-    if (i == I_E1) return e1.data();  // what the scorer reads at every step
-    if (i == I_ETA) return eta.data();
-    return i < I_RHO ? rows()[i]->data() : nullptr;
+    return i >= 0 && i < I_RHO ? (this->*kRows[i]).data() : nullptr;
   }
 
   void reset(const Sample& s) override;
@@ -515,9 +512,11 @@ class PrescribedTime final : public Controller {
   void torque(const Sample& s);
   void limit(const Sample& s);
   // The vector internals, in PtcInternal order up to I_RHO.
-  std::array<const Vec*, I_RHO> rows() const {
-    return {&e1, &eta, &eta_dot, &xi1, &xi2, &alpha1, &lv, &lr, &u, &u_obs, &z1, &z2, &z3, &phi1};
-  }
+  static constexpr Vec PrescribedTime::*kRows[I_RHO] = {
+      &PrescribedTime::e1, &PrescribedTime::eta, &PrescribedTime::eta_dot, &PrescribedTime::xi1,
+      &PrescribedTime::xi2, &PrescribedTime::alpha1, &PrescribedTime::lv, &PrescribedTime::lr,
+      &PrescribedTime::u, &PrescribedTime::u_obs, &PrescribedTime::z1, &PrescribedTime::z2,
+      &PrescribedTime::z3, &PrescribedTime::phi1};
 };
 
 void PrescribedTime::reset(const Sample& s) {
@@ -665,8 +664,7 @@ void PrescribedTime::limit(const Sample& s) {
 // After step(): the internals of the step at t_prev (computed here, not in step())
 void PrescribedTime::internals(double* out) const {
   const double W = observer_gain(t_prev), Pv = t_prev < P.t_F() ? 1.0 : 0.0;
-  const auto vectors = rows();
-  for (int i = 0; i < I_RHO; ++i) std::memcpy(out + i * n, vectors[i]->data(), n * sizeof(double));
+  for (int i = 0; i < I_RHO; ++i) std::memcpy(out + i * n, internal(i), n * sizeof(double));
   for (int j = 0; j < n; ++j) {
     out[I_RHO * n + j] = rho;
     out[I_W * n + j] = W;
