@@ -54,11 +54,11 @@ def _states(robot, rng, k, *, into_stop):
         yield robot.configuration(theta), v, tau, tau_d
 
 
-def _check(sim, rng, k=25, *, into_stop=False, atol=1e-10):
+def _check(sim, rng, k=25, *, into_stop=False, atol=1e-10, batch=False):
     contacts = 0
     for q, v, tau, tau_d in _states(sim.robot, rng, k, into_stop=into_stop):
         q1, v1, a, tau_app, contact = _python_step(sim, q, v, tau, tau_d)
-        out = fast.plant_step(sim, q, v, tau, tau_d)
+        out = fast.plant_step(sim, q, v, tau, tau_d, batch=batch)
         scale = 1.0 + np.abs(a).max()
         np.testing.assert_allclose(out["a"], a, rtol=1e-10, atol=atol * scale)
         np.testing.assert_allclose(out["v"], v1, rtol=1e-10, atol=atol * scale)
@@ -78,6 +78,33 @@ def test_plant_step_equals_python_from_random_states(name):
     rng = np.random.default_rng(7)
     _check(ptpin.Simulator(robot, dt=1e-3), rng)
     _check(ptpin.Simulator(robot, dt=2e-3, saturate=False, stops=False), rng)
+
+
+@pytest.mark.parametrize("name", ["panda", "double_pendulum_continuous"])
+def test_a_batch_items_plant_step_equals_python_to_rounding(name):
+    robot = ptpin.load_robot(name)
+    _check(ptpin.Simulator(robot, dt=1e-3), np.random.default_rng(2), batch=True)
+
+
+def test_a_batch_item_steps_with_abainparallels_world_aba_and_a_single_run_with_pin_aba():
+    """Bit for bit: a compiled batch item runs Pinocchio's WORLD-convention ABA (what
+    abaInParallel, the numpy batch's, runs), a single run pin.aba's LOCAL one."""
+    import pinocchio as pin
+
+    robot, h = ptpin.load_robot("panda"), 1e-3
+    sim = ptpin.Simulator(robot, dt=h, saturate=False, stops=False)
+    model = robot.model.copy()
+    model.armature = model.armature + h * robot.damping  # the damping, linearly implicit
+    data, rng = model.createData(), np.random.default_rng(1)
+    for _ in range(10):
+        q, v = robot.configuration(rng.uniform(-1, 1, 7)), rng.uniform(-2, 2, 7)
+        tau = rng.uniform(-20, 20, 7)
+        rhs = tau - robot.damping * v
+        world = pin.aba(model, data, q, v, rhs, pin.Convention.WORLD).copy()
+        local = pin.aba(model, data, q, v, rhs).copy()
+        assert not np.array_equal(world, local)  # else this test could not tell them apart
+        np.testing.assert_array_equal(fast.plant_step(sim, q, v, tau, batch=True)["a"], world)
+        np.testing.assert_array_equal(fast.plant_step(sim, q, v, tau)["a"], local)
 
 
 def test_plant_step_with_dry_friction_and_fine_smoothing():

@@ -681,10 +681,10 @@ def run_batch_loop(
     threads = int(sim.num_threads or default_threads())
     err = ctypes.create_string_buffer(2048)
     dist = None if tables.dist is None else _ptr(tables.dist)
+    plant = inputs.plant_block(sim, batch=True)  # abaInParallel's WORLD ABA, as the numpy batch
     ret = _load().ptpin_simulate_batch(
         *_model_texts(controller.robot, robot), B, threads, int(packed.kind),
-        _ptr(params), params.shape[1], _ptr(inputs.plant_block(sim)), _ptr(run), _ptr(items),
-        _ptr(tables.ref), dist, _ptr(state), _ptr(scores), err, len(err),
+        _ptr(params), params.shape[1], _ptr(plant), _ptr(run), _ptr(items), _ptr(tables.ref), dist, _ptr(state), _ptr(scores), err, len(err),
     )  # fmt: skip
     if ret < 0:
         raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")
@@ -781,11 +781,15 @@ def plant_step(
     v: np.ndarray,
     tau_cmd: np.ndarray,
     tau_d: np.ndarray | None = None,
+    *,
+    batch: bool = False,
 ) -> dict[str, np.ndarray]:
     """One compiled physics step of ``sim`` (a :class:`~ptpin.simulator.Simulator`,
     semi-implicit Euler on Pinocchio) from (q, v) under the command ``tau_cmd``
     [N·m] and the disturbance ``tau_d`` [N·m] (``None``: none): what the
-    Simulator does in one step between two control instants.
+    Simulator does in one step between two control instants. With ``batch``,
+    the step of a compiled batch item (Pinocchio's WORLD-convention ABA, as its
+    ``abaInParallel``; a single run uses ``pin.aba``'s LOCAL one).
 
     Returns:
         ``q``, ``v`` (the next state), ``a`` (q'' at the start), ``tau`` (the
@@ -801,7 +805,7 @@ def plant_step(
     flags = {"saturated": np.zeros(n, np.uint8), "contact": np.zeros(n, np.uint8)}
     err = ctypes.create_string_buffer(2048)
     ret = _load().ptpin_plant_step(
-        _model_text(robot), _ptr(plant_block(sim)), *map(_ptr, arrays),
+        _model_text(robot), _ptr(plant_block(sim, batch=batch)), *map(_ptr, arrays),
         None if dist is None else _ptr(dist), *map(_ptr, out.values()),
         *map(_ubytes, flags.values()), err, len(err),
     )  # fmt: skip

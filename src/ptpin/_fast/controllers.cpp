@@ -36,7 +36,7 @@ enum Kind {
 enum Compensation { C_NONE = 0, C_GRAVITY = 1, C_FULL = 2 };
 enum ObserverKind { O_SIGN = 0, O_LINEAR = 1, O_ESO = 2 };
 
-inline double clip(double x, double lim) { return std::fmax(-lim, std::fmin(lim, x)); }
+using util::clip;
 
 // Base of the joint-space baselines: the model, its data, the coordinate map, the
 // parameter block kept by value (the view points into it).
@@ -169,9 +169,9 @@ struct Limiter {
       if (mu[j] > 0) room = (lim[j] - bias[j]) / mu[j];
       else if (mu[j] < 0) room = (-lim[j] - bias[j]) / mu[j];
       if (std::fabs(bias[j]) > lim[j]) room = -1.0;  // b alone outside: no s >= 0 fits
-      sc = std::fmin(sc, room);
+      sc = util::fmin(sc, room);
     }
-    sc = std::fmin(sc, 1.0);
+    sc = util::fmin(sc, 1.0);
     if (sc >= 0.0) tau = bias + sc * mu;
     else for (int j = 0; j < tau.size(); ++j) tau[j] = clip(tau[j], lim[j]);
     return sc;
@@ -643,9 +643,9 @@ void PrescribedTime::limit(const Sample& s) {
     if (mu[j] > 0) room = (lim - bias[j]) / mu[j];
     else if (mu[j] < 0) room = (-lim - bias[j]) / mu[j];
     if (std::fabs(bias[j]) > lim) room = -1.0;  // b alone outside: no s >= 0 fits
-    sc = std::fmin(sc, room);
+    sc = util::fmin(sc, room);
   }
-  sc = std::fmin(sc, 1.0);
+  sc = util::fmin(sc, 1.0);
   if (sc >= 0.0) {
     tau = bias + sc * mu;
     u_obs = sc * u_cmd;
@@ -700,7 +700,7 @@ struct BlendWeights {
   double b0 = 0, b1 = 0, b2 = 0, g0 = 0, g1 = 0, g2 = 0;  // delta = e0 b0 + de0 g0, ...
   BlendWeights(double t, double T) {
     if (t >= T) return;
-    const double s = std::fmax(t, 0.0) / T, s2 = s * s;
+    const double s = util::fmax(t, 0.0) / T, s2 = s * s;
     b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2);
     b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0) / T;
     b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / std::pow(T, 2.0);
@@ -727,7 +727,7 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
     }
     const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
     if (x < band_lo[j] || x > band_hi[j]) {
-      zr[j] = std::fmax(band_lo[j], std::fmin(band_hi[j], x)) - (s.qd[j] + d);
+      zr[j] = util::fmax(band_lo[j], util::fmin(band_hi[j], x)) - (s.qd[j] + d);
       zr_v[j] = 0.0;
       zr_a[j] = 0.0;
     }
@@ -760,7 +760,7 @@ void PrescribedTime::step(const Sample& s, double* out) {
     for (int j = 0; j < n; ++j) {
       const double vb = P.velocity_share() * P.velocity_limit(j), kv = P.bandwidth(j);
       const double lo = kv * (-vb - s.v[j]), hi = kv * (vb - s.v[j]);
-      u_cmd[j] = std::fmin(std::fmax(u[j] + z3[j], lo), hi) - z3[j];
+      u_cmd[j] = util::fmin(util::fmax(u[j] + z3[j], lo), hi) - z3[j];
     }
   }
   torque(s);

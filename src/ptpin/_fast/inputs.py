@@ -71,9 +71,17 @@ def _q_index(robot: Robot) -> np.ndarray:
     return out
 
 
-def plant_block(sim: Any) -> np.ndarray:
+def plant_block(sim: Any, *, batch: bool = False) -> np.ndarray:
     """The ``plant`` block of a :class:`~ptpin.simulator.Simulator` or
-    :class:`~ptpin.batch.BatchSimulator` (their public settings)."""
+    :class:`~ptpin.batch.BatchSimulator` (their public settings).
+
+    Args:
+        sim: The simulator.
+        batch: Step as the numpy :class:`~ptpin.batch.BatchSimulator` does, whose
+            ``abaInParallel`` runs Pinocchio's WORLD-convention ABA; otherwise as
+            ``pin.aba`` (LOCAL), as the Python :class:`~ptpin.simulator.Simulator`
+            does. Both give the same q'' to rounding.
+    """
     robot, stops = sim.robot, sim.stops
     n = robot.nv
     fr = JointFriction(
@@ -87,6 +95,7 @@ def plant_block(sim: Any) -> np.ndarray:
     values = {
         "dt": sim.dt, "saturate": float(bool(sim.saturate) and bool(np.isfinite(limit).any())),
         "friction_smoothing": fr.smoothing, "max_velocity": sim.max_velocity,
+        "world_aba": float(batch),
         "effort_limit": limit, "damping": fr.damping, "coulomb": fr.coulomb,
         "armature": np.asarray(robot.model.armature, dtype=float), "stop": on,
         "stop_lower": stops.lower if has else -np.inf, "stop_upper": stops.upper if has else np.inf,

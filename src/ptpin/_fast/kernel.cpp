@@ -194,10 +194,10 @@ class Scorer {
     const bool after = t >= R.T_after();
     for (int j = 0; j < n_; ++j) {
       const double ae = std::fabs(e[j]);
-      if (after) { S.max_e(j) = std::fmax(S.max_e(j), ae); S.sum_e2(j) += e[j] * e[j]; }
+      if (after) { S.max_e(j) = ptpin::util::fmax(S.max_e(j), ae); S.sum_e2(j) += e[j] * e[j]; }
       if (R.has_final_bound() != 0.0 && ae >= I.final_bound(j)) S.out_final(j) = k;
       if (ae >= 1e-3) S.out_mrad(j) = k;
-      S.max_tau(j) = std::fmax(S.max_tau(j), std::fabs(tau[j]));
+      S.max_tau(j) = ptpin::util::fmax(S.max_tau(j), std::fabs(tau[j]));
       if (k > 0) S.tv(j) += std::fabs(tau[j] - prev_[j]);
       prev_[j] = tau[j];
       S.sat(j) += sat[j];

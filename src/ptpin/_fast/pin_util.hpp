@@ -16,6 +16,13 @@
 namespace ptpin {
 namespace util {
 
+// std::fmax / std::fmin (a NaN argument gives the other one), written as comparisons so
+// that they inline: -O2 without -ffinite-math-only calls libm for std::fmax.
+inline double fmax(double a, double b) { return (a > b || b != b) ? a : b; }
+inline double fmin(double a, double b) { return (a < b || b != b) ? a : b; }
+// x clipped to [-lim, lim], as fmax(-lim, fmin(lim, x)).
+inline double clip(double x, double lim) { return fmax(-lim, fmin(lim, x)); }
+
 // e wrapped to [-pi, pi), as numpy.remainder(e + pi, 2 pi) - pi.
 inline double wrap(double e) {
   double r = std::fmod(e + M_PI, 2.0 * M_PI);
@@ -54,8 +61,11 @@ struct JointMap {
 namespace algo {
 using In = Eigen::Ref<const Eigen::VectorXd>;
 using Vec = Eigen::VectorXd;
-inline const Vec& aba(const pinocchio::Model& m, pinocchio::Data& d, In q, In v, In tau) {
-  return pinocchio::aba(m, d, q, v, tau, pinocchio::Convention::LOCAL);
+// LOCAL is pin.aba's default; WORLD is what Pinocchio's abaInParallel runs (and so the
+// numpy BatchSimulator): the same q'' to rounding, in ~15 % fewer instructions on Panda.
+inline const Vec& aba(const pinocchio::Model& m, pinocchio::Data& d, In q, In v, In tau,
+                      pinocchio::Convention c = pinocchio::Convention::LOCAL) {
+  return pinocchio::aba(m, d, q, v, tau, c);
 }
 // The joint-space inertia M(q) in d.M (upper triangle only).
 inline const Eigen::MatrixXd& crba(const pinocchio::Model& m, pinocchio::Data& d, In q) {

@@ -34,6 +34,7 @@ Plant::Plant(const pinocchio::Model& model, const double* block)
   vs_ = P.friction_smoothing();
   max_velocity_ = P.max_velocity();
   saturate_ = P.saturate() != 0.0;
+  convention_ = P.world_aba() != 0.0 ? pinocchio::Convention::WORLD : pinocchio::Convention::LOCAL;
   limit_ = copy(P.effort_limit(), n_);
   damping_ = copy(P.damping(), n_);
   coulomb_ = copy(P.coulomb(), n_);
@@ -55,7 +56,7 @@ Plant::Plant(const pinocchio::Model& model, const double* block)
 void Plant::saturate(const double* tau_cmd, double* tau, unsigned char* sat) const {
   for (int j = 0; j < n_; ++j) {
     const double lim = limit_[j];
-    tau[j] = saturate_ ? std::fmax(-lim, std::fmin(lim, tau_cmd[j])) : tau_cmd[j];
+    tau[j] = saturate_ ? util::clip(tau_cmd[j], lim) : tau_cmd[j];
     sat[j] = saturate_ && std::fabs(tau[j]) >= lim * (1.0 - 1e-12);
   }
 }
@@ -73,7 +74,7 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
     const bool up = above >= below;
     const double p = up ? above : below, s = up ? 1.0 : -1.0, vs = s * v[j];
     const double push = k_[j] * (p + h * vs) + c_[j] * vs;
-    if (std::fmax(p, p + h * vs) > 0.0 && push > 0.0) {
+    if (util::fmax(p, p + h * vs) > 0.0 && push > 0.0) {
       rhs_[j] += -s * push;
       arm_[j] += h * c_[j] + h * h * k_[j];
       contact[j] = 1;
@@ -91,18 +92,13 @@ void Plant::step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d
   }
   model_.armature = arm_;
   if (model_.mimicking_joints.empty())
-    a = util::algo::aba(model_, data_, q, v, rhs_);  // into a's storage: no allocation per step
+    a = util::algo::aba(model_, data_, q, v, rhs_, convention_);  // into a's storage: no allocation
   else
     a = util::forward_dynamics(model_, data_, q, v, rhs_);
   v_next.noalias() = h * a;
   v_next += v;
   dq_.noalias() = h * v_next;
   util::algo::integrate(model_, q, dq_, q_next);
-}
-
-double Plant::position(const Vec& q, int j) const {
-  const int i = qidx_[j];
-  return continuous_[j] ? std::atan2(q[i + 1], q[i]) : q[i];
 }
 
 void Plant::error(const Vec& q, const double* ref, double* out) const {

@@ -5,6 +5,7 @@
 
 #include <pinocchio/multibody.hpp>
 
+#include <cmath>
 #include <string>
 #include <vector>
 
@@ -31,7 +32,10 @@ class Plant {
   void step(const Vec& q, const Vec& v, const Vec& tau, const double* tau_d, Vec& a, Vec& v_next,
             Vec& q_next, unsigned char* contact);
   // The joint position of velocity coordinate j [rad] (atan2 on continuous joints).
-  double position(const Vec& q, int j) const;
+  double position(const Vec& q, int j) const {
+    const int i = qidx_[j];
+    return continuous_[j] ? std::atan2(q[i + 1], q[i]) : q[i];
+  }
   // Robot.joint_error(q, ref): q - ref, wrapped on continuous joints.
   void error(const Vec& q, const double* ref, double* out) const;
 
@@ -41,6 +45,7 @@ class Plant {
   int n_;
   double dt_, vs_, max_velocity_;
   bool saturate_;
+  pinocchio::Convention convention_;
   std::vector<int> qidx_, stopped_;
   std::vector<unsigned char> continuous_;
   Vec limit_, damping_, coulomb_, armature_, lower_, upper_, k_, c_, rhs_, arm_, dq_;
