@@ -20,9 +20,12 @@ __all__ = ["ITEM", "LAYOUTS", "MEASURE", "MEASURE_KINDS", "PLANT", "RUN", "SCORE
 PLANT = Layout.of(
     "plant",
     scalars=(
-        "dt", "saturate", "friction_smoothing", "max_velocity",
+        "dt",
+        "saturate",
+        "friction_smoothing",
+        "max_velocity",
         "world_aba",  # 1: Pinocchio's WORLD-convention ABA (abaInParallel's), 0: LOCAL (pin.aba's)
-    ),  # fmt: skip
+    ),
     per_joint=(
         "effort_limit",  # [N·m] (+inf: none)
         "damping",  # URDF damping [N·m·s/rad]
