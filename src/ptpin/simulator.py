@@ -512,7 +512,14 @@ class _Log:
         self.nq, self.nv, self.capacity = nq, nv, capacity
         self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
         self.record = _record(nq, nv)
+        # the run's records allocated at once (a write past the end zero-fills the gap), so
+        # that the loop's writes never reallocate and copy the buffer: with other jobs on
+        # the machine that copying made the loop 10-30 % slower (benchmarks/step_cost.py)
         self.buffer = io.BytesIO()
+        if capacity > 0:
+            self.buffer.seek(capacity * self.record.itemsize - 1)
+            self.buffer.write(b"\0")
+            self.buffer.seek(0)
         self.write = self.buffer.write  # the loop writes a sample's bytes: one record
         self.trusted = True  # the loop's own arrays are float64 (else each sample is converted)
         self.clipped: dict[int, np.ndarray] = {}  # step -> the torque applied, if not the command
@@ -554,7 +561,8 @@ class _Log:
         """Every signal logged so far, one array (samples, values) each, the time included."""
         record, cols = self.record, {}
         with self.buffer.getbuffer() as buf:
-            floats = np.frombuffer(buf, dtype=_F8).reshape(-1, record.itemsize // 8)
+            written = self.buffer.tell() // 8  # the records written so far
+            floats = np.frombuffer(buf, dtype=_F8, count=written).reshape(-1, record.itemsize // 8)
             for name in _FLOATS:
                 sub, offset = record.fields[name]
                 cols[name] = floats[:, offset // 8 : offset // 8 + sub.shape[0]].copy()
