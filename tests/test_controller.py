@@ -40,7 +40,10 @@ def test_assumption_a2_is_checked_at_reset():
     with pytest.raises(ptpin.AssumptionError):  # also through the simulator, before any step
         ptpin.Simulator(robot).run(ctrl, REF, 1.0, q0=[1.6])
     auto = PrescribedTimeController(robot, PrescribedTimeParams.paper(auto_eta0=True))
-    res = ptpin.Simulator(robot).run(auto, REF, 1.0, q0=[1.6])
+    with pytest.warns(  # the raised eta0 admits e1(0); the velocity half still starts clipped
+        ptpin.GainResolutionWarning, match=r"velocity half for joint 'theta': \|xi2\(0\)\|"
+    ):
+        res = ptpin.Simulator(robot).run(auto, REF, 1.0, q0=[1.6])
     assert auto.eta0_used[0] == pytest.approx(1.25 * 1.6)
     assert res.internal("eta")[0, 0] == pytest.approx(2.0)
     assert np.all(np.abs(res.error[:, 0]) < res.internal("eta")[:, 0])

@@ -155,7 +155,8 @@ def test_feasibility_resolves_eta0_exactly_as_the_controller_does(panda):
     e = 0.3 * np.where(np.arange(robot.nv) % 2, 1.0, -1.0)  # beyond eta0 on every joint
     params = ptpin.tracking_params(robot, compensation="full", auto_eta0=True, variant="paper")
     ctrl = ptpin.PrescribedTimeController(robot, params, dt=1e-3)
-    ctrl.reset(0.0, _off(robot, qs, e), np.zeros(robot.nv), ref(0.0))
+    with pytest.warns(ptpin.GainResolutionWarning, match="A2 fails on the velocity half"):
+        ctrl.reset(0.0, _off(robot, qs, e), np.zeros(robot.nv), ref(0.0))
     assert ctrl.eta0_used == pytest.approx(raised_eta0(ctrl.gains.eta0, e, params.eta0_margin))
     report = check_feasibility(robot, params, ref, _off(robot, qs, e))
     a2 = [f for f in report.findings if f.condition == "A2 e1"]
