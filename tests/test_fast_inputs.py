@@ -74,6 +74,8 @@ def test_the_plant_block_holds_the_simulators_public_settings():
     assert p["stop"].sum() == sim.stops.v_index.size
     free = PLANT.unpack(inputs.plant_block(ptpin.Simulator(robot, stops=False)), robot.nv)
     assert free["stop"].sum() == 0 and np.all(free["stop_upper"] == np.inf)
+    assert p["world_aba"] == 0.0  # a single run: pin.aba's LOCAL ABA; a batch item: WORLD
+    assert PLANT.unpack(inputs.plant_block(sim, batch=True), robot.nv)["world_aba"] == 1.0
 
 
 def test_the_run_block_points_at_the_controllers_e1_and_eta():

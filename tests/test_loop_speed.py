@@ -203,10 +203,10 @@ def test_the_log_holds_every_record_from_the_start_and_reads_only_those_written(
 
     log = _Log(9, 7, 50, (1, 1e-3))
     size = 50 * log.record.itemsize
-    assert log.buffer.getbuffer().nbytes == size and log.buffer.tell() == 0
+    assert len(log.buffer.getvalue()) == size and log.buffer.tell() == 0
     for i in range(3):
         log.write(np.full(log.record.itemsize // 8, float(i + 1)).tobytes())
-    assert log.buffer.getbuffer().nbytes == size  # not grown
+    assert len(log.buffer.getvalue()) == size  # not grown
     cols = log.columns()
     assert cols["q"].shape == (3, 9) and np.array_equal(cols["tau_cmd"][:, 0], [1.0, 2.0, 3.0])
     assert _Log(9, 7, 0, (1, 1e-3)).columns()["q"].shape == (0, 9)

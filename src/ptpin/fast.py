@@ -109,6 +109,9 @@ _DEFINES = (
     # call Pinocchio's algorithms as compiled in libpinocchio_default (see _fast/pin_util.hpp)
     "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION",
 )
+#: Compiler options besides the defines: no fused multiply-adds, so that the kernel's
+#: arithmetic rounds as numpy's does on every target (tests compare them bit for bit).
+_FP = ("-ffp-contract=off",)
 _lib: Any = None
 
 #: Internals the compiled prescribed-time law logs (the keys of its report()).
@@ -170,7 +173,7 @@ def _command(cxx: str, out: Path, gen: Path = Path("GEN")) -> list[str]:
 def _compile_flags(gen: Path) -> list[str]:
     prefix = _prefix()
     return [
-        "-O2", "-std=c++17", "-fPIC", *_DEFINES, f"-I{prefix / 'include'}",
+        "-O2", "-std=c++17", "-fPIC", *_FP, *_DEFINES, f"-I{prefix / 'include'}",
         f"-I{prefix / 'include' / 'eigen3'}", f"-I{gen}", f"-I{_SOURCE.parent}", "-fopenmp",
     ]  # fmt: skip
 
@@ -681,7 +684,7 @@ def run_batch_loop(
     threads = int(sim.num_threads or default_threads())
     err = ctypes.create_string_buffer(2048)
     dist = None if tables.dist is None else _ptr(tables.dist)
-    plant = inputs.plant_block(sim, batch=True)  # abaInParallel's WORLD ABA, as the numpy batch
+    plant = inputs.plant_block(sim, batch=True)  # abaInParallel's WORLD ABA (plant_block)
     ret = _load().ptpin_simulate_batch(
         *_model_texts(controller.robot, robot), B, threads, int(packed.kind),
         _ptr(params), params.shape[1], _ptr(plant), _ptr(run), _ptr(items), _ptr(tables.ref), dist, _ptr(state), _ptr(scores), err, len(err),

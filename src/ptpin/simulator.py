@@ -500,9 +500,9 @@ class _Loop:
 
 
 class _Log:
-    """The samples of one run, each copied when it is taken into one growing buffer
-    of fixed-size float64 records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref), read
-    as columns at the end: no array is kept alive between steps, so the loop's
+    """The samples of one run, each copied when it is taken into one buffer of
+    fixed-size float64 records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref), allocated
+    for the whole run before it starts and read as columns at the end: no array is kept alive between steps, so the loop's
     small arrays reuse their memory. The applied torque is the command but where it
     was clipped (``clipped``, by step), the stop contacts none but where a stop
     acted (``contacts``, by step); the disturbances, when one is given, are kept as

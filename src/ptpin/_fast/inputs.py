@@ -77,10 +77,12 @@ def plant_block(sim: Any, *, batch: bool = False) -> np.ndarray:
 
     Args:
         sim: The simulator.
-        batch: Step as the numpy :class:`~ptpin.batch.BatchSimulator` does, whose
-            ``abaInParallel`` runs Pinocchio's WORLD-convention ABA; otherwise as
-            ``pin.aba`` (LOCAL), as the Python :class:`~ptpin.simulator.Simulator`
-            does. Both give the same q'' to rounding.
+        batch: Step with Pinocchio's WORLD-convention ABA, the one its
+            ``abaInParallel`` runs (the batch baseline of ``benchmarks/batch_cost.py``,
+            and the numpy :class:`~ptpin.batch.BatchSimulator`'s ABA on the steps where
+            no stop acts and no Coulomb friction is modelled; its other steps call
+            ``pin.aba``); otherwise as ``pin.aba`` (LOCAL), as the Python
+            :class:`~ptpin.simulator.Simulator` does. Both give the same q'' to rounding.
     """
     robot, stops = sim.robot, sim.stops
     n = robot.nv

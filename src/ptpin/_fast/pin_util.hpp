@@ -61,8 +61,8 @@ struct JointMap {
 namespace algo {
 using In = Eigen::Ref<const Eigen::VectorXd>;
 using Vec = Eigen::VectorXd;
-// LOCAL is pin.aba's default; WORLD is what Pinocchio's abaInParallel runs (and so the
-// numpy BatchSimulator): the same q'' to rounding, in ~15 % fewer instructions on Panda.
+// LOCAL is pin.aba's default; WORLD is what Pinocchio's abaInParallel runs (the numpy
+// BatchSimulator's free steps): the same q'' to rounding, ~15 % fewer instructions on Panda.
 inline const Vec& aba(const pinocchio::Model& m, pinocchio::Data& d, In q, In v, In tau,
                       pinocchio::Convention c = pinocchio::Convention::LOCAL) {
   return pinocchio::aba(m, d, q, v, tau, c);
