@@ -85,10 +85,17 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     cache, so that the compile overlaps the tests that come before the first one asking
     for :func:`kernel`. Until it is published, ``backend="auto"`` sees no
     kernel; it is published between two tests once built (:func:`pytest_runtest_setup`).
-    ``PTPIN_NO_EARLY_BUILD=1`` turns it off."""
+    ``PTPIN_NO_EARLY_BUILD=1`` turns it off.
+
+    Not under pytest-xdist (the README's ``-n 2``): publishing is seen by every worker,
+    and the other one may be inside a test. There the first worker to need the kernel
+    builds it (the cache's lock makes the other wait), once."""
     from ptpin import fast
 
-    if os.environ.get("PTPIN_NO_EARLY_BUILD") or not fast.available() or fast.is_built():
+    xdist = getattr(session.config.option, "numprocesses", None) or os.environ.get(
+        "PYTEST_XDIST_WORKER"
+    )
+    if os.environ.get("PTPIN_NO_EARLY_BUILD") or xdist or not fast.available() or fast.is_built():
         return
     private = tempfile.mkdtemp(prefix="ptpin-early-kernel-")
     _EARLY["dir"] = private
