@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shutil
@@ -80,6 +81,7 @@ def rod_energy(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
 _EARLY: dict[str, object] = {}  # the head-start build: its process and private cache
 
 
+@pytest.hookimpl(tryfirst=True)  # under xdist: before its workers start (its hook is trylast)
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Start compiling a missing kernel at once, in the background and into a private
     cache, so that the compile overlaps the tests that come before the first one asking
@@ -87,15 +89,19 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     kernel; it is published between two tests once built (:func:`pytest_runtest_setup`).
     ``PTPIN_NO_EARLY_BUILD=1`` turns it off.
 
-    Not under pytest-xdist (the README's ``-n 2``): publishing is seen by every worker,
-    and the other one may be inside a test. There the first worker to need the kernel
-    builds it (the cache's lock makes the other wait), once."""
+    Under pytest-xdist (the README's ``-n 2``) a kernel published while the other
+    worker is inside a test would change that test's ``backend="auto"`` midway: there
+    the controlling process builds a missing kernel before the workers start, and the
+    workers find it built."""
     from ptpin import fast
 
-    xdist = getattr(session.config.option, "numprocesses", None) or os.environ.get(
-        "PYTEST_XDIST_WORKER"
-    )
-    if os.environ.get("PTPIN_NO_EARLY_BUILD") or xdist or not fast.available() or fast.is_built():
+    if os.environ.get("PYTEST_XDIST_WORKER") or not fast.available() or fast.is_built():
+        return
+    if getattr(session.config.option, "numprocesses", None):  # the xdist controller
+        with contextlib.suppress(Exception):  # a failed build: the tests needing it say so
+            fast.build(verbose=True)
+        return
+    if os.environ.get("PTPIN_NO_EARLY_BUILD"):
         return
     private = tempfile.mkdtemp(prefix="ptpin-early-kernel-")
     _EARLY["dir"] = private
