@@ -687,7 +687,8 @@ def run_batch_loop(
     plant = inputs.plant_block(sim, batch=True)  # abaInParallel's WORLD ABA (plant_block)
     ret = _load().ptpin_simulate_batch(
         *_model_texts(controller.robot, robot), B, threads, int(packed.kind),
-        _ptr(params), params.shape[1], _ptr(plant), _ptr(run), _ptr(items), _ptr(tables.ref), dist, _ptr(state), _ptr(scores), err, len(err),
+        _ptr(params), params.shape[1], _ptr(plant), _ptr(run), _ptr(items), _ptr(tables.ref),
+        dist, _ptr(state), _ptr(scores), err, len(err),
     )  # fmt: skip
     if ret < 0:
         raise PtpinError(f"the compiled kernel failed: {err.value.decode()}")

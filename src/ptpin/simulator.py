@@ -502,19 +502,20 @@ class _Loop:
 class _Log:
     """The samples of one run, each copied when it is taken into one buffer of
     fixed-size float64 records (q, v, ddq, tau_cmd, q_ref, v_ref, a_ref), allocated
-    for the whole run before it starts and read as columns at the end: no array is kept alive between steps, so the loop's
-    small arrays reuse their memory. The applied torque is the command but where it
-    was clipped (``clipped``, by step), the stop contacts none but where a stop
-    acted (``contacts``, by step); the disturbances, when one is given, are kept as
-    arrays. The controller's internals in preallocated buffers."""
+    for the whole run before it starts and read as columns at the end: no array is
+    kept alive between steps, so the loop's small arrays reuse their memory. The
+    applied torque is the command but where it was clipped (``clipped``, by step),
+    the stop contacts none but where a stop acted (``contacts``, by step); the
+    disturbances, when one is given, are kept as arrays. The controller's internals
+    in preallocated buffers."""
 
     def __init__(self, nq: int, nv: int, capacity: int, period: tuple[int, float]) -> None:
         self.nq, self.nv, self.capacity = nq, nv, capacity
         self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
         self.record = _record(nq, nv)
         # the run's records allocated at once (a write past the end zero-fills the gap), so
-        # that the loop's writes never reallocate and copy the buffer: with other jobs on
-        # the machine that copying made the loop 10-30 % slower (benchmarks/step_cost.py)
+        # that the loop's writes never reallocate and copy the buffer: under a CPU and
+        # memory hog on both cores that copying made the loop 10-30 % slower (step_cost.py)
         self.buffer = io.BytesIO()
         if capacity > 0:
             self.buffer.seek(capacity * self.record.itemsize - 1)
