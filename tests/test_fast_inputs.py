@@ -8,7 +8,7 @@ import pytest
 
 import ptpin
 from ptpin import fast
-from ptpin._fast import inputs
+from ptpin._fast import compiler, inputs
 from ptpin._fast.plant_layouts import ITEM, PLANT, RUN
 from ptpin.plant import SinusoidalDisturbance, StepDisturbance
 from ptpin.scenarios import PhasedSinusoid
@@ -123,7 +123,7 @@ def test_kernel_status_and_the_loop_notice_say_what_runs(capsys, monkeypatch):
     assert main(["kernel", "status"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("kernel: ") and ("built" in out or "cannot be built" in out)
-    monkeypatch.setattr(fast, "is_built", lambda: False)
+    monkeypatch.setattr(compiler, "is_built", lambda: False)
     if fast.available():
         assert fast.loop_notice() == f"Python ({fast.NOT_BUILT})"
         assert "ptpin kernel build, under a minute" in fast.loop_notice()

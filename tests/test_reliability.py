@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ptpin
+from ptpin._fast import compiler
 from ptpin.trajectories import from_csv
 
 
@@ -634,7 +635,6 @@ with open(out, "wb") as fh:
 
 @pytest.fixture
 def fake_cxx(tmp_path, monkeypatch):
-    from ptpin import fast
 
     cxx = tmp_path / "fakecc"
     cxx.write_text(FAKE_CXX.format(python=sys.executable))
@@ -643,10 +643,10 @@ def fake_cxx(tmp_path, monkeypatch):
     monkeypatch.setenv("CXX", str(cxx))
     monkeypatch.setenv("FAKECC_LOG", str(log))
     monkeypatch.setenv("PTPIN_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(fast, "_lib", None)
-    fast._compiler_id.cache_clear()
+    monkeypatch.setattr(compiler, "_lib", None)
+    compiler._compiler_id.cache_clear()
     yield log
-    fast._compiler_id.cache_clear()
+    compiler._compiler_id.cache_clear()
 
 
 def _builds(log: Path) -> int:
@@ -656,15 +656,14 @@ def _builds(log: Path) -> int:
 
 
 def test_kernel_cache_key_covers_compiler_and_install(fake_cxx, monkeypatch, tmp_path):
-    from ptpin import fast
 
-    first = fast._cached_path()
+    first = compiler._cached_path()
     monkeypatch.setenv("FAKECC_VERSION", "fakecc 2.0")
-    fast._compiler_id.cache_clear()
-    assert fast._cached_path() != first  # another compiler version
-    monkeypatch.setattr(fast, "_prefix", lambda: tmp_path / "other-venv" / "cmeel.prefix")
-    assert fast._cached_path() not in (first,)
-    cmd = fast._command("g++", tmp_path / "k.so")
+    compiler._compiler_id.cache_clear()
+    assert compiler._cached_path() != first  # another compiler version
+    monkeypatch.setattr(compiler, "_prefix", lambda: tmp_path / "other-venv" / "cmeel.prefix")
+    assert compiler._cached_path() not in (first,)
+    cmd = compiler._command("g++", tmp_path / "k.so")
     assert not any("rpath" in a for a in cmd)  # nothing ties the kernel to the venv that built it
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import ptpin
+from ptpin._fast import compiler
 from ptpin.tracking import default_reference, parse_disturbance, run_tracking, start_configuration
 
 
@@ -159,11 +160,10 @@ def test_compare_cli_writes_the_table(tmp_path):
 def test_track_cli_shows_a_progress_bar_on_long_runs(tmp_path, capsys, monkeypatch):
     import warnings
 
-    from ptpin import fast
     from ptpin.cli import main
 
     # the bar is the Python loop's (a compiled run of 3 s takes milliseconds)
-    monkeypatch.setattr(fast, "is_built", lambda: False)
+    monkeypatch.setattr(compiler, "is_built", lambda: False)
 
     warnings.simplefilter("error", ptpin.GainResolutionWarning)  # URDF defaults must resolve
 
@@ -197,7 +197,7 @@ def test_run_tracking_forwards_the_live_callback_and_runs_compiled(monkeypatch):
         run = dict(duration=0.5, disturbance="step:1.0:0.2", controller="ptc-paper")  # stops on
         compiled = run_tracking(robot, compiled=True, **run)
         assert compiled.result.meta["loop"] == "compiled (ptpin.fast)"
-        monkeypatch.setattr(fast, "is_built", lambda: False)  # "auto" then runs Python
+        monkeypatch.setattr(compiler, "is_built", lambda: False)  # "auto" then runs Python
         python = run_tracking(robot, **run)
         assert python.result.meta["loop"] == f"Python ({fast.NOT_BUILT})"
         np.testing.assert_allclose(compiled.result.error, python.result.error, atol=1e-9)

@@ -256,7 +256,7 @@ class BatchSimulator:
                 f"duration {duration} s is shorter than one step dt={self.dt} s"
             )
         if self.uses_compiled(controller, reference, disturbance, log_every=log_every):
-            from . import fast
+            from ._fast import loop as fast
 
             T, bound, _ = score_settings(controller, T)
             return fast.run_batch_loop(
@@ -278,7 +278,7 @@ class BatchSimulator:
         """
         if self.backend == "python":
             return False
-        from . import fast
+        from ._fast import loop as fast
 
         reason = "a log (log_every)" if log_every else None
         reason = reason or fast.unsupported(

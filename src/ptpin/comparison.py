@@ -33,12 +33,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from ._validation import check_real
 from .errors import ConfigurationError, UnknownNameError
+from .model_error import gravity_effort_limits
 from .robot import Robot
-from .trajectories import Trajectory
 
 if TYPE_CHECKING:  # evaluation imports scenarios, which imports this module
     from .evaluation import Evaluation
@@ -379,19 +377,3 @@ def write(
         finally:
             png.unlink(missing_ok=True)
     return paths
-
-
-def gravity_effort_limits(
-    robot: Robot, reference: Trajectory, duration: float, margin: float
-) -> np.ndarray:
-    """(1 + margin) x max_t |G(q_d(t))| + 5 % of the URDF limit, capped at the URDF limit [N·m]."""
-    import pinocchio as pin
-
-    data = robot.model.createData()
-    g_max = np.zeros(robot.nv)
-    for t in np.linspace(0.0, duration, 400):
-        q = robot.configuration(np.asarray(reference(float(t)).q))
-        g_max = np.maximum(g_max, np.abs(pin.computeGeneralizedGravity(robot.model, data, q)))
-    urdf = robot.effort_limit
-    extra = np.where(np.isfinite(urdf), 0.05 * urdf, 0.5)
-    return np.minimum((1.0 + margin) * g_max + extra, urdf)

@@ -28,8 +28,8 @@ __all__ = ["Dynamics", "default_threads"]
 def default_threads() -> int:
     """Threads for the parallel kernels: the machine's cores, or 1 in a worker
     process of a pool (a sweep's: its sibling workers use the other cores, and
-    oversubscribed parallel kernels wait for each other, measured 20x slower on
-    notebook 04); ``PTPIN_THREADS`` overrides both."""
+    oversubscribed parallel kernels wait for each other: docs/benchmarks.md);
+    ``PTPIN_THREADS`` overrides both."""
     env = os.environ.get("PTPIN_THREADS")
     if env:
         return max(1, int(env))

@@ -8,6 +8,7 @@ original to the controller.
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -15,7 +16,16 @@ import pinocchio as pin
 from .errors import ConfigurationError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["scale_effort_limits", "scale_masses", "with_effort_limits", "with_payload"]
+if TYPE_CHECKING:
+    from .trajectories import Trajectory
+
+__all__ = [
+    "gravity_effort_limits",
+    "scale_effort_limits",
+    "scale_masses",
+    "with_effort_limits",
+    "with_payload",
+]
 
 
 def _copy(robot: Robot, model: pin.Model, suffix: str) -> Robot:
@@ -91,3 +101,17 @@ def scale_effort_limits(robot: Robot, factor: float) -> Robot:
     if not (np.isfinite(factor) and factor > 0):
         raise ConfigurationError(f"effort limit scale factor must be finite and > 0, got {factor}")
     return with_effort_limits(robot, robot.effort_limit * factor)
+
+
+def gravity_effort_limits(
+    robot: Robot, reference: Trajectory, duration: float, margin: float
+) -> np.ndarray:
+    """(1 + margin) x max_t |G(q_d(t))| + 5 % of the URDF limit, capped at the URDF limit [N·m]."""
+    data = robot.model.createData()
+    g_max = np.zeros(robot.nv)
+    for t in np.linspace(0.0, duration, 400):
+        q = robot.configuration(np.asarray(reference(float(t)).q))
+        g_max = np.maximum(g_max, np.abs(pin.computeGeneralizedGravity(robot.model, data, q)))
+    urdf = robot.effort_limit
+    extra = np.where(np.isfinite(urdf), 0.05 * urdf, 0.5)
+    return np.minimum((1.0 + margin) * g_max + extra, urdf)

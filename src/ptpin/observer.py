@@ -72,7 +72,7 @@ class PTESOParams:
             bounded for any bounded H', without knowing a bound K).
         w_after: W after t_F in the ``"linear"`` phase; ``None`` is
             w_max / 4 (poles at a quarter of the cap: robust to the
-            sampling and to model error, measured on Panda, xArm7, Z1).
+            sampling and to model error on the robots tried, docs/benchmarks.md).
     """
 
     G1: float = 6.0

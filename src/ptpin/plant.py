@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -23,7 +24,7 @@ from .joint_friction import SMOOTHING, JointFriction
 from .joint_stops import JointStops
 from .robot import Robot, forward_dynamics, has_mimic
 
-__all__ = ["Disturbance", "Plant", "SinusoidalDisturbance", "StepDisturbance"]
+__all__ = ["Disturbance", "PhasedSinusoid", "Plant", "SinusoidalDisturbance", "StepDisturbance"]
 
 #: tau_d(t, q, v) -> torque [N·m], size nv.
 Disturbance = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
@@ -67,6 +68,34 @@ class SinusoidalDisturbance:
         return (
             f"SinusoidalDisturbance(amplitude={self.amplitude.tolist()}, "
             f"frequency={self.frequency.tolist()}, offset={self.offset.tolist()})"
+        )
+
+
+class PhasedSinusoid:
+    """tau_d(t) = A sin(w t + phi) + c per joint [N·m].
+
+    Args:
+        amplitude: A per joint [N·m].
+        omega: w [rad/s].
+        phase: phi per joint [rad].
+        offset: c per joint [N·m].
+    """
+
+    time_only = True  # a function of time alone (ptpin.fast runs it compiled)
+
+    def __init__(self, amplitude: Any, omega: float, phase: Any, offset: Any) -> None:
+        self.amplitude = np.asarray(amplitude, dtype=float).copy()
+        self.omega = float(omega)
+        self.phase = np.asarray(phase, dtype=float).copy()
+        self.offset = np.asarray(offset, dtype=float).copy()
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return self.amplitude * np.sin(self.omega * t + self.phase) + self.offset
+
+    def __repr__(self) -> str:
+        return (
+            f"PhasedSinusoid(amplitude={self.amplitude.tolist()}, omega={self.omega:g}, "
+            f"phase={self.phase.tolist()}, offset={self.offset.tolist()})"
         )
 
 

@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 
 from ._validation import check_real
-from .comparison import gravity_effort_limits
 from .errors import ConfigurationError, UnknownNameError
 from .measurement import Delayed, Noisy
-from .model_error import with_effort_limits, with_payload
+from .model_error import gravity_effort_limits, with_effort_limits, with_payload
+from .plant import PhasedSinusoid
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -70,34 +70,6 @@ ControllerFactory = Callable[[Robot, float], Any]
 
 #: Disturbance frequency [rad/s] of the protocol: sin(pi t + phi).
 DISTURBANCE_OMEGA = math.pi
-
-
-class PhasedSinusoid:
-    """tau_d(t) = A sin(w t + phi) + c per joint [N·m].
-
-    Args:
-        amplitude: A per joint [N·m].
-        omega: w [rad/s].
-        phase: phi per joint [rad].
-        offset: c per joint [N·m].
-    """
-
-    time_only = True  # a function of time alone (ptpin.fast runs it compiled)
-
-    def __init__(self, amplitude: Any, omega: float, phase: Any, offset: Any) -> None:
-        self.amplitude = np.asarray(amplitude, dtype=float).copy()
-        self.omega = float(omega)
-        self.phase = np.asarray(phase, dtype=float).copy()
-        self.offset = np.asarray(offset, dtype=float).copy()
-
-    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.amplitude * np.sin(self.omega * t + self.phase) + self.offset
-
-    def __repr__(self) -> str:
-        return (
-            f"PhasedSinusoid(amplitude={self.amplitude.tolist()}, omega={self.omega:g}, "
-            f"phase={self.phase.tolist()}, offset={self.offset.tolist()})"
-        )
 
 
 @dataclass(frozen=True)
@@ -203,7 +175,7 @@ class Scenario:
             fraction of the robot's mass.
         speedup: Time scaling of the default reference (2 = twice as fast).
         gravity_margin: If set, effort limits of plant and model = (1 + margin)
-            x max |G(q_d(t))| + 5 % of the URDF limit (:func:`~ptpin.comparison.gravity_effort_limits`).
+            x max |G(q_d(t))| + 5 % of the URDF limit (:func:`~ptpin.model_error.gravity_effort_limits`).
         sigma_q: Position measurement noise [rad].
         sigma_v: Velocity measurement noise [rad/s].
         control_dt: Control period [s]; None: the physics step.

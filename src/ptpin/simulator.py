@@ -131,7 +131,7 @@ class Simulator:
     # ------------------------------------------------------------------
     def _run_compiled(self, ctrl, reference, q, v, disturbance, steps, meta) -> SimulationResult:
         """The same run through the compiled loop (:func:`ptpin.fast.run_loop`)."""
-        from . import fast
+        from ._fast import loop as fast
 
         meta["loop"] = fast.loop_line(None)
         run = fast.run_loop(
@@ -220,7 +220,7 @@ class Simulator:
         """
         if self.backend == "python":
             return "backend='python'"
-        from . import fast
+        from ._fast import loop as fast
 
         reason = fast.unsupported(
             self, controller, reference, disturbance, on_sample=on_sample,
@@ -514,8 +514,7 @@ class _Log:
         self.every, self.dt = period  # sample i is at step i * every, t = (i * every) * dt
         self.record = _record(nq, nv)
         # the run's records allocated at once (a write past the end zero-fills the gap), so
-        # that the loop's writes never reallocate and copy the buffer: under a CPU and
-        # memory hog on both cores that copying made the loop 10-30 % slower (step_cost.py)
+        # that the loop's writes never reallocate and copy the buffer (docs/benchmarks.md)
         self.buffer = io.BytesIO()
         if capacity > 0:
             self.buffer.seek(capacity * self.record.itemsize - 1)
@@ -628,8 +627,7 @@ def _within(limits: tuple[float, ...]) -> Callable[[list[float]], bool]:
     """``within(tau)``, ``tau`` a list of n floats: whether every
     -limit_j <= tau[j] <= limit_j, i.e. |tau_j| <= limit_j (``False`` for a NaN), as
     one chain of float comparisons written for these limits (the loop tests each
-    command: a quarter to a third less time than ``all(map(le, map(abs, tau), limits))``
-    on a Panda, measured)."""
+    command: cheaper than ``all(map(le, map(abs, tau), limits))``; docs/benchmarks.md)."""
     test = " and ".join(f"-{lim!r} <= x[{j}] <= {lim!r}" for j, lim in enumerate(limits))
     namespace = {"inf": math.inf, "nan": math.nan}  # the repr of non-finite limits
     exec(f"def within(x):\n    return {test or 'True'}\n", namespace)

@@ -12,8 +12,8 @@
   sampled at ``fps`` = 30 frames per simulated second, the robots are drawn
   with their collision geometry (usually coarse meshes or primitives; pass
   ``geometry="visual"`` for the full visual meshes), and every scene command
-  is gzip-compressed and inflated by the browser (``DecompressionStream``):
-  a 5 s Panda run is about 1.5 MB instead of 29 MB.
+  is gzip-compressed and inflated by the browser (``DecompressionStream``;
+  sizes in docs/benchmarks.md).
 - Without meshes (a URDF whose mesh files are missing), every entry point
   draws simple shapes instead — a capsule along each link, from each joint
   to the next joint or frame, and a sphere at each joint — and prints one

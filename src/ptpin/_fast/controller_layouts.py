@@ -357,9 +357,9 @@ def _library() -> Any:
     """The compiled kernel with ``ptpin_controller_run``'s argument types set."""
     import ctypes
 
-    from .. import fast
+    from .compiler import build
 
-    lib = ctypes.CDLL(str(fast.build(verbose=True)))
+    lib = ctypes.CDLL(str(build(verbose=True)))
     f = lib.ptpin_controller_run
     dp = ctypes.POINTER(ctypes.c_double)
     f.argtypes = [ctypes.c_char_p, ctypes.c_int, dp, ctypes.c_int, dp, dp, dp, dp, dp, dp,

@@ -5,7 +5,7 @@ disturbance at the physics instants, in Python (vectorised where the
 trajectory or disturbance offers ``sample_many``), into tables the kernel
 reads: every built-in reference and disturbance runs on one code path with
 no C++ per kind. A sinusoidal disturbance (``SinusoidalDisturbance``,
-``scenarios.PhasedSinusoid``) is passed as parameters instead (per item in a
+``plant.PhasedSinusoid``) is passed as parameters instead (per item in a
 batch, where B tables would be too big), and so is a batch :class:`~ptpin.Sinusoid`
 reference with per-item parameters (:func:`item_sinusoid`). A disturbance that may read (q, v)
 (one without ``time_only = True``) is not compiled. The measurement wrappers of
@@ -137,8 +137,7 @@ def run_block(
 
 def classify_disturbance(disturbance: Any) -> tuple[str, str | None]:
     """(``"none"``, ``"sinusoid"``, ``"table"`` or ``"python"``, reason if python)."""
-    from ..plant import SinusoidalDisturbance
-    from ..scenarios import PhasedSinusoid
+    from ..plant import PhasedSinusoid, SinusoidalDisturbance
 
     if disturbance is None:
         return "none", None
