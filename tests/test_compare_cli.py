@@ -14,7 +14,7 @@ from ptpin.comparison import PROTOCOL_NOTES, CompareParams, csv_columns
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.evaluation import METRICS
 from ptpin.scenarios import get_scenario
-from ptpin.statistics import BETTER
+from ptpin.statistics import NO_VERDICT, VERDICT_METHOD
 
 CONTROLLERS = ("ptc", "computed-torque", "computed-torque-eso")
 SCENARIOS = ("nominal", "disturbance")
@@ -120,30 +120,23 @@ def _verdicts(md: str, scenario: str) -> dict[str, str]:
     return cells
 
 
-def test_compare_markdown_verdicts_follow_the_intervals_in_the_csv(bandwidth_run):
-    _, out, _, _ = bandwidth_run
+def test_compare_with_two_seeds_prints_the_values_and_no_verdict_and_says_why(bandwidth_run):
+    _, out, printed, _ = bandwidth_run
     md = (out / "comparison.md").read_text()
+    assert "With 2 seeds per cell no verdict is made" in printed
+    assert "a verdict needs --seeds 3 or more" in md
+    assert f"Verdicts: {VERDICT_METHOD}." in md  # the method is stated
     rows = {(r["controller"], r["scenario"]): r for r in _rows(out)}
     for sc in SCENARIOS:
         verdicts = _verdicts(md, sc)
         assert set(verdicts) == set(METRICS)
-        for m, v in verdicts.items():
-            ivs = {
-                c: (float(rows[c, sc][f"{m}_ci_low"]), float(rows[c, sc][f"{m}_ci_high"]))
-                for c in CONTROLLERS
-            }
-            if v.startswith("no difference"):
-                continue
-            assert v in CONTROLLERS
-            lo, hi = ivs[v]
-            for other, (olo, ohi) in ivs.items():
-                if other != v:  # the winner's interval lies wholly on the better side
-                    assert hi < olo if BETTER[m] == "lower" else lo > ohi
-    # the disturbance rejection of the ESOs (ptc's linear one too) is a separation this small
-    # run must see: plain computed torque is not among the best
-    top = _verdicts(md, "disturbance")["rms_e1_after_T"]
-    names = set(top.removeprefix("no difference (").rstrip(")").split(", "))
-    assert "computed-torque-eso" in names and "computed-torque" not in names
+        assert set(verdicts.values()) == {NO_VERDICT}
+        # the values are still shown: every controller's median of the CSV
+        part = md.split(f"## {sc}\n", 1)[1].split("\n## ", 1)[0]
+        line = next(x for x in part.splitlines() if x.startswith("| rms_e1_after_T |"))
+        for c in CONTROLLERS:
+            median = float(rows[c, sc]["rms_e1_after_T_median"])
+            assert f"{median:.3g}" in line
 
 
 def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):

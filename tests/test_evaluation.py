@@ -294,3 +294,37 @@ def test_markdown_compares_the_ablation_pair_alone_and_lists_refusals():
     assert cols[3] == "computed-torque-eso"  # but beats ptc
     assert "| metric | verdict | ptc vs computed-torque-eso |" in md
     assert "- pid: refused: too coarse" in md
+
+
+def test_every_winner_in_the_markdown_beats_each_other_controller_separated_or_paired(small):
+    from ptpin.statistics import BETTER, VERDICT_METHOD, paired_difference
+
+    md = to_markdown(small)
+    assert f"Verdicts: {VERDICT_METHOD}." in md and "no verdict is made" not in md
+    names = ["computed-torque", "computed-torque-eso", "ptc"]
+    winners = 0
+    for sc in ("nominal", "disturbance"):
+        block = md.split(f"## {sc}\n", 1)[1].split("\n## ", 1)[0]
+        rows = {r["controller"]: r for r in small.rows if r["scenario"] == sc}
+        for line in block.splitlines():
+            cols = [c.strip() for c in line.strip("|").split("|")]
+            if len(cols) < 2 or cols[0] not in METRICS or cols[1] not in names:
+                continue
+            m, w = cols[0], cols[1]
+            winners += 1
+            per = {
+                n: {
+                    r["seed"]: r[m]
+                    for r in small.runs
+                    if r["controller"] == n and r["scenario"] == sc
+                }
+                for n in names
+            }
+            for other in (n for n in names if n != w):
+                lo, hi = rows[w][f"{m}_ci_low"], rows[w][f"{m}_ci_high"]
+                olo, ohi = rows[other][f"{m}_ci_low"], rows[other][f"{m}_ci_high"]
+                separated = hi < olo if BETTER[m] == "lower" else lo > ohi
+                d = paired_difference(per[w], per[other])
+                paired = d.high < 0 if BETTER[m] == "lower" else d.low > 0
+                assert separated or paired, (sc, m, w, other)
+    assert winners > 0  # the check saw verdicts

@@ -8,11 +8,13 @@ import pytest
 from ptpin.errors import ConfigurationError, UnknownNameError
 from ptpin.statistics import (
     NO_DIFFERENCE,
+    NO_VERDICT,
     Interval,
     best,
     bootstrap_median,
     columns,
     compare,
+    paired_difference,
     summarise,
 )
 
@@ -105,3 +107,51 @@ def test_floating_point_noise_between_deterministic_runs_is_no_verdict():
     inf = bootstrap_median([np.inf] * 10)
     assert compare("A", a, "D", inf, "rms_e1_after_T") == "A"
     assert compare("D", inf, "E", inf, "rms_e1_after_T") == NO_DIFFERENCE
+
+
+def test_fewer_than_three_seeds_give_no_verdict_however_far_apart():
+    a, b = bootstrap_median([1.0, 1.1]), bootstrap_median([5.0, 5.1])
+    assert (a.n, b.n) == (2, 2)
+    assert compare("A", a, "B", b, "rms_e1_after_T") == NO_VERDICT
+    v = best({"A": a, "B": b}, "rms_e1_after_T")
+    assert (
+        v.winner is None
+        and v.too_few_seeds
+        and str(v) == NO_VERDICT == "no verdict (fewer than 3 seeds)"
+    )
+    three = bootstrap_median([1.0, 1.1, 1.2]), bootstrap_median([5.0, 5.1, 5.2])
+    assert compare("A", three[0], "B", three[1], "rms_e1_after_T") == "A"
+
+
+def test_paired_difference_is_the_median_of_the_per_seed_differences_on_common_seeds():
+    a = {0: 1.0, 1: 2.0, 2: 4.0, 3: 8.0, 9: 100.0}
+    b = {0: 0.5, 1: 2.5, 2: 3.0, 3: 9.0, 4: 7.0}
+    d = paired_difference(a, b, resamples=200)
+    assert d.n == 4 and d.median == np.median([0.5, -0.5, 1.0, -1.0])
+    assert d.low <= d.median <= d.high
+    both_inf = paired_difference({0: np.inf, 1: 1.0}, {0: np.inf, 1: 0.0})
+    assert both_inf.n == 1 and both_inf.median == 1.0  # inf - inf is undefined: left out
+
+
+def test_a_paired_verdict_where_common_seeds_separate_what_the_intervals_do_not():
+    # seeds spread each controller's values over [1, 3]; B is 5 % worse on every seed
+    base = np.linspace(1.0, 3.0, 10)
+    a_seeds = dict(enumerate(base))
+    b_seeds = dict(enumerate(base * 1.05))
+    a, b = bootstrap_median(base), bootstrap_median(base * 1.05)
+    assert a.high > b.low  # the separated intervals overlap: no verdict from them
+    assert compare("A", a, "B", b, "rms_e1_after_T") == NO_DIFFERENCE
+    d = paired_difference(a_seeds, b_seeds)
+    assert d.high < 0  # every per-seed difference is negative
+    assert compare("A", a, "B", b, "rms_e1_after_T", paired=d) == "A"
+    assert (
+        compare("B", b, "A", a, "rms_e1_after_T", paired=paired_difference(b_seeds, a_seeds)) == "A"
+    )
+    samples = {"A": a_seeds, "B": b_seeds}
+    assert best({"A": a, "B": b}, "rms_e1_after_T", samples=samples).winner == "A"
+    # noise around zero in the pairs: no verdict either way
+    rng = np.random.default_rng(1)
+    c_seeds = {k: v * (1 + rng.normal(0, 0.05)) for k, v in a_seeds.items()}
+    c = bootstrap_median(list(c_seeds.values()))
+    v = best({"A": a, "C": c}, "rms_e1_after_T", samples={"A": a_seeds, "C": c_seeds})
+    assert v.winner is None and set(v.tied) == {"A", "C"}

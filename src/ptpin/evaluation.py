@@ -61,7 +61,16 @@ from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
-from .statistics import Interval, best, columns, compare, summarise
+from .statistics import (
+    MIN_SEEDS,
+    VERDICT_METHOD,
+    Interval,
+    best,
+    columns,
+    compare,
+    paired_difference,
+    summarise,
+)
 
 __all__ = [
     "ABLATION",
@@ -596,9 +605,25 @@ def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
         out.append(
             f"| {n} | {_fmt(t['omega'])} | {_fmt(t['zeta'])} | {_fmt(t['k_o'])} | {_fmt(t['kp'])} | {_fmt(t['kd'])} |"
         )
+    seeds = max((int(r["seeds"]) for r in ev.rows), default=0)
+    out += ["", f"Verdicts: {VERDICT_METHOD}."]
+    if seeds < MIN_SEEDS:
+        out.append(
+            f"With {seeds} seed{'s' if seeds != 1 else ''} per cell no verdict is made: the "
+            f"values are shown, and a verdict needs --seeds {MIN_SEEDS} or more."
+        )
     for sc in dict.fromkeys(r["scenario"] for r in ev.rows):
         out += _scenario_table(ev, sc, metrics)
     return "\n".join(out) + "\n"
+
+
+def _samples(ev: Evaluation, scenario: str, metric: str) -> dict[str, dict[int, float]]:
+    """Per controller, seed -> value of ``metric`` in ``scenario`` (runs that ran)."""
+    out: dict[str, dict[int, float]] = {}
+    for r in ev.runs:
+        if r["scenario"] == scenario and not r.get("error"):
+            out.setdefault(r["controller"], {})[int(r["seed"])] = float(r[metric])
+    return out
 
 
 def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> list[str]:
@@ -618,12 +643,13 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
         shown = " | ".join(
             f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
         )
-        ablation = (
-            f" {compare(ABLATION[0], iv[ABLATION[0]], ABLATION[1], iv[ABLATION[1]], m)} |"
-            if pair
-            else ""
-        )
-        out.append(f"| {m} | {best(iv, m)} |{ablation} {shown} |")
+        samples = _samples(ev, scenario, m)
+        ablation = ""
+        if pair:
+            a, b = ABLATION
+            d = paired_difference(samples.get(a, {}), samples.get(b, {}))
+            ablation = f" {compare(a, iv[a], b, iv[b], m, paired=d)} |"
+        out.append(f"| {m} | {best(iv, m, samples=samples)} |{ablation} {shown} |")
     notes = [f"- {n}: {cells[n]['error']}" for n in names if n in cells and cells[n]["error"]]
     return out + (["", *notes] if notes else [])
 

@@ -10,12 +10,20 @@ bootstrap interval of it, and verdicts that claim only what the intervals carry
   ``method="lower"`` for the low end, ``"higher"`` for the high end), so no
   interpolation happens and a run scored ``inf`` (diverged) keeps the
   interval defined. NaN samples are left out.
-- :func:`compare`: A beats B on a metric only where A's interval lies wholly
-  on the better side of B's (by more than a relative 1e-6,
+- :func:`compare`: A beats B on a metric where A's interval lies wholly on
+  the better side of B's (by more than a relative 1e-6,
   :data:`SEPARATION_RTOL`, so that floating-point noise between otherwise
-  identical deterministic runs is no verdict); otherwise ``"no difference"``.
-- :func:`best`: per metric, the controller whose interval beats every other
-  one's, or ``None`` with the controllers that tie with the best median.
+  identical deterministic runs is no verdict), or, given the paired interval
+  (:func:`paired_difference`: the median of the per-seed differences A - B on
+  the same seeds, and its bootstrap interval), where that interval lies wholly
+  on A's better side of 0: common random numbers make the paired test the
+  sharper one. Otherwise ``"no difference"``. With fewer than
+  :data:`MIN_SEEDS` seeds on either side there is no verdict at all
+  (:data:`NO_VERDICT`): the interval of a median of one or two samples is no
+  interval worth the name.
+- :func:`best`: per metric, the controller that beats every other one so, or
+  ``None`` with the controllers that tie with the best median.
+- :data:`VERDICT_METHOD`: the rule above in one sentence, for the outputs.
 - :func:`summarise` and :func:`columns`: the CSV columns
   ``<metric>_median``, ``<metric>_ci_low``, ``<metric>_ci_high`` and ``seeds``.
 """
@@ -33,8 +41,11 @@ from .errors import ConfigurationError, UnknownNameError
 
 __all__ = [
     "BETTER",
+    "MIN_SEEDS",
     "NO_DIFFERENCE",
+    "NO_VERDICT",
     "SEPARATION_RTOL",
+    "VERDICT_METHOD",
     "Interval",
     "Verdict",
     "best",
@@ -42,6 +53,7 @@ __all__ = [
     "bootstrap_median",
     "columns",
     "compare",
+    "paired_difference",
     "summarise",
 ]
 
@@ -64,6 +76,20 @@ BETTER: dict[str, Literal["lower", "higher"]] = {
 
 #: What :func:`compare` says where the intervals overlap.
 NO_DIFFERENCE = "no difference"
+
+#: Fewest seeds per side for a verdict (``/shared/spec/evaluation.md``, "Statistics for one seed").
+MIN_SEEDS = 3
+
+#: What :func:`compare` and :func:`best` say below :data:`MIN_SEEDS` seeds.
+NO_VERDICT = f"no verdict (fewer than {MIN_SEEDS} seeds)"
+
+#: How verdicts are decided, for the outputs that print them.
+VERDICT_METHOD = (
+    "A beats B on a metric where A's 95 % bootstrap interval of the median lies wholly on "
+    "the better side of B's, or where the 95 % bootstrap interval of the median per-seed "
+    "difference A - B (paired: the same seeds) lies wholly on A's better side of 0; "
+    f"no verdict with fewer than {MIN_SEEDS} seeds"
+)
 
 
 @dataclass(frozen=True)
@@ -129,13 +155,56 @@ def _beats(a: Interval, b: Interval, better: str) -> bool:
     return hi - lo > SEPARATION_RTOL * max(abs(lo), abs(hi)) if math.isfinite(hi - lo) else lo < hi
 
 
-def compare(name_a: str, a: Interval, name_b: str, b: Interval, metric: str) -> str:
-    """``name_a`` or ``name_b`` where its interval lies wholly on the better
-    side of the other's, else :data:`NO_DIFFERENCE`."""
+def paired_difference(
+    a: Mapping[Any, float], b: Mapping[Any, float], *, resamples: int = 2000, seed: int = 0
+) -> Interval:
+    """Median of the per-seed differences a[s] - b[s] over the seeds both have, and
+    its bootstrap interval (:func:`bootstrap_median`). A pair whose difference is
+    undefined (NaN on either side, or both inf) is left out.
+
+    Args:
+        a: Seed -> value of controller A.
+        b: Seed -> value of controller B.
+        resamples: Bootstrap resamples.
+        seed: Seed of the resampling.
+    """
+    common = [k for k in a if k in b]
+    with np.errstate(invalid="ignore"):
+        diff = np.array([float(a[k]) - float(b[k]) for k in common], dtype=float)
+    return bootstrap_median(diff, resamples=resamples, seed=seed)
+
+
+def _paired_beats(d: Interval | None, better: str) -> bool:
+    """The paired interval of A - B wholly on A's better side of 0."""
+    if d is None or d.n < MIN_SEEDS:
+        return False
+    return d.high < 0.0 if better == "lower" else d.low > 0.0
+
+
+def _too_few(*cells: Interval) -> bool:
+    return any(c.n < MIN_SEEDS for c in cells)
+
+
+def compare(
+    name_a: str,
+    a: Interval,
+    name_b: str,
+    b: Interval,
+    metric: str,
+    *,
+    paired: Interval | None = None,
+) -> str:
+    """``name_a`` or ``name_b`` where it beats the other (module doc: separated
+    intervals, or the paired interval ``paired`` of the per-seed differences
+    a - b), :data:`NO_DIFFERENCE`, or :data:`NO_VERDICT` with fewer than
+    :data:`MIN_SEEDS` seeds on either side."""
     better = better_of(metric)
-    if _beats(a, b, better):
+    if _too_few(a, b):
+        return NO_VERDICT
+    worse = "higher" if better == "lower" else "lower"
+    if _beats(a, b, better) or _paired_beats(paired, better):
         return name_a
-    if _beats(b, a, better):
+    if _beats(b, a, better) or _paired_beats(paired, worse):
         return name_b
     return NO_DIFFERENCE
 
@@ -146,32 +215,55 @@ class Verdict:
 
     Attributes:
         metric: The metric.
-        winner: The controller whose interval beats every other one's, or None.
-        tied: Without a winner: the controllers whose intervals overlap the one
-            with the best median (that one first).
+        winner: The controller that beats every other one, or None.
+        tied: Without a winner: the controllers that the one with the best median
+            does not beat (that one first).
+        too_few_seeds: No verdict was made: some controller has fewer than
+            :data:`MIN_SEEDS` seeds.
     """
 
     metric: str
     winner: str | None
     tied: tuple[str, ...] = ()
+    too_few_seeds: bool = False
 
     def __str__(self) -> str:
+        if self.too_few_seeds:
+            return NO_VERDICT
         return self.winner if self.winner else f"{NO_DIFFERENCE} ({', '.join(self.tied)})"
 
 
-def best(cells: Mapping[str, Interval], metric: str) -> Verdict:
-    """The controller that beats every other on ``metric`` (cells: name -> interval)."""
+def best(
+    cells: Mapping[str, Interval],
+    metric: str,
+    *,
+    samples: Mapping[str, Mapping[Any, float]] | None = None,
+    resamples: int = 2000,
+) -> Verdict:
+    """The controller that beats every other on ``metric`` (cells: name -> interval;
+    ``samples``: name -> {seed: value}, for the paired test of :func:`compare`)."""
     better = better_of(metric)
     valid = {k: c for k, c in cells.items() if c.n > 0}
     if not valid:
         return Verdict(metric, None, ())
+    if _too_few(*valid.values()):
+        return Verdict(metric, None, (), too_few_seeds=True)
     sign = 1.0 if better == "lower" else -1.0
     top = min(valid, key=lambda k: sign * valid[k].median)
+
+    def beats(k: str) -> bool:
+        if _beats(valid[top], valid[k], better):
+            return True
+        if samples is None or top not in samples or k not in samples:
+            return False
+        d = paired_difference(samples[top], samples[k], resamples=resamples)
+        return _paired_beats(d, better)
+
     rest = [k for k in valid if k != top]
-    if all(_beats(valid[top], valid[k], better) for k in rest):
+    lost = [k for k in rest if not beats(k)]
+    if not lost:
         return Verdict(metric, top, ())
-    tied = [k for k in rest if not _beats(valid[top], valid[k], better)]
-    return Verdict(metric, None, (top, *tied))
+    return Verdict(metric, None, (top, *lost))
 
 
 def columns(metrics: Sequence[str]) -> list[str]:
