@@ -42,6 +42,7 @@ def test_the_table_has_the_protocols_scenarios():
     assert names == [
         "nominal", "disturbance", "payload", "effort-limited", "noise", "slow-rate-2ms",
         "slow-rate-4ms", "latency-1", "latency-2", "initial-error", "friction-error",
+        "step-disturbance", "impulse", "low-bandwidth",
     ]  # fmt: skip
     with_mj, none = default_scenarios(True)
     assert [s.name for s in with_mj] == [*names, "mujoco-plant"] and none == ()
@@ -148,3 +149,42 @@ def test_mujoco_plant_is_run_by_default_where_mujoco_imports(arm):
     pin = get_scenario("nominal").build(arm, 0, ct, duration=0.3).run()
     # the same robot, start and controller in another engine: close, not identical
     assert np.max(np.abs(res.q - pin.q)) < 1e-3 and not np.array_equal(res.q, pin.q)
+
+
+def test_step_and_impulse_scenarios_apply_the_seeded_amplitude_at_T_plus_half_a_second(arm):
+    A = default_disturbance_amplitude(arm)
+    draws = Draws.of(4, arm.nv)
+    step = get_scenario("step-disturbance").build(arm, 4, ct)
+    pulse = get_scenario("impulse").build(arm, 4, ct)
+    z = np.zeros(arm.nv)
+    for t, on in ((1.499, 0.0), (1.5, 1.0), (3.0, 1.0)):
+        np.testing.assert_array_equal(step.disturbance(t, z, z), on * A * draws.amplitude)
+    for t, on in ((1.499, 0.0), (1.5, 1.0), (1.519, 1.0), (1.52, 0.0), (3.0, 0.0)):
+        np.testing.assert_array_equal(pulse.disturbance(t, z, z), on * 5 * A * draws.amplitude)
+    t = np.arange(0.0, 2.0, 1e-3)
+    samples = pulse.disturbance.sample_many(t)
+    assert np.count_nonzero(samples[:, 0]) == 20  # 20 ms at 1 ms
+    np.testing.assert_array_equal(samples, [pulse.disturbance(x, z, z) for x in t])
+    # the impulse carries 5 x 0.02 = 0.1 A s of momentum per joint
+    assert np.allclose(samples.sum(axis=0) * 1e-3, 0.1 * A * draws.amplitude)
+
+
+def test_low_bandwidth_has_the_disturbance_and_the_payload_and_its_own_omega(arm):
+    sc = get_scenario("low-bandwidth")
+    assert sc.bandwidth == 10.0 and sc.disturbance and sc.payload_fraction == 0.2
+    cell = sc.build(arm, 0, ct)
+    assert cell.plant.total_mass == pytest.approx(1.2 * arm.total_mass)
+    assert cell.disturbance is not None
+
+
+def test_one_disturbance_at_a_time_and_bad_event_settings_are_refused():
+    with pytest.raises(
+        ConfigurationError, match=r"one disturbance at a time .* got disturbance, step"
+    ):
+        Scenario(name="x", disturbance=True, step=1.0)
+    with pytest.raises(ConfigurationError, match="pulse_width"):
+        Scenario(name="x", pulse=1.0, pulse_width=0.0)
+    with pytest.raises(ConfigurationError, match="bandwidth"):
+        Scenario(name="x", bandwidth=-1.0)
+    with pytest.raises(ConfigurationError, match="pulse width must be a finite number > 0"):
+        ptpin.plant.StepDisturbance([1.0], 0.5, width=float("nan"))

@@ -133,7 +133,7 @@ def test_compare_cli_writes_the_table(tmp_path):
                 "--controllers",
                 "ptc,pd-gravity",
                 "--seeds",
-                "2",
+                "3",  # a verdict needs 3 seeds
                 "--workers",
                 "1",
                 "--out",
@@ -144,7 +144,7 @@ def test_compare_cli_writes_the_table(tmp_path):
         == 0
     )
     rows = list(csv.DictReader((out / "comparison.csv").open()))
-    assert len(rows) == 4
+    assert len(rows) == 4 and {r["seeds"] for r in rows} == {"3"}
     assert list(rows[0])[:4] == ["controller", "scenario", "match", "bandwidth"]
     by = {(r["controller"], r["scenario"]): r for r in rows}
     assert float(by[("ptc", "payload")]["bound_violations_ci_high"]) == 0

@@ -244,7 +244,7 @@ def csv_rows(ev: Evaluation) -> list[dict[str, Any]]:
     """The rows of ``comparison.csv``: each evaluation row with its tuned values."""
     out = []
     for r in ev.rows:
-        tuned = ev.tuned[r["controller"]]
+        tuned = r.get("tuned") or ev.tuned[r["controller"]]  # a scenario's own bandwidth
         extra = {col: tuned.get(key, "") for col, key in TUNED_COLUMNS.items()}
         out.append({**r, **extra})
     return out

@@ -488,7 +488,12 @@ def evaluate(
         )
     finally:
         runner.close()
-    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
+
+    def retune(name: str, omega: float) -> dict[str, Any]:  # a scenario's own bandwidth
+        values = _make(setup, name, omega, robot, dt)[1]
+        return {**values, "omega": omega}
+
+    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples, retune)
     seconds = time.perf_counter() - start
     return Evaluation(rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds)
 
@@ -508,7 +513,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
         tick=tick,
     )
     jobs = [
-        (sc, s, n, tuned[n].get("asked", tuned[n]["omega"]) if _tunable(match, n) else None)
+        (sc, s, n, _omega(sc, tuned, match, n))
         for sc in scenarios
         for n in controllers
         for s in seeds
@@ -520,12 +525,24 @@ def _tunable(match: str, name: str) -> bool:
     return match != "none" or DEFAULT_BANDWIDTH[name] is not None
 
 
-def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[str, Any]]:
+def _omega(sc: Scenario, tuned: dict[str, dict], match: str, name: str) -> float | None:
+    """The bandwidth ``name`` runs at in ``sc``: the scenario's own (``low-bandwidth``),
+    else the tuned one; None (its own defaults) where it is not tunable."""
+    if not _tunable(match, name):
+        return None
+    if sc.bandwidth is not None:
+        return sc.bandwidth
+    return tuned[name].get("asked", tuned[name]["omega"])
+
+
+def _reduce(runs, tuned, controllers, scenarios, match, resamples, retune) -> list[dict[str, Any]]:
     rows = []
     for sc in scenarios:
         for n in controllers:
             cell = [r for r in runs if r["controller"] == n and r["scenario"] == sc.name]
-            t = tuned[n]
+            t, own = tuned[n], {}
+            if sc.bandwidth is not None and _tunable(match, n):
+                t = own = {**t, **retune(n, sc.bandwidth), "unmatched": None}
             head = {
                 "controller": n,
                 "scenario": sc.name,
@@ -539,7 +556,8 @@ def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[
             if t.get("unmatched"):
                 errors.insert(0, f"not matched, run at the reference bandwidth: {t['unmatched']}")
             stats = summarise(ran, METRICS, resamples=resamples)
-            rows.append({**head, **stats, "error": "; ".join(errors)})
+            row = {**head, **stats, "error": "; ".join(errors)}
+            rows.append({**row, "tuned": own} if own else row)
     return rows
 
 
@@ -651,6 +669,9 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
             ablation = f" {compare(a, iv[a], b, iv[b], m, paired=d)} |"
         out.append(f"| {m} | {best(iv, m, samples=samples)} |{ablation} {shown} |")
     notes = [f"- {n}: {cells[n]['error']}" for n in names if n in cells and cells[n]["error"]]
+    own = sorted({r["tuned"]["omega"] for r in cells.values() if r.get("tuned")})
+    if own:
+        notes.insert(0, f"- every tunable controller runs at omega = {_fmt(own[0])} rad/s here")
     return out + (["", *notes] if notes else [])
 
 

@@ -11,6 +11,7 @@ left, so a positive tau_d opposes a positive command.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from functools import partial
 from typing import Any
@@ -100,35 +101,46 @@ class PhasedSinusoid:
 
 
 class StepDisturbance:
-    """tau_d(t) = A for t >= t0, else 0, per joint [N·m] (a function of time alone).
+    """tau_d(t) = A for t0 <= t < t0 + width, else 0, per joint [N·m] (a function of
+    time alone): a step (``width`` None, the default: on for ever after t0) or a
+    rectangular pulse of ``width`` seconds.
 
     Args:
         amplitude: A per joint [N·m].
         t0: Switching time [s].
+        width: Duration of a pulse [s], > 0; None for a step.
     """
 
     #: A function of time alone (the compiled loop samples it).
     time_only = True
 
-    def __init__(self, amplitude: object, t0: float) -> None:
+    def __init__(self, amplitude: object, t0: float, width: float | None = None) -> None:
         self.amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float)).copy()
         self.t0 = float(t0)
+        self.width = None if width is None else float(width)
         if not (np.all(np.isfinite(self.amplitude)) and np.isfinite(self.t0)):
             raise ConfigurationError(
                 f"step disturbance amplitude and t0 must be finite, got {self!r}"
             )
+        if self.width is not None and not (np.isfinite(self.width) and self.width > 0):
+            raise ConfigurationError(
+                f"pulse width must be a finite number > 0 [s] (or None for a step), got {width!r}"
+            )
+        self._t1 = math.inf if self.width is None else self.t0 + self.width
         self._zero = np.zeros_like(self.amplitude)
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        return self.amplitude if t >= self.t0 else self._zero
+        return self.amplitude if self.t0 <= t < self._t1 else self._zero
 
     def sample_many(self, t: np.ndarray) -> np.ndarray:
         """tau_d at many times, shape (len(t), n) [N·m]."""
-        on = (np.asarray(t, dtype=float) >= self.t0)[:, None]
+        t = np.asarray(t, dtype=float)
+        on = ((t >= self.t0) & (t < self._t1))[:, None]
         return np.where(on, self.amplitude, 0.0)
 
     def __repr__(self) -> str:
-        return f"StepDisturbance(amplitude={self.amplitude.tolist()}, t0={self.t0:g})"
+        width = "" if self.width is None else f", width={self.width:g}"
+        return f"StepDisturbance(amplitude={self.amplitude.tolist()}, t0={self.t0:g}{width})"
 
 
 class Plant:

@@ -20,6 +20,14 @@ The disturbance is tau_d = a A sin(pi t + phi) + 0.4 a A per joint [N·m],
 A = :func:`~ptpin.tracking.default_disturbance_amplitude` (it stands on the
 left of the plant's equation (1)).
 
+The scenarios where a barrier should matter (``evaluation.md``, "Where the
+barrier should matter"): ``step-disturbance`` (a step of a A per joint at
+:data:`EVENT_TIME` = T + 0.5 s), ``impulse`` (a 20 ms pulse of 5 a A per
+joint then) and ``low-bandwidth`` (every tunable controller at 10 rad/s,
+the sinusoidal disturbance and the 20 % payload together); the step's and
+the pulse's amplitude carry the seed's factor a like the sinusoid's.
+``tight-bound`` is not here yet.
+
 Departures from the protocol's table, stated: ``initial-error`` adds the
 alternating 0.1 rad to the per-seed U(+-0.02) draw (set ``e0=0`` for the
 literal, seed-independent start). ``mujoco-plant`` (:data:`MUJOCO_PLANT`,
@@ -43,7 +51,7 @@ from ._validation import check_real
 from .errors import ConfigurationError, UnknownNameError
 from .measurement import Delayed, Noisy
 from .model_error import gravity_effort_limits, with_effort_limits, with_payload
-from .plant import PhasedSinusoid
+from .plant import PhasedSinusoid, StepDisturbance
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -70,6 +78,9 @@ ControllerFactory = Callable[[Robot, float], Any]
 
 #: Disturbance frequency [rad/s] of the protocol: sin(pi t + phi).
 DISTURBANCE_OMEGA = math.pi
+
+#: When the step and impulse scenarios' disturbance starts [s]: T + 0.5 s, T = 1 s.
+EVENT_TIME = 1.5
 
 
 @dataclass(frozen=True)
@@ -184,6 +195,15 @@ class Scenario:
         initial_offset: Initial error added with alternating sign [rad].
         friction_error: The controller's model has no URDF damping or friction.
         plant: ``"pinocchio"`` or ``"mujoco"`` (needs a Simulator that has it).
+        step: A torque step of this many times the protocol's amplitude a A per
+            joint (the seeded a, module doc) from ``event_time`` on; 0: none.
+        pulse: A rectangular torque pulse of this many times a A per joint,
+            ``pulse_width`` long, at ``event_time``; 0: none.
+        pulse_width: The pulse's duration [s].
+        event_time: When the step or pulse starts [s]: T + 0.5 s of the
+            comparison's T = 1 s by default.
+        bandwidth: Every tunable controller runs at this omega [rad/s] in this
+            scenario, whatever the comparison's matching; None: the matched one.
     """
 
     name: str
@@ -199,6 +219,11 @@ class Scenario:
     initial_offset: float = 0.0
     friction_error: bool = False
     plant: str = "pinocchio"
+    step: float = 0.0
+    pulse: float = 0.0
+    pulse_width: float = 0.02
+    event_time: float = EVENT_TIME
+    bandwidth: float | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -222,6 +247,18 @@ class Scenario:
         )
         if self.plant not in ("pinocchio", "mujoco"):
             raise UnknownNameError("plant", str(self.plant), ("pinocchio", "mujoco"))
+        s(self, "step", check_real("step", self.step, ge=0))
+        s(self, "pulse", check_real("pulse", self.pulse, ge=0))
+        s(self, "pulse_width", check_real("pulse_width", self.pulse_width, gt=0, unit="s"))
+        s(self, "event_time", check_real("event_time", self.event_time, ge=0, unit="s"))
+        if self.bandwidth is not None:
+            s(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        kinds = [k for k in ("disturbance", "step", "pulse") if getattr(self, k)]
+        if len(kinds) > 1:
+            raise ConfigurationError(
+                f"scenario {self.name!r}: one disturbance at a time (disturbance, step or "
+                f"pulse), got {', '.join(kinds)}"
+            )
 
     def with_(self, **changes: Any) -> Scenario:
         """A copy with some fields changed (validated again)."""
@@ -245,11 +282,15 @@ class Scenario:
             model = without_friction(model)
         return plant, model
 
-    def disturbance_of(self, robot: Robot, draws: Draws) -> PhasedSinusoid | None:
+    def disturbance_of(self, robot: Robot, draws: Draws) -> PhasedSinusoid | StepDisturbance | None:
         """The seeded disturbance, or None."""
+        amp = default_disturbance_amplitude(robot) * draws.amplitude
+        if self.step:
+            return StepDisturbance(self.step * amp, self.event_time)
+        if self.pulse:
+            return StepDisturbance(self.pulse * amp, self.event_time, self.pulse_width)
         if not self.disturbance:
             return None
-        amp = default_disturbance_amplitude(robot) * draws.amplitude
         return PhasedSinusoid(amp, DISTURBANCE_OMEGA, draws.phase, 0.4 * amp)
 
     def build(
@@ -304,6 +345,9 @@ PROTOCOL_SCENARIOS: tuple[Scenario, ...] = (
     Scenario(name="latency-2", latency=2),
     Scenario(name="initial-error", initial_offset=0.1),
     Scenario(name="friction-error", friction_error=True),
+    Scenario(name="step-disturbance", step=1.0),
+    Scenario(name="impulse", pulse=5.0, pulse_width=0.02),
+    Scenario(name="low-bandwidth", disturbance=True, payload_fraction=0.2, bandwidth=10.0),
 )
 
 #: The same robot simulated by MuJoCo (needs ``Simulator(plant="mujoco")``).
