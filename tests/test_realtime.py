@@ -1,4 +1,6 @@
-"""The fixed-rate loop (ptpin.realtime): pacing, timing statistics, safe stops, watchdog.
+"""The fixed-rate loop (ptpin.realtime): pacing, timing statistics, safe stops, watchdog,
+the output stage and fault injection (each fault: no unchecked command reached the
+interface, the safe command was written, the report names the fault and its time).
 
 Timing bounds are generous: the machine running the suite is shared and loaded.
 """
@@ -6,10 +8,12 @@ Timing bounds are generous: the machine running the suite is shared and loaded.
 from __future__ import annotations
 
 import math
+import threading
 import time
 import warnings
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import ptpin
@@ -60,16 +64,255 @@ class Slow:
         return self.inner.step(t, q, v, ref)
 
 
+class Recorder:
+    """Wraps an interface; records every torque that reaches ``write_torque``."""
+
+    def __init__(self, inner, fail_read_at=None):
+        self.inner, self.robot, self.written = inner, inner.robot, []
+        self.effort_limit = inner.effort_limit
+        self.reads, self.fail_read_at = 0, fail_read_at
+
+    def read_state(self):
+        self.reads += 1
+        if self.reads == self.fail_read_at:
+            raise KeyboardInterrupt  # as Ctrl-C arrives in the control thread
+        return self.inner.read_state()
+
+    def write_torque(self, tau):
+        self.written.append(np.array(tau, dtype=float))
+        self.inner.write_torque(tau)
+
+
+class Faulty:
+    """A PD hold that misbehaves at step ``at`` (and after): ``fault`` is one of
+    FAULT_CASES' keys. A hung step waits on ``release`` and then returns 1e3 N·m."""
+
+    def __init__(self, robot, fault, at=10):
+        self.robot, self.fault, self.at, self.k = robot, fault, at, 0
+        self.release, self.returned = threading.Event(), threading.Event()
+
+    def reset(self, t, q, v):
+        if self.fault == "reset":
+            raise RuntimeError("no calibration for this robot")
+
+    def step(self, t, q, v, ref):
+        k, self.k = self.k, self.k + 1
+        nv = self.robot.nv
+        tau = -20.0 * self.robot.joint_error(q, ref.q) - 1.0 * v + 1.0  # a good command
+        if k < self.at:
+            return tau
+        if self.fault == "nan":
+            tau[-1] = math.nan
+        elif self.fault == "inf":
+            tau[0] = -math.inf
+        elif self.fault == "shape":
+            return np.zeros(nv + 1)
+        elif self.fault == "step":
+            raise ZeroDivisionError(f"bad gain at step {k}")
+        elif self.fault == "hang":
+            self.release.wait(2.0)
+            self.returned.set()
+            return np.full(nv, 1e3)
+        elif self.fault == "over":
+            tau[:] = 1e6
+        return tau
+
+
+# fault -> the reason the loop ends, and the words its report names
+FAULT_CASES = {
+    "nan": ("nonfinite", "non-finite torque"),
+    "inf": ("nonfinite", "non-finite torque"),
+    "shape": ("shape", "must have shape"),
+    "step": ("step_error", "ZeroDivisionError: bad gain at step 10"),
+    "reset": ("reset_error", "RuntimeError: no calibration for this robot"),
+    "hang": ("watchdog", "did not return within"),
+    "over": ("limit", "exceeds the effort limit"),
+}
+
+
+def fault_loop(sim, fault, *, safe_stop="damping", **kw):
+    """A short unpaced run of a Faulty controller on ``sim``'s physics, every write recorded."""
+    robot = sim.robot
+    hw = Recorder(SimulatedRobot(sim, clock="cycle", period=DT))
+    params = LoopParams(
+        frequency=1 / DT,
+        duration=0.1,
+        pace=False,
+        check_bound=False,
+        stop_duration=0.02,
+        safe_stop=safe_stop,
+        stop_damping=3.0,
+        strict_limits=fault == "over",
+        watchdog_timeout=0.02,  # unpaced, the hang limit is max(3 periods, this)
+        **kw,
+    )
+    ctrl = Faulty(robot, fault)
+    return LoopRunner(params).run(ctrl, hw, ptpin.Constant(np.zeros(robot.nv))), hw, ctrl
+
+
+def check_fault_run(sim, fault, safe_stop="damping"):
+    """The guarantees for one injected fault (used for the Pinocchio and MuJoCo plants)."""
+    robot = sim.robot
+    result, hw, ctrl = fault_loop(sim, fault, safe_stop=safe_stop)
+    kind, words = FAULT_CASES[fault]
+    at = 0 if fault == "reset" else ctrl.at
+    f = result.fault
+    # the report: the fault, its cycle and time, the message, the last good state
+    assert result.reason == kind == f.kind and words in f.message
+    assert f.cycle == at and f.t == result.t[at] == pytest.approx(at * DT) == result.stop_time
+    assert f.safe_written
+    if at:
+        t_good, q_good, v_good = f.last_good
+        assert t_good == result.t[at - 1] and np.array_equal(v_good, result.v[at - 1])
+        assert np.array_equal(q_good, result.q[at - 1])
+    else:
+        assert f.last_good is None
+    if fault in ("step", "reset"):
+        assert isinstance(f.exception, (ZeroDivisionError, RuntimeError))
+    # every write is a logged row, finite, of shape nv, within the effort limits
+    written = np.array(hw.written)
+    assert written.shape == (len(result), robot.nv)
+    np.testing.assert_array_equal(written, result.tau)
+    assert np.isfinite(written).all()
+    assert np.all(np.abs(written) <= robot.effort_limit)
+    # the controller's good commands before the fault, the safe command from the faulty cycle on
+    assert not result.safe[:at].any() and result.safe[at:].all() and len(result) > at + 5
+    np.testing.assert_array_equal(written[:at], result.command[:at])
+    if safe_stop == "damping":
+        np.testing.assert_allclose(written[at:], -3.0 * result.v[at:], rtol=1e-12)
+    if fault == "hang":  # the hung step returns after the run: its 1e3 N·m is never written
+        n = len(hw.written)
+        ctrl.release.set()
+        assert ctrl.returned.wait(2.0)
+        time.sleep(0.01)
+        assert len(hw.written) == n and not np.any(written == 1e3)
+    return result, hw
+
+
+@pytest.mark.parametrize("fault", sorted(FAULT_CASES))
+def test_an_injected_fault_stops_the_loop_with_the_safe_command(fault, link):
+    check_fault_run(ptpin.Simulator(link), fault)
+
+
+def test_a_fault_on_two_joints_and_the_gravity_hold():
+    robot = ptpin.load_robot("planar_2dof")
+    result, hw = check_fault_run(ptpin.Simulator(robot), "nan", safe_stop="gravity")
+    at = result.fault.cycle
+    assert np.isnan(result.command[at, -1])  # the rejected command is logged, never written
+    model = robot.model
+    for k in range(at, len(result)):  # g(q) - D v, from the state read in that cycle
+        g = pin.rnea(model, model.createData(), result.q[k], np.zeros(2), np.zeros(2))
+        np.testing.assert_allclose(hw.written[k], g - 3.0 * result.v[k], atol=1e-12)
+
+
+def test_over_the_effort_limit_is_clipped_and_counted(link):
+    sim = ptpin.Simulator(link, saturate=False)  # the robot would take 1e6: the loop clips
+    result, _, _ = fault_loop(sim, "over")
+    assert result.reason == "limit"  # strict, in fault_loop
+    hw = Recorder(SimulatedRobot(sim, clock="cycle", period=DT))
+    params = LoopParams(frequency=1 / DT, duration=0.05, pace=False, check_bound=False)
+    result = LoopRunner(params).run(Faulty(link, "over"), hw, ptpin.Constant(np.zeros(1)))
+    assert result.reason == "completed"
+    written = np.array(hw.written)
+    np.testing.assert_array_equal(written[10:], 50.0)  # the URDF effort limit
+    assert result.clipped[10:].all() and not result.clipped[:10].any()
+    assert result.clipped_cycles == len(result) - 10
+    assert np.all(result.command[10:] == 1e6)
+    # a tighter limit of the user's
+    params = LoopParams(
+        frequency=1 / DT, duration=0.05, pace=False, check_bound=False, effort_limit=20.0
+    )
+    hw = Recorder(SimulatedRobot(sim, clock="cycle", period=DT))
+    result = LoopRunner(params).run(Faulty(link, "over"), hw, ptpin.Constant(np.zeros(1)))
+    assert np.max(np.abs(hw.written)) == 20.0
+
+
+def test_the_rate_limit_bounds_each_change_per_joint():
+    robot = ptpin.load_robot("planar_2dof")
+    rate = (100.0, 500.0)  # [N·m/s]: 0.2 and 1 N·m per 2 ms cycle
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(robot), clock="cycle", period=DT))
+    params = LoopParams(
+        frequency=1 / DT, duration=0.1, pace=False, check_bound=False, rate_limit=rate
+    )
+
+    class Square:  # +-5 N·m steps every 10 cycles
+        k = 0
+
+        def reset(self, t, q, v):
+            pass
+
+        def step(self, t, q, v, ref):
+            self.k += 1
+            return np.full(2, 5.0 if (self.k // 10) % 2 == 0 else -5.0)
+
+    result = LoopRunner(params).run(Square(), hw, None)
+    assert result.reason == "completed"
+    written = np.array(hw.written)
+    change = np.abs(np.diff(np.vstack([np.zeros(2), written]), axis=0))  # the first from zero
+    step = np.array(rate) * DT
+    assert np.all(change <= step * (1 + 1e-12))
+    assert change[:, 0].max() == pytest.approx(step[0])  # the ramp is used, not skipped
+    assert written[4, 1] == pytest.approx(5.0)  # joint 2 reaches 5 N·m in 5 cycles
+    assert result.rate_limited.any(axis=0).all() and result.rate_limited_cycles == len(result)
+    np.testing.assert_array_equal(written, result.tau)
+
+
+def test_refused_sizes_and_models_write_nothing(link):
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    params = LoopParams(frequency=1 / DT, duration=0.05, pace=False, rate_limit=(1.0, 2.0, 3.0))
+    with pytest.raises(ptpin.ConfigurationError, match=r"rate_limit has 3 values.*nv = 1"):
+        LoopRunner(params).run(ptpin.ZeroTorque(1), hw, None)
+    assert hw.written == []
+
+    class Bare:  # a driver without a ptpin.Robot
+        def read_state(self):
+            return 0.0, np.zeros(1), np.zeros(1)
+
+        def write_torque(self, tau):
+            raise AssertionError("nothing must be written")
+
+    with pytest.raises(ptpin.ConfigurationError, match="safe_stop='gravity' needs the interface"):
+        LoopRunner(LoopParams(safe_stop="gravity")).run(ptpin.ZeroTorque(1), Bare(), None)
+
+
+def test_an_interface_error_and_ctrl_c_leave_the_safe_command(link):
+    class Flaky(Recorder):
+        def write_torque(self, tau):
+            if len(self.written) == 5:
+                self.written.append(None)  # refused, not applied
+                raise OSError("bus error")
+            super().write_torque(tau)
+
+    hw = Flaky(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    params = LoopParams(frequency=1 / DT, duration=0.1, pace=False, check_bound=False)
+    result = LoopRunner(params).run(Faulty(link, "none"), hw, ptpin.Constant(np.zeros(1)))
+    assert (
+        result.reason == "error"
+        and "write_torque raised OSError: bus error" in result.fault.message
+    )
+    assert result.fault.cycle == 5 and result.safe[5:].all()
+    np.testing.assert_allclose(hw.written[6], -2.0 * result.v[5])  # the safe command, same cycle
+    # Ctrl-C in the control thread: re-raised once the safe command is written
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT), fail_read_at=8)
+    with pytest.raises(KeyboardInterrupt):
+        LoopRunner(params).run(Faulty(link, "none"), hw, ptpin.Constant(np.zeros(1)))
+    assert len(hw.written) == 8
+    np.testing.assert_allclose(hw.written[-1], -2.0 * hw.inner.v, atol=1e-12)
+
+
 def test_a_short_loop_at_500_hz_keeps_time_and_tracks(link):
     hw = SimulatedRobot(ptpin.Simulator(link), q0=ptpin.start_configuration(link))
     assert isinstance(hw, RobotInterface)
     ref = ptpin.default_reference(link)
-    params = LoopParams(frequency=500.0, duration=0.3, max_deadline_misses=1000)
+    params = LoopParams(
+        frequency=500.0, duration=0.3, max_deadline_misses=1000, watchdog_periods=50
+    )
     start = time.perf_counter()
     result = _run(params, _ptc(link), hw, ref)
     wall = time.perf_counter() - start
     s = result.timing
     assert result.reason == "completed" and math.isnan(result.stop_time)
+    assert result.fault is None
     assert not result.safe.any()
     # paced by the wall clock: 150 cycles over 0.3 s, one period apart on average
     assert 0.29 <= wall < 1.5
@@ -93,9 +336,16 @@ def test_a_slow_controller_triggers_the_deadline_stop(link):
     hw = SimulatedRobot(
         ptpin.Simulator(link), q0=ptpin.start_configuration(link), watchdog_timeout=1.0
     )
-    params = LoopParams(frequency=500.0, duration=2.0, max_deadline_misses=5, stop_duration=0.05)
+    params = LoopParams(
+        frequency=500.0,
+        duration=2.0,
+        max_deadline_misses=5,
+        stop_duration=0.05,
+        watchdog_periods=20,  # slow, not hung
+    )
     result = _run(params, Slow(_ptc(link), 3 * DT), hw, ptpin.default_reference(link))
-    assert result.reason == "deadline"
+    assert result.reason == "deadline" and result.fault.kind == "deadline"
+    assert "6 deadlines missed" in result.fault.message
     control = ~result.safe
     assert int(result.deadline_missed[control].sum()) == 6  # one more than allowed
     assert result.timing.deadline_misses == 6
@@ -117,7 +367,8 @@ def test_a_forced_bound_violation_stops_the_loop_with_zero_torque(link):
     )
     ref = ptpin.Constant(np.zeros(1))
     result = _run(params, ptpin.ZeroTorque(1), hw, ref)
-    assert result.reason == "bound"
+    assert result.reason == "bound" and result.fault.t == result.stop_time
+    assert "the error left its bound" in result.fault.message
     control = ~result.safe
     e = np.abs(result.error[control, 0])
     assert e[-1] >= 0.05 and np.all(e[:-1] < 0.05)  # stopped at the first violation
@@ -130,21 +381,48 @@ def test_a_forced_bound_violation_stops_the_loop_with_zero_torque(link):
     np.testing.assert_allclose(np.diff(result.t[control]), DT, rtol=1e-9)
 
 
-def test_the_watchdog_fires_when_the_controller_hangs(link):
+def test_the_watchdog_catches_a_hung_step_within_its_periods(link):
+    sim = ptpin.Simulator(link)
+    hw = Recorder(SimulatedRobot(sim, q0=ptpin.start_configuration(link), watchdog_timeout=0.03))
+    params = LoopParams(frequency=500.0, duration=2.0, max_deadline_misses=100, watchdog_periods=5)
+    slow = Slow(_ptc(link), 0.12, at={20})
+    result = _run(params, slow, hw, ptpin.default_reference(link))
+    assert result.reason == "watchdog" and result.fault.cycle == 20
+    assert int((~result.safe).sum()) == 20 and result.safe[20]  # the hung cycle: safe command
+    assert result.fault.t == result.t[20] == result.stop_time
+    assert "did not return within 10 ms (5 periods)" in result.fault.message
+    # caught by the control thread 5 periods after the step was called, not after it returned
+    assert 0.01 <= result.done[20] - result.wake[20] < 0.06
+    np.testing.assert_allclose(result.tau[20], -2.0 * result.v[20])
+    # the loop's safe command came before the drive's own 30 ms watchdog
+    assert not hw.inner.watchdog_tripped
+    t_good, q_good, v_good = result.fault.last_good
+    assert t_good == result.t[19] and np.array_equal(q_good, result.q[19])
+    assert np.array_equal(v_good, result.v[19])
+    # the hung step returns later: its torque is discarded, never written
+    n = len(hw.written)
+    time.sleep(0.15)
+    assert slow.k == 21 and len(hw.written) == n
+    np.testing.assert_array_equal(np.array(hw.written), result.tau)
+
+
+def test_the_drive_applies_its_safe_torque_when_no_command_arrives(link):
     hw = SimulatedRobot(
-        ptpin.Simulator(link), q0=ptpin.start_configuration(link), watchdog_timeout=0.03
+        ptpin.Simulator(link, dt=1e-3),
+        q0=link.configuration([0.0]),
+        clock="cycle",
+        period=2e-3,
+        watchdog_timeout=0.01,
+        safe_stop="zero",
     )
-    params = LoopParams(
-        frequency=500.0, duration=2.0, watchdog_timeout=0.03, max_deadline_misses=100
-    )
-    result = _run(params, Slow(_ptc(link), 0.12, at={20}), hw, ptpin.default_reference(link))
-    assert result.reason == "watchdog"
-    assert int((~result.safe).sum()) == 21  # the hung cycle is the last control cycle
-    # the drive did not wait for the loop: it applied its own safe torque during the hang
-    assert hw.watchdog_tripped
-    assert result.t[19] < hw.watchdog_time < result.t[20] + 0.12
-    # it tripped one timeout after the last command before the hang (cycle 19's write)
-    assert hw.watchdog_time - result.t[19] == pytest.approx(0.03, abs=DT + 1e-3)
+    hw.read_state()
+    hw.write_torque(np.array([5.0]))
+    for _ in range(10):
+        hw.read_state()
+    assert hw.watchdog_tripped and hw.watchdog_time == pytest.approx(0.011, abs=1e-9)
+    assert hw.tau[0] == 5.0  # held in the drive, but not applied after the trip
+    hw.write_torque(np.array([7.0]))
+    assert hw.watchdog_tripped  # latched
 
 
 def test_loop_timing_from_known_times():
@@ -170,6 +448,29 @@ def test_safe_torque_and_parameter_errors():
         LoopParams(max_deadline_misses=-2)
     with pytest.raises(KeyError, match="hold"):
         LoopParams(safe_stop="hold")
+    with pytest.raises(
+        ptpin.ConfigurationError, match="watchdog_periods must be a finite number >= 1"
+    ):
+        LoopParams(watchdog_periods=0.5)
+    for bad in (-1.0, 0.0, math.nan, math.inf, (1.0, 0.0), [[1.0]], "fast", True, ()):
+        with pytest.raises(
+            ptpin.ConfigurationError, match=r"rate_limit must be a number > 0 \[N·m/s\]"
+        ):
+            LoopParams(rate_limit=bad)
+    with pytest.raises(
+        ptpin.ConfigurationError, match=r"effort_limit must be a number > 0 \[N·m\]"
+    ):
+        LoopParams(effort_limit=(10.0, -1.0))
+    assert LoopParams(rate_limit=np.array([1.0, 2.0])).rate_limit == (1.0, 2.0)
+    assert LoopParams(effort_limit=math.inf).effort_limit == math.inf
+    # the gravity hold: g(theta) = M g l cos(theta) of the single link (M = 1 kg, l = 0.25 m)
+    robot = ptpin.load_robot("single_link")
+    q = robot.configuration([0.3])
+    g = 1.0 * 9.81 * 0.25 * math.cos(0.3)
+    tau = safe_torque("gravity", np.array([0.5]), 2.0, q=q, robot=robot)
+    assert tau[0] == pytest.approx(g - 1.0, rel=1e-6)
+    with pytest.raises(ptpin.ConfigurationError, match="'gravity' safe stop needs the robot model"):
+        safe_torque("gravity", np.zeros(1), 1.0)
 
 
 def test_simulated_robot_checks_its_inputs(link):

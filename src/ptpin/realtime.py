@@ -15,45 +15,65 @@ ptpin's physics (:class:`SimulatedRobot`):
 - **Timing.** Every cycle's wake-up time, compute time (read to write) and
   lateness are logged; :func:`loop_timing` summarises them (period mean, std,
   99th percentile and maximum, deadline misses).
-- **Safe stop.** The loop stops, and then writes a safe torque (``"damping"``:
-  tau = -D v, or ``"zero"``) for ``stop_duration`` seconds, when
-
-  * the tracking error leaves its bound (``|e| >= bound`` on any joint; the
-    bound is the controller's own prescribed-performance bound eta(t) when it
-    exposes one, or a fixed ``error_bound``),
-  * more than ``max_deadline_misses`` deadlines are missed, or
-  * the **watchdog** fires: no new command within ``watchdog_timeout`` of the
-    previous one (a controller that hangs).
+- **Output stage.** No command reaches :meth:`RobotInterface.write_torque`
+  unchecked: every one goes through one :class:`OutputStage`, which refuses a
+  command that is not finite or not of shape (nv,) (a fault), clips it at the
+  effort limits (counted per cycle; a fault instead with
+  ``LoopParams(strict_limits=True)``) and, with ``rate_limit`` [N·m/s], limits
+  its change per cycle to ``rate_limit x period``.
+- **Watchdog.** The controller's ``reset`` and ``step`` run in a worker
+  thread; the control thread waits for each step at most ``watchdog_periods``
+  periods (default 3) and, if it has not returned, writes the safe command
+  itself and stops. The hung step's result, should it come back later, is
+  discarded (the worker is abandoned, its results never read).
+- **Faults and safe stop.** On any fault — a non-finite or misshapen command,
+  an effort limit exceeded under ``strict_limits``, an exception in ``reset``
+  or ``step`` (or in the interface or the reference), a hung step, the error
+  leaving its bound, more than ``max_deadline_misses`` deadline misses, two
+  commands further apart than ``watchdog_timeout`` — the runner writes the
+  safe command (:func:`safe_torque`: ``"damping"`` tau = -D v, ``"zero"``,
+  or ``"gravity"`` tau = g(q) - D v, a gravity hold) for ``stop_duration``
+  seconds, stops, and returns a :class:`LoopResult` whose ``fault``
+  (:class:`LoopFault`) names the fault, its time, the message or exception
+  and the last good state. No exception escapes :meth:`LoopRunner.run`
+  after a command was written but a ``KeyboardInterrupt`` (or
+  ``SystemExit``), which is re-raised after one safe command is written.
 
   :class:`SimulatedRobot` also has the watchdog a drive has: when no command
   arrives within its timeout it applies the safe torque by itself, whatever
   the loop does.
 
-Gravity is not compensated by the safe torque: a damping stop brings the
-joints to a slow, controlled motion, which is what a drive does before its
-brakes engage.
+The ``"damping"`` and ``"zero"`` stops do not compensate gravity: a damping
+stop brings the joints to a slow, controlled motion, which is what a drive
+does before its brakes engage; ``"gravity"`` holds the arm against gravity
+with the model of the interface's :class:`ptpin.Robot`.
 """
 
 from __future__ import annotations
 
 import inspect
 import math
+import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
+import pinocchio as pin
 
 from .errors import ConfigurationError, UnknownNameError
-from .plant import Disturbance, Plant
+from .plant import Disturbance
 from .robot import Robot
 from .simulator import Simulator
 from .trajectories import Constant, ReferenceSample
 
 __all__ = [
+    "FAULTS",
     "SAFE_STOPS",
     "STOP_REASONS",
+    "LoopFault",
     "LoopParams",
     "LoopResult",
     "LoopRunner",
@@ -64,10 +84,27 @@ __all__ = [
     "safe_torque",
 ]
 
-#: The safe torques, ``"damping"`` (tau = -D v [N·m]) and ``"zero"``.
-SAFE_STOPS = ("damping", "zero")
-#: The reasons a loop ends.
-STOP_REASONS = ("completed", "bound", "deadline", "watchdog")
+#: The safe torques: ``"damping"`` (tau = -D v [N·m]), ``"zero"`` and ``"gravity"``
+#: (tau = g(q) - D v, a gravity hold).
+SAFE_STOPS = ("damping", "zero", "gravity")
+#: The faults that stop a loop (:attr:`LoopFault.kind`): the error left its bound,
+#: too many deadline misses, the watchdog (a hung ``reset``/``step`` or two commands
+#: too far apart), a non-finite command, a command of the wrong shape, a command
+#: over the effort limit under ``strict_limits``, an exception in ``step`` or in
+#: ``reset``, an exception in the interface, the reference or the error function.
+FAULTS = (
+    "bound",
+    "deadline",
+    "watchdog",
+    "nonfinite",
+    "shape",
+    "limit",
+    "step_error",
+    "reset_error",
+    "error",
+)
+#: The reasons a loop ends: ``"completed"`` or one of :data:`FAULTS`.
+STOP_REASONS = ("completed", *FAULTS)
 
 
 @runtime_checkable
@@ -98,18 +135,67 @@ def _finite_positive(name: str, value: float, unit: str) -> None:
     )
 
 
-def safe_torque(kind: str, v: np.ndarray, damping: float | np.ndarray) -> np.ndarray:
+def _per_joint(name: str, value: Any, unit: str, *, inf_ok: bool) -> float | tuple[float, ...]:
+    """A scalar or a 1-D sequence of numbers > 0 (finite unless ``inf_ok``), as a float
+    or a tuple of floats."""
+    allowed = f"a number > 0 [{unit}]{' (inf: none)' if inf_ok else ', finite'}, or one per joint"
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        arr = np.full(1, math.nan)
+    ok = (
+        not isinstance(value, (bool, str))
+        and arr.ndim <= 1
+        and arr.size >= 1
+        and bool(np.all(arr > 0))
+        and (inf_ok or bool(np.all(np.isfinite(arr))))
+    )
+    _check(name, value, ok, allowed)
+    return float(arr) if arr.ndim == 0 else tuple(float(x) for x in arr)
+
+
+def _for_joints(name: str, value: float | tuple[float, ...], nv: int) -> np.ndarray:
+    """A :class:`LoopParams` per-joint value as an array of nv, refused by size."""
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.size not in (1, nv):
+        raise ConfigurationError(
+            f"{name} has {arr.size} values; it must have one, or one per joint "
+            f"(nv = {nv} for this robot)"
+        )
+    return np.broadcast_to(arr, (nv,)).copy()
+
+
+def safe_torque(
+    kind: str,
+    v: np.ndarray,
+    damping: float | np.ndarray,
+    *,
+    q: np.ndarray | None = None,
+    robot: Robot | None = None,
+) -> np.ndarray:
     """The safe-stop torque [N·m] for joint velocities v [rad/s].
 
     Args:
-        kind: ``"damping"`` (tau = -D v) or ``"zero"``.
+        kind: ``"damping"`` (tau = -D v), ``"zero"``, or ``"gravity"``
+            (tau = g(q) - D v: the gravity torque of ``robot``'s model at ``q``,
+            a hold against gravity, plus the damping; ``damping=0`` for a pure hold).
         v: Joint velocities [rad/s], size nv.
         damping: D [N·m·s/rad], a scalar or one per joint.
+        q: Configuration [nq] (``"gravity"`` only).
+        robot: The :class:`ptpin.Robot` whose model gives g(q) (``"gravity"`` only).
     """
     if kind == "zero":
         return np.zeros_like(np.asarray(v, dtype=float))
     if kind == "damping":
         return -np.asarray(damping, dtype=float) * np.asarray(v, dtype=float)
+    if kind == "gravity":
+        if robot is None or q is None:
+            raise ConfigurationError(
+                f"the 'gravity' safe stop needs the robot model and q, got robot={robot!r}, q={q!r}"
+            )
+        model = robot.model
+        g = pin.computeGeneralizedGravity(model, model.createData(), np.asarray(q, dtype=float))
+        return np.array(g) - np.asarray(damping, dtype=float) * np.asarray(v, dtype=float)
     raise UnknownNameError("safe stop", kind, SAFE_STOPS)
 
 
@@ -128,14 +214,35 @@ class LoopParams:
         max_deadline_misses: A safe stop once more deadlines than this are missed.
         watchdog_timeout: A safe stop when two commands are further apart [s].
             Unpaced, wall-clock timing is not enforced: deadline misses (cycles
-            longer than the period) are counted, and neither they nor the
-            watchdog stop the loop; the bound check still does.
+            longer than the period) are counted, and neither they nor this gap
+            stop the loop; the bound check and the hung-step watchdog still do.
+        watchdog_periods: The hung-step watchdog, a multiple (>= 1) of the
+            period: a ``step`` that has not returned this long after it was
+            called is a hang (fault ``"watchdog"``); the runner writes the safe
+            command and stops. Default 3 (3 ms at 1 kHz). Unpaced, the limit is
+            the larger of this and ``watchdog_timeout`` (:attr:`step_timeout`).
+        reset_timeout: The same for the controller's ``reset``, called once
+            before the first command [s] (a gain design may take milliseconds).
         error_bound: A fixed bound on |q - q_ref| [rad] per joint, used when the
             controller exposes no bound of its own (``None``: no bound check then).
         check_bound: Stop when the error leaves its bound.
-        safe_stop: ``"damping"`` or ``"zero"`` (see :func:`safe_torque`).
-        stop_damping: D of the damping stop [N·m·s/rad].
-        stop_duration: How long the safe torque is written after a stop [s].
+        safe_stop: ``"damping"``, ``"zero"`` or ``"gravity"`` (see
+            :func:`safe_torque`; ``"gravity"`` needs an interface carrying its
+            :class:`ptpin.Robot` as ``.robot``, as :class:`SimulatedRobot` does).
+        stop_damping: D of the damping and gravity stops [N·m·s/rad].
+        stop_duration: How long the safe torque is written after a stop [s]
+            (at least once).
+        effort_limit: |tau| limit [N·m or N], a scalar or one per joint; ``None``
+            (default): the interface's ``effort_limit`` attribute, else the URDF
+            limits of its :class:`ptpin.Robot`, else none.
+        strict_limits: A command over the effort limit is a fault (``"limit"``)
+            instead of being clipped (the default; clipped joints are logged in
+            :attr:`LoopResult.clipped`).
+        rate_limit: Torque-rate limit [N·m/s], a scalar or one per joint: each
+            command differs from the previous one written by at most
+            ``rate_limit x period`` (the first from zero torque); limited joints
+            are logged in :attr:`LoopResult.rate_limited`. ``None``: no limit.
+            The safe command is not rate-limited (a stop does not wait for a ramp).
     """
 
     frequency: float = 1000.0
@@ -149,10 +256,33 @@ class LoopParams:
     safe_stop: str = "damping"
     stop_damping: float = 2.0
     stop_duration: float = 0.1
+    watchdog_periods: float = 3.0
+    reset_timeout: float = 1.0
+    effort_limit: float | tuple[float, ...] | None = None
+    strict_limits: bool = False
+    rate_limit: float | tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        for name, unit in (("frequency", "Hz"), ("duration", "s"), ("watchdog_timeout", "s")):
+        for name, unit in (
+            ("frequency", "Hz"),
+            ("duration", "s"),
+            ("watchdog_timeout", "s"),
+            ("reset_timeout", "s"),
+        ):
             _finite_positive(name, getattr(self, name), unit)
+        w = self.watchdog_periods
+        _check(
+            "watchdog_periods",
+            w,
+            isinstance(w, (int, float)) and not isinstance(w, bool) and 1 <= w < math.inf,
+            "a finite number >= 1 [periods]",
+        )
+        if self.effort_limit is not None:
+            limit = _per_joint("effort_limit", self.effort_limit, "N·m", inf_ok=True)
+            object.__setattr__(self, "effort_limit", limit)
+        if self.rate_limit is not None:
+            rate = _per_joint("rate_limit", self.rate_limit, "N·m/s", inf_ok=False)
+            object.__setattr__(self, "rate_limit", rate)
         for name, unit in (("spin", "s"), ("stop_damping", "N·m·s/rad"), ("stop_duration", "s")):
             value = getattr(self, name)
             _check(
@@ -177,6 +307,13 @@ class LoopParams:
     def period(self) -> float:
         """The loop period [s]."""
         return 1.0 / self.frequency
+
+    @property
+    def step_timeout(self) -> float:
+        """How long a ``step`` may take before the watchdog calls it a hang [s]:
+        ``watchdog_periods x period`` (unpaced, at least ``watchdog_timeout``)."""
+        limit = self.watchdog_periods * self.period
+        return limit if self.pace else max(limit, self.watchdog_timeout)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -250,6 +387,34 @@ def loop_timing(
 
 
 @dataclass(frozen=True, kw_only=True)
+class LoopFault:
+    """Why a loop stopped before its end: the report of a fault.
+
+    Attributes:
+        kind: One of :data:`FAULTS`.
+        t: Robot time of the faulty cycle's read [s].
+        wall: Wall-clock time of the detection since the start [s].
+        cycle: Index of the faulty cycle (its row in the :class:`LoopResult`).
+        message: What happened, with the values.
+        exception: The exception raised (by ``step``, ``reset``, the interface
+            or the reference), else ``None``.
+        last_good: (t [s], q [nq], v [nv]) read by the last cycle that ended
+            without a fault, or ``None`` when the first cycle faulted.
+        safe_written: The safe command reached ``write_torque`` (``False``
+            only when the interface refused it; ``message`` then says why).
+    """
+
+    kind: str
+    t: float
+    wall: float
+    cycle: int
+    message: str
+    exception: BaseException | None = field(default=None, repr=False)
+    last_good: tuple[float, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    safe_written: bool = True
+
+
+@dataclass(frozen=True, kw_only=True)
 class LoopResult:
     """What a loop did, per cycle (plain arrays, robot time and wall time).
 
@@ -261,14 +426,21 @@ class LoopResult:
         error: q - q_ref [rad], (N, nv).
         bound: The error bound the cycle was checked against (N, nv) [rad]
             (inf without a bound).
-        tau: Torque written (N, nv) [N·m].
+        tau: Torque written (N, nv) [N·m]: what reached ``write_torque``, the
+            checked command or, in the safe rows, the safe command.
+        command: The controller's command before the output stage (N, nv)
+            [N·m] (nan where there was none of shape nv, and in the safe rows).
+        clipped: (N, nv) bool, the joints clipped at their effort limit.
+        rate_limited: (N, nv) bool, the joints held back by ``rate_limit``.
         wake: When each cycle woke up, wall-clock time since the start [s], (N,).
         release: When each cycle was due [s], (N,).
         done: When each cycle had written its torque [s], (N,).
         deadline_missed: (N,) bool.
-        safe: (N,) bool, True in the safe-stop phase after a stop.
-        reason: One of :data:`STOP_REASONS`.
-        stop_time: Robot time of the stop [s] (nan when completed).
+        safe: (N,) bool, True where the safe command was written: the faulty
+            cycle of a fault found before its write, and the safe-stop phase.
+        reason: One of :data:`STOP_REASONS` (``fault.kind``, or ``"completed"``).
+        stop_time: Robot time of the stop [s] (``fault.t``; nan when completed).
+        fault: The :class:`LoopFault` report, ``None`` when completed.
         timing: :func:`loop_timing` of the control cycles.
         params: The :class:`LoopParams` used.
     """
@@ -280,6 +452,9 @@ class LoopResult:
     error: np.ndarray
     bound: np.ndarray
     tau: np.ndarray
+    command: np.ndarray
+    clipped: np.ndarray
+    rate_limited: np.ndarray
     wake: np.ndarray
     release: np.ndarray
     done: np.ndarray
@@ -287,11 +462,23 @@ class LoopResult:
     safe: np.ndarray
     reason: str
     stop_time: float
+    fault: LoopFault | None
     timing: LoopTiming
     params: LoopParams = field(repr=False)
 
     def __len__(self) -> int:
         return int(self.t.size)
+
+    @property
+    def clipped_cycles(self) -> int:
+        """Cycles whose command was clipped at an effort limit on some joint."""
+        return int(np.count_nonzero(self.clipped.any(axis=1))) if self.clipped.ndim == 2 else 0
+
+    @property
+    def rate_limited_cycles(self) -> int:
+        """Cycles whose command was held back by the rate limit on some joint."""
+        rated = self.rate_limited
+        return int(np.count_nonzero(rated.any(axis=1))) if rated.ndim == 2 else 0
 
 
 class _Pacer:
@@ -367,8 +554,159 @@ class _Log:
         return np.array([r[i] for r in self.rows], dtype=dtype)
 
 
+class _Fault(Exception):
+    """A fault found in a cycle (internal): its kind, message, exception and command."""
+
+    def __init__(
+        self,
+        kind: str,
+        message: str,
+        exception: BaseException | None = None,
+        command: np.ndarray | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.kind, self.message, self.exception, self.command = kind, message, exception, command
+
+
+def _what(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+class _Worker:
+    """The controller's thread: runs one call at a time; the caller waits with a timeout.
+
+    After a timeout the worker is abandoned: its pending result is never read
+    (a new run starts a new worker), so a hung step that returns late changes nothing.
+    """
+
+    def __init__(self) -> None:
+        self.jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.results: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
+        self.hung = False
+        self.thread = threading.Thread(target=self._serve, name="ptpin-controller", daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        jobs, results = self.jobs, self.results
+        while (job := jobs.get()) is not None:
+            fn, args = job
+            try:
+                results.put((True, fn(*args)))
+            except BaseException as exc:
+                results.put((False, exc))
+
+    def call(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float) -> Any:
+        """fn(*args) in the worker; raises ``queue.Empty`` after ``timeout`` [s], or
+        re-raises (wrapped in a tuple) what fn raised."""
+        self.jobs.put((fn, args))
+        try:
+            ok, value = self.results.get(timeout=timeout)
+        except queue.Empty:
+            self.hung = True
+            raise
+        if not ok:
+            raise _Raised(value)
+        return value
+
+    def close(self) -> None:
+        self.jobs.put(None)  # a hung worker exits after its call returns, unread
+        if not self.hung:
+            self.thread.join(timeout=1.0)
+
+
+class _Raised(Exception):
+    def __init__(self, exc: BaseException) -> None:
+        super().__init__(exc)
+        self.exc = exc
+
+
+class _OutputStage:
+    """The one path from a controller's output to ``write_torque``: shape, finiteness,
+    effort limit (clip, or fault under ``strict``), torque-rate limit."""
+
+    def __init__(
+        self, nv: int, limit: np.ndarray, period: float, strict: bool, rate: np.ndarray | None
+    ) -> None:
+        self.nv, self.limit, self.strict = nv, limit, strict
+        self.has_limit = bool(np.isfinite(limit).any())
+        self.max_change = None if rate is None else rate * period  # [N·m] per cycle
+        self.last = np.zeros(nv)
+        self.none = np.zeros(nv, dtype=bool)
+
+    def check(self, out: Any, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(tau to write, the command as given, clipped, rate-limited) for the
+        controller's output ``out``; raises :class:`_Fault` for a command that
+        cannot be written."""
+        nv = self.nv
+        try:
+            tau = np.array(out, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise _Fault(
+                "shape",
+                f"the controller returned {type(out).__name__} at t = {t:.6g} s, "
+                f"not {nv} numbers [N·m] ({exc})",
+            ) from None
+        if tau.shape != (nv,):
+            if nv == 1 and tau.size == 1:  # a scalar for one joint is unambiguous
+                tau = tau.reshape(1)
+            else:
+                raise _Fault(
+                    "shape",
+                    f"the controller returned a torque of shape {tau.shape} at t = {t:.6g} s; "
+                    f"it must have shape ({nv},), one value per joint (no broadcasting)",
+                )
+        if not np.isfinite(tau).all():
+            raise _Fault(
+                "nonfinite",
+                f"the controller returned a non-finite torque at t = {t:.6g} s: "
+                f"{np.array2string(tau)}",
+                command=tau,
+            )
+        command, clipped, rated = tau, self.none, self.none
+        if self.has_limit:
+            over = np.abs(tau) > self.limit
+            if over.any():
+                if self.strict:
+                    j = np.flatnonzero(over)
+                    raise _Fault(
+                        "limit",
+                        f"the controller's torque at t = {t:.6g} s exceeds the effort limit on "
+                        f"joint(s) {j.tolist()}: |tau| = {np.abs(tau[j]).tolist()} > "
+                        f"{self.limit[j].tolist()} [N·m] (strict_limits=True)",
+                        command=tau,
+                    )
+                tau, clipped = np.clip(tau, -self.limit, self.limit), over
+        if self.max_change is not None:
+            change = tau - self.last
+            over = np.abs(change) > self.max_change
+            if over.any():
+                tau = self.last + np.clip(change, -self.max_change, self.max_change)
+                rated = over
+        self.last = tau
+        return tau, command, clipped, rated
+
+    def safe(self, tau: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The safe command as written: zero if not finite of shape nv; clipped at the
+        effort limits (not rate-limited). Returns (tau, clipped)."""
+        tau = np.asarray(tau, dtype=float).reshape(-1)
+        if tau.shape != (self.nv,) or not np.isfinite(tau).all():
+            tau = np.zeros(self.nv)
+        clipped = self.none
+        if self.has_limit:
+            clipped = np.abs(tau) > self.limit
+            tau = np.clip(tau, -self.limit, self.limit)
+        self.last = tau
+        return tau, clipped
+
+
 class LoopRunner:
     """Run a controller against a :class:`RobotInterface` at a fixed rate.
+
+    Every command passes the output stage (shape nv, finite, effort limit, rate
+    limit) before ``write_torque``; the controller runs in a worker thread
+    watched by the control thread (``watchdog_periods``); on any fault the
+    safe command is written and the :class:`LoopResult` names the fault
+    (:class:`LoopFault`) — see the module docstring.
 
     Args:
         params: The loop's :class:`LoopParams`.
@@ -392,7 +730,14 @@ class LoopRunner:
         *,
         joint_error: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     ) -> LoopResult:
-        """Run the loop until ``duration`` or a safe stop.
+        """Run the loop until ``duration`` or a fault, then the safe stop.
+
+        A fault is reported, not raised: the result's ``reason`` and ``fault``
+        name it. What raises: a :class:`ptpin.ConfigurationError` found before
+        any torque is written (``safe_stop="gravity"`` without a model, a
+        ``rate_limit`` or ``effort_limit`` whose size is not 1 or nv), and a
+        ``KeyboardInterrupt`` or ``SystemExit``, re-raised once the safe command
+        is written.
 
         Args:
             controller: Anything with ``reset(t, q, v)`` and ``step(t, q, v, ref) -> tau``.
@@ -405,56 +750,15 @@ class LoopRunner:
             The :class:`LoopResult`.
         """
         model = getattr(robot, "robot", None)
-        if joint_error is None:
-            joint_error = model.joint_error if isinstance(model, Robot) else np.subtract
-        log, pacer = _Log(), _Pacer(self.params.period, self.params.spin, self.params.pace)
-        reason, reference = self._control(controller, robot, reference, joint_error, log, pacer)
-        n_control = len(log.rows)
-        stop_time = math.nan if reason == "completed" else float(log.rows[-1][0])
-        if reason != "completed" and n_control:
-            self._safe_phase(robot, reference, joint_error, log, pacer, stop_time)
-        return self._result(log, n_control, reason, stop_time)
-
-    def _cycle(self, controller, robot, reference, joint_error, pacer, first: bool) -> tuple:
-        """One control cycle: read, (reset,) step, write; the logged row."""
-        release, wake = pacer.wait()
-        t, q, v = robot.read_state()
-        if first:
-            if reference is None:
-                model = getattr(robot, "robot", None)
-                start = model.joint_positions(q) if isinstance(model, Robot) else q
-                reference = Constant(np.array(start, dtype=float))
-            _reset(controller, t, q, v, reference(t))
-        ref = reference(t)
-        tau = np.asarray(controller.step(t, q, v, ref), dtype=float)
-        robot.write_torque(tau)
-        done = pacer.now()
-        e = joint_error(q, ref.q)
-        bound = self._bound(controller, e)
-        missed = done > release + self.params.period
-        row = (t, q.copy(), v.copy(), ref.q, e, bound, tau, wake, release, done, missed, False)
-        return row, reference
-
-    def _control(self, controller, robot, reference, joint_error, log, pacer) -> tuple[str, Any]:
-        p = self.params
-        misses, last_write = 0, None
-        while pacer.elapsed_slots < p.duration - 1e-12:
-            row, reference = self._cycle(
-                controller, robot, reference, joint_error, pacer, not log.rows
+        model = model if isinstance(model, Robot) else None
+        if self.params.safe_stop == "gravity" and model is None:
+            raise ConfigurationError(
+                "safe_stop='gravity' needs the interface to carry its ptpin.Robot as .robot "
+                f"(SimulatedRobot does); {type(robot).__name__} has none"
             )
-            log.add(*row)
-            done, e, bound = row[9], row[4], row[5]
-            misses += bool(row[10])
-            gap = 0.0 if last_write is None else done - last_write
-            last_write = done
-            pacer.advance(done)
-            if p.pace and gap > p.watchdog_timeout:
-                return "watchdog", reference
-            if p.check_bound and bool(np.any(np.abs(e) >= bound)):
-                return "bound", reference
-            if p.pace and misses > p.max_deadline_misses:
-                return "deadline", reference
-        return "completed", reference
+        if joint_error is None:
+            joint_error = model.joint_error if model is not None else np.subtract
+        return _Run(self, controller, robot, reference, joint_error, model).go()
 
     def _bound(self, controller: Any, e: np.ndarray) -> np.ndarray:
         own = _controller_bound(controller)
@@ -463,31 +767,262 @@ class LoopRunner:
         fixed = self.params.error_bound
         return np.full(e.shape, math.inf if fixed is None else fixed)
 
-    def _safe_phase(self, robot, reference, joint_error, log, pacer, stop_time: float) -> None:
-        """Write the safe torque for ``stop_duration`` of robot time (wall time as a guard)."""
-        p = self.params
-        give_up = pacer.now() + 10.0 * p.stop_duration + 1.0
-        inf = np.full(log.rows[-1][4].shape, math.inf)
-        t = stop_time
-        while t < stop_time + p.stop_duration and pacer.now() < give_up:
-            release, wake = pacer.wait()
+
+class _Run:
+    """One run of a :class:`LoopRunner`: its log, pacer, worker, output stage and fault."""
+
+    def __init__(self, runner, controller, robot, reference, joint_error, model) -> None:
+        self.runner, self.p = runner, runner.params
+        self.controller, self.robot, self.reference = controller, robot, reference
+        self.joint_error, self.model = joint_error, model
+        self.log, self.pacer = _Log(), _Pacer(self.p.period, self.p.spin, self.p.pace)
+        self.stage: _OutputStage | None = None
+        self.state: tuple[float, np.ndarray, np.ndarray] | None = None  # the freshest read
+        self.last_good: tuple[float, np.ndarray, np.ndarray] | None = None
+        self.fault: _Fault | None = None
+        self.fault_at: tuple[float, float, int] = (math.nan, math.nan, -1)  # t, wall, cycle
+        self.safe_error: str | None = None
+        self.worker: _Worker | None = None
+
+    def go(self) -> LoopResult:
+        self.worker = _Worker()
+        try:
+            reason = self._control()
+            if reason != "completed":
+                self._safe_phase()
+        except BaseException:  # KeyboardInterrupt, SystemExit, a refused configuration
+            if self.state is not None and self.stage is not None:
+                self._write(self._safe_command(*self.state[1:])[0])
+            raise
+        finally:
+            self.worker.close()
+        return self._result(reason)
+
+    # --- the control phase -----------------------------------------------
+    def _control(self) -> str:
+        p, log, pacer = self.p, self.log, self.pacer
+        misses, last_write = 0, None
+        while pacer.elapsed_slots < p.duration - 1e-12:
+            cycle = len(log.rows)
+            try:
+                row = self._cycle(first=not log.rows)
+            except _Fault as fault:
+                self._on_fault(fault, cycle)
+                return fault.kind
+            log.add(*row)
+            t, done, e, bound = row[0], row[9], row[4], row[5]
+            misses += bool(row[10])
+            gap = 0.0 if last_write is None else done - last_write
+            last_write = done
+            pacer.advance(done)
+            stop = None
+            if p.pace and gap > p.watchdog_timeout:
+                stop = _Fault(
+                    "watchdog",
+                    f"two commands {gap * 1e3:.3g} ms apart at t = {t:.6g} s "
+                    f"(watchdog_timeout = {p.watchdog_timeout * 1e3:.3g} ms)",
+                )
+            elif p.check_bound and bool(np.any(np.abs(e) >= bound)):
+                j = np.flatnonzero(np.abs(e) >= bound)
+                stop = _Fault(
+                    "bound",
+                    f"the error left its bound at t = {t:.6g} s on joint(s) {j.tolist()}: "
+                    f"|e| = {np.abs(e[j]).tolist()} >= {np.asarray(bound)[j].tolist()} [rad]",
+                )
+            elif p.pace and misses > p.max_deadline_misses:
+                stop = _Fault(
+                    "deadline",
+                    f"{misses} deadlines missed by t = {t:.6g} s "
+                    f"(max_deadline_misses = {p.max_deadline_misses})",
+                )
+            if stop is not None:
+                self.fault, self.fault_at = stop, (t, pacer.now(), cycle)
+                return stop.kind
+            self.last_good = (t, row[1], row[2])
+        return "completed"
+
+    def _cycle(self, first: bool) -> tuple:
+        """One control cycle: read, (reset,) step, check, write; the logged row."""
+        p, robot, pacer = self.p, self.robot, self.pacer
+        self.times = release, wake = pacer.wait()
+        try:
             t, q, v = robot.read_state()
-            tau = safe_torque(p.safe_stop, v, p.stop_damping)
+        except Exception as exc:
+            raise _Fault("error", f"read_state raised {_what(exc)}", exc) from None
+        self.state = (t, q, v)
+        if first:
+            self._start(t, q, v)
+        try:
+            ref = self.reference(t)
+        except Exception as exc:
+            raise _Fault(
+                "error", f"the reference raised at t = {t:.6g} s: {_what(exc)}", exc
+            ) from None
+        out = self._call("step", self.controller.step, (t, q, v, ref), p.step_timeout, t)
+        tau, command, clipped, rated = self.stage.check(out, t)
+        try:
             robot.write_torque(tau)
+        except Exception as exc:
+            raise _Fault("error", f"write_torque raised {_what(exc)}", exc, command) from None
+        done = pacer.now()
+        try:
+            e = self.joint_error(q, ref.q)
+            bound = self.runner._bound(self.controller, e)
+        except Exception as exc:
+            raise _Fault("error", f"the joint error raised {_what(exc)}", exc, command) from None
+        missed = done > release + p.period
+        return (
+            t, q.copy(), v.copy(), ref.q, e, bound, tau,
+            wake, release, done, missed, False, command, clipped, rated,
+        )  # fmt: skip
+
+    def _start(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
+        """The first read: the output stage for nv joints, the reference, the reset."""
+        p, nv = self.p, int(np.asarray(v).size)
+        limit = p.effort_limit
+        if limit is None:
+            limit = getattr(self.robot, "effort_limit", None)
+        if limit is None and self.model is not None:
+            limit = self.model.effort_limit
+        limit = np.full(nv, math.inf) if limit is None else _for_joints("effort_limit", limit, nv)
+        rate = None if p.rate_limit is None else _for_joints("rate_limit", p.rate_limit, nv)
+        self.stage = _OutputStage(nv, limit, p.period, p.strict_limits, rate)
+        if self.reference is None:
+            start = self.model.joint_positions(q) if self.model is not None else q
+            self.reference = Constant(np.array(start, dtype=float))
+        try:
+            ref = self.reference(t)
+        except Exception as exc:
+            raise _Fault(
+                "error", f"the reference raised at t = {t:.6g} s: {_what(exc)}", exc
+            ) from None
+        self._call("reset", _reset, (self.controller, t, q, v, ref), p.reset_timeout, t)
+
+    def _call(
+        self, what: str, fn: Callable[..., Any], args: tuple, timeout: float, t: float
+    ) -> Any:
+        """fn(*args) in the controller's thread, a fault if it raises or hangs."""
+        try:
+            return self.worker.call(fn, args, timeout)
+        except queue.Empty:
+            periods = f" ({self.p.watchdog_periods:g} periods)" if what == "step" else ""
+            raise _Fault(
+                "watchdog",
+                f"the controller's {what} called at t = {t:.6g} s did not return within "
+                f"{timeout * 1e3:.3g} ms{periods}; its result, if any, is discarded",
+            ) from None
+        except _Raised as raised:
+            exc = raised.exc
+            raise _Fault(
+                f"{what}_error",
+                f"the controller's {what} raised at t = {t:.6g} s: {_what(exc)}",
+                exc,
+            ) from None
+
+    # --- faults and the safe stop ------------------------------------------
+    def _safe_command(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.p
+        try:
+            tau = safe_torque(p.safe_stop, v, p.stop_damping, q=q, robot=self.model)
+        except Exception:  # a model that cannot evaluate q: no torque rather than none written
+            tau = np.zeros(self.stage.nv)
+        return self.stage.safe(tau)
+
+    def _write(self, tau: np.ndarray) -> bool:
+        try:
+            self.robot.write_torque(tau)
+        except Exception as exc:
+            self.safe_error = f"; the safe command was refused: write_torque raised {_what(exc)}"
+            return False
+        return True
+
+    def _row_state(self, t: float, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """q_ref and e for a safe row (nan if the reference or the error function fails)."""
+        try:
+            q_ref = np.asarray(self.reference(t).q, dtype=float)
+            return q_ref, np.asarray(self.joint_error(q, q_ref), dtype=float)
+        except Exception:
+            nan = np.full(self.stage.nv, math.nan)
+            return nan, nan
+
+    def _on_fault(self, fault: _Fault, cycle: int) -> None:
+        """A fault before the cycle's write: the safe command instead, logged as a safe row."""
+        self.fault, self.fault_at = fault, (math.nan, self.pacer.now(), cycle)
+        if self.state is None or self.stage is None:  # the first read failed: nothing written
+            return
+        t, q, v = self.state
+        self.fault_at = (t, self.fault_at[1], cycle)
+        tau, clipped = self._safe_command(q, v)
+        self._write(tau)
+        done = self.pacer.now()
+        release, wake = self.times
+        nan = np.full(self.stage.nv, math.nan)
+        command = nan if fault.command is None else fault.command
+        q_ref, e = self._row_state(t, q)
+        inf = np.full(self.stage.nv, math.inf)
+        self.log.add(
+            t, q.copy(), v.copy(), q_ref, e, inf, tau,
+            wake, release, done, done > release + self.p.period, True, command, clipped, self.stage.none,
+        )  # fmt: skip
+        self.pacer.advance(done)
+
+    def _safe_phase(self) -> None:
+        """Write the safe command for ``stop_duration`` of robot time (at least once; wall
+        time as a guard)."""
+        p, pacer, stage = self.p, self.pacer, self.stage
+        if self.state is None or stage is None:
+            return
+        stop_time = self.fault_at[0]
+        give_up = pacer.now() + 10.0 * p.stop_duration + 1.0
+        nan, inf = np.full(stage.nv, math.nan), np.full(stage.nv, math.inf)
+        t = stop_time
+        first = not self.log.rows[-1][11]  # no safe command written yet (a stop after a write)
+        while first or (t < stop_time + p.stop_duration and pacer.now() < give_up):
+            first = False
+            release, wake = pacer.wait()
+            try:
+                t, q, v = self.robot.read_state()
+            except Exception as exc:  # no fresh state: the last one's safe command again
+                self.safe_error = f"; read_state raised {_what(exc)} in the safe stop"
+                t, q, v = self.state
+                self._write(self._safe_command(q, v)[0])
+                return
+            self.state = (t, q, v)
+            tau, clipped = self._safe_command(q, v)
+            if not self._write(tau):
+                return
             done = pacer.now()
-            q_ref = reference(t).q
-            e = joint_error(q, q_ref)
-            log.add(t, q.copy(), v.copy(), q_ref, e, inf, tau, wake, release, done, False, True)
+            q_ref, e = self._row_state(t, q)
+            self.log.add(
+                t, q.copy(), v.copy(), q_ref, e, inf, tau,
+                wake, release, done, False, True, nan, clipped, stage.none,
+            )  # fmt: skip
             pacer.advance(done)
 
-    def _result(self, log: _Log, n_control: int, reason: str, stop_time: float) -> LoopResult:
-        def stack(i: int) -> np.ndarray:
-            return np.array([r[i] for r in log.rows], dtype=float)
+    def _result(self, reason: str) -> LoopResult:
+        log = self.log
+        rows = log.rows
 
+        def stack(i: int) -> np.ndarray:
+            return np.array([r[i] for r in rows], dtype=float)
+
+        safe = log.column(11, bool)
+        n_control = int(np.argmax(safe)) if safe.any() else len(rows)
         wake, release, done = log.column(7), log.column(8), log.column(9)
-        timing = loop_timing(
-            wake[:n_control], release[:n_control], done[:n_control], self.params.period
-        )
+        timing = loop_timing(wake[:n_control], release[:n_control], done[:n_control], self.p.period)
+        fault = None
+        if self.fault is not None:
+            f, (t, wall, cycle) = self.fault, self.fault_at
+            fault = LoopFault(
+                kind=f.kind,
+                t=float(t),
+                wall=float(wall),
+                cycle=cycle,
+                message=f.message + (self.safe_error or ""),
+                exception=f.exception,
+                last_good=self.last_good,
+                safe_written=self.safe_error is None and self.stage is not None,
+            )
         return LoopResult(
             t=log.column(0),
             q=stack(1),
@@ -496,24 +1031,31 @@ class LoopRunner:
             error=stack(4),
             bound=stack(5),
             tau=stack(6),
+            command=stack(12),
+            clipped=log.column(13, bool),
+            rate_limited=log.column(14, bool),
             wake=wake,
             release=release,
             done=done,
             deadline_missed=log.column(10, bool),
-            safe=log.column(11, bool),
+            safe=safe,
             reason=reason,
-            stop_time=stop_time,
+            stop_time=math.nan if fault is None else fault.t,
+            fault=fault,
             timing=timing,
-            params=self.params,
+            params=self.p,
         )
 
 
 class SimulatedRobot:
     """ptpin's physics behind a :class:`RobotInterface`, with a drive's watchdog.
 
-    The physics is the simulator's: its plant (URDF damping and friction, the
-    disturbance), its integrator and step ``dt``, and its effort saturation.
-    The last torque written is held between writes (zero-order hold).
+    The physics is the simulator's (:meth:`ptpin.Simulator.plant_for_run`): its
+    plant, Pinocchio's or MuJoCo's (``Simulator(robot, plant="mujoco")``), with
+    URDF damping and friction, joint stops, the disturbance, its integrator and
+    step ``dt``, and its effort saturation. The last torque written is held
+    between writes (zero-order hold). :attr:`effort_limit` (the URDF's) is what
+    :class:`LoopRunner` checks commands against.
 
     Args:
         simulator: A :class:`ptpin.Simulator` (its robot, ``dt``, integrator,
@@ -529,7 +1071,7 @@ class SimulatedRobot:
         watchdog_timeout: With no write for this long [s] of robot time the
             robot applies the safe torque by itself and latches
             :attr:`watchdog_tripped` (``None``: no watchdog).
-        safe_stop: ``"damping"`` or ``"zero"``.
+        safe_stop: ``"damping"``, ``"zero"`` or ``"gravity"`` (:func:`safe_torque`).
         stop_damping: D of the damping torque [N·m·s/rad].
     """
 
@@ -552,9 +1094,8 @@ class SimulatedRobot:
             raise UnknownNameError("safe stop", safe_stop, SAFE_STOPS)
         self.simulator = simulator
         self.robot = simulator.robot
-        self.plant = Plant(
-            self.robot, friction_smoothing=simulator.friction_smoothing, disturbance=disturbance
-        )
+        self.effort_limit = simulator.effort_limit.copy()
+        self.plant, self._step = simulator.plant_for_run(disturbance)
         self.clock = clock
         self._steps_per_read = self._steps(period, simulator.dt) if clock == "cycle" else 0
         if watchdog_timeout is not None:
@@ -626,7 +1167,7 @@ class SimulatedRobot:
         self.last_write = self.t
 
     def _advance(self, target_steps: int) -> None:
-        dt, integrator = self.simulator.dt, self.simulator.integrator
+        dt, step = self.simulator.dt, self._step
         while self.steps < target_steps:
             tau = self.tau
             timeout = self.watchdog_timeout
@@ -635,7 +1176,9 @@ class SimulatedRobot:
             ):
                 if not self.watchdog_tripped:
                     self.watchdog_tripped, self.watchdog_time = True, self.t
-                tau = safe_torque(self.safe_stop, self.v, self.stop_damping)
-            self.q, self.v, _ = integrator.step(self.plant, self.t, self.q, self.v, tau, dt)
+                tau = safe_torque(
+                    self.safe_stop, self.v, self.stop_damping, q=self.q, robot=self.robot
+                )
+            self.q, self.v, _ = step(self.t, self.q, self.v, tau)
             self.steps += 1
             self.t = self.steps * dt
