@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import ptpin
@@ -115,3 +116,63 @@ def test_unknown_plant_is_refused_by_name():
         ptpin.UnknownNameError, match="unknown plant 'bullet'; valid: pinocchio, mujoco"
     ):
         ptpin.Simulator(ptpin.load_robot("single_link"), plant="bullet")
+
+
+def test_the_realtime_interface_steps_the_mujoco_plant():
+    from ptpin.realtime import SimulatedRobot
+
+    robot = without_damping(ptpin.load_robot("planar_2dof"))
+    q0 = ptpin.start_configuration(robot)
+    sim = ptpin.Simulator(robot, dt=1e-3, plant="mujoco")
+    hw = SimulatedRobot(sim, q0=q0, clock="cycle", period=2e-3)
+    assert isinstance(hw.plant, MujocoPlant)
+    reads = [hw.read_state()]
+    for _ in range(149):
+        hw.write_torque(np.zeros(2))
+        reads.append(hw.read_state())
+    ref = sim.run(None, None, 0.3, q0=q0)
+    q = np.array([r[1] for r in reads])
+    assert np.ptp(q, axis=0).max() > 0.1  # a real swing
+    # the same MuJoCo steps as the Simulator's run, sampled every second step
+    np.testing.assert_allclose(q, ref.q[::2], atol=1e-12)
+
+
+@pytest.mark.parametrize("fault", ["nan", "inf", "shape", "step", "reset", "hang", "over"])
+def test_an_injected_fault_on_the_mujoco_interface_writes_the_safe_command(fault):
+    from test_realtime import check_fault_run
+
+    sim = ptpin.Simulator(ptpin.load_robot("planar_2dof"), plant="mujoco")
+    result, hw = check_fault_run(sim, fault)
+    assert isinstance(hw.inner.plant, MujocoPlant)
+    assert result.fault.kind == result.reason != "completed"
+
+
+def test_the_rate_limit_and_the_gravity_hold_on_the_mujoco_interface():
+    from ptpin.realtime import LoopParams, LoopRunner, SimulatedRobot
+    from test_realtime import Faulty, Recorder
+
+    robot = ptpin.load_robot("planar_2dof")
+    hw = Recorder(
+        SimulatedRobot(ptpin.Simulator(robot, plant="mujoco"), clock="cycle", period=2e-3)
+    )
+    params = LoopParams(
+        frequency=500.0,
+        duration=0.1,
+        pace=False,
+        check_bound=False,
+        rate_limit=50.0,  # 0.1 N·m per cycle
+        safe_stop="gravity",
+        stop_damping=0.0,
+        stop_duration=0.02,
+    )
+    result = LoopRunner(params).run(Faulty(robot, "over", at=20), hw, ptpin.Constant(np.zeros(2)))
+    assert result.reason == "completed"
+    written = np.array(hw.written)
+    assert np.all(np.abs(np.diff(written, axis=0)) <= 0.1 + 1e-12)
+    assert result.rate_limited[20:].all()
+    # a fault with the gravity hold: g(q) at the state read, from MuJoCo's physics
+    result = LoopRunner(params).run(Faulty(robot, "step", at=20), hw, ptpin.Constant(np.zeros(2)))
+    assert result.reason == "step_error" and result.safe[20:].all()
+    model = robot.model
+    g = pin.rnea(model, model.createData(), result.q[20], np.zeros(2), np.zeros(2))
+    np.testing.assert_allclose(result.tau[20], np.clip(g, -robot.effort_limit, robot.effort_limit))
