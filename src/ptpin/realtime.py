@@ -21,11 +21,20 @@ ptpin's physics (:class:`SimulatedRobot`):
   effort limits (counted per cycle; a fault instead with
   ``LoopParams(strict_limits=True)``) and, with ``rate_limit`` [N·m/s], limits
   its change per cycle to ``rate_limit x period``.
-- **Watchdog.** The controller's ``reset`` and ``step`` run in a worker
-  thread; the control thread waits for each step at most ``watchdog_periods``
-  periods (default 3) and, if it has not returned, writes the safe command
-  itself and stops. The hung step's result, should it come back later, is
-  discarded (the worker is abandoned, its results never read).
+- **Watchdog.** The loop runs in a control thread; the thread that called
+  :meth:`LoopRunner.run` is its watchdog. It sleeps until the deadline of the
+  controller call in progress — ``watchdog_periods`` periods (default 3) after
+  a ``step`` began, ``reset_timeout`` after the ``reset`` — and, if the call
+  has not returned by then, takes the robot over: it writes the safe command
+  itself, runs the safe stop and returns. The control thread touches the
+  robot only under a lock and after checking that it has not been taken over,
+  so a hung step that returns later has its result discarded, never written.
+  A step stuck in Python code holds the interpreter lock: the watchdog then
+  gets it back within the interpreter's switch interval
+  (:func:`sys.getswitchinterval`, 5 ms by default) after the deadline; a
+  step stuck in a C call that never releases that lock cannot be caught by
+  any thread of the process (the drive's own watchdog is the protection
+  then).
 - **Faults and safe stop.** On any fault — a non-finite or misshapen command,
   an effort limit exceeded under ``strict_limits``, an exception in ``reset``
   or ``step`` (or in the interface or the reference), a hung step, the error
@@ -53,7 +62,6 @@ from __future__ import annotations
 
 import inspect
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -572,54 +580,6 @@ def _what(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
-class _Worker:
-    """The controller's thread: runs one call at a time; the caller waits with a timeout.
-
-    After a timeout the worker is abandoned: its pending result is never read
-    (a new run starts a new worker), so a hung step that returns late changes nothing.
-    """
-
-    def __init__(self) -> None:
-        self.jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self.results: queue.SimpleQueue[tuple[bool, Any]] = queue.SimpleQueue()
-        self.hung = False
-        self.thread = threading.Thread(target=self._serve, name="ptpin-controller", daemon=True)
-        self.thread.start()
-
-    def _serve(self) -> None:
-        jobs, results = self.jobs, self.results
-        while (job := jobs.get()) is not None:
-            fn, args = job
-            try:
-                results.put((True, fn(*args)))
-            except BaseException as exc:
-                results.put((False, exc))
-
-    def call(self, fn: Callable[..., Any], args: tuple[Any, ...], timeout: float) -> Any:
-        """fn(*args) in the worker; raises ``queue.Empty`` after ``timeout`` [s], or
-        re-raises (wrapped in a tuple) what fn raised."""
-        self.jobs.put((fn, args))
-        try:
-            ok, value = self.results.get(timeout=timeout)
-        except queue.Empty:
-            self.hung = True
-            raise
-        if not ok:
-            raise _Raised(value)
-        return value
-
-    def close(self) -> None:
-        self.jobs.put(None)  # a hung worker exits after its call returns, unread
-        if not self.hung:
-            self.thread.join(timeout=1.0)
-
-
-class _Raised(Exception):
-    def __init__(self, exc: BaseException) -> None:
-        super().__init__(exc)
-        self.exc = exc
-
-
 class _OutputStage:
     """The one path from a controller's output to ``write_torque``: shape, finiteness,
     effort limit (clip, or fault under ``strict``), torque-rate limit."""
@@ -703,10 +663,10 @@ class LoopRunner:
     """Run a controller against a :class:`RobotInterface` at a fixed rate.
 
     Every command passes the output stage (shape nv, finite, effort limit, rate
-    limit) before ``write_torque``; the controller runs in a worker thread
-    watched by the control thread (``watchdog_periods``); on any fault the
-    safe command is written and the :class:`LoopResult` names the fault
-    (:class:`LoopFault`) — see the module docstring.
+    limit) before ``write_torque``; the loop runs in a control thread watched by
+    the calling thread (``watchdog_periods``); on any fault the safe command is
+    written and the :class:`LoopResult` names the fault (:class:`LoopFault`) —
+    see the module docstring.
 
     Args:
         params: The loop's :class:`LoopParams`.
@@ -768,8 +728,21 @@ class LoopRunner:
         return np.full(e.shape, math.inf if fixed is None else fixed)
 
 
+class _Abandoned(Exception):
+    """The control thread was taken over by the watchdog: it stops touching the robot."""
+
+
 class _Run:
-    """One run of a :class:`LoopRunner`: its log, pacer, worker, output stage and fault."""
+    """One run of a :class:`LoopRunner`: its log, pacer, output stage and fault.
+
+    The control loop runs in its own thread; the thread that called
+    :meth:`LoopRunner.run` is the watchdog. It sleeps until the deadline of the
+    controller call in progress (``watch``) and, if the call has not returned by
+    then, takes the robot over (``tripped``, under ``lock``): it writes the safe
+    command and runs the safe stop. The control thread touches the robot only
+    under ``lock`` and after checking ``tripped``, so a call that returns after
+    the deadline has its result discarded and the thread ends.
+    """
 
     def __init__(self, runner, controller, robot, reference, joint_error, model) -> None:
         self.runner, self.p = runner, runner.params
@@ -778,27 +751,74 @@ class _Run:
         self.log, self.pacer = _Log(), _Pacer(self.p.period, self.p.spin, self.p.pace)
         self.stage: _OutputStage | None = None
         self.state: tuple[float, np.ndarray, np.ndarray] | None = None  # the freshest read
+        self.times = (math.nan, math.nan)  # (release, wake) of the current cycle [s]
         self.last_good: tuple[float, np.ndarray, np.ndarray] | None = None
         self.fault: _Fault | None = None
         self.fault_at: tuple[float, float, int] = (math.nan, math.nan, -1)  # t, wall, cycle
         self.safe_error: str | None = None
-        self.worker: _Worker | None = None
+        self.lock = threading.Lock()
+        self.tripped = False
+        self.watch: tuple[float, float, str, float] | None = None  # start, timeout, what, t
+        self.done = threading.Event()
+        self.reason = "completed"
+        self.error: BaseException | None = None
 
     def go(self) -> LoopResult:
-        self.worker = _Worker()
+        thread = threading.Thread(target=self._control_thread, name="ptpin-control", daemon=True)
         try:
-            reason = self._control()
-            if reason != "completed":
+            thread.start()
+            self._watchdog()
+            if self.error is not None:  # a refused configuration, or Ctrl-C in the control thread
+                raise self.error
+            if self.reason != "completed":
                 self._safe_phase()
         except BaseException:  # KeyboardInterrupt, SystemExit, a refused configuration
-            if self.state is not None and self.stage is not None:
-                self._write(self._safe_command(*self.state[1:])[0])
+            with self.lock:
+                self.tripped = True
+                if self.state is not None and self.stage is not None:
+                    self._write(self._safe_command(*self.state[1:])[0])
             raise
-        finally:
-            self.worker.close()
-        return self._result(reason)
+        if not self.tripped:
+            thread.join()
+        return self._result(self.reason)
 
-    # --- the control phase -----------------------------------------------
+    # --- the watchdog (the calling thread) ----------------------------------
+    def _watchdog(self) -> None:
+        """Sleep until the control thread ends or a controller call overruns its deadline."""
+        pacer, done = self.pacer, self.done
+        idle = self.p.step_timeout
+        while True:
+            watch = self.watch
+            wait = idle if watch is None else max(watch[0] + watch[1] - pacer.now(), 0.0)
+            if done.wait(wait):
+                return
+            with self.lock:
+                watch = self.watch
+                if watch is None or pacer.now() - watch[0] < watch[1] or self.done.is_set():
+                    continue
+                self.tripped = True  # from here the control thread never touches the robot
+                _, timeout, what, t = watch
+                periods = f" ({self.p.watchdog_periods:g} periods)" if what == "step" else ""
+                fault = _Fault(
+                    "watchdog",
+                    f"the controller's {what} called at t = {t:.6g} s did not return within "
+                    f"{timeout * 1e3:.3g} ms{periods}; its result, if any, is discarded",
+                )
+                self._on_fault(fault, len(self.log.rows))
+            self.reason = "watchdog"
+            return
+
+    # --- the control thread ------------------------------------------------
+    def _control_thread(self) -> None:
+        try:
+            self.reason = self._control()
+        except _Abandoned:
+            pass
+        except BaseException as exc:  # handed to the calling thread
+            self.error = exc
+        finally:
+            self.done.set()
+
     def _control(self) -> str:
         p, log, pacer = self.p, self.log, self.pacer
         misses, last_write = 0, None
@@ -807,7 +827,10 @@ class _Run:
             try:
                 row = self._cycle(first=not log.rows)
             except _Fault as fault:
-                self._on_fault(fault, cycle)
+                with self.lock:
+                    if self.tripped:
+                        raise _Abandoned from None
+                    self._on_fault(fault, cycle)
                 return fault.kind
             log.add(*row)
             t, done, e, bound = row[0], row[9], row[4], row[5]
@@ -843,13 +866,16 @@ class _Run:
 
     def _cycle(self, first: bool) -> tuple:
         """One control cycle: read, (reset,) step, check, write; the logged row."""
-        p, robot, pacer = self.p, self.robot, self.pacer
+        p, robot, pacer, lock = self.p, self.robot, self.pacer, self.lock
         self.times = release, wake = pacer.wait()
-        try:
-            t, q, v = robot.read_state()
-        except Exception as exc:
-            raise _Fault("error", f"read_state raised {_what(exc)}", exc) from None
-        self.state = (t, q, v)
+        with lock:
+            if self.tripped:
+                raise _Abandoned
+            try:
+                t, q, v = robot.read_state()
+            except Exception as exc:
+                raise _Fault("error", f"read_state raised {_what(exc)}", exc) from None
+            self.state = (t, q, v)
         if first:
             self._start(t, q, v)
         try:
@@ -860,10 +886,13 @@ class _Run:
             ) from None
         out = self._call("step", self.controller.step, (t, q, v, ref), p.step_timeout, t)
         tau, command, clipped, rated = self.stage.check(out, t)
-        try:
-            robot.write_torque(tau)
-        except Exception as exc:
-            raise _Fault("error", f"write_torque raised {_what(exc)}", exc, command) from None
+        with lock:
+            if self.tripped:
+                raise _Abandoned
+            try:
+                robot.write_torque(tau)
+            except Exception as exc:
+                raise _Fault("error", f"write_torque raised {_what(exc)}", exc, command) from None
         done = pacer.now()
         try:
             e = self.joint_error(q, ref.q)
@@ -901,23 +930,26 @@ class _Run:
     def _call(
         self, what: str, fn: Callable[..., Any], args: tuple, timeout: float, t: float
     ) -> Any:
-        """fn(*args) in the controller's thread, a fault if it raises or hangs."""
+        """fn(*args) under the watchdog's eye: a fault if it raises; abandoned if the
+        watchdog took over before it returned."""
+        self.watch = (self.pacer.now(), timeout, what, t)
         try:
-            return self.worker.call(fn, args, timeout)
-        except queue.Empty:
-            periods = f" ({self.p.watchdog_periods:g} periods)" if what == "step" else ""
-            raise _Fault(
-                "watchdog",
-                f"the controller's {what} called at t = {t:.6g} s did not return within "
-                f"{timeout * 1e3:.3g} ms{periods}; its result, if any, is discarded",
-            ) from None
-        except _Raised as raised:
-            exc = raised.exc
+            out = fn(*args)
+        except BaseException as exc:
+            out, error = None, exc
+        else:
+            error = None
+        with self.lock:
+            self.watch = None
+            if self.tripped:  # too late: the watchdog wrote the safe command
+                raise _Abandoned
+        if error is not None:
             raise _Fault(
                 f"{what}_error",
-                f"the controller's {what} raised at t = {t:.6g} s: {_what(exc)}",
-                exc,
+                f"the controller's {what} raised at t = {t:.6g} s: {_what(error)}",
+                error,
             ) from None
+        return out
 
     # --- faults and the safe stop ------------------------------------------
     def _safe_command(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -946,7 +978,8 @@ class _Run:
             return nan, nan
 
     def _on_fault(self, fault: _Fault, cycle: int) -> None:
-        """A fault before the cycle's write: the safe command instead, logged as a safe row."""
+        """A fault before the cycle's write: the safe command instead, logged as a safe row
+        (called under ``lock``)."""
         self.fault, self.fault_at = fault, (math.nan, self.pacer.now(), cycle)
         if self.state is None or self.stage is None:  # the first read failed: nothing written
             return
