@@ -137,7 +137,9 @@ def test_the_realtime_interface_steps_the_mujoco_plant():
     np.testing.assert_allclose(q, ref.q[::2], atol=1e-12)
 
 
-@pytest.mark.parametrize("fault", ["nan", "inf", "shape", "step", "reset", "hang", "over"])
+@pytest.mark.parametrize(
+    "fault", ["nan", "inf", "shape", "step", "reset", "hang", "reset_hang", "over"]
+)
 def test_an_injected_fault_on_the_mujoco_interface_writes_the_safe_command(fault):
     from test_realtime import check_fault_run
 

@@ -94,6 +94,9 @@ class Faulty:
     def reset(self, t, q, v):
         if self.fault == "reset":
             raise RuntimeError("no calibration for this robot")
+        if self.fault == "reset_hang":
+            self.release.wait(2.0)
+            self.returned.set()
 
     def step(self, t, q, v, ref):
         k, self.k = self.k, self.k + 1
@@ -125,7 +128,8 @@ FAULT_CASES = {
     "shape": ("shape", "must have shape"),
     "step": ("step_error", "ZeroDivisionError: bad gain at step 10"),
     "reset": ("reset_error", "RuntimeError: no calibration for this robot"),
-    "hang": ("watchdog", "did not return within"),
+    "hang": ("watchdog", "step called at t = 0.02 s did not return within 20 ms"),
+    "reset_hang": ("watchdog", "reset called at t = 0 s did not return within 50 ms"),
     "over": ("limit", "exceeds the effort limit"),
 }
 
@@ -144,6 +148,7 @@ def fault_loop(sim, fault, *, safe_stop="damping", **kw):
         stop_damping=3.0,
         strict_limits=fault == "over",
         watchdog_timeout=0.02,  # unpaced, the hang limit is max(3 periods, this)
+        reset_timeout=0.05,
         **kw,
     )
     ctrl = Faulty(robot, fault)
@@ -155,7 +160,7 @@ def check_fault_run(sim, fault, safe_stop="damping"):
     robot = sim.robot
     result, hw, ctrl = fault_loop(sim, fault, safe_stop=safe_stop)
     kind, words = FAULT_CASES[fault]
-    at = 0 if fault == "reset" else ctrl.at
+    at = 0 if fault.startswith("reset") else ctrl.at
     f = result.fault
     # the report: the fault, its cycle and time, the message, the last good state
     assert result.reason == kind == f.kind and words in f.message
@@ -180,7 +185,7 @@ def check_fault_run(sim, fault, safe_stop="damping"):
     np.testing.assert_array_equal(written[:at], result.command[:at])
     if safe_stop == "damping":
         np.testing.assert_allclose(written[at:], -3.0 * result.v[at:], rtol=1e-12)
-    if fault == "hang":  # the hung step returns after the run: its 1e3 N·m is never written
+    if fault.endswith("hang"):  # the hung call returns after the run: its 1e3 N·m is never written
         n = len(hw.written)
         ctrl.release.set()
         assert ctrl.returned.wait(2.0)
@@ -298,6 +303,31 @@ def test_an_interface_error_and_ctrl_c_leave_the_safe_command(link):
         LoopRunner(params).run(Faulty(link, "none"), hw, ptpin.Constant(np.zeros(1)))
     assert len(hw.written) == 8
     np.testing.assert_allclose(hw.written[-1], -2.0 * hw.inner.v, atol=1e-12)
+
+
+def test_ctrl_c_in_the_calling_thread_writes_the_safe_command_and_stops_the_loop(link):
+    import _thread
+
+    class Interrupting(Faulty):
+        def step(self, t, q, v, ref):
+            if self.k == 10:
+                _thread.interrupt_main()  # Ctrl-C, delivered to the thread that called run()
+            return super().step(t, q, v, ref)
+
+    class Reads(Recorder):
+        def read_state(self):
+            self.last = super().read_state()
+            return self.last
+
+    hw = Reads(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    params = LoopParams(frequency=1 / DT, duration=2.0, pace=False, check_bound=False)
+    with pytest.raises(KeyboardInterrupt):
+        LoopRunner(params).run(Interrupting(link, "none"), hw, ptpin.Constant(np.zeros(1)))
+    n = len(hw.written)
+    assert 10 < n < 1000  # the loop was stopped long before its end
+    np.testing.assert_allclose(hw.written[-1], -2.0 * hw.last[2], atol=1e-12)  # the safe command
+    time.sleep(0.05)
+    assert len(hw.written) == n  # the control thread touches the robot no more
 
 
 def test_a_short_loop_at_500_hz_keeps_time_and_tracks(link):
