@@ -592,6 +592,9 @@ class _OutputStage:
         self.max_change = None if rate is None else rate * period  # [N·m] per cycle
         self.last = np.zeros(nv)
         self.none = np.zeros(nv, dtype=bool)
+        # |tau| <= cap on every joint: finite and within the limits, in one test (a NaN
+        # fails it; so does an infinity, the largest float standing for "no limit")
+        self.cap = np.where(np.isfinite(limit), limit, np.finfo(float).max)
 
     def check(self, out: Any, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(tau to write, the command as given, clipped, rate-limited) for the
@@ -606,6 +609,10 @@ class _OutputStage:
                 f"the controller returned {type(out).__name__} at t = {t:.6g} s, "
                 f"not {nv} numbers [N·m] ({exc})",
             ) from None
+        if tau.shape == (nv,) and (np.abs(tau) <= self.cap).all():  # the fast path
+            if self.max_change is None or (np.abs(tau - self.last) <= self.max_change).all():
+                self.last = tau
+                return tau, tau, self.none, self.none
         if tau.shape != (nv,):
             if nv == 1 and tau.size == 1:  # a scalar for one joint is unambiguous
                 tau = tau.reshape(1)
