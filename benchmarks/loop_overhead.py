@@ -12,8 +12,10 @@ per cycle), so the difference is the runner's own cost.
 
 Records (keys ``robot``, ``controller``, ``us_per_cycle_bare``,
 ``us_per_cycle_runner``, ``us_per_cycle_runner_rate_limit``, ``overhead_us``
-= runner - bare, ``ratio`` = runner / bare). Panda 7-DOF at 1 kHz, the
-default reference; the cases run interleaved, best of ``--repeats``.
+= runner - bare, ``ratio`` = runner / bare, and the same in CPU time of the
+process, all threads, ``cpu_us_per_cycle_*`` and ``cpu_ratio``: steadier than
+wall time on a loaded machine). Panda 7-DOF at 1 kHz, the default reference;
+the cases run interleaved, best of ``--repeats``.
 
     python benchmarks/loop_overhead.py [--robot panda] [--cycles 1000] [--repeats 7] [--json]
 """
@@ -21,6 +23,7 @@ default reference; the cases run interleaved, best of ``--repeats``.
 from __future__ import annotations
 
 import argparse
+import time
 import warnings
 
 import numpy as np
@@ -28,6 +31,17 @@ from _common import emit, interleaved_best, panda_case
 
 import ptpin
 from ptpin.realtime import LoopParams, LoopRunner, SimulatedRobot
+
+
+def cpu_best(fns: dict, repeats: int) -> dict:
+    """:func:`interleaved_best` in CPU time of the process [s] (all its threads)."""
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for key, fn in fns.items():
+            c0 = time.process_time()
+            fn()
+            best[key] = min(best[key], time.process_time() - c0)
+    return best
 
 
 def main() -> None:
@@ -65,10 +79,9 @@ def main() -> None:
 
         return run
 
-    best = interleaved_best(
-        {"bare": bare, "runner": runner(), "rate": runner(rate_limit=1e4)}, args.repeats
-    )
-    us = {k: v / n * 1e6 for k, v in best.items()}
+    cases = {"bare": bare, "runner": runner(), "rate": runner(rate_limit=1e4)}
+    us = {k: v / n * 1e6 for k, v in interleaved_best(cases, args.repeats).items()}
+    cpu = {k: v / n * 1e6 for k, v in cpu_best(cases, args.repeats).items()}
     emit(
         {
             "robot": robot.name,
@@ -79,6 +92,10 @@ def main() -> None:
             "us_per_cycle_runner_rate_limit": round(us["rate"], 2),
             "overhead_us": round(us["runner"] - us["bare"], 2),
             "ratio": round(us["runner"] / us["bare"], 3),
+            "cpu_us_per_cycle_bare": round(cpu["bare"], 2),
+            "cpu_us_per_cycle_runner": round(cpu["runner"], 2),
+            "cpu_us_per_cycle_runner_rate_limit": round(cpu["rate"], 2),
+            "cpu_ratio": round(cpu["runner"] / cpu["bare"], 3),
         },
         args.json,
     )
