@@ -2,7 +2,8 @@
 
 ``Simulator(robot, plant="mujoco")`` (``ptpin track --plant mujoco``) loads the
 robot's URDF into MuJoCo and steps it there, while the controller keeps
-Pinocchio's model. What is mapped, and how:
+Pinocchio's model; :class:`ptpin.realtime.SimulatedRobot` on such a simulator
+puts it behind the real-time loop's robot interface. What is mapped, and how:
 
 ============================  ==================================================
 URDF / ptpin                  MuJoCo
