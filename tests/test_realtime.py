@@ -515,3 +515,58 @@ def test_simulated_robot_checks_its_inputs(link):
         hw.write_torque(np.array([np.nan]))
     hw.write_torque(np.array([1e6]))  # clipped at the effort limit
     assert hw.tau[0] == pytest.approx(link.effort_limit[0])
+
+
+def test_the_reference_and_the_error_function_raising_are_faults(link):
+    def reference(t):
+        if t > 0.021:
+            raise ValueError("path ended")
+        return ptpin.Constant(np.zeros(1))(t)
+
+    params = LoopParams(frequency=1 / DT, duration=0.1, pace=False, check_bound=False)
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    result = LoopRunner(params).run(Faulty(link, "none"), hw, reference)
+    assert (
+        result.reason == "error" and "the reference raised at t = 0.022 s" in result.fault.message
+    )
+    at = result.fault.cycle
+    assert at == 11 and result.safe[at:].all() and not result.safe[:at].any()
+    assert np.isnan(result.q_ref[at:]).all()  # no reference to log in the safe rows
+    np.testing.assert_array_equal(np.array(hw.written), result.tau)
+
+    calls = []
+
+    def error(q, q_ref):  # fails after the write of the 6th cycle
+        calls.append(1)
+        if len(calls) == 6:
+            raise FloatingPointError("bad wrap")
+        return q - q_ref
+
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    result = LoopRunner(params).run(
+        Faulty(link, "none"), hw, ptpin.Constant(np.zeros(1)), joint_error=error
+    )
+    assert result.reason == "error" and "FloatingPointError: bad wrap" in result.fault.message
+    assert result.fault.cycle == 5 and not result.safe[5] and result.safe[6:].all()
+    np.testing.assert_array_equal(np.array(hw.written), result.tau)  # one row per write
+
+
+def test_a_driver_without_a_model_gets_no_nan_either():
+    class Bare:  # a driver with no ptpin.Robot and no effort limits: the checks still hold
+        def __init__(self):
+            self.t, self.written = 0.0, []
+
+        def read_state(self):
+            self.t += DT
+            return self.t, np.zeros(2), np.array([0.5, -1.0])
+
+        def write_torque(self, tau):
+            self.written.append(np.array(tau))
+
+    hw = Bare()
+    params = LoopParams(frequency=1 / DT, duration=0.1, pace=False, stop_duration=0.01)
+    result = LoopRunner(params).run(Faulty(ptpin.load_robot("planar_2dof"), "inf"), hw, None)
+    assert result.reason == "nonfinite" and result.fault.cycle == 10
+    written = np.array(hw.written)
+    assert np.isfinite(written).all() and len(written) == len(result)
+    np.testing.assert_allclose(written[10:], [[-1.0, 2.0]] * (len(written) - 10))  # -D v

@@ -763,6 +763,7 @@ class _Run:
         self.fault: _Fault | None = None
         self.fault_at: tuple[float, float, int] = (math.nan, math.nan, -1)  # t, wall, cycle
         self.safe_error: str | None = None
+        self.late_fault: _Fault | None = None  # found after a cycle's write
         self.lock = threading.Lock()
         self.tripped = False
         self.watch: tuple[float, float, str, float] | None = None  # start, timeout, what, t
@@ -845,8 +846,10 @@ class _Run:
             gap = 0.0 if last_write is None else done - last_write
             last_write = done
             pacer.advance(done)
-            stop = None
-            if p.pace and gap > p.watchdog_timeout:
+            stop = self.late_fault
+            if stop is not None:
+                pass
+            elif p.pace and gap > p.watchdog_timeout:
                 stop = _Fault(
                     "watchdog",
                     f"two commands {gap * 1e3:.3g} ms apart at t = {t:.6g} s "
@@ -904,8 +907,9 @@ class _Run:
         try:
             e = self.joint_error(q, ref.q)
             bound = self.runner._bound(self.controller, e)
-        except Exception as exc:
-            raise _Fault("error", f"the joint error raised {_what(exc)}", exc, command) from None
+        except Exception as exc:  # after the write: the row is logged, the stop follows
+            self.late_fault = _Fault("error", f"the joint error or bound raised {_what(exc)}", exc)
+            e, bound = np.full(tau.shape, math.nan), np.full(tau.shape, math.inf)
         missed = done > release + p.period
         return (
             t, q.copy(), v.copy(), ref.q, e, bound, tau,
