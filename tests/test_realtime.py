@@ -116,6 +116,12 @@ class Faulty:
             self.release.wait(2.0)
             self.returned.set()
             return np.full(nv, 1e3)
+        elif self.fault == "spin_hang":  # busy in Python: holds the interpreter lock
+            end = time.perf_counter() + 2.0
+            while not self.release.is_set() and time.perf_counter() < end:
+                pass
+            self.returned.set()
+            return np.full(nv, 1e3)
         elif self.fault == "over":
             tau[:] = 1e6
         return tau
@@ -130,6 +136,7 @@ FAULT_CASES = {
     "reset": ("reset_error", "RuntimeError: no calibration for this robot"),
     "hang": ("watchdog", "step called at t = 0.02 s did not return within 20 ms"),
     "reset_hang": ("watchdog", "reset called at t = 0 s did not return within 50 ms"),
+    "spin_hang": ("watchdog", "step called at t = 0.02 s did not return within 20 ms"),
     "over": ("limit", "exceeds the effort limit"),
 }
 
@@ -185,6 +192,9 @@ def check_fault_run(sim, fault, safe_stop="damping"):
     np.testing.assert_array_equal(written[:at], result.command[:at])
     if safe_stop == "damping":
         np.testing.assert_allclose(written[at:], -3.0 * result.v[at:], rtol=1e-12)
+    if fault.endswith("hang"):  # caught at its deadline, not when it returns
+        timeout = 0.05 if fault == "reset_hang" else 0.02
+        assert timeout <= result.done[at] - result.wake[at] < timeout + 0.1
     if fault.endswith("hang"):  # the hung call returns after the run: its 1e3 N·m is never written
         n = len(hw.written)
         ctrl.release.set()
