@@ -580,3 +580,18 @@ def test_a_driver_without_a_model_gets_no_nan_either():
     written = np.array(hw.written)
     assert np.isfinite(written).all() and len(written) == len(result)
     np.testing.assert_allclose(written[10:], [[-1.0, 2.0]] * (len(written) - 10))  # -D v
+
+
+def test_a_first_read_that_fails_writes_nothing_and_reports():
+    class Dead:
+        def read_state(self):
+            raise OSError("no link to the drive")
+
+        def write_torque(self, tau):
+            raise AssertionError("nothing must be written")
+
+    result = LoopRunner(LoopParams(pace=False)).run(ptpin.ZeroTorque(1), Dead(), None)
+    assert result.reason == "error" and len(result) == 0
+    assert result.fault.message == "read_state raised OSError: no link to the drive"
+    assert not result.fault.safe_written and result.fault.last_good is None
+    assert isinstance(result.fault.exception, OSError)

@@ -408,8 +408,9 @@ class LoopFault:
             or the reference), else ``None``.
         last_good: (t [s], q [nq], v [nv]) read by the last cycle that ended
             without a fault, or ``None`` when the first cycle faulted.
-        safe_written: The safe command reached ``write_torque`` (``False``
-            only when the interface refused it; ``message`` then says why).
+        safe_written: The safe command reached ``write_torque``; ``False`` when
+            the interface refused it (``message`` then says why) or when the
+            first read failed (nothing at all was written then).
     """
 
     kind: str
