@@ -339,8 +339,9 @@ def _track_plots(robot, res, out: Path) -> list[str]:
         ),
         "torques": plots.plot_torques(res),
     }
-    if "z3" in res.internals:
+    if "z3" in res.internals:  # an ESO: ptc, computed-torque-eso, adrc-ff
         figs["observer"] = plots.plot_observer(res)
+    if {"xi1", "xi2"} <= res.internals.keys():  # the barrier variables: ptc only
         figs["barriers"] = plots.plot_barriers(res)
     for name, fig in figs.items():
         _savefig(fig, out / f"{name}.png")
