@@ -781,7 +781,11 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         "column per joint",
     )
     t.add_argument(
-        "--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)"
+        "--controller",
+        default="ptc",
+        choices=CONTROLLERS,
+        type=_controller_name,
+        help="controller (default ptc)",
     )
     t.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     t.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
@@ -798,6 +802,16 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         default=0.0,
         help="end-effector payload unknown to the controller [kg]",
     )
+
+
+def _controller_name(text: str) -> str:
+    """--controller's value, or argparse's error with the valid names and "did you mean"."""
+    from .errors import UnknownNameError
+    from .tracking import CONTROLLERS
+
+    if text not in CONTROLLERS:
+        raise argparse.ArgumentTypeError(str(UnknownNameError("controller", text, CONTROLLERS)))
+    return text
 
 
 def _track_output_options(t: argparse.ArgumentParser) -> None:

@@ -32,6 +32,7 @@ __all__ = [
     "URDFError",
     "URDFNotFoundError",
     "UnknownNameError",
+    "close_names",
 ]
 
 
@@ -44,22 +45,45 @@ class ConfigurationError(PtpinError, ValueError):
 
 
 class UnknownNameError(PtpinError, KeyError):
-    """A name (robot, integrator, mode, joint...) is not one of the valid ones.
+    """A name (robot, controller, scenario, joint...) is not one of the valid ones.
+
+    The message lists the valid names and ends with "did you mean ...?" when some
+    are close to the one given (:func:`close_names`).
 
     Args:
         kind: What was looked up, e.g. ``"robot"``.
         name: The name that was given.
         valid: The names that would have been accepted.
+
+    Attributes:
+        suggestions: The valid names close to ``name``, closest first (may be empty).
     """
 
     def __init__(self, kind: str, name: str, valid: Iterable[str]) -> None:
         self.kind = kind
         self.name = name
         self.valid = tuple(valid)
-        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid)}")
+        self.suggestions = close_names(name, self.valid)
+        hint = f"; did you mean {' or '.join(map(repr, self.suggestions))}?"
+        super().__init__(
+            f"unknown {kind} {name!r}; valid: {', '.join(self.valid)}"
+            + (hint if self.suggestions else "")
+        )
 
     def __str__(self) -> str:  # KeyError would otherwise quote the message
         return str(self.args[0])
+
+
+def close_names(name: str, valid: Iterable[str], *, n: int = 3) -> tuple[str, ...]:
+    """The names in ``valid`` close to ``name`` (``difflib.get_close_matches``, ratio
+    >= 0.6; case ignored), closest first, at most ``n``: the "did you mean" of
+    :class:`UnknownNameError`."""
+    import difflib
+
+    valid = [str(v) for v in valid]
+    lower = {v.lower(): v for v in reversed(valid)}
+    found = difflib.get_close_matches(str(name).lower(), list(lower), n=n, cutoff=0.6)
+    return tuple(lower[f] for f in found)
 
 
 class RobotNotFoundError(UnknownNameError):
