@@ -17,11 +17,13 @@ renamed into place.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -114,7 +116,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         robot, dt=args.dt, integrator=args.integrator, stops=not args.no_stops, plant=args.plant
     )
     out = _fresh_dir(args.out, "simulate", args)
-    res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
+    res = sim.run(None, None, args.duration, progress=_progress_wanted(args))
     files = _write_result(res, out, csv=args.csv, full=args.full_log)
     print(
         f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt = {args.dt} s "
@@ -441,12 +443,20 @@ def _arrival_lines(m: dict) -> list[str]:
     """T, eta_T, bandwidth and variant of a prescribed-time run, and what it held."""
     if "eta_T" not in m:
         return []
-    bw = m["bandwidth"]
+    from .metrics import above_noise
+
+    relaxation = above_noise(m["eta_relaxation_max"], min(m["eta_T"]))
     return [
-        f"T = {m['T']:.3g} s, eta_T = {min(m['eta_T']):.3g}..{max(m['eta_T']):.3g}, "
-        f"bandwidth {min(bw):.3g}..{max(bw):.3g} rad/s, variant {m['variant']}; "
-        f"diverged: {m['diverged']}, eta relaxation max: {m['eta_relaxation_max']:.3g}"
+        f"T = {m['T']:.3g} s, eta_T = {_span(m['eta_T'])}, "
+        f"bandwidth {_span(m['bandwidth'])} rad/s, variant {m['variant']}; "
+        f"diverged: {m['diverged']}, eta relaxation max: {relaxation:.3g}"
     ]
+
+
+def _span(values: Sequence[float], fmt: str = "{:.3g}") -> str:
+    """``lo..hi`` of per-joint values as printed, or one value when they print alike."""
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return lo if lo == hi else f"{lo}..{hi}"
 
 
 def _funnel(robot, res):
@@ -503,7 +513,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     out = _fresh_dir(args.out, "compare", args)
     if not args.quiet:
         print(f"loop: {_loop_notice()}", file=sys.stderr)
-    ev = compare(robot, params, progress=not args.quiet)
+    ev = compare(robot, params, progress=_progress_wanted(args))
     write(ev, out, params)
     print(to_markdown(ev, params))
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
@@ -615,7 +625,7 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
             batch_size=int(cfg.get("batch_size", 64)),
             executor=executor,
             max_workers=cfg.get("workers"),
-            progress=_progress_bar_tasks(not args.quiet),
+            progress=_progress_bar_tasks(_progress_wanted(args)),
             timeout=timeout,
             on_record=on_record,
         )
@@ -726,6 +736,7 @@ def _add_simulate(sub: Any) -> None:
     s.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_common(s)
+    _add_progress(s)
     _physics_options(s)
     s.set_defaults(func=_cmd_simulate)
 
@@ -872,6 +883,7 @@ def _add_compare(sub: Any) -> None:
     )
     _compare_options(c)
     _add_common(c)
+    _add_progress(c)
     c.set_defaults(func=_cmd_compare)
 
     k = sub.add_parser("kernel", help="build the compiled loop's kernel, or show its status")
@@ -902,6 +914,7 @@ def _add_sweep(sub: Any) -> None:
         help="wall-clock limit per scenario [s]; a scenario over it is recorded as timed out",
     )
     _add_common(w)
+    _add_progress(w)
     w.set_defaults(func=_cmd_sweep)
 
 
@@ -972,6 +985,13 @@ def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:
         )
 
 
+def _add_progress(p: argparse.ArgumentParser) -> None:
+    """--progress: the bar also when stderr is no terminal (by default only on one)."""
+    p.add_argument(
+        "--progress", action="store_true", help="show a progress bar even when not on a terminal"
+    )
+
+
 def _physics_options(p: argparse.ArgumentParser) -> None:
     """Options shared by simulate and track: plant, hard stops, CSV, meshes."""
     p.add_argument(
@@ -1011,7 +1031,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(getattr(args, "debug", False))
     try:
         _check_times(args)
-        return int(args.func(args))
+        with _one_line_warnings():
+            return int(args.func(args))
     except KeyboardInterrupt:
         _cleanup_run_dir(args)
         print("ptpin: interrupted", file=sys.stderr)
@@ -1033,6 +1054,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             debug,
         )
         return EXIT_INTERNAL
+
+
+def _warning_hint(category: type[Warning]) -> str:
+    """The option that fixes or silences a kind of warning on the command line."""
+    from .errors import GainResolutionWarning, KernelCacheWarning, PositionalColumnsWarning
+
+    hints = {
+        GainResolutionWarning: "a smaller --dt or a larger --T fixes it",
+        KernelCacheWarning: "PTPIN_CACHE=<writable folder> fixes it",
+        PositionalColumnsWarning: "--by-position silences it",
+    }
+    found = (h for c, h in hints.items() if issubclass(category, c))
+    return next(found, "PYTHONWARNINGS=ignore silences it")
+
+
+@contextlib.contextmanager
+def _one_line_warnings() -> Iterator[None]:
+    """While a command runs: each warning as one line on stderr, ``ptpin: warning: ...``,
+    with the option that fixes or silences it (no Python source line)."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        print(f"ptpin: warning: {text} ({_warning_hint(category)})", file=file or sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 def _print_error(message: str, debug: bool) -> None:

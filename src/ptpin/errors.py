@@ -26,6 +26,7 @@ __all__ = [
     "KernelCacheWarning",
     "MeshNotFoundError",
     "OutputExistsError",
+    "PositionalColumnsWarning",
     "PtpinError",
     "RobotNotFoundError",
     "SimulationDivergedError",
@@ -205,3 +206,8 @@ class KernelCacheWarning(UserWarning):
 
 class GainResolutionWarning(UserWarning):
     """A time-varying gain is too large for the control step to resolve."""
+
+
+class PositionalColumnsWarning(UserWarning):
+    """A table's columns are taken in file order because its header names no joint
+    (pass ``by_position=True`` to say so and silence this)."""

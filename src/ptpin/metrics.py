@@ -16,6 +16,8 @@ from .result import SimulationResult
 from .scores import SCHEMA, score_result
 
 __all__ = [
+    "NOISE_FLOOR",
+    "above_noise",
     "bound_violations",
     "eta_relaxation_max",
     "limit_violations",
@@ -78,6 +80,19 @@ def velocity_limit_violations(result: SimulationResult) -> int:
 
 #: The former name of :func:`position_limit_violations`.
 limit_violations = position_limit_violations
+
+
+#: Below this share of the bound (eta_T) a signed or absolute quantity [rad or m] is
+#: rounding, not physics: 1e7 control steps of double-precision rounding (2.2e-16 each)
+#: accumulate to about 2e-9 of the values they round. ``ptpin track`` prints such
+#: values as 0 (:func:`above_noise`); metrics.json keeps the computed number.
+NOISE_FLOOR = 1e-9
+
+
+def above_noise(x: float, scale: float) -> float:
+    """``x``, or 0.0 where ``|x| < NOISE_FLOOR * scale`` (``scale`` the bound it is
+    measured against, e.g. eta_T [rad or m])."""
+    return 0.0 if abs(x) < NOISE_FLOOR * abs(scale) else float(x)
 
 
 def eta_relaxation_max(result: SimulationResult) -> float:
