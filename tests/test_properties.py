@@ -147,6 +147,7 @@ cell = st.one_of(
 
 
 @SETTINGS
+@pytest.mark.filterwarnings("ignore::ptpin.PositionalColumnsWarning")  # headers like "x"
 @given(rows=st.lists(st.lists(cell, min_size=1, max_size=4), min_size=0, max_size=5))
 def test_random_csv_files_give_a_finite_spline_or_a_ptpin_error(tmp_path, rows):
     path = tmp_path / "ref.csv"

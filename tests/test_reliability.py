@@ -117,10 +117,11 @@ def test_csv_columns_are_matched_by_joint_name(tmp_path):
     robot = ptpin.load_robot(chain_urdf(tmp_path / "c.urdf"))
     ref = ptpin.tracking.parse_trajectory(str(p), robot)
     assert ref(2.0).q == pytest.approx([-0.3, 0.3])
-    # generic labels keep the positional mapping
+    # generic labels keep the positional mapping, with a warning saying so
     g = tmp_path / "g.csv"
     g.write_text("t,q1,q2\n0,1,2\n1,1,2\n")
-    assert from_csv(g, joint_names=("shoulder", "elbow"))(0.0).q == pytest.approx([1, 2])
+    with pytest.warns(ptpin.PositionalColumnsWarning, match="q1, q2 name no joint"):
+        assert from_csv(g, joint_names=("shoulder", "elbow"))(0.0).q == pytest.approx([1, 2])
 
 
 def test_csv_header_naming_some_joints_wrongly_is_refused(tmp_path):

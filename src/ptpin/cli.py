@@ -253,7 +253,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
     q0 = start_configuration(robot)
-    reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    reference = parse_trajectory(args.trajectory, robot, q_start=q0, by_position=args.by_position)
     _check_html_target(args)
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
@@ -790,6 +790,12 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         "for joint j, slowed to half the velocity limit). minjerk[:A[:D]] = a minimum-jerk move "
         "by A (default 0.3) in D [s] (default 2) and back. Or a CSV file: column t [s], one "
         "column per joint",
+    )
+    t.add_argument(
+        "--by-position",
+        action="store_true",
+        help="read the --trajectory CSV's columns in file order (default: by the header's joint "
+        "names; a header naming no joint is read by position with a warning)",
     )
     t.add_argument(
         "--controller",

@@ -156,6 +156,25 @@ def _grid(duration: float, step: float | None) -> np.ndarray:
     return np.arange(0.0, duration + 0.5 * step, step)
 
 
+def _check_names(robot: Robot, reference: object) -> None:
+    """A named reference (``reference.names``) names the robot's joints in its order, or
+    names none of them (then by position, with a warning); else a ConfigurationError."""
+    from .trajectories.spline import column_order
+
+    names = getattr(reference, "names", None)
+    joints = list(robot.joint_names)
+    if names is None or list(names) == joints:
+        return
+    source = f"the reference's columns ({', '.join(names)})"
+    order = column_order(names, joints, source=source)
+    if order is not None:  # the same joints in another order: the file was read by position
+        raise ConfigurationError(
+            f"{source} name the joints of robot {robot.name!r} in another order than its own "
+            f"({', '.join(joints)}); read the file with from_csv(path, "
+            "joint_names=robot.joint_names) to match the columns by name"
+        )
+
+
 def check_reference(
     robot: Robot,
     reference: Trajectory | Callable[[float], ReferenceSample],
@@ -176,9 +195,15 @@ def check_reference(
         step: Sampling step [s]; default min(1 ms, duration / 2000).
         velocity: Also check |v_d| against the velocity limits.
 
+    A reference that names its joints (a :class:`~ptpin.trajectories.Spline` read
+    by :func:`~ptpin.trajectories.from_csv` without ``joint_names``) must name the
+    robot's joints in the robot's order.
+
     Raises:
         ReferenceLimitError: Naming the joint, the time and the values.
+        ConfigurationError: The reference's joint names are not the robot's, in its order.
     """
+    _check_names(robot, reference)
     t = _grid(duration, step)
     names = robot.joint_names
     lo, hi = robot.position_limits

@@ -197,7 +197,11 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
 
 
 def parse_trajectory(
-    spec: str | None, robot: Robot, *, q_start: np.ndarray | None = None
+    spec: str | None,
+    robot: Robot,
+    *,
+    q_start: np.ndarray | None = None,
+    by_position: bool = False,
 ) -> Trajectory:
     """A reference from a short text.
 
@@ -205,7 +209,9 @@ def parse_trajectory(
     - ``sine[:A[:F]]``: the default swing with amplitude A [rad] and, if given, F [Hz] on every joint;
     - ``minjerk[:A[:D]]``: minimum-jerk out by A [rad] (towards the side with
       room) and back, D [s] each way (default 0.3 rad, 2 s);
-    - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`.
+    - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`:
+      its columns matched to the robot's joints by the header's names, or by position
+      with ``by_position`` (``ptpin track --by-position``).
     """
     from pathlib import Path
 
@@ -231,7 +237,7 @@ def parse_trajectory(
         d = vals[1] if len(vals) > 1 else 2.0
         return MinimumJerk([theta, out, theta], [d, d])
     if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
-        ref = from_csv(spec, joint_names=robot.joint_names)
+        ref = from_csv(spec, joint_names=robot.joint_names, by_position=by_position)
         if ref.n != robot.nv:
             raise ConfigurationError(
                 f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}"

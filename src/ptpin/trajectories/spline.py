@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import csv
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import ConfigurationError, InputFileNotFoundError
+from ..errors import ConfigurationError, InputFileNotFoundError, PositionalColumnsWarning
 from .base import ReferenceSample, Trajectory
 
-__all__ = ["Spline", "from_csv"]
+__all__ = ["Spline", "column_order", "from_csv"]
 
 
 class Spline(Trajectory):
@@ -108,22 +109,32 @@ def from_csv(
     *,
     bc_type: str = "clamped",
     joint_names: Sequence[str] | None = None,
+    by_position: bool = False,
 ) -> Spline:
     """A :class:`Spline` through the rows of a CSV file.
 
     The file has a column ``t`` [s] (or its first column is time) and one
     column per joint [rad or m]; a header row is optional.
 
-    With ``joint_names`` (the robot's, in its order) and a header that names
-    joints, the columns are matched by name, in any order: a header
-    ``t,elbow,shoulder`` drives ``shoulder`` with its own column. A header
-    whose names are not joint names (``t,q1,q2``) maps columns by position.
+    Columns are matched to joints by the header's names: with ``joint_names``
+    (the robot's, in its order: ``robot.joint_names``) a header
+    ``t,elbow,shoulder`` drives ``shoulder`` with its own column, in any column
+    order. Without ``joint_names`` the spline keeps the header's names
+    (:attr:`Spline.names`, in file order) and :func:`ptpin.check_reference`
+    refuses it for a robot whose joints they do not name in its order.
+
+    By position (column k drives joint k) only when asked, ``by_position=True``,
+    or when there is nothing to match: a file without a header, or a header
+    that names no joint (``t,q1,q2``; then with a :class:`ptpin.PositionalColumnsWarning`
+    saying so, which ``by_position=True`` silences). The command line is the
+    same: ``ptpin track --trajectory path.csv [--by-position]``.
 
     Raises:
         InputFileNotFoundError: The file does not exist.
         ConfigurationError: The file is empty, ragged (a row longer or shorter
             than the header), not numeric, not finite, or its header names some
-            joints but not all (each named).
+            joints but not all (the unknown and the missing columns named, and
+            the valid joint names listed).
     """
     p = Path(path)
     if not p.is_file():
@@ -132,11 +143,54 @@ def from_csv(
     t_col = header.index("t") if header and "t" in header else 0
     cols = [j for j in range(data.shape[1]) if j != t_col]
     names = [header[j] for j in cols] if header else None
-    if names is not None and joint_names is not None:
-        by_name = _match_columns(p, names, cols, list(joint_names))
-        if by_name is not None:
-            cols, names = by_name, list(joint_names)
+    joints = None if joint_names is None else list(joint_names)
+    if by_position:
+        names = joints if joints is not None and len(joints) == len(cols) else None
+    elif names is not None and joints is not None:
+        order = column_order(names, joints, source=f"trajectory file {str(p)!r}")
+        if order is None:
+            names = None  # read by position, as the warning said
+        else:
+            cols, names = [cols[k] for k in order], joints
     return Spline(data[:, t_col], data[:, cols], bc_type=bc_type, names=names)
+
+
+def column_order(names: Sequence[str], joints: Sequence[str], *, source: str) -> list[int] | None:
+    """Which column drives each joint, by name: the column index (into ``names``) per
+    joint of ``joints``, in their order; ``None`` when no name is a joint (the columns
+    are then taken by position, with a :class:`~ptpin.errors.PositionalColumnsWarning`).
+
+    Raises:
+        ConfigurationError: The names name some joints but not all (or name others):
+            the unknown and the missing ones named, the valid names listed.
+    """
+    names, joints = list(names), list(joints)
+    if not any(n in joints for n in names):
+        warnings.warn(
+            PositionalColumnsWarning(
+                f"{source}: its columns {', '.join(names)} name no joint of the robot, so they "
+                f"drive {', '.join(joints)} by position (by_position=True, ptpin track --by-position, "
+                "says so; or name the columns after the joints)"
+            ),
+            stacklevel=3,
+        )
+        return None
+    unknown = [n for n in names if n not in joints]
+    missing = [j for j in joints if j not in names]
+    if unknown or missing:
+        raise ConfigurationError(
+            f"{source} names joints in its header, but "
+            + "; ".join(
+                x
+                for x in (
+                    f"{unknown} are not joints of the robot" if unknown else "",
+                    f"it has no column for {missing}" if missing else "",
+                )
+                if x
+            )
+            + f"; valid joint names: {', '.join(joints)} (or read it by position: by_position=True, ptpin track --by-position)"
+        )
+    return [names.index(j) for j in joints]
 
 
 def _read_table(p: Path) -> tuple[list[str] | None, np.ndarray]:
@@ -186,27 +240,3 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
-
-
-def _match_columns(
-    p: Path, names: list[str], cols: list[int], joints: list[str]
-) -> list[int] | None:
-    """Column indices in the robot's joint order when the header names joints, else None."""
-    if not any(n in joints for n in names):
-        return None  # generic labels (q1, q2...): by position
-    unknown = [n for n in names if n not in joints]
-    missing = [j for j in joints if j not in names]
-    if unknown or missing:
-        raise ConfigurationError(
-            f"trajectory file {str(p)!r} names joints in its header, but "
-            + "; ".join(
-                x
-                for x in (
-                    f"{unknown} are not joints of the robot" if unknown else "",
-                    f"it has no column for {missing}" if missing else "",
-                )
-                if x
-            )
-            + f"; valid joint names: {', '.join(joints)}"
-        )
-    return [cols[names.index(j)] for j in joints]
