@@ -271,6 +271,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         dt=args.dt,
         disturbance=args.disturbance,
         payload=args.payload,
+        payload_frame=args.payload_frame,
         progress=_progress_wanted(args) and long_run and viewer is None,
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
@@ -362,7 +363,7 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     m, names = run.metrics, run.result.joint_names
     lines = [
         f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at "
-        f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, payload {args.payload} kg, "
+        f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, {_payload_text(m)}, "
         f"{args.plant} plant"
     ]
     err = np.asarray(m["max_abs_e1_after_T"], dtype=float)
@@ -415,6 +416,13 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
             f"({ok} the URDF velocity limits)"
         )
     return lines
+
+
+def _payload_text(m: dict) -> str:
+    """``payload 1.5 kg at <frame>`` (or ``payload none``) for the summary."""
+    if not m.get("payload_kg"):
+        return "payload none"
+    return f"payload {m['payload_kg']:g} kg at {m.get('payload_frame')}"
 
 
 def _savefig(fig: object, path: Path) -> None:
@@ -818,6 +826,14 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         help="end-effector payload unknown to the controller [kg]",
+    )
+    t.add_argument(
+        "--payload-frame",
+        dest="payload_frame",
+        default=None,
+        metavar="NAME",
+        help="frame the --payload hangs from (default: the end effector; a robot branching "
+        "from its base, legged or two-armed, needs one)",
     )
 
 

@@ -484,15 +484,22 @@ def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> float:
 
 
 def check_payload(
-    robot: Robot, mass: float, reference: Reference, duration: float, *, samples: int = 200
+    robot: Robot,
+    mass: float,
+    reference: Reference,
+    duration: float,
+    *,
+    samples: int = 200,
+    frame: str | None = None,
 ) -> list[Finding]:
     """Where the robot cannot even hold a payload: the static torque G(q) of the robot
-    carrying ``mass`` [kg] at its last frame (:func:`ptpin.model_error.with_payload`),
+    carrying ``mass`` [kg] at ``frame`` (default its end effector,
+    :func:`ptpin.model_error.payload_frame`; :func:`ptpin.model_error.with_payload`),
     along the reference over ``duration`` [s], against each finite effort limit. One
     finding (condition ``"payload"``) per joint, at its worst sample; no T helps these."""
     from .model_error import with_payload
 
-    plant = with_payload(robot, mass)
+    plant = with_payload(robot, mass, frame=frame)
     model, data = plant.model, plant.model.createData()
     t = np.linspace(0.0, duration, samples + 1)
     qd = _reference_arrays(reference, t)[0]

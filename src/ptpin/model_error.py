@@ -15,7 +15,13 @@ import pinocchio as pin
 from .errors import ConfigurationError, UnknownNameError
 from .robot import Robot
 
-__all__ = ["scale_effort_limits", "scale_masses", "with_effort_limits", "with_payload"]
+__all__ = [
+    "payload_frame",
+    "scale_effort_limits",
+    "scale_masses",
+    "with_effort_limits",
+    "with_payload",
+]
 
 
 def _copy(robot: Robot, model: pin.Model, suffix: str) -> Robot:
@@ -31,31 +37,76 @@ def with_payload(
     Args:
         robot: Robot to modify.
         mass: Payload mass [kg], >= 0.
-        frame: Frame the payload is attached to; default the last frame of the
-            last joint (the end effector or flange).
+        frame: Frame the payload is attached to; default :func:`payload_frame`
+            (the end effector or flange of a serial arm).
         offset: Position of the payload in that frame [m].
 
     Returns:
         A new robot whose link inertia includes the payload.
+
+    Raises:
+        UnknownNameError: ``frame`` is no frame of the robot.
+        ConfigurationError: No ``frame`` on a robot with no single end effector
+            (:func:`payload_frame`).
     """
     mass = float(mass)
     if not (np.isfinite(mass) and mass >= 0):
         raise ConfigurationError(f"payload mass must be finite and >= 0 [kg], got {mass}")
     model = robot.model.copy()
-    if frame is None:
-        last = model.njoints - 1
-        ids = [i for i, f in enumerate(model.frames) if f.parentJoint == last]
-        fid = ids[-1]
-    else:
-        if not model.existFrame(frame):
-            raise UnknownNameError("frame", frame, [f.name for f in model.frames])
-        fid = model.getFrameId(frame)
+    fid = model.getFrameId(payload_frame(robot, frame))
     f = model.frames[fid]
     lever = f.placement.act(np.asarray(offset, dtype=float).reshape(3))
     model.inertias[f.parentJoint] = model.inertias[f.parentJoint] + pin.Inertia(
         mass, lever, np.zeros((3, 3))
     )
     return _copy(robot, model, f"+{mass:g}kg")
+
+
+def payload_frame(robot: Robot, frame: str | None = None) -> str:
+    """The frame a payload is attached to: ``frame`` if given (checked), else the
+    robot's end effector.
+
+    - A serial chain (arms): the last frame of its last joint, the flange or tool frame.
+    - A tree whose chains meet at a joint (a gripper's fingers): the last frame
+      on the joint where they meet (the hand's tool frame).
+    - A tree whose chains branch from the fixed base (a legged robot or humanoid
+      loaded with its trunk fixed, two arms on one torso) has no single end
+      effector, and a mass on the fixed base moves nothing: refused, naming the
+      chains' end frames to choose from.
+
+    Raises:
+        UnknownNameError: ``frame`` is no frame of the robot (the frames listed).
+        ConfigurationError: No ``frame`` on a robot branching from its fixed base.
+    """
+    model = robot.model
+    if frame is not None:
+        if not model.existFrame(frame):
+            raise UnknownNameError("payload frame", frame, [f.name for f in model.frames])
+        return str(frame)
+    parents = list(model.parents)
+    leaves = [j for j in range(1, model.njoints) if j not in parents[1:]]
+    if len(leaves) == 1:
+        last = leaves[0]
+        return [f.name for f in model.frames if f.parentJoint == last][-1]
+    chains = []
+    for leaf in leaves:
+        chain, j = set(), leaf
+        while j > 0:
+            chain.add(j)
+            j = parents[j]
+        chains.append(chain)
+    common = set.intersection(*chains)
+    if common:
+        joint = max(common)  # the deepest joint every chain passes through
+        on_it = [f for f in model.frames if f.parentJoint == joint and f.type != pin.JOINT]
+        return on_it[-1].name
+    ends = [[f.name for f in model.frames if f.parentJoint == leaf][-1] for leaf in leaves]
+    raise ConfigurationError(
+        f"robot {robot.name!r} branches from its fixed base into {len(leaves)} chains, ending "
+        f"at {', '.join(ends)}: no single end effector carries the payload (and a mass on the "
+        "fixed base moves nothing); name its frame with with_payload(..., frame=NAME) or "
+        f"ptpin track --payload-frame NAME, e.g. {ends[0]!r}"
+    )
 
 
 def scale_masses(robot: Robot, factor: float) -> Robot:

@@ -327,6 +327,7 @@ def run_tracking(
     dt: float = 1e-3,
     disturbance: Disturbance | str | None = None,
     payload: float = 0.0,
+    payload_frame: str | None = None,
     plant: Robot | None = None,
     saturate: bool = True,
     log_every: int = 1,
@@ -344,7 +345,9 @@ def run_tracking(
 
     Args:
         robot: The controller's model; ``plant`` (default ``robot``) plus ``payload`` [kg]
-            at the end effector (unknown to the controller) is what is simulated.
+            at ``payload_frame`` (default the end effector,
+            :func:`ptpin.model_error.payload_frame`; unknown to the controller) is what is
+            simulated. The metrics name the frame (``payload_frame``).
         controller: A name from :data:`CONTROLLERS` (``controller_params`` its keyword
             arguments) or a controller object.
         reference: Default :func:`default_reference`; ``initial_error`` [rad or m] per joint,
@@ -363,11 +366,12 @@ def run_tracking(
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
     reference, q0 = _start_state(robot, reference, initial_error, controller, controller_params)
+    frame = _payload_frame(plant or robot, payload, payload_frame)
     if payload and check:
-        _check_payload(plant or robot, payload, reference, duration)
+        _check_payload(plant or robot, payload, reference, duration, frame)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
-    sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
+    sim_robot = with_payload(plant or robot, payload, frame=frame) if payload else (plant or robot)
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
     world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, world, **checks)
@@ -376,7 +380,17 @@ def run_tracking(
     run = dict(q0=q0, disturbance=disturbance, log_every=log_every, on_sample=on_sample)
     result = sim.run(ctrl, reference, duration, progress=progress, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
-    return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+    run = _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+    run.metrics["payload_frame"] = frame
+    return run
+
+
+def _payload_frame(robot: Robot, payload: float, frame: str | None) -> str | None:
+    """The frame the payload hangs from (:func:`ptpin.model_error.payload_frame`), checked
+    before the run; None without a payload and without a frame asked for."""
+    from .model_error import payload_frame
+
+    return payload_frame(robot, frame) if payload or frame is not None else None
 
 
 def _checked_controller(
@@ -420,11 +434,13 @@ def _default_error(robot: Robot, controller: Any, params: dict[str, Any] | None)
     return default_initial_error(robot, eta_T=params.get("eta_T"), T=params.get("T", 1.0))
 
 
-def _check_payload(robot: Robot, mass: float, reference: Trajectory, duration: float) -> None:
+def _check_payload(
+    robot: Robot, mass: float, reference: Trajectory, duration: float, frame: str | None = None
+) -> None:
     """Refuse a payload the joints cannot even hold (:func:`ptpin.feasibility.check_payload`)."""
     from .feasibility import check_payload
 
-    found = check_payload(robot, mass, reference, duration)
+    found = check_payload(robot, mass, reference, duration, frame=frame)
     if not found:
         return
     f = max(found, key=lambda x: x.needed / x.available)
