@@ -111,7 +111,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .robot import load_robot
     from .simulator import Simulator
 
-    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or (), lock_joints=args.lock_joints)
     sim = Simulator(
         robot, dt=args.dt, integrator=args.integrator, stops=not args.no_stops, plant=args.plant
     )
@@ -251,7 +251,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
-    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or (), lock_joints=args.lock_joints)
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0, by_position=args.by_position)
     _check_html_target(args)
@@ -362,7 +362,8 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
 
     m, names = run.metrics, run.result.joint_names
     lines = [
-        f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at "
+        f"{robot.name}: {robot.nv} joints{_locked_text(robot)}, controller {m['controller']}, "
+        f"{args.duration} s at "
         f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, {_payload_text(m)}, "
         f"{args.plant} plant"
     ]
@@ -416,6 +417,12 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
             f"({ok} the URDF velocity limits)"
         )
     return lines
+
+
+def _locked_text(robot) -> str:
+    """`` (a, b locked)`` for the summary, or nothing."""
+    locked = getattr(robot, "locked_joints", ())
+    return f" ({', '.join(locked)} locked)" if locked else ""
 
 
 def _payload_text(m: dict) -> str:
@@ -517,7 +524,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         workers=args.workers,
         match_seeds=args.match_seeds,
     )
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, lock_joints=args.lock_joints)
     out = _fresh_dir(args.out, "compare", args)
     if not args.quiet:
         print(f"loop: {_loop_notice()}", file=sys.stderr)
@@ -906,6 +913,7 @@ def _add_compare(sub: Any) -> None:
     _compare_options(c)
     _add_common(c)
     _add_progress(c)
+    _add_lock_joints(c)
     c.set_defaults(func=_cmd_compare)
 
     k = sub.add_parser("kernel", help="build the compiled loop's kernel, or show its status")
@@ -1014,8 +1022,27 @@ def _add_progress(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_lock_joints(p: argparse.ArgumentParser) -> None:
+    """--lock-joints NAME[,NAME...]: joints held at their start position (load_robot)."""
+    p.add_argument(
+        "--lock-joints",
+        dest="lock_joints",
+        type=_joint_list,
+        default=None,
+        metavar="NAME[,NAME...]",
+        help="joints to lock at their start position (default: the robot's own, e.g. Panda's "
+        "fingers; an empty value locks none)",
+    )
+
+
+def _joint_list(text: str) -> tuple[str, ...]:
+    """``"a, b"`` -> ("a", "b"); ``""`` -> () (lock nothing)."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
 def _physics_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by simulate and track: plant, hard stops, CSV, meshes."""
+    """Options shared by simulate and track: plant, hard stops, CSV, meshes, locked joints."""
+    _add_lock_joints(p)
     p.add_argument(
         "--plant",
         default="pinocchio",
