@@ -25,9 +25,7 @@ DURATION = 1.2  # past T = 1 s, so the after-T metrics exist
 
 def _choices(command: str, option: str) -> tuple[str, ...]:
     """The values ``ptpin <command> <option>`` accepts, from the parser itself."""
-    sub = next(
-        a for a in cli._build_parser()._actions if isinstance(a, argparse._SubParsersAction)
-    )
+    sub = next(a for a in cli._build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     parser = sub.choices[command]
     action = next(a for a in parser._actions if option in a.option_strings)
     return tuple(action.choices)
