@@ -81,7 +81,7 @@ def test_compare_runs_every_controller_in_one_tiny_comparison(tmp_path):
 
     argv = ["compare", "--robot", ROBOT, "--controllers", ",".join(CONTROLLERS)]
     argv += ["--scenarios", "nominal", "--seeds", "1", "--duration", str(DURATION)]
-    code, out, err = _quiet_main([*argv, "--workers", "1", "--out", str(tmp_path / "c"), "--quiet"])
+    code, _, err = _quiet_main([*argv, "--workers", "1", "--out", str(tmp_path / "c"), "--quiet"])
     assert code == cli.EXIT_OK, err
     with (tmp_path / "c" / "comparison.csv").open() as fh:
         rows = list(csv.DictReader(fh))

@@ -238,11 +238,11 @@ def test_did_you_mean_for_robot_controller_and_scenario_names(tmp_path):
         get_scenario("zzzz")
     assert "did you mean" not in str(nothing_close.value) and not nothing_close.value.suggestions
     # the same sentence on the command line, one line each
-    code, out, err = _main(["track", "--robot", "ur55", "--duration", "0.1"])
+    code, _, err = _main(["track", "--robot", "ur55", "--duration", "0.1"])
     assert code == cli.EXIT_INPUT and err.strip().endswith("did you mean 'ur5'?")
-    code, out, err = _main(["track", "--controller", "pd_gravity"])
+    code, _, err = _main(["track", "--controller", "pd_gravity"])
     assert code == cli.EXIT_INPUT and "did you mean 'pd-gravity'?" in err
-    code, out, err = _main(["compare", "--robot", ROBOT, "--scenarios", "nominl", "--seeds", "1"])
+    code, _, err = _main(["compare", "--robot", ROBOT, "--scenarios", "nominl", "--seeds", "1"])
     assert code == cli.EXIT_INPUT and err.strip().endswith("did you mean 'nominal'?")
 
 
@@ -250,7 +250,7 @@ def test_did_you_mean_for_robot_controller_and_scenario_names(tmp_path):
 def test_cli_warnings_are_one_line_with_the_option_that_fixes_them(tmp_path):
     before = warnings.showwarning
     argv = ["track", "--robot", "single_link", "--controller", "ptc-paper", "--dt", "0.005"]
-    code, out, err = _main([*argv, "--duration", "0.3", "--out", str(tmp_path / "w")])
+    code, _, err = _main([*argv, "--duration", "0.3", "--out", str(tmp_path / "w")])
     assert code in (cli.EXIT_OK, cli.EXIT_BOUND), err
     lines = [line for line in err.splitlines() if "warning" in line.lower()]
     assert lines == [
@@ -266,10 +266,10 @@ def test_cli_warnings_are_one_line_with_the_option_that_fixes_them(tmp_path):
 def test_progress_bars_only_on_a_terminal_unless_asked(tmp_path):
     argv = ["compare", "--robot", ROBOT, "--controllers", "ptc", "--scenarios", "nominal"]
     argv += ["--seeds", "1", "--duration", "0.2", "--workers", "1"]
-    code, out, err = _main([*argv, "--out", str(tmp_path / "a")])
+    code, _, err = _main([*argv, "--out", str(tmp_path / "a")])
     assert code == cli.EXIT_OK, err
     assert "\r" not in err and "runs," not in err  # stderr is no terminal here
-    code, out, err = _main([*argv, "--out", str(tmp_path / "b"), "--progress"])
+    code, _, err = _main([*argv, "--out", str(tmp_path / "b"), "--progress"])
     assert code == cli.EXIT_OK and "\r[" in err and "1/1 runs" in err
 
 
