@@ -49,7 +49,7 @@ def bandwidth_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bw") / "cmp"
     err, std = io.StringIO(), io.StringIO()
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(std):
-        code = _run(out, "--bandwidth", str(BANDWIDTH))
+        code = _run(out, "--bandwidth", str(BANDWIDTH), "--progress")
     return code, out, std.getvalue(), err.getvalue()
 
 
@@ -79,7 +79,7 @@ def test_compare_writes_the_three_files_and_prints_the_markdown(bandwidth_run):
     md = (out / "comparison.md").read_text()
     assert printed.startswith(md)
     assert md.split("\n\n")[2] == PROTOCOL_NOTES[0]  # the departures, under the set-up line
-    assert "ETA" in err  # a progress bar without --quiet
+    assert "ETA" in err  # a progress bar: stderr is no terminal here, but --progress
     assert "12/12 runs" in err  # 2 scenarios x 3 controllers x 2 seeds, no matching runs
 
 

@@ -129,20 +129,17 @@ def test_track_reads_the_csv_by_its_header_and_by_position_when_asked(tmp_path):
     assert re.search(r"\['jiont1'\] are not joints .* valid joint names: joint1, joint2", err)
 
 
-def test_the_csv_howto_runs_as_written(tmp_path, monkeypatch):
-    """docs/howto/trajectory-csv.md: its path.csv, its Python block and its command."""
+def test_the_csv_howto_command_runs_as_written(tmp_path, monkeypatch):
+    """docs/howto/trajectory-csv.md: its path.csv and its ``ptpin track`` command (its Python
+    example runs in test_docs), not refused at the default T."""
     text = (Path(__file__).parents[1] / "docs" / "howto" / "trajectory-csv.md").read_text()
     table = re.search(r"```text\n(.*?)```", text, re.S).group(1)
-    python = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     command = re.search(r"```bash\n(ptpin track .*?)\n```", text, re.S).group(1)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "path.csv").write_text(table)
-    with contextlib.redirect_stdout(io.StringIO()) as printed:
-        exec(compile(python, "trajectory-csv.md", "exec"), {})
-    assert max(json.loads(printed.getvalue().replace("'", '"'))) < 1e-3  # [rad] after T
     code, out, err = _main([*command.split()[1:], "--out", "howto", "--quiet"])
     assert code == cli.EXIT_OK, err
-    assert "error bound held at every sample" in out
+    assert "error bound held at every sample" in out and "warning" not in err
 
 
 # ---- the payload's frame -----------------------------------------------------------
