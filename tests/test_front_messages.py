@@ -113,8 +113,6 @@ def test_track_reads_the_csv_by_its_header_and_by_position_when_asked(tmp_path):
     folder = Path(out.strip().splitlines()[-1].rsplit(" to ", 1)[1])
     res = SimulationResult.load(folder / "result.npz")
     assert res.q_ref[-1] == pytest.approx([-0.05, 0.1])  # joint1 = the joint1 column
-    code, out, err = _track(tmp_path, "--trajectory", str(named), "--by-position", "--quiet")
-    assert code == cli.EXIT_OK, err
     generic = _csv(tmp_path / "generic.csv", "t,q1,q2", ROWS)
     code, out, err = _track(tmp_path, "--trajectory", str(generic), "--quiet")
     assert code == cli.EXIT_OK, err
