@@ -363,9 +363,8 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     m, names = run.metrics, run.result.joint_names
     lines = [
         f"{robot.name}: {robot.nv} joints{_locked_text(robot)}, controller {m['controller']}, "
-        f"{args.duration} s at "
-        f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, {_payload_text(m)}, "
-        f"{args.plant} plant"
+        f"{args.duration} s at dt = {args.dt} s, disturbance {args.disturbance or 'none'}, "
+        f"{_payload_text(m)}, {args.plant} plant"
     ]
     err = np.asarray(m["max_abs_e1_after_T"], dtype=float)
     worst = int(np.nanargmax(err)) if np.isfinite(err).any() else 0
