@@ -190,6 +190,28 @@ def test_the_payload_frame_is_the_end_effector_or_refused_on_a_tree_from_the_bas
         payload_frame(legs, "leg_c")
 
 
+@pytest.mark.parametrize(
+    ("urdf", "feet"),
+    [
+        ("go2_description/urdf/go2.urdf", "FL_foot, FR_foot, RL_foot, RR_foot"),
+        ("solo_description/robots/solo12.urdf", None),
+    ],
+)
+def test_legged_robots_of_example_robot_data_ask_for_the_payload_frame(urdf, feet):
+    """Loaded with the trunk fixed, a quadruped's four legs branch from the base: the old
+    default (the last frame of the last joint) put the payload on one foot."""
+    from ptpin.robot import example_robot_data_dir
+
+    path = example_robot_data_dir() / urdf
+    if not path.is_file():
+        pytest.skip(f"example-robot-data has no {urdf}")
+    robot = ptpin.load_robot(path)
+    with pytest.raises(ptpin.ConfigurationError, match=r"into 4 chains.*--payload-frame NAME") as e:
+        payload_frame(robot)
+    if feet:
+        assert f"ending at {feet}:" in str(e.value)
+
+
 def test_track_names_the_payload_frame_and_takes_payload_frame(tmp_path):
     code, out, err = _track(tmp_path, "--payload", "0.2", "--quiet")
     assert code == cli.EXIT_OK, err
