@@ -136,7 +136,8 @@ def test_compare_with_two_seeds_prints_the_values_and_no_verdict_and_says_why(ba
         line = next(x for x in part.splitlines() if x.startswith("| rms_e1_after_T |"))
         for c in CONTROLLERS:
             median = float(rows[c, sc]["rms_e1_after_T_median"])
-            assert f"{median:.3g}" in line
+            assert f"| {median:.3g} |" in line
+        assert "[" not in line  # no interval of two samples
 
 
 def test_compare_peak_torque_reports_the_matched_bandwidths(peak_run):

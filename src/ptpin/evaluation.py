@@ -658,9 +658,7 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
     ]
     for m in metrics:
         iv = {n: _interval(cells[n], m) for n in names if n in cells}
-        shown = " | ".join(
-            f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
-        )
+        shown = " | ".join(_shown(iv[n]) for n in iv)
         samples = _samples(ev, scenario, m)
         ablation = ""
         if pair:
@@ -673,6 +671,14 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
     if own:
         notes.insert(0, f"- every tunable controller runs at omega = {_fmt(own[0])} rad/s here")
     return out + (["", *notes] if notes else [])
+
+
+def _shown(iv: Interval) -> str:
+    """The median and its interval; the median alone below :data:`MIN_SEEDS` seeds (the
+    interval of one or two samples is no interval)."""
+    if iv.n < MIN_SEEDS:
+        return _fmt(iv.median)
+    return f"{_fmt(iv.median)} [{_fmt(iv.low)}, {_fmt(iv.high)}]"
 
 
 def _interval(r: dict[str, Any], m: str) -> Interval:
