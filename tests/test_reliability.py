@@ -86,13 +86,21 @@ def test_massless_link_carrying_a_massive_one_is_accepted(tmp_path):
     "inertia",
     [
         'ixx="-0.01" iyy="0.01" izz="0.01"',  # negative moment
-        'ixx="0.01" iyy="0.01" izz="0.05"',  # izz > ixx + iyy: no rigid body
         'ixx="0.01" iyy="nan" izz="0.01"',
     ],
 )
 def test_inertia_not_physical_is_refused(tmp_path, inertia):
     with pytest.raises(ptpin.URDFError, match=r"link 'l0' .* inertia"):
         ptpin.load_robot(chain_urdf(tmp_path / "c.urdf", inertia=inertia))
+
+
+def test_moments_breaking_the_triangle_inequality_load_with_a_warning(tmp_path):
+    # izz > ixx + iyy: no rigid body has it, but it is positive definite and simulates
+    # (example-robot-data's romeo_small has such a link: issue 24)
+    path = chain_urdf(tmp_path / "c.urdf", inertia='ixx="0.01" iyy="0.01" izz="0.05"')
+    with pytest.warns(ptpin.URDFWarning, match=r"link 'l0' has principal moments .*triangle"):
+        robot = ptpin.load_robot(path)
+    assert robot.model.inertias[1].inertia[2, 2] == pytest.approx(0.05)  # simulated as given
 
 
 def test_a_thin_rod_with_zero_axial_inertia_still_loads():

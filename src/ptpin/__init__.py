@@ -27,6 +27,7 @@ from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, 
     UnknownNameError,
     URDFError,
     URDFNotFoundError,
+    URDFWarning,
 )
 from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
@@ -107,6 +108,7 @@ __all__ += [
     "KernelBuildError",
     "OutputExistsError",
     "URDFNotFoundError",
+    "URDFWarning",
 ]
 
 

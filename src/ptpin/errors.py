@@ -31,6 +31,7 @@ __all__ = [
     "SimulationDivergedError",
     "URDFError",
     "URDFNotFoundError",
+    "URDFWarning",
     "UnknownNameError",
 ]
 
@@ -181,3 +182,9 @@ class KernelCacheWarning(UserWarning):
 
 class GainResolutionWarning(UserWarning):
     """A time-varying gain is too large for the control step to resolve."""
+
+
+class URDFWarning(UserWarning):
+    """A URDF loads, but some of its data is ignored or not physical (a world-fixed
+    link's inertial data, moments breaking the triangle inequality, a mimic tag naming
+    no joint); the message names the links and joints."""

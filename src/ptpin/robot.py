@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ from .errors import (
     UnknownNameError,
     URDFError,
     URDFNotFoundError,
+    URDFWarning,
 )
 
 __all__ = [
@@ -455,7 +457,7 @@ class Robot:
         a continuous joint's angle)."""
         if not self._locked_ids:
             return {}
-        full = pin.buildModelFromUrdf(str(self.urdf_path), mimic=self._urdf_has_mimic)
+        full = _build_model(self.urdf_path, self._urdf_has_mimic)
         assert self._full_q_ref is not None
         out = {}
         for jid in self._locked_ids:
@@ -486,12 +488,11 @@ class Robot:
         return self._geometry(pin.GeometryType.COLLISION)
 
     def _geometry(self, kind: pin.GeometryType) -> pin.GeometryModel:
-        _check_meshes(self.urdf_path, self.package_dirs)
-        full = pin.buildModelFromUrdf(str(self.urdf_path), mimic=self._urdf_has_mimic)
+        dirs = _mesh_dirs(self.urdf_path, self.package_dirs)
+        _check_meshes(self.urdf_path, dirs)
+        full = _build_model(self.urdf_path, self._urdf_has_mimic)
         try:
-            geom = pin.buildGeomFromUrdf(
-                full, str(self.urdf_path), kind, None, list(self.package_dirs)
-            )
+            geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs)
         except (ValueError, RuntimeError) as exc:
             raise MeshNotFoundError(f"cannot load geometry of {self.urdf_path}: {exc}") from exc
         if self._locked_ids:
@@ -511,22 +512,46 @@ def _mesh_paths(urdf: Path) -> list[str]:
     return [m.attrib["filename"] for m in root.iter("mesh") if "filename" in m.attrib]
 
 
-def _resolve_mesh(filename: str, urdf: Path, package_dirs: Sequence[str]) -> Path | None:
-    if filename.startswith("package://"):
-        rel = filename[len("package://") :]
-        for d in package_dirs:
-            if (Path(d) / rel).is_file():
-                return Path(d) / rel
-        return None
-    path = Path(filename.removeprefix("file://"))
-    if not path.is_absolute():
-        path = urdf.parent / path
-    return path if path.is_file() else None
+def _mesh_dirs(urdf: Path, package_dirs: Sequence[str]) -> list[str]:
+    """The folders Pinocchio is given to resolve the URDF's meshes: ``package_dirs``,
+    and ``/`` last when a mesh is named ``package:///abs/path`` (Pinocchio joins
+    ``folder + "/" + "/abs/path"``, so only ``/`` finds the absolute path)."""
+    dirs = list(package_dirs)
+    if any(f.startswith("package:///") for f in _mesh_paths(urdf)) and "/" not in dirs:
+        dirs.append("/")
+    return dirs
+
+
+def _ros_paths() -> list[str]:
+    """The folders Pinocchio adds to every mesh search: ``ROS_PACKAGE_PATH``'s, and
+    ``share`` of each ``AMENT_PREFIX_PATH`` entry (its ``rosPaths()``)."""
+    out = []
+    for var, suffix in (("ROS_PACKAGE_PATH", ""), ("AMENT_PREFIX_PATH", "/share")):
+        out += [p + suffix for p in os.environ.get(var, "").split(os.pathsep) if p]
+    return out
+
+
+def _resolve_mesh(filename: str, package_dirs: Sequence[str]) -> Path | None:
+    """The file Pinocchio reads for a mesh ``filename``, as its ``retrieveResourcePath``
+    resolves it: ``package://`` and ``model://`` paths (and relative ones) are
+    ``folder + "/" + path`` for the first folder where that exists, ``file://`` and
+    absolute paths are taken as they are; ``None`` when nothing exists."""
+    scheme, sep, rest = filename.partition("://")
+    if sep and scheme == "file":
+        return Path(rest) if Path(rest).is_file() else None
+    if sep and scheme not in ("package", "model"):
+        return None  # Pinocchio refuses other schemes
+    if sep or not Path(filename).is_absolute():
+        rel = rest if sep else filename
+        return next(
+            (Path(d + "/" + rel) for d in package_dirs if Path(d + "/" + rel).is_file()), None
+        )
+    return Path(filename) if Path(filename).is_file() else None
 
 
 def _check_meshes(urdf: Path, package_dirs: Sequence[str]) -> None:
     for filename in _mesh_paths(urdf):
-        if _resolve_mesh(filename, urdf, package_dirs) is None:
+        if _resolve_mesh(filename, [*package_dirs, *_ros_paths()]) is None:
             raise MeshNotFoundError(
                 f"mesh {filename!r} of {urdf} not found; searched package_dirs={list(package_dirs)}"
             )
@@ -587,13 +612,21 @@ def load_robot(
 
     Raises:
         RobotNotFoundError: ``source`` is no file and no known name.
-        URDFError: The file is missing, malformed, has no movable joint or
-            has a joint whose lower limit exceeds its upper limit.
+        URDFError: The file is missing, malformed, has no movable joint, has
+            a joint whose lower limit exceeds its upper limit, or a moving link
+            whose inertial data cannot be simulated (the message names the link
+            and the value).
         UnknownNameError: A locked joint or pose name does not exist.
+
+    Warns:
+        URDFWarning: One line when the file loads although some of its data is
+            ignored (links that never move: a Bullet-style static base of mass 0
+            with an inertia) or not physical (moments breaking the triangle
+            inequality, a mimic tag naming no joint).
     """
     name, urdf, default_srdf, info, dirs = _resolve_source(source)
     dirs = [*map(os.fspath, package_dirs), *dirs]
-    full, mimics = _full_model(urdf)
+    full, mimics, notes = _full_model(urdf)
     srdf_path = Path(srdf) if srdf is not None else default_srdf
     q_full = _start_pose(
         full, srdf_path, pose if pose is not None else (info.pose if info else None)
@@ -603,6 +636,10 @@ def load_robot(
     ids = _joint_ids(full, lock)
     kept_mimics = {n: mm for n, mm in mimics.items() if n not in lock}
     model = _reduced_model(full, ids, q_full, kept_mimics, urdf, lock, name)
+    if notes:  # accepted: one line on what was ignored or is not physical
+        more = f"; and {len(notes) - 3} more" if len(notes) > 3 else ""
+        text = f"URDF {str(urdf)!r}: " + "; ".join(notes[:3]) + more
+        warnings.warn(text, URDFWarning, stacklevel=2)
     return Robot(
         name=name,
         model=model,
@@ -620,27 +657,129 @@ def load_robot(
     )
 
 
-def _full_model(urdf: Path) -> tuple[pin.Model, dict[str, _Mimic]]:
-    """The URDF's model before any joint is locked, checked, and its mimic joints.
+def _full_model(urdf: Path) -> tuple[pin.Model, dict[str, _Mimic], list[str]]:
+    """The URDF's model before any joint is locked, checked, its mimic joints, and the
+    notes on what is accepted although ignored or not physical.
 
     Raises:
-        URDFError: Malformed XML, bad inertials, unparsable, no movable joint, or a
-            lower limit above the upper one.
+        URDFError: Malformed XML, bad inertials on a moving link, unparsable, no
+            movable joint, or a lower limit above the upper one.
     """
     try:
         root = ET.parse(urdf).getroot()
     except ET.ParseError as exc:
         raise URDFError(f"URDF file {str(urdf)!r} is not well-formed XML: {exc}") from exc
-    _check_inertials(root, urdf)
+    ignored, notes = _check_inertials(root, urdf, _world_fixed_links(root))
     mimics = _urdf_mimics(urdf)
+    joints = {j.get("name") for j in root.findall("joint")}
+    for j in root.findall("joint"):
+        tag = j.find("mimic")
+        if tag is not None and j.get("type") != "fixed" and tag.get("joint") not in joints:
+            notes.append(
+                f"joint {j.get('name')!r} mimics {tag.get('joint')!r}, which is no joint of "
+                "the URDF: it is an independent joint"
+            )
     try:
-        full = pin.buildModelFromUrdf(str(urdf), mimic=bool(mimics))
+        full = _build_model(urdf, bool(mimics))
     except (ValueError, RuntimeError) as exc:
         raise URDFError(f"URDF file {str(urdf)!r} could not be parsed: {exc}") from exc
     if full.nv == 0:
         raise URDFError(f"URDF file {str(urdf)!r} has no movable joint")
     _check_limits(full, urdf)
-    return full, mimics
+    if ignored:  # they never move; their (unphysical) data would only reach total_mass
+        full.inertias[0] = pin.Inertia.Zero()
+        notes.insert(
+            0, f"links {ignored} never move (fixed to the world): their inertial data is ignored"
+        )
+    return full, mimics, notes
+
+
+def _build_model(urdf: Path, mimic: bool) -> pin.Model:
+    """``pin.buildModelFromUrdf(urdf, mimic=mimic)``; for a URDF whose mimic joints
+    come before their master in Pinocchio's depth-first order (siblings in name
+    order), which Pinocchio's parser refuses ("The parent joint of the mimic joint
+    is not in the kinematic tree"), the same URDF with siblings reordered so that
+    every master comes first, its joints keeping their names.
+
+    Raises:
+        ValueError: Pinocchio cannot parse the URDF (or no order puts the masters first).
+    """
+    try:
+        return pin.buildModelFromUrdf(str(urdf), mimic=mimic)
+    except (ValueError, RuntimeError):
+        if not mimic:
+            raise
+        reordered = _masters_first(ET.parse(urdf).getroot())
+        if reordered is None:
+            raise
+    xml, original = reordered
+    model = pin.buildModelFromXML(xml, mimic=True)
+    for i, name in enumerate(model.names):
+        model.names[i] = original.get(name, name)
+    for i in range(len(model.frames)):
+        if model.frames[i].name in original:
+            model.frames[i].name = original[model.frames[i].name]
+    return model
+
+
+def _masters_first(root: ET.Element) -> tuple[str, dict[str, str]] | None:
+    """URDF text whose sibling joints are renamed so that Pinocchio visits each mimic
+    joint's master first, and new name -> original name; ``None`` when no sibling
+    order does it. Mimic tags naming no joint are dropped (the joint is a free one)."""
+    joints = root.findall("joint")
+    names = {j.get("name") for j in joints}
+    kids: dict[str, list[ET.Element]] = {}
+    dropped = False
+    for j in joints:
+        tag = j.find("mimic")
+        if tag is not None and tag.get("joint") not in names:
+            j.remove(tag)
+            dropped = True
+        parent = j.find("parent")
+        kids.setdefault(parent.get("link", "") if parent is not None else "", []).append(j)
+    provides: dict[str, set[str]] = {}
+    needs: dict[str, set[str]] = {}
+
+    def visit(j: ET.Element) -> None:
+        name, child = j.get("name", ""), j.find("child")
+        below = kids.get(child.get("link", "") if child is not None else "", [])
+        for k in below:
+            visit(k)
+        provides[name] = {name}.union(*(provides[k.get("name", "")] for k in below))
+        tag = j.find("mimic")
+        own = {tag.get("joint", "")} if tag is not None else set()
+        needs[name] = own.union(*(needs[k.get("name", "")] for k in below)) - provides[name]
+
+    children = {c.get("link") for j in joints if (c := j.find("child")) is not None}
+    for link in set(kids) - children:
+        for j in kids[link]:
+            visit(j)
+    rename: dict[str, str] = {}
+    for siblings in kids.values():
+        todo = sorted(siblings, key=lambda j: j.get("name", ""))
+        order: list[ET.Element] = []
+        while todo:
+            ready = [
+                j
+                for j in todo
+                if not any(needs[j.get("name", "")] & provides[k.get("name", "")] for k in todo)
+            ]
+            if not ready:
+                return None
+            order.append(ready[0])
+            todo.remove(ready[0])
+        if [j.get("name") for j in order] != sorted(j.get("name", "") for j in siblings):
+            rename.update(
+                {j.get("name", ""): f"!{k:04d}!{j.get('name')}" for k, j in enumerate(order)}
+            )
+    if not (rename or dropped):
+        return None
+    for j in joints:
+        j.set("name", rename.get(j.get("name", ""), j.get("name", "")))
+        tag = j.find("mimic")
+        if tag is not None:
+            tag.set("joint", rename.get(tag.get("joint", ""), tag.get("joint", "")))
+    return ET.tostring(root, encoding="unicode"), {v: k for k, v in rename.items()}
 
 
 def _start_pose(full: pin.Model, srdf_path: Path | None, pose_name: str | None) -> np.ndarray:
@@ -720,19 +859,39 @@ def _check_limits(model: pin.Model, urdf: Path) -> None:
             )
 
 
-def _link_inertia(inertial: ET.Element) -> tuple[str, np.ndarray]:
-    """The mass text and the 3x3 inertia matrix of a URDF ``<inertial>`` element."""
+def _world_fixed_links(root: ET.Element) -> set[str]:
+    """The links that never move: the URDF's root and every link joined to it by
+    ``fixed`` joints only (Pinocchio merges them into its universe body)."""
+    joints = root.findall("joint")
+    children = {c.get("link") for j in joints if (c := j.find("child")) is not None}
+    fixed = {n for link in root.findall("link") if (n := link.get("name")) not in children}
+    grew = True
+    while grew:
+        grew = False
+        for j in joints:
+            parent, child = j.find("parent"), j.find("child")
+            if j.get("type") == "fixed" and parent is not None and child is not None:
+                if parent.get("link") in fixed and child.get("link") not in fixed:
+                    fixed.add(child.get("link", ""))
+                    grew = True
+    return fixed
+
+
+_INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
+
+
+def _link_inertia(inertial: ET.Element) -> tuple[str | None, np.ndarray, list[str]]:
+    """The mass text (``None`` without ``<mass value=>``), the 3x3 inertia matrix of a URDF
+    ``<inertial>`` element (0 where not given) and the inertia attributes it lacks."""
     mass_el = inertial.find("mass")
-    mass = mass_el.get("value", "0") if mass_el is not None else "0"
+    mass = mass_el.get("value") if mass_el is not None else None
     it = inertial.find("inertia")
-    a = {
-        k: (it.get(k, "0") if it is not None else "0")
-        for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
-    }
+    attrs = it.attrib if it is not None else {}
+    missing = [k for k in _INERTIA_KEYS if k not in attrs]
     try:
-        v = {k: float(x) for k, x in a.items()}
+        v = {k: float(attrs.get(k, "0")) for k in _INERTIA_KEYS}
     except ValueError:
-        v = {k: float("nan") for k in a}
+        v = {k: float("nan") for k in _INERTIA_KEYS}
     matrix = np.array(
         [
             [v["ixx"], v["ixy"], v["ixz"]],
@@ -740,66 +899,107 @@ def _link_inertia(inertial: ET.Element) -> tuple[str, np.ndarray]:
             [v["ixz"], v["iyz"], v["izz"]],
         ]
     )
-    return mass, matrix
+    return mass, matrix, missing
 
 
-def _check_inertials(root: ET.Element, urdf: Path) -> None:
-    """Refuse a link whose mass is negative or not finite, or whose inertia matrix is not
-    finite, not positive semi-definite, or breaks the triangle inequality (no rigid body has it).
+#: Round-off allowed below zero on a principal moment [kg·m²] (beside 1e-9 of the largest).
+_INERTIA_ATOL = 1e-12
 
-    A zero eigenvalue is allowed (a thin rod about its axis, as the paper's plant).
+
+def _check_inertials(root: ET.Element, urdf: Path, fixed: set[str]) -> tuple[list[str], list[str]]:
+    """Refuse a moving link whose mass is missing, negative or not finite, or whose
+    inertia is missing, not finite or not positive semi-definite (none can be simulated);
+    return the links of ``fixed`` whose data is ignored, and one note per moving link
+    accepted although odd.
+
+    A link in ``fixed`` never moves: its inertial data is ignored whatever it is (the
+    Bullet convention gives a static base mass 0 and a non-zero inertia); such links
+    are returned when their data would be refused or noted on a moving link. On a moving
+    link, moments that break the triangle inequality (no rigid body has them, but
+    they simulate) and a zero mass with an inertia (added to the body it is fixed
+    to; a body that ends up with no mass but an inertia is refused by
+    :func:`_check_moving_bodies`) give a note. A zero eigenvalue is allowed (a thin
+    rod about its axis, as the paper's plant).
     """
+    notes, ignored = [], []
     for link in root.iter("link"):
         inertial = link.find("inertial")
         if inertial is None:
             continue
         name = link.get("name", "?")
-        mass_text, inertia = _link_inertia(inertial)
+        where = f"link {name!r} of {str(urdf)!r}"
+        mass_text, inertia, missing = _link_inertia(inertial)
         try:
-            mass = float(mass_text)
+            mass = float(mass_text) if mass_text is not None else float("nan")
         except ValueError:
             mass = float("nan")
-        if not (np.isfinite(mass) and mass >= 0):
+        eig = np.linalg.eigvalsh(inertia) if np.all(np.isfinite(inertia)) else np.full(3, np.nan)
+        tol = 1e-9 * float(np.max(np.abs(eig))) + _INERTIA_ATOL
+        triangle = bool(eig[2] > eig[0] + eig[1] + tol)
+        massless = mass == 0 and bool(np.any(inertia))
+        odd = not (np.isfinite(mass) and mass >= 0 and np.all(np.isfinite(eig)) and eig[0] >= -tol)
+        if name in fixed:
+            if odd or missing or triangle or massless or inertial.find("inertia") is None:
+                ignored.append(name)
+            continue
+        if mass_text is None:
             raise URDFError(
-                f"link {name!r} of {str(urdf)!r} has mass {mass_text!r}; a mass must be finite and >= 0 [kg]"
+                f"{where} has an <inertial> without <mass value=...>; Pinocchio's parser "
+                "would drop it (give the mass [kg], or remove the <inertial> of a massless link)"
+            )
+        if not (np.isfinite(mass) and mass >= 0):
+            raise URDFError(f"{where} has mass {mass_text!r}; a mass must be finite and >= 0 [kg]")
+        if inertial.find("inertia") is None or missing:
+            raise URDFError(
+                f"{where} has an <inertial> whose <inertia> lacks "
+                f"{', '.join(missing or _INERTIA_KEYS)}; Pinocchio's parser would drop its "
+                f"inertia (give all of {', '.join(_INERTIA_KEYS)} [kg·m²])"
             )
         if not np.all(np.isfinite(inertia)):
+            raise URDFError(f"{where} has a non-finite inertia {inertia.tolist()}")
+        if eig[0] < -tol:
             raise URDFError(
-                f"link {name!r} of {str(urdf)!r} has a non-finite inertia {inertia.tolist()}"
+                f"{where} has an inertia with principal moments "
+                f"{np.array2string(eig, precision=4)} [kg·m²]; they must be >= 0 "
+                "(positive semi-definite) on a moving link"
             )
-        if mass == 0 and np.any(inertia):
-            raise URDFError(
-                f"link {name!r} of {str(urdf)!r} has zero mass but a non-zero inertia "
-                f"{inertia.tolist()} [kg·m²]; a body without mass has no inertia"
+        if massless:
+            notes.append(
+                f"link {name!r} has zero mass but a non-zero inertia (kept, added to the body "
+                "it is fixed to)"
             )
-        eig = np.linalg.eigvalsh(inertia)
-        tol = 1e-9 * max(float(np.max(np.abs(eig))), 1e-12)
-        if eig[0] < -tol or eig[2] > eig[0] + eig[1] + tol:
-            raise URDFError(
-                f"link {name!r} of {str(urdf)!r} has an inertia with principal moments "
-                f"{np.array2string(eig, precision=4)} [kg·m²]; they must be >= 0 and each at most "
-                "the sum of the other two (positive semi-definite, triangle inequality)"
+        elif triangle:
+            notes.append(
+                f"link {name!r} has principal moments {np.array2string(eig, precision=4)} "
+                "[kg·m²] breaking the triangle inequality (no rigid body has them; simulated "
+                "as given)"
             )
+    return ignored, notes
 
 
 def _check_moving_bodies(model: pin.Model, urdf: Path) -> None:
-    """Refuse a moving joint that carries no mass at all (nothing after it has mass or
-    inertia, so its row of the mass matrix is zero and ABA divides by zero), and a mass
+    """Refuse a moving body (a joint's link with the links fixed to it) that has no mass
+    but an inertia, a moving joint that carries no mass at all (nothing after it has mass
+    or inertia, so its row of the mass matrix is zero and ABA divides by zero), and a mass
     matrix that is not positive definite at the neutral configuration."""
     for jid in range(1, model.njoints):
+        link = next(
+            (f.name for f in model.frames if f.parentJoint == jid and f.type == pin.FrameType.BODY),
+            model.names[jid],
+        )
+        body = model.inertias[jid]
+        if body.mass <= 0 and np.any(body.inertia):
+            raise URDFError(
+                f"link {link!r} of {str(urdf)!r} has zero mass but a non-zero inertia "
+                f"{np.asarray(body.inertia).tolist()} [kg·m²] (with what is fixed to it); "
+                "a body without mass has no inertia"
+            )
         sub = model.subtrees[jid]
         if all(model.inertias[k].mass <= 0 and not np.any(model.inertias[k].inertia) for k in sub):
-            link = next(
-                (
-                    f.name
-                    for f in model.frames
-                    if f.parentJoint == jid and f.type == pin.FrameType.BODY
-                ),
-                model.names[jid],
-            )
             raise URDFError(
                 f"link {link!r} of {str(urdf)!r}, moved by joint {model.names[jid]!r}, has zero mass "
-                "and nothing with mass is attached after it; every moving link needs mass > 0 [kg]"
+                "and nothing with mass is attached after it; every moving link needs mass > 0 [kg] "
+                f"(or lock the joint: lock_joints=[{model.names[jid]!r}])"
             )
     M = pin.crba(model, model.createData(), pin.neutral(model))
     M = 0.5 * (M + M.T) + np.diag(np.asarray(model.armature, dtype=float))
@@ -829,7 +1029,9 @@ class _Mimic:
 def _urdf_mimics(urdf: Path) -> dict[str, _Mimic]:
     """The URDF's mimic joints by name (an empty dict when it has none)."""
     out: dict[str, _Mimic] = {}
-    for joint in ET.parse(urdf).getroot().iter("joint"):
+    root = ET.parse(urdf).getroot()
+    names = {j.get("name") for j in root.findall("joint")}
+    for joint in root.iter("joint"):
         tag = joint.find("mimic")
         if tag is None or joint.attrib.get("type") == "fixed":
             continue
@@ -837,6 +1039,8 @@ def _urdf_mimics(urdf: Path) -> dict[str, _Mimic]:
         dyn = joint.find("dynamics")
         lim = limit.attrib if limit is not None else {}
         dy = dyn.attrib if dyn is not None else {}
+        if tag.attrib.get("joint") not in names:
+            continue  # names no joint: an independent joint (load_robot warns)
         out[joint.attrib["name"]] = _Mimic(
             master=tag.attrib["joint"],
             multiplier=float(tag.attrib.get("multiplier", 1.0)),
