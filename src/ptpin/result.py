@@ -7,7 +7,10 @@ import contextlib
 import csv
 import json
 import os
+import struct
 import tempfile
+import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError, OutputExistsError
+from .errors import ConfigurationError, InputFileNotFoundError, OutputExistsError
 
 __all__ = ["SimulationResult", "atomic_write"]
 
@@ -187,15 +190,45 @@ class SimulationResult:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SimulationResult:
-        """Read a result written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as f:
-            kw = {k: f[k] for k in (*_ARRAYS, "joint_pos", "error")}
-            internals = {
-                k[len("internal__") :]: f[k] for k in f.files if k.startswith("internal__")
-            }
-            meta = json.loads(str(f["meta_json"]))
-            contact = f["stop_contact"] if "stop_contact" in f.files else None
-        return cls(**kw, internals=internals, meta=meta, stop_contact=contact)
+        """Read a result written by :meth:`save`, every member checked.
+
+        Raises:
+            InputFileNotFoundError: No file at ``path``.
+            ConfigurationError: The file is not a result: not an npz archive, truncated
+                or damaged (a bad checksum, a corrupt stream), a member missing, of the
+                wrong type or shape (arrays of different lengths), or metadata that is not
+                a JSON object. The message names the file and the member.
+        """
+        path = Path(path)
+        where = f"result file {str(path)!r}"
+        if not path.is_file():
+            raise InputFileNotFoundError(f"{where} does not exist (or is not a file)")
+        member = "the archive"
+        try:
+            f = np.load(path, allow_pickle=False)
+            if not isinstance(f, np.lib.npyio.NpzFile):
+                raise ValueError("it holds one array, not an npz archive of a result")
+            with f:
+                arrays = {}
+                for member in (*_ARRAYS, "joint_pos", "error"):
+                    arrays[member] = f[member]
+                internals = {}
+                for member in (k for k in f.files if k.startswith("internal__")):
+                    internals[member[len("internal__") :]] = f[member]
+                member = "stop_contact"
+                contact = f[member] if member in f.files else None
+                member = "meta_json"
+                meta = json.loads(str(f[member]))
+        except _DAMAGED as exc:
+            what = f"no member {member!r}" if isinstance(exc, KeyError) else f"{member}: {exc}"
+            raise ConfigurationError(
+                f"{where} cannot be read as a result (damaged, truncated or not written by "
+                f"SimulationResult.save?): {what}"
+            ) from exc
+        if not isinstance(meta, dict):
+            raise ConfigurationError(f"{where}: meta_json must be a JSON object, got {meta!r:.80}")
+        _check_shapes(where, arrays, internals, contact)
+        return cls(**arrays, internals=internals, meta=meta, stop_contact=contact)
 
     def to_csv(self, path: str | os.PathLike[str], *, overwrite: bool = True) -> Path:
         """Write one row per sample, one column per scalar signal (atomically:
@@ -255,6 +288,60 @@ class SimulationResult:
                 f"no internal {name!r} in this result; logged: {', '.join(self.internals) or 'none'}"
             )
         return self.internals[name]
+
+
+#: What numpy and zipfile raise on a damaged archive (a bad header, checksum or stream;
+#: a member missing; an unknown compression method in a flipped byte).
+_DAMAGED = (
+    ValueError,
+    KeyError,
+    EOFError,
+    OSError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    struct.error,
+    OverflowError,
+)
+
+
+def _check_shapes(
+    where: str,
+    arrays: dict[str, np.ndarray],
+    internals: dict[str, np.ndarray],
+    contact: np.ndarray | None,
+) -> None:
+    """Refuse members of the wrong kind or shape: t (N,) and q (N, nq) numbers, the joint
+    signals (N, nv) numbers, ``saturated`` and ``stop_contact`` (N, nv) booleans, every
+    internal N rows (one length N for all)."""
+    t, q, v = arrays["t"], arrays["q"], arrays["v"]
+    n = t.shape[0] if t.ndim == 1 else -1
+    nv = v.shape[1] if v.ndim == 2 else -1
+
+    def bad(name: str, a: np.ndarray, expected: str) -> ConfigurationError:
+        return ConfigurationError(
+            f"{where}: member {name!r} has shape {a.shape} and dtype {a.dtype}; expected "
+            f"{expected} (N = {n} samples of t, nv = {nv} joints of v)"
+        )
+
+    if n < 0 or t.dtype.kind not in "iuf":
+        raise bad("t", t, "a 1-D array of times [s]")
+    if nv < 0 or v.shape[0] != n or v.dtype.kind not in "iuf":
+        raise bad("v", v, "numbers of shape (N, nv)")
+    if q.ndim != 2 or q.shape[0] != n or q.dtype.kind not in "iuf":
+        raise bad("q", q, "numbers of shape (N, nq)")
+    for name, a in arrays.items():
+        if name in ("t", "q"):
+            continue
+        kinds = "b" if name == "saturated" else "iuf"
+        if a.shape != (n, nv) or a.dtype.kind not in kinds:
+            kind = "booleans" if name == "saturated" else "numbers"
+            raise bad(name, a, f"{kind} of shape (N, nv) = ({n}, {nv})")
+    if contact is not None and (contact.shape != (n, nv) or contact.dtype.kind != "b"):
+        raise bad("stop_contact", contact, f"booleans of shape (N, nv) = ({n}, {nv})")
+    for name, a in internals.items():
+        if a.ndim == 0 or a.shape[0] != n or a.dtype.kind not in "biuf":
+            raise bad(f"internal__{name}", a, f"numbers with N = {n} rows")
 
 
 def _jsonable(x: Any) -> Any:

@@ -788,13 +788,19 @@ def _start_pose(full: pin.Model, srdf_path: Path | None, pose_name: str | None) 
 
     Raises:
         URDFNotFoundError: The SRDF file does not exist.
+        URDFError: It cannot be read (not XML, a pose name that is not UTF-8...).
         UnknownNameError: No pose of that name.
     """
-    if srdf_path is not None:
-        if not srdf_path.is_file():
-            raise URDFNotFoundError(f"SRDF file {str(srdf_path)!r} does not exist")
-        pin.loadReferenceConfigurations(full, str(srdf_path), False)
-    poses = {str(e.key()): np.array(e.data(), dtype=float) for e in full.referenceConfigurations}
+    if srdf_path is not None and not srdf_path.is_file():
+        raise URDFNotFoundError(f"SRDF file {str(srdf_path)!r} does not exist")
+    try:
+        if srdf_path is not None:
+            pin.loadReferenceConfigurations(full, str(srdf_path), False)
+        poses = {
+            str(e.key()): np.array(e.data(), dtype=float) for e in full.referenceConfigurations
+        }
+    except (ValueError, RuntimeError) as exc:  # UnicodeDecodeError is a ValueError
+        raise URDFError(f"SRDF file {str(srdf_path)!r} could not be read: {exc}") from exc
     if pose_name is not None and pose_name not in poses:
         raise UnknownNameError("pose", pose_name, sorted(poses) or ["(robot has no SRDF poses)"])
     return poses[pose_name] if pose_name is not None else pin.neutral(full)
@@ -1041,19 +1047,25 @@ def _urdf_mimics(urdf: Path) -> dict[str, _Mimic]:
         dy = dyn.attrib if dyn is not None else {}
         if tag.attrib.get("joint") not in names:
             continue  # names no joint: an independent joint (load_robot warns)
-        out[joint.attrib["name"]] = _Mimic(
-            master=tag.attrib["joint"],
-            multiplier=float(tag.attrib.get("multiplier", 1.0)),
-            offset=float(tag.attrib.get("offset", 0.0)),
-            lower=float(lim.get("lower", -np.inf))
-            if joint.attrib.get("type") != "continuous"
-            else -np.inf,
-            upper=float(lim.get("upper", np.inf))
-            if joint.attrib.get("type") != "continuous"
-            else np.inf,
-            damping=float(dy.get("damping", 0.0)),
-            friction=float(dy.get("friction", 0.0)),
-        )
+        try:
+            out[joint.attrib["name"]] = _Mimic(
+                master=tag.attrib["joint"],
+                multiplier=float(tag.attrib.get("multiplier", 1.0)),
+                offset=float(tag.attrib.get("offset", 0.0)),
+                lower=float(lim.get("lower", -np.inf))
+                if joint.attrib.get("type") != "continuous"
+                else -np.inf,
+                upper=float(lim.get("upper", np.inf))
+                if joint.attrib.get("type") != "continuous"
+                else np.inf,
+                damping=float(dy.get("damping", 0.0)),
+                friction=float(dy.get("friction", 0.0)),
+            )
+        except (KeyError, ValueError) as exc:
+            raise URDFError(
+                f"mimic joint {joint.attrib.get('name')!r} of {str(urdf)!r} has a missing or "
+                f"non-numeric attribute: {exc}"
+            ) from exc
     return out
 
 

@@ -136,13 +136,23 @@ def from_csv(
         by_name = _match_columns(p, names, cols, list(joint_names))
         if by_name is not None:
             cols, names = by_name, list(joint_names)
-    return Spline(data[:, t_col], data[:, cols], bc_type=bc_type, names=names)
+    try:
+        return Spline(data[:, t_col], data[:, cols], bc_type=bc_type, names=names)
+    except ConfigurationError as exc:  # times not increasing, an overflowing spline
+        raise ConfigurationError(f"trajectory file {str(p)!r}: {exc}") from exc
 
 
 def _read_table(p: Path) -> tuple[list[str] | None, np.ndarray]:
     """The header (or None) and the numbers of a CSV file, every row checked."""
-    with p.open(newline="") as fh:
-        rows = [(i + 1, r) for i, r in enumerate(csv.reader(fh)) if r and any(c.strip() for c in r)]
+    try:
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            rows = [
+                (i + 1, r) for i, r in enumerate(csv.reader(fh)) if r and any(c.strip() for c in r)
+            ]
+    except (UnicodeDecodeError, csv.Error, OSError) as exc:
+        raise ConfigurationError(
+            f"trajectory file {str(p)!r} cannot be read as UTF-8 CSV text: {exc}"
+        ) from exc
     if not rows:
         raise ConfigurationError(f"trajectory file {str(p)!r} is empty")
     header: list[str] | None = None
