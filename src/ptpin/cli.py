@@ -302,10 +302,13 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
 
 def _check_html_target(args: argparse.Namespace) -> None:
-    """Refuse an --html path before the run: a missing folder, or a file not to overwrite."""
+    """Refuse an --html path before the run: a missing folder (other than the --out folder
+    the run creates), or a file not to overwrite."""
     if not args.html:
         return
-    if not Path(args.html).resolve().parent.is_dir():
+    folder = Path(args.html).resolve().parent
+    made_by_run = args.out is not None and folder == Path(args.out).resolve()
+    if not (folder.is_dir() or made_by_run):
         raise ConfigurationError(f"--html {args.html!r}: its folder does not exist")
     if Path(args.html).exists() and not args.force:
         raise OutputExistsError(f"--html {args.html!r} exists; pass --force to replace it")

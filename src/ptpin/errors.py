@@ -33,6 +33,8 @@ __all__ = [
     "URDFNotFoundError",
     "URDFWarning",
     "UnknownNameError",
+    "ViewerError",
+    "ViewerTimeoutError",
 ]
 
 
@@ -174,6 +176,22 @@ class KernelBuildError(PtpinError, RuntimeError):
     def __init__(self, message: str, *, output: str = "") -> None:
         super().__init__(message)
         self.output = output
+
+
+class ViewerError(PtpinError, RuntimeError):
+    """The meshcat viewer cannot start its server or talk to it."""
+
+
+class ViewerTimeoutError(ViewerError, TimeoutError):
+    """The meshcat server did not answer (or start) within the viewer's timeout.
+
+    Attributes:
+        timeout: The timeout that ran out [s].
+    """
+
+    def __init__(self, message: str, *, timeout: float) -> None:
+        super().__init__(message)
+        self.timeout = timeout
 
 
 class KernelCacheWarning(UserWarning):

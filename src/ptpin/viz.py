@@ -20,8 +20,13 @@
   line saying so. Meshes under ``package://`` roots elsewhere are found with
   ``load_robot(..., package_dirs=[...])`` (``--mesh-dir``).
 
-The meshcat server is started on 127.0.0.1 only. Without the ``meshcat``
-package every entry point raises ``ImportError`` naming the extra to install.
+The meshcat server is started on 127.0.0.1 only. Every exchange with it (its
+start, each scene command) gives up after ``timeout`` seconds
+(:data:`DEFAULT_TIMEOUT` = 20 s; ``Viewer(timeout=...)``,
+``export_html(timeout=...)``) with a :class:`~ptpin.errors.ViewerTimeoutError`:
+a server that accepts connections but never answers, or nothing listening at
+``zmq_url``, cannot hang a run. Without the ``meshcat`` package every entry
+point raises ``ImportError`` naming the extra to install.
 """
 
 from __future__ import annotations
@@ -31,9 +36,11 @@ import base64
 import contextlib
 import gzip
 import io
+import queue
 import re
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -41,10 +48,12 @@ from typing import Any
 
 import numpy as np
 
+from .errors import ConfigurationError, ViewerError, ViewerTimeoutError
 from .result import SimulationResult
 from .robot import Robot
 
 __all__ = [
+    "DEFAULT_TIMEOUT",
     "GEOMETRIES",
     "Viewer",
     "compress_html",
@@ -61,6 +70,12 @@ _INSTALL = (
 #: What a viewer can draw the robot with.
 GEOMETRIES = ("visual", "collision", "shapes")
 
+#: Seconds the viewer waits for the meshcat server to start, and for each answer.
+DEFAULT_TIMEOUT = 20.0
+
+#: The command that starts the loopback server (it prints its two URLs first).
+_SERVER_CMD = [sys.executable, "-m", "ptpin._meshcat_server"]
+
 
 def _meshcat() -> Any:
     try:
@@ -71,22 +86,51 @@ def _meshcat() -> Any:
     return meshcat
 
 
-class _LoopbackServer:
-    """A meshcat server subprocess on 127.0.0.1 (see :mod:`ptpin._meshcat_server`)."""
+def _check_timeout(timeout: float) -> float:
+    timeout = float(timeout)
+    if not (timeout > 0 and timeout < float("inf")):
+        raise ConfigurationError(f"viewer timeout must be finite and > 0 [s], got {timeout}")
+    return timeout
 
-    def __init__(self) -> None:
+
+class _LoopbackServer:
+    """A meshcat server subprocess on 127.0.0.1 (see :mod:`ptpin._meshcat_server`).
+
+    Raises:
+        ViewerTimeoutError: It printed no URLs within ``timeout`` [s] (it is killed).
+        ViewerError: It exited, or printed something else.
+    """
+
+    def __init__(self, timeout: float = DEFAULT_TIMEOUT) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "ptpin._meshcat_server"],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
+            _SERVER_CMD, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
         )
         assert self.proc.stdout is not None
-        lines = [self.proc.stdout.readline().strip() for _ in range(2)]
-        urls = dict(line.split("=", 1) for line in lines if "=" in line)
-        if "zmq_url" not in urls:
+        lines: queue.Queue[str | None] = queue.Queue()
+        threading.Thread(target=_pump, args=(self.proc.stdout, lines), daemon=True).start()
+        got: list[str] = []
+        deadline = time.monotonic() + timeout
+        while len(got) < 2:
+            try:
+                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                self.close()
+                raise ViewerTimeoutError(
+                    f"the meshcat server did not start within {timeout:g} s (it printed "
+                    f"{got!r}); pass a longer timeout=",
+                    timeout=timeout,
+                ) from None
+            if line is None:  # it exited
+                self.close()
+                raise ViewerError(
+                    f"the meshcat server exited ({self.proc.returncode}) before it started; "
+                    f"it printed {got!r}"
+                )
+            got.append(line.strip())
+        urls = dict(line.split("=", 1) for line in got if "=" in line)
+        if "zmq_url" not in urls or "web_url" not in urls:
             self.close()
-            raise RuntimeError(f"the meshcat server did not start (it printed {lines!r})")
+            raise ViewerError(f"the meshcat server did not start (it printed {got!r})")
         self.zmq_url, self.web_url = urls["zmq_url"], urls["web_url"]
         atexit.register(self.close)
 
@@ -97,6 +141,33 @@ class _LoopbackServer:
                 self.proc.wait(timeout=5)
             except subprocess.TimeoutExpired:  # pragma: no cover
                 self.proc.kill()
+
+
+def _pump(stream: Any, lines: queue.Queue[str | None]) -> None:
+    """Put each line of ``stream`` on ``lines``, then ``None`` at its end."""
+    for line in stream:
+        lines.put(line)
+    lines.put(None)
+
+
+def _timed_window(zmq_url: str, timeout: float) -> Any:
+    """A meshcat ``ViewerWindow`` on ``zmq_url`` whose socket gives up after ``timeout``
+    [s] (``zmq.Again``) instead of waiting for ever, and never lingers at exit."""
+    import zmq
+    from meshcat.visualizer import ViewerWindow
+
+    class _Window(ViewerWindow):  # type: ignore[misc]
+        def connect_zmq(self) -> None:
+            old = getattr(self, "zmq_socket", None)
+            if old is not None:
+                old.close(linger=0)
+            self.zmq_socket = self.context.socket(zmq.REQ)
+            for opt in (zmq.RCVTIMEO, zmq.SNDTIMEO):
+                self.zmq_socket.setsockopt(opt, max(1, int(timeout * 1000)))
+            self.zmq_socket.setsockopt(zmq.LINGER, 0)
+            self.zmq_socket.connect(self.zmq_url)
+
+    return _Window(zmq_url=zmq_url, start_server=False, server_args=[])
 
 
 class Viewer:
@@ -110,6 +181,11 @@ class Viewer:
         geometry: ``"visual"`` (meshes, default), ``"collision"`` (lighter) or
             ``"shapes"`` (capsules along the links, no files needed); missing
             meshes fall back to shapes with a one-line message on stderr.
+        timeout: Seconds to wait for the server to start and for each of its answers.
+
+    Raises:
+        ViewerTimeoutError: The server did not start or answer within ``timeout``
+            (here or in any later call; the viewer is then closed).
     """
 
     def __init__(
@@ -120,25 +196,49 @@ class Viewer:
         reference_color: tuple[float, float, float, float] = (0.2, 0.6, 1.0, 0.35),
         zmq_url: str | None = None,
         geometry: str = "visual",
+        timeout: float = DEFAULT_TIMEOUT,
     ) -> None:
         meshcat = _meshcat()
         import pinocchio as pin
         from pinocchio.visualize import MeshcatVisualizer
 
         self.robot = robot
-        self._server = None if zmq_url else _LoopbackServer()
-        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its URL; self.url has it
-            self.viewer = meshcat.Visualizer(zmq_url=zmq_url or self._server.zmq_url)  # type: ignore[union-attr]
+        self.timeout = _check_timeout(timeout)
+        self._server = None if zmq_url else _LoopbackServer(self.timeout)
+        self._zmq_url = zmq_url or self._server.zmq_url  # type: ignore[union-attr]
+        with self._answering(), contextlib.redirect_stdout(io.StringIO()):  # it prints its URL
+            self.viewer = meshcat.Visualizer(window=_timed_window(self._zmq_url, self.timeout))
         visual = robot_geometry(robot, geometry)
         # one geometry model only: a second one would double the scene (and the HTML)
         self.actual = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual, copy_models=True)
-        self.actual.initViewer(viewer=self.viewer)
-        self.actual.loadViewerModel(rootNodeName="robot")
         self.ref = None
-        if reference:
-            self.ref = MeshcatVisualizer(robot.model, pin.GeometryModel(), visual, copy_models=True)
-            self.ref.initViewer(viewer=self.viewer)
-            self.ref.loadViewerModel(rootNodeName="reference", visual_color=list(reference_color))
+        with self._answering():
+            self.actual.initViewer(viewer=self.viewer)
+            self.actual.loadViewerModel(rootNodeName="robot")
+            if reference:
+                self.ref = MeshcatVisualizer(
+                    robot.model, pin.GeometryModel(), visual, copy_models=True
+                )
+                self.ref.initViewer(viewer=self.viewer)
+                self.ref.loadViewerModel(
+                    rootNodeName="reference", visual_color=list(reference_color)
+                )
+
+    @contextlib.contextmanager
+    def _answering(self) -> Any:
+        """Turn a server that does not answer in time (``zmq.Again``) into a
+        :class:`ViewerTimeoutError`, closing the viewer."""
+        import zmq
+
+        try:
+            yield
+        except zmq.Again as exc:
+            self.close()
+            raise ViewerTimeoutError(
+                f"the meshcat server at {self._zmq_url} did not answer within "
+                f"{self.timeout:g} s; is it running? (Viewer(timeout=...) waits longer)",
+                timeout=self.timeout,
+            ) from exc
 
     @property
     def url(self) -> str:
@@ -147,9 +247,10 @@ class Viewer:
 
     def show(self, q: np.ndarray, q_ref: np.ndarray | None = None) -> None:
         """Pose the robot at configuration q [nq] and the reference at joint positions q_ref [nv]."""
-        self.actual.display(q)
-        if self.ref is not None and q_ref is not None:
-            self.ref.display(self.robot.configuration(q_ref))
+        with self._answering():
+            self.actual.display(q)
+            if self.ref is not None and q_ref is not None:
+                self.ref.display(self.robot.configuration(q_ref))
 
     def replay(self, result: SimulationResult, *, speed: float = 1.0, fps: float = 30.0) -> None:
         """Play a result at ``speed`` x real time, ``fps`` frames per second."""
@@ -201,11 +302,16 @@ class Viewer:
         if result is not None and len(result):
             # the static scene shows the first sample (what a browser draws before playing)
             self.show(result.q[0], result.q_ref[0] if self.robot.one_dof else None)
-            self.viewer.set_animation(self.animation(result, fps=fps), play=True, repetitions=0)
-        return self.viewer.static_html()
+            with self._answering():
+                self.viewer.set_animation(self.animation(result, fps=fps), play=True, repetitions=0)
+        with self._answering():
+            return str(self.viewer.static_html())
 
     def close(self) -> None:
-        """Stop the meshcat server this viewer started."""
+        """Close the connection, and stop the meshcat server this viewer started."""
+        window = getattr(getattr(self, "viewer", None), "window", None)
+        if window is not None:
+            window.zmq_socket.close(linger=0)
         if self._server is not None:
             self._server.close()
 
@@ -311,6 +417,7 @@ def export_html(
     fps: float = 30.0,
     geometry: str = "collision",
     compress: bool = True,
+    timeout: float = DEFAULT_TIMEOUT,
 ) -> Path:
     """Write a self-contained HTML animation of ``result`` to ``path``.
 
@@ -321,8 +428,12 @@ def export_html(
         fps: Frames per simulated second (the log is sampled at this rate).
         geometry: What to draw (see :class:`Viewer`); ``"collision"`` keeps it light.
         compress: gzip every scene command (the browser inflates it).
+        timeout: Seconds to wait for the meshcat server (see :class:`Viewer`).
+
+    Raises:
+        ViewerTimeoutError: The meshcat server did not start or answer in time.
     """
-    viewer = Viewer(robot, geometry=geometry)
+    viewer = Viewer(robot, geometry=geometry, timeout=timeout)
     try:
         html = viewer.html(result, fps=fps)
     finally:
