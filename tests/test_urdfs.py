@@ -323,3 +323,24 @@ def test_package_uri_of_a_missing_absolute_path_is_a_mesh_not_found_error(tmp_pa
     robot = ptpin.load_robot(urdf)
     with pytest.raises(ptpin.MeshNotFoundError, match=r"mesh 'package:///.*none\.stl' of"):
         _ = robot.visual_model
+
+
+def test_example_robot_data_package_uris_resolve_from_a_urdf_loaded_by_path():
+    # talos_full_v2 names its meshes package:///example-robot-data/robots/...: Pinocchio
+    # finds them under share/ (folder + "/" + "/example-robot-data/..."), five levels up
+    urdf = example_robot_data_dir() / "talos_data/robots/talos_full_v2.urdf"
+    assert "package:///example-robot-data/robots/" in urdf.read_text()
+    robot = _load_quiet(urdf)
+    geom = robot.collision_model  # no MeshNotFoundError, no capsules
+    plain = pin.buildModelFromUrdf(str(urdf))
+    share = str(example_robot_data_dir().parents[1])
+    ref = pin.buildGeomFromUrdf(plain, str(urdf), pin.GeometryType.COLLISION, None, [share])
+    assert [o.name for o in geom.geometryObjects] == [o.name for o in ref.geometryObjects]
+    assert [o.meshPath for o in geom.geometryObjects] == [o.meshPath for o in ref.geometryObjects]
+    # placed alike by the reordered mimic model and by Pinocchio's plain one (at q = 0)
+    data, gdata = robot.model.createData(), geom.createData()
+    pin.updateGeometryPlacements(robot.model, data, geom, gdata, pin.neutral(robot.model))
+    pdata, rdata = plain.createData(), ref.createData()
+    pin.updateGeometryPlacements(plain, pdata, ref, rdata, pin.neutral(plain))
+    for a, b in zip(gdata.oMg, rdata.oMg, strict=True):
+        np.testing.assert_allclose(a.homogeneous, b.homogeneous, atol=1e-12)

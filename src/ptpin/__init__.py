@@ -28,6 +28,8 @@ from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, 
     URDFError,
     URDFNotFoundError,
     URDFWarning,
+    ViewerError,
+    ViewerTimeoutError,
 )
 from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
@@ -109,6 +111,8 @@ __all__ += [
     "OutputExistsError",
     "URDFNotFoundError",
     "URDFWarning",
+    "ViewerError",
+    "ViewerTimeoutError",
 ]
 
 

@@ -514,11 +514,14 @@ def _mesh_paths(urdf: Path) -> list[str]:
 
 def _mesh_dirs(urdf: Path, package_dirs: Sequence[str]) -> list[str]:
     """The folders Pinocchio is given to resolve the URDF's meshes: ``package_dirs``,
-    and ``/`` last when a mesh is named ``package:///abs/path`` (Pinocchio joins
-    ``folder + "/" + "/abs/path"``, so only ``/`` finds the absolute path)."""
+    then, when a mesh is named ``package:///path``, every folder above the URDF and
+    ``/`` last. Pinocchio joins ``folder + "/" + "/path"``: ``package:///a/b.stl`` is
+    ``a/b.stl`` under some folder (example-robot-data writes
+    ``package:///example-robot-data/robots/...``, found under its ``share``), or the
+    absolute path ``/a/b.stl`` (found through ``/``)."""
     dirs = list(package_dirs)
-    if any(f.startswith("package:///") for f in _mesh_paths(urdf)) and "/" not in dirs:
-        dirs.append("/")
+    if any(f.startswith("package:///") for f in _mesh_paths(urdf)):
+        dirs += [str(p) for p in urdf.resolve().parents if str(p) not in dirs]
     return dirs
 
 
