@@ -206,6 +206,26 @@ def test_every_example_robot_data_urdf_pinocchio_can_load_loads(urdf):
     assert set(robot.model.names) == set(plain.names)
 
 
+def test_the_unsimulatable_example_robot_data_files_say_why_and_how():
+    erd = example_robot_data_dir()
+    # iCub: neck_yaw and neck_roll line up at q = 0, so M(q0) is singular there
+    with pytest.raises(
+        ptpin.URDFError, match=r"not positive definite .*\['neck_yaw', 'neck_roll'\]"
+    ):
+        ptpin.load_robot(erd / "icub_description/robots/icub.urdf")
+    # Romeo's hands have no mass at all: the message says to lock them, and that works
+    romeo = erd / "romeo_description/urdf/romeo.urdf"
+    with pytest.raises(ptpin.URDFError, match=r"moved by joint 'LHand'.*lock_joints=\['LHand'\]"):
+        ptpin.load_robot(romeo)
+    robot = _load_quiet(romeo, lock_joints=["LHand", "RHand"])
+    assert robot.mimic_joints == () and "LFinger12" in robot.locked_joints
+    # romeo_laas_small: a moving link's inertia has a negative principal moment
+    with pytest.raises(
+        ptpin.URDFError, match=r"link 'LHipPitch_link' .* principal moments \[-0\.0027"
+    ):
+        ptpin.load_robot(erd / "romeo_description/urdf/romeo_laas_small.urdf")
+
+
 # ---- mimic joints Pinocchio visits before their master --------------------------------
 def test_talos_full_v2_loads_with_its_gripper_mimic_joints_honoured():
     urdf = example_robot_data_dir() / "talos_data/robots/talos_full_v2.urdf"

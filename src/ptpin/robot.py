@@ -1015,10 +1015,14 @@ def _check_moving_bodies(model: pin.Model, urdf: Path) -> None:
     eig = np.linalg.eigvalsh(M)
     if not (np.all(np.isfinite(eig)) and eig[0] > 1e-12 * max(eig[-1], 1e-300)):
         j = int(np.argmin(np.diag(M)))
+        names = [model.names[i] for i in range(1, model.njoints) for _ in range(model.nvs[i])]
+        mode = np.linalg.eigh(M)[1][:, 0] if np.all(np.isfinite(M)) else np.zeros(len(M))
+        moved = [names[i] for i in np.argsort(-np.abs(mode))[:4] if abs(mode[i]) > 0.1]
         raise URDFError(
             f"the mass matrix of {str(urdf)!r} is not positive definite at the neutral configuration "
-            f"(smallest eigenvalue {eig[0]:.3g}, largest {eig[-1]:.3g}; joint coordinate {j} has "
-            f"M_jj = {M[j, j]:.3g}): a moving link's mass or inertia is missing"
+            f"(smallest eigenvalue {eig[0]:.3g}, largest {eig[-1]:.3g}, a motion of joints "
+            f"{moved} that needs no effort; joint {names[j]!r} has M_jj = {M[j, j]:.3g}): a "
+            "moving link's mass or inertia is missing, or joint axes line up there"
         )
 
 
