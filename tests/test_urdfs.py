@@ -364,3 +364,16 @@ def test_example_robot_data_package_uris_resolve_from_a_urdf_loaded_by_path():
     pin.updateGeometryPlacements(plain, pdata, ref, rdata, pin.neutral(plain))
     for a, b in zip(gdata.oMg, rdata.oMg, strict=True):
         np.testing.assert_allclose(a.homogeneous, b.homogeneous, atol=1e-12)
+
+
+def test_the_command_line_prints_the_note_as_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "ptpin", "simulate", "--robot", str(DATA / BULLET[0])]
+    cmd += ["--duration", "0.01", "--quiet", "--out", str(tmp_path / "run")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    notes = [line for line in proc.stderr.splitlines() if line.strip()]
+    assert len(notes) == 1 and notes[0].startswith("ptpin: URDFWarning: URDF ")
+    assert "links ['slideBar'] never move" in notes[0]

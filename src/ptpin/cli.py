@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import tempfile
+import warnings
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
@@ -997,6 +998,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     debug = bool(getattr(args, "debug", False))
+    shown, warnings.formatwarning = warnings.formatwarning, _one_line_warning
     try:
         _check_times(args)
         return int(args.func(args))
@@ -1021,6 +1023,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             debug,
         )
         return EXIT_INTERNAL
+    finally:
+        warnings.formatwarning = shown
+
+
+def _one_line_warning(message: Any, category: type, *_: Any, **__: Any) -> str:
+    """A warning on stderr as one line, like an error (not Python's two, with the source)."""
+    return f"ptpin: {category.__name__}: {' '.join(str(message).split())}\n"
 
 
 def _print_error(message: str, debug: bool) -> None:
