@@ -28,6 +28,9 @@ from .errors import (  # issue 10: typed errors for callbacks, infeasible runs, 
     UnknownNameError,
     URDFError,
     URDFNotFoundError,
+    URDFWarning,
+    ViewerError,
+    ViewerTimeoutError,
 )
 from .feasibility import FeasibilityReport, check_feasibility
 from .integrators import RK4, Integrator, SemiImplicitEuler, get_integrator
@@ -109,6 +112,9 @@ __all__ += [
     "KernelBuildError",
     "OutputExistsError",
     "URDFNotFoundError",
+    "URDFWarning",
+    "ViewerError",
+    "ViewerTimeoutError",
 ]
 
 

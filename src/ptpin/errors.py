@@ -32,7 +32,10 @@ __all__ = [
     "SimulationDivergedError",
     "URDFError",
     "URDFNotFoundError",
+    "URDFWarning",
     "UnknownNameError",
+    "ViewerError",
+    "ViewerTimeoutError",
     "close_names",
 ]
 
@@ -200,6 +203,22 @@ class KernelBuildError(PtpinError, RuntimeError):
         self.output = output
 
 
+class ViewerError(PtpinError, RuntimeError):
+    """The meshcat viewer cannot start its server or talk to it."""
+
+
+class ViewerTimeoutError(ViewerError, TimeoutError):
+    """The meshcat server did not answer (or start) within the viewer's timeout.
+
+    Attributes:
+        timeout: The timeout that ran out [s].
+    """
+
+    def __init__(self, message: str, *, timeout: float) -> None:
+        super().__init__(message)
+        self.timeout = timeout
+
+
 class KernelCacheWarning(UserWarning):
     """The kernel cache cannot be written; a private temporary folder is used instead."""
 
@@ -211,3 +230,9 @@ class GainResolutionWarning(UserWarning):
 class PositionalColumnsWarning(UserWarning):
     """A table's columns are taken in file order because its header names no joint
     (pass ``by_position=True`` to say so and silence this)."""
+
+
+class URDFWarning(UserWarning):
+    """A URDF loads, but some of its data is ignored or not physical (a world-fixed
+    link's inertial data, moments breaking the triangle inequality, a mimic tag naming
+    no joint); the message names the links and joints."""
