@@ -290,11 +290,13 @@ def test_journal_keeps_records_ignores_a_cut_line_and_refuses_another_sweep(tmp_
     j.append(1, scen[1], {"payload": 0.5, "rms_e1_after_T": float("nan"), "error": ""})
     with j.path.open("a") as fh:
         fh.write('{"i": 0, "scenario": {"payload": 0.0}, "rec')  # killed mid-write
-    done = Journal(j.path).load(scen)
+    with pytest.warns(ptpin.errors.DamagedJournalWarning, match="line 2 is damaged or cut short"):
+        done = Journal(j.path).load(scen)
     assert list(done) == [1] and math.isnan(done[1]["rms_e1_after_T"])
     j.append(0, scen[0], {"payload": 0.0, "error": ""})  # a resumed sweep goes on appending
     j.append(1, scen[1], {"payload": 0.5, "error": ""})
-    assert sorted(Journal(j.path).load(scen)) == [0, 1]
+    with pytest.warns(ptpin.errors.DamagedJournalWarning, match="line 2 "):
+        assert sorted(Journal(j.path).load(scen)) == [0, 1]
     assert len(j.path.read_text().splitlines()) == 4  # one new line after the cut one, no blanks
     with pytest.raises(ptpin.ConfigurationError, match="written for another sweep"):
         Journal(j.path).load([{"payload": 0.0}, {"payload": 0.7}])

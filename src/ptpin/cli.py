@@ -17,11 +17,12 @@ renamed into place.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from .errors import (
     ConfigurationError,
     InfeasibleError,
     OutputExistsError,
+    OutputWriteError,
     PtpinError,
     SimulationDivergedError,
 )
@@ -41,10 +43,26 @@ __all__ = ["main"]
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_BOUND, EXIT_INFEASIBLE, EXIT_INTERRUPT = 0, 1, 2, 3, 4, 130
 
 
+#: What each command with an output folder writes (named by its mark of an unfinished run).
+_OUTPUTS = {
+    "compare": "comparison.csv, comparison.md and comparison.png",
+    "track": "metrics.json, result.npz and the plots",
+    "paper": "figures 2-8 and metrics.json",
+    "simulate": "result.npz",
+}
+
+
+#: What an unfinished run of a command keeps (named by its mark).
+_KEPT = {"compare": "Finished cells are kept in compare.journal.\n"}
+
+
 def _fresh_dir(out: str | None, prefix: str, args: argparse.Namespace | None = None) -> Path:
-    """The run's output folder: ``out`` if it is new or empty (or ``--force``), else a
-    new unique folder in the current one. Recorded in ``args.run_dir``."""
-    force = bool(getattr(args, "force", False))
+    """The run's output folder, claimed for this run (:class:`ptpin.outdir.OutputLock`)
+    and marked incomplete until the run is done: ``out`` if it is new or empty (or
+    ``--force``; or, with ``--resume``, an unfinished run's), else a new unique folder
+    in the current one. Recorded in ``args.run_dir``."""
+    from .outdir import LOCK_NAME, marker_path
+
     if out is None:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = Path(tempfile.mkdtemp(prefix=f"ptpin-{prefix}-{stamp}-", dir=Path.cwd()))
@@ -54,21 +72,105 @@ def _fresh_dir(out: str | None, prefix: str, args: argparse.Namespace | None = N
         path = Path(out)
         if path.exists() and not path.is_dir():
             raise OutputExistsError(f"--out {str(path)!r} is a file; give a folder")
-        if path.is_dir() and any(path.iterdir()) and not force:
-            raise OutputExistsError(
-                f"--out {str(path)!r} is not empty ({len(list(path.iterdir()))} entries); "
-                "choose a new folder, or pass --force to replace the files ptpin writes there"
-            )
         created = not path.exists()
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise ConfigurationError(f"cannot create --out {str(path)!r}: {exc.strerror}") from None
-    if not os.access(path, os.W_OK):
-        raise ConfigurationError(f"output folder {str(path)!r} is not writable")
-    if args is not None:
-        args.run_dir, args.run_dir_created = path, created
+    if args is None:
+        args = argparse.Namespace()
+    args.run_dir, args.run_dir_created = path, created
+    _claim(args, path, folder=True)
+    try:
+        entries = [e for e in path.iterdir() if e.name != LOCK_NAME]
+        _check_reuse(path, entries, marker_path(path).exists(), prefix, args)
+        if not os.access(path, os.W_OK):
+            raise ConfigurationError(f"output folder {str(path)!r} is not writable")
+        _mark(args, marker_path(path), prefix, done=_KEPT.get(prefix, ""))
+    except BaseException:
+        _cleanup_run_dir(args)
+        raise
     return path
+
+
+def _check_reuse(
+    path: Path, entries: list[Path], unfinished: bool, prefix: str, args: argparse.Namespace
+) -> None:
+    """Refuse to write into a non-empty folder unless --force (or --resume of an unfinished
+    run, for a command that has it)."""
+    force, resume = bool(getattr(args, "force", False)), bool(getattr(args, "resume", False))
+    if force or not entries:
+        return
+    if unfinished:
+        if resume:
+            return
+        how = "--resume to finish it, or " if hasattr(args, "resume") else ""
+        raise OutputExistsError(
+            f"--out {str(path)!r} holds an unfinished run (see {str(path / 'INCOMPLETE')!r}): "
+            f"pass {how}--force to start again"
+        )
+    raise OutputExistsError(
+        f"--out {str(path)!r} is not empty ({len(entries)} entries)"
+        + ("; it is complete (nothing to resume)" if resume else "")
+        + "; choose a new folder, or pass --force to replace the files ptpin writes there"
+    )
+
+
+def _command_line(args: argparse.Namespace, *, resume: bool = False) -> str:
+    """The command line of this run (for a lock's holder); with ``resume``, the one that
+    finishes it (``--resume`` added, ``--force`` dropped)."""
+    import shlex
+
+    argv = list(getattr(args, "argv", None) or [])
+    if resume:
+        argv = [a for a in argv if a != "--force"] + ([] if "--resume" in argv else ["--resume"])
+    return shlex.join(["ptpin", *argv])
+
+
+def _claim(args: argparse.Namespace, target: Path, *, folder: bool) -> None:
+    """Claim ``target`` (a folder, or a sweep's CSV) for this run, or refuse (the
+    holder named); the claim is given up when the command ends (:func:`main`)."""
+    from .outdir import OutputLock, lock_path
+
+    lock = OutputLock(lock_path(target, folder=folder), _command_line(args))
+    try:
+        lock.acquire()
+    except BaseException:
+        if folder and getattr(args, "run_dir_created", False):
+            try:
+                target.rmdir()
+            except OSError:
+                pass
+        raise
+    args.claim = lock
+    if lock.note:
+        print(f"ptpin: {lock.note}", file=sys.stderr)
+
+
+def _mark(
+    args: argparse.Namespace, marker: Path, command: str, *, missing: str = "", done: str = ""
+) -> None:
+    """Mark the run unfinished (:func:`ptpin.outdir.mark_incomplete`): what is missing
+    and how to finish it; removed by :func:`main` when the run completes."""
+    from .errors import OutputWriteError
+    from .outdir import mark_incomplete
+
+    resumable = hasattr(args, "resume")
+    how = (
+        f"{done}Finish it with:\n    {_command_line(args, resume=True)}"
+        if resumable
+        else f"Run it again with --force:\n    {_command_line(args)}"
+    )
+    text = (
+        f"This `ptpin {command}` run has not finished (started "
+        f"{datetime.now().isoformat(timespec='seconds')}, pid {os.getpid()}).\n"
+        f"Missing: {missing or _OUTPUTS.get(command, 'its outputs')}.\n{how}"
+    )
+    try:
+        mark_incomplete(marker, text)
+    except OSError as exc:
+        raise OutputWriteError.of(marker, exc) from exc
+    args.marker = marker
 
 
 def _check_times(args: argparse.Namespace) -> None:
@@ -478,9 +580,14 @@ def _cmd_kernel(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: The journal of ``ptpin compare`` in its output folder (:class:`ptpin.sweep.Journal`).
+COMPARE_JOURNAL = "compare.journal"
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .comparison import CompareParams, compare, to_markdown, write
     from .robot import load_robot
+    from .sweep import Journal
 
     def names(text: str | None) -> tuple[str, ...] | None:
         return None if text is None else tuple(n.strip() for n in text.split(",") if n.strip())
@@ -500,13 +607,60 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
+    journal = Journal(out / COMPARE_JOURNAL, of="comparison")
+    args.journal = journal.path
+    if args.force:
+        journal.path.unlink(missing_ok=True)  # start again
+    if journal.path.is_file():
+        kept = len(journal.path.read_bytes().splitlines())
+        print(f"resuming: {kept} finished tunings and cells in {journal.path}", file=sys.stderr)
     if not args.quiet:
         print(f"loop: {_loop_notice()}", file=sys.stderr)
-    ev = compare(robot, params, progress=not args.quiet)
+    try:
+        with _dask_executor(args.dask) as executor:
+            ev = compare(robot, params, progress=not args.quiet, executor=executor, journal=journal)
+    except KeyboardInterrupt:
+        what = (
+            f"the finished cells are kept in {journal.path}"
+            if journal.path.is_file()
+            else "no cell had finished"
+        )
+        print(
+            f"ptpin: interrupted; {what}; finish with: {_command_line(args, resume=True)}",
+            file=sys.stderr,
+        )
+        if not journal.path.is_file():
+            _cleanup_run_dir(args)
+        return EXIT_INTERRUPT
     write(ev, out, params)
+    journal.path.unlink(missing_ok=True)  # the run is complete: its outputs hold it
     print(to_markdown(ev, params))
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
     return EXIT_OK
+
+
+@contextlib.contextmanager
+def _dask_executor(scheduler: str | None) -> Iterator[Any]:
+    """A Dask client's executor on ``scheduler`` (an address; the ``distributed``
+    extra), closed on exit; None without a scheduler (the local process pool)."""
+    if scheduler is None:
+        yield None
+        return
+    try:
+        from dask.distributed import Client
+    except ImportError as exc:
+        raise ConfigurationError(
+            f"--dask {scheduler!r} needs dask.distributed: install the checkout with "
+            '`pip install ".[distributed]"`'
+        ) from exc
+    try:
+        client = Client(scheduler, timeout=30)
+    except OSError as exc:
+        raise ConfigurationError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
 
 
 def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None:
@@ -537,18 +691,29 @@ def _check_sweep_out(out: Path, journal: Path, args: argparse.Namespace) -> None
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .outdir import marker_path
     from .sweep import Journal, read_config, write_csv
 
     path = Path(args.config)
     cfg, scenarios = read_config(path)
     out = Path(args.out or cfg.get("out", "sweep.csv"))
     journal = Journal(out.with_name(out.name + ".journal"))
+    if out.parent.is_dir():  # else _check_sweep_out names the missing folder
+        _claim(args, out, folder=False)  # before --force or --resume touch the journal
     _check_sweep_out(out, journal.path, args)
     from .robot import load_robot
 
     load_robot(cfg.get("robot", "panda"))  # a bad robot is an input error, found before any work
     records = journal.load(scenarios) if args.resume else {}
     journal.path.touch()  # marks the sweep unfinished until the full CSV is written
+    args.journal = journal.path
+    _mark(
+        args,
+        marker_path(out, folder=False),
+        "sweep",
+        missing=f"the CSV {str(out)!r}",
+        done=f"Finished scenarios are kept in {str(journal.path)!r}.\n",
+    )
     todo = [i for i in range(len(scenarios)) if i not in records]
     if records:
         print(
@@ -599,13 +764,8 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
 
     if not scenarios:
         return
-    executor = client = None
-    if "dask" in cfg:
-        from dask.distributed import Client
-
-        client = Client(cfg["dask"]["scheduler"])
-        executor = client.get_executor()
-    try:
+    scheduler = args.dask or cfg.get("dask", {}).get("scheduler")
+    with _dask_executor(scheduler) as executor:
         sweep(
             cfg.get("robot", "panda"),
             scenarios,
@@ -618,9 +778,6 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
             timeout=timeout,
             on_record=on_record,
         )
-    finally:
-        if client is not None:
-            client.close()
 
 
 def _number(x: object) -> float:
@@ -881,6 +1038,12 @@ def _add_sweep(sub: Any) -> None:
         help="continue an interrupted sweep: skip the scenarios its journal (<out>.journal) holds",
     )
     w.add_argument(
+        "--dask",
+        default=None,
+        metavar="SCHEDULER",
+        help="run on a Dask cluster at this address (overrides the config's [dask] scheduler)",
+    )
+    w.add_argument(
         "--timeout",
         type=float,
         default=None,
@@ -940,6 +1103,19 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         "--workers", type=int, default=None, help="processes (default: min(2, CPU count))"
     )
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
+    c.add_argument(
+        "--resume",
+        action="store_true",
+        help=f"finish an interrupted comparison in --out: skip the cells its journal "
+        f"({COMPARE_JOURNAL}) holds",
+    )
+    c.add_argument(
+        "--dask",
+        default=None,
+        metavar="SCHEDULER",
+        help="run the cells on a Dask cluster at this address (e.g. tcp://host:8786; the "
+        "distributed extra) instead of --workers local processes",
+    )
     c.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
 
 
@@ -993,10 +1169,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (see the module documentation)."""
     parser = _build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     debug = bool(getattr(args, "debug", False))
     try:
         _check_times(args)
-        return int(args.func(args))
+        code = int(args.func(args))
+        if code != EXIT_INTERRUPT:
+            _unmark(args)  # the outputs are complete
+        return code
     except KeyboardInterrupt:
         _cleanup_run_dir(args)
         print("ptpin: interrupted", file=sys.stderr)
@@ -1007,7 +1187,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _cleanup_run_dir(args)
         _print_error(f"not enough memory for this run ({exc}); shorten --duration", debug)
         return EXIT_INPUT
-    except OSError as exc:  # disk full, permission denied... while writing
+    except OSError as exc:  # permission denied... outside the writers, which name their file
         _cleanup_run_dir(args)
         _print_error(f"{exc.strerror or exc}: {exc.filename}" if exc.filename else str(exc), debug)
         return EXIT_INPUT
@@ -1018,6 +1198,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             debug,
         )
         return EXIT_INTERNAL
+    finally:
+        claim = getattr(args, "claim", None)
+        if claim is not None:
+            claim.release()
+
+
+def _unmark(args: argparse.Namespace) -> None:
+    from .outdir import unmark
+
+    marker = getattr(args, "marker", None)
+    if marker is not None:
+        unmark(marker)
+        args.marker = None
 
 
 def _print_error(message: str, debug: bool) -> None:
@@ -1038,13 +1231,20 @@ def _report(exc: PtpinError, args: argparse.Namespace, debug: bool) -> int:
         print(exc.output, file=sys.stderr)  # type: ignore[attr-defined]
     if isinstance(exc, InfeasibleError):
         text = f"refused as infeasible: {text}"
+    if isinstance(exc, OutputWriteError):
+        if not exc.kept:
+            exc.kept = _kept(args)
+        text = str(exc)
     _print_error(text, debug)
     result = getattr(exc, "result", None)
     folder = getattr(args, "run_dir", None)
     if result is not None and folder is not None:
-        path = result.save(Path(folder) / "partial_result.npz")
-        print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
-    else:
+        try:
+            path = result.save(Path(folder) / "partial_result.npz")
+            print(f"ptpin: the log up to the failure is in {path}", file=sys.stderr)
+        except OutputWriteError as err:
+            _print_error(str(err), debug)
+    elif not isinstance(exc, OutputWriteError):
         _cleanup_run_dir(args)
     if isinstance(exc, InfeasibleError):
         return EXIT_INFEASIBLE
@@ -1054,13 +1254,51 @@ def _report(exc: PtpinError, args: argparse.Namespace, debug: bool) -> int:
 
 
 def _cleanup_run_dir(args: argparse.Namespace) -> None:
-    """Remove the output folder this run created if nothing was written into it."""
+    """After a refusal or a failure: if the run wrote nothing (its folder holds only its
+    lock and its mark), remove the mark, give up the claim and remove the folder if this
+    run created it; else leave the folder marked incomplete, its files kept."""
+    from .outdir import LOCK_NAME, MARKER_NAME
+
     folder = getattr(args, "run_dir", None)
-    if folder is not None and getattr(args, "run_dir_created", False):
+    if folder is None:
+        return
+    try:
+        written = [e for e in Path(folder).iterdir() if e.name not in (LOCK_NAME, MARKER_NAME)]
+    except OSError:
+        return
+    if written:
+        return
+    _unmark(args)
+    claim = getattr(args, "claim", None)
+    if claim is not None:
+        claim.release()
+    if getattr(args, "run_dir_created", False):
         try:
-            folder.rmdir()  # only if empty
+            Path(folder).rmdir()  # only if empty
         except OSError:
             pass
+
+
+def _kept(args: argparse.Namespace) -> str:
+    """What a run that could not write all its outputs kept: its journal and its files."""
+    from .outdir import LOCK_NAME, MARKER_NAME
+
+    parts = []
+    journal = getattr(args, "journal", None)
+    if journal is not None and Path(journal).is_file() and Path(journal).stat().st_size:
+        parts.append(
+            f"the finished work in {str(journal)!r} (free some space, then finish with: "
+            f"{_command_line(args, resume=True)})"
+        )
+    folder = getattr(args, "run_dir", None)
+    if folder is not None:
+        skip = (LOCK_NAME, MARKER_NAME, Path(journal).name if journal else "")
+        files = sorted(
+            e.name for e in Path(folder).iterdir() if e.name not in skip and e.name[:1] != "."
+        )
+        if files:
+            parts.append(f"{', '.join(files)} in {str(folder)!r}")
+    return "; ".join(parts) or "nothing"
 
 
 def _dump_json(path: Path, data: object) -> None:

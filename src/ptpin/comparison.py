@@ -213,6 +213,8 @@ def compare(
     params: CompareParams | None = None,
     *,
     progress: bool | Callable[[int, int], None] = False,
+    executor: Any = None,
+    journal: Any = None,
 ) -> Evaluation:
     """Tune, run and reduce the comparison (:func:`ptpin.evaluation.evaluate`).
 
@@ -220,6 +222,10 @@ def compare(
         robot: The robot.
         params: What to compare; default :class:`CompareParams` ().
         progress: True for a bar with ETA on stderr, or a callable (done, total).
+        executor: A ``concurrent.futures.Executor`` to run the cells on (a Dask
+            client's); None: ``params.workers`` local processes.
+        journal: A :class:`ptpin.sweep.Journal` keeping each finished tuning and cell;
+            the ones it holds are not run again (``ptpin compare --resume``).
 
     Returns:
         The :class:`~ptpin.evaluation.Evaluation` (rows, per-run records, tuned values).
@@ -239,6 +245,8 @@ def compare(
         workers=p.workers,
         match_seeds=p.match_seeds,
         progress=progress,
+        executor=executor,
+        journal=journal,
     )
 
 

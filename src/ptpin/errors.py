@@ -19,6 +19,7 @@ __all__ = [
     "CallbackError",
     "ConfigurationError",
     "ControllerError",
+    "DamagedJournalWarning",
     "GainResolutionWarning",
     "InfeasibleError",
     "InputFileNotFoundError",
@@ -26,6 +27,8 @@ __all__ = [
     "KernelCacheWarning",
     "MeshNotFoundError",
     "OutputExistsError",
+    "OutputLockedError",
+    "OutputWriteError",
     "PtpinError",
     "RobotNotFoundError",
     "SimulationDivergedError",
@@ -80,6 +83,51 @@ class InputFileNotFoundError(ConfigurationError, FileNotFoundError):
 
 class OutputExistsError(PtpinError, FileExistsError):
     """An output path already holds files ptpin would overwrite (pass ``--force`` / ``force=True``)."""
+
+
+class OutputLockedError(PtpinError, FileExistsError):
+    """An output folder (or a sweep's CSV) is claimed by another run that is still alive.
+
+    Attributes:
+        holder: What the lock file says of its holder (pid, host, command, start time).
+    """
+
+    def __init__(self, message: str, *, holder: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.holder = holder or {}
+
+    def __str__(self) -> str:  # OSError would otherwise format (errno, strerror)
+        return str(self.args[0])
+
+
+class OutputWriteError(PtpinError, OSError):
+    """An output file could not be written (disk full, quota, read-only file system...).
+
+    Attributes:
+        path: The file that could not be written.
+        errno: The operating system's error number (``errno.ENOSPC``...).
+        kept: What was kept (journal, files already written), as text; set by the caller
+            that knows it.
+    """
+
+    def __init__(self, message: str, *, path: str, errno: int | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.filename = path
+        self.errno = errno
+        self.kept = ""
+
+    @classmethod
+    def of(cls, path: Any, exc: OSError) -> OutputWriteError:
+        """The error for ``exc`` raised while writing ``path``, naming the file."""
+        reason = exc.strerror or str(exc) or type(exc).__name__
+        code = f" [Errno {exc.errno}]" if exc.errno is not None else ""
+        return cls(
+            f"could not write {str(path)!r}: {reason}{code}", path=str(path), errno=exc.errno
+        )
+
+    def __str__(self) -> str:
+        return str(self.args[0]) + (f"; kept: {self.kept}" if self.kept else "")
 
 
 class MeshNotFoundError(PtpinError, FileNotFoundError):
@@ -177,6 +225,11 @@ class KernelBuildError(PtpinError, RuntimeError):
 
 class KernelCacheWarning(UserWarning):
     """The kernel cache cannot be written; a private temporary folder is used instead."""
+
+
+class DamagedJournalWarning(UserWarning):
+    """A line of a journal cannot be read (cut short, not UTF-8, wrong fields): it is
+    skipped and its scenario or cell is run again."""
 
 
 class GainResolutionWarning(UserWarning):

@@ -267,7 +267,10 @@ def _match(
 _WORKER: dict[str, Setup] = {}
 
 
-def _init_worker(setup: Setup) -> None:
+def _init_worker(setup: Setup) -> None:  # pragma: no cover - runs in the workers
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides on Ctrl-C
     _WORKER["setup"] = setup
 
 
@@ -279,12 +282,23 @@ def _match_job(args: tuple) -> dict[str, Any]:
     return _match_one(_WORKER["setup"], *args)
 
 
-class _Runner:
-    """Runs jobs in this process (workers <= 1) or on a process pool."""
+def _remote_job(local: Callable, setup: Setup, args: tuple) -> dict[str, Any]:
+    """A job on another executor (a Dask client's): the setup travels with it."""
+    return local(setup, *args)
 
-    def __init__(self, setup: Setup, workers: int) -> None:
-        self.setup, self.pool = setup, None
-        if workers > 1:
+
+class _Runner:
+    """Runs jobs in this process (workers <= 1 and no executor), on an own process
+    pool (workers > 1), or on any ``concurrent.futures.Executor`` (a Dask client's),
+    the executors of :func:`ptpin.sweep.sweep`. With a journal
+    (:class:`ptpin.sweep.Journal`), each finished job is appended to it as it
+    arrives, and the jobs it already holds are not run again."""
+
+    def __init__(
+        self, setup: Setup, workers: int, executor: Any = None, journal: Any = None
+    ) -> None:
+        self.setup, self.pool, self.executor, self.journal = setup, None, executor, journal
+        if executor is None and workers > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
@@ -294,20 +308,71 @@ class _Runner:
             )
 
     def map(
-        self, job: Callable, local: Callable, jobs: Sequence[tuple], tick: Callable[[], None]
+        self,
+        job: Callable,
+        local: Callable,
+        jobs: Sequence[tuple],
+        tick: Callable[[], None],
+        kind: str = "",
     ) -> list:
-        if self.pool is None:
-            out = []
-            for args in jobs:
-                out.append(local(self.setup, *args))
+        """Every job's result, in the order of ``jobs``; ``kind`` names them in the journal."""
+        results: dict[int, Any] = {}
+        keys = [self._key(args) for args in jobs]
+        if self.journal is not None:
+            results = self.journal.load(keys, kind=kind)
+            for _ in results:
                 tick()
-            return out
-        futures = [self.pool.submit(job, args) for args in jobs]
-        results = []
-        for f in futures:
-            results.append(f.result())
+        todo = [i for i in range(len(jobs)) if i not in results]
+
+        def done(i: int, result: Any) -> None:
+            results[i] = result
+            if self.journal is not None:
+                self.journal.append(i, keys[i], result, kind=kind)
             tick()
-        return results
+
+        if self.pool is None and self.executor is None:
+            for i in todo:
+                done(i, local(self.setup, *jobs[i]))
+        else:
+            self._submit(job, local, {i: jobs[i] for i in todo}, done)
+        return [results[i] for i in range(len(jobs))]
+
+    def _submit(self, job: Callable, local: Callable, jobs: dict, done: Callable) -> None:
+        from concurrent.futures import as_completed
+
+        if self.executor is not None:
+            futures = {
+                self.executor.submit(_remote_job, local, self.setup, a): i for i, a in jobs.items()
+            }
+        else:
+            futures = {self.pool.submit(job, a): i for i, a in jobs.items()}  # type: ignore[union-attr]
+        try:
+            for fut in as_completed(futures):
+                done(futures[fut], fut.result())
+        except BaseException:  # an interrupt, or a job that raised: stop the others
+            for fut in futures:
+                fut.cancel()
+            self._kill()
+            raise
+
+    def _key(self, args: tuple) -> dict[str, Any]:
+        """A job as the journal knows it: its arguments and what the setup runs."""
+        s = self.setup
+        what = f"{s.robot.name} nv={s.robot.nv} dt={s.dt!r} duration={s.duration!r} "
+        what += f"k_o={s.k_o!r} zeta={s.zeta!r}"
+        return {"args": [repr(a) if isinstance(a, Scenario) else a for a in args], "setup": what}
+
+    def _kill(self) -> None:
+        """The own pool's workers killed (their jobs are not journaled: they run again)."""
+        if self.pool is None:
+            return
+        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+            try:
+                proc.kill()
+            except (OSError, AttributeError):
+                pass
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        self.pool = None
 
     def close(self) -> None:
         if self.pool is not None:
@@ -362,7 +427,7 @@ def _match_all(runner, controllers, bandwidth, reference, seeds, tick) -> dict[s
             tick()
         return out
     jobs = [(n, target, seeds, bandwidth) for n in others]
-    out.update(zip(others, runner.map(_match_job, _match_one, jobs, tick)))
+    out.update(zip(others, runner.map(_match_job, _match_one, jobs, tick, kind="tuning")))
     return out
 
 
@@ -441,6 +506,8 @@ def evaluate(
     resamples: int = 2000,
     match_seeds: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
+    executor: Any = None,
+    journal: Any = None,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
 
@@ -464,6 +531,11 @@ def evaluate(
             runs (each bisection step runs this many) but match a median the
             table does not report.
         progress: True for a bar with ETA on stderr, or a callable (done, total).
+        executor: Any ``concurrent.futures.Executor`` (a Dask client's
+            ``get_executor()``) to run the cells on; None: ``workers`` local processes.
+        journal: A :class:`ptpin.sweep.Journal`: each finished tuning and cell is
+            appended to it as it arrives, and those it already holds are not run
+            again (the result is the same as an uninterrupted run's).
     """
     from .tuning import default_bandwidth
 
@@ -472,7 +544,7 @@ def evaluate(
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
-    runner = _Runner(setup, workers)
+    runner = _Runner(setup, workers, executor, journal)
     try:
         tuned, runs = _run(
             runner, controllers, scenarios, seeds, match, (omega, reference, match_seeds), progress
@@ -504,7 +576,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
         for n in controllers
         for s in seeds
     ]
-    return tuned, runner.map(_cell_job, run_cell, jobs, tick)
+    return tuned, runner.map(_cell_job, run_cell, jobs, tick, kind="cell")
 
 
 def _tunable(match: str, name: str) -> bool:

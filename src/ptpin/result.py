@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError, OutputExistsError
+from .errors import ConfigurationError, OutputExistsError, OutputWriteError, PtpinError
 
 __all__ = ["SimulationResult", "atomic_write"]
 
@@ -29,19 +29,26 @@ def atomic_write(path: str | os.PathLike[str], *, overwrite: bool = True) -> Ite
 
     Raises:
         OutputExistsError: ``path`` exists and ``overwrite`` is False.
+        OutputWriteError: The file could not be written (disk full, quota, read-only
+            file system...), naming ``path``; the old file, if any, is left as it was.
     """
     path = Path(path)
     if not overwrite and path.exists():
         raise OutputExistsError(f"{str(path)!r} exists; refusing to overwrite it")
-    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    try:
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise OutputWriteError.of(path, exc) from exc
     tmp = Path(name)
     try:
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, PtpinError):
+            raise OutputWriteError.of(path, exc) from exc
         raise
 
 

@@ -114,9 +114,9 @@ def monte_carlo(n: int, *, seed: int = 0, **ranges: tuple[float, float]) -> list
         lo, hi = (
             (float(r[0]), float(r[1])) if isinstance(r, (list, tuple)) else (float(r), float(r))
         )
-        if hi < lo:
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
             raise ConfigurationError(
-                f"range of {k!r} must be (low, high) with low <= high, got {r!r}"
+                f"range of {k!r} must be (low, high) of finite numbers with low <= high, got {r!r}"
             )
         cols[k] = rng.uniform(lo, hi, n)
     return [{k: float(cols[k][i]) for k in cols} for i in range(n)]
@@ -584,18 +584,26 @@ def _group(scenarios: Sequence[dict[str, Any]], batch_size: int) -> list[list[in
 class Journal:
     """An append-only record of finished scenarios (JSON lines), flushed as it grows.
 
-    Each line holds a scenario's index, its knobs and its record; a line cut
-    short by a crash is ignored when read back.
+    Each line holds a scenario's index, its knobs and its record (and, for a journal
+    holding several kinds of job, e.g. ``ptpin compare``'s tunings and cells, its
+    ``kind``). A line that cannot be read (cut short by a crash, bytes that are not
+    UTF-8, fields of the wrong type) is skipped with a
+    :class:`~ptpin.errors.DamagedJournalWarning` naming its line number: its
+    scenario runs again.
 
     Args:
         path: The journal file.
+        of: What it journals, for messages (``"sweep"``, ``"comparison"``).
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], *, of: str = "sweep") -> None:
         self.path = Path(path)
+        self.of = of
 
-    def load(self, scenarios: Sequence[dict[str, Any]]) -> dict[int, dict[str, Any]]:
-        """The records already finished, by scenario index.
+    def load(
+        self, scenarios: Sequence[dict[str, Any]], *, kind: str | None = None
+    ) -> dict[int, dict[str, Any]]:
+        """The records already finished, by scenario index (of ``kind`` only, if given).
 
         Raises:
             ConfigurationError: The journal was written for other scenarios.
@@ -603,32 +611,79 @@ class Journal:
         done: dict[int, dict[str, Any]] = {}
         if not self.path.is_file():
             return done
-        for line in self.path.read_text().splitlines():
-            try:
-                entry = json.loads(line)
-                i, knobs, record = int(entry["i"]), entry["scenario"], entry["record"]
-            except (ValueError, KeyError, TypeError):
-                continue  # a line cut short by a crash
+        for n, raw in enumerate(self.path.read_bytes().splitlines(), start=1):
+            entry = self._entry(raw, n)
+            if entry is None or entry.get("kind") != kind:
+                continue
+            i, knobs, record = entry["i"], entry["scenario"], entry["record"]
             if i >= len(scenarios) or knobs != json.loads(json.dumps(scenarios[i])):
                 raise ConfigurationError(
-                    f"journal {str(self.path)!r} was written for another sweep (scenario {i} "
+                    f"journal {str(self.path)!r} was written for another {self.of} (scenario {i} "
                     f"differs: {knobs} vs {scenarios[i] if i < len(scenarios) else 'none'}); "
                     "remove it or write to another out"
                 )
             done[i] = record
         return done
 
-    def append(self, i: int, scenario: dict[str, Any], record: dict[str, Any]) -> None:
-        """Add one finished scenario, flushed and synced to disk."""
-        line = json.dumps({"i": i, "scenario": scenario, "record": record}, default=float)
-        with self.path.open("a+b") as fh:
-            cut = False
-            if fh.seek(0, os.SEEK_END) > 0:
-                fh.seek(-1, os.SEEK_END)
-                cut = fh.read(1) != b"\n"
-            fh.write((b"\n" if cut else b"") + line.encode() + b"\n")  # after a cut line: a new one
-            fh.flush()
-            os.fsync(fh.fileno())
+    def _entry(self, raw: bytes, n: int) -> dict[str, Any] | None:
+        """Line ``n`` as a checked entry, or None (with a warning) if it cannot be read."""
+        import warnings
+
+        from .errors import DamagedJournalWarning
+
+        if not raw.strip():
+            return None
+        try:
+            entry = json.loads(raw.decode("utf-8"))
+            ok = (
+                isinstance(entry, dict)
+                and type(entry.get("i")) is int
+                and entry["i"] >= 0
+                and isinstance(entry.get("scenario"), dict)
+                and isinstance(entry.get("record"), dict)
+                and isinstance(entry.get("kind", ""), str)
+            )
+        except ValueError:  # UnicodeDecodeError and JSONDecodeError alike
+            ok = False
+        if not ok:
+            warnings.warn(
+                f"journal {str(self.path)!r}: line {n} is damaged or cut short; skipped "
+                "(its scenario runs again)",
+                DamagedJournalWarning,
+                stacklevel=3,
+            )
+            return None
+        return entry
+
+    def append(
+        self, i: int, scenario: dict[str, Any], record: dict[str, Any], *, kind: str | None = None
+    ) -> None:
+        """Add one finished scenario, flushed and synced to disk.
+
+        Raises:
+            OutputWriteError: The journal could not be written (disk full...); the lines
+                already in it are kept.
+        """
+        from .errors import OutputWriteError
+
+        entry = {"i": i, "scenario": scenario, "record": record}
+        if kind is not None:
+            entry["kind"] = kind
+        line = json.dumps(entry, default=float)
+        try:
+            with self.path.open("a+b") as fh:
+                cut = False
+                if fh.seek(0, os.SEEK_END) > 0:
+                    fh.seek(-1, os.SEEK_END)
+                    cut = fh.read(1) != b"\n"
+                # after a cut line: a new one
+                fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            err = OutputWriteError.of(self.path, exc)
+            err.kept = f"the records already in {str(self.path)!r}"
+            raise err from exc
 
 
 def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
