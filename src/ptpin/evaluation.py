@@ -350,9 +350,11 @@ class _Runner:
             for fut in as_completed(futures):
                 done(futures[fut], fut.result())
         except BaseException:  # an interrupt, or a job that raised: stop the others
-            for fut in futures:
-                fut.cancel()
-            self._kill()
+            if self.pool is not None:
+                self._kill()
+            else:
+                for fut in futures:
+                    fut.cancel()
             raise
 
     def _key(self, args: tuple) -> dict[str, Any]:
@@ -363,15 +365,17 @@ class _Runner:
         return {"args": [repr(a) if isinstance(a, Scenario) else a for a in args], "setup": what}
 
     def _kill(self) -> None:
-        """The own pool's workers killed (their jobs are not journaled: they run again)."""
+        """The own pool shut down, its workers killed (the jobs they were running are
+        not journaled: they run again). The pool cancels what has not started."""
         if self.pool is None:
             return
-        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        self.pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
             try:
                 proc.kill()
             except (OSError, AttributeError):
                 pass
-        self.pool.shutdown(wait=False, cancel_futures=True)
         self.pool = None
 
     def close(self) -> None:

@@ -5,7 +5,8 @@ Every command that writes (``ptpin track``, ``compare``, ``sweep``, ``paper``,
 
 - :class:`OutputLock`: a lock file (``.ptpin.lock`` in an output folder, ``<csv>.lock``
   beside a sweep's CSV), created with ``O_CREAT`` and held with ``fcntl.flock`` for the
-  run's life; it names its holder (pid, host, command, start time). A second run on the
+  run's life (not by the processes it forks: a pool's workers close their copies); it
+  names its holder (pid, host, command, start time). A second run on the
   same place is refused with :class:`~ptpin.errors.OutputLockedError` naming the
   holder. The lock dies with its process (a SIGKILL included): a lock file whose
   holder is gone is taken over with a note (its pid dead on this host, or no process
@@ -55,6 +56,24 @@ def marker_path(target: str | os.PathLike[str], *, folder: bool = True) -> Path:
     """The mark of an unfinished run in an output folder (``folder``) or beside a file."""
     target = Path(target)
     return target / MARKER_NAME if folder else target.with_name(target.name + ".incomplete")
+
+
+#: The lock files this process holds, by file descriptor: a forked child (a process
+#: pool's worker) closes its copies, so that the lock lives and dies with its holder.
+_HELD: set[int] = set()
+
+
+def _close_held_in_child() -> None:  # pragma: no cover - runs in forked children
+    for fd in list(_HELD):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+    _HELD.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_close_held_in_child)
 
 
 def _alive(pid: int) -> bool:
@@ -131,6 +150,7 @@ class OutputLock:
             os.close(fd)
             raise
         self._fd = fd
+        _HELD.add(fd)
         return self
 
     def _take_over(self, old: dict[str, Any] | None, fd: int) -> str:
@@ -181,6 +201,7 @@ class OutputLock:
                 self.path.unlink()
         except OSError:
             pass
+        _HELD.discard(self._fd)
         os.close(self._fd)
         self._fd = None
 
