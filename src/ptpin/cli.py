@@ -134,7 +134,15 @@ def _claim(args: argparse.Namespace, target: Path, *, folder: bool) -> None:
 
     lock = OutputLock(lock_path(target, folder=folder), _command_line(args))
     try:
-        lock.acquire()
+        try:
+            lock.acquire()
+        except OSError as exc:
+            if isinstance(exc, PtpinError):
+                raise
+            raise ConfigurationError(
+                f"output {str(target)!r} is not writable (its lock file {str(lock.path)!r} "
+                f"cannot be created: {exc.strerror or exc})"
+            ) from None
     except BaseException:
         if folder and getattr(args, "run_dir_created", False):
             try:
