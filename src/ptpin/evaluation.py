@@ -8,9 +8,12 @@ peak the median over the first ``match_seeds`` seeds (default: all the
 run's seeds, so that the reported medians are the matched ones: a baseline's
 peak grows with each seed's initial error); ``none``, every controller's own defaults), runs every
 (controller, scenario, seed) cell of :mod:`ptpin.scenarios` (on a process
-pool when ``workers`` > 1), scores each run with :func:`ptpin.scores.score_result`
-and reduces the seeds to medians and bootstrap intervals
-(:mod:`ptpin.statistics`).
+pool when ``workers`` > 1, or on any ``concurrent.futures.Executor`` such as a
+Dask client's, the executors of :func:`ptpin.sweep.sweep`), scores each run with
+:func:`ptpin.scores.score_result` and reduces the seeds to medians and bootstrap
+intervals (:mod:`ptpin.statistics`). Given a :class:`ptpin.sweep.Journal`, each
+finished matching and cell is appended to it as it arrives and those it holds are
+not run again: an interrupted evaluation resumed gives the same result.
 
 Peak-torque matching departs from ``evaluation.md`` where the reference
 saturates: if, in any matching seed, the reference's peak |tau| is within
@@ -360,8 +363,8 @@ class _Runner:
     def _key(self, args: tuple) -> dict[str, Any]:
         """A job as the journal knows it: its arguments and what the setup runs."""
         s = self.setup
-        what = f"{s.robot.name} nv={s.robot.nv} dt={s.dt!r} duration={s.duration!r} "
-        what += f"k_o={s.k_o!r} zeta={s.zeta!r}"
+        what = f"{s.robot.name} nv={s.robot.nv} mass={s.robot.total_mass!r} dt={s.dt!r} "
+        what += f"duration={s.duration!r} k_o={s.k_o!r} zeta={s.zeta!r}"
         return {"args": [repr(a) if isinstance(a, Scenario) else a for a in args], "setup": what}
 
     def _kill(self) -> None:
