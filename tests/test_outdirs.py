@@ -218,7 +218,7 @@ def test_compare_interrupted_before_any_cell_leaves_nothing_behind(tmp_path, mon
     out = tmp_path / "cmp"
     _interrupt_after(monkeypatch, 0)
     code, _, err = _compare(out, "--match", "bandwidth")
-    assert code == 130 and "no cell had finished" in err
+    assert code == 130 and "no cell had finished, nothing was kept" in err
     assert not out.exists()  # created by the run, nothing in it worth keeping
 
 
@@ -423,10 +423,27 @@ def _fail_writes(monkeypatch, code: int, suffix: str) -> None:
 
 
 @pytest.mark.parametrize("code", DISK_ERRORS)
-def test_a_full_disk_in_compare_names_the_file_and_keeps_the_cells(
-    tmp_path, monkeypatch, full_csv, code
+def test_every_atomic_write_names_the_file_on_a_disk_error_and_keeps_the_old_one(
+    tmp_path, monkeypatch, code
 ):
-    out = tmp_path / "cmp"
+    from ptpin.errors import OutputWriteError
+    from ptpin.result import atomic_write
+
+    path = tmp_path / "metrics.json"
+    path.write_text("old")
+    _fail_writes(monkeypatch, code, "metrics.json")
+    with pytest.raises(OutputWriteError) as info, atomic_write(path) as tmp:
+        tmp.write_text("new")
+    assert str(info.value) == (f"could not write {str(path)!r}: {os.strerror(code)} [Errno {code}]")
+    assert info.value.errno == code and info.value.path == str(path)
+    assert isinstance(info.value, OSError) and isinstance(info.value, ptpin.PtpinError)
+    assert path.read_text() == "old" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "metrics.json"
+    ]  # no temporary file left
+
+
+def test_a_full_disk_in_compare_names_the_file_and_keeps_the_cells(tmp_path, monkeypatch, full_csv):
+    out, code = tmp_path / "cmp", errno.ENOSPC
     _fail_writes(monkeypatch, code, "comparison.png")
     status, _, err = _compare(out)
     assert status == 2

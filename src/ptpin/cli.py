@@ -628,17 +628,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         with _dask_executor(args.dask) as executor:
             ev = compare(robot, params, progress=not args.quiet, executor=executor, journal=journal)
     except KeyboardInterrupt:
-        what = (
-            f"the finished cells are kept in {journal.path}"
-            if journal.path.is_file()
-            else "no cell had finished"
-        )
-        print(
-            f"ptpin: interrupted; {what}; finish with: {_command_line(args, resume=True)}",
-            file=sys.stderr,
-        )
-        if not journal.path.is_file():
+        if journal.path.is_file():
+            what = f"the finished cells are kept in {journal.path}; finish with: "
+            what += _command_line(args, resume=True)
+        else:
+            what = "no cell had finished, nothing was kept"
             _cleanup_run_dir(args)
+        print(f"ptpin: interrupted; {what}", file=sys.stderr)
         return EXIT_INTERRUPT
     write(ev, out, params)
     journal.path.unlink(missing_ok=True)  # the run is complete: its outputs hold it
