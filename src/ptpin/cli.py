@@ -11,7 +11,11 @@ error (a bug: please report it with the ``--debug`` traceback).
 Outputs never overwrite: ``--out`` must be a new or empty folder unless
 ``--force``; the default folder is new and unique (``ptpin-<command>-<time>-XXXX``
 in the current folder); every file is written under a temporary name and
-renamed into place.
+renamed into place. Every output place is claimed by one run at a time
+(:mod:`ptpin.outdir`: a second run is refused, naming the holder) and marked
+``INCOMPLETE`` until its outputs are complete; ``compare`` and ``sweep`` keep
+their finished work in a journal that ``--resume`` continues from. A write that
+fails (a full disk...) names its file and what was kept.
 """
 
 from __future__ import annotations
