@@ -259,6 +259,23 @@ def _wait_for_lines(path: Path, n: int, proc: subprocess.Popen) -> None:
     raise AssertionError(f"{path} never reached {n} lines")
 
 
+def test_a_second_run_on_the_out_of_a_running_compare_is_refused_before_it_starts(tmp_path):
+    out = tmp_path / "cmp"
+    proc = _slow_compare(out, "--workers", "1")
+    try:
+        _wait_for_lines(out / "compare.journal", 1, proc)  # running, its first result in
+        for argv in (
+            [*COMPARE, "--workers", "1", "--out", str(out)],
+            ["track", "--robot", "planar_2dof", "--duration", "0.2", "--out", str(out), "--quiet"],
+        ):
+            code, std, err = _main(*argv)
+            assert code == 2 and f"is in use by another run (pid {proc.pid} on " in err, err
+            assert "wrote" not in std
+        assert proc.poll() is None  # the first run goes on, untouched
+    finally:
+        _stop(proc)
+
+
 def test_a_killed_compare_is_marked_incomplete_and_resume_finishes_it(tmp_path, full_csv):
     out = tmp_path / "cmp"
     proc = _slow_compare(out, "--workers", "1")
