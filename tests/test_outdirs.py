@@ -326,6 +326,21 @@ def test_compare_on_a_dask_cluster_equals_the_local_run(tmp_path, full_csv):
     assert (tmp_path / "comparison.csv").read_bytes() == full_csv
 
 
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:notaport", "tcp://127.0.0.1:1"])
+def test_an_unreachable_dask_scheduler_is_refused_leaving_nothing(tmp_path, monkeypatch, address):
+    pytest.importorskip("dask.distributed")
+    import ptpin.cli
+
+    monkeypatch.setattr(ptpin.cli, "DASK_TIMEOUT", 1.0)
+    code, _, err = _main(*COMPARE, "--dask", address, "--out", str(tmp_path / "cmp"))
+    assert code == 2 and f"cannot reach the Dask scheduler {address!r}" in err
+    assert not (tmp_path / "cmp").exists()
+    cfg = _sweep_config(tmp_path / "s.toml")
+    code, _, err = _main("sweep", str(cfg), "--out", str(tmp_path / "s.csv"), "--dask", address)
+    assert code == 2 and f"cannot reach the Dask scheduler {address!r}" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
 # ---- sweep: the lock guards --resume and --force ---------------------------------------
 def _sweep_config(path: Path, extra: str = "") -> Path:
     path.write_text(

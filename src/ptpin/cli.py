@@ -647,6 +647,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+#: How long ``--dask`` waits for its scheduler to answer [s].
+DASK_TIMEOUT = 30.0
+
+
 @contextlib.contextmanager
 def _dask_executor(scheduler: str | None) -> Iterator[Any]:
     """A Dask client's executor on ``scheduler`` (an address; the ``distributed``
@@ -662,8 +666,8 @@ def _dask_executor(scheduler: str | None) -> Iterator[Any]:
             '`pip install ".[distributed]"`'
         ) from exc
     try:
-        client = Client(scheduler, timeout=30)
-    except OSError as exc:
+        client = Client(scheduler, timeout=DASK_TIMEOUT)
+    except (OSError, ValueError) as exc:  # unreachable; a malformed address
         raise ConfigurationError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
     try:
         yield client.get_executor()
@@ -745,6 +749,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPT
+    except ConfigurationError:  # refused before any work (e.g. an unreachable --dask)
+        if not records and not journal.path.stat().st_size:
+            journal.path.unlink()
+            _unmark(args)
+        raise
     rows = [records[i] for i in range(len(scenarios))]
     write_csv(rows, out)
     journal.path.unlink(missing_ok=True)
