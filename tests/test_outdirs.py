@@ -408,11 +408,12 @@ def test_a_sweep_resumes_over_a_damaged_journal(tmp_path):
     journal.write_bytes(
         b'\xff\xfe not json\n{"i": 3, "scenario": {"disturbance": 0.3}, "record": 5}\n'
     )
-    with pytest.warns(DamagedJournalWarning) as seen:
-        code, _, err = _main("sweep", str(cfg), "--out", str(out), "--quiet", "--resume")
+    code, _, err = _main("sweep", str(cfg), "--out", str(out), "--quiet", "--resume")
     assert code == 0, err
-    assert ["line 1 is damaged" in str(w.message) for w in seen] == [True, False]
-    assert "line 2 is damaged" in str(seen[1].message)
+    # the command line prints each warning as one line (cli._one_line_warnings)
+    seen = [ln for ln in err.splitlines() if ln.startswith("ptpin: warning: ")]
+    assert len(seen) == 2, err
+    assert "line 1 is damaged" in seen[0] and "line 2 is damaged" in seen[1]
     assert len(out.read_text().splitlines()) == 9 and not journal.exists()
 
 
