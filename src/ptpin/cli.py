@@ -251,7 +251,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
     q0 = start_configuration(robot)
-    reference = parse_trajectory(args.trajectory, robot, q_start=q0)
+    adjustments: list = []  # what the CLI and the run reduce of what was asked
+    reference = parse_trajectory(args.trajectory, robot, q_start=q0, adjustments=adjustments)
     _check_html_target(args)
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
@@ -277,6 +278,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         auto_T=args.auto_T,
         stops=not args.no_stops,
         engine=args.plant,
+        adjustments=adjustments,
     )
     res, m = run.result, run.metrics
     if not args.quiet:
@@ -312,18 +314,20 @@ def _check_html_target(args: argparse.Namespace) -> None:
 
 
 def _track_exit(m: dict) -> int:
-    """EXIT_BOUND (with one line on stderr) if the run diverged or left its bound (the one
-    set, before any relaxation), else EXIT_OK."""
-    relaxed = m.get("unrelaxed_bound_violations")
-    if not (m.get("diverged") or m.get("bound_violations") or relaxed):
+    """EXIT_OK if every promise held (``m["held"]``: the error bound set, before any
+    relaxation, and the position, velocity and effort limits; :mod:`ptpin.verdict`), else
+    EXIT_BOUND with one line on stderr: the run diverged, a promise was VIOLATED, or the
+    bound was not evaluated (the run ends before T)."""
+    if m.get("held"):
         return EXIT_OK
+    promises = m.get("promises", {})
+    broken = [k.replace("_", " ") for k, p in promises.items() if p["status"] == "VIOLATED"]
     what = (
-        "diverged"
+        "the run diverged"
         if m.get("diverged")
-        else f"the bound was violated in {m['bound_violations']} samples"
-        if m.get("bound_violations")
-        else f"the bound held only relaxed (by up to {m['eta_relaxation_max']:.3g}): the error "
-        f"left the bound set in {relaxed} samples"
+        else f"VIOLATED: {', '.join(broken)}"
+        if broken
+        else f"not evaluated: {promises.get('bound', {}).get('note', '')}"
     )
     print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
     return EXIT_BOUND
@@ -352,6 +356,15 @@ def _na(x: object, fmt: str = "{}") -> str:
     return "n/a" if x is None else fmt.format(x)
 
 
+def _cell(x: float | None, unit: str, width: int) -> str:
+    """A table cell: the value and its unit, or ``n/a`` (no sample after T: nan)."""
+    import math
+
+    if x is None or not math.isfinite(x):
+        return f"{'n/a':>{width}} {'':<3}"
+    return f"{x:>{width}.3g} {unit:<3}"
+
+
 def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     """What happened: bounds held or not, the worst joint, limits, per-joint table."""
     import numpy as np
@@ -362,26 +375,13 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
         f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, payload {args.payload} kg, "
         f"{args.plant} plant"
     ]
-    err = np.asarray(m["max_abs_e1_after_T"], dtype=float)
-    worst = int(np.nanargmax(err)) if np.isfinite(err).any() else 0
-    wu = robot.joint_units[worst][0]
-    bv = m["bound_violations"]
-    verdict = (
-        "error bound: n/a (this controller imposes none; scored against the prescribed-time bound in compare)"
-        if bv is None
-        else (
-            f"error bound held at every sample, RELAXED by up to {m['eta_relaxation_max']:.3g} "
-            f"(outside the bound set in {m['unrelaxed_bound_violations']} samples)"
-            if bv == 0 and m.get("unrelaxed_bound_violations")
-            else "error bound held at every sample"
-            if bv == 0
-            else f"error bound VIOLATED in {bv} samples"
-        )
-    )
-    lines.append(f"{verdict}; worst joint after T: {names[worst]} ({err[worst]:.3g} {wu})")
+    lines += [a.line() for a in run.adjustments]
+    lines += run.verdict.lines()
     lines.append(
-        f"bound violations: {_na(bv)}   position-limit violations: {m['position_limit_violations']}   "
-        f"velocity-limit violations: {m['velocity_limit_violations']}   stop contacts: {m['stop_contacts']}"
+        f"bound violations: {_na(m['unrelaxed_bound_violations'])}   position-limit violations: "
+        f"{m['position_limit_violations']}   velocity-limit violations: "
+        f"{m['velocity_limit_violations']}   saturated: {m['saturated_samples']}   "
+        f"stop contacts: {m['stop_contacts']}"
     )
     lines += _arrival_lines(m)
     width = max(len(n) for n in names)
@@ -393,8 +393,8 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     for j, n in enumerate(names):
         pu, _, eu = robot.joint_units[j]
         row = (
-            f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>14.3g} {pu:<3}  "
-            f"{m['rms_e1_after_T'][j]:>14.3g} {pu:<3}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
+            f"{n:<{width}}  {_cell(m['max_abs_e1_after_T'][j], pu, 14)}  "
+            f"{_cell(m['rms_e1_after_T'][j], pu, 14)}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
             f"{100 * m['saturated_fraction'][j]:>8.1f}%"
         )
         if arrival:

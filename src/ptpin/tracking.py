@@ -4,13 +4,14 @@ by name, and one call that checks, simulates and scores (``ptpin track``)."""
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from ._validation import check_real
+from .adjustments import Adjustment, adjusted
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
 from .errors import ConfigurationError, InfeasibleError, UnknownNameError
 from .metrics import summary
@@ -20,6 +21,7 @@ from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
 from .trajectories import Sinusoid, Trajectory
+from .verdict import Verdict, blend_bound, judge
 
 __all__ = [
     "CONTROLLERS",
@@ -74,32 +76,59 @@ INITIAL_ERROR_BOUNDS = 5.0
 
 
 def default_initial_error(
-    robot: Robot, *, eta_T: np.ndarray | float | None = None, T: float = 1.0
+    robot: Robot,
+    *,
+    eta_T: np.ndarray | float | None = None,
+    T: float = 1.0,
+    adjustments: list[Adjustment] | None = None,
 ) -> np.ndarray:
     """The start error of the ``ptpin track`` default run per joint [rad or m]:
     ``INITIAL_ERROR_BOUNDS`` x eta_T (default the blend's :func:`~ptpin.constraints.default_bounds`),
     at most 0.2 v_max T. The blend then adds at most 1.875 e0 / T = 0.375 v_max to the
     reference's speed (at most v_max / 2, :func:`default_reference`), inside the 0.9 v_max the
-    controller allows; :func:`initial_configuration` halves it further where a limit is near."""
+    controller allows; :func:`initial_configuration` halves it further where a limit is near.
+    Where the cap bites, an :class:`~ptpin.adjustments.Adjustment` goes to ``adjustments``."""
     if eta_T is None:
         eta_T = default_bounds(robot, variant="blend")["eta_T"]
     e0 = INITIAL_ERROR_BOUNDS * np.broadcast_to(np.asarray(eta_T, dtype=float), (robot.nv,))
-    return np.minimum(e0, 0.2 * robot.velocity_limit * float(T))
+    ran = np.minimum(e0, 0.2 * robot.velocity_limit * float(T))
+    why = f"the default {INITIAL_ERROR_BOUNDS:g} eta_T, at most 0.2 x velocity limit x T (T = {float(T):.3g} s)"
+    _record(adjustments, "initial error", e0, ran, why, robot)
+    return ran
+
+
+def _record(
+    adjustments: list[Adjustment] | None, what: str, asked: Any, ran: Any, why: str, robot: Robot
+) -> None:
+    """Append an adjustment of a per-joint position quantity where ``ran`` differs from ``asked``."""
+    if adjustments is None:
+        return
+    unit = "m" if all(robot.prismatic) else "rad" if not any(robot.prismatic) else "rad or m"
+    found = adjusted(what, asked, ran, why, unit=unit, joints=robot.joint_names)
+    if found is not None:
+        adjustments.append(found)
 
 
 def initial_configuration(
-    robot: Robot, q_start: np.ndarray, error: float | np.ndarray
+    robot: Robot,
+    q_start: np.ndarray,
+    error: float | np.ndarray,
+    *,
+    adjustments: list[Adjustment] | None = None,
 ) -> np.ndarray:
     """``q_start`` moved by ``error`` per joint with alternating signs (+, -, +, ...),
     each at most half the room to the joint's limit on that side (a short
-    prismatic joint, a gripper: the start stays inside the limits) [nq]."""
+    prismatic joint, a gripper: the start stays inside the limits) [nq]; where that
+    reduces it, an :class:`~ptpin.adjustments.Adjustment` goes to ``adjustments``."""
     theta = robot.joint_positions(q_start)
     lo, hi = robot.position_limits
     sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
     room = np.where(sign > 0, hi - theta, theta - lo)
     e = np.abs(np.broadcast_to(np.asarray(error, dtype=float), theta.shape))
-    e = np.minimum(e, 0.5 * np.maximum(room, 0.0))
-    return robot.configuration(theta + sign * e)
+    ran = np.minimum(e, 0.5 * np.maximum(room, 0.0))
+    why = "at most half the room to the position limit on the side it starts towards"
+    _record(adjustments, "initial error", e, ran, why, robot)
+    return robot.configuration(theta + sign * ran)
 
 
 def default_reference(
@@ -108,12 +137,16 @@ def default_reference(
     q_start: np.ndarray | None = None,
     amplitude: float = 0.4,
     band: np.ndarray | None = None,
+    frequency: float | None = None,
+    adjustments: list[Adjustment] | None = None,
 ) -> Sinusoid:
     """A reference every joint can follow: it starts at rest at ``q_start``
     and swings q_s + s A (1 - cos(2 pi f t)) / 2 towards the side with more
     room, with A <= ``amplitude`` [rad], the band ``band`` (default 4 eta_T)
-    and a margin kept from the limits, f = 0.2 + 0.05 j Hz (joint j) slowed
-    so that the peak speed is at most half the velocity limit."""
+    and a margin kept from the limits, f = ``frequency`` [Hz] on every joint or, by
+    default, 0.2 + 0.05 j Hz (joint j) slowed so that the peak speed is at most half
+    the velocity limit. Each reduction (A below ``amplitude``, a default frequency
+    slowed) goes to ``adjustments`` (:class:`~ptpin.adjustments.Adjustment`)."""
     q_start = start_configuration(robot) if q_start is None else q_start
     theta = robot.joint_positions(q_start)
     lo, hi = robot.position_limits
@@ -123,11 +156,26 @@ def default_reference(
     room = np.maximum(up, down) - band - 0.05
     A = np.minimum(amplitude, np.maximum(0.5 * room, 0.0))
     A = np.where(np.isfinite(A), A, amplitude)
-    freq = 0.2 + 0.05 * np.arange(robot.nv)
-    vmax = robot.velocity_limit
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f_cap = np.where(A > 0, 0.5 * vmax / (math.pi * A), np.inf)
-    freq = np.minimum(freq, f_cap)
+    why = "the position limits leave less room (half the room past the error band and 0.05)"
+    _record(adjustments, "trajectory amplitude", amplitude, A, why, robot)
+    if frequency is None:
+        asked = 0.2 + 0.05 * np.arange(robot.nv)
+        vmax = robot.velocity_limit
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f_cap = np.where(A > 0, 0.5 * vmax / (math.pi * A), np.inf)
+        freq = np.minimum(asked, f_cap)
+        found = adjusted(
+            "trajectory frequency",
+            asked,
+            freq,
+            "the default frequency slowed to a peak speed of half the velocity limit",
+            unit="Hz",
+            joints=robot.joint_names,
+        )
+        if found is not None and adjustments is not None:
+            adjustments.append(found)
+    else:
+        freq = np.full(robot.nv, float(frequency))
     return Sinusoid(
         amplitude=sign * A / 2, frequency=freq, phase=-math.pi / 2, offset=theta + sign * A / 2
     )
@@ -197,7 +245,11 @@ def parse_disturbance(spec: str | None, robot: Robot) -> Disturbance | None:
 
 
 def parse_trajectory(
-    spec: str | None, robot: Robot, *, q_start: np.ndarray | None = None
+    spec: str | None,
+    robot: Robot,
+    *,
+    q_start: np.ndarray | None = None,
+    adjustments: list[Adjustment] | None = None,
 ) -> Trajectory:
     """A reference from a short text.
 
@@ -206,6 +258,9 @@ def parse_trajectory(
     - ``minjerk[:A[:D]]``: minimum-jerk out by A [rad] (towards the side with
       room) and back, D [s] each way (default 0.3 rad, 2 s);
     - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`.
+
+    What :func:`default_reference` reduces (an amplitude the limits leave no room for, a
+    default frequency slowed) goes to ``adjustments``.
     """
     from pathlib import Path
 
@@ -213,19 +268,20 @@ def parse_trajectory(
 
     q_start = start_configuration(robot) if q_start is None else q_start
     if spec is None or spec == "default":
-        return default_reference(robot, q_start=q_start)
+        return default_reference(robot, q_start=q_start, adjustments=adjustments)
     kind = spec.split(":", 1)[0]
     if kind in ("sine", "minjerk"):
         _, vals = _split_spec(spec, "trajectory")
         amp = vals[0] if vals else (0.4 if kind == "sine" else 0.3)
         if kind == "sine":
-            ref = default_reference(robot, q_start=q_start, amplitude=amp)
-            if len(vals) > 1:
-                ref = Sinusoid(
-                    amplitude=ref.amplitude, frequency=vals[1], phase=ref.phase, offset=ref.offset
-                )
-            return ref
-        swing = default_reference(robot, q_start=q_start, amplitude=amp)
+            freq = vals[1] if len(vals) > 1 else None
+            return default_reference(
+                robot, q_start=q_start, amplitude=amp, frequency=freq, adjustments=adjustments
+            )
+        made: list[Adjustment] = []
+        swing = default_reference(robot, q_start=q_start, amplitude=amp, adjustments=made)
+        if adjustments is not None:  # the swing's frequency is not the move's
+            adjustments.extend(a for a in made if a.what == "trajectory amplitude")
         theta = robot.joint_positions(q_start)
         out = theta + 2.0 * swing.amplitude  # the far end of the swing
         d = vals[1] if len(vals) > 1 else 2.0
@@ -302,14 +358,20 @@ class TrackingRun:
 
     Attributes:
         result: The logged simulation.
-        metrics: :func:`ptpin.metrics.summary` plus run information.
+        metrics: :func:`ptpin.metrics.summary` plus run information, the verdict's keys
+            (:meth:`ptpin.verdict.Verdict.to_dict`) and ``adjustments`` (each
+            :meth:`ptpin.adjustments.Adjustment.to_dict`).
         velocity_bound: The speed bound the barrier implies (prescribed-time controllers).
+        verdict: Every promise of the run, held or not (:mod:`ptpin.verdict`).
+        adjustments: What the run changed of what it was asked (:mod:`ptpin.adjustments`).
     """
 
     result: SimulationResult
     metrics: dict[str, Any]
     velocity_bound: Any = None
     extra: dict[str, Any] = field(default_factory=dict)
+    verdict: Verdict | None = None
+    adjustments: list[Adjustment] = field(default_factory=list)
 
 
 def run_tracking(
@@ -333,6 +395,7 @@ def run_tracking(
     auto_T: bool = False,
     stops: bool = True,
     engine: str = "pinocchio",
+    adjustments: Sequence[Adjustment] = (),
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -353,16 +416,27 @@ def run_tracking(
         progress, on_sample, compiled: Progress bar and live view (:meth:`ptpin.Simulator.run`);
             require the compiled loop (:mod:`ptpin.fast`; by default it runs when its kernel is
             built and it supports the run, see ``Simulator(backend=...)``).
+        adjustments: What was reduced before the call (:func:`parse_trajectory`'s), kept with
+            what the run reduces itself (the default reference, the initial error, ``auto_T``'s
+            T) in ``TrackingRun.adjustments`` and ``metrics["adjustments"]``.
+
+    Every controller, a name or an object, is scored the same: against eta_T + |delta(t)|
+    of the prescribed-time controller (its own for ``ptc``, the default one's otherwise;
+    :mod:`ptpin.verdict`), with every promise in ``TrackingRun.verdict``.
 
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
-    reference, q0 = _start_state(robot, reference, initial_error, controller, controller_params)
+    made = list(adjustments)
+    reference, q0 = _start_state(
+        robot, reference, initial_error, controller, controller_params, made
+    )
     if payload and check:
         _check_payload(plant or robot, payload, reference, duration)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
     sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
+    checks["adjustments"] = made
     world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, world, **checks)
     backend = "compiled" if compiled else "auto"
@@ -370,18 +444,40 @@ def run_tracking(
     run = dict(q0=q0, disturbance=disturbance, log_every=log_every, on_sample=on_sample)
     result = sim.run(ctrl, reference, duration, progress=progress, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
-    return _scored(robot, ctrl, name, reference, result, duration=duration, dt=dt, payload=payload)
+    run_info = dict(duration=duration, dt=dt, payload=payload, adjustments=made)
+    return _scored(robot, ctrl, name, reference, result, **run_info)
 
 
 def _checked_controller(
-    robot, controller, params, reference, q0, world, *, dt, duration, log_every, check, auto_T
+    robot,
+    controller,
+    params,
+    reference,
+    q0,
+    world,
+    *,
+    dt,
+    duration,
+    log_every,
+    check,
+    auto_T,
+    adjustments=None,
 ) -> Any:
     """The run's controller, after every check that can refuse the run before it starts:
     sizes, memory, the reference and its error band in the limits, feasibility (on the
     ``world`` the run drives: ``plant`` and ``disturbance``)."""
     params = dict(params or {})
     ctrl, feasibility = _controller(
-        controller, robot, dt, params, reference, q0, check, auto_T, world=world
+        controller,
+        robot,
+        dt,
+        params,
+        reference,
+        q0,
+        check,
+        auto_T,
+        world=world,
+        adjustments=adjustments,
     )
     if reference.n != robot.nv:
         msg = f"reference drives {reference.n} joints, robot {robot.name!r} has {robot.nv}"
@@ -394,24 +490,31 @@ def _checked_controller(
     return ctrl
 
 
-def _start_state(robot, reference, initial_error, controller, params) -> tuple[Any, np.ndarray]:
-    """(the reference, default :func:`default_reference`; the start configuration)."""
+def _start_state(
+    robot, reference, initial_error, controller, params, made=None
+) -> tuple[Any, np.ndarray]:
+    """(the reference, default :func:`default_reference`; the start configuration);
+    what they reduce goes to ``made``."""
     q_ref0 = start_configuration(robot)
-    reference = reference if reference is not None else default_reference(robot, q_start=q_ref0)
+    if reference is None:
+        reference = default_reference(robot, q_start=q_ref0, adjustments=made)
     if initial_error is None:
-        initial_error = _default_error(robot, controller, params)
-    return reference, initial_configuration(robot, q_ref0, initial_error)
+        initial_error = _default_error(robot, controller, params, made)
+    return reference, initial_configuration(robot, q_ref0, initial_error, adjustments=made)
 
 
-def _default_error(robot: Robot, controller: Any, params: dict[str, Any] | None) -> np.ndarray:
+def _default_error(
+    robot: Robot, controller: Any, params: dict[str, Any] | None, made=None
+) -> np.ndarray:
     """:func:`default_initial_error` for the run's eta_T and T (the prescribed-time
     controller's, as given or its defaults)."""
     params = params or {}
     if _ptc(controller):
         return default_initial_error(
-            robot, eta_T=controller.gains.eta_T, T=float(controller.params.T)
+            robot, eta_T=controller.gains.eta_T, T=float(controller.params.T), adjustments=made
         )
-    return default_initial_error(robot, eta_T=params.get("eta_T"), T=params.get("T", 1.0))
+    eta_T, T = params.get("eta_T"), params.get("T", 1.0)
+    return default_initial_error(robot, eta_T=eta_T, T=T, adjustments=made)
 
 
 def _check_payload(robot: Robot, mass: float, reference: Trajectory, duration: float) -> None:
@@ -452,12 +555,19 @@ def _error_band(ctrl: Any, robot: Robot, q0: np.ndarray, reference: Trajectory) 
     return np.maximum(ctrl.eta0_used, ctrl.gains.eta_T)
 
 
-def _scored(robot, ctrl, name, reference, result, *, duration, dt, payload) -> TrackingRun:
-    """The run's metrics (:func:`ptpin.metrics.summary`) plus run information."""
+def _scored(
+    robot, ctrl, name, reference, result, *, duration, dt, payload, adjustments=()
+) -> TrackingRun:
+    """The run's metrics (:func:`ptpin.metrics.summary`) plus run information, its
+    verdict (:func:`ptpin.verdict.judge`) and what it changed of what it was asked."""
     ptc = _ptc(ctrl)
-    T = float(ctrl.params.T) if ptc else 1.0
-    eta_T = ctrl.gains.eta_T if ptc else None
-    metrics = summary(result, T, eta_T)
+    if ptc:
+        T, eta_T, bound = float(ctrl.params.T), ctrl.gains.eta_T, None
+    else:  # the bound the prescribed-time controller would set, from this run's start
+        p = tracking_params(robot, dt=dt)
+        T, eta_T = float(p.T), np.asarray(p.eta_T, dtype=float)
+        bound = blend_bound(result, eta_T, T)
+    metrics = summary(result, T, eta_T, eta=bound)
     metrics.update(
         {
             "robot": robot.name,
@@ -476,7 +586,41 @@ def _scored(robot, ctrl, name, reference, result, *, duration, dt, payload) -> T
     metrics.update(_limit_metrics(result, robot, ctrl))
     metrics["max_abs_velocity"] = np.max(np.abs(result.v), axis=0).tolist()
     metrics["velocity_limit"] = robot.velocity_limit.tolist()
-    return TrackingRun(result=result, metrics=metrics, velocity_bound=vb)
+    if bound is not None:  # no relaxation: the bound set is the bound scored
+        metrics["unrelaxed_bound_violations"] = metrics["bound_violations"]
+    verdict = _verdict(result, metrics, T, eta_T, bound)
+    metrics.update(verdict.to_dict())
+    metrics["adjustments"] = [a.to_dict() for a in adjustments]
+    return TrackingRun(
+        result=result,
+        metrics=metrics,
+        velocity_bound=vb,
+        verdict=verdict,
+        adjustments=list(adjustments),
+    )
+
+
+def _verdict(result, metrics, T, eta_T, bound) -> Verdict:
+    """Every promise of the run: against ``bound`` (another controller's run) or the
+    prescribed-time controller's own logged eta less its relaxation (the bound set)."""
+    eta_T = np.ravel(np.asarray(eta_T, dtype=float))
+    span = f"{eta_T.min():.3g}" if np.ptp(eta_T) == 0 else f"{eta_T.min():.3g}..{eta_T.max():.3g}"
+    if bound is not None:
+        note = (
+            f"eta_T + |delta(t)| of the prescribed-time controller, eta_T = {span}, T = {T:.3g} s"
+        )
+    else:
+        eta = result.internals.get("eta", np.full(result.error.shape, np.inf))
+        relax = result.internals.get("eta_relaxation")
+        bound = eta - relax if relax is not None else eta
+        note = ""
+        if metrics["eta_relaxation_max"] > 1e-9:
+            note = (
+                f"the bound set; the controller relaxed it by up to "
+                f"{metrics['eta_relaxation_max']:.3g}, outside even that in "
+                f"{metrics['bound_violations']} samples"
+            )
+    return judge(result, bound=bound, T=T, diverged=bool(metrics["diverged"]), note=note)
 
 
 def _controller(
@@ -490,9 +634,11 @@ def _controller(
     auto_T: bool,
     *,
     world: dict[str, Any] | None = None,
+    adjustments: list[Adjustment] | None = None,
 ) -> tuple[Any, Any]:
     """The controller by name (or as given) and, for the prescribed-time controller,
-    its feasibility report (:func:`ptpin.check_feasibility`; ``None`` otherwise)."""
+    its feasibility report (:func:`ptpin.check_feasibility`; ``None`` otherwise); a T
+    that ``auto_T`` changed goes to ``adjustments``."""
     from .controllers import PrescribedTimeController
     from .feasibility import check_feasibility
 
@@ -508,7 +654,12 @@ def _controller(
     world = world or {}
     report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt, **world)
     if auto_T and isinstance(controller, str) and math.isfinite(report.min_T):
+        asked_T = float(ctrl.params.T)
         ctrl = make_controller(controller, robot, dt=dt, **{**params, "T": report.min_T})
+        why = "auto_T: the smallest T check_feasibility accepts"
+        found = adjusted("T", asked_T, float(ctrl.params.T), why, unit="s")
+        if found is not None and adjustments is not None:
+            adjustments.append(found)
         report = check_feasibility(robot, ctrl.params, reference, q0, dt=dt, **world)
     return ctrl, report
 
