@@ -318,10 +318,12 @@ def _track_exit(m: dict) -> int:
     relaxation, and the position, velocity and effort limits; :mod:`ptpin.verdict`), else
     EXIT_BOUND with one line on stderr: the run diverged, a promise was VIOLATED, or the
     bound was not evaluated (the run ends before T)."""
+    from .verdict import PROMISES
+
     if m.get("held"):
         return EXIT_OK
     promises = m.get("promises", {})
-    broken = [k.replace("_", " ") for k, p in promises.items() if p["status"] == "VIOLATED"]
+    broken = [dict(PROMISES)[k] for k, p in promises.items() if p["status"] == "VIOLATED"]
     what = (
         "the run diverged"
         if m.get("diverged")
