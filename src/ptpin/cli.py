@@ -1,10 +1,12 @@
 """The ``ptpin`` command line: ``ptpin robots``, ``ptpin simulate``,
 ``ptpin paper``, ``ptpin track``, ``ptpin compare``, ``ptpin sweep``.
 
-Exit status: 0 when everything ran and every bound held; 2 for a usage or
+Exit status: 0 when everything ran and every promise held; 2 for a usage or
 input error (one line on stderr; ``--debug`` adds the traceback); 3 when a
-run left its bound or diverged (the outputs, or the log up to the
-divergence, are still written); 4 when a run is refused as infeasible; 130
+run broke a promise (``track``: the error bound, the position, velocity or
+effort limits VIOLATED, :mod:`ptpin.verdict`), was not evaluated (it ends
+before T) or diverged (the outputs, or the log up to the divergence, are
+still written); 4 when a run is refused as infeasible; 130
 after an interrupt (a sweep writes what is done first); 1 for an internal
 error (a bug: please report it with the ``--debug`` traceback).
 
@@ -700,8 +702,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
         description="Prescribed-time, constrained, disturbance-rejecting joint tracking on Pinocchio.",
-        epilog="exit status: 0 all bounds held, 2 usage or input error, 3 a bound was violated "
-        "or a run diverged, 4 refused as infeasible, 130 interrupted",
+        epilog="exit status: 0 every promise held, 2 usage or input error, 3 a promise VIOLATED "
+        "(track: error bound, position, velocity or effort limits), a run not evaluated (it "
+        "ends before T) or diverged, 4 refused as infeasible, 130 interrupted",
     )
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
@@ -755,8 +758,11 @@ def _add_track(sub: Any) -> None:
     t = sub.add_parser(
         "track",
         help="track a trajectory on any robot and write metrics, CSV and plots",
-        description="Exit status: 0 every bound held, 3 the bound was violated or the run "
-        "diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
+        description="Exit status: 0 every promise held (the error bound eta_T + |delta(t)| set, "
+        "before any relaxation, whoever the controller; the position, velocity and effort "
+        "limits: the torque applied, a command clipped at its limit is counted as saturated, "
+        "not as a violation), 3 a promise VIOLATED, the run not evaluated (it ends before T) "
+        "or diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
     )
     _track_run_options(t)
     _track_output_options(t)

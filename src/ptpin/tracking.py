@@ -616,9 +616,9 @@ def _verdict(result, metrics, T, eta_T, bound) -> Verdict:
         note = ""
         if metrics["eta_relaxation_max"] > 1e-9:
             note = (
-                f"the bound set, before the controller's relaxation (RELAXED by up to "
-                f"{metrics['eta_relaxation_max']:.3g}; outside even that in "
-                f"{metrics['bound_violations']} samples)"
+                f"the bound set, before the controller's relaxation: RELAXED by up to "
+                f"{metrics['eta_relaxation_max']:.3g}, outside even that in "
+                f"{metrics['bound_violations']} samples"
             )
     return judge(result, bound=bound, T=T, diverged=bool(metrics["diverged"]), note=note)
 

@@ -30,7 +30,7 @@ evaluated (``evaluated``), and gives the lines ``ptpin track`` prints
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -67,12 +67,15 @@ class Promise:
         key: ``bound``, ``position_limits``, ``velocity_limits`` or ``effort_limits``.
         status: :data:`HELD`, :data:`VIOLATED` or :data:`NOT_EVALUATED`.
         samples: Samples in which some joint broke it.
-        joint: The worst joint (the one furthest past, or closest to, its limit);
-            ``None`` where no joint has a finite limit.
+        joint: The worst joint (the one furthest past, or closest to, its limit: by
+            |e1| - eta for the bound, by how far past the limit for positions, by the
+            share of the limit for velocities and torques); ``None`` where no joint has a
+            finite limit.
         value: That joint's worst value (|e1|, the position, |v|, |tau|) [its unit].
         limit: The limit it is held against at that sample [same unit].
         unit: The unit of ``value`` and ``limit``.
         note: What else the verdict says (why not evaluated, a relaxation, saturation).
+        side: Which limit ``limit`` is (``"lower"``, ``"upper"``), where it matters.
     """
 
     key: str
@@ -83,6 +86,7 @@ class Promise:
     limit: float | None
     unit: str
     note: str = ""
+    side: str = ""
 
     @property
     def label(self) -> str:
@@ -104,9 +108,10 @@ class Promise:
         parts = ["applied torque"] if self.key == "effort_limits" else []
         if self.joint is not None and self.value is not None:
             word = "worst" if self.status == VIOLATED else "closest"
+            side = f"{self.side} limit " if self.side else ""
             parts.append(
-                f"{word} joint {self.joint}: {self.value:.3g} {self.unit} vs {self.limit:.3g} "
-                f"{self.unit}"
+                f"{word} joint {self.joint}: {self.value:.3g} {self.unit} vs {side}"
+                f"{self.limit:.3g} {self.unit}"
             )
         if self.note:
             parts.append(self.note)
@@ -121,6 +126,7 @@ class Promise:
             "value": self.value,
             "limit": self.limit,
             "unit": self.unit,
+            "side": self.side,
             "note": self.note,
         }
 
@@ -230,7 +236,8 @@ def judge(
         if reached
         else f"the run ends at t = {float(result.t[-1]) if len(result) else 0.0:.3g} s, before T = {T:.3g} s"
     )
-    bound_p = _promise("bound", e, eta, e >= eta, names, [u[0] for u in units], not reached)
+    pu = [u[0] for u in units]  # the bound's worst joint: the least margin, eta - |e1|
+    bound_p = _promise("bound", e, eta, e >= eta, names, pu, not reached, score=e - eta)
     if note:
         bound_p = _with_note(bound_p, note)
     if why:
@@ -240,15 +247,13 @@ def judge(
     over = np.maximum(past_hi, past_lo)
     limit = np.where(past_hi >= past_lo, hi, lo)
     position = _promise(
-        "position_limits",
-        pos,
-        limit,
-        (pos < lo) | (pos > hi),
-        names,
-        [u[0] for u in units],
-        score=over,
+        "position_limits", pos, limit, (pos < lo) | (pos > hi), names, pu, score=over
     )
     speed = np.abs(result.v)
+    if position.joint is not None:
+        j = names.index(position.joint)
+        side = "upper" if position.limit == hi[j] and np.isfinite(hi[j]) else "lower"
+        position = replace(position, side=side)
     velocity = _promise("velocity_limits", speed, vmax, speed > vmax, names, [u[1] for u in units])
     tau = np.abs(result.tau)
     effort = _promise(
@@ -293,8 +298,6 @@ def _promise(key, value, limit, bad, names, units, not_evaluated=False, *, score
 def _with_note(p: Promise, note: str) -> Promise:
     if not note:
         return p
-    from dataclasses import replace
-
     return replace(p, note=f"{p.note}; {note}" if p.note else note)
 
 
