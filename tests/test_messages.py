@@ -44,12 +44,16 @@ def test_sweep_prints_statistics_per_grid_cell(tmp_path, capsys):
     assert text[-1].startswith("6 scenarios, 0 failed")
 
 
-def test_baselines_print_na_not_none(tmp_path, capsys):
+def test_baselines_print_counts_not_none(tmp_path, capsys):
+    """A baseline is held to the prescribed-time controller's bound (issue 23, point 4):
+    counts, not None or n/a."""
     args = ["track", "--robot", "planar_2dof", "--controller", "pd-gravity", "--duration", "1.5"]
+    args += ["--initial-error", "0.02"]
     assert main([*args, "--out", str(tmp_path / "run"), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "bound violations: n/a" in out and "None" not in out
-    assert "error bound: n/a" in out
+    assert "bound violations: 0" in out and "None" not in out and "n/a" not in out
+    assert "error bound held at every sample" in out
+    assert "eta_T + |delta(t)| of the prescribed-time controller, eta_T = 0.05, T = 1 s" in out
 
 
 def test_track_help_explains_the_trajectory_syntax(capsys):
