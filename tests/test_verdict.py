@@ -309,3 +309,54 @@ def test_auto_T_records_the_T_it_ran():
     assert adj.asked == 0.1 and adj.ran == run.metrics["T"] > 0.1 and adj.unit == "s"
     assert run.metrics["adjustments"] == [a.to_dict() for a in run.adjustments]
     assert adj.line().startswith(f"adjusted: T asked 0.1 s, ran {adj.ran:.3g} s: auto_T")
+
+
+def _matches_counts(m, text):
+    """The verdict says what the counts say; the velocity line names the fastest joint."""
+    counts = {
+        "bound": m["unrelaxed_bound_violations"],
+        "position_limits": m["position_limit_violations"],
+        "velocity_limits": m["velocity_limit_violations"],
+    }
+    for key, n in counts.items():
+        assert m[f"{key}_held"] is (n == 0) and m["promises"][key]["samples"] == n
+    assert m["held"] is (not any(counts.values()) and m["effort_limits_held"])
+    n = counts["velocity_limits"]
+    share = np.array(m["max_abs_velocity"]) / np.array(m["velocity_limit"])
+    j = int(np.argmax(share))
+    joint, top = m["joints"][j], m["max_abs_velocity"][j]
+    word = f"VIOLATED in {n} samples (worst" if n else "held at every sample (closest"
+    assert f"velocity limits {word} joint {joint}: {top:.3g} rad/s vs " in text
+
+
+def test_light_arms_with_a_payload_get_a_verdict_that_matches_their_counts(tmp_path, capsys):
+    """The issue's cases (the so100's gripper at 2.84 rad/s against 1 rad/s, the Kinova at
+    1.09x, used to pass for held): whether or not the governor keeps the limits, the
+    verdict says what the counts say and the exit status follows it."""
+    out = tmp_path / "run"
+    args = ["track", "--robot", "so100", "--payload", "0.3", "--disturbance", "sine"]
+    code = main([*args, "--duration", "1.2", "--out", str(out), "--quiet"])
+    m = json.loads((out / "metrics.json").read_text())
+    _matches_counts(m, capsys.readouterr().out)
+    assert code == (0 if m["held"] else 3)
+    kinova = ptpin.load_robot("kinova")
+    run = run_tracking(kinova, payload=0.5, disturbance="sine", duration=1.2, initial_error=None)
+    _matches_counts(run.metrics, "\n".join(run.verdict.lines()))
+
+
+def test_the_papers_laws_are_held_to_their_own_bound_with_the_same_count_everywhere():
+    """ptc-paper logs no relaxation: the bound set is its eta(t), and the verdict, the
+    metric and the summary's count agree (a 30 N·m step just after T pushes it out)."""
+    robot = ptpin.load_robot("planar_2dof")
+    run = run_tracking(
+        robot,
+        controller="ptc-paper",
+        duration=1.1,
+        initial_error=0.02,
+        check=False,
+        disturbance="step:30:1.02",
+    )
+    m, res = run.metrics, run.result
+    outside = int(np.any(np.abs(res.error) >= res.internals["eta"], axis=1).sum())
+    assert outside > 0 and m["bound_violations"] == m["unrelaxed_bound_violations"] == outside
+    assert run.verdict["bound"].samples == outside and m["bound_held"] is False

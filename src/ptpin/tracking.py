@@ -586,10 +586,10 @@ def _scored(
     metrics.update(_limit_metrics(result, robot, ctrl))
     metrics["max_abs_velocity"] = np.max(np.abs(result.v), axis=0).tolist()
     metrics["velocity_limit"] = robot.velocity_limit.tolist()
-    if bound is not None:  # no relaxation: the bound set is the bound scored
-        metrics["unrelaxed_bound_violations"] = metrics["bound_violations"]
     verdict = _verdict(result, metrics, T, eta_T, bound)
     metrics.update(verdict.to_dict())
+    # outside the bound set (no relaxation: the bound scored, also for the paper's laws)
+    metrics["unrelaxed_bound_violations"] = verdict["bound"].samples
     metrics["adjustments"] = [a.to_dict() for a in adjustments]
     return TrackingRun(
         result=result,
