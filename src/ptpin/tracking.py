@@ -98,12 +98,20 @@ def default_initial_error(
 
 
 def _record(
-    adjustments: list[Adjustment] | None, what: str, asked: Any, ran: Any, why: str, robot: Robot
+    adjustments: list[Adjustment] | None,
+    what: str,
+    asked: Any,
+    ran: Any,
+    why: str,
+    robot: Robot,
+    unit: str | None = None,
 ) -> None:
-    """Append an adjustment of a per-joint position quantity where ``ran`` differs from ``asked``."""
+    """Append an adjustment of a per-joint quantity (default unit: the joints' position
+    unit) where ``ran`` differs from ``asked``."""
     if adjustments is None:
         return
-    unit = "m" if all(robot.prismatic) else "rad" if not any(robot.prismatic) else "rad or m"
+    if unit is None:
+        unit = "m" if all(robot.prismatic) else "rad" if not any(robot.prismatic) else "rad or m"
     found = adjusted(what, asked, ran, why, unit=unit, joints=robot.joint_names)
     if found is not None:
         adjustments.append(found)
@@ -164,16 +172,8 @@ def default_reference(
         with np.errstate(divide="ignore", invalid="ignore"):
             f_cap = np.where(A > 0, 0.5 * vmax / (math.pi * A), np.inf)
         freq = np.minimum(asked, f_cap)
-        found = adjusted(
-            "trajectory frequency",
-            asked,
-            freq,
-            "the default frequency slowed to a peak speed of half the velocity limit",
-            unit="Hz",
-            joints=robot.joint_names,
-        )
-        if found is not None and adjustments is not None:
-            adjustments.append(found)
+        why = "the default frequency slowed to a peak speed of half the velocity limit"
+        _record(adjustments, "trajectory frequency", asked, freq, why, robot, unit="Hz")
     else:
         freq = np.full(robot.nv, float(frequency))
     return Sinusoid(
