@@ -360,3 +360,23 @@ def test_the_papers_laws_are_held_to_their_own_bound_with_the_same_count_everywh
     outside = int(np.any(np.abs(res.error) >= res.internals["eta"], axis=1).sum())
     assert outside > 0 and m["bound_violations"] == m["unrelaxed_bound_violations"] == outside
     assert run.verdict["bound"].samples == outside and m["bound_held"] is False
+
+
+def test_an_initial_error_beyond_half_the_room_to_a_limit_is_halved_and_recorded():
+    from ptpin.tracking import initial_configuration
+
+    robot = ptpin.load_robot("planar_2dof")
+    q_start = start_configuration(robot)
+    theta = robot.joint_positions(q_start)
+    lo, hi = robot.position_limits
+    made = []
+    q0 = initial_configuration(robot, q_start, 5.0, adjustments=made)
+    (adj,) = made
+    room = np.array([hi[0] - theta[0], theta[1] - lo[1]])  # + on joint 0, - on joint 1
+    assert adj.what == "initial error" and adj.asked == (5.0, 5.0)
+    assert adj.ran == pytest.approx(0.5 * room)
+    assert np.abs(robot.joint_positions(q0) - theta) == pytest.approx(adj.ran)
+    assert "at most half the room to the position limit" in adj.line()
+    made = []
+    initial_configuration(robot, q_start, 0.01, adjustments=made)
+    assert made == []
