@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ptpin
+from ptpin._fast import compiler
 from ptpin.trajectories import from_csv
 
 
@@ -117,10 +118,11 @@ def test_csv_columns_are_matched_by_joint_name(tmp_path):
     robot = ptpin.load_robot(chain_urdf(tmp_path / "c.urdf"))
     ref = ptpin.tracking.parse_trajectory(str(p), robot)
     assert ref(2.0).q == pytest.approx([-0.3, 0.3])
-    # generic labels keep the positional mapping
+    # generic labels keep the positional mapping, with a warning saying so
     g = tmp_path / "g.csv"
     g.write_text("t,q1,q2\n0,1,2\n1,1,2\n")
-    assert from_csv(g, joint_names=("shoulder", "elbow"))(0.0).q == pytest.approx([1, 2])
+    with pytest.warns(ptpin.PositionalColumnsWarning, match="q1, q2 name no joint"):
+        assert from_csv(g, joint_names=("shoulder", "elbow"))(0.0).q == pytest.approx([1, 2])
 
 
 def test_csv_header_naming_some_joints_wrongly_is_refused(tmp_path):
@@ -634,7 +636,6 @@ with open(out, "wb") as fh:
 
 @pytest.fixture
 def fake_cxx(tmp_path, monkeypatch):
-    from ptpin import fast
 
     cxx = tmp_path / "fakecc"
     cxx.write_text(FAKE_CXX.format(python=sys.executable))
@@ -643,10 +644,10 @@ def fake_cxx(tmp_path, monkeypatch):
     monkeypatch.setenv("CXX", str(cxx))
     monkeypatch.setenv("FAKECC_LOG", str(log))
     monkeypatch.setenv("PTPIN_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(fast, "_lib", None)
-    fast._compiler_id.cache_clear()
+    monkeypatch.setattr(compiler, "_lib", None)
+    compiler._compiler_id.cache_clear()
     yield log
-    fast._compiler_id.cache_clear()
+    compiler._compiler_id.cache_clear()
 
 
 def _builds(log: Path) -> int:
@@ -656,15 +657,14 @@ def _builds(log: Path) -> int:
 
 
 def test_kernel_cache_key_covers_compiler_and_install(fake_cxx, monkeypatch, tmp_path):
-    from ptpin import fast
 
-    first = fast._cached_path()
+    first = compiler._cached_path()
     monkeypatch.setenv("FAKECC_VERSION", "fakecc 2.0")
-    fast._compiler_id.cache_clear()
-    assert fast._cached_path() != first  # another compiler version
-    monkeypatch.setattr(fast, "_prefix", lambda: tmp_path / "other-venv" / "cmeel.prefix")
-    assert fast._cached_path() not in (first,)
-    cmd = fast._command("g++", tmp_path / "k.so")
+    compiler._compiler_id.cache_clear()
+    assert compiler._cached_path() != first  # another compiler version
+    monkeypatch.setattr(compiler, "_prefix", lambda: tmp_path / "other-venv" / "cmeel.prefix")
+    assert compiler._cached_path() not in (first,)
+    cmd = compiler._command("g++", tmp_path / "k.so")
     assert not any("rpath" in a for a in cmd)  # nothing ties the kernel to the venv that built it
 
 

@@ -19,11 +19,13 @@ renamed into place.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import tempfile
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterator, Sequence
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -111,12 +113,12 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .robot import load_robot
     from .simulator import Simulator
 
-    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or (), lock_joints=args.lock_joints)
     sim = Simulator(
         robot, dt=args.dt, integrator=args.integrator, stops=not args.no_stops, plant=args.plant
     )
     out = _fresh_dir(args.out, "simulate", args)
-    res = sim.run(None, None, args.duration, progress=not args.quiet and sys.stderr.isatty())
+    res = sim.run(None, None, args.duration, progress=_progress_wanted(args))
     files = _write_result(res, out, csv=args.csv, full=args.full_log)
     print(
         f"passive {robot.name} ({robot.nv} DOF), {args.duration} s at dt = {args.dt} s "
@@ -251,10 +253,12 @@ def _cmd_track(args: argparse.Namespace) -> int:
     from .robot import load_robot
     from .tracking import parse_trajectory, run_tracking, start_configuration
 
-    robot = load_robot(args.robot, package_dirs=args.mesh_dir or ())
+    robot = load_robot(args.robot, package_dirs=args.mesh_dir or (), lock_joints=args.lock_joints)
     q0 = start_configuration(robot)
     adjustments: list = []  # what the CLI and the run reduce of what was asked
-    reference = parse_trajectory(args.trajectory, robot, q_start=q0, adjustments=adjustments)
+    reference = parse_trajectory(
+        args.trajectory, robot, q_start=q0, by_position=args.by_position, adjustments=adjustments
+    )
     _check_html_target(args)
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
@@ -272,6 +276,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         dt=args.dt,
         disturbance=args.disturbance,
         payload=args.payload,
+        payload_frame=args.payload_frame,
         progress=_progress_wanted(args) and long_run and viewer is None,
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
@@ -347,8 +352,9 @@ def _track_plots(robot, res, out: Path) -> list[str]:
         ),
         "torques": plots.plot_torques(res),
     }
-    if "z3" in res.internals:
+    if "z3" in res.internals:  # an ESO: ptc, computed-torque-eso, adrc-ff
         figs["observer"] = plots.plot_observer(res)
+    if {"xi1", "xi2"} <= res.internals.keys():  # the barrier variables: ptc only
         figs["barriers"] = plots.plot_barriers(res)
     for name, fig in figs.items():
         _savefig(fig, out / f"{name}.png")
@@ -375,9 +381,9 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
 
     m, names = run.metrics, run.result.joint_names
     lines = [
-        f"{robot.name}: {robot.nv} joints, controller {m['controller']}, {args.duration} s at "
-        f"dt = {args.dt} s, disturbance {args.disturbance or 'none'}, payload {args.payload} kg, "
-        f"{args.plant} plant"
+        f"{robot.name}: {robot.nv} joints{_locked_text(robot)}, controller {m['controller']}, "
+        f"{args.duration} s at dt = {args.dt} s, disturbance {args.disturbance or 'none'}, "
+        f"{_payload_text(m)}, {args.plant} plant"
     ]
     lines += [a.line() for a in run.adjustments]
     lines += run.verdict.lines()
@@ -418,6 +424,19 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     return lines
 
 
+def _locked_text(robot) -> str:
+    """`` (a, b locked)`` for the summary, or nothing."""
+    locked = getattr(robot, "locked_joints", ())
+    return f" ({', '.join(locked)} locked)" if locked else ""
+
+
+def _payload_text(m: dict) -> str:
+    """``payload 1.5 kg at <frame>`` (or ``payload none``) for the summary."""
+    if not m.get("payload_kg"):
+        return "payload none"
+    return f"payload {m['payload_kg']:g} kg at {m.get('payload_frame')}"
+
+
 def _savefig(fig: object, path: Path) -> None:
     from .result import atomic_write
 
@@ -444,12 +463,20 @@ def _arrival_lines(m: dict) -> list[str]:
     """T, eta_T, bandwidth and variant of a prescribed-time run, and what it held."""
     if "eta_T" not in m:
         return []
-    bw = m["bandwidth"]
+    from .metrics import above_noise
+
+    relaxation = above_noise(m["eta_relaxation_max"], min(m["eta_T"]))
     return [
-        f"T = {m['T']:.3g} s, eta_T = {min(m['eta_T']):.3g}..{max(m['eta_T']):.3g}, "
-        f"bandwidth {min(bw):.3g}..{max(bw):.3g} rad/s, variant {m['variant']}; "
-        f"diverged: {m['diverged']}, eta relaxation max: {m['eta_relaxation_max']:.3g}"
+        f"T = {m['T']:.3g} s, eta_T = {_span(m['eta_T'])}, "
+        f"bandwidth {_span(m['bandwidth'])} rad/s, variant {m['variant']}; "
+        f"diverged: {m['diverged']}, eta relaxation max: {relaxation:.3g}"
     ]
+
+
+def _span(values: Sequence[float], fmt: str = "{:.3g}") -> str:
+    """``lo..hi`` of per-joint values as printed, or one value when they print alike."""
+    lo, hi = fmt.format(min(values)), fmt.format(max(values))
+    return lo if lo == hi else f"{lo}..{hi}"
 
 
 def _funnel(robot, res):
@@ -502,11 +529,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         workers=args.workers,
         match_seeds=args.match_seeds,
     )
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot, lock_joints=args.lock_joints)
     out = _fresh_dir(args.out, "compare", args)
     if not args.quiet:
         print(f"loop: {_loop_notice()}", file=sys.stderr)
-    ev = compare(robot, params, progress=not args.quiet)
+    ev = compare(robot, params, progress=_progress_wanted(args))
     write(ev, out, params)
     print(to_markdown(ev, params))
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
@@ -618,7 +645,7 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
             batch_size=int(cfg.get("batch_size", 64)),
             executor=executor,
             max_workers=cfg.get("workers"),
-            progress=_progress_bar_tasks(not args.quiet),
+            progress=_progress_bar_tasks(_progress_wanted(args)),
             timeout=timeout,
             on_record=on_record,
         )
@@ -730,6 +757,7 @@ def _add_simulate(sub: Any) -> None:
     s.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_common(s)
+    _add_progress(s)
     _physics_options(s)
     s.set_defaults(func=_cmd_simulate)
 
@@ -788,7 +816,17 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         "column per joint",
     )
     t.add_argument(
-        "--controller", default="ptc", choices=CONTROLLERS, help="controller (default ptc)"
+        "--by-position",
+        action="store_true",
+        help="read the --trajectory CSV's columns in file order (default: by the header's joint "
+        "names; a header naming no joint is read by position with a warning)",
+    )
+    t.add_argument(
+        "--controller",
+        default="ptc",
+        choices=CONTROLLERS,
+        type=_controller_name,
+        help="controller (default ptc)",
     )
     t.add_argument("--duration", type=float, default=5.0, help="simulated time [s]")
     t.add_argument("--dt", type=float, default=1e-3, help="control and physics step [s]")
@@ -805,6 +843,24 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         default=0.0,
         help="end-effector payload unknown to the controller [kg]",
     )
+    t.add_argument(
+        "--payload-frame",
+        dest="payload_frame",
+        default=None,
+        metavar="NAME",
+        help="frame the --payload hangs from (default: the end effector; a robot branching "
+        "from its base, legged or two-armed, needs one)",
+    )
+
+
+def _controller_name(text: str) -> str:
+    """--controller's value, or argparse's error with the valid names and "did you mean"."""
+    from .errors import UnknownNameError
+    from .tracking import CONTROLLERS
+
+    if text not in CONTROLLERS:
+        raise argparse.ArgumentTypeError(str(UnknownNameError("controller", text, CONTROLLERS)))
+    return text
 
 
 def _track_output_options(t: argparse.ArgumentParser) -> None:
@@ -865,6 +921,8 @@ def _add_compare(sub: Any) -> None:
     )
     _compare_options(c)
     _add_common(c)
+    _add_progress(c)
+    _add_lock_joints(c)
     c.set_defaults(func=_cmd_compare)
 
     k = sub.add_parser("kernel", help="build the compiled loop's kernel, or show its status")
@@ -895,6 +953,7 @@ def _add_sweep(sub: Any) -> None:
         help="wall-clock limit per scenario [s]; a scenario over it is recorded as timed out",
     )
     _add_common(w)
+    _add_progress(w)
     w.set_defaults(func=_cmd_sweep)
 
 
@@ -965,8 +1024,34 @@ def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:
         )
 
 
+def _add_progress(p: argparse.ArgumentParser) -> None:
+    """--progress: the bar also when stderr is no terminal (by default only on one)."""
+    p.add_argument(
+        "--progress", action="store_true", help="show a progress bar even when not on a terminal"
+    )
+
+
+def _add_lock_joints(p: argparse.ArgumentParser) -> None:
+    """--lock-joints NAME[,NAME...]: joints held at their start position (load_robot)."""
+    p.add_argument(
+        "--lock-joints",
+        dest="lock_joints",
+        type=_joint_list,
+        default=None,
+        metavar="NAME[,NAME...]",
+        help="joints to lock at their start position (default: the robot's own, e.g. Panda's "
+        "fingers; an empty value locks none)",
+    )
+
+
+def _joint_list(text: str) -> tuple[str, ...]:
+    """``"a, b"`` -> ("a", "b"); ``""`` -> () (lock nothing)."""
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
 def _physics_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by simulate and track: plant, hard stops, CSV, meshes."""
+    """Options shared by simulate and track: plant, hard stops, CSV, meshes, locked joints."""
+    _add_lock_joints(p)
     p.add_argument(
         "--plant",
         default="pinocchio",
@@ -1004,7 +1089,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = bool(getattr(args, "debug", False))
     try:
         _check_times(args)
-        return int(args.func(args))
+        with _one_line_warnings():
+            return int(args.func(args))
     except KeyboardInterrupt:
         _cleanup_run_dir(args)
         print("ptpin: interrupted", file=sys.stderr)
@@ -1026,6 +1112,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             debug,
         )
         return EXIT_INTERNAL
+
+
+def _warning_hint(category: type[Warning]) -> str:
+    """The option that fixes or silences a kind of warning on the command line."""
+    from .errors import GainResolutionWarning, KernelCacheWarning, PositionalColumnsWarning
+
+    hints = {
+        GainResolutionWarning: "a smaller --dt or a larger --T fixes it",
+        KernelCacheWarning: "PTPIN_CACHE=<writable folder> fixes it",
+        PositionalColumnsWarning: "--by-position silences it",
+    }
+    found = (h for c, h in hints.items() if issubclass(category, c))
+    return next(found, "PYTHONWARNINGS=ignore silences it")
+
+
+@contextlib.contextmanager
+def _one_line_warnings() -> Iterator[None]:
+    """While a command runs: each warning as one line on stderr, ``ptpin: warning: ...``,
+    with the option that fixes or silences it (no Python source line)."""
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        print(f"ptpin: warning: {text} ({_warning_hint(category)})", file=file or sys.stderr)
+
+    with warnings.catch_warnings():
+        warnings.showwarning = show
+        yield
 
 
 def _print_error(message: str, debug: bool) -> None:

@@ -61,7 +61,16 @@ from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
-from .statistics import Interval, best, columns, compare, summarise
+from .statistics import (
+    MIN_SEEDS,
+    VERDICT_METHOD,
+    Interval,
+    best,
+    columns,
+    compare,
+    paired_difference,
+    summarise,
+)
 
 __all__ = [
     "ABLATION",
@@ -479,7 +488,12 @@ def evaluate(
         )
     finally:
         runner.close()
-    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples)
+
+    def retune(name: str, omega: float) -> dict[str, Any]:  # a scenario's own bandwidth
+        values = _make(setup, name, omega, robot, dt)[1]
+        return {**values, "omega": omega}
+
+    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples, retune)
     seconds = time.perf_counter() - start
     return Evaluation(rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds)
 
@@ -499,7 +513,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
         tick=tick,
     )
     jobs = [
-        (sc, s, n, tuned[n].get("asked", tuned[n]["omega"]) if _tunable(match, n) else None)
+        (sc, s, n, _omega(sc, tuned, match, n))
         for sc in scenarios
         for n in controllers
         for s in seeds
@@ -511,12 +525,24 @@ def _tunable(match: str, name: str) -> bool:
     return match != "none" or DEFAULT_BANDWIDTH[name] is not None
 
 
-def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[str, Any]]:
+def _omega(sc: Scenario, tuned: dict[str, dict], match: str, name: str) -> float | None:
+    """The bandwidth ``name`` runs at in ``sc``: the scenario's own (``low-bandwidth``),
+    else the tuned one; None (its own defaults) where it is not tunable."""
+    if not _tunable(match, name):
+        return None
+    if sc.bandwidth is not None:
+        return sc.bandwidth
+    return tuned[name].get("asked", tuned[name]["omega"])
+
+
+def _reduce(runs, tuned, controllers, scenarios, match, resamples, retune) -> list[dict[str, Any]]:
     rows = []
     for sc in scenarios:
         for n in controllers:
             cell = [r for r in runs if r["controller"] == n and r["scenario"] == sc.name]
-            t = tuned[n]
+            t, own = tuned[n], {}
+            if sc.bandwidth is not None and _tunable(match, n):
+                t = own = {**t, **retune(n, sc.bandwidth), "unmatched": None}
             head = {
                 "controller": n,
                 "scenario": sc.name,
@@ -530,7 +556,8 @@ def _reduce(runs, tuned, controllers, scenarios, match, resamples) -> list[dict[
             if t.get("unmatched"):
                 errors.insert(0, f"not matched, run at the reference bandwidth: {t['unmatched']}")
             stats = summarise(ran, METRICS, resamples=resamples)
-            rows.append({**head, **stats, "error": "; ".join(errors)})
+            row = {**head, **stats, "error": "; ".join(errors)}
+            rows.append({**row, "tuned": own} if own else row)
     return rows
 
 
@@ -596,9 +623,25 @@ def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
         out.append(
             f"| {n} | {_fmt(t['omega'])} | {_fmt(t['zeta'])} | {_fmt(t['k_o'])} | {_fmt(t['kp'])} | {_fmt(t['kd'])} |"
         )
+    seeds = max((int(r["seeds"]) for r in ev.rows), default=0)
+    out += ["", f"Verdicts: {VERDICT_METHOD}."]
+    if seeds < MIN_SEEDS:
+        out.append(
+            f"With {seeds} seed{'s' if seeds != 1 else ''} per cell no verdict is made: the "
+            f"values are shown, and a verdict needs --seeds {MIN_SEEDS} or more."
+        )
     for sc in dict.fromkeys(r["scenario"] for r in ev.rows):
         out += _scenario_table(ev, sc, metrics)
     return "\n".join(out) + "\n"
+
+
+def _samples(ev: Evaluation, scenario: str, metric: str) -> dict[str, dict[int, float]]:
+    """Per controller, seed -> value of ``metric`` in ``scenario`` (runs that ran)."""
+    out: dict[str, dict[int, float]] = {}
+    for r in ev.runs:
+        if r["scenario"] == scenario and not r.get("error"):
+            out.setdefault(r["controller"], {})[int(r["seed"])] = float(r[metric])
+    return out
 
 
 def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> list[str]:
@@ -618,13 +661,17 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
         shown = " | ".join(
             f"{_fmt(iv[n].median)} [{_fmt(iv[n].low)}, {_fmt(iv[n].high)}]" for n in iv
         )
-        ablation = (
-            f" {compare(ABLATION[0], iv[ABLATION[0]], ABLATION[1], iv[ABLATION[1]], m)} |"
-            if pair
-            else ""
-        )
-        out.append(f"| {m} | {best(iv, m)} |{ablation} {shown} |")
+        samples = _samples(ev, scenario, m)
+        ablation = ""
+        if pair:
+            a, b = ABLATION
+            d = paired_difference(samples.get(a, {}), samples.get(b, {}))
+            ablation = f" {compare(a, iv[a], b, iv[b], m, paired=d)} |"
+        out.append(f"| {m} | {best(iv, m, samples=samples)} |{ablation} {shown} |")
     notes = [f"- {n}: {cells[n]['error']}" for n in names if n in cells and cells[n]["error"]]
+    own = sorted({r["tuned"]["omega"] for r in cells.values() if r.get("tuned")})
+    if own:
+        notes.insert(0, f"- every tunable controller runs at omega = {_fmt(own[0])} rad/s here")
     return out + (["", *notes] if notes else [])
 
 

@@ -14,7 +14,7 @@ from ._validation import check_real
 from .adjustments import Adjustment, adjusted
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
 from .errors import ConfigurationError, InfeasibleError, UnknownNameError
-from .metrics import summary
+from .metrics import above_noise, summary
 from .model_error import with_payload
 from .plant import Disturbance, SinusoidalDisturbance, StepDisturbance
 from .result import SimulationResult
@@ -249,6 +249,7 @@ def parse_trajectory(
     robot: Robot,
     *,
     q_start: np.ndarray | None = None,
+    by_position: bool = False,
     adjustments: list[Adjustment] | None = None,
 ) -> Trajectory:
     """A reference from a short text.
@@ -257,7 +258,9 @@ def parse_trajectory(
     - ``sine[:A[:F]]``: the default swing with amplitude A [rad] and, if given, F [Hz] on every joint;
     - ``minjerk[:A[:D]]``: minimum-jerk out by A [rad] (towards the side with
       room) and back, D [s] each way (default 0.3 rad, 2 s);
-    - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`.
+    - a path to a CSV file (``t`` and one column per joint), see :func:`ptpin.trajectories.from_csv`:
+      its columns matched to the robot's joints by the header's names, or by position
+      with ``by_position`` (``ptpin track --by-position``).
 
     What :func:`default_reference` reduces (an amplitude the limits leave no room for, a
     default frequency slowed) goes to ``adjustments``.
@@ -287,7 +290,7 @@ def parse_trajectory(
         d = vals[1] if len(vals) > 1 else 2.0
         return MinimumJerk([theta, out, theta], [d, d])
     if Path(spec).suffix.lower() == ".csv" or Path(spec).is_file():
-        ref = from_csv(spec, joint_names=robot.joint_names)
+        ref = from_csv(spec, joint_names=robot.joint_names, by_position=by_position)
         if ref.n != robot.nv:
             raise ConfigurationError(
                 f"trajectory file {spec!r} has {ref.n} joint columns, robot {robot.name!r} has {robot.nv}"
@@ -383,6 +386,7 @@ def run_tracking(
     dt: float = 1e-3,
     disturbance: Disturbance | str | None = None,
     payload: float = 0.0,
+    payload_frame: str | None = None,
     plant: Robot | None = None,
     saturate: bool = True,
     log_every: int = 1,
@@ -401,7 +405,9 @@ def run_tracking(
 
     Args:
         robot: The controller's model; ``plant`` (default ``robot``) plus ``payload`` [kg]
-            at the end effector (unknown to the controller) is what is simulated.
+            at ``payload_frame`` (default the end effector,
+            :func:`ptpin.model_error.payload_frame`; unknown to the controller) is what is
+            simulated. The metrics name the frame (``payload_frame``).
         controller: A name from :data:`CONTROLLERS` (``controller_params`` its keyword
             arguments) or a controller object.
         reference: Default :func:`default_reference`; ``initial_error`` [rad or m] per joint,
@@ -430,11 +436,12 @@ def run_tracking(
     reference, q0 = _start_state(
         robot, reference, initial_error, controller, controller_params, made
     )
+    frame = _payload_frame(plant or robot, payload, payload_frame)
     if payload and check:
-        _check_payload(plant or robot, payload, reference, duration)
+        _check_payload(plant or robot, payload, reference, duration, frame)
     if isinstance(disturbance, str):
         disturbance = parse_disturbance(disturbance, robot)
-    sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
+    sim_robot = with_payload(plant or robot, payload, frame=frame) if payload else (plant or robot)
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
     checks["adjustments"] = made
     world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
@@ -445,7 +452,17 @@ def run_tracking(
     result = sim.run(ctrl, reference, duration, progress=progress, **run)
     name = controller if isinstance(controller, str) else type(ctrl).__name__
     run_info = dict(duration=duration, dt=dt, payload=payload, adjustments=made)
-    return _scored(robot, ctrl, name, reference, result, **run_info)
+    run = _scored(robot, ctrl, name, reference, result, **run_info)
+    run.metrics["payload_frame"] = frame
+    return run
+
+
+def _payload_frame(robot: Robot, payload: float, frame: str | None) -> str | None:
+    """The frame the payload hangs from (:func:`ptpin.model_error.payload_frame`), checked
+    before the run; None without a payload and without a frame asked for."""
+    from .model_error import payload_frame
+
+    return payload_frame(robot, frame) if payload or frame is not None else None
 
 
 def _checked_controller(
@@ -517,11 +534,13 @@ def _default_error(
     return default_initial_error(robot, eta_T=eta_T, T=T, adjustments=made)
 
 
-def _check_payload(robot: Robot, mass: float, reference: Trajectory, duration: float) -> None:
+def _check_payload(
+    robot: Robot, mass: float, reference: Trajectory, duration: float, frame: str | None = None
+) -> None:
     """Refuse a payload the joints cannot even hold (:func:`ptpin.feasibility.check_payload`)."""
     from .feasibility import check_payload
 
-    found = check_payload(robot, mass, reference, duration)
+    found = check_payload(robot, mass, reference, duration, frame=frame)
     if not found:
         return
     f = max(found, key=lambda x: x.needed / x.available)
@@ -614,7 +633,7 @@ def _verdict(result, metrics, T, eta_T, bound) -> Verdict:
         relax = result.internals.get("eta_relaxation")
         bound = eta - relax if relax is not None else eta
         note = ""
-        if metrics["eta_relaxation_max"] > 1e-9:
+        if above_noise(metrics["eta_relaxation_max"], float(np.min(eta_T))):
             note = (
                 f"the bound set, before the controller's relaxation: RELAXED by up to "
                 f"{metrics['eta_relaxation_max']:.3g}, outside even that in "
