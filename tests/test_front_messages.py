@@ -34,7 +34,8 @@ def _main(argv: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-def _track(tmp_path: Path, *extra: str, duration: float = 0.3) -> tuple[int, str, str]:
+def _track(tmp_path: Path, *extra: str, duration: float = 1.05) -> tuple[int, str, str]:
+    """``ptpin track`` on the pendulum, just past T = 1 s (a shorter run is not evaluated)."""
     out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
     argv = ["track", "--robot", ROBOT, "--duration", str(duration), "--out", str(out)]
     return _main([*argv, *extra])
@@ -220,7 +221,7 @@ def test_track_names_the_payload_frame_and_takes_payload_frame(tmp_path):
     code, out, err = _main(["track", "--robot", legs, "--payload", "0.2", "--duration", "0.2"])
     assert code == cli.EXIT_INPUT and "--payload-frame NAME" in err
     argv = ["track", "--robot", legs, "--payload", "0.2", "--payload-frame", "leg_a"]
-    code, out, err = _main([*argv, "--duration", "0.2", "--out", str(tmp_path / "l"), "--quiet"])
+    code, out, err = _main([*argv, "--duration", "1.05", "--out", str(tmp_path / "l"), "--quiet"])
     assert code == cli.EXIT_OK, err
     assert "payload 0.2 kg at leg_a," in out
     assert json.loads((tmp_path / "l" / "metrics.json").read_text())["payload_frame"] == "leg_a"
