@@ -219,7 +219,8 @@ def test_track_prints_every_promise_and_exits_3_on_a_velocity_limit(tmp_path, ca
     )
     assert "error bound held at every sample" in text
     assert "position limits held at every sample" in text and "effort limits held" in text
-    assert "ptpin: VIOLATED: velocity limits (exit 3)" in err
+    assert "ptpin: VIOLATED (velocity limits) (exit 3)" in err
+    assert m["verdict"] == "VIOLATED (velocity limits)"
     assert m["velocity_limits_held"] is False and m["bound_held"] is True and m["held"] is False
     assert m["promises"]["velocity_limits"] == {
         "status": "VIOLATED",
@@ -241,7 +242,7 @@ def test_track_shorter_than_T_is_not_evaluated_with_exit_3_and_no_nan(tmp_path, 
     assert "verdict: not evaluated (the run ends at t = 0.399 s, before T = 1 s)" in text
     assert "error bound NOT EVALUATED" in text and "held at every sample" in text  # the limits
     assert "error bound held" not in text and "nan" not in text
-    assert "not evaluated: the run ends at t = 0.399 s, before T = 1 s (exit 3)" in err
+    assert "ptpin: not evaluated (the run ends at t = 0.399 s, before T = 1 s) (exit 3)" in err
     m = json.loads((out / "metrics.json").read_text())
     assert m["evaluated"] is False and m["held"] is False and m["bound_held"] is None
 

@@ -323,22 +323,11 @@ def _check_html_target(args: argparse.Namespace) -> None:
 def _track_exit(m: dict) -> int:
     """EXIT_OK if every promise held (``m["held"]``: the error bound set, before any
     relaxation, and the position, velocity and effort limits; :mod:`ptpin.verdict`), else
-    EXIT_BOUND with one line on stderr: the run diverged, a promise was VIOLATED, or the
+    EXIT_BOUND with the verdict on stderr: the run diverged, a promise was VIOLATED, or the
     bound was not evaluated (the run ends before T)."""
-    from .verdict import PROMISES
-
     if m.get("held"):
         return EXIT_OK
-    promises = m.get("promises", {})
-    broken = [dict(PROMISES)[k] for k, p in promises.items() if p["status"] == "VIOLATED"]
-    what = (
-        "the run diverged"
-        if m.get("diverged")
-        else f"VIOLATED: {', '.join(broken)}"
-        if broken
-        else f"not evaluated: {promises.get('bound', {}).get('note', '')}"
-    )
-    print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
+    print(f"ptpin: {m.get('verdict', 'VIOLATED')} (exit {EXIT_BOUND})", file=sys.stderr)
     return EXIT_BOUND
 
 

@@ -177,11 +177,12 @@ class Verdict:
 
     def to_dict(self) -> dict[str, Any]:
         """The keys of ``metrics.json``: ``<promise>_held`` (``None``: not evaluated),
-        ``held``, ``evaluated``, ``saturated_samples`` and ``promises`` (each
-        :meth:`Promise.to_dict`)."""
+        ``held``, ``evaluated``, ``verdict`` (:meth:`headline` without its "verdict: "),
+        ``saturated_samples`` and ``promises`` (each :meth:`Promise.to_dict`)."""
         out: dict[str, Any] = {f"{p.key}_held": p.held for p in self.promises}
         out.update(
             held=self.held,
+            verdict=self.headline().removeprefix("verdict: "),
             evaluated=self.evaluated,
             saturated_samples=self.saturated_samples,
             promises={p.key: p.to_dict() for p in self.promises},
