@@ -139,11 +139,13 @@ class Verdict:
         promises: One :class:`Promise` per entry of :data:`PROMISES`, in that order.
         diverged: The run diverged (then nothing held).
         saturated_samples: Samples in which some joint's command was clipped.
+        unevaluated: Why a promise was not evaluated ("" if every one was).
     """
 
     promises: tuple[Promise, ...]
     diverged: bool = False
     saturated_samples: int = 0
+    unevaluated: str = ""
 
     @property
     def evaluated(self) -> bool:
@@ -167,8 +169,7 @@ class Verdict:
         if broken:
             return f"verdict: VIOLATED ({', '.join(broken)})"
         if not self.evaluated:
-            why = "; ".join(p.note for p in self.promises if p.status == NOT_EVALUATED)
-            return f"verdict: not evaluated ({why})"
+            return f"verdict: not evaluated ({self.unevaluated})"
         return "verdict: every promise held (error bound, position, velocity and effort limits)"
 
     def lines(self) -> list[str]:
@@ -267,6 +268,7 @@ def judge(
         promises=(bound_p, position, velocity, effort),
         diverged=bool(diverged),
         saturated_samples=n_sat,
+        unevaluated=why if bound_p.status == NOT_EVALUATED else "",
     )
 
 
