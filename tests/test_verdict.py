@@ -118,6 +118,13 @@ def test_a_run_that_ends_before_T_is_not_evaluated_unless_it_already_left_its_bo
     error[2, 1] = 0.5
     broke = judge(_result(t, pos=still, v=still, tau=still, error=error), bound=0.1, T=1.0)
     assert broke["bound"].status == VIOLATED and broke.headline().startswith("verdict: VIOLATED")
+    # a baseline's short run: the same words, and the same keys in its metrics
+    run = run_tracking(ptpin.load_robot("planar_2dof"), controller="pd-gravity", duration=0.2)
+    assert run.verdict.headline() == (
+        "verdict: not evaluated (the run ends at t = 0.199 s, before T = 1 s)"
+    )
+    assert run.metrics["evaluated"] is False and run.metrics["bound_held"] is None
+    assert run.metrics["verdict"] == "not evaluated (the run ends at t = 0.199 s, before T = 1 s)"
 
 
 def test_the_blend_bound_is_eta_T_plus_the_quintic_offset_from_the_first_sample():
