@@ -1,10 +1,12 @@
 """The ``ptpin`` command line: ``ptpin robots``, ``ptpin simulate``,
 ``ptpin paper``, ``ptpin track``, ``ptpin compare``, ``ptpin sweep``.
 
-Exit status: 0 when everything ran and every bound held; 2 for a usage or
+Exit status: 0 when everything ran and every promise held; 2 for a usage or
 input error (one line on stderr; ``--debug`` adds the traceback); 3 when a
-run left its bound or diverged (the outputs, or the log up to the
-divergence, are still written); 4 when a run is refused as infeasible; 130
+run broke a promise (``track``: the error bound, the position, velocity or
+effort limits VIOLATED, :mod:`ptpin.verdict`), was not evaluated (it ends
+before T) or diverged (the outputs, or the log up to the divergence, are
+still written); 4 when a run is refused as infeasible; 130
 after an interrupt (a sweep writes what is done first); 1 for an internal
 error (a bug: please report it with the ``--debug`` traceback).
 
@@ -366,7 +368,10 @@ def _cmd_track(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot, package_dirs=args.mesh_dir or (), lock_joints=args.lock_joints)
     q0 = start_configuration(robot)
-    reference = parse_trajectory(args.trajectory, robot, q_start=q0, by_position=args.by_position)
+    adjustments: list = []  # what the CLI and the run reduce of what was asked
+    reference = parse_trajectory(
+        args.trajectory, robot, q_start=q0, by_position=args.by_position, adjustments=adjustments
+    )
     _check_html_target(args)
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
@@ -393,6 +398,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         auto_T=args.auto_T,
         stops=not args.no_stops,
         engine=args.plant,
+        adjustments=adjustments,
     )
     res, m = run.result, run.metrics
     if not args.quiet:
@@ -431,20 +437,13 @@ def _check_html_target(args: argparse.Namespace) -> None:
 
 
 def _track_exit(m: dict) -> int:
-    """EXIT_BOUND (with one line on stderr) if the run diverged or left its bound (the one
-    set, before any relaxation), else EXIT_OK."""
-    relaxed = m.get("unrelaxed_bound_violations")
-    if not (m.get("diverged") or m.get("bound_violations") or relaxed):
+    """EXIT_OK if every promise held (``m["held"]``: the error bound set, before any
+    relaxation, and the position, velocity and effort limits; :mod:`ptpin.verdict`), else
+    EXIT_BOUND with the verdict on stderr: the run diverged, a promise was VIOLATED, or the
+    bound was not evaluated (the run ends before T)."""
+    if m.get("held"):
         return EXIT_OK
-    what = (
-        "diverged"
-        if m.get("diverged")
-        else f"the bound was violated in {m['bound_violations']} samples"
-        if m.get("bound_violations")
-        else f"the bound held only relaxed (by up to {m['eta_relaxation_max']:.3g}): the error "
-        f"left the bound set in {relaxed} samples"
-    )
-    print(f"ptpin: {what} (exit {EXIT_BOUND})", file=sys.stderr)
+    print(f"ptpin: {m.get('verdict', 'VIOLATED')} (exit {EXIT_BOUND})", file=sys.stderr)
     return EXIT_BOUND
 
 
@@ -472,6 +471,15 @@ def _na(x: object, fmt: str = "{}") -> str:
     return "n/a" if x is None else fmt.format(x)
 
 
+def _cell(x: float | None, unit: str, width: int) -> str:
+    """A table cell: the value and its unit, or ``n/a`` (no sample after T: nan)."""
+    import math
+
+    if x is None or not math.isfinite(x):
+        return f"{'n/a':>{width}} {'':<3}"
+    return f"{x:>{width}.3g} {unit:<3}"
+
+
 def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     """What happened: bounds held or not, the worst joint, limits, per-joint table."""
     import numpy as np
@@ -482,26 +490,13 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
         f"{args.duration} s at dt = {args.dt} s, disturbance {args.disturbance or 'none'}, "
         f"{_payload_text(m)}, {args.plant} plant"
     ]
-    err = np.asarray(m["max_abs_e1_after_T"], dtype=float)
-    worst = int(np.nanargmax(err)) if np.isfinite(err).any() else 0
-    wu = robot.joint_units[worst][0]
-    bv = m["bound_violations"]
-    verdict = (
-        "error bound: n/a (this controller imposes none; scored against the prescribed-time bound in compare)"
-        if bv is None
-        else (
-            f"error bound held at every sample, RELAXED by up to {m['eta_relaxation_max']:.3g} "
-            f"(outside the bound set in {m['unrelaxed_bound_violations']} samples)"
-            if bv == 0 and m.get("unrelaxed_bound_violations")
-            else "error bound held at every sample"
-            if bv == 0
-            else f"error bound VIOLATED in {bv} samples"
-        )
-    )
-    lines.append(f"{verdict}; worst joint after T: {names[worst]} ({err[worst]:.3g} {wu})")
+    lines += [a.line() for a in run.adjustments]
+    lines += run.verdict.lines()
     lines.append(
-        f"bound violations: {_na(bv)}   position-limit violations: {m['position_limit_violations']}   "
-        f"velocity-limit violations: {m['velocity_limit_violations']}   stop contacts: {m['stop_contacts']}"
+        f"bound violations: {_na(m['unrelaxed_bound_violations'])}   position-limit violations: "
+        f"{m['position_limit_violations']}   velocity-limit violations: "
+        f"{m['velocity_limit_violations']}   saturated: {m['saturated_samples']}   "
+        f"stop contacts: {m['stop_contacts']}"
     )
     lines += _arrival_lines(m)
     width = max(len(n) for n in names)
@@ -513,8 +508,8 @@ def _track_summary(robot, args: argparse.Namespace, run) -> list[str]:
     for j, n in enumerate(names):
         pu, _, eu = robot.joint_units[j]
         row = (
-            f"{n:<{width}}  {m['max_abs_e1_after_T'][j]:>14.3g} {pu:<3}  "
-            f"{m['rms_e1_after_T'][j]:>14.3g} {pu:<3}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
+            f"{n:<{width}}  {_cell(m['max_abs_e1_after_T'][j], pu, 14)}  "
+            f"{_cell(m['rms_e1_after_T'][j], pu, 14)}  {m['max_abs_tau'][j]:>10.3g} {eu:<3}  "
             f"{100 * m['saturated_fraction'][j]:>8.1f}%"
         )
         if arrival:
@@ -901,8 +896,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="ptpin",
         description="Prescribed-time, constrained, disturbance-rejecting joint tracking on Pinocchio.",
-        epilog="exit status: 0 all bounds held, 2 usage or input error, 3 a bound was violated "
-        "or a run diverged, 4 refused as infeasible, 130 interrupted",
+        epilog="exit status: 0 every promise held, 2 usage or input error, 3 a promise VIOLATED "
+        "(track: error bound, position, velocity or effort limits), a run not evaluated (it "
+        "ends before T) or diverged, 4 refused as infeasible, 130 interrupted",
     )
     p.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = p.add_subparsers(dest="command", required=True)
@@ -957,8 +953,11 @@ def _add_track(sub: Any) -> None:
     t = sub.add_parser(
         "track",
         help="track a trajectory on any robot and write metrics, CSV and plots",
-        description="Exit status: 0 every bound held, 3 the bound was violated or the run "
-        "diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
+        description="Exit status: 0 every promise held (the error bound eta_T + |delta(t)| set, "
+        "before any relaxation, whoever the controller; the position, velocity and effort "
+        "limits: the torque applied, a command clipped at its limit is counted as saturated, "
+        "not as a violation), 3 a promise VIOLATED, the run not evaluated (it ends before T) "
+        "or diverged, 4 refused as infeasible (ptpin.check_feasibility), 2 bad input.",
     )
     _track_run_options(t)
     _track_output_options(t)
