@@ -28,16 +28,21 @@ def _run_alone(code: str, cwd: Path) -> subprocess.CompletedProcess:
     )
 
 
+#: Printed after the first block, in the same run: what the example's result holds.
+CHECK = "\nprint(len(result), result.stop_contact.any())\n"
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """Each README Python block run once, alone, in its own empty folder."""
+    """Each README Python block run once, alone, in its own empty folder (the first
+    one followed by :data:`CHECK`, which prints after everything the block prints)."""
     out = []
     for i, code in enumerate(BLOCKS):
         folder = tmp_path_factory.mktemp(f"block{i + 1}")
         if "ptpin.viz" in code and importlib.util.find_spec("meshcat") is None:
             out.append((code, folder, None))
             continue
-        out.append((code, folder, _run_alone(code, folder)))
+        out.append((code, folder, _run_alone(code + CHECK if i == 0 else code, folder)))
     return out
 
 
@@ -49,13 +54,13 @@ def test_every_python_block_runs_on_its_own_in_a_fresh_interpreter(runs):
         assert proc.returncode == 0, f"README python block {i + 1} failed:\n{proc.stderr[-3000:]}"
 
 
-def test_python_example_does_what_it_says(runs, tmp_path):
-    code, _, proc = runs[0]
+def test_python_example_does_what_it_says(runs):
+    _, _, proc = runs[0]
     assert proc.returncode == 0
-    errors = np.array(eval(proc.stdout.strip().splitlines()[-1].replace("array", "")))
+    *printed, checked = proc.stdout.strip().splitlines()
+    errors = np.array(eval(" ".join(printed).replace("array", "")))
     assert errors.shape == (7,) and np.all(errors < 0.05)  # inside eta_T of every joint
-    checked = _run_alone(code + "\nprint(len(result), result.stop_contact.any())\n", tmp_path)
-    assert checked.stdout.strip().splitlines()[-1] == "3000 False"  # 3 s at 1 ms, no stop hit
+    assert checked == "3000 False"  # 3 s at 1 ms, no stop hit
 
 
 def test_readme_states_the_docs_build_and_its_links_exist():
