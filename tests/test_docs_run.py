@@ -173,6 +173,25 @@ def run_block(
     return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
+def _same_as_earlier(block: Block) -> str | None:
+    """Where an earlier page runs the same shell block with the same test args, if one
+    does: the same command in a fresh folder, so it runs once."""
+    if block.lang != "shell":
+        return None
+    key = (block.body.strip(), block.marks.get("test"))
+    for page in pages():
+        for b in blocks(page):
+            if b.where == block.where:
+                return None
+            if (
+                b.lang == "shell"
+                and (b.body.strip(), b.marks.get("test")) == key
+                and ("no-test" not in b.marks and not _elsewhere(b))
+            ):
+                return f"the same command as {b.where}, which runs"
+    return None
+
+
 def _elsewhere(block: Block) -> str | None:
     first = block.body.strip().splitlines()[0] if block.body.strip() else ""
     return next(
@@ -184,8 +203,12 @@ def _runnable(page: str) -> list[Block]:
     return [b for b in blocks(page) if b.lang in ("python", "shell")]
 
 
+def _skipped(block: Block) -> bool:
+    return "no-test" in block.marks or bool(_elsewhere(block) or _same_as_earlier(block))
+
+
 def _to_run(page: str) -> list[Block]:
-    return [b for b in _runnable(page) if "no-test" not in b.marks and not _elsewhere(b)]
+    return [b for b in _runnable(page) if not _skipped(b)]
 
 
 def _page_params() -> list:
@@ -211,6 +234,11 @@ def test_every_runnable_block_runs_or_says_why_not():
                 _is_ptpin(ln.strip()) for ln in _logical_lines(b.body)
             ):
                 problems.append(f"{b.where}: a shell block without a ptpin command, and no no-test")
+    for (page, first), _ in ELSEWHERE.items():
+        hits = [b for b in _runnable(page) if b.body.strip().startswith(first)]
+        if len(hits) != 1:
+            problems.append(f"ELSEWHERE: {page} has {len(hits)} blocks starting {first!r}")
+    problems += [f"KNOWN_BROKEN: no page {page}" for page in KNOWN_BROKEN if page not in pages()]
     assert not problems, "\n".join(problems)
 
 
@@ -246,7 +274,7 @@ def test_the_page_runs_as_written(page, tmp_path):
         if "file" in b.marks:
             (work / b.marks["file"]).write_text(b.body, encoding="utf-8")
             continue
-        if b.lang not in ("python", "shell") or "no-test" in b.marks or _elsewhere(b):
+        if b.lang not in ("python", "shell") or _skipped(b):
             continue
         if _missing_optional(b) is not None:
             continue  # an optional extra this install does not have
