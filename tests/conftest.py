@@ -81,6 +81,20 @@ def rod_energy(theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
 _EARLY: dict[str, object] = {}  # the head-start build: its process and private cache
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (the README's ``-n 2``) each worker's parallel kernels (the numpy
+    batch's ``rneaInParallel`` / ``abaInParallel``, the compiled batch's OpenMP loop) get
+    the worker's share of the cores, ``PTPIN_THREADS`` = cores // workers (at least 1),
+    as :func:`ptpin.dynamics.default_threads` gives a sweep's pool workers: two workers
+    on two cores each running two threads oversubscribe them, and their kernels then wait
+    for each other (test_arrival's batch test: 6.3 CPU-s on two threads, 2.4 on one, on
+    a loaded machine). A ``PTPIN_THREADS`` already set is kept; tests/test_threads.py
+    checks that the thread count changes no result."""
+    workers = os.environ.get("PYTEST_XDIST_WORKER_COUNT")
+    if os.environ.get("PYTEST_XDIST_WORKER") and workers and "PTPIN_THREADS" not in os.environ:
+        os.environ["PTPIN_THREADS"] = str(max(1, (os.cpu_count() or 1) // int(workers)))
+
+
 @pytest.hookimpl(tryfirst=True)  # under xdist: before its workers start (its hook is trylast)
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Start compiling a missing kernel at once, in the background and into a private
