@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -105,15 +105,23 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
     Under pytest-xdist (the README's ``-n 2``) a kernel published while the other
     worker is inside a test would change that test's ``backend="auto"`` midway: there
-    the controlling process builds a missing kernel before the workers start, and the
-    workers find it built."""
+    the controlling process starts building a missing kernel into the shared cache as
+    the workers start, and each worker waits for that build after collecting and
+    before its first test (:func:`pytest_collection_finish`), so the workers'
+    start-up and collection overlap the compile and every test finds it built."""
     from ptpin import fast
 
     if os.environ.get("PYTEST_XDIST_WORKER") or not fast.available() or fast.is_built():
         return
     if getattr(session.config.option, "numprocesses", None):  # the xdist controller
-        with contextlib.suppress(Exception):  # a failed build: the tests needing it say so
-            fast.build(verbose=True)
+        done = Path(tempfile.mkdtemp(prefix="ptpin-xdist-kernel-")) / "done"
+        os.environ[_XDIST_BUILD] = str(done)  # the workers, started after this, inherit it
+        _EARLY["xdist"] = subprocess.Popen(
+            [sys.executable, "-c", _BUILD_THEN_MARK, str(done)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        print("ptpin.fast: compiling the kernel while the workers start", file=sys.stderr)
         return
     if os.environ.get("PTPIN_NO_EARLY_BUILD"):
         return
@@ -125,6 +133,31 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
+
+#: The environment variable naming the file the xdist controller's build writes when done.
+_XDIST_BUILD = "PTPIN_TEST_KERNEL_BUILD_DONE"
+#: The controller's build: the kernel into the shared cache, then the mark (a failed
+#: build marks too: the tests needing the kernel then build it themselves and say why).
+_BUILD_THEN_MARK = (
+    "import pathlib, sys\n"
+    "try:\n"
+    "    from ptpin import fast\n"
+    "    fast.build()\n"
+    "finally:\n"
+    "    pathlib.Path(sys.argv[1]).write_text('done')\n"
+)
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """An xdist worker: wait for the controller's kernel build before the first test
+    (at most 15 minutes; then the tests needing the kernel build it)."""
+    done = os.environ.get(_XDIST_BUILD)
+    if not (os.environ.get("PYTEST_XDIST_WORKER") and done):
+        return
+    deadline = time.monotonic() + 900
+    while not Path(done).exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
@@ -141,6 +174,12 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    build = _EARLY.pop("xdist", None)
+    if isinstance(build, subprocess.Popen):
+        if build.poll() is None:
+            build.kill()  # the session ended before the build did (interrupted)
+        build.wait()
+        shutil.rmtree(Path(os.environ.pop(_XDIST_BUILD)).parent, ignore_errors=True)
     proc = _EARLY.pop("proc", None)
     if isinstance(proc, subprocess.Popen) and proc.poll() is None:
         proc.kill()  # no test asked for the kernel: do not leave a compiler running
