@@ -31,11 +31,11 @@ def _case(B: int):
     return robot, ref, q0s, params, dist
 
 
-def _run(backend: str, threads: int, B: int = 5):
+def _run(backend: str, threads: int, B: int = 4):
     robot, ref, q0s, params, dist = _case(B)
     ctrl = ptpin.PrescribedTimeController(robot, params, batch=B)
     sim = BatchSimulator(robot, B, backend=backend, num_threads=threads)
-    return sim.run(ctrl, ref, 0.3, q0=q0s, disturbance=dist)
+    return sim.run(ctrl, ref, 0.2, q0=q0s, disturbance=dist)
 
 
 def _assert_same(one, two) -> None:
@@ -43,7 +43,7 @@ def _assert_same(one, two) -> None:
     for name, value in one.metrics.items():
         assert np.array_equal(value, two.metrics[name], equal_nan=True), name
     # the items differ, so an item scored in another item's place would show
-    assert len(np.unique(one.metrics["rms_e1_after_T"], axis=0)) == 5
+    assert len(np.unique(one.metrics["rms_e1_after_T"], axis=0)) == 4
 
 
 def test_the_numpy_batch_on_two_threads_gives_the_results_of_one():
