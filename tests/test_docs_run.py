@@ -66,7 +66,6 @@ ELSEWHERE = {
 
 #: Pages with a block known to fail as written, and why; the test of such a page is an
 #: expected failure until the page is mended (then it passes and the entry goes).
-#: Pages whose blocks are known to fail as written, with why (none today).
 KNOWN_BROKEN: dict[str, str] = {}
 
 #: Optional packages a block may need: (what the code mentions, the module to find).
