@@ -253,6 +253,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
     q0 = start_configuration(robot)
     reference = parse_trajectory(args.trajectory, robot, q_start=q0)
     _check_html_target(args)
+    bound = _disturbance_bound(robot, args.disturbance_bound)  # refused before any output
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
@@ -277,6 +278,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         auto_T=args.auto_T,
         stops=not args.no_stops,
         engine=args.plant,
+        disturbance_bound=bound,
     )
     res, m = run.result, run.metrics
     if not args.quiet:
@@ -299,6 +301,23 @@ def _cmd_track(args: argparse.Namespace) -> int:
         print(line)
     print(f"wrote {', '.join(files)} to {out}")
     return _track_exit(m)
+
+
+def _disturbance_bound(robot, text: str | None):
+    """``--disturbance-bound`` as one value per joint [N·m or N], or None if not given."""
+    if text is None:
+        return None
+    from .feasibility import check_disturbance_bound
+
+    name = "--disturbance-bound"
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ConfigurationError(
+            f"{name} must be one number or {robot.nv} comma-separated numbers (one per joint), "
+            f"each finite and >= 0 [N·m or N], got {text!r}"
+        ) from None
+    return check_disturbance_bound(robot, values[0] if len(values) == 1 else values, name=name)
 
 
 def _check_html_target(args: argparse.Namespace) -> None:
@@ -796,6 +815,15 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         help="end-effector payload unknown to the controller [kg]",
+    )
+    t.add_argument(
+        "--disturbance-bound",
+        dest="disturbance_bound",
+        default=None,
+        metavar="D[,D...]",
+        help="a bound |tau_d| <= D [N·m or N] on the disturbance the robot meets, one value or "
+        "one per joint (comma-separated), each finite and >= 0: the feasibility check (ptc) "
+        "refuses a run whose torque or start transient it would not cover",
     )
 
 

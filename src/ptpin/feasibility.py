@@ -69,12 +69,20 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ._validation import per_joint
 from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
 from .joint_friction import SMOOTHING, JointFriction
 from .robot import Robot, forward_dynamics
 from .trajectories import ReferenceSample
 
-__all__ = ["FeasibilityReport", "Finding", "check_feasibility", "check_payload", "check_start"]
+__all__ = [
+    "FeasibilityReport",
+    "Finding",
+    "check_disturbance_bound",
+    "check_feasibility",
+    "check_payload",
+    "check_start",
+]
 
 Reference = Callable[[float], ReferenceSample]
 
@@ -233,20 +241,28 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
 
 
 def _torque(
-    robot: Robot, path: _Path, effort_share: float, friction: JointFriction
+    robot: Robot,
+    path: _Path,
+    effort_share: float,
+    friction: JointFriction,
+    dist: Callable[[float, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    bound: np.ndarray | None = None,
 ) -> list[Finding]:
-    """The torque the path asks (inverse dynamics and the controller's friction model)
-    against ``effort_share`` of the effort limits."""
+    """The torque the path asks (inverse dynamics and the controller's friction model),
+    plus the disturbance ``dist`` tau_d(t, q, v) on the path (the plant is
+    M q'' + C q' + G + tau_d = tau, so the controller must supply it) and the stated
+    bound |tau_d| <= ``bound``, against ``effort_share`` of the effort limits."""
     model, data = robot.model, robot.model.createData()
     theta = path.q
     tau = np.empty_like(theta)
     for k in range(len(path.t)):
         q = robot.configuration(theta[k])
         tau[k] = pin.rnea(model, data, q, path.v[k], path.a[k]) + friction.torque(path.v[k])
+        if dist is not None:
+            tau[k] += np.asarray(dist(float(path.t[k]), q, path.v[k]), dtype=float)
+    need = np.abs(tau) + (0.0 if bound is None else bound)
     limit = np.broadcast_to(effort_share * robot.effort_limit, tau.shape)
-    return _first(
-        np.abs(tau) > limit, path.t, list(robot.joint_names), "torque", np.abs(tau), limit
-    )
+    return _first(need > limit, path.t, list(robot.joint_names), "torque", need, limit)
 
 
 def _a2(ctrl: Any, e0: np.ndarray, de0: np.ndarray) -> list[Finding]:
@@ -337,15 +353,10 @@ def _rollout(
     :data:`_SETTLE` s, its error |xi1| = |e1| / eta has taken more than ``share`` of the
     room the start left, 1 - |xi1(0)|, or t = T."""
     robot, h = ctrl.robot, ctrl.dt
-    model, data, pdata = robot.model, robot.model.createData(), plant.model.createData()
-    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=SMOOTHING)
-    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    model, data = robot.model, robot.model.createData()
     out = _Transient(np.zeros(robot.nv), np.zeros(robot.nv))
-    ctrl.reset(0.0, q, v, reference(0.0))
     quiet, xi0 = 0.0, None
-    for k in range(round(ctrl.params.T / h)):
-        t = k * h
-        tau = ctrl.step(t, q, v, reference(t))
+    for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, ctrl.params.T):
         rep = ctrl.report()
         law = np.abs(pin.rnea(model, data, q, v, rep["u"]) + ctrl.friction.torque(v))
         new = law > out.peak
@@ -359,11 +370,83 @@ def _rollout(
         quiet = quiet + h if np.all(law <= have) else 0.0
         if quiet >= _SETTLE:
             return out
+    return out
+
+
+def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, until: float):
+    """The controller driving ``plant`` from (q0, v0): yields (t, q, v, tau) after each
+    control step, before the plant takes it (the disturbance ``dist`` tau_d(t, q, v)
+    entering as in the paper's (1), the plant's friction; semi-implicit Euler at the
+    control step, the simulator's default), for t < ``until`` [s]."""
+    h, pdata = ctrl.dt, plant.model.createData()
+    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=SMOOTHING)
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    ctrl.reset(0.0, q, v, reference(0.0))
+    for k in range(round(until / h)):
+        t = k * h
+        tau = ctrl.step(t, q, v, reference(t))
+        yield t, q, v, tau
         tau_d = 0.0 if dist is None else np.asarray(dist(t, q, v), dtype=float)
         a = forward_dynamics(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
         v = v + h * a
         q = pin.integrate(plant.model, q, h * v)
-    return out
+
+
+#: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
+#: the observer's start window and the transient of the disturbance it has not yet
+#: estimated (so100 with 0.3 kg and the sine: over its gripper's limit until 0.10 s).
+_START_WINDOW = 0.25
+
+
+def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -> list[Finding]:
+    """The blend's start rolled out on ``how["plant"]`` under ``how["disturbance"]``
+    for min(T, :data:`_START_WINDOW`): one ``"velocity limit"`` finding per joint whose
+    speed passes its URDF limit (needed: the peak |v|; available: the limit) and one
+    ``"position limit"`` per joint that leaves its range. The velocity governor predicts
+    the plant's acceleration as u + z3: until the observer has caught up with what the
+    model does not know (a payload, a disturbance), the plant runs ahead of it."""
+    robot = ctrl.robot
+    plant, dist = how["plant"] or robot, how["disturbance"]
+    vmax, (lo, hi) = robot.velocity_limit, robot.position_limits
+    n = robot.nv
+    peak_v, when_v = np.zeros(n), np.zeros(n)
+    worst_x, when_x, at_x, limit_x = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GainResolutionWarning)
+        window = min(ctrl.params.T, _START_WINDOW)
+        for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, window):
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                break
+            speed = np.abs(v)
+            new = speed > peak_v
+            peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
+            x = robot.joint_positions(q)
+            out_by = np.maximum(lo - x, x - hi)
+            new = out_by > worst_x
+            worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
+            at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
+    names = list(robot.joint_names)
+    found = [
+        Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
+        for j in np.nonzero(peak_v > vmax)[0]
+    ]
+    return found + [
+        Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
+        for j in np.nonzero(worst_x > 0.0)[0]
+    ]
+
+
+def _with_bound(dist, bound: np.ndarray | None, e0: np.ndarray):
+    """``dist`` plus the stated bound as its worst constant for the start: D sign(e0),
+    a step at t = 0 (what the observer starts without) that pushes each joint the way
+    the arrival moves it (tau_d enters as M q'' = tau - tau_d; the arrival moves
+    against e0), adding to the speed the start asks for. ``dist`` if no bound."""
+    if bound is None or not np.any(bound):
+        return dist
+    step = bound * np.where(e0 < 0.0, -1.0, 1.0)
+    if dist is None:
+        return lambda t, q, v: step
+    return lambda t, q, v: np.asarray(dist(t, q, v), dtype=float) + step
 
 
 def _paper_transient(
@@ -402,8 +485,13 @@ def _findings(
     ref0 = reference(0.0)
     e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
+    given, bound = how["disturbance"], how.get("bound")
+    how = {**how, "disturbance": _with_bound(given, bound, e0)}
     if params.variant == "blend":
         path, out = _blend_path(ctrl, reference, e0, de0), []
+        out += _limits(robot, path)
+        if not out and (how["plant"] is not None or how["disturbance"] is not None):
+            out += _blend_start(ctrl, reference, q0, v0, how)
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)
@@ -411,7 +499,8 @@ def _findings(
             out += _paper_start_torque(ctrl, q0, v0, e0, de0, effort_share)
         elif not out:  # A2 met: the saturated start transient, rolled out
             out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
-    return out + _limits(robot, path) + _torque(robot, path, effort_share, ctrl.friction)
+        out += _limits(robot, path)
+    return out + _torque(robot, path, effort_share, ctrl.friction, given, bound)
 
 
 def check_feasibility(
@@ -429,6 +518,7 @@ def check_feasibility(
     disturbance: Callable[[float, np.ndarray, np.ndarray], np.ndarray] | None = None,
     room_share: float = 0.5,
     search: bool = True,
+    disturbance_bound: float | np.ndarray | None = None,
 ) -> FeasibilityReport:
     """Check a prescribed-time run before it starts (module doc).
 
@@ -452,6 +542,11 @@ def check_feasibility(
             (a disturbance not given, the plant's difference from ``plant``).
             Module doc.
         search: Search for ``min_T`` (False: the verdict at T only, ``min_T`` nan).
+        disturbance_bound: A bound |tau_d| <= D [N·m or N] the user states for the
+            disturbance the run will meet (one value, or one per joint; each finite
+            and >= 0, :func:`check_disturbance_bound`), on top of ``disturbance``:
+            the path's torque plus D must fit ``effort_share`` of each limit, and
+            the start is rolled out under the constant D sign(e0) (module doc).
 
     Returns:
         The report; :meth:`FeasibilityReport.raise_if_infeasible` turns it into an
@@ -460,7 +555,8 @@ def check_feasibility(
     v0 = np.zeros(robot.nv) if v0 is None else np.asarray(v0, dtype=float)
     if not 0.0 < room_share <= 1.0:
         raise ConfigurationError(f"room_share must be in (0, 1], got {room_share!r}")
-    how = {"plant": plant, "disturbance": disturbance, "room_share": room_share}
+    bound = None if disturbance_bound is None else check_disturbance_bound(robot, disturbance_bound)
+    how = {"plant": plant, "disturbance": disturbance, "room_share": room_share, "bound": bound}
     found = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
 
     def ok(T: float) -> bool:
@@ -473,6 +569,25 @@ def check_feasibility(
     else:
         min_T = _bisect(ok, params.T, t_max) if ok(t_max) else math.nan
     return FeasibilityReport(feasible=not found, T=params.T, min_T=min_T, findings=tuple(found))
+
+
+def check_disturbance_bound(
+    robot: Robot, value: Any, *, name: str = "disturbance_bound"
+) -> np.ndarray:
+    """A stated disturbance bound D [N·m or N] as one value per joint (nv,).
+
+    Args:
+        robot: The robot (its joint count).
+        value: One value for every joint, or one per joint.
+        name: How the message names it (``"--disturbance-bound"`` on the command line).
+
+    Raises:
+        ConfigurationError: Not a number, NaN or infinite, negative, or not one value
+            or ``robot.nv`` values; the message names ``name`` and the allowed range.
+    """
+    unit = "N·m or N"
+    checked = per_joint(name, value, ge=0.0, unit=unit)  # a scalar's message shows the scalar
+    return per_joint(name, checked, robot.nv, ge=0.0, unit=unit)
 
 
 def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> float:

@@ -31,6 +31,7 @@ __all__ = [
     "total_disturbance",
     "unrelaxed_bound_violations",
     "velocity_limit_violations",
+    "velocity_limit_violations_per_joint",
 ]
 
 
@@ -74,6 +75,14 @@ def position_limit_violations(result: SimulationResult) -> int:
 def velocity_limit_violations(result: SimulationResult) -> int:
     """Number of samples in which some joint's |v| exceeds its URDF velocity limit."""
     return int(score_result(result, np.inf)["velocity_limit_violations"])
+
+
+def velocity_limit_violations_per_joint(result: SimulationResult) -> list[int]:
+    """Per joint, the number of samples in which its |v| exceeds its URDF velocity limit
+    (the result's ``meta["velocity_limit"]``; none where it has none)."""
+    vmax = np.asarray(result.meta.get("velocity_limit", [np.inf] * result.v.shape[1]), float)
+    with np.errstate(invalid="ignore"):
+        return np.sum(np.abs(result.v) > vmax, axis=0).astype(int).tolist()
 
 
 #: The former name of :func:`position_limit_violations`.

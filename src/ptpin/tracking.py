@@ -333,6 +333,7 @@ def run_tracking(
     auto_T: bool = False,
     stops: bool = True,
     engine: str = "pinocchio",
+    disturbance_bound: float | np.ndarray | None = None,
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -350,12 +351,19 @@ def run_tracking(
             the plant's engine (``"pinocchio"`` or ``"mujoco"``, :mod:`ptpin.mujoco_plant`).
         check, auto_T: Refuse what leaves the limits or is infeasible (:func:`ptpin.check_feasibility`,
             a payload beyond the effort limits); use the smallest feasible T, not the given.
+        disturbance_bound: A bound |tau_d| <= D [N·m or N] (one value or one per joint) on
+            the disturbance the real robot meets, for the feasibility check (on top of
+            ``disturbance``, which is what is simulated).
         progress, on_sample, compiled: Progress bar and live view (:meth:`ptpin.Simulator.run`);
             require the compiled loop (:mod:`ptpin.fast`; by default it runs when its kernel is
             built and it supports the run, see ``Simulator(backend=...)``).
 
     Raises:
         ReferenceLimitError, InfeasibleError: Refused before the run (``check``)."""
+    if disturbance_bound is not None:
+        from .feasibility import check_disturbance_bound
+
+        disturbance_bound = check_disturbance_bound(robot, disturbance_bound)
     reference, q0 = _start_state(robot, reference, initial_error, controller, controller_params)
     if payload and check:
         _check_payload(plant or robot, payload, reference, duration)
@@ -364,6 +372,7 @@ def run_tracking(
     sim_robot = with_payload(plant or robot, payload) if payload else (plant or robot)
     checks = dict(dt=dt, duration=duration, log_every=log_every, check=check, auto_T=auto_T)
     world = {"plant": sim_robot, "disturbance": disturbance}  # what feasibility rolls out on
+    world["disturbance_bound"] = disturbance_bound
     ctrl = _checked_controller(robot, controller, controller_params, reference, q0, world, **checks)
     backend = "compiled" if compiled else "auto"
     sim = Simulator(sim_robot, dt=dt, saturate=saturate, stops=stops, plant=engine, backend=backend)
@@ -522,6 +531,7 @@ def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[st
         max_abs_feedback_torque,
         unrelaxed_bound_violations,
         velocity_limit_violations,
+        velocity_limit_violations_per_joint,
     )
 
     finite = bool(np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.v)))
@@ -529,6 +539,7 @@ def _limit_metrics(result: SimulationResult, robot: Robot, ctrl: Any) -> dict[st
         "diverged": not finite,
         "position_limit_violations": limit_violations(result),
         "velocity_limit_violations": velocity_limit_violations(result),
+        "velocity_limit_violations_per_joint": velocity_limit_violations_per_joint(result),
         "eta_relaxation_max": eta_relaxation_max(result),
         "unrelaxed_bound_violations": unrelaxed_bound_violations(result),
         "max_abs_feedback_torque": max_abs_feedback_torque(result, robot).tolist(),
