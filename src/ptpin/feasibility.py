@@ -12,8 +12,13 @@ the robot has:
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
 - Velocity limits: for the blend, the path's speed against ``velocity_share``
-  of the limit (the law itself keeps every joint below that share,
-  :class:`~ptpin.controllers.PrescribedTimeParams`); for the paper, the
+  of the limit v_bar (the law itself keeps every joint below that share,
+  :class:`~ptpin.controllers.PrescribedTimeParams`), as its governor sees it:
+  it cuts the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the bandwidth,
+  so the path passes uncut only where |v + a / k_v| <= v_bar (a cut path is
+  relaxed, and the relaxation carried on past T at the old min_T, which
+  checked |v| alone: Panda 0.1 rad, RMS error after T 1.35 mrad against 0.055
+  at 1.25 min_T); for the paper, the
   path's speed plus the speed the fixed position gain adds at the path's
   error share, k_alpha |xi1(0)|, against the limit. Not the worst case the
   barrier allows
@@ -94,8 +99,10 @@ class Finding:
     Attributes:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
-            ``"velocity limit"``, ``"torque"`` or ``"payload"``
-            (:func:`check_payload`).
+            ``"velocity limit"``, ``"torque"``, ``"arrival"`` (the blend's bound
+            still relaxed from T on; needed: the relaxation [rad or m], available:
+            :data:`ARRIVED_SHARE` of eta_T) or
+            ``"payload"`` (:func:`check_payload`).
         time: Time [s] of the largest excess.
         needed: What the run needs there (|e1|, |xi2| [rad/s], position
             [rad or m], speed, or torque [N·m or N]).
@@ -170,7 +177,9 @@ def _reference_arrays(reference: Reference, t: np.ndarray) -> tuple[np.ndarray, 
     return tuple(np.array([np.asarray(getattr(r, k), dtype=float) for r in refs]) for k in "qva")
 
 
-def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray) -> _Path:
+def _blend_path(
+    ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray, dist=None
+) -> _Path:
     from .arrival import PrescribedTimeBlend
 
     T = ctrl.params.T
@@ -182,7 +191,50 @@ def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray
     n = len(e0)
     band = np.broadcast_to(g.eta_T, (len(t), n))
     vmax = ctrl.params.velocity_share * ctrl.robot.velocity_limit
-    return _Path(t, qd + d[:, 0], vd + d[:, 1], ad + d[:, 2], band, np.zeros((len(t), n)), vmax)
+    v, a = vd + d[:, 1], ad + d[:, 2]
+    # the governor cuts the acceleration to k_v ([-v_bar, v_bar] - v), k_v = bandwidth:
+    # the path passes uncut where |v + a / k_v| <= v_bar (the margin is what a adds)
+    # the feedback adds what the observer has not yet estimated of a disturbance, e3:
+    # the governor sees u + z3 = a - e3 (after the start, which _blend_start rolls out)
+    q = qd + d[:, 0]
+    k_v = np.asarray(g.bandwidth, dtype=float)
+    lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
+    margin = np.abs(v + (a - lag) / k_v) - np.abs(v)
+    return _Path(t, q, v, a, band, margin, vmax)
+
+
+def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
+    """e3 = x3 - z3 [rad/s²] (N, n) at the times t: the part of the disturbance ``dist``
+    the controller's linear ESO (:class:`~ptpin.observer.LinearESO`, its start window
+    included) has not yet estimated, along the path (theta, v). The disturbance enters
+    the plant's acceleration as x3 = -M(q)^-1 tau_d (the paper's (1)); the estimation
+    error of a linear observer depends on x3 alone (not on u), so the observer is run
+    on x1'' = x3 at the control step, x3 interpolated from the path's grid. It starts
+    knowing x3(0): the step it starts without is the start's (:func:`_blend_start`)."""
+    from .observer import LinearESO, LinearESOParams
+
+    robot, h = ctrl.robot, ctrl.dt
+    params = ctrl._observer_params
+    if not isinstance(params, LinearESOParams):
+        return np.zeros_like(v)
+    model, data = robot.model, robot.model.createData()
+    x3 = np.empty_like(v)
+    for k, tk in enumerate(t):
+        q = robot.configuration(theta[k])
+        tau_d = np.asarray(dist(float(tk), q, v[k]), dtype=float)
+        x3[k] = -np.linalg.solve(pin.crba(model, data, q), np.broadcast_to(tau_d, v[k].shape))
+    fine = np.arange(0.0, t[-1] + 0.5 * h, h)
+    x3f = np.stack([np.interp(fine, t, x3[:, j]) for j in range(v.shape[1])], axis=1)
+    obs = LinearESO(params, v.shape[1])
+    x1, x2, e3 = np.zeros(v.shape[1]), np.zeros(v.shape[1]), np.empty_like(x3f)
+    zero = np.zeros(v.shape[1])
+    obs.reset(zero, zero, x3f[0])
+    for k, tk in enumerate(fine):
+        e3[k] = x3f[k] - obs.z3
+        obs.update(float(tk), x1 - obs.z1, zero, h)
+        x2 = x2 + h * x3f[k]
+        x1 = x1 + h * x2
+    return np.stack([np.interp(t, fine, e3[:, j]) for j in range(v.shape[1])], axis=1)
 
 
 def _paper_path(ctrl: Any, reference: Reference, e0: np.ndarray) -> _Path:
@@ -392,6 +444,10 @@ def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, un
         q = pin.integrate(plant.model, q, h * v)
 
 
+#: A relaxation of the blend's bound up to this share of eta_T at or after T counts as
+#: over by T (:func:`_blend_start`; one that no limit has cut stays at ~1e-19 rad).
+ARRIVED_SHARE = 0.01
+
 #: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
 #: the observer's start window and the transient of the disturbance it has not yet
 #: estimated (so100 with 0.3 kg and the sine: over its gripper's limit until 0.10 s).
@@ -404,7 +460,11 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     speed passes its URDF limit (needed: the peak |v|; available: the limit) and one
     ``"position limit"`` per joint that leaves its range. The velocity governor predicts
     the plant's acceleration as u + z3: until the observer has caught up with what the
-    model does not know (a payload, a disturbance), the plant runs ahead of it."""
+    model does not know (a payload, a disturbance), the plant runs ahead of it. And one
+    ``"arrival"`` finding per joint whose relaxation (what the governor and the limiter
+    cut, :class:`~ptpin.arrival.SaturationRelaxation`) is not over by T: its largest
+    |zeta| from T on, the rollout's last state returning freely (critically damped at
+    omega_r) from the window's end, above :data:`ARRIVED_SHARE` of eta_T."""
     robot = ctrl.robot
     plant, dist = how["plant"] or robot, how["disturbance"]
     vmax, (lo, hi) = robot.velocity_limit, robot.position_limits
@@ -425,8 +485,14 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             new = out_by > worst_x
             worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
             at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
+        left = _relaxation_after(ctrl.relaxation, ctrl.params.T - window)
     names = list(robot.joint_names)
+    room = ARRIVED_SHARE * np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
     found = [
+        Finding(names[j], "arrival", float(ctrl.params.T), float(left[j]), float(room[j]))
+        for j in np.nonzero(left > room)[0]
+    ]
+    found += [
         Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
         for j in np.nonzero(peak_v > vmax)[0]
     ]
@@ -434,6 +500,16 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
         Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
         for j in np.nonzero(worst_x > 0.0)[0]
     ]
+
+
+def _relaxation_after(relax: Any, wait: float) -> np.ndarray:
+    """max |zeta(t)| over t >= ``wait`` [s] from now per joint, zeta returning freely from
+    its state (z, zv): zeta'' = -kd zeta' - kp zeta, critically damped (kd = 2 sqrt(kp))."""
+    w = np.sqrt(relax.kp)
+    z0, zv0 = np.asarray(relax.z, dtype=float), np.asarray(relax.zv, dtype=float)
+    tau = max(wait, 0.0) + np.linspace(0.0, 1.0, 201)[:, None] * (8.0 / w)
+    z = (z0 + (zv0 + w * z0) * tau) * np.exp(-w * tau)
+    return np.max(np.abs(z), axis=0)
 
 
 def _with_bound(dist, bound: np.ndarray | None, e0: np.ndarray):
@@ -488,10 +564,10 @@ def _findings(
     given, bound = how["disturbance"], how.get("bound")
     how = {**how, "disturbance": _with_bound(given, bound, e0)}
     if params.variant == "blend":
-        path, out = _blend_path(ctrl, reference, e0, de0), []
+        path, out = _blend_path(ctrl, reference, e0, de0, given), []
+        if how["plant"] is not None or how["disturbance"] is not None:
+            out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed
         out += _limits(robot, path)
-        if not out and (how["plant"] is not None or how["disturbance"] is not None):
-            out += _blend_start(ctrl, reference, q0, v0, how)
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)

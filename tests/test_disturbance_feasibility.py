@@ -1,0 +1,173 @@
+"""Issue 23, points 2 and 3: the disturbance in the feasibility check, and the
+velocity limits of light arms carrying a payload (kept, or the run refused)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.cli import main
+from ptpin.feasibility import check_disturbance_bound, check_feasibility
+from ptpin.plant import SinusoidalDisturbance
+from ptpin.tracking import run_tracking
+
+ROD = Path(__file__).resolve().parents[1] / "robots" / "single_link.urdf"
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def rod():
+    return ptpin.load_robot(str(ROD))
+
+
+def _hold(rod, theta: float):
+    """The rod held at rest at theta, started on the reference (the blend's path is then
+    the hold itself: q'' = q' = 0)."""
+    ref = ptpin.Constant(np.array([theta]))
+    return ref, rod.configuration(np.array([theta]))
+
+
+def test_disturbance_bound_refuses_where_the_nominal_accepts(rod):
+    """Single link (robots/single_link.urdf: M = 1 kg, COM at l = 0.25 m, effort 50 N·m)
+    held at 0.3 rad: the path asks G = M g l cos(0.3) alone; with a stated bound D the
+    check needs G + D <= 0.9 x 50, so it accepts D = 42 and refuses D = 43.5, its finding
+    the hand-computed G + D."""
+    theta = 0.3
+    ref, q0 = _hold(rod, theta)
+    p = ptpin.tracking_params(rod, T=1.0)
+    gravity = 1.0 * G * 0.25 * math.cos(theta)  # 2.3433 N·m
+    room = 0.9 * 50.0 - gravity  # 42.657 N·m
+    assert check_feasibility(rod, p, ref, q0, search=False).feasible
+    assert check_feasibility(rod, p, ref, q0, search=False, disturbance_bound=42.0).feasible
+    rep = check_feasibility(rod, p, ref, q0, search=False, disturbance_bound=room + 0.85)
+    assert not rep.feasible
+    (f,) = [f for f in rep.findings if f.condition == "torque"]
+    assert f.joint == "theta"
+    assert f.needed == pytest.approx(gravity + room + 0.85, rel=1e-6)
+    assert f.available == pytest.approx(45.0)
+    with pytest.raises(ptpin.InfeasibleError, match=r"'theta', torque"):
+        rep.raise_if_infeasible()
+
+
+def test_the_given_disturbance_adds_to_the_path_torque(rod):
+    """A constant tau_d = c given to the check (a sine of frequency 0): the controller must
+    supply G + c (the plant is M q'' + G + tau_d = tau), refused once that passes 45 N·m."""
+    theta = 0.3
+    ref, q0 = _hold(rod, theta)
+    p = ptpin.tracking_params(rod, T=1.0)
+    gravity = G * 0.25 * math.cos(theta)
+    c = 45.0 - gravity + 0.5
+    rep = check_feasibility(
+        rod, p, ref, q0, search=False, plant=rod, disturbance=SinusoidalDisturbance(0.0, 0.0, c)
+    )
+    (f,) = [f for f in rep.findings if f.condition == "torque"]
+    assert f.needed == pytest.approx(gravity + c, rel=1e-6)
+    assert check_feasibility(
+        rod, p, ref, q0, search=False, disturbance=SinusoidalDisturbance(0.0, 0.0, -c)
+    ).feasible  # pushing against gravity: the controller needs |G - c| < 45
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        (-1.0, r"disturbance_bound must be finite and >= 0 \[N·m or N\], got -1.0"),
+        (float("nan"), r"disturbance_bound must be finite and >= 0 .*got nan"),
+        ([1.0, 2.0], r"disturbance_bound must be a scalar or have 1 entries \(one per joint\), got 2"),
+        ([[1.0]], r"disturbance_bound must be a scalar or one value per joint"),
+    ],
+)
+def test_bad_disturbance_bound_is_refused_naming_the_range(rod, value, message):
+    ref, q0 = _hold(rod, 0.3)
+    p = ptpin.tracking_params(rod, T=1.0)
+    with pytest.raises(ptpin.ConfigurationError, match=message) as info:
+        check_feasibility(rod, p, ref, q0, search=False, disturbance_bound=value)
+    assert isinstance(info.value, ValueError)
+    with pytest.raises(ptpin.ConfigurationError, match=message):
+        run_tracking(rod, duration=0.01, disturbance_bound=value)
+    assert check_disturbance_bound(rod, 2.5).tolist() == [2.5]
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("-1", r"--disturbance-bound must be finite and >= 0 \[N·m or N\], got -1.0"),
+        ("nan", r"--disturbance-bound must be finite and >= 0 .*got nan"),
+        ("1,2", r"--disturbance-bound must be a scalar or have 7 entries \(one per joint\), got 2"),
+        ("1;2", r"--disturbance-bound must be one number or 7 comma-separated numbers"),
+    ],
+)
+def test_cli_refuses_a_bad_disturbance_bound_before_any_output(tmp_path, capsys, text, message):
+    out = tmp_path / "run"
+    code = main(["track", "--robot", "panda", f"--disturbance-bound={text}", "--out", str(out)])
+    assert code == 2 and not out.exists()
+    assert re.search(message, capsys.readouterr().err)
+
+
+@pytest.mark.parametrize(
+    ("name", "payload", "joint", "peak"),
+    [("so100", 0.3, "gripper", 2.84), ("kinova", 0.5, "j2s6s200_joint_6", 0.913)],
+)
+def test_light_arm_with_payload_is_refused_on_the_joint_it_would_overspeed(
+    name, payload, joint, peak
+):
+    """ptpin track's default start with the payload and the sine: the start, rolled out on
+    the plant, passes the joint's velocity limit (the governor predicts u + z3; the observer
+    has not yet estimated the payload and the disturbance), so the run is refused naming
+    the joint and the limit; run anyway, it does pass that limit there, and only there."""
+    robot = ptpin.load_robot(name)
+    kw = dict(payload=payload, disturbance="sine", initial_error=None, duration=0.3)
+    with pytest.raises(ptpin.InfeasibleError, match=rf"{joint!r}, velocity limit") as info:
+        run_tracking(robot, **kw)
+    j = list(robot.joint_names).index(joint)
+    assert info.value.joint == joint
+    assert info.value.available == pytest.approx(robot.velocity_limit[j])
+    assert info.value.needed == pytest.approx(peak, rel=0.01)
+    m = run_tracking(robot, check=False, **kw).metrics
+    counts = m["velocity_limit_violations_per_joint"]
+    assert counts[j] > 0 and sum(counts) == counts[j]
+    assert m["max_abs_velocity"][j] == pytest.approx(info.value.needed, rel=1e-6)
+
+
+def test_so101_with_payload_keeps_its_limits():
+    robot = ptpin.load_robot("so101")
+    m = run_tracking(
+        robot, payload=0.2, disturbance="sine", initial_error=None, duration=1.2
+    ).metrics
+    assert m["velocity_limit_violations"] == 0 and m["position_limit_violations"] == 0
+    assert m["velocity_limit_violations_per_joint"] == [0] * robot.nv
+
+
+def _promises(run, robot, T):
+    """Samples that broke each promise, from the result alone (independent of the metrics)."""
+    res = run.result
+    after = res.t >= T - 5e-4
+    eta_T = np.asarray(run.metrics["eta_T"])
+    lo, hi = robot.position_limits
+    relax = res.internals["eta_relaxation"]
+    user = res.internals["eta"] - relax
+    return {
+        "bound": int(np.sum(np.abs(res.error[after]) > eta_T)),
+        "bound before T": int(np.sum(np.abs(res.error[~after]) > user[~after] * (1 + 1e-9))),
+        "position": int(np.sum((res.joint_pos < lo) | (res.joint_pos > hi))),
+        "velocity": int(np.sum(np.abs(res.v) > robot.velocity_limit)),
+        "effort": int(np.sum(np.abs(res.tau_cmd) > robot.effort_limit * (1 + 1e-9))),
+        "relaxed after T": int(np.sum(relax[after] > 1e-6)),
+    }
+
+
+def test_auto_T_picks_a_T_the_run_then_meets():
+    """ASR two-DOF arm, 0.2 rad off, the sine: T = 0.2 s is refused, --auto-T raises it to
+    the check's min_T, and the run at that T keeps every promise, its relaxation over by T."""
+    robot = ptpin.load_robot("asr_twodof")
+    kw = dict(initial_error=0.2, disturbance="sine", controller_params={"T": 0.2})
+    with pytest.raises(ptpin.InfeasibleError, match="smallest feasible T is"):
+        run_tracking(robot, duration=0.3, **kw)
+    run = run_tracking(robot, duration=1.3, auto_T=True, **kw)
+    T = run.metrics["T"]
+    assert 0.2 < T < 1.0
+    assert _promises(run, robot, T) == dict.fromkeys(_promises(run, robot, T), 0)
