@@ -58,8 +58,9 @@ the robot has:
   the limits.
 
 ``min_T`` is the smallest prescribed time for which every condition holds
-(bisection over T in [``t_min``, ``t_max``], to 2 %; the blend's demand falls
-as 1 / T^2), ``nan`` when none does (e.g. the reference itself needs more
+(bisection over T in [``t_min``, ``t_max``], to 2 %, from the first of eight
+geometric steps up to ``t_max`` that holds; the blend's demand falls as
+1 / T^2), ``nan`` when none does (e.g. the reference itself needs more
 torque than the robot has).
 """
 
@@ -643,7 +644,7 @@ def check_feasibility(
     elif not found:
         min_T = _bisect(ok, t_min, params.T) if ok(t_min) is False else t_min
     else:
-        min_T = _bisect(ok, params.T, t_max) if ok(t_max) else math.nan
+        min_T = _scan(ok, params.T, t_max)
     return FeasibilityReport(feasible=not found, T=params.T, min_T=min_T, findings=tuple(found))
 
 
@@ -664,6 +665,20 @@ def check_disturbance_bound(
     unit = "N·m or N"
     checked = per_joint(name, value, ge=0.0, unit=unit)  # a scalar's message shows the scalar
     return per_joint(name, checked, robot.nv, ge=0.0, unit=unit)
+
+
+def _scan(ok: Callable[[float], bool], lo: float, hi: float, steps: int = 8) -> float:
+    """The smallest T in (lo, hi] with ok(T) (ok(lo) False), ``nan`` if none: the first of
+    ``steps`` geometric steps up to hi that is ok, then bisected down from it. Not one test
+    at hi: under a disturbance ok need not hold for every T beyond the first (a longer T
+    can put the disturbance's peak where the path is fastest)."""
+    prev = lo
+    for k in range(1, steps + 1):
+        T = lo * (hi / lo) ** (k / steps)
+        if ok(T):
+            return _bisect(ok, prev, T)
+        prev = T
+    return math.nan
 
 
 def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> float:
