@@ -18,16 +18,32 @@ the robot has:
   so the path passes uncut only where |v + a / k_v| <= v_bar (a cut path is
   relaxed, and the relaxation carried on past T at the old min_T, which
   checked |v| alone: Panda 0.1 rad, RMS error after T 1.35 mrad against 0.055
-  at 1.25 min_T); for the paper, the
+  at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
+  also supplies e3 = x3 - z3, the part of the disturbance's acceleration
+  x3 = -M^-1 tau_d the observer has not yet estimated (its linear ESO run on
+  it; Kinova 0.4 rad + sine, wrist: cut from 0.64 s, predicted at 0.72 s);
+  for the paper, the
   path's speed plus the speed the fixed position gain adds at the path's
   error share, k_alpha |xi1(0)|, against the limit. Not the worst case the
   barrier allows
   (:class:`~ptpin.constraints.VelocityBound`: with rho at its cap that
   exceeds every URDF limit, so it would refuse every run).
 - Torque budget: the torque the path demands from the controller's model,
-  M(q) q'' + C(q, q') q' + G(q) + damping + friction, at most
-  ``effort_share`` (default 0.9) of each finite effort limit, the rest left
-  for the feedback on what the model misses. For the blend the path is x_r;
+  M(q) q'' + C(q, q') q' + G(q) + damping + friction, plus a given
+  ``disturbance`` tau_d on the path, plus a stated ``disturbance_bound`` D
+  (|tau| + D), at most ``effort_share`` (default 0.9) of each finite effort
+  limit, the rest left for the feedback on what the model misses.
+- The blend's start, when a ``plant`` or a disturbance is given: the
+  controller rolled out on the plant under the disturbance (and a stated
+  bound as the constant D sign(e0), a step the observer starts without) for
+  min(T, 0.25 s). The governor predicts the plant's acceleration as u + z3,
+  the observer's: until it has estimated what the model does not know, the
+  plant runs ahead (so100 with 0.3 kg and the sine: the gripper at 2.84 rad/s
+  against 1 rad/s; Kinova with 0.5 kg: the wrist at 0.913 against 0.838;
+  the rollout gives both to the digit). Refused: a joint past its velocity or
+  position limit (``"velocity limit"``, ``"position limit"``), and one whose
+  relaxation, returning freely from the rollout's end, would still exceed
+  1 % of eta_T after T (``"arrival"``). For the blend the path is x_r;
   for the paper, the error that keeps its share of the bound,
   e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
 - The paper law's start transient. Its first commands (the rho(0) gains and
@@ -77,8 +93,8 @@ import pinocchio as pin
 
 from ._validation import per_joint
 from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
-from .joint_friction import SMOOTHING, JointFriction
-from .robot import Robot, forward_dynamics
+from .joint_friction import JointFriction
+from .robot import Robot
 from .trajectories import ReferenceSample
 
 __all__ = [
@@ -428,21 +444,21 @@ def _rollout(
 
 def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, until: float):
     """The controller driving ``plant`` from (q0, v0): yields (t, q, v, tau) after each
-    control step, before the plant takes it (the disturbance ``dist`` tau_d(t, q, v)
-    entering as in the paper's (1), the plant's friction; semi-implicit Euler at the
-    control step, the simulator's default), for t < ``until`` [s]."""
-    h, pdata = ctrl.dt, plant.model.createData()
-    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=SMOOTHING)
+    control step, before the plant takes it, for t < ``until`` [s]. The plant's step is
+    the simulator's own (:meth:`ptpin.Simulator.plant_for_run`: the disturbance ``dist``
+    tau_d(t, q, v) entering as in the paper's (1), the plant's friction taken implicitly,
+    the hard stops; semi-implicit Euler at the control step)."""
+    from .simulator import Simulator
+
+    h = ctrl.dt
+    _, plant_step = Simulator(plant, dt=h).plant_for_run(dist)
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     ctrl.reset(0.0, q, v, reference(0.0))
     for k in range(round(until / h)):
         t = k * h
         tau = ctrl.step(t, q, v, reference(t))
         yield t, q, v, tau
-        tau_d = 0.0 if dist is None else np.asarray(dist(t, q, v), dtype=float)
-        a = forward_dynamics(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
-        v = v + h * a
-        q = pin.integrate(plant.model, q, h * v)
+        q, v, _ = plant_step(t, q, v, tau)
 
 
 #: A relaxation of the blend's bound up to this share of eta_T at or after T counts as
