@@ -435,7 +435,9 @@ def test_divergence_without_out_saves_the_partial_log_and_exits_3(tmp_path, monk
         "--quiet",
         "--no-stops",
     ]  # stops would hold it
-    assert main([*args, "--disturbance", "step:1000:1"]) == 3
+    # T = 0.9: the step comes after T, beyond the feasibility check's path [0, T] (a
+    # step inside it is refused before the run, exit 4: it needs 1000 N·m of the joints)
+    assert main([*args, "--T", "0.9", "--disturbance", "step:1000:1"]) == 3
     (folder,) = tmp_path.iterdir()
     partial = ptpin.SimulationResult.load(folder / "partial_result.npz")
     assert 900 < len(partial) < 1100 and np.all(np.isfinite(partial.q))
@@ -447,7 +449,8 @@ def test_a_run_that_leaves_its_bound_exits_3(tmp_path, capsys):
 
     out = tmp_path / "run"
     args = ["track", "--robot", "single_link", "--duration", "1.5", "--quiet", "--out", str(out)]
-    assert main([*args, "--disturbance", "step:1000:1"]) == 3
+    assert main([*args, "--disturbance", "step:1000:1", "--out", str(tmp_path / "x")]) == 4
+    assert main([*args, "--T", "0.9", "--disturbance", "step:1000:1"]) == 3  # after T
     m = __import__("json").loads((out / "metrics.json").read_text())
     assert m["bound_violations"] > 0 and max(m["max_abs_e1_after_T"]) > 1.0
     assert "bound was violated" in capsys.readouterr().err
