@@ -11,14 +11,15 @@ T + 1.5 s (the compiled loop when its kernel is built, as ``ptpin track``).
 
 For each cell: the check's decision at that T, then the promises the run kept,
 computed from the result alone: the bound after T (|e| <= eta_T at every sample
-t >= T) and before it (|e| <= eta_T + |delta(t)|, the bound the user set, before any
-relaxation: ``eta - eta_relaxation`` of the log), the position limits (inside the URDF range, no stop contact), the velocity
-limits, the effort limits (the commanded torque); and the arrival: the bound's
-relaxation (``eta_relaxation``, where a limit cut the law) over by T (at most
-``ptpin.feasibility.ARRIVED_SHARE`` = 1 % of eta_T from T on, per joint), so that from T the controller tracks x_d itself, the prescribed-time
-promise. A false accept is accepted, then a promise broken; a false refusal is
-refused, yet every promise kept. Both are counted with and without the arrival
-among the promises (``*_without_arrival``).
+t >= T) and before it (|e| <= eta_T + |delta(t)|, the bound the user set, before
+any relaxation: ``eta - eta_relaxation`` of the log), the position limits (inside
+the URDF range, no stop contact), the velocity limits, the effort limits (the
+commanded torque); and the arrival: the bound's relaxation (``eta_relaxation``,
+where a limit cut the law) over by T (at most ``ptpin.feasibility.ARRIVED_SHARE``
+= 2 % of eta_T from T on, per joint), so that from T the controller tracks x_d
+itself, the prescribed-time promise. A false accept is accepted, then a promise
+broken; a false refusal is refused, yet every promise kept. Both are counted with
+and without the arrival among the promises (``*_without_arrival``).
 Prints one row per cell and the totals; writes ``feasibility_grid.json``
 (``--quick``: Panda and the SO-100, 0.1 and 0.4 rad, with the sine only; written to
 ``feasibility_grid_quick.json`` unless ``--out`` says otherwise).

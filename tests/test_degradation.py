@@ -130,18 +130,14 @@ def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
 def test_track_cli_exits_3_when_the_bound_holds_only_relaxed(tmp_path, capsys):
     """SO-101 with 0.5 kg (most of its own mass, ten times its wrist's inertia) at the
     gripper: the blend stays inside every limit but only by relaxing its bound, and the
-    CLI says so by its exit status. At T = 1.2 s: at the default 1 s the feasibility check
-    already refuses it (exit 4: the start, rolled out on the loaded plant, leaves the
-    wrist's bound relaxed past T); from 1.01 s on it accepts, the start being all it
-    rolls out, and the plant's difference from the model relaxes the bound later."""
+    CLI says so by its exit status."""
     import json
 
     from ptpin.cli import main
 
     out = tmp_path / "so"
     args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
-    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(tmp_path / "x")]) == 4
-    assert main([*args, "--T", "1.2", "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
+    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
     m = json.loads((out / "metrics.json").read_text())
     assert m["unrelaxed_bound_violations"] > 0 and m["eta_relaxation_max"] > 0.05
     assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0

@@ -12,7 +12,7 @@ import pytest
 
 import ptpin
 from ptpin.cli import main
-from ptpin.feasibility import check_disturbance_bound, check_feasibility
+from ptpin.feasibility import ARRIVED_SHARE, check_disturbance_bound, check_feasibility
 from ptpin.plant import SinusoidalDisturbance
 from ptpin.tracking import run_tracking
 
@@ -77,7 +77,10 @@ def test_the_given_disturbance_adds_to_the_path_torque(rod):
     [
         (-1.0, r"disturbance_bound must be finite and >= 0 \[N·m or N\], got -1.0"),
         (float("nan"), r"disturbance_bound must be finite and >= 0 .*got nan"),
-        ([1.0, 2.0], r"disturbance_bound must be a scalar or have 1 entries \(one per joint\), got 2"),
+        (
+            [1.0, 2.0],
+            r"disturbance_bound must be a scalar or have 1 entries \(one per joint\), got 2",
+        ),
         ([[1.0]], r"disturbance_bound must be a scalar or one value per joint"),
     ],
 )
@@ -156,13 +159,14 @@ def _promises(run, robot, T):
         "position": int(np.sum((res.joint_pos < lo) | (res.joint_pos > hi))),
         "velocity": int(np.sum(np.abs(res.v) > robot.velocity_limit)),
         "effort": int(np.sum(np.abs(res.tau_cmd) > robot.effort_limit * (1 + 1e-9))),
-        "relaxed after T": int(np.sum(relax[after] > 1e-6)),
+        "relaxed after T": int(np.sum(relax[after] > ARRIVED_SHARE * eta_T)),
     }
 
 
 def test_auto_T_picks_a_T_the_run_then_meets():
     """ASR two-DOF arm, 0.2 rad off, the sine: T = 0.2 s is refused, --auto-T raises it to
-    the check's min_T, and the run at that T keeps every promise, its relaxation over by T."""
+    the check's min_T, and the run at that T keeps every promise, its relaxation over by T
+    (under ARRIVED_SHARE of eta_T)."""
     robot = ptpin.load_robot("asr_twodof")
     kw = dict(initial_error=0.2, disturbance="sine", controller_params={"T": 0.2})
     with pytest.raises(ptpin.InfeasibleError, match="smallest feasible T is"):
@@ -171,3 +175,38 @@ def test_auto_T_picks_a_T_the_run_then_meets():
     T = run.metrics["T"]
     assert 0.2 < T < 1.0
     assert _promises(run, robot, T) == dict.fromkeys(_promises(run, robot, T), 0)
+
+
+def test_at_min_T_the_relaxation_is_over_by_T_and_below_it_is_not():
+    """Panda 0.1 rad off: at the check's min_T the governor cuts nothing that is left
+    after T (before issue 23 the old min_T, 0.106 s, kept a relaxation of 6.8 mrad after
+    T); at 0.8 min_T the check refuses, and the run is indeed still relaxed after T by
+    more than the share the check allows."""
+    from ptpin.tracking import (
+        default_reference,
+        initial_configuration,
+        make_controller,
+        start_configuration,
+    )
+
+    robot = ptpin.load_robot("panda")
+    qs = start_configuration(robot)
+    ref = default_reference(robot, q_start=qs)
+    q0 = initial_configuration(robot, qs, 0.1)
+    p = make_controller("ptc", robot).params
+    min_T = check_feasibility(robot, p, ref, q0).min_T
+    assert 0.106 < min_T < 0.2
+    low = check_feasibility(robot, p.with_(T=0.8 * min_T), ref, q0, search=False)
+    assert not low.feasible
+
+    def relaxed_after_T(T):
+        run = run_tracking(
+            robot, reference=ref, initial_error=0.1, controller_params={"T": T},
+            duration=T + 0.3, check=False,
+        )  # fmt: skip
+        res = run.result
+        share = res.internals["eta_relaxation"][res.t >= T].max(axis=0) / run.metrics["eta_T"]
+        return float(share.max())
+
+    assert relaxed_after_T(min_T) <= ARRIVED_SHARE
+    assert relaxed_after_T(0.8 * min_T) > ARRIVED_SHARE

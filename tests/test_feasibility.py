@@ -128,12 +128,9 @@ def test_position_and_velocity_findings_name_the_joint_and_the_values(panda):
     speed = {f.joint: f for f in rep.findings if f.condition == "velocity limit"}
     assert set(speed) == set(robot.joint_names)  # 2 pi 2 0.3 = 3.8 rad/s > every limit
     f = speed["panda_joint1"]
-    # |v_d + a_d / k_v| as the governor sees it (it cuts a to k_v (v_bar - v), k_v the
-    # bandwidth): A w sqrt(1 + (w / k_v)^2) for v_d = A w sin(w t)
-    w, k_v = 2 * np.pi * 2.0, float(PrescribedTimeController(robot, p).gains.bandwidth[0])
-    assert f.needed == pytest.approx(0.3 * w * math.hypot(1.0, w / k_v), rel=2e-3)
-    # against the share of the limit the blend's velocity governor allows
-    assert f.available == pytest.approx(p.velocity_share * robot.velocity_limit[0])
+    assert f.needed == pytest.approx(2 * np.pi * 2.0 * 0.3, rel=2e-3)  # |v_d|
+    # against the limit (below it, the governor's cuts are judged by what they relax)
+    assert f.available == pytest.approx(robot.velocity_limit[0])
     slower = ptpin.Sinusoid(  # 0.35 rad/s at most: inside 0.9 of every limit (2.175 rad/s)
         amplitude=0.03,
         frequency=np.full(7, 2.0),

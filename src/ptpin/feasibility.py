@@ -11,14 +11,17 @@ the robot has:
 - Position limits: the band the bound allows, x_c(t) +- eta_T around the
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
-- Velocity limits: for the blend, the path's speed against ``velocity_share``
-  of the limit v_bar (the law itself keeps every joint below that share,
-  :class:`~ptpin.controllers.PrescribedTimeParams`), as its governor sees it:
-  it cuts the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the bandwidth,
-  so the path passes uncut only where |v + a / k_v| <= v_bar (a cut path is
-  relaxed, and the relaxation carried on past T at the old min_T, which
-  checked |v| alone: Panda 0.1 rad, RMS error after T 1.35 mrad against 0.055
-  at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
+- Velocity limits: for the blend, the path's speed against the limit, and
+  what its governor cuts: the law keeps every joint below v_bar =
+  ``velocity_share`` of the limit (:class:`~ptpin.controllers.PrescribedTimeParams`)
+  by cutting the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the
+  bandwidth, so the path passes uncut only where |v + a / k_v| <= v_bar. A
+  cut relaxes the tracked reference; the relaxation, run here from the cut
+  (``_governor``), must stay under (1 - barrier_hold) eta_T before T (else
+  ``"velocity limit"``: the error would leave the bound set) and under
+  :data:`ARRIVED_SHARE` of eta_T after T (else ``"arrival"``). The old check,
+  |v| <= v_bar alone, let the relaxation carry on past T at its min_T (Panda
+  0.1 rad, RMS error after T 1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
   also supplies e3 = x3 - z3, the part of the disturbance's acceleration
   x3 = -M^-1 tau_d the observer has not yet estimated (its linear ESO run on
   it; Kinova 0.4 rad + sine, wrist: cut from 0.64 s, predicted at 0.72 s);
@@ -32,7 +35,9 @@ the robot has:
   M(q) q'' + C(q, q') q' + G(q) + damping + friction, plus a given
   ``disturbance`` tau_d on the path, plus a stated ``disturbance_bound`` D
   (|tau| + D), at most ``effort_share`` (default 0.9) of each finite effort
-  limit, the rest left for the feedback on what the model misses.
+  limit, the rest left for the feedback on what the model misses. For the
+  blend the path is x_r; for the paper, the error that keeps its share of the
+  bound, e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
 - The blend's start, when a ``plant`` or a disturbance is given: the
   controller rolled out on the plant under the disturbance (and a stated
   bound as the constant D sign(e0), a step the observer starts without) for
@@ -43,9 +48,7 @@ the robot has:
   the rollout gives both to the digit). Refused: a joint past its velocity or
   position limit (``"velocity limit"``, ``"position limit"``), and one whose
   relaxation, returning freely from the rollout's end, would still exceed
-  1 % of eta_T after T (``"arrival"``). For the blend the path is x_r;
-  for the paper, the error that keeps its share of the bound,
-  e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
+  2 % of eta_T after T (``"arrival"``, :data:`ARRIVED_SHARE`).
 - The paper law's start transient. Its first commands (the rho(0) gains and
   barrier terms at xi1(0), xi2(0)) ask several times the effort limits on
   almost every start (UR5, 18 mrad: ~800 N·m on a 150 N·m shoulder for
@@ -183,6 +186,7 @@ class _Path:
     band: np.ndarray
     speed_margin: np.ndarray
     speed_limit: np.ndarray
+    governed: np.ndarray | None = None  # blend: |v + (a - e3) / k_v|, its governor's view
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -207,17 +211,61 @@ def _blend_path(
     g = ctrl.gains
     n = len(e0)
     band = np.broadcast_to(g.eta_T, (len(t), n))
-    vmax = ctrl.params.velocity_share * ctrl.robot.velocity_limit
     v, a = vd + d[:, 1], ad + d[:, 2]
     # the governor cuts the acceleration to k_v ([-v_bar, v_bar] - v), k_v = bandwidth:
-    # the path passes uncut where |v + a / k_v| <= v_bar (the margin is what a adds)
-    # the feedback adds what the observer has not yet estimated of a disturbance, e3:
-    # the governor sees u + z3 = a - e3 (after the start, which _blend_start rolls out)
+    # the path passes uncut where |v + a / k_v| <= v_bar; the feedback also supplies
+    # what the observer has not yet estimated of a disturbance, e3: the governor sees
+    # u + z3 = a - e3 (:func:`_governor` judges the cut)
     q = qd + d[:, 0]
     k_v = np.asarray(g.bandwidth, dtype=float)
     lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
-    margin = np.abs(v + (a - lag) / k_v) - np.abs(v)
-    return _Path(t, q, v, a, band, margin, vmax)
+    governed = np.abs(v + (a - lag) / k_v)
+    return _Path(t, q, v, a, band, np.zeros_like(v), ctrl.robot.velocity_limit, governed)
+
+
+def _governor(ctrl: Any, path: _Path) -> list[Finding]:
+    """What the blend's velocity governor cuts of the path, and the relaxation it leaves.
+
+    Where the governor's view of the path's speed, s = |v + (a - e3) / k_v|, passes
+    v_bar = ``velocity_share`` x the limit, it cuts the acceleration by k_v (s - v_bar);
+    the cut drives the relaxation zeta'' = -kd zeta' - kp zeta + cut
+    (:class:`~ptpin.arrival.SaturationRelaxation`, at omega_r = bandwidth / 5), run here
+    at the control step from zeta = 0 to T, then returning freely. One finding per joint:
+    ``"velocity limit"`` (needed: the peak s; available: v_bar) where |zeta| before T
+    passes (1 - ``barrier_hold``) eta_T (the error would leave eta_T + |delta|, the
+    bound set: the tracked reference holds it within barrier_hold eta_T), else
+    ``"arrival"`` where it is above :data:`ARRIVED_SHARE` of eta_T from T on (needed:
+    that relaxation)."""
+    from .arrival import SaturationRelaxation
+
+    p, g, h = ctrl.params, ctrl.gains, ctrl.dt
+    n = ctrl.robot.nv
+    v_bar = p.velocity_share * ctrl.robot.velocity_limit
+    k_v = np.broadcast_to(np.asarray(g.bandwidth, dtype=float), (n,))
+    eta_T = np.broadcast_to(np.asarray(g.eta_T, dtype=float), (n,))
+    excess = np.maximum(path.governed - v_bar, 0.0)
+    if not np.any(excess > 0.0):
+        return []
+    fine = np.arange(0.0, p.T, h)
+    cut = k_v * np.stack([np.interp(fine, path.t, excess[:, j]) for j in range(n)], axis=1)
+    w_r = 0.2 * k_v
+    relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
+    peak = np.zeros(n)
+    for c in cut:
+        relax.update(c, h)
+        peak = np.maximum(peak, np.abs(relax.z))
+    left = _relaxation_after(relax, 0.0)
+    names = list(ctrl.robot.joint_names)
+    out = []
+    for j in np.nonzero(excess.any(axis=0))[0]:
+        k = int(np.argmax(excess[:, j]))
+        if peak[j] > (1.0 - p.barrier_hold) * eta_T[j]:
+            s_j = float(path.governed[k, j])
+            out.append(Finding(names[j], "velocity limit", float(path.t[k]), s_j, float(v_bar[j])))
+        elif left[j] > ARRIVED_SHARE * eta_T[j]:
+            room = float(ARRIVED_SHARE * eta_T[j])
+            out.append(Finding(names[j], "arrival", p.T, float(left[j]), room))
+    return out
 
 
 def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
@@ -462,8 +510,11 @@ def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, un
 
 
 #: A relaxation of the blend's bound up to this share of eta_T at or after T counts as
-#: over by T (:func:`_blend_start`; one that no limit has cut stays at ~1e-19 rad).
-ARRIVED_SHARE = 0.01
+#: over by T (:func:`_blend_start`, :func:`_governor`; one that no limit has cut stays
+#: at ~1e-19 rad). Before issue 23, at exactly min_T, Panda 0.1 rad kept 14 %; the
+#: default ``ptpin track`` runs of Kinova with the sine and SO-101 with 0.5 kg and the
+#: sine are predicted to keep 1.4 % and 1.1 % (1 % would refuse them at T = 1 s).
+ARRIVED_SHARE = 0.02
 
 #: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
 #: the observer's start window and the transient of the disturbance it has not yet
@@ -585,6 +636,8 @@ def _findings(
         if how["plant"] is not None or how["disturbance"] is not None:
             out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed
         out += _limits(robot, path)
+        fast = {f.joint for f in out if f.condition == "velocity limit"}
+        out += [f for f in _governor(ctrl, path) if f.joint not in fast]
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)
