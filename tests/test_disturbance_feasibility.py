@@ -210,3 +210,19 @@ def test_at_min_T_the_relaxation_is_over_by_T_and_below_it_is_not():
 
     assert relaxed_after_T(min_T) <= ARRIVED_SHARE
     assert relaxed_after_T(0.8 * min_T) > ARRIVED_SHARE
+
+
+def test_feasibility_grid_cell_has_no_false_accept():
+    """One (robot, start error, disturbance) of benchmarks/feasibility_grid.py: SO-100,
+    0.4 rad, the sine; at min_T and 1.25 min_T accepted and every promise kept, at
+    0.8 min_T refused (and, run anyway, still relaxed after T)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "feasibility_grid.py"
+    spec = importlib.util.spec_from_file_location("feasibility_grid", path)
+    grid = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(grid)
+    rows = {r["factor"]: r for r in grid.cells_for("so100", 0.4, "sine")}
+    assert rows[1.0]["accepted"] and rows[1.0]["kept"] and rows[1.25]["kept"]
+    assert not rows[0.8]["accepted"] and not rows[0.8]["arrived"]
+    assert grid.totals(list(rows.values()))["false_accepts"] == 0
