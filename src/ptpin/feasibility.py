@@ -101,6 +101,7 @@ from .robot import Robot
 from .trajectories import ReferenceSample
 
 __all__ = [
+    "ARRIVED_SHARE",
     "FeasibilityReport",
     "Finding",
     "check_disturbance_bound",
