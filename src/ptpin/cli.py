@@ -373,6 +373,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         args.trajectory, robot, q_start=q0, by_position=args.by_position, adjustments=adjustments
     )
     _check_html_target(args)
+    bound = _disturbance_bound(robot, args.disturbance_bound)  # refused before any output
     out = _fresh_dir(args.out, "track", args)
     long_run = args.duration / args.dt > 2000
     viewer = None
@@ -399,6 +400,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         stops=not args.no_stops,
         engine=args.plant,
         adjustments=adjustments,
+        disturbance_bound=bound,
     )
     res, m = run.result, run.metrics
     if not args.quiet:
@@ -421,6 +423,23 @@ def _cmd_track(args: argparse.Namespace) -> int:
         print(line)
     print(f"wrote {', '.join(files)} to {out}")
     return _track_exit(m)
+
+
+def _disturbance_bound(robot, text: str | None):
+    """``--disturbance-bound`` as one value per joint [N·m or N], or None if not given."""
+    if text is None:
+        return None
+    from .feasibility import check_disturbance_bound
+
+    name = "--disturbance-bound"
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ConfigurationError(
+            f"{name} must be one number or {robot.nv} comma-separated numbers (one per joint), "
+            f"each finite and >= 0 [N·m or N], got {text!r}"
+        ) from None
+    return check_disturbance_bound(robot, values[0] if len(values) == 1 else values, name=name)
 
 
 def _check_html_target(args: argparse.Namespace) -> None:
@@ -1017,6 +1036,16 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help="frame the --payload hangs from (default: the end effector; a robot branching "
         "from its base, legged or two-armed, needs one)",
+    )
+
+    t.add_argument(
+        "--disturbance-bound",
+        dest="disturbance_bound",
+        default=None,
+        metavar="D[,D...]",
+        help="a bound |tau_d| <= D [N·m or N] on the disturbance the robot meets, one value or "
+        "one per joint (comma-separated), each finite and >= 0: the feasibility check (ptc) "
+        "refuses a run whose torque or start transient it would not cover",
     )
 
 

@@ -11,20 +11,44 @@ the robot has:
 - Position limits: the band the bound allows, x_c(t) +- eta_T around the
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
-- Velocity limits: for the blend, the path's speed against ``velocity_share``
-  of the limit (the law itself keeps every joint below that share,
-  :class:`~ptpin.controllers.PrescribedTimeParams`); for the paper, the
+- Velocity limits: for the blend, the path's speed against the limit, and
+  what its governor cuts: the law keeps every joint below v_bar =
+  ``velocity_share`` of the limit (:class:`~ptpin.controllers.PrescribedTimeParams`)
+  by cutting the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the
+  bandwidth, so the path passes uncut only where |v + a / k_v| <= v_bar. A
+  cut relaxes the tracked reference; the relaxation, run here from the cut
+  (``_governor``), must stay under (1 - barrier_hold) eta_T before T (else
+  ``"velocity limit"``: the error would leave the bound set) and under
+  :data:`ARRIVED_SHARE` of eta_T after T (else ``"arrival"``). The old check,
+  |v| <= v_bar alone, let the relaxation carry on past T at its min_T (Panda
+  0.1 rad, RMS error after T 1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
+  also supplies e3 = x3 - z3, the part of the disturbance's acceleration
+  x3 = -M^-1 tau_d the observer has not yet estimated (its linear ESO run on
+  it; Kinova 0.4 rad + sine, wrist: cut from 0.64 s, predicted at 0.72 s);
+  for the paper, the
   path's speed plus the speed the fixed position gain adds at the path's
   error share, k_alpha |xi1(0)|, against the limit. Not the worst case the
   barrier allows
   (:class:`~ptpin.constraints.VelocityBound`: with rho at its cap that
   exceeds every URDF limit, so it would refuse every run).
 - Torque budget: the torque the path demands from the controller's model,
-  M(q) q'' + C(q, q') q' + G(q) + damping + friction, at most
-  ``effort_share`` (default 0.9) of each finite effort limit, the rest left
-  for the feedback on what the model misses. For the blend the path is x_r;
-  for the paper, the error that keeps its share of the bound,
-  e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
+  M(q) q'' + C(q, q') q' + G(q) + damping + friction, plus a given
+  ``disturbance`` tau_d on the path, plus a stated ``disturbance_bound`` D
+  (|tau| + D), at most ``effort_share`` (default 0.9) of each finite effort
+  limit, the rest left for the feedback on what the model misses. For the
+  blend the path is x_r; for the paper, the error that keeps its share of the
+  bound, e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
+- The blend's start, when a ``plant`` or a disturbance is given: the
+  controller rolled out on the plant under the disturbance (and a stated
+  bound as the constant D sign(e0), a step the observer starts without) for
+  min(T, 0.25 s). The governor predicts the plant's acceleration as u + z3,
+  the observer's: until it has estimated what the model does not know, the
+  plant runs ahead (so100 with 0.3 kg and the sine: the gripper at 2.84 rad/s
+  against 1 rad/s; Kinova with 0.5 kg: the wrist at 0.913 against 0.838;
+  the rollout gives both to the digit). Refused: a joint past its velocity or
+  position limit (``"velocity limit"``, ``"position limit"``), and one whose
+  relaxation, returning freely from the rollout's end, would still exceed
+  2 % of eta_T after T (``"arrival"``, :data:`ARRIVED_SHARE`).
 - The paper law's start transient. Its first commands (the rho(0) gains and
   barrier terms at xi1(0), xi2(0)) ask several times the effort limits on
   almost every start (UR5, 18 mrad: ~800 N·m on a 150 N·m shoulder for
@@ -53,8 +77,9 @@ the robot has:
   the limits.
 
 ``min_T`` is the smallest prescribed time for which every condition holds
-(bisection over T in [``t_min``, ``t_max``], to 2 %; the blend's demand falls
-as 1 / T^2), ``nan`` when none does (e.g. the reference itself needs more
+(bisection over T in [``t_min``, ``t_max``], to 2 %, from the first of eight
+geometric steps up to ``t_max`` that holds; the blend's demand falls as
+1 / T^2), ``nan`` when none does (e.g. the reference itself needs more
 torque than the robot has).
 """
 
@@ -69,12 +94,21 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ._validation import per_joint
 from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
-from .joint_friction import SMOOTHING, JointFriction
-from .robot import Robot, forward_dynamics
+from .joint_friction import JointFriction
+from .robot import Robot
 from .trajectories import ReferenceSample
 
-__all__ = ["FeasibilityReport", "Finding", "check_feasibility", "check_payload", "check_start"]
+__all__ = [
+    "ARRIVED_SHARE",
+    "FeasibilityReport",
+    "Finding",
+    "check_disturbance_bound",
+    "check_feasibility",
+    "check_payload",
+    "check_start",
+]
 
 Reference = Callable[[float], ReferenceSample]
 
@@ -86,8 +120,10 @@ class Finding:
     Attributes:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
-            ``"velocity limit"``, ``"torque"`` or ``"payload"``
-            (:func:`check_payload`).
+            ``"velocity limit"``, ``"torque"``, ``"arrival"`` (the blend's bound
+            still relaxed from T on; needed: the relaxation [rad or m], available:
+            :data:`ARRIVED_SHARE` of eta_T) or
+            ``"payload"`` (:func:`check_payload`).
         time: Time [s] of the largest excess.
         needed: What the run needs there (|e1|, |xi2| [rad/s], position
             [rad or m], speed, or torque [N·m or N]).
@@ -151,6 +187,7 @@ class _Path:
     band: np.ndarray
     speed_margin: np.ndarray
     speed_limit: np.ndarray
+    governed: np.ndarray | None = None  # blend: |v + (a - e3) / k_v|, its governor's view
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -162,7 +199,9 @@ def _reference_arrays(reference: Reference, t: np.ndarray) -> tuple[np.ndarray, 
     return tuple(np.array([np.asarray(getattr(r, k), dtype=float) for r in refs]) for k in "qva")
 
 
-def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray) -> _Path:
+def _blend_path(
+    ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray, dist=None
+) -> _Path:
     from .arrival import PrescribedTimeBlend
 
     T = ctrl.params.T
@@ -173,8 +212,95 @@ def _blend_path(ctrl: Any, reference: Reference, e0: np.ndarray, de0: np.ndarray
     g = ctrl.gains
     n = len(e0)
     band = np.broadcast_to(g.eta_T, (len(t), n))
-    vmax = ctrl.params.velocity_share * ctrl.robot.velocity_limit
-    return _Path(t, qd + d[:, 0], vd + d[:, 1], ad + d[:, 2], band, np.zeros((len(t), n)), vmax)
+    v, a = vd + d[:, 1], ad + d[:, 2]
+    # the governor cuts the acceleration to k_v ([-v_bar, v_bar] - v), k_v = bandwidth:
+    # the path passes uncut where |v + a / k_v| <= v_bar; the feedback also supplies
+    # what the observer has not yet estimated of a disturbance, e3: the governor sees
+    # u + z3 = a - e3 (:func:`_governor` judges the cut)
+    q = qd + d[:, 0]
+    k_v = np.asarray(g.bandwidth, dtype=float)
+    lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
+    governed = np.abs(v + (a - lag) / k_v)
+    return _Path(t, q, v, a, band, np.zeros_like(v), ctrl.robot.velocity_limit, governed)
+
+
+def _governor(ctrl: Any, path: _Path) -> list[Finding]:
+    """What the blend's velocity governor cuts of the path, and the relaxation it leaves.
+
+    Where the governor's view of the path's speed, s = |v + (a - e3) / k_v|, passes
+    v_bar = ``velocity_share`` x the limit, it cuts the acceleration by k_v (s - v_bar);
+    the cut drives the relaxation zeta'' = -kd zeta' - kp zeta + cut
+    (:class:`~ptpin.arrival.SaturationRelaxation`, at omega_r = bandwidth / 5), run here
+    at the control step from zeta = 0 to T, then returning freely. One finding per joint:
+    ``"velocity limit"`` (needed: the peak s; available: v_bar) where |zeta| before T
+    passes (1 - ``barrier_hold``) eta_T (the error would leave eta_T + |delta|, the
+    bound set: the tracked reference holds it within barrier_hold eta_T), else
+    ``"arrival"`` where it is above :data:`ARRIVED_SHARE` of eta_T from T on (needed:
+    that relaxation)."""
+    from .arrival import SaturationRelaxation
+
+    p, g, h = ctrl.params, ctrl.gains, ctrl.dt
+    n = ctrl.robot.nv
+    v_bar = p.velocity_share * ctrl.robot.velocity_limit
+    k_v = np.broadcast_to(np.asarray(g.bandwidth, dtype=float), (n,))
+    eta_T = np.broadcast_to(np.asarray(g.eta_T, dtype=float), (n,))
+    excess = np.maximum(path.governed - v_bar, 0.0)
+    if not np.any(excess > 0.0):
+        return []
+    fine = np.arange(0.0, p.T, h)
+    cut = k_v * np.stack([np.interp(fine, path.t, excess[:, j]) for j in range(n)], axis=1)
+    w_r = 0.2 * k_v
+    relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
+    peak = np.zeros(n)
+    for c in cut:
+        relax.update(c, h)
+        peak = np.maximum(peak, np.abs(relax.z))
+    left = _relaxation_after(relax, 0.0)
+    names = list(ctrl.robot.joint_names)
+    out = []
+    for j in np.nonzero(excess.any(axis=0))[0]:
+        k = int(np.argmax(excess[:, j]))
+        if peak[j] > (1.0 - p.barrier_hold) * eta_T[j]:
+            s_j = float(path.governed[k, j])
+            out.append(Finding(names[j], "velocity limit", float(path.t[k]), s_j, float(v_bar[j])))
+        elif left[j] > ARRIVED_SHARE * eta_T[j]:
+            room = float(ARRIVED_SHARE * eta_T[j])
+            out.append(Finding(names[j], "arrival", p.T, float(left[j]), room))
+    return out
+
+
+def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
+    """e3 = x3 - z3 [rad/s²] (N, n) at the times t: the part of the disturbance ``dist``
+    the controller's linear ESO (:class:`~ptpin.observer.LinearESO`, its start window
+    included) has not yet estimated, along the path (theta, v). The disturbance enters
+    the plant's acceleration as x3 = -M(q)^-1 tau_d (the paper's (1)); the estimation
+    error of a linear observer depends on x3 alone (not on u), so the observer is run
+    on x1'' = x3 at the control step, x3 interpolated from the path's grid. It starts
+    knowing x3(0): the step it starts without is the start's (:func:`_blend_start`)."""
+    from .observer import LinearESO, LinearESOParams
+
+    robot, h = ctrl.robot, ctrl.dt
+    params = ctrl._observer_params
+    if not isinstance(params, LinearESOParams):
+        return np.zeros_like(v)
+    model, data = robot.model, robot.model.createData()
+    x3 = np.empty_like(v)
+    for k, tk in enumerate(t):
+        q = robot.configuration(theta[k])
+        tau_d = np.asarray(dist(float(tk), q, v[k]), dtype=float)
+        x3[k] = -np.linalg.solve(pin.crba(model, data, q), np.broadcast_to(tau_d, v[k].shape))
+    fine = np.arange(0.0, t[-1] + 0.5 * h, h)
+    x3f = np.stack([np.interp(fine, t, x3[:, j]) for j in range(v.shape[1])], axis=1)
+    obs = LinearESO(params, v.shape[1])
+    x1, x2, e3 = np.zeros(v.shape[1]), np.zeros(v.shape[1]), np.empty_like(x3f)
+    zero = np.zeros(v.shape[1])
+    obs.reset(zero, zero, x3f[0])
+    for k, tk in enumerate(fine):
+        e3[k] = x3f[k] - obs.z3
+        obs.update(float(tk), x1 - obs.z1, zero, h)
+        x2 = x2 + h * x3f[k]
+        x1 = x1 + h * x2
+    return np.stack([np.interp(t, fine, e3[:, j]) for j in range(v.shape[1])], axis=1)
 
 
 def _paper_path(ctrl: Any, reference: Reference, e0: np.ndarray) -> _Path:
@@ -233,20 +359,28 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
 
 
 def _torque(
-    robot: Robot, path: _Path, effort_share: float, friction: JointFriction
+    robot: Robot,
+    path: _Path,
+    effort_share: float,
+    friction: JointFriction,
+    dist: Callable[[float, np.ndarray, np.ndarray], np.ndarray] | None = None,
+    bound: np.ndarray | None = None,
 ) -> list[Finding]:
-    """The torque the path asks (inverse dynamics and the controller's friction model)
-    against ``effort_share`` of the effort limits."""
+    """The torque the path asks (inverse dynamics and the controller's friction model),
+    plus the disturbance ``dist`` tau_d(t, q, v) on the path (the plant is
+    M q'' + C q' + G + tau_d = tau, so the controller must supply it) and the stated
+    bound |tau_d| <= ``bound``, against ``effort_share`` of the effort limits."""
     model, data = robot.model, robot.model.createData()
     theta = path.q
     tau = np.empty_like(theta)
     for k in range(len(path.t)):
         q = robot.configuration(theta[k])
         tau[k] = pin.rnea(model, data, q, path.v[k], path.a[k]) + friction.torque(path.v[k])
+        if dist is not None:
+            tau[k] += np.asarray(dist(float(path.t[k]), q, path.v[k]), dtype=float)
+    need = np.abs(tau) + (0.0 if bound is None else bound)
     limit = np.broadcast_to(effort_share * robot.effort_limit, tau.shape)
-    return _first(
-        np.abs(tau) > limit, path.t, list(robot.joint_names), "torque", np.abs(tau), limit
-    )
+    return _first(need > limit, path.t, list(robot.joint_names), "torque", need, limit)
 
 
 def _a2(ctrl: Any, e0: np.ndarray, de0: np.ndarray) -> list[Finding]:
@@ -337,15 +471,10 @@ def _rollout(
     :data:`_SETTLE` s, its error |xi1| = |e1| / eta has taken more than ``share`` of the
     room the start left, 1 - |xi1(0)|, or t = T."""
     robot, h = ctrl.robot, ctrl.dt
-    model, data, pdata = robot.model, robot.model.createData(), plant.model.createData()
-    fr = JointFriction(damping=plant.damping, coulomb=plant.friction, smoothing=SMOOTHING)
-    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    model, data = robot.model, robot.model.createData()
     out = _Transient(np.zeros(robot.nv), np.zeros(robot.nv))
-    ctrl.reset(0.0, q, v, reference(0.0))
     quiet, xi0 = 0.0, None
-    for k in range(round(ctrl.params.T / h)):
-        t = k * h
-        tau = ctrl.step(t, q, v, reference(t))
+    for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, ctrl.params.T):
         rep = ctrl.report()
         law = np.abs(pin.rnea(model, data, q, v, rep["u"]) + ctrl.friction.torque(v))
         new = law > out.peak
@@ -359,11 +488,110 @@ def _rollout(
         quiet = quiet + h if np.all(law <= have) else 0.0
         if quiet >= _SETTLE:
             return out
-        tau_d = 0.0 if dist is None else np.asarray(dist(t, q, v), dtype=float)
-        a = forward_dynamics(plant.model, pdata, q, v, tau - fr.torque(v) - tau_d)
-        v = v + h * a
-        q = pin.integrate(plant.model, q, h * v)
     return out
+
+
+def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, until: float):
+    """The controller driving ``plant`` from (q0, v0): yields (t, q, v, tau) after each
+    control step, before the plant takes it, for t < ``until`` [s]. The plant's step is
+    the simulator's own (:meth:`ptpin.Simulator.plant_for_run`: the disturbance ``dist``
+    tau_d(t, q, v) entering as in the paper's (1), the plant's friction taken implicitly,
+    the hard stops; semi-implicit Euler at the control step)."""
+    from .simulator import Simulator
+
+    h = ctrl.dt
+    _, plant_step = Simulator(plant, dt=h).plant_for_run(dist)
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    ctrl.reset(0.0, q, v, reference(0.0))
+    for k in range(round(until / h)):
+        t = k * h
+        tau = ctrl.step(t, q, v, reference(t))
+        yield t, q, v, tau
+        q, v, _ = plant_step(t, q, v, tau)
+
+
+#: A relaxation of the blend's bound up to this share of eta_T at or after T counts as
+#: over by T (:func:`_blend_start`, :func:`_governor`; one that no limit has cut stays
+#: at ~1e-19 rad). Before issue 23, at exactly min_T, Panda 0.1 rad kept 14 %; the
+#: default ``ptpin track`` runs of Kinova with the sine and SO-101 with 0.5 kg and the
+#: sine are predicted to keep 1.4 % and 1.1 % (1 % would refuse them at T = 1 s).
+ARRIVED_SHARE = 0.02
+
+#: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
+#: the observer's start window and the transient of the disturbance it has not yet
+#: estimated (so100 with 0.3 kg and the sine: over its gripper's limit until 0.10 s).
+_START_WINDOW = 0.25
+
+
+def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -> list[Finding]:
+    """The blend's start rolled out on ``how["plant"]`` under ``how["disturbance"]``
+    for min(T, :data:`_START_WINDOW`): one ``"velocity limit"`` finding per joint whose
+    speed passes its URDF limit (needed: the peak |v|; available: the limit) and one
+    ``"position limit"`` per joint that leaves its range. The velocity governor predicts
+    the plant's acceleration as u + z3: until the observer has caught up with what the
+    model does not know (a payload, a disturbance), the plant runs ahead of it. And one
+    ``"arrival"`` finding per joint whose relaxation (what the governor and the limiter
+    cut, :class:`~ptpin.arrival.SaturationRelaxation`) is not over by T: its largest
+    |zeta| from T on, the rollout's last state returning freely (critically damped at
+    omega_r) from the window's end, above :data:`ARRIVED_SHARE` of eta_T."""
+    robot = ctrl.robot
+    plant, dist = how["plant"] or robot, how["disturbance"]
+    vmax, (lo, hi) = robot.velocity_limit, robot.position_limits
+    n = robot.nv
+    peak_v, when_v = np.zeros(n), np.zeros(n)
+    worst_x, when_x, at_x, limit_x = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GainResolutionWarning)
+        window = min(ctrl.params.T, _START_WINDOW)
+        for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, window):
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                break
+            speed = np.abs(v)
+            new = speed > peak_v
+            peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
+            x = robot.joint_positions(q)
+            out_by = np.maximum(lo - x, x - hi)
+            new = out_by > worst_x
+            worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
+            at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
+        left = _relaxation_after(ctrl.relaxation, ctrl.params.T - window)
+    names = list(robot.joint_names)
+    room = ARRIVED_SHARE * np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    found = [
+        Finding(names[j], "arrival", float(ctrl.params.T), float(left[j]), float(room[j]))
+        for j in np.nonzero(left > room)[0]
+    ]
+    found += [
+        Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
+        for j in np.nonzero(peak_v > vmax)[0]
+    ]
+    return found + [
+        Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
+        for j in np.nonzero(worst_x > 0.0)[0]
+    ]
+
+
+def _relaxation_after(relax: Any, wait: float) -> np.ndarray:
+    """max |zeta(t)| over t >= ``wait`` [s] from now per joint, zeta returning freely from
+    its state (z, zv): zeta'' = -kd zeta' - kp zeta, critically damped (kd = 2 sqrt(kp))."""
+    w = np.sqrt(relax.kp)
+    z0, zv0 = np.asarray(relax.z, dtype=float), np.asarray(relax.zv, dtype=float)
+    tau = max(wait, 0.0) + np.linspace(0.0, 1.0, 201)[:, None] * (8.0 / w)
+    z = (z0 + (zv0 + w * z0) * tau) * np.exp(-w * tau)
+    return np.max(np.abs(z), axis=0)
+
+
+def _with_bound(dist, bound: np.ndarray | None, e0: np.ndarray):
+    """``dist`` plus the stated bound as its worst constant for the start: D sign(e0),
+    a step at t = 0 (what the observer starts without) that pushes each joint the way
+    the arrival moves it (tau_d enters as M q'' = tau - tau_d; the arrival moves
+    against e0), adding to the speed the start asks for. ``dist`` if no bound."""
+    if bound is None or not np.any(bound):
+        return dist
+    step = bound * np.where(e0 < 0.0, -1.0, 1.0)
+    if dist is None:
+        return lambda t, q, v: step
+    return lambda t, q, v: np.asarray(dist(t, q, v), dtype=float) + step
 
 
 def _paper_transient(
@@ -402,8 +630,15 @@ def _findings(
     ref0 = reference(0.0)
     e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
+    given, bound = how["disturbance"], how.get("bound")
+    how = {**how, "disturbance": _with_bound(given, bound, e0)}
     if params.variant == "blend":
-        path, out = _blend_path(ctrl, reference, e0, de0), []
+        path, out = _blend_path(ctrl, reference, e0, de0, given), []
+        if how["plant"] is not None or how["disturbance"] is not None:
+            out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed
+        out += _limits(robot, path)
+        fast = {f.joint for f in out if f.condition == "velocity limit"}
+        out += [f for f in _governor(ctrl, path) if f.joint not in fast]
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)
@@ -411,7 +646,8 @@ def _findings(
             out += _paper_start_torque(ctrl, q0, v0, e0, de0, effort_share)
         elif not out:  # A2 met: the saturated start transient, rolled out
             out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
-    return out + _limits(robot, path) + _torque(robot, path, effort_share, ctrl.friction)
+        out += _limits(robot, path)
+    return out + _torque(robot, path, effort_share, ctrl.friction, given, bound)
 
 
 def check_feasibility(
@@ -429,6 +665,7 @@ def check_feasibility(
     disturbance: Callable[[float, np.ndarray, np.ndarray], np.ndarray] | None = None,
     room_share: float = 0.5,
     search: bool = True,
+    disturbance_bound: float | np.ndarray | None = None,
 ) -> FeasibilityReport:
     """Check a prescribed-time run before it starts (module doc).
 
@@ -452,6 +689,11 @@ def check_feasibility(
             (a disturbance not given, the plant's difference from ``plant``).
             Module doc.
         search: Search for ``min_T`` (False: the verdict at T only, ``min_T`` nan).
+        disturbance_bound: A bound |tau_d| <= D [N·m or N] the user states for the
+            disturbance the run will meet (one value, or one per joint; each finite
+            and >= 0, :func:`check_disturbance_bound`), on top of ``disturbance``:
+            the path's torque plus D must fit ``effort_share`` of each limit, and
+            the start is rolled out under the constant D sign(e0) (module doc).
 
     Returns:
         The report; :meth:`FeasibilityReport.raise_if_infeasible` turns it into an
@@ -460,7 +702,8 @@ def check_feasibility(
     v0 = np.zeros(robot.nv) if v0 is None else np.asarray(v0, dtype=float)
     if not 0.0 < room_share <= 1.0:
         raise ConfigurationError(f"room_share must be in (0, 1], got {room_share!r}")
-    how = {"plant": plant, "disturbance": disturbance, "room_share": room_share}
+    bound = None if disturbance_bound is None else check_disturbance_bound(robot, disturbance_bound)
+    how = {"plant": plant, "disturbance": disturbance, "room_share": room_share, "bound": bound}
     found = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
 
     def ok(T: float) -> bool:
@@ -471,8 +714,41 @@ def check_feasibility(
     elif not found:
         min_T = _bisect(ok, t_min, params.T) if ok(t_min) is False else t_min
     else:
-        min_T = _bisect(ok, params.T, t_max) if ok(t_max) else math.nan
+        min_T = _scan(ok, params.T, t_max)
     return FeasibilityReport(feasible=not found, T=params.T, min_T=min_T, findings=tuple(found))
+
+
+def check_disturbance_bound(
+    robot: Robot, value: Any, *, name: str = "disturbance_bound"
+) -> np.ndarray:
+    """A stated disturbance bound D [N·m or N] as one value per joint (nv,).
+
+    Args:
+        robot: The robot (its joint count).
+        value: One value for every joint, or one per joint.
+        name: How the message names it (``"--disturbance-bound"`` on the command line).
+
+    Raises:
+        ConfigurationError: Not a number, NaN or infinite, negative, or not one value
+            or ``robot.nv`` values; the message names ``name`` and the allowed range.
+    """
+    unit = "N·m or N"
+    checked = per_joint(name, value, ge=0.0, unit=unit)  # a scalar's message shows the scalar
+    return per_joint(name, checked, robot.nv, ge=0.0, unit=unit)
+
+
+def _scan(ok: Callable[[float], bool], lo: float, hi: float, steps: int = 8) -> float:
+    """The smallest T in (lo, hi] with ok(T) (ok(lo) False), ``nan`` if none: the first of
+    ``steps`` geometric steps up to hi that is ok, then bisected down from it. Not one test
+    at hi: under a disturbance ok need not hold for every T beyond the first (a longer T
+    can put the disturbance's peak where the path is fastest)."""
+    prev = lo
+    for k in range(1, steps + 1):
+        T = lo * (hi / lo) ** (k / steps)
+        if ok(T):
+            return _bisect(ok, prev, T)
+        prev = T
+    return math.nan
 
 
 def _bisect(ok: Callable[[float], bool], lo: float, hi: float) -> float:
