@@ -465,7 +465,7 @@ def test_a_run_that_leaves_its_bound_exits_3(tmp_path, capsys):
     assert main([*args, "--T", "0.9", "--disturbance", "step:1000:1"]) == 3  # after T
     m = __import__("json").loads((out / "metrics.json").read_text())
     assert m["bound_violations"] > 0 and max(m["max_abs_e1_after_T"]) > 1.0
-    assert "bound was violated" in capsys.readouterr().err
+    assert "ptpin: VIOLATED (error bound" in capsys.readouterr().err
 
 
 def test_writes_are_atomic(tmp_path, monkeypatch):

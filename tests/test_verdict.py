@@ -344,11 +344,22 @@ def test_light_arms_with_a_payload_get_a_verdict_that_matches_their_counts(tmp_p
     out = tmp_path / "run"
     args = ["track", "--robot", "so100", "--payload", "0.3", "--disturbance", "sine"]
     code = main([*args, "--duration", "1.2", "--out", str(out), "--quiet"])
-    m = json.loads((out / "metrics.json").read_text())
-    _matches_counts(m, capsys.readouterr().out)
-    assert code == (0 if m["held"] else 3)
+    if code == 4:  # refused before the start (the feasibility check rolls the start out)
+        assert "joint 'gripper', velocity limit" in capsys.readouterr().err
+        assert not (out / "metrics.json").exists()
+    else:
+        m = json.loads((out / "metrics.json").read_text())
+        _matches_counts(m, capsys.readouterr().out)
+        assert code == (0 if m["held"] else 3)
+    # run anyway (no check): the verdict still says what the counts say
+    so100 = ptpin.load_robot("so100")
+    run = run_tracking(so100, payload=0.3, disturbance="sine", duration=1.2, check=False)
+    _matches_counts(run.metrics, "\n".join(run.verdict.lines()))
+    assert run.metrics["velocity_limits_held"] is False and run.metrics["held"] is False
     kinova = ptpin.load_robot("kinova")
-    run = run_tracking(kinova, payload=0.5, disturbance="sine", duration=1.2, initial_error=None)
+    run = run_tracking(
+        kinova, payload=0.5, disturbance="sine", duration=1.2, initial_error=None, check=False
+    )
     _matches_counts(run.metrics, "\n".join(run.verdict.lines()))
 
 
