@@ -72,17 +72,19 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import check_real, per_joint
-from ..arrival import PrescribedTimeBlend, SaturationRelaxation
-from ..backstepping import clip_to_barrier, control_law, virtual_control, weighted_control_law
+from ..backstepping import clip_to_barrier, control_law, virtual_control
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
+from ..feedback import FEEDBACK_LAWS, BarrierLaw, PDLaw
+from ..governor import GovernorParams, LimitGovernor, NoGovernor
 from ..joint_friction import SMOOTHING, JointFriction
 from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
 from ..performance import PrescribedTimePerformance
 from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
+from ..shaping import ArrivalParams, ArrivalShaping, NoShaping
 from ..trajectories import ReferenceSample
 from ..tuning import (
     LinearisedGains,
@@ -257,6 +259,9 @@ class PrescribedTimeParams:
     saturation: Literal["closest", "scale", "clip"] | None = None
     velocity_share: float = 0.9
     barrier_hold: float = 0.5
+    arrival: bool | None = None
+    governor: bool | None = None
+    law: Literal["barrier", "pd"] = "barrier"
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -300,6 +305,7 @@ class PrescribedTimeParams:
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
         s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
+        self._check_parts()
         if self.friction_smoothing is None:
             s(self, "friction_smoothing", SMOOTHING if self.variant == "blend" else 0.1)
         s(
@@ -307,6 +313,43 @@ class PrescribedTimeParams:
             "friction_smoothing",
             check_real("friction_smoothing", self.friction_smoothing, gt=0, unit="rad/s"),
         )
+
+    def _check_parts(self) -> None:
+        """Resolve and check the parts the controller is composed of (:attr:`parts`)."""
+        s = object.__setattr__
+        blend = self.variant == "blend"
+        for name in ("arrival", "governor"):
+            value = getattr(self, name)
+            if value is None:
+                s(self, name, blend)
+            elif not isinstance(value, (bool, np.bool_)):
+                raise ConfigurationError(f"{name} must be True, False or None, got {value!r}")
+            else:
+                s(self, name, bool(value))
+        if self.law not in FEEDBACK_LAWS:
+            raise UnknownNameError("feedback law", str(self.law), FEEDBACK_LAWS)
+        if not blend and (self.governor or self.law != "barrier"):
+            raise ConfigurationError(
+                "the paper variant composes only with the arrival (arrival=True): its law is "
+                f"the barrier with the rho(t) schedule and no governor, got law={self.law!r}, "
+                f"governor={self.governor!r}; use variant='blend' for the other parts"
+            )
+
+    @property
+    def parts(self) -> dict[str, str]:
+        """The composition: reference shaping, observer, feedback law and limit governor."""
+        blend = self.variant == "blend"
+        if isinstance(self.observer, LinearESOParams):
+            observer = "eso"
+        else:
+            observer = "eso" if blend else "pteso"
+        law = ("barrier" if blend else "barrier-paper") if self.law == "barrier" else "pd"
+        return {
+            "shaping": "arrival" if self.arrival else "none",
+            "observer": observer,
+            "law": law,
+            "governor": "on" if self.governor else "off",
+        }
 
     @classmethod
     def paper(cls, **overrides: Any) -> PrescribedTimeParams:
@@ -580,6 +623,8 @@ class PrescribedTimeController(Controller):
         n = self.n = robot.nv
         plist, batch, per_item = _parameter_list(params, batch)
         p = self.params = plist[0]
+        self._blend = p.variant == "blend"
+        self._law_reads_observer = False  # PD feedback on z1, z2 (not offered by the params yet)
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
         self._g = _joint_arrays(plist, n, per_item)
@@ -710,18 +755,15 @@ class PrescribedTimeController(Controller):
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        self.blend = None
-        if p.variant == "blend":
-            self.blend = PrescribedTimeBlend(e0=e1, de0=self._v0 - ref.v, T=p.T)
+        self._build_parts()
+        self.shaping.reset(e1, self._v0 - ref.v)
+        if self._blend:
             self.eta0_used = g["eta_T"] + np.abs(e1)
-            w_r = 0.2 * g["bandwidth"]  # the relaxation's return, omega / 5 (ptpin.arrival)
-            self.relaxation = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=self.shape)
-            lo, hi = self.robot.position_limits
-            self._band_lo, self._band_hi = lo + g["eta_T"], hi - g["eta_T"]
-            self._v_bar = p.velocity_share * self.robot.velocity_limit
-            self._k_v = g["bandwidth"]
+            law_e1 = e1  # the barrier acts on x - x_r, which starts at zero with the arrival
         else:
-            self._start_bound(e1)
+            d0 = self.shaping.offset(0.0)[0]
+            law_e1 = e1 - d0 if self.shaping.active else e1
+            self._start_bound(law_e1)
         self._check_start(e1, ref)
         obs = self._observer_params
         self.observer = (
@@ -733,14 +775,45 @@ class PrescribedTimeController(Controller):
         if p.observer_init == "measured":
             x1 = self.robot.joint_positions(self._q0)
             self.observer.reset(x1, self._v0, np.zeros(self.shape))
-            if self.blend is None:
+            if not self._blend:
                 eta, eta_dot = self.performance.evaluate(0.0)
                 rho = self.scaling.rate(0.0, self.rho_max)
-                alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+                v_ref = ref.v + self.shaping.offset(0.0)[1] if self.shaping.active else ref.v
+                alpha1 = virtual_control(
+                    law_e1 / eta, rho, eta_dot, v_ref, g["k_alpha"], g["c_alpha"]
+                )
             else:
                 alpha1 = np.broadcast_to(self._v0, self.shape)
             self.ltd.reset(alpha1, np.zeros(self.shape))
         self._started = True
+
+    def _build_parts(self) -> None:
+        """The parts of the composition (:attr:`PrescribedTimeParams.parts`): reference
+        shaping (:mod:`ptpin.shaping`), feedback law (:mod:`ptpin.feedback`; the paper's
+        schedule is :meth:`_law_paper`) and limit governor (:mod:`ptpin.governor`). The
+        observer is built with them in :meth:`_start`."""
+        p, g = self.params, self._g
+        self.shaping = ArrivalShaping(ArrivalParams(T=p.T)) if p.arrival else NoShaping(self.shape)
+        if not self._blend:
+            self.law = None
+            self.governor = NoGovernor(self.shape)
+            return
+        if p.law == "pd":
+            lin = bandwidth_linearisation(g["bandwidth"], g["damping"])
+            self.law = PDLaw(kp=lin.kp, kd=lin.kd, eta_T=g["eta_T"])
+        else:
+            self.law = BarrierLaw(
+                k_alpha=g["k_alpha"], k_u=g["k_u"], L2=g["L2"], cross=self._cross,
+                eta_T=g["eta_T"], margin=p.barrier_margin,
+            )  # fmt: skip
+        if p.governor:
+            gov = GovernorParams(velocity_share=p.velocity_share, barrier_hold=p.barrier_hold)
+            self.governor = LimitGovernor(
+                gov, self.shape, bandwidth=g["bandwidth"], eta_T=g["eta_T"],
+                position_limits=self.robot.position_limits, velocity_limit=self.robot.velocity_limit,
+            )  # fmt: skip
+        else:
+            self.governor = NoGovernor(self.shape)
 
     def _check_start(self, e1: np.ndarray, ref: ReferenceSample) -> None:
         """Refuse an infeasible start (InfeasibleError); batches are not checked."""
@@ -795,11 +868,11 @@ class PrescribedTimeController(Controller):
             self._start(ref)
         tl = t - self._t0
         self._advance(tl)
-        law = self._law_paper if self.blend is None else self._law_blend
+        law = self._law_blend if self._blend else self._law_paper
         e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2 = law(tl, q, v, ref)
         if hit1.any() or hit2.any():
             self.barrier_events += 1
-        u_cmd = u if self.blend is None else self._govern(v, u)
+        u_cmd = self.governor.govern(v, u, self.observer.z3) if self._blend else u
         tau, u_obs = self._limit(q, v, u_cmd, self._torque(q, v, u_cmd))
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, self.observer.z1)
@@ -825,21 +898,27 @@ class PrescribedTimeController(Controller):
             )
         self.observer.update(prev, self._phi1, self._u, h)
         self.ltd.update(self._alpha1, h)
-        if self.blend is not None:
-            self.relaxation.update(self._u - self._last[6], h)
+        if self.governor.active:
+            self.governor.update(self._u - self._last[6], h)
 
     def _law_paper(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
-        """Laws (7), (16), (19), (22) of the paper."""
+        """Laws (7), (16), (19), (22) of the paper (on x - x_r with the arrival)."""
         g = self._g
-        e1 = self.robot.joint_error(q, ref.q)
+        e1 = e_law = self.robot.joint_error(q, ref.q)
+        v_ref, d = ref.v, None
+        if self.shaping.active:  # the arrival: the laws act on x - x_r, x_r = x_d + delta
+            d, dv, _ = self.shaping.offset(tl)
+            e_law, v_ref = e1 - d, ref.v + dv
         eta, eta_dot = self.performance.evaluate(tl)
         rho = self.scaling.rate(tl, self.rho_max)
         margin = self.params.barrier_margin
-        xi1, hit1 = clip_to_barrier(e1 / eta, 1.0, margin)
-        alpha1 = virtual_control(xi1, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+        xi1, hit1 = clip_to_barrier(e_law / eta, 1.0, margin)
+        alpha1 = virtual_control(xi1, rho, eta_dot, v_ref, g["k_alpha"], g["c_alpha"])
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], margin)
         z3, rate = self.observer.z3, self.ltd.rate
         u = control_law(xi1, xi2, eta, rho, z3, rate, g["k_u"], g["c_u"], g["L2"])
+        if d is not None:  # the bound on the error to x_d: eta + |delta|
+            eta = eta + np.abs(d)
         return e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2
 
     def _law_blend(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
@@ -847,36 +926,24 @@ class PrescribedTimeController(Controller):
         saturation's relaxation, :class:`~ptpin.arrival.SaturationRelaxation`), gains from
         the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
         g = self._g
-        d, dv, da = self.blend.evaluate(tl)
-        zeta = self.relaxation
+        d, dv, da = self.shaping.offset(tl)
+        zeta = self.governor
         e1 = self.robot.joint_error(q, ref.q)
         eta_e = g["eta_T"]
-        zeta.hold(e1 - d, self.params.barrier_hold * eta_e)  # yield before the barrier
-        zeta.keep_inside(np.asarray(ref.q, dtype=float) + d, self._band_lo, self._band_hi)
+        zeta.relax(e1 - d, np.asarray(ref.q, dtype=float) + d)  # yield before the barrier
         offset = d + zeta.z
-        xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
         v_r = ref.v + dv + zeta.zv
         if self._coulomb_ff:
             self._coulomb_v = v_r
-        alpha1 = v_r - g["k_alpha"] * xi1
-        xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
-        alpha1_dot = ref.a + da + zeta.za - g["k_alpha"] * (v - v_r) / eta_e
-        u = weighted_control_law(
-            xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
+        a_r = ref.a + da + zeta.za
+        obs = self.observer
+        phi1 = self.robot.joint_error(q, obs.z1) if self._law_reads_observer else None
+        xi1, xi2, alpha1, u, hit1, hit2 = self.law.step(
+            e1, offset, v, v_r, a_r, obs.z3, phi1, obs.z2
         )
         eta = eta_e + np.abs(d) + np.abs(zeta.z)
         rho = np.zeros_like(self.rho_max) if isinstance(self.rho_max, np.ndarray) else 0.0
         return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, rho, hit1, hit2  # no rho(t) gains
-
-    def _govern(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """u cut so that the acceleration it asks of the plant, u + z3, stays in
-        k_v ([-v_bar, v_bar] - v): v approaches v_bar = ``velocity_share`` x the limit at
-        most like a first-order lag at k_v = bandwidth, never beyond (blend; the cut feeds
-        the relaxation, as a saturation does)."""
-        a = u + self.observer.z3
-        lo = self._k_v * (-self._v_bar - v)
-        hi = self._k_v * (self._v_bar - v)
-        return np.clip(a, lo, hi) - self.observer.z3
 
     def _limit(
         self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
@@ -949,9 +1016,7 @@ class PrescribedTimeController(Controller):
             "P": 1.0 if tl < self.t_F else 0.0,
             "xi1_clipped": hit1.astype(float),
             "xi2_clipped": hit2.astype(float),
-            "eta_relaxation": np.abs(self.relaxation.z)
-            if self.blend is not None
-            else np.zeros_like(e1),
+            "eta_relaxation": np.abs(self.governor.z) if self._blend else np.zeros_like(e1),
         }
 
     def describe(self) -> dict[str, Any]:
