@@ -8,6 +8,7 @@ Actuators 2025, 14(3), 157.
 from __future__ import annotations
 
 from . import metrics
+from .composition import ComposedController, with_arrival, with_governor
 from .constraints import check_reference, default_bounds, tracking_params
 from .controllers import PrescribedTimeController, PrescribedTimeParams
 from .controllers.base import Controller, ZeroTorque
@@ -53,6 +54,7 @@ __version__ = "0.1.0"
 __all__ = [
     "RK4",
     "AssumptionError",
+    "ComposedController",
     "ConfigurationError",
     "Constant",
     "Controller",
@@ -97,6 +99,8 @@ __all__ = [
     "scale_masses",
     "start_configuration",
     "tracking_params",
+    "with_arrival",
+    "with_governor",
     "with_payload",
 ]
 
