@@ -85,3 +85,160 @@ def test_the_composed_controller_reproduces_the_fused_one(case, stored):
 
 if __name__ == "__main__":
     _store()
+
+
+# ---- the parts --------------------------------------------------------------
+
+
+def test_the_arrival_offset_starts_at_the_start_error_and_ends_at_T():
+    from ptpin.shaping import ArrivalParams, ArrivalShaping, NoShaping
+
+    s = ArrivalShaping(ArrivalParams(T=2.0))
+    e0, de0 = np.array([0.1, -0.3]), np.array([0.5, 0.0])
+    s.reset(e0, de0)
+    d, dv, da = s.offset(0.0)
+    np.testing.assert_allclose(d, e0)
+    np.testing.assert_allclose(dv, de0)
+    np.testing.assert_allclose(da, 0.0, atol=1e-15)
+    d, dv, _ = s.offset(1.0)  # s = 1/2: beta = 1/2, gamma(1/2) = 1/2 - 6/8 + 8/16 - 3/32
+    np.testing.assert_allclose(d, 0.5 * e0 + de0 * 2.0 * (0.5 - 0.75 + 0.5 - 3 / 32))
+    assert not np.any(s.offset(2.0)[0]) and not np.any(NoShaping((2,)).offset(0.3)[2])
+
+
+def test_the_governor_cuts_the_asked_acceleration_to_a_first_order_lag():
+    from ptpin.governor import GovernorParams, LimitGovernor
+
+    gov = LimitGovernor(
+        GovernorParams(velocity_share=0.5), (2,), bandwidth=np.array([10.0, 10.0]),
+        eta_T=np.array([0.01, 0.01]), position_limits=(np.full(2, -1.0), np.full(2, 1.0)),
+        velocity_limit=np.array([2.0, 2.0]),
+    )  # fmt: skip
+    u = gov.govern(np.array([0.9, 0.0]), np.array([50.0, 3.0]), np.array([1.0, 1.0]))
+    # v_bar = 1: joint 0 may ask 10 (1 - 0.9) = 1 of the plant, u + z3 = 1; joint 1 passes
+    np.testing.assert_allclose(u, [0.0, 3.0], atol=1e-12)
+    gov.relax(np.array([0.02, 0.001]), np.array([0.0, 0.995]))  # hold at 0.005, band 0.99
+    np.testing.assert_allclose(gov.z, [0.015, -0.005])
+
+
+def test_the_pd_law_is_computed_torques():
+    from ptpin.feedback import PDLaw
+
+    law = PDLaw(kp=np.array([400.0]), kd=np.array([40.0]), eta_T=np.array([0.01]))
+    e1, off, v, v_r, a_r, z3 = (np.array([x]) for x in (0.03, 0.01, 0.2, 0.5, 1.0, 2.0))
+    u = law.step(e1, off, v, v_r, a_r, z3)[3]
+    np.testing.assert_allclose(u, 1.0 + 40.0 * (0.5 - 0.2) - 400.0 * 0.02 - 2.0)
+
+
+def test_the_controllers_name_their_parts():
+    robot = ptpin.load_robot("planar_2dof")
+    assert make_controller("ptc", robot).params.parts == {
+        "shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"
+    }  # fmt: skip
+    assert make_controller("ptc-paper", robot).params.parts == {
+        "shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"
+    }  # fmt: skip
+    parts = make_controller("ptc", robot, law="pd", governor=False).params.parts
+    assert parts["law"] == "pd" and parts["governor"] == "off"
+
+
+def test_the_paper_law_composes_with_the_arrival_only():
+    robot = ptpin.load_robot("planar_2dof")
+    with pytest.raises(ptpin.ConfigurationError, match="paper variant composes only"):
+        make_controller("ptc-paper", robot, governor=True)
+    with pytest.raises(ptpin.UnknownNameError, match="feedback law"):
+        make_controller("ptc", robot, law="sliding")
+
+
+def test_the_compiled_law_refuses_another_composition():
+    from ptpin._fast.controller_layouts import pack_controller
+
+    robot = ptpin.load_robot("planar_2dof")
+    pack_controller(make_controller("ptc", robot))  # today's: compiled
+    with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping none"):
+        pack_controller(make_controller("ptc", robot, arrival=False))
+    with pytest.raises(ptpin.ConfigurationError, match="has no law for ComposedController"):
+        pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot)))
+
+
+# ---- any controller with the arrival and the governor -------------------------
+
+
+class _UserPD:
+    """A user's computed-torque PD (docs/howto/controller.md), no robot attribute."""
+
+    def __init__(self, robot, omega=20.0):
+        import pinocchio as pin
+
+        self._pin, self._robot = pin, robot
+        self.model = robot.model.copy()
+        self.data = self.model.createData()
+        self.kp, self.kd = omega**2, 2.0 * omega
+
+    def reset(self, t, q, v):
+        pass
+
+    def step(self, t, q, v, ref):
+        e = -self._robot.joint_error(q, ref.q)
+        a = ref.a + self.kd * (ref.v - v) + self.kp * e
+        return self._pin.rnea(self.model, self.data, q, v, a)
+
+
+def _user_runs(controller_of, T=1.0, error=0.1):
+    robot = ptpin.load_robot("ur5")
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, error)
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    return robot, [sim.run(c, ref, T + 0.3, q0=q0) for c in controller_of(robot)]
+
+
+def test_a_users_controller_with_the_arrival_starts_gently_and_arrives_by_T():
+    _, (plain, arriving) = _user_runs(lambda r: (_UserPD(r), ptpin.with_arrival(_UserPD(r), 1.0)))
+    t = plain.t
+    start = t < 0.1
+
+    def jump(res):
+        return np.max(np.abs(res.tau_cmd[start] - res.tau_cmd[0]))
+
+    assert jump(arriving) < jump(plain) / 20  # the step of e0 is no longer the gains' to take
+    e0 = plain.error[0]
+    mid = np.searchsorted(t, 0.5)  # the blend's midpoint: beta(1/2) = 1/2 (de0 = 0)
+    np.testing.assert_allclose(arriving.error[mid], 0.5 * e0, atol=0.02 * np.max(np.abs(e0)))
+    assert np.max(np.abs(arriving.error[t >= 1.0])) < 1e-3  # arrived by T
+    assert np.max(np.abs(arriving.internals["reference_offset"][t >= 1.0])) == 0.0
+
+
+def test_with_arrival_needs_the_robot_for_continuous_joints():
+    robot = ptpin.load_robot("kinova")
+    ref = default_reference(robot)
+    wrapped = ptpin.with_arrival(_UserPD(robot), 1.0)
+    with pytest.raises(ptpin.ConfigurationError, match="pass robot= for continuous joints"):
+        ptpin.Simulator(robot, dt=1e-3, backend="python").run(wrapped, ref, 0.01)
+    with pytest.raises(ptpin.ConfigurationError, match="needs the controller's robot model"):
+        ptpin.with_governor(_UserPD(robot))
+
+
+def test_the_governor_holds_the_error_to_the_reference_it_hands_on():
+    _, (run,) = _user_runs(lambda r: (ptpin.with_governor(_UserPD(r), robot=r, eta_T=0.02),))
+    w = run.error - run.internals["reference_offset"]  # x - x_r
+    assert np.max(np.abs(w[0])) == pytest.approx(0.01)  # barrier_hold x eta_T
+    zeta = run.internals["eta_relaxation"]
+    assert np.all(zeta[0] > 0.08) and np.max(zeta[-1]) < 0.1 * np.max(zeta[0])  # and returns
+
+
+def test_computed_torque_with_eso_and_the_arrival_ties_ptc():
+    from ptpin.plant import SinusoidalDisturbance as Sine
+
+    robot = ptpin.load_robot("panda")
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, default_initial_error(robot))
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    rms = []
+    for law in ("barrier", "pd"):
+        res = sim.run(make_controller("ptc", robot, law=law), ref, 2.0, q0=q0,
+                      disturbance=Sine(np.full(7, 1.0), 3.0, 0.3))  # fmt: skip
+        rms.append(np.sqrt(np.mean(res.error[res.t >= 1.0] ** 2)))
+    # measured 1.0107 here (0.02-0.45 % over 3 seeds x Panda/UR5 with other disturbances): the
+    # barrier law adds ~1 % at most to what computed torque + ESO on the blend gives
+    assert rms[1] / rms[0] == pytest.approx(1.0, abs=0.02)
