@@ -58,6 +58,7 @@ import numpy as np
 
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_note, tune
+from .registry import specs
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
@@ -93,17 +94,9 @@ _ERROR_METRICS = (
     "time_to_enter_final_bound",
     "time_to_1mrad",
 )
-#: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's own design).
-DEFAULT_BANDWIDTH: dict[str, float | None] = {
-    "ptc": None,
-    "ptc-paper": None,
-    "pd-gravity": 20.0,
-    "computed-torque": 20.0,
-    "pid": 15.0 * math.sqrt(3.0),  # omega_n of PIDParams() (its triple pole at 15 rad/s)
-    "adrc": 20.0,
-    "adrc-ff": 20.0,
-    "computed-torque-eso": 20.0,
-}
+#: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's
+#: own design), from its declaration (:mod:`ptpin.registry`).
+DEFAULT_BANDWIDTH: dict[str, float | None] = {s.name: s.default_bandwidth for s in specs()}
 #: What ``peak-torque`` matches (``matched_on`` in the tuned values; "none" where unmatched).
 MATCHED_ON = "max_abs_tau"
 #: Start of the "after T" metrics [s] (the prescribed-time controller's default T).

@@ -45,7 +45,9 @@ from typing import Any
 import numpy as np
 
 from ._validation import check_real
+from .controllers import pid as _pid
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
+from .registry import NAN, spec, tuned_values
 from .robot import Robot
 from .tracking import CONTROLLERS
 
@@ -64,15 +66,10 @@ __all__ = [
 #: Controllers :func:`tune` builds from one bandwidth: every named controller.
 TUNABLE = CONTROLLERS
 
-NAN = float("nan")
 #: A peak |tau| within this share of the joint's effort limit is saturated (:func:`saturation_note`).
 SATURATION_RTOL = 0.02
-#: The PID's damping ratio: its triple pole gives k_d = sqrt(3) omega_n, zeta = sqrt(3) / 2.
-PID_ZETA = math.sqrt(3.0) / 2.0
-
-
-def _values(omega: float, zeta: float, k_o: float, kp: float, kd: float) -> dict[str, float]:
-    return {"omega": omega, "zeta": zeta, "k_o": k_o, "kp": kp, "kd": kd}
+#: The PID's damping ratio (declared with the PID, :mod:`ptpin.controllers.pid`).
+PID_ZETA = _pid.PID_ZETA
 
 
 def linearised_values(ctrl: Any) -> dict[str, float]:
@@ -83,45 +80,7 @@ def linearised_values(ctrl: Any) -> dict[str, float]:
     lin = ctrl.linearised_gains()
     ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
     omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
-    return _values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
-
-
-def _ptc(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
-    from .tracking import make_controller
-
-    extra: dict[str, Any] = {"bandwidth": omega, "damping": zeta, "observer_ratio": k_o}
-    ctrl = make_controller(name, robot, dt=dt, **extra)
-    return ctrl, linearised_values(ctrl)
-
-
-def _baseline(name: str, robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
-    from . import controllers as c
-
-    pd = _values(omega, zeta, NAN, omega**2, 2.0 * zeta * omega)
-    if name == "pd-gravity":
-        return c.PDGravityController(
-            robot, c.PDGravityParams(bandwidth=omega, damping_ratio=zeta), dt=dt
-        ), pd
-    if name == "computed-torque":
-        params = c.ComputedTorqueParams(bandwidth=omega, damping_ratio=zeta)
-        return c.ComputedTorqueController(robot, params, dt=dt), pd
-    if name == "pid":  # the triple pole at omega / sqrt(3): omega_n = omega, zeta = sqrt(3) / 2
-        pole = omega / math.sqrt(3.0)
-        pid = _values(omega, PID_ZETA, NAN, omega**2, 3.0 * pole) | {"ki": pole**3}
-        return c.PIDController(robot, c.PIDParams(bandwidth=pole), dt=dt), pid
-    eso = {**pd, "k_o": k_o}
-    if name == "adrc":
-        if zeta != 1.0:
-            raise ConfigurationError(
-                f"adrc has zeta = 1 built in (k_d = 2 omega), got zeta={zeta}; "
-                "use adrc-ff or computed-torque-eso for another damping"
-            )
-        return c.ADRCController(
-            robot, c.ADRCParams(bandwidth=omega, observer_ratio=k_o), dt=dt
-        ), eso
-    params = c.ComputedTorqueESOParams(bandwidth=omega, damping_ratio=zeta, observer_ratio=k_o)
-    cls = c.ADRCFeedforwardController if name == "adrc-ff" else c.ComputedTorqueESOController
-    return cls(robot, params, dt=dt), eso
+    return tuned_values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
 
 
 def tune(
@@ -154,8 +113,7 @@ def tune(
     zeta = check_real("zeta", zeta, gt=0)
     if name not in TUNABLE:
         raise UnknownNameError("controller", name, TUNABLE)
-    build = _ptc if name.startswith("ptc") else _baseline
-    ctrl, values = build(name, robot, omega, float(dt), k_o, zeta)
+    ctrl, values = spec(name).tune(robot, omega, float(dt), k_o, zeta)
     return ctrl, {**values, "asked": omega}
 
 

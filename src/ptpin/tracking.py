@@ -11,11 +11,12 @@ from typing import Any
 import numpy as np
 
 from ._validation import check_real
-from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
-from .errors import ConfigurationError, InfeasibleError, UnknownNameError
+from .constraints import check_reference, default_bounds, implied_velocity_bound
+from .errors import ConfigurationError, InfeasibleError
 from .metrics import summary
 from .model_error import with_payload
 from .plant import Disturbance, SinusoidalDisturbance, StepDisturbance
+from .registry import names, spec
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -37,17 +38,9 @@ __all__ = [
     "start_configuration",
 ]
 
-#: Controllers by name: the prescribed-time one in two variants and six baselines.
-CONTROLLERS = (
-    "ptc",
-    "ptc-paper",
-    "pd-gravity",
-    "computed-torque",
-    "pid",
-    "adrc",
-    "adrc-ff",
-    "computed-torque-eso",
-)
+#: Controllers by name (:mod:`ptpin.registry`, in rank order): the prescribed-time one in two
+#: compositions and the baselines.
+CONTROLLERS = names()
 
 
 def start_configuration(robot: Robot) -> np.ndarray:
@@ -243,7 +236,8 @@ def parse_trajectory(
 
 
 def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any) -> Any:
-    """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``.
+    """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``: its
+    declaration's build (:mod:`ptpin.registry`).
 
     ``ptc`` is the prescribed-time controller users get: the default variant
     (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival blend) with full
@@ -257,43 +251,8 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
         UnknownNameError: ``name`` is not one of :data:`CONTROLLERS`.
         ConfigurationError: ``ptc-paper`` asked for another variant.
     """
-    from .controllers import (
-        ADRCController,
-        ADRCFeedforwardController,
-        ADRCParams,
-        ComputedTorqueController,
-        ComputedTorqueESOController,
-        ComputedTorqueESOParams,
-        ComputedTorqueParams,
-        PDGravityController,
-        PDGravityParams,
-        PIDController,
-        PIDParams,
-        PrescribedTimeController,
-    )
-
     dt = check_real("dt", dt, gt=0, unit="s")
-    if name in ("ptc", "ptc-paper"):
-        options = {"compensation": "full", **params}
-        if name == "ptc-paper":
-            if options.setdefault("variant", "paper") != "paper":
-                raise ConfigurationError(
-                    f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
-                    f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
-                )
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
-    table: dict[str, tuple[Any, Any]] = {
-        "pd-gravity": (PDGravityController, PDGravityParams),
-        "computed-torque": (ComputedTorqueController, ComputedTorqueParams),
-        "pid": (PIDController, PIDParams),
-        "adrc": (ADRCController, ADRCParams),
-        "adrc-ff": (ADRCFeedforwardController, ComputedTorqueESOParams),
-        "computed-torque-eso": (ComputedTorqueESOController, ComputedTorqueESOParams),
-    }
-    if name not in table:
-        raise UnknownNameError("controller", name, CONTROLLERS)
-    cls, pcls = table[name]
-    return cls(robot, pcls(**params), dt=dt)
+    return spec(name).build(robot, dt, **params)
 
 
 @dataclass

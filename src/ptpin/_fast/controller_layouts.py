@@ -189,18 +189,11 @@ def _refuse(controller: Any, what: str) -> ConfigurationError:
 
 
 def kind_of(controller: Any) -> str:
-    """The compiled kind of a built-in controller (exact type, not a subclass)."""
-    from .. import controllers as c
+    """The compiled kind of a built-in controller (exact type, not a subclass), as its
+    declaration names it (:mod:`ptpin.registry`)."""
+    from ..registry import specs
 
-    table = {
-        c.PDGravityController: "pd-gravity",
-        c.PrescribedTimeController: "ptc",
-        c.ComputedTorqueController: "computed-torque",
-        c.PIDController: "pid",
-        c.ADRCController: "adrc",
-        c.ADRCFeedforwardController: "adrc-ff",
-        c.ComputedTorqueESOController: "computed-torque-eso",
-    }
+    table = {s.cls: s.compiled for s in specs() if s.compiled is not None}
     kind = table.get(type(controller))
     if kind is None:
         raise ConfigurationError(

@@ -29,6 +29,7 @@ from .._validation import check_real
 from ..errors import ConfigurationError, UnknownNameError
 from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams
+from ..registry import ControllerSpec, builder, register, tuned_values
 from ..saturation import EffortLimiter
 from ..trajectories import ReferenceSample
 from ._joint_space import JointSpaceBase
@@ -125,3 +126,24 @@ class ADRCController(JointSpaceBase):
             "w_o": self.eso_params.bandwidth,
             "b0": self.b0.tolist(),
         }
+
+
+def _tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    if zeta != 1.0:
+        raise ConfigurationError(
+            f"adrc has zeta = 1 built in (k_d = 2 omega), got zeta={zeta}; "
+            "use adrc-ff or computed-torque-eso for another damping"
+        )
+    params = ADRCParams(bandwidth=omega, observer_ratio=k_o)
+    values = tuned_values(omega, zeta, k_o, omega**2, 2.0 * zeta * omega)
+    return ADRCController(robot, params, dt=dt), values
+
+
+register(
+    ControllerSpec(
+        name="adrc", rank=5, summary="linear ADRC: tau = M(q) u, the ESO estimates the rest",
+        parts={"shaping": "none", "observer": "eso", "law": "adrc", "governor": "off"},
+        cls=ADRCController, params=ADRCParams, build=builder(ADRCController, ADRCParams),
+        tune=_tune, default_bandwidth=20.0, compiled="adrc",
+    )
+)  # fmt: skip

@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from .._validation import check_real
 from ..joint_friction import JointFriction
+from ..registry import NAN, ControllerSpec, builder, register, tuned_values
 from ..trajectories import ReferenceSample
 from ._joint_space import JointSpaceBase
 
@@ -80,3 +81,21 @@ class ComputedTorqueController(JointSpaceBase):
     def describe(self) -> dict[str, Any]:
         """Gains used."""
         return {"type": "ComputedTorqueController", "kp": self.kp, "kd": self.kd}
+
+
+def _tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    params = ComputedTorqueParams(bandwidth=omega, damping_ratio=zeta)
+    return ComputedTorqueController(robot, params, dt=dt), tuned_values(
+        omega, zeta, NAN, omega**2, 2.0 * zeta * omega
+    )
+
+
+register(
+    ControllerSpec(
+        name="computed-torque", rank=3, summary="computed torque: PD on the model-compensated error",
+        parts={"shaping": "none", "observer": "none", "law": "pd", "governor": "off"},
+        cls=ComputedTorqueController, params=ComputedTorqueParams,
+        build=builder(ComputedTorqueController, ComputedTorqueParams), tune=_tune,
+        default_bandwidth=20.0, compiled="computed-torque",
+    )
+)  # fmt: skip

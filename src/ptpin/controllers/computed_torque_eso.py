@@ -37,6 +37,7 @@ from .._validation import check_real
 from ..errors import ConfigurationError
 from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams
+from ..registry import ControllerSpec, builder, register, tuned_values
 from ..saturation import EffortLimiter
 from ..trajectories import ReferenceSample
 from ._joint_space import JointSpaceBase
@@ -188,3 +189,33 @@ class ADRCFeedforwardController(ComputedTorqueESOController):
     """
 
     feedback: Literal["measured", "observer"] = "observer"
+
+
+def _tuner(cls: type) -> Any:
+    def tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+        params = ComputedTorqueESOParams(bandwidth=omega, damping_ratio=zeta, observer_ratio=k_o)
+        return cls(robot, params, dt=dt), tuned_values(omega, zeta, k_o, omega**2, 2.0 * zeta * omega)
+
+    return tune
+
+
+register(
+    ControllerSpec(
+        name="adrc-ff", rank=6, summary="ADRC with model feed-forward: PD on the ESO's z1, z2",
+        parts={"shaping": "none", "observer": "eso", "law": "pd-observer", "governor": "off"},
+        cls=ADRCFeedforwardController, params=ComputedTorqueESOParams,
+        build=builder(ADRCFeedforwardController, ComputedTorqueESOParams),
+        tune=_tuner(ADRCFeedforwardController), default_bandwidth=20.0, compiled="adrc-ff",
+    )
+)  # fmt: skip
+register(
+    ControllerSpec(
+        name="computed-torque-eso", rank=7,
+        summary="computed torque + a linear ESO on the residual (the ablation)",
+        parts={"shaping": "none", "observer": "eso", "law": "pd", "governor": "off"},
+        cls=ComputedTorqueESOController, params=ComputedTorqueESOParams,
+        build=builder(ComputedTorqueESOController, ComputedTorqueESOParams),
+        tune=_tuner(ComputedTorqueESOController), default_bandwidth=20.0,
+        compiled="computed-torque-eso",
+    )
+)  # fmt: skip

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import check_real
+from ..registry import NAN, ControllerSpec, builder, register, tuned_values
 from ..trajectories import ReferenceSample
 from ._joint_space import JointSpaceBase
 
@@ -73,3 +74,21 @@ class PDGravityController(JointSpaceBase):
     def describe(self) -> dict[str, Any]:
         """Gains used, for the result's metadata."""
         return {"type": "PDGravityController", "kp": self.kp.tolist(), "kd": self.kd.tolist()}
+
+
+def _tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    params = PDGravityParams(bandwidth=omega, damping_ratio=zeta)
+    return PDGravityController(robot, params, dt=dt), tuned_values(
+        omega, zeta, NAN, omega**2, 2.0 * zeta * omega
+    )
+
+
+register(
+    ControllerSpec(
+        name="pd-gravity", rank=2, summary="PD + gravity compensation (no model feed-forward)",
+        parts={"shaping": "none", "observer": "none", "law": "pd-gravity", "governor": "off"},
+        cls=PDGravityController, params=PDGravityParams,
+        build=builder(PDGravityController, PDGravityParams), tune=_tune,
+        default_bandwidth=20.0, compiled="pd-gravity",
+    )
+)  # fmt: skip

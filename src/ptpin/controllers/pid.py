@@ -10,12 +10,14 @@ gravity included, that a PD leaves).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .._validation import check_real
+from ..registry import NAN, ControllerSpec, builder, register, tuned_values
 from ..trajectories import ReferenceSample
 from ._joint_space import JointSpaceBase
 
@@ -73,3 +75,25 @@ class PIDController(JointSpaceBase):
             "ki": self.ki.tolist(),
             "kd": self.kd.tolist(),
         }
+
+
+#: The PID's damping ratio: its triple pole gives k_d = sqrt(3) omega_n, zeta = sqrt(3) / 2.
+PID_ZETA = math.sqrt(3.0) / 2.0
+
+
+def _tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+    """The triple pole at omega / sqrt(3): omega_n = omega, zeta = sqrt(3) / 2."""
+    pole = omega / math.sqrt(3.0)
+    values = tuned_values(omega, PID_ZETA, NAN, omega**2, 3.0 * pole) | {"ki": pole**3}
+    return PIDController(robot, PIDParams(bandwidth=pole), dt=dt), values
+
+
+register(
+    ControllerSpec(
+        name="pid", rank=4, summary="independent-joint PID with anti-windup (no model)",
+        parts={"shaping": "none", "observer": "none", "law": "pid", "governor": "off"},
+        cls=PIDController, params=PIDParams, build=builder(PIDController, PIDParams),
+        tune=_tune, default_bandwidth=15.0 * math.sqrt(3.0),  # omega_n of PIDParams()
+        compiled="pid",
+    )
+)  # fmt: skip

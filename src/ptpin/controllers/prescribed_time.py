@@ -81,6 +81,7 @@ from ..governor import GovernorParams, LimitGovernor, NoGovernor
 from ..joint_friction import SMOOTHING, JointFriction
 from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
 from ..performance import PrescribedTimePerformance
+from ..registry import ControllerSpec, register
 from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
@@ -1054,3 +1055,53 @@ class PrescribedTimeController(Controller):
             f"PrescribedTimeController({self.robot.name!r}, compensation={self.params.compensation!r}, "
             f"dt={self.dt}, rho_max={np.min(self.rho_max):.4g}, w_max={self.w_max:.4g})"
         )
+
+
+def _build(name: str) -> Callable[..., PrescribedTimeController]:
+    """``ptc``: the default variant (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival
+    blend) with full model compensation and bounds from the URDF
+    (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper``: the paper's laws (3)-(22)
+    (``variant="paper"``), also with full compensation."""
+
+    def build(robot: Robot, dt: float, **params: Any) -> PrescribedTimeController:
+        from ..constraints import tracking_params
+
+        options = {"compensation": "full", **params}
+        if name == "ptc-paper" and options.setdefault("variant", "paper") != "paper":
+            raise ConfigurationError(
+                f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
+                f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
+            )
+        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
+
+    return build
+
+
+def _tuner(name: str) -> Callable[..., tuple]:
+    def tune(robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+        from ..matching import linearised_values
+
+        ctrl = _build(name)(robot, dt, bandwidth=omega, damping=zeta, observer_ratio=k_o)
+        return ctrl, linearised_values(ctrl)
+
+    return tune
+
+
+register(
+    ControllerSpec(
+        name="ptc", rank=0,
+        summary="prescribed-time controller: arrival blend, ESO, barrier law, governor",
+        parts={"shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"},
+        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc"),
+        tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc",
+    )
+)  # fmt: skip
+register(
+    ControllerSpec(
+        name="ptc-paper", rank=1,
+        summary="the paper's laws (3)-(22): PTESO, barrier backstepping with rho(t)",
+        parts={"shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"},
+        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc-paper"),
+        tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc",
+    )
+)  # fmt: skip
