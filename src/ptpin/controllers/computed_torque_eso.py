@@ -194,7 +194,9 @@ class ADRCFeedforwardController(ComputedTorqueESOController):
 def _tuner(cls: type) -> Any:
     def tune(robot: Any, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
         params = ComputedTorqueESOParams(bandwidth=omega, damping_ratio=zeta, observer_ratio=k_o)
-        return cls(robot, params, dt=dt), tuned_values(omega, zeta, k_o, omega**2, 2.0 * zeta * omega)
+        return cls(robot, params, dt=dt), tuned_values(
+            omega, zeta, k_o, omega**2, 2.0 * zeta * omega
+        )
 
     return tune
 
