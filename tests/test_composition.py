@@ -156,7 +156,9 @@ def test_the_compiled_law_refuses_another_composition():
     pack_controller(make_controller("ptc", robot))  # today's: compiled
     with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping none"):
         pack_controller(make_controller("ptc", robot, arrival=False))
-    with pytest.raises(ptpin.ConfigurationError, match="has no law for ComposedController"):
+    with pytest.raises(
+        ptpin.ConfigurationError, match="does not compose shaping around ComputedTorqueController"
+    ):
         pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot)))
 
 

@@ -273,7 +273,7 @@ def _cmd_track(args: argparse.Namespace) -> int:
         on_sample=viewer.live() if viewer is not None else None,
         compiled=args.compiled,
         initial_error=args.initial_error,
-        controller_params=_ptc_options(args),
+        controller_params={**_ptc_options(args), **_parts(args)},
         auto_T=args.auto_T,
         stops=not args.no_stops,
         engine=args.plant,
@@ -341,6 +341,7 @@ def _track_plots(robot, res, out: Path) -> list[str]:
     }
     if "z3" in res.internals:
         figs["observer"] = plots.plot_observer(res)
+    if "xi1" in res.internals:  # computed torque + ESO logs z3 but has no barriers
         figs["barriers"] = plots.plot_barriers(res)
     for name, fig in figs.items():
         _savefig(fig, out / f"{name}.png")
@@ -497,6 +498,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         dt=args.dt,
         workers=args.workers,
         match_seeds=args.match_seeds,
+        **_parts(args),
     )
     robot = load_robot(args.robot)
     out = _fresh_dir(args.out, "compare", args)
@@ -818,6 +820,28 @@ def _track_output_options(t: argparse.ArgumentParser) -> None:
         "cannot run); by default it is used when already built (ptpin kernel build) and supported",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
+    _part_options(t)
+
+
+def _part_options(p: argparse.ArgumentParser) -> None:
+    """--arrival and --governor (issue 21): parts every controller can be given."""
+    for name, what in (
+        ("arrival", "track the prescribed-time arrival blend (from the start state, at T)"),
+        ("governor", "the limit governor: the reference relaxed by what the limits cut"),
+    ):
+        p.add_argument(
+            f"--{name}",
+            choices=["on", "off"],
+            default=None,
+            help=f"{what}; default: the controller's own (ptc on, ptc-paper and the baselines off)",
+        )
+
+
+def _parts(args: argparse.Namespace) -> dict:
+    """The --arrival / --governor switches given, as make_controller's keywords."""
+    from .composition import SWITCHES
+
+    return {k: SWITCHES[v] for k in ("arrival", "governor") if (v := getattr(args, k)) is not None}
 
 
 def _track_gain_options(t: argparse.ArgumentParser) -> None:
@@ -941,6 +965,7 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
     )
     c.add_argument("--out", default=None, help="output folder (default: a fresh one)")
     c.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
+    _part_options(c)
 
 
 def _add_common(sub: argparse.ArgumentParser, *, out: bool = True) -> None:

@@ -134,6 +134,8 @@ class CompareParams:
             target, and each baseline's in the bisection) are medians over the
             first this many seeds; at most ``seeds``; None: all ``seeds``
             (what :func:`~ptpin.evaluation.evaluate` defaults to).
+        arrival, governor: The arrival and the limit governor on or off for every
+            controller; None: each controller's own (:func:`~ptpin.evaluation.evaluate`).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -147,6 +149,8 @@ class CompareParams:
     dt: float = 1e-3
     workers: int | None = None
     match_seeds: int | None = None
+    arrival: bool | None = None
+    governor: bool | None = None
 
     def __post_init__(self) -> None:
         from .evaluation import CONTROLLERS
@@ -239,6 +243,8 @@ def compare(
         workers=p.workers,
         match_seeds=p.match_seeds,
         progress=progress,
+        arrival=p.arrival,
+        governor=p.governor,
     )
 
 

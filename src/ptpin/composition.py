@@ -48,7 +48,7 @@ from .robot import Robot
 from .shaping import ArrivalParams, ArrivalShaping, NoShaping
 from .trajectories import ReferenceSample
 
-__all__ = ["ComposedController", "with_arrival", "with_governor"]
+__all__ = ["SWITCHES", "ComposedController", "with_arrival", "with_governor", "with_parts"]
 
 
 class ComposedController(Controller):
@@ -280,3 +280,50 @@ def with_governor(
     return ComposedController(
         controller, governor=params, robot=robot, bandwidth=bandwidth, eta_T=eta_T
     )
+
+
+#: The settings of ``--arrival`` / ``--governor``: on, off, or the controller's own (``None``).
+SWITCHES = {"on": True, "off": False}
+
+
+def with_parts(
+    controller: Any, *, arrival: bool | None = None, governor: bool | None = None, T: float = 1.0
+) -> Any:
+    """``controller`` with the arrival and the governor switched as asked (``None``: as it
+    is). The prescribed-time controller composes both itself (its parameters ``arrival``,
+    ``governor``: rebuilt with them); any other controller is wrapped
+    (:func:`with_arrival`, arriving at ``T`` [s]; :func:`with_governor` at its own
+    ``params.bandwidth``). A wrapped controller cannot have a part taken away.
+
+    Raises:
+        ConfigurationError: A part asked off that a non-prescribed-time controller has, or a
+            composition the prescribed-time controller refuses (the paper's law with the
+            governor).
+    """
+    from .controllers.prescribed_time import PrescribedTimeController
+
+    if arrival is None and governor is None:
+        return controller
+    if isinstance(controller, PrescribedTimeController):
+        p = controller.params
+        changes = {k: v for k, v in (("arrival", arrival), ("governor", governor)) if v is not None}
+        if all(getattr(p, k) == v for k, v in changes.items()):
+            return controller
+        return PrescribedTimeController(
+            controller.robot, p.with_(**changes), dt=controller.dt, reference=controller.reference
+        )
+    parts = controller.parts if isinstance(controller, ComposedController) else {}
+    for name, value, on in (("arrival", arrival, "arrival"), ("governor", governor, "on")):
+        key = "shaping" if name == "arrival" else "governor"
+        if value is False and parts.get(key) == on:
+            raise ConfigurationError(
+                f"{type(controller.inner).__name__} is wrapped with the {name}; build it "
+                f"without (not with_{name}) to switch it off"
+            )
+    if arrival:
+        controller = with_arrival(controller, T)
+    if governor:
+        inner = controller.inner if isinstance(controller, ComposedController) else controller
+        omega = getattr(getattr(inner, "params", None), "bandwidth", None)
+        controller = with_governor(controller, bandwidth=20.0 if omega is None else float(omega))
+    return controller

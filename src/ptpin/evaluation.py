@@ -115,6 +115,7 @@ class Setup:
     eta: Any  # the bound eta(t): a PerformanceFunction
     eta_T: np.ndarray
     bounds: dict[tuple[int, float], np.ndarray] = field(default_factory=dict)  # eta on run grids
+    parts: dict[str, bool] = field(default_factory=dict)  # arrival, governor: on/off for all
 
 
 def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) -> Setup:
@@ -126,13 +127,20 @@ def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) ->
 
 
 def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float) -> tuple:
-    """(controller, tuned values) at omega, or the controller's own default if omega is None."""
+    """(controller, tuned values) at omega, or the controller's own default if omega is None,
+    with the setup's arrival and governor (``parts``, :func:`ptpin.composition.with_parts`)."""
     if omega is not None:
-        return tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
-    from .tracking import make_controller
+        ctrl, values = tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
+    else:
+        from .tracking import make_controller
 
-    ctrl = make_controller(name, model, dt=dt)
-    return ctrl, linearised_values(ctrl)
+        ctrl = make_controller(name, model, dt=dt)
+        values = linearised_values(ctrl)
+    if setup.parts:
+        from .composition import with_parts
+
+        ctrl = with_parts(ctrl, **setup.parts)
+    return ctrl, values
 
 
 def run_cell(
@@ -434,6 +442,8 @@ def evaluate(
     resamples: int = 2000,
     match_seeds: int | None = None,
     progress: bool | Callable[[int, int], None] = False,
+    arrival: bool | None = None,
+    governor: bool | None = None,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
 
@@ -457,6 +467,9 @@ def evaluate(
             runs (each bisection step runs this many) but match a median the
             table does not report.
         progress: True for a bar with ETA on stderr, or a callable (done, total).
+        arrival, governor: The prescribed-time arrival and the limit governor on (True) or
+            off (False) for every controller, or each controller's own (None: ptc has both,
+            the others neither; ``evaluation.md``, "Same reference, same limits").
     """
     from .tuning import default_bandwidth
 
@@ -464,6 +477,9 @@ def evaluate(
     start = time.perf_counter()
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)
+    setup.parts.update(
+        {k: bool(v) for k, v in (("arrival", arrival), ("governor", governor)) if v is not None}
+    )
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers)
     try:

@@ -402,7 +402,11 @@ def _findings(
     ref0 = reference(0.0)
     e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
-    if params.variant == "blend":
+    if params.variant == "paper" and params.arrival:  # the laws act on x - x_r: zero at 0
+        path, out = _blend_path(ctrl, reference, e0, de0), _a2(ctrl, 0.0 * e0, 0.0 * de0)
+        if not params.saturate:
+            out += _paper_start_torque(ctrl, q0, v0, 0.0 * e0, 0.0 * de0, effort_share)
+    elif params.variant == "blend":
         path, out = _blend_path(ctrl, reference, e0, de0), []
     else:
         path = _paper_path(ctrl, reference, e0)

@@ -64,6 +64,9 @@ class ControllerSpec:
         default_bandwidth: Its own default omega [rad/s]; ``None``: its own design.
         compiled: The compiled kernel's kind that runs it
             (:data:`ptpin._fast.controller_layouts.KINDS`), ``None`` if none.
+        composes: Whether it composes the arrival and the governor itself (its
+            parameters ``arrival``, ``governor``); otherwise they wrap it
+            (:func:`ptpin.composition.with_parts`).
     """
 
     name: str
@@ -76,6 +79,7 @@ class ControllerSpec:
     tune: Callable[..., tuple[Any, dict[str, float]]]
     default_bandwidth: float | None = None
     compiled: str | None = None
+    composes: bool = False
 
     def __post_init__(self) -> None:
         if set(self.parts) != {"shaping", "observer", "law", "governor"}:

@@ -235,9 +235,22 @@ def parse_trajectory(
     )
 
 
-def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any) -> Any:
+def make_controller(
+    name: str,
+    robot: Robot,
+    *,
+    dt: float = 1e-3,
+    arrival: bool | None = None,
+    governor: bool | None = None,
+    **params: Any,
+) -> Any:
     """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``: its
     declaration's build (:mod:`ptpin.registry`).
+
+    ``arrival`` and ``governor`` switch those parts on or off (``None``: the controller's
+    own, :attr:`~ptpin.registry.ControllerSpec.parts`): the prescribed-time controller
+    composes them itself; any other is wrapped (:func:`ptpin.composition.with_parts`; the
+    arrival at ``T`` = ``params.pop("T", 1.0)`` [s]).
 
     ``ptc`` is the prescribed-time controller users get: the default variant
     (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival blend) with full
@@ -252,7 +265,16 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
         ConfigurationError: ``ptc-paper`` asked for another variant.
     """
     dt = check_real("dt", dt, gt=0, unit="s")
-    return spec(name).build(robot, dt, **params)
+    s = spec(name)
+    if s.composes:
+        switched = {
+            k: v for k, v in (("arrival", arrival), ("governor", governor)) if v is not None
+        }
+        return s.build(robot, dt, **switched, **params)
+    from .composition import with_parts
+
+    T = params.pop("T", 1.0)
+    return with_parts(s.build(robot, dt, **params), arrival=arrival, governor=governor, T=T)
 
 
 @dataclass

@@ -195,6 +195,13 @@ def kind_of(controller: Any) -> str:
 
     table = {s.cls: s.compiled for s in specs() if s.compiled is not None}
     kind = table.get(type(controller))
+    parts = getattr(controller, "parts", None)
+    if kind is None and isinstance(parts, dict) and hasattr(controller, "inner"):
+        on = ", ".join(k for k, v in parts.items() if v not in ("none", "off", "inner"))
+        raise ConfigurationError(
+            f"the compiled kernel does not compose {on} around {type(controller.inner).__name__} "
+            "(with_arrival / with_governor run in the Python Simulator)"
+        )
     if kind is None:
         raise ConfigurationError(
             f"the compiled kernel has no law for {type(controller).__name__}; compiled: "

@@ -765,7 +765,7 @@ class PrescribedTimeController(Controller):
             d0 = self.shaping.offset(0.0)[0]
             law_e1 = e1 - d0 if self.shaping.active else e1
             self._start_bound(law_e1)
-        self._check_start(e1, ref)
+        self._check_start(law_e1, ref)
         obs = self._observer_params
         self.observer = (
             PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
@@ -827,7 +827,8 @@ class PrescribedTimeController(Controller):
                 self.robot, self.params, self.reference, self._q0, self._v0, dt=self.dt
             )
         else:
-            report = check_start(self.robot, self.params, e1, self._v0 - ref.v, dt=self.dt)
+            de = self._v0 - ref.v if not self.shaping.active else 0.0 * self._v0
+            report = check_start(self.robot, self.params, e1, de, dt=self.dt)
             if not report.feasible and self.params.auto_eta0:
                 f = report.findings[0]
                 warnings.warn(
@@ -1093,7 +1094,7 @@ register(
         summary="prescribed-time controller: arrival blend, ESO, barrier law, governor",
         parts={"shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"},
         cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc"),
-        tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc",
+        tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc", composes=True,
     )
 )  # fmt: skip
 register(
@@ -1102,6 +1103,6 @@ register(
         summary="the paper's laws (3)-(22): PTESO, barrier backstepping with rho(t)",
         parts={"shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"},
         cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc-paper"),
-        tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc",
+        tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc", composes=True,
     )
 )  # fmt: skip
