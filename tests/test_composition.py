@@ -244,3 +244,46 @@ def test_computed_torque_with_eso_and_the_arrival_ties_ptc():
     # measured 1.0107 here (0.02-0.45 % over 3 seeds x Panda/UR5 with other disturbances): the
     # barrier law adds ~1 % at most to what computed torque + ESO on the blend gives
     assert rms[1] / rms[0] == pytest.approx(1.0, abs=0.02)
+
+
+# ---- the command line and the comparison -------------------------------------
+
+
+def _track(tmp_path, name, *extra):
+    import json
+
+    from ptpin.cli import main
+
+    out = tmp_path / name
+    argv = ["track", "--robot", "planar_2dof", "--duration", "1.2", "--quiet", "--out", str(out)]
+    code = main([*argv, *extra])
+    return code, (json.loads((out / "metrics.json").read_text()) if code in (0, 3) else None)
+
+
+def test_track_gives_a_baseline_the_arrival(tmp_path):
+    _, plain = _track(tmp_path, "off", "--controller", "pd-gravity")
+    code, arriving = _track(tmp_path, "on", "--controller", "pd-gravity", "--arrival", "on")
+    assert code in (0, 3)
+    peak = "max_abs_feedback_torque"
+    assert max(arriving[peak]) < 0.5 * max(plain[peak])  # the start step is the blend's now
+
+
+def test_track_refuses_the_paper_law_with_the_governor(tmp_path, capsys):
+    code, _ = _track(tmp_path, "x", "--controller", "ptc-paper", "--governor", "on")
+    assert code == 2
+    assert "paper variant composes only with the arrival" in capsys.readouterr().err
+
+
+def test_compare_gives_every_controller_the_same_reference():
+    from ptpin.comparison import CompareParams, compare
+
+    robot = ptpin.load_robot("planar_2dof")
+    peaks = []
+    for arrival in (None, True):
+        params = CompareParams(
+            controllers=("computed-torque-eso",), scenarios=("nominal",), seeds=1,
+            match="none", duration=1.2, workers=1, arrival=arrival,
+        )  # fmt: skip
+        (row,) = compare(robot, params).rows
+        peaks.append(row["max_abs_tau_median"])
+    assert peaks[1] < peaks[0]
