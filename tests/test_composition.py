@@ -287,3 +287,54 @@ def test_compare_gives_every_controller_the_same_reference():
         (row,) = compare(robot, params).rows
         peaks.append(row["max_abs_tau_median"])
     assert peaks[1] < peaks[0]
+
+
+# ---- observers tuned from a bandwidth -------------------------------------------
+
+
+def _observer_matrix(obs, t):
+    """The linear observer's error dynamics z' = A z read off its update (x1 = 0, u = 0)."""
+    A = np.zeros((3, 3))
+    for k in range(3):
+        z = np.zeros(3)
+        z[k] = 1.0
+        obs.reset([z[0]], [z[1]], [z[2]])
+        obs.update(t, np.array([-z[0]]), np.zeros(1), 1e-6)
+        A[:, k] = (np.array([obs.z1[0], obs.z2[0], obs.z3[0]]) - z) / 1e-6
+    return A
+
+
+def test_the_observers_tuned_from_a_bandwidth_put_their_poles_at_k_o_omega():
+    from ptpin.observer import (
+        LinearESO,
+        PrescribedTimeESO,
+        eso_from_bandwidth,
+        pteso_from_bandwidth,
+    )
+
+    w_o = 4.0 * 50.0
+    eso = LinearESO(eso_from_bandwidth(50.0, 4.0), 1)
+    np.testing.assert_allclose(np.poly(_observer_matrix(eso, 0.0)), np.poly([-w_o] * 3), rtol=1e-5)
+    params = pteso_from_bandwidth(50.0, 4.0)
+    pteso = PrescribedTimeESO(params, 1, t_F=1.0, w_max=100.0)
+    char = np.poly(_observer_matrix(pteso, 2.0))  # after t_F: the linear phase at w_after
+    assert char[3] == pytest.approx(w_o**3, rel=1e-5)  # the product of its poles, as the ESO's
+    W = params.w_after
+    np.testing.assert_allclose(char, [1.0, 6.0 * W, 8.0 * W**2, 2.0 * W**3], rtol=1e-5)
+
+
+def test_a_composition_without_observer_has_no_disturbance_estimate():
+    from ptpin._fast.controller_layouts import pack_controller
+    from ptpin.observer import NoObserverParams
+
+    robot = ptpin.load_robot("planar_2dof")
+    ctrl = make_controller("ptc", robot, law="pd", observer=NoObserverParams())
+    assert ctrl.params.parts == {
+        "shaping": "arrival", "observer": "none", "law": "pd", "governor": "on"
+    }  # fmt: skip
+    res = ptpin.Simulator(robot, dt=1e-3, backend="python").run(
+        ctrl, default_reference(robot), 0.3, q0=initial_configuration(robot, robot.q0, 0.05)
+    )
+    assert not np.any(res.internals["z3"]) and np.all(np.isfinite(res.q))
+    with pytest.raises(ptpin.ConfigurationError, match="observer none"):
+        pack_controller(ctrl)

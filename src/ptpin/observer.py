@@ -47,12 +47,20 @@ from ._validation import check_real
 from .errors import ConfigurationError
 
 __all__ = [
+    "OBSERVERS",
     "LinearESO",
     "LinearESOParams",
+    "NoObserver",
+    "NoObserverParams",
     "PTESOParams",
     "PrescribedTimeESO",
     "default_w_max",
+    "eso_from_bandwidth",
+    "pteso_from_bandwidth",
 ]
+
+#: The observers a composition can use (issue 21): none, the linear ESO, the PTESO (10).
+OBSERVERS = ("none", "eso", "pteso")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -167,6 +175,39 @@ class LinearESOParams:
         return self.bandwidth if self.start_bandwidth is None else self.start_bandwidth
 
 
+@dataclass(frozen=True, kw_only=True)
+class NoObserverParams:
+    """No observer: z3 = 0, the feedback law alone meets what the model misses."""
+
+
+def eso_from_bandwidth(
+    omega: float, k_o: float = 4.0, *, start_bandwidth: float | None = None
+) -> LinearESOParams:
+    """The linear ESO of a loop at bandwidth omega [rad/s]: all three poles at k_o omega
+    (``evaluation.md``, "Matching")."""
+    omega = check_real("omega", omega, gt=0, unit="rad/s")
+    k_o = check_real("k_o", k_o, gt=0)
+    return LinearESOParams(bandwidth=k_o * omega, start_bandwidth=start_bandwidth)
+
+
+def pteso_from_bandwidth(omega: float, k_o: float = 4.0, **params: float) -> PTESOParams:
+    """The PTESO (10) of a loop at bandwidth omega [rad/s], matched after t_F to the linear
+    ESO at w_o = k_o omega: the linear phase kept after t_F (``after_t_F="linear"``) with
+    W = w_o / G3^(1/3), so that the product of its poles (W^3 G3, the gain on the
+    disturbance estimate) is w_o^3, the ESO's; the poles themselves are W times the roots
+    of s^3 + G1 s^2 + G2 s + G3 (for the default G = (6, 8, 2): 0.26, 1.16 and 3.34 w_o).
+    ``params``: the other fields of :class:`PTESOParams` (G1, G2, G3, K, k3, t_F, w_max).
+
+    The default ``w_after`` (a quarter of the cap W_max, for a 1 ms step W = 30 and the
+    slowest pole at 9.6 rad/s) is a tuning choice this rule replaces on purpose; it is not
+    the controllers' default."""
+    omega = check_real("omega", omega, gt=0, unit="rad/s")
+    k_o = check_real("k_o", k_o, gt=0)
+    base = PTESOParams(**params)
+    w_after = max(1.0, k_o * omega / base.G3 ** (1.0 / 3.0))
+    return PTESOParams(**{**params, "after_t_F": "linear", "w_after": w_after})
+
+
 def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
     """The cap on W such that dt W |lambda_max| = gain_step (explicit Euler needs < 2)."""
     return max(1.0, gain_step / (dt * params.fastest_pole))
@@ -262,3 +303,20 @@ class LinearESO(_ESOBase):
         self.z1 = self.z1 + h * d1
         self.z2 = self.z2 + h * d2
         self.z3 = self.z3 + h * d3
+
+
+class NoObserver(_ESOBase):
+    """No observer (:class:`NoObserverParams`): z3 stays 0; z1 follows the measured
+    position (z1 + phi1), z2 stays at its start value. ``W`` is 0."""
+
+    def __init__(self, params: NoObserverParams, n: int | tuple[int, ...]) -> None:
+        super().__init__(n)
+        self.params = params
+
+    def W(self, t: float) -> float:
+        """0: no observer gain."""
+        return 0.0
+
+    def update(self, t: float, phi1: np.ndarray, u: np.ndarray, h: float) -> None:
+        """z1 moves to the last measured position; z2, z3 unchanged."""
+        self.z1 = self.z1 + phi1

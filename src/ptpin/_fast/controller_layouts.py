@@ -333,6 +333,7 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
     compiled = (p.variant == "blend") is p.arrival is p.governor and p.law == "barrier"
+    compiled = compiled and c.params.parts["observer"] != "none"
     if not compiled:  # the kernel's ptc law fuses today's two compositions only
         parts = ", ".join(f"{k} {v}" for k, v in p.parts.items())
         raise _refuse(c, f"the composition ({parts})")

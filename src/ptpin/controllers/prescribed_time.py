@@ -79,7 +79,15 @@ from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning,
 from ..feedback import FEEDBACK_LAWS, BarrierLaw, PDLaw
 from ..governor import GovernorParams, LimitGovernor, NoGovernor
 from ..joint_friction import SMOOTHING, JointFriction
-from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
+from ..observer import (
+    LinearESO,
+    LinearESOParams,
+    NoObserver,
+    NoObserverParams,
+    PrescribedTimeESO,
+    PTESOParams,
+    default_w_max,
+)
 from ..performance import PrescribedTimePerformance
 from ..registry import ControllerSpec, register
 from ..robot import Robot
@@ -165,8 +173,11 @@ class PrescribedTimeParams:
         observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
             observer, a linear ESO at k_o x bandwidth is used instead (with a
             start window at gain_step / dt, :mod:`ptpin.observer`).
-        observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
-            :class:`~ptpin.observer.LinearESOParams`.
+        observer: :class:`~ptpin.observer.PTESOParams` (the paper),
+            :class:`~ptpin.observer.LinearESOParams` or
+            :class:`~ptpin.observer.NoObserverParams` (none: z3 = 0); tuned from a
+            bandwidth by :func:`~ptpin.observer.eso_from_bandwidth`,
+            :func:`~ptpin.observer.pteso_from_bandwidth`.
         compensation: ``"none"`` (the paper: tau = M u, the observer
             estimates everything else), ``"gravity"`` (adds G(q)), or
             ``"full"`` (adds C(q, v) v + G(q) + URDF damping and friction, so
@@ -229,6 +240,22 @@ class PrescribedTimeParams:
             the barrier term growing without bound, in (0, 1). A model far from
             the plant (SO-101 with 0.5 kg, ten times its wrist's inertia) otherwise
             drives the barrier into its clip, and the arm spins off.
+        arrival: The reference shaping part (:mod:`ptpin.shaping`): track the
+            prescribed-time arrival blend (True) or x_d as given (False); ``None``:
+            the variant's own (blend True, paper False). With the paper's laws the
+            error they act on, and A2, are then to the blend.
+        governor: The limit governor part (:mod:`ptpin.governor`): the velocity
+            cut, the relaxation of the reference by what the limits cut, the hold
+            and the position band; ``None``: the variant's own (blend True, paper
+            False; the paper's laws refuse it).
+        law: The feedback law part of the blend (:mod:`ptpin.feedback`):
+            ``"barrier"`` (BLF backstepping (13)-(22) in the bandwidth design) or
+            ``"pd"`` (computed torque's PD on the error to x_r, k_p = omega^2,
+            k_d = 2 zeta omega). The paper variant has the barrier law with its
+            rho(t) schedule only.
+
+    :attr:`parts` names the composition these four choices (and ``observer``) make;
+    the compiled kernel runs the two of ``ptc`` and ``ptc-paper`` (``variant``'s own).
     """
 
     T: float = 1.0
@@ -247,7 +274,7 @@ class PrescribedTimeParams:
     damping: Any = field(default=1.0, metadata=_joint("", gt=0, lt=1.155))
     variant: Literal["paper", "blend"] = "paper"
     observer_ratio: float = 4.0
-    observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
+    observer: PTESOParams | LinearESOParams | NoObserverParams = field(default_factory=PTESOParams)
     compensation: Compensation = "none"
     rho_max: float | None = None
     gain_step: float = 0.5
@@ -280,9 +307,10 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}"
             )
-        if not isinstance(self.observer, (PTESOParams, LinearESOParams)):
+        if not isinstance(self.observer, (PTESOParams, LinearESOParams, NoObserverParams)):
             raise ConfigurationError(
-                f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
+                "observer must be PTESOParams, LinearESOParams or NoObserverParams, got "
+                f"{type(self.observer).__name__}"
             )
         if self.variant not in VARIANTS:
             raise UnknownNameError("variant", str(self.variant), VARIANTS)
@@ -340,7 +368,9 @@ class PrescribedTimeParams:
     def parts(self) -> dict[str, str]:
         """The composition: reference shaping, observer, feedback law and limit governor."""
         blend = self.variant == "blend"
-        if isinstance(self.observer, LinearESOParams):
+        if isinstance(self.observer, NoObserverParams):
+            observer = "none"
+        elif isinstance(self.observer, LinearESOParams):
             observer = "eso"
         else:
             observer = "eso" if blend else "pteso"
@@ -535,7 +565,9 @@ def _rate_cap(
 
 
 def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) -> float:
-    """w_max for a PTESO (1 for a linear ESO), with the checks of the module doc."""
+    """w_max for a PTESO (1 for a linear ESO or none), with the checks of the module doc."""
+    if isinstance(obs, NoObserverParams):
+        return 1.0
     if isinstance(obs, LinearESOParams):
         if h * obs.bandwidth >= 2.0:
             raise ConfigurationError(
@@ -767,11 +799,12 @@ class PrescribedTimeController(Controller):
             self._start_bound(law_e1)
         self._check_start(law_e1, ref)
         obs = self._observer_params
-        self.observer = (
-            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
-            if isinstance(obs, PTESOParams)
-            else LinearESO(obs, self.shape)
-        )
+        if isinstance(obs, PTESOParams):
+            self.observer = PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
+        elif isinstance(obs, NoObserverParams):
+            self.observer = NoObserver(obs, self.shape)
+        else:
+            self.observer = LinearESO(obs, self.shape)
         self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
         if p.observer_init == "measured":
             x1 = self.robot.joint_positions(self._q0)
