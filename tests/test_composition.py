@@ -154,8 +154,9 @@ def test_the_compiled_law_refuses_another_composition():
 
     robot = ptpin.load_robot("planar_2dof")
     pack_controller(make_controller("ptc", robot))  # today's: compiled
-    with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping none"):
-        pack_controller(make_controller("ptc", robot, arrival=False))
+    pack_controller(make_controller("ptc", robot, arrival=False, governor=False, law="pd"))
+    with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping arrival"):
+        pack_controller(make_controller("ptc-paper", robot, arrival=True))
     with pytest.raises(
         ptpin.ConfigurationError, match="does not compose shaping around ComputedTorqueController"
     ):

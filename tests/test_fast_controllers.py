@@ -183,6 +183,22 @@ def test_ptc_blend_equals_python_on_a_continuous_joint_robot_with_dry_friction()
     _compare(_ptc(arm, variant="blend"), arm, _ref(arm), t0=0.1, wild=range(30, 600, 13))
 
 
+@pytest.mark.parametrize(
+    ("arrival", "governor", "law"),
+    [(False, True, "barrier"), (True, False, "barrier"), (True, True, "pd"), (False, False, "pd")],
+)
+def test_ptc_compositions_equal_python(arrival, governor, law):
+    robot = ptpin.load_robot("panda")
+    make = _ptc(robot, variant="blend", arrival=arrival, governor=governor, law=law)
+    assert make().params.parts["law"] == law
+    _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
+    assert np.any(ints["eta_relaxation"] > 0) == governor  # the governor relaxes, or nothing does
+    arm = ptpin.load_robot("double_pendulum_continuous")
+    ref = ptpin.Sinusoid(amplitude=np.full(arm.nv, 2.0), frequency=0.8, offset=3.0)
+    make = _ptc(arm, variant="blend", arrival=arrival, governor=governor, law=law)
+    _compare(make, arm, ref, n_steps=300, wild=range(40, 300, 9))
+
+
 # ---------------------------------------------------------------- joint-space baselines
 def _baseline(cls, robot, params=None):
     return lambda: cls(robot, params) if params is not None else cls(robot)

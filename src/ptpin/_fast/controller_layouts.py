@@ -57,6 +57,7 @@ _CODES = {
     "observer_init": {"zero": 0, "measured": 1},
     "variant": {"paper": 0, "blend": 1},
     "saturation": {"scale": 0, "clip": 1},  # "closest" (bounded least squares): not for ptc
+    "law": {"barrier": 0, "pd": 1},  # the blend's feedback law (ptpin.feedback)
 }
 _OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2}  # PTESO after t_F, or a linear ESO
 _ADRC_INERTIA = {"full": 0, "diagonal": 1}
@@ -92,7 +93,7 @@ def _pd_gravity_layout() -> Layout:
 
 
 #: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
-_PTC_RESOLVED = ("rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
+_PTC_RESOLVED = ("arrival", "governor", "rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
                  "friction_has_coulomb", "friction_smoothing", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
                  "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth",
                  "obs_start_bandwidth")  # fmt: skip
@@ -332,9 +333,8 @@ def _codes(c: Any) -> dict[str, float]:
 def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
-    compiled = (p.variant == "blend") is p.arrival is p.governor and p.law == "barrier"
-    compiled = compiled and c.params.parts["observer"] != "none"
-    if not compiled:  # the kernel's ptc law fuses today's two compositions only
+    compiled = (p.variant == "blend" or not p.arrival) and p.parts["observer"] != "none"
+    if not compiled:  # the paper's law with the arrival, and no observer: Python only
         parts = ", ".join(f"{k} {v}" for k, v in p.parts.items())
         raise _refuse(c, f"the composition ({parts})")
     lo, hi = c.robot.position_limits
@@ -343,6 +343,7 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
         w_max=float(g.w_max), t_F=float(g.t_F) if math.isfinite(g.t_F) else math.inf,
         dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
         friction_has_coulomb=float(fr.has_coulomb), friction_smoothing=float(fr.smoothing),
+        arrival=float(p.arrival), governor=float(p.governor),
         effort_limit=c.robot.effort_limit, friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
         position_upper=hi, velocity_limit=c.robot.velocity_limit,
     )  # fmt: skip

@@ -425,6 +425,7 @@ class PrescribedTime final : public Controller {
   int n;
   int comp, obs;
   bool saturates, fric, coulomb, coulomb_ff, blend;  // coulomb_ff: dry friction at x_r' (blend)
+  bool arrival, governor, law_pd;  // the blend's parts: shaping, governor, PD law (ptpin.feedback)
   double t0 = 0.0, t_prev = 0.0, rho = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
@@ -450,6 +451,9 @@ class PrescribedTime final : public Controller {
     block.assign(params, params + layout::ptc::size(n));
     P.p = block.data();
     blend = int(P.variant()) == 1;
+    arrival = P.arrival() != 0;
+    governor = P.governor() != 0;
+    law_pd = int(P.law()) == 1;
     comp = int(P.compensation());
     obs = int(P.obs_kind());
     saturates = P.saturates() != 0;
@@ -571,7 +575,7 @@ void PrescribedTime::advance(double tl) {
     const double r1 = P.r1(j);
     const double acc = -2.0 * r1 * lr[j] - r1 * r1 * (lv[j] - alpha_prev[j]);
     lv[j] += h * lr[j]; lr[j] += h * acc;
-    if (blend) {  // SaturationRelaxation.update with the excess u_applied - u
+    if (blend && governor) {  // SaturationRelaxation.update with the excess u_applied - u
       zr_v[j] = zr_v[j] + h * ((u_prev[j] - u_law_prev[j]) - kr_d[j] * zr_v[j] - kr[j] * zr[j]);
       zr[j] = zr[j] + h * zr_v[j];
       zr_a[j] = -kr_d[j] * zr_v[j] - kr[j] * zr[j];
@@ -682,8 +686,8 @@ void PrescribedTime::start_blend(const Sample& s) {
     kr[j] = w_r * w_r;
     kr_d[j] = 2.0 * w_r;
     e1[j] = joints.error(s.q, s.qd, j);
-    e0[j] = e1[j];
-    de0[j] = s.v[j] - s.vd[j];
+    e0[j] = arrival ? e1[j] : 0.0;  // NoShaping: delta = 0
+    de0[j] = arrival ? s.v[j] - s.vd[j] : 0.0;
     eta0[j] = P.eta_T(j) + std::fabs(e1[j]);
     band_lo[j] = P.position_lower(j) + P.eta_T(j);
     band_hi[j] = P.position_upper(j) - P.eta_T(j);
@@ -720,16 +724,32 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
                  da = e0[j] * bw.b2 + de0[j] * bw.g2;
     e1[j] = joints.error(s.q, s.qd, j);
     const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
-    {  // SaturationRelaxation.hold: yield before the barrier
-      const double hold = P.barrier_hold() * eta_e, w = (e1[j] - d) - zr[j];
-      const double excess = w - clip(w, hold);
-      if (excess != 0.0) zr[j] = zr[j] + excess;
+    if (governor) {
+      {  // SaturationRelaxation.hold: yield before the barrier
+        const double hold = P.barrier_hold() * eta_e, w = (e1[j] - d) - zr[j];
+        const double excess = w - clip(w, hold);
+        if (excess != 0.0) zr[j] = zr[j] + excess;
+      }
+      const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
+      if (x < band_lo[j] || x > band_hi[j]) {
+        zr[j] = util::fmax(band_lo[j], util::fmin(band_hi[j], x)) - (s.qd[j] + d);
+        zr_v[j] = 0.0;
+        zr_a[j] = 0.0;
+      }
     }
-    const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
-    if (x < band_lo[j] || x > band_hi[j]) {
-      zr[j] = util::fmax(band_lo[j], util::fmin(band_hi[j], x)) - (s.qd[j] + d);
-      zr_v[j] = 0.0;
-      zr_a[j] = 0.0;
+    if (law_pd) {  // PDLaw: computed torque on x - x_r, kp = omega^2, kd = 2 zeta omega
+      const double w = e1[j] - (d + zr[j]), v_r = s.vd[j] + dv + zr_v[j], om = P.bandwidth(j);
+      const double a_r = s.ad[j] + da + zr_a[j], kp = om * om, kd = 2.0 * P.damping(j) * om;
+      hit1[j] = 0.0;
+      hit2[j] = 0.0;
+      xi1[j] = w / eta_e;
+      xi2[j] = s.v[j] - v_r;
+      vr[j] = v_r;
+      alpha1[j] = v_r;
+      u[j] = a_r + kd * (v_r - s.v[j]) + kp * (-w) - z3[j];
+      eta[j] = eta_e + std::fabs(d) + std::fabs(zr[j]);
+      eta_dot[j] = -double((d > 0) - (d < 0)) * dv;
+      continue;
     }
     double x1 = (e1[j] - (d + zr[j])) / eta_e;
     hit1[j] = std::fabs(x1) > lim;
@@ -756,7 +776,7 @@ void PrescribedTime::step(const Sample& s, double* out) {
   if (blend) law_blend(tl, s);
   else law(tl, s);
   u_cmd = u;
-  if (blend) {  // PrescribedTimeController._govern: u + z3 kept in k_v ([-v_bar, v_bar] - v)
+  if (blend && governor) {  // LimitGovernor.govern: u + z3 kept in k_v ([-v_bar, v_bar] - v)
     for (int j = 0; j < n; ++j) {
       const double vb = P.velocity_share() * P.velocity_limit(j), kv = P.bandwidth(j);
       const double lo = kv * (-vb - s.v[j]), hi = kv * (vb - s.v[j]);
