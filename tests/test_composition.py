@@ -339,3 +339,33 @@ def test_a_composition_without_observer_has_no_disturbance_estimate():
     assert not np.any(res.internals["z3"]) and np.all(np.isfinite(res.q))
     with pytest.raises(ptpin.ConfigurationError, match="observer none"):
         pack_controller(ctrl)
+
+
+@pytest.mark.parametrize("robot_name", ["panda", "xarm7", "planar_2dof"])
+def test_the_computed_torque_eso_baseline_is_the_composition_of_its_parts(robot_name):
+    """computed-torque-eso = (shaping none, observer ESO at k_o omega, PD law, governor off)
+    with the baseline's choices (effort "scale", dry friction at the measured v, smoothing
+    0.1): the same torques as its own class, to 1e-9 (xarm7, planar_2dof: Coulomb friction)."""
+    from ptpin.controllers import ComputedTorqueESOController, ComputedTorqueESOParams
+    from ptpin.observer import eso_from_bandwidth
+    from ptpin.plant import SinusoidalDisturbance as Sine
+
+    robot = ptpin.load_robot(robot_name)
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, 0.05)
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    dist = Sine(np.full(robot.nv, 1.0), 3.0, 0.3)
+    baseline = ComputedTorqueESOController(robot, ComputedTorqueESOParams(bandwidth=20.0))
+    composed = make_controller(
+        "ptc", robot, arrival=False, governor=False, law="pd", bandwidth=20.0, damping=1.0,
+        observer=eso_from_bandwidth(20.0, 4.0), saturation="scale", friction_smoothing=0.1,
+        friction_at_reference=False,
+    )  # fmt: skip
+    assert composed.params.parts == {
+        "shaping": "none", "observer": "eso", "law": "pd", "governor": "off"
+    }  # fmt: skip
+    a = sim.run(baseline, ref, 0.6, q0=q0, disturbance=dist)
+    b = sim.run(composed, ref, 0.6, q0=q0, disturbance=dist)
+    np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)

@@ -333,8 +333,10 @@ def _codes(c: Any) -> dict[str, float]:
 def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
-    compiled = (p.variant == "blend" or not p.arrival) and p.parts["observer"] != "none"
-    if not compiled:  # the paper's law with the arrival, and no observer: Python only
+    if p.friction_at_reference is not (p.variant == "blend"):
+        raise _refuse(c, f"friction_at_reference={p.friction_at_reference!r}")
+    if not (p.variant == "blend" or not p.arrival) or p.parts["observer"] == "none":
+        # the paper's law with the arrival, and no observer: Python only
         parts = ", ".join(f"{k} {v}" for k, v in p.parts.items())
         raise _refuse(c, f"the composition ({parts})")
     lo, hi = c.robot.position_limits

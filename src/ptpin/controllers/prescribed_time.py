@@ -253,6 +253,10 @@ class PrescribedTimeParams:
             ``"pd"`` (computed torque's PD on the error to x_r, k_p = omega^2,
             k_d = 2 zeta omega). The paper variant has the barrier law with its
             rho(t) schedule only.
+        friction_at_reference: ``"full"`` compensation feeds the URDF's dry friction
+            forward at the tracked reference's velocity x_r' (True) or cancels it at
+            the measured velocity (False, with the sampled-data inertia per step, as
+            the baselines do); ``None``: the variant's own (blend True, paper False).
 
     :attr:`parts` names the composition these four choices (and ``observer``) make;
     the compiled kernel runs the two of ``ptc`` and ``ptc-paper`` (``variant``'s own).
@@ -290,6 +294,7 @@ class PrescribedTimeParams:
     arrival: bool | None = None
     governor: bool | None = None
     law: Literal["barrier", "pd"] = "barrier"
+    friction_at_reference: bool | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -347,7 +352,7 @@ class PrescribedTimeParams:
         """Resolve and check the parts the controller is composed of (:attr:`parts`)."""
         s = object.__setattr__
         blend = self.variant == "blend"
-        for name in ("arrival", "governor"):
+        for name in ("arrival", "governor", "friction_at_reference"):
             value = getattr(self, name)
             if value is None:
                 s(self, name, blend)
@@ -357,7 +362,7 @@ class PrescribedTimeParams:
                 s(self, name, bool(value))
         if self.law not in FEEDBACK_LAWS:
             raise UnknownNameError("feedback law", str(self.law), FEEDBACK_LAWS)
-        if not blend and (self.governor or self.law != "barrier"):
+        if not blend and (self.governor or self.law != "barrier" or self.friction_at_reference):
             raise ConfigurationError(
                 "the paper variant composes only with the arrival (arrival=True): its law is "
                 f"the barrier with the rho(t) schedule and no governor, got law={self.law!r}, "
@@ -694,7 +699,7 @@ class PrescribedTimeController(Controller):
         # blend: dry friction fed forward at the tracked reference's velocity (smooth, so
         # no chatter about v = 0, and the same torque as at zero error); only the viscous
         # part then depends on the measured v, and M + h d is constant
-        self._coulomb_ff = p.variant == "blend" and fr.has_coulomb
+        self._coulomb_ff = p.friction_at_reference and fr.has_coulomb
         self._coulomb_v: np.ndarray | None = None  # blend: x_r' of the last step
         model = robot.model
         if p.compensation == "full" and fr.active and (self._coulomb_ff or not fr.has_coulomb):
