@@ -16,6 +16,7 @@ import pytest
 
 import ptpin
 from ptpin.plant import SinusoidalDisturbance
+from ptpin.registry import spec
 from ptpin.tracking import (
     default_initial_error,
     default_reference,
@@ -341,13 +342,34 @@ def test_a_composition_without_observer_has_no_disturbance_estimate():
         pack_controller(ctrl)
 
 
+def _baseline_and_parts(name, robot):
+    """A baseline's own class and the prescribed-time composition of the same parts, with the
+    baseline's choices (dry friction at the measured v, smoothing 0.1)."""
+    from ptpin.controllers import (
+        ComputedTorqueController,
+        ComputedTorqueESOController,
+        ComputedTorqueESOParams,
+        ComputedTorqueParams,
+    )
+    from ptpin.observer import NoObserverParams, eso_from_bandwidth
+
+    common = dict(arrival=False, governor=False, law="pd", bandwidth=20.0, damping=1.0,
+                  friction_smoothing=0.1, friction_at_reference=False)  # fmt: skip
+    if name == "computed-torque":
+        baseline = ComputedTorqueController(robot, ComputedTorqueParams(bandwidth=20.0))
+        parts = dict(observer=NoObserverParams(), saturation="clip")
+    else:
+        baseline = ComputedTorqueESOController(robot, ComputedTorqueESOParams(bandwidth=20.0))
+        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale")
+    return baseline, make_controller("ptc", robot, **common, **parts)
+
+
+@pytest.mark.parametrize("name", ["computed-torque", "computed-torque-eso"])
 @pytest.mark.parametrize("robot_name", ["panda", "xarm7", "planar_2dof"])
-def test_the_computed_torque_eso_baseline_is_the_composition_of_its_parts(robot_name):
-    """computed-torque-eso = (shaping none, observer ESO at k_o omega, PD law, governor off)
-    with the baseline's choices (effort "scale", dry friction at the measured v, smoothing
-    0.1): the same torques as its own class, to 1e-9 (xarm7, planar_2dof: Coulomb friction)."""
-    from ptpin.controllers import ComputedTorqueESOController, ComputedTorqueESOParams
-    from ptpin.observer import eso_from_bandwidth
+def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_name):
+    """computed-torque = (none, no observer, PD, off), computed-torque-eso = (none, ESO at
+    k_o omega, PD, off): the same torques as their own classes to 1e-9 (xarm7, planar_2dof
+    with Coulomb friction)."""
     from ptpin.plant import SinusoidalDisturbance as Sine
 
     robot = ptpin.load_robot(robot_name)
@@ -356,16 +378,10 @@ def test_the_computed_torque_eso_baseline_is_the_composition_of_its_parts(robot_
     q0 = initial_configuration(robot, q_ref0, 0.05)
     sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
     dist = Sine(np.full(robot.nv, 1.0), 3.0, 0.3)
-    baseline = ComputedTorqueESOController(robot, ComputedTorqueESOParams(bandwidth=20.0))
-    composed = make_controller(
-        "ptc", robot, arrival=False, governor=False, law="pd", bandwidth=20.0, damping=1.0,
-        observer=eso_from_bandwidth(20.0, 4.0), saturation="scale", friction_smoothing=0.1,
-        friction_at_reference=False,
-    )  # fmt: skip
-    assert composed.params.parts == {
-        "shaping": "none", "observer": "eso", "law": "pd", "governor": "off"
-    }  # fmt: skip
+    baseline, composed = _baseline_and_parts(name, robot)
+    assert composed.params.parts == spec(name).parts
     a = sim.run(baseline, ref, 0.6, q0=q0, disturbance=dist)
     b = sim.run(composed, ref, 0.6, q0=q0, disturbance=dist)
     np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
+    if "z3" in a.internals:
+        np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
