@@ -34,7 +34,7 @@ from .errors import UnknownNameError
 __all__ = ["FEEDBACK_LAWS", "BarrierLaw", "PDLaw", "make_law"]
 
 #: The feedback laws a composition can use.
-FEEDBACK_LAWS = ("barrier", "pd")
+FEEDBACK_LAWS = ("barrier", "pd", "pd-observer")
 #: Where a PD law acts.
 PD_FEEDBACKS = ("measured", "observer")
 
@@ -108,6 +108,6 @@ def make_law(name: str, **gains) -> BarrierLaw | PDLaw:
     """The law called ``name`` (:data:`FEEDBACK_LAWS`) with its gains."""
     if name == "barrier":
         return BarrierLaw(**gains)
-    if name == "pd":
-        return PDLaw(**gains)
+    if name in ("pd", "pd-observer"):
+        return PDLaw(**gains, feedback="observer" if name == "pd-observer" else "measured")
     raise UnknownNameError("feedback law", str(name), FEEDBACK_LAWS)

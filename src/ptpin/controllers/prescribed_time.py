@@ -251,7 +251,8 @@ class PrescribedTimeParams:
         law: The feedback law part of the blend (:mod:`ptpin.feedback`):
             ``"barrier"`` (BLF backstepping (13)-(22) in the bandwidth design) or
             ``"pd"`` (computed torque's PD on the error to x_r, k_p = omega^2,
-            k_d = 2 zeta omega). The paper variant has the barrier law with its
+            k_d = 2 zeta omega) or ``"pd-observer"`` (ADRC's: the same PD on the
+            observer's z1, z2). The paper variant has the barrier law with its
             rho(t) schedule only.
         friction_at_reference: ``"full"`` compensation feeds the URDF's dry friction
             forward at the tracked reference's velocity x_r' (True) or cancels it at
@@ -293,7 +294,7 @@ class PrescribedTimeParams:
     barrier_hold: float = 0.5
     arrival: bool | None = None
     governor: bool | None = None
-    law: Literal["barrier", "pd"] = "barrier"
+    law: Literal["barrier", "pd", "pd-observer"] = "barrier"
     friction_at_reference: bool | None = None
 
     def __post_init__(self) -> None:
@@ -379,7 +380,7 @@ class PrescribedTimeParams:
             observer = "eso"
         else:
             observer = "eso" if blend else "pteso"
-        law = ("barrier" if blend else "barrier-paper") if self.law == "barrier" else "pd"
+        law = ("barrier" if blend else "barrier-paper") if self.law == "barrier" else self.law
         return {
             "shaping": "arrival" if self.arrival else "none",
             "observer": observer,
@@ -662,7 +663,7 @@ class PrescribedTimeController(Controller):
         plist, batch, per_item = _parameter_list(params, batch)
         p = self.params = plist[0]
         self._blend = p.variant == "blend"
-        self._law_reads_observer = False  # PD feedback on z1, z2 (not offered by the params yet)
+        self._law_reads_observer = p.law == "pd-observer"  # ADRC's PD on z1, z2
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
         self._g = _joint_arrays(plist, n, per_item)
@@ -837,9 +838,10 @@ class PrescribedTimeController(Controller):
             self.law = None
             self.governor = NoGovernor(self.shape)
             return
-        if p.law == "pd":
+        if p.law in ("pd", "pd-observer"):
             lin = bandwidth_linearisation(g["bandwidth"], g["damping"])
-            self.law = PDLaw(kp=lin.kp, kd=lin.kd, eta_T=g["eta_T"])
+            feedback = "observer" if p.law == "pd-observer" else "measured"
+            self.law = PDLaw(kp=lin.kp, kd=lin.kd, eta_T=g["eta_T"], feedback=feedback)
         else:
             self.law = BarrierLaw(
                 k_alpha=g["k_alpha"], k_u=g["k_u"], L2=g["L2"], cross=self._cross,
