@@ -42,13 +42,15 @@ GOVERNORS = ("off", "on")
 
 @dataclass(frozen=True, kw_only=True)
 class GovernorParams:
-    """Attributes:
-    velocity_share: The share of each URDF velocity limit the law may drive a
-        joint to, in (0, 1].
-    barrier_hold: The share of eta_T beyond which the tracked reference yields,
-        in (0, 1).
-    return_ratio: omega_r / omega, the pace of zeta's return to zero, > 0
-        (0.2: the way back asks 1/25 of the loop's own acceleration).
+    """Settings of the limit governor.
+
+    Attributes:
+        velocity_share: The share of each URDF velocity limit the law may drive a
+            joint to, in (0, 1].
+        barrier_hold: The share of eta_T beyond which the tracked reference yields,
+            in (0, 1).
+        return_ratio: omega_r / omega, the pace of zeta's return to zero, > 0
+            (0.2: the way back asks 1/25 of the loop's own acceleration).
     """
 
     velocity_share: float = 0.9

@@ -38,8 +38,8 @@ def tuned_values(omega: float, zeta: float, k_o: float, kp: float, kd: float) ->
 
 
 def builder(cls: type, params: type) -> Callable[..., Any]:
-    """(robot, dt, **kw) -> cls(robot, params(**kw), dt=dt): the build of a controller whose
-    keyword parameters are its parameter dataclass's."""
+    """The build ``(robot, dt, **kw) -> cls(robot, params(**kw), dt=dt)`` of a controller
+    whose keyword parameters are its parameter dataclass's."""
 
     def build(robot: Any, dt: float, **kw: Any) -> Any:
         return cls(robot, params(**kw), dt=dt)
@@ -58,7 +58,7 @@ class ControllerSpec:
         parts: Reference shaping, observer, feedback law and governor, by name.
         cls: Its class (the compiled kernel's kind is looked up by it).
         params: Its parameter dataclass.
-        build: (robot, dt, **params) -> the controller.
+        build: ``(robot, dt, **params)`` -> the controller.
         tune: (robot, omega, dt, k_o, zeta) -> (controller, tuned values,
             :func:`tuned_values`) at closed-loop bandwidth omega [rad/s].
         default_bandwidth: Its own default omega [rad/s]; ``None``: its own design.
