@@ -338,8 +338,7 @@ def test_a_composition_without_observer_has_no_disturbance_estimate():
         ctrl, default_reference(robot), 0.3, q0=initial_configuration(robot, robot.q0, 0.05)
     )
     assert not np.any(res.internals["z3"]) and np.all(np.isfinite(res.q))
-    with pytest.raises(ptpin.ConfigurationError, match="observer none"):
-        pack_controller(ctrl)
+    assert pack_controller(ctrl).name == "ptc"  # compiled too (tests/test_fast_controllers.py)
 
 
 def _baseline_and_parts(name, robot):

@@ -20,7 +20,7 @@ from ptpin import fast
 from ptpin._fast import controller_layouts as cl
 from ptpin.controllers import PDGravityController, PDGravityParams
 from ptpin.errors import ConfigurationError
-from ptpin.observer import LinearESOParams, PTESOParams
+from ptpin.observer import LinearESOParams, NoObserverParams, PTESOParams
 
 pytestmark = pytest.mark.skipif(
     not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
@@ -197,6 +197,22 @@ def test_ptc_compositions_equal_python(arrival, governor, law):
     ref = ptpin.Sinusoid(amplitude=np.full(arm.nv, 2.0), frequency=0.8, offset=3.0)
     make = _ptc(arm, variant="blend", arrival=arrival, governor=governor, law=law)
     _compare(make, arm, ref, n_steps=300, wild=range(40, 300, 9))
+
+
+@pytest.mark.parametrize(
+    "parts",
+    [
+        {"observer": NoObserverParams(), "law": "pd"},
+        {"law": "pd-observer", "observer": LinearESOParams(bandwidth=80.0)},
+        {"law": "pd", "friction_at_reference": False, "saturation": "scale"},
+        {"observer": NoObserverParams(), "friction_at_reference": False, "governor": False},
+    ],
+    ids=["no-observer", "pd-observer", "friction-measured", "barrier-no-observer"],
+)
+def test_ptc_composition_parts_equal_python(parts):
+    arm = ptpin.load_robot("xarm7")  # dry friction: at x_r' or at the measured v
+    make = _ptc(arm, variant="blend", **parts)
+    _compare(make, arm, _ref(arm), t0=0.1, wild=range(30, 600, 13))
 
 
 # ---------------------------------------------------------------- joint-space baselines

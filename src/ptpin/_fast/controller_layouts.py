@@ -57,9 +57,9 @@ _CODES = {
     "observer_init": {"zero": 0, "measured": 1},
     "variant": {"paper": 0, "blend": 1},
     "saturation": {"scale": 0, "clip": 1},  # "closest" (bounded least squares): not for ptc
-    "law": {"barrier": 0, "pd": 1},  # the blend's feedback law (ptpin.feedback)
+    "law": {"barrier": 0, "pd": 1, "pd-observer": 2},  # the blend's feedback law (ptpin.feedback)
 }
-_OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2}  # PTESO after t_F, or a linear ESO
+_OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2, "none": 3}  # PTESO after t_F, ESO, none
 _ADRC_INERTIA = {"full": 0, "diagonal": 1}
 _FEEDBACK = {"measured": 0, "observer": 1}
 #: The friction model a law compensates (JointFriction), as resolved scalars and per-joint arrays.
@@ -93,7 +93,7 @@ def _pd_gravity_layout() -> Layout:
 
 
 #: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
-_PTC_RESOLVED = ("arrival", "governor", "rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
+_PTC_RESOLVED = ("arrival", "governor", "friction_at_reference", "rho_max", "w_max", "t_F", "dt", "saturates", "friction_active",
                  "friction_has_coulomb", "friction_smoothing", "obs_kind", "obs_G1", "obs_G2", "obs_G3", "obs_K",
                  "obs_k1", "obs_k2", "obs_k3", "obs_w_after", "obs_bandwidth",
                  "obs_start_bandwidth")  # fmt: skip
@@ -289,19 +289,22 @@ def _pack_adrc(c: Any) -> list[dict[str, Any]]:
 
 def _observer(c: Any) -> Any:
     """The observer parameters the controller resolved (its describe(), public)."""
-    from ..observer import LinearESOParams, PTESOParams
+    from ..observer import LinearESOParams, NoObserverParams, PTESOParams
 
     d = dict(c.describe()["observer"])
-    cls = {"PTESOParams": PTESOParams, "LinearESOParams": LinearESOParams}[d.pop("type")]
+    cls = {"PTESOParams": PTESOParams, "LinearESOParams": LinearESOParams,
+           "NoObserverParams": NoObserverParams}[d.pop("type")]  # fmt: skip
     return cls(**d)
 
 
 def _observer_values(c: Any) -> dict[str, float]:
-    from ..observer import LinearESOParams, PrescribedTimeESO
+    from ..observer import LinearESOParams, NoObserverParams, PrescribedTimeESO
 
     obs = _observer(c)
     zeros = dict.fromkeys(("obs_G1", "obs_G2", "obs_G3", "obs_K", "obs_k1", "obs_k2", "obs_k3",
                            "obs_w_after", "obs_bandwidth", "obs_start_bandwidth"), 0.0)  # fmt: skip
+    if isinstance(obs, NoObserverParams):
+        return {**zeros, "obs_kind": _OBSERVER_KINDS["none"]}
     if isinstance(obs, LinearESOParams):
         start = 0.0 if obs.start_bandwidth is None else float(obs.start_bandwidth)
         return {**zeros, "obs_kind": _OBSERVER_KINDS["eso"], "obs_bandwidth": obs.bandwidth,
@@ -333,10 +336,7 @@ def _codes(c: Any) -> dict[str, float]:
 def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
-    if p.friction_at_reference is not (p.variant == "blend"):
-        raise _refuse(c, f"friction_at_reference={p.friction_at_reference!r}")
-    if not (p.variant == "blend" or not p.arrival) or p.parts["observer"] == "none":
-        # the paper's law with the arrival, and no observer: Python only
+    if p.variant == "paper" and p.arrival:  # the paper's law with the arrival: Python only
         parts = ", ".join(f"{k} {v}" for k, v in p.parts.items())
         raise _refuse(c, f"the composition ({parts})")
     lo, hi = c.robot.position_limits
@@ -346,6 +346,7 @@ def _pack_ptc(c: Any) -> list[dict[str, Any]]:
         dt=float(c.dt), saturates=float(c.saturates), friction_active=float(fr.active),
         friction_has_coulomb=float(fr.has_coulomb), friction_smoothing=float(fr.smoothing),
         arrival=float(p.arrival), governor=float(p.governor),
+        friction_at_reference=float(p.friction_at_reference),
         effort_limit=c.robot.effort_limit, friction_damping=fr.damping, friction_coulomb=fr.coulomb, position_lower=lo,
         position_upper=hi, velocity_limit=c.robot.velocity_limit,
     )  # fmt: skip

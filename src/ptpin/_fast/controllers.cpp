@@ -34,7 +34,7 @@ enum Kind {
 };
 // codes of controller_layouts._CODES / _OBSERVER_KINDS
 enum Compensation { C_NONE = 0, C_GRAVITY = 1, C_FULL = 2 };
-enum ObserverKind { O_SIGN = 0, O_LINEAR = 1, O_ESO = 2 };
+enum ObserverKind { O_SIGN = 0, O_LINEAR = 1, O_ESO = 2, O_NONE = 3 };
 
 using util::clip;
 
@@ -425,7 +425,7 @@ class PrescribedTime final : public Controller {
   int n;
   int comp, obs;
   bool saturates, fric, coulomb, coulomb_ff, blend;  // coulomb_ff: dry friction at x_r' (blend)
-  bool arrival, governor, law_pd;  // the blend's parts: shaping, governor, PD law (ptpin.feedback)
+  bool arrival, governor, law_pd, pd_observer;  // the blend's parts (shaping, governor, PD law)
   double t0 = 0.0, t_prev = 0.0, rho = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
@@ -453,13 +453,14 @@ class PrescribedTime final : public Controller {
     blend = int(P.variant()) == 1;
     arrival = P.arrival() != 0;
     governor = P.governor() != 0;
-    law_pd = int(P.law()) == 1;
+    law_pd = int(P.law()) >= 1;  // "pd" or "pd-observer" (ptpin.feedback.PDLaw)
+    pd_observer = int(P.law()) == 2;
     comp = int(P.compensation());
     obs = int(P.obs_kind());
     saturates = P.saturates() != 0;
     fric = comp == C_FULL && P.friction_active() != 0;
     coulomb = fric && P.friction_has_coulomb() != 0;
-    coulomb_ff = blend && coulomb;
+    coulomb_ff = P.friction_at_reference() != 0 && coulomb;
     mc.armature = arm;
     if (fric && (!coulomb || coulomb_ff))  // constant sampled-data inertia M + h d, set once
       for (int j = 0; j < n; ++j) mc.armature[j] = arm[j] + P.dt() * P.friction_damping(j);
@@ -504,6 +505,7 @@ class PrescribedTime final : public Controller {
   }
   // PrescribedTimeESO.W / LinearESO.W
   double observer_gain(double t) const {
+    if (obs == O_NONE) return 0.0;
     if (obs == O_ESO) return eso_bandwidth_at(t, P.obs_bandwidth(), P.obs_start_bandwidth()) / P.obs_bandwidth();
     if (t >= P.t_F()) return obs == O_LINEAR ? P.obs_w_after() : 0.0;
     const double c = std::cos(0.5 * M_PI * t / P.t_F()), c2 = c * c;
@@ -564,7 +566,10 @@ void PrescribedTime::advance(double tl) {
   for (int j = 0; j < n; ++j) {
     const double ph = phi_prev[j];
     double d1, d2, d3;
-    if (linear) {
+    if (obs == O_NONE) {  // NoObserver: z1 follows the measurement, z2 and z3 stay
+      d1 = d2 = d3 = 0.0;
+      z1[j] += ph;
+    } else if (linear) {
       d1 = z2[j] + g1 * ph; d2 = z3[j] + u_prev[j] + g2 * ph; d3 = g3 * ph;
     } else {
       const double a = std::fabs(ph), sg = (ph > 0) - (ph < 0);
@@ -746,7 +751,12 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
       xi2[j] = s.v[j] - v_r;
       vr[j] = v_r;
       alpha1[j] = v_r;
-      u[j] = a_r + kd * (v_r - s.v[j]) + kp * (-w) - z3[j];
+      if (pd_observer) {  // ADRC's PD on z1, z2: -(w - phi1), v_r - z2
+        const double ph = joints.error(s.q, z1.data(), j);
+        u[j] = a_r + kd * (v_r - z2[j]) + kp * (-(w - ph)) - z3[j];
+      } else {
+        u[j] = a_r + kd * (v_r - s.v[j]) + kp * (-w) - z3[j];
+      }
       eta[j] = eta_e + std::fabs(d) + std::fabs(zr[j]);
       eta_dot[j] = -double((d > 0) - (d < 0)) * dv;
       continue;
