@@ -132,6 +132,8 @@ class CompareParams:
             target, and each baseline's in the bisection) are medians over the
             first this many seeds; at most ``seeds``; None: all ``seeds``
             (what :func:`~ptpin.evaluation.evaluate` defaults to).
+        arrival, governor: The arrival and the limit governor on or off for every
+            controller; None: each controller's own (:func:`~ptpin.evaluation.evaluate`).
     """
 
     controllers: tuple[str, ...] | None = None
@@ -145,6 +147,8 @@ class CompareParams:
     dt: float = 1e-3
     workers: int | None = None
     match_seeds: int | None = None
+    arrival: bool | None = None
+    governor: bool | None = None
 
     def __post_init__(self) -> None:
         from .evaluation import CONTROLLERS
@@ -245,6 +249,8 @@ def compare(
         progress=progress,
         executor=executor,
         journal=journal,
+        arrival=p.arrival,
+        governor=p.governor,
     )
 
 

@@ -61,6 +61,7 @@ import numpy as np
 
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_note, tune
+from .registry import specs
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
@@ -105,17 +106,9 @@ _ERROR_METRICS = (
     "time_to_enter_final_bound",
     "time_to_1mrad",
 )
-#: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's own design).
-DEFAULT_BANDWIDTH: dict[str, float | None] = {
-    "ptc": None,
-    "ptc-paper": None,
-    "pd-gravity": 20.0,
-    "computed-torque": 20.0,
-    "pid": 15.0 * math.sqrt(3.0),  # omega_n of PIDParams() (its triple pole at 15 rad/s)
-    "adrc": 20.0,
-    "adrc-ff": 20.0,
-    "computed-torque-eso": 20.0,
-}
+#: Each controller's own default bandwidth [rad/s] (``match="none"``; None: the controller's
+#: own design), from its declaration (:mod:`ptpin.registry`).
+DEFAULT_BANDWIDTH: dict[str, float | None] = {s.name: s.default_bandwidth for s in specs()}
 #: What ``peak-torque`` matches (``matched_on`` in the tuned values; "none" where unmatched).
 MATCHED_ON = "max_abs_tau"
 #: Start of the "after T" metrics [s] (the prescribed-time controller's default T).
@@ -134,6 +127,7 @@ class Setup:
     eta: Any  # the bound eta(t): a PerformanceFunction
     eta_T: np.ndarray
     bounds: dict[tuple[int, float], np.ndarray] = field(default_factory=dict)  # eta on run grids
+    parts: dict[str, bool] = field(default_factory=dict)  # arrival, governor: on/off for all
 
 
 def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) -> Setup:
@@ -145,13 +139,20 @@ def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) ->
 
 
 def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float) -> tuple:
-    """(controller, tuned values) at omega, or the controller's own default if omega is None."""
+    """(controller, tuned values) at omega, or the controller's own default if omega is None,
+    with the setup's arrival and governor (``parts``, :func:`ptpin.composition.with_parts`)."""
     if omega is not None:
-        return tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
-    from .tracking import make_controller
+        ctrl, values = tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
+    else:
+        from .tracking import make_controller
 
-    ctrl = make_controller(name, model, dt=dt)
-    return ctrl, linearised_values(ctrl)
+        ctrl = make_controller(name, model, dt=dt)
+        values = linearised_values(ctrl)
+    if setup.parts:
+        from .composition import with_parts
+
+        ctrl = with_parts(ctrl, **setup.parts)
+    return ctrl, values
 
 
 def run_cell(
@@ -524,6 +525,8 @@ def evaluate(
     progress: bool | Callable[[int, int], None] = False,
     executor: Any = None,
     journal: Any = None,
+    arrival: bool | None = None,
+    governor: bool | None = None,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
 
@@ -552,6 +555,9 @@ def evaluate(
         journal: A :class:`ptpin.sweep.Journal`: each finished tuning and cell is
             appended to it as it arrives, and those it already holds are not run
             again (the result is the same as an uninterrupted run's).
+        arrival, governor: The prescribed-time arrival and the limit governor on (True) or
+            off (False) for every controller, or each controller's own (None: ptc has both,
+            the others neither; ``evaluation.md``, "Same reference, same limits").
     """
     from .tuning import default_bandwidth
 
@@ -559,6 +565,9 @@ def evaluate(
     start = time.perf_counter()
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)
+    setup.parts.update(
+        {k: bool(v) for k, v in (("arrival", arrival), ("governor", governor)) if v is not None}
+    )
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers, executor, journal)
     try:

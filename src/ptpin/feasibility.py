@@ -632,7 +632,12 @@ def _findings(
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
     given, bound = how["disturbance"], how.get("bound")
     how = {**how, "disturbance": _with_bound(given, bound, e0)}
-    if params.variant == "blend":
+    if params.variant == "paper" and params.arrival:  # the laws act on x - x_r: zero at 0
+        path, out = _blend_path(ctrl, reference, e0, de0), _a2(ctrl, 0.0 * e0, 0.0 * de0)
+        if not params.saturate:
+            out += _paper_start_torque(ctrl, q0, v0, 0.0 * e0, 0.0 * de0, effort_share)
+        out += _limits(robot, path)
+    elif params.variant == "blend":
         path, out = _blend_path(ctrl, reference, e0, de0, given), []
         if how["plant"] is not None or how["disturbance"] is not None:
             out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed

@@ -13,10 +13,11 @@ import numpy as np
 from ._validation import check_real
 from .adjustments import Adjustment, adjusted
 from .constraints import check_reference, default_bounds, implied_velocity_bound, tracking_params
-from .errors import ConfigurationError, InfeasibleError, UnknownNameError
+from .errors import ConfigurationError, InfeasibleError
 from .metrics import above_noise, summary
 from .model_error import with_payload
 from .plant import Disturbance, SinusoidalDisturbance, StepDisturbance
+from .registry import names, spec
 from .result import SimulationResult
 from .robot import Robot
 from .simulator import Simulator
@@ -39,17 +40,9 @@ __all__ = [
     "start_configuration",
 ]
 
-#: Controllers by name: the prescribed-time one in two variants and six baselines.
-CONTROLLERS = (
-    "ptc",
-    "ptc-paper",
-    "pd-gravity",
-    "computed-torque",
-    "pid",
-    "adrc",
-    "adrc-ff",
-    "computed-torque-eso",
-)
+#: Controllers by name (:mod:`ptpin.registry`, in rank order): the prescribed-time one in two
+#: compositions and the baselines.
+CONTROLLERS = names()
 
 
 def start_configuration(robot: Robot) -> np.ndarray:
@@ -301,8 +294,22 @@ def parse_trajectory(
     )
 
 
-def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any) -> Any:
-    """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``.
+def make_controller(
+    name: str,
+    robot: Robot,
+    *,
+    dt: float = 1e-3,
+    arrival: bool | None = None,
+    governor: bool | None = None,
+    **params: Any,
+) -> Any:
+    """A controller by name (see :data:`CONTROLLERS`), tuned for ``robot``: its
+    declaration's build (:mod:`ptpin.registry`).
+
+    ``arrival`` and ``governor`` switch those parts on or off (``None``: the controller's
+    own, :attr:`~ptpin.registry.ControllerSpec.parts`): the prescribed-time controller
+    composes them itself; any other is wrapped (:func:`ptpin.composition.with_parts`; the
+    arrival at ``T`` = ``params.pop("T", 1.0)`` [s]).
 
     ``ptc`` is the prescribed-time controller users get: the default variant
     (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival blend) with full
@@ -316,43 +323,17 @@ def make_controller(name: str, robot: Robot, *, dt: float = 1e-3, **params: Any)
         UnknownNameError: ``name`` is not one of :data:`CONTROLLERS`.
         ConfigurationError: ``ptc-paper`` asked for another variant.
     """
-    from .controllers import (
-        ADRCController,
-        ADRCFeedforwardController,
-        ADRCParams,
-        ComputedTorqueController,
-        ComputedTorqueESOController,
-        ComputedTorqueESOParams,
-        ComputedTorqueParams,
-        PDGravityController,
-        PDGravityParams,
-        PIDController,
-        PIDParams,
-        PrescribedTimeController,
-    )
-
     dt = check_real("dt", dt, gt=0, unit="s")
-    if name in ("ptc", "ptc-paper"):
-        options = {"compensation": "full", **params}
-        if name == "ptc-paper":
-            if options.setdefault("variant", "paper") != "paper":
-                raise ConfigurationError(
-                    f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
-                    f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
-                )
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
-    table: dict[str, tuple[Any, Any]] = {
-        "pd-gravity": (PDGravityController, PDGravityParams),
-        "computed-torque": (ComputedTorqueController, ComputedTorqueParams),
-        "pid": (PIDController, PIDParams),
-        "adrc": (ADRCController, ADRCParams),
-        "adrc-ff": (ADRCFeedforwardController, ComputedTorqueESOParams),
-        "computed-torque-eso": (ComputedTorqueESOController, ComputedTorqueESOParams),
-    }
-    if name not in table:
-        raise UnknownNameError("controller", name, CONTROLLERS)
-    cls, pcls = table[name]
-    return cls(robot, pcls(**params), dt=dt)
+    s = spec(name)
+    if s.composes:
+        switched = {
+            k: v for k, v in (("arrival", arrival), ("governor", governor)) if v is not None
+        }
+        return s.build(robot, dt, **switched, **params)
+    from .composition import with_parts
+
+    T = params.pop("T", 1.0)
+    return with_parts(s.build(robot, dt, **params), arrival=arrival, governor=governor, T=T)
 
 
 @dataclass

@@ -72,17 +72,28 @@ from typing import Any, Literal
 import numpy as np
 
 from .._validation import check_real, per_joint
-from ..arrival import PrescribedTimeBlend, SaturationRelaxation
-from ..backstepping import clip_to_barrier, control_law, virtual_control, weighted_control_law
+from ..backstepping import clip_to_barrier, control_law, virtual_control
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
+from ..feedback import FEEDBACK_LAWS, BarrierLaw, PDLaw
+from ..governor import GovernorParams, LimitGovernor, NoGovernor
 from ..joint_friction import SMOOTHING, JointFriction
-from ..observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams, default_w_max
+from ..observer import (
+    LinearESO,
+    LinearESOParams,
+    NoObserver,
+    NoObserverParams,
+    PrescribedTimeESO,
+    PTESOParams,
+    default_w_max,
+)
 from ..performance import PrescribedTimePerformance
+from ..registry import ControllerSpec, register
 from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
+from ..shaping import ArrivalParams, ArrivalShaping, NoShaping
 from ..trajectories import ReferenceSample
 from ..tuning import (
     LinearisedGains,
@@ -162,8 +173,11 @@ class PrescribedTimeParams:
         observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
             observer, a linear ESO at k_o x bandwidth is used instead (with a
             start window at gain_step / dt, :mod:`ptpin.observer`).
-        observer: :class:`~ptpin.observer.PTESOParams` (the paper) or
-            :class:`~ptpin.observer.LinearESOParams`.
+        observer: :class:`~ptpin.observer.PTESOParams` (the paper),
+            :class:`~ptpin.observer.LinearESOParams` or
+            :class:`~ptpin.observer.NoObserverParams` (none: z3 = 0); tuned from a
+            bandwidth by :func:`~ptpin.observer.eso_from_bandwidth`,
+            :func:`~ptpin.observer.pteso_from_bandwidth`.
         compensation: ``"none"`` (the paper: tau = M u, the observer
             estimates everything else), ``"gravity"`` (adds G(q)), or
             ``"full"`` (adds C(q, v) v + G(q) + URDF damping and friction, so
@@ -226,6 +240,27 @@ class PrescribedTimeParams:
             the barrier term growing without bound, in (0, 1). A model far from
             the plant (SO-101 with 0.5 kg, ten times its wrist's inertia) otherwise
             drives the barrier into its clip, and the arm spins off.
+        arrival: The reference shaping part (:mod:`ptpin.shaping`): track the
+            prescribed-time arrival blend (True) or x_d as given (False); ``None``:
+            the variant's own (blend True, paper False). With the paper's laws the
+            error they act on, and A2, are then to the blend.
+        governor: The limit governor part (:mod:`ptpin.governor`): the velocity
+            cut, the relaxation of the reference by what the limits cut, the hold
+            and the position band; ``None``: the variant's own (blend True, paper
+            False; the paper's laws refuse it).
+        law: The feedback law part of the blend (:mod:`ptpin.feedback`):
+            ``"barrier"`` (BLF backstepping (13)-(22) in the bandwidth design) or
+            ``"pd"`` (computed torque's PD on the error to x_r, k_p = omega^2,
+            k_d = 2 zeta omega) or ``"pd-observer"`` (ADRC's: the same PD on the
+            observer's z1, z2). The paper variant has the barrier law with its
+            rho(t) schedule only.
+        friction_at_reference: ``"full"`` compensation feeds the URDF's dry friction
+            forward at the tracked reference's velocity x_r' (True) or cancels it at
+            the measured velocity (False, with the sampled-data inertia per step, as
+            the baselines do); ``None``: the variant's own (blend True, paper False).
+
+    :attr:`parts` names the composition these four choices (and ``observer``) make;
+    the compiled kernel runs the two of ``ptc`` and ``ptc-paper`` (``variant``'s own).
     """
 
     T: float = 1.0
@@ -244,7 +279,7 @@ class PrescribedTimeParams:
     damping: Any = field(default=1.0, metadata=_joint("", gt=0, lt=1.155))
     variant: Literal["paper", "blend"] = "paper"
     observer_ratio: float = 4.0
-    observer: PTESOParams | LinearESOParams = field(default_factory=PTESOParams)
+    observer: PTESOParams | LinearESOParams | NoObserverParams = field(default_factory=PTESOParams)
     compensation: Compensation = "none"
     rho_max: float | None = None
     gain_step: float = 0.5
@@ -257,6 +292,10 @@ class PrescribedTimeParams:
     saturation: Literal["closest", "scale", "clip"] | None = None
     velocity_share: float = 0.9
     barrier_hold: float = 0.5
+    arrival: bool | None = None
+    governor: bool | None = None
+    law: Literal["barrier", "pd", "pd-observer"] = "barrier"
+    friction_at_reference: bool | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -274,9 +313,10 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}"
             )
-        if not isinstance(self.observer, (PTESOParams, LinearESOParams)):
+        if not isinstance(self.observer, (PTESOParams, LinearESOParams, NoObserverParams)):
             raise ConfigurationError(
-                f"observer must be PTESOParams or LinearESOParams, got {type(self.observer).__name__}"
+                "observer must be PTESOParams, LinearESOParams or NoObserverParams, got "
+                f"{type(self.observer).__name__}"
             )
         if self.variant not in VARIANTS:
             raise UnknownNameError("variant", str(self.variant), VARIANTS)
@@ -300,6 +340,7 @@ class PrescribedTimeParams:
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
         s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
+        self._check_parts()
         if self.friction_smoothing is None:
             s(self, "friction_smoothing", SMOOTHING if self.variant == "blend" else 0.1)
         s(
@@ -307,6 +348,45 @@ class PrescribedTimeParams:
             "friction_smoothing",
             check_real("friction_smoothing", self.friction_smoothing, gt=0, unit="rad/s"),
         )
+
+    def _check_parts(self) -> None:
+        """Resolve and check the parts the controller is composed of (:attr:`parts`)."""
+        s = object.__setattr__
+        blend = self.variant == "blend"
+        for name in ("arrival", "governor", "friction_at_reference"):
+            value = getattr(self, name)
+            if value is None:
+                s(self, name, blend)
+            elif not isinstance(value, (bool, np.bool_)):
+                raise ConfigurationError(f"{name} must be True, False or None, got {value!r}")
+            else:
+                s(self, name, bool(value))
+        if self.law not in FEEDBACK_LAWS:
+            raise UnknownNameError("feedback law", str(self.law), FEEDBACK_LAWS)
+        if not blend and (self.governor or self.law != "barrier" or self.friction_at_reference):
+            raise ConfigurationError(
+                "the paper variant composes only with the arrival (arrival=True): its law is "
+                f"the barrier with the rho(t) schedule and no governor, got law={self.law!r}, "
+                f"governor={self.governor!r}; use variant='blend' for the other parts"
+            )
+
+    @property
+    def parts(self) -> dict[str, str]:
+        """The composition: reference shaping, observer, feedback law and limit governor."""
+        blend = self.variant == "blend"
+        if isinstance(self.observer, NoObserverParams):
+            observer = "none"
+        elif isinstance(self.observer, LinearESOParams):
+            observer = "eso"
+        else:
+            observer = "eso" if blend else "pteso"
+        law = ("barrier" if blend else "barrier-paper") if self.law == "barrier" else self.law
+        return {
+            "shaping": "arrival" if self.arrival else "none",
+            "observer": observer,
+            "law": law,
+            "governor": "on" if self.governor else "off",
+        }
 
     @classmethod
     def paper(cls, **overrides: Any) -> PrescribedTimeParams:
@@ -491,7 +571,9 @@ def _rate_cap(
 
 
 def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) -> float:
-    """w_max for a PTESO (1 for a linear ESO), with the checks of the module doc."""
+    """w_max for a PTESO (1 for a linear ESO or none), with the checks of the module doc."""
+    if isinstance(obs, NoObserverParams):
+        return 1.0
     if isinstance(obs, LinearESOParams):
         if h * obs.bandwidth >= 2.0:
             raise ConfigurationError(
@@ -580,6 +662,8 @@ class PrescribedTimeController(Controller):
         n = self.n = robot.nv
         plist, batch, per_item = _parameter_list(params, batch)
         p = self.params = plist[0]
+        self._blend = p.variant == "blend"
+        self._law_reads_observer = p.law == "pd-observer"  # ADRC's PD on z1, z2
         self.batch = batch
         self.shape = (n,) if batch is None else (batch, n)
         self._g = _joint_arrays(plist, n, per_item)
@@ -616,7 +700,7 @@ class PrescribedTimeController(Controller):
         # blend: dry friction fed forward at the tracked reference's velocity (smooth, so
         # no chatter about v = 0, and the same torque as at zero error); only the viscous
         # part then depends on the measured v, and M + h d is constant
-        self._coulomb_ff = p.variant == "blend" and fr.has_coulomb
+        self._coulomb_ff = p.friction_at_reference and fr.has_coulomb
         self._coulomb_v: np.ndarray | None = None  # blend: x_r' of the last step
         model = robot.model
         if p.compensation == "full" and fr.active and (self._coulomb_ff or not fr.has_coulomb):
@@ -710,37 +794,67 @@ class PrescribedTimeController(Controller):
     def _start(self, ref: ReferenceSample) -> None:
         p, g = self.params, self._g
         e1 = self.robot.joint_error(self._q0, np.asarray(ref.q, dtype=float))
-        self.blend = None
-        if p.variant == "blend":
-            self.blend = PrescribedTimeBlend(e0=e1, de0=self._v0 - ref.v, T=p.T)
+        self._build_parts()
+        self.shaping.reset(e1, self._v0 - ref.v)
+        if self._blend:
             self.eta0_used = g["eta_T"] + np.abs(e1)
-            w_r = 0.2 * g["bandwidth"]  # the relaxation's return, omega / 5 (ptpin.arrival)
-            self.relaxation = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=self.shape)
-            lo, hi = self.robot.position_limits
-            self._band_lo, self._band_hi = lo + g["eta_T"], hi - g["eta_T"]
-            self._v_bar = p.velocity_share * self.robot.velocity_limit
-            self._k_v = g["bandwidth"]
+            law_e1 = e1  # the barrier acts on x - x_r, which starts at zero with the arrival
         else:
-            self._start_bound(e1)
-        self._check_start(e1, ref)
+            d0 = self.shaping.offset(0.0)[0]
+            law_e1 = e1 - d0 if self.shaping.active else e1
+            self._start_bound(law_e1)
+        self._check_start(law_e1, ref)
         obs = self._observer_params
-        self.observer = (
-            PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
-            if isinstance(obs, PTESOParams)
-            else LinearESO(obs, self.shape)
-        )
+        if isinstance(obs, PTESOParams):
+            self.observer = PrescribedTimeESO(obs, self.shape, t_F=self.t_F, w_max=self.w_max)
+        elif isinstance(obs, NoObserverParams):
+            self.observer = NoObserver(obs, self.shape)
+        else:
+            self.observer = LinearESO(obs, self.shape)
         self.ltd = LinearTrackingDifferentiator(g["r1"], self.shape)
         if p.observer_init == "measured":
             x1 = self.robot.joint_positions(self._q0)
             self.observer.reset(x1, self._v0, np.zeros(self.shape))
-            if self.blend is None:
+            if not self._blend:
                 eta, eta_dot = self.performance.evaluate(0.0)
                 rho = self.scaling.rate(0.0, self.rho_max)
-                alpha1 = virtual_control(e1 / eta, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+                v_ref = ref.v + self.shaping.offset(0.0)[1] if self.shaping.active else ref.v
+                alpha1 = virtual_control(
+                    law_e1 / eta, rho, eta_dot, v_ref, g["k_alpha"], g["c_alpha"]
+                )
             else:
                 alpha1 = np.broadcast_to(self._v0, self.shape)
             self.ltd.reset(alpha1, np.zeros(self.shape))
         self._started = True
+
+    def _build_parts(self) -> None:
+        """The parts of the composition (:attr:`PrescribedTimeParams.parts`): reference
+        shaping (:mod:`ptpin.shaping`), feedback law (:mod:`ptpin.feedback`; the paper's
+        schedule is :meth:`_law_paper`) and limit governor (:mod:`ptpin.governor`). The
+        observer is built with them in :meth:`_start`."""
+        p, g = self.params, self._g
+        self.shaping = ArrivalShaping(ArrivalParams(T=p.T)) if p.arrival else NoShaping(self.shape)
+        if not self._blend:
+            self.law = None
+            self.governor = NoGovernor(self.shape)
+            return
+        if p.law in ("pd", "pd-observer"):
+            lin = bandwidth_linearisation(g["bandwidth"], g["damping"])
+            feedback = "observer" if p.law == "pd-observer" else "measured"
+            self.law = PDLaw(kp=lin.kp, kd=lin.kd, eta_T=g["eta_T"], feedback=feedback)
+        else:
+            self.law = BarrierLaw(
+                k_alpha=g["k_alpha"], k_u=g["k_u"], L2=g["L2"], cross=self._cross,
+                eta_T=g["eta_T"], margin=p.barrier_margin,
+            )  # fmt: skip
+        if p.governor:
+            gov = GovernorParams(velocity_share=p.velocity_share, barrier_hold=p.barrier_hold)
+            self.governor = LimitGovernor(
+                gov, self.shape, bandwidth=g["bandwidth"], eta_T=g["eta_T"],
+                position_limits=self.robot.position_limits, velocity_limit=self.robot.velocity_limit,
+            )  # fmt: skip
+        else:
+            self.governor = NoGovernor(self.shape)
 
     def _check_start(self, e1: np.ndarray, ref: ReferenceSample) -> None:
         """Refuse an infeasible start (InfeasibleError); batches are not checked."""
@@ -753,7 +867,8 @@ class PrescribedTimeController(Controller):
                 self.robot, self.params, self.reference, self._q0, self._v0, dt=self.dt
             )
         else:
-            report = check_start(self.robot, self.params, e1, self._v0 - ref.v, dt=self.dt)
+            de = self._v0 - ref.v if not self.shaping.active else 0.0 * self._v0
+            report = check_start(self.robot, self.params, e1, de, dt=self.dt)
             if not report.feasible and self.params.auto_eta0:
                 f = report.findings[0]
                 warnings.warn(
@@ -795,11 +910,11 @@ class PrescribedTimeController(Controller):
             self._start(ref)
         tl = t - self._t0
         self._advance(tl)
-        law = self._law_paper if self.blend is None else self._law_blend
+        law = self._law_blend if self._blend else self._law_paper
         e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2 = law(tl, q, v, ref)
         if hit1.any() or hit2.any():
             self.barrier_events += 1
-        u_cmd = u if self.blend is None else self._govern(v, u)
+        u_cmd = self.governor.govern(v, u, self.observer.z3) if self._blend else u
         tau, u_obs = self._limit(q, v, u_cmd, self._torque(q, v, u_cmd))
         # state for the next update and for report()
         self._phi1 = self.robot.joint_error(q, self.observer.z1)
@@ -825,21 +940,27 @@ class PrescribedTimeController(Controller):
             )
         self.observer.update(prev, self._phi1, self._u, h)
         self.ltd.update(self._alpha1, h)
-        if self.blend is not None:
-            self.relaxation.update(self._u - self._last[6], h)
+        if self.governor.active:
+            self.governor.update(self._u - self._last[6], h)
 
     def _law_paper(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
-        """Laws (7), (16), (19), (22) of the paper."""
+        """Laws (7), (16), (19), (22) of the paper (on x - x_r with the arrival)."""
         g = self._g
-        e1 = self.robot.joint_error(q, ref.q)
+        e1 = e_law = self.robot.joint_error(q, ref.q)
+        v_ref, d = ref.v, None
+        if self.shaping.active:  # the arrival: the laws act on x - x_r, x_r = x_d + delta
+            d, dv, _ = self.shaping.offset(tl)
+            e_law, v_ref = e1 - d, ref.v + dv
         eta, eta_dot = self.performance.evaluate(tl)
         rho = self.scaling.rate(tl, self.rho_max)
         margin = self.params.barrier_margin
-        xi1, hit1 = clip_to_barrier(e1 / eta, 1.0, margin)
-        alpha1 = virtual_control(xi1, rho, eta_dot, ref.v, g["k_alpha"], g["c_alpha"])
+        xi1, hit1 = clip_to_barrier(e_law / eta, 1.0, margin)
+        alpha1 = virtual_control(xi1, rho, eta_dot, v_ref, g["k_alpha"], g["c_alpha"])
         xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], margin)
         z3, rate = self.observer.z3, self.ltd.rate
         u = control_law(xi1, xi2, eta, rho, z3, rate, g["k_u"], g["c_u"], g["L2"])
+        if d is not None:  # the bound on the error to x_d: eta + |delta|
+            eta = eta + np.abs(d)
         return e1, eta, eta_dot, xi1, xi2, alpha1, u, rho, hit1, hit2
 
     def _law_blend(self, tl: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> tuple:
@@ -847,36 +968,24 @@ class PrescribedTimeController(Controller):
         saturation's relaxation, :class:`~ptpin.arrival.SaturationRelaxation`), gains from
         the bandwidth (:mod:`ptpin.tuning`), barrier |x - x_r| < eta_T."""
         g = self._g
-        d, dv, da = self.blend.evaluate(tl)
-        zeta = self.relaxation
+        d, dv, da = self.shaping.offset(tl)
+        zeta = self.governor
         e1 = self.robot.joint_error(q, ref.q)
         eta_e = g["eta_T"]
-        zeta.hold(e1 - d, self.params.barrier_hold * eta_e)  # yield before the barrier
-        zeta.keep_inside(np.asarray(ref.q, dtype=float) + d, self._band_lo, self._band_hi)
+        zeta.relax(e1 - d, np.asarray(ref.q, dtype=float) + d)  # yield before the barrier
         offset = d + zeta.z
-        xi1, hit1 = clip_to_barrier((e1 - offset) / eta_e, 1.0, self.params.barrier_margin)
         v_r = ref.v + dv + zeta.zv
         if self._coulomb_ff:
             self._coulomb_v = v_r
-        alpha1 = v_r - g["k_alpha"] * xi1
-        xi2, hit2 = clip_to_barrier(v - alpha1, g["L2"], self.params.barrier_margin)
-        alpha1_dot = ref.a + da + zeta.za - g["k_alpha"] * (v - v_r) / eta_e
-        u = weighted_control_law(
-            xi1, xi2, eta_e, self.observer.z3, alpha1_dot, g["k_u"], self._cross, g["L2"]
+        a_r = ref.a + da + zeta.za
+        obs = self.observer
+        phi1 = self.robot.joint_error(q, obs.z1) if self._law_reads_observer else None
+        xi1, xi2, alpha1, u, hit1, hit2 = self.law.step(
+            e1, offset, v, v_r, a_r, obs.z3, phi1, obs.z2
         )
         eta = eta_e + np.abs(d) + np.abs(zeta.z)
         rho = np.zeros_like(self.rho_max) if isinstance(self.rho_max, np.ndarray) else 0.0
         return e1, eta, -np.sign(d) * dv, xi1, xi2, alpha1, u, rho, hit1, hit2  # no rho(t) gains
-
-    def _govern(self, v: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """u cut so that the acceleration it asks of the plant, u + z3, stays in
-        k_v ([-v_bar, v_bar] - v): v approaches v_bar = ``velocity_share`` x the limit at
-        most like a first-order lag at k_v = bandwidth, never beyond (blend; the cut feeds
-        the relaxation, as a saturation does)."""
-        a = u + self.observer.z3
-        lo = self._k_v * (-self._v_bar - v)
-        hi = self._k_v * (self._v_bar - v)
-        return np.clip(a, lo, hi) - self.observer.z3
 
     def _limit(
         self, q: np.ndarray, v: np.ndarray, u: np.ndarray, tau: np.ndarray
@@ -949,9 +1058,7 @@ class PrescribedTimeController(Controller):
             "P": 1.0 if tl < self.t_F else 0.0,
             "xi1_clipped": hit1.astype(float),
             "xi2_clipped": hit2.astype(float),
-            "eta_relaxation": np.abs(self.relaxation.z)
-            if self.blend is not None
-            else np.zeros_like(e1),
+            "eta_relaxation": np.abs(self.governor.z) if self._blend else np.zeros_like(e1),
         }
 
     def describe(self) -> dict[str, Any]:
@@ -989,3 +1096,53 @@ class PrescribedTimeController(Controller):
             f"PrescribedTimeController({self.robot.name!r}, compensation={self.params.compensation!r}, "
             f"dt={self.dt}, rho_max={np.min(self.rho_max):.4g}, w_max={self.w_max:.4g})"
         )
+
+
+def _build(name: str) -> Callable[..., PrescribedTimeController]:
+    """``ptc``: the default variant (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival
+    blend) with full model compensation and bounds from the URDF
+    (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper``: the paper's laws (3)-(22)
+    (``variant="paper"``), also with full compensation."""
+
+    def build(robot: Robot, dt: float, **params: Any) -> PrescribedTimeController:
+        from ..constraints import tracking_params
+
+        options = {"compensation": "full", **params}
+        if name == "ptc-paper" and options.setdefault("variant", "paper") != "paper":
+            raise ConfigurationError(
+                f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
+                f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
+            )
+        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
+
+    return build
+
+
+def _tuner(name: str) -> Callable[..., tuple]:
+    def tune(robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
+        from ..matching import linearised_values
+
+        ctrl = _build(name)(robot, dt, bandwidth=omega, damping=zeta, observer_ratio=k_o)
+        return ctrl, linearised_values(ctrl)
+
+    return tune
+
+
+register(
+    ControllerSpec(
+        name="ptc", rank=0,
+        summary="prescribed-time controller: arrival blend, ESO, barrier law, governor",
+        parts={"shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"},
+        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc"),
+        tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc", composes=True,
+    )
+)  # fmt: skip
+register(
+    ControllerSpec(
+        name="ptc-paper", rank=1,
+        summary="the paper's laws (3)-(22): PTESO, barrier backstepping with rho(t)",
+        parts={"shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"},
+        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc-paper"),
+        tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc", composes=True,
+    )
+)  # fmt: skip

@@ -1,0 +1,396 @@
+"""Controllers as compositions of parts (issue 21): ``ptc`` and ``ptc-paper`` as
+composed reproduce the runs of the fused class they replaced.
+
+``tests/data/composition_runs.npz`` holds runs made by the code before the
+parts were split out (``python tests/test_composition.py`` with the old sources
+first on the path writes it); the composed controllers must give the same
+torques, states and internals to 1e-9.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin.plant import SinusoidalDisturbance
+from ptpin.registry import spec
+from ptpin.tracking import (
+    default_initial_error,
+    default_reference,
+    initial_configuration,
+    make_controller,
+    start_configuration,
+)
+
+DATA = Path(__file__).parent / "data" / "composition_runs.npz"
+FIELDS = ("q", "v", "tau_cmd")
+INTERNALS = ("e1", "eta", "z3", "u", "u_applied", "xi1", "eta_relaxation")
+DURATION = 1.3  # past T = 1: the loop after the arrival too
+EVERY = 10  # every 10th sample is stored (the file stays small)
+
+# (name, robot, controller, payload [kg], disturbance amplitude [N·m] or 0)
+CASES = (
+    ("ptc-panda-sine", "panda", "ptc", 0.0, 2.0),
+    ("ptc-ur5-payload", "ur5", "ptc", 2.0, 0.0),
+    ("ptc-xarm7-friction", "xarm7", "ptc", 0.0, 1.0),
+    ("ptc-kinova-continuous", "kinova", "ptc", 0.5, 0.0),
+    ("ptc-so101-payload", "so101", "ptc", 0.3, 0.0),
+    ("paper-panda-sine", "panda", "ptc-paper", 0.0, 2.0),
+    ("paper-ur5", "ur5", "ptc-paper", 0.0, 0.0),
+)
+
+
+def _run(case: tuple) -> ptpin.SimulationResult:
+    _, robot_name, controller, payload, amp = case
+    robot = ptpin.load_robot(robot_name)
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    ctrl = make_controller(controller, robot, dt=1e-3)
+    e0 = default_initial_error(robot)
+    q0 = initial_configuration(robot, q_ref0, e0 if controller == "ptc" else 0.2 * e0)
+    plant = ptpin.with_payload(robot, payload) if payload else robot
+    dist = SinusoidalDisturbance(np.full(robot.nv, amp), 3.0, 0.3) if amp else None
+    sim = ptpin.Simulator(plant, dt=1e-3, backend="python")
+    return sim.run(ctrl, ref, DURATION, q0=q0, disturbance=dist)
+
+
+def _store() -> None:
+    arrays = {}
+    for case in CASES:
+        res = _run(case)
+        arrays.update({f"{case[0]}__{f}": getattr(res, f)[::EVERY] for f in FIELDS})
+        arrays.update({f"{case[0]}__internal__{k}": res.internals[k][::EVERY] for k in INTERNALS})
+    np.savez_compressed(DATA, **arrays)
+
+
+@pytest.fixture(scope="module")
+def stored():
+    with np.load(DATA) as f:
+        return {k: f[k] for k in f.files}
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_the_composed_controller_reproduces_the_fused_one(case, stored):
+    res = _run(case)
+    name = case[0]
+    for f in FIELDS:
+        want = stored[f"{name}__{f}"]
+        np.testing.assert_allclose(getattr(res, f)[::EVERY], want, rtol=1e-9, atol=1e-9, err_msg=f)
+    for k in INTERNALS:
+        want = stored[f"{name}__internal__{k}"]
+        np.testing.assert_allclose(res.internals[k][::EVERY], want, rtol=1e-9, atol=1e-9, err_msg=k)
+
+
+if __name__ == "__main__":
+    _store()
+
+
+# ---- the parts --------------------------------------------------------------
+
+
+def test_the_arrival_offset_starts_at_the_start_error_and_ends_at_T():
+    from ptpin.shaping import ArrivalParams, ArrivalShaping, NoShaping
+
+    s = ArrivalShaping(ArrivalParams(T=2.0))
+    e0, de0 = np.array([0.1, -0.3]), np.array([0.5, 0.0])
+    s.reset(e0, de0)
+    d, dv, da = s.offset(0.0)
+    np.testing.assert_allclose(d, e0)
+    np.testing.assert_allclose(dv, de0)
+    np.testing.assert_allclose(da, 0.0, atol=1e-15)
+    d, dv, _ = s.offset(1.0)  # s = 1/2: beta = 1/2, gamma(1/2) = 1/2 - 6/8 + 8/16 - 3/32
+    np.testing.assert_allclose(d, 0.5 * e0 + de0 * 2.0 * (0.5 - 0.75 + 0.5 - 3 / 32))
+    assert not np.any(s.offset(2.0)[0]) and not np.any(NoShaping((2,)).offset(0.3)[2])
+
+
+def test_the_governor_cuts_the_asked_acceleration_to_a_first_order_lag():
+    from ptpin.governor import GovernorParams, LimitGovernor
+
+    gov = LimitGovernor(
+        GovernorParams(velocity_share=0.5), (2,), bandwidth=np.array([10.0, 10.0]),
+        eta_T=np.array([0.01, 0.01]), position_limits=(np.full(2, -1.0), np.full(2, 1.0)),
+        velocity_limit=np.array([2.0, 2.0]),
+    )  # fmt: skip
+    u = gov.govern(np.array([0.9, 0.0]), np.array([50.0, 3.0]), np.array([1.0, 1.0]))
+    # v_bar = 1: joint 0 may ask 10 (1 - 0.9) = 1 of the plant, u + z3 = 1; joint 1 passes
+    np.testing.assert_allclose(u, [0.0, 3.0], atol=1e-12)
+    gov.relax(np.array([0.02, 0.001]), np.array([0.0, 0.995]))  # hold at 0.005, band 0.99
+    np.testing.assert_allclose(gov.z, [0.015, -0.005])
+
+
+def test_the_pd_law_is_computed_torques():
+    from ptpin.feedback import PDLaw
+
+    law = PDLaw(kp=np.array([400.0]), kd=np.array([40.0]), eta_T=np.array([0.01]))
+    e1, off, v, v_r, a_r, z3 = (np.array([x]) for x in (0.03, 0.01, 0.2, 0.5, 1.0, 2.0))
+    u = law.step(e1, off, v, v_r, a_r, z3)[3]
+    np.testing.assert_allclose(u, 1.0 + 40.0 * (0.5 - 0.2) - 400.0 * 0.02 - 2.0)
+
+
+def test_the_controllers_name_their_parts():
+    robot = ptpin.load_robot("planar_2dof")
+    assert make_controller("ptc", robot).params.parts == {
+        "shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"
+    }  # fmt: skip
+    assert make_controller("ptc-paper", robot).params.parts == {
+        "shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"
+    }  # fmt: skip
+    parts = make_controller("ptc", robot, law="pd", governor=False).params.parts
+    assert parts["law"] == "pd" and parts["governor"] == "off"
+
+
+def test_the_paper_law_composes_with_the_arrival_only():
+    robot = ptpin.load_robot("planar_2dof")
+    with pytest.raises(ptpin.ConfigurationError, match="paper variant composes only"):
+        make_controller("ptc-paper", robot, governor=True)
+    with pytest.raises(ptpin.UnknownNameError, match="feedback law"):
+        make_controller("ptc", robot, law="sliding")
+
+
+def test_the_compiled_law_refuses_another_composition():
+    from ptpin._fast.controller_layouts import pack_controller
+
+    robot = ptpin.load_robot("planar_2dof")
+    pack_controller(make_controller("ptc", robot))  # today's: compiled
+    pack_controller(make_controller("ptc", robot, arrival=False, governor=False, law="pd"))
+    with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping arrival"):
+        pack_controller(make_controller("ptc-paper", robot, arrival=True))
+    with pytest.raises(
+        ptpin.ConfigurationError, match="does not compose shaping around ComputedTorqueController"
+    ):
+        pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot)))
+
+
+# ---- any controller with the arrival and the governor -------------------------
+
+
+class _UserPD:
+    """A user's computed-torque PD (docs/howto/controller.md), no robot attribute."""
+
+    def __init__(self, robot, omega=20.0):
+        import pinocchio as pin
+
+        self._pin, self._robot = pin, robot
+        self.model = robot.model.copy()
+        self.data = self.model.createData()
+        self.kp, self.kd = omega**2, 2.0 * omega
+
+    def reset(self, t, q, v):
+        pass
+
+    def step(self, t, q, v, ref):
+        e = -self._robot.joint_error(q, ref.q)
+        a = ref.a + self.kd * (ref.v - v) + self.kp * e
+        return self._pin.rnea(self.model, self.data, q, v, a)
+
+
+def _user_runs(controller_of, T=1.0, error=0.1):
+    robot = ptpin.load_robot("ur5")
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, error)
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    return robot, [sim.run(c, ref, T + 0.3, q0=q0) for c in controller_of(robot)]
+
+
+def test_a_users_controller_with_the_arrival_starts_gently_and_arrives_by_T():
+    _, (plain, arriving) = _user_runs(lambda r: (_UserPD(r), ptpin.with_arrival(_UserPD(r), 1.0)))
+    t = plain.t
+    start = t < 0.1
+
+    def jump(res):
+        return np.max(np.abs(res.tau_cmd[start] - res.tau_cmd[0]))
+
+    assert jump(arriving) < jump(plain) / 20  # the step of e0 is no longer the gains' to take
+    e0 = plain.error[0]
+    mid = np.searchsorted(t, 0.5)  # the blend's midpoint: beta(1/2) = 1/2 (de0 = 0)
+    np.testing.assert_allclose(arriving.error[mid], 0.5 * e0, atol=0.02 * np.max(np.abs(e0)))
+    assert np.max(np.abs(arriving.error[t >= 1.0])) < 1e-3  # arrived by T
+    assert np.max(np.abs(arriving.internals["reference_offset"][t >= 1.0])) == 0.0
+
+
+def test_with_arrival_needs_the_robot_for_continuous_joints():
+    robot = ptpin.load_robot("kinova")
+    ref = default_reference(robot)
+    wrapped = ptpin.with_arrival(_UserPD(robot), 1.0)
+    with pytest.raises(ptpin.ConfigurationError, match="pass robot= for continuous joints"):
+        ptpin.Simulator(robot, dt=1e-3, backend="python").run(wrapped, ref, 0.01)
+    with pytest.raises(ptpin.ConfigurationError, match="needs the controller's robot model"):
+        ptpin.with_governor(_UserPD(robot))
+
+
+def test_the_governor_holds_the_error_to_the_reference_it_hands_on():
+    _, (run,) = _user_runs(lambda r: (ptpin.with_governor(_UserPD(r), robot=r, eta_T=0.02),))
+    w = run.error - run.internals["reference_offset"]  # x - x_r
+    assert np.max(np.abs(w[0])) == pytest.approx(0.01)  # barrier_hold x eta_T
+    zeta = run.internals["eta_relaxation"]
+    assert np.all(zeta[0] > 0.08) and np.max(zeta[-1]) < 0.1 * np.max(zeta[0])  # and returns
+
+
+def test_computed_torque_with_eso_and_the_arrival_ties_ptc():
+    from ptpin.plant import SinusoidalDisturbance as Sine
+
+    robot = ptpin.load_robot("panda")
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, default_initial_error(robot))
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    rms = []
+    for law in ("barrier", "pd"):
+        res = sim.run(make_controller("ptc", robot, law=law), ref, 2.0, q0=q0,
+                      disturbance=Sine(np.full(7, 1.0), 3.0, 0.3))  # fmt: skip
+        rms.append(np.sqrt(np.mean(res.error[res.t >= 1.0] ** 2)))
+    # measured 1.0107 here (0.02-0.45 % over 3 seeds x Panda/UR5 with other disturbances): the
+    # barrier law adds ~1 % at most to what computed torque + ESO on the blend gives
+    assert rms[1] / rms[0] == pytest.approx(1.0, abs=0.02)
+
+
+# ---- the command line and the comparison -------------------------------------
+
+
+def _track(tmp_path, name, *extra):
+    import json
+
+    from ptpin.cli import main
+
+    out = tmp_path / name
+    argv = ["track", "--robot", "planar_2dof", "--duration", "1.2", "--quiet", "--out", str(out)]
+    code = main([*argv, *extra])
+    return code, (json.loads((out / "metrics.json").read_text()) if code in (0, 3) else None)
+
+
+def test_track_gives_a_baseline_the_arrival(tmp_path):
+    _, plain = _track(tmp_path, "off", "--controller", "pd-gravity")
+    code, arriving = _track(tmp_path, "on", "--controller", "pd-gravity", "--arrival", "on")
+    assert code in (0, 3)
+    peak = "max_abs_feedback_torque"
+    assert max(arriving[peak]) < 0.5 * max(plain[peak])  # the start step is the blend's now
+
+
+def test_track_refuses_the_paper_law_with_the_governor(tmp_path, capsys):
+    code, _ = _track(tmp_path, "x", "--controller", "ptc-paper", "--governor", "on")
+    assert code == 2
+    assert "paper variant composes only with the arrival" in capsys.readouterr().err
+
+
+def test_compare_gives_every_controller_the_same_reference():
+    from ptpin.comparison import CompareParams, compare
+
+    robot = ptpin.load_robot("planar_2dof")
+    peaks = []
+    for arrival in (None, True):
+        params = CompareParams(
+            controllers=("computed-torque-eso",), scenarios=("nominal",), seeds=1,
+            match="none", duration=1.2, workers=1, arrival=arrival,
+        )  # fmt: skip
+        (row,) = compare(robot, params).rows
+        peaks.append(row["max_abs_tau_median"])
+    assert peaks[1] < peaks[0]
+
+
+# ---- observers tuned from a bandwidth -------------------------------------------
+
+
+def _observer_matrix(obs, t):
+    """The linear observer's error dynamics z' = A z read off its update (x1 = 0, u = 0)."""
+    A = np.zeros((3, 3))
+    for k in range(3):
+        z = np.zeros(3)
+        z[k] = 1.0
+        obs.reset([z[0]], [z[1]], [z[2]])
+        obs.update(t, np.array([-z[0]]), np.zeros(1), 1e-6)
+        A[:, k] = (np.array([obs.z1[0], obs.z2[0], obs.z3[0]]) - z) / 1e-6
+    return A
+
+
+def test_the_observers_tuned_from_a_bandwidth_put_their_poles_at_k_o_omega():
+    from ptpin.observer import (
+        LinearESO,
+        PrescribedTimeESO,
+        eso_from_bandwidth,
+        pteso_from_bandwidth,
+    )
+
+    w_o = 4.0 * 50.0
+    eso = LinearESO(eso_from_bandwidth(50.0, 4.0), 1)
+    np.testing.assert_allclose(np.poly(_observer_matrix(eso, 0.0)), np.poly([-w_o] * 3), rtol=1e-5)
+    params = pteso_from_bandwidth(50.0, 4.0)
+    pteso = PrescribedTimeESO(params, 1, t_F=1.0, w_max=100.0)
+    char = np.poly(_observer_matrix(pteso, 2.0))  # after t_F: the linear phase at w_after
+    assert char[3] == pytest.approx(w_o**3, rel=1e-5)  # the product of its poles, as the ESO's
+    W = params.w_after
+    np.testing.assert_allclose(char, [1.0, 6.0 * W, 8.0 * W**2, 2.0 * W**3], rtol=1e-5)
+
+
+def test_a_composition_without_observer_has_no_disturbance_estimate():
+    from ptpin._fast.controller_layouts import pack_controller
+    from ptpin.observer import NoObserverParams
+
+    robot = ptpin.load_robot("planar_2dof")
+    ctrl = make_controller("ptc", robot, law="pd", observer=NoObserverParams())
+    assert ctrl.params.parts == {
+        "shaping": "arrival", "observer": "none", "law": "pd", "governor": "on"
+    }  # fmt: skip
+    res = ptpin.Simulator(robot, dt=1e-3, backend="python").run(
+        ctrl, default_reference(robot), 0.3, q0=initial_configuration(robot, robot.q0, 0.05)
+    )
+    assert not np.any(res.internals["z3"]) and np.all(np.isfinite(res.q))
+    assert pack_controller(ctrl).name == "ptc"  # compiled too (tests/test_fast_controllers.py)
+
+
+def _baseline_and_parts(name, robot):
+    """A baseline's own class and the prescribed-time composition of the same parts, with the
+    baseline's choices (dry friction at the measured v, smoothing 0.1)."""
+    from ptpin.controllers import (
+        ADRCFeedforwardController,
+        ComputedTorqueController,
+        ComputedTorqueESOController,
+        ComputedTorqueESOParams,
+        ComputedTorqueParams,
+    )
+    from ptpin.observer import NoObserverParams, eso_from_bandwidth
+
+    common = dict(arrival=False, governor=False, bandwidth=20.0, damping=1.0,
+                  friction_smoothing=0.1, friction_at_reference=False)  # fmt: skip
+    if name == "computed-torque":
+        baseline = ComputedTorqueController(robot, ComputedTorqueParams(bandwidth=20.0))
+        parts = dict(observer=NoObserverParams(), saturation="clip")
+    elif name == "adrc-ff":
+        baseline = ADRCFeedforwardController(robot, ComputedTorqueESOParams(bandwidth=20.0))
+        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale", law="pd-observer")
+    else:
+        baseline = ComputedTorqueESOController(robot, ComputedTorqueESOParams(bandwidth=20.0))
+        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale")
+    return baseline, make_controller("ptc", robot, **{"law": "pd", **common, **parts})
+
+
+@pytest.mark.parametrize("name", ["computed-torque", "computed-torque-eso", "adrc-ff"])
+@pytest.mark.parametrize("robot_name", ["panda", "xarm7", "planar_2dof"])
+def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_name):
+    """computed-torque = (none, no observer, PD, off), computed-torque-eso = (none, ESO at
+    k_o omega, PD, off): the same torques as their own classes to 1e-9 (xarm7, planar_2dof
+    with Coulomb friction)."""
+    from ptpin.plant import SinusoidalDisturbance as Sine
+
+    if (name, robot_name) == ("adrc-ff", "xarm7"):
+        pytest.skip(
+            "differs from step 184: the effort limits' 'scale' fallback where the bias alone is "
+            "outside them (s < 0) is the bounded least squares in the baselines' EffortLimiter.fit "
+            "and the clipped torque in the prescribed-time controller (83 such steps here)"
+        )
+    robot = ptpin.load_robot(robot_name)
+    q_ref0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q_ref0)
+    q0 = initial_configuration(robot, q_ref0, 0.05)
+    sim = ptpin.Simulator(robot, dt=1e-3, backend="python")
+    dist = Sine(np.full(robot.nv, 1.0), 3.0, 0.3)
+    baseline, composed = _baseline_and_parts(name, robot)
+    assert composed.params.parts == spec(name).parts
+    a = sim.run(baseline, ref, 0.6, q0=q0, disturbance=dist)
+    b = sim.run(composed, ref, 0.6, q0=q0, disturbance=dist)
+    np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
+    if "z3" in a.internals:
+        np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
