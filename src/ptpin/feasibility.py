@@ -238,6 +238,7 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
     ``"arrival"`` where it is above :data:`ARRIVED_SHARE` of eta_T from T on (needed:
     that relaxation)."""
     from .arrival import SaturationRelaxation
+    from .governor import GovernorParams
 
     p, g, h = ctrl.params, ctrl.gains, ctrl.dt
     n = ctrl.robot.nv
@@ -249,7 +250,7 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
         return []
     fine = np.arange(0.0, p.T, h)
     cut = k_v * np.stack([np.interp(fine, path.t, excess[:, j]) for j in range(n)], axis=1)
-    w_r = 0.2 * k_v
+    w_r = GovernorParams().return_ratio * k_v  # the governor's own return pace
     relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
     peak = np.zeros(n)
     for c in cut:
@@ -280,7 +281,7 @@ def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, di
     from .observer import LinearESO, LinearESOParams
 
     robot, h = ctrl.robot, ctrl.dt
-    params = ctrl._observer_params
+    params = ctrl.observer_params
     if not isinstance(params, LinearESOParams):
         return np.zeros_like(v)
     model, data = robot.model, robot.model.createData()
@@ -494,13 +495,16 @@ def _rollout(
 def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, until: float):
     """The controller driving ``plant`` from (q0, v0): yields (t, q, v, tau) after each
     control step, before the plant takes it, for t < ``until`` [s]. The plant's step is
-    the simulator's own (:meth:`ptpin.Simulator.plant_for_run`: the disturbance ``dist``
-    tau_d(t, q, v) entering as in the paper's (1), the plant's friction taken implicitly,
-    the hard stops; semi-implicit Euler at the control step)."""
-    from .simulator import Simulator
+    the default simulator's (the plant of :meth:`ptpin.Simulator.plant_for_run`: the
+    disturbance ``dist`` tau_d(t, q, v) entering as in the paper's (1), the plant's
+    friction taken implicitly, the hard stops; semi-implicit Euler at the control step)."""
+    from .integrators import get_integrator
+    from .joint_stops import JointStops
+    from .plant import Plant
 
     h = ctrl.dt
-    _, plant_step = Simulator(plant, dt=h).plant_for_run(dist)
+    stops = JointStops.for_robot(plant, h, None)
+    plant_step = get_integrator("euler").stepper(Plant(plant, disturbance=dist, stops=stops), h)
     q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
     ctrl.reset(0.0, q, v, reference(0.0))
     for k in range(round(until / h)):
@@ -554,7 +558,12 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             new = out_by > worst_x
             worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
             at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
-        left = _relaxation_after(ctrl.relaxation, ctrl.params.T - window)
+        relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
+        left = (
+            np.zeros(n)
+            if relaxation is None
+            else _relaxation_after(relaxation, ctrl.params.T - window)
+        )
     names = list(robot.joint_names)
     room = ARRIVED_SHARE * np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
     found = [

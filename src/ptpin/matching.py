@@ -47,7 +47,7 @@ import numpy as np
 from ._validation import check_real
 from .controllers import pid as _pid
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
-from .registry import NAN, spec, tuned_values
+from .registry import linearised_values, spec
 from .robot import Robot
 from .tracking import CONTROLLERS
 
@@ -70,17 +70,6 @@ TUNABLE = CONTROLLERS
 SATURATION_RTOL = 0.02
 #: The PID's damping ratio (declared with the PID, :mod:`ptpin.controllers.pid`).
 PID_ZETA = _pid.PID_ZETA
-
-
-def linearised_values(ctrl: Any) -> dict[str, float]:
-    """A prescribed-time controller's tuned values, read back from its
-    linearised loop after T (the largest over joints): omega [rad/s] = its
-    omega_n, zeta, k_o (its ``observer_ratio`` where the blend's linear ESO
-    runs, nan for the PTESO), kp [1/s²], kd [1/s]."""
-    lin = ctrl.linearised_gains()
-    ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
-    omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
-    return tuned_values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
 
 
 def tune(

@@ -10,23 +10,31 @@ default bandwidth and the compiled kernel's kind that runs it (if any).
 :func:`~ptpin._fast.controller_layouts.kind_of` and the CLI read it.
 
 Each declaration sits in the controller's own module, registered when the
-module is imported (:func:`register`); every module of
-:mod:`ptpin.controllers` is imported before the registry is read, so adding
-a controller is one file there.
+module is imported (:func:`register`). :mod:`ptpin.controllers` imports every
+module of its folder, and ``import ptpin`` imports it, so the registry is full
+before anything reads it, and adding a controller is one file there. The
+registry itself imports no controller (no import circle through it).
 """
 
 from __future__ import annotations
 
-import importlib
 import math
-import pkgutil
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from .errors import ConfigurationError, UnknownNameError
 
-__all__ = ["ControllerSpec", "builder", "names", "register", "spec", "specs", "tuned_values"]
+__all__ = [
+    "ControllerSpec",
+    "builder",
+    "linearised_values",
+    "names",
+    "register",
+    "spec",
+    "specs",
+    "tuned_values",
+]
 
 NAN = float("nan")
 
@@ -35,6 +43,19 @@ def tuned_values(omega: float, zeta: float, k_o: float, kp: float, kd: float) ->
     """The tuned values a comparison reports: omega [rad/s], zeta, k_o, kp [1/s²], kd [1/s]
     (nan where a controller has no such value)."""
     return {"omega": omega, "zeta": zeta, "k_o": k_o, "kp": kp, "kd": kd}
+
+
+def linearised_values(ctrl: Any) -> dict[str, float]:
+    """A prescribed-time controller's tuned values, read back from its
+    linearised loop after T (the largest over joints): omega [rad/s] = its
+    omega_n, zeta, k_o (its ``observer_ratio`` where the blend's linear ESO
+    runs, nan for the PTESO), kp [1/s²], kd [1/s]."""
+    import numpy as np
+
+    lin = ctrl.linearised_gains()
+    ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
+    omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
+    return tuned_values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
 
 
 def builder(cls: type, params: type) -> Callable[..., Any]:
@@ -97,7 +118,6 @@ class ControllerSpec:
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
-_loaded = False
 
 
 def register(s: ControllerSpec) -> ControllerSpec:
@@ -112,21 +132,8 @@ def register(s: ControllerSpec) -> ControllerSpec:
     return s
 
 
-def _load() -> None:
-    """Import every module of :mod:`ptpin.controllers` (each registers its declarations)."""
-    global _loaded
-    if _loaded:
-        return
-    from . import controllers
-
-    for m in pkgutil.iter_modules(controllers.__path__):
-        importlib.import_module(f"{controllers.__name__}.{m.name}")
-    _loaded = True
-
-
 def specs() -> tuple[ControllerSpec, ...]:
     """Every declaration, in :attr:`ControllerSpec.rank` order."""
-    _load()
     return tuple(sorted(_REGISTRY.values(), key=lambda s: (s.rank, s.name)))
 
 
@@ -141,7 +148,6 @@ def spec(name: str) -> ControllerSpec:
     Raises:
         UnknownNameError: No controller of that name.
     """
-    _load()
     if name not in _REGISTRY:
         raise UnknownNameError("controller", str(name), names())
     return _REGISTRY[name]

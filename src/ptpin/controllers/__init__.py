@@ -1,5 +1,12 @@
 """Controllers: the paper's prescribed-time controller and the baselines
-it is compared with. All follow :class:`Controller` (``reset``, ``step``)."""
+it is compared with. All follow :class:`Controller` (``reset``, ``step``).
+
+Every module of this folder is imported here, so that each one's declarations
+reach :mod:`ptpin.registry`: a new controller is one file in this folder.
+"""
+
+import importlib as _importlib
+import pkgutil as _pkgutil
 
 from .adrc import ADRCController, ADRCParams
 from .base import Controller, ZeroTorque
@@ -31,3 +38,6 @@ __all__ = [
     "PrescribedTimeParams",
     "ZeroTorque",
 ]
+
+for _module in _pkgutil.iter_modules(__path__):
+    _importlib.import_module(f"{__name__}.{_module.name}")

@@ -89,7 +89,6 @@ from ..observer import (
     default_w_max,
 )
 from ..performance import PrescribedTimePerformance
-from ..registry import ControllerSpec, register
 from ..robot import Robot
 from ..saturation import EffortLimiter
 from ..scaling import PrescribedTimeScaling
@@ -771,6 +770,13 @@ class PrescribedTimeController(Controller):
         return paper_linearisation(g["k_alpha"], g["k_u"], g["L2"], g["eta_T"])
 
     # ---- simulator interface -------------------------------------------------
+
+    @property
+    def observer_params(self) -> Any:
+        """The observer's resolved parameters (:mod:`ptpin.observer`): the one asked
+        for, or the linear ESO the variant defaults to."""
+        return self._observer_params
+
     def reset(
         self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
     ) -> None:
@@ -1096,53 +1102,3 @@ class PrescribedTimeController(Controller):
             f"PrescribedTimeController({self.robot.name!r}, compensation={self.params.compensation!r}, "
             f"dt={self.dt}, rho_max={np.min(self.rho_max):.4g}, w_max={self.w_max:.4g})"
         )
-
-
-def _build(name: str) -> Callable[..., PrescribedTimeController]:
-    """``ptc``: the default variant (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival
-    blend) with full model compensation and bounds from the URDF
-    (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper``: the paper's laws (3)-(22)
-    (``variant="paper"``), also with full compensation."""
-
-    def build(robot: Robot, dt: float, **params: Any) -> PrescribedTimeController:
-        from ..constraints import tracking_params
-
-        options = {"compensation": "full", **params}
-        if name == "ptc-paper" and options.setdefault("variant", "paper") != "paper":
-            raise ConfigurationError(
-                f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
-                f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
-            )
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
-
-    return build
-
-
-def _tuner(name: str) -> Callable[..., tuple]:
-    def tune(robot: Robot, omega: float, dt: float, k_o: float, zeta: float) -> tuple:
-        from ..matching import linearised_values
-
-        ctrl = _build(name)(robot, dt, bandwidth=omega, damping=zeta, observer_ratio=k_o)
-        return ctrl, linearised_values(ctrl)
-
-    return tune
-
-
-register(
-    ControllerSpec(
-        name="ptc", rank=0,
-        summary="prescribed-time controller: arrival blend, ESO, barrier law, governor",
-        parts={"shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"},
-        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc"),
-        tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc", composes=True,
-    )
-)  # fmt: skip
-register(
-    ControllerSpec(
-        name="ptc-paper", rank=1,
-        summary="the paper's laws (3)-(22): PTESO, barrier backstepping with rho(t)",
-        parts={"shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"},
-        cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc-paper"),
-        tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc", composes=True,
-    )
-)  # fmt: skip
