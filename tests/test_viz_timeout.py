@@ -86,7 +86,8 @@ def test_html_inside_the_out_folder_the_run_creates_is_accepted(tmp_path, monkey
     out = tmp_path / "run"  # does not exist yet
     html = out / "anim.html"
     args = ["track", "--robot", "single_link", "--duration", "0.05", "--quiet"]
-    assert main([*args, "--out", str(out), "--html", str(html)]) == 0
+    # accepted and run; 0.05 s ends before T, so the verdict is "not evaluated" (exit 3)
+    assert main([*args, "--out", str(out), "--html", str(html)]) == 3
     assert (out / "metrics.json").is_file() and html.is_file()
     assert written == [(50, html)]  # 0.05 s at dt = 1 ms, written into the new folder
     # a folder the run does not create is still refused, before the run
