@@ -309,3 +309,30 @@ def test_a_mimic_tag_with_a_non_numeric_multiplier_names_the_joint(tmp_path):
     with pytest.raises(ptpin.URDFError, match=r"mimic joint 'cart_to_pole' of .*m\.urdf") as info:
         ptpin.load_robot(path)
     _assert_typed(info.value, path)
+
+
+# ---- sweep TOML -------------------------------------------------------------------
+TOML = b'robot = "planar_2dof"\nduration = 0.5\n\n[grid]\npayload = [0.0, 0.5]\n'
+
+
+@SETTINGS
+@given(data=st.data())
+def test_damaged_sweep_configs_load_or_raise_a_configuration_error_naming_the_file(tmp_path, data):
+    from ptpin.sweep import read_config
+
+    path = tmp_path / "sweep.toml"
+    path.write_bytes(_damage(TOML, data.draw))
+    try:
+        read_config(path)
+    except Exception as exc:
+        _assert_typed(exc, path)
+
+
+def test_a_sweep_config_that_is_not_utf8_names_the_file_and_the_byte(tmp_path):
+    from ptpin.errors import ConfigurationError
+    from ptpin.sweep import read_config
+
+    path = tmp_path / "sweep.toml"
+    path.write_bytes(b'robot = "planar_2dof"\n# \xff\xfe\n')
+    with pytest.raises(ConfigurationError, match=r"sweep.toml' is not UTF-8 text \(byte 24\)"):
+        read_config(path)

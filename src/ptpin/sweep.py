@@ -789,11 +789,15 @@ def read_config(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict
     if not path.is_file():
         raise InputFileNotFoundError(f"sweep config {str(path)!r} does not exist")
     try:
-        cfg = tomllib.loads(path.read_text())
+        cfg = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ConfigurationError(
+            f"sweep config {str(path)!r} is not UTF-8 text (byte {exc.start}): TOML is UTF-8"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigurationError(f"sweep config {str(path)!r} is not valid TOML: {exc}") from None
-    _check_config(cfg, path.name)
-    return cfg, _config_scenarios(cfg, path.name)
+    _check_config(cfg, str(path))  # errors name the file as given
+    return cfg, _config_scenarios(cfg, str(path))
 
 
 def _config_scenarios(cfg: dict, name: str) -> list[dict]:
