@@ -889,12 +889,7 @@ class _Run:
             self.state = (t, q, v)
         if first:
             self._start(t, q, v)
-        try:
-            ref = self.reference(t)
-        except Exception as exc:
-            raise _Fault(
-                "error", f"the reference raised at t = {t:.6g} s: {_what(exc)}", exc
-            ) from None
+        ref = self._reference_at(t)
         out = self._call("step", self.controller.step, (t, q, v, ref), p.step_timeout, t)
         tau, command, clipped, rated = self.stage.check(out, t)
         with lock:
@@ -917,6 +912,15 @@ class _Run:
             wake, release, done, missed, False, command, clipped, rated,
         )  # fmt: skip
 
+    def _reference_at(self, t: float) -> Any:
+        """The reference sample at t; a reference that raises is an ``"error"`` fault."""
+        try:
+            return self.reference(t)
+        except Exception as exc:
+            raise _Fault(
+                "error", f"the reference raised at t = {t:.6g} s: {_what(exc)}", exc
+            ) from None
+
     def _start(self, t: float, q: np.ndarray, v: np.ndarray) -> None:
         """The first read: the output stage for nv joints, the reference, the reset."""
         p, nv = self.p, int(np.asarray(v).size)
@@ -931,12 +935,7 @@ class _Run:
         if self.reference is None:
             start = self.model.joint_positions(q) if self.model is not None else q
             self.reference = Constant(np.array(start, dtype=float))
-        try:
-            ref = self.reference(t)
-        except Exception as exc:
-            raise _Fault(
-                "error", f"the reference raised at t = {t:.6g} s: {_what(exc)}", exc
-            ) from None
+        ref = self._reference_at(t)
         self._call("reset", _reset, (self.controller, t, q, v, ref), p.reset_timeout, t)
 
     def _call(
