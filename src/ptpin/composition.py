@@ -92,9 +92,13 @@ class ComposedController(Controller):
         robot = robot if robot is not None else getattr(inner, "robot", None)
         self.robot = robot
         self.control_dt = self.inner.control_dt
-        self._shape_spec = shaping
-        self._gov_params = governor
-        self._bandwidth = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
+        #: The parts asked for (read by :func:`with_arrival` / :func:`with_governor`):
+        #: the shaping object or None, the governor's settings or None, the loop's
+        #: bandwidth omega [rad/s] and the hold's bound eta_T [rad] (None: no governor).
+        self.shaping_spec = shaping
+        self.governor_params = governor
+        self.bandwidth = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
+        self.eta_T: np.ndarray | None = None
         if governor is not None:
             if robot is None:
                 raise ConfigurationError(
@@ -103,7 +107,7 @@ class ComposedController(Controller):
                 )
             from .constraints import default_bounds
 
-            self._eta_T = (
+            self.eta_T = (
                 np.broadcast_to(default_bounds(robot)["eta_T"], (robot.nv,)).astype(float)
                 if eta_T is None
                 else np.broadcast_to(np.asarray(eta_T, dtype=float), (robot.nv,)).copy()
@@ -116,12 +120,12 @@ class ComposedController(Controller):
     def parts(self) -> dict[str, str]:
         """Reference shaping and governor of the composition (the inner controller is the
         observer and the law)."""
-        arrival = isinstance(self._shape_spec, ArrivalShaping)
+        arrival = isinstance(self.shaping_spec, ArrivalShaping)
         return {
             "shaping": "arrival" if arrival else "none",
             "observer": "inner",
             "law": "inner",
-            "governor": "on" if self._gov_params is not None else "off",
+            "governor": "on" if self.governor_params is not None else "off",
         }
 
     def _error(self, q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
@@ -154,14 +158,14 @@ class ComposedController(Controller):
     def _start(self, ref: ReferenceSample) -> None:
         n = np.shape(ref.v)
         e0 = self._error(self._q0, np.asarray(ref.q, dtype=float))
-        self.shaping = self._shape_spec if self._shape_spec is not None else NoShaping(n)
+        self.shaping = self.shaping_spec if self.shaping_spec is not None else NoShaping(n)
         self.shaping.reset(e0, self._v0 - ref.v)
-        if self._gov_params is None:
+        if self.governor_params is None:
             self.governor: LimitGovernor | NoGovernor = NoGovernor(n)
         else:
-            w = np.full(n, self._bandwidth)
+            w = np.full(n, self.bandwidth)
             self.governor = LimitGovernor(
-                self._gov_params, n, bandwidth=w, eta_T=self._eta_T,
+                self.governor_params, n, bandwidth=w, eta_T=self.eta_T,
                 position_limits=self.robot.position_limits,
                 velocity_limit=self.robot.velocity_limit,
             )  # fmt: skip
@@ -218,13 +222,13 @@ class ComposedController(Controller):
     def describe(self) -> dict[str, Any]:
         """The parts, the arrival time and the inner controller's description."""
         out: dict[str, Any] = {"type": "ComposedController", "parts": self.parts}
-        if isinstance(self._shape_spec, ArrivalShaping):
-            out["T"] = self._shape_spec.params.T
-        if self._gov_params is not None:
+        if isinstance(self.shaping_spec, ArrivalShaping):
+            out["T"] = self.shaping_spec.params.T
+        if self.governor_params is not None:
             out["governor"] = {
-                "bandwidth": self._bandwidth,
-                "eta_T": self._eta_T.tolist(),
-                **vars(self._gov_params),
+                "bandwidth": self.bandwidth,
+                "eta_T": self.eta_T.tolist(),
+                **vars(self.governor_params),
             }
         return {**out, "inner": self.inner.describe()}
 
@@ -246,8 +250,8 @@ def with_arrival(controller: Any, T: float = 1.0, *, robot: Robot | None = None)
     if isinstance(controller, ComposedController):
         c = controller
         return ComposedController(
-            c.inner, shaping=shaping, governor=c._gov_params, robot=c.robot,
-            bandwidth=c._bandwidth, eta_T=getattr(c, "_eta_T", None),
+            c.inner, shaping=shaping, governor=c.governor_params, robot=c.robot,
+            bandwidth=c.bandwidth, eta_T=c.eta_T,
         )  # fmt: skip
     return ComposedController(controller, shaping=shaping, robot=robot)
 
@@ -274,7 +278,7 @@ def with_governor(
     if isinstance(controller, ComposedController):
         c = controller
         return ComposedController(
-            c.inner, shaping=c._shape_spec, governor=params, robot=robot or c.robot,
+            c.inner, shaping=c.shaping_spec, governor=params, robot=robot or c.robot,
             bandwidth=bandwidth, eta_T=eta_T,
         )  # fmt: skip
     return ComposedController(

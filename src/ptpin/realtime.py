@@ -728,7 +728,9 @@ class LoopRunner:
             joint_error = model.joint_error if model is not None else np.subtract
         return _Run(self, controller, robot, reference, joint_error, model).go()
 
-    def _bound(self, controller: Any, e: np.ndarray) -> np.ndarray:
+    def bound(self, controller: Any, e: np.ndarray) -> np.ndarray:
+        """The error bound [rad] a run of ``controller`` is held to at error ``e``: the
+        controller's own (its ``report()``), else ``LoopParams.error_bound`` (inf: none)."""
         own = _controller_bound(controller)
         if own is not None:
             return np.broadcast_to(own, e.shape)
@@ -902,7 +904,7 @@ class _Run:
         done = pacer.now()
         try:
             e = self.joint_error(q, ref.q)
-            bound = self.runner._bound(self.controller, e)
+            bound = self.runner.bound(self.controller, e)
         except Exception as exc:  # after the write: the row is logged, the stop follows
             self.late_fault = _Fault("error", f"the joint error or bound raised {_what(exc)}", exc)
             e, bound = np.full(tau.shape, math.nan), np.full(tau.shape, math.inf)
