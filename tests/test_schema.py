@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 
 import numpy as np
 import pytest
 
-from ptpin._fast.schema import Field, Layout, render_header
+from ptpin._fast.schema import Codes, Field, Layout, render_header
 from ptpin.errors import ConfigurationError
 
 LAYOUT = Layout("demo", (Field("T"), Field("kp", True), Field("m"), Field("kd", True)))
@@ -70,3 +71,77 @@ def test_generated_header_reads_what_pack_wrote(tmp_path):
     subprocess.run(["g++", "-std=c++17", str(src), "-o", str(exe)], check=True)
     out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
     assert out == "1.5 2 3 8 8"
+
+
+def _enums(header: str) -> dict[str, dict[str, int]]:
+    """The generated header's enums: name -> {constant: value}."""
+    out = {}
+    for name, body in re.findall(r"enum (\w+) : int \{([^}]*)\};", header):
+        pairs = (item.split("=") for item in body.split(","))
+        out[name] = {k.strip(): int(v) for k, v in pairs}
+    return out
+
+
+def test_every_dispatch_code_is_in_the_generated_header_with_its_value():
+    from ptpin._fast import controller_layouts as cl
+    from ptpin._fast import plant_layouts as pl
+    from ptpin._fast.compiler import _generated_header
+
+    enums = _enums(_generated_header())
+    expected = {
+        "Kind": {f"K_{k.upper().replace('-', '_')}": i for i, k in enumerate(cl.KINDS)}
+        | {"K_COUNT": len(cl.KINDS)},
+        "Compensation": {"C_NONE": 0, "C_GRAVITY": 1, "C_FULL": 2},
+        "ObserverKind": {f"O_{k.upper()}": v for k, v in cl._OBSERVER_KINDS.items()},
+        "Law": {f"LAW_{k.upper().replace('-', '_')}": v for k, v in cl._CODES["law"].items()},
+        "Variant": {f"V_{k.upper()}": v for k, v in cl._CODES["variant"].items()},
+        "ObserverInit": {f"INIT_{k.upper()}": v for k, v in cl._CODES["observer_init"].items()},
+        "Saturation": {f"SAT_{k.upper()}": v for k, v in cl._CODES["saturation"].items()},
+        "AdrcInertia": {f"INERTIA_{k.upper()}": v for k, v in cl._ADRC_INERTIA.items()},
+        "Feedback": {f"FEEDBACK_{k.upper()}": v for k, v in cl._FEEDBACK.items()},
+        "PtcInternal": {f"I_{k.upper()}": i for i, k in enumerate(cl.INTERNALS["ptc"])}
+        | {"I_COUNT": len(cl.INTERNALS["ptc"])},
+        "MeasureKind": {f"MEASURE_{k.upper()}": i for i, k in enumerate(pl.MEASURE_KINDS)},
+    }
+    assert enums == expected
+    # every string-valued choice the ptc block carries has its enum
+    assert {c.name for c in cl.CODES} >= {
+        "Compensation",
+        "ObserverInit",
+        "Variant",
+        "Saturation",
+        "Law",
+    }
+    assert len(cl._CODES) == 5
+
+
+def test_the_cpp_sources_name_the_generated_codes_instead_of_numbers():
+    from ptpin._fast import controller_layouts as cl
+    from ptpin._fast import plant_layouts as pl
+    from ptpin._fast.compiler import _SOURCE
+
+    sources = {p.name: p.read_text() for p in _SOURCE.parent.glob("*.[ch]pp")}
+    consts = [codes.constant(k) for codes in cl.CODES + pl.CODES for k, _ in codes.values]
+    coded = "variant|law|observer_init|saturation|compensation|obs_kind|inertia|feedback"
+    bare = [
+        rf"P\.({coded})\(\)\)?\s*(==|!=|>=|<=|>|<)\s*\d",  # a code field against a number
+        r"\b(comp|obs|kind|s\.kind)\s*(==|!=)\s*\d",  # a decoded code against a number
+        r"\bcase\s+\d+\s*:",  # a switch on a bare number
+    ]
+    for name, text in sources.items():
+        for pattern in bare:
+            assert re.search(pattern, text) is None, (name, re.search(pattern, text))
+        for const in consts:  # no hand-written copy of a generated enum
+            assert re.search(rf"enum[^;{{]*\{{[^}}]*\b{const}\b", text) is None, (name, const)
+    text = sources["controllers.cpp"] + sources["kernel.cpp"]
+    for const in ("K_PTC", "C_FULL", "O_ESO", "LAW_PD_OBSERVER", "V_BLEND", "INIT_MEASURED",
+                  "SAT_CLIP", "INERTIA_FULL", "FEEDBACK_OBSERVER", "I_RHO", "MEASURE_DELAY"):  # fmt: skip
+        assert const in text
+
+
+def test_codes_refuse_repeated_values_and_render_a_count():
+    with pytest.raises(ConfigurationError, match="repeat a name or a value"):
+        Codes.of("X", "X_", {"a": 0, "b": 0})
+    assert Codes.of("X", "X_", ("a-b", "c"), count=True).header() == (
+        "enum X : int { X_A_B = 0, X_C = 1, X_COUNT = 2 };"
+    )

@@ -91,11 +91,15 @@ def _sources() -> list[Path]:
 
 
 def _generated_header() -> str:
-    """``ptpin_layout.hpp``, the C++ views of every layout (:mod:`ptpin._fast.schema`)."""
+    """``ptpin_layout.hpp``, the C++ views of every layout and the enums of every set of
+    dispatch codes (:mod:`ptpin._fast.schema`)."""
     from . import controller_layouts, plant_layouts
     from .schema import render_header
 
-    return render_header(plant_layouts.LAYOUTS + controller_layouts.LAYOUTS)
+    return render_header(
+        plant_layouts.LAYOUTS + controller_layouts.LAYOUTS,
+        plant_layouts.CODES + controller_layouts.CODES,
+    )
 
 
 def _command(cxx: str, out: Path, gen: Path = Path("GEN")) -> list[str]:

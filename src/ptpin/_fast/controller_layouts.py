@@ -26,9 +26,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError
-from .schema import Field, Layout
+from .schema import Codes, Field, Layout
 
 __all__ = [
+    "CODES",
     "INTERNALS",
     "KINDS",
     "LAYOUTS",
@@ -155,6 +156,21 @@ INTERNALS: dict[str, tuple[str, ...]] = {
 #: Per kind, the internals that are one value per step (``report()`` gives a scalar); the
 #: compiled law writes them broadcast over the nv joints.
 SCALAR_INTERNALS: dict[str, tuple[str, ...]] = {k: () for k in KINDS} | {"ptc": ("rho", "W", "P")}
+
+#: The integer codes the compiled laws dispatch on, as the C++ sources name them: the
+#: generated header (:func:`ptpin._fast.schema.render_header`) has one enum for each.
+CODES: tuple[Codes, ...] = (
+    Codes.of("Kind", "K_", KINDS, count=True),
+    Codes.of("Compensation", "C_", _CODES["compensation"]),
+    Codes.of("ObserverInit", "INIT_", _CODES["observer_init"]),
+    Codes.of("Variant", "V_", _CODES["variant"]),
+    Codes.of("Saturation", "SAT_", _CODES["saturation"]),
+    Codes.of("Law", "LAW_", _CODES["law"]),
+    Codes.of("ObserverKind", "O_", _OBSERVER_KINDS),
+    Codes.of("AdrcInertia", "INERTIA_", _ADRC_INERTIA),
+    Codes.of("Feedback", "FEEDBACK_", _FEEDBACK),
+    Codes.of("PtcInternal", "I_", INTERNALS["ptc"], count=True),
+)
 
 
 @dataclass(frozen=True)

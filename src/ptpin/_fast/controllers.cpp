@@ -28,13 +28,9 @@ using Data = pinocchio::Data;
 using Vec = Eigen::VectorXd;
 using util::JointMap;
 
-// kinds, in the order of controller_layouts.KINDS
-enum Kind {
-  K_PD_GRAVITY, K_PTC, K_COMPUTED_TORQUE, K_PID, K_ADRC, K_ADRC_FF, K_COMPUTED_TORQUE_ESO, K_COUNT
-};
-// codes of controller_layouts._CODES / _OBSERVER_KINDS
-enum Compensation { C_NONE = 0, C_GRAVITY = 1, C_FULL = 2 };
-enum ObserverKind { O_SIGN = 0, O_LINEAR = 1, O_ESO = 2, O_NONE = 3 };
+// The kinds (K_*), the codes of the string-valued choices (C_*, O_*, LAW_*, ...) and the
+// order of the ptc internals (I_*) are enums of ptpin_layout.hpp, generated from
+// controller_layouts.CODES.
 
 using util::clip;
 
@@ -316,7 +312,7 @@ class ComputedTorqueESO final : public Controller, Owned {
       : Owned(m, params, layout::computed_torque_eso::size(m.nv)), P{block.data(), m.nv},
         fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
         use_friction(P.friction() != 0 && P.friction_active() != 0),
-        observer_feedback(P.feedback() != 0), lim(m), arm(m.armature),
+        observer_feedback(int(P.feedback()) == FEEDBACK_OBSERVER), lim(m), arm(m.armature),
         phi1(n), phi_prev(n), u(n), u_applied(n), u_prev(n), tau(n) {}
 
   int n_internals() const override { return 6; }
@@ -392,7 +388,7 @@ class ADRC final : public Controller, Owned {
       const double e = phi1[j] - joints.error(s.q, s.qd, j);
       u[j] = s.ad[j] + P.kp() * e + P.kd() * (s.vd[j] - eso.z2[j]) - eso.z3[j];
     }
-    if (P.inertia() == 0) {  // "full"
+    if (int(P.inertia()) == INERTIA_FULL) {
       if (P.friction_active() != 0)
         for (int j = 0; j < n; ++j) lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
       tau = lim.inertia_times(q, u);
@@ -409,12 +405,7 @@ class ADRC final : public Controller, Owned {
 
 // ---------------------------------------------------------------- prescribed time
 // ptpin.controllers.prescribed_time.PrescribedTimeController, variant "paper".
-// Internals in the order of controller_layouts.INTERNALS["ptc"].
-enum PtcInternal {
-  I_E1, I_ETA, I_ETA_DOT, I_XI1, I_XI2, I_ALPHA1, I_ALPHA1_HAT, I_ALPHA1_HAT_DOT, I_U, I_U_APPLIED,
-  I_Z1, I_Z2, I_Z3, I_PHI1, I_RHO, I_W, I_P, I_XI1_CLIPPED, I_XI2_CLIPPED, I_ETA_RELAXATION,
-  I_COUNT
-};
+// Internals in the order of controller_layouts.INTERNALS["ptc"] (the generated PtcInternal).
 
 class PrescribedTime final : public Controller {
   layout::ptc::View P;
@@ -450,11 +441,11 @@ class PrescribedTime final : public Controller {
   bool configure(const double* params) override {
     block.assign(params, params + layout::ptc::size(n));
     P.p = block.data();
-    blend = int(P.variant()) == 1;
+    blend = int(P.variant()) == V_BLEND;
     arrival = P.arrival() != 0;
     governor = P.governor() != 0;
-    law_pd = int(P.law()) >= 1;  // "pd" or "pd-observer" (ptpin.feedback.PDLaw)
-    pd_observer = int(P.law()) == 2;
+    law_pd = int(P.law()) == LAW_PD || int(P.law()) == LAW_PD_OBSERVER;  // ptpin.feedback.PDLaw
+    pd_observer = int(P.law()) == LAW_PD_OBSERVER;
     comp = int(P.compensation());
     obs = int(P.obs_kind());
     saturates = P.saturates() != 0;
@@ -539,7 +530,7 @@ void PrescribedTime::reset(const Sample& s) {
   if (P.auto_eta0() == 0)
     for (int j = 0; j < n; ++j)
       if (std::fabs(e1[j]) >= eta0[j]) throw std::domain_error("ptc: Assumption A2 |e1(0)| < eta0 fails");
-  if (int(P.observer_init()) == 1) {  // "measured"
+  if (int(P.observer_init()) == INIT_MEASURED) {
     bound(0.0);
     const double r = rate(0.0);
     for (int j = 0; j < n; ++j) {
@@ -637,7 +628,7 @@ void PrescribedTime::limit(const Sample& s) {
   for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
   if (!over) return;
   const Eigen::Map<const Vec> q(s.q, mc.nq), v(s.v, n);
-  if (int(P.saturation()) == 1) {  // EffortLimiter.clip: u + M^-1 (tau_fit - tau)
+  if (int(P.saturation()) == SAT_CLIP) {  // EffortLimiter.clip: u + M^-1 (tau_fit - tau)
     for (int j = 0; j < n; ++j) rhs[j] = clip(tau[j], P.effort_limit(j)) - tau[j];
     tau += rhs;
     u_obs = u_cmd + util::forward_dynamics(mc0, dc0, q, zero, rhs);
@@ -698,7 +689,7 @@ void PrescribedTime::start_blend(const Sample& s) {
     band_hi[j] = P.position_upper(j) - P.eta_T(j);
   }
   zr.setZero(); zr_v.setZero(); zr_a.setZero();
-  if (int(P.observer_init()) == 1) {
+  if (int(P.observer_init()) == INIT_MEASURED) {
     for (int j = 0; j < n; ++j) { z1[j] = joints.angle(s.q, j); z2[j] = s.v[j]; lv[j] = s.v[j]; }
   }
 }

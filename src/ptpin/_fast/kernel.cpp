@@ -47,7 +47,7 @@ class Measurement {
     for (int i = 0; i < count; ++i) {
       L::measure::View M{tables.measure + std::size_t(i) * L::measure::size(n_), n_};
       Stage s{int(M.kind()), int(M.steps()), int(M.noise_index()), {}};
-      if (s.kind == 1) s.ring.resize(std::size_t(s.steps + 1) * (nq_ + n_));
+      if (s.kind == ptpin::MEASURE_DELAY) s.ring.resize(std::size_t(s.steps + 1) * (nq_ + n_));
       stages_.push_back(std::move(s));
     }
   }
@@ -58,7 +58,7 @@ class Measurement {
     q_ = q;
     v_ = v;
     for (Stage& s : stages_) {
-      if (s.kind == 0) {
+      if (s.kind == ptpin::MEASURE_NOISE) {
         const double* row = noise_ + (std::size_t(s.noise) * calls_ + c) * 2 * n_;
         dq_ = Eigen::Map<const Vec>(row, n_);
         ptpin::util::algo::integrate(model_, q_, dq_, q1_);

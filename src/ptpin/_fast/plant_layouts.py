@@ -13,9 +13,9 @@
 
 from __future__ import annotations
 
-from .schema import Layout
+from .schema import Codes, Layout
 
-__all__ = ["ITEM", "LAYOUTS", "MEASURE", "MEASURE_KINDS", "PLANT", "RUN", "SCORES"]
+__all__ = ["CODES", "ITEM", "LAYOUTS", "MEASURE", "MEASURE_KINDS", "PLANT", "RUN", "SCORES"]
 
 PLANT = Layout.of(
     "plant",
@@ -75,6 +75,8 @@ ITEM = Layout.of(
 
 #: The measurement stages the kernel runs, by the code in MEASURE.kind.
 MEASURE_KINDS: tuple[str, ...] = ("noise", "delay")
+#: The plant's integer codes, as the C++ sources name them (the generated header's enums).
+CODES: tuple[Codes, ...] = (Codes.of("MeasureKind", "MEASURE_", MEASURE_KINDS),)
 
 #: One stage of the measurement model (:class:`ptpin.measurement.Noisy` or
 #: :class:`ptpin.measurement.Delayed`), applied at the reset and every control step,
