@@ -102,3 +102,121 @@ def test_sweep_cli_writes_csv(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('robot = "planar_2dof"\nspeed = 3\n')
     assert main(["sweep", str(bad), "--quiet"]) == 2
+
+
+def _old_direct_records(robot_name, scenarios, duration, dt):
+    """What run_scenarios gave before it read the registry: the prescribed-time batch
+    built directly (PrescribedTimeController on tracking_params, the default variant)."""
+    import numpy as np
+
+    from ptpin.batch import BatchSimulator
+    from ptpin.constraints import DEFAULT_VARIANT, tracking_params
+    from ptpin.controllers import PrescribedTimeController
+    from ptpin.plant import SinusoidalDisturbance
+    from ptpin.robot import load_robot
+    from ptpin.scores import EVALUATION_METRICS
+    from ptpin.scores import row as metric_row
+    from ptpin.tracking import default_reference, run_tracking, start_configuration
+
+    robot = load_robot(robot_name)
+    q0 = start_configuration(robot)
+    ref = default_reference(robot, q_start=q0)
+    B, n = len(scenarios), robot.nv
+    amp = np.array([float(s.get("disturbance", 0.0)) for s in scenarios])[:, None] * np.ones(n)
+    freq = np.array([float(s.get("frequency", 0.5)) for s in scenarios])[:, None]
+    theta0 = (
+        robot.joint_positions(q0)
+        + np.array([float(s.get("initial_error", 0.0)) for s in scenarios])[:, None]
+    )
+    params = [
+        tracking_params(
+            robot, dt=dt, variant=s.get("variant", DEFAULT_VARIANT),
+            **{k: tuple(np.full(n, float(s[k])).tolist()) for k in ("L2", "eta_T") if k in s},
+        )
+        for s in scenarios
+    ]  # fmt: skip
+    try:
+        ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
+    except ptpin.ConfigurationError:  # e.g. the paper law's batch and Coulomb friction
+        rows = []
+        for b, p in enumerate(params):
+            run = run_tracking(
+                robot, controller=PrescribedTimeController(robot, p, dt=dt), reference=ref,
+                duration=duration, dt=dt, plant=robot, check=False,
+                disturbance=SinusoidalDisturbance(amp[b], freq[b], 0.4 * amp[b]),
+            )  # fmt: skip
+            rows.append(metric_row(run.metrics, EVALUATION_METRICS))
+        return rows
+    res = BatchSimulator(robot, B, dt=dt).run(
+        ctrl, ref, duration, q0=np.array([robot.configuration(th) for th in theta0]),
+        disturbance=SinusoidalDisturbance(amp, freq, 0.4 * amp),
+    )  # fmt: skip
+    return res.records()
+
+
+def _same(a, b):
+    return a == b or (
+        isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b)
+    )
+
+
+def test_a_ptc_sweep_built_by_the_registry_gives_the_records_of_the_direct_construction():
+    from ptpin.sweep import run_scenarios
+
+    tasks = [
+        [{"disturbance": 1.0, "L2": 8.0}, {"initial_error": 0.02, "eta_T": 0.03}],
+        [{"variant": "paper", "disturbance": 0.5}],  # Coulomb friction: one by one
+    ]
+    for task in tasks:
+        rows = run_scenarios("planar_2dof", task, 0.4, 1e-3)
+        old = _old_direct_records("planar_2dof", task, 0.4, 1e-3)
+        for row, s, o in zip(rows, task, old, strict=True):
+            assert row["status"] == "ran" and row["error"] == ""
+            assert {k: row[k] for k in s} == s
+            assert set(o) <= set(row)
+            bad = {k: (row[k], o[k]) for k in o if not _same(row[k], o[k])}
+            assert not bad
+
+
+def test_a_registered_controller_is_swept_as_track_builds_it():
+    """computed-torque through sweep(controller=...): each scenario's record is the metrics of
+    the run make_controller + run_tracking give for its knobs."""
+    import numpy as np
+
+    from ptpin.plant import SinusoidalDisturbance
+    from ptpin.robot import load_robot
+    from ptpin.scores import EVALUATION_METRICS
+    from ptpin.scores import row as metric_row
+    from ptpin.tracking import default_reference, make_controller, run_tracking, start_configuration
+
+    scenarios = [{"bandwidth": 15.0, "disturbance": 1.0}, {"bandwidth": 30.0}]
+    with cf.ThreadPoolExecutor(max_workers=1) as ex:
+        rows = sweep(
+            "planar_2dof", scenarios, duration=0.4, executor=ex, controller="computed-torque"
+        )
+    robot = load_robot("planar_2dof")
+    q0 = start_configuration(robot)
+    for row, s in zip(rows, scenarios, strict=True):
+        a = np.full(robot.nv, s.get("disturbance", 0.0))
+        run = run_tracking(
+            robot, controller=make_controller("computed-torque", robot, bandwidth=s["bandwidth"]),
+            reference=default_reference(robot, q_start=q0), duration=0.4, dt=1e-3,
+            disturbance=SinusoidalDisturbance(a, np.full(1, 0.5), 0.4 * a), check=False,
+        )  # fmt: skip
+        want = metric_row(run.metrics, EVALUATION_METRICS)
+        assert row["status"] == "ran" and row["error"] == ""
+        assert not {k: (row[k], want[k]) for k in want if not _same(row[k], want[k])}
+    assert rows[0]["rms_e1_after_T"] != rows[1]["rms_e1_after_T"]  # the knob reached the law
+
+
+def test_a_sweep_refuses_a_knob_the_controller_does_not_have_before_any_run():
+    with pytest.raises(
+        ptpin.ConfigurationError, match="unknown sweep knob 'L2' of controller 'pid'"
+    ):
+        sweep("planar_2dof", [{"L2": 5.0}], duration=0.1, controller="pid")
+    with pytest.raises(
+        ptpin.ConfigurationError, match="'variant' of controller 'pid'; valid: payload"
+    ):
+        sweep("planar_2dof", [{"variant": "paper"}], duration=0.1, controller="pid")
+    with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'pdd'"):
+        sweep("planar_2dof", [{}], duration=0.1, controller="pdd")

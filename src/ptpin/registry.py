@@ -88,6 +88,11 @@ class ControllerSpec:
         composes: Whether it composes the arrival and the governor itself (its
             parameters ``arrival``, ``governor``); otherwise they wrap it
             (:func:`ptpin.composition.with_parts`).
+        resolve: ``(robot, dt, **params)`` -> the parameter set :attr:`build` gives
+            the class (what :func:`ptpin.check_feasibility` reads), ``None`` if the
+            package has no check for it.
+        batch: ``(robot, dt, [parameter sets])`` -> one controller of a batch of that
+            many items (:mod:`ptpin.batch`), ``None`` if it has none.
     """
 
     name: str
@@ -101,6 +106,8 @@ class ControllerSpec:
     default_bandwidth: float | None = None
     compiled: str | None = None
     composes: bool = False
+    resolve: Callable[..., Any] | None = None
+    batch: Callable[..., Any] | None = None
 
     def __post_init__(self) -> None:
         if set(self.parts) != {"shaping", "observer", "law", "governor"}:

@@ -14,10 +14,18 @@ Knobs (all optional):
 - ``variant``: the prescribed-time law, ``"blend"`` or ``"paper"`` (default
   :data:`~ptpin.constraints.DEFAULT_VARIANT`, what ``ptpin track`` runs);
 - any field of :class:`~ptpin.controllers.PrescribedTimeParams` that is a gain
-  or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint.
+  or bound (``eta_T``, ``k_alpha``, ``L2``...), applied on every joint; for
+  another controller (``sweep(..., controller=name)``), any numeric field of
+  its parameter dataclass (``kp``, ``bandwidth``...), and no ``variant``.
 
-Before it runs, each scenario is put to :func:`ptpin.check_feasibility` (as a
-single run's controller would be; a batch controller skips it), given the
+The controller is built by its declaration (:mod:`ptpin.registry`, the name given,
+default ``ptc``), as ``ptpin track --controller`` builds it: a registered controller
+can be swept; one that declares a batch (``ptc``, ``ptc-paper``) runs its tasks as
+batches, any other scenario by scenario.
+
+Before it runs, each scenario of a prescribed-time controller is put to
+:func:`ptpin.check_feasibility` (as a single run's controller would be; a batch
+controller skips it), given the
 scenario's plant and disturbance (payload included, so the paper law's start
 transient is rolled out on the arm it will drive, under the disturbance it
 will meet): a refused one is
@@ -127,23 +135,56 @@ def monte_carlo(n: int, *, seed: int = 0, **ranges: tuple[float, float]) -> list
 _FAULT = "_fault"
 
 
-def _check_knobs(knobs: Iterable[str]) -> None:
+def _knobs_of(controller: str | None) -> tuple[str, ...]:
+    """The knobs a sweep of ``controller`` takes (``None``: of any registered controller)."""
+    if controller is None:
+        from .registry import names
+
+        return tuple(dict.fromkeys(k for name in names() for k in _knobs_of(name)))
+    s = _spec(controller)
+    if s.resolve is not None:  # a prescribed-time composition: its per-joint gains
+        return (*KNOBS, *_GAINS)
+    return (*(k for k in KNOBS if k != "variant"), *_numeric_fields(s.params))
+
+
+def _spec(controller: str) -> Any:
+    from .registry import spec
+
+    return spec(controller)
+
+
+def _numeric_fields(params: type) -> tuple[str, ...]:
+    """The fields of a parameter dataclass that are one number by default."""
+    import dataclasses
+
+    return tuple(
+        f.name
+        for f in dataclasses.fields(params)
+        if isinstance(f.default, (int, float)) and not isinstance(f.default, bool)
+    )
+
+
+def _check_knobs(knobs: Iterable[str], controller: str | None = None) -> None:
+    valid = _knobs_of(controller)
     for k in knobs:
         if k == _FAULT and os.environ.get("PTPIN_TEST_HOOKS") == "1":
             continue
-        if k not in KNOBS and k not in _GAINS:
-            raise ConfigurationError(
-                f"unknown sweep knob {k!r}; valid: {', '.join((*KNOBS, *_GAINS))}"
-            )
+        if k not in valid:
+            of = "" if controller is None else f" of controller {controller!r}"
+            raise ConfigurationError(f"unknown sweep knob {k!r}{of}; valid: {', '.join(valid)}")
 
 
-def _params(robot: Any, scenario: dict[str, Any], dt: float) -> Any:
-    from .constraints import DEFAULT_VARIANT, tracking_params
-
+def _options(robot: Any, scenario: dict[str, Any], controller: str) -> dict[str, Any]:
+    """The scenario's keyword parameters of the controller's declared build: the
+    prescribed-time gains on every joint (and its ``variant``), another controller's
+    numeric fields as they are."""
+    if _spec(controller).resolve is None:
+        return {k: float(v) for k, v in scenario.items() if k not in KNOBS and k != _FAULT}
     gains = {
         k: tuple(np.full(robot.nv, float(scenario[k])).tolist()) for k in _GAINS if k in scenario
     }
-    return tracking_params(robot, dt=dt, variant=_variant(scenario, DEFAULT_VARIANT), **gains)
+    variant = _variant(scenario)
+    return gains if variant is None else {**gains, "variant": variant}
 
 
 def _variant(scenario: dict[str, Any], default: str | None = None) -> str | None:
@@ -193,18 +234,20 @@ def run_scenarios(
     duration: float,
     dt: float,
     check: bool = True,
+    controller: str = "ptc",
 ) -> list[dict[str, Any]]:
     """Run scenarios that share a plant (one task); a batch when possible.
 
-    With ``check``, each scenario is first put to :func:`ptpin.check_feasibility`
-    (the single-run controller's start check, which a batch skips); a refused one is
-    not run and its record says so (``status`` "infeasible", ``min_T``, ``finding``).
+    The controller is the registered one of that name, built by its declaration
+    (:mod:`ptpin.registry`). With ``check``, each scenario of a prescribed-time
+    controller is first put to :func:`ptpin.check_feasibility` (the single-run
+    controller's start check, which a batch skips); a refused one is not run and its
+    record says so (``status`` "infeasible", ``min_T``, ``finding``).
 
     This is the function the executor runs; it must stay importable and
     picklable (top level, plain arguments).
     """
     from .batch import BatchSimulator
-    from .controllers import PrescribedTimeController
     from .model_error import with_payload
     from .plant import SinusoidalDisturbance
     from .robot import load_robot
@@ -225,27 +268,37 @@ def run_scenarios(
     freq = np.array([float(s.get("frequency", 0.5)) for s in scenarios])[:, None]
     offset = np.array([float(s.get("initial_error", 0.0)) for s in scenarios])[:, None]
     theta0 = robot.joint_positions(q0) + offset
-    params = [_params(robot, s, dt) for s in scenarios]
-    if check:
+    decl = _spec(controller)
+    options = [_options(robot, s, controller) for s in scenarios]
+    params = None if decl.resolve is None else [decl.resolve(robot, dt, **o) for o in options]
+    if check and params is not None:
         refused = [
             _refusal(robot, (plant, dist), s, p, ref, robot.configuration(th), dt)
             for s, p, th, dist in zip(scenarios, params, theta0, _disturbances(amp, freq))
         ]
         if any(refused):
             kept = [s for s, r in zip(scenarios, refused) if r is None]
-            ran = iter(run_scenarios(robot_name, kept, duration, dt, check=False) if kept else [])
+            ran = iter(
+                run_scenarios(robot_name, kept, duration, dt, check=False, controller=controller)
+                if kept
+                else []
+            )
             return [r if r is not None else next(ran) for r in refused]
-    try:
-        sim = BatchSimulator(plant, B, dt=dt)
-        ctrl = PrescribedTimeController(robot, params, dt=dt, batch=B)
-    except ConfigurationError:
-        sim = None  # e.g. a batch controller refusing Coulomb friction: run them one by one
+    sim = None
+    if decl.batch is not None and params is not None:
+        try:
+            sim = BatchSimulator(plant, B, dt=dt)
+            ctrl = decl.batch(robot, dt, params)
+        except ConfigurationError:
+            sim = None  # e.g. a batch controller refusing Coulomb friction: run them one by one
     if sim is not None:
         q0s = np.array([robot.configuration(th) for th in theta0])
         dist = SinusoidalDisturbance(amp, freq, 0.4 * amp)  # amp sin(2 pi f t) + 0.4 amp
         res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
-    return _run_one_by_one(robot, plant, scenarios, params, ref, amp, freq, duration, dt)
+    return _run_one_by_one(
+        robot, plant, scenarios, controller, options, ref, amp, freq, duration, dt
+    )
 
 
 def _disturbances(amp: np.ndarray, freq: np.ndarray) -> list[Any]:
@@ -259,20 +312,22 @@ def _run_one_by_one(
     robot: Any,
     plant: Any,
     scenarios: Sequence[dict[str, Any]],
-    params: list[Any],
+    controller: str,
+    options: list[dict[str, Any]],
     ref: Any,
     amp: np.ndarray,
     freq: np.ndarray,
     duration: float,
     dt: float,
 ) -> list[dict[str, Any]]:
-    """The scenarios of a task one after another (a robot the batch path does not run)."""
-    from .controllers import PrescribedTimeController
-    from .tracking import run_tracking
+    """The scenarios of a task one after another (a robot or a controller the batch path
+    does not run), each controller built as ``ptpin track`` builds it
+    (:func:`ptpin.tracking.make_controller`)."""
+    from .tracking import make_controller, run_tracking
 
     rows = []
     for b, (s, dist) in enumerate(zip(scenarios, _disturbances(amp, freq))):
-        ctrl = PrescribedTimeController(robot, params[b], dt=dt)
+        ctrl = make_controller(controller, robot, dt=dt, **options[b])
         run = run_tracking(
             robot,
             controller=ctrl,
@@ -304,16 +359,20 @@ def _test_fault(fault: Any) -> None:
 
 
 def _run_isolated(
-    robot_name: str, scenarios: Sequence[dict[str, Any]], duration: float, dt: float
+    robot_name: str,
+    scenarios: Sequence[dict[str, Any]],
+    duration: float,
+    dt: float,
+    controller: str = "ptc",
 ) -> list[dict[str, Any]]:
     """Run a task; if it fails, run its scenarios one at a time and mark only the failing ones."""
     try:
-        return run_scenarios(robot_name, scenarios, duration, dt)
+        return run_scenarios(robot_name, scenarios, duration, dt, controller=controller)
     except Exception:
         rows = []
         for s in scenarios:
             try:
-                rows += run_scenarios(robot_name, [s], duration, dt)
+                rows += run_scenarios(robot_name, [s], duration, dt, controller=controller)
             except Exception as exc:
                 rows.append(
                     {
@@ -332,13 +391,14 @@ def _run_task(
     scenarios: Sequence[dict[str, Any]],
     duration: float,
     dt: float,
+    controller: str = "ptc",
 ) -> list[dict[str, Any]]:
     """The executor's entry point: leave a start marker (pid, time), then run the task."""
     try:
         Path(markers, str(task_id)).write_text(f"{os.getpid()} {time.time()}")
     except OSError:  # a remote worker without the folder: no marker, no timeout
         pass
-    return _run_isolated(robot_name, scenarios, duration, dt)
+    return _run_isolated(robot_name, scenarios, duration, dt, controller)
 
 
 def _ignore_sigint() -> None:  # pragma: no cover - runs in the workers
@@ -364,6 +424,7 @@ class _Scheduler:
     max_workers: int | None
     timeout: float | None
     deliver: Callable[[int, dict[str, Any]], None]
+    controller: str = "ptc"
     markers: str = field(default_factory=lambda: tempfile.mkdtemp(prefix="ptpin-sweep-"))
     _next_id: int = 0
 
@@ -399,7 +460,7 @@ class _Scheduler:
         futures = {
             ex.submit(
                 _run_task, self.markers, t.id, self.robot, [self.scenarios[i] for i in t.idx],
-                self.duration, self.dt,
+                self.duration, self.dt, self.controller,
             ): t
             for t in tasks
         }  # fmt: skip
@@ -524,6 +585,7 @@ def sweep(
     progress: Callable[[int, int], None] | None = None,
     timeout: float | None = None,
     on_record: Callable[[int, dict[str, Any]], None] | None = None,
+    controller: str = "ptc",
 ) -> list[dict[str, Any]]:
     """Run every scenario and return one record per scenario, in input order.
 
@@ -539,16 +601,19 @@ def sweep(
         timeout: Wall-clock limit per scenario [s] (``None``: none).
         on_record: Called with (index, record) as each scenario finishes, in
             the calling process (e.g. to append it to a :class:`Journal`).
+        controller: A registered controller's name (:func:`ptpin.registry.names`).
 
     Raises:
-        ConfigurationError: A bad knob, batch size or timeout.
+        ConfigurationError: A bad knob (for that controller), batch size or timeout.
+        UnknownNameError: An unknown controller or variant.
         KeyboardInterrupt: Interrupted; the records delivered so far went to ``on_record``.
     """
     from ._validation import check_real
 
     scenarios = [dict(s) for s in scenarios]
+    _spec(controller)  # an unknown name is refused before any run
     for s in scenarios:
-        _check_knobs(s)
+        _check_knobs(s, controller)
         if "variant" in s:
             _check_variant(s["variant"])
     if not (isinstance(batch_size, int) and batch_size >= 1):
@@ -566,7 +631,9 @@ def sweep(
         if progress is not None:
             progress(sum(r is not None for r in out), len(out))
 
-    sched = _Scheduler(robot, scenarios, duration, dt, executor, max_workers, timeout, deliver)
+    sched = _Scheduler(
+        robot, scenarios, duration, dt, executor, max_workers, timeout, deliver, controller
+    )
     sched.run([sched.task(idx) for idx in _group(scenarios, batch_size)])
     return [r if r is not None else {**scenarios[i], "error": "not run"} for i, r in enumerate(out)]
 

@@ -26,22 +26,36 @@ from .prescribed_time import PrescribedTimeController, PrescribedTimeParams
 __all__: list[str] = []
 
 
-def _build(name: str) -> Callable[..., PrescribedTimeController]:
+def _resolve(name: str) -> Callable[..., PrescribedTimeParams]:
     """``ptc``: the default variant (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival
     blend) with full model compensation and bounds from the URDF
     (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper``: the paper's laws (3)-(22)
     (``variant="paper"``), also with full compensation."""
 
-    def build(robot: Robot, dt: float, **params: Any) -> PrescribedTimeController:
+    def resolve(robot: Robot, dt: float, **params: Any) -> PrescribedTimeParams:
         options = {"compensation": "full", **params}
         if name == "ptc-paper" and options.setdefault("variant", "paper") != "paper":
             raise ConfigurationError(
                 f"controller 'ptc-paper' is the paper's laws (variant 'paper'), got "
                 f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
             )
-        return PrescribedTimeController(robot, tracking_params(robot, dt=dt, **options), dt=dt)
+        return tracking_params(robot, dt=dt, **options)
+
+    return resolve
+
+
+def _build(name: str) -> Callable[..., PrescribedTimeController]:
+    """The controller of :func:`_resolve`'s parameters."""
+
+    def build(robot: Robot, dt: float, **params: Any) -> PrescribedTimeController:
+        return PrescribedTimeController(robot, _resolve(name)(robot, dt, **params), dt=dt)
 
     return build
+
+
+def _batch(robot: Robot, dt: float, params: list[PrescribedTimeParams]) -> PrescribedTimeController:
+    """One controller of a batch of ``len(params)`` items (sets that differ in gains only)."""
+    return PrescribedTimeController(robot, params, dt=dt, batch=len(params))
 
 
 def _tuner(name: str) -> Callable[..., tuple]:
@@ -59,6 +73,7 @@ register(
         parts={"shaping": "arrival", "observer": "eso", "law": "barrier", "governor": "on"},
         cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc"),
         tune=_tuner("ptc"), default_bandwidth=None, compiled="ptc", composes=True,
+        resolve=_resolve("ptc"), batch=_batch,
     )
 )  # fmt: skip
 register(
@@ -68,5 +83,6 @@ register(
         parts={"shaping": "none", "observer": "pteso", "law": "barrier-paper", "governor": "off"},
         cls=PrescribedTimeController, params=PrescribedTimeParams, build=_build("ptc-paper"),
         tune=_tuner("ptc-paper"), default_bandwidth=None, compiled="ptc", composes=True,
+        resolve=_resolve("ptc-paper"), batch=_batch,
     )
 )  # fmt: skip
