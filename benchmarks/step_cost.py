@@ -18,14 +18,20 @@ Records (one JSON line each with ``--json``; keys ``backend``, ``controller``,
 - ``python`` / ``user-computed-torque``: that same controller written as a
   user's object (``reset``/``step``) run by the Python ``Simulator`` with full
   logging, its plant's URDF damping and saturation; with ``ratio_to_hand_loop``
-  (target <= 1.3).
+  (target <= 1.3);
+- with ``--compositions``, ``compiled`` / ``ptc+<part>`` (sinusoid): the compiled
+  ``ptc`` with one part changed (:data:`COMPOSITIONS`: the arrival off, the
+  governor off, the PD law, the PD law on the observer's states, no observer).
+
+Targets (``target_ratio``, issue 21): compiled ``ptc`` <= 2 bare ``pin.aba``,
+every other compiled composition (the baselines and the ``ptc+<part>``) <= 2.5.
 
 Panda 7-DOF, 1 kHz, the default reference of ``ptpin track`` (a sinusoid).
 The cases run interleaved, best of ``--repeats`` each (a shared machine's
 load moves all of them together).
 
     python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--repeats 9] [--json]
-        [--no-compiled]  (the Python and hand-loop records only)
+        [--no-compiled]  (the Python and hand-loop records only) [--compositions]
 """
 
 from __future__ import annotations
@@ -40,6 +46,25 @@ import ptpin
 from ptpin import fast
 
 KP, KD = 400.0, 40.0  # computed torque at 20 rad/s, critically damped
+
+
+def _compositions() -> dict[str, dict]:
+    from ptpin.observer import NoObserverParams
+
+    return {
+        "arrival-off": {"arrival": False},
+        "governor-off": {"governor": False},
+        "law-pd": {"law": "pd"},
+        "pd-observer": {"law": "pd-observer"},
+        "observer-none": {"observer": NoObserverParams()},
+    }
+
+
+#: The parts changed in the ``--compositions`` cases: make_controller("ptc", **parts).
+COMPOSITIONS = _compositions()
+#: Largest ratio to bare ``pin.aba`` per compiled controller (others: ``TARGET_OTHER``).
+TARGETS = {"ptc": 2.0}
+TARGET_OTHER = 2.5
 
 
 class UserComputedTorque:
@@ -119,8 +144,27 @@ def compiled_cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str
     return out
 
 
+def composition_cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, str], object]:
+    """("compiled", "ptc+<part>/sinusoid") for every part of :data:`COMPOSITIONS`."""
+    from ptpin.tracking import make_controller
+
+    sim = ptpin.Simulator(robot, dt=dt, backend="compiled")
+    out = {}
+    for part, overrides in COMPOSITIONS.items():
+        why = fast.unsupported(sim, make_controller("ptc", robot, dt=dt, **overrides), ref, None)
+        if why is not None:
+            raise SystemExit(f"ptc+{part} is not compiled: {why}")
+
+        def run(overrides=overrides):
+            ctrl = make_controller("ptc", robot, dt=dt, **overrides)
+            sim.run(ctrl, ref, steps * dt, q0=q0)
+
+        out[("compiled", f"ptc+{part}/sinusoid")] = run
+    return out
+
+
 def cases(
-    robot, q0, ref, steps: int, dt: float, compiled: bool = True
+    robot, q0, ref, steps: int, dt: float, compiled: bool = True, compositions: bool = False
 ) -> dict[tuple[str, str], object]:
     sim = ptpin.Simulator(robot, dt=dt, backend="python")
     duration = steps * dt
@@ -138,6 +182,8 @@ def cases(
     }
     if compiled and fast.available():
         out.update(compiled_cases(robot, q0, ref, steps, dt))
+        if compositions:
+            out.update(composition_cases(robot, q0, ref, steps, dt))
     return out
 
 
@@ -150,13 +196,16 @@ def main() -> None:
     ap.add_argument(
         "--no-compiled", action="store_true", help="skip the compiled cases (Python loops only)"
     )
+    ap.add_argument(
+        "--compositions", action="store_true", help="also the compiled ptc with one part changed"
+    )
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)
     dt = 1e-3
     compiled = not args.no_compiled
     if compiled and fast.available():
         fast.build(verbose=not args.json)
-    fns = cases(robot, q0, ref, args.steps, dt, compiled)
+    fns = cases(robot, q0, ref, args.steps, dt, compiled, args.compositions)
     fns[("aba", "")] = lambda: bare_aba(robot, args.steps)  # in the same rounds
     best = interleaved_best(fns, args.repeats)
     base = best.pop(("aba", "")) / args.steps * 1e6
@@ -176,7 +225,7 @@ def main() -> None:
             "ratio": round(step / base, 2),
         }
         if backend == "compiled":
-            record["target_ratio"] = 3.0
+            record["target_ratio"] = TARGETS.get(controller, TARGET_OTHER)
         if controller == "user-computed-torque":
             record.update(ratio_to_hand_loop=round(step / hand, 3), target_ratio_to_hand_loop=1.3)
         emit(record, args.json)
