@@ -42,7 +42,7 @@ def test_the_table_has_the_protocols_scenarios():
     assert names == [
         "nominal", "disturbance", "payload", "effort-limited", "noise", "slow-rate-2ms",
         "slow-rate-4ms", "latency-1", "latency-2", "initial-error", "friction-error",
-        "step-disturbance", "impulse", "low-bandwidth",
+        "step-disturbance", "impulse", "tight-bound", "low-bandwidth",
     ]  # fmt: skip
     with_mj, none = default_scenarios(True)
     assert [s.name for s in with_mj] == [*names, "mujoco-plant"] and none == ()

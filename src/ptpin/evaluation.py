@@ -83,8 +83,10 @@ __all__ = [
     "MATCHED_ON",
     "MATCHES",
     "METRICS",
+    "PART_COLUMNS",
     "Evaluation",
     "evaluate",
+    "parts_of",
     "plot",
     "to_markdown",
     "tune_all",
@@ -111,6 +113,8 @@ _ERROR_METRICS = (
 DEFAULT_BANDWIDTH: dict[str, float | None] = {s.name: s.default_bandwidth for s in specs()}
 #: What ``peak-torque`` matches (``matched_on`` in the tuned values; "none" where unmatched).
 MATCHED_ON = "max_abs_tau"
+#: The parts of each row (:func:`parts_of`).
+PART_COLUMNS = ("arrival", "observer", "feedback", "governor")
 #: Start of the "after T" metrics [s] (the prescribed-time controller's default T).
 T_AFTER = 1.0
 
@@ -128,6 +132,8 @@ class Setup:
     eta_T: np.ndarray
     bounds: dict[tuple[int, float], np.ndarray] = field(default_factory=dict)  # eta on run grids
     parts: dict[str, bool] = field(default_factory=dict)  # arrival, governor: on/off for all
+    # name -> ptc's build parameters of a composition (:mod:`ptpin.ablation`)
+    compositions: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) -> Setup:
@@ -138,21 +144,71 @@ def _setup(robot: Robot, dt: float, duration: float, k_o: float, zeta: float) ->
     return Setup(robot, dt, duration, k_o, zeta, funnel, eta_T)
 
 
-def _make(setup: Setup, name: str, omega: float | None, model: Robot, dt: float) -> tuple:
+def _make(
+    setup: Setup,
+    name: str,
+    omega: float | None,
+    model: Robot,
+    dt: float,
+    eta_T: float | None = None,
+) -> tuple:
     """(controller, tuned values) at omega, or the controller's own default if omega is None,
-    with the setup's arrival and governor (``parts``, :func:`ptpin.composition.with_parts`)."""
-    if omega is not None:
+    with the setup's arrival and governor (``parts``, :func:`ptpin.composition.with_parts`);
+    a composition of the setup (``compositions``) is ptc built with its parts; ``eta_T``
+    [rad]: the final bound of a prescribed-time controller (a ``tight-bound`` scenario)."""
+    if name in setup.compositions:
+        from .registry import spec
+
+        kw = {"bandwidth": omega, "damping": setup.zeta, "observer_ratio": setup.k_o}
+        ctrl = spec("ptc").build(model, dt, **kw, **setup.compositions[name])
+        values = linearised_values(ctrl)
+    elif omega is not None:
         ctrl, values = tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
     else:
         from .tracking import make_controller
 
         ctrl = make_controller(name, model, dt=dt)
         values = linearised_values(ctrl)
-    if setup.parts:
+    if eta_T is not None:
+        ctrl = _with_bound(ctrl, eta_T)
+    if setup.parts and name not in setup.compositions:
         from .composition import with_parts
 
         ctrl = with_parts(ctrl, **setup.parts)
     return ctrl, values
+
+
+def _with_bound(ctrl: Any, eta_T: float) -> Any:
+    """A prescribed-time controller rebuilt with the final bound eta_T [rad]; any other
+    controller as it is (it has no bound; it is scored against it)."""
+    from .controllers.prescribed_time import PrescribedTimeController
+
+    if not isinstance(ctrl, PrescribedTimeController):
+        return ctrl
+    p = ctrl.params.with_(eta_T=float(eta_T))
+    return PrescribedTimeController(ctrl.robot, p, dt=ctrl.dt, reference=ctrl.reference)
+
+
+def parts_of(setup: Setup, name: str) -> dict[str, str]:
+    """The CSV's part columns of ``name`` as the setup runs it: ``arrival`` (on/off),
+    ``observer`` (none, eso, pteso), ``feedback`` (the law: barrier, pd, ...) and
+    ``governor`` (on/off), from the registry's ``parts`` (:mod:`ptpin.registry`) with the
+    setup's --arrival/--governor, or a composition's own."""
+    from .registry import spec
+
+    if name in setup.compositions:
+        c = setup.compositions[name]
+        observer = "none" if type(c.get("observer")).__name__ == "NoObserverParams" else "eso"
+        law = c.get("law", "barrier")
+        on = {"arrival": c.get("arrival", True), "governor": c.get("governor", True)}
+    else:
+        p = spec(name).parts
+        observer, law = p["observer"], p["law"]
+        on = {"arrival": p["shaping"] == "arrival", "governor": p["governor"] == "on"}
+        on.update(setup.parts)
+    onoff = {k: "on" if v else "off" for k, v in on.items()}
+    return {"arrival": onoff["arrival"], "observer": observer, "feedback": law,
+            "governor": onoff["governor"]}  # fmt: skip
 
 
 def run_cell(
@@ -169,9 +225,14 @@ def _score_cell(
     setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
 ) -> dict[str, Any]:
     def make(model: Robot, dt: float) -> Any:
-        return _make(setup, name, omega, model, dt)[0]
+        return _make(setup, name, omega, model, dt, scenario.eta_T)[0]
 
     head = {"controller": name, "scenario": scenario.name, "seed": int(seed)}
+    if scenario.bound_scale is not None and scenario.eta_T is None:
+        raise ConfigurationError(
+            f"scenario {scenario.name!r}: its bound (bound_scale = {scenario.bound_scale:g}) "
+            "is not calibrated; run it through evaluate()"
+        )
     try:
         cell = scenario.build(setup.robot, seed, make, dt=setup.dt, duration=setup.duration)
     except ConfigurationError as exc:  # e.g. a control step too coarse for the gains
@@ -181,21 +242,27 @@ def _score_cell(
         result = cell.run()
     except SimulationDivergedError as exc:
         result, diverged_at = exc.result, float(exc.t)
-    eta = _bound(setup, result.t)
-    values = row(
-        score_result(result, T_AFTER, final_bound=setup.eta_T, eta=eta), EVALUATION_METRICS
-    )
+    eta, eta_T = _bound(setup, result.t, scenario.eta_T), setup.eta_T
+    if scenario.eta_T is not None:
+        eta_T = np.full_like(setup.eta_T, scenario.eta_T)
+    values = row(score_result(result, T_AFTER, final_bound=eta_T, eta=eta), EVALUATION_METRICS)
     if math.isfinite(diverged_at):
         values.update({m: math.inf for m in _ERROR_METRICS}, diverged=True, diverged_at=diverged_at)
     values["diverged"] = float(values["diverged"])
     return {**head, **values, "error": ""}
 
 
-def _bound(setup: Setup, t: np.ndarray) -> np.ndarray:
-    """eta(t) on the run's time grid (N, nv), cached in the setup per grid."""
-    key = (len(t), float(t[-1]) if len(t) else 0.0)
+def _bound(setup: Setup, t: np.ndarray, eta_T: float | None = None) -> np.ndarray:
+    """eta(t) on the run's time grid (N, nv), cached in the setup per grid; with ``eta_T``
+    [rad], the same funnel ending at that bound (a ``tight-bound`` scenario)."""
+    key = (len(t), float(t[-1]) if len(t) else 0.0, eta_T)
     if key not in setup.bounds:
-        setup.bounds[key] = np.array([setup.eta.value(float(x)) for x in t]).reshape(len(t), -1)
+        funnel = setup.eta
+        if eta_T is not None:
+            from dataclasses import replace
+
+            funnel = replace(funnel, eta_T=float(eta_T))
+        setup.bounds[key] = np.array([funnel.value(float(x)) for x in t]).reshape(len(t), -1)
     return setup.bounds[key]
 
 
@@ -375,6 +442,8 @@ class _Runner:
         s = self.setup
         what = f"{s.robot.name} nv={s.robot.nv} mass={s.robot.total_mass!r} dt={s.dt!r} "
         what += f"duration={s.duration!r} k_o={s.k_o!r} zeta={s.zeta!r}"
+        if s.compositions:
+            what += f" compositions={sorted((k, repr(v)) for k, v in s.compositions.items())}"
         return {"args": [repr(a) if isinstance(a, Scenario) else a for a in args], "setup": what}
 
     def _kill(self) -> None:
@@ -410,7 +479,7 @@ def tune_all(
     setup = runner.setup
     robot, dt = setup.robot, setup.dt
     if match == "none":
-        return {n: _make(setup, n, DEFAULT_BANDWIDTH[n], robot, dt)[1] for n in controllers}
+        return {n: _make(setup, n, DEFAULT_BANDWIDTH.get(n), robot, dt)[1] for n in controllers}
     tuned = {n: _make(setup, n, bandwidth, robot, dt)[1] for n in controllers}
     if match == "peak-torque":
         tuned.update(_match_all(runner, controllers, bandwidth, reference, seeds, tick))
@@ -463,6 +532,7 @@ class Evaluation:
         robot: The robot's name.
         seconds: Wall time of the whole evaluation [s].
         match_seeds: ``peak-torque``: the seeds each matched peak is the median over.
+        calibration: The ``tight-bound`` calibration (:func:`evaluate`), {} if none ran.
     """
 
     rows: list[dict[str, Any]]
@@ -473,6 +543,7 @@ class Evaluation:
     seconds: float = 0.0
     metrics: tuple[str, ...] = field(default=METRICS)
     match_seeds: int = 1
+    calibration: dict[str, Any] = field(default_factory=dict)
 
 
 def _check(
@@ -480,14 +551,15 @@ def _check(
     scenarios: Sequence[Scenario],
     seeds: Sequence[int],
     matching: tuple[str, str, int | None],
+    compositions: Any = (),
 ) -> int:
     """Refuse a bad request; the number of matching seeds (None: all, ``len(seeds)``)."""
     match, reference, match_seeds = matching
     if match_seeds is None:
         match_seeds = len(seeds)
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise UnknownNameError("controller", c, CONTROLLERS)
+        if c not in CONTROLLERS and c not in compositions:
+            raise UnknownNameError("controller", c, (*CONTROLLERS, *compositions))
     if match not in MATCHES:
         raise UnknownNameError("match", match, MATCHES)
     if not controllers or not scenarios or not seeds:
@@ -527,6 +599,7 @@ def evaluate(
     journal: Any = None,
     arrival: bool | None = None,
     governor: bool | None = None,
+    compositions: dict[str, dict[str, Any]] | None = None,
 ) -> Evaluation:
     """Run and reduce the comparison (module doc).
 
@@ -558,19 +631,33 @@ def evaluate(
         arrival, governor: The prescribed-time arrival and the limit governor on (True) or
             off (False) for every controller, or each controller's own (None: ptc has both,
             the others neither; ``evaluation.md``, "Same reference, same limits").
+        compositions: Name -> the build parameters of a composition of ptc (its parts:
+            ``arrival``, ``governor``, ``law``, ``observer``; :mod:`ptpin.ablation`); these
+            names may be among ``controllers``, and ``arrival``/``governor`` leave them as
+            they are.
+
+    A scenario with a ``bound_scale`` (``tight-bound``) is calibrated first
+    (:data:`~ptpin.scenarios.CALIBRATION`: computed torque + ESO at omega under
+    ``disturbance``, every seed): its eta_T is bound_scale x the max over the seeds of
+    ``max_abs_e1_after_T``; ``Evaluation.calibration`` keeps the runs and the bound.
     """
     from .tuning import default_bandwidth
 
-    match_seeds = _check(controllers, scenarios, seeds, (match, reference, match_seeds))
+    compositions = dict(compositions or {})
+    match_seeds = _check(
+        controllers, scenarios, seeds, (match, reference, match_seeds), compositions
+    )
     start = time.perf_counter()
     omega = float(bandwidth) if bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, duration, k_o, zeta)
+    setup.compositions.update(compositions)
     setup.parts.update(
         {k: bool(v) for k, v in (("arrival", arrival), ("governor", governor)) if v is not None}
     )
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers, executor, journal)
     try:
+        scenarios, calibration = _calibrate(runner, scenarios, seeds, omega)
         tuned, runs = _run(
             runner, controllers, scenarios, seeds, match, (omega, reference, match_seeds), progress
         )
@@ -582,8 +669,38 @@ def evaluate(
         return {**values, "omega": omega}
 
     rows = _reduce(runs, tuned, controllers, scenarios, match, resamples, retune)
+    for r in rows:
+        r.update(parts_of(setup, r["controller"]))
     seconds = time.perf_counter() - start
-    return Evaluation(rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds)
+    return Evaluation(
+        rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds,
+        calibration=calibration,
+    )  # fmt: skip
+
+
+def _calibrate(runner, scenarios, seeds, omega) -> tuple[list[Scenario], dict[str, Any]]:
+    """The scenarios with every ``bound_scale`` resolved into ``eta_T`` (module doc of
+    :mod:`ptpin.scenarios`), and the calibration: controller, scenario, the max error
+    after T per seed [rad], its max and the bound per scenario [rad] ({} if none)."""
+    scaled = [sc for sc in scenarios if sc.bound_scale is not None and sc.eta_T is None]
+    if not scaled:
+        return list(scenarios), {}
+    from .scenarios import CALIBRATION
+
+    where, name = CALIBRATION
+    jobs = [(get_scenario(where), s, name, omega) for s in seeds]
+    runs = runner.map(_cell_job, run_cell, jobs, lambda: None, kind="calibration")
+    errors = {int(r["seed"]): float(r["max_abs_e1_after_T"]) for r in runs}
+    worst = max(errors.values())
+    if not math.isfinite(worst) or worst <= 0:
+        raise ConfigurationError(
+            f"the tight-bound calibration ({name} on {where}) left a max error after T of "
+            f"{worst!r} rad: no finite bound to scale"
+        )
+    bounds = {sc.name: sc.bound_scale * worst for sc in scaled}
+    out = [sc.with_(eta_T=bounds[sc.name]) if sc in scaled else sc for sc in scenarios]
+    cal = {"controller": name, "scenario": where, "omega": omega, "errors": errors}
+    return out, {**cal, "max_error": worst, "eta_T": bounds}
 
 
 def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tuple:
@@ -610,7 +727,7 @@ def _run(runner, controllers, scenarios, seeds, match, matching, progress) -> tu
 
 
 def _tunable(match: str, name: str) -> bool:
-    return match != "none" or DEFAULT_BANDWIDTH[name] is not None
+    return match != "none" or DEFAULT_BANDWIDTH.get(name) is not None
 
 
 def _omega(sc: Scenario, tuned: dict[str, dict], match: str, name: str) -> float | None:
@@ -680,6 +797,7 @@ def csv_columns() -> list[str]:
         "bandwidth",
         "zeta",
         "k_o",
+        *PART_COLUMNS,
         *columns(METRICS),
         "error",
     ]
@@ -755,6 +873,15 @@ def _scenario_table(ev: Evaluation, scenario: str, metrics: Sequence[str]) -> li
             ablation = f" {compare(a, iv[a], b, iv[b], m, paired=d)} |"
         out.append(f"| {m} | {best(iv, m, samples=samples)} |{ablation} {shown} |")
     notes = [f"- {n}: {cells[n]['error']}" for n in names if n in cells and cells[n]["error"]]
+    cal = ev.calibration
+    if scenario in cal.get("eta_T", {}):
+        notes.insert(
+            0,
+            f"- eta_T = {_fmt(cal['eta_T'][scenario])} rad for every controller here: "
+            f"{cal['eta_T'][scenario] / cal['max_error']:g} x the max error after T "
+            f"({_fmt(cal['max_error'])} rad, max over the seeds) of {cal['controller']} at "
+            f"omega = {_fmt(cal['omega'])} rad/s on {cal['scenario']}",
+        )
     own = sorted({r["tuned"]["omega"] for r in cells.values() if r.get("tuned")})
     if own:
         notes.insert(0, f"- every tunable controller runs at omega = {_fmt(own[0])} rad/s here")

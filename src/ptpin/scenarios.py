@@ -26,7 +26,11 @@ barrier should matter"): ``step-disturbance`` (a step of a A per joint at
 joint then) and ``low-bandwidth`` (every tunable controller at 10 rad/s,
 the sinusoidal disturbance and the 20 % payload together); the step's and
 the pulse's amplitude carry the seed's factor a like the sinusoid's.
-``tight-bound`` is not here yet.
+``tight-bound`` is ``disturbance`` with eta_T set to ``bound_scale`` (1.5) x the
+max error after T that computed torque + ESO at the comparison's bandwidth
+leaves under ``disturbance`` (the worst joint, the max over the seeds): a
+comparison calibrates it once per robot (:func:`ptpin.evaluation.evaluate`)
+and runs the scenario with the resolved bound in ``eta_T``.
 
 Departures from the protocol's table, stated: ``initial-error`` adds the
 alternating 0.1 rad to the per-seed U(+-0.02) draw (set ``e0=0`` for the
@@ -59,6 +63,7 @@ from .tracking import default_disturbance_amplitude, default_reference, start_co
 from .trajectories import Sinusoid, Trajectory
 
 __all__ = [
+    "CALIBRATION",
     "MUJOCO_PLANT",
     "PROTOCOL_SCENARIOS",
     "SCENARIOS",
@@ -204,6 +209,11 @@ class Scenario:
             comparison's T = 1 s by default.
         bandwidth: Every tunable controller runs at this omega [rad/s] in this
             scenario, whatever the comparison's matching; None: the matched one.
+        bound_scale: The final bound eta_T of this scenario is this many times the
+            max error after T of the calibration (module doc); None: the default eta_T.
+        eta_T: The resolved final bound [rad] of a ``bound_scale`` scenario (set by
+            the comparison's calibration; every prescribed-time controller runs
+            with it and every run is scored against it); None: not resolved.
     """
 
     name: str
@@ -224,6 +234,8 @@ class Scenario:
     pulse_width: float = 0.02
     event_time: float = EVENT_TIME
     bandwidth: float | None = None
+    bound_scale: float | None = None
+    eta_T: float | None = None
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -253,6 +265,10 @@ class Scenario:
         s(self, "event_time", check_real("event_time", self.event_time, ge=0, unit="s"))
         if self.bandwidth is not None:
             s(self, "bandwidth", check_real("bandwidth", self.bandwidth, gt=0, unit="rad/s"))
+        if self.bound_scale is not None:
+            s(self, "bound_scale", check_real("bound_scale", self.bound_scale, gt=0))
+        if self.eta_T is not None:
+            s(self, "eta_T", check_real("eta_T", self.eta_T, gt=0, unit="rad"))
         kinds = [k for k in ("disturbance", "step", "pulse") if getattr(self, k)]
         if len(kinds) > 1:
             raise ConfigurationError(
@@ -347,8 +363,12 @@ PROTOCOL_SCENARIOS: tuple[Scenario, ...] = (
     Scenario(name="friction-error", friction_error=True),
     Scenario(name="step-disturbance", step=1.0),
     Scenario(name="impulse", pulse=5.0, pulse_width=0.02),
+    Scenario(name="tight-bound", disturbance=True, bound_scale=1.5),
     Scenario(name="low-bandwidth", disturbance=True, payload_fraction=0.2, bandwidth=10.0),
 )
+#: The scenario a ``bound_scale`` calibration runs, and the controller it runs
+#: (``evaluation.md``: computed torque + ESO at the same bandwidth).
+CALIBRATION = ("disturbance", "computed-torque-eso")
 
 #: The same robot simulated by MuJoCo (needs ``Simulator(plant="mujoco")``).
 MUJOCO_PLANT = Scenario(name="mujoco-plant", plant="mujoco")
