@@ -657,6 +657,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         dt=args.dt,
         workers=args.workers,
         match_seeds=args.match_seeds,
+        ablation=args.ablation,
         **_parts(args),
     )
     robot = load_robot(args.robot, lock_joints=args.lock_joints)
@@ -687,6 +688,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     write(ev, out, params)
     journal.path.unlink(missing_ok=True)  # the run is complete: its outputs hold it
     print(to_markdown(ev, params))
+    if params.ablation:
+        from .comparison import ablation_markdown
+
+        print(ablation_markdown(ev))
+        print(f"wrote ablation.md and ablation.png to {out}")
     print(f"wrote comparison.csv, comparison.md and comparison.png to {out}")
     return EXIT_OK
 
@@ -1246,6 +1252,13 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         "distributed extra) instead of --workers local processes",
     )
     c.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
+    c.add_argument(
+        "--ablation",
+        action="store_true",
+        help="run the factorial grid of ptc's parts (arrival x observer x feedback x governor, "
+        "ptpin.ablation) at one bandwidth instead of --controllers, and write ablation.md and "
+        "ablation.png: each part's paired effect per scenario",
+    )
     _part_options(c)
 
 

@@ -47,6 +47,7 @@ __all__ = [
     "PROTOCOL_NOTES",
     "TUNED_COLUMNS",
     "CompareParams",
+    "ablation_markdown",
     "compare",
     "csv_columns",
     "csv_rows",
@@ -134,6 +135,9 @@ class CompareParams:
             (what :func:`~ptpin.evaluation.evaluate` defaults to).
         arrival, governor: The arrival and the limit governor on or off for every
             controller; None: each controller's own (:func:`~ptpin.evaluation.evaluate`).
+        ablation: Run the factorial grid of :mod:`ptpin.ablation` as the controllers
+            (at ``bandwidth``, match ``bandwidth``; no ``controllers``, ``arrival`` or
+            ``governor``: the grid sets them) and write ``ablation.md``, ``ablation.png``.
     """
 
     controllers: tuple[str, ...] | None = None
@@ -149,6 +153,7 @@ class CompareParams:
     match_seeds: int | None = None
     arrival: bool | None = None
     governor: bool | None = None
+    ablation: bool = False
 
     def __post_init__(self) -> None:
         from .evaluation import CONTROLLERS
@@ -156,6 +161,23 @@ class CompareParams:
         s = object.__setattr__
         if self.match not in MATCHES:
             raise UnknownNameError("match", str(self.match), MATCHES)
+        if self.ablation:
+            given = [
+                k
+                for k, v in (
+                    ("controllers", self.controllers),
+                    ("arrival", self.arrival),
+                    ("governor", self.governor),
+                )
+                if v is not None
+            ]
+            if self.match != "bandwidth":
+                given.append(f"match={self.match!r}")
+            if given:
+                raise ConfigurationError(
+                    "the ablation runs its own grid of parts at one matched bandwidth: "
+                    f"drop {', '.join(given)} (--controllers, --arrival, --governor, --match)"
+                )
         if self.controllers is not None:
             s(self, "controllers", tuple(self.controllers))
             if not self.controllers:
@@ -235,9 +257,19 @@ def compare(
     from .evaluation import CONTROLLERS, evaluate
 
     p = CompareParams() if params is None else params
-    return evaluate(
+    controllers, extra, ablation = p.controllers or CONTROLLERS, {}, {}
+    if p.ablation:
+        from . import ablation as abl
+        from .tuning import default_bandwidth
+
+        omega = p.bandwidth if p.bandwidth is not None else default_bandwidth(p.dt)
+        chosen, skipped = abl.grid(robot, omega, dt=p.dt)
+        controllers = tuple(c.name for c in chosen)
+        extra = {"compositions": abl.compositions(chosen, omega)}
+        ablation = {"cells": chosen, "skipped": skipped, "omega": omega, "k_o": 4.0}
+    ev = evaluate(
         robot,
-        p.controllers or CONTROLLERS,
+        controllers,
         p.selected_scenarios(),
         tuple(range(p.seeds)),
         match=p.match,
@@ -251,7 +283,10 @@ def compare(
         journal=journal,
         arrival=p.arrival,
         governor=p.governor,
+        **extra,
     )
+    ev.ablation = ablation
+    return ev
 
 
 def csv_rows(ev: Evaluation) -> list[dict[str, Any]]:
@@ -380,14 +415,41 @@ def write(
         w.writerows({k: r.get(k, "") for k in cols} for r in csv_rows(ev))
     with atomic_write(paths["md"]) as tmp:
         tmp.write_text(to_markdown(ev, params))
+    if ev.ablation:
+        paths["ablation_md"] = folder / "ablation.md"
+        with atomic_write(paths["ablation_md"]) as tmp:
+            tmp.write_text(ablation_markdown(ev))
     if not picture:
         del paths["png"]
         return paths
-    with atomic_write(paths["png"]) as tmp:
-        png = tmp.with_name(tmp.name + ".png")  # matplotlib reads the format from the suffix
-        try:
-            plot(ev, png)
-            png.replace(tmp)
-        finally:
-            png.unlink(missing_ok=True)
+    figures = [(paths["png"], plot)]
+    if ev.ablation:
+        from .ablation import effects
+        from .ablation import plot as ablation_plot
+
+        paths["ablation_png"] = folder / "ablation.png"
+        found = effects(ev.runs, ev.ablation["cells"])
+        figures.append((paths["ablation_png"], lambda _ev, path: ablation_plot(found, path)))
+    for path, draw in figures:
+        with atomic_write(path) as tmp:
+            png = tmp.with_name(tmp.name + ".png")  # matplotlib reads the format from the suffix
+            try:
+                draw(ev, png)
+                png.replace(tmp)
+            finally:
+                png.unlink(missing_ok=True)
     return paths
+
+
+def ablation_markdown(ev: Evaluation) -> str:
+    """``ablation.md`` of an ablation's evaluation (:func:`ptpin.ablation.to_markdown`)."""
+    from .ablation import effects
+    from .ablation import to_markdown as effects_markdown
+
+    a = ev.ablation
+    found = effects(ev.runs, a["cells"])
+    seeds = len({int(r["seed"]) for r in ev.runs})
+    return effects_markdown(
+        found, a["cells"], a["skipped"], robot=ev.robot, omega=a["omega"], k_o=a["k_o"],
+        seeds=seeds, calibration=ev.calibration,
+    )  # fmt: skip

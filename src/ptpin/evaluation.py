@@ -198,7 +198,8 @@ def parts_of(setup: Setup, name: str) -> dict[str, str]:
 
     if name in setup.compositions:
         c = setup.compositions[name]
-        observer = "none" if type(c.get("observer")).__name__ == "NoObserverParams" else "eso"
+        kinds = {"NoObserverParams": "none", "PTESOParams": "pteso"}
+        observer = kinds.get(type(c.get("observer")).__name__, "eso")  # absent: ptc's ESO
         law = c.get("law", "barrier")
         on = {"arrival": c.get("arrival", True), "governor": c.get("governor", True)}
     else:
@@ -533,6 +534,8 @@ class Evaluation:
         seconds: Wall time of the whole evaluation [s].
         match_seeds: ``peak-torque``: the seeds each matched peak is the median over.
         calibration: The ``tight-bound`` calibration (:func:`evaluate`), {} if none ran.
+        ablation: For an ablation (:mod:`ptpin.ablation`): its ``cells``, ``skipped``,
+            ``omega`` and ``k_o``; {} otherwise.
     """
 
     rows: list[dict[str, Any]]
@@ -544,6 +547,7 @@ class Evaluation:
     metrics: tuple[str, ...] = field(default=METRICS)
     match_seeds: int = 1
     calibration: dict[str, Any] = field(default_factory=dict)
+    ablation: dict[str, Any] = field(default_factory=dict)
 
 
 def _check(

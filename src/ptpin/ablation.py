@@ -1,0 +1,396 @@
+"""The factorial ablation of the prescribed-time controller's parts
+(``/shared/spec/evaluation.md``, "The factorial ablation").
+
+The grid is reference shaping {none, arrival} x observer {none, linear ESO,
+PTESO} x feedback {linear PD on the model-compensated error, BLF barrier}
+x governor {off, on}: 24 compositions of
+:class:`~ptpin.controllers.prescribed_time.PrescribedTimeController` (``ptc``'s
+build with the parts ``arrival``, ``observer``, ``law`` and ``governor``), all
+at the same bandwidth omega, the same damping and every observer's poles at
+k_o omega (the ESO :func:`~ptpin.observer.eso_from_bandwidth`'s, the PTESO
+:func:`~ptpin.observer.pteso_from_bandwidth`'s). :func:`grid` builds each on
+the robot and keeps those that run as asked; the others are skipped with the
+reason (:class:`Skipped`): the bandwidth-tuned laws (the blend variant) run a
+linear ESO at k_o omega in place of any PTESO, so the six PTESO cells of each
+shaping would be the ESO's twins under another name; the PTESO runs only with
+the paper's laws (``ptc-paper``: the barrier with the rho(t) schedule and no
+governor), which is a third feedback law, not one of this grid's two.
+
+:func:`effects` reduces the runs of a comparison over the grid (the cells
+as ``controllers`` of :func:`ptpin.evaluation.evaluate`, names
+:func:`Cell.name`) to the paired effect of switching each part on with the
+others fixed: per (part, scenario, metric), over every (other parts, seed)
+pair where both cells ran, the per-pair ratio on / off (a difference on - off
+for the counts :data:`COUNTS`, where 0 / 0 has no ratio), its median and the
+95 % bootstrap interval of the median (:func:`ptpin.statistics.bootstrap_median`).
+Every metric here is better lower: a part is "worth it" in a scenario where
+the interval lies wholly below 1 (below 0 for a count), "costs" where wholly
+above, and "buys nothing" where it holds 1 (0). :func:`to_markdown` and
+:func:`plot` write ``ablation.md`` and ``ablation.png``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError
+from .robot import Robot
+from .statistics import MIN_SEEDS, Interval, bootstrap_median
+
+__all__ = [
+    "COUNTS",
+    "EFFECT_METRICS",
+    "OFF",
+    "PARTS",
+    "Cell",
+    "Effect",
+    "Skipped",
+    "cells",
+    "compositions",
+    "effects",
+    "grid",
+    "plot",
+    "to_markdown",
+    "verdict",
+]
+
+#: The parts and their values; the first value of each is "off".
+PARTS: dict[str, tuple[str, ...]] = {
+    "arrival": ("off", "on"),
+    "observer": ("none", "eso", "pteso"),
+    "feedback": ("pd", "blf"),
+    "governor": ("off", "on"),
+}
+#: Per part, the (off, on) pair whose switch :func:`effects` measures.
+OFF: dict[str, tuple[str, str]] = {
+    "arrival": ("off", "on"),
+    "observer": ("none", "eso"),
+    "feedback": ("pd", "blf"),
+    "governor": ("off", "on"),
+}
+#: Counts: their paired effect is the difference on - off [samples], not a ratio.
+COUNTS = ("bound_violations", "position_limit_violations", "velocity_limit_violations")
+#: The metrics of the paired effects (all better lower).
+EFFECT_METRICS = (
+    "rms_e1_after_T",
+    "max_abs_e1_after_T",
+    "max_abs_tau",
+    "torque_total_variation",
+    *COUNTS,
+)
+#: Name prefix of the grid's cells among a comparison's controllers.
+PREFIX = "ablation"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One composition of the grid (:data:`PARTS`)."""
+
+    arrival: str
+    observer: str
+    feedback: str
+    governor: str
+
+    @property
+    def name(self) -> str:
+        """``ablation:<arrival>/<observer>/<feedback>/<governor>`` e.g. ``ablation:arrival/eso/blf/gov``."""
+        shaping = "arrival" if self.arrival == "on" else "x_d"
+        gov = "gov" if self.governor == "on" else "nogov"
+        return f"{PREFIX}:{shaping}/{self.observer}/{self.feedback}/{gov}"
+
+    @property
+    def parts(self) -> dict[str, str]:
+        return {p: getattr(self, p) for p in PARTS}
+
+    def params(self, omega: float, k_o: float) -> dict[str, Any]:
+        """ptc's build parameters of this composition at bandwidth omega [rad/s], the
+        observer's poles at k_o omega."""
+        from .observer import NoObserverParams, eso_from_bandwidth, pteso_from_bandwidth
+
+        observer: Any = {
+            "none": NoObserverParams(),
+            "eso": None,  # ptc's own: the linear ESO at k_o omega with its start window
+            "pteso": pteso_from_bandwidth(omega, k_o),
+        }[self.observer]
+        out: dict[str, Any] = {
+            "arrival": self.arrival == "on",
+            "governor": self.governor == "on",
+            "law": "barrier" if self.feedback == "blf" else "pd",
+        }
+        if observer is not None:
+            out["observer"] = observer
+        return out
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A cell of the grid that cannot run as asked, and why."""
+
+    cell: Cell
+    reason: str
+
+
+def cells() -> tuple[Cell, ...]:
+    """All 24 cells of the grid, in a fixed order."""
+    import itertools
+
+    return tuple(Cell(*values) for values in itertools.product(*PARTS.values()))
+
+
+def grid(
+    robot: Robot, omega: float, *, dt: float = 1e-3, k_o: float = 4.0, zeta: float = 1.0
+) -> tuple[tuple[Cell, ...], tuple[Skipped, ...]]:
+    """(the cells that run as asked, the skipped ones with the reason): each cell built on
+    ``robot`` at omega [rad/s]; a cell whose build is refused, or whose controller runs
+    another observer than the one asked, is skipped."""
+    from .controllers.prescribed_time import PrescribedTimeController
+    from .observer import LinearESOParams, NoObserverParams, PTESOParams
+    from .registry import spec
+
+    kinds = {"none": NoObserverParams, "eso": LinearESOParams, "pteso": PTESOParams}
+    run, skipped = [], []
+    for c in cells():
+        try:
+            ctrl = spec("ptc").build(
+                robot, dt, bandwidth=omega, damping=zeta, observer_ratio=k_o, **c.params(omega, k_o)
+            )
+        except ConfigurationError as exc:
+            skipped.append(Skipped(c, f"refused: {exc}"))
+            continue
+        assert isinstance(ctrl, PrescribedTimeController)
+        got = type(ctrl.observer_params)
+        if got is not kinds[c.observer]:
+            why = (
+                f"asked {kinds[c.observer].__name__}, runs {got.__name__}: the bandwidth-tuned "
+                "laws (variant 'blend') replace a PTESO by the linear ESO at k_o omega; the "
+                "PTESO runs only with the paper's laws (ptc-paper: the barrier with the "
+                "rho(t) schedule, no governor), a feedback law outside this grid"
+            )
+            skipped.append(Skipped(c, why))
+            continue
+        run.append(c)
+    return tuple(run), tuple(skipped)
+
+
+def compositions(
+    chosen: Sequence[Cell], omega: float, k_o: float = 4.0
+) -> dict[str, dict[str, Any]]:
+    """Name -> ptc's build parameters, for :func:`ptpin.evaluation.evaluate`'s
+    ``compositions``."""
+    return {c.name: c.params(omega, k_o) for c in chosen}
+
+
+@dataclass(frozen=True)
+class Effect:
+    """The paired effect of switching ``part`` on in ``scenario`` on ``metric``.
+
+    Attributes:
+        part, scenario, metric: What is measured.
+        kind: ``"ratio"`` (on / off) or ``"difference"`` (on - off, :data:`COUNTS`).
+        interval: The median over the pairs and its 95 % bootstrap interval.
+        pairs: The number of (other parts x seed) pairs it is over.
+    """
+
+    part: str
+    scenario: str
+    metric: str
+    kind: str
+    interval: Interval
+    pairs: int
+
+
+def pair_values(on: float, off: float, kind: str) -> float:
+    """One pair's effect: on / off (1 where both are 0, inf where only off is 0, nan
+    where both are inf), or on - off for a count."""
+    if kind == "difference":
+        return float(on - off) if math.isfinite(on) and math.isfinite(off) else math.nan
+    if off == 0.0:
+        return 1.0 if on == 0.0 else math.inf
+    if math.isinf(on) and math.isinf(off):
+        return math.nan
+    return float(on / off)
+
+
+def effects(
+    runs: Sequence[dict[str, Any]],
+    chosen: Sequence[Cell],
+    *,
+    metrics: Sequence[str] = EFFECT_METRICS,
+    resamples: int = 2000,
+) -> list[Effect]:
+    """Per part, scenario and metric, the paired effect of switching the part on
+    (module doc), from the per-run records of an evaluation over ``chosen``."""
+    by_name = {c.name: c for c in chosen}
+    value: dict[tuple[str, str, int], dict[str, float]] = {}
+    for r in runs:
+        if r["controller"] in by_name and not r.get("error"):
+            value[(r["controller"], r["scenario"], int(r["seed"]))] = r
+    scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
+    seeds = sorted({int(r["seed"]) for r in runs})
+    out = []
+    for part, (off, on) in OFF.items():
+        pairs = [
+            (c, Cell(**{**c.parts, part: on}))
+            for c in chosen
+            if getattr(c, part) == off and Cell(**{**c.parts, part: on}).name in by_name
+        ]
+        for sc in scenarios:
+            for m in metrics:
+                kind = "difference" if m in COUNTS else "ratio"
+                xs = []
+                for c_off, c_on in pairs:
+                    for s in seeds:
+                        a = value.get((c_on.name, sc, s))
+                        b = value.get((c_off.name, sc, s))
+                        if a is not None and b is not None:
+                            xs.append(pair_values(float(a[m]), float(b[m]), kind))
+                iv = bootstrap_median(xs, resamples=resamples)
+                out.append(Effect(part, sc, m, kind, iv, iv.n))
+    return out
+
+
+def verdict(e: Effect) -> str:
+    """``"worth it"`` (the interval wholly below 1, or 0 for a count), ``"costs"``
+    (wholly above), ``"buys nothing"`` (it holds the neutral value), or ``"no verdict"``
+    (fewer than :data:`~ptpin.statistics.MIN_SEEDS` pairs, or no interval)."""
+    iv, neutral = e.interval, (0.0 if e.kind == "difference" else 1.0)
+    if iv.n < MIN_SEEDS or math.isnan(iv.low) or math.isnan(iv.high):
+        return "no verdict"
+    if iv.high < neutral:
+        return "worth it"
+    if iv.low > neutral:
+        return "costs"
+    return "buys nothing"
+
+
+def _fmt(x: float) -> str:
+    if math.isnan(x):
+        return "-"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.4g}"
+
+
+def to_markdown(
+    found: Sequence[Effect],
+    chosen: Sequence[Cell],
+    skipped: Sequence[Skipped],
+    *,
+    robot: str,
+    omega: float,
+    k_o: float,
+    seeds: int,
+    calibration: dict[str, Any] | None = None,
+) -> str:
+    """``ablation.md``: the grid, the skipped cells and why, and per part a table of the
+    paired effects per scenario and metric with the verdict (module doc)."""
+    out = [
+        f"# Factorial ablation on {robot}",
+        "",
+        f"{len(chosen)} of {len(cells())} compositions of the prescribed-time controller, "
+        f"all at omega = {omega:g} rad/s, every observer's poles at k_o omega (k_o = {k_o:g}), "
+        f"{seeds} seeds each (the same seeds).",
+        "",
+        "Paired effect of switching a part on with the other parts fixed: over every "
+        "(other parts x seed) pair where both cells ran, the median of the per-pair ratio "
+        "on / off [95 % bootstrap interval]; for the violation counts "
+        f"({', '.join(COUNTS)}) the difference on - off [samples] instead (a ratio of counts "
+        "that are mostly 0 is undefined). All metrics are better lower: a part is **worth it** "
+        "where its interval lies wholly below 1 (0 for a count), **costs** where wholly "
+        "above, and **buys nothing** where the interval holds 1 (0).",
+        "",
+        "Switches: " + "; ".join(f"{p}: {a} -> {b}" for p, (a, b) in OFF.items()) + ".",
+    ]
+    if calibration:
+        for sc, eta in calibration.get("eta_T", {}).items():
+            out += [
+                "",
+                f"{sc}: eta_T = {_fmt(eta)} rad for every cell, {eta / calibration['max_error']:g}"
+                f" x the max error after T ({_fmt(calibration['max_error'])} rad, the max over "
+                f"the seeds) of {calibration['controller']} at omega = {calibration['omega']:g} "
+                f"rad/s on {calibration['scenario']}.",
+            ]
+    out += ["", "## Cells", ""]
+    out += [f"- {c.name}" for c in chosen]
+    if skipped:
+        out += ["", "Skipped:", ""]
+        out += [f"- {s.cell.name}: {s.reason}" for s in skipped]
+    metrics = list(dict.fromkeys(e.metric for e in found))
+    for part in OFF:
+        mine = [e for e in found if e.part == part]
+        if not mine:
+            continue
+        a, b = OFF[part]
+        out += [
+            "",
+            f"## {part}: {a} -> {b}",
+            "",
+            "| scenario | pairs | " + " | ".join(metrics) + " |",
+            "|---|---:|" + "---|" * len(metrics),
+        ]
+        for sc in dict.fromkeys(e.scenario for e in mine):
+            row = {e.metric: e for e in mine if e.scenario == sc}
+            n = max(e.pairs for e in row.values())
+            shown = [_effect_cell(row[m]) for m in metrics]
+            out.append(f"| {sc} | {n} | " + " | ".join(shown) + " |")
+    return "\n".join(out) + "\n"
+
+
+def _effect_cell(e: Effect) -> str:
+    iv = e.interval
+    sign = "Δ " if e.kind == "difference" else "× "
+    return f"{sign}{_fmt(iv.median)} [{_fmt(iv.low)}, {_fmt(iv.high)}] {verdict(e)}"
+
+
+def plot(found: Sequence[Effect], path: str | os.PathLike[str]) -> Path:
+    """``ablation.png``: per part (a row) and metric (a column), the paired effect's median
+    and interval per scenario; the neutral value (1, or 0 for a count) dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    parts = list(dict.fromkeys(e.part for e in found))
+    metrics = list(dict.fromkeys(e.metric for e in found))
+    scen = list(dict.fromkeys(e.scenario for e in found))
+    fig, axes = plt.subplots(
+        len(parts), len(metrics), figsize=(2.6 * len(metrics), 2.4 * len(parts) + 0.6),
+        squeeze=False,
+    )  # fmt: skip
+    y = np.arange(len(scen))
+    for i, part in enumerate(parts):
+        for j, m in enumerate(metrics):
+            ax = axes[i][j]
+            es = {e.scenario: e for e in found if e.part == part and e.metric == m}
+            kind = next(iter(es.values())).kind if es else "ratio"
+            neutral = 0.0 if kind == "difference" else 1.0
+            for k, sc in enumerate(scen):
+                e = es.get(sc)
+                if e is None or not np.isfinite([e.interval.median, e.interval.low]).all():
+                    continue
+                hi = e.interval.high if math.isfinite(e.interval.high) else e.interval.median
+                colour = {"worth it": "tab:green", "costs": "tab:red"}.get(verdict(e), "grey")
+                ax.plot([e.interval.low, hi], [k, k], color=colour, lw=2)
+                ax.plot([e.interval.median], [k], "o", color=colour, ms=3)
+            ax.axvline(neutral, ls="--", color="k", lw=0.8)
+            if kind == "ratio":
+                ax.set_xscale("log")
+            ax.set_yticks(y, scen if j == 0 else [""] * len(scen), fontsize=6)
+            ax.tick_params(axis="x", labelsize=6)
+            if i == 0:
+                ax.set_title(m + (" (on - off)" if kind == "difference" else " (on / off)"),
+                             fontsize=7)  # fmt: skip
+            if j == 0:
+                ax.set_ylabel(f"{part}: {' -> '.join(OFF[part])}", fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -1,0 +1,125 @@
+"""The factorial ablation (issue 22): the grid, the part columns, the paired effects,
+the tight-bound calibration and ``ptpin compare --ablation``."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+import ptpin
+from ptpin import ablation
+from ptpin.cli import main
+from ptpin.comparison import CompareParams, compare, write
+from ptpin.errors import ConfigurationError
+from ptpin.evaluation import PART_COLUMNS, evaluate
+from ptpin.scenarios import get_scenario
+
+SEEDS = (0, 1, 2)
+OMEGA = 50.0
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return ptpin.load_robot("planar_2dof")
+
+
+@pytest.fixture(scope="module")
+def grid_run(robot):
+    """The ablation on planar_2dof: nominal and tight-bound, 3 seeds, 1.5 s."""
+    params = CompareParams(
+        scenarios=("nominal", "tight-bound"), seeds=3, duration=1.5, workers=1, ablation=True
+    )
+    return compare(robot, params)
+
+
+def test_the_grid_has_24_cells_and_skips_the_pteso_ones_with_the_reason(robot):
+    assert len(ablation.cells()) == 24
+    assert len({c.name for c in ablation.cells()}) == 24
+    ran, skipped = ablation.grid(robot, OMEGA)
+    assert len(ran) + len(skipped) == 24
+    assert {s.cell.observer for s in skipped} == {"pteso"} and len(skipped) == 8
+    assert all("replace a PTESO by the linear ESO" in s.reason for s in skipped)
+    assert all(c.observer in ("none", "eso") for c in ran) and len(ran) == 16
+
+
+def test_every_row_carries_its_parts(robot, grid_run, tmp_path):
+    paths = write(grid_run, tmp_path, CompareParams(ablation=True), picture=False)
+    with paths["csv"].open() as fh:
+        rows = list(csv.DictReader(fh))
+    by_name = {c.name: c for c in grid_run.ablation["cells"]}
+    assert len(rows) == 16 * 2
+    for r in rows:
+        c = by_name[r["controller"]]
+        want = {
+            "arrival": c.arrival,
+            "observer": c.observer,
+            "feedback": {"blf": "barrier", "pd": "pd"}[c.feedback],
+            "governor": c.governor,
+        }
+        assert {k: r[k] for k in PART_COLUMNS} == want
+    # an ordinary comparison: the registry's parts, with --arrival applied
+    ev = evaluate(robot, ["ptc", "computed-torque-eso"], [get_scenario("nominal")], (0,),
+                  duration=1.2, workers=1, arrival=True)  # fmt: skip
+    parts = {r["controller"]: {k: r[k] for k in PART_COLUMNS} for r in ev.rows}
+    assert parts["ptc"] == {"arrival": "on", "observer": "eso", "feedback": "barrier",
+                            "governor": "on"}  # fmt: skip
+    assert parts["computed-torque-eso"] == {"arrival": "on", "observer": "eso",
+                                            "feedback": "pd", "governor": "off"}  # fmt: skip
+
+
+def test_the_paired_effect_is_the_median_of_the_per_seed_ratios(grid_run):
+    found = ablation.effects(grid_run.runs, grid_run.ablation["cells"])
+    value = {(r["controller"], r["scenario"], r["seed"]): r for r in grid_run.runs}
+    cells = grid_run.ablation["cells"]
+    for part, metric in (("feedback", "max_abs_tau"), ("observer", "rms_e1_after_T"),
+                         ("arrival", "bound_violations")):  # fmt: skip
+        off, on = ablation.OFF[part]
+        xs = []
+        for c in cells:
+            if getattr(c, part) != off:
+                continue
+            twin = ablation.Cell(**{**c.parts, part: on})
+            for s in SEEDS:
+                a = value[(twin.name, "nominal", s)][metric]
+                b = value[(c.name, "nominal", s)][metric]
+                xs.append(a - b if metric in ablation.COUNTS else a / b)
+        e = next(e for e in found if (e.part, e.scenario, e.metric) == (part, "nominal", metric))
+        assert e.pairs == len(xs) == 8 * 3
+        assert e.interval.median == pytest.approx(np.median(xs), rel=1e-12)
+        x = np.asarray(xs)
+        boot = np.median(x[np.random.default_rng(0).integers(0, x.size, (2000, x.size))], axis=1)
+        assert e.interval.low == pytest.approx(np.percentile(boot, 2.5, method="lower"))
+        assert e.interval.high == pytest.approx(np.percentile(boot, 97.5, method="higher"))
+        assert e.kind == ("difference" if metric in ablation.COUNTS else "ratio")
+
+
+def test_tight_bound_is_1_5_times_the_calibration_runs_max_error(robot, grid_run):
+    ev = evaluate(robot, ["computed-torque-eso"], [get_scenario("disturbance")], SEEDS,
+                  duration=1.5, workers=1)  # fmt: skip
+    worst = max(r["max_abs_e1_after_T"] for r in ev.runs)
+    assert grid_run.calibration["eta_T"]["tight-bound"] == pytest.approx(1.5 * worst, rel=1e-12)
+    # a prescribed-time controller runs with that bound
+    from ptpin.evaluation import _make, _setup
+
+    cell = grid_run.ablation["cells"][-1]
+    setup = _setup(robot, 1e-3, 1.5, 4.0, 1.0)
+    setup.compositions.update(ablation.compositions([cell], OMEGA))
+    ctrl = _make(setup, cell.name, OMEGA, robot, 1e-3, 1.5 * worst)[0]
+    assert np.allclose(ctrl.params.eta_T, 1.5 * worst)
+
+
+def test_compare_ablation_through_the_cli(tmp_path, capsys):
+    out = tmp_path / "abl"
+    code = main(["compare", "--robot", "planar_2dof", "--ablation", "--seeds", "3",
+                 "--duration", "1.2", "--scenarios", "nominal", "--workers", "1",
+                 "--out", str(out), "--quiet"])  # fmt: skip
+    assert code == 0
+    for name in ("comparison.csv", "comparison.md", "ablation.md", "ablation.png"):
+        assert (out / name).is_file()
+    text = (out / "ablation.md").read_text()
+    assert "16 of 24 compositions" in text and "## feedback: pd -> blf" in text
+    assert "ablation:arrival/pteso/blf/gov: asked PTESOParams" in text
+    with pytest.raises(ConfigurationError, match="drop controllers"):
+        CompareParams(ablation=True, controllers=("ptc",))
