@@ -112,7 +112,7 @@ class Cell:
     def params(self, omega: float, k_o: float) -> dict[str, Any]:
         """ptc's build parameters of this composition at bandwidth omega [rad/s], the
         observer's poles at k_o omega."""
-        from .observer import NoObserverParams, eso_from_bandwidth, pteso_from_bandwidth
+        from .observer import NoObserverParams, pteso_from_bandwidth
 
         observer: Any = {
             "none": NoObserverParams(),
