@@ -123,3 +123,21 @@ def test_compare_ablation_through_the_cli(tmp_path, capsys):
     assert "ablation:arrival/pteso/blf/gov: asked PTESOParams" in text
     with pytest.raises(ConfigurationError, match="drop controllers"):
         CompareParams(ablation=True, controllers=("ptc",))
+
+
+def test_an_ablation_resumed_from_its_journal_runs_nothing_again(robot, tmp_path, monkeypatch):
+    from ptpin import evaluation
+    from ptpin.sweep import Journal
+
+    params = CompareParams(scenarios=("nominal",), seeds=3, duration=1.2, workers=1, ablation=True)
+    journal = Journal(tmp_path / "compare.journal", of="comparison")
+    first = compare(robot, params, journal=journal)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a journaled cell ran again")
+
+    monkeypatch.setattr(evaluation, "run_cell", refuse)
+    again = compare(robot, params, journal=Journal(tmp_path / "compare.journal", of="comparison"))
+    key = lambda r: (r["controller"], r["scenario"], r["seed"])  # noqa: E731
+    assert sorted(map(key, again.runs)) == sorted(map(key, first.runs))
+    assert [r["rms_e1_after_T"] for r in again.runs] == [r["rms_e1_after_T"] for r in first.runs]
