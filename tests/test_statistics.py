@@ -155,3 +155,13 @@ def test_a_paired_verdict_where_common_seeds_separate_what_the_intervals_do_not(
     c = bootstrap_median(list(c_seeds.values()))
     v = best({"A": a, "C": c}, "rms_e1_after_T", samples={"A": a_seeds, "C": c_seeds})
     assert v.winner is None and set(v.tied) == {"A", "C"}
+
+
+def test_a_paired_difference_at_floating_point_noise_is_no_verdict():
+    base = np.linspace(1.0, 3.0, 10)
+    a, b = dict(enumerate(base)), dict(enumerate(base * (1 + 1e-9)))
+    ia, ib = bootstrap_median(base), bootstrap_median(base * (1 + 1e-9))
+    d = paired_difference(a, b)
+    assert d.high < 0  # every pair differs, by rounding
+    assert compare("A", ia, "B", ib, "rms_e1_after_T", paired=d) == NO_DIFFERENCE
+    assert best({"A": ia, "B": ib}, "rms_e1_after_T", samples={"A": a, "B": b}).winner is None

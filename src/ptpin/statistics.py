@@ -174,11 +174,14 @@ def paired_difference(
     return bootstrap_median(diff, resamples=resamples, seed=seed)
 
 
-def _paired_beats(d: Interval | None, better: str) -> bool:
-    """The paired interval of A - B wholly on A's better side of 0."""
+def _paired_beats(d: Interval | None, better: str, scale: float = 0.0) -> bool:
+    """The paired interval of A - B wholly on A's better side of 0, by more than
+    :data:`SEPARATION_RTOL` x ``scale`` (the larger median: floating-point noise between
+    otherwise identical runs is no verdict, as for separated intervals)."""
     if d is None or d.n < MIN_SEEDS:
         return False
-    return d.high < 0.0 if better == "lower" else d.low > 0.0
+    gap = SEPARATION_RTOL * abs(scale) if math.isfinite(scale) else 0.0
+    return d.high < -gap if better == "lower" else d.low > gap
 
 
 def _too_few(*cells: Interval) -> bool:
@@ -202,9 +205,10 @@ def compare(
     if _too_few(a, b):
         return NO_VERDICT
     worse = "higher" if better == "lower" else "lower"
-    if _beats(a, b, better) or _paired_beats(paired, better):
+    scale = max(abs(a.median), abs(b.median))
+    if _beats(a, b, better) or _paired_beats(paired, better, scale):
         return name_a
-    if _beats(b, a, better) or _paired_beats(paired, worse):
+    if _beats(b, a, better) or _paired_beats(paired, worse, scale):
         return name_b
     return NO_DIFFERENCE
 
@@ -257,7 +261,7 @@ def best(
         if samples is None or top not in samples or k not in samples:
             return False
         d = paired_difference(samples[top], samples[k], resamples=resamples)
-        return _paired_beats(d, better)
+        return _paired_beats(d, better, max(abs(valid[top].median), abs(valid[k].median)))
 
     rest = [k for k in valid if k != top]
     lost = [k for k in rest if not beats(k)]
