@@ -9,17 +9,17 @@ given to the check as ``ptpin track`` gives it). ptc (the blend, default bandwid
 the default reference, 1 ms, run through ``ptpin.run_tracking(check=False)`` for
 T + 1.5 s (the compiled loop when its kernel is built, as ``ptpin track``).
 
-For each cell: the check's decision at that T, then the promises the run kept,
-computed from the result alone: the bound after T (|e| <= eta_T at every sample
-t >= T) and before it (|e| <= eta_T + |delta(t)|, the bound the user set, before
-any relaxation: ``eta - eta_relaxation`` of the log), the position limits (inside
-the URDF range, no stop contact), the velocity limits, the effort limits (the
-commanded torque); and the arrival: the bound's relaxation (``eta_relaxation``,
-where a limit cut the law) over by T (at most ``ptpin.feasibility.ARRIVED_SHARE``
-= 2 % of eta_T from T on, per joint), so that from T the controller tracks x_d
-itself, the prescribed-time promise. A false accept is accepted, then a promise
-broken; a false refusal is refused, yet every promise kept. Both are counted with
-and without the arrival among the promises (``*_without_arrival``).
+For each cell: the check's decision at that T (accepted: ``report.feasible``; a
+late-arrival note: ``report.notes``), then the run's verdict, ``run.verdict``
+(:mod:`ptpin.verdict`, the one ``ptpin track`` prints): its four promises, the
+error bound as set (eta_T + |delta(t)|, eta_T from T on), the position, velocity
+and effort limits, each held or VIOLATED with its sample count. A false accept is
+accepted, then a promise VIOLATED (or the run diverged); a false refusal is
+refused, yet every promise held. Apart from the promises, the arrival: the bound's
+relaxation (``eta_relaxation``, where a limit cut the law) over by T (at most
+``ptpin.feasibility.ARRIVED_SHARE`` = 2 % of eta_T from T on, per joint); an
+accepted run that arrives late should carry the check's note, and at min_T the
+relaxation should be over by T.
 Prints one row per cell and the totals; writes ``feasibility_grid.json``
 (``--quick``: Panda and the SO-100, 0.1 and 0.4 rad, with the sine only; written to
 ``feasibility_grid_quick.json`` unless ``--out`` says otherwise).
@@ -58,34 +58,22 @@ AFTER_T = 1.5  # simulated time after T [s]
 DT = 1e-3
 
 
-def promises(result, robot, T: float, eta_T: np.ndarray) -> dict:
-    """What the run kept, from the result alone (module doc): per promise, the number of
-    samples that broke it (0 = kept), and the relaxation left at and after T."""
+def promises(run, T: float, eta_T: np.ndarray) -> dict:
+    """What the run kept, from its verdict (module doc): per promise, the samples that
+    broke it (0 = held), ``kept`` (every promise held), and the arrival: the relaxation
+    left from T on, ``arrived`` (at most ARRIVED_SHARE of eta_T on every joint)."""
+    result, verdict = run.result, run.verdict
     after = result.t >= T - 0.5 * DT
-    lo, hi = robot.position_limits
-    x = result.joint_pos
-    stops = result.stop_contact if result.stop_contact is not None else np.zeros_like(x, bool)
     relax = result.internals.get("eta_relaxation")
-    eta = result.internals.get("eta")
-    user = eta - relax if relax is not None else eta  # eta_T + |delta|: the bound the user set
-    finite = bool(np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.v)))
-    with np.errstate(invalid="ignore"):
-        out = {
-            "bound": int(np.sum(np.any(np.abs(result.error[after]) > eta_T, axis=1))),
-            "bound_before_T": int(
-                np.sum(np.any(np.abs(result.error[~after]) > user[~after] * (1 + 1e-9), axis=1))
-            ),
-            "position": int(np.sum(np.any((x < lo) | (x > hi) | stops, axis=1))),
-            "velocity": int(np.sum(np.any(np.abs(result.v) > robot.velocity_limit, axis=1))),
-            "effort": int(
-                np.sum(np.any(np.abs(result.tau_cmd) > robot.effort_limit * (1 + 1e-9), axis=1))
-            ),
-        }
-    out["kept_without_arrival"] = finite and not any(out.values())
+    out = {key: verdict[key].samples for key in ("bound", "position_limits")}
+    out.update({key: verdict[key].samples for key in ("velocity_limits", "effort_limits")})
+    out["status"] = {p.key: p.status for p in verdict.promises}
+    out["kept"] = bool(verdict.held)
     out["relaxation_after_T"] = float(np.max(relax[after])) if relax is not None else 0.0
-    out["arrived"] = bool(np.all(np.max(relax[after], axis=0) <= ARRIVED_SHARE * eta_T))
-    out["kept"] = out["kept_without_arrival"] and out["arrived"]
-    out["diverged"] = not finite
+    left = np.max(relax[after], axis=0) if relax is not None else np.zeros_like(eta_T)
+    out["relaxation_after_T_share"] = float(np.max(left / eta_T))
+    out["arrived"] = bool(np.all(left <= ARRIVED_SHARE * eta_T))
+    out["diverged"] = bool(verdict.diverged)
     out["max_abs_e_after_T"] = float(np.nanmax(np.abs(result.error[after])))
     out["rms_e_after_T"] = float(np.sqrt(np.nanmean(result.error[after] ** 2)))
     return out
@@ -125,7 +113,7 @@ def cells_for(name: str, e0: float, dist_spec: str) -> list[dict]:
             dt=DT,
             check=False,
         )
-        kept = promises(run.result, robot, T, np.asarray(run.metrics["eta_T"]))
+        kept = promises(run, T, np.asarray(run.metrics["eta_T"]))
         first = rep.findings[0] if rep.findings else None
         rows.append(
             {
@@ -137,6 +125,7 @@ def cells_for(name: str, e0: float, dist_spec: str) -> list[dict]:
                 if first is None
                 else f"{first.joint}: {first.condition} at t = {first.time:.3g} s, "
                 f"needs {first.needed:.4g}, has {first.available:.4g}",
+                "note": rep.late_arrival() or None,
                 "loop": run.result.meta.get("loop", "Python"),
                 **kept,
             }
@@ -145,7 +134,8 @@ def cells_for(name: str, e0: float, dist_spec: str) -> list[dict]:
 
 
 def totals(rows: list[dict]) -> dict:
-    """False accepts and refusals over the cells that ran; the relaxation at min_T."""
+    """False accepts and refusals over the cells that ran; the late arrivals among the
+    accepted and their notes; the relaxation at min_T."""
     ran = [r for r in rows if r.get("factor") is not None]
     accepted = [r for r in ran if r["accepted"]]
     refused = [r for r in ran if not r["accepted"]]
@@ -157,12 +147,20 @@ def totals(rows: list[dict]) -> dict:
         "refused": len(refused),
         "at_min_T": len(at_min),
         "at_min_T_relaxed_after_T": sum(not r["arrived"] for r in at_min),
+        "at_min_T_max_relaxation_share": max(
+            (r["relaxation_after_T_share"] for r in at_min), default=0.0
+        ),
     }
-    for key, suffix in (("kept", ""), ("kept_without_arrival", "_without_arrival")):
-        wrong = sum(r[key] for r in refused)
-        out["false_accepts" + suffix] = sum(not r[key] for r in accepted)
-        out["false_refusals" + suffix] = wrong
-        out["false_refusal_share" + suffix] = wrong / len(refused) if refused else 0.0
+    wrong = sum(r["kept"] for r in refused)
+    out["false_accepts"] = sum(not r["kept"] for r in accepted)
+    out["false_refusals"] = wrong
+    out["false_refusal_share"] = wrong / len(refused) if refused else 0.0
+    late = [r for r in accepted if not r["arrived"]]
+    out["accepted_late"] = len(late)
+    out["accepted_late_noted"] = sum(r["note"] is not None for r in late)
+    out["accepted_on_time_noted"] = sum(
+        r["note"] is not None for r in accepted if r["arrived"]
+    )
     return out
 
 
@@ -179,7 +177,7 @@ def main() -> None:
     out = Path(args.out) if args.out else Path(__file__).with_name(name)
     print(
         f"{'robot':10s} {'e0':>4s} {'dist':5s} {'T/minT':>6s} {'T [s]':>6s} {'acc':>4s} "
-        f"{'kept':>5s} {'bnd':>4s} {'<T':>4s} {'pos':>4s} {'vel':>4s} {'eff':>4s} {'relax>T':>8s} "
+        f"{'note':>4s} {'kept':>5s} {'bnd':>4s} {'pos':>4s} {'vel':>4s} {'eff':>4s} {'relax>T':>8s} "
         f"{'rms>T [mrad]':>12s}"
     )
     rows, t0 = [], time.perf_counter()
@@ -193,8 +191,9 @@ def main() -> None:
                         continue
                     print(
                         f"{robot:10s} {e0:4.1f} {d:5s} {r['factor']:6.2f} {r['T']:6.3f} "
-                        f"{'yes' if r['accepted'] else 'no':>4s} {'yes' if r['kept'] else 'NO':>5s} "
-                        f"{r['bound']:4d} {r['bound_before_T']:4d} {r['position']:4d} {r['velocity']:4d} {r['effort']:4d} "
+                        f"{'yes' if r['accepted'] else 'no':>4s} {'late' if r['note'] else '':>4s} "
+                        f"{'yes' if r['kept'] else 'NO':>5s} {r['bound']:4d} {r['position_limits']:4d} "
+                        f"{r['velocity_limits']:4d} {r['effort_limits']:4d} "
                         f"{r['relaxation_after_T']:8.2g} {1e3 * r['rms_e_after_T']:12.3g}",
                         flush=True,
                     )

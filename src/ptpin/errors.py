@@ -25,6 +25,7 @@ __all__ = [
     "InputFileNotFoundError",
     "KernelBuildError",
     "KernelCacheWarning",
+    "LateArrivalWarning",
     "MeshNotFoundError",
     "OutputExistsError",
     "OutputLockedError",
@@ -278,6 +279,12 @@ class DamagedJournalWarning(UserWarning):
 
 class GainResolutionWarning(UserWarning):
     """A time-varying gain is too large for the control step to resolve."""
+
+
+class LateArrivalWarning(UserWarning):
+    """A prescribed-time run that keeps its promises but arrives late: its bound's
+    relaxation (what a limit cut) is not over by T (:func:`ptpin.check_feasibility`);
+    the message names the T that arrives on time."""
 
 
 class PositionalColumnsWarning(UserWarning):

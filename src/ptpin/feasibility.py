@@ -95,7 +95,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._validation import per_joint
-from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
+from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError, LateArrivalWarning
 from .joint_friction import JointFriction
 from .robot import Robot
 from .trajectories import ReferenceSample
@@ -121,9 +121,12 @@ class Finding:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
             ``"velocity limit"``, ``"torque"``, ``"arrival"`` (the blend's bound
-            still relaxed from T on; needed: the relaxation [rad or m], available:
-            :data:`ARRIVED_SHARE` of eta_T) or
-            ``"payload"`` (:func:`check_payload`).
+            still relaxed from T on by more than the room the error leaves, so
+            that |e| would pass eta_T after T; needed: the relaxation [rad or m],
+            available: (1 - ``barrier_hold``) eta_T), ``"late arrival"`` (a note,
+            no refusal: relaxed from T on by more than :data:`ARRIVED_SHARE` of
+            eta_T, the available, yet within that room) or ``"payload"``
+            (:func:`check_payload`).
         time: Time [s] of the largest excess.
         needed: What the run needs there (|e1|, |xi2| [rad/s], position
             [rad or m], speed, or torque [N·m or N]).
@@ -142,20 +145,50 @@ class FeasibilityReport:
     """The answer of :func:`check_feasibility`.
 
     Attributes:
-        feasible: No finding at the parameters' T.
+        feasible: No finding at the parameters' T: no promise of the run's verdict
+            (:mod:`ptpin.verdict`: the bound as set, the position, velocity and effort
+            limits) is predicted to break.
         T: The prescribed time checked [s].
-        min_T: Smallest feasible T [s] (``nan`` if none in the searched range).
+        min_T: Smallest T [s] that is feasible *and* arrives on time (no note: the
+            relaxation over by T), ``nan`` if none in the searched range.
         findings: The violated conditions, at most one per joint and condition.
+        notes: What keeps the promises but is weaker than asked: ``"late arrival"``
+            findings, one per joint whose bound is still relaxed after T by more than
+            :data:`ARRIVED_SHARE` of eta_T (within the room the error leaves).
     """
 
     feasible: bool
     T: float
     min_T: float
     findings: tuple[Finding, ...]
+    notes: tuple[Finding, ...] = ()
+
+    def late_arrival(self) -> str:
+        """One line on the notes ("" if none): the worst joint's relaxation after T and
+        the T that arrives on time."""
+        if not self.notes:
+            return ""
+        f = max(self.notes, key=lambda x: x.needed / x.available)
+        more = f" (and {len(self.notes) - 1} more joints)" if len(self.notes) > 1 else ""
+        when = (
+            f"T = {self.min_T:.3g} s arrives on time (--auto-T)"
+            if math.isfinite(self.min_T)
+            else "a larger T arrives on time"
+        )
+        return (
+            f"late arrival at T = {self.T:g} s: joint {f.joint!r} is still relaxed by "
+            f"{f.needed:.3g} after T, more than {ARRIVED_SHARE:.0%} of eta_T "
+            f"({f.available:.3g}){more}; its promises hold (the relaxation stays within "
+            f"the room the error leaves) but it tracks x_d from later than T; {when}"
+        )
 
     def raise_if_infeasible(self) -> None:
-        """Raise :class:`~ptpin.errors.InfeasibleError` for the first finding, if any."""
+        """Raise :class:`~ptpin.errors.InfeasibleError` for the first finding, if any;
+        a feasible run that arrives late (``notes``) warns instead
+        (:class:`~ptpin.errors.LateArrivalWarning`, :meth:`late_arrival`)."""
         if self.feasible:
+            if self.notes:
+                warnings.warn(self.late_arrival(), LateArrivalWarning, stacklevel=2)
             return
         f = self.findings[0]
         more = f" (and {len(self.findings) - 1} more)" if len(self.findings) > 1 else ""
@@ -188,6 +221,7 @@ class _Path:
     speed_margin: np.ndarray
     speed_limit: np.ndarray
     governed: np.ndarray | None = None  # blend: |v + (a - e3) / k_v|, its governor's view
+    lag: np.ndarray | None = None  # blend: e3, what the observer has not yet estimated
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -221,10 +255,14 @@ def _blend_path(
     k_v = np.asarray(g.bandwidth, dtype=float)
     lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
     governed = np.abs(v + (a - lag) / k_v)
-    return _Path(t, q, v, a, band, np.zeros_like(v), ctrl.robot.velocity_limit, governed)
+    # with a governor, the path's own speed past the limit is no verdict: the governor
+    # cuts it to v_bar and :func:`_governor` judges the relaxation that leaves
+    active = ctrl.params.governor is not False  # None: the blend's own, on
+    vmax = np.full(n, np.inf) if active else ctrl.robot.velocity_limit
+    return _Path(t, q, v, a, band, np.zeros_like(v), vmax, governed, lag)
 
 
-def _governor(ctrl: Any, path: _Path) -> list[Finding]:
+def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], list[Finding]]:
     """What the blend's velocity governor cuts of the path, and the relaxation it leaves.
 
     Where the governor's view of the path's speed, s = |v + (a - e3) / k_v|, passes
@@ -235,8 +273,9 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
     ``"velocity limit"`` (needed: the peak s; available: v_bar) where |zeta| before T
     passes (1 - ``barrier_hold``) eta_T (the error would leave eta_T + |delta|, the
     bound set: the tracked reference holds it within barrier_hold eta_T), else
-    ``"arrival"`` where it is above :data:`ARRIVED_SHARE` of eta_T from T on (needed:
-    that relaxation)."""
+    ``"arrival"`` where it passes that room from T on (needed: that relaxation), else a
+    ``"late arrival"`` note where it is above :data:`ARRIVED_SHARE` of eta_T from T on.
+    Returns (findings, notes)."""
     from .arrival import SaturationRelaxation
     from .governor import GovernorParams
 
@@ -247,27 +286,38 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
     eta_T = np.broadcast_to(np.asarray(g.eta_T, dtype=float), (n,))
     excess = np.maximum(path.governed - v_bar, 0.0)
     if not np.any(excess > 0.0):
-        return []
+        return [], []
     fine = np.arange(0.0, p.T, h)
-    cut = k_v * np.stack([np.interp(fine, path.t, excess[:, j]) for j in range(n)], axis=1)
+
+    def on_fine(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(fine, path.t, x[:, j]) for j in range(n)], axis=1)
+
+    v_f, a_f = on_fine(path.v), on_fine(path.a - (0.0 if path.lag is None else path.lag))
     w_r = GovernorParams().return_ratio * k_v  # the governor's own return pace
     relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
     peak = np.zeros(n)
-    for c in cut:
-        relax.update(c, h)
+    for v_k, a_k in zip(v_f, a_f, strict=True):
+        # the relaxed reference, tracked: its speed v + zeta', its acceleration (as the
+        # governor sees it, u + z3) a - e3 + zeta'' (the loop part), cut to
+        # k_v ([-v_bar, v_bar] - speed); zeta takes u_applied - u
+        v_r, a_r = v_k + relax.zv, a_k + relax.za
+        cut = np.clip(a_r, k_v * (-v_bar - v_r), k_v * (v_bar - v_r)) - a_r
+        relax.update(cut, h)
         peak = np.maximum(peak, np.abs(relax.z))
     left = _relaxation_after(relax, 0.0)
     names = list(ctrl.robot.joint_names)
-    out = []
+    out, notes = [], []
     for j in np.nonzero(excess.any(axis=0))[0]:
         k = int(np.argmax(excess[:, j]))
-        if peak[j] > (1.0 - p.barrier_hold) * eta_T[j]:
+        if peak[j] > room[j]:
             s_j = float(path.governed[k, j])
             out.append(Finding(names[j], "velocity limit", float(path.t[k]), s_j, float(v_bar[j])))
+        elif left[j] > room[j]:
+            out.append(Finding(names[j], "arrival", p.T, float(left[j]), float(room[j])))
         elif left[j] > ARRIVED_SHARE * eta_T[j]:
-            room = float(ARRIVED_SHARE * eta_T[j])
-            out.append(Finding(names[j], "arrival", p.T, float(left[j]), room))
-    return out
+            share = float(ARRIVED_SHARE * eta_T[j])
+            notes.append(Finding(names[j], "late arrival", p.T, float(left[j]), share))
+    return out, notes
 
 
 def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
@@ -537,19 +587,36 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     ``"arrival"`` finding per joint whose relaxation (what the governor and the limiter
     cut, :class:`~ptpin.arrival.SaturationRelaxation`) is not over by T: its largest
     |zeta| from T on, the rollout's last state returning freely (critically damped at
-    omega_r) from the window's end, above :data:`ARRIVED_SHARE` of eta_T."""
+    omega_r) from the window's end, above (1 - ``barrier_hold``) eta_T, the room the
+    error leaves (the tracked reference holds |x - x_r| within ``barrier_hold`` eta_T);
+    one ``"late arrival"`` note per joint above :data:`ARRIVED_SHARE` of eta_T, within
+    it. Returns (findings, notes)."""
     robot = ctrl.robot
     plant, dist = how["plant"] or robot, how["disturbance"]
     vmax, (lo, hi) = robot.velocity_limit, robot.position_limits
     n = robot.nv
+    from .arrival import PrescribedTimeBlend
+
     peak_v, when_v = np.zeros(n), np.zeros(n)
     worst_x, when_x, at_x, limit_x = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    ref0 = reference(0.0)
+    e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
+    de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
+    blend, track = PrescribedTimeBlend(e0=e0, de0=de0, T=ctrl.params.T), np.zeros(n)
+    relaxation, relaxed, when_z = None, np.zeros(n), np.zeros(n)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GainResolutionWarning)
         window = min(ctrl.params.T, _START_WINDOW)
         for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, window):
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                track[:] = np.inf
                 break
+            relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
+            x_r = blend.evaluate(t)[0] + (0.0 if relaxation is None else relaxation.z)
+            track = np.maximum(track, np.abs(robot.joint_error(q, reference(t).q) - x_r))
+            if relaxation is not None:
+                new = np.abs(relaxation.z) > relaxed
+                relaxed, when_z = np.where(new, np.abs(relaxation.z), relaxed), np.where(new, t, when_z)
             speed = np.abs(v)
             new = speed > peak_v
             peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
@@ -558,17 +625,25 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             new = out_by > worst_x
             worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
             at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
-        relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
         left = (
             np.zeros(n)
             if relaxation is None
             else _relaxation_after(relaxation, ctrl.params.T - window)
         )
     names = list(robot.joint_names)
-    room = ARRIVED_SHARE * np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    room, share, T = _room(ctrl, track), ARRIVED_SHARE * eta_T, ctrl.params.T
     found = [
-        Finding(names[j], "arrival", float(ctrl.params.T), float(left[j]), float(room[j]))
-        for j in np.nonzero(left > room)[0]
+        Finding(names[j], "bound", float(when_z[j]), float(relaxed[j]), float(room[j]))
+        for j in np.nonzero(relaxed > room)[0]
+    ]
+    found += [
+        Finding(names[j], "arrival", float(T), float(left[j]), float(room[j]))
+        for j in np.nonzero((left > room) & (relaxed <= room))[0]
+    ]
+    notes = [
+        Finding(names[j], "late arrival", float(T), float(left[j]), float(share[j]))
+        for j in np.nonzero((left > share) & (left <= room))[0]
     ]
     found += [
         Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
@@ -577,7 +652,26 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     return found + [
         Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
         for j in np.nonzero(worst_x > 0.0)[0]
-    ]
+    ], notes, room
+
+
+#: The tracking error |x - x_r| the start rollout saw, times this, is the margin the
+#: relaxation must leave inside eta_T (:func:`_room`).
+_TRACK_MARGIN = 2.0
+
+
+def _room(ctrl: Any, track: np.ndarray | None = None) -> np.ndarray:
+    """The room [rad or m] per joint the error leaves the relaxation zeta inside eta_T:
+    e = delta + zeta + (x - x_r) keeps |e| <= eta_T + |delta| (the bound as set) while
+    |zeta| <= eta_T - |x - x_r|. The governor holds |x - x_r| within ``barrier_hold``
+    eta_T (:meth:`~ptpin.governor.LimitGovernor.relax`), so (1 - barrier_hold) eta_T is
+    always room; where the start was rolled out (``track``, its largest |x - x_r|), eta_T
+    less :data:`_TRACK_MARGIN` times that, if larger (the grid: ~1 mrad on eta_T = 50)."""
+    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (ctrl.robot.nv,))
+    least = (1.0 - ctrl.params.barrier_hold) * eta_T
+    if track is None:
+        return least
+    return np.maximum(least, eta_T - _TRACK_MARGIN * np.asarray(track, dtype=float))
 
 
 def _relaxation_after(relax: Any, wait: float) -> np.ndarray:
@@ -628,9 +722,10 @@ def _paper_transient(
 
 def _findings(
     robot: Robot, params: Any, reference: Reference, q0, v0, dt: float, effort_share: float, **how
-) -> list[Finding]:
-    """Every finding at ``params.T``; ``how``: ``plant``, ``disturbance`` and
-    ``room_share`` (the paper variant's start transient)."""
+) -> tuple[list[Finding], list[Finding]]:
+    """Every finding at ``params.T``, and the notes (a late arrival, one per joint);
+    ``how``: ``plant``, ``disturbance`` and ``room_share`` (the paper variant's start
+    transient)."""
     from .controllers.prescribed_time import PrescribedTimeController
 
     with warnings.catch_warnings():  # a short T may warn of flat rate caps: judged below
@@ -641,6 +736,8 @@ def _findings(
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
     given, bound = how["disturbance"], how.get("bound")
     how = {**how, "disturbance": _with_bound(given, bound, e0)}
+    notes: list[Finding] = []
+    torque = True  # the path's torque against effort_share of the limits
     if params.variant == "paper" and params.arrival:  # the laws act on x - x_r: zero at 0
         path, out = _blend_path(ctrl, reference, e0, de0), _a2(ctrl, 0.0 * e0, 0.0 * de0)
         if not params.saturate:
@@ -648,11 +745,23 @@ def _findings(
         out += _limits(robot, path)
     elif params.variant == "blend":
         path, out = _blend_path(ctrl, reference, e0, de0, given), []
+        room = _room(ctrl)
         if how["plant"] is not None or how["disturbance"] is not None:
-            out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed
+            found, notes, room = _blend_start(ctrl, reference, q0, v0, how)
+            out += found  # first: the URDF limit passed
+            # the rollout covered [0, T] with the limiter and the governor: what the
+            # limits cut is in its relaxation, judged against the room; the applied
+            # torque is clipped (the effort promise); only a stated bound is not seen
+            torque = not (
+                params.T <= _START_WINDOW and params.saturate and params.governor is not False
+                and (bound is None or not np.any(bound))
+            )  # fmt: skip
         out += _limits(robot, path)
         fast = {f.joint for f in out if f.condition == "velocity limit"}
-        out += [f for f in _governor(ctrl, path) if f.joint not in fast]
+        cut, late = _governor(ctrl, path, room)
+        out += [f for f in cut if f.joint not in fast]
+        noted = {f.joint for f in notes} | {f.joint for f in out if f.condition == "arrival"}
+        notes += [f for f in late if f.joint not in noted]
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)
@@ -661,7 +770,10 @@ def _findings(
         elif not out:  # A2 met: the saturated start transient, rolled out
             out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
         out += _limits(robot, path)
-    return out + _torque(robot, path, effort_share, ctrl.friction, given, bound)
+    if torque:
+        out += _torque(robot, path, effort_share, ctrl.friction, given, bound)
+    refused = {f.joint for f in out}
+    return out, [f for f in notes if f.joint not in refused]
 
 
 def check_feasibility(
@@ -718,18 +830,21 @@ def check_feasibility(
         raise ConfigurationError(f"room_share must be in (0, 1], got {room_share!r}")
     bound = None if disturbance_bound is None else check_disturbance_bound(robot, disturbance_bound)
     how = {"plant": plant, "disturbance": disturbance, "room_share": room_share, "bound": bound}
-    found = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
+    found, notes = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
 
-    def ok(T: float) -> bool:
-        return not _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share, **how)
+    def ok(T: float) -> bool:  # feasible and on time: min_T is the arrival's T
+        f, n = _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share, **how)
+        return not (f or n)
 
     if not search:
         min_T = math.nan
-    elif not found:
+    elif not (found or notes):
         min_T = _bisect(ok, t_min, params.T) if ok(t_min) is False else t_min
     else:
         min_T = _scan(ok, params.T, t_max)
-    return FeasibilityReport(feasible=not found, T=params.T, min_T=min_T, findings=tuple(found))
+    return FeasibilityReport(
+        feasible=not found, T=params.T, min_T=min_T, findings=tuple(found), notes=tuple(notes)
+    )
 
 
 def check_disturbance_bound(
