@@ -158,9 +158,7 @@ def totals(rows: list[dict]) -> dict:
     late = [r for r in accepted if not r["arrived"]]
     out["accepted_late"] = len(late)
     out["accepted_late_noted"] = sum(r["note"] is not None for r in late)
-    out["accepted_on_time_noted"] = sum(
-        r["note"] is not None for r in accepted if r["arrived"]
-    )
+    out["accepted_on_time_noted"] = sum(r["note"] is not None for r in accepted if r["arrived"])
     return out
 
 

@@ -615,8 +615,11 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             x_r = blend.evaluate(t)[0] + (0.0 if relaxation is None else relaxation.z)
             track = np.maximum(track, np.abs(robot.joint_error(q, reference(t).q) - x_r))
             if relaxation is not None:
-                new = np.abs(relaxation.z) > relaxed
-                relaxed, when_z = np.where(new, np.abs(relaxation.z), relaxed), np.where(new, t, when_z)
+                z = np.abs(relaxation.z)
+                relaxed, when_z = (
+                    np.where(z > relaxed, z, relaxed),
+                    np.where(z > relaxed, t, when_z),
+                )
             speed = np.abs(v)
             new = speed > peak_v
             peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
@@ -649,10 +652,11 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
         Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
         for j in np.nonzero(peak_v > vmax)[0]
     ]
-    return found + [
+    found += [
         Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
         for j in np.nonzero(worst_x > 0.0)[0]
-    ], notes, room
+    ]
+    return found, notes, room
 
 
 #: The tracking error |x - x_r| the start rollout saw, times this, is the margin the
