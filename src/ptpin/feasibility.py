@@ -176,10 +176,11 @@ class FeasibilityReport:
             else "a larger T arrives on time"
         )
         return (
-            f"late arrival at T = {self.T:g} s: joint {f.joint!r} is still relaxed by "
-            f"{f.needed:.3g} after T, more than {ARRIVED_SHARE:.0%} of eta_T "
-            f"({f.available:.3g}){more}; its promises hold (the relaxation stays within "
-            f"the room the error leaves) but it tracks x_d from later than T; {when}"
+            f"late arrival at T = {self.T:g} s: joint {f.joint!r} is predicted still relaxed "
+            f"by {f.needed:.3g} after T, more than {f.available:.3g} ({ARRIVED_SHARE:.0%} of "
+            f"eta_T, with a margin of {_ARRIVAL_MARGIN:g}){more}; its promises hold (the "
+            f"relaxation stays within the room the error leaves) but its bound arrives "
+            f"after T; {when}"
         )
 
     def raise_if_infeasible(self) -> None:
@@ -222,6 +223,7 @@ class _Path:
     speed_limit: np.ndarray
     governed: np.ndarray | None = None  # blend: |v + (a - e3) / k_v|, its governor's view
     lag: np.ndarray | None = None  # blend: e3, what the observer has not yet estimated
+    checked_speed: np.ndarray | None = None  # the speed held against the limit (None: |v|)
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -255,11 +257,13 @@ def _blend_path(
     k_v = np.asarray(g.bandwidth, dtype=float)
     lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
     governed = np.abs(v + (a - lag) / k_v)
-    # with a governor, the path's own speed past the limit is no verdict: the governor
-    # cuts it to v_bar and :func:`_governor` judges the relaxation that leaves
+    # with a governor, the arrival's speed past the limit is no verdict: the governor
+    # cuts it to v_bar and :func:`_governor` judges the relaxation that leaves; the
+    # reference's own speed past the limit is (no relaxation can end by T)
     active = ctrl.params.governor is not False  # None: the blend's own, on
-    vmax = np.full(n, np.inf) if active else ctrl.robot.velocity_limit
-    return _Path(t, q, v, a, band, np.zeros_like(v), vmax, governed, lag)
+    speed = np.abs(vd) if active else None
+    vmax = ctrl.robot.velocity_limit
+    return _Path(t, q, v, a, band, np.zeros_like(v), vmax, governed, lag, speed)
 
 
 def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], list[Finding]]:
@@ -314,8 +318,8 @@ def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], 
             out.append(Finding(names[j], "velocity limit", float(path.t[k]), s_j, float(v_bar[j])))
         elif left[j] > room[j]:
             out.append(Finding(names[j], "arrival", p.T, float(left[j]), float(room[j])))
-        elif left[j] > ARRIVED_SHARE * eta_T[j]:
-            share = float(ARRIVED_SHARE * eta_T[j])
+        elif left[j] > ARRIVED_SHARE * eta_T[j] / _ARRIVAL_MARGIN:
+            share = float(ARRIVED_SHARE * eta_T[j] / _ARRIVAL_MARGIN)
             notes.append(Finding(names[j], "late arrival", p.T, float(left[j]), share))
     return out, notes
 
@@ -404,7 +408,8 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
         path.q + path.band,
         np.broadcast_to(hi, (N, robot.nv)),
     )
-    speed = np.abs(path.v) + path.speed_margin
+    speed = np.abs(path.v) if path.checked_speed is None else path.checked_speed
+    speed = speed + path.speed_margin
     vmax = np.broadcast_to(path.speed_limit, speed.shape)
     return out + _first(speed > vmax, path.t, names, "velocity limit", speed, vmax)
 
@@ -571,6 +576,12 @@ def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, un
 #: sine are predicted to keep 1.4 % and 1.1 % (1 % would refuse them at T = 1 s).
 ARRIVED_SHARE = 0.02
 
+#: The predicted relaxation after T must stay under ARRIVED_SHARE of eta_T divided by
+#: this for the run to count as on time (no ``"late arrival"`` note; ``min_T``): the
+#: prediction can run low (Kinova 0.2 rad with the sine at its min_T without it, the
+#: wrist: 0.98 mrad predicted, 1.29 mrad in the run, 2.6 % of eta_T).
+_ARRIVAL_MARGIN = 1.5
+
 #: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
 #: the observer's start window and the transient of the disturbance it has not yet
 #: estimated (so100 with 0.3 kg and the sine: over its gripper's limit until 0.10 s).
@@ -603,7 +614,8 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
     blend, track = PrescribedTimeBlend(e0=e0, de0=de0, T=ctrl.params.T), np.zeros(n)
-    relaxation, relaxed, when_z = None, np.zeros(n), np.zeros(n)
+    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    relaxation, worst_e, when_e, at_e, bound_e = None, np.zeros(n), np.zeros(n), np.zeros(n), eta_T
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GainResolutionWarning)
         window = min(ctrl.params.T, _START_WINDOW)
@@ -612,14 +624,13 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
                 track[:] = np.inf
                 break
             relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
-            x_r = blend.evaluate(t)[0] + (0.0 if relaxation is None else relaxation.z)
-            track = np.maximum(track, np.abs(robot.joint_error(q, reference(t).q) - x_r))
-            if relaxation is not None:
-                z = np.abs(relaxation.z)
-                relaxed, when_z = (
-                    np.where(z > relaxed, z, relaxed),
-                    np.where(z > relaxed, t, when_z),
-                )
+            zeta = 0.0 if relaxation is None else relaxation.z
+            delta, e = blend.evaluate(t)[0], robot.joint_error(q, reference(t).q)
+            track = np.maximum(track, np.abs(e - delta - zeta))  # |x - x_r|
+            b = eta_T + np.abs(delta)  # the bound as set, the verdict's: |e| < eta_T + |delta|
+            new = np.abs(e) - b > worst_e
+            worst_e, when_e = np.where(new, np.abs(e) - b, worst_e), np.where(new, t, when_e)
+            at_e, bound_e = np.where(new, np.abs(e), at_e), np.where(new, b, bound_e)
             speed = np.abs(v)
             new = speed > peak_v
             peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
@@ -634,15 +645,10 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             else _relaxation_after(relaxation, ctrl.params.T - window)
         )
     names = list(robot.joint_names)
-    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
-    room, share, T = _room(ctrl, track), ARRIVED_SHARE * eta_T, ctrl.params.T
+    room, share, T = _room(ctrl, track), ARRIVED_SHARE * eta_T / _ARRIVAL_MARGIN, ctrl.params.T
     found = [
-        Finding(names[j], "bound", float(when_z[j]), float(relaxed[j]), float(room[j]))
-        for j in np.nonzero(relaxed > room)[0]
-    ]
-    found += [
         Finding(names[j], "arrival", float(T), float(left[j]), float(room[j]))
-        for j in np.nonzero((left > room) & (relaxed <= room))[0]
+        for j in np.nonzero(left > room)[0]
     ]
     notes = [
         Finding(names[j], "late arrival", float(T), float(left[j]), float(share[j]))
@@ -655,6 +661,10 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     found += [
         Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
         for j in np.nonzero(worst_x > 0.0)[0]
+    ]
+    found += [
+        Finding(names[j], "bound", float(when_e[j]), float(at_e[j]), float(bound_e[j]))
+        for j in np.nonzero(worst_e > 1e-9 * bound_e)[0]
     ]
     return found, notes, room
 
