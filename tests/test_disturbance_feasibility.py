@@ -12,6 +12,7 @@ import pytest
 
 import ptpin
 from ptpin.cli import main
+from ptpin.errors import LateArrivalWarning
 from ptpin.feasibility import ARRIVED_SHARE, check_disturbance_bound, check_feasibility
 from ptpin.plant import SinusoidalDisturbance
 from ptpin.tracking import run_tracking
@@ -136,13 +137,25 @@ def test_light_arm_with_payload_is_refused_on_the_joint_it_would_overspeed(
     assert m["max_abs_velocity"][j] == pytest.approx(info.value.needed, rel=1e-6)
 
 
-def test_so101_with_payload_keeps_its_limits():
+def test_so101_with_payload_keeps_its_limits_and_is_refused_for_its_bound():
+    """SO-101 with 0.2 kg and the sine, ptpin track's default start: the start rolled out
+    on the plant leaves the bound as set on the wrist roll (|e| > eta_T + |delta| while
+    the observer catches up), so the run is refused with that joint and those values; run
+    anyway, it keeps its velocity and position limits, and its verdict's error bound is
+    VIOLATED on that joint at the value the check named."""
     robot = ptpin.load_robot("so101")
-    m = run_tracking(
-        robot, payload=0.2, disturbance="sine", initial_error=None, duration=1.2
-    ).metrics
+    kw = dict(payload=0.2, disturbance="sine", initial_error=None, duration=1.2)
+    match = r"joint 'wrist_roll', bound, at t = "
+    with pytest.raises(ptpin.InfeasibleError, match=match) as info:
+        run_tracking(robot, **kw)
+    run = run_tracking(robot, check=False, **kw)
+    m = run.metrics
     assert m["velocity_limit_violations"] == 0 and m["position_limit_violations"] == 0
     assert m["velocity_limit_violations_per_joint"] == [0] * robot.nv
+    bound = run.verdict["bound"]
+    assert bound.status == "VIOLATED" and bound.joint == "wrist_roll"
+    assert bound.value == pytest.approx(info.value.needed, rel=0.01)
+    assert bound.limit == pytest.approx(info.value.available, rel=0.01)
 
 
 def _promises(run, robot, T):
@@ -165,8 +178,8 @@ def _promises(run, robot, T):
 
 def test_auto_T_picks_a_T_the_run_then_meets():
     """ASR two-DOF arm, 0.2 rad off, the sine: T = 0.2 s is refused, --auto-T raises it to
-    the check's min_T, and the run at that T keeps every promise, its relaxation over by T
-    (under ARRIVED_SHARE of eta_T)."""
+    the check's min_T, and the run at that T keeps every promise of its verdict, its
+    relaxation over by T (under ARRIVED_SHARE of eta_T)."""
     robot = ptpin.load_robot("asr_twodof")
     kw = dict(initial_error=0.2, disturbance="sine", controller_params={"T": 0.2})
     with pytest.raises(ptpin.InfeasibleError, match="smallest feasible T is"):
@@ -175,13 +188,15 @@ def test_auto_T_picks_a_T_the_run_then_meets():
     T = run.metrics["T"]
     assert 0.2 < T < 1.0
     assert _promises(run, robot, T) == dict.fromkeys(_promises(run, robot, T), 0)
+    assert run.verdict.held
 
 
 def test_at_min_T_the_relaxation_is_over_by_T_and_below_it_is_not():
     """Panda 0.1 rad off: at the check's min_T the governor cuts nothing that is left
     after T (before issue 23 the old min_T, 0.106 s, kept a relaxation of 6.8 mrad after
-    T); at 0.8 min_T the check refuses, and the run is indeed still relaxed after T by
-    more than the share the check allows."""
+    T); at 0.8 min_T the check accepts (every promise kept) with a late-arrival note
+    naming min_T, and the run is indeed still relaxed after T by more than
+    ARRIVED_SHARE of eta_T, yet keeps every promise of its verdict."""
     from ptpin.tracking import (
         default_reference,
         initial_configuration,
@@ -194,10 +209,21 @@ def test_at_min_T_the_relaxation_is_over_by_T_and_below_it_is_not():
     ref = default_reference(robot, q_start=qs)
     q0 = initial_configuration(robot, qs, 0.1)
     p = make_controller("ptc", robot).params
-    min_T = check_feasibility(robot, p, ref, q0).min_T
+    min_T = check_feasibility(robot, p, ref, q0, plant=robot).min_T  # as run_tracking
     assert 0.106 < min_T < 0.2
-    low = check_feasibility(robot, p.with_(T=0.8 * min_T), ref, q0, search=False)
-    assert not low.feasible
+    low = check_feasibility(robot, p.with_(T=0.8 * min_T), ref, q0, plant=robot)
+    assert low.feasible and low.findings == () and low.min_T == pytest.approx(min_T, rel=0.03)
+    assert {f.condition for f in low.notes} == {"late arrival"}
+    f = max(low.notes, key=lambda x: x.needed / x.available)
+    with pytest.warns(LateArrivalWarning) as seen:
+        low.raise_if_infeasible()  # accepted: no error, the note as a warning
+    (w,) = seen
+    T = 0.8 * min_T
+    assert str(w.message).startswith(
+        f"late arrival at T = {T:g} s: joint {f.joint!r} is predicted still relaxed by "
+        f"{f.needed:.3g} after T, more than {f.available:.3g} (2% of eta_T, with a margin of 1.5)"
+    )
+    assert str(w.message).endswith(f"T = {low.min_T:.3g} s arrives on time (--auto-T)")
 
     def relaxed_after_T(T):
         run = run_tracking(
@@ -206,10 +232,49 @@ def test_at_min_T_the_relaxation_is_over_by_T_and_below_it_is_not():
         )  # fmt: skip
         res = run.result
         share = res.internals["eta_relaxation"][res.t >= T].max(axis=0) / run.metrics["eta_T"]
-        return float(share.max())
+        return float(share.max()), run.verdict.held
 
-    assert relaxed_after_T(min_T) <= ARRIVED_SHARE
-    assert relaxed_after_T(0.8 * min_T) > ARRIVED_SHARE
+    share, held = relaxed_after_T(min_T)
+    assert share <= ARRIVED_SHARE and held
+    share, held = relaxed_after_T(0.8 * min_T)
+    assert share > ARRIVED_SHARE and held
+
+
+def test_refused_where_the_relaxation_after_T_would_break_the_bound_as_set():
+    """UR5 0.1 rad off at 0.8 x min_T: the predicted relaxation after T is beyond the room
+    the error leaves in eta_T, so the check refuses ("arrival", naming the joint, the
+    relaxation and that room); run anyway, the verdict's error bound is VIOLATED after T
+    on that joint, the relaxation there as large as predicted."""
+    from ptpin.tracking import (
+        default_reference,
+        initial_configuration,
+        make_controller,
+        start_configuration,
+    )
+
+    robot = ptpin.load_robot("ur5")
+    qs = start_configuration(robot)
+    ref = default_reference(robot, q_start=qs)
+    q0 = initial_configuration(robot, qs, 0.1)
+    p = make_controller("ptc", robot).params
+    min_T = check_feasibility(robot, p, ref, q0, plant=robot).min_T
+    T = 0.8 * min_T
+    rep = check_feasibility(robot, p.with_(T=T), ref, q0, plant=robot, search=False)
+    f = rep.findings[0]
+    assert f.condition == "arrival" and 0.5 * 0.05 <= f.available < 0.05 < f.needed
+    with pytest.raises(ptpin.InfeasibleError, match=rf"joint {f.joint!r}, arrival, at t = "):
+        rep.raise_if_infeasible()
+    run = run_tracking(
+        robot, reference=ref, initial_error=0.1, controller_params={"T": T},
+        duration=T + 0.5, check=False,
+    )  # fmt: skip
+    bound = run.verdict["bound"]
+    assert bound.status == "VIOLATED" and bound.samples > 0
+    res, j = run.result, list(robot.joint_names).index(f.joint)
+    after = res.t >= T
+    assert np.max(np.abs(res.error[after, j])) > 0.05  # past eta_T after T
+    relaxed = np.max(res.internals["eta_relaxation"][after, j])
+    assert relaxed == pytest.approx(f.needed, rel=0.15)
 
 
 def test_feasibility_grid_cell_has_no_false_accept():
@@ -224,5 +289,9 @@ def test_feasibility_grid_cell_has_no_false_accept():
     spec.loader.exec_module(grid)
     rows = {r["factor"]: r for r in grid.cells_for("so100", 0.4, "sine")}
     assert rows[1.0]["accepted"] and rows[1.0]["kept"] and rows[1.25]["kept"]
-    assert not rows[0.8]["accepted"] and not rows[0.8]["arrived"]
-    assert grid.totals(list(rows.values()))["false_accepts"] == 0
+    assert rows[1.0]["arrived"] and rows[1.0]["note"] is None
+    assert rows[0.8]["accepted"] and rows[0.8]["kept"] and not rows[0.8]["arrived"]
+    assert rows[0.8]["note"].startswith("late arrival at T = ")
+    total = grid.totals(list(rows.values()))
+    assert total["false_accepts"] == 0 and total["false_refusals"] == 0
+    assert total["accepted_late"] == total["accepted_late_noted"] == 1

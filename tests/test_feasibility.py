@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -77,8 +78,9 @@ def test_blend_meets_a2_by_construction_and_is_feasible_from_a_large_error(panda
     q0 = _off(robot, qs, np.where(np.arange(7) % 2 == 0, 0.2, -0.2))
     p = ptpin.tracking_params(robot, variant="blend", T=1.0)
     rep = check_feasibility(robot, p, ref, q0)
-    assert rep.feasible and rep.findings == () and rep.min_T < 1.0
-    assert not check_feasibility(robot, p.with_(T=0.9 * rep.min_T), ref, q0).feasible
+    assert rep.feasible and rep.findings == () and rep.notes == () and rep.min_T < 1.0
+    low = check_feasibility(robot, p.with_(T=0.9 * rep.min_T), ref, q0)
+    assert not (low.feasible and not low.notes)  # below min_T: refused, or arriving late
 
 
 def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path, capsys):
@@ -86,7 +88,15 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
 
     from ptpin.cli import main
 
-    args = ["track", "--robot", "panda", "--T", "0.3", "--initial-error", "0.3", "--quiet"]
+    args = ["track", "--robot", "panda", "--initial-error", "0.3", "--quiet"]
+    # T = 0.3 s keeps every promise but arrives late: run, with one warning line
+    assert main([*args, "--T", "0.3", "--duration", "0.5", "--out", str(tmp_path / "l")]) == 0
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if "late arrival" in x]
+    assert line.startswith("ptpin: warning: late arrival at T = 0.3 s: joint 'panda_joint")
+    assert "its promises hold" in line and re.search(r"T = 0\.3\d* s arrives on time", line)
+    # T = 0.15 s: the relaxation after T would be past the room the error leaves in eta_T
+    args = [*args, "--T", "0.15"]
     assert main([*args, "--duration", "0.5", "--out", str(tmp_path / "a")]) == 4
     err = capsys.readouterr().err
     assert "refused as infeasible" in err and "smallest feasible T is" in err
@@ -96,6 +106,7 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
     m = json.loads((out / "metrics.json").read_text())
     assert m["T"] == pytest.approx(min_T, rel=0.01)
     assert m["T"] > 0.3 and max(m["time_to_enter_final_bound"]) <= m["T"]
+    assert m["held"] is True  # every promise of the verdict
     for key in (
         "diverged",
         "position_limit_violations",
