@@ -127,21 +127,27 @@ def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
     assert m["bound_violations"] <= 5  # the relaxed bound held (it trails the excess by a step)
 
 
-def test_track_cli_exits_3_when_the_bound_holds_only_relaxed(tmp_path, capsys):
+def test_track_cli_refuses_a_run_whose_bound_would_hold_only_relaxed(tmp_path, capsys):
     """SO-101 with 0.5 kg (most of its own mass, ten times its wrist's inertia) at the
-    gripper: the blend stays inside every limit but only by relaxing its bound, and the
-    CLI says so by its exit status."""
-    import json
-
+    gripper: the blend stays inside every limit but only by relaxing its bound. The
+    feasibility check's start rollout sees the bound as set break (issue 23.3), so the
+    CLI refuses it before it starts (exit 4, naming the joint); run anyway (the API,
+    ``check=False``), its verdict is VIOLATED, the bound relaxed."""
     from ptpin.cli import main
 
     out = tmp_path / "so"
     args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
-    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
-    m = json.loads((out / "metrics.json").read_text())
+    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 4
+    assert "joint 'wrist_roll', bound, at t = " in capsys.readouterr().err
+    robot = ptpin.load_robot("so101")
+    run = run_tracking(
+        robot, payload=0.5, disturbance="sine", initial_error=None, duration=1.5, check=False
+    )
+    m = run.metrics
     assert m["unrelaxed_bound_violations"] > 0 and m["eta_relaxation_max"] > 0.05
     assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0
-    assert "RELAXED by up to" in capsys.readouterr().out
+    assert m["verdict"] == "VIOLATED (error bound)"
+    assert "RELAXED by up to" in run.verdict["bound"].line()
 
 
 # ---- issue 12, point 3: the cases that must hold ------------------------------------
