@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import ptpin
 from ptpin.comparison import gravity_effort_limits
@@ -153,8 +154,9 @@ def test_track_cli_refuses_a_run_whose_bound_would_hold_only_relaxed(tmp_path, c
 # ---- issue 12, point 3: the cases that must hold ------------------------------------
 
 
-def _both(robot, duration, *, T=1.0, **run):
-    """(ptc blend metrics, computed torque + ESO metrics at the blend's bandwidth)."""
+def _both(robot, duration, *, T=1.0, check=True, **run):
+    """(ptc blend metrics, computed torque + ESO metrics at the blend's bandwidth); ptc
+    checked before the start unless ``check`` is False."""
     from ptpin.matching import tune
 
     ptc = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="blend", T=T))
@@ -162,7 +164,7 @@ def _both(robot, duration, *, T=1.0, **run):
     ct = tune("computed-torque-eso", robot, omega)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        a = run_tracking(robot, controller=ptc, duration=duration, **run)
+        a = run_tracking(robot, controller=ptc, duration=duration, check=check, **run)
         b = run_tracking(robot, controller=ct, duration=duration, check=False, **run)
     return a, b
 
@@ -193,8 +195,13 @@ def test_so101_with_payload_stays_inside_its_limits():
     """G(q0) with the payload is 1.75 N·m against 10 N·m: holdable; the model's wrist is a
     tenth of the plant's, which spun the barrier law off (velocities near 20 rad/s)."""
     robot = ptpin.load_robot("so101")
-    a, b = _both(robot, 1.5, payload=0.5, disturbance="sine", initial_error=0.05)
+    kw = dict(payload=0.5, disturbance="sine", initial_error=0.05)
+    # the start leaves the bound as set (issue 23.3): refused before it starts...
+    with pytest.raises(ptpin.InfeasibleError, match=r"joint 'wrist_roll', bound, at t = "):
+        run_tracking(robot, duration=1.5, **kw)
+    a, b = _both(robot, 1.5, check=False, **kw)  # ...run anyway, inside its limits
     _held(a, b)
+    assert a.metrics["verdict"] == "VIOLATED (error bound)"
     assert b.metrics["velocity_limit_violations"] > 0
 
 
@@ -258,7 +265,9 @@ def test_a_payload_beyond_the_effort_limits_is_refused_before_the_run_with_the_n
         assert "payload 5 kg is beyond the effort limits" in str(exc) and exc.joint in str(exc)
     else:
         raise AssertionError("a 5 kg payload on SO-101 was not refused")
-    run_tracking(robot, payload=0.5, duration=0.01)  # a holdable one runs
+    # a holdable one runs (0.5 kg is holdable too, but its run leaves its bound as set on
+    # the wrist roll, 0.255 rad against 0.05: check_feasibility refuses that one, issue 23.3)
+    run_tracking(robot, payload=0.1, duration=0.01)
 
 
 def test_clip_saturation_and_governor_run_as_a_batch_exactly_as_single_runs():
