@@ -11,17 +11,31 @@ the robot has:
 - Position limits: the band the bound allows, x_c(t) +- eta_T around the
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
-- Velocity limits: for the blend, the path's speed against the limit, and
+What refuses and what only notes: the check refuses only where a promise of the
+run's verdict (:mod:`ptpin.verdict`: the error bound as set, the position, velocity
+and effort limits) would break. A blend run that keeps them but whose bound is
+still relaxed after T (a late arrival: what a limit cut is not yet returned) is
+accepted with a ``"late arrival"`` note (``FeasibilityReport.notes``; a
+:class:`~ptpin.errors.LateArrivalWarning` from
+:meth:`FeasibilityReport.raise_if_infeasible`) naming the T that arrives on time;
+``min_T`` is that T.
+
+- Velocity limits: for the blend with its governor, the reference's own speed
+  against the limit (the arrival's speed past it the governor cuts), and
   what its governor cuts: the law keeps every joint below v_bar =
   ``velocity_share`` of the limit (:class:`~ptpin.controllers.PrescribedTimeParams`)
   by cutting the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the
   bandwidth, so the path passes uncut only where |v + a / k_v| <= v_bar. A
-  cut relaxes the tracked reference; the relaxation, run here from the cut
-  (``_governor``), must stay under (1 - barrier_hold) eta_T before T (else
-  ``"velocity limit"``: the error would leave the bound set) and under
-  :data:`ARRIVED_SHARE` of eta_T after T (else ``"arrival"``). The old check,
-  |v| <= v_bar alone, let the relaxation carry on past T at its min_T (Panda
-  0.1 rad, RMS error after T 1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
+  cut relaxes the tracked reference; the relaxation, run here in closed loop
+  (``_governor``: the relaxed reference, tracked, is what the governor cuts
+  next; Panda 0.4 rad at 0.8 min_T: 35.5 mrad predicted, 34.3 in the run, an
+  open-loop model 63), must stay within the room the error leaves in eta_T
+  (:func:`_room`) before T (else ``"velocity limit"``: the error would leave
+  the bound set) and after it (else ``"arrival"``); above :data:`ARRIVED_SHARE`
+  of eta_T after T (with a margin, :data:`_ARRIVAL_MARGIN`) it is a
+  ``"late arrival"`` note. The old check, |v| <= v_bar alone, let the
+  relaxation carry on past T at its min_T (Panda 0.1 rad, RMS error after T
+  1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
   also supplies e3 = x3 - z3, the part of the disturbance's acceleration
   x3 = -M^-1 tau_d the observer has not yet estimated (its linear ESO run on
   it; Kinova 0.4 rad + sine, wrist: cut from 0.64 s, predicted at 0.72 s);
@@ -36,7 +50,9 @@ the robot has:
   ``disturbance`` tau_d on the path, plus a stated ``disturbance_bound`` D
   (|tau| + D), at most ``effort_share`` (default 0.9) of each finite effort
   limit, the rest left for the feedback on what the model misses. For the
-  blend the path is x_r; for the paper, the error that keeps its share of the
+  blend the path is x_r, and the budget is not checked where the start's
+  rollout covers [0, T] (T <= 0.25 s, saturation and governor on, no stated
+  bound): what the limiter cuts is then in the rolled-out relaxation; for the paper, the error that keeps its share of the
   bound, e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
 - The blend's start, when a ``plant`` or a disturbance is given: the
   controller rolled out on the plant under the disturbance (and a stated
@@ -46,9 +62,12 @@ the robot has:
   plant runs ahead (so100 with 0.3 kg and the sine: the gripper at 2.84 rad/s
   against 1 rad/s; Kinova with 0.5 kg: the wrist at 0.913 against 0.838;
   the rollout gives both to the digit). Refused: a joint past its velocity or
-  position limit (``"velocity limit"``, ``"position limit"``), and one whose
-  relaxation, returning freely from the rollout's end, would still exceed
-  2 % of eta_T after T (``"arrival"``, :data:`ARRIVED_SHARE`).
+  position limit (``"velocity limit"``, ``"position limit"``), one whose error
+  leaves the bound as set, |e| >= eta_T + |delta| (``"bound"``; SO-101 with
+  0.2 kg and the sine: the wrist roll at 57.4 mrad against 50, as its run's
+  verdict then says), and one whose relaxation, returning freely from the
+  rollout's end, would pass the room after T (``"arrival"``); a late arrival
+  within the room is a note.
 - The paper law's start transient. Its first commands (the rho(0) gains and
   barrier terms at xi1(0), xi2(0)) ask several times the effort limits on
   almost every start (UR5, 18 mrad: ~800 N·m on a 150 N·m shoulder for
@@ -120,7 +139,9 @@ class Finding:
     Attributes:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
-            ``"velocity limit"``, ``"torque"``, ``"arrival"`` (the blend's bound
+            ``"velocity limit"``, ``"torque"``, ``"bound"`` (the blend's start,
+            rolled out, leaves the bound as set: needed |e|, available eta_T +
+            |delta|), ``"arrival"`` (the blend's bound
             still relaxed from T on by more than the room the error leaves, so
             that |e| would pass eta_T after T; needed: the relaxation [rad or m],
             available: (1 - ``barrier_hold``) eta_T), ``"late arrival"`` (a note,
@@ -680,7 +701,8 @@ def _room(ctrl: Any, track: np.ndarray | None = None) -> np.ndarray:
     |zeta| <= eta_T - |x - x_r|. The governor holds |x - x_r| within ``barrier_hold``
     eta_T (:meth:`~ptpin.governor.LimitGovernor.relax`), so (1 - barrier_hold) eta_T is
     always room; where the start was rolled out (``track``, its largest |x - x_r|), eta_T
-    less :data:`_TRACK_MARGIN` times that, if larger (the grid: ~1 mrad on eta_T = 50)."""
+    less :data:`_TRACK_MARGIN` times that, if larger (the grid's UR5 refusals: rooms of
+    48.2-48.7 mrad in eta_T = 50)."""
     eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (ctrl.robot.nv,))
     least = (1.0 - ctrl.params.barrier_hold) * eta_T
     if track is None:
