@@ -859,7 +859,9 @@ def check_feasibility(
 
     Returns:
         The report; :meth:`FeasibilityReport.raise_if_infeasible` turns it into an
-        :class:`~ptpin.errors.InfeasibleError`.
+        :class:`~ptpin.errors.InfeasibleError` (refused), or a
+        :class:`~ptpin.errors.LateArrivalWarning` (accepted, its ``notes``: the bound
+        still relaxed after T, within the room the error leaves).
     """
     v0 = np.zeros(robot.nv) if v0 is None else np.asarray(v0, dtype=float)
     if not 0.0 < room_share <= 1.0:
