@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import ptpin
 from ptpin.comparison import gravity_effort_limits
@@ -127,28 +128,35 @@ def test_bound_relaxes_while_a_push_exceeds_the_limits_and_recovers_after():
     assert m["bound_violations"] <= 5  # the relaxed bound held (it trails the excess by a step)
 
 
-def test_track_cli_exits_3_when_the_bound_holds_only_relaxed(tmp_path, capsys):
+def test_track_cli_refuses_a_run_whose_bound_would_hold_only_relaxed(tmp_path, capsys):
     """SO-101 with 0.5 kg (most of its own mass, ten times its wrist's inertia) at the
-    gripper: the blend stays inside every limit but only by relaxing its bound, and the
-    CLI says so by its exit status."""
-    import json
-
+    gripper: the blend stays inside every limit but only by relaxing its bound. The
+    feasibility check's start rollout sees the bound as set break (issue 23.3), so the
+    CLI refuses it before it starts (exit 4, naming the joint); run anyway (the API,
+    ``check=False``), its verdict is VIOLATED, the bound relaxed."""
     from ptpin.cli import main
 
     out = tmp_path / "so"
     args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
-    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 3
-    m = json.loads((out / "metrics.json").read_text())
+    assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 4
+    assert "joint 'wrist_roll', bound, at t = " in capsys.readouterr().err
+    robot = ptpin.load_robot("so101")
+    run = run_tracking(
+        robot, payload=0.5, disturbance="sine", initial_error=None, duration=1.5, check=False
+    )
+    m = run.metrics
     assert m["unrelaxed_bound_violations"] > 0 and m["eta_relaxation_max"] > 0.05
     assert m["position_limit_violations"] == 0 and m["velocity_limit_violations"] == 0
-    assert "RELAXED by up to" in capsys.readouterr().out
+    assert m["verdict"] == "VIOLATED (error bound)"
+    assert "RELAXED by up to" in run.verdict["bound"].line()
 
 
 # ---- issue 12, point 3: the cases that must hold ------------------------------------
 
 
-def _both(robot, duration, *, T=1.0, **run):
-    """(ptc blend metrics, computed torque + ESO metrics at the blend's bandwidth)."""
+def _both(robot, duration, *, T=1.0, check=True, **run):
+    """(ptc blend metrics, computed torque + ESO metrics at the blend's bandwidth); ptc
+    checked before the start unless ``check`` is False."""
     from ptpin.matching import tune
 
     ptc = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="blend", T=T))
@@ -156,7 +164,7 @@ def _both(robot, duration, *, T=1.0, **run):
     ct = tune("computed-torque-eso", robot, omega)[0]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        a = run_tracking(robot, controller=ptc, duration=duration, **run)
+        a = run_tracking(robot, controller=ptc, duration=duration, check=check, **run)
         b = run_tracking(robot, controller=ct, duration=duration, check=False, **run)
     return a, b
 
@@ -187,8 +195,13 @@ def test_so101_with_payload_stays_inside_its_limits():
     """G(q0) with the payload is 1.75 N·m against 10 N·m: holdable; the model's wrist is a
     tenth of the plant's, which spun the barrier law off (velocities near 20 rad/s)."""
     robot = ptpin.load_robot("so101")
-    a, b = _both(robot, 1.5, payload=0.5, disturbance="sine", initial_error=0.05)
+    kw = dict(payload=0.5, disturbance="sine", initial_error=0.05)
+    # the start leaves the bound as set (issue 23.3): refused before it starts...
+    with pytest.raises(ptpin.InfeasibleError, match=r"joint 'wrist_roll', bound, at t = "):
+        run_tracking(robot, duration=1.5, **kw)
+    a, b = _both(robot, 1.5, check=False, **kw)  # ...run anyway, inside its limits
     _held(a, b)
+    assert a.metrics["verdict"] == "VIOLATED (error bound)"
     assert b.metrics["velocity_limit_violations"] > 0
 
 
@@ -252,7 +265,9 @@ def test_a_payload_beyond_the_effort_limits_is_refused_before_the_run_with_the_n
         assert "payload 5 kg is beyond the effort limits" in str(exc) and exc.joint in str(exc)
     else:
         raise AssertionError("a 5 kg payload on SO-101 was not refused")
-    run_tracking(robot, payload=0.5, duration=0.01)  # a holdable one runs
+    # a holdable one runs (0.5 kg is holdable too, but its run leaves its bound as set on
+    # the wrist roll, 0.255 rad against 0.05: check_feasibility refuses that one, issue 23.3)
+    run_tracking(robot, payload=0.1, duration=0.01)
 
 
 def test_clip_saturation_and_governor_run_as_a_batch_exactly_as_single_runs():

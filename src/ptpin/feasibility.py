@@ -11,17 +11,31 @@ the robot has:
 - Position limits: the band the bound allows, x_c(t) +- eta_T around the
   path the controller drives (x_r = x_d + delta for the blend; for the paper,
   x_d +- eta(t)), inside the URDF limits.
-- Velocity limits: for the blend, the path's speed against the limit, and
+What refuses and what only notes: the check refuses only where a promise of the
+run's verdict (:mod:`ptpin.verdict`: the error bound as set, the position, velocity
+and effort limits) would break. A blend run that keeps them but whose bound is
+still relaxed after T (a late arrival: what a limit cut is not yet returned) is
+accepted with a ``"late arrival"`` note (``FeasibilityReport.notes``; a
+:class:`~ptpin.errors.LateArrivalWarning` from
+:meth:`FeasibilityReport.raise_if_infeasible`) naming the T that arrives on time;
+``min_T`` is that T.
+
+- Velocity limits: for the blend with its governor, the reference's own speed
+  against the limit (the arrival's speed past it the governor cuts), and
   what its governor cuts: the law keeps every joint below v_bar =
   ``velocity_share`` of the limit (:class:`~ptpin.controllers.PrescribedTimeParams`)
   by cutting the acceleration a to k_v ([-v_bar, v_bar] - v), k_v the
   bandwidth, so the path passes uncut only where |v + a / k_v| <= v_bar. A
-  cut relaxes the tracked reference; the relaxation, run here from the cut
-  (``_governor``), must stay under (1 - barrier_hold) eta_T before T (else
-  ``"velocity limit"``: the error would leave the bound set) and under
-  :data:`ARRIVED_SHARE` of eta_T after T (else ``"arrival"``). The old check,
-  |v| <= v_bar alone, let the relaxation carry on past T at its min_T (Panda
-  0.1 rad, RMS error after T 1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
+  cut relaxes the tracked reference; the relaxation, run here in closed loop
+  (``_governor``: the relaxed reference, tracked, is what the governor cuts
+  next; Panda 0.4 rad at 0.8 min_T: 35.5 mrad predicted, 34.3 in the run, an
+  open-loop model 63), must stay within the room the error leaves in eta_T
+  (:func:`_room`) before T (else ``"velocity limit"``: the error would leave
+  the bound set) and after it (else ``"arrival"``); above :data:`ARRIVED_SHARE`
+  of eta_T after T (with a margin, :data:`_ARRIVAL_MARGIN`) it is a
+  ``"late arrival"`` note. The old check, |v| <= v_bar alone, let the
+  relaxation carry on past T at its min_T (Panda 0.1 rad, RMS error after T
+  1.35 mrad against 0.055 at 1.25 min_T). Under a ``disturbance``, a - e3 instead of a: the feedback
   also supplies e3 = x3 - z3, the part of the disturbance's acceleration
   x3 = -M^-1 tau_d the observer has not yet estimated (its linear ESO run on
   it; Kinova 0.4 rad + sine, wrist: cut from 0.64 s, predicted at 0.72 s);
@@ -36,7 +50,9 @@ the robot has:
   ``disturbance`` tau_d on the path, plus a stated ``disturbance_bound`` D
   (|tau| + D), at most ``effort_share`` (default 0.9) of each finite effort
   limit, the rest left for the feedback on what the model misses. For the
-  blend the path is x_r; for the paper, the error that keeps its share of the
+  blend the path is x_r, and the budget is not checked where the start's
+  rollout covers [0, T] (T <= 0.25 s, saturation and governor on, no stated
+  bound): what the limiter cuts is then in the rolled-out relaxation; for the paper, the error that keeps its share of the
   bound, e(t) = xi1(0) eta(t), so q'' = x_d'' + xi1(0) eta''(t).
 - The blend's start, when a ``plant`` or a disturbance is given: the
   controller rolled out on the plant under the disturbance (and a stated
@@ -46,9 +62,12 @@ the robot has:
   plant runs ahead (so100 with 0.3 kg and the sine: the gripper at 2.84 rad/s
   against 1 rad/s; Kinova with 0.5 kg: the wrist at 0.913 against 0.838;
   the rollout gives both to the digit). Refused: a joint past its velocity or
-  position limit (``"velocity limit"``, ``"position limit"``), and one whose
-  relaxation, returning freely from the rollout's end, would still exceed
-  2 % of eta_T after T (``"arrival"``, :data:`ARRIVED_SHARE`).
+  position limit (``"velocity limit"``, ``"position limit"``), one whose error
+  leaves the bound as set, |e| >= eta_T + |delta| (``"bound"``; SO-101 with
+  0.2 kg and the sine: the wrist roll at 57.4 mrad against 50, as its run's
+  verdict then says), and one whose relaxation, returning freely from the
+  rollout's end, would pass the room after T (``"arrival"``); a late arrival
+  within the room is a note.
 - The paper law's start transient. Its first commands (the rho(0) gains and
   barrier terms at xi1(0), xi2(0)) ask several times the effort limits on
   almost every start (UR5, 18 mrad: ~800 N·m on a 150 N·m shoulder for
@@ -95,7 +114,7 @@ import numpy as np
 import pinocchio as pin
 
 from ._validation import per_joint
-from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError
+from .errors import ConfigurationError, GainResolutionWarning, InfeasibleError, LateArrivalWarning
 from .joint_friction import JointFriction
 from .robot import Robot
 from .trajectories import ReferenceSample
@@ -120,10 +139,15 @@ class Finding:
     Attributes:
         joint: Joint name.
         condition: ``"A2 e1"``, ``"A2 xi2"``, ``"position limit"``,
-            ``"velocity limit"``, ``"torque"``, ``"arrival"`` (the blend's bound
-            still relaxed from T on; needed: the relaxation [rad or m], available:
-            :data:`ARRIVED_SHARE` of eta_T) or
-            ``"payload"`` (:func:`check_payload`).
+            ``"velocity limit"``, ``"torque"``, ``"bound"`` (the blend's start,
+            rolled out, leaves the bound as set: needed |e|, available eta_T +
+            |delta|), ``"arrival"`` (the blend's bound
+            still relaxed from T on by more than the room the error leaves, so
+            that |e| would pass eta_T after T; needed: the relaxation [rad or m],
+            available: (1 - ``barrier_hold``) eta_T), ``"late arrival"`` (a note,
+            no refusal: relaxed from T on by more than :data:`ARRIVED_SHARE` of
+            eta_T, the available, yet within that room) or ``"payload"``
+            (:func:`check_payload`).
         time: Time [s] of the largest excess.
         needed: What the run needs there (|e1|, |xi2| [rad/s], position
             [rad or m], speed, or torque [N·m or N]).
@@ -142,20 +166,51 @@ class FeasibilityReport:
     """The answer of :func:`check_feasibility`.
 
     Attributes:
-        feasible: No finding at the parameters' T.
+        feasible: No finding at the parameters' T: no promise of the run's verdict
+            (:mod:`ptpin.verdict`: the bound as set, the position, velocity and effort
+            limits) is predicted to break.
         T: The prescribed time checked [s].
-        min_T: Smallest feasible T [s] (``nan`` if none in the searched range).
+        min_T: Smallest T [s] that is feasible *and* arrives on time (no note: the
+            relaxation over by T), ``nan`` if none in the searched range.
         findings: The violated conditions, at most one per joint and condition.
+        notes: What keeps the promises but is weaker than asked: ``"late arrival"``
+            findings, one per joint whose bound is still relaxed after T by more than
+            :data:`ARRIVED_SHARE` of eta_T (within the room the error leaves).
     """
 
     feasible: bool
     T: float
     min_T: float
     findings: tuple[Finding, ...]
+    notes: tuple[Finding, ...] = ()
+
+    def late_arrival(self) -> str:
+        """One line on the notes ("" if none): the worst joint's relaxation after T and
+        the T that arrives on time."""
+        if not self.notes:
+            return ""
+        f = max(self.notes, key=lambda x: x.needed / x.available)
+        more = f" (and {len(self.notes) - 1} more joints)" if len(self.notes) > 1 else ""
+        when = (
+            f"T = {self.min_T:.3g} s arrives on time (--auto-T)"
+            if math.isfinite(self.min_T)
+            else "a larger T arrives on time"
+        )
+        return (
+            f"late arrival at T = {self.T:g} s: joint {f.joint!r} is predicted still relaxed "
+            f"by {f.needed:.3g} after T, more than {f.available:.3g} ({ARRIVED_SHARE:.0%} of "
+            f"eta_T, with a margin of {_ARRIVAL_MARGIN:g}){more}; its promises hold (the "
+            f"relaxation stays within the room the error leaves) but its bound arrives "
+            f"after T; {when}"
+        )
 
     def raise_if_infeasible(self) -> None:
-        """Raise :class:`~ptpin.errors.InfeasibleError` for the first finding, if any."""
+        """Raise :class:`~ptpin.errors.InfeasibleError` for the first finding, if any;
+        a feasible run that arrives late (``notes``) warns instead
+        (:class:`~ptpin.errors.LateArrivalWarning`, :meth:`late_arrival`)."""
         if self.feasible:
+            if self.notes:
+                warnings.warn(self.late_arrival(), LateArrivalWarning, stacklevel=2)
             return
         f = self.findings[0]
         more = f" (and {len(self.findings) - 1} more)" if len(self.findings) > 1 else ""
@@ -188,6 +243,8 @@ class _Path:
     speed_margin: np.ndarray
     speed_limit: np.ndarray
     governed: np.ndarray | None = None  # blend: |v + (a - e3) / k_v|, its governor's view
+    lag: np.ndarray | None = None  # blend: e3, what the observer has not yet estimated
+    checked_speed: np.ndarray | None = None  # the speed held against the limit (None: |v|)
 
 
 def _grid(T: float, samples: int = 400) -> np.ndarray:
@@ -221,10 +278,16 @@ def _blend_path(
     k_v = np.asarray(g.bandwidth, dtype=float)
     lag = np.zeros_like(v) if dist is None else _observer_lag(ctrl, t, q, v, dist)
     governed = np.abs(v + (a - lag) / k_v)
-    return _Path(t, q, v, a, band, np.zeros_like(v), ctrl.robot.velocity_limit, governed)
+    # with a governor, the arrival's speed past the limit is no verdict: the governor
+    # cuts it to v_bar and :func:`_governor` judges the relaxation that leaves; the
+    # reference's own speed past the limit is (no relaxation can end by T)
+    active = ctrl.params.governor is not False  # None: the blend's own, on
+    speed = np.abs(vd) if active else None
+    vmax = ctrl.robot.velocity_limit
+    return _Path(t, q, v, a, band, np.zeros_like(v), vmax, governed, lag, speed)
 
 
-def _governor(ctrl: Any, path: _Path) -> list[Finding]:
+def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], list[Finding]]:
     """What the blend's velocity governor cuts of the path, and the relaxation it leaves.
 
     Where the governor's view of the path's speed, s = |v + (a - e3) / k_v|, passes
@@ -235,8 +298,9 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
     ``"velocity limit"`` (needed: the peak s; available: v_bar) where |zeta| before T
     passes (1 - ``barrier_hold``) eta_T (the error would leave eta_T + |delta|, the
     bound set: the tracked reference holds it within barrier_hold eta_T), else
-    ``"arrival"`` where it is above :data:`ARRIVED_SHARE` of eta_T from T on (needed:
-    that relaxation)."""
+    ``"arrival"`` where it passes that room from T on (needed: that relaxation), else a
+    ``"late arrival"`` note where it is above :data:`ARRIVED_SHARE` of eta_T from T on.
+    Returns (findings, notes)."""
     from .arrival import SaturationRelaxation
     from .governor import GovernorParams
 
@@ -247,27 +311,38 @@ def _governor(ctrl: Any, path: _Path) -> list[Finding]:
     eta_T = np.broadcast_to(np.asarray(g.eta_T, dtype=float), (n,))
     excess = np.maximum(path.governed - v_bar, 0.0)
     if not np.any(excess > 0.0):
-        return []
+        return [], []
     fine = np.arange(0.0, p.T, h)
-    cut = k_v * np.stack([np.interp(fine, path.t, excess[:, j]) for j in range(n)], axis=1)
+
+    def on_fine(x: np.ndarray) -> np.ndarray:
+        return np.stack([np.interp(fine, path.t, x[:, j]) for j in range(n)], axis=1)
+
+    v_f, a_f = on_fine(path.v), on_fine(path.a - (0.0 if path.lag is None else path.lag))
     w_r = GovernorParams().return_ratio * k_v  # the governor's own return pace
     relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
     peak = np.zeros(n)
-    for c in cut:
-        relax.update(c, h)
+    for v_k, a_k in zip(v_f, a_f, strict=True):
+        # the relaxed reference, tracked: its speed v + zeta', its acceleration (as the
+        # governor sees it, u + z3) a - e3 + zeta'' (the loop part), cut to
+        # k_v ([-v_bar, v_bar] - speed); zeta takes u_applied - u
+        v_r, a_r = v_k + relax.zv, a_k + relax.za
+        cut = np.clip(a_r, k_v * (-v_bar - v_r), k_v * (v_bar - v_r)) - a_r
+        relax.update(cut, h)
         peak = np.maximum(peak, np.abs(relax.z))
     left = _relaxation_after(relax, 0.0)
     names = list(ctrl.robot.joint_names)
-    out = []
+    out, notes = [], []
     for j in np.nonzero(excess.any(axis=0))[0]:
         k = int(np.argmax(excess[:, j]))
-        if peak[j] > (1.0 - p.barrier_hold) * eta_T[j]:
+        if peak[j] > room[j]:
             s_j = float(path.governed[k, j])
             out.append(Finding(names[j], "velocity limit", float(path.t[k]), s_j, float(v_bar[j])))
-        elif left[j] > ARRIVED_SHARE * eta_T[j]:
-            room = float(ARRIVED_SHARE * eta_T[j])
-            out.append(Finding(names[j], "arrival", p.T, float(left[j]), room))
-    return out
+        elif left[j] > room[j]:
+            out.append(Finding(names[j], "arrival", p.T, float(left[j]), float(room[j])))
+        elif left[j] > ARRIVED_SHARE * eta_T[j] / _ARRIVAL_MARGIN:
+            share = float(ARRIVED_SHARE * eta_T[j] / _ARRIVAL_MARGIN)
+            notes.append(Finding(names[j], "late arrival", p.T, float(left[j]), share))
+    return out, notes
 
 
 def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
@@ -354,7 +429,8 @@ def _limits(robot: Robot, path: _Path) -> list[Finding]:
         path.q + path.band,
         np.broadcast_to(hi, (N, robot.nv)),
     )
-    speed = np.abs(path.v) + path.speed_margin
+    speed = np.abs(path.v) if path.checked_speed is None else path.checked_speed
+    speed = speed + path.speed_margin
     vmax = np.broadcast_to(path.speed_limit, speed.shape)
     return out + _first(speed > vmax, path.t, names, "velocity limit", speed, vmax)
 
@@ -521,6 +597,12 @@ def _closed_loop(ctrl: Any, plant: Robot, reference: Reference, q0, v0, dist, un
 #: sine are predicted to keep 1.4 % and 1.1 % (1 % would refuse them at T = 1 s).
 ARRIVED_SHARE = 0.02
 
+#: The predicted relaxation after T must stay under ARRIVED_SHARE of eta_T divided by
+#: this for the run to count as on time (no ``"late arrival"`` note; ``min_T``): the
+#: prediction can run low (Kinova 0.2 rad with the sine at its min_T without it, the
+#: wrist: 0.98 mrad predicted, 1.29 mrad in the run, 2.6 % of eta_T).
+_ARRIVAL_MARGIN = 1.5
+
 #: How long [s] the blend's start is rolled out on the plant (:func:`_blend_start`):
 #: the observer's start window and the transient of the disturbance it has not yet
 #: estimated (so100 with 0.3 kg and the sine: over its gripper's limit until 0.10 s).
@@ -537,19 +619,39 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
     ``"arrival"`` finding per joint whose relaxation (what the governor and the limiter
     cut, :class:`~ptpin.arrival.SaturationRelaxation`) is not over by T: its largest
     |zeta| from T on, the rollout's last state returning freely (critically damped at
-    omega_r) from the window's end, above :data:`ARRIVED_SHARE` of eta_T."""
+    omega_r) from the window's end, above (1 - ``barrier_hold``) eta_T, the room the
+    error leaves (the tracked reference holds |x - x_r| within ``barrier_hold`` eta_T);
+    one ``"late arrival"`` note per joint above :data:`ARRIVED_SHARE` of eta_T, within
+    it. Returns (findings, notes)."""
     robot = ctrl.robot
     plant, dist = how["plant"] or robot, how["disturbance"]
     vmax, (lo, hi) = robot.velocity_limit, robot.position_limits
     n = robot.nv
+    from .arrival import PrescribedTimeBlend
+
     peak_v, when_v = np.zeros(n), np.zeros(n)
     worst_x, when_x, at_x, limit_x = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    ref0 = reference(0.0)
+    e0 = robot.joint_error(np.asarray(q0, dtype=float), np.asarray(ref0.q, dtype=float))
+    de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
+    blend, track = PrescribedTimeBlend(e0=e0, de0=de0, T=ctrl.params.T), np.zeros(n)
+    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    relaxation, worst_e, when_e, at_e, bound_e = None, np.zeros(n), np.zeros(n), np.zeros(n), eta_T
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", GainResolutionWarning)
         window = min(ctrl.params.T, _START_WINDOW)
         for t, q, v, _ in _closed_loop(ctrl, plant, reference, q0, v0, dist, window):
             if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+                track[:] = np.inf
                 break
+            relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
+            zeta = 0.0 if relaxation is None else relaxation.z
+            delta, e = blend.evaluate(t)[0], robot.joint_error(q, reference(t).q)
+            track = np.maximum(track, np.abs(e - delta - zeta))  # |x - x_r|
+            b = eta_T + np.abs(delta)  # the bound as set, the verdict's: |e| < eta_T + |delta|
+            new = np.abs(e) - b > worst_e
+            worst_e, when_e = np.where(new, np.abs(e) - b, worst_e), np.where(new, t, when_e)
+            at_e, bound_e = np.where(new, np.abs(e), at_e), np.where(new, b, bound_e)
             speed = np.abs(v)
             new = speed > peak_v
             peak_v, when_v = np.where(new, speed, peak_v), np.where(new, t, when_v)
@@ -558,26 +660,54 @@ def _blend_start(ctrl: Any, reference: Reference, q0, v0, how: dict[str, Any]) -
             new = out_by > worst_x
             worst_x, when_x = np.where(new, out_by, worst_x), np.where(new, t, when_x)
             at_x, limit_x = np.where(new, x, at_x), np.where(new, np.where(x > hi, hi, lo), limit_x)
-        relaxation = getattr(ctrl.governor, "relaxation", None)  # None: no governor
         left = (
             np.zeros(n)
             if relaxation is None
             else _relaxation_after(relaxation, ctrl.params.T - window)
         )
     names = list(robot.joint_names)
-    room = ARRIVED_SHARE * np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (n,))
+    room, share, T = _room(ctrl, track), ARRIVED_SHARE * eta_T / _ARRIVAL_MARGIN, ctrl.params.T
     found = [
-        Finding(names[j], "arrival", float(ctrl.params.T), float(left[j]), float(room[j]))
+        Finding(names[j], "arrival", float(T), float(left[j]), float(room[j]))
         for j in np.nonzero(left > room)[0]
+    ]
+    notes = [
+        Finding(names[j], "late arrival", float(T), float(left[j]), float(share[j]))
+        for j in np.nonzero((left > share) & (left <= room))[0]
     ]
     found += [
         Finding(names[j], "velocity limit", float(when_v[j]), float(peak_v[j]), float(vmax[j]))
         for j in np.nonzero(peak_v > vmax)[0]
     ]
-    return found + [
+    found += [
         Finding(names[j], "position limit", float(when_x[j]), float(at_x[j]), float(limit_x[j]))
         for j in np.nonzero(worst_x > 0.0)[0]
     ]
+    found += [
+        Finding(names[j], "bound", float(when_e[j]), float(at_e[j]), float(bound_e[j]))
+        for j in np.nonzero(worst_e > 1e-9 * bound_e)[0]
+    ]
+    return found, notes, room
+
+
+#: The tracking error |x - x_r| the start rollout saw, times this, is the margin the
+#: relaxation must leave inside eta_T (:func:`_room`).
+_TRACK_MARGIN = 2.0
+
+
+def _room(ctrl: Any, track: np.ndarray | None = None) -> np.ndarray:
+    """The room [rad or m] per joint the error leaves the relaxation zeta inside eta_T:
+    e = delta + zeta + (x - x_r) keeps |e| <= eta_T + |delta| (the bound as set) while
+    |zeta| <= eta_T - |x - x_r|. The governor holds |x - x_r| within ``barrier_hold``
+    eta_T (:meth:`~ptpin.governor.LimitGovernor.relax`), so (1 - barrier_hold) eta_T is
+    always room; where the start was rolled out (``track``, its largest |x - x_r|), eta_T
+    less :data:`_TRACK_MARGIN` times that, if larger (the grid's UR5 refusals: rooms of
+    48.2-48.7 mrad in eta_T = 50)."""
+    eta_T = np.broadcast_to(np.asarray(ctrl.gains.eta_T, dtype=float), (ctrl.robot.nv,))
+    least = (1.0 - ctrl.params.barrier_hold) * eta_T
+    if track is None:
+        return least
+    return np.maximum(least, eta_T - _TRACK_MARGIN * np.asarray(track, dtype=float))
 
 
 def _relaxation_after(relax: Any, wait: float) -> np.ndarray:
@@ -628,9 +758,10 @@ def _paper_transient(
 
 def _findings(
     robot: Robot, params: Any, reference: Reference, q0, v0, dt: float, effort_share: float, **how
-) -> list[Finding]:
-    """Every finding at ``params.T``; ``how``: ``plant``, ``disturbance`` and
-    ``room_share`` (the paper variant's start transient)."""
+) -> tuple[list[Finding], list[Finding]]:
+    """Every finding at ``params.T``, and the notes (a late arrival, one per joint);
+    ``how``: ``plant``, ``disturbance`` and ``room_share`` (the paper variant's start
+    transient)."""
     from .controllers.prescribed_time import PrescribedTimeController
 
     with warnings.catch_warnings():  # a short T may warn of flat rate caps: judged below
@@ -641,6 +772,8 @@ def _findings(
     de0 = np.asarray(v0, dtype=float) - np.asarray(ref0.v, dtype=float)
     given, bound = how["disturbance"], how.get("bound")
     how = {**how, "disturbance": _with_bound(given, bound, e0)}
+    notes: list[Finding] = []
+    torque = True  # the path's torque against effort_share of the limits
     if params.variant == "paper" and params.arrival:  # the laws act on x - x_r: zero at 0
         path, out = _blend_path(ctrl, reference, e0, de0), _a2(ctrl, 0.0 * e0, 0.0 * de0)
         if not params.saturate:
@@ -648,11 +781,23 @@ def _findings(
         out += _limits(robot, path)
     elif params.variant == "blend":
         path, out = _blend_path(ctrl, reference, e0, de0, given), []
+        room = _room(ctrl)
         if how["plant"] is not None or how["disturbance"] is not None:
-            out += _blend_start(ctrl, reference, q0, v0, how)  # first: the URDF limit passed
+            found, notes, room = _blend_start(ctrl, reference, q0, v0, how)
+            out += found  # first: the URDF limit passed
+            # the rollout covered [0, T] with the limiter and the governor: what the
+            # limits cut is in its relaxation, judged against the room; the applied
+            # torque is clipped (the effort promise); only a stated bound is not seen
+            torque = not (
+                params.T <= _START_WINDOW and params.saturate and params.governor is not False
+                and (bound is None or not np.any(bound))
+            )  # fmt: skip
         out += _limits(robot, path)
         fast = {f.joint for f in out if f.condition == "velocity limit"}
-        out += [f for f in _governor(ctrl, path) if f.joint not in fast]
+        cut, late = _governor(ctrl, path, room)
+        out += [f for f in cut if f.joint not in fast]
+        noted = {f.joint for f in notes} | {f.joint for f in out if f.condition == "arrival"}
+        notes += [f for f in late if f.joint not in noted]
     else:
         path = _paper_path(ctrl, reference, e0)
         out = _a2(ctrl, e0, de0)
@@ -661,7 +806,10 @@ def _findings(
         elif not out:  # A2 met: the saturated start transient, rolled out
             out += _paper_transient(ctrl, reference, q0, v0, effort_share, how)
         out += _limits(robot, path)
-    return out + _torque(robot, path, effort_share, ctrl.friction, given, bound)
+    if torque:
+        out += _torque(robot, path, effort_share, ctrl.friction, given, bound)
+    refused = {f.joint for f in out}
+    return out, [f for f in notes if f.joint not in refused]
 
 
 def check_feasibility(
@@ -711,25 +859,30 @@ def check_feasibility(
 
     Returns:
         The report; :meth:`FeasibilityReport.raise_if_infeasible` turns it into an
-        :class:`~ptpin.errors.InfeasibleError`.
+        :class:`~ptpin.errors.InfeasibleError` (refused), or a
+        :class:`~ptpin.errors.LateArrivalWarning` (accepted, its ``notes``: the bound
+        still relaxed after T, within the room the error leaves).
     """
     v0 = np.zeros(robot.nv) if v0 is None else np.asarray(v0, dtype=float)
     if not 0.0 < room_share <= 1.0:
         raise ConfigurationError(f"room_share must be in (0, 1], got {room_share!r}")
     bound = None if disturbance_bound is None else check_disturbance_bound(robot, disturbance_bound)
     how = {"plant": plant, "disturbance": disturbance, "room_share": room_share, "bound": bound}
-    found = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
+    found, notes = _findings(robot, params, reference, q0, v0, dt, effort_share, **how)
 
-    def ok(T: float) -> bool:
-        return not _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share, **how)
+    def ok(T: float) -> bool:  # feasible and on time: min_T is the arrival's T
+        f, n = _findings(robot, params.with_(T=T), reference, q0, v0, dt, effort_share, **how)
+        return not (f or n)
 
     if not search:
         min_T = math.nan
-    elif not found:
+    elif not (found or notes):
         min_T = _bisect(ok, t_min, params.T) if ok(t_min) is False else t_min
     else:
         min_T = _scan(ok, params.T, t_max)
-    return FeasibilityReport(feasible=not found, T=params.T, min_T=min_T, findings=tuple(found))
+    return FeasibilityReport(
+        feasible=not found, T=params.T, min_T=min_T, findings=tuple(found), notes=tuple(notes)
+    )
 
 
 def check_disturbance_bound(
