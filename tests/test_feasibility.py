@@ -95,6 +95,7 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
     (line,) = [x for x in err.splitlines() if "late arrival" in x]
     assert line.startswith("ptpin: warning: late arrival at T = 0.3 s: joint 'panda_joint")
     assert "its promises hold" in line and re.search(r"T = 0\.3\d* s arrives on time", line)
+    assert line.endswith("(--auto-T or the T it names fixes it)")
     # T = 0.15 s: the relaxation after T would be past the room the error leaves in eta_T
     args = [*args, "--T", "0.15"]
     assert main([*args, "--duration", "0.5", "--out", str(tmp_path / "a")]) == 4

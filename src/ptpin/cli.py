@@ -1385,10 +1385,16 @@ def _unmark(args: argparse.Namespace) -> None:
 
 def _warning_hint(category: type[Warning]) -> str:
     """The option that fixes or silences a kind of warning on the command line."""
-    from .errors import GainResolutionWarning, KernelCacheWarning, PositionalColumnsWarning
+    from .errors import (
+        GainResolutionWarning,
+        KernelCacheWarning,
+        LateArrivalWarning,
+        PositionalColumnsWarning,
+    )
 
     hints = {
         GainResolutionWarning: "a smaller --dt or a larger --T fixes it",
+        LateArrivalWarning: "--auto-T or the T it names fixes it",
         KernelCacheWarning: "PTPIN_CACHE=<writable folder> fixes it",
         PositionalColumnsWarning: "--by-position silences it",
     }
