@@ -350,6 +350,22 @@ def _sweep_config(path: Path, extra: str = "") -> Path:
     return path
 
 
+def _running_with(text: str) -> list[int]:
+    """The pids of live processes (not zombies) whose command line holds ``text``."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if text in cmd and state != "Z":
+            pids.append(int(d.name))
+    return pids
+
+
 def test_a_running_sweep_refuses_resume_and_force_and_a_killed_one_resumes(tmp_path, monkeypatch):
     cfg = _sweep_config(tmp_path / "s.toml", '_fault = ["sleep:0.4"]\n')
     out, journal = tmp_path / "s.csv", tmp_path / "s.csv.journal"
@@ -370,6 +386,10 @@ def test_a_running_sweep_refuses_resume_and_force_and_a_killed_one_resumes(tmp_p
     assert len(journal.read_bytes().splitlines()) >= 2  # --force deleted nothing
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
+    deadline = time.monotonic() + 10  # its pool workers die with it (PR_SET_PDEATHSIG)
+    while _running_with(str(cfg)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _running_with(str(cfg)) == [], "the killed sweep's pool workers outlived it"
     mark = out.with_name("s.csv.incomplete").read_text()
     assert "Missing: the CSV" in mark and "--resume" in mark
     monkeypatch.setenv("PTPIN_TEST_HOOKS", "1")  # the same sweep, its sleeps included

@@ -348,10 +348,10 @@ def _match(
 _WORKER: dict[str, Setup] = {}
 
 
-def _init_worker(setup: Setup) -> None:  # pragma: no cover - runs in the workers
-    import signal
+def _init_worker(setup: Setup, parent: int) -> None:  # pragma: no cover - runs in the workers
+    from ._workers import init_worker
 
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides on Ctrl-C
+    init_worker(parent)  # Ctrl-C to the main process; die with it
     _WORKER["setup"] = setup
 
 
@@ -385,7 +385,7 @@ class _Runner:
 
             ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
             self.pool = ProcessPoolExecutor(
-                workers, mp_context=ctx, initializer=_init_worker, initargs=(setup,)
+                workers, mp_context=ctx, initializer=_init_worker, initargs=(setup, os.getpid())
             )
 
     def map(

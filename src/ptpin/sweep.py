@@ -82,6 +82,7 @@ from typing import Any
 
 import numpy as np
 
+from ._workers import init_worker
 from .controllers.prescribed_time import JOINT_PARAMETERS
 from .errors import ConfigurationError, InputFileNotFoundError, UnknownNameError
 from .scores import EVALUATION_METRICS
@@ -401,10 +402,6 @@ def _run_task(
     return _run_isolated(robot_name, scenarios, duration, dt, controller)
 
 
-def _ignore_sigint() -> None:  # pragma: no cover - runs in the workers
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides on Ctrl-C
-
-
 @dataclass
 class _Task:
     id: int
@@ -449,7 +446,9 @@ class _Scheduler:
     def _own_round(
         self, tasks: list[_Task], workers: int | None
     ) -> tuple[list[_Task], list[_Task]]:
-        ex = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+        ex = cf.ProcessPoolExecutor(
+            max_workers=workers, initializer=init_worker, initargs=(os.getpid(),)
+        )
         try:
             return self._round(ex, tasks)
         finally:
