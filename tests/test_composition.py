@@ -142,6 +142,29 @@ def test_the_controllers_name_their_parts():
     assert parts["law"] == "pd" and parts["governor"] == "off"
 
 
+def test_the_blend_runs_the_observer_asked_for_and_its_own_by_default():
+    from ptpin.observer import LinearESOParams, PrescribedTimeESO, PTESOParams
+    from ptpin.observer import pteso_from_bandwidth as pteso
+
+    robot = ptpin.load_robot("planar_2dof")
+    own = make_controller("ptc", robot, bandwidth=40.0)  # observer=None: the linear ESO
+    assert own.params.observer is None
+    assert own.observer_params == LinearESOParams(bandwidth=160.0, start_bandwidth=500.0)
+    asked = make_controller("ptc", robot, bandwidth=40.0, observer=pteso(40.0, 4.0))
+    assert asked.observer_params == pteso(40.0, 4.0) and asked.params.parts["observer"] == "pteso"
+    lam = np.max(np.abs(np.roots([1.0, 6.0, 8.0, 2.0])))  # the cap: dt W lam = gain_step
+    assert asked.t_F == asked.params.T and asked.w_max == pytest.approx(0.5 / (1e-3 * lam))
+    q0, v0 = ptpin.start_configuration(robot), np.zeros(robot.nv)
+    asked.reset(0.0, q0, v0)
+    asked.step(0.0, q0, v0, default_reference(robot, q_start=q0)(0.0))
+    assert isinstance(asked.observer, PrescribedTimeESO)
+    paper = ptpin.PrescribedTimeParams()  # the paper variant's own: PTESOParams()
+    assert paper.observer is None and paper.parts["observer"] == "pteso"
+    assert ptpin.PrescribedTimeController(robot, paper).observer_params == PTESOParams()
+    with pytest.raises(ptpin.ConfigurationError, match=r"observer must be PTESOParams, .* or None"):
+        ptpin.PrescribedTimeParams(observer="eso")
+
+
 def test_the_paper_law_composes_with_the_arrival_only():
     robot = ptpin.load_robot("planar_2dof")
     with pytest.raises(ptpin.ConfigurationError, match="paper variant composes only"):

@@ -20,7 +20,7 @@ from ptpin import fast
 from ptpin._fast import controller_layouts as cl
 from ptpin.controllers import PDGravityController, PDGravityParams
 from ptpin.errors import ConfigurationError
-from ptpin.observer import LinearESOParams, NoObserverParams, PTESOParams
+from ptpin.observer import LinearESOParams, NoObserverParams, PTESOParams, pteso_from_bandwidth
 
 pytestmark = pytest.mark.skipif(
     not fast.available(), reason="needs g++ and cmeel-eigen (the fast extra)"
@@ -213,6 +213,29 @@ def test_ptc_composition_parts_equal_python(parts):
     arm = ptpin.load_robot("xarm7")  # dry friction: at x_r' or at the measured v
     make = _ptc(arm, variant="blend", **parts)
     _compare(make, arm, _ref(arm), t0=0.1, wild=range(30, 600, 13))
+
+
+@pytest.mark.parametrize(
+    ("arrival", "governor", "law"), [(True, True, "barrier"), (False, False, "pd")]
+)
+def test_ptc_blend_runs_an_asked_for_pteso_compiled_as_python(arrival, governor, law):
+    robot = ptpin.load_robot("panda")
+    omega, k_o, T, dt = 50.0, 4.0, 0.4, 1e-3
+    make = _ptc(robot, variant="blend", bandwidth=omega, arrival=arrival, governor=governor,
+                law=law, observer=pteso_from_bandwidth(omega, k_o))  # fmt: skip
+    ctrl = make()
+    assert type(ctrl.observer_params) is PTESOParams and ctrl.params.parts["observer"] == "pteso"
+    _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
+    # the PTESO's own schedule: W = 1 / cos^2(pi t / 2T) capped where dt W |lambda_max| = 0.5,
+    # then (linear phase) W^3 G3 = (k_o omega)^3 after T
+    t = dt * np.arange(600)
+    lam = np.max(np.abs(np.roots([1.0, 6.0, 8.0, 2.0])))
+    rise = 1.0 / np.cos(0.5 * np.pi * np.minimum(t, 0.99 * T) / T) ** 2
+    want = np.minimum(rise, 0.5 / (dt * lam))
+    want[t >= T - 1e-12] = k_o * omega / 2.0 ** (1.0 / 3.0)
+    np.testing.assert_allclose(ints["W"][:, 0], want, rtol=1e-12)
+    assert want[0] == 1.0 and want[-1] > 0.5 / (dt * lam)  # after T faster than the cap
+    np.testing.assert_array_equal(ints["P"][:, 0], (t < T - 1e-12).astype(float))
 
 
 # ---------------------------------------------------------------- joint-space baselines

@@ -108,7 +108,8 @@ def tracking_params(
     """:class:`~ptpin.controllers.PrescribedTimeParams` for a robot: the
     :data:`DEFAULT_VARIANT` (the arrival blend; ``variant="paper"`` for the
     paper's laws), bounds from its URDF (:func:`default_bounds`), eta0 = 4 eta_T, ``auto_eta0`` on,
-    the given compensation, and the PTESO kept linear after t_F
+    the given compensation, and the variant's observer: the blend's own (``observer=None``,
+    its linear ESO), the paper's PTESO kept linear after t_F
     (``after_t_F="linear"``: the paper's sign-based phase assumes a bound K
     on the disturbance's rate that an arbitrary robot and disturbance do not
     give); keyword arguments override any field."""
@@ -118,6 +119,7 @@ def tracking_params(
     def peak(name: str, default: float) -> float:  # the largest of a scalar or per-joint gain
         return float(np.max(per_joint(name, overrides.get(name, default), gt=0)))
 
+    variant = str(overrides.get("variant", DEFAULT_VARIANT))
     b = default_bounds(
         robot,
         dt=dt,
@@ -126,7 +128,7 @@ def tracking_params(
         k_u=peak("k_u", 1.0),
         T=overrides.get("T", 1.0),
         m=check_real("m", overrides.get("m", 4.0), gt=0),
-        variant=str(overrides.get("variant", DEFAULT_VARIANT)),
+        variant=variant,
     )
     fields: dict[str, Any] = {
         "variant": DEFAULT_VARIANT,
@@ -135,7 +137,7 @@ def tracking_params(
         "L2": tuple(b["L2"].tolist()),
         "compensation": compensation,
         "auto_eta0": True,
-        "observer": PTESOParams(after_t_F="linear"),
+        "observer": PTESOParams(after_t_F="linear") if variant == "paper" else None,
     }
     fields.update(overrides)
     return PrescribedTimeParams(**fields)

@@ -31,7 +31,10 @@ Two variants (``PrescribedTimeParams.variant``):
   step's cap gain_step / h, and slows to it within ~10 / (observer_ratio x
   bandwidth) (:mod:`ptpin.observer`): started at the measured state, its one
   initial error is the unknown disturbance, which a slow observer leaves the
-  feedback to cover (a transient that T cannot shorten).
+  feedback to cover (a transient that T cannot shorten). An observer asked for
+  runs as itself: a PTESO (``observer=PTESOParams(...)``, e.g.
+  :func:`~ptpin.observer.pteso_from_bandwidth`) with its W(t) schedule to
+  t_F = T, capped at w_max, and its phase after t_F.
 
 Before the first step the start is checked (:mod:`ptpin.feasibility`): the
 velocity half of A2 (paper) always, everything :func:`ptpin.check_feasibility`
@@ -169,14 +172,17 @@ class PrescribedTimeParams:
             reference blended from the start state so that every joint arrives
             at T, :mod:`ptpin.arrival`, tracked at ``bandwidth`` with the
             barrier on x - x_r at eta_T; the rho(t) gains are not used).
-        observer_ratio: k_o > 1: in ``"blend"`` with the default (PTESO)
-            observer, a linear ESO at k_o x bandwidth is used instead (with a
-            start window at gain_step / dt, :mod:`ptpin.observer`).
-        observer: :class:`~ptpin.observer.PTESOParams` (the paper),
-            :class:`~ptpin.observer.LinearESOParams` or
+        observer_ratio: k_o > 1: in ``"blend"`` with the variant's own observer
+            (``observer=None``), the linear ESO at k_o x bandwidth (with a start
+            window at gain_step / dt, :mod:`ptpin.observer`).
+        observer: :class:`~ptpin.observer.PTESOParams` (the PTESO (10), in either
+            variant), :class:`~ptpin.observer.LinearESOParams` or
             :class:`~ptpin.observer.NoObserverParams` (none: z3 = 0); tuned from a
             bandwidth by :func:`~ptpin.observer.eso_from_bandwidth`,
-            :func:`~ptpin.observer.pteso_from_bandwidth`.
+            :func:`~ptpin.observer.pteso_from_bandwidth`. ``None``: the variant's
+            own, ``PTESOParams()`` for the paper and the linear ESO of
+            ``observer_ratio`` for the blend (resolved by the controller,
+            :attr:`PrescribedTimeController.observer_params`).
         compensation: ``"none"`` (the paper: tau = M u, the observer
             estimates everything else), ``"gravity"`` (adds G(q)), or
             ``"full"`` (adds C(q, v) v + G(q) + URDF damping and friction, so
@@ -259,7 +265,8 @@ class PrescribedTimeParams:
             the baselines do); ``None``: the variant's own (blend True, paper False).
 
     :attr:`parts` names the composition these four choices (and ``observer``) make;
-    the compiled kernel runs the two of ``ptc`` and ``ptc-paper`` (``variant``'s own).
+    the compiled kernel runs every composition of the blend, and the paper's laws
+    without the arrival.
     """
 
     T: float = 1.0
@@ -278,7 +285,7 @@ class PrescribedTimeParams:
     damping: Any = field(default=1.0, metadata=_joint("", gt=0, lt=1.155))
     variant: Literal["paper", "blend"] = "paper"
     observer_ratio: float = 4.0
-    observer: PTESOParams | LinearESOParams | NoObserverParams = field(default_factory=PTESOParams)
+    observer: PTESOParams | LinearESOParams | NoObserverParams | None = None
     compensation: Compensation = "none"
     rho_max: float | None = None
     gain_step: float = 0.5
@@ -312,9 +319,10 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"eta0 must exceed eta_T on every joint, got eta0={self.eta0}, eta_T={self.eta_T}"
             )
-        if not isinstance(self.observer, (PTESOParams, LinearESOParams, NoObserverParams)):
+        kinds = (PTESOParams, LinearESOParams, NoObserverParams)
+        if self.observer is not None and not isinstance(self.observer, kinds):
             raise ConfigurationError(
-                "observer must be PTESOParams, LinearESOParams or NoObserverParams, got "
+                "observer must be PTESOParams, LinearESOParams, NoObserverParams or None, got "
                 f"{type(self.observer).__name__}"
             )
         if self.variant not in VARIANTS:
@@ -377,7 +385,9 @@ class PrescribedTimeParams:
             observer = "none"
         elif isinstance(self.observer, LinearESOParams):
             observer = "eso"
-        else:
+        elif isinstance(self.observer, PTESOParams):
+            observer = "pteso"
+        else:  # None: the variant's own
             observer = "eso" if blend else "pteso"
         law = ("barrier" if blend else "barrier-paper") if self.law == "barrier" else self.law
         return {
@@ -668,10 +678,12 @@ class PrescribedTimeController(Controller):
         self._g = _joint_arrays(plist, n, per_item)
         self._cross = _design(p, self._g, self.dt)
         self._observer_params = p.observer
-        if p.variant == "blend" and isinstance(p.observer, PTESOParams):
+        if p.observer is None and p.variant == "blend":  # the blend's own: the linear ESO
             w_obs = p.observer_ratio * float(np.max(self._g["bandwidth"]))
             w_start = max(w_obs, p.gain_step / self.dt)  # the start window (ptpin.observer)
             self._observer_params = LinearESOParams(bandwidth=w_obs, start_bandwidth=w_start)
+        elif p.observer is None:  # the paper's own
+            self._observer_params = PTESOParams()
         self.scaling = PrescribedTimeScaling(T=p.T, m=p.m)
         self.rho_max, self.w_max = self._gain_caps()
         obs = self._observer_params
@@ -774,7 +786,8 @@ class PrescribedTimeController(Controller):
     @property
     def observer_params(self) -> Any:
         """The observer's resolved parameters (:mod:`ptpin.observer`): the one asked
-        for, or the linear ESO the variant defaults to."""
+        for, or the variant's own (``observer=None``): the blend's linear ESO with its
+        start window, the paper's ``PTESOParams()``."""
         return self._observer_params
 
     def reset(
