@@ -8,6 +8,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 import ptpin
@@ -295,3 +296,30 @@ def test_feasibility_grid_cell_has_no_false_accept():
     total = grid.totals(list(rows.values()))
     assert total["false_accepts"] == 0 and total["false_refusals"] == 0
     assert total["accepted_late"] == total["accepted_late_noted"] == 1
+
+
+def test_the_disturbance_lag_is_that_of_the_observer_the_controller_runs(rod):
+    """The part of the disturbance the observer has not yet estimated (what the feedback
+    must supply along the path) is the controller's own observer's: the linear ESO at 80
+    rad/s follows a 0.5 Hz sine from the start, the PTESO tuned to the same poles after T
+    starts at W = 1 (poles at 0.33 to 4.2 rad/s) and follows it only as W(t) rises."""
+    from ptpin.feasibility import _observer_lag
+    from ptpin.observer import pteso_from_bandwidth
+
+    dist = SinusoidalDisturbance(1.0, 0.5)
+    t = np.linspace(0.0, 1.0, 201)
+    theta, v = np.full((t.size, 1), 0.3), np.zeros((t.size, 1))
+    q = rod.configuration(theta[0])
+    inertia = pin.crba(rod.model, rod.model.createData(), q)[0, 0]
+    x3 = -np.array([dist(float(s), q, v[0]) for s in t]) / inertia
+    drift = np.abs(x3 - x3[0])
+    early = t <= 0.3
+    lags = {}
+    for name, obs in (("eso", None), ("pteso", pteso_from_bandwidth(20.0, 4.0))):
+        p = ptpin.tracking_params(rod, T=1.0, bandwidth=20.0, observer=obs)
+        lags[name] = np.abs(
+            _observer_lag(ptpin.PrescribedTimeController(rod, p), t, theta, v, dist)
+        )
+    assert lags["eso"][early].max() < 0.2 * drift[early].max()  # a ramp's lag, 3 x3' / w_o
+    assert lags["pteso"][early].max() > 0.9 * drift[early].max()  # barely moved
+    assert lags["pteso"][-1, 0] < 0.2 * drift.max()  # W at its cap by T: caught up

@@ -347,17 +347,19 @@ def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], 
 
 def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, dist) -> np.ndarray:
     """e3 = x3 - z3 [rad/s²] (N, n) at the times t: the part of the disturbance ``dist``
-    the controller's linear ESO (:class:`~ptpin.observer.LinearESO`, its start window
-    included) has not yet estimated, along the path (theta, v). The disturbance enters
-    the plant's acceleration as x3 = -M(q)^-1 tau_d (the paper's (1)); the estimation
-    error of a linear observer depends on x3 alone (not on u), so the observer is run
-    on x1'' = x3 at the control step, x3 interpolated from the path's grid. It starts
-    knowing x3(0): the step it starts without is the start's (:func:`_blend_start`)."""
-    from .observer import LinearESO, LinearESOParams
+    the controller's observer (its linear ESO, :class:`~ptpin.observer.LinearESO`, start
+    window included, or its PTESO, :class:`~ptpin.observer.PrescribedTimeESO`, W(t)
+    included) has not yet estimated, along the path (theta, v); zero without an observer.
+    The disturbance enters the plant's acceleration as x3 = -M(q)^-1 tau_d (the paper's
+    (1)); the estimation error of either observer depends on x3 alone (not on u), so the
+    observer is run on x1'' = x3 at the control step, x3 interpolated from the path's
+    grid. It starts knowing x3(0): the step it starts without is the start's
+    (:func:`_blend_start`)."""
+    from .observer import LinearESO, LinearESOParams, PrescribedTimeESO, PTESOParams
 
     robot, h = ctrl.robot, ctrl.dt
     params = ctrl.observer_params
-    if not isinstance(params, LinearESOParams):
+    if not isinstance(params, (LinearESOParams, PTESOParams)):
         return np.zeros_like(v)
     model, data = robot.model, robot.model.createData()
     x3 = np.empty_like(v)
@@ -367,7 +369,10 @@ def _observer_lag(ctrl: Any, t: np.ndarray, theta: np.ndarray, v: np.ndarray, di
         x3[k] = -np.linalg.solve(pin.crba(model, data, q), np.broadcast_to(tau_d, v[k].shape))
     fine = np.arange(0.0, t[-1] + 0.5 * h, h)
     x3f = np.stack([np.interp(fine, t, x3[:, j]) for j in range(v.shape[1])], axis=1)
-    obs = LinearESO(params, v.shape[1])
+    if isinstance(params, PTESOParams):
+        obs: Any = PrescribedTimeESO(params, v.shape[1], t_F=ctrl.t_F, w_max=ctrl.w_max)
+    else:
+        obs = LinearESO(params, v.shape[1])
     x1, x2, e3 = np.zeros(v.shape[1]), np.zeros(v.shape[1]), np.empty_like(x3f)
     zero = np.zeros(v.shape[1])
     obs.reset(zero, zero, x3f[0])
