@@ -34,14 +34,35 @@ def grid_run(robot):
     return compare(robot, params)
 
 
-def test_the_grid_has_24_cells_and_skips_the_pteso_ones_with_the_reason(robot):
+def test_the_grid_has_24_cells_and_every_one_runs_its_own_observer(robot):
+    from ptpin.controllers.prescribed_time import PrescribedTimeController
+    from ptpin.observer import LinearESOParams, NoObserverParams, pteso_from_bandwidth
+    from ptpin.registry import spec
+
     assert len(ablation.cells()) == 24
     assert len({c.name for c in ablation.cells()}) == 24
     ran, skipped = ablation.grid(robot, OMEGA)
-    assert len(ran) + len(skipped) == 24
-    assert {s.cell.observer for s in skipped} == {"pteso"} and len(skipped) == 8
-    assert all("replace a PTESO by the linear ESO" in s.reason for s in skipped)
-    assert all(c.observer in ("none", "eso") for c in ran) and len(ran) == 16
+    assert skipped == () and ran == ablation.cells()
+    for c in ran:
+        ctrl = spec("ptc").build(robot, 1e-3, bandwidth=OMEGA, observer_ratio=4.0,
+                                 **c.params(OMEGA, 4.0))  # fmt: skip
+        assert isinstance(ctrl, PrescribedTimeController)
+        want = {"none": NoObserverParams(), "pteso": pteso_from_bandwidth(OMEGA, 4.0),
+                "eso": LinearESOParams(bandwidth=4.0 * OMEGA, start_bandwidth=500.0)}  # fmt: skip
+        assert ctrl.observer_params == want[c.observer], c.name
+        assert ctrl.params.parts["observer"] == c.observer
+
+
+def test_a_cell_whose_build_is_refused_is_skipped_with_the_reason(robot, monkeypatch):
+    from ptpin.errors import ConfigurationError as Refused
+
+    def refuse(self, omega, k_o):
+        raise Refused(f"no {self.observer} here")
+
+    monkeypatch.setattr(ablation.Cell, "params", refuse)
+    ran, skipped = ablation.grid(robot, OMEGA)
+    assert ran == () and len(skipped) == 24
+    assert skipped[-1].reason == "refused: no pteso here"
 
 
 def test_every_row_carries_its_parts(robot, grid_run, tmp_path):
@@ -49,7 +70,7 @@ def test_every_row_carries_its_parts(robot, grid_run, tmp_path):
     with paths["csv"].open() as fh:
         rows = list(csv.DictReader(fh))
     by_name = {c.name: c for c in grid_run.ablation["cells"]}
-    assert len(rows) == 16 * 2
+    assert len(rows) == 24 * 2
     for r in rows:
         c = by_name[r["controller"]]
         want = {
@@ -73,9 +94,11 @@ def test_the_paired_effect_is_the_median_of_the_per_seed_ratios(grid_run):
     found = ablation.effects(grid_run.runs, grid_run.ablation["cells"])
     value = {(r["controller"], r["scenario"], r["seed"]): r for r in grid_run.runs}
     cells = grid_run.ablation["cells"]
-    for part, metric in (("feedback", "max_abs_tau"), ("observer", "rms_e1_after_T"),
-                         ("arrival", "bound_violations")):  # fmt: skip
-        off, on = ablation.OFF[part]
+    for switch, metric in (("feedback", "max_abs_tau"), ("observer", "rms_e1_after_T"),
+                           ("observer:pteso", "rms_e1_after_T"), ("observer:pteso", "max_abs_tau"),
+                           ("arrival", "bound_violations")):  # fmt: skip
+        off, on = ablation.OFF[switch]
+        part = ablation.part_of(switch)
         xs = []
         for c in cells:
             if getattr(c, part) != off:
@@ -85,8 +108,8 @@ def test_the_paired_effect_is_the_median_of_the_per_seed_ratios(grid_run):
                 a = value[(twin.name, "nominal", s)][metric]
                 b = value[(c.name, "nominal", s)][metric]
                 xs.append(a - b if metric in ablation.COUNTS else a / b)
-        e = next(e for e in found if (e.part, e.scenario, e.metric) == (part, "nominal", metric))
-        assert e.pairs == len(xs) == 8 * 3
+        e = next(e for e in found if (e.part, e.scenario, e.metric) == (switch, "nominal", metric))
+        assert e.pairs == len(xs) == 24 // len(ablation.PARTS[part]) * 3  # off cells x seeds
         assert e.interval.median == pytest.approx(np.median(xs), rel=1e-12)
         x = np.asarray(xs)
         boot = np.median(x[np.random.default_rng(0).integers(0, x.size, (2000, x.size))], axis=1)
@@ -119,8 +142,9 @@ def test_compare_ablation_through_the_cli(tmp_path, capsys):
     for name in ("comparison.csv", "comparison.md", "ablation.md", "ablation.png"):
         assert (out / name).is_file()
     text = (out / "ablation.md").read_text()
-    assert "16 of 24 compositions" in text and "## feedback: pd -> blf" in text
-    assert "ablation:arrival/pteso/blf/gov: asked PTESOParams" in text
+    assert "24 of 24 compositions" in text and "## feedback: pd -> blf" in text
+    assert "## observer: none -> eso" in text and "## observer: eso -> pteso" in text
+    assert "Skipped" not in text and "- ablation:arrival/pteso/blf/gov" in text
     with pytest.raises(ConfigurationError, match="drop controllers"):
         CompareParams(ablation=True, controllers=("ptc",))
 

@@ -7,19 +7,21 @@ x governor {off, on}: 24 compositions of
 :class:`~ptpin.controllers.prescribed_time.PrescribedTimeController` (``ptc``'s
 build with the parts ``arrival``, ``observer``, ``law`` and ``governor``), all
 at the same bandwidth omega, the same damping and every observer's poles at
-k_o omega (the ESO :func:`~ptpin.observer.eso_from_bandwidth`'s, the PTESO
-:func:`~ptpin.observer.pteso_from_bandwidth`'s). :func:`grid` builds each on
-the robot and keeps those that run as asked; the others are skipped with the
-reason (:class:`Skipped`): the bandwidth-tuned laws (the blend variant) run a
-linear ESO at k_o omega in place of any PTESO, so the six PTESO cells of each
-shaping would be the ESO's twins under another name; the PTESO runs only with
-the paper's laws (``ptc-paper``: the barrier with the rho(t) schedule and no
-governor), which is a third feedback law, not one of this grid's two.
+k_o omega: the ESO is ``ptc``'s own (all poles at k_o omega, with its start
+window at gain_step / dt, :mod:`ptpin.observer`), the PTESO (10) is
+:func:`~ptpin.observer.pteso_from_bandwidth`'s, matched to it after T (the
+linear phase kept after t_F = T with W^3 G3 = (k_o omega)^3), and runs its own
+schedule before T: W(t) = 1 / cos^2(pi t / 2T) from W = 1 at the start up to the
+cap w_max the control step allows. :func:`grid` builds each on the robot and
+keeps those that run as asked; the others are skipped with the reason
+(:class:`Skipped`: a build refused, or a controller that runs another observer
+than the one asked).
 
 :func:`effects` reduces the runs of a comparison over the grid (the cells
 as ``controllers`` of :func:`ptpin.evaluation.evaluate`, names
-:func:`Cell.name`) to the paired effect of switching each part on with the
-others fixed: per (part, scenario, metric), over every (other parts, seed)
+:func:`Cell.name`) to the paired effect of each switch of :data:`OFF` with the
+other parts fixed (two for the observer: none -> ESO, and ESO -> PTESO at
+matched poles): per (switch, scenario, metric), over every (other parts, seed)
 pair where both cells ran, the per-pair ratio on / off (a difference on - off
 for the counts :data:`COUNTS`, where 0 / 0 has no ratio), its median and the
 95 % bootstrap interval of the median (:func:`ptpin.statistics.bootstrap_median`).
@@ -56,6 +58,7 @@ __all__ = [
     "compositions",
     "effects",
     "grid",
+    "part_of",
     "plot",
     "to_markdown",
     "verdict",
@@ -68,10 +71,13 @@ PARTS: dict[str, tuple[str, ...]] = {
     "feedback": ("pd", "blf"),
     "governor": ("off", "on"),
 }
-#: Per part, the (off, on) pair whose switch :func:`effects` measures.
+#: Per switch, the (off, on) pair of values whose switch :func:`effects` measures; a
+#: switch is named for its part (:func:`part_of`), ``"observer:pteso"`` being the second
+#: observer contrast, the linear ESO -> the PTESO at matched poles.
 OFF: dict[str, tuple[str, str]] = {
     "arrival": ("off", "on"),
     "observer": ("none", "eso"),
+    "observer:pteso": ("eso", "pteso"),
     "feedback": ("pd", "blf"),
     "governor": ("off", "on"),
 }
@@ -87,6 +93,12 @@ EFFECT_METRICS = (
 )
 #: Name prefix of the grid's cells among a comparison's controllers.
 PREFIX = "ablation"
+
+
+def part_of(switch: str) -> str:
+    """The part (a key of :data:`PARTS`) a switch of :data:`OFF` changes: its name up to
+    ``":"`` (``"observer:pteso"`` -> ``"observer"``)."""
+    return switch.split(":", 1)[0]
 
 
 @dataclass(frozen=True)
@@ -116,7 +128,7 @@ class Cell:
 
         observer: Any = {
             "none": NoObserverParams(),
-            "eso": None,  # ptc's own: the linear ESO at k_o omega with its start window
+            "eso": None,  # ptc's own (observer=None): the ESO at k_o omega, its start window
             "pteso": pteso_from_bandwidth(omega, k_o),
         }[self.observer]
         out: dict[str, Any] = {
@@ -166,13 +178,8 @@ def grid(
             continue
         assert isinstance(ctrl, PrescribedTimeController)
         got = type(ctrl.observer_params)
-        if got is not kinds[c.observer]:
-            why = (
-                f"asked {kinds[c.observer].__name__}, runs {got.__name__}: the bandwidth-tuned "
-                "laws (variant 'blend') replace a PTESO by the linear ESO at k_o omega; the "
-                "PTESO runs only with the paper's laws (ptc-paper: the barrier with the "
-                "rho(t) schedule, no governor), a feedback law outside this grid"
-            )
+        if got is not kinds[c.observer]:  # a guard: every cell runs its own observer today
+            why = f"asked {kinds[c.observer].__name__}, runs {got.__name__}"
             skipped.append(Skipped(c, why))
             continue
         run.append(c)
@@ -192,7 +199,8 @@ class Effect:
     """The paired effect of switching ``part`` on in ``scenario`` on ``metric``.
 
     Attributes:
-        part, scenario, metric: What is measured.
+        part, scenario, metric: What is measured; ``part`` is the switch (a key of
+            :data:`OFF`, e.g. ``"observer:pteso"``).
         kind: ``"ratio"`` (on / off) or ``"difference"`` (on - off, :data:`COUNTS`).
         interval: The median over the pairs and its 95 % bootstrap interval.
         pairs: The number of (other parts x seed) pairs it is over.
@@ -225,7 +233,7 @@ def effects(
     metrics: Sequence[str] = EFFECT_METRICS,
     resamples: int = 2000,
 ) -> list[Effect]:
-    """Per part, scenario and metric, the paired effect of switching the part on
+    """Per switch (:data:`OFF`), scenario and metric, the paired effect of the switch
     (module doc), from the per-run records of an evaluation over ``chosen``."""
     by_name = {c.name: c for c in chosen}
     value: dict[tuple[str, str, int], dict[str, float]] = {}
@@ -235,7 +243,8 @@ def effects(
     scenarios = list(dict.fromkeys(r["scenario"] for r in runs))
     seeds = sorted({int(r["seed"]) for r in runs})
     out = []
-    for part, (off, on) in OFF.items():
+    for switch, (off, on) in OFF.items():
+        part = part_of(switch)
         pairs = [
             (c, Cell(**{**c.parts, part: on}))
             for c in chosen
@@ -252,7 +261,7 @@ def effects(
                         if a is not None and b is not None:
                             xs.append(pair_values(float(a[m]), float(b[m]), kind))
                 iv = bootstrap_median(xs, resamples=resamples)
-                out.append(Effect(part, sc, m, kind, iv, iv.n))
+                out.append(Effect(switch, sc, m, kind, iv, iv.n))
     return out
 
 
@@ -306,7 +315,17 @@ def to_markdown(
         "where its interval lies wholly below 1 (0 for a count), **costs** where wholly "
         "above, and **buys nothing** where the interval holds 1 (0).",
         "",
-        "Switches: " + "; ".join(f"{p}: {a} -> {b}" for p, (a, b) in OFF.items()) + ".",
+        "Switches: " + "; ".join(f"{part_of(p)}: {a} -> {b}" for p, (a, b) in OFF.items()) + ".",
+        "",
+        "The observer has two: none -> eso (what an observer buys) and eso -> pteso (the "
+        "paper's PTESO (10) in place of the linear ESO, at matched poles). The ESO is ptc's "
+        f"own: all three poles at k_o omega = {k_o * omega:g} rad/s, with its start window (it "
+        "starts at gain_step / dt and slows to k_o omega). The PTESO is "
+        "pteso_from_bandwidth(omega, k_o): before T its schedule W(t) = 1 / cos^2(pi t / 2T), "
+        "from W = 1 at the start (poles at W x the roots of s^3 + G1 s^2 + G2 s + G3) up to "
+        "the cap w_max the control step allows; after T its linear phase at W^3 G3 = "
+        "(k_o omega)^3, the ESO's gain on the disturbance estimate. max_abs_tau is the peak "
+        "over the whole run, the start transient included.",
     ]
     if calibration:
         for sc, eta in calibration.get("eta_T", {}).items():
@@ -323,14 +342,14 @@ def to_markdown(
         out += ["", "Skipped:", ""]
         out += [f"- {s.cell.name}: {s.reason}" for s in skipped]
     metrics = list(dict.fromkeys(e.metric for e in found))
-    for part in OFF:
-        mine = [e for e in found if e.part == part]
+    for switch in OFF:
+        mine = [e for e in found if e.part == switch]
         if not mine:
             continue
-        a, b = OFF[part]
+        a, b = OFF[switch]
         out += [
             "",
-            f"## {part}: {a} -> {b}",
+            f"## {part_of(switch)}: {a} -> {b}",
             "",
             "| scenario | pairs | " + " | ".join(metrics) + " |",
             "|---|---:|" + "---|" * len(metrics),
@@ -388,7 +407,7 @@ def plot(found: Sequence[Effect], path: str | os.PathLike[str]) -> Path:
                 ax.set_title(m + (" (on - off)" if kind == "difference" else " (on / off)"),
                              fontsize=7)  # fmt: skip
             if j == 0:
-                ax.set_ylabel(f"{part}: {' -> '.join(OFF[part])}", fontsize=7)
+                ax.set_ylabel(f"{part_of(part)}: {' -> '.join(OFF[part])}", fontsize=7)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=90)
