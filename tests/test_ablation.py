@@ -128,9 +128,31 @@ def test_tight_bound_is_1_5_times_the_calibration_runs_max_error(robot, grid_run
 
     cell = grid_run.ablation["cells"][-1]
     setup = _setup(robot, 1e-3, 1.5, 4.0, 1.0)
-    setup.compositions.update(ablation.compositions([cell], OMEGA))
+    setup.compositions.update(ablation.compositions([cell]))
     ctrl = _make(setup, cell.name, OMEGA, robot, 1e-3, 1.5 * worst)[0]
     assert np.allclose(ctrl.params.eta_T, 1.5 * worst)
+
+
+def test_the_pteso_cells_are_tuned_at_the_bandwidth_they_run_at(robot):
+    """low-bandwidth runs every cell at 10 rad/s: the PTESO's after-T gain follows, as the
+    ESO's poles do (k_o x the bandwidth)."""
+    from ptpin.errors import UnknownNameError
+    from ptpin.evaluation import _make, _setup
+    from ptpin.observer import pteso_from_bandwidth
+
+    setup = _setup(robot, 1e-3, 1.5, 4.0, 1.0)
+    pteso, eso = ablation.Cell("on", "pteso", "pd", "off"), ablation.Cell("on", "eso", "pd", "off")
+    setup.compositions.update(ablation.compositions([pteso, eso]))
+    for omega in (OMEGA, 10.0):
+        ctrl = _make(setup, pteso.name, omega, robot, 1e-3)[0]
+        assert ctrl.observer_params == pteso_from_bandwidth(omega, 4.0)
+        w = ctrl.observer_params.w_after
+        assert w**3 * ctrl.observer_params.G3 == pytest.approx((4.0 * omega) ** 3)
+        assert _make(setup, eso.name, omega, robot, 1e-3)[0].observer_params.bandwidth == 4 * omega
+    with pytest.raises(UnknownNameError, match="observer 'sign'; valid: none, pteso"):
+        ablation.tuned_parts({"observer": "sign"}, OMEGA, 4.0)
+    with pytest.raises(ConfigurationError, match="tuned from the bandwidth it runs at"):
+        ablation.tuned_parts(pteso.composition(), None, 4.0)
 
 
 def test_compare_ablation_through_the_cli(tmp_path, capsys):

@@ -61,6 +61,7 @@ __all__ = [
     "part_of",
     "plot",
     "to_markdown",
+    "tuned_parts",
     "verdict",
 ]
 
@@ -121,24 +122,48 @@ class Cell:
     def parts(self) -> dict[str, str]:
         return {p: getattr(self, p) for p in PARTS}
 
-    def params(self, omega: float, k_o: float) -> dict[str, Any]:
-        """ptc's build parameters of this composition at bandwidth omega [rad/s], the
-        observer's poles at k_o omega."""
-        from .observer import NoObserverParams, pteso_from_bandwidth
-
-        observer: Any = {
-            "none": NoObserverParams(),
-            "eso": None,  # ptc's own (observer=None): the ESO at k_o omega, its start window
-            "pteso": pteso_from_bandwidth(omega, k_o),
-        }[self.observer]
+    def composition(self) -> dict[str, Any]:
+        """ptc's build parameters of this composition, its observer by name (``"none"``,
+        ``"pteso"``; absent for the ESO, ptc's own), tuned by :func:`tuned_parts` at the
+        bandwidth the cell runs at."""
         out: dict[str, Any] = {
             "arrival": self.arrival == "on",
             "governor": self.governor == "on",
             "law": "barrier" if self.feedback == "blf" else "pd",
         }
-        if observer is not None:
-            out["observer"] = observer
+        if self.observer != "eso":
+            out["observer"] = self.observer
         return out
+
+    def params(self, omega: float, k_o: float) -> dict[str, Any]:
+        """ptc's build parameters of this composition at bandwidth omega [rad/s], the
+        observer's poles at k_o omega (:func:`tuned_parts`)."""
+        return tuned_parts(self.composition(), omega, k_o)
+
+
+def tuned_parts(parts: dict[str, Any], omega: float | None, k_o: float) -> dict[str, Any]:
+    """ptc's build parameters of a composition (:meth:`Cell.composition`) at the bandwidth
+    omega [rad/s] its cell runs at: an observer named ``"none"`` is
+    :class:`~ptpin.observer.NoObserverParams`, ``"pteso"`` the PTESO
+    :func:`~ptpin.observer.pteso_from_bandwidth` (omega, k_o), matched after T to the ESO
+    at k_o omega (ptc's own, which ptc tunes from its bandwidth and ``observer_ratio``);
+    every other entry as given. :mod:`ptpin.evaluation` builds each composition so, at
+    the bandwidth of the scenario it runs in (``low-bandwidth``: its own)."""
+    from .errors import UnknownNameError
+    from .observer import NoObserverParams, pteso_from_bandwidth
+
+    name = parts.get("observer")
+    if not isinstance(name, str):
+        return dict(parts)
+    if name not in ("none", "pteso"):
+        raise UnknownNameError("composition observer", name, ("none", "pteso"))
+    if name == "pteso" and omega is None:
+        raise ConfigurationError(
+            "a composition with the observer 'pteso' is tuned from the bandwidth it runs at; "
+            "got none (give the comparison a bandwidth)"
+        )
+    observer = NoObserverParams() if name == "none" else pteso_from_bandwidth(omega, k_o)
+    return {**parts, "observer": observer}
 
 
 @dataclass(frozen=True)
@@ -186,12 +211,10 @@ def grid(
     return tuple(run), tuple(skipped)
 
 
-def compositions(
-    chosen: Sequence[Cell], omega: float, k_o: float = 4.0
-) -> dict[str, dict[str, Any]]:
-    """Name -> ptc's build parameters, for :func:`ptpin.evaluation.evaluate`'s
-    ``compositions``."""
-    return {c.name: c.params(omega, k_o) for c in chosen}
+def compositions(chosen: Sequence[Cell]) -> dict[str, dict[str, Any]]:
+    """Name -> ptc's build parameters with the observer by name (:meth:`Cell.composition`),
+    for :func:`ptpin.evaluation.evaluate`'s ``compositions``."""
+    return {c.name: c.composition() for c in chosen}
 
 
 @dataclass(frozen=True)

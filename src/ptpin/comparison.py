@@ -265,7 +265,7 @@ def compare(
         omega = p.bandwidth if p.bandwidth is not None else default_bandwidth(p.dt)
         chosen, skipped = abl.grid(robot, omega, dt=p.dt)
         controllers = tuple(c.name for c in chosen)
-        extra = {"compositions": abl.compositions(chosen, omega)}
+        extra = {"compositions": abl.compositions(chosen)}
         ablation = {"cells": chosen, "skipped": skipped, "omega": omega, "k_o": 4.0}
     ev = evaluate(
         robot,

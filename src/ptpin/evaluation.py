@@ -157,10 +157,12 @@ def _make(
     a composition of the setup (``compositions``) is ptc built with its parts; ``eta_T``
     [rad]: the final bound of a prescribed-time controller (a ``tight-bound`` scenario)."""
     if name in setup.compositions:
+        from .ablation import tuned_parts
         from .registry import spec
 
         kw = {"bandwidth": omega, "damping": setup.zeta, "observer_ratio": setup.k_o}
-        ctrl = spec("ptc").build(model, dt, **kw, **setup.compositions[name])
+        parts = tuned_parts(setup.compositions[name], omega, setup.k_o)  # at this omega
+        ctrl = spec("ptc").build(model, dt, **kw, **parts)
         values = linearised_values(ctrl)
     elif omega is not None:
         ctrl, values = tune(name, model, omega, dt=dt, k_o=setup.k_o, zeta=setup.zeta)
@@ -199,7 +201,8 @@ def parts_of(setup: Setup, name: str) -> dict[str, str]:
     if name in setup.compositions:
         c = setup.compositions[name]
         kinds = {"NoObserverParams": "none", "PTESOParams": "pteso"}
-        observer = kinds.get(type(c.get("observer")).__name__, "eso")  # absent: ptc's ESO
+        obs = c.get("observer")  # by name (ptpin.ablation.tuned_parts), or its parameters
+        observer = obs if isinstance(obs, str) else kinds.get(type(obs).__name__, "eso")
         law = c.get("law", "barrier")
         on = {"arrival": c.get("arrival", True), "governor": c.get("governor", True)}
     else:
@@ -636,9 +639,10 @@ def evaluate(
             off (False) for every controller, or each controller's own (None: ptc has both,
             the others neither; ``evaluation.md``, "Same reference, same limits").
         compositions: Name -> the build parameters of a composition of ptc (its parts:
-            ``arrival``, ``governor``, ``law``, ``observer``; :mod:`ptpin.ablation`); these
-            names may be among ``controllers``, and ``arrival``/``governor`` leave them as
-            they are.
+            ``arrival``, ``governor``, ``law``, ``observer``; :mod:`ptpin.ablation`; an
+            observer named ``"none"`` or ``"pteso"`` is tuned at the bandwidth each cell runs
+            at, :func:`ptpin.ablation.tuned_parts`); these names may be among
+            ``controllers``, and ``arrival``/``governor`` leave them as they are.
 
     A scenario with a ``bound_scale`` (``tight-bound``) is calibrated first
     (:data:`~ptpin.scenarios.CALIBRATION`: computed torque + ESO at omega under
