@@ -165,6 +165,23 @@ def test_the_blend_runs_the_observer_asked_for_and_its_own_by_default():
         ptpin.PrescribedTimeParams(observer="eso")
 
 
+def test_a_pteso_whose_linear_phase_the_step_cannot_resolve_warns():
+    import warnings
+
+    from ptpin.errors import GainResolutionWarning
+    from ptpin.observer import pteso_from_bandwidth
+
+    robot = ptpin.load_robot("planar_2dof")
+    obs = pteso_from_bandwidth(50.0, 4.0)  # after t_F: poles up to 3.34 x 200 = 669 rad/s
+    lam = obs.w_after * np.max(np.abs(np.roots([1.0, 6.0, 8.0, 2.0])))
+    assert lam == pytest.approx(669.0, rel=1e-3)
+    with pytest.warns(GainResolutionWarning, match=r"w_after=158.7 .* pole = 2.68 >= 2"):
+        make_controller("ptc", robot, dt=4e-3, bandwidth=50.0, observer=obs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_controller("ptc", robot, dt=2e-3, bandwidth=50.0, observer=obs)  # 1.34 < 2
+
+
 def test_the_paper_law_composes_with_the_arrival_only():
     robot = ptpin.load_robot("planar_2dof")
     with pytest.raises(ptpin.ConfigurationError, match="paper variant composes only"):

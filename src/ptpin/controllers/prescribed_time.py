@@ -590,6 +590,16 @@ def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) ->
                 f"need dt < {2.0 / obs.bandwidth:.3g} s"
             )
         return 1.0
+    if obs.after_t_F == "linear" and obs.w_after is not None:
+        if h * obs.w_after * obs.fastest_pole >= 2.0:
+            warnings.warn(
+                f"w_after={obs.w_after:.4g} makes dt x observer pole = "
+                f"{h * obs.w_after * obs.fastest_pole:.3g} >= 2 at dt={h} s: the PTESO's linear "
+                "phase will go unstable after t_F (explicit Euler); lower the observer's "
+                "bandwidth or the control step",
+                GainResolutionWarning,
+                stacklevel=4,
+            )
     if obs.w_max is None:
         if h * obs.fastest_pole >= kappa:
             warnings.warn(
