@@ -144,7 +144,8 @@ def test_the_pteso_cells_are_tuned_at_the_bandwidth_they_run_at(robot):
     pteso, eso = ablation.Cell("on", "pteso", "pd", "off"), ablation.Cell("on", "eso", "pd", "off")
     setup.compositions.update(ablation.compositions([pteso, eso]))
     for omega in (OMEGA, 10.0):
-        ctrl = _make(setup, pteso.name, omega, robot, 1e-3)[0]
+        ctrl, values = _make(setup, pteso.name, omega, robot, 1e-3)
+        assert values["k_o"] == pytest.approx(4.0) and values["omega"] == pytest.approx(omega)
         assert ctrl.observer_params == pteso_from_bandwidth(omega, 4.0)
         w = ctrl.observer_params.w_after
         assert w**3 * ctrl.observer_params.G3 == pytest.approx((4.0 * omega) ** 3)

@@ -158,6 +158,11 @@ def test_the_blend_runs_the_observer_asked_for_and_its_own_by_default():
     asked.reset(0.0, q0, v0)
     asked.step(0.0, q0, v0, default_reference(robot, q_start=q0)(0.0))
     assert isinstance(asked.observer, PrescribedTimeESO)
+    from ptpin.registry import linearised_values  # k_o: the ratio the PTESO is matched to
+
+    assert linearised_values(own)["k_o"] == 4.0
+    slower = make_controller("ptc", robot, bandwidth=40.0, observer=pteso(40.0, 3.0))
+    assert linearised_values(slower)["k_o"] == pytest.approx(3.0)
     paper = ptpin.PrescribedTimeParams()  # the paper variant's own: PTESOParams()
     assert paper.observer is None and paper.parts["observer"] == "pteso"
     assert ptpin.PrescribedTimeController(robot, paper).observer_params == PTESOParams()

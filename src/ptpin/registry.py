@@ -49,12 +49,20 @@ def linearised_values(ctrl: Any) -> dict[str, float]:
     """A prescribed-time controller's tuned values, read back from its
     linearised loop after T (the largest over joints): omega [rad/s] = its
     omega_n, zeta, k_o (its ``observer_ratio`` where the blend's linear ESO
-    runs, nan for the PTESO), kp [1/s²], kd [1/s]."""
+    runs; for a PTESO in the blend, the ratio its linear phase after t_F is matched
+    to, w_after G3^(1/3) / omega (:func:`~ptpin.observer.pteso_from_bandwidth`); nan
+    for the paper's PTESO), kp [1/s²], kd [1/s]."""
     import numpy as np
 
+    from .observer import PTESOParams
+
     lin = ctrl.linearised_gains()
-    ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
     omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
+    blend, obs = ctrl.params.variant == "blend", ctrl.observer_params
+    ko = float(ctrl.params.observer_ratio) if blend else NAN
+    if blend and isinstance(obs, PTESOParams):  # a PTESO asked for
+        linear = obs.after_t_F == "linear" and obs.w_after is not None
+        ko = obs.w_after * obs.G3 ** (1.0 / 3.0) / omega if linear else NAN
     return tuned_values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
 
 
