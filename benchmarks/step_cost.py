@@ -21,7 +21,8 @@ Records (one JSON line each with ``--json``; keys ``backend``, ``controller``,
   (target <= 1.3);
 - with ``--compositions``, ``compiled`` / ``ptc+<part>`` (sinusoid): the compiled
   ``ptc`` with one part changed (:data:`COMPOSITIONS`: the arrival off, the
-  governor off, the PD law, the PD law on the observer's states, no observer).
+  governor off, the PD law, the PD law on the observer's states, no observer, the
+  PTESO matched at 50 rad/s).
 
 Targets (``target_ratio``, issue 21): compiled ``ptc`` <= 2 bare ``pin.aba``,
 every other compiled composition (the baselines and the ``ptc+<part>``) <= 2.5.
@@ -49,7 +50,7 @@ KP, KD = 400.0, 40.0  # computed torque at 20 rad/s, critically damped
 
 
 def _compositions() -> dict[str, dict]:
-    from ptpin.observer import NoObserverParams
+    from ptpin.observer import NoObserverParams, pteso_from_bandwidth
 
     return {
         "arrival-off": {"arrival": False},
@@ -57,6 +58,7 @@ def _compositions() -> dict[str, dict]:
         "law-pd": {"law": "pd"},
         "pd-observer": {"law": "pd-observer"},
         "observer-none": {"observer": NoObserverParams()},
+        "observer-pteso": {"observer": pteso_from_bandwidth(50.0, 4.0)},
     }
 
 
