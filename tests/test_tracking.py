@@ -53,7 +53,8 @@ def test_disturbance_specs():
 
 def test_unknown_controller_lists_the_valid_ones():
     with pytest.raises(
-        ptpin.UnknownNameError, match="unknown controller 'lqr'; valid: ptc, ptc-paper, pd-gravity"
+        ptpin.UnknownNameError,
+        match="unknown controller 'lqr'; valid: ptc, ptc-paper, ptc-paper-section4, pd-gravity",
     ):
         run_tracking(ptpin.load_robot("planar_2dof"), controller="lqr", duration=1.0)
 

@@ -54,6 +54,8 @@ __all__ = [
     "NoObserverParams",
     "PTESOParams",
     "PrescribedTimeESO",
+    "after_t_F_bandwidth",
+    "after_t_F_gain",
     "default_w_max",
     "eso_from_bandwidth",
     "pteso_from_bandwidth",
@@ -208,6 +210,20 @@ def pteso_from_bandwidth(omega: float, k_o: float = 4.0, **params: float) -> PTE
     return PTESOParams(**{**params, "after_t_F": "linear", "w_after": w_after})
 
 
+def after_t_F_gain(params: PTESOParams, w_max: float) -> float:
+    """W after t_F in the ``"linear"`` phase: ``w_after``, or w_max / 4 where it is ``None``."""
+    return params.w_after if params.w_after is not None else max(1.0, 0.25 * w_max)
+
+
+def after_t_F_bandwidth(params: PTESOParams, w_max: float) -> float:
+    """The PTESO's bandwidth after t_F [rad/s], as a linear ESO's: the cube root of the
+    product of its poles, W G3^(1/3) with W = :func:`after_t_F_gain` (the linear ESO at
+    w_o has w_o^3); ``nan`` in the sign phase (no poles)."""
+    if params.after_t_F != "linear":
+        return math.nan
+    return after_t_F_gain(params, w_max) * params.G3 ** (1.0 / 3.0)
+
+
 def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
     """The cap on W such that dt W |lambda_max| = gain_step (explicit Euler needs < 2)."""
     return max(1.0, gain_step / (dt * params.fastest_pole))
@@ -252,7 +268,7 @@ class PrescribedTimeESO(_ESOBase):
         self._c2 = p.k2 * p.K ** (2.0 / 3.0)
         self._c3 = p.k3 * p.K
         self._linear_after = p.after_t_F == "linear"
-        self.w_after = p.w_after if p.w_after is not None else max(1.0, 0.25 * w_max)
+        self.w_after = after_t_F_gain(p, w_max)
 
     def W(self, t: float) -> float:
         """W(t) = 1 / cos^2(pi t / (2 t_F)) on [0, t_F), capped at ``w_max``; after t_F

@@ -49,11 +49,18 @@ def linearised_values(ctrl: Any) -> dict[str, float]:
     """A prescribed-time controller's tuned values, read back from its
     linearised loop after T (the largest over joints): omega [rad/s] = its
     omega_n, zeta, k_o (its ``observer_ratio`` where the blend's linear ESO
-    runs, nan for the PTESO), kp [1/s²], kd [1/s]."""
+    runs; for the PTESO kept linear after t_F, its bandwidth there over the loop's,
+    :func:`~ptpin.observer.after_t_F_bandwidth`; nan in its sign phase), kp [1/s²],
+    kd [1/s]."""
     import numpy as np
+
+    from .observer import PTESOParams, after_t_F_bandwidth
 
     lin = ctrl.linearised_gains()
     ko = float(ctrl.params.observer_ratio) if ctrl.params.variant == "blend" else NAN
+    obs = ctrl.observer_params
+    if ctrl.params.variant != "blend" and isinstance(obs, PTESOParams):
+        ko = after_t_F_bandwidth(obs, ctrl.w_max) / float(np.max(ctrl.gains.bandwidth))
     omega, zeta = float(np.max(lin.omega_n)), float(np.max(lin.zeta))
     return tuned_values(omega, zeta, ko, float(np.max(lin.kp)), float(np.max(lin.kd)))
 

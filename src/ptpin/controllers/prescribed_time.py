@@ -580,6 +580,13 @@ def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) ->
                 f"need dt < {2.0 / obs.bandwidth:.3g} s"
             )
         return 1.0
+    if obs.after_t_F == "linear" and obs.w_after is not None:
+        fastest = obs.w_after * obs.fastest_pole
+        if h * fastest >= 2.0:
+            raise ConfigurationError(
+                f"control step dt={h} s cannot resolve the PTESO after t_F (w_after="
+                f"{obs.w_after:g}, fastest pole {fastest:.4g} rad/s): need dt < {2.0 / fastest:.3g} s"
+            )
     if obs.w_max is None:
         if h * obs.fastest_pole >= kappa:
             warnings.warn(
