@@ -3,6 +3,7 @@ to a full log, in a single run, a numpy batch and the compiled batch."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,16 @@ import ptpin
 from ptpin import fast
 from ptpin.batch import BatchSimulator
 from ptpin.metrics import summary
-from ptpin.scores import EVALUATION_METRICS, METRIC_NAMES, SCHEMA, Scorer, hf_torque_share, row
+from ptpin.scores import (
+    EVALUATION_METRICS,
+    METRIC_NAMES,
+    SCHEMA,
+    Scorer,
+    hf_torque_share,
+    metric,
+    row,
+    start_effort,
+)
 
 
 def _enter(t: np.ndarray, abs_e: np.ndarray, bound: np.ndarray) -> np.ndarray:
@@ -201,3 +211,46 @@ def test_saturated_any_fraction_counts_samples_with_some_joint_clipped():
         zz = np.zeros((2, 2))
         sc.update(t[k], zz, zz.copy(), theta=zz, v=zz, saturated=both, alive=alive)
     np.testing.assert_allclose(sc.values()["saturated_any_fraction"], [3 / 5, 2 / 5])
+
+
+def test_start_transient_peak_and_saturation_before_T_by_hand():
+    # 6 samples at 0.2 s, T = 0.5: samples 0, 1, 2 are before T. The overall peaks (9, -7)
+    # and most clipped samples come after T, so a metric that did not stop at T would show
+    t = np.arange(6) * 0.2
+    tau = np.array([[1.0, 0.5], [-4.0, 0.5], [2.0, -3.0], [9.0, -7.0], [0.0, 1.0], [0.0, 1.0]])
+    sat = np.array([[0, 1], [1, 0], [0, 1], [1, 1], [1, 1], [1, 1]], dtype=bool)
+    got = start_effort(t, tau, sat, 0.5)
+    np.testing.assert_allclose(got["max_abs_tau_before_T"], [4.0, 3.0])  # |-4|, |-3|
+    np.testing.assert_allclose(got["saturated_fraction_before_T"], [1 / 3, 2 / 3])
+    r = row(got)
+    assert r["max_abs_tau_before_T"] == 4.0
+    assert r["saturated_fraction_before_T"] == pytest.approx(2 / 3)  # the worst joint
+    late = start_effort(t, tau, sat, 0.0)  # no sample before T: nan, not 0
+    assert np.all(np.isnan(late["max_abs_tau_before_T"]))
+    assert np.all(np.isnan(late["saturated_fraction_before_T"]))
+
+
+def test_a_run_is_scored_on_its_start_transient_as_its_log_says():
+    """score_result's before-T effort is the log's, samples t < T only; a batch (no log)
+    leaves it nan, as the schema says (not streaming)."""
+    robot = ptpin.load_robot("planar_2dof")
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.default_reference(robot, q_start=q0)
+    plant = dataclasses.replace(robot, model=robot.model.copy())
+    plant.model.effortLimit = np.full(robot.nv, 15.0)  # the start transient reaches it
+    ctrl = ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot, variant="paper"))
+    res = ptpin.Simulator(plant, dt=1e-3).run(ctrl, ref, 1.3, q0=q0 + 0.05)
+    got = summary(res, 1.0)
+    before = res.t < 1.0
+    want_peak = [max(abs(x) for x in res.tau[before, j]) for j in range(robot.nv)]
+    want_sat = [sum(res.saturated[before, j]) / before.sum() for j in range(robot.nv)]
+    np.testing.assert_allclose(got["max_abs_tau_before_T"], want_peak, rtol=0, atol=0)
+    np.testing.assert_allclose(got["saturated_fraction_before_T"], want_sat, rtol=1e-12)
+    assert 0 < max(want_sat) < 1 and max(want_peak) == 15.0  # clipped in part of [0, T)
+    assert {"max_abs_tau_before_T", "saturated_fraction_before_T"} <= set(EVALUATION_METRICS)
+    assert metric("max_abs_tau_before_T").streaming is False
+    batch = BatchSimulator(robot, 1).run(
+        ptpin.PrescribedTimeController(robot, ptpin.tracking_params(robot), batch=1),
+        ref, 1.1, q0=q0[None],
+    )  # fmt: skip
+    assert np.all(np.isnan(batch.max_abs_tau_before_T))

@@ -11,12 +11,13 @@ as they come (a chunk of K samples at a time, each of shape (n,) for one run
 or (B, n) for a batch), keeps O(B n) running values and yields the metrics
 at the end. :func:`score_result` scores a logged
 :class:`~ptpin.result.SimulationResult` with it (plus what needs the whole
-log: the high-frequency torque share and the controller diagnostics), so a
+log: the high-frequency torque share, the start transient's effort
+(:func:`start_effort`) and the controller diagnostics), so a
 single run, a numpy batch and the compiled batch give the same numbers for
 the same samples.
 
-"After T" means samples with t >= T; with no such sample those metrics are
-``nan``, never 0.
+"After T" means samples with t >= T, "before T" those with t < T (the start
+transient); with no such sample those metrics are ``nan``, never 0.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ __all__ = [
     "metric",
     "row",
     "score_result",
+    "start_effort",
 ]
 
 #: Cut-off of the high-frequency torque share [Hz].
@@ -111,6 +113,27 @@ SCHEMA: tuple[Metric, ...] = (
         meaning="peak |tau| of the applied torque",
         per_joint=True,
         row="max",
+    ),
+    Metric(
+        name="max_abs_tau_before_T",
+        unit="N·m",
+        meaning="peak |tau| of the applied torque over the samples with t < T (the start "
+        "transient); nan with no such sample",
+        per_joint=True,
+        row="max",
+        streaming=False,
+        compiled=False,
+    ),
+    Metric(
+        name="saturated_fraction_before_T",
+        unit="1",
+        meaning="fraction of the samples with t < T in which the command was clipped at the "
+        "effort limit (whether the start transient's peak is the limit); nan with no such "
+        "sample",
+        per_joint=True,
+        row="max",
+        streaming=False,
+        compiled=False,
     ),
     Metric(
         name="torque_total_variation",
@@ -530,6 +553,30 @@ def hf_torque_share(t: np.ndarray, tau: np.ndarray, T: float) -> np.ndarray:
         return np.where(total > 0, high / np.where(total > 0, total, 1.0), 0.0)
 
 
+def start_effort(
+    t: np.ndarray, tau: np.ndarray, saturated: np.ndarray, T: float
+) -> dict[str, np.ndarray]:
+    """Per joint, the start transient's effort: ``max_abs_tau_before_T``, the peak |tau|
+    [N·m] over the samples with t < T, and ``saturated_fraction_before_T``, the share of
+    those samples in which the command was clipped; ``nan`` with no sample before T.
+
+    Args:
+        t: Sample times [s], (N,).
+        tau: Applied torque [N·m], (N, n).
+        saturated: Where the command was clipped, (N, n).
+        T: End of the start transient [s].
+    """
+    before = np.asarray(t, dtype=float) < T
+    n = np.shape(tau)[1]
+    if not before.any():
+        return {"max_abs_tau_before_T": np.full(n, np.nan),
+                "saturated_fraction_before_T": np.full(n, np.nan)}  # fmt: skip
+    return {
+        "max_abs_tau_before_T": np.max(np.abs(np.asarray(tau, dtype=float)[before]), axis=0),
+        "saturated_fraction_before_T": np.mean(np.asarray(saturated, dtype=bool)[before], axis=0),
+    }
+
+
 def score_result(
     result: Any,
     T: float,
@@ -570,6 +617,7 @@ def score_result(
         )
     out = scorer.values()
     out["hf_torque_share"] = hf_torque_share(result.t, result.tau, T)
+    out.update(start_effort(result.t, result.tau, result.saturated, T))
     out.update(_diagnostics(result, T))
     return out
 

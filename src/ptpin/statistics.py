@@ -64,6 +64,8 @@ BETTER: dict[str, Literal["lower", "higher"]] = {
     "time_to_enter_final_bound": "lower",
     "time_to_1mrad": "lower",
     "max_abs_tau": "lower",
+    "max_abs_tau_before_T": "lower",
+    "saturated_fraction_before_T": "lower",
     "torque_total_variation": "lower",
     "hf_torque_share": "lower",
     "saturated_fraction": "lower",
