@@ -325,6 +325,98 @@ def test_the_observers_tuned_from_a_bandwidth_put_their_poles_at_k_o_omega():
     np.testing.assert_allclose(char, [1.0, 6.0 * W, 8.0 * W**2, 2.0 * W**3], rtol=1e-5)
 
 
+def _joint_observer_matrix(obs, t, j=0):
+    """A built controller's observer (one state per joint): joint j's error dynamics
+    z' = A z read off one update at t (x1 = 0, u = 0), as :func:`_observer_matrix`."""
+    n = obs.z1.shape[-1]
+    A = np.zeros((3, 3))
+    for k in range(3):
+        z = np.zeros((3, n))
+        z[k, j] = 1.0
+        obs.reset(z[0], z[1], z[2])
+        obs.update(t, -z[0], np.zeros(n), 1e-6)
+        A[:, k] = (np.array([obs.z1[j], obs.z2[j], obs.z3[j]]) - z[:, j]) / 1e-6
+    return A
+
+
+def _started(ctrl, robot):
+    q0 = start_configuration(robot)
+    ctrl.reset(0.0, q0, np.zeros(robot.nv), default_reference(robot, q_start=q0)(0.0))
+    return ctrl
+
+
+def test_ptc_paper_tuned_to_a_bandwidth_has_its_pteso_poles_at_k_o_omega_after_T():
+    """Issue 22, point 3: the tuned ptc-paper's PTESO after t_F has the product of its poles
+    (k_o omega)^3, the linear ESO's, read off the running observer; ptc-paper-section4 keeps
+    W = W_max / 4 there; before t_F, and in the feedback law, the two are the same."""
+    from ptpin.matching import tune
+
+    robot = ptpin.load_robot("planar_2dof")
+    omega, k_o = 30.0, 3.0
+    fair, v = tune("ptc-paper", robot, omega, k_o=k_o)
+    sec4, v4 = tune("ptc-paper-section4", robot, omega, k_o=k_o)
+    for c in (fair, sec4):
+        _started(c, robot)
+    after = fair.t_F + 0.5
+    assert after == sec4.t_F + 0.5
+    for j in range(robot.nv):
+        char = np.poly(_joint_observer_matrix(fair.observer, after, j))
+        assert char[3] == pytest.approx((k_o * omega) ** 3, rel=1e-5)
+        assert np.all(np.roots(char).real < 0)
+    W4 = sec4.w_max / 4.0
+    char4 = np.poly(_joint_observer_matrix(sec4.observer, after))
+    np.testing.assert_allclose(char4, [1.0, 6.0 * W4, 8.0 * W4**2, 2.0 * W4**3], rtol=1e-5)
+    assert char4[3] < 0.5 * char[3]  # the Section-4 observer is the slower one here
+    assert v["k_o"] == pytest.approx(k_o)  # what compare reports, read back
+    assert v4["k_o"] == pytest.approx(W4 * 2.0 ** (1 / 3) / omega)
+    np.testing.assert_allclose(  # before t_F: the same W(t)
+        _joint_observer_matrix(fair.observer, 0.4), _joint_observer_matrix(sec4.observer, 0.4)
+    )
+    assert (v["kp"], v["kd"]) == (v4["kp"], v4["kd"])  # the same law after T
+
+
+def test_the_two_paper_names_differ_in_the_observer_only_where_a_bandwidth_is_given():
+    from ptpin.observer import PTESOParams, pteso_from_bandwidth
+
+    robot = ptpin.load_robot("planar_2dof")
+    fair = make_controller("ptc-paper", robot, bandwidth=25.0, observer_ratio=2.0)
+    sec4 = make_controller("ptc-paper-section4", robot, bandwidth=25.0, observer_ratio=2.0)
+    assert fair.observer_params == pteso_from_bandwidth(25.0, 2.0)
+    assert sec4.observer_params == PTESOParams(after_t_F="linear")  # w_after: W_max / 4
+    assert fair.observer_params != sec4.observer_params
+    assert fair.params.with_(observer=sec4.observer_params) == sec4.params  # nothing else
+    # no bandwidth: the paper's own gains, a loop too fast for a PTESO at k_o omega_n at
+    # 1 ms; both keep the Section-4 observer (ptpin.controllers.ptc)
+    own = make_controller("ptc-paper", robot)
+    assert own.observer_params == make_controller("ptc-paper-section4", robot).observer_params
+    given = PTESOParams(after_t_F="linear", w_after=40.0)  # a user's observer is kept
+    assert (
+        make_controller("ptc-paper", robot, bandwidth=25.0, observer=given).observer_params == given
+    )
+    assert spec("ptc-paper-section4").parts == spec("ptc-paper").parts
+
+
+def test_the_paper_names_refuse_bad_input_by_name():
+    from ptpin.matching import tune
+    from ptpin.observer import pteso_from_bandwidth
+
+    robot = ptpin.load_robot("planar_2dof")
+    with pytest.raises(
+        ptpin.ConfigurationError, match="controller 'ptc-paper-section4' is the paper's laws"
+    ):
+        make_controller("ptc-paper-section4", robot, variant="blend")
+    with pytest.raises(
+        ptpin.ConfigurationError, match=r"cannot resolve the PTESO after t_F \(w_after=476\.22"
+    ):
+        tune("ptc-paper", robot, 150.0)  # poles at 4 x 150 rad/s: 3.34 x 600 past 2 / dt
+    with pytest.raises(ptpin.ConfigurationError, match=r"omega must be finite and > 0 \[rad/s\]"):
+        pteso_from_bandwidth(-1.0)
+    with pytest.raises(ptpin.ConfigurationError, match=r"k_o must be finite and > 0, got 0\.0"):
+        pteso_from_bandwidth(50.0, 0.0)
+    with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'ptc-paper-s4'"):
+        make_controller("ptc-paper-s4", robot)
+
+
 def test_a_composition_without_observer_has_no_disturbance_estimate():
     from ptpin._fast.controller_layouts import pack_controller
     from ptpin.observer import NoObserverParams

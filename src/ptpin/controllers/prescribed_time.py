@@ -585,7 +585,8 @@ def _observer_cap(obs: PTESOParams | LinearESOParams, h: float, kappa: float) ->
         if h * fastest >= 2.0:
             raise ConfigurationError(
                 f"control step dt={h} s cannot resolve the PTESO after t_F (w_after="
-                f"{obs.w_after:g}, fastest pole {fastest:.4g} rad/s): need dt < {2.0 / fastest:.3g} s"
+                f"{obs.w_after:g}, fastest pole {fastest:.4g} rad/s): need dt < {2.0 / fastest:.3g} s "
+                "or a lower w_after (a lower bandwidth or k_o)"
             )
     if obs.w_max is None:
         if h * obs.fastest_pole >= kappa:
