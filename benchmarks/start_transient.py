@@ -5,7 +5,8 @@ for the worst joint (:func:`ptpin.scores.start_effort`). This prints them per jo
 for the cells ``ptpin compare`` runs (its scenarios, seeds, set-up and bandwidth
 tuning, 5 s at 1 ms): per controller, scenario and joint, the median and the largest
 peak |tau| over t < T = 1 s across the seeds, the joint's effort limit, the largest
-share of the samples before T clipped at it, and in how many seeds it was clipped.
+share of the samples before T clipped at it, and in how many seeds it was clipped
+(then, per controller and scenario, in how many seeds some joint was).
 
     python benchmarks/start_transient.py [--robot panda] [--seeds 5]
         [--controllers ptc-paper,ptc-paper-section4] [--scenarios nominal,disturbance]
@@ -41,7 +42,7 @@ def main() -> None:
     omega = a.bandwidth if a.bandwidth is not None else default_bandwidth(dt)
     setup = _setup(robot, dt, a.duration, 4.0, 1.0)  # compare's k_o and zeta
     limit = np.asarray(robot.model.effortLimit, dtype=float)
-    records = []
+    records, clipped = [], {}
     for name in a.controllers.split(","):
         for sc_name in a.scenarios.split(","):
             sc = get_scenario(sc_name)
@@ -56,6 +57,7 @@ def main() -> None:
                 peaks.append(eff["max_abs_tau_before_T"])
                 sats.append(eff["saturated_fraction_before_T"])
             peaks, sats = np.array(peaks), np.array(sats)
+            clipped[name, sc_name] = int(np.sum(np.any(sats > 0, axis=1)))
             for j, joint in enumerate(robot.joint_names):
                 records.append({
                     "robot": a.robot, "controller": name, "scenario": sc_name, "joint": joint,
@@ -68,6 +70,7 @@ def main() -> None:
     if a.json:
         print(json.dumps(records))
         return
+    clip = ", ".join(f"{c} {s}: {k}/{a.seeds}" for (c, s), k in clipped.items())
     print(f"{a.robot}, omega = {omega:g} rad/s, {a.seeds} seeds, peak |tau| over t < {T_AFTER} s")
     print(f"{'controller':<19} {'scenario':<12} {'joint':<20} median    max   limit  sat.max seeds")
     for r in records:
@@ -76,6 +79,7 @@ def main() -> None:
             f"{r['peak_max']:7.3g} {r['effort_limit']:7.3g} {100 * r['saturated_max']:7.2f}% "
             f"{r['seeds_saturated']:>3}/{r['seeds']}"
         )
+    print(f"seeds with some joint clipped before T: {clip}")
 
 
 if __name__ == "__main__":

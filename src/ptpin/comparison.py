@@ -82,7 +82,11 @@ TUNED_COLUMNS = {
 PROTOCOL_NOTES = (
     "Protocol notes: ptc is the prescribed-time controller `ptpin track` runs (the blend "
     "variant, full model compensation, a linear ESO at k_o omega), ptc-paper the paper's "
-    "laws with full compensation and its PTESO; omega, zeta, k_o, kp, kd below are each "
+    "laws with full compensation and its PTESO tuned from the bandwidth (after t_F the "
+    "product of its poles is (k_o omega)^3, the ESO's), ptc-paper-section4 the same laws "
+    "with the Section-4 PTESO (after t_F W = W_max / 4; its k_o below is what that gives); "
+    "max_abs_tau_before_T and saturated_fraction_before_T are the start transient's (t < T); "
+    "omega, zeta, k_o, kp, kd below are each "
     "controller's linearised loop after T (ptc's from `linearised_gains()`: its omega_n and "
     "zeta, not the bandwidth asked for); pid keeps its three poles together, so at omega_n = omega its "
     "zeta is sqrt(3)/2; adrc (no model) has zeta = 1 built in; every controller is scored "

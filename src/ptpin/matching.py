@@ -16,13 +16,16 @@ tuned to (omega, zeta, k_o, k_p [1/s²], k_d [1/s]):
   ``computed-torque-eso``: k_p = omega^2, k_d = 2 zeta omega, ESO poles at
   k_o omega (``adrc`` has zeta = 1 built in and refuses another);
 - ``ptc`` (the prescribed-time controller users get: the blend variant, full
-  model compensation, a linear ESO at k_o omega) and ``ptc-paper`` (the
-  paper's laws, full model compensation, its PTESO): the gains derived from
-  omega and zeta (:mod:`ptpin.tuning`); kp and kd are read back from
+  model compensation, a linear ESO at k_o omega), ``ptc-paper`` (the
+  paper's laws, full model compensation, its PTESO tuned from omega: after t_F
+  the product of its poles is (k_o omega)^3, :func:`~ptpin.observer.pteso_from_bandwidth`)
+  and ``ptc-paper-section4`` (the same with the Section-4 PTESO, W = W_max / 4 after
+  t_F, whatever omega): the gains derived from omega and zeta (:mod:`ptpin.tuning`);
+  kp and kd are read back from
   :meth:`~ptpin.controllers.PrescribedTimeController.linearised_gains`
-  (:func:`linearised_values`). With the PTESO, k_o does not set the observer
-  (reported as nan). The paper's tau = M u form is no named controller
-  (``compensation="none"`` of the parameters).
+  (:func:`linearised_values`), and a PTESO's k_o is its bandwidth after t_F over
+  omega (:func:`~ptpin.observer.after_t_F_bandwidth`). The paper's tau = M u form is
+  no named controller (``compensation="none"`` of the parameters).
 
 :func:`match_peak_torque` finds the bandwidth at which a controller's peak
 |tau| equals a target within a relative tolerance (default 2 %), by

@@ -201,8 +201,9 @@ def pteso_from_bandwidth(omega: float, k_o: float = 4.0, **params: float) -> PTE
     ``params``: the other fields of :class:`PTESOParams` (G1, G2, G3, K, k3, t_F, w_max).
 
     The default ``w_after`` (a quarter of the cap W_max, for a 1 ms step W = 30 and the
-    slowest pole at 9.6 rad/s) is a tuning choice this rule replaces on purpose; it is not
-    the controllers' default."""
+    slowest pole at 9.6 rad/s) is a tuning choice this rule replaces on purpose: it is
+    ``ptc-paper``'s observer wherever it is given a bandwidth (``compare``; the default
+    stays ``ptc-paper-section4``'s, :mod:`ptpin.controllers.ptc`)."""
     omega = check_real("omega", omega, gt=0, unit="rad/s")
     k_o = check_real("k_o", k_o, gt=0)
     base = PTESOParams(**params)

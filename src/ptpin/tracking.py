@@ -316,12 +316,15 @@ def make_controller(
     model compensation and bounds from the URDF
     (:func:`~ptpin.constraints.tracking_params`); ``ptc-paper`` the paper's
     laws (3)-(22) (``variant="paper"``), also with full compensation (the
-    paper's own tau = M u is ``compensation="none"``). Keyword arguments go to
+    paper's own tau = M u is ``compensation="none"``), its PTESO tuned from
+    ``bandwidth`` where one is given; ``ptc-paper-section4`` the same laws with the
+    Section-4 PTESO (:mod:`ptpin.controllers.ptc`). Keyword arguments go to
     the controller's parameters.
 
     Raises:
         UnknownNameError: ``name`` is not one of :data:`CONTROLLERS`.
-        ConfigurationError: ``ptc-paper`` asked for another variant.
+        ConfigurationError: ``ptc-paper`` (or ``ptc-paper-section4``) asked for another
+            variant.
     """
     dt = check_real("dt", dt, gt=0, unit="s")
     s = spec(name)
