@@ -415,6 +415,11 @@ def test_the_paper_names_refuse_bad_input_by_name():
         pteso_from_bandwidth(50.0, 0.0)
     with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'ptc-paper-s4'"):
         make_controller("ptc-paper-s4", robot)
+    # a bad bandwidth is refused by its own name, not as the observer's omega
+    with pytest.raises(ptpin.ConfigurationError, match=r"bandwidth must be finite and > 0"):
+        make_controller("ptc-paper", robot, bandwidth=-5.0)
+    with pytest.raises(ptpin.ConfigurationError, match=r"got \[30\.0, nan\] \(entry 1\)"):
+        make_controller("ptc-paper", robot, bandwidth=(30.0, None))
 
 
 def test_a_composition_without_observer_has_no_disturbance_estimate():

@@ -47,6 +47,17 @@ _OBSERVER_RATIO = next(
 )
 
 
+def _fastest(bandwidth: Any) -> float | None:
+    """The largest of a valid bandwidth [rad/s] (per joint: the fastest joint's, as the
+    blend's ESO takes it); ``None`` where none is given or it is invalid (the parameters
+    then refuse it, by its name)."""
+    try:
+        w = np.asarray(bandwidth if bandwidth is not None else np.nan, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return float(np.max(w)) if w.size and np.all(np.isfinite(w) & (w > 0)) else None
+
+
 def _resolve(name: str) -> Callable[..., PrescribedTimeParams]:
     """``ptc``: the default variant (:data:`~ptpin.constraints.DEFAULT_VARIANT`, the arrival
     blend) with full model compensation and bounds from the URDF
@@ -62,10 +73,10 @@ def _resolve(name: str) -> Callable[..., PrescribedTimeParams]:
                 f"variant {options['variant']!r}; use controller 'ptc' for the other variants"
             )
         if name == "ptc-paper" and "observer" not in options:
-            omega = options.get("bandwidth")
-            if omega is not None:  # per joint: the fastest joint's, as the blend's ESO
+            omega = _fastest(options.get("bandwidth"))
+            if omega is not None:
                 k_o = options.get("observer_ratio", _OBSERVER_RATIO)
-                options["observer"] = pteso_from_bandwidth(float(np.max(omega)), k_o)
+                options["observer"] = pteso_from_bandwidth(omega, k_o)
         return tracking_params(robot, dt=dt, **options)
 
     return resolve
