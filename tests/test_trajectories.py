@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -127,3 +129,40 @@ def test_a_spline_that_would_overflow_between_its_waypoints_is_refused():
     wide = Spline([0.0, 1.0], [[0.0], [1e300]])  # large but finite everywhere
     s = wide.sample_many(np.linspace(0.0, 1.0, 11))
     assert all(np.isfinite(x).all() for x in (s.q, s.v, s.a))
+
+
+@pytest.mark.parametrize("duration", [0.0, 1e-7, 1e-200, 1e9, 1e200, float("nan")])
+def test_a_polynomial_move_outside_its_duration_range_is_refused_before_any_sample(duration):
+    """A hypothesis run found overflow RuntimeWarnings at extreme durations (~1e-160 s
+    divided twice, duration**2 of 1e200 s): such a duration is refused by name, with
+    the allowed range, and nothing warns."""
+    msg = r"must be finite and >= 1e-06 and < 1e\+09 \[s\], got"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a RuntimeWarning would fail the test
+        with pytest.raises(ptpin.ConfigurationError, match=r"^duration " + msg):
+            Quintic([0.0], [1.0], duration)
+        with pytest.raises(ValueError, match=r"^durations " + msg + r".*\(entry 1\)"):
+            MinimumJerk([[0.0], [1.0], [0.5]], [1.0, duration])
+
+
+@pytest.mark.parametrize("duration", [1e-6, 0.5, 9.99e8])
+def test_a_polynomial_move_at_the_ends_of_its_duration_range_is_finite(duration):
+    """At the ends of the range (and in it) the moves sample finitely, without a warning,
+    and the quintic keeps its formula: peak speed 1.875 dq / duration at the midpoint."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        qu = Quintic([0.0], [2.0], duration)
+        mj = MinimumJerk([[0.0], [2.0], [0.5]], [duration, duration])
+        for traj in (qu, mj):
+            t = np.linspace(0.0, traj.duration, 41)
+            s = traj.sample_many(t)
+            assert np.isfinite(s.q).all() and np.isfinite(s.v).all() and np.isfinite(s.a).all()
+        assert qu(0.5 * duration).v == pytest.approx([1.875 * 2.0 / duration])
+        assert qu(duration).q == pytest.approx([2.0]) and mj(2 * duration).q == pytest.approx([0.5])
+
+
+def test_a_minimum_jerk_path_beyond_floating_point_is_refused_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ptpin.ConfigurationError, match="non-finite minimum-jerk path"):
+            MinimumJerk([[0.0], [1e300], [0.5]], [1e-6, 1e-6])  # a ~ 1e312

@@ -6,11 +6,17 @@ from __future__ import annotations
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from .._validation import check_real
+from .._validation import check_real, per_joint
 from ..errors import ConfigurationError
 from .base import ReferenceSample, Trajectory
 
-__all__ = ["MinimumJerk", "Quintic"]
+__all__ = ["DURATION_RANGE", "MinimumJerk", "Quintic"]
+
+#: The move times [s] a polynomial reference takes, [low, high): a move shorter than a
+#: microsecond (a thousandth of the default step) has an acceleration ~ delta / duration^2
+#: that no step resolves and that leaves floating point for tiny ones; 1e9 s (~32 years)
+#: is beyond any run, and far below where duration^2 overflows.
+DURATION_RANGE = (1e-6, 1e9)
 
 
 class Quintic(Trajectory):
@@ -23,8 +29,12 @@ class Quintic(Trajectory):
     Args:
         q_start: Start positions [rad or m], size n.
         q_end: End positions, size n.
-        duration: Move time [s], > 0.
+        duration: Move time [s], in :data:`DURATION_RANGE`.
         t0: Start time [s].
+
+    Raises:
+        ConfigurationError: A duration outside :data:`DURATION_RANGE`, or ends of
+            different sizes.
     """
 
     def __init__(self, q_start: object, q_end: object, duration: float, *, t0: float = 0.0) -> None:
@@ -34,7 +44,8 @@ class Quintic(Trajectory):
             raise ConfigurationError(
                 f"q_start and q_end must be 1-D of equal size, got {self.q_start.shape} and {self.q_end.shape}"
             )
-        self.duration = check_real("duration", duration, gt=0, unit="s")
+        lo, hi = DURATION_RANGE
+        self.duration = check_real("duration", duration, ge=lo, lt=hi, unit="s")
         self.t0 = check_real("t0", t0, unit="s")
         self.n = self.q_start.size
         self._delta = self.q_end - self.q_start
@@ -66,8 +77,12 @@ class MinimumJerk(Trajectory):
 
     Args:
         waypoints: Positions, shape (K + 1, n) [rad or m].
-        durations: Time of each of the K segments [s], > 0.
+        durations: Time of each of the K segments [s], each in :data:`DURATION_RANGE`.
         t0: Start time [s].
+
+    Raises:
+        ConfigurationError: A duration outside :data:`DURATION_RANGE`, waypoints of the
+            wrong shape or not finite, or a path that is not finite.
     """
 
     def __init__(self, waypoints: object, durations: object, *, t0: float = 0.0) -> None:
@@ -83,8 +98,8 @@ class MinimumJerk(Trajectory):
             raise ConfigurationError(
                 f"durations must have one entry per segment ({pts.shape[0] - 1}), got {dur.shape[0]}"
             )
-        if not np.all(np.isfinite(dur)) or np.any(dur <= 0):
-            raise ConfigurationError(f"durations must be finite and > 0 [s], got {dur.tolist()}")
+        lo, hi = DURATION_RANGE
+        per_joint("durations", dur, ge=lo, lt=hi, unit="s")  # before the fit
         if not np.all(np.isfinite(pts)):
             raise ConfigurationError("waypoints must be finite")
         self.t0 = check_real("t0", t0, unit="s")
@@ -106,7 +121,8 @@ class MinimumJerk(Trajectory):
         self._d2 = self._spline.derivative(2)
         mids = 0.5 * (self.times[1:] + self.times[:-1])
         for t in mids:
-            s = self.sample(float(t))
+            with np.errstate(over="ignore", invalid="ignore"):  # refused below, not warned
+                s = self.sample(float(t))
             if not (
                 np.all(np.isfinite(s.q)) and np.all(np.isfinite(s.v)) and np.all(np.isfinite(s.a))
             ):
