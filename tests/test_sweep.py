@@ -220,3 +220,53 @@ def test_a_sweep_refuses_a_knob_the_controller_does_not_have_before_any_run():
         sweep("planar_2dof", [{"variant": "paper"}], duration=0.1, controller="pid")
     with pytest.raises(ptpin.UnknownNameError, match="unknown controller 'pdd'"):
         sweep("planar_2dof", [{}], duration=0.1, controller="pdd")
+
+
+def test_a_sweep_point_with_an_initial_error_runs_the_same_batched_and_one_by_one(monkeypatch):
+    """The one-by-one path (a robot or controller the batch does not take) honours the
+    ``initial_error`` knob as the batch does: the same start (every joint offset by it),
+    the same records; it used to start at zero error."""
+    import numpy as np
+
+    import ptpin.batch
+    import ptpin.simulator
+    from ptpin.robot import load_robot
+    from ptpin.sweep import run_scenarios
+    from ptpin.tracking import start_configuration
+
+    robot = load_robot("planar_2dof")
+    want = robot.joint_positions(start_configuration(robot)) + 0.03
+    task = [{"initial_error": 0.03, "disturbance": 0.5}]
+    batched = run_scenarios("planar_2dof", task, 1.2, 1e-3)
+
+    def no_batch(*args, **kwargs):
+        raise ptpin.ConfigurationError("no batch here")  # what a robot the batch refuses does
+
+    starts = []
+    run = ptpin.simulator.Simulator.run
+
+    def spy(self, controller, reference, duration, *, q0=None, **kwargs):
+        starts.append(robot.joint_positions(np.asarray(q0)))
+        return run(self, controller, reference, duration, q0=q0, **kwargs)
+
+    monkeypatch.setattr(ptpin.batch, "BatchSimulator", no_batch)
+    monkeypatch.setattr(ptpin.simulator.Simulator, "run", spy)
+    one = run_scenarios("planar_2dof", task, 1.2, 1e-3)
+    assert len(starts) == 1 and starts[0] == pytest.approx(want, abs=1e-12)
+    assert one[0]["status"] == batched[0]["status"] == "ran"
+    # the batch and a single run sum in another order: equal to round-off (1e-14 here;
+    # the zero-error start the one-by-one path had is ~1e-2 away); a batch leaves the
+    # metrics that need the whole log (not streaming: hf_torque_share) nan
+    from ptpin.scores import SCHEMA
+
+    logged = {m.name for m in SCHEMA if not m.streaming}
+    a, b = one[0], batched[0]
+    assert set(a) == set(b) and "rms_e1_after_T" in b
+    bad = {
+        k: (a[k], b[k])
+        for k in b
+        if k not in logged and not (_same(a[k], b[k]) or a[k] == pytest.approx(b[k], rel=1e-9))
+    }
+    assert not bad
+    zero = run_scenarios("planar_2dof", [{"disturbance": 0.5}], 1.2, 1e-3)
+    assert zero[0]["rms_e1_after_T"] != one[0]["rms_e1_after_T"]  # the knob matters here

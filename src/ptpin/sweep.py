@@ -298,7 +298,7 @@ def run_scenarios(
         res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
     return _run_one_by_one(
-        robot, plant, scenarios, controller, options, ref, amp, freq, duration, dt
+        robot, plant, scenarios, controller, options, ref, theta0, amp, freq, duration, dt
     )
 
 
@@ -316,6 +316,7 @@ def _run_one_by_one(
     controller: str,
     options: list[dict[str, Any]],
     ref: Any,
+    theta0: np.ndarray,
     amp: np.ndarray,
     freq: np.ndarray,
     duration: float,
@@ -323,7 +324,8 @@ def _run_one_by_one(
 ) -> list[dict[str, Any]]:
     """The scenarios of a task one after another (a robot or a controller the batch path
     does not run), each controller built as ``ptpin track`` builds it
-    (:func:`ptpin.tracking.make_controller`)."""
+    (:func:`ptpin.tracking.make_controller`), each started where the batch path starts
+    it (``theta0``: the start positions offset by its ``initial_error``, [B, nv])."""
     from .tracking import make_controller, run_tracking
 
     rows = []
@@ -338,6 +340,7 @@ def _run_one_by_one(
             plant=plant,
             disturbance=dist,  # the batch path's, so the compiled loop can run it
             check=False,
+            q0=robot.configuration(theta0[b]),
         )
         rows.append(_metrics_row(s, metric_row(run.metrics, EVALUATION_METRICS)))
     return rows

@@ -382,6 +382,7 @@ def run_tracking(
     engine: str = "pinocchio",
     adjustments: Sequence[Adjustment] = (),
     disturbance_bound: float | np.ndarray | None = None,
+    q0: np.ndarray | None = None,
 ) -> TrackingRun:
     """Check, simulate and score one tracking run.
 
@@ -394,7 +395,8 @@ def run_tracking(
             arguments) or a controller object.
         reference: Default :func:`default_reference`; ``initial_error`` [rad or m] per joint,
             alternating signs (:func:`initial_configuration`), starts the robot off it
-            (``None``: :func:`default_initial_error`, as ``ptpin track`` does).
+            (``None``: :func:`default_initial_error`, as ``ptpin track`` does); ``q0`` [nq],
+            if given, is the start configuration instead (a sweep's, :mod:`ptpin.sweep`).
         duration, dt: Simulated time and control (= physics) step [s]; ``log_every``: decimation.
         disturbance: A tau_d function or a :func:`parse_disturbance` text.
         saturate, stops, engine: Effort saturation, hard stops (:mod:`ptpin.joint_stops`) and
@@ -422,9 +424,9 @@ def run_tracking(
         from .feasibility import check_disturbance_bound
 
         disturbance_bound = check_disturbance_bound(robot, disturbance_bound)
-    reference, q0 = _start_state(
-        robot, reference, initial_error, controller, controller_params, made
-    )
+    error = initial_error if q0 is None else 0.0  # a q0 given: no error of its own
+    reference, start = _start_state(robot, reference, error, controller, controller_params, made)
+    q0 = start if q0 is None else np.asarray(q0, dtype=float)
     frame = _payload_frame(plant or robot, payload, payload_frame)
     if payload and check:
         _check_payload(plant or robot, payload, reference, duration, frame)
