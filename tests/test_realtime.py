@@ -341,6 +341,17 @@ def test_ctrl_c_in_the_calling_thread_writes_the_safe_command_and_stops_the_loop
 
 
 def test_a_short_loop_at_500_hz_keeps_time_and_tracks(link):
+    """Pacing, proved by the loop's own accounting, not by how loaded the machine is.
+
+    Every cycle is released on the 500 Hz grid (t0 + k P, never early); every one of the
+    150 slots of the 0.3 s is either run or counted as skipped; every cycle that ended
+    after its slot is counted as a deadline miss and is followed by a skip (no burst of
+    late cycles); the statistics are those of the log; the loop lasts its duration on the
+    wall clock (unpaced it would take ~30 ms) and ends with its slots; robot time follows
+    the wall clock; commands never stop for the watchdog; the error stays in its bound.
+    (Under load, misses and skips happen, and the period's spread with them: it used to be
+    asserted below one period, and failed on a busy machine.)
+    """
     hw = SimulatedRobot(ptpin.Simulator(link), q0=ptpin.start_configuration(link))
     assert isinstance(hw, RobotInterface)
     ref = ptpin.default_reference(link)
@@ -354,22 +365,46 @@ def test_a_short_loop_at_500_hz_keeps_time_and_tracks(link):
     assert result.reason == "completed" and math.isnan(result.stop_time)
     assert result.fault is None
     assert not result.safe.any()
-    # paced by the wall clock: 150 cycles over 0.3 s, one period apart on average
-    assert 0.29 <= wall < 1.5
-    # slots skipped after overruns (a loaded machine) make up the 150 (the last one may go uncounted)
-    assert 30 <= s.cycles <= s.cycles + s.skipped_slots <= 150
-    assert s.nominal_period == pytest.approx(DT)
-    assert s.period_mean == pytest.approx(np.ptp(result.wake) / (s.cycles - 1))
-    assert DT * 0.95 <= s.period_mean <= DT * 5
-    assert 0.0 <= s.period_std < DT
-    assert DT * 0.9 <= s.period_p99 <= s.period_max < 0.1
-    assert 0.0 <= s.compute_mean <= s.compute_max
+    wake, release, done = result.wake, result.release, result.done
+    eps = 1e-9
+    # released on the grid, in order, never before the release
+    slots = release / DT
+    assert np.allclose(slots, np.rint(slots), rtol=0, atol=1e-6) and slots[0] == 0
+    gaps = np.rint(np.diff(slots)).astype(int)
+    assert np.all(gaps >= 1)
+    assert np.all(wake >= release - eps) and np.all(done >= wake)
+    # every slot of the duration run, counted as skipped, or overrun by the last cycle
+    # (which ends after the last slot's release: below)
+    assert s.cycles == len(result) and s.skipped_slots == int(np.sum(gaps - 1))
+    assert s.cycles + s.skipped_slots == int(np.rint(slots[-1])) + 1
+    assert release[-1] <= params.duration - DT + eps
+    # deadline misses: counted and reported, each followed by a skip, never a burst
+    assert np.array_equal(result.deadline_missed, done > release + DT)
     assert s.deadline_misses == int(result.deadline_missed.sum())
-    # robot time follows the wall clock and the error stays inside the controller's bound
-    assert 0.2 <= result.t[-1] <= 0.35
+    assert np.all(release[1:] >= done[:-1] - eps)
+    assert s.deadline_misses <= s.skipped_slots + 1
+    # the statistics are the log's; the mean period is the grid's plus the skipped slots
+    assert s.nominal_period == pytest.approx(DT)
+    assert s.period_mean == pytest.approx(np.ptp(wake) / (s.cycles - 1))
+    late = wake - release
+    span = DT * (s.cycles - 1 + s.skipped_slots) + late[-1] - late[0]
+    assert s.period_mean * (s.cycles - 1) == pytest.approx(span, abs=1e-9)
+    assert s.period_max == pytest.approx(np.diff(wake).max())
+    assert 0.0 <= s.period_std and s.period_p99 <= s.period_max
+    assert s.lateness_max == pytest.approx(late.max())
+    assert 0.0 <= s.compute_mean <= s.compute_max == pytest.approx((done - wake).max())
+    # paced: it lasts its duration (to the last slot) and ends with its slots; commands
+    # never too far apart
+    assert params.duration - DT - eps <= done[-1] <= wall
+    assert np.diff(done).max() <= params.watchdog_timeout
+    # robot time follows the wall clock: the state read between wake and done of its cycle
+    dt = hw.simulator.dt
+    assert np.all(result.t > wake - done[0] - dt - eps)
+    assert np.all(result.t <= done - wake[0] + eps)
     assert np.all(np.diff(result.t) >= 0)
+    # the error stays inside the controller's own bound eta(t)
     assert np.all(np.abs(result.error) < result.bound)
-    assert np.all(np.isfinite(result.bound))  # the controller's own eta(t) was used
+    assert np.all(np.isfinite(result.bound))
 
 
 def test_a_slow_controller_triggers_the_deadline_stop(link):
