@@ -166,6 +166,84 @@ def test_one_lock_per_place_in_one_process_too(tmp_path):
         assert again.held and again.holder()["command"] == "third"  # type: ignore[index]
 
 
+def test_the_api_writers_are_refused_where_another_process_writes(tmp_path):
+    """ptpin.comparison.write, ptpin.evaluation.write and evaluate with a journal (the
+    folder), ptpin.sweep.write_csv and a sweep Journal (the CSV) claim the lock the CLI
+    claims: with another process holding it, each is refused naming the holder, before
+    it writes anything."""
+    from ptpin import comparison, evaluation
+    from ptpin.sweep import write_csv
+
+    out = tmp_path / "out"
+    out.mkdir()
+    csv = tmp_path / "sweep.csv"
+    holders = [_holder(out), _holder(csv, folder=False)]
+    who = r"is in use by another run \(pid {} on .*`ptpin compare --out X`, started 20"
+    try:
+        refused = [
+            (lambda: comparison.write(None, out), holders[0]),  # refused before ev is read
+            (lambda: evaluation.write(None, out), holders[0]),
+            (
+                lambda: Journal(out / "compare.journal", of="comparison").append(0, {}, {}),
+                holders[0],
+            ),
+            (
+                lambda: evaluation.evaluate(
+                    ptpin.load_robot("planar_2dof"),
+                    ("ptc",),
+                    seeds=(0,),
+                    journal=Journal(out / "compare.journal", of="comparison"),
+                    workers=1,
+                ),
+                holders[0],
+            ),
+            (lambda: write_csv([{"a": 1}], csv), holders[1]),
+            (lambda: Journal(tmp_path / "sweep.csv.journal").append(0, {}, {}), holders[1]),
+        ]
+        for write, holder in refused:
+            with pytest.raises(OutputLockedError, match=who.format(holder.pid)) as err:
+                write()
+            assert err.value.holder["pid"] == holder.pid
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # nothing written
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sweep.csv.lock"]
+    finally:
+        for holder in holders:
+            _stop(holder)
+    # the holders gone, the same writers run (and leave no lock behind)
+    assert write_csv([{"a": 1}], csv).read_text() == "a\n1\n"
+    Journal(out / "compare.journal", of="comparison").append(0, {}, {"x": 1.0})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "sweep.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["compare.journal"]
+
+
+def test_a_writer_re_enters_its_own_process_claim(tmp_path):
+    """Under a claim of this process (ptpin compare's on its --out) the API writers claim
+    the same place again without a second lock: no refusal of itself, no deadlock; the
+    lock, still the outer claim's, goes with the outer claim; another process is still
+    refused meanwhile."""
+    from ptpin.outdir import claim
+    from ptpin.sweep import write_csv
+
+    csv = tmp_path / "sweep.csv"
+    with claim(tmp_path, command="outer") as outer, claim(csv, folder=False, command="csv"):
+        Journal(tmp_path / "compare.journal", of="comparison").append(0, {}, {"x": 1.0})
+        with claim(tmp_path, command="inner") as inner:
+            assert inner.lock is outer.lock and inner.held
+        assert outer.held and (tmp_path / LOCK_NAME).exists()
+        assert OutputLock(lock_path(tmp_path), "x").holder()["command"] == "outer"  # type: ignore[index]
+        write_csv([{"a": 1}], csv)
+        Journal(tmp_path / "sweep.csv.journal").append(0, {}, {"x": 1.0})
+        assert (tmp_path / "sweep.csv.lock").exists()
+        code = "from ptpin.sweep import write_csv; import sys; write_csv([{'a': 2}], sys.argv[1])"
+        other = subprocess.run(
+            [sys.executable, "-c", code, str(csv)], env=_env(), capture_output=True, text=True
+        )
+        assert other.returncode == 1 and "OutputLockedError" in other.stderr
+        assert f"pid {os.getpid()} " in other.stderr and "`csv`" in other.stderr
+    assert not (tmp_path / LOCK_NAME).exists() and not (tmp_path / "sweep.csv.lock").exists()
+    assert csv.read_text() == "a\n1\n"
+
+
 # ---- compare: journal, interrupt, kill, resume ---------------------------------------
 def _interrupt_after(monkeypatch, k: int) -> None:
     """Ctrl-C after k cells (in this process: --workers 1)."""

@@ -137,19 +137,10 @@ def _command_line(args: argparse.Namespace, *, resume: bool = False) -> str:
 def _claim(args: argparse.Namespace, target: Path, *, folder: bool) -> None:
     """Claim ``target`` (a folder, or a sweep's CSV) for this run, or refuse (the
     holder named); the claim is given up when the command ends (:func:`main`)."""
-    from .outdir import OutputLock, lock_path
+    from .outdir import claim
 
-    lock = OutputLock(lock_path(target, folder=folder), _command_line(args))
     try:
-        try:
-            lock.acquire()
-        except OSError as exc:
-            if isinstance(exc, PtpinError):
-                raise
-            raise ConfigurationError(
-                f"output {str(target)!r} is not writable (its lock file {str(lock.path)!r} "
-                f"cannot be created: {exc.strerror or exc})"
-            ) from None
+        lock = claim(target, folder=folder, command=_command_line(args))
     except BaseException:
         if folder and getattr(args, "run_dir_created", False):
             try:

@@ -402,11 +402,26 @@ def write(
     picture: bool = True,
 ) -> dict[str, Path]:
     """Write comparison.csv, comparison.md and (``picture``) comparison.png into
-    ``folder`` (which must exist), each atomically; returns their paths."""
+    ``folder`` (which must exist), each atomically, under the folder's claim
+    (:func:`ptpin.outdir.claim`, as ``ptpin compare --out`` claims it); returns their paths.
+
+    Raises:
+        OutputLockedError: Another live process holds ``folder`` (the holder named);
+            nothing is written.
+    """
+    from .outdir import claim
+
+    folder = Path(folder)
+    with claim(folder, command=f"ptpin.comparison.write({str(folder)!r})"):
+        return _write(ev, folder, params, picture)
+
+
+def _write(
+    ev: Evaluation, folder: Path, params: CompareParams | None, picture: bool
+) -> dict[str, Path]:
     from .evaluation import plot
     from .result import atomic_write
 
-    folder = Path(folder)
     paths = {k: folder / f"comparison.{k}" for k in ("csv", "md", "png")}
     cols = csv_columns()
     with atomic_write(paths["csv"]) as tmp, tmp.open("w", newline="") as fh:

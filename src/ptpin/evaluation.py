@@ -379,6 +379,9 @@ class _Runner:
         self, setup: Setup, workers: int, executor: Any = None, journal: Any = None
     ) -> None:
         self.setup, self.pool, self.executor, self.journal = setup, None, executor, journal
+        # the journal's place claimed for the whole run, before any job (re-entered under
+        # ``ptpin compare``'s own claim); given up by close()
+        self.claim = None if journal is None else journal.claim("ptpin.evaluation.evaluate")
         if executor is None and workers > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
@@ -462,8 +465,12 @@ class _Runner:
         self.pool = None
 
     def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown()
+        try:
+            if self.pool is not None:
+                self.pool.shutdown()
+        finally:
+            if self.claim is not None:
+                self.claim.release()
 
 
 def tune_all(
@@ -964,11 +971,24 @@ def plot(ev: Evaluation, path: str | os.PathLike[str], metrics: Sequence[str] = 
 def write(
     ev: Evaluation, folder: str | os.PathLike[str], *, picture: bool = True
 ) -> dict[str, Path]:
-    """comparison.csv, comparison.md and (``picture``) comparison.png in ``folder``."""
-    import csv
+    """comparison.csv, comparison.md and (``picture``) comparison.png in ``folder``, under
+    the folder's claim (:func:`ptpin.outdir.claim`).
+
+    Raises:
+        OutputLockedError: Another live process holds ``folder`` (the holder named);
+            nothing is written.
+    """
+    from .outdir import claim
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    with claim(folder, command=f"ptpin.evaluation.write({str(folder)!r})"):
+        return _write(ev, folder, picture)
+
+
+def _write(ev: Evaluation, folder: Path, picture: bool) -> dict[str, Path]:
+    import csv
+
     paths = {"csv": folder / "comparison.csv", "md": folder / "comparison.md"}
     with paths["csv"].open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=csv_columns())

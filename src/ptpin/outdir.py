@@ -12,6 +12,13 @@ Every command that writes (``ptpin track``, ``compare``, ``sweep``, ``paper``,
   holder is gone is taken over with a note (its pid dead on this host, or no process
   holding the lock); one written on another host is refused (whether its holder lives
   cannot be told from here: remove the file if it is gone).
+- :func:`claim`: the claim every writer takes, the CLI's commands and the Python API's
+  writers alike (:func:`ptpin.comparison.write`, :func:`ptpin.evaluation.write` and
+  :func:`~ptpin.evaluation.evaluate` with a journal, :func:`ptpin.sweep.write_csv` and
+  :meth:`ptpin.sweep.Journal.append`): an :class:`OutputLock`, taken once per process
+  and place. A writer of this process on a place it already claimed re-enters that
+  claim (no second lock, so no refusal of itself: ``ptpin compare --out X`` claims X,
+  then writes X through the API); the lock is released when the outermost claim ends.
 - :func:`mark_incomplete` / :func:`unmark`: a text file (``INCOMPLETE`` in a folder,
   ``<csv>.incomplete`` beside a CSV) written when the run starts and removed when its
   outputs are complete, saying what is missing and how to finish the run. An
@@ -24,6 +31,7 @@ import errno as _errno
 import json
 import os
 import socket
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -33,7 +41,9 @@ from .errors import OutputLockedError
 __all__ = [
     "LOCK_NAME",
     "MARKER_NAME",
+    "Claim",
     "OutputLock",
+    "claim",
     "lock_path",
     "mark_incomplete",
     "marker_path",
@@ -70,6 +80,7 @@ def _close_held_in_child() -> None:  # pragma: no cover - runs in forked childre
         except OSError:
             pass
     _HELD.clear()
+    _CLAIMS.clear()  # the child holds no claim of its parent's
 
 
 if hasattr(os, "register_at_fork"):
@@ -215,6 +226,95 @@ class OutputLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+#: The places this process has claimed through :func:`claim`, by the lock file's real
+#: path: [the lock, how many claims hold it].
+_CLAIMS: dict[str, list[Any]] = {}
+_CLAIMS_LOCK = threading.Lock()
+
+
+class Claim:
+    """This process's claim on an output place (:func:`claim`); :meth:`release` (or the
+    end of a ``with`` block) gives it up, the lock with the last claim on the place.
+
+    Attributes:
+        lock: The :class:`OutputLock` behind it (shared by the claims re-entering it).
+        note: A line saying a stale lock was taken over (by the first claim), or "".
+    """
+
+    def __init__(self, lock: OutputLock, key: str, *, first: bool) -> None:
+        self.lock, self._key = lock, key
+        self.note = lock.note if first else ""
+        self._held = True
+
+    @property
+    def held(self) -> bool:
+        """Whether this claim is still held."""
+        return self._held
+
+    def release(self) -> None:
+        """Give this claim up (the lock too if it was the last one); nothing if done."""
+        with _CLAIMS_LOCK:
+            if not self._held:
+                return
+            self._held = False
+            entry = _CLAIMS.get(self._key)
+            if entry is None or entry[0] is not self.lock:
+                return
+            entry[1] -= 1
+            if entry[1] > 0:
+                return
+            del _CLAIMS[self._key]
+        self.lock.release()
+
+    def __enter__(self) -> Claim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def claim(target: str | os.PathLike[str], *, folder: bool = True, command: str) -> Claim:
+    """Claim an output folder (``folder``) or file for this process, or refuse.
+
+    Re-entrant in one process: a place this process already claimed (another writer of
+    the same run) is claimed again without a second lock.
+
+    Args:
+        target: The output folder (which must exist) or file.
+        folder: Whether ``target`` is a folder (lock :data:`LOCK_NAME` inside it) or a
+            file (``<file>.lock`` beside it).
+        command: What claims it, named to a run that is refused (``"ptpin compare --out
+            X"``, ``"ptpin.comparison.write('X')"``).
+
+    Raises:
+        OutputLockedError: Another live process holds the place (the holder named: pid,
+            host, command, start), or one on another host.
+        ConfigurationError: The lock file cannot be created (a folder that does not exist
+            or is not writable).
+    """
+    from .errors import ConfigurationError, PtpinError
+
+    path = lock_path(target, folder=folder)
+    key = os.path.realpath(path)
+    with _CLAIMS_LOCK:
+        entry = _CLAIMS.get(key)
+        if entry is not None:
+            entry[1] += 1
+            return Claim(entry[0], key, first=False)
+        lock = OutputLock(path, command)
+        try:
+            lock.acquire()
+        except OSError as exc:
+            if isinstance(exc, PtpinError):
+                raise
+            raise ConfigurationError(
+                f"output {str(target)!r} is not writable (its lock file {str(path)!r} "
+                f"cannot be created: {exc.strerror or exc})"
+            ) from None
+        _CLAIMS[key] = [lock, 1]
+        return Claim(lock, key, first=True)
 
 
 def mark_incomplete(path: str | os.PathLike[str], text: str) -> Path:

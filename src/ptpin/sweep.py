@@ -660,6 +660,9 @@ class Journal:
     :class:`~ptpin.errors.DamagedJournalWarning` naming its line number: its
     scenario runs again.
 
+    It is written under the claim of its output place (:attr:`place`,
+    :func:`ptpin.outdir.claim`): a journal another live process is writing is refused.
+
     Args:
         path: The journal file.
         of: What it journals, for messages (``"sweep"``, ``"comparison"``).
@@ -668,6 +671,32 @@ class Journal:
     def __init__(self, path: str | os.PathLike[str], *, of: str = "sweep") -> None:
         self.path = Path(path)
         self.of = of
+
+    @property
+    def place(self) -> tuple[Path, bool]:
+        """(the output place it belongs to, whether that is a folder): a sweep's CSV
+        (``X.csv.journal`` -> ``X.csv``, claimed as ``ptpin sweep --out X.csv`` claims
+        it), any other journal's folder (``ptpin compare --out X``'s)."""
+        if self.of != "sweep":
+            return self.path.parent, True
+        name = self.path.name
+        return self.path.with_name(name.removesuffix(".journal") or name), False
+
+    def claim(self, command: str | None = None) -> Any:
+        """Claim :attr:`place` for this process (:func:`ptpin.outdir.claim`: re-entering
+        a claim this process holds); a :class:`~ptpin.outdir.Claim` to release.
+
+        Raises:
+            OutputLockedError: Another live process holds it (the holder named).
+        """
+        from .outdir import claim
+
+        target, folder = self.place
+        return claim(
+            target,
+            folder=folder,
+            command=command or f"a {self.of} journaling to {str(self.path)!r}",
+        )
 
     def load(
         self, scenarios: Sequence[dict[str, Any]], *, kind: str | None = None
@@ -730,6 +759,7 @@ class Journal:
         """Add one finished scenario, flushed and synced to disk.
 
         Raises:
+            OutputLockedError: Another live process holds the journal's place.
             OutputWriteError: The journal could not be written (disk full...); the lines
                 already in it are kept.
         """
@@ -739,31 +769,44 @@ class Journal:
         if kind is not None:
             entry["kind"] = kind
         line = json.dumps(entry, default=float)
-        try:
-            with self.path.open("a+b") as fh:
-                cut = False
-                if fh.seek(0, os.SEEK_END) > 0:
-                    fh.seek(-1, os.SEEK_END)
-                    cut = fh.read(1) != b"\n"
-                # after a cut line: a new one
-                fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-        except OSError as exc:
-            err = OutputWriteError.of(self.path, exc)
-            err.kept = f"the records already in {str(self.path)!r}"
-            raise err from exc
+        with self.claim():  # an OutputLockedError as it is, not as a write error
+            try:
+                with self.path.open("a+b") as fh:
+                    cut = False
+                    if fh.seek(0, os.SEEK_END) > 0:
+                        fh.seek(-1, os.SEEK_END)
+                        cut = fh.read(1) != b"\n"
+                    # after a cut line: a new one
+                    fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            except OSError as exc:
+                err = OutputWriteError.of(self.path, exc)
+                err.kept = f"the records already in {str(self.path)!r}"
+                raise err from exc
 
 
 def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
-    """Write records as CSV (columns: every key, in first-seen order), atomically."""
+    """Write records as CSV (columns: every key, in first-seen order), atomically, under
+    the claim of ``path`` (:func:`ptpin.outdir.claim`, ``<csv>.lock``, as ``ptpin sweep``
+    claims it).
+
+    Raises:
+        OutputLockedError: Another live process holds ``path`` (the holder named).
+    """
     import csv
 
+    from .outdir import claim
     from .result import atomic_write
 
     path = Path(path)
     keys = list(dict.fromkeys(k for r in records for k in r))
-    with atomic_write(path) as tmp, tmp.open("w", newline="") as fh:
+    command = f"ptpin.sweep.write_csv({str(path)!r})"
+    with (
+        claim(path, folder=False, command=command),
+        atomic_write(path) as tmp,
+        tmp.open("w", newline="") as fh,
+    ):
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(records)
