@@ -270,3 +270,48 @@ def test_a_sweep_point_with_an_initial_error_runs_the_same_batched_and_one_by_on
     assert not bad
     zero = run_scenarios("planar_2dof", [{"disturbance": 0.5}], 1.2, 1e-3)
     assert zero[0]["rms_e1_after_T"] != one[0]["rms_e1_after_T"]  # the knob matters here
+
+
+def test_a_sweep_config_names_its_controller(tmp_path, capsys):
+    """``controller = "computed-torque"`` in the TOML sweeps that controller (its knob
+    ``bandwidth`` taken, the CSV the records of sweep(controller=...)); a typo is refused
+    before anything is written, with the valid names and a "did you mean"."""
+    import csv
+
+    from ptpin.cli import main
+
+    cfg = tmp_path / "s.toml"
+    text = 'robot = "planar_2dof"\ncontroller = "{}"\nduration = 0.4\n[grid]\nbandwidth = [15.0, 30.0]\n'
+    cfg.write_text(text.format("computed-torque"))
+    out = tmp_path / "s.csv"
+    assert main(["sweep", str(cfg), "--out", str(out), "--quiet"]) == 0
+    rows = list(csv.DictReader(out.open()))
+    with cf.ThreadPoolExecutor(max_workers=1) as ex:
+        want = sweep(
+            "planar_2dof",
+            [{"bandwidth": 15.0}, {"bandwidth": 30.0}],
+            duration=0.4,
+            executor=ex,
+            controller="computed-torque",
+        )
+    assert [r["bandwidth"] for r in rows] == ["15.0", "30.0"]
+    for row, w in zip(rows, want, strict=True):
+        assert row["status"] == "ran" and row["error"] == ""
+        assert float(row["max_abs_tau"]) == pytest.approx(w["max_abs_tau"], rel=1e-12)
+    assert rows[0]["max_abs_tau"] != rows[1]["max_abs_tau"]  # the knob reached the law
+    capsys.readouterr()
+    cfg.write_text(text.format("computed-torqe"))
+    bad = tmp_path / "bad.csv"
+    assert main(["sweep", str(cfg), "--out", str(bad), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"unknown {cfg}: controller 'computed-torqe'; valid: ptc, ptc-paper," in err
+    assert "did you mean 'computed-torque' or 'computed-torque-eso'?" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.csv", "s.toml"]  # nothing written
+    cfg.write_text(text.replace("bandwidth", "L2").format("pid"))
+    with pytest.raises(
+        ptpin.ConfigurationError, match=r"s.toml: unknown sweep knob 'L2' of controller 'pid'"
+    ):
+        ptpin.sweep.read_config(cfg)
+    cfg.write_text(text.format("pdd"))
+    with pytest.raises(ptpin.UnknownNameError, match=r"controller 'pdd'.*did you mean 'pid'\?"):
+        ptpin.sweep.read_config(cfg)

@@ -835,6 +835,7 @@ def _run_sweep(cfg: dict, scenarios: list, on_record, args: argparse.Namespace, 
             progress=_progress_bar_tasks(_progress_wanted(args)),
             timeout=timeout,
             on_record=on_record,
+            **({"controller": cfg["controller"]} if "controller" in cfg else {}),
         )
 
 
@@ -1151,7 +1152,8 @@ def _add_sweep(sub: Any) -> None:
     w = sub.add_parser("sweep", help="run a grid or Monte-Carlo sweep from a TOML file, write CSV")
     w.add_argument(
         "config",
-        help="TOML file: robot, duration, [grid] / [monte_carlo], optional [dask] scheduler",
+        help="TOML file: robot, controller (any registered, default ptc), duration, "
+        "[grid] / [monte_carlo], optional [dask] scheduler",
     )
     w.add_argument(
         "--out", default=None, help="CSV to write (default: the config's out, else sweep.csv)"

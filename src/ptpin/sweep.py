@@ -816,6 +816,7 @@ def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -
 #: Keys of a sweep TOML file and the types their values may have.
 CONFIG_KEYS: dict[str, tuple[type, ...]] = {
     "robot": (str,),
+    "controller": (str,),  # a registered controller's name (ptpin.registry.names()); default ptc
     "duration": (int, float),
     "dt": (int, float),
     "batch_size": (int,),
@@ -853,6 +854,8 @@ def _check_config(cfg: dict, name: str) -> None:
             raise ConfigurationError(
                 f"{name}: {key} must be {_type_name(types)}, got {type(val).__name__} {val!r}"
             )
+    if "controller" in cfg and cfg["controller"] not in _controller_names():
+        raise UnknownNameError(f"{name}: controller", cfg["controller"], _controller_names())
     for key, val in cfg.get("grid", {}).items():
         if key == "_fault" and os.environ.get("PTPIN_TEST_HOOKS") == "1":
             continue  # the sweep's test-only fault knob (a string)
@@ -879,18 +882,28 @@ def _check_config(cfg: dict, name: str) -> None:
         raise ConfigurationError(f"{name}: dask.scheduler must be a string (an address)")
 
 
+def _controller_names() -> tuple[str, ...]:
+    """The registered controllers' names (a config's ``controller``)."""
+    from .registry import names
+
+    return names()
+
+
 def _is_number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def read_config(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """A ``ptpin sweep`` TOML file: its settings and its scenarios ([grid] and
-    [monte_carlo]), every key and value checked.
+    [monte_carlo]), every key and value checked; the knobs against its ``controller``
+    (any registered one, :func:`ptpin.registry.names`; default ``ptc``).
 
     Raises:
         InputFileNotFoundError: The file does not exist.
+        UnknownNameError: An unknown ``controller`` or variant (with "did you mean").
         ConfigurationError: Invalid TOML, an unknown key, or a value of the wrong
-            type (naming the key and the type expected), or no scenarios.
+            type (naming the key and the type expected), a knob the controller does
+            not have, or no scenarios.
     """
     path = Path(path)
     try:
@@ -924,6 +937,12 @@ def _config_scenarios(cfg: dict, name: str) -> list[dict]:
         raise ConfigurationError(
             f"{name} defines no scenarios: add a [grid] or [monte_carlo] table"
         )
+    if "controller" in cfg:  # else sweep() checks them against its default, before any run
+        try:
+            for s in scenarios:
+                _check_knobs(s, cfg["controller"])
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{name}: {exc}") from None
     return scenarios
 
 
