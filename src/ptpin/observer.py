@@ -54,6 +54,8 @@ __all__ = [
     "NoObserverParams",
     "PTESOParams",
     "PrescribedTimeESO",
+    "after_t_F_bandwidth",
+    "after_t_F_gain",
     "default_w_max",
     "eso_from_bandwidth",
     "pteso_from_bandwidth",
@@ -199,13 +201,28 @@ def pteso_from_bandwidth(omega: float, k_o: float = 4.0, **params: float) -> PTE
     ``params``: the other fields of :class:`PTESOParams` (G1, G2, G3, K, k3, t_F, w_max).
 
     The default ``w_after`` (a quarter of the cap W_max, for a 1 ms step W = 30 and the
-    slowest pole at 9.6 rad/s) is a tuning choice this rule replaces on purpose; it is not
-    the controllers' default."""
+    slowest pole at 9.6 rad/s) is a tuning choice this rule replaces on purpose: it is
+    ``ptc-paper``'s observer wherever it is given a bandwidth (``compare``; the default
+    stays ``ptc-paper-section4``'s, :mod:`ptpin.controllers.ptc`)."""
     omega = check_real("omega", omega, gt=0, unit="rad/s")
     k_o = check_real("k_o", k_o, gt=0)
     base = PTESOParams(**params)
     w_after = max(1.0, k_o * omega / base.G3 ** (1.0 / 3.0))
     return PTESOParams(**{**params, "after_t_F": "linear", "w_after": w_after})
+
+
+def after_t_F_gain(params: PTESOParams, w_max: float) -> float:
+    """W after t_F in the ``"linear"`` phase: ``w_after``, or w_max / 4 where it is ``None``."""
+    return params.w_after if params.w_after is not None else max(1.0, 0.25 * w_max)
+
+
+def after_t_F_bandwidth(params: PTESOParams, w_max: float) -> float:
+    """The PTESO's bandwidth after t_F [rad/s], as a linear ESO's: the cube root of the
+    product of its poles, W G3^(1/3) with W = :func:`after_t_F_gain` (the linear ESO at
+    w_o has w_o^3); ``nan`` in the sign phase (no poles)."""
+    if params.after_t_F != "linear":
+        return math.nan
+    return after_t_F_gain(params, w_max) * params.G3 ** (1.0 / 3.0)
 
 
 def default_w_max(params: PTESOParams, dt: float, gain_step: float) -> float:
@@ -252,7 +269,7 @@ class PrescribedTimeESO(_ESOBase):
         self._c2 = p.k2 * p.K ** (2.0 / 3.0)
         self._c3 = p.k3 * p.K
         self._linear_after = p.after_t_F == "linear"
-        self.w_after = p.w_after if p.w_after is not None else max(1.0, 0.25 * w_max)
+        self.w_after = after_t_F_gain(p, w_max)
 
     def W(self, t: float) -> float:
         """W(t) = 1 / cos^2(pi t / (2 t_F)) on [0, t_F), capped at ``w_max``; after t_F

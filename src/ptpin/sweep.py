@@ -298,7 +298,7 @@ def run_scenarios(
         res = sim.run(ctrl, ref, duration, q0=q0s, disturbance=dist)
         return [_metrics_row(s, m) for s, m in zip(scenarios, res.records())]
     return _run_one_by_one(
-        robot, plant, scenarios, controller, options, ref, amp, freq, duration, dt
+        robot, plant, scenarios, controller, options, ref, theta0, amp, freq, duration, dt
     )
 
 
@@ -316,6 +316,7 @@ def _run_one_by_one(
     controller: str,
     options: list[dict[str, Any]],
     ref: Any,
+    theta0: np.ndarray,
     amp: np.ndarray,
     freq: np.ndarray,
     duration: float,
@@ -323,7 +324,8 @@ def _run_one_by_one(
 ) -> list[dict[str, Any]]:
     """The scenarios of a task one after another (a robot or a controller the batch path
     does not run), each controller built as ``ptpin track`` builds it
-    (:func:`ptpin.tracking.make_controller`)."""
+    (:func:`ptpin.tracking.make_controller`), each started where the batch path starts
+    it (``theta0``: the start positions offset by its ``initial_error``, [B, nv])."""
     from .tracking import make_controller, run_tracking
 
     rows = []
@@ -338,6 +340,7 @@ def _run_one_by_one(
             plant=plant,
             disturbance=dist,  # the batch path's, so the compiled loop can run it
             check=False,
+            q0=robot.configuration(theta0[b]),
         )
         rows.append(_metrics_row(s, metric_row(run.metrics, EVALUATION_METRICS)))
     return rows
@@ -657,6 +660,9 @@ class Journal:
     :class:`~ptpin.errors.DamagedJournalWarning` naming its line number: its
     scenario runs again.
 
+    It is written under the claim of its output place (:attr:`place`,
+    :func:`ptpin.outdir.claim`): a journal another live process is writing is refused.
+
     Args:
         path: The journal file.
         of: What it journals, for messages (``"sweep"``, ``"comparison"``).
@@ -665,6 +671,32 @@ class Journal:
     def __init__(self, path: str | os.PathLike[str], *, of: str = "sweep") -> None:
         self.path = Path(path)
         self.of = of
+
+    @property
+    def place(self) -> tuple[Path, bool]:
+        """(the output place it belongs to, whether that is a folder): a sweep's CSV
+        (``X.csv.journal`` -> ``X.csv``, claimed as ``ptpin sweep --out X.csv`` claims
+        it), any other journal's folder (``ptpin compare --out X``'s)."""
+        if self.of != "sweep":
+            return self.path.parent, True
+        name = self.path.name
+        return self.path.with_name(name.removesuffix(".journal") or name), False
+
+    def claim(self, command: str | None = None) -> Any:
+        """Claim :attr:`place` for this process (:func:`ptpin.outdir.claim`: re-entering
+        a claim this process holds); a :class:`~ptpin.outdir.Claim` to release.
+
+        Raises:
+            OutputLockedError: Another live process holds it (the holder named).
+        """
+        from .outdir import claim
+
+        target, folder = self.place
+        return claim(
+            target,
+            folder=folder,
+            command=command or f"a {self.of} journaling to {str(self.path)!r}",
+        )
 
     def load(
         self, scenarios: Sequence[dict[str, Any]], *, kind: str | None = None
@@ -727,6 +759,7 @@ class Journal:
         """Add one finished scenario, flushed and synced to disk.
 
         Raises:
+            OutputLockedError: Another live process holds the journal's place.
             OutputWriteError: The journal could not be written (disk full...); the lines
                 already in it are kept.
         """
@@ -736,31 +769,44 @@ class Journal:
         if kind is not None:
             entry["kind"] = kind
         line = json.dumps(entry, default=float)
-        try:
-            with self.path.open("a+b") as fh:
-                cut = False
-                if fh.seek(0, os.SEEK_END) > 0:
-                    fh.seek(-1, os.SEEK_END)
-                    cut = fh.read(1) != b"\n"
-                # after a cut line: a new one
-                fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-        except OSError as exc:
-            err = OutputWriteError.of(self.path, exc)
-            err.kept = f"the records already in {str(self.path)!r}"
-            raise err from exc
+        with self.claim():  # an OutputLockedError as it is, not as a write error
+            try:
+                with self.path.open("a+b") as fh:
+                    cut = False
+                    if fh.seek(0, os.SEEK_END) > 0:
+                        fh.seek(-1, os.SEEK_END)
+                        cut = fh.read(1) != b"\n"
+                    # after a cut line: a new one
+                    fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
+                    fh.flush()
+                    os.fsync(fh.fileno())
+            except OSError as exc:
+                err = OutputWriteError.of(self.path, exc)
+                err.kept = f"the records already in {str(self.path)!r}"
+                raise err from exc
 
 
 def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -> Path:
-    """Write records as CSV (columns: every key, in first-seen order), atomically."""
+    """Write records as CSV (columns: every key, in first-seen order), atomically, under
+    the claim of ``path`` (:func:`ptpin.outdir.claim`, ``<csv>.lock``, as ``ptpin sweep``
+    claims it).
+
+    Raises:
+        OutputLockedError: Another live process holds ``path`` (the holder named).
+    """
     import csv
 
+    from .outdir import claim
     from .result import atomic_write
 
     path = Path(path)
     keys = list(dict.fromkeys(k for r in records for k in r))
-    with atomic_write(path) as tmp, tmp.open("w", newline="") as fh:
+    command = f"ptpin.sweep.write_csv({str(path)!r})"
+    with (
+        claim(path, folder=False, command=command),
+        atomic_write(path) as tmp,
+        tmp.open("w", newline="") as fh,
+    ):
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(records)
@@ -770,6 +816,7 @@ def write_csv(records: Sequence[dict[str, Any]], path: str | os.PathLike[str]) -
 #: Keys of a sweep TOML file and the types their values may have.
 CONFIG_KEYS: dict[str, tuple[type, ...]] = {
     "robot": (str,),
+    "controller": (str,),  # a registered controller's name (ptpin.registry.names()); default ptc
     "duration": (int, float),
     "dt": (int, float),
     "batch_size": (int,),
@@ -807,6 +854,8 @@ def _check_config(cfg: dict, name: str) -> None:
             raise ConfigurationError(
                 f"{name}: {key} must be {_type_name(types)}, got {type(val).__name__} {val!r}"
             )
+    if "controller" in cfg and cfg["controller"] not in _controller_names():
+        raise UnknownNameError(f"{name}: controller", cfg["controller"], _controller_names())
     for key, val in cfg.get("grid", {}).items():
         if key == "_fault" and os.environ.get("PTPIN_TEST_HOOKS") == "1":
             continue  # the sweep's test-only fault knob (a string)
@@ -833,18 +882,28 @@ def _check_config(cfg: dict, name: str) -> None:
         raise ConfigurationError(f"{name}: dask.scheduler must be a string (an address)")
 
 
+def _controller_names() -> tuple[str, ...]:
+    """The registered controllers' names (a config's ``controller``)."""
+    from .registry import names
+
+    return names()
+
+
 def _is_number(x: object) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
 def read_config(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """A ``ptpin sweep`` TOML file: its settings and its scenarios ([grid] and
-    [monte_carlo]), every key and value checked.
+    [monte_carlo]), every key and value checked; the knobs against its ``controller``
+    (any registered one, :func:`ptpin.registry.names`; default ``ptc``).
 
     Raises:
         InputFileNotFoundError: The file does not exist.
+        UnknownNameError: An unknown ``controller`` or variant (with "did you mean").
         ConfigurationError: Invalid TOML, an unknown key, or a value of the wrong
-            type (naming the key and the type expected), or no scenarios.
+            type (naming the key and the type expected), a knob the controller does
+            not have, or no scenarios.
     """
     path = Path(path)
     try:
@@ -878,6 +937,12 @@ def _config_scenarios(cfg: dict, name: str) -> list[dict]:
         raise ConfigurationError(
             f"{name} defines no scenarios: add a [grid] or [monte_carlo] table"
         )
+    if "controller" in cfg:  # else sweep() checks them against its default, before any run
+        try:
+            for s in scenarios:
+                _check_knobs(s, cfg["controller"])
+        except ConfigurationError as exc:
+            raise ConfigurationError(f"{name}: {exc}") from None
     return scenarios
 
 
