@@ -188,3 +188,22 @@ def test_an_ablation_resumed_from_its_journal_runs_nothing_again(robot, tmp_path
     key = lambda r: (r["controller"], r["scenario"], r["seed"])  # noqa: E731
     assert sorted(map(key, again.runs)) == sorted(map(key, first.runs))
     assert [r["rms_e1_after_T"] for r in again.runs] == [r["rms_e1_after_T"] for r in first.runs]
+
+
+def test_the_pteso_cells_a_4_ms_step_cannot_run_are_named_in_ablation_md(robot):
+    """At a 4 ms control step the PTESO matched at 50 rad/s (fastest pole after T 669 rad/s)
+    is refused (explicit Euler needs dt < 2 / 669 s): its 8 cells have no run there, which
+    ablation.md says, and the ESO -> PTESO switch has no pair (no verdict)."""
+    from ptpin.comparison import ablation_markdown
+
+    params = CompareParams(scenarios=("slow-rate-4ms",), seeds=3, duration=1.2, workers=1,
+                           ablation=True)  # fmt: skip
+    ev = compare(robot, params)
+    bad = {r["controller"] for r in ev.runs if r["error"]}
+    assert bad == {c.name for c in ablation.cells() if c.observer == "pteso"}
+    text = ablation_markdown(ev)
+    assert "- slow-rate-4ms, 8 cells (ablation:x_d/pteso/pd/nogov, " in text
+    assert text.count("cannot resolve the PTESO after t_F") == 1
+    found = ablation.effects(ev.runs, ev.ablation["cells"])
+    switch = [e for e in found if e.part == "observer:pteso"]
+    assert switch and all(e.pairs == 0 and ablation.verdict(e) == "no verdict" for e in switch)

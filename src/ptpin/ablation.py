@@ -89,6 +89,7 @@ EFFECT_METRICS = (
     "rms_e1_after_T",
     "max_abs_e1_after_T",
     "max_abs_tau",
+    "max_abs_tau_before_T",
     "torque_total_variation",
     *COUNTS,
 )
@@ -320,9 +321,11 @@ def to_markdown(
     k_o: float,
     seeds: int,
     calibration: dict[str, Any] | None = None,
+    runs: Sequence[dict[str, Any]] = (),
 ) -> str:
-    """``ablation.md``: the grid, the skipped cells and why, and per part a table of the
-    paired effects per scenario and metric with the verdict (module doc)."""
+    """``ablation.md``: the grid, the skipped cells and why, the runs of ``runs`` (the
+    per-run records) that were refused or failed, per scenario and reason, and per switch
+    a table of the paired effects per scenario and metric with the verdict (module doc)."""
     out = [
         f"# Factorial ablation on {robot}",
         "",
@@ -364,6 +367,18 @@ def to_markdown(
     if skipped:
         out += ["", "Skipped:", ""]
         out += [f"- {s.cell.name}: {s.reason}" for s in skipped]
+    names = {c.name for c in chosen}
+    failed: dict[tuple[str, str], list[str]] = {}
+    for r in runs:
+        if r["controller"] in names and r.get("error"):
+            cells_of = failed.setdefault((r["scenario"], str(r["error"])), [])
+            if r["controller"] not in cells_of:
+                cells_of.append(r["controller"])
+    if failed:
+        out += ["", "Runs that did not run (no pair for the effects):", ""]
+        out += [
+            f"- {sc}, {len(cs)} cells ({', '.join(cs)}): {why}" for (sc, why), cs in failed.items()
+        ]
     metrics = list(dict.fromkeys(e.metric for e in found))
     for switch in OFF:
         mine = [e for e in found if e.part == switch]

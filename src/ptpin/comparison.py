@@ -470,5 +470,5 @@ def ablation_markdown(ev: Evaluation) -> str:
     seeds = len({int(r["seed"]) for r in ev.runs})
     return effects_markdown(
         found, a["cells"], a["skipped"], robot=ev.robot, omega=a["omega"], k_o=a["k_o"],
-        seeds=seeds, calibration=ev.calibration,
+        seeds=seeds, calibration=ev.calibration, runs=ev.runs,
     )  # fmt: skip
