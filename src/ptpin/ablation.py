@@ -15,7 +15,9 @@ schedule before T: W(t) = 1 / cos^2(pi t / 2T) from W = 1 at the start up to the
 cap w_max the control step allows. :func:`grid` builds each on the robot and
 keeps those that run as asked; the others are skipped with the reason
 (:class:`Skipped`: a build refused, or a controller that runs another observer
-than the one asked).
+than the one asked). A cell a scenario refuses (the PTESO at a 4 ms control step:
+its fastest pole after T, 3.34 k_o omega, is beyond explicit Euler's 2 / h) has no
+run there and no pair; :func:`to_markdown` lists such runs with the reason.
 
 :func:`effects` reduces the runs of a comparison over the grid (the cells
 as ``controllers`` of :func:`ptpin.evaluation.evaluate`, names
