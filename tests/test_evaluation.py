@@ -328,3 +328,25 @@ def test_every_winner_in_the_markdown_beats_each_other_controller_separated_or_p
                 paired = d.high < 0 if BETTER[m] == "lower" else d.low > 0
                 assert separated or paired, (sc, m, w, other)
     assert winners > 0  # the check saw verdicts
+
+
+def test_a_governor_for_every_controller_is_refused_before_any_run_where_one_cannot_have_it(
+    arm,
+):
+    """The paper's law does not compose with the governor: asked for every controller,
+    the request is refused before the first run, naming the controllers, why, and the
+    --controllers that can."""
+    with pytest.raises(ConfigurationError) as info:
+        evaluate(
+            arm,
+            controllers=("computed-torque-eso", "ptc-paper", "ptc-paper-section4"),
+            scenarios=(get_scenario("nominal"),),
+            seeds=(0,),
+            duration=1.2,
+            governor=True,
+            workers=1,
+        )
+    msg = str(info.value)
+    assert "governor on for every controller: ptc-paper, ptc-paper-section4" in msg
+    assert "no governor" in msg and msg.count("the paper variant") == 1
+    assert "--controllers computed-torque-eso" in msg

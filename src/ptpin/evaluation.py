@@ -560,6 +560,33 @@ class Evaluation:
     ablation: dict[str, Any] = field(default_factory=dict)
 
 
+def _check_parts(setup: Setup, controllers: Sequence[str], omega: float) -> None:
+    """Refuse, before any run, an arrival or governor asked for every controller that
+    some of them cannot compose (each is built once, on the setup's robot, at omega):
+    the message names them, why, and the way out."""
+    if not setup.parts:
+        return
+    refused = {}
+    for name in controllers:
+        if name in setup.compositions:
+            continue
+        try:
+            _make(setup, name, omega, setup.robot, setup.dt)
+        except ConfigurationError as exc:
+            refused[name] = str(exc)
+    if refused:
+        asked = ", ".join(f"{k} {'on' if v else 'off'}" for k, v in setup.parts.items())
+        keep = ",".join(c for c in controllers if c not in refused)
+        by_reason: dict[str, list[str]] = {}
+        for k, v in refused.items():
+            by_reason.setdefault(v, []).append(k)
+        why = "; ".join(f"{', '.join(ks)}: {v}" for v, ks in by_reason.items())
+        raise ConfigurationError(
+            f"{asked} for every controller: {', '.join(refused)} cannot compose it ({why}); "
+            f"leave them out (--controllers {keep}) or keep each controller's own parts"
+        )
+
+
 def _check(
     controllers: Sequence[str],
     scenarios: Sequence[Scenario],
@@ -669,6 +696,7 @@ def evaluate(
     setup.parts.update(
         {k: bool(v) for k, v in (("arrival", arrival), ("governor", governor)) if v is not None}
     )
+    _check_parts(setup, controllers, omega)
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers, executor, journal)
     try:
