@@ -12,6 +12,9 @@ a parameter dataclass appears here without a second list.
 
 Kinds are laws, not CLI names: the CLI's ``ptc`` and ``ptc-paper`` (either
 variant, any compensation mode) are kind ``"ptc"``, whose block carries them.
+Kind ``"composed"`` is :class:`~ptpin.composition.ComposedController` (the arrival
+and the governor around any compiled controller): its block is followed by the
+inner controller's block, and its internals are the inner's, then its own.
 Anything a compiled law does not implement raises
 :class:`~ptpin.errors.ConfigurationError` naming it, never different numbers.
 """
@@ -50,6 +53,7 @@ KINDS: tuple[str, ...] = (
     "adrc",
     "adrc-ff",
     "computed-torque-eso",
+    "composed",
 )
 
 # codes of the string-valued choices, as the C++ laws read them (controllers.cpp)
@@ -118,6 +122,22 @@ def _model_based_layout(name: str, params: type, *resolved: str) -> Layout:
     )
 
 
+def _composed_layout() -> Layout:
+    """The parts around the inner controller: its kind, the arrival (ArrivalParams), the
+    governor (GovernorParams, the loop's bandwidth, where the inner logs u and u_applied:
+    the index in its internals or -1) and the hold's bound and position limits per joint."""
+    from ..governor import GovernorParams
+    from ..shaping import ArrivalParams
+
+    return Layout.of(
+        "composed",
+        scalars=["inner_kind", "arrival", "governor", *_numeric_fields(ArrivalParams),
+                 *_numeric_fields(GovernorParams), "bandwidth", "u_internal",
+                 "u_applied_internal"],  # fmt: skip
+        per_joint=["eta_T", "position_lower", "position_upper"],
+    )
+
+
 def _layouts() -> dict[str, Layout]:
     from ..controllers import ADRCParams, ComputedTorqueESOParams, ComputedTorqueParams, PIDParams
 
@@ -132,6 +152,7 @@ def _layouts() -> dict[str, Layout]:
         "adrc": _model_based_layout("adrc", ADRCParams, "inertia", "observer_bandwidth_resolved"),
         "adrc-ff": ct_eso,
         "computed-torque-eso": ct_eso,
+        "composed": _composed_layout(),
     }
 
 
@@ -152,6 +173,7 @@ INTERNALS: dict[str, tuple[str, ...]] = {
     "adrc": (),
     "adrc-ff": _ESO_INTERNALS,
     "computed-torque-eso": _ESO_INTERNALS,
+    "composed": ("reference_offset", "eta_relaxation"),  # after the inner's; the second: governor
 }  # fmt: skip
 #: Per kind, the internals that are one value per step (``report()`` gives a scalar); the
 #: compiled law writes them broadcast over the nv joints.
@@ -207,18 +229,16 @@ def _refuse(controller: Any, what: str) -> ConfigurationError:
 
 def kind_of(controller: Any) -> str:
     """The compiled kind of a built-in controller (exact type, not a subclass), as its
-    declaration names it (:mod:`ptpin.registry`)."""
+    declaration names it (:mod:`ptpin.registry`), or ``"composed"`` for a
+    :class:`~ptpin.composition.ComposedController` (whose inner controller
+    :func:`pack_controller` checks)."""
+    from ..composition import ComposedController
     from ..registry import specs
 
+    if type(controller) is ComposedController:
+        return "composed"
     table = {s.cls: s.compiled for s in specs() if s.compiled is not None}
     kind = table.get(type(controller))
-    parts = getattr(controller, "parts", None)
-    if kind is None and isinstance(parts, dict) and hasattr(controller, "inner"):
-        on = ", ".join(k for k, v in parts.items() if v not in ("none", "off", "inner"))
-        raise ConfigurationError(
-            f"the compiled kernel does not compose {on} around {type(controller.inner).__name__} "
-            "(with_arrival / with_governor run in the Python Simulator)"
-        )
     if kind is None:
         raise ConfigurationError(
             f"the compiled kernel has no law for {type(controller).__name__}; compiled: "
@@ -237,6 +257,8 @@ def pack_controller(controller: Any) -> Packed:
         ConfigurationError: A controller, or an option of one, that is not compiled (named).
     """
     kind = kind_of(controller)
+    if kind == "composed":
+        return _pack_composed(controller)
     packers = {"pd-gravity": _pack_pd_gravity, "ptc": _pack_ptc, "pid": _pack_pid,
                "computed-torque": _pack_model_based, "adrc": _pack_adrc,
                "adrc-ff": _pack_ct_eso, "computed-torque-eso": _pack_ct_eso}  # fmt: skip
@@ -245,6 +267,52 @@ def pack_controller(controller: Any) -> Packed:
     batch = getattr(controller, "batch", None)
     params = layout.pack(n, items[0]) if batch is None else layout.pack_batch(n, items)
     return Packed(KINDS.index(kind), params, INTERNALS[kind])
+
+
+def _pack_composed(c: Any) -> Packed:
+    """A composition: its block (:func:`_composed_layout`), then the inner controller's."""
+    from ..composition import ComposedController
+    from ..governor import GovernorParams
+    from ..shaping import ArrivalParams, ArrivalShaping, NoShaping
+
+    inner = c.inner
+    on = ", ".join(k for k, v in c.parts.items() if v not in ("none", "off", "inner")) or "nothing"
+    where = f"the compiled kernel does not compose {on} around {type(inner).__name__}"
+    if type(inner) is ComposedController:
+        raise ConfigurationError(f"{where} (a composition inside a composition: wrap the "
+                                 "controller once, with_arrival / with_governor; or run it in "
+                                 "the Python Simulator)")  # fmt: skip
+    try:
+        packed = pack_controller(inner)
+    except ConfigurationError as exc:
+        raise ConfigurationError(f"{where}: {exc}") from exc
+    if np.ndim(packed.params) != 1:  # pragma: no cover - ComposedController refuses batches
+        raise ConfigurationError(f"{where}: a batch controller")
+    if c.robot is not getattr(inner, "robot", None):
+        raise ConfigurationError(
+            f"{where} with another robot model than its own (robot={c.robot.name!r}; "
+            "run it in the Python Simulator)"
+        )
+    shaping = c.shaping_spec
+    if shaping is not None and type(shaping) not in (NoShaping, ArrivalShaping):
+        raise ConfigurationError(f"{where} with the reference shaping {type(shaping).__name__}")
+    arrival = type(shaping) is ArrivalShaping
+    gov = c.governor_params
+    names, n = packed.internals, c.robot.nv
+    reads = inner.reports and "u" in names and "u_applied" in names  # ComposedController._govern
+    lo, hi = c.robot.position_limits
+    values = {
+        "inner_kind": float(packed.kind), "arrival": float(arrival), "governor": float(gov is not None),
+        "T": (shaping.params if arrival else ArrivalParams()).T,
+        **_numeric_values(gov or GovernorParams()), "bandwidth": float(c.bandwidth),
+        "u_internal": float(names.index("u")) if reads else -1.0,
+        "u_applied_internal": float(names.index("u_applied")) if reads else -1.0,
+        "eta_T": np.zeros(n) if c.eta_T is None else c.eta_T,
+        "position_lower": lo, "position_upper": hi,
+    }  # fmt: skip
+    block = np.concatenate([LAYOUT_OF["composed"].pack(n, values), packed.params])
+    own = INTERNALS["composed"] if gov is not None else INTERNALS["composed"][:1]
+    return Packed(KINDS.index("composed"), block, (*names, *own))
 
 
 def _numeric_values(params: Any) -> dict[str, float]:

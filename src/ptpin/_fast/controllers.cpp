@@ -189,6 +189,70 @@ struct Limiter {
   }
 };
 
+// PrescribedTimeBlend.evaluate at t: the quintic's weights on e0 and de0 for delta,
+// delta' and delta'', the same for every joint (computed once per step); zeros from T on.
+struct BlendWeights {
+  double b0 = 0, b1 = 0, b2 = 0, g0 = 0, g1 = 0, g2 = 0;  // delta = e0 b0 + de0 g0, ...
+  BlendWeights(double t, double T) {
+    if (t >= T) return;
+    const double s = util::fmax(t, 0.0) / T, s2 = s * s;
+    b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2);
+    b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0) / T;
+    b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / std::pow(T, 2.0);
+    g0 = T * (s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s);
+    g1 = 1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2;
+    g2 = (-36.0 * s + 96.0 * s2 - 60.0 * s2 * s) / T;
+  }
+};
+
+// ArrivalShaping (ptpin/shaping.py): the offset delta = e0 beta + e0' T gamma of the tracked
+// reference from the start error e0 = x(0) - x_d(0) and its rate (both 0: NoShaping).
+struct Arrival {
+  Vec e0, de0;
+  struct Offset { double d, dv, da; };  // delta, delta', delta'' of one joint
+  void init(int n) { e0.setZero(n); de0.setZero(n); }
+  Offset at(const BlendWeights& bw, int j) const {
+    return {e0[j] * bw.b0 + de0[j] * bw.g0, e0[j] * bw.b1 + de0[j] * bw.g1,
+            e0[j] * bw.b2 + de0[j] * bw.g2};
+  }
+};
+
+// LimitGovernor (ptpin/governor.py) on the reference side: the relaxation zeta of the
+// tracked reference (SaturationRelaxation, ptpin/arrival.py), one joint at a time.
+struct Relaxation {
+  Vec z, zv, za, kp, kd, hold, lo, hi;  // zeta, zeta', its loop part of zeta''; gains; hold; band
+  void init(int n) {
+    for (Vec* x : {&z, &zv, &za, &kp, &kd, &hold, &lo, &hi}) x->setZero(n);
+  }
+  // Joint j: return at w_r (kp = w_r^2, kd = 2 w_r), hold at `hold_at` [rad], the band
+  // [lower + eta_T, upper - eta_T]; zeta = zeta' = 0.
+  void start(int j, double w_r, double hold_at, double lower, double upper, double eta_T) {
+    kp[j] = w_r * w_r;
+    kd[j] = 2.0 * w_r;
+    hold[j] = hold_at;
+    lo[j] = lower + eta_T;
+    hi[j] = upper - eta_T;
+    z[j] = zv[j] = za[j] = 0.0;
+  }
+  // SaturationRelaxation.update by h [s] with the acceleration removed, u_applied - u
+  void update(int j, double excess, double h) {
+    zv[j] = zv[j] + h * (excess - kd[j] * zv[j] - kp[j] * z[j]);
+    z[j] = z[j] + h * zv[j];
+    za[j] = -kd[j] * zv[j] - kp[j] * z[j];
+  }
+  // LimitGovernor.relax: hold (error = x - x_d - delta) then keep_inside (target = x_d + delta)
+  void relax(int j, double error, double target) {
+    const double w = error - z[j], excess = w - clip(w, hold[j]);
+    if (excess != 0.0) z[j] = z[j] + excess;
+    const double x = target + z[j];
+    if (x < lo[j] || x > hi[j]) {
+      z[j] = util::fmax(lo[j], util::fmin(hi[j], x)) - target;
+      zv[j] = 0.0;
+      za[j] = 0.0;
+    }
+  }
+};
+
 // ---------------------------------------------------------------- PD + gravity
 // ptpin.controllers.pd_gravity.PDGravityController
 class PDGravity final : public Controller, Owned {
@@ -420,7 +484,9 @@ class PrescribedTime final : public Controller {
   double t0 = 0.0, t_prev = 0.0, rho = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
-  Vec e0, de0, zr, zr_v, zr_a, kr, kr_d, band_lo, band_hi, vr;  // blend: delta, relaxation zeta, band, x_r'
+  Arrival shaping;  // blend: delta
+  Relaxation zeta;  // blend: the governor's relaxation zeta and band
+  Vec vr;           // blend: x_r'
   Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
 
@@ -429,10 +495,12 @@ class PrescribedTime final : public Controller {
       : P{params, m.nv}, mc(m), mc0(util::gravity_free(m)), dc(mc), dc0(mc0), joints(m), n(m.nv),
         arm(m.armature) {
     for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
-                   &e0, &de0, &zr, &zr_v, &zr_a, &kr, &kr_d, &band_lo, &band_hi, &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
+                   &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
                    &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
       x->setZero(n);
     zero = Vec::Zero(n);
+    shaping.init(n);
+    zeta.init(n);
     configure(params);
   }
 
@@ -571,11 +639,7 @@ void PrescribedTime::advance(double tl) {
     const double r1 = P.r1(j);
     const double acc = -2.0 * r1 * lr[j] - r1 * r1 * (lv[j] - alpha_prev[j]);
     lv[j] += h * lr[j]; lr[j] += h * acc;
-    if (blend && governor) {  // SaturationRelaxation.update with the excess u_applied - u
-      zr_v[j] = zr_v[j] + h * ((u_prev[j] - u_law_prev[j]) - kr_d[j] * zr_v[j] - kr[j] * zr[j]);
-      zr[j] = zr[j] + h * zr_v[j];
-      zr_a[j] = -kr_d[j] * zr_v[j] - kr[j] * zr[j];
-    }
+    if (blend && governor) zeta.update(j, u_prev[j] - u_law_prev[j], h);  // excess u_applied - u
   }
 }
 
@@ -671,7 +735,7 @@ void PrescribedTime::internals(double* out) const {
     out[I_P * n + j] = Pv;
     out[I_XI1_CLIPPED * n + j] = hit1[j];
     out[I_XI2_CLIPPED * n + j] = hit2[j];
-    out[I_ETA_RELAXATION * n + j] = blend ? std::fabs(zr[j]) : 0.0;
+    out[I_ETA_RELAXATION * n + j] = blend ? std::fabs(zeta.z[j]) : 0.0;
   }
 }
 
@@ -679,36 +743,16 @@ void PrescribedTime::internals(double* out) const {
 void PrescribedTime::start_blend(const Sample& s) {
   for (int j = 0; j < n; ++j) {
     const double w_r = 0.2 * P.bandwidth(j);  // the relaxation's return, omega / 5
-    kr[j] = w_r * w_r;
-    kr_d[j] = 2.0 * w_r;
+    zeta.start(j, w_r, P.barrier_hold() * P.eta_T(j), P.position_lower(j), P.position_upper(j), P.eta_T(j));
     e1[j] = joints.error(s.q, s.qd, j);
-    e0[j] = arrival ? e1[j] : 0.0;  // NoShaping: delta = 0
-    de0[j] = arrival ? s.v[j] - s.vd[j] : 0.0;
+    shaping.e0[j] = arrival ? e1[j] : 0.0;  // NoShaping: delta = 0
+    shaping.de0[j] = arrival ? s.v[j] - s.vd[j] : 0.0;
     eta0[j] = P.eta_T(j) + std::fabs(e1[j]);
-    band_lo[j] = P.position_lower(j) + P.eta_T(j);
-    band_hi[j] = P.position_upper(j) - P.eta_T(j);
   }
-  zr.setZero(); zr_v.setZero(); zr_a.setZero();
   if (int(P.observer_init()) == INIT_MEASURED) {
     for (int j = 0; j < n; ++j) { z1[j] = joints.angle(s.q, j); z2[j] = s.v[j]; lv[j] = s.v[j]; }
   }
 }
-
-// PrescribedTimeBlend.evaluate at t: the quintic's weights on e0 and de0 for delta,
-// delta' and delta'', the same for every joint (computed once per step); zeros from T on.
-struct BlendWeights {
-  double b0 = 0, b1 = 0, b2 = 0, g0 = 0, g1 = 0, g2 = 0;  // delta = e0 b0 + de0 g0, ...
-  BlendWeights(double t, double T) {
-    if (t >= T) return;
-    const double s = util::fmax(t, 0.0) / T, s2 = s * s;
-    b0 = 1.0 - s2 * s * (10.0 - 15.0 * s + 6.0 * s2);
-    b1 = -30.0 * s2 * std::pow(1.0 - s, 2.0) / T;
-    b2 = -60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / std::pow(T, 2.0);
-    g0 = T * (s - 6.0 * s2 * s + 8.0 * s2 * s2 - 3.0 * s2 * s2 * s);
-    g1 = 1.0 - 18.0 * s2 + 32.0 * s2 * s - 15.0 * s2 * s2;
-    g2 = (-36.0 * s + 96.0 * s2 - 60.0 * s2 * s) / T;
-  }
-};
 
 // PrescribedTimeController._law_blend: backstepping on x - x_r, x_r = x_d + delta + zeta
 void PrescribedTime::law_blend(double tl, const Sample& s) {
@@ -716,23 +760,11 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
   const double lim = 1.0 - P.barrier_margin();
   const BlendWeights bw(tl, P.T());
   for (int j = 0; j < n; ++j) {
-    const double d = e0[j] * bw.b0 + de0[j] * bw.g0, dv = e0[j] * bw.b1 + de0[j] * bw.g1,
-                 da = e0[j] * bw.b2 + de0[j] * bw.g2;
+    const auto [d, dv, da] = shaping.at(bw, j);
     e1[j] = joints.error(s.q, s.qd, j);
     const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
-    if (governor) {
-      {  // SaturationRelaxation.hold: yield before the barrier
-        const double hold = P.barrier_hold() * eta_e, w = (e1[j] - d) - zr[j];
-        const double excess = w - clip(w, hold);
-        if (excess != 0.0) zr[j] = zr[j] + excess;
-      }
-      const double x = s.qd[j] + d + zr[j];  // SaturationRelaxation.keep_inside
-      if (x < band_lo[j] || x > band_hi[j]) {
-        zr[j] = util::fmax(band_lo[j], util::fmin(band_hi[j], x)) - (s.qd[j] + d);
-        zr_v[j] = 0.0;
-        zr_a[j] = 0.0;
-      }
-    }
+    if (governor) zeta.relax(j, e1[j] - d, s.qd[j] + d);  // yield before the barrier, keep in band
+    const Vec &zr = zeta.z, &zr_v = zeta.zv, &zr_a = zeta.za;
     if (law_pd) {  // PDLaw: computed torque on x - x_r, kp = omega^2, kd = 2 zeta omega
       const double w = e1[j] - (d + zr[j]), v_r = s.vd[j] + dv + zr_v[j], om = P.bandwidth(j);
       const double a_r = s.ad[j] + da + zr_a[j], kp = om * om, kd = 2.0 * P.damping(j) * om;
@@ -796,6 +828,113 @@ void PrescribedTime::step(const Sample& s, double* out) {
   std::memcpy(out, tau.data(), n * sizeof(double));
 }
 
+// ---------------------------------------------------------------- composition
+// ptpin.composition.ComposedController: any compiled controller (its block follows this
+// one in the parameters) handed the reference shaped by the arrival (ArrivalShaping) and
+// relaxed by the limit governor on the reference side (LimitGovernor.relax and .update,
+// driven by the excess u_applied - u the inner controller logs, 0 if it logs neither).
+// Internals: the inner controller's, then reference_offset and, with the governor,
+// eta_relaxation (controller_layouts.INTERNALS of a composition).
+class Composed final : public Controller {
+  std::vector<double> block;
+  layout::composed::View P;
+  JointMap joints;
+  int n;
+  std::unique_ptr<Controller> inner;
+  int n_inner, at_u, at_u_applied;  // the inner's internals: how many; where u, u_applied are
+  bool arrival, governed;
+  Arrival shaping;
+  Relaxation zeta;
+  double t0 = 0.0, t_prev = 0.0;
+  bool have_prev = false;
+  Vec qd, vd, ad, offset, relaxation, excess, e1;
+  std::vector<double> signals;  // the inner's internals, where it keeps them nowhere
+
+  // ComposedController._shaped at tl [s]: the reference handed on and its offset
+  void shape(double tl, const Sample& s) {
+    const BlendWeights bw = arrival ? BlendWeights(tl, P.T()) : BlendWeights(0.0, 0.0);  // 0: none
+    for (int j = 0; j < n; ++j) {
+      auto [d, dv, da] = shaping.at(bw, j);
+      if (governed) {
+        zeta.relax(j, e1[j] - d, s.qd[j] + d);
+        d = d + zeta.z[j];
+        dv = dv + zeta.zv[j];
+        da = da + zeta.za[j];
+      }
+      offset[j] = d;
+      qd[j] = s.qd[j] + d;
+      vd[j] = s.vd[j] + dv;
+      ad[j] = s.ad[j] + da;
+    }
+  }
+  Sample shaped(const Sample& s) const { return {s.t, s.q, s.v, qd.data(), vd.data(), ad.data()}; }
+
+ public:
+  Composed(const Model& m, const double* params)
+      : block(params, params + layout::composed::size(m.nv)), P{block.data(), m.nv}, joints(m),
+        n(m.nv), inner(make_controller(int(P.inner_kind()), m, params + layout::composed::size(m.nv))),
+        n_inner(inner->n_internals()), at_u(int(P.u_internal())),
+        at_u_applied(int(P.u_applied_internal())), arrival(P.arrival() != 0), governed(P.governor() != 0),
+        signals(std::size_t(std::max(n_inner, 1)) * n, 0.0) {
+    for (Vec* x : {&qd, &vd, &ad, &offset, &relaxation, &excess, &e1}) x->setZero(n);
+    shaping.init(n);
+    zeta.init(n);
+  }
+
+  int n_internals() const override { return n_inner + 1 + (governed ? 1 : 0); }
+  void internals(double* out) const override {
+    if (n_inner > 0) inner->internals(out);
+    std::memcpy(out + std::size_t(n_inner) * n, offset.data(), n * sizeof(double));
+    if (governed) std::memcpy(out + std::size_t(n_inner + 1) * n, relaxation.data(), n * sizeof(double));
+  }
+  const double* internal(int i) const override {
+    if (i < n_inner) return inner->internal(i);
+    if (i == n_inner) return offset.data();
+    return governed && i == n_inner + 1 ? relaxation.data() : nullptr;
+  }
+
+  // ComposedController.reset / _start: the blend from the measured start, zeta = 0
+  void reset(const Sample& s) override {
+    t0 = s.t;
+    have_prev = false;
+    for (int j = 0; j < n; ++j) {
+      e1[j] = joints.error(s.q, s.qd, j);
+      shaping.e0[j] = arrival ? e1[j] : 0.0;
+      shaping.de0[j] = arrival ? s.v[j] - s.vd[j] : 0.0;
+      if (governed)
+        zeta.start(j, P.return_ratio() * P.bandwidth(), P.barrier_hold() * P.eta_T(j),
+                   P.position_lower(j), P.position_upper(j), P.eta_T(j));
+    }
+    excess.setZero();
+    relaxation.setZero();
+    shape(0.0, s);
+    inner->reset(shaped(s));
+  }
+
+  // ComposedController.step and _govern
+  void step(const Sample& s, double* out) override {
+    const double tl = s.t - t0;
+    if (governed) {
+      if (have_prev && tl > t_prev)
+        for (int j = 0; j < n; ++j) zeta.update(j, excess[j], tl - t_prev);
+      t_prev = tl;
+      have_prev = true;
+      for (int j = 0; j < n; ++j) e1[j] = joints.error(s.q, s.qd, j);
+    }
+    shape(tl, s);
+    inner->step(shaped(s), out);
+    if (!governed) return;
+    if (at_u >= 0 && at_u_applied >= 0) {  // read where the inner keeps them, else copied once
+      const double *u = inner->internal(at_u), *u_applied = inner->internal(at_u_applied);
+      if (!u || !u_applied) inner->internals(signals.data());
+      if (!u) u = signals.data() + std::size_t(at_u) * n;
+      if (!u_applied) u_applied = signals.data() + std::size_t(at_u_applied) * n;
+      for (int j = 0; j < n; ++j) excess[j] = u_applied[j] - u[j];
+    }
+    for (int j = 0; j < n; ++j) relaxation[j] = std::fabs(zeta.z[j]);
+  }
+};
+
 }  // namespace
 
 std::unique_ptr<Controller> make_controller(int kind, const pinocchio::Model& model,
@@ -808,6 +947,7 @@ std::unique_ptr<Controller> make_controller(int kind, const pinocchio::Model& mo
     case K_ADRC: return std::make_unique<ADRC>(model, params);
     case K_ADRC_FF:
     case K_COMPUTED_TORQUE_ESO: return std::make_unique<ComputedTorqueESO>(model, params);
+    case K_COMPOSED: return std::make_unique<Composed>(model, params);
     default:
       throw std::invalid_argument("make_controller: unknown controller kind " + std::to_string(kind));
   }
