@@ -158,10 +158,10 @@ def test_the_compiled_law_refuses_another_composition():
     pack_controller(make_controller("ptc", robot, arrival=False, governor=False, law="pd"))
     with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping arrival"):
         pack_controller(make_controller("ptc-paper", robot, arrival=True))
-    with pytest.raises(
-        ptpin.ConfigurationError, match="does not compose shaping around ComputedTorqueController"
-    ):
-        pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot)))
+    # a baseline with the arrival is the compiled composition (tests/test_fast_composition.py)
+    assert pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot))).name == (
+        "composed"
+    )
 
 
 # ---- any controller with the arrival and the governor -------------------------

@@ -129,13 +129,10 @@ def _composed_layout() -> Layout:
     from ..governor import GovernorParams
     from ..shaping import ArrivalParams
 
-    return Layout.of(
-        "composed",
-        scalars=["inner_kind", "arrival", "governor", *_numeric_fields(ArrivalParams),
-                 *_numeric_fields(GovernorParams), "bandwidth", "u_internal",
-                 "u_applied_internal"],  # fmt: skip
-        per_joint=["eta_T", "position_lower", "position_upper"],
-    )
+    parts = [*_numeric_fields(ArrivalParams), *_numeric_fields(GovernorParams)]
+    scalars = ["inner_kind", "arrival", "governor", *parts, "bandwidth", "u_internal",
+               "u_applied_internal"]  # fmt: skip
+    return Layout.of("composed", scalars, ["eta_T", "position_lower", "position_upper"])
 
 
 def _layouts() -> dict[str, Layout]:
@@ -272,12 +269,14 @@ def pack_controller(controller: Any) -> Packed:
 def _pack_composed(c: Any) -> Packed:
     """A composition: its block (:func:`_composed_layout`), then the inner controller's."""
     from ..composition import ComposedController
+    from ..controllers.base import UserController
     from ..governor import GovernorParams
     from ..shaping import ArrivalParams, ArrivalShaping, NoShaping
 
     inner = c.inner
     on = ", ".join(k for k, v in c.parts.items() if v not in ("none", "off", "inner")) or "nothing"
-    where = f"the compiled kernel does not compose {on} around {type(inner).__name__}"
+    named = inner.inner if type(inner) is UserController else inner  # a user's object: its class
+    where = f"the compiled kernel does not compose {on} around {type(named).__name__}"
     if type(inner) is ComposedController:
         raise ConfigurationError(f"{where} (a composition inside a composition: wrap the "
                                  "controller once, with_arrival / with_governor; or run it in "
