@@ -21,7 +21,10 @@ Records (one JSON line each with ``--json``; keys ``backend``, ``controller``,
   (target <= 1.3);
 - with ``--compositions``, ``compiled`` / ``ptc+<part>`` (sinusoid): the compiled
   ``ptc`` with one part changed (:data:`COMPOSITIONS`: the arrival off, the
-  governor off, the PD law, the PD law on the observer's states, no observer).
+  governor off, the PD law, the PD law on the observer's states, no observer),
+  and ``compiled`` / ``<baseline>+arrival+governor`` (sinusoid): every compiled
+  baseline wrapped with the arrival and the governor
+  (:func:`ptpin.composition.with_parts`, the compiled kind ``composed``).
 
 Targets (``target_ratio``, issue 21): compiled ``ptc`` <= 2 bare ``pin.aba``,
 every other compiled composition (the baselines and the ``ptc+<part>``) <= 2.5.
@@ -160,7 +163,27 @@ def composition_cases(robot, q0, ref, steps: int, dt: float) -> dict[tuple[str, 
             sim.run(ctrl, ref, steps * dt, q0=q0)
 
         out[("compiled", f"ptc+{part}/sinusoid")] = run
+    for name in WRAPPED:
+        why = fast.unsupported(sim, _wrapped(name, robot, dt), ref, None)
+        if why is not None:
+            raise SystemExit(f"{name}+arrival+governor is not compiled: {why}")
+
+        def run_wrapped(name=name):
+            sim.run(_wrapped(name, robot, dt), ref, steps * dt, q0=q0)
+
+        out[("compiled", f"{name}+arrival+governor/sinusoid")] = run_wrapped
     return out
+
+
+#: The baselines the ``--compositions`` cases wrap with the arrival and the governor.
+WRAPPED = ("pd-gravity", "computed-torque", "pid", "adrc", "adrc-ff", "computed-torque-eso")
+
+
+def _wrapped(name: str, robot, dt: float):
+    from ptpin.composition import with_parts
+    from ptpin.tracking import make_controller
+
+    return with_parts(make_controller(name, robot, dt=dt), arrival=True, governor=True)
 
 
 def cases(
@@ -197,7 +220,10 @@ def main() -> None:
         "--no-compiled", action="store_true", help="skip the compiled cases (Python loops only)"
     )
     ap.add_argument(
-        "--compositions", action="store_true", help="also the compiled ptc with one part changed"
+        "--compositions",
+        action="store_true",
+        help="also the compiled ptc with one part changed, and the baselines with the arrival and "
+        "the governor",
     )
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)
