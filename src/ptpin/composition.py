@@ -30,8 +30,11 @@ around it:
   controller.
 
 The wrapper is an ordinary :class:`~ptpin.controllers.Controller`: it runs in the
-Python :class:`~ptpin.Simulator` and in a user's real-time loop alike (the
-compiled loop runs the built-in compositions only).
+Python :class:`~ptpin.Simulator` and in a user's real-time loop alike. Around a
+built-in controller the kernel runs (every baseline, ``ptc-paper``) the compiled
+loop composes the same two parts step by step (kind ``composed``,
+:mod:`ptpin._fast.controller_layouts`); around a user's object, or a composition
+inside another, it runs in the Python loop, and the ``loop:`` line says why.
 """
 
 from __future__ import annotations
