@@ -764,7 +764,7 @@ void PrescribedTime::law_blend(double tl, const Sample& s) {
     e1[j] = joints.error(s.q, s.qd, j);
     const double eta_e = P.eta_T(j), ka = P.k_alpha(j), L2 = P.L2(j);
     if (governor) zeta.relax(j, e1[j] - d, s.qd[j] + d);  // yield before the barrier, keep in band
-    const Vec &zr = zeta.z, &zr_v = zeta.zv, &zr_a = zeta.za;
+    const Vec &zr = zeta.z, &zr_v = zeta.zv, &zr_a = zeta.za;  // zeta, zeta', zeta'' (0: no governor)
     if (law_pd) {  // PDLaw: computed torque on x - x_r, kp = omega^2, kd = 2 zeta omega
       const double w = e1[j] - (d + zr[j]), v_r = s.vd[j] + dv + zr_v[j], om = P.bandwidth(j);
       const double a_r = s.ad[j] + da + zr_a[j], kp = om * om, kd = 2.0 * P.damping(j) * om;
