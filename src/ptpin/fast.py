@@ -16,8 +16,9 @@ item keeps its state at divergence and is no longer scored).
 Supported (:func:`unsupported` names what is not):
 
 - every built-in controller that :mod:`ptpin._fast.controller_layouts` packs
-  (its C++ twin in ``_fast/controllers.cpp``); a user's own controller or an
-  unsupported option runs in Python;
+  (its C++ twin in ``_fast/controllers.cpp``), also wrapped with the arrival and
+  the governor (:func:`~ptpin.composition.with_parts`: the composed kind); a
+  user's own controller or an unsupported option runs in Python;
 - the measurement models :class:`~ptpin.measurement.Noisy` and
   :class:`~ptpin.measurement.Delayed`, nested either way, in single runs (the
   noise drawn in Python by the wrapper's own stream, so runs equal the Python
