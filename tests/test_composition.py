@@ -9,6 +9,7 @@ torques, states and internals to 1e-9.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -531,3 +532,46 @@ def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_nam
     np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
     if "z3" in a.internals:
         np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
+
+
+def test_without_the_hold_the_governor_relaxes_only_on_what_the_limits_cut():
+    """barrier_hold = inf: the same start as the hold test above leaves x - x_r where the
+    error is (0.1 rad, past 0.5 eta_T), and zeta stays 0 (nothing was cut)."""
+    from ptpin.governor import GovernorParams
+
+    params = GovernorParams(barrier_hold=math.inf)
+    _, (run,) = _user_runs(
+        lambda r: (ptpin.with_governor(_UserPD(r), robot=r, eta_T=0.02, params=params),)
+    )
+    w = run.error - run.internals["reference_offset"]
+    assert np.max(np.abs(w[0])) == pytest.approx(0.1)
+    assert np.max(np.abs(run.internals["eta_relaxation"])) == 0.0
+
+
+def test_ptc_without_the_hold_runs_compiled_as_in_python_and_its_barrier_meets_the_error():
+    """ptc on the 2-DOF arm with a bound the disturbance breaks (eta_T = 0.2 mrad): with
+    the hold (0.5) the relaxation takes up the excess; without it (inf) it stays 0 (to rounding) and
+    the barrier law alone faces the error; compiled = Python to 1e-9 both ways."""
+    robot = ptpin.load_robot("planar_2dof")
+    ref = default_reference(robot, q_start=start_configuration(robot))
+    dist = SinusoidalDisturbance(amplitude=[3.0, 1.5], frequency=[0.5, 0.5], offset=[1.0, 0.5])
+    relax = {}
+    for hold in (0.5, math.inf):
+        runs = []
+        for backend in ("compiled", "python"):
+            c = make_controller("ptc", robot, dt=1e-3, eta_T=2e-4, barrier_hold=hold)
+            sim = ptpin.Simulator(robot, dt=1e-3, backend=backend)
+            runs.append(sim.run(c, ref, 1.5, disturbance=dist))
+        np.testing.assert_allclose(runs[0].tau_cmd, runs[1].tau_cmd, rtol=0, atol=1e-9)
+        relax[hold] = np.max(np.abs(runs[0].internals["eta_relaxation"]))
+    assert relax[0.5] > 1e-3 and relax[math.inf] < 1e-15  # rounding of u_applied - u
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.0, -math.inf, math.nan, "half"])
+def test_barrier_hold_outside_its_range_is_refused_by_name(bad):
+    from ptpin.governor import GovernorParams
+
+    with pytest.raises(ptpin.ConfigurationError, match=r"barrier_hold must be in \(0, 1\).*or inf"):
+        GovernorParams(barrier_hold=bad)
+    with pytest.raises(ptpin.ConfigurationError, match=r"barrier_hold must be in \(0, 1\).*or inf"):
+        ptpin.PrescribedTimeParams(barrier_hold=bad)

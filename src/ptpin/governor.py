@@ -26,6 +26,7 @@ actuators', not the governor's).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,10 +35,30 @@ from ._validation import check_real
 from .arrival import SaturationRelaxation
 from .errors import ConfigurationError
 
-__all__ = ["GOVERNORS", "GovernorParams", "LimitGovernor", "NoGovernor"]
+__all__ = ["GOVERNORS", "GovernorParams", "LimitGovernor", "NoGovernor", "check_barrier_hold"]
 
 #: The governor settings a composition can use.
 GOVERNORS = ("off", "on")
+
+
+def check_barrier_hold(value: float) -> float:
+    """``barrier_hold`` checked: a share of eta_T in (0, 1), or ``math.inf`` (no hold: the
+    reference is relaxed only by what the limits cut, and the law meets its own bound).
+
+    Raises:
+        ConfigurationError: Any other value (named, with the allowed range).
+    """
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if x == math.inf:
+        return x
+    if not 0.0 < x < 1.0:
+        raise ConfigurationError(
+            f"barrier_hold must be in (0, 1) (a share of eta_T) or inf (no hold), got {value!r}"
+        )
+    return x
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -48,7 +69,7 @@ class GovernorParams:
         velocity_share: The share of each URDF velocity limit the law may drive a
             joint to, in (0, 1].
         barrier_hold: The share of eta_T beyond which the tracked reference yields,
-            in (0, 1).
+            in (0, 1), or ``math.inf``: no hold (relaxed only by what the limits cut).
         return_ratio: omega_r / omega, the pace of zeta's return to zero, > 0
             (0.2: the way back asks 1/25 of the loop's own acceleration).
     """
@@ -64,7 +85,7 @@ class GovernorParams:
             raise ConfigurationError(
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
-        s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
+        s(self, "barrier_hold", check_barrier_hold(self.barrier_hold))
         s(self, "return_ratio", check_real("return_ratio", self.return_ratio, gt=0))
 
 

@@ -80,7 +80,7 @@ from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
 from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
 from ..feedback import FEEDBACK_LAWS, BarrierLaw, PDLaw
-from ..governor import GovernorParams, LimitGovernor, NoGovernor
+from ..governor import GovernorParams, LimitGovernor, NoGovernor, check_barrier_hold
 from ..joint_friction import SMOOTHING, JointFriction
 from ..observer import (
     LinearESO,
@@ -242,7 +242,9 @@ class PrescribedTimeParams:
         barrier_hold: Blend: the share of eta_T beyond which the tracked
             reference yields (the relaxation zeta takes up the excess of
             |x - x_r|, :meth:`~ptpin.arrival.SaturationRelaxation.hold`) instead of
-            the barrier term growing without bound, in (0, 1). A model far from
+            the barrier term growing without bound, in (0, 1), or ``math.inf``: no
+            hold, the reference relaxed only by what the limits cut (the
+            barrier then meets its own bound). A model far from
             the plant (SO-101 with 0.5 kg, ten times its wrist's inertia) otherwise
             drives the barrier into its clip, and the arm spins off.
         arrival: The reference shaping part (:mod:`ptpin.shaping`): track the
@@ -346,7 +348,7 @@ class PrescribedTimeParams:
             raise ConfigurationError(
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
-        s(self, "barrier_hold", check_real("barrier_hold", self.barrier_hold, gt=0, lt=1))
+        s(self, "barrier_hold", check_barrier_hold(self.barrier_hold))
         self._check_parts()
         if self.friction_smoothing is None:
             s(self, "friction_smoothing", SMOOTHING if self.variant == "blend" else 0.1)
