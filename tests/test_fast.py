@@ -187,6 +187,23 @@ def test_divergence_stops_with_time_state_and_log_like_python():
     assert str(c).split(". The run")[0] == str(py).split(". The run")[0] or c.t == py.t
 
 
+def test_a_model_changed_in_place_is_run_as_changed_not_as_kept():
+    """The model's text (loop._model_text) and its parsed model (plant.cpp, cached_model)
+    are kept between runs: a run after the robot's model was changed in place must use
+    the changed model, as the Python loop does."""
+    import pinocchio as pin
+
+    robot = ptpin.load_robot("panda")  # its own model: PANDA is not changed
+    ref = ptpin.default_reference(robot, q_start=Q0)
+    make = lambda: make_controller("pd-gravity", robot)  # noqa: E731
+    before = ptpin.Simulator(robot, backend="compiled").run(make(), ref, 0.05, q0=Q0)
+    body = robot.model.inertias[4]
+    robot.model.inertias[4] = pin.Inertia(2.0 * body.mass, body.lever, body.inertia)
+    r_py, r_c = _both(robot, make, ref, 0.05, q0=Q0)
+    _assert_equal(r_py, r_c)
+    assert np.abs(r_c.q - before.q).max() > 1e-6  # the change moved the run
+
+
 def test_auto_uses_the_built_kernel_and_gives_the_python_result():
     name = COMPILED[0]
     ref = ptpin.default_reference(PANDA, q_start=Q0)

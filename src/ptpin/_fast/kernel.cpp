@@ -215,7 +215,6 @@ class Scorer {
     S.contacts() += any_contact;
     S.sat_any() += any_sat;
   }
-  void diverged(double t) { S.diverged_at() = t; }
 
  private:
   L::run::View R;
@@ -264,7 +263,9 @@ void store(double* state, const Vec& q, const Vec& v) {
 
 // One closed-loop run of `ctrl` on `plant` from the state (q, v) in `state` (left there
 // at the end, or at divergence). Logs into `log` or scores into `scores` (either may be
-// null). Returns the number of logged samples, negated (minus one) when it diverged.
+// null; with a log, `scores` only receives the time of a divergence: a logged run is
+// scored from its log). Returns the number of logged samples, negated (minus one) when
+// it diverged.
 int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double* state,
             const Log* log, double* scores) {
   L::run::View R{in.run, plant.nv()};
@@ -274,7 +275,7 @@ int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double*
   const int e_at = int(R.e_internal()), eta_at = int(R.eta_internal());
   const double dt = plant.dt(), maxv = plant.max_velocity();
   std::unique_ptr<Scorer> scorer;
-  if (scores) scorer = std::make_unique<Scorer>(R, I, scores, n);
+  if (scores && !log) scorer = std::make_unique<Scorer>(R, I, scores, n);
   Vec q = Eigen::Map<Vec>(state, nq), v = Eigen::Map<Vec>(state + nq, n);
   Vec q1(nq), v1(n), a(n), tau_cmd = Vec::Zero(n), tau = Vec::Zero(n), e(n);
   std::vector<unsigned char> sat(n, 0), contact(n, 0);
@@ -311,7 +312,7 @@ int run_one(const Run& in, ptpin::Plant& plant, ptpin::Controller& ctrl, double*
     }
     if (!(v1.cwiseAbs().maxCoeff() <= maxv)) {  // Simulator / BatchSimulator: diverged
       store(state, q1, v1);
-      if (scorer) scorer->diverged(t + dt);
+      if (scores) L::scores::Ref{scores, n}.diverged_at() = t + dt;
       return -logged - 1;
     }
     q.swap(q1);
@@ -329,9 +330,10 @@ int fail(const std::exception& ex, char* err, int errlen) {
 
 }  // namespace
 
-// One run with its log and scores (ptpin.fast.simulate); `measure` and `noise` are the
-// run.measurements measure blocks and their noise tables (see Measurement). Returns the
-// logged samples, or -(logged + 1) when it diverged, or -1e9 with the message in err.
+// One run with its log (ptpin.fast.simulate; `scores` receives only the time of a
+// divergence); `measure` and `noise` are the run.measurements measure blocks and their
+// noise tables (see Measurement). Returns the logged samples, or -(logged + 1) when it
+// diverged, or -1e9 with the message in err.
 extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int kind,
                               const double* ctrl, const double* plant, const double* run,
                               const double* item, const double* ref, const double* dist,
@@ -341,8 +343,8 @@ extern "C" int ptpin_simulate(const char* ctrl_txt, const char* plant_txt, int k
                               unsigned char* log_sat, unsigned char* log_contact, double* scores,
                               char* err, int errlen) {
   try {
-    const pinocchio::Model mc = ptpin::load_model(ctrl_txt);
-    const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
+    const auto cached_c = ptpin::cached_model(ctrl_txt), cached_p = ptpin::cached_model(plant_txt);
+    const pinocchio::Model &mc = *cached_c, &mp = *cached_p;  // parsed once per text (cached_model)
     L::run::View R{run, mc.nv};
     const std::size_t every = std::size_t(R.ratio() * R.log_every());
     Log log{log_t, log_q, log_v, log_ddq, log_ref, log_tau_cmd, log_tau, log_dist, log_int,
@@ -366,8 +368,8 @@ extern "C" int ptpin_simulate_batch(const char* ctrl_txt, const char* plant_txt,
                                     const double* ref, const double* dist, double* states,
                                     double* scores, char* err, int errlen) {
   try {
-    const pinocchio::Model mc = ptpin::load_model(ctrl_txt);
-    const pinocchio::Model mp = plant_txt == ctrl_txt ? mc : ptpin::load_model(plant_txt);  // one text: one model
+    const auto cached_c = ptpin::cached_model(ctrl_txt), cached_p = ptpin::cached_model(plant_txt);
+    const pinocchio::Model &mc = *cached_c, &mp = *cached_p;  // parsed once per text (cached_model)
     const int n = mc.nv, nq = mc.nq;
     L::run::View R{run, n};
     const std::size_t n_ctrl = std::size_t(R.n_steps() + R.ratio() - 1) / std::size_t(R.ratio());

@@ -188,14 +188,16 @@ def run_loop(
 def _new_log(n_log: int, nq: int, n: int, n_int: int) -> dict[str, np.ndarray]:
     """The log buffers of one run: (rows, width) per quantity, the reference as
     (3, rows, n) and the internals as (n_int, rows, n), so that each signal is one
-    contiguous array the result keeps as it is (kernel.cpp, Log)."""
-    rows = n_log
+    contiguous array the result keeps as it is (kernel.cpp, Log). Not zeroed: the
+    kernel writes every quantity of each row it logs, and the result keeps only those
+    rows (:func:`_result`)."""
+    rows, e = n_log, np.empty
     return {
-        "t": np.zeros(rows), "q": np.zeros((rows, nq)), "v": np.zeros((rows, n)),
-        "ddq": np.zeros((rows, n)), "ref": np.zeros((3, rows, n)), "tau_cmd": np.zeros((rows, n)),
-        "tau": np.zeros((rows, n)), "dist": np.zeros((rows, n)),
-        "int": np.zeros((max(n_int, 1), rows, n)),
-        "sat": np.zeros((rows, n), dtype=np.uint8), "contact": np.zeros((rows, n), dtype=np.uint8),
+        "t": e(rows), "q": e((rows, nq)), "v": e((rows, n)),
+        "ddq": e((rows, n)), "ref": e((3, rows, n)), "tau_cmd": e((rows, n)),
+        "tau": e((rows, n)), "dist": e((rows, n)),
+        "int": e((max(n_int, 1), rows, n)),
+        "sat": e((rows, n), dtype=np.uint8), "contact": e((rows, n), dtype=np.uint8),
     }  # fmt: skip
 
 
@@ -223,8 +225,28 @@ def _call_simulate(sim, model, packed, blocks, tables, state, log) -> int:
     return ret
 
 
+_texts: dict[int, tuple[Any, bytes]] = {}  # id(model) -> (a copy of it, its text)
+_texts_lock = threading.Lock()
+_MAX_TEXTS = 8
+
+
 def _model_text(robot: Robot) -> bytes:
-    return robot.model.saveToString().encode()
+    """``robot.model.saveToString()``, kept for the next run of the same model (saving
+    the text cost a run ~3.5M instructions on Panda): reused only while the model still
+    equals (``==``: every joint, inertia, frame, limit, the gravity) the copy taken when
+    it was saved, so a model changed in place is saved again."""
+    model = robot.model
+    with _texts_lock:
+        kept = _texts.get(id(model))
+    if kept is not None and kept[0] == model:
+        return kept[1]
+    text = model.saveToString().encode()
+    with _texts_lock:
+        _texts.pop(id(model), None)
+        _texts[id(model)] = (model.copy(), text)
+        while len(_texts) > _MAX_TEXTS:
+            del _texts[next(iter(_texts))]  # the oldest
+    return text
 
 
 def _model_texts(controller_robot: Robot, plant: Robot) -> tuple[bytes, bytes]:

@@ -12,6 +12,9 @@
 #include <cmath>
 #include <cstring>
 #include <exception>
+#include <list>
+#include <mutex>
+#include <utility>
 
 #include "pin_util.hpp"
 #include "ptpin_layout.hpp"  // generated from ptpin/_fast/*_layouts.py
@@ -23,6 +26,28 @@ pinocchio::Model load_model(const char* text) {
   m.loadFromString(std::string(text));
   util::repair_mimics(m);
   return m;
+}
+
+std::shared_ptr<const pinocchio::Model> cached_model(const char* text) {
+  using Entry = std::pair<std::string, std::shared_ptr<const pinocchio::Model>>;
+  static std::mutex mutex;
+  static std::list<Entry> cache;  // most recently used first
+  constexpr std::size_t max_entries = 8;
+  const std::size_t size = std::strlen(text);
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    for (auto it = cache.begin(); it != cache.end(); ++it) {
+      if (it->first.size() == size && std::memcmp(it->first.data(), text, size) == 0) {
+        cache.splice(cache.begin(), cache, it);
+        return it->second;
+      }
+    }
+  }
+  auto model = std::make_shared<const pinocchio::Model>(load_model(text));  // parsed unlocked
+  std::lock_guard<std::mutex> lock(mutex);
+  cache.emplace_front(std::string(text, size), model);
+  if (cache.size() > max_entries) cache.pop_back();
+  return model;
 }
 
 static Vec copy(const double* p, int n) { return Eigen::Map<const Vec>(p, n); }
@@ -115,7 +140,8 @@ extern "C" int ptpin_plant_step(const char* model_txt, const double* block, cons
                                 double* q_next, double* v_next, double* a, double* tau,
                                 unsigned char* sat, unsigned char* contact, char* err, int errlen) {
   try {
-    const pinocchio::Model m = ptpin::load_model(model_txt);
+    const auto model = ptpin::cached_model(model_txt);
+    const pinocchio::Model& m = *model;
     ptpin::Plant plant(m, block);
     const int n = m.nv, nq = m.nq;
     plant.saturate(tau_cmd, tau, sat);
