@@ -17,8 +17,10 @@ only the measured runs are instrumented (``--instr-atstart=no`` and client
 requests from a small helper compiled from ``valgrind/callgrind.h``).
 
 Records (one JSON line each with ``--json``): the keys of ``step_cost.py``
-with ``instructions_per_step``, ``aba_instructions``, ``fixed_instructions``
-and ``ratio``, and for the user's controller ``ratio_to_hand_loop``.
+with ``instructions_per_step``, ``aba_instructions``, ``fixed_instructions``,
+``ratio`` and ``ratio_with_fixed`` (the whole run of N steps, its fixed cost
+spread over them, as ``step_cost.py`` times it, over one ``pin.aba`` call),
+and for the user's controller ``ratio_to_hand_loop``.
 
     python benchmarks/step_instructions.py [--robot panda] [--steps 2000] [--json]
         [--no-compiled] [--compositions] [--only ptc]  (controllers whose name starts so)
@@ -177,6 +179,7 @@ def main() -> None:
             "aba_instructions": round(aba),
             "fixed_instructions": round(fixed),
             "ratio": round(step / aba, 3),
+            "ratio_with_fixed": round(counts[(case, full)] / full / aba, 3),
         }
         if backend == "compiled":
             record["target_ratio"] = TARGETS.get(controller, TARGET_OTHER)
