@@ -45,13 +45,17 @@ def best_of(fn, repeats: int = 5) -> float:
     return best
 
 
-def interleaved_best(fns: dict, repeats: int) -> dict:
+def interleaved_best(fns: dict, repeats: int, warm: bool = False) -> dict:
     """Best wall time [s] of each function, the functions run in turn in every round
     (a shared machine's load then moves all of them alike, and the best of each is the
-    least disturbed)."""
+    least disturbed). With ``warm``, each timed call follows an untimed call of the same
+    function, so that none pays for the state its predecessor left (the memory a Python
+    loop returned to the system: the next run's log then lands on fresh pages)."""
     best = dict.fromkeys(fns, float("inf"))
     for _ in range(repeats):
         for key, fn in fns.items():
+            if warm:
+                fn()
             t0 = time.perf_counter()
             fn()
             best[key] = min(best[key], time.perf_counter() - t0)

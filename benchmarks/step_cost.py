@@ -28,10 +28,14 @@ every other compiled composition (the baselines and the ``ptc+<part>``) <= 2.5.
 
 Panda 7-DOF, 1 kHz, the default reference of ``ptpin track`` (a sinusoid).
 The cases run interleaved, best of ``--repeats`` each (a shared machine's
-load moves all of them together).
+load moves all of them together), each timed call right after an untimed one of
+the same case (``--cold``: without it; then the first compiled case after the
+Python loops pays for the page faults of its log landing on the memory they
+returned to the system, see docs/benchmarks.md). ``step_instructions.py``
+counts the same cases' instructions (no noise).
 
     python benchmarks/step_cost.py [--robot panda] [--steps 3000] [--repeats 9] [--json]
-        [--no-compiled]  (the Python and hand-loop records only) [--compositions]
+        [--no-compiled]  (the Python and hand-loop records only) [--compositions] [--cold]
 """
 
 from __future__ import annotations
@@ -199,6 +203,11 @@ def main() -> None:
     ap.add_argument(
         "--compositions", action="store_true", help="also the compiled ptc with one part changed"
     )
+    ap.add_argument(
+        "--cold",
+        action="store_true",
+        help="time each case right after the previous one (no warm-up call)",
+    )
     args = ap.parse_args()
     robot, q0, ref = panda_case(args.robot)
     dt = 1e-3
@@ -207,7 +216,7 @@ def main() -> None:
         fast.build(verbose=not args.json)
     fns = cases(robot, q0, ref, args.steps, dt, compiled, args.compositions)
     fns[("aba", "")] = lambda: bare_aba(robot, args.steps)  # in the same rounds
-    best = interleaved_best(fns, args.repeats)
+    best = interleaved_best(fns, args.repeats, warm=not args.cold)
     base = best.pop(("aba", "")) / args.steps * 1e6
     us = {key: best[key] / args.steps * 1e6 for key in best}
     hand = us[("hand-loop", "computed-torque")]
