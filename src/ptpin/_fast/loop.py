@@ -232,9 +232,9 @@ _MAX_TEXTS = 8
 
 def _model_text(robot: Robot) -> bytes:
     """``robot.model.saveToString()``, kept for the next run of the same model (saving
-    the text cost a run ~3.5M instructions on Panda): reused only while the model still
-    equals (``==``: every joint, inertia, frame, limit, the gravity) the copy taken when
-    it was saved, so a model changed in place is saved again."""
+    and parsing it were half a run's fixed cost, docs/benchmarks.md): reused only while the model
+    still equals (``==``: every joint, inertia, frame, limit, the gravity) the copy
+    taken when it was saved, so a model changed in place is saved again."""
     model = robot.model
     with _texts_lock:
         kept = _texts.get(id(model))

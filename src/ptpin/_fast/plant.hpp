@@ -16,8 +16,8 @@ using Vec = Eigen::VectorXd;
 
 // A model from Model.saveToString() (mimic joints repaired: ptpin::util::repair_mimics).
 pinocchio::Model load_model(const char* text);
-// load_model(text), kept for the next call with the same text (a run's fixed cost was
-// ~3.6M instructions of parsing, Panda): the last few distinct texts (compared byte for
+// load_model(text), kept for the next call with the same text (parsing it was most of a
+// run's fixed cost, docs/benchmarks.md): the last few distinct texts (compared byte for
 // byte), shared and immutable, safe to call from any thread.
 std::shared_ptr<const pinocchio::Model> cached_model(const char* text);
 
