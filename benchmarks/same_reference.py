@@ -4,7 +4,7 @@
 The blend is a reference shaper, not a feedback law: here computed torque + a linear
 ESO (``computed-torque-eso``, ptc's loop after T without its time-varying parts)
 tracks x_d + delta(t), the same quintic blend from the measured start state that
-``ptc`` builds (:class:`ptpin.arrival.PrescribedTimeBlend`, T = ptc's T), and both
+``ptc`` builds (:func:`ptpin.with_arrival`, T = ptc's T), and both
 are scored against x_d as ``ptpin compare`` scores them: the protocol's scenarios
 and seeds, one bandwidth (50 rad/s, ESO poles at 4 omega), 5 s at 1 ms, the worst
 joint. Printed: per scenario and seed the RMS error after T of both and their
@@ -23,45 +23,10 @@ import math
 import numpy as np
 
 import ptpin
-from ptpin.arrival import PrescribedTimeBlend
 from ptpin.evaluation import T_AFTER, _setup
 from ptpin.matching import tune
 from ptpin.scenarios import get_scenario
 from ptpin.scores import score_result
-from ptpin.trajectories import ReferenceSample
-
-
-class BlendedReference(ptpin.Controller):
-    """``inner`` tracking x_d + delta(t), the arrival blend from the state at reset.
-
-    Args:
-        inner: The controller that tracks the blended reference.
-        robot: The controller's model (for the joint error on continuous joints).
-        T: Arrival time [s].
-    """
-
-    def __init__(self, inner, robot: ptpin.Robot, T: float) -> None:
-        self.inner, self.robot, self.T = inner, robot, T
-        self.dt = getattr(inner, "dt", None)
-        self.blend: PrescribedTimeBlend | None = None
-
-    def reset(self, t, q, v, ref=None) -> None:
-        self.t0, self.q0, self.v0 = float(t), np.array(q, float), np.array(v, float)
-        self.blend = None
-        self.inner.reset(t, q, v)
-        if ref is not None:
-            self._start(ref)
-
-    def _start(self, ref: ReferenceSample) -> None:
-        e0 = self.robot.joint_error(self.q0, np.asarray(ref.q, float))
-        self.blend = PrescribedTimeBlend(e0=e0, de0=self.v0 - ref.v, T=self.T)
-
-    def step(self, t, q, v, ref: ReferenceSample) -> np.ndarray:
-        if self.blend is None:
-            self._start(ref)
-        d, dv, da = self.blend.evaluate(t - self.t0)
-        shaped = ReferenceSample(q=np.asarray(ref.q) + d, v=ref.v + dv, a=ref.a + da)
-        return self.inner.step(t, q, v, shaped)
 
 
 def rms_after_T(setup, scenario: str, seed: int, factory) -> float:
@@ -90,7 +55,7 @@ def main() -> None:
 
     def cte_blend(model, dt):
         inner = tune("computed-torque-eso", model, args.bandwidth, dt=dt)[0]
-        return BlendedReference(inner, model, T=ptpin.tracking_params(model).T)
+        return ptpin.with_arrival(inner, ptpin.tracking_params(model).T, robot=model)
 
     worst = 0.0
     for scenario in args.scenarios.split(","):
