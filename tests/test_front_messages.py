@@ -274,9 +274,8 @@ def test_cli_warnings_are_one_line_with_the_option_that_fixes_them(tmp_path):
     assert lines == [
         "ptpin: warning: control step dt=0.005 s is too coarse for the prescribed-time gains: "
         "the rate cap rho_max=2 1/s is below the starting rate m/T=4 1/s, so the scaling is flat "
-        "and convergence by T is not to be expected; use a smaller dt "
-        "(a smaller --dt or a larger --T fixes it)"
-    ]
+        "and convergence by T is not to be expected; use a smaller dt or a larger T"
+    ]  # the message names its fix: no hint repeats it
     assert "self." not in err and ".py:" not in err  # no source line, no file name
     assert warnings.showwarning is before  # installed for the command only
 

@@ -1376,17 +1376,21 @@ def _unmark(args: argparse.Namespace) -> None:
         args.marker = None
 
 
-def _warning_hint(category: type[Warning]) -> str:
-    """The option that fixes or silences a kind of warning on the command line."""
+def _warning_hint(category: type[Warning], text: str = "") -> str:
+    """The option that fixes or silences a kind of warning on the command line ("" where
+    the message already says what fixes it: an A2 failure names its T, a flat rate cap
+    says "use a smaller dt or a larger T")."""
     from .errors import (
         GainResolutionWarning,
         KernelCacheWarning,
         LateArrivalWarning,
         PositionalColumnsWarning,
+        StartClippedWarning,
     )
 
     hints = {
-        GainResolutionWarning: "a smaller --dt or a larger --T fixes it",
+        StartClippedWarning: "",  # its text names the T that meets A2
+        GainResolutionWarning: "" if "smaller dt" in text else "a smaller --dt fixes it",
         LateArrivalWarning: "--auto-T or the T it names fixes it",
         KernelCacheWarning: "PTPIN_CACHE=<writable folder> fixes it",
         PositionalColumnsWarning: "--by-position silences it",
@@ -1402,7 +1406,8 @@ def _one_line_warnings() -> Iterator[None]:
 
     def show(message, category, filename, lineno, file=None, line=None) -> None:
         text = " ".join(str(message).split())
-        print(f"ptpin: warning: {text} ({_warning_hint(category)})", file=file or sys.stderr)
+        hint = _warning_hint(category, text)
+        print(f"ptpin: warning: {text}{f' ({hint})' if hint else ''}", file=file or sys.stderr)
 
     with warnings.catch_warnings():
         warnings.showwarning = show

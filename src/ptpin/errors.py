@@ -34,6 +34,7 @@ __all__ = [
     "PtpinError",
     "RobotNotFoundError",
     "SimulationDivergedError",
+    "StartClippedWarning",
     "URDFError",
     "URDFNotFoundError",
     "URDFWarning",
@@ -279,6 +280,12 @@ class DamagedJournalWarning(UserWarning):
 
 class GainResolutionWarning(UserWarning):
     """A time-varying gain is too large for the control step to resolve."""
+
+
+class StartClippedWarning(GainResolutionWarning):
+    """Assumption A2 fails on the velocity half at the start of a prescribed-time run
+    with ``auto_eta0`` on: the law starts clipped at its barrier; the message names the
+    T that would meet it (a :class:`GainResolutionWarning`, so that its filters apply)."""
 
 
 class LateArrivalWarning(UserWarning):

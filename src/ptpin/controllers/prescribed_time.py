@@ -78,7 +78,13 @@ from .._validation import check_real, per_joint
 from ..backstepping import clip_to_barrier, control_law, virtual_control
 from ..differentiator import LinearTrackingDifferentiator
 from ..dynamics import Dynamics
-from ..errors import AssumptionError, ConfigurationError, GainResolutionWarning, UnknownNameError
+from ..errors import (
+    AssumptionError,
+    ConfigurationError,
+    GainResolutionWarning,
+    StartClippedWarning,
+    UnknownNameError,
+)
 from ..feedback import FEEDBACK_LAWS, BarrierLaw, PDLaw
 from ..governor import GovernorParams, LimitGovernor, NoGovernor, check_barrier_hold
 from ..joint_friction import SMOOTHING, JointFriction
@@ -556,7 +562,8 @@ def _default_rate_cap(
         warnings.warn(
             f"control step dt={h} s is too coarse for the prescribed-time gains: the rate cap "
             f"rho_max={np.min(rho_max):.3g} 1/s is below the starting rate m/T={rho_start:.3g} 1/s, so "
-            "the scaling is flat and convergence by T is not to be expected; use a smaller dt",
+            "the scaling is flat and convergence by T is not to be expected; use a smaller dt or "
+            "a larger T",
             GainResolutionWarning,
             stacklevel=4,
         )
@@ -904,7 +911,7 @@ class PrescribedTimeController(Controller):
                     f"Assumption A2 fails on the velocity half for joint {f.joint!r}: |xi2(0)| = "
                     f"{f.needed:.4g} >= L2 = {f.available:.4g}; the law starts clipped at its barrier "
                     f"(auto_eta0 on; a T >= {report.min_T:.3g} s would meet it)",
-                    GainResolutionWarning,
+                    StartClippedWarning,
                     stacklevel=4,
                 )
                 return
