@@ -50,8 +50,10 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -219,10 +221,28 @@ def run_cell(
     setup: Setup, scenario: Scenario, seed: int, name: str, omega: float | None
 ) -> dict[str, Any]:
     """One run scored: the metric values (worst joint) plus controller, scenario,
-    seed and ``seconds``, the CPU time of building, running and scoring it [s]."""
+    seed, ``seconds``, the CPU time of building, running and scoring it [s], and
+    ``warnings``, those it raised (as plain data; the runner takes them out)."""
     start = time.process_time()
-    out = _score_cell(setup, scenario, seed, name, omega)
-    return {**out, "seconds": time.process_time() - start}
+    with warnings.catch_warnings(record=True) as caught:
+        out = _score_cell(setup, scenario, seed, name, omega)
+    return {**out, "seconds": time.process_time() - start, "warnings": _recorded(caught)}
+
+
+def _recorded(caught: Sequence[warnings.WarningMessage]) -> list[dict[str, str]]:
+    """The distinct warnings of a job as plain data (they travel back from a worker and
+    into the journal): ``category`` (module.qualname) and ``message`` (one line)."""
+    out: list[dict[str, str]] = []
+    for w in caught:
+        c = w.category
+        item = {"category": f"{c.__module__}.{c.__qualname__}", "message": _line(w.message)}
+        if item not in out:
+            out.append(item)
+    return out
+
+
+def _line(message: Any) -> str:
+    return " ".join(str(message).split())
 
 
 def _score_cell(
@@ -305,8 +325,9 @@ def _match_one(
     tuning at the reference's ``omega`` with the reason in ``"unmatched"``;
     ``seconds``: the CPU time of the matching runs [s]."""
     start = time.process_time()
-    out = _match(setup, name, target, seeds, omega)
-    return {**out, "seconds": time.process_time() - start}
+    with warnings.catch_warnings(record=True) as caught:
+        out = _match(setup, name, target, seeds, omega)
+    return {**out, "seconds": time.process_time() - start, "warnings": _recorded(caught)}
 
 
 def _unmatched(setup: Setup, name: str, omega: float, target: float, why: str) -> dict[str, Any]:
@@ -382,6 +403,8 @@ class _Runner:
         self, setup: Setup, workers: int, executor: Any = None, journal: Any = None
     ) -> None:
         self.setup, self.pool, self.executor, self.journal = setup, None, executor, journal
+        # (controller, where, warning) of every job's result, journaled ones included
+        self.warnings: list[tuple[str, str, dict[str, str]]] = []
         # the journal's place claimed for the whole run, before any job (re-entered under
         # ``ptpin compare``'s own claim); given up by close()
         self.claim = None if journal is None else journal.claim("ptpin.evaluation.evaluate")
@@ -422,7 +445,19 @@ class _Runner:
                 done(i, local(self.setup, *jobs[i]))
         else:
             self._submit(job, local, {i: jobs[i] for i in todo}, done)
+        for i in range(len(jobs)):  # out of the records (the journal keeps them)
+            self._note(results[i], jobs[i], kind)
         return [results[i] for i in range(len(jobs))]
+
+    def _note(self, result: Any, args: tuple, kind: str) -> None:
+        """Take a job's ``warnings`` out of its result, noted with its controller and
+        scenario (a tuning job: its controller, ``peak-torque matching``)."""
+        if not isinstance(result, dict):
+            return
+        found = result.pop("warnings", None) or []
+        name = result.get("controller", args[0] if kind == "tuning" else "")
+        where = result.get("scenario", "peak-torque matching" if kind == "tuning" else "")
+        self.warnings += [(str(name), str(where), w) for w in found]
 
     def _submit(self, job: Callable, local: Callable, jobs: dict, done: Callable) -> None:
         from concurrent.futures import as_completed
@@ -546,6 +581,9 @@ class Evaluation:
         calibration: The ``tight-bound`` calibration (:func:`evaluate`), {} if none ran.
         ablation: For an ablation (:mod:`ptpin.ablation`): its ``cells``, ``skipped``,
             ``omega`` and ``k_o``; {} otherwise.
+        warnings: Each kind of warning the runs raised, once: ``category``
+            (module.qualname), ``controller``, ``message`` (one example), ``runs`` and
+            ``scenarios``; :func:`evaluate` also warns each once, after the runs.
     """
 
     rows: list[dict[str, Any]]
@@ -558,6 +596,7 @@ class Evaluation:
     match_seeds: int = 1
     calibration: dict[str, Any] = field(default_factory=dict)
     ablation: dict[str, Any] = field(default_factory=dict)
+    warnings: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _check_parts(setup: Setup, controllers: Sequence[str], omega: float) -> None:
@@ -699,26 +738,116 @@ def evaluate(
     _check_parts(setup, controllers, omega)
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     runner = _Runner(setup, workers, executor, journal)
-    try:
-        scenarios, calibration = _calibrate(runner, scenarios, seeds, omega)
-        tuned, runs = _run(
-            runner, controllers, scenarios, seeds, match, (omega, reference, match_seeds), progress
-        )
-    finally:
-        runner.close()
+    with warnings.catch_warnings(record=True) as here:  # this process's own (tuning builds)
+        try:
+            scenarios, calibration = _calibrate(runner, scenarios, seeds, omega)
+            tuned, runs = _run(
+                runner, controllers, scenarios, seeds, match, (omega, reference, match_seeds),
+                progress,
+            )  # fmt: skip
+        finally:
+            runner.close()
 
-    def retune(name: str, omega: float) -> dict[str, Any]:  # a scenario's own bandwidth
-        values = _make(setup, name, omega, robot, dt)[1]
-        return {**values, "omega": omega}
+        def retune(name: str, omega: float) -> dict[str, Any]:  # a scenario's own bandwidth
+            values = _make(setup, name, omega, robot, dt)[1]
+            return {**values, "omega": omega}
 
-    rows = _reduce(runs, tuned, controllers, scenarios, match, resamples, retune)
+        rows = _reduce(runs, tuned, controllers, scenarios, match, resamples, retune)
     for r in rows:
         r.update(parts_of(setup, r["controller"]))
+    kinds = _warning_kinds(runner.warnings, _recorded(here))
+    for k in kinds:  # each kind once, after the runs
+        warnings.warn(_category(k["category"])(_summary(k)), stacklevel=2)
     seconds = time.perf_counter() - start
     return Evaluation(
         rows, runs, tuned, match, robot.name, seconds, match_seeds=match_seeds,
-        calibration=calibration,
+        calibration=calibration, warnings=kinds,
     )  # fmt: skip
+
+
+# ---- warnings: each kind once, with the runs that raised it ---------------------------
+#: A number in a warning's text (not one inside a name such as 'panda_joint2').
+_NUMBER = re.compile(r"(?<![\w.])[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?(?!\w)|\b(?:nan|inf)\b")
+
+
+def _masked(message: str) -> str:
+    """The message with its numbers masked: what runs of one kind of warning share."""
+    return _NUMBER.sub("#", message)
+
+
+def _warning_kinds(
+    noted: Sequence[tuple[str, str, dict[str, str]]], here: Sequence[dict[str, str]] = ()
+) -> list[dict[str, Any]]:
+    """The distinct kinds of warning of an evaluation, in the order first seen.
+
+    A kind is a category, a controller and a message with its numbers masked
+    (:func:`_masked`); each is ``category`` (module.qualname), ``controller``, ``message``
+    (its first example), ``runs`` (how many jobs raised it) and ``scenarios`` (where, in
+    order). ``here``: the warnings raised in this process outside the jobs (controllers
+    built to be tuned); those of a kind some job raised too are left out, the others are
+    kinds of their own (controller "", ``runs`` 0).
+
+    Args:
+        noted: (controller, scenario, warning) per job and warning (``_Runner.warnings``).
+        here: Warnings (:func:`_recorded`) of this process.
+    """
+    kinds: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for name, where, w in noted:
+        key = (w["category"], name, _masked(w["message"]))
+        first = {"category": w["category"], "controller": name, "message": w["message"]}
+        k = kinds.setdefault(key, {**first, "runs": 0, "scenarios": []})
+        k["runs"] += 1
+        if where and where not in k["scenarios"]:
+            k["scenarios"].append(where)
+    seen = {(c, m) for c, _, m in kinds}
+    for w in here:
+        key = (w["category"], "", _masked(w["message"]))
+        if (key[0], key[2]) not in seen and key not in kinds:
+            kinds[key] = {**w, "controller": "", "runs": 0, "scenarios": []}
+    return list(kinds.values())
+
+
+def _summary(kind: dict[str, Any]) -> str:
+    """A kind of warning as one message: its example and where it was raised."""
+    n, scen = kind["runs"], kind["scenarios"]
+    if not n:
+        return kind["message"]
+    where = f"controller {kind['controller']}" if kind["controller"] else ""
+    if scen:
+        where += f"{', ' if where else ''}scenario{'s' * (len(scen) > 1)} {', '.join(scen)}"
+    return f"{kind['message']} ({n} run{'s' * (n != 1)}: {where})"
+
+
+def _category(path: str) -> type[Warning]:
+    """The warning class named ``module.qualname`` (UserWarning if it cannot be found)."""
+    import importlib
+
+    module, _, name = path.rpartition(".")
+    try:
+        found = getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError):
+        return UserWarning
+    return found if isinstance(found, type) and issubclass(found, Warning) else UserWarning
+
+
+def _warning_lines(ev: Evaluation) -> list[str]:
+    """The ``Warnings`` section of ``comparison.md`` ([] if no run warned): per kind its
+    category, runs, controller, scenarios and one example."""
+    if not ev.warnings:
+        return []
+    out = [
+        "## Warnings",
+        "",
+        "Each kind of warning once (numbers in the message vary between its runs):",
+        "",
+        "| kind | runs | controller | scenarios | example |",
+        "|---|---:|---|---|---|",
+    ]
+    for k in ev.warnings:
+        cells = [k["category"].rpartition(".")[2], str(k["runs"] or "-"), k["controller"] or "-",
+                 ", ".join(k["scenarios"]) or "-", k["message"]]  # fmt: skip
+        out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+    return out
 
 
 def _calibrate(runner, scenarios, seeds, omega) -> tuple[list[Scenario], dict[str, Any]]:
@@ -881,6 +1010,8 @@ def to_markdown(ev: Evaluation, metrics: Sequence[str] = METRICS) -> str:
         )
     for sc in dict.fromkeys(r["scenario"] for r in ev.rows):
         out += _scenario_table(ev, sc, metrics)
+    if ev.warnings:
+        out += ["", *_warning_lines(ev)]
     return "\n".join(out) + "\n"
 
 
