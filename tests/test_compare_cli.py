@@ -6,6 +6,7 @@ import contextlib
 import csv
 import io
 import math
+import re
 
 import pytest
 
@@ -251,3 +252,82 @@ def test_compare_prints_where_the_time_went(bandwidth_run):
     cpu = {c[0]: float(c[1]) for c in cells if c[0].strip()}
     assert len(cells) == max(len(CONTROLLERS), len(SCENARIOS))
     assert set(SCENARIOS) <= set(cpu) and all(cpu[s] > 0 for s in SCENARIOS)
+
+
+# ---- warnings: each kind once, with its runs ----------------------------------------
+def _warned(tmp_path, name, scenarios, *extra):
+    """(exit code, the warning lines on stderr, comparison.md) of a short compare of
+    ptc-paper-section4, whose rate cap is flat at a 4 ms step."""
+    argv = ["compare", "--robot", "planar_2dof", "--controllers", "ptc-paper-section4"]
+    argv += ["--scenarios", scenarios, "--seeds", "2", "--duration", "1", "--workers", "1"]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main([*argv, "--quiet", "--out", str(tmp_path / name), *extra])
+    lines = [x for x in err.getvalue().splitlines() if x.startswith("ptpin: warning: ")]
+    return code, lines, (tmp_path / name / "comparison.md").read_text()
+
+
+FLAT = (
+    r"ptpin: warning: control step dt=0\.004 s is too coarse for the prescribed-time gains: "
+    r"the rate cap rho_max=\S+ 1/s is below the starting rate m/T=4 1/s, so the scaling is "
+    r"flat and convergence by T is not to be expected; use a smaller dt or a larger T "
+)
+
+
+def test_compare_prints_a_warning_every_cell_raises_once_with_its_count(tmp_path):
+    code, lines, md = _warned(tmp_path, "one", "slow-rate-4ms", "--workers", "2")  # a pool
+    assert code == 0
+    (line,) = lines  # 2 runs, one line; the message names its fix: no hint after it
+    assert re.fullmatch(
+        FLAT + r"\(2 runs: controller ptc-paper-section4, scenario slow-rate-4ms\)", line
+    ), line
+    section = md.split("## Warnings\n", 1)[1].split("\n## ")[0]
+    head, table = section.split("|---|---:|---|---|---|\n")
+    assert "| kind | runs | controller | scenarios | example |" in head
+    (row,) = [x for x in table.splitlines() if x.startswith("| ")]
+    assert row.startswith("| GainResolutionWarning | 2 | ptc-paper-section4 | slow-rate-4ms | ")
+    assert "the rate cap rho_max=" in row and row.endswith("or a larger T |")
+
+
+def test_compare_prints_two_kinds_of_warning_once_each(tmp_path):
+    code, lines, md = _warned(tmp_path, "two", "slow-rate-4ms,initial-error")
+    assert code == 0 and len(lines) == 2, lines
+    assert re.fullmatch(FLAT + r"\(2 runs: controller ptc-paper-section4, scenario slow-rate-4ms\)",
+                        lines[0]), lines[0]  # fmt: skip
+    a2 = r"ptpin: warning: Assumption A2 fails on the velocity half for joint '\w+': .* "
+    a2 += r"\(auto_eta0 on; a T >= \S+ s would meet it\) "
+    a2 += r"\([12] runs?: controller ptc-paper-section4, scenario initial-error\)"
+    assert re.fullmatch(a2, lines[1]), lines[1]  # its own T, not the dt/T hint
+    assert "--dt" not in lines[1] and "fixes it" not in "".join(lines)
+    rows = md.split("## Warnings\n", 1)[1].split("\n## ")[0].splitlines()
+    kinds = [x.split(" | ")[0] for x in rows if x.startswith("| ") and "ptc-paper" in x]
+    assert kinds == ["| GainResolutionWarning", "| StartClippedWarning"]
+
+
+def test_compare_without_warnings_prints_none_and_no_section(bandwidth_run):
+    code, out, _, err = bandwidth_run
+    assert code == 0 and "warning" not in err.lower()
+    assert "## Warnings" not in (out / "comparison.md").read_text()
+
+
+def test_a_resumed_comparison_warns_of_the_journaled_cells_too(tmp_path):
+    import warnings
+
+    from ptpin.errors import GainResolutionWarning
+    from ptpin.evaluation import evaluate
+    from ptpin.robot import load_robot
+    from ptpin.sweep import Journal
+
+    robot, journal = load_robot("planar_2dof"), Journal(tmp_path / "j", of="comparison")
+    kw = {"controllers": ["ptc-paper-section4"], "scenarios": [get_scenario("slow-rate-4ms")]}
+    kw |= {"seeds": (0, 1), "duration": 1.0, "workers": 1, "journal": journal}
+    with pytest.warns(GainResolutionWarning) as first:
+        ev = evaluate(robot, **kw)
+    assert journal.path.is_file()
+    with warnings.catch_warnings(record=True) as again:  # every cell from the journal
+        warnings.simplefilter("always")
+        resumed = evaluate(robot, **kw)
+    assert [str(w.message) for w in again] == [str(w.message) for w in first]
+    assert resumed.warnings == ev.warnings and ev.warnings[0]["runs"] == 2
+    assert ev.warnings[0]["scenarios"] == ["slow-rate-4ms"]
+    assert "warnings" not in ev.runs[0]  # out of the per-run records
