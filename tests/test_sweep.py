@@ -315,3 +315,22 @@ def test_a_sweep_config_names_its_controller(tmp_path, capsys):
     cfg.write_text(text.format("pdd"))
     with pytest.raises(ptpin.UnknownNameError, match=r"controller 'pdd'.*did you mean 'pid'\?"):
         ptpin.sweep.read_config(cfg)
+
+
+def test_a_sweep_warns_each_kind_once_with_how_many_scenarios_raised_it():
+    import warnings
+
+    from ptpin.errors import GainResolutionWarning
+
+    grid = [{"disturbance": 0.1, "eta_T": e} for e in (0.01, 0.02, 0.03)]  # 3 rate caps
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        records = sweep(
+            "planar_2dof", grid, duration=0.2, dt=0.004, batch_size=1, max_workers=1,
+            controller="ptc-paper",
+        )  # fmt: skip
+    (w,) = seen  # one per kind, not one per scenario (the cap's number differs)
+    assert w.category is GainResolutionWarning
+    assert str(w.message).startswith("control step dt=0.004 s is too coarse")
+    assert str(w.message).endswith("a larger T (3 of the 3 scenarios this sweep ran)")
+    assert all("warnings" not in r and r["status"] == "ran" for r in records)

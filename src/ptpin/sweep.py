@@ -75,6 +75,7 @@ import signal
 import tempfile
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -397,12 +398,18 @@ def _run_task(
     dt: float,
     controller: str = "ptc",
 ) -> list[dict[str, Any]]:
-    """The executor's entry point: leave a start marker (pid, time), then run the task."""
+    """The executor's entry point: leave a start marker (pid, time), then run the task;
+    each row carries the task's ``warnings`` (taken out by :func:`sweep`)."""
+    from .evaluation import _recorded
+
     try:
         Path(markers, str(task_id)).write_text(f"{os.getpid()} {time.time()}")
     except OSError:  # a remote worker without the folder: no marker, no timeout
         pass
-    return _run_isolated(robot_name, scenarios, duration, dt, controller)
+    with warnings.catch_warnings(record=True) as caught:
+        rows = _run_isolated(robot_name, scenarios, duration, dt, controller)
+    found = _recorded(caught)
+    return [{**r, "warnings": found} for r in rows]
 
 
 @dataclass
@@ -625,8 +632,10 @@ def sweep(
     duration = check_real("duration", duration, gt=0, unit="s")
     dt = check_real("dt", dt, gt=0, unit="s")
     out: list[dict[str, Any] | None] = [None] * len(scenarios)
+    noted: list[tuple[str, str, dict[str, str]]] = []  # each scenario's warnings
 
     def deliver(i: int, row: dict[str, Any]) -> None:
+        noted.extend((controller, "", w) for w in row.pop("warnings", None) or [])
         out[i] = row
         if on_record is not None:
             on_record(i, row)
@@ -637,7 +646,18 @@ def sweep(
         robot, scenarios, duration, dt, executor, max_workers, timeout, deliver, controller
     )
     sched.run([sched.task(idx) for idx in _group(scenarios, batch_size)])
+    _warn_once(noted, len(scenarios))
     return [r if r is not None else {**scenarios[i], "error": "not run"} for i, r in enumerate(out)]
+
+
+def _warn_once(noted: Sequence[tuple[str, str, dict[str, str]]], n: int) -> None:
+    """Each kind of warning the ``n`` scenarios raised, once, with how many raised it
+    (kinds as :func:`ptpin.evaluation.evaluate` groups them)."""
+    from .evaluation import _category, _warning_kinds
+
+    for k in _warning_kinds(noted):
+        text = f"{k['message']} ({k['runs']} of the {n} scenarios this sweep ran)"
+        warnings.warn(_category(k["category"])(text), stacklevel=3)
 
 
 def _group(scenarios: Sequence[dict[str, Any]], batch_size: int) -> list[list[int]]:
