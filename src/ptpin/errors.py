@@ -285,7 +285,7 @@ class GainResolutionWarning(UserWarning):
 class StartClippedWarning(GainResolutionWarning):
     """Assumption A2 fails on the velocity half at the start of a prescribed-time run
     with ``auto_eta0`` on: the law starts clipped at its barrier; the message names the
-    T that would meet it (a :class:`GainResolutionWarning`, so that its filters apply)."""
+    T that would meet it (a :class:`~ptpin.GainResolutionWarning`, so that its filters apply)."""
 
 
 class LateArrivalWarning(UserWarning):
