@@ -280,6 +280,17 @@ def test_cli_warnings_are_one_line_with_the_option_that_fixes_them(tmp_path):
     assert warnings.showwarning is before  # installed for the command only
 
 
+def test_each_kind_of_warning_gets_its_own_hint_or_none():
+    from ptpin.errors import GainResolutionWarning, StartClippedWarning
+
+    a2 = "Assumption A2 fails on the velocity half ... (auto_eta0 on; a T >= 3.93 s would meet it)"
+    assert cli._warning_hint(StartClippedWarning, a2) == ""  # its own T, not the dt/T hint
+    flat = "... convergence by T is not to be expected; use a smaller dt or a larger T"
+    assert cli._warning_hint(GainResolutionWarning, flat) == ""  # said already
+    cap = "rho_max=1e+06 1/s gives dt x loop gain = 1e+03 >= 2 at dt=0.001 s: the discrete ..."
+    assert cli._warning_hint(GainResolutionWarning, cap) == "a smaller --dt fixes it"
+
+
 def test_progress_bars_only_on_a_terminal_unless_asked(tmp_path):
     argv = ["compare", "--robot", ROBOT, "--controllers", "ptc", "--scenarios", "nominal"]
     argv += ["--seeds", "1", "--duration", "0.2", "--workers", "1"]
