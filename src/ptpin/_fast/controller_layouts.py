@@ -419,9 +419,6 @@ def _codes(c: Any) -> dict[str, float]:
 def _pack_ptc(c: Any) -> list[dict[str, Any]]:
     """One block per item (one for a single robot): shared values, then the item's gains."""
     p, g, fr = c.params, c.gains, c.friction
-    if p.variant == "paper" and p.arrival:  # the paper's law with the arrival: Python only
-        parts = ", ".join(f"{k} {v}" for k, v in p.parts.items())
-        raise _refuse(c, f"the composition ({parts})")
     lo, hi = c.robot.position_limits
     base: dict[str, Any] = {**_numeric_values(p), **_codes(c), **_observer_values(c)}
     base.update(

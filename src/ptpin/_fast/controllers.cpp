@@ -468,7 +468,8 @@ class ADRC final : public Controller, Owned {
 };
 
 // ---------------------------------------------------------------- prescribed time
-// ptpin.controllers.prescribed_time.PrescribedTimeController, variant "paper".
+// ptpin.controllers.prescribed_time.PrescribedTimeController, variants "paper" (with or
+// without the arrival) and "blend".
 // Internals in the order of controller_layouts.INTERNALS["ptc"] (the generated PtcInternal).
 
 class PrescribedTime final : public Controller {
@@ -484,9 +485,10 @@ class PrescribedTime final : public Controller {
   double t0 = 0.0, t_prev = 0.0, rho = 0.0, c1 = 0.0, c2 = 0.0, c3 = 0.0;
   bool have_prev = false;
   Vec arm, eta0, z1, z2, z3, lv, lr, alpha_prev, u_prev, u_law_prev, phi_prev;
-  Arrival shaping;  // blend: delta
+  Arrival shaping;  // the arrival's delta (both variants; zero without it)
   Relaxation zeta;  // blend: the governor's relaxation zeta and band
   Vec vr;           // blend: x_r'
+  Vec law_e1, v_ref0;  // paper, at the start: x - x_r and x_r' (x - x_d, x_d' without the arrival)
   Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
       zero;
 
@@ -495,7 +497,7 @@ class PrescribedTime final : public Controller {
       : P{params, m.nv}, mc(m), mc0(util::gravity_free(m)), dc(mc), dc0(mc0), joints(m), n(m.nv),
         arm(m.armature) {
     for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
-                   &vr, &e1, &eta, &eta_dot, &xi1, &xi2,
+                   &vr, &law_e1, &v_ref0, &e1, &eta, &eta_dot, &xi1, &xi2,
                    &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
       x->setZero(n);
     zero = Vec::Zero(n);
@@ -589,22 +591,29 @@ void PrescribedTime::reset(const Sample& s) {
   have_prev = false;
   z1.setZero(); z2.setZero(); z3.setZero(); lv.setZero(); lr.setZero();
   if (blend) { start_blend(s); return; }
+  // _start: with the arrival the laws act on x - x_r, x_r = x_d + delta (law_e1 = e1 - delta(0))
   const double margin = P.eta0_margin();
+  const BlendWeights bw0 = arrival ? BlendWeights(0.0, P.T()) : BlendWeights(0.0, 0.0);  // 0: none
   for (int j = 0; j < n; ++j) {
     e1[j] = joints.error(s.q, s.qd, j);
+    shaping.e0[j] = arrival ? e1[j] : 0.0;
+    shaping.de0[j] = arrival ? s.v[j] - s.vd[j] : 0.0;
+    const Arrival::Offset d0 = shaping.at(bw0, j);
+    law_e1[j] = arrival ? e1[j] - d0.d : e1[j];
+    v_ref0[j] = arrival ? s.vd[j] + d0.dv : s.vd[j];
     eta0[j] = P.eta0(j);
-    if (P.auto_eta0() != 0 && std::fabs(e1[j]) >= eta0[j]) eta0[j] = margin * std::fabs(e1[j]);
+    if (P.auto_eta0() != 0 && std::fabs(law_e1[j]) >= eta0[j]) eta0[j] = margin * std::fabs(law_e1[j]);
   }
   if (P.auto_eta0() == 0)
     for (int j = 0; j < n; ++j)
-      if (std::fabs(e1[j]) >= eta0[j]) throw std::domain_error("ptc: Assumption A2 |e1(0)| < eta0 fails");
+      if (std::fabs(law_e1[j]) >= eta0[j]) throw std::domain_error("ptc: Assumption A2 |e1(0)| < eta0 fails");
   if (int(P.observer_init()) == INIT_MEASURED) {
     bound(0.0);
     const double r = rate(0.0);
     for (int j = 0; j < n; ++j) {
       z1[j] = joints.angle(s.q, j);
       z2[j] = s.v[j];
-      lv[j] = (eta_dot[j] - P.k_alpha(j) - P.c_alpha(j) * r) * (e1[j] / eta[j]) + s.vd[j];
+      lv[j] = (eta_dot[j] - P.k_alpha(j) - P.c_alpha(j) * r) * (law_e1[j] / eta[j]) + v_ref0[j];
     }
   }
 }
@@ -643,18 +652,22 @@ void PrescribedTime::advance(double tl) {
   }
 }
 
-// laws (7), (16), (22)
+// laws (7), (16), (22) (PrescribedTimeController._law_paper); with the arrival on
+// x - x_r, x_r = x_d + delta, and the bound reported on the error to x_d: eta + |delta|
 void PrescribedTime::law(double tl, const Sample& s) {
   bound(tl);
   rho = rate(tl);
   const double lim = 1.0 - P.barrier_margin();
+  const BlendWeights bw = arrival ? BlendWeights(tl, P.T()) : BlendWeights(0.0, 0.0);  // 0: none
   for (int j = 0; j < n; ++j) {
     e1[j] = joints.error(s.q, s.qd, j);
-    double x1 = e1[j] / eta[j];
+    const Arrival::Offset d = shaping.at(bw, j);
+    const double e_law = arrival ? e1[j] - d.d : e1[j], v_ref = arrival ? s.vd[j] + d.dv : s.vd[j];
+    double x1 = e_law / eta[j];
     hit1[j] = std::fabs(x1) > lim;
     if (hit1[j] != 0) x1 = clip(x1, lim);
     xi1[j] = x1;
-    alpha1[j] = (eta_dot[j] - P.k_alpha(j) - P.c_alpha(j) * rho) * x1 + s.vd[j];
+    alpha1[j] = (eta_dot[j] - P.k_alpha(j) - P.c_alpha(j) * rho) * x1 + v_ref;
     const double L2 = P.L2(j), lim2 = lim * L2;
     double x2 = s.v[j] - alpha1[j];
     hit2[j] = std::fabs(x2) > lim2;
@@ -663,6 +676,7 @@ void PrescribedTime::law(double tl, const Sample& s) {
     const double room = L2 * L2 - x2 * x2;
     u[j] = -(P.k_u(j) + P.c_u(j) * rho) * x2 - z3[j] + lr[j] -
            x1 * room / (eta[j] * (1.0 - x1 * x1)) - x2 * room;
+    if (arrival) eta[j] = eta[j] + std::fabs(d.d);
   }
 }
 
