@@ -191,14 +191,17 @@ def test_the_paper_law_composes_with_the_arrival_only():
         make_controller("ptc", robot, law="sliding")
 
 
-def test_the_compiled_law_refuses_another_composition():
+def test_the_compiled_law_runs_every_composition_the_controller_builds():
     from ptpin._fast.controller_layouts import pack_controller
 
     robot = ptpin.load_robot("planar_2dof")
     pack_controller(make_controller("ptc", robot))  # today's: compiled
     pack_controller(make_controller("ptc", robot, arrival=False, governor=False, law="pd"))
-    with pytest.raises(ptpin.ConfigurationError, match=r"composition \(shaping arrival"):
-        pack_controller(make_controller("ptc-paper", robot, arrival=True))
+    # the paper's law with the arrival: its own kind (tests/test_fast_composition.py, parity)
+    paper = pack_controller(make_controller("ptc-paper", robot, arrival=True))
+    assert paper.name == "ptc" and paper.layout.unpack(paper.params, robot.nv)["arrival"] == 1.0
+    with pytest.raises(ptpin.ConfigurationError, match=r"saturation='closest'"):
+        pack_controller(make_controller("ptc-paper", robot, arrival=True, saturation="closest"))
     # a baseline with the arrival is the compiled composition (tests/test_fast_composition.py)
     assert pack_controller(ptpin.with_arrival(make_controller("computed-torque", robot))).name == (
         "composed"

@@ -36,15 +36,19 @@ PARTS = {
 }
 
 
-def _runs(robot, make, duration, *, plant=None, error=None):
+def _runs(robot, make, duration, *, plant=None, error=None, disturbance=None):
     """The Python and the compiled closed-loop run of ``make()`` from the default start."""
     q_ref0 = start_configuration(robot)
     ref = default_reference(robot, q_start=q_ref0)
     e0 = default_initial_error(robot) if error is None else error
     q0 = initial_configuration(robot, q_ref0, e0)
     plant = plant or robot
-    r_py = ptpin.Simulator(plant, dt=1e-3, backend="python").run(make(), ref, duration, q0=q0)
-    r_c = ptpin.Simulator(plant, dt=1e-3, backend="compiled").run(make(), ref, duration, q0=q0)
+
+    def run(backend):
+        sim = ptpin.Simulator(plant, dt=1e-3, backend=backend)
+        return sim.run(make(), ref, duration, q0=q0, disturbance=disturbance)
+
+    r_py, r_c = run("python"), run("compiled")
     assert r_c.meta["backend"] == "compiled"
     return r_py, r_c
 
@@ -163,6 +167,51 @@ def test_the_prescribed_time_controller_composed_equals_python(wrap):
     make = lambda: wrap(make_controller("ptc-paper", robot, dt=1e-3))  # noqa: E731
     r_py, r_c = _runs(robot, make, 0.3, error=0.02)
     _assert_equal(r_py, r_c)
+
+
+def _sine(robot, amplitude=2.0):
+    from ptpin.plant import SinusoidalDisturbance
+
+    return SinusoidalDisturbance(np.full(robot.nv, amplitude), 3.0, 0.3)
+
+
+@pytest.mark.parametrize("init", ["measured", "zero"])
+@pytest.mark.parametrize("robot_name", ["planar_2dof", "panda"])
+def test_the_papers_law_with_the_arrival_equals_python(robot_name, init):
+    """ptc-paper with the arrival (``with_parts(ptc_paper, arrival=True)``, what ``compare
+    --arrival on`` runs): its own compiled kind, the laws on x - x_r, x_r = x_d + delta,
+    equal to the Python loop past T with the disturbance, either observer start."""
+    robot = ptpin.load_robot(robot_name)
+
+    def make():
+        ctrl = make_controller("ptc-paper", robot, dt=1e-3, observer_init=init)
+        return with_parts(ctrl, arrival=True)
+
+    ctrl = make()
+    assert ctrl.params.parts["shaping"] == "arrival" and ctrl.params.observer_init == init
+    assert cl.pack_controller(ctrl).name == "ptc"  # the law itself, not a composition
+    r_py, r_c = _runs(robot, make, 1.3, disturbance=_sine(robot))
+    _assert_equal(r_py, r_c)
+    e1, eta, xi1 = (r_c.internals[k] for k in ("e1", "eta", "xi1"))
+    assert np.min(np.abs(e1[0])) > 0.01 and np.max(np.abs(xi1[0])) < 1e-12  # x(0) - x_r(0) = 0
+    ref0 = default_reference(robot, q_start=start_configuration(robot))(0.0)
+    ctrl.reset(0.0, r_c.q[0], r_c.v[0], ref0)  # eta0_used: A2 on x - x_r (0), eta0 kept
+    np.testing.assert_allclose(eta[0], ctrl.eta0_used + np.abs(e1[0]), rtol=1e-12)
+    after = r_c.t >= 1.0  # delta = 0 from T on: the paper's eta_T
+    np.testing.assert_allclose(eta[after], np.broadcast_to(ctrl.gains.eta_T, eta[after].shape))
+
+
+def test_the_papers_law_section4_with_the_arrival_equals_python():
+    """ptc-paper-section4 (the Section-4 PTESO, W = W_max / 4 after t_F) with the arrival on
+    Panda with the disturbance, past t_F."""
+    robot = ptpin.load_robot("panda")
+    make = lambda: make_controller("ptc-paper-section4", robot, dt=1e-3, arrival=True)  # noqa: E731
+    assert make().params.arrival and cl.pack_controller(make()).name == "ptc"
+    r_py, r_c = _runs(robot, make, 1.3, disturbance=_sine(robot))
+    _assert_equal(r_py, r_c)
+    P, W = r_c.internals["P"], r_c.internals["W"]
+    assert P[0] == 1.0 and P[-1] == 0.0  # t_F passed: the observer's second phase too
+    assert W[-1] == pytest.approx(make().w_max / 4, rel=1e-12)
 
 
 class _UserPD:

@@ -161,6 +161,18 @@ def test_ptc_auto_eta0_raises_the_bound_as_python():
     _close(ints_c["eta"], ints_p["eta"], "eta")
 
 
+def test_ptc_paper_with_the_arrival_equals_python():
+    """The paper's laws on x - x_r, x_r = x_d + delta (the arrival from the first state),
+    through the barrier clips and the effort limits, past T; the bound reported on the
+    error to x_d, eta + |delta|."""
+    robot = ptpin.load_robot("panda")
+    make = _ptc(robot, arrival=True)
+    assert make().params.parts["shaping"] == "arrival"
+    _, ints = _compare(make, robot, _ref(robot), wild=range(60, 600, 11))
+    assert ints["xi1_clipped"].any() and ints["xi2_clipped"].any()
+    assert np.max(np.abs(ints["xi1"][0])) < 1e-12 < np.min(np.abs(ints["e1"][0]))
+
+
 # ---------------------------------------------------------------- ptc (blend variant)
 @pytest.mark.parametrize("saturation", ["clip", "scale"])
 def test_ptc_blend_equals_python_with_the_saturation_relaxation(saturation):
