@@ -8,6 +8,7 @@ Timing bounds are generous: the machine running the suite is shared and loaded.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 import warnings
@@ -479,6 +480,41 @@ def test_the_watchdog_catches_a_hung_step_within_its_periods(link):
     time.sleep(0.15)
     assert slow.k == 21 and len(hw.written) == n
     np.testing.assert_array_equal(np.array(hw.written), result.tau)
+
+
+def test_a_late_step_is_a_hang_even_when_the_watchdog_thread_did_not_run(link):
+    """A step that returns after its deadline before the watchdog thread got to run
+    (a loaded machine; here a step busy in Python holding the interpreter lock for
+    longer than its limit, the switch interval set longer still) is a hang all the same:
+    its result is discarded, its cycle's row is the safe command."""
+
+    class Late(Faulty):
+        def step(self, t, q, v, ref):
+            if self.k != 10:
+                return super().step(t, q, v, ref)
+            self.k += 1
+            interval = sys.getswitchinterval()
+            sys.setswitchinterval(1.0)  # the watchdog thread cannot take the lock back in time
+            end = time.perf_counter() + 0.04  # twice the 20 ms limit, the lock held
+            while time.perf_counter() < end:
+                pass
+            sys.setswitchinterval(interval)
+            return np.full(1, 33.0)  # a plausible command, never to be written
+
+    hw = Recorder(SimulatedRobot(ptpin.Simulator(link), clock="cycle", period=DT))
+    params = LoopParams(
+        frequency=1 / DT, duration=0.1, pace=False, check_bound=False, watchdog_timeout=0.02
+    )
+    result = LoopRunner(params).run(Late(link, "none"), hw, ptpin.Constant(np.zeros(1)))
+    f = result.fault
+    assert result.reason == f.kind == "watchdog" and f.cycle == 10
+    assert "step called at t = 0.02 s did not return within 20 ms" in f.message
+    assert not result.safe[:10].any() and result.safe[10:].all() and len(result) > 15
+    written = np.array(hw.written)
+    np.testing.assert_array_equal(written, result.tau)
+    assert not np.any(written == 33.0)
+    np.testing.assert_allclose(written[10:], -2.0 * result.v[10:], rtol=1e-12)
+    assert result.done[10] - result.wake[10] >= 0.04  # written when the step returned
 
 
 def test_the_drive_applies_its_safe_torque_when_no_command_arrives(link):

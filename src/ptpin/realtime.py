@@ -28,7 +28,10 @@ ptpin's physics (:class:`SimulatedRobot`):
   has not returned by then, takes the robot over: it writes the safe command
   itself, runs the safe stop and returns. The control thread touches the
   robot only under a lock and after checking that it has not been taken over,
-  so a hung step that returns later has its result discarded, never written.
+  so a hung step that returns later has its result discarded, never written;
+  and it checks the same deadline itself when the call returns, so a late
+  result is discarded (a ``"watchdog"`` fault at that cycle) even when the
+  watchdog thread did not get to run in time (a loaded machine).
   A step stuck in Python code holds the interpreter lock: the watchdog then
   gets it back within the interpreter's switch interval
   (:func:`sys.getswitchinterval`, 5 ms by default) after the deadline; a
@@ -751,7 +754,9 @@ class _Run:
     then, takes the robot over (``tripped``, under ``lock``): it writes the safe
     command and runs the safe stop. The control thread touches the robot only
     under ``lock`` and after checking ``tripped``, so a call that returns after
-    the deadline has its result discarded and the thread ends.
+    the deadline has its result discarded and the thread ends; a call that
+    returned after its deadline before the watchdog ran is a ``"watchdog"`` fault
+    of the control thread's own (:meth:`_call`), its result discarded alike.
     """
 
     def __init__(self, runner, controller, robot, reference, joint_error, model) -> None:
@@ -808,16 +813,19 @@ class _Run:
                 if watch is None or pacer.now() - watch[0] < watch[1] or self.done.is_set():
                     continue
                 self.tripped = True  # from here the control thread never touches the robot
-                _, timeout, what, t = watch
-                periods = f" ({self.p.watchdog_periods:g} periods)" if what == "step" else ""
-                fault = _Fault(
-                    "watchdog",
-                    f"the controller's {what} called at t = {t:.6g} s did not return within "
-                    f"{timeout * 1e3:.3g} ms{periods}; its result, if any, is discarded",
-                )
-                self._on_fault(fault, len(self.log.rows))
+                self._on_fault(self._hang(watch), len(self.log.rows))
             self.reason = "watchdog"
             return
+
+    def _hang(self, watch: tuple[float, float, str, float]) -> _Fault:
+        """The ``"watchdog"`` fault of the controller call ``watch`` past its deadline."""
+        _, timeout, what, t = watch
+        periods = f" ({self.p.watchdog_periods:g} periods)" if what == "step" else ""
+        return _Fault(
+            "watchdog",
+            f"the controller's {what} called at t = {t:.6g} s did not return within "
+            f"{timeout * 1e3:.3g} ms{periods}; its result, if any, is discarded",
+        )
 
     # --- the control thread ------------------------------------------------
     def _control_thread(self) -> None:
@@ -944,18 +952,23 @@ class _Run:
         self, what: str, fn: Callable[..., Any], args: tuple, timeout: float, t: float
     ) -> Any:
         """fn(*args) under the watchdog's eye: a fault if it raises; abandoned if the
-        watchdog took over before it returned."""
-        self.watch = (self.pacer.now(), timeout, what, t)
+        watchdog took over before it returned; a ``"watchdog"`` fault if it returned after
+        its deadline before the watchdog thread got to run (a loaded machine): a late
+        result is never written, whichever thread sees the deadline pass."""
+        self.watch = watch = (self.pacer.now(), timeout, what, t)
         try:
             out = fn(*args)
         except BaseException as exc:
             out, error = None, exc
         else:
             error = None
+        returned = self.pacer.now()
         with self.lock:
             self.watch = None
             if self.tripped:  # too late: the watchdog wrote the safe command
                 raise _Abandoned
+        if returned - watch[0] >= timeout:  # the watchdog's own test, when the call returned
+            raise self._hang(watch) from None
         if error is not None:
             raise _Fault(
                 f"{what}_error",
