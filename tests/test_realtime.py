@@ -417,7 +417,7 @@ def test_a_slow_controller_triggers_the_deadline_stop(link):
         duration=2.0,
         max_deadline_misses=5,
         stop_duration=0.05,
-        watchdog_periods=20,  # slow, not hung
+        watchdog_periods=100,  # slow, not hung (200 ms: a late step is a hang, also under load)
     )
     result = _run(params, Slow(_ptc(link), 3 * DT), hw, ptpin.default_reference(link))
     assert result.reason == "deadline" and result.fault.kind == "deadline"
