@@ -336,3 +336,14 @@ def test_a_sweep_config_that_is_not_utf8_names_the_file_and_the_byte(tmp_path):
     path.write_bytes(b'robot = "planar_2dof"\n# \xff\xfe\n')
     with pytest.raises(ConfigurationError, match=r"sweep.toml' is not UTF-8 text \(byte 24\)"):
         read_config(path)
+
+
+def test_a_sweep_config_with_an_unknown_knob_names_the_file(tmp_path):
+    """Found by the hypothesis test above (a flipped byte: 'payload' -> 'qayload'): the
+    grid's own error named the knob but not the file it came from."""
+    from ptpin.sweep import read_config
+
+    path = tmp_path / "sweep.toml"
+    path.write_text("[grid]\nqayload = [0.1]\n")
+    with pytest.raises(ptpin.ConfigurationError, match=r"sweep\.toml.*unknown sweep knob 'qayload'"):
+        read_config(path)

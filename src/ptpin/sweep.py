@@ -942,7 +942,12 @@ def read_config(path: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict
     except tomllib.TOMLDecodeError as exc:
         raise ConfigurationError(f"sweep config {str(path)!r} is not valid TOML: {exc}") from None
     _check_config(cfg, str(path))  # errors name the file as given
-    return cfg, _config_scenarios(cfg, str(path))
+    try:
+        return cfg, _config_scenarios(cfg, str(path))
+    except ConfigurationError as exc:  # a knob's own error (grid, monte_carlo): name the file
+        if str(path) in str(exc):
+            raise
+        raise ConfigurationError(f"sweep config {str(path)!r}: {exc}") from None
 
 
 def _config_scenarios(cfg: dict, name: str) -> list[dict]:
