@@ -345,5 +345,7 @@ def test_a_sweep_config_with_an_unknown_knob_names_the_file(tmp_path):
 
     path = tmp_path / "sweep.toml"
     path.write_text("[grid]\nqayload = [0.1]\n")
-    with pytest.raises(ptpin.ConfigurationError, match=r"sweep\.toml.*unknown sweep knob 'qayload'"):
+    with pytest.raises(
+        ptpin.ConfigurationError, match=r"sweep\.toml.*unknown sweep knob 'qayload'"
+    ):
         read_config(path)
