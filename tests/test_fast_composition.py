@@ -242,3 +242,26 @@ def test_a_composition_the_kernel_cannot_run_is_refused_named():
     other = ptpin.load_robot("planar_2dof")  # the same robot loaded again: another model
     with pytest.raises(ptpin.ConfigurationError, match="another robot model than its own"):
         cl.pack_controller(with_governor(make_controller("pid", robot), robot=other))
+
+
+def test_the_governor_without_the_hold_equals_python_and_relaxes_only_on_the_cut():
+    """barrier_hold = inf around a baseline: compiled = Python, and with no effort limit
+    to cut nothing relaxes the reference, where the hold (0.5) takes up the start error."""
+    import math
+
+    from ptpin.governor import GovernorParams
+
+    robot = ptpin.load_robot("planar_2dof")
+    relax = {}
+    for hold in (0.5, math.inf):
+
+        def make(hold=hold):
+            params = GovernorParams(barrier_hold=hold)
+            return with_governor(
+                make_controller("computed-torque-eso", robot), eta_T=0.005, params=params
+            )
+
+        r_py, r_c = _runs(robot, make, 0.4)
+        _assert_equal(r_py, r_c)
+        relax[hold] = float(np.max(r_c.internals["eta_relaxation"]))
+    assert relax[0.5] > 1e-3 and relax[math.inf] == 0.0
