@@ -19,6 +19,7 @@ import ptpin
 from ptpin import fast
 from ptpin._fast import controller_layouts as cl
 from ptpin.controllers import PDGravityController, PDGravityParams
+from ptpin.registry import spec
 from ptpin.errors import ConfigurationError
 from ptpin.observer import LinearESOParams, NoObserverParams, PTESOParams, pteso_from_bandwidth
 
@@ -267,7 +268,9 @@ def test_baseline_equals_python(kind, robot_name):
            "adrc": c.ADRCController, "adrc-ff": c.ADRCFeedforwardController,
            "computed-torque-eso": c.ComputedTorqueESOController}[kind]  # fmt: skip
     make = _baseline(cls, robot)
-    assert cl.pack_controller(make()).name == kind
+    packed = cl.pack_controller(make())
+    assert packed.name == "joint-space" and spec(kind).compiled == "joint-space"
+    assert packed.internals == (cl.INTERNALS["joint-space"] if make().has_observer else ())
     tau, ints = _compare(make, robot, _ref(robot), n_steps=300, wild=range(20, 300, 7))
     if np.isfinite(robot.effort_limit).all():
         assert np.any(np.abs(tau) >= robot.effort_limit * (1 - 1e-9)), "no state hit the limits"

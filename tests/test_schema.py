@@ -86,6 +86,7 @@ def test_every_dispatch_code_is_in_the_generated_header_with_its_value():
     from ptpin._fast import controller_layouts as cl
     from ptpin._fast import plant_layouts as pl
     from ptpin._fast.compiler import _generated_header
+    from ptpin.controllers.joint_space import ACTUATIONS, LIMITS
 
     enums = _enums(_generated_header())
     expected = {
@@ -97,8 +98,10 @@ def test_every_dispatch_code_is_in_the_generated_header_with_its_value():
         "Variant": {f"V_{k.upper()}": v for k, v in cl._CODES["variant"].items()},
         "ObserverInit": {f"INIT_{k.upper()}": v for k, v in cl._CODES["observer_init"].items()},
         "Saturation": {f"SAT_{k.upper()}": v for k, v in cl._CODES["saturation"].items()},
-        "AdrcInertia": {f"INERTIA_{k.upper()}": v for k, v in cl._ADRC_INERTIA.items()},
-        "Feedback": {f"FEEDBACK_{k.upper()}": v for k, v in cl._FEEDBACK.items()},
+        "JointSpaceLaw": {f"JL_{k.upper().replace('-', '_')}": v for k, v in cl._JS_LAWS.items()},
+        "Actuation": {f"ACT_{k.upper().replace('-', '_')}": i for i, k in enumerate(ACTUATIONS)},
+        "JointSpaceObserver": {f"JO_{k.upper()}": v for k, v in cl._JS_OBSERVERS.items()},
+        "Limit": {f"LIM_{k.upper().replace('-', '_')}": i for i, k in enumerate(LIMITS)},
         "PtcInternal": {f"I_{k.upper()}": i for i, k in enumerate(cl.INTERNALS["ptc"])}
         | {"I_COUNT": len(cl.INTERNALS["ptc"])},
         "MeasureKind": {f"MEASURE_{k.upper()}": i for i, k in enumerate(pl.MEASURE_KINDS)},
@@ -122,7 +125,7 @@ def test_the_cpp_sources_name_the_generated_codes_instead_of_numbers():
 
     sources = {p.name: p.read_text() for p in _SOURCE.parent.glob("*.[ch]pp")}
     consts = [codes.constant(k) for codes in cl.CODES + pl.CODES for k, _ in codes.values]
-    coded = "variant|law|observer_init|saturation|compensation|obs_kind|inertia|feedback"
+    coded = "variant|law|observer_init|saturation|compensation|obs_kind|actuation|limit|observer"
     bare = [
         rf"P\.({coded})\(\)\)?\s*(==|!=|>=|<=|>|<)\s*\d",  # a code field against a number
         r"\b(comp|obs|kind|s\.kind)\s*(==|!=)\s*\d",  # a decoded code against a number
@@ -135,7 +138,8 @@ def test_the_cpp_sources_name_the_generated_codes_instead_of_numbers():
             assert re.search(rf"enum[^;{{]*\{{[^}}]*\b{const}\b", text) is None, (name, const)
     text = sources["controllers.cpp"] + sources["kernel.cpp"]
     for const in ("K_PTC", "C_FULL", "O_ESO", "LAW_PD_OBSERVER", "V_BLEND", "INIT_MEASURED",
-                  "SAT_CLIP", "INERTIA_FULL", "FEEDBACK_OBSERVER", "I_RHO", "MEASURE_DELAY"):  # fmt: skip
+                  "SAT_CLIP", "JL_PD_OBSERVER", "JO_ESO", "ACT_INERTIA", "LIM_SCALE_CLOSEST",
+                  "I_RHO", "MEASURE_DELAY"):  # fmt: skip
         assert const in text
 
 

@@ -10,8 +10,10 @@ parameters (its params dataclass read through :func:`dataclasses.fields`,
 ``controller.gains``, ``controller.friction``...), so a numeric field added to
 a parameter dataclass appears here without a second list.
 
-Kinds are laws, not CLI names: the CLI's ``ptc`` and ``ptc-paper`` (either
-variant, any compensation mode) are kind ``"ptc"``, whose block carries them.
+Kinds are compositions, not CLI names: every joint-space baseline (and a
+user's :class:`~ptpin.controllers.JointSpaceController`) is kind
+``"joint-space"``, whose block carries the codes of its parts; the CLI's ``ptc``
+and ``ptc-paper`` (either variant, any compensation mode) are kind ``"ptc"``.
 Kind ``"composed"`` is :class:`~ptpin.composition.ComposedController` (the arrival
 and the governor around any compiled controller): its block is followed by the
 inner controller's block, and its internals are the inner's, then its own.
@@ -28,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from ..controllers.joint_space import ACTUATIONS, LIMITS
 from ..errors import ConfigurationError
 from .schema import Codes, Field, Layout
 
@@ -44,17 +47,10 @@ __all__ = [
     "run_steps",
 ]
 
-#: The compiled laws, in the order of the C++ dispatch (``make_controller``'s ``kind``).
-KINDS: tuple[str, ...] = (
-    "pd-gravity",
-    "ptc",
-    "computed-torque",
-    "pid",
-    "adrc",
-    "adrc-ff",
-    "computed-torque-eso",
-    "composed",
-)
+#: The compiled compositions, in the order of the C++ dispatch (``make_controller``'s
+#: ``kind``): every joint-space baseline, the prescribed-time controller, and the arrival
+#: and governor around either.
+KINDS: tuple[str, ...] = ("joint-space", "ptc", "composed")
 
 # codes of the string-valued choices, as the C++ laws read them (controllers.cpp)
 _CODES = {
@@ -65,8 +61,12 @@ _CODES = {
     "law": {"barrier": 0, "pd": 1, "pd-observer": 2},  # the blend's feedback law (ptpin.feedback)
 }
 _OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2, "none": 3}  # PTESO after t_F, ESO, none
-_ADRC_INERTIA = {"full": 0, "diagonal": 1}
-_FEEDBACK = {"measured": 0, "observer": 1}
+#: The parts of a joint-space composition (ptpin.controllers.joint_space): its law (by the
+#: class of ptpin.feedback and, for PDLaw, where it feeds back), actuation and limit.
+_JS_LAWS = {"pd": 0, "pd-observer": 1, "joint-pd": 2, "pid": 3}
+_JS_OBSERVERS = {"none": 0, "eso": 1}
+_JS_ACTUATIONS = {name: i for i, name in enumerate(ACTUATIONS)}
+_JS_LIMITS = {name: i for i, name in enumerate(LIMITS)}
 #: The friction model a law compensates (JointFriction), as resolved scalars and per-joint arrays.
 _FRICTION_SCALARS = ("friction_active", "friction_has_coulomb", "friction_smoothing")
 _FRICTION_JOINTS = ("friction_damping", "friction_coulomb")
@@ -86,15 +86,14 @@ def _optional_fields(cls: type) -> list[str]:
     return [f.name for f in dataclasses.fields(cls) if f.default is None]
 
 
-def _pd_gravity_layout() -> Layout:
-    from ..controllers import PDGravityParams
-
-    opt = _optional_fields(PDGravityParams)
-    return Layout.of(
-        "pd_gravity",
-        scalars=[*_numeric_fields(PDGravityParams), *(f"has_{k}" for k in opt)],
-        per_joint=[*opt, "effort_limit"],
-    )
+def _joint_space_layout() -> Layout:
+    """A joint-space composition: its parts' codes, the observer's bandwidths, the law's
+    tuning (PDLaw's gains, or JointPDLaw's explicit ones: ``kp``, ``kd`` per joint; the
+    start-inertia tuning's bandwidth and damping), its friction model and the limits."""
+    scalars = ["law", "actuation", "limit", "observer", "observer_bandwidth",
+               "observer_start_bandwidth", "bandwidth", "damping_ratio", "has_kp", "has_kd",
+               "dt", "compensates_friction", *_FRICTION_SCALARS]  # fmt: skip
+    return Layout.of("joint_space", scalars, ["kp", "kd", "effort_limit", *_FRICTION_JOINTS])
 
 
 #: Resolved scalars of the prescribed-time law that are not numeric fields of its params.
@@ -113,15 +112,6 @@ def _ptc_layout() -> Layout:
     return Layout("ptc", tuple([Field(s) for s in scalars] + [Field(p, True) for p in per_joint]))
 
 
-def _model_based_layout(name: str, params: type, *resolved: str) -> Layout:
-    """A joint-space law with gains kp, kd, its friction model and the effort limits."""
-    return Layout.of(
-        name,
-        scalars=[*_numeric_fields(params), *resolved, "kp", "kd", "dt", *_FRICTION_SCALARS],
-        per_joint=["effort_limit", *_FRICTION_JOINTS],
-    )
-
-
 def _composed_layout() -> Layout:
     """The parts around the inner controller: its kind, the arrival (ArrivalParams), the
     governor (GovernorParams, the loop's bandwidth, where the inner logs u and u_applied:
@@ -136,21 +126,7 @@ def _composed_layout() -> Layout:
 
 
 def _layouts() -> dict[str, Layout]:
-    from ..controllers import ADRCParams, ComputedTorqueESOParams, ComputedTorqueParams, PIDParams
-
-    ct_eso = _model_based_layout(
-        "computed_torque_eso", ComputedTorqueESOParams, "observer_bandwidth_resolved", "feedback"
-    )
-    return {
-        "pd-gravity": _pd_gravity_layout(),
-        "ptc": _ptc_layout(),
-        "computed-torque": _model_based_layout("computed_torque", ComputedTorqueParams),
-        "pid": Layout.of("pid", scalars=_numeric_fields(PIDParams), per_joint=["effort_limit"]),
-        "adrc": _model_based_layout("adrc", ADRCParams, "inertia", "observer_bandwidth_resolved"),
-        "adrc-ff": ct_eso,
-        "computed-torque-eso": ct_eso,
-        "composed": _composed_layout(),
-    }
+    return {"joint-space": _joint_space_layout(), "ptc": _ptc_layout(), "composed": _composed_layout()}
 
 
 #: The layout of each kind's block.
@@ -161,15 +137,10 @@ LAYOUTS: tuple[Layout, ...] = tuple({id(x): x for x in LAYOUT_OF.values()}.value
 _ESO_INTERNALS = ("z1", "z2", "z3", "u", "u_applied", "phi1")
 #: Per kind, the internal signals (``report()`` keys) the compiled law writes, nv values each.
 INTERNALS: dict[str, tuple[str, ...]] = {
-    "pd-gravity": (),
+    "joint-space": _ESO_INTERNALS,  # with an ESO; none without
     "ptc": ("e1", "eta", "eta_dot", "xi1", "xi2", "alpha1", "alpha1_hat", "alpha1_hat_dot",
             "u", "u_applied", "z1", "z2", "z3", "phi1", "rho", "W", "P", "xi1_clipped",
             "xi2_clipped", "eta_relaxation"),
-    "computed-torque": (),
-    "pid": (),
-    "adrc": (),
-    "adrc-ff": _ESO_INTERNALS,
-    "computed-torque-eso": _ESO_INTERNALS,
     "composed": ("reference_offset", "eta_relaxation"),  # after the inner's; the second: governor
 }  # fmt: skip
 #: Per kind, the internals that are one value per step (``report()`` gives a scalar); the
@@ -186,8 +157,10 @@ CODES: tuple[Codes, ...] = (
     Codes.of("Saturation", "SAT_", _CODES["saturation"]),
     Codes.of("Law", "LAW_", _CODES["law"]),
     Codes.of("ObserverKind", "O_", _OBSERVER_KINDS),
-    Codes.of("AdrcInertia", "INERTIA_", _ADRC_INERTIA),
-    Codes.of("Feedback", "FEEDBACK_", _FEEDBACK),
+    Codes.of("JointSpaceLaw", "JL_", _JS_LAWS),
+    Codes.of("JointSpaceObserver", "JO_", _JS_OBSERVERS),
+    Codes.of("Actuation", "ACT_", _JS_ACTUATIONS),
+    Codes.of("Limit", "LIM_", _JS_LIMITS),
     Codes.of("PtcInternal", "I_", INTERNALS["ptc"], count=True),
 )
 
@@ -230,11 +203,13 @@ def kind_of(controller: Any) -> str:
     :class:`~ptpin.composition.ComposedController` (whose inner controller
     :func:`pack_controller` checks)."""
     from ..composition import ComposedController
+    from ..controllers.joint_space import JointSpaceController
     from ..registry import specs
 
     if type(controller) is ComposedController:
         return "composed"
     table = {s.cls: s.compiled for s in specs() if s.compiled is not None}
+    table[JointSpaceController] = "joint-space"  # a user's composition of the parts
     kind = table.get(type(controller))
     if kind is None:
         raise ConfigurationError(
@@ -256,14 +231,14 @@ def pack_controller(controller: Any) -> Packed:
     kind = kind_of(controller)
     if kind == "composed":
         return _pack_composed(controller)
-    packers = {"pd-gravity": _pack_pd_gravity, "ptc": _pack_ptc, "pid": _pack_pid,
-               "computed-torque": _pack_model_based, "adrc": _pack_adrc,
-               "adrc-ff": _pack_ct_eso, "computed-torque-eso": _pack_ct_eso}  # fmt: skip
-    items = packers[kind](controller)
+    items = {"joint-space": _pack_joint_space, "ptc": _pack_ptc}[kind](controller)
     layout, n = LAYOUT_OF[kind], controller.robot.nv
     batch = getattr(controller, "batch", None)
     params = layout.pack(n, items[0]) if batch is None else layout.pack_batch(n, items)
-    return Packed(KINDS.index(kind), params, INTERNALS[kind])
+    internals = INTERNALS[kind]
+    if kind == "joint-space" and not controller.has_observer:
+        internals = ()
+    return Packed(KINDS.index(kind), params, internals)
 
 
 def _pack_composed(c: Any) -> Packed:
@@ -318,28 +293,6 @@ def _numeric_values(params: Any) -> dict[str, float]:
     return {k: float(getattr(params, k)) for k in _numeric_fields(type(params))}
 
 
-def _pack_pd_gravity(c: Any) -> list[dict[str, Any]]:
-    from .._validation import per_joint
-
-    p, n = c.params, c.robot.nv
-    out: dict[str, Any] = _numeric_values(p)
-    for k in _optional_fields(type(p)):
-        value = getattr(p, k)
-        out[f"has_{k}"] = float(value is not None)
-        out[k] = np.zeros(n) if value is None else per_joint(k, value, n, ge=0)
-    out["effort_limit"] = c.robot.effort_limit
-    return [out]
-
-
-def _pack_pid(c: Any) -> list[dict[str, Any]]:
-    return [{**_numeric_values(c.params), "effort_limit": c.robot.effort_limit}]
-
-
-def _friction_of(c: Any) -> Any:
-    """The friction model a joint-space law compensates (its public ``friction``)."""
-    return c.friction
-
-
 def _friction_values(fr: Any) -> dict[str, Any]:
     return {
         "friction_active": float(fr.active), "friction_has_coulomb": float(fr.has_coulomb),
@@ -348,26 +301,49 @@ def _friction_values(fr: Any) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _pack_model_based(c: Any, **resolved: float) -> list[dict[str, Any]]:
-    """Computed torque and the ESO laws: params, kp, kd, dt, friction, effort limits."""
+def _law_values(c: Any, n: int) -> dict[str, Any]:
+    """The law's code and tuning (:func:`_joint_space_layout`), read from the law object."""
+    from .._validation import per_joint
+    from ..feedback import JointPDLaw, PDLaw, PIDLaw
+
+    law = c.law
+    out = {"bandwidth": 0.0, "damping_ratio": 0.0, "has_kp": 0.0, "has_kd": 0.0,
+           "kp": np.zeros(n), "kd": np.zeros(n)}  # fmt: skip
+    if type(law) is PDLaw:
+        code = "pd-observer" if law.feedback == "observer" else "pd"
+        out.update(kp=np.broadcast_to(np.asarray(law.kp, dtype=float), (n,)),
+                   kd=np.broadcast_to(np.asarray(law.kd, dtype=float), (n,)))  # fmt: skip
+    elif type(law) is JointPDLaw:
+        code = "joint-pd"
+        out.update(bandwidth=law.bandwidth, damping_ratio=law.damping_ratio)
+        for k, value in law.explicit.items():
+            out[f"has_{k}"] = float(value is not None)
+            out[k] = np.zeros(n) if value is None else per_joint(k, value, n, ge=0)
+    elif type(law) is PIDLaw:
+        code = "pid"
+        out["bandwidth"] = law.bandwidth
+    else:
+        raise _refuse(c, f"the law {type(law).__name__}")
+    return {**out, "law": float(_JS_LAWS[code])}
+
+
+def _pack_joint_space(c: Any) -> list[dict[str, Any]]:
+    """A joint-space composition: its parts' codes, the law, the observer and the friction
+    model it compensates."""
+    from ..observer import LinearESOParams
+
+    obs, n = c.observer_params, c.robot.nv
+    eso = isinstance(obs, LinearESOParams)
+    start = obs.start_bandwidth if eso and obs.start_bandwidth is not None else 0.0
     return [{
-        **_numeric_values(c.params), **resolved, "kp": float(c.kp), "kd": float(c.kd),
-        "dt": float(c.dt), **_friction_values(_friction_of(c)), "effort_limit": c.robot.effort_limit,
+        **_law_values(c, n), "actuation": float(_JS_ACTUATIONS[c.actuation]),
+        "limit": float(_JS_LIMITS[c.limit]),
+        "observer": float(_JS_OBSERVERS["eso" if eso else "none"]),
+        "observer_bandwidth": float(obs.bandwidth) if eso else 0.0,
+        "observer_start_bandwidth": float(start), "dt": float(c.dt),
+        "compensates_friction": float(c.compensates_friction),
+        **_friction_values(c.friction), "effort_limit": c.robot.effort_limit,
     }]  # fmt: skip
-
-
-def _pack_ct_eso(c: Any) -> list[dict[str, Any]]:
-    return _pack_model_based(
-        c, observer_bandwidth_resolved=float(c.eso_params.bandwidth),
-        feedback=float(_FEEDBACK[c.feedback]),
-    )  # fmt: skip
-
-
-def _pack_adrc(c: Any) -> list[dict[str, Any]]:
-    return _pack_model_based(
-        c, inertia=float(_ADRC_INERTIA[c.params.inertia]),
-        observer_bandwidth_resolved=float(c.eso_params.bandwidth),
-    )  # fmt: skip
 
 
 def _observer(c: Any) -> Any:

@@ -253,217 +253,154 @@ struct Relaxation {
   }
 };
 
-// ---------------------------------------------------------------- PD + gravity
-// ptpin.controllers.pd_gravity.PDGravityController
-class PDGravity final : public Controller, Owned {
-  layout::pd_gravity::View P;
-  Vec kp, kd, tau;
+// ---------------------------------------------------------------- joint-space composition
+// ptpin.controllers.joint_space.JointSpaceController, every joint-space baseline: observer
+// (none, or a linear ESO), feedback law (ptpin.feedback: PDLaw on the measurement or on
+// z1, z2; JointPDLaw; PIDLaw), actuation and effort limit, each a code of the block.
+// Internals with an ESO: z1, z2, z3, u, u_applied, phi1; none without.
+class JointSpace final : public Controller, Owned {
+  layout::joint_space::View P;
+  Friction fr;
+  bool eso_on;
+  int law, act, lim_mode;
+  Limiter lim;
+  LinearEso eso;
+  Vec arm, kp, kd, ki, t_track, integral, e, e_prev, wind, b0, g, phi1, phi_prev, u, u_applied,
+      u_prev, tau;
+  double t_prev = 0.0;
+  bool have_prev = false;
 
  public:
-  PDGravity(const Model& m, const double* params)
-      : Owned(m, params, layout::pd_gravity::size(m.nv)),
-        P{block.data(), m.nv}, kp(n), kd(n), tau(n) {}
+  JointSpace(const Model& m, const double* params)
+      : Owned(m, params, layout::joint_space::size(m.nv)), P{block.data(), m.nv},
+        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
+        eso_on(int(P.observer()) == JO_ESO), law(int(P.law())), act(int(P.actuation())), lim_mode(int(P.limit())),
+        lim(m), arm(m.armature), kp(n), kd(n), ki(n), t_track(n), integral(n), e(n), e_prev(n),
+        wind(n), b0(n), g(n), phi1(n), phi_prev(n), u(n), u_applied(n), u_prev(n), tau(n) {}
 
+  int n_internals() const override { return eso_on ? 6 : 0; }
+  void internals(double* out) const override {
+    if (!eso_on) return;
+    const Vec* rows[] = {&eso.z1, &eso.z2, &eso.z3, &u, &u_applied, &phi1};
+    for (int i = 0; i < 6; ++i) std::memcpy(out + i * n, rows[i]->data(), n * sizeof(double));
+  }
+
+  // JointSpaceController.reset: the law tuned on J = diag M(q0) (b0 = 1 / J), the PID's
+  // integral at G(q0), the ESO at the measured state.
   void reset(const Sample& s) override {
     const Eigen::Map<const Vec> q(s.q, model.nq);
     util::algo::crba(model, data, q);
     const double w = P.bandwidth(), z = P.damping_ratio();
     for (int j = 0; j < n; ++j) {
       const double J = data.M(j, j);
-      kp[j] = P.has_kp() != 0 ? P.kp(j) : J * w * w;
-      kd[j] = P.has_kd() != 0 ? P.kd(j) : 2.0 * z * J * w;
+      b0[j] = 1.0 / J;
+      if (law == JL_JOINT_PD) {
+        kp[j] = P.has_kp() != 0 ? P.kp(j) : J * w * w;
+        kd[j] = P.has_kd() != 0 ? P.kd(j) : 2.0 * z * J * w;
+      } else if (law == JL_PID) {
+        kd[j] = 3 * J * w; kp[j] = 3 * J * w * w; ki[j] = J * std::pow(w, 3.0);
+        t_track[j] = std::sqrt((kp[j] / ki[j]) * (kd[j] / kp[j]));
+      } else {
+        kp[j] = P.kp(j); kd[j] = P.kd(j);
+      }
     }
-  }
-
-  void step(const Sample& s, double* out) override {
-    const Eigen::Map<const Vec> q(s.q, model.nq);
-    const Vec& g = util::algo::gravity(model, data, q);
-    for (int j = 0; j < n; ++j) {
-      const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
-      out[j] = clip(kp[j] * e + kd[j] * ed + g[j], P.effort_limit(j));
+    if (law == JL_PID) integral = util::algo::gravity(model, data, q);
+    if (eso_on) {
+      eso.init(n, P.observer_bandwidth(), P.observer_start_bandwidth());
+      for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
     }
-  }
-};
-
-// ---------------------------------------------------------------- computed torque
-// ptpin.controllers.computed_torque.ComputedTorqueController: one rnea with the desired
-// acceleration a_d + Kp e + Kd e' (+ the friction model, with the sampled-data inertia).
-class ComputedTorque final : public Controller, Owned {
-  layout::computed_torque::View P;
-  Friction fr;
-  bool use_friction;
-  Vec arm, a, tau;
-
- public:
-  ComputedTorque(const Model& m, const double* params)
-      : Owned(m, params, layout::computed_torque::size(m.nv)), P{block.data(), m.nv},
-        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
-        use_friction(P.friction() != 0 && P.friction_active() != 0), arm(m.armature), a(n), tau(n) {}
-
-  void reset(const Sample&) override {}
-
-  void step(const Sample& s, double* out) override {
-    const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
-    for (int j = 0; j < n; ++j) {
-      const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
-      a[j] = s.ad[j] + P.kp() * e + P.kd() * ed;
-      if (use_friction) model.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
-    }
-    tau = util::algo::rnea(model, data, q, v, a);
-    for (int j = 0; j < n; ++j) {
-      const double t = use_friction ? tau[j] + fr.torque(v[j], j) : tau[j];
-      out[j] = clip(t, P.effort_limit(j));
-    }
-  }
-};
-
-// ---------------------------------------------------------------- PID
-// ptpin.controllers.pid.PIDController: back-calculation anti-windup, tuned at q0.
-class PID final : public Controller, Owned {
-  layout::pid::View P;
-  Vec kp, kd, ki, t_track, integral, e_prev, wind;
-  double t_prev = 0.0;
-  bool have_prev = false;
-
- public:
-  PID(const Model& m, const double* params)
-      : Owned(m, params, layout::pid::size(m.nv)), P{block.data(), m.nv},
-        kp(n), kd(n), ki(n), t_track(n), integral(n), e_prev(n), wind(n) {}
-
-  void reset(const Sample& s) override {
-    const Eigen::Map<const Vec> q(s.q, model.nq);
-    util::algo::crba(model, data, q);
-    const double w = P.bandwidth();
-    for (int j = 0; j < n; ++j) {
-      const double J = data.M(j, j);
-      kd[j] = 3 * J * w; kp[j] = 3 * J * w * w; ki[j] = J * std::pow(w, 3.0);
-      t_track[j] = std::sqrt((kp[j] / ki[j]) * (kd[j] / kp[j]));
-    }
-    integral = util::algo::gravity(model, data, q);
-    have_prev = false;
-  }
-
-  void step(const Sample& s, double* out) override {
-    for (int j = 0; j < n; ++j) {
-      const double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
-      if (have_prev) integral[j] = integral[j] + (s.t - t_prev) * (ki[j] * e_prev[j] + wind[j]);
-      const double raw = kp[j] * e + integral[j] + kd[j] * ed;
-      out[j] = clip(raw, P.effort_limit(j));
-      e_prev[j] = e;
-      wind[j] = (out[j] - raw) / t_track[j];
-    }
-    t_prev = s.t;
-    have_prev = true;
-  }
-};
-
-// ---------------------------------------------------------------- computed torque + ESO
-// ptpin.controllers.computed_torque_eso: ComputedTorqueESOController (feedback on the
-// measurement) and ADRCFeedforwardController (feedback on z1, z2). Internals: z1, z2, z3,
-// u, u_applied, phi1.
-class ComputedTorqueESO final : public Controller, Owned {
-  layout::computed_torque_eso::View P;
-  Friction fr;
-  bool use_friction, observer_feedback;
-  Limiter lim;
-  LinearEso eso;
-  Vec arm, phi1, phi_prev, u, u_applied, u_prev, tau;
-  double t_prev = 0.0;
-  bool have_prev = false;
-
- public:
-  ComputedTorqueESO(const Model& m, const double* params)
-      : Owned(m, params, layout::computed_torque_eso::size(m.nv)), P{block.data(), m.nv},
-        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
-        use_friction(P.friction() != 0 && P.friction_active() != 0),
-        observer_feedback(int(P.feedback()) == FEEDBACK_OBSERVER), lim(m), arm(m.armature),
-        phi1(n), phi_prev(n), u(n), u_applied(n), u_prev(n), tau(n) {}
-
-  int n_internals() const override { return 6; }
-  void internals(double* out) const override {
-    const Vec* rows[] = {&eso.z1, &eso.z2, &eso.z3, &u, &u_applied, &phi1};
-    for (int i = 0; i < 6; ++i) std::memcpy(out + i * n, rows[i]->data(), n * sizeof(double));
-  }
-
-  void reset(const Sample& s) override {
-    eso.init(n, P.observer_bandwidth_resolved());
-    for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
     have_prev = false;
   }
 
   void step(const Sample& s, double* out) override {
     const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
-    if (have_prev) eso.update(t_prev, phi_prev, u_prev, s.t - t_prev);
+    if (eso_on && have_prev) eso.update(t_prev, phi_prev, u_prev, s.t - t_prev);
+    command(s);
+    actuate(q, v);
+    limit(q);
+    if (law == JL_PID)  // PIDLaw.settle
+      for (int j = 0; j < n; ++j) { e_prev[j] = e[j]; wind[j] = (tau[j] - u[j]) / t_track[j]; }
+    if (eso_on) { phi_prev = phi1; u_prev = u_applied; }
+    t_prev = s.t; have_prev = true;
+    std::memcpy(out, tau.data(), n * sizeof(double));
+  }
+
+ private:
+  // The law's command u (ptpin.feedback, command): an acceleration, or a torque.
+  void command(const Sample& s) {
     for (int j = 0; j < n; ++j) {
-      phi1[j] = joints.error(s.q, eso.z1.data(), j);
-      double e = -joints.error(s.q, s.qd, j), ed = s.vd[j] - s.v[j];
-      if (observer_feedback) { e = e + phi1[j]; ed = s.vd[j] - eso.z2[j]; }
-      u[j] = s.ad[j] + P.kd() * ed + P.kp() * e - eso.z3[j];
-      if (use_friction) model.armature[j] = lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
+      e[j] = -joints.error(s.q, s.qd, j);
+      const double z3 = eso_on ? eso.z3[j] : 0.0;
+      if (eso_on) phi1[j] = joints.error(s.q, eso.z1.data(), j);
+      double ed = s.vd[j] - s.v[j];
+      switch (law) {
+        case JL_PD_OBSERVER:
+          ed = s.vd[j] - eso.z2[j];
+          u[j] = s.ad[j] + kd[j] * ed + kp[j] * (e[j] + phi1[j]) - z3;
+          break;
+        case JL_JOINT_PD: u[j] = kp[j] * e[j] + kd[j] * ed; break;
+        case JL_PID:
+          if (have_prev) integral[j] = integral[j] + (s.t - t_prev) * (ki[j] * e_prev[j] + wind[j]);
+          u[j] = kp[j] * e[j] + integral[j] + kd[j] * ed;
+          break;
+        default: u[j] = s.ad[j] + kd[j] * ed + kp[j] * e[j] - z3;  // JL_PD
+      }
     }
+  }
+
+  // JointSpaceController._actuate: the torque of u.
+  template <class Q, class V>
+  void actuate(const Q& q, const V& v) {
+    switch (act) {
+      case ACT_GRAVITY: tau = u + util::algo::gravity(model, data, q); return;
+      case ACT_TORQUE: tau = u; return;
+      case ACT_INERTIA_DIAGONAL: for (int j = 0; j < n; ++j) tau[j] = u[j] / b0[j]; return;
+      default: break;
+    }
+    const bool friction = P.compensates_friction() != 0;
+    if (friction)  // the sampled-data inertia M + h D; the inverse dynamics' model too
+      for (int j = 0; j < n; ++j) {
+        lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
+        if (act != ACT_INERTIA) model.armature[j] = lim.m0.armature[j];
+      }
+    if (act == ACT_INERTIA) { tau = lim.inertia_times(q, u); return; }
     tau = util::algo::rnea(model, data, q, v, u);
-    if (use_friction) for (int j = 0; j < n; ++j) tau[j] += fr.torque(v[j], j);
+    if (friction) for (int j = 0; j < n; ++j) tau[j] += fr.torque(v[j], j);
+  }
+
+  // JointSpaceController._limit: tau inside the effort limits, u_applied what it gives.
+  template <class Q>
+  void limit(const Q& q) {
+    const double* L = P.effort_limit();
     u_applied = u;
+    if (act == ACT_INERTIA_DIAGONAL) {
+      for (int j = 0; j < n; ++j) {
+        if (lim_mode != LIM_NONE) tau[j] = clip(tau[j], L[j]);
+        u_applied[j] = b0[j] * tau[j];
+      }
+      return;
+    }
     bool over = false;
-    for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
-    if (P.saturate() != 0 && over) {
+    for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > L[j];
+    if (lim_mode == LIM_CLIP) {
+      if (!over) return;
+      Vec fitted(n);
+      for (int j = 0; j < n; ++j) fitted[j] = clip(tau[j], L[j]);
+      if (eso_on) {  // EffortLimiter.clip: u + M^-1 (tau_fit - tau)
+        const Vec zero = Vec::Zero(n), dtau = fitted - tau;
+        u_applied = u + util::forward_dynamics(lim.m0, lim.d0, q, zero, dtau);
+      }
+      tau = fitted;
+      return;
+    }
+    if (lim_mode == LIM_NONE || !over) return;
+    if (lim_mode == LIM_SCALE_CLOSEST) {
       Vec tau_in = tau;
-      const double sc = lim.scale(q, u, tau, P.effort_limit());
-      if (sc >= 0.0) u_applied = sc * u;
-      else { tau = tau_in; lim.closest(q, u_applied, tau, P.effort_limit()); }
+      const double sc = lim.scale(q, u, tau, L);
+      if (sc >= 0.0) { u_applied = sc * u; return; }
+      tau = tau_in;
     }
-    phi_prev = phi1; u_prev = u_applied; t_prev = s.t; have_prev = true;
-    std::memcpy(out, tau.data(), n * sizeof(double));
-  }
-};
-
-// ---------------------------------------------------------------- ADRC
-// ptpin.controllers.adrc.ADRCController: u = a_d + Kp (q_d - z1) + Kd (v_d - z2) - z3;
-// tau = M(q) u fitted by "closest" (inertia "full"), or u / b0 clipped ("diagonal").
-class ADRC final : public Controller, Owned {
-  layout::adrc::View P;
-  Friction fr;
-  Limiter lim;
-  LinearEso eso;
-  Vec arm, b0, phi1, phi_prev, u, u_prev, tau;
-  double t_prev = 0.0;
-  bool have_prev = false;
-
- public:
-  ADRC(const Model& m, const double* params)
-      : Owned(m, params, layout::adrc::size(m.nv)), P{block.data(), m.nv},
-        fr{P.friction_damping(), P.friction_coulomb(), P.friction_smoothing(), P.friction_has_coulomb() != 0},
-        lim(m), arm(m.armature), b0(n), phi1(n), phi_prev(n), u(n), u_prev(n), tau(n) {}
-
-  void reset(const Sample& s) override {
-    const Eigen::Map<const Vec> q(s.q, model.nq);
-    util::algo::crba(model, data, q);
-    for (int j = 0; j < n; ++j) b0[j] = 1.0 / data.M(j, j);
-    eso.init(n, P.observer_bandwidth_resolved());
-    for (int j = 0; j < n; ++j) { eso.z1[j] = joints.angle(s.q, j); eso.z2[j] = s.v[j]; }
-    have_prev = false;
-  }
-
-  void step(const Sample& s, double* out) override {
-    const Eigen::Map<const Vec> q(s.q, model.nq), v(s.v, n);
-    if (have_prev) eso.update(t_prev, phi_prev, u_prev, s.t - t_prev);
-    for (int j = 0; j < n; ++j) {
-      phi1[j] = joints.error(s.q, eso.z1.data(), j);
-      const double e = phi1[j] - joints.error(s.q, s.qd, j);
-      u[j] = s.ad[j] + P.kp() * e + P.kd() * (s.vd[j] - eso.z2[j]) - eso.z3[j];
-    }
-    if (int(P.inertia()) == INERTIA_FULL) {
-      if (P.friction_active() != 0)
-        for (int j = 0; j < n; ++j) lim.m0.armature[j] = arm[j] + P.dt() * fr.slope(v[j], j);
-      tau = lim.inertia_times(q, u);
-      bool over = false;
-      for (int j = 0; j < n; ++j) over |= std::fabs(tau[j]) > P.effort_limit(j);
-      if (over) lim.closest(q, u, tau, P.effort_limit());
-    } else {
-      for (int j = 0; j < n; ++j) { tau[j] = clip(u[j] / b0[j], P.effort_limit(j)); u[j] = b0[j] * tau[j]; }
-    }
-    phi_prev = phi1; u_prev = u; t_prev = s.t; have_prev = true;
-    std::memcpy(out, tau.data(), n * sizeof(double));
+    lim.closest(q, u_applied, tau, L);
   }
 };
 
@@ -954,13 +891,8 @@ class Composed final : public Controller {
 std::unique_ptr<Controller> make_controller(int kind, const pinocchio::Model& model,
                                             const double* params) {
   switch (kind) {
-    case K_PD_GRAVITY: return std::make_unique<PDGravity>(model, params);
+    case K_JOINT_SPACE: return std::make_unique<JointSpace>(model, params);
     case K_PTC: return std::make_unique<PrescribedTime>(model, params);
-    case K_COMPUTED_TORQUE: return std::make_unique<ComputedTorque>(model, params);
-    case K_PID: return std::make_unique<PID>(model, params);
-    case K_ADRC: return std::make_unique<ADRC>(model, params);
-    case K_ADRC_FF:
-    case K_COMPUTED_TORQUE_ESO: return std::make_unique<ComputedTorqueESO>(model, params);
     case K_COMPOSED: return std::make_unique<Composed>(model, params);
     default:
       throw std::invalid_argument("make_controller: unknown controller kind " + std::to_string(kind));

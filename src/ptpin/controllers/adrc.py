@@ -27,12 +27,10 @@ import numpy as np
 
 from .._validation import check_real
 from ..errors import ConfigurationError, UnknownNameError
-from ..joint_friction import JointFriction
-from ..observer import LinearESO, LinearESOParams
+from ..feedback import PDLaw
+from ..observer import LinearESOParams
 from ..registry import ControllerSpec, builder, register, tuned_values
-from ..saturation import EffortLimiter
-from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .joint_space import JointSpaceController
 
 __all__ = ["ADRCController", "ADRCParams"]
 
@@ -60,61 +58,22 @@ class ADRCParams:
             raise UnknownNameError("ADRC inertia", str(self.inertia), ("full", "diagonal"))
 
 
-class ADRCController(JointSpaceBase):
-    """Linear ADRC with a fixed-bandwidth ESO per joint."""
+class ADRCController(JointSpaceController):
+    """Linear ADRC with a fixed-bandwidth ESO per joint: the composition of a linear ESO
+    at w_o, :class:`~ptpin.feedback.PDLaw` on the observer's z1, z2, the inertia alone
+    (``"inertia"``, or ``"inertia-diagonal"``) and the closest-torque limit (the clip)."""
 
     def __init__(self, robot, params: ADRCParams | None = None, *, dt: float = 1e-3) -> None:
-        super().__init__(robot, dt=dt)
-        self.params = p = params or ADRCParams()
-        w_o = p.bandwidth * p.observer_ratio
-        if w_o * dt >= 2.0:
-            raise ConfigurationError(
-                f"control step dt={dt} s cannot resolve the ESO bandwidth {w_o:g} rad/s: need dt < {2 / w_o:.3g} s"
-            )
+        p = params or ADRCParams()
         self.kp, self.kd = p.bandwidth**2, 2.0 * p.bandwidth
-        self.eso_params = LinearESOParams(bandwidth=w_o)
-        self._limiter = EffortLimiter(robot)
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
-        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
-
-    @property
-    def friction(self) -> JointFriction:
-        """The friction model the torque compensates (URDF damping and Coulomb
-        friction, smoothing 0.1 rad/s; read-only; compensated only where it is
-        active)."""
-        return self._friction
-
-    def reset(
-        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
-    ) -> None:
-        """b0 from the start inertia; the ESO starts at the measured state."""
-        self.b0 = 1.0 / self.inertia_diagonal(q)
-        self.eso = LinearESO(self.eso_params, self.n)
-        self.eso.reset(self.robot.joint_positions(q), v, np.zeros(self.n))
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
-        """tau [N·m]."""
-        if self._prev is not None:
-            t0, phi1, u0 = self._prev
-            self.eso.update(t0, phi1, u0, t - t0)
-        eso, robot = self.eso, self.robot
-        phi1 = robot.joint_error(q, eso.z1)
-        e = phi1 - robot.joint_error(q, ref.q)  # q_d - z1, wrapped
-        u = np.asarray(ref.a) + self.kp * e + self.kd * (np.asarray(ref.v) - eso.z2) - eso.z3
-        if self.params.inertia == "full":
-            if self.friction.active:
-                self._limiter.set_armature(
-                    self.friction.sampled_armature(self._armature, self.dt, v)
-                )
-            tau = self._limiter.inertia_times(q, u)
-            if self._limiter.exceeded(tau):
-                tau, u = self._limiter.fit(q, u, tau)
-        else:
-            tau = self.clip(u / self.b0)
-            u = self.b0 * tau
-        self._prev = (t, phi1, u)
-        return tau
+        self.eso_params = LinearESOParams(bandwidth=p.bandwidth * p.observer_ratio)
+        full = p.inertia == "full"
+        super().__init__(
+            robot, law=PDLaw(kp=self.kp, kd=self.kd, feedback="observer"),
+            observer=self.eso_params, actuation="inertia" if full else "inertia-diagonal",
+            limit="closest" if full else "clip", dt=dt,
+        )  # fmt: skip
+        self.params = p
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
@@ -144,6 +103,6 @@ register(
         name="adrc", rank=5, summary="linear ADRC: tau = M(q) u, the ESO estimates the rest",
         parts={"shaping": "none", "observer": "eso", "law": "adrc", "governor": "off"},
         cls=ADRCController, params=ADRCParams, build=builder(ADRCController, ADRCParams),
-        tune=_tune, default_bandwidth=20.0, compiled="adrc",
+        tune=_tune, default_bandwidth=20.0, compiled="joint-space",
     )
 )  # fmt: skip

@@ -15,14 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-import pinocchio as pin
-
 from .._validation import check_real
-from ..joint_friction import JointFriction
+from ..feedback import PDLaw
 from ..registry import NAN, ControllerSpec, builder, register, tuned_values
-from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .joint_space import JointSpaceController
 
 __all__ = ["ComputedTorqueController", "ComputedTorqueParams"]
 
@@ -48,35 +44,25 @@ class ComputedTorqueParams:
         )
 
 
-class ComputedTorqueController(JointSpaceBase):
-    """Computed-torque PD (inverse dynamics from Pinocchio)."""
+class ComputedTorqueController(JointSpaceController):
+    """Computed-torque PD (inverse dynamics from Pinocchio): the composition of no
+    observer, :class:`~ptpin.feedback.PDLaw`, the inverse dynamics and the clip.
+
+    Args:
+        robot: The controller's model.
+        params: Tuning (default :class:`ComputedTorqueParams`).
+        dt: Control period [s].
+    """
 
     def __init__(
         self, robot, params: ComputedTorqueParams | None = None, *, dt: float = 1e-3
     ) -> None:
-        super().__init__(robot, dt=dt)
-        self.params = p = params or ComputedTorqueParams()
+        p = params or ComputedTorqueParams()
         self.kp = p.bandwidth**2
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
-        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
-        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
-
-    def reset(
-        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
-    ) -> None:
-        """Nothing to reset."""
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
-        """tau [N·m]."""
-        e, ed = self.errors(q, v, ref)
-        fr = self.friction
-        use_friction = self.params.friction and fr.active
-        if use_friction:
-            self.model.armature = fr.sampled_armature(self._armature, self.dt, v)
-        tau = pin.rnea(self.model, self.data, q, v, np.asarray(ref.a) + self.kp * e + self.kd * ed)
-        if use_friction:
-            tau = tau + fr.torque(v)
-        return self.clip(tau)
+        law = PDLaw(kp=self.kp, kd=self.kd)
+        super().__init__(robot, law=law, limit="clip", friction=p.friction, dt=dt)
+        self.params = p
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
@@ -96,6 +82,6 @@ register(
         parts={"shaping": "none", "observer": "none", "law": "pd", "governor": "off"},
         cls=ComputedTorqueController, params=ComputedTorqueParams,
         build=builder(ComputedTorqueController, ComputedTorqueParams), tune=_tune,
-        default_bandwidth=20.0, compiled="computed-torque",
+        default_bandwidth=20.0, compiled="joint-space",
     )
 )  # fmt: skip

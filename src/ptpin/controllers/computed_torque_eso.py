@@ -21,8 +21,9 @@ loop). The existing :class:`~ptpin.controllers.ADRCController` has neither
 C v + G nor friction: its observer must estimate them.
 
 Torques are fitted inside the model's effort limits keeping their direction
-(:class:`~ptpin.saturation.EffortLimiter`, ``"scale"``) and the ESO is fed
-the acceleration the plant then receives (anti-windup).
+(:class:`~ptpin.saturation.EffortLimiter`, ``"scale"``; the limit
+``"scale-closest"`` of :class:`~ptpin.controllers.JointSpaceController`) and
+the ESO is fed the acceleration the plant then receives (anti-windup).
 """
 
 from __future__ import annotations
@@ -30,17 +31,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import numpy as np
-import pinocchio as pin
-
 from .._validation import check_real
-from ..errors import ConfigurationError
-from ..joint_friction import JointFriction
-from ..observer import LinearESO, LinearESOParams
+from ..feedback import PDLaw
+from ..observer import LinearESOParams
 from ..registry import ControllerSpec, builder, register, tuned_values
-from ..saturation import EffortLimiter
-from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .joint_space import JointSpaceController
 
 __all__ = [
     "FEEDBACKS",
@@ -81,8 +76,10 @@ class ComputedTorqueESOParams:
         return self.observer_ratio * self.bandwidth
 
 
-class ComputedTorqueESOController(JointSpaceBase):
-    """Computed torque with a linear ESO cancelling the residual acceleration.
+class ComputedTorqueESOController(JointSpaceController):
+    """Computed torque with a linear ESO cancelling the residual acceleration: the
+    composition of a linear ESO at w_o, :class:`~ptpin.feedback.PDLaw` on the
+    measurement, the inverse dynamics and the ``"scale-closest"`` limit.
 
     Args:
         robot: The controller's model.
@@ -96,75 +93,16 @@ class ComputedTorqueESOController(JointSpaceBase):
     def __init__(
         self, robot, params: ComputedTorqueESOParams | None = None, *, dt: float = 1e-3
     ) -> None:
-        super().__init__(robot, dt=dt)
-        self.params = p = params or ComputedTorqueESOParams()
-        w_o = p.observer_bandwidth
-        if w_o * self.dt >= 2.0:
-            raise ConfigurationError(
-                f"control step dt={self.dt} s cannot resolve the ESO bandwidth {w_o:g} rad/s: "
-                f"need dt < {2 / w_o:.3g} s (or a lower bandwidth)"
-            )
-        self.control_dt = self.dt
+        p = params or ComputedTorqueESOParams()
         self.kp = p.bandwidth**2
         self.kd = 2.0 * p.damping_ratio * p.bandwidth
-        self.eso_params = LinearESOParams(bandwidth=w_o)
-        self._limiter = EffortLimiter(robot, "scale")
-        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
-        self._use_friction = p.friction and self.friction.active
-        self._armature = np.asarray(robot.model.armature, dtype=float).copy()
-        self.eso = LinearESO(self.eso_params, self.n)
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
-        self._last: dict[str, np.ndarray] = {}
-
-    @property
-    def friction(self) -> JointFriction:
-        """The friction model the torque compensates (URDF damping and Coulomb
-        friction, smoothing 0.1 rad/s; read-only; compensated only where it is
-        active and ``params.friction``)."""
-        return self._friction
-
-    def reset(
-        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
-    ) -> None:
-        """The ESO starts at the measured state with z3 = 0."""
-        self.eso = LinearESO(self.eso_params, self.n)
-        self.eso.reset(self.robot.joint_positions(q), v, np.zeros(self.n))
-        self._prev = None
-        self._last = {}
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
-        """tau [N·m] for the measured state (q, v) at time t [s]."""
-        if self._prev is not None:
-            t0, phi1_0, u0 = self._prev
-            self.eso.update(t0, phi1_0, u0, t - t0)
-        eso = self.eso
-        phi1 = self.robot.joint_error(q, eso.z1)  # x1 - z1, wrapped
-        e, ed = self.errors(q, v, ref)
-        if self.feedback == "observer":
-            e, ed = e + phi1, np.asarray(ref.v) - eso.z2  # q_d - z1, v_d - z2
-        u = np.asarray(ref.a) + self.kd * ed + self.kp * e - eso.z3
-        tau, u_applied = self._torque(q, v, u)
-        self._prev = (t, phi1, u_applied)
-        self._last = {"u": u, "u_applied": u_applied, "phi1": phi1}
-        return tau
-
-    def _torque(self, q: np.ndarray, v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(tau, the acceleration the plant gets): M u + C v + G (+ tau_f), fitted to the limits."""
-        if self._use_friction:
-            armature = self.friction.sampled_armature(self._armature, self.dt, v)
-            self.model.armature = armature
-            self._limiter.set_armature(armature)
-        tau = pin.rnea(self.model, self.data, q, v, u)
-        if self._use_friction:
-            tau = tau + self.friction.torque(v)
-        if self.params.saturate and self._limiter.exceeded(tau):
-            return self._limiter.fit(q, u, tau)
-        return tau, u
-
-    def report(self) -> dict[str, np.ndarray]:
-        """Observer states z1 [rad], z2 [rad/s], z3 [rad/s²], the law's u and the applied u [rad/s²]."""
-        eso = self.eso
-        return {"z1": eso.z1.copy(), "z2": eso.z2.copy(), "z3": eso.z3.copy(), **self._last}
+        self.eso_params = LinearESOParams(bandwidth=p.observer_bandwidth)
+        super().__init__(
+            robot, law=PDLaw(kp=self.kp, kd=self.kd, feedback=self.feedback),
+            observer=self.eso_params, limit="scale-closest" if p.saturate else "none",
+            friction=p.friction, dt=dt,
+        )  # fmt: skip
+        self.params = p
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
@@ -178,7 +116,7 @@ class ComputedTorqueESOController(JointSpaceBase):
             "zeta": p.damping_ratio,
             "k_o": p.observer_ratio,
             "w_o": p.observer_bandwidth,
-            "friction": self._use_friction,
+            "friction": self.compensates_friction,
         }
 
 
@@ -207,7 +145,7 @@ register(
         parts={"shaping": "none", "observer": "eso", "law": "pd-observer", "governor": "off"},
         cls=ADRCFeedforwardController, params=ComputedTorqueESOParams,
         build=builder(ADRCFeedforwardController, ComputedTorqueESOParams),
-        tune=_tuner(ADRCFeedforwardController), default_bandwidth=20.0, compiled="adrc-ff",
+        tune=_tuner(ADRCFeedforwardController), default_bandwidth=20.0, compiled="joint-space",
     )
 )  # fmt: skip
 register(
@@ -218,6 +156,6 @@ register(
         cls=ComputedTorqueESOController, params=ComputedTorqueESOParams,
         build=builder(ComputedTorqueESOController, ComputedTorqueESOParams),
         tune=_tuner(ComputedTorqueESOController), default_bandwidth=20.0,
-        compiled="computed-torque-eso",
+        compiled="joint-space",
     )
 )  # fmt: skip

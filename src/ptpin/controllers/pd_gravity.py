@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 
 from .._validation import check_real
+from ..feedback import JointPDLaw
 from ..registry import NAN, ControllerSpec, builder, register, tuned_values
-from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .joint_space import JointSpaceController
 
 __all__ = ["PDGravityController", "PDGravityParams"]
 
@@ -43,8 +43,10 @@ class PDGravityParams:
         )
 
 
-class PDGravityController(JointSpaceBase):
-    """PD + gravity compensation for any robot of 1-DOF joints.
+class PDGravityController(JointSpaceController):
+    """PD + gravity compensation for any robot of 1-DOF joints: the composition of no
+    observer, :class:`~ptpin.feedback.JointPDLaw` (tuned on the start inertia), gravity
+    and the clip.
 
     Args:
         robot: The controller's model.
@@ -53,23 +55,20 @@ class PDGravityController(JointSpaceBase):
     """
 
     def __init__(self, robot, params: PDGravityParams | None = None, *, dt: float = 1e-3) -> None:
-        super().__init__(robot, dt=dt)
-        self.params = params or PDGravityParams()
+        p = params or PDGravityParams()
+        law = JointPDLaw(bandwidth=p.bandwidth, damping_ratio=p.damping_ratio, kp=p.kp, kd=p.kd)
+        super().__init__(robot, law=law, limit="clip", dt=dt)
+        self.params = p
 
-    def reset(
-        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
-    ) -> None:
-        """Tune on the inertia at the start configuration."""
-        p = self.params
-        J = self.inertia_diagonal(q)
-        w, z = p.bandwidth, p.damping_ratio
-        self.kp = self.gains("kp", p.kp) if p.kp is not None else J * w * w
-        self.kd = self.gains("kd", p.kd) if p.kd is not None else 2.0 * z * J * w
+    @property
+    def kp(self) -> np.ndarray:
+        """K_p per joint [N·m/rad] (after the reset)."""
+        return self.law.kp
 
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
-        """tau [N·m]."""
-        e, ed = self.errors(q, v, ref)
-        return self.clip(self.kp * e + self.kd * ed + self.gravity(q))
+    @property
+    def kd(self) -> np.ndarray:
+        """K_d per joint [N·m·s/rad] (after the reset)."""
+        return self.law.kd
 
     def describe(self) -> dict[str, Any]:
         """Gains used, for the result's metadata."""
@@ -89,6 +88,6 @@ register(
         parts={"shaping": "none", "observer": "none", "law": "pd-gravity", "governor": "off"},
         cls=PDGravityController, params=PDGravityParams,
         build=builder(PDGravityController, PDGravityParams), tune=_tune,
-        default_bandwidth=20.0, compiled="pd-gravity",
+        default_bandwidth=20.0, compiled="joint-space",
     )
 )  # fmt: skip

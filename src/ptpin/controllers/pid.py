@@ -14,12 +14,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from .._validation import check_real
+from ..feedback import PIDLaw
 from ..registry import NAN, ControllerSpec, builder, register, tuned_values
-from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .joint_space import JointSpaceController
 
 __all__ = ["PIDController", "PIDParams"]
 
@@ -38,42 +36,23 @@ class PIDParams:
         )
 
 
-class PIDController(JointSpaceBase):
-    """Independent-joint PID with back-calculation anti-windup."""
+class PIDController(JointSpaceController):
+    """Independent-joint PID with back-calculation anti-windup: the composition of no
+    observer, :class:`~ptpin.feedback.PIDLaw`, the torque itself and the clip."""
 
     def __init__(self, robot, params: PIDParams | None = None, *, dt: float = 1e-3) -> None:
-        super().__init__(robot, dt=dt)
-        self.params = params or PIDParams()
-
-    def reset(
-        self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample | None = None
-    ) -> None:
-        """Tune on the start inertia; the integral starts at the gravity load G(q0)."""
-        w = self.params.bandwidth
-        J = self.inertia_diagonal(q)
-        self.kd, self.kp, self.ki = 3 * J * w, 3 * J * w * w, J * w**3
-        self.t_track = np.sqrt((self.kp / self.ki) * (self.kd / self.kp))
-        self.integral = self.gravity(q).copy()  # bumpless start
-        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
-
-    def step(self, t: float, q: np.ndarray, v: np.ndarray, ref: ReferenceSample) -> np.ndarray:
-        """tau [N·m]."""
-        e, ed = self.errors(q, v, ref)
-        if self._prev is not None:
-            t0, e0, wind = self._prev
-            self.integral = self.integral + (t - t0) * (self.ki * e0 + wind)
-        raw = self.kp * e + self.integral + self.kd * ed
-        tau = self.clip(raw)
-        self._prev = (t, e, (tau - raw) / self.t_track)
-        return tau
+        p = params or PIDParams()
+        super().__init__(robot, law=PIDLaw(bandwidth=p.bandwidth), limit="clip", dt=dt)
+        self.params = p
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
+        law = self.law
         return {
             "type": "PIDController",
-            "kp": self.kp.tolist(),
-            "ki": self.ki.tolist(),
-            "kd": self.kd.tolist(),
+            "kp": law.kp.tolist(),
+            "ki": law.ki.tolist(),
+            "kd": law.kd.tolist(),
         }
 
 
@@ -94,6 +73,6 @@ register(
         parts={"shaping": "none", "observer": "none", "law": "pid", "governor": "off"},
         cls=PIDController, params=PIDParams, build=builder(PIDController, PIDParams),
         tune=_tune, default_bandwidth=15.0 * math.sqrt(3.0),  # omega_n of PIDParams()
-        compiled="pid",
+        compiled="joint-space",
     )
 )  # fmt: skip
