@@ -501,10 +501,11 @@ def _baseline_and_parts(name, robot):
         parts = dict(observer=NoObserverParams(), saturation="clip")
     elif name == "adrc-ff":
         baseline = ADRCFeedforwardController(robot, ComputedTorqueESOParams(bandwidth=20.0))
-        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale", law="pd-observer")
+        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale-closest",
+                     law="pd-observer")  # fmt: skip
     else:
         baseline = ComputedTorqueESOController(robot, ComputedTorqueESOParams(bandwidth=20.0))
-        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale")
+        parts = dict(observer=eso_from_bandwidth(20.0, 4.0), saturation="scale-closest")
     return baseline, make_controller("ptc", robot, **{"law": "pd", **common, **parts})
 
 
@@ -516,12 +517,6 @@ def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_nam
     with Coulomb friction)."""
     from ptpin.plant import SinusoidalDisturbance as Sine
 
-    if (name, robot_name) == ("adrc-ff", "xarm7"):
-        pytest.skip(
-            "differs from step 184: the effort limits' 'scale' fallback where the bias alone is "
-            "outside them (s < 0) is the bounded least squares in the baselines' EffortLimiter.fit "
-            "and the clipped torque in the prescribed-time controller (83 such steps here)"
-        )
     robot = ptpin.load_robot(robot_name)
     q_ref0 = start_configuration(robot)
     ref = default_reference(robot, q_start=q_ref0)

@@ -293,7 +293,7 @@ def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], 
     Where the governor's view of the path's speed, s = |v + (a - e3) / k_v|, passes
     v_bar = ``velocity_share`` x the limit, it cuts the acceleration by k_v (s - v_bar);
     the cut drives the relaxation zeta'' = -kd zeta' - kp zeta + cut
-    (:class:`~ptpin.arrival.SaturationRelaxation`, at omega_r = bandwidth / 5), run here
+    (:class:`~ptpin.arrival.SaturationRelaxation`, at omega_r = ``return_ratio`` x bandwidth), run here
     at the control step from zeta = 0 to T, then returning freely. One finding per joint:
     ``"velocity limit"`` (needed: the peak s; available: v_bar) where |zeta| before T
     passes (1 - ``barrier_hold``) eta_T (the error would leave eta_T + |delta|, the
@@ -302,7 +302,6 @@ def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], 
     ``"late arrival"`` note where it is above :data:`ARRIVED_SHARE` of eta_T from T on.
     Returns (findings, notes)."""
     from .arrival import SaturationRelaxation
-    from .governor import GovernorParams
 
     p, g, h = ctrl.params, ctrl.gains, ctrl.dt
     n = ctrl.robot.nv
@@ -318,7 +317,7 @@ def _governor(ctrl: Any, path: _Path, room: np.ndarray) -> tuple[list[Finding], 
         return np.stack([np.interp(fine, path.t, x[:, j]) for j in range(n)], axis=1)
 
     v_f, a_f = on_fine(path.v), on_fine(path.a - (0.0 if path.lag is None else path.lag))
-    w_r = GovernorParams().return_ratio * k_v  # the governor's own return pace
+    w_r = p.return_ratio * k_v  # the governor's own return pace
     relax = SaturationRelaxation(kp=w_r**2, kd=2.0 * w_r, shape=(n,))
     peak = np.zeros(n)
     for v_k, a_k in zip(v_f, a_f, strict=True):

@@ -61,7 +61,8 @@ _CODES = {
     "compensation": {"none": 0, "gravity": 1, "full": 2},
     "observer_init": {"zero": 0, "measured": 1},
     "variant": {"paper": 0, "blend": 1},
-    "saturation": {"scale": 0, "clip": 1},  # "closest" (bounded least squares): not for ptc
+    # "closest" (bounded least squares from the start): not for ptc
+    "saturation": {"scale": 0, "clip": 1, "scale-closest": 2},
     "law": {"barrier": 0, "pd": 1, "pd-observer": 2},  # the blend's feedback law (ptpin.feedback)
 }
 _OBSERVER_KINDS = {"sign": 0, "linear": 1, "eso": 2, "none": 3}  # PTESO after t_F, ESO, none

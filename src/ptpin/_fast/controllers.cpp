@@ -477,6 +477,7 @@ class PrescribedTime final : public Controller {
   std::vector<double> block;
   Model mc, mc0;  // with gravity; gravity-free (rnea at v = 0 gives M u)
   Data dc, dc0;
+  Limiter limiter;  // EffortLimiter on mc0's inertia (its armature kept equal to mc0's)
   JointMap joints;
   int n;
   int comp, obs;
@@ -489,16 +490,16 @@ class PrescribedTime final : public Controller {
   Relaxation zeta;  // blend: the governor's relaxation zeta and band
   Vec vr;           // blend: x_r'
   Vec law_e1, v_ref0;  // paper, at the start: x - x_r and x_r' (x - x_d, x_d' without the arrival)
-  Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, mu, bias, fric_tau, rhs,
+  Vec e1, eta, eta_dot, xi1, xi2, alpha1, u, u_cmd, u_obs, phi1, hit1, hit2, tau, tau_in, fric_tau, rhs,
       zero;
 
  public:
   PrescribedTime(const Model& m, const double* params)
-      : P{params, m.nv}, mc(m), mc0(util::gravity_free(m)), dc(mc), dc0(mc0), joints(m), n(m.nv),
-        arm(m.armature) {
+      : P{params, m.nv}, mc(m), mc0(util::gravity_free(m)), dc(mc), dc0(mc0), limiter(m), joints(m),
+        n(m.nv), arm(m.armature) {
     for (Vec* x : {&eta0, &z1, &z2, &z3, &lv, &lr, &alpha_prev, &u_prev, &u_law_prev, &phi_prev,
                    &vr, &law_e1, &v_ref0, &e1, &eta, &eta_dot, &xi1, &xi2,
-                   &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &mu, &bias, &fric_tau, &rhs})
+                   &alpha1, &u, &u_cmd, &u_obs, &phi1, &hit1, &hit2, &tau, &tau_in, &fric_tau, &rhs})
       x->setZero(n);
     zero = Vec::Zero(n);
     shaping.init(n);
@@ -525,7 +526,7 @@ class PrescribedTime final : public Controller {
     mc.armature = arm;
     if (fric && (!coulomb || coulomb_ff))  // constant sampled-data inertia M + h d, set once
       for (int j = 0; j < n; ++j) mc.armature[j] = arm[j] + P.dt() * P.friction_damping(j);
-    mc0.armature = mc.armature;
+    mc0.armature = limiter.m0.armature = mc.armature;
     c1 = P.obs_k1() * std::pow(P.obs_K(), 1.0 / 3.0);
     c2 = P.obs_k2() * std::pow(P.obs_K(), 2.0 / 3.0);
     c3 = P.obs_k3() * P.obs_K();
@@ -693,12 +694,13 @@ void PrescribedTime::torque(const Sample& s) {
     if (coulomb && !coulomb_ff)
       mc.armature[j] = arm[j] + P.dt() * (P.friction_damping(j) + P.friction_coulomb(j) / vs * (1.0 - th * th));
   }
-  if (coulomb && !coulomb_ff) mc0.armature = mc.armature;
+  if (coulomb && !coulomb_ff) mc0.armature = limiter.m0.armature = mc.armature;
   tau = util::algo::rnea(mc, dc, q, v, u_cmd);
   tau += fric_tau;
 }
 
-// EffortLimiter.scale with the observer's anti-windup (PrescribedTimeController._limit)
+// EffortLimiter.scale (or .fit for "scale-closest") with the observer's anti-windup
+// (PrescribedTimeController._limit)
 void PrescribedTime::limit(const Sample& s) {
   u_obs = u_cmd;
   if (!saturates) return;
@@ -712,24 +714,19 @@ void PrescribedTime::limit(const Sample& s) {
     u_obs = u_cmd + util::forward_dynamics(mc0, dc0, q, zero, rhs);
     return;
   }
-  mu = util::algo::rnea(mc0, dc0, q, zero, u_cmd);
-  bias = tau - mu;
-  double sc = INFINITY;
-  for (int j = 0; j < n; ++j) {
-    const double lim = P.effort_limit(j);
-    double room = INFINITY;
-    if (mu[j] > 0) room = (lim - bias[j]) / mu[j];
-    else if (mu[j] < 0) room = (-lim - bias[j]) / mu[j];
-    if (std::fabs(bias[j]) > lim) room = -1.0;  // b alone outside: no s >= 0 fits
-    sc = util::fmin(sc, room);
-  }
-  sc = util::fmin(sc, 1.0);
+  const bool closest = int(P.saturation()) == SAT_SCALE_CLOSEST;
+  if (closest) tau_in = tau;
+  const double sc = limiter.scale(q, u_cmd, tau, P.effort_limit());
   if (sc >= 0.0) {
-    tau = bias + sc * mu;
     u_obs = sc * u_cmd;
     return;
   }
-  for (int j = 0; j < n; ++j) tau[j] = clip(tau[j], P.effort_limit(j));  // keeps each joint's sign
+  if (closest) {  // EffortLimiter.fit, method "scale": no scale fits, the closest torque
+    tau = tau_in;
+    limiter.closest(q, u_obs, tau, P.effort_limit());
+    return;
+  }
+  // "scale": tau clipped joint by joint (Limiter::scale), which keeps each joint's sign
   if (comp == C_NONE) u_obs = util::forward_dynamics(mc0, dc0, q, zero, tau);
   else if (comp == C_GRAVITY) u_obs = util::forward_dynamics(mc, dc, q, zero, tau);
   else {
@@ -756,7 +753,7 @@ void PrescribedTime::internals(double* out) const {
 // PrescribedTimeController._start for the blend: delta's start errors, relaxation, band
 void PrescribedTime::start_blend(const Sample& s) {
   for (int j = 0; j < n; ++j) {
-    const double w_r = 0.2 * P.bandwidth(j);  // the relaxation's return, omega / 5
+    const double w_r = P.return_ratio() * P.bandwidth(j);  // the relaxation's return pace
     zeta.start(j, w_r, P.barrier_hold() * P.eta_T(j), P.position_lower(j), P.position_upper(j), P.eta_T(j));
     e1[j] = joints.error(s.q, s.qd, j);
     shaping.e0[j] = arrival ? e1[j] : 0.0;  // NoShaping: delta = 0

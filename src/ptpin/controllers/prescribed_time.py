@@ -115,6 +115,7 @@ from .base import Controller
 __all__ = [
     "COMPENSATIONS",
     "JOINT_PARAMETERS",
+    "SATURATIONS",
     "SHARED_PARAMETERS",
     "PrescribedTimeController",
     "PrescribedTimeParams",
@@ -123,6 +124,10 @@ __all__ = [
 
 #: Model compensation modes.
 COMPENSATIONS = ("none", "gravity", "full")
+#: How the effort limits are met (``PrescribedTimeParams.saturation``): the
+#: :class:`~ptpin.saturation.EffortLimiter` methods, and "scale-closest", which is
+#: EffortLimiter.fit with method "scale" (the fallback where no scale fits: the closest torque).
+SATURATIONS = (*EffortLimiter.METHODS, "scale-closest")
 #: Control laws: the paper's (3)-(22), or the prescribed-time blend (:mod:`ptpin.arrival`).
 VARIANTS = ("paper", "blend")
 _OBSERVER_INITS = ("zero", "measured")
@@ -227,9 +232,14 @@ class PrescribedTimeParams:
             the unlimited u would read the missing torque as a disturbance
             and wind up.
         saturation: How the limits are met (:class:`~ptpin.saturation.EffortLimiter`):
-            ``"scale"`` (u shortened as a whole), ``"closest"`` (the feasible
-            acceleration closest to u) or ``"clip"`` (tau clipped joint by
-            joint); ``None``: "clip" for the blend, "scale" for the paper.
+            ``"scale"`` (u shortened as a whole; where no scale fits, the bias
+            alone being outside the limits, tau clipped joint by joint),
+            ``"scale-closest"`` (scale, and where no scale fits the closest
+            torque, as :meth:`EffortLimiter.fit <ptpin.saturation.EffortLimiter.fit>`
+            does for method "scale": the ESO baselines' choice; one state, not
+            a batch), ``"closest"`` (the feasible acceleration closest to u) or
+            ``"clip"`` (tau clipped joint by joint); ``None``: "clip" for the
+            blend, "scale" for the paper.
             Measured on UR5 with effort limits near gravity (scenario
             effort-limited), paper variant: with "closest" the barrier's
             near-infinite demand on one joint takes all the torque and the arm
@@ -253,6 +263,9 @@ class PrescribedTimeParams:
             barrier then meets its own bound). A model far from
             the plant (SO-101 with 0.5 kg, ten times its wrist's inertia) otherwise
             drives the barrier into its clip, and the arm spins off.
+        return_ratio: Blend with the governor: omega_r / bandwidth, the pace at
+            which the relaxation zeta returns to zero, > 0
+            (:class:`~ptpin.governor.GovernorParams`, whose default it takes).
         arrival: The reference shaping part (:mod:`ptpin.shaping`): track the
             prescribed-time arrival blend (True) or x_d as given (False); ``None``:
             the variant's own (blend True, paper False). With the paper's laws the
@@ -303,9 +316,10 @@ class PrescribedTimeParams:
     barrier_margin: float = 1e-3
     friction_smoothing: float | None = None
     saturate: bool = True
-    saturation: Literal["closest", "scale", "clip"] | None = None
+    saturation: Literal["closest", "scale", "clip", "scale-closest"] | None = None
     velocity_share: float = 0.9
     barrier_hold: float = 0.5
+    return_ratio: float = GovernorParams.return_ratio
     arrival: bool | None = None
     governor: bool | None = None
     law: Literal["barrier", "pd", "pd-observer"] = "barrier"
@@ -340,8 +354,8 @@ class PrescribedTimeParams:
             raise UnknownNameError("compensation", str(self.compensation), COMPENSATIONS)
         if self.saturation is None:
             s(self, "saturation", "clip" if self.variant == "blend" else "scale")
-        if self.saturation not in EffortLimiter.METHODS:
-            raise UnknownNameError("saturation", str(self.saturation), EffortLimiter.METHODS)
+        if self.saturation not in SATURATIONS:
+            raise UnknownNameError("saturation", str(self.saturation), SATURATIONS)
         if self.observer_init not in _OBSERVER_INITS:
             raise UnknownNameError("observer_init", str(self.observer_init), _OBSERVER_INITS)
         if self.rho_max is not None:
@@ -355,6 +369,7 @@ class PrescribedTimeParams:
                 f"velocity_share must be in (0, 1] (a share of the velocity limit), got {self.velocity_share!r}"
             )
         s(self, "barrier_hold", check_barrier_hold(self.barrier_hold))
+        s(self, "return_ratio", check_real("return_ratio", self.return_ratio, gt=0))
         self._check_parts()
         if self.friction_smoothing is None:
             s(self, "friction_smoothing", SMOOTHING if self.variant == "blend" else 0.1)
@@ -750,7 +765,13 @@ class PrescribedTimeController(Controller):
         self._dyn = Dynamics(model, batch=batch, num_threads=num_threads)
         self._dyn0 = Dynamics(model, batch=batch, gravity=False, num_threads=num_threads)
         self._zero_v = self._dyn.zero
-        self._limiter = EffortLimiter(robot, p.saturation, inertia=self._dyn0)
+        if p.saturation == "scale-closest" and batch is not None:
+            raise ConfigurationError(
+                'saturation "scale-closest" works on one state (its fallback is "closest"); '
+                'use "scale" for a batch'
+            )
+        method = "scale" if p.saturation == "scale-closest" else p.saturation  # its fit: SATURATIONS
+        self._limiter = EffortLimiter(robot, method, inertia=self._dyn0)
         self._saturate = p.saturate and self._limiter.active
 
     # ---- public read-only views ---------------------------------------------
@@ -884,7 +905,10 @@ class PrescribedTimeController(Controller):
                 eta_T=g["eta_T"], margin=p.barrier_margin,
             )  # fmt: skip
         if p.governor:
-            gov = GovernorParams(velocity_share=p.velocity_share, barrier_hold=p.barrier_hold)
+            gov = GovernorParams(
+                velocity_share=p.velocity_share, barrier_hold=p.barrier_hold,
+                return_ratio=p.return_ratio,
+            )  # fmt: skip
             self.governor = LimitGovernor(
                 gov, self.shape, bandwidth=g["bandwidth"], eta_T=g["eta_T"],
                 position_limits=self.robot.position_limits, velocity_limit=self.robot.velocity_limit,
@@ -1029,7 +1053,7 @@ class PrescribedTimeController(Controller):
         """(torque inside the effort limits, the u it realises) when saturating."""
         if not (self._saturate and self._limiter.exceeded(tau)):
             return tau, u
-        if self._limiter.method != "scale":
+        if self.params.saturation != "scale":  # "scale-closest" too: EffortLimiter.fit
             return self._limiter.fit(q, u, tau)
         tau, s = self._limiter.scale(q, u, tau)
         u_obs = s * u
@@ -1124,6 +1148,7 @@ class PrescribedTimeController(Controller):
             "saturation": p.saturation,
             "velocity_share": p.velocity_share,
             "barrier_hold": p.barrier_hold,
+            "return_ratio": p.return_ratio,
             "dt": self.dt,
         }
 
