@@ -514,7 +514,10 @@ def _baseline_and_parts(name, robot):
 def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_name):
     """computed-torque = (none, no observer, PD, off), computed-torque-eso = (none, ESO at
     k_o omega, PD, off): the same torques as their own classes to 1e-9 (xarm7, planar_2dof
-    with Coulomb friction)."""
+    with Coulomb friction). The ESO laws fit their torques as EffortLimiter.fit("scale")
+    does, which is saturation "scale-closest": adrc-ff on xarm7 meets states where no scale
+    fits (the bias alone outside the limits), from step 184 on, and there takes the closest
+    torque, whose acceleration is no multiple s u of the law's."""
     from ptpin.plant import SinusoidalDisturbance as Sine
 
     robot = ptpin.load_robot(robot_name)
@@ -530,6 +533,64 @@ def test_the_model_based_baselines_are_compositions_of_the_parts(name, robot_nam
     np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
     if "z3" in a.internals:
         np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
+    if (name, robot_name) == ("adrc-ff", "xarm7"):
+        u, ua = b.internals["u"], b.internals["u_applied"]
+        s = np.sum(u * ua, axis=1) / np.sum(u * u, axis=1)
+        off = np.linalg.norm(ua - s[:, None] * u, axis=1) > 1e-6 * np.linalg.norm(u, axis=1)
+        assert off.sum() > 80 and np.argmax(off) == 184
+
+
+def test_scale_closest_takes_the_closest_torque_where_the_bias_alone_is_outside_the_limits():
+    """Gravity compensation, joint 0 limited to half its gravity torque: no s >= 0 fits.
+    "scale-closest" gives the bounded least squares argmin ||M^-1 (tau - G) - u|| (checked
+    by scipy's trust-region solver, not the BVLS the limiter uses) and its acceleration;
+    "scale" (ptc-paper's default) keeps the torque clipped joint by joint."""
+    import pinocchio as pin
+    from scipy.optimize import lsq_linear
+
+    from ptpin.model_error import with_effort_limits
+
+    base = ptpin.load_robot("planar_2dof")
+    q_ref0 = start_configuration(base)
+    s0 = default_reference(base, q_start=q_ref0)(0.0)
+    q0, v0 = initial_configuration(base, q_ref0, 0.05), np.zeros(2)
+    m = base.model
+    d = m.createData()
+    G = pin.rnea(m, d, q0, v0, v0)
+    robot = with_effort_limits(base, [0.5 * abs(G[0]), 2.0 * abs(G[1])])
+    lim = robot.effort_limit
+    assert abs(G[0]) > lim[0]  # the bias alone is outside
+    M = pin.crba(m, d, q0)
+    Minv = np.linalg.inv(np.triu(M) + np.triu(M, 1).T)
+    out = {}
+    for sat in ("scale-closest", "scale"):
+        p = ptpin.PrescribedTimeParams(variant="blend", law="pd", arrival=False, governor=False,
+                                       compensation="gravity", saturation=sat, bandwidth=10.0)  # fmt: skip
+        c = ptpin.PrescribedTimeController(robot, p)
+        c.reset(0.0, q0, v0, ref=s0)
+        out[sat] = (c.step(0.0, q0, v0, s0), c.report())
+    tau, rep = out["scale-closest"]
+    u = rep["u"]
+    want = lsq_linear(Minv, u + Minv @ G, bounds=(-lim, lim), method="trf", tol=1e-14).x
+    np.testing.assert_allclose(tau, want, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(rep["u_applied"], Minv @ (tau - G), rtol=1e-12)
+    clipped = np.clip(G + np.linalg.solve(Minv, u), -lim, lim)
+    np.testing.assert_allclose(out["scale"][0], clipped, rtol=1e-12)
+    assert np.max(np.abs(tau - clipped)) > 0.5  # N·m: the two fallbacks differ here
+    miss = lambda t: np.linalg.norm(Minv @ (t - G) - u)  # noqa: E731
+    assert miss(tau) < 0.5 * miss(clipped)
+
+
+def test_saturation_names_and_scale_closest_batches_are_refused_by_name():
+    with pytest.raises(
+        ptpin.UnknownNameError,
+        match=r"unknown saturation 'scale_closest'; valid: closest, scale, clip, scale-closest",
+    ):
+        ptpin.PrescribedTimeParams(saturation="scale_closest")
+    robot = ptpin.load_robot("planar_2dof")
+    p = ptpin.PrescribedTimeParams(saturation="scale-closest")
+    with pytest.raises(ptpin.ConfigurationError, match='"scale-closest" works on one state'):
+        ptpin.PrescribedTimeController(robot, p, batch=2)
 
 
 def test_without_the_hold_the_governor_relaxes_only_on_what_the_limits_cut():
@@ -563,6 +624,43 @@ def test_ptc_without_the_hold_runs_compiled_as_in_python_and_its_barrier_meets_t
         np.testing.assert_allclose(runs[0].tau_cmd, runs[1].tau_cmd, rtol=0, atol=1e-9)
         relax[hold] = np.max(np.abs(runs[0].internals["eta_relaxation"]))
     assert relax[0.5] > 1e-3 and relax[math.inf] < 1e-15  # rounding of u_applied - u
+
+
+def test_ptc_return_ratio_sets_the_relaxations_return_compiled_as_in_python():
+    """Effort limits a little above gravity and a 0.3 rad start error to make up in T = 0.15 s:
+    the limits cut and zeta relaxes. Its return pace omega_r = return_ratio x bandwidth is
+    the parameter's (1.0 against the default 0.2) in both loops: compiled = Python to 1e-9,
+    and the relaxation differs from the default's by tenths of a radian."""
+    from ptpin._fast.controller_layouts import pack_controller
+    from ptpin.model_error import gravity_effort_limits, with_effort_limits
+
+    base = ptpin.load_robot("planar_2dof")
+    qs = start_configuration(base)
+    ref = default_reference(base, q_start=qs)
+    robot = with_effort_limits(base, gravity_effort_limits(base, ref, 0.5, 0.2))
+    q0 = initial_configuration(robot, qs, 0.3)
+    relax = {}
+    for ratio in (0.2, 1.0):
+        runs = []
+        for backend in ("compiled", "python"):
+            c = make_controller("ptc", robot, dt=1e-3, T=0.15, return_ratio=ratio)
+            assert c.params.return_ratio == ratio
+            runs.append(ptpin.Simulator(robot, dt=1e-3, backend=backend).run(c, ref, 0.6, q0=q0))
+        np.testing.assert_allclose(runs[0].tau_cmd, runs[1].tau_cmd, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(
+            runs[0].internals["eta_relaxation"], runs[1].internals["eta_relaxation"], atol=1e-9
+        )
+        assert runs[0].saturated.any()
+        relax[ratio] = runs[0].internals["eta_relaxation"]
+        packed = pack_controller(c)
+        assert packed.layout.unpack(packed.params, robot.nv)["return_ratio"] == ratio
+    assert min(np.max(relax[0.2]), np.max(relax[1.0])) > 0.1
+    assert np.max(np.abs(relax[1.0] - relax[0.2])) > 0.1
+
+
+def test_return_ratio_outside_its_range_is_refused_by_name():
+    with pytest.raises(ptpin.ConfigurationError, match=r"return_ratio must be finite and > 0"):
+        ptpin.PrescribedTimeParams(return_ratio=0.0)
 
 
 @pytest.mark.parametrize("bad", [0.0, 1.0, -math.inf, math.nan, "half"])

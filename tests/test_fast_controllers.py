@@ -228,6 +228,26 @@ def test_ptc_composition_parts_equal_python(parts):
 
 
 @pytest.mark.parametrize(
+    "parts",
+    [{"variant": "paper"}, {"variant": "blend", "law": "pd", "governor": False,
+                            "friction_at_reference": False}],
+    ids=["paper", "blend-pd"],
+)  # fmt: skip
+def test_ptc_scale_closest_equals_python_where_no_scale_fits(parts):
+    """saturation "scale-closest" on xArm7 (full compensation, dry friction): where the bias
+    alone is outside the limits (wild states), the closest torque, whose acceleration is no
+    multiple s u of the law's (the governor off, so u is what was asked)."""
+    arm = ptpin.load_robot("xarm7")
+    make = _ptc(arm, saturation="scale-closest", **parts)
+    assert make().params.compensation == "full"
+    _, ints = _compare(make, arm, _ref(arm), t0=0.1, wild=range(30, 600, 13))
+    u, ua = ints["u"], ints["u_applied"]
+    s = np.sum(u * ua, axis=1) / np.sum(u * u, axis=1)
+    off = np.linalg.norm(ua - s[:, None] * u, axis=1) > 1e-6 * np.linalg.norm(u, axis=1)
+    assert off.sum() > 10, "no step where no scale fits"
+
+
+@pytest.mark.parametrize(
     ("arrival", "governor", "law"), [(True, True, "barrier"), (False, False, "pd")]
 )
 def test_ptc_blend_runs_an_asked_for_pteso_compiled_as_python(arrival, governor, law):

@@ -770,7 +770,8 @@ class PrescribedTimeController(Controller):
                 'saturation "scale-closest" works on one state (its fallback is "closest"); '
                 'use "scale" for a batch'
             )
-        method = "scale" if p.saturation == "scale-closest" else p.saturation  # its fit: SATURATIONS
+        # "scale-closest" is the limiter's "scale", its fit (SATURATIONS)
+        method = "scale" if p.saturation == "scale-closest" else p.saturation
         self._limiter = EffortLimiter(robot, method, inertia=self._dyn0)
         self._saturate = p.saturate and self._limiter.active
 
