@@ -96,7 +96,9 @@ def test_every_dispatch_code_is_in_the_generated_header_with_its_value():
         "Law": {f"LAW_{k.upper().replace('-', '_')}": v for k, v in cl._CODES["law"].items()},
         "Variant": {f"V_{k.upper()}": v for k, v in cl._CODES["variant"].items()},
         "ObserverInit": {f"INIT_{k.upper()}": v for k, v in cl._CODES["observer_init"].items()},
-        "Saturation": {f"SAT_{k.upper()}": v for k, v in cl._CODES["saturation"].items()},
+        "Saturation": {
+            f"SAT_{k.upper().replace('-', '_')}": v for k, v in cl._CODES["saturation"].items()
+        },
         "AdrcInertia": {f"INERTIA_{k.upper()}": v for k, v in cl._ADRC_INERTIA.items()},
         "Feedback": {f"FEEDBACK_{k.upper()}": v for k, v in cl._FEEDBACK.items()},
         "PtcInternal": {f"I_{k.upper()}": i for i, k in enumerate(cl.INTERNALS["ptc"])}
