@@ -97,7 +97,9 @@ def test_every_dispatch_code_is_in_the_generated_header_with_its_value():
         "Law": {f"LAW_{k.upper().replace('-', '_')}": v for k, v in cl._CODES["law"].items()},
         "Variant": {f"V_{k.upper()}": v for k, v in cl._CODES["variant"].items()},
         "ObserverInit": {f"INIT_{k.upper()}": v for k, v in cl._CODES["observer_init"].items()},
-        "Saturation": {f"SAT_{k.upper()}": v for k, v in cl._CODES["saturation"].items()},
+        "Saturation": {
+            f"SAT_{k.upper().replace('-', '_')}": v for k, v in cl._CODES["saturation"].items()
+        },
         "JointSpaceLaw": {f"JL_{k.upper().replace('-', '_')}": v for k, v in cl._JS_LAWS.items()},
         "Actuation": {f"ACT_{k.upper().replace('-', '_')}": i for i, k in enumerate(ACTUATIONS)},
         "JointSpaceObserver": {f"JO_{k.upper()}": v for k, v in cl._JS_OBSERVERS.items()},

@@ -23,8 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import numpy as np
-
 from .._validation import check_real
 from ..errors import ConfigurationError, UnknownNameError
 from ..feedback import PDLaw

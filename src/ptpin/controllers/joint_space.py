@@ -110,7 +110,10 @@ class JointSpaceController(JointSpaceBase):
         self._last: dict[str, np.ndarray] = {}
 
     def _check(self, law: Any, observer: Any, actuation: str, limit: str, torque_law: bool) -> None:
-        for name, value, allowed in (("actuation", actuation, ACTUATIONS), ("limit", limit, LIMITS)):
+        for name, value, allowed in (
+            ("actuation", actuation, ACTUATIONS),
+            ("limit", limit, LIMITS),
+        ):
             if value not in allowed:
                 raise UnknownNameError(name, str(value), allowed)
         if not callable(getattr(law, "command", None)):
