@@ -56,7 +56,7 @@ def test_pid_back_calculation_keeps_the_integral_near_the_limit():
     push = lambda t, q, v: np.array([80.0 if t < 2.0 else 0.0])  # noqa: E731  more than the motor can hold
     res = ptpin.Simulator(robot, integrator="rk4").run(ctrl, ref, 5.0, q0=[0.3], disturbance=push)
     assert res.saturated[res.t < 2.0].mean() > 0.5
-    assert np.max(np.abs(ctrl.integral)) < 2 * 50.0
+    assert np.max(np.abs(ctrl.law.integral)) < 2 * 50.0  # the PID law keeps the state
     assert abs(res.error[-1, 0]) < 1e-2  # recovers once the push stops
 
 

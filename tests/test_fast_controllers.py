@@ -316,6 +316,38 @@ def test_baseline_options_equal_python(params):
     _compare(_baseline(cls, robot, params), robot, _ref(robot), n_steps=200, wild=range(20, 200, 9))
 
 
+@pytest.mark.parametrize(
+    ("law", "observer", "actuation", "limit"),
+    [
+        ("pd", LinearESOParams(bandwidth=80.0, start_bandwidth=200.0), "inverse-dynamics", "clip"),
+        ("pd-observer", LinearESOParams(bandwidth=80.0), "inverse-dynamics", "closest"),
+        ("pd", NoObserverParams(), "inertia", "scale-closest"),
+        ("pd-observer", LinearESOParams(bandwidth=60.0), "inertia-diagonal", "none"),
+    ],
+    ids=["eso-start-clip", "pd-observer-closest", "inertia-scale-closest", "diagonal-unlimited"],
+)
+def test_a_users_joint_space_composition_equals_python(law, observer, actuation, limit):
+    """Compositions no baseline has, through the effort limits: compiled = Python to 1e-9."""
+    from ptpin.controllers.joint_space import JointSpaceController
+    from ptpin.feedback import PDLaw
+
+    robot = ptpin.load_robot("xarm7")
+    feedback = "observer" if law == "pd-observer" else "measured"
+
+    def make():
+        return JointSpaceController(
+            robot, law=PDLaw(kp=np.linspace(300.0, 500.0, robot.nv), kd=40.0, feedback=feedback),
+            observer=observer, actuation=actuation, limit=limit,
+        )  # fmt: skip
+
+    assert cl.pack_controller(make()).name == "joint-space"
+    tau, ints = _compare(make, robot, _ref(robot), n_steps=250, wild=range(20, 250, 7))
+    if limit != "none":
+        assert np.any(np.abs(tau) >= robot.effort_limit * (1 - 1e-9)), "no state hit the limits"
+    if "u_applied" in ints and limit != "none":
+        assert np.any(ints["u_applied"] != ints["u"]), "no step was effort-limited"
+
+
 # ---------------------------------------------------------------- batch
 def test_batch_ptc_packs_one_block_per_item_each_equal_to_the_python_batch():
     robot = ptpin.load_robot("panda")

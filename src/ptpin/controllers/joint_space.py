@@ -101,8 +101,8 @@ class JointSpaceController(JointSpaceBase):
             actuation = getattr(law, "actuation", "inverse-dynamics")
         self._check(law, observer, actuation, limit, torque_law)
         self.actuation, self.limit = actuation, limit
-        self.friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
-        self.compensates_friction = bool(friction) and self.friction.active
+        self._friction = JointFriction(damping=robot.damping, coulomb=robot.friction, smoothing=0.1)
+        self.compensates_friction = bool(friction) and self._friction.active
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
         method = {"scale-closest": "scale", "closest": "closest"}.get(limit, "closest")
         self._limiter = EffortLimiter(robot, method)
@@ -150,6 +150,12 @@ class JointSpaceController(JointSpaceBase):
                 f"control step dt={self.dt} s cannot resolve the ESO bandwidth {w_o:g} rad/s: "
                 f"need dt < {2 / w_o:.3g} s (or a lower bandwidth)"
             )
+
+    @property
+    def friction(self) -> JointFriction:
+        """The friction model of the URDF (damping and Coulomb friction, smoothing
+        0.1 rad/s; read-only), compensated where ``compensates_friction``."""
+        return self._friction
 
     # ---- the parts -------------------------------------------------------------
     @property

@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from .._validation import check_real
 from ..feedback import PIDLaw
 from ..registry import NAN, ControllerSpec, builder, register, tuned_values
@@ -44,6 +46,21 @@ class PIDController(JointSpaceController):
         p = params or PIDParams()
         super().__init__(robot, law=PIDLaw(bandwidth=p.bandwidth), limit="clip", dt=dt)
         self.params = p
+
+    @property
+    def kp(self) -> np.ndarray:
+        """K_p per joint [N·m/rad] (after the reset)."""
+        return self.law.kp
+
+    @property
+    def ki(self) -> np.ndarray:
+        """K_i per joint [N·m/(rad·s)] (after the reset)."""
+        return self.law.ki
+
+    @property
+    def kd(self) -> np.ndarray:
+        """K_d per joint [N·m·s/rad] (after the reset)."""
+        return self.law.kd
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
