@@ -127,9 +127,9 @@ def test_a_composition_no_baseline_has_runs_compiled_and_tracks():
 def test_bad_compositions_are_refused_by_name():
     robot = ptpin.load_robot("planar_2dof")
     pd = PDLaw(kp=1.0, kd=1.0)
-    with pytest.raises(UnknownNameError, match="actuation.*inverse-dynamics.*inertia"):
+    with pytest.raises(UnknownNameError, match=r"actuation.*inverse-dynamics.*inertia"):
         JointSpaceController(robot, law=pd, actuation="rnea")
-    with pytest.raises(UnknownNameError, match="limit.*clip.*scale-closest.*closest"):
+    with pytest.raises(UnknownNameError, match=r"limit.*clip.*scale-closest.*closest"):
         JointSpaceController(robot, law=pd, limit="scale")
     with pytest.raises(ConfigurationError, match="observer needs a law commanding an acceleration"):
         JointSpaceController(robot, law=PIDLaw(bandwidth=5.0), observer=LinearESOParams())
