@@ -1,5 +1,8 @@
-// The compiled twins of ptpin's built-in controllers (ptpin/controllers/*.py), step by
-// step the same arithmetic, behind the interface of controller.hpp. Parameters arrive
+// The compiled twins of ptpin's built-in compositions, step by step the same arithmetic,
+// behind the interface of controller.hpp: JointSpace (ptpin/controllers/joint_space.py,
+// every joint-space baseline, its parts chosen by codes of its block), PrescribedTime
+// (ptpin/controllers/prescribed_time.py) and Composed (the arrival and the governor
+// around either). Parameters arrive
 // as one block of the kind's layout (ptpin/_fast/controller_layouts.py, read through
 // the generated views of ptpin_layout.hpp). tests/test_fast_controllers.py feeds each
 // Python controller and its twin the same states and compares torque and internals.

@@ -16,6 +16,7 @@ from .computed_torque_eso import (
     ComputedTorqueESOController,
     ComputedTorqueESOParams,
 )
+from .joint_space import JointSpaceController
 from .pd_gravity import PDGravityController, PDGravityParams
 from .pid import PIDController, PIDParams
 from .prescribed_time import COMPENSATIONS, PrescribedTimeController, PrescribedTimeParams
@@ -30,6 +31,7 @@ __all__ = [
     "ComputedTorqueESOParams",
     "ComputedTorqueParams",
     "Controller",
+    "JointSpaceController",
     "PDGravityController",
     "PDGravityParams",
     "PIDController",

@@ -47,7 +47,7 @@ from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams, NoObserverParams
 from ..saturation import EffortLimiter
 from ..trajectories import ReferenceSample
-from ._joint_space import JointSpaceBase
+from .base import Controller
 
 __all__ = ["ACTUATIONS", "LIMITS", "JointSpaceController"]
 
@@ -59,7 +59,7 @@ _TORQUE_ACTUATIONS = ("gravity", "torque")
 _OBSERVERS = (NoObserverParams, LinearESOParams)
 
 
-class JointSpaceController(JointSpaceBase):
+class JointSpaceController(Controller):
     """Observer, feedback law, actuation and effort limit, composed (module doc).
 
     Args:
@@ -93,7 +93,12 @@ class JointSpaceController(JointSpaceBase):
         friction: bool = True,
         dt: float = 1e-3,
     ) -> None:
-        super().__init__(robot, dt=dt)
+        robot.require_one_dof()
+        self.robot, self.n = robot, robot.nv
+        self.dt = self.control_dt = float(dt)
+        self.model = robot.model.copy()  # its armature follows M + h D (module doc, 3)
+        self.data = self.model.createData()
+        self.effort = robot.effort_limit
         self.law = law
         self.observer_params = observer = observer or NoObserverParams()
         torque_law = getattr(law, "output", None) == "torque"
@@ -167,6 +172,18 @@ class JointSpaceController(JointSpaceBase):
             "actuation": self.actuation,
             "limit": self.limit,
         }
+
+    def inertia_diagonal(self, q: np.ndarray) -> np.ndarray:
+        """diag M(q) [kg·m²], the per-joint inertia a joint-level tuning uses."""
+        return np.diag(pin.crba(self.model, self.data, q)).copy()
+
+    def gravity(self, q: np.ndarray) -> np.ndarray:
+        """G(q) [N·m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, q)
+
+    def clip(self, tau: np.ndarray) -> np.ndarray:
+        """tau clipped to the URDF effort limits [N·m]."""
+        return np.clip(tau, -self.effort, self.effort)
 
     # ---- simulator interface ---------------------------------------------------
     def reset(
