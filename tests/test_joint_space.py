@@ -151,3 +151,76 @@ def test_bad_compositions_are_refused_by_name():
     assert set(ACTUATIONS) >= {"inverse-dynamics", "inertia", "gravity", "torque"}
     assert "none" in LIMITS
     assert JointSpaceController(robot, law=pd, observer=NoObserverParams()).reports is False
+
+
+_USER_FILE = '''
+"""Computed torque + ESO with the closest-torque limit: a controller in one file."""
+from ptpin.controllers import ComputedTorqueESOParams, JointSpaceController
+from ptpin.feedback import PDLaw
+from ptpin.observer import LinearESOParams
+from ptpin.registry import ControllerSpec, builder, register, tuned_values
+
+
+class ClosestESO(JointSpaceController):
+    def __init__(self, robot, params=None, *, dt=1e-3):
+        p = params or ComputedTorqueESOParams()
+        w = p.bandwidth
+        self.params = p
+        super().__init__(robot, law=PDLaw(kp=w**2, kd=2 * p.damping_ratio * w),
+                         observer=LinearESOParams(bandwidth=p.observer_bandwidth),
+                         limit="closest", dt=dt)
+
+
+def _tune(robot, omega, dt, k_o, zeta):
+    p = ComputedTorqueESOParams(bandwidth=omega, damping_ratio=zeta, observer_ratio=k_o)
+    return ClosestESO(robot, p, dt=dt), tuned_values(omega, zeta, k_o, omega**2, 2 * zeta * omega)
+
+
+register(ControllerSpec(
+    name="closest-eso", rank=50, summary="computed torque + ESO, the closest torque",
+    parts={"shaping": "none", "observer": "eso", "law": "pd", "governor": "off"},
+    cls=ClosestESO, params=ComputedTorqueESOParams,
+    build=builder(ClosestESO, ComputedTorqueESOParams), tune=_tune,
+    default_bandwidth=20.0, compiled="joint-space",
+))
+'''
+
+
+def test_a_controller_is_one_file_and_every_front_door_reads_its_declaration(tmp_path):
+    """One declaration (issue 21, point 4), registered after ``import ptpin``: built by
+    name, tuned to a bandwidth, compiled without C++ of its own, compared, and on the
+    CLI's list; it leaves the registry after the test."""
+    import importlib.util
+
+    from ptpin import comparison, fast, matching, registry
+    from ptpin.cli import _build_parser
+
+    path = tmp_path / "closest_eso.py"
+    path.write_text(_USER_FILE)
+    mod_spec = importlib.util.spec_from_file_location("closest_eso", path)
+    module = importlib.util.module_from_spec(mod_spec)
+    try:
+        mod_spec.loader.exec_module(module)
+        robot = ptpin.load_robot("planar_2dof")
+        assert "closest-eso" in registry.names()
+        ctrl = make_controller("closest-eso", robot, bandwidth=30.0)
+        assert type(ctrl) is module.ClosestESO and ctrl.limit == "closest"
+        tuned, values = matching.tune("closest-eso", robot, 40.0)
+        assert tuned.law.kp == 1600.0 and values["kd"] == 80.0
+        if fast.available():
+            from ptpin._fast import controller_layouts as cl
+
+            assert cl.pack_controller(ctrl).name == "joint-space"
+        ev = comparison.compare(robot, comparison.CompareParams(
+            controllers=("closest-eso", "computed-torque-eso"), scenarios=("nominal",),
+            seeds=1, duration=1.3, workers=1))  # fmt: skip
+        rows = {r["controller"]: r for r in comparison.csv_rows(ev)}
+        assert set(rows) == {"closest-eso", "computed-torque-eso"}
+        # nothing saturates in nominal: the two limits never act, the loops are one
+        assert rows["closest-eso"]["rms_e1_after_T_median"] == pytest.approx(
+            rows["computed-torque-eso"]["rms_e1_after_T_median"], rel=1e-9)  # fmt: skip
+        args = _build_parser().parse_args(["track", "--controller", "closest-eso"])
+        assert args.controller == "closest-eso"
+    finally:
+        registry._REGISTRY.pop("closest-eso", None)
+    assert "closest-eso" not in registry.names()

@@ -987,7 +987,7 @@ def _add_track(sub: Any) -> None:
 
 def _track_run_options(t: argparse.ArgumentParser) -> None:
     """What ``ptpin track`` runs: robot, trajectory, controller, durations, disturbance."""
-    from .tracking import CONTROLLERS
+    from .registry import names
 
     t.add_argument("--robot", default="panda", help="robot name (ptpin robots) or URDF path")
     t.add_argument(
@@ -1009,7 +1009,7 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
     t.add_argument(
         "--controller",
         default="ptc",
-        choices=CONTROLLERS,
+        choices=names(),
         type=_controller_name,
         help="controller (default ptc)",
     )
@@ -1051,10 +1051,10 @@ def _track_run_options(t: argparse.ArgumentParser) -> None:
 def _controller_name(text: str) -> str:
     """--controller's value, or argparse's error with the valid names and "did you mean"."""
     from .errors import UnknownNameError
-    from .tracking import CONTROLLERS
+    from .registry import names
 
-    if text not in CONTROLLERS:
-        raise argparse.ArgumentTypeError(str(UnknownNameError("controller", text, CONTROLLERS)))
+    if text not in names():
+        raise argparse.ArgumentTypeError(str(UnknownNameError("controller", text, names())))
     return text
 
 
@@ -1183,7 +1183,7 @@ def _add_sweep(sub: Any) -> None:
 
 def _compare_options(c: argparse.ArgumentParser) -> None:
     """The options of ``ptpin compare`` (:class:`ptpin.comparison.CompareParams`)."""
-    from .evaluation import CONTROLLERS
+    from .registry import names
     from .scenarios import PROTOCOL_SCENARIOS
 
     c.add_argument("--robot", default="panda", help="robot name or URDF path")
@@ -1211,7 +1211,7 @@ def _compare_options(c: argparse.ArgumentParser) -> None:
         "runs, each bisection step runs this many, but match a median the table does not show)",
     )
     c.add_argument(
-        "--controllers", default=None, help=f"comma-separated subset of {','.join(CONTROLLERS)}"
+        "--controllers", default=None, help=f"comma-separated subset of {','.join(names())}"
     )
     c.add_argument(
         "--scenarios",

@@ -160,7 +160,7 @@ class CompareParams:
     ablation: bool = False
 
     def __post_init__(self) -> None:
-        from .evaluation import CONTROLLERS
+        from .registry import names
 
         s = object.__setattr__
         if self.match not in MATCHES:
@@ -187,8 +187,8 @@ class CompareParams:
             if not self.controllers:
                 raise ConfigurationError("controllers: give at least one name, got none")
             for c in self.controllers:
-                if c not in CONTROLLERS:
-                    raise UnknownNameError("controller", c, CONTROLLERS)
+                if c not in names():
+                    raise UnknownNameError("controller", c, names())
         _check_count("seeds", self.seeds)
         if self.workers is not None:
             _check_count("workers", self.workers)
@@ -258,10 +258,11 @@ def compare(
     Returns:
         The :class:`~ptpin.evaluation.Evaluation` (rows, per-run records, tuned values).
     """
-    from .evaluation import CONTROLLERS, evaluate
+    from .evaluation import evaluate
+    from .registry import names
 
     p = CompareParams() if params is None else params
-    controllers, extra, ablation = p.controllers or CONTROLLERS, {}, {}
+    controllers, extra, ablation = p.controllers or names(), {}, {}
     if p.ablation:
         from . import ablation as abl
         from .tuning import default_bandwidth

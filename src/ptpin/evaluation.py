@@ -63,7 +63,7 @@ import numpy as np
 
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
 from .matching import TUNABLE, linearised_values, match_peak_torque, saturation_note, tune
-from .registry import specs
+from .registry import names, specs
 from .robot import Robot
 from .scenarios import SCENARIOS, Scenario, get_scenario
 from .scores import EVALUATION_METRICS, row, score_result
@@ -638,8 +638,8 @@ def _check(
     if match_seeds is None:
         match_seeds = len(seeds)
     for c in controllers:
-        if c not in CONTROLLERS and c not in compositions:
-            raise UnknownNameError("controller", c, (*CONTROLLERS, *compositions))
+        if c not in names() and c not in compositions:
+            raise UnknownNameError("controller", c, (*names(), *compositions))
     if match not in MATCHES:
         raise UnknownNameError("match", match, MATCHES)
     if not controllers or not scenarios or not seeds:
@@ -660,7 +660,7 @@ def _check(
 
 def evaluate(
     robot: Robot,
-    controllers: Sequence[str] = CONTROLLERS,
+    controllers: Sequence[str] | None = None,
     scenarios: Sequence[Scenario] = SCENARIOS,
     seeds: Sequence[int] = tuple(range(10)),
     *,
@@ -685,7 +685,8 @@ def evaluate(
 
     Args:
         robot: The robot.
-        controllers: Names from :data:`CONTROLLERS`.
+        controllers: Names of declared controllers (:func:`ptpin.registry.names`); ``None``:
+            every one.
         scenarios: :class:`~ptpin.scenarios.Scenario` objects.
         seeds: Seeds (integers >= 0), the same for every controller.
         match: ``"bandwidth"``, ``"peak-torque"`` or ``"none"``.
@@ -725,6 +726,7 @@ def evaluate(
     from .tuning import default_bandwidth
 
     compositions = dict(compositions or {})
+    controllers = names() if controllers is None else tuple(controllers)
     match_seeds = _check(
         controllers, scenarios, seeds, (match, reference, match_seeds), compositions
     )

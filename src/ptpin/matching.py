@@ -50,7 +50,7 @@ import numpy as np
 from ._validation import check_real
 from .controllers import pid as _pid
 from .errors import ConfigurationError, SimulationDivergedError, UnknownNameError
-from .registry import linearised_values, spec
+from .registry import linearised_values, names, spec
 from .robot import Robot
 from .tracking import CONTROLLERS
 
@@ -103,8 +103,8 @@ def tune(
     omega = check_real("bandwidth", bandwidth, gt=0, unit="rad/s")
     k_o = check_real("k_o", k_o, gt=0)
     zeta = check_real("zeta", zeta, gt=0)
-    if name not in TUNABLE:
-        raise UnknownNameError("controller", name, TUNABLE)
+    if name not in names():
+        raise UnknownNameError("controller", name, names())
     ctrl, values = spec(name).tune(robot, omega, float(dt), k_o, zeta)
     return ctrl, {**values, "asked": omega}
 

@@ -41,7 +41,8 @@ __all__ = [
 ]
 
 #: Controllers by name (:mod:`ptpin.registry`, in rank order): the prescribed-time one in two
-#: compositions and the baselines.
+#: compositions and the baselines, as declared when ptpin was imported. The front doors read
+#: the registry itself (:func:`ptpin.registry.names`), so a controller declared later counts.
 CONTROLLERS = names()
 
 
