@@ -111,6 +111,10 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     start-up and collection overlap the compile and every test finds it built."""
     from ptpin import fast
 
+    if not os.environ.get("PYTEST_XDIST_WORKER") and getattr(
+        session.config.option, "numprocesses", None
+    ):
+        _start_docs_build()
     if os.environ.get("PYTEST_XDIST_WORKER") or not fast.available() or fast.is_built():
         return
     if getattr(session.config.option, "numprocesses", None):  # the xdist controller
@@ -130,6 +134,40 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     _EARLY["proc"] = subprocess.Popen(
         [sys.executable, "-c", "from ptpin import fast; fast.build()"],
         env={**os.environ, "PTPIN_CACHE": private},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+
+#: The environment variable naming the folder of the xdist controller's Sphinx build of the
+#: docs (tests/test_docs.py's ``site``): ``html/``, then ``rc`` (its exit code) and ``log``.
+DOCS_SITE = "PTPIN_TEST_DOCS_SITE"
+_DOCS_BUILD = (
+    "import pathlib, subprocess, sys\n"
+    "out, docs = pathlib.Path(sys.argv[1]), sys.argv[2]\n"
+    "cmd = [sys.executable, '-m', 'sphinx', '-W', '--keep-going', '-b', 'html', '-q',\n"
+    "       '-d', str(out / 'doctrees'), docs, str(out / 'html')]\n"
+    "try:\n"
+    "    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=sys.argv[3])\n"
+    "    (out / 'log').write_text(p.stdout + p.stderr); rc = p.returncode\n"
+    "except Exception as exc:\n"
+    "    (out / 'log').write_text(repr(exc)); rc = -1\n"
+    "(out / 'rc').write_text(str(rc))\n"
+)
+
+
+def _start_docs_build() -> None:
+    """The xdist controller: build the docs' HTML once, in the background, for every
+    worker (each would otherwise build its own copy for tests/test_docs.py, 20 CPU-s)."""
+    import importlib.util
+
+    if not all(importlib.util.find_spec(m) for m in ("sphinx", "myst_nb")):
+        return
+    root = Path(__file__).resolve().parents[1]
+    out = Path(tempfile.mkdtemp(prefix="ptpin-docs-site-"))
+    os.environ[DOCS_SITE] = str(out)  # the workers, started after this, inherit it
+    _EARLY["docs"] = subprocess.Popen(
+        [sys.executable, "-c", _DOCS_BUILD, str(out), str(root / "docs"), str(root)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -174,6 +212,12 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    docs = _EARLY.pop("docs", None)
+    if isinstance(docs, subprocess.Popen):
+        if docs.poll() is None:
+            docs.kill()
+        docs.wait()
+        shutil.rmtree(os.environ.pop(DOCS_SITE), ignore_errors=True)
     build = _EARLY.pop("xdist", None)
     if isinstance(build, subprocess.Popen):
         if build.poll() is None:

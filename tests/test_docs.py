@@ -10,6 +10,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -21,8 +22,20 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
+    """The docs built as HTML by Sphinx (warnings are errors). Under pytest-xdist the
+    controlling process builds it once for every worker (conftest ``DOCS_SITE``)."""
     pytest.importorskip("sphinx")
     pytest.importorskip("myst_nb")
+    shared = os.environ.get("PTPIN_TEST_DOCS_SITE")
+    if shared:
+        out = Path(shared)
+        deadline = time.monotonic() + 600
+        while not (out / "rc").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        rc = (out / "rc").read_text() if (out / "rc").exists() else "timed out"
+        log = (out / "log").read_text() if (out / "log").exists() else ""
+        assert rc == "0", f"sphinx failed ({rc}):\n{log}"
+        return out / "html"
     out = tmp_path_factory.mktemp("site")
     cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q"]
     cmd += ["-d", str(out / "doctrees"), str(ROOT / "docs"), str(out / "html")]
