@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from scipy.optimize import lsq_linear
 
 from .dynamics import Dynamics
 from .errors import ConfigurationError, UnknownNameError
@@ -86,6 +85,8 @@ class EffortLimiter:
         M = np.triu(M) + np.triu(M, 1).T
         Minv = np.linalg.inv(M)
         lim = np.where(np.isfinite(self.limit), self.limit, 1e12)
+        from scipy.optimize import lsq_linear  # on first use: scipy.optimize is 0.5 s to import
+
         # BVLS is exact but stops after max_iter active-set moves (default: one per
         # joint, too few when many limits bind): allow it to finish.
         sol = lsq_linear(

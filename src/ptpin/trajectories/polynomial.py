@@ -4,7 +4,6 @@ minimum-jerk path through via points."""
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from .._validation import check_real, per_joint
 from ..errors import ConfigurationError
@@ -112,6 +111,9 @@ class MinimumJerk(Trajectory):
         self._total = float(self.times[-1] - self.t0)
         knots = (self.times - self.t0) / self._total
         try:
+            # on first use (scipy.interpolate: 0.4 s to import)
+            from scipy.interpolate import make_interp_spline
+
             self._spline = make_interp_spline(knots, pts, k=5, bc_type=(rest, rest))
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise ConfigurationError(

@@ -9,7 +9,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from ..errors import ConfigurationError, InputFileNotFoundError, PositionalColumnsWarning
 from .base import ReferenceSample, Trajectory
@@ -61,6 +60,9 @@ class Spline(Trajectory):
             raise UnknownNameError("spline end condition", bc_type, valid)
         self.times, self.positions, self.names = t, q, names
         self.n = q.shape[1]
+        # on first use (scipy.interpolate: 0.4 s to import)
+        from scipy.interpolate import CubicSpline
+
         self._s = CubicSpline(t, q, axis=0, bc_type=bc_type)
         self._d1, self._d2 = self._s.derivative(1), self._s.derivative(2)
         if not _finite_inside(self._s.c, np.diff(t)):
