@@ -115,7 +115,7 @@ def test_a_composition_no_baseline_has_runs_compiled_and_tracks():
     dist = SinusoidalDisturbance(np.full(robot.nv, 0.2), 1.0)
     a = _run(make(), robot, disturbance=dist, amplitude=0.1)
     b = _run(make(), robot, disturbance=dist, backend="compiled", amplitude=0.1)
-    assert b.meta.get("loop", "compiled") != "python"
+    assert b.meta["loop"].startswith("compiled"), b.meta["loop"]
     np.testing.assert_allclose(b.tau_cmd, a.tau_cmd, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(b.internals["z3"], a.internals["z3"], rtol=1e-9, atol=1e-9)
     plain = _run(JointSpaceController(robot, law=PDLaw(kp=400.0, kd=40.0)), robot,
@@ -142,7 +142,7 @@ def test_bad_compositions_are_refused_by_name():
         JointSpaceController(robot, law=PIDLaw(bandwidth=5.0), limit="closest")
     with pytest.raises(ConfigurationError, match="z1, z2 needs an observer"):
         JointSpaceController(robot, law=PDLaw(kp=1.0, kd=1.0, feedback="observer"))
-    with pytest.raises(ConfigurationError, match="has no command"):
+    with pytest.raises(ConfigurationError, match="has no reset, command, settle: a law has"):
         JointSpaceController(robot, law=object())
     with pytest.raises(ConfigurationError, match="observer must be NoObserverParams or Linear"):
         JointSpaceController(robot, law=pd, observer=ptpin.observer.PTESOParams())

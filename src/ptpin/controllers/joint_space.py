@@ -121,10 +121,12 @@ class JointSpaceController(Controller):
         ):
             if value not in allowed:
                 raise UnknownNameError(name, str(value), allowed)
-        if not callable(getattr(law, "command", None)):
+        missing = [m for m in ("reset", "command", "settle") if not callable(getattr(law, m, None))]
+        if missing:
             raise ConfigurationError(
-                f"law {law!r} has no command(t, e, v, v_r, a_r, phi1, z2, z3): use a law of "
-                "ptpin.feedback (PDLaw, JointPDLaw, PIDLaw)"
+                f"law {law!r} has no {', '.join(missing)}: a law has reset(inertia, gravity), "
+                "command(t, e, v, v_r, a_r, phi1, z2, z3) and settle(t, e, command, tau), as "
+                "those of ptpin.feedback (PDLaw, JointPDLaw, PIDLaw)"
             )
         if not isinstance(observer, _OBSERVERS):
             raise ConfigurationError(
