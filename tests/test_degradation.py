@@ -137,7 +137,7 @@ def test_track_cli_refuses_a_run_whose_bound_would_hold_only_relaxed(tmp_path, c
     from ptpin.cli import main
 
     out = tmp_path / "so"
-    args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine"]
+    args = ["track", "--robot", "so101", "--payload", "0.5", "--disturbance", "sine", "--no-plots"]
     assert main([*args, "--duration", "1.5", "--quiet", "--out", str(out)]) == 4
     assert "joint 'wrist_roll', bound, at t = " in capsys.readouterr().err
     robot = ptpin.load_robot("so101")

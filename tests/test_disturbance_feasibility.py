@@ -108,7 +108,17 @@ def test_bad_disturbance_bound_is_refused_naming_the_range(rod, value, message):
 )
 def test_cli_refuses_a_bad_disturbance_bound_before_any_output(tmp_path, capsys, text, message):
     out = tmp_path / "run"
-    code = main(["track", "--robot", "panda", f"--disturbance-bound={text}", "--out", str(out)])
+    code = main(
+        [
+            "track",
+            "--robot",
+            "panda",
+            f"--disturbance-bound={text}",
+            "--no-plots",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 2 and not out.exists()
     assert re.search(message, capsys.readouterr().err)
 

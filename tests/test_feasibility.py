@@ -88,7 +88,7 @@ def test_track_cli_refuses_an_infeasible_T_with_exit_4_and_auto_T_runs(tmp_path,
 
     from ptpin.cli import main
 
-    args = ["track", "--robot", "panda", "--initial-error", "0.3", "--quiet"]
+    args = ["track", "--robot", "panda", "--initial-error", "0.3", "--quiet", "--no-plots"]
     # T = 0.3 s keeps every promise but arrives late: run, with one warning line
     assert main([*args, "--T", "0.3", "--duration", "0.5", "--out", str(tmp_path / "l")]) == 0
     err = capsys.readouterr().err

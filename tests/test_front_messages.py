@@ -37,7 +37,7 @@ def _main(argv: list[str]) -> tuple[int, str, str]:
 def _track(tmp_path: Path, *extra: str, duration: float = 1.05) -> tuple[int, str, str]:
     """``ptpin track`` on the pendulum, just past T = 1 s (a shorter run is not evaluated)."""
     out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
-    argv = ["track", "--robot", ROBOT, "--duration", str(duration), "--out", str(out)]
+    argv = ["track", "--robot", ROBOT, "--duration", str(duration), "--no-plots", "--out", str(out)]
     return _main([*argv, *extra])
 
 

@@ -61,7 +61,19 @@ def test_track_runs_any_generated_chain_with_zero_violations(seed, tmp_path, cap
     urdf = tmp_path / f"chain{seed}.urdf"
     urdf.write_text(random_chain(seed))
     out = tmp_path / "run"
-    code = main(["track", "--robot", str(urdf), "--duration", "1.2", "--quiet", "--out", str(out)])
+    code = main(
+        [
+            "track",
+            "--robot",
+            str(urdf),
+            "--duration",
+            "1.2",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            str(out),
+        ]
+    )
     captured = capsys.readouterr()
     assert code == 0, captured.err + captured.out
     m = json.loads((out / "metrics.json").read_text())

@@ -108,6 +108,12 @@ def test_track_cli_writes_metrics_csv_and_plots(tmp_path, capsys):
     assert (out / "trajectory.csv").read_text().startswith("t [s],")
     text = capsys.readouterr().out
     assert "bound violations: 0" in text and "shoulder" in text
+    # --no-plots: the same run, the same metrics, no figure
+    bare = tmp_path / "bare"
+    assert main([*args, "--out", str(bare), "--quiet", "--no-plots"]) == 0
+    assert not list(bare.glob("*.png"))
+    assert json.loads((bare / "metrics.json").read_text())["rms_e1_after_T"] == m["rms_e1_after_T"]
+    assert "tracking.png" not in capsys.readouterr().out.splitlines()[-1]
 
 
 def test_track_cli_reports_bad_input_with_a_message(tmp_path, capsys):

@@ -214,7 +214,16 @@ def test_track_prints_every_promise_and_exits_3_on_a_velocity_limit(tmp_path, ca
     """pd-gravity from the default start error swings the elbow past its velocity limit:
     the bound held, the verdict still says VIOLATED and the exit status is 3."""
     out = tmp_path / "run"
-    args = ["track", "--robot", "planar_2dof", "--controller", "pd-gravity", "--duration", "1.5"]
+    args = [
+        "track",
+        "--robot",
+        "planar_2dof",
+        "--controller",
+        "pd-gravity",
+        "--duration",
+        "1.5",
+        "--no-plots",
+    ]
     assert main([*args, "--out", str(out), "--quiet"]) == 3
     text, err = capsys.readouterr()
     m = json.loads((out / "metrics.json").read_text())
@@ -243,7 +252,7 @@ def test_track_prints_every_promise_and_exits_3_on_a_velocity_limit(tmp_path, ca
 
 def test_track_shorter_than_T_is_not_evaluated_with_exit_3_and_no_nan(tmp_path, capsys):
     out = tmp_path / "run"
-    args = ["track", "--robot", "planar_2dof", "--duration", "0.4"]
+    args = ["track", "--robot", "planar_2dof", "--duration", "0.4", "--no-plots"]
     assert main([*args, "--out", str(out), "--quiet"]) == 3
     text, err = capsys.readouterr()
     assert "verdict: not evaluated (the run ends at t = 0.399 s, before T = 1 s)" in text
@@ -256,7 +265,21 @@ def test_track_shorter_than_T_is_not_evaluated_with_exit_3_and_no_nan(tmp_path, 
 
 def test_track_held_exits_0_with_every_promise_held(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["track", "--robot", "planar_2dof", "--duration", "1.2", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "track",
+                "--robot",
+                "planar_2dof",
+                "--duration",
+                "1.2",
+                "--no-plots",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "verdict: every promise held" in text
     for label in ("error bound", "position limits", "velocity limits", "effort limits"):
@@ -269,7 +292,7 @@ def test_track_held_exits_0_with_every_promise_held(tmp_path, capsys):
 def test_a_short_T_shrinks_the_default_initial_error_and_says_so(tmp_path, capsys):
     """--T 0.05: the default 5 eta_T is capped at 0.2 v_max T."""
     out = tmp_path / "run"
-    args = ["track", "--robot", "planar_2dof", "--T", "0.05", "--duration", "0.3"]
+    args = ["track", "--robot", "planar_2dof", "--T", "0.05", "--duration", "0.3", "--no-plots"]
     assert main([*args, "--out", str(out), "--quiet"]) == 0
     robot = ptpin.load_robot("planar_2dof")
     m = json.loads((out / "metrics.json").read_text())
@@ -294,7 +317,16 @@ def test_a_sine_amplitude_clipped_to_the_limits_is_reported(tmp_path, capsys):
     assert amp.asked == (3.0, 3.0) and amp.ran == pytest.approx(2 * np.abs(ref.amplitude))
     assert max(amp.ran) < 3.0
     out = tmp_path / "run"
-    args = ["track", "--robot", "planar_2dof", "--trajectory", "sine:3", "--duration", "1.2"]
+    args = [
+        "track",
+        "--robot",
+        "planar_2dof",
+        "--trajectory",
+        "sine:3",
+        "--duration",
+        "1.2",
+        "--no-plots",
+    ]
     main([*args, "--out", str(out), "--quiet"])
     text = capsys.readouterr().out
     assert f"adjusted: trajectory amplitude asked 3 rad, ran {min(amp.ran):.3g} rad on" in text
@@ -342,7 +374,7 @@ def test_light_arms_with_a_payload_get_a_verdict_that_matches_their_counts(tmp_p
     1.09x, used to pass for held): whether or not the governor keeps the limits, the
     verdict says what the counts say and the exit status follows it."""
     out = tmp_path / "run"
-    args = ["track", "--robot", "so100", "--payload", "0.3", "--disturbance", "sine"]
+    args = ["track", "--robot", "so100", "--payload", "0.3", "--disturbance", "sine", "--no-plots"]
     code = main([*args, "--duration", "1.2", "--out", str(out), "--quiet"])
     if code == 4:  # refused before the start (the feasibility check rolls the start out)
         assert "joint 'gripper', velocity limit" in capsys.readouterr().err

@@ -398,7 +398,8 @@ def _cmd_track(args: argparse.Namespace) -> int:
         print(f"loop: {res.meta.get('loop', 'Python')}", file=sys.stderr)
     _dump_json(out / "metrics.json", _json_safe(m))
     files = ["metrics.json", *_write_result(res, out, csv=args.csv, full=args.full_log)]
-    files += _track_plots(robot, res, out)
+    if not args.no_plots:
+        files += _track_plots(robot, res, out)
     if args.html:
         from .viz import export_html
 
@@ -1077,6 +1078,13 @@ def _track_output_options(t: argparse.ArgumentParser) -> None:
         "cannot run); by default it is used when already built (ptpin kernel build) and supported",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar, no loop notice")
+    t.add_argument(
+        "--no-plots",
+        dest="no_plots",
+        action="store_true",
+        help="write no figures (metrics.json and the log only; the figures take most of a short "
+        "run's time)",
+    )
     _part_options(t)
 
 
