@@ -142,6 +142,10 @@ def test_bad_compositions_are_refused_by_name():
         JointSpaceController(robot, law=PIDLaw(bandwidth=5.0), limit="closest")
     with pytest.raises(ConfigurationError, match="z1, z2 needs an observer"):
         JointSpaceController(robot, law=PDLaw(kp=1.0, kd=1.0, feedback="observer"))
+    with pytest.raises(ConfigurationError, match="law kp"):
+        JointSpaceController(robot, law=PDLaw(kp=[1.0, 2.0, 3.0], kd=1.0))
+    with pytest.raises(ConfigurationError, match="law kd"):
+        JointSpaceController(robot, law=PDLaw(kp=1.0, kd=-1.0))
     with pytest.raises(ConfigurationError, match="has no reset, command, settle: a law has"):
         JointSpaceController(robot, law=object())
     with pytest.raises(ConfigurationError, match="observer must be NoObserverParams or Linear"):

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .._validation import per_joint
 from ..errors import ConfigurationError, UnknownNameError
 from ..joint_friction import JointFriction
 from ..observer import LinearESO, LinearESOParams, NoObserverParams
@@ -128,6 +129,9 @@ class JointSpaceController(Controller):
                 "command(t, e, v, v_r, a_r, phi1, z2, z3) and settle(t, e, command, tau), as "
                 "those of ptpin.feedback (PDLaw, JointPDLaw, PIDLaw)"
             )
+        for gain in ("kp", "kd"):  # PDLaw's gains: one for all joints or one per joint
+            if hasattr(law, gain) and getattr(law, "output", None) != "torque":
+                per_joint(f"law {gain}", getattr(law, gain), self.n, ge=0)
         if not isinstance(observer, _OBSERVERS):
             raise ConfigurationError(
                 f"observer must be NoObserverParams or LinearESOParams, got {observer!r}"
