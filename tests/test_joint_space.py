@@ -228,3 +228,42 @@ def test_a_controller_is_one_file_and_every_front_door_reads_its_declaration(tmp
     finally:
         registry._REGISTRY.pop("closest-eso", None)
     assert "closest-eso" not in registry.names()
+
+
+def test_the_wrapped_governor_relaxes_on_the_cut_adrc_now_reports():
+    """ADRC, a composition with an ESO, reports u and u_applied like the other ESO
+    baselines, so the governor around it (without the hold: barrier_hold = inf) relaxes the
+    reference by what its effort limit cut; the same ADRC with its report hidden (as it was
+    before issue 21) leaves the reference where it is."""
+    import math
+
+    from ptpin.governor import GovernorParams
+    from ptpin.model_error import with_effort_limits
+
+    base = ptpin.load_robot("planar_2dof")
+    robot = with_effort_limits(base, 0.35 * base.effort_limit)
+    q0 = ptpin.start_configuration(robot)
+    ref = ptpin.Sinusoid(amplitude=np.full(robot.nv, 0.6), frequency=1.0,
+                         offset=robot.joint_positions(q0))  # fmt: skip
+    no_hold = GovernorParams(barrier_hold=math.inf)
+
+    class Hidden:  # the same controller, no report()
+        def __init__(self, inner):
+            self.inner, self.control_dt = inner, inner.control_dt
+
+        def reset(self, t, q, v):
+            self.inner.reset(t, q, v)
+
+        def step(self, t, q, v, r):
+            return self.inner.step(t, q, v, r)
+
+    relaxed = []
+    for wrap in (lambda c: c, Hidden):
+        ctrl = ptpin.with_governor(wrap(make_controller("adrc", robot)), robot=robot,
+                                   bandwidth=20.0, params=no_hold)  # fmt: skip
+        res = ptpin.Simulator(robot, dt=1e-3, backend="python").run(ctrl, ref, 1.0, q0=q0)
+        relaxed.append(float(res.internals["eta_relaxation"].max()))
+        if wrap is not Hidden:
+            cut = np.abs(res.internals["u_applied"] - res.internals["u"]).max()
+            assert cut > 1.0  # the limit cut the acceleration [rad/s²]
+    assert relaxed[0] > 1e-4 and relaxed[1] == 0.0, relaxed

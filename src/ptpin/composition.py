@@ -4,7 +4,9 @@ A controller is a composition of four parts: reference shaping
 (:mod:`ptpin.shaping`), observer (:mod:`ptpin.observer`), feedback law
 (:mod:`ptpin.feedback`) and limit governor (:mod:`ptpin.governor`). The
 built-in prescribed-time controller composes all four inside its own loop
-(:attr:`~ptpin.controllers.PrescribedTimeParams.parts`). For any other
+(:attr:`~ptpin.controllers.PrescribedTimeParams.parts`); every joint-space
+baseline composes its observer and law (with an actuation and an effort
+limit) in :class:`~ptpin.controllers.JointSpaceController`. For any other
 controller, a user's object with ``reset``/``step`` included, the observer and
 law are what it already is, and :class:`ComposedController` adds the other two
 around it:

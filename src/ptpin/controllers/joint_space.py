@@ -112,6 +112,8 @@ class JointSpaceController(Controller):
         self._armature = np.asarray(robot.model.armature, dtype=float).copy()
         method = {"scale-closest": "scale", "closest": "closest"}.get(limit, "closest")
         self._limiter = EffortLimiter(robot, method)
+        if self.has_observer:  # its state before the first reset: z = 0
+            self.eso = LinearESO(observer, self.n)
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self._last: dict[str, np.ndarray] = {}
 
