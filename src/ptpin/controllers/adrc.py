@@ -63,11 +63,10 @@ class ADRCController(JointSpaceController):
 
     def __init__(self, robot, params: ADRCParams | None = None, *, dt: float = 1e-3) -> None:
         p = params or ADRCParams()
-        self.kp, self.kd = p.bandwidth**2, 2.0 * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=p.bandwidth * p.observer_ratio)
         full = p.inertia == "full"
         super().__init__(
-            robot, law=PDLaw(kp=self.kp, kd=self.kd, feedback="observer"),
+            robot, law=PDLaw(kp=p.bandwidth**2, kd=2.0 * p.bandwidth, feedback="observer"),
             observer=self.eso_params, actuation="inertia" if full else "inertia-diagonal",
             limit="closest" if full else "clip", dt=dt,
         )  # fmt: skip

@@ -58,9 +58,7 @@ class ComputedTorqueController(JointSpaceController):
         self, robot, params: ComputedTorqueParams | None = None, *, dt: float = 1e-3
     ) -> None:
         p = params or ComputedTorqueParams()
-        self.kp = p.bandwidth**2
-        self.kd = 2.0 * p.damping_ratio * p.bandwidth
-        law = PDLaw(kp=self.kp, kd=self.kd)
+        law = PDLaw(kp=p.bandwidth**2, kd=2.0 * p.damping_ratio * p.bandwidth)
         super().__init__(robot, law=law, limit="clip", friction=p.friction, dt=dt)
         self.params = p
 

@@ -94,11 +94,10 @@ class ComputedTorqueESOController(JointSpaceController):
         self, robot, params: ComputedTorqueESOParams | None = None, *, dt: float = 1e-3
     ) -> None:
         p = params or ComputedTorqueESOParams()
-        self.kp = p.bandwidth**2
-        self.kd = 2.0 * p.damping_ratio * p.bandwidth
         self.eso_params = LinearESOParams(bandwidth=p.observer_bandwidth)
         super().__init__(
-            robot, law=PDLaw(kp=self.kp, kd=self.kd, feedback=self.feedback),
+            robot, law=PDLaw(kp=p.bandwidth**2, kd=2.0 * p.damping_ratio * p.bandwidth,
+                             feedback=self.feedback),
             observer=self.eso_params, limit="scale-closest" if p.saturate else "none",
             friction=p.friction, dt=dt,
         )  # fmt: skip

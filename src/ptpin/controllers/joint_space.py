@@ -181,6 +181,18 @@ class JointSpaceController(Controller):
             "limit": self.limit,
         }
 
+    @property
+    def kp(self) -> Any:
+        """The law's K_p: [1/s²] of an acceleration law, [N·m/rad] per joint of a torque law
+        (tuned at the reset)."""
+        return self.law.kp
+
+    @property
+    def kd(self) -> Any:
+        """The law's K_d: [1/s] of an acceleration law, [N·m·s/rad] per joint of a torque law
+        (tuned at the reset)."""
+        return self.law.kd
+
     def inertia_diagonal(self, q: np.ndarray) -> np.ndarray:
         """diag M(q) [kg·m²], the per-joint inertia a joint-level tuning uses."""
         return np.diag(pin.crba(self.model, self.data, q)).copy()

@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from .._validation import check_real
 from ..feedback import JointPDLaw
 from ..registry import NAN, ControllerSpec, builder, register, tuned_values
@@ -59,16 +57,6 @@ class PDGravityController(JointSpaceController):
         law = JointPDLaw(bandwidth=p.bandwidth, damping_ratio=p.damping_ratio, kp=p.kp, kd=p.kd)
         super().__init__(robot, law=law, limit="clip", dt=dt)
         self.params = p
-
-    @property
-    def kp(self) -> np.ndarray:
-        """K_p per joint [N·m/rad] (after the reset)."""
-        return self.law.kp
-
-    @property
-    def kd(self) -> np.ndarray:
-        """K_d per joint [N·m·s/rad] (after the reset)."""
-        return self.law.kd
 
     def describe(self) -> dict[str, Any]:
         """Gains used, for the result's metadata."""

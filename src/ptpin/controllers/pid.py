@@ -48,19 +48,9 @@ class PIDController(JointSpaceController):
         self.params = p
 
     @property
-    def kp(self) -> np.ndarray:
-        """K_p per joint [N·m/rad] (after the reset)."""
-        return self.law.kp
-
-    @property
     def ki(self) -> np.ndarray:
         """K_i per joint [N·m/(rad·s)] (after the reset)."""
         return self.law.ki
-
-    @property
-    def kd(self) -> np.ndarray:
-        """K_d per joint [N·m·s/rad] (after the reset)."""
-        return self.law.kd
 
     def describe(self) -> dict[str, Any]:
         """Gains used."""
