@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import shutil
 import subprocess
@@ -143,10 +144,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 #: docs (tests/test_docs.py's ``site``): ``html/``, then ``rc`` (its exit code) and ``log``.
 DOCS_SITE = "PTPIN_TEST_DOCS_SITE"
 _DOCS_BUILD = (
-    "import pathlib, subprocess, sys\n"
-    "out, docs = pathlib.Path(sys.argv[1]), sys.argv[2]\n"
-    "cmd = [sys.executable, '-m', 'sphinx', '-W', '--keep-going', '-b', 'html', '-q',\n"
-    "       '-d', str(out / 'doctrees'), docs, str(out / 'html')]\n"
+    "import json, pathlib, subprocess, sys\n"
+    "out, cmd = pathlib.Path(sys.argv[1]), json.loads(sys.argv[2])\n"
     "try:\n"
     "    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=sys.argv[3])\n"
     "    (out / 'log').write_text(p.stdout + p.stderr); rc = p.returncode\n"
@@ -154,6 +153,13 @@ _DOCS_BUILD = (
     "    (out / 'log').write_text(repr(exc)); rc = -1\n"
     "(out / 'rc').write_text(str(rc))\n"
 )
+
+
+def sphinx_command(out: Path) -> list[str]:
+    """The docs' HTML build into ``out/html`` (warnings are errors), run from the checkout."""
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    return [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q",
+            "-d", str(out / "doctrees"), str(docs), str(out / "html")]  # fmt: skip
 
 
 def _start_docs_build() -> None:
@@ -167,7 +173,7 @@ def _start_docs_build() -> None:
     out = Path(tempfile.mkdtemp(prefix="ptpin-docs-site-"))
     os.environ[DOCS_SITE] = str(out)  # the workers, started after this, inherit it
     _EARLY["docs"] = subprocess.Popen(
-        [sys.executable, "-c", _DOCS_BUILD, str(out), str(root / "docs"), str(root)],
+        [sys.executable, "-c", _DOCS_BUILD, str(out), json.dumps(sphinx_command(out)), str(root)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -36,10 +36,12 @@ def site(tmp_path_factory):
         log = (out / "log").read_text() if (out / "log").exists() else ""
         assert rc == "0", f"sphinx failed ({rc}):\n{log}"
         return out / "html"
+    from conftest import sphinx_command
+
     out = tmp_path_factory.mktemp("site")
-    cmd = [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-b", "html", "-q"]
-    cmd += ["-d", str(out / "doctrees"), str(ROOT / "docs"), str(out / "html")]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
+    proc = subprocess.run(
+        sphinx_command(out), capture_output=True, text=True, timeout=600, cwd=ROOT
+    )
     assert proc.returncode == 0, f"sphinx failed:\n{proc.stdout}\n{proc.stderr}"
     return out / "html"
 
